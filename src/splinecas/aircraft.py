@@ -1,0 +1,368 @@
+"""Fixed-wing point-mass aircraft: parameters, limits, presets, dynamics and integration.
+
+The model is eq. (2) of the paper with the flight-path row corrected (``ERRATA.md``)::
+
+    x_dot     = V cos(gamma) cos(chi)
+    y_dot     = V cos(gamma) sin(chi)
+    z_dot     = V sin(gamma)
+    gamma_dot = (g / V) (n cos(phi) - cos(gamma))
+    chi_dot   = (g / V) n sin(phi) / cos(gamma)
+    V_dot     = (T - D(V, n)) / m - g sin(gamma)
+
+State vectors are ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s) and input vectors
+``[phi, T, n]`` (rad, N, -). ``z`` is altitude, positive up; heading ``chi`` is measured from
+the +x axis towards the +y axis. Every function here accepts a leading batch of aircraft so
+that the planner can simulate its 27 candidate manoeuvres in one call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "GRAVITY_MPS2",
+    "INPUT_NAMES",
+    "STATE_NAMES",
+    "AircraftLimits",
+    "AircraftParams",
+    "aerosonde",
+    "derivative",
+    "get_preset",
+    "integrate",
+    "preset_names",
+    "rk4_step",
+]
+
+GRAVITY_MPS2 = 9.81
+"""Gravitational acceleration used throughout, m/s^2."""
+
+STATE_NAMES = ("x_m", "y_m", "z_m", "flight_path_rad", "heading_rad", "speed_mps")
+INPUT_NAMES = ("bank_rad", "thrust_n", "load_factor")
+
+
+def _interval(name: str, value: ArrayLike) -> tuple[float, float]:
+    """Validate a ``(low, high)`` pair of finite floats with ``low < high``."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or not arr[0] < arr[1]:
+        raise ValueError(f"{name}: expected a pair (low, high) of finite numbers with low < high, "
+                         f"got {value!r}")
+    return float(arr[0]), float(arr[1])
+
+
+@dataclass(frozen=True)
+class AircraftLimits:
+    """Closed intervals ``(low, high)`` the aircraft must stay within.
+
+    Parameters
+    ----------
+    speed_mps : tuple of float
+        Airspeed, m/s.
+    flight_path_rad : tuple of float
+        Flight-path angle, rad.
+    bank_rad : tuple of float
+        Bank angle, rad.
+    load_factor : tuple of float
+        Load factor ``n = L / (m g)``, dimensionless.
+    thrust_n : tuple of float
+        Thrust, N.
+    """
+
+    speed_mps: tuple[float, float]
+    flight_path_rad: tuple[float, float]
+    bank_rad: tuple[float, float]
+    load_factor: tuple[float, float]
+    thrust_n: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        for name in self.names():
+            object.__setattr__(self, name, _interval(f"limits.{name}", getattr(self, name)))
+        if self.speed_mps[0] <= 0.0:
+            raise ValueError(f"limits.speed_mps: expected a positive lower speed, "
+                             f"got {self.speed_mps[0]}")
+        half_pi = 0.5 * math.pi
+        if not (-half_pi < self.flight_path_rad[0] and self.flight_path_rad[1] < half_pi):
+            raise ValueError("limits.flight_path_rad: expected an interval inside (-pi/2, pi/2)")
+        if not (-half_pi < self.bank_rad[0] and self.bank_rad[1] < half_pi):
+            raise ValueError("limits.bank_rad: expected an interval inside (-pi/2, pi/2)")
+        if self.load_factor[0] < 0.0 or self.thrust_n[0] < 0.0:
+            raise ValueError("limits: expected non-negative lower load factor and thrust")
+
+    @staticmethod
+    def names() -> tuple[str, ...]:
+        """Names of the limited quantities, in a fixed order used by the cost and metrics."""
+        return ("speed_mps", "flight_path_rad", "bank_rad", "load_factor", "thrust_n")
+
+    def as_array(self) -> NDArray[np.float64]:
+        """Limits as an array of shape ``(5, 2)`` in the order of :meth:`names`."""
+        return np.array([getattr(self, name) for name in self.names()], dtype=float)
+
+    @property
+    def input_low(self) -> NDArray[np.float64]:
+        """Lower input bounds ``[phi, T, n]``."""
+        return np.array([self.bank_rad[0], self.thrust_n[0], self.load_factor[0]])
+
+    @property
+    def input_high(self) -> NDArray[np.float64]:
+        """Upper input bounds ``[phi, T, n]``."""
+        return np.array([self.bank_rad[1], self.thrust_n[1], self.load_factor[1]])
+
+
+@dataclass(frozen=True)
+class AircraftParams:
+    """Point-mass aircraft parameters (SI units).
+
+    Parameters
+    ----------
+    name : str
+        Human-readable name.
+    mass_kg : float
+        Total mass, kg.
+    wing_area_m2 : float
+        Reference wing area S, m^2.
+    span_m : float
+        Wing span b, m.
+    cd0 : float
+        Zero-lift (minimum) drag coefficient C_D0.
+    oswald_efficiency : float
+        Oswald efficiency e; the induced-drag factor is ``k = 1 / (pi e AR)``.
+    air_density_kgpm3 : float
+        Air density rho, kg/m^3 (taken constant over the altitudes flown).
+    limits : AircraftLimits
+        Operating limits.
+    gravity_mps2 : float, optional
+        Gravitational acceleration, m/s^2.
+    """
+
+    name: str
+    mass_kg: float
+    wing_area_m2: float
+    span_m: float
+    cd0: float
+    oswald_efficiency: float
+    air_density_kgpm3: float
+    limits: AircraftLimits
+    gravity_mps2: float = GRAVITY_MPS2
+
+    def __post_init__(self) -> None:
+        for name in ("mass_kg", "wing_area_m2", "span_m", "cd0", "oswald_efficiency",
+                     "air_density_kgpm3", "gravity_mps2"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.limits, AircraftLimits):
+            raise ValueError(f"limits: expected an AircraftLimits, "
+                             f"got {type(self.limits).__name__}")
+
+    @property
+    def aspect_ratio(self) -> float:
+        """Wing aspect ratio ``b^2 / S``."""
+        return self.span_m**2 / self.wing_area_m2
+
+    @property
+    def induced_drag_factor(self) -> float:
+        """Induced-drag factor ``k = 1 / (pi e AR)``."""
+        return 1.0 / (math.pi * self.oswald_efficiency * self.aspect_ratio)
+
+    def drag_n(self, speed_mps: ArrayLike, load_factor: ArrayLike) -> NDArray[np.float64]:
+        """Aerodynamic drag ``D = 0.5 rho S (C_D0 + k C_L^2) V^2``, N.
+
+        Parameters
+        ----------
+        speed_mps : array_like
+            Airspeed V, m/s (positive).
+        load_factor : array_like
+            Load factor n; the lift coefficient is ``C_L = 2 n m g / (rho S V^2)``.
+        """
+        v = np.asarray(speed_mps, dtype=float)
+        n = np.asarray(load_factor, dtype=float)
+        q_s = 0.5 * self.air_density_kgpm3 * self.wing_area_m2 * v * v
+        weight = self.mass_kg * self.gravity_mps2
+        return q_s * self.cd0 + self.induced_drag_factor * (n * weight) ** 2 / q_s
+
+    def with_overrides(self, **changes: Any) -> AircraftParams:
+        """A copy with some fields replaced (validated again); ``limits`` may be a mapping."""
+        limits = changes.pop("limits", None)
+        if isinstance(limits, dict):
+            limits = replace(self.limits, **limits)
+        if limits is not None:
+            changes["limits"] = limits
+        return replace(self, **changes)
+
+
+def aerosonde() -> AircraftParams:
+    """The Aerosonde UAV (full fuel), the paper's aircraft.
+
+    Values and sources (see ``ERRATA.md``):
+
+    - mass 13.5 kg: AeroSim blockset Aerosonde model; Beard & McLain, *Small Unmanned Aircraft*,
+      1st ed. (full fuel; 8.5 kg empty).
+    - wing area 0.55 m^2, span 2.8956 m (aspect ratio 15.24): AeroSim; Beard & McLain.
+    - C_D0 = 0.0434: AeroSim ``CDmin``.
+    - Oswald efficiency 0.9 (k = 0.0232): Beard & McLain.
+    - air density 1.1116 kg/m^3: ISA at 1000 m.
+    - speed 20-33 m/s: stall about 19 m/s at C_Lmax 1.2, plus 1 m/s; 33 m/s is the estimated
+      maximum level speed of the real propulsion system.
+    - flight-path angle +-15 deg: estimated.
+    - bank +-30 deg: the Beard & McLain autopilot limit.
+    - load factor 0 to 2.5: estimated from C_Lmax at 30 m/s.
+    - thrust 0 to 22 N: the AeroSim and Beard & McLain propulsion models give 21-25 N at 30 m/s;
+      the lower end is taken (thrust is modelled as a direct input with constant bounds).
+
+    Cruise at 30 m/s and 1000 m: C_L about 0.48 and drag about 13.4 N.
+    """
+    deg = math.pi / 180.0
+    return AircraftParams(
+        name="aerosonde",
+        mass_kg=13.5,
+        wing_area_m2=0.55,
+        span_m=2.8956,
+        cd0=0.0434,
+        oswald_efficiency=0.9,
+        air_density_kgpm3=1.1116,
+        limits=AircraftLimits(
+            speed_mps=(20.0, 33.0),
+            flight_path_rad=(-15.0 * deg, 15.0 * deg),
+            bank_rad=(-30.0 * deg, 30.0 * deg),
+            load_factor=(0.0, 2.5),
+            thrust_n=(0.0, 22.0),
+        ),
+    )
+
+
+_PRESETS = {"aerosonde": aerosonde}
+
+
+def preset_names() -> tuple[str, ...]:
+    """Names accepted by :func:`get_preset`."""
+    return tuple(sorted(_PRESETS))
+
+
+def get_preset(name: str) -> AircraftParams:
+    """The aircraft preset called ``name`` (see :func:`preset_names`)."""
+    try:
+        return _PRESETS[name]()
+    except KeyError:
+        raise ValueError(f"aircraft: unknown preset {name!r}; expected one of "
+                         f"{', '.join(preset_names())}") from None
+
+
+@dataclass(frozen=True)
+class _DynamicsConstants:
+    """Scalars of the model in the form the inner loop uses (no attribute look-ups)."""
+
+    g: float
+    inv_m: float
+    half_rho_s_cd0: float
+    k_w2_over_half_rho_s: float
+
+    @classmethod
+    def of(cls, params: AircraftParams) -> _DynamicsConstants:
+        half_rho_s = 0.5 * params.air_density_kgpm3 * params.wing_area_m2
+        weight = params.mass_kg * params.gravity_mps2
+        return cls(params.gravity_mps2, 1.0 / params.mass_kg, half_rho_s * params.cd0,
+                   params.induced_drag_factor * weight**2 / half_rho_s)
+
+
+@lru_cache(maxsize=64)
+def _constants(params: AircraftParams) -> _DynamicsConstants:
+    return _DynamicsConstants.of(params)
+
+
+def derivative(params: AircraftParams, state: NDArray[np.float64],
+               inputs: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Time derivative of the state, eq. (2) corrected.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    state : ndarray, shape (..., 6)
+        ``[x, y, z, gamma, chi, V]`` in m, m, m, rad, rad, m/s.
+    inputs : ndarray, shape (..., 3)
+        ``[phi, T, n]`` in rad, N and dimensionless; broadcast against ``state``.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        ``[x_dot, y_dot, z_dot, gamma_dot, chi_dot, V_dot]``.
+    """
+    c = _constants(params)
+    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
+    phi, thrust, n = inputs[..., 0], inputs[..., 1], inputs[..., 2]
+    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
+    v_sq = v * v
+    drag = c.half_rho_s_cd0 * v_sq + c.k_w2_over_half_rho_s * n * n / v_sq
+    g_over_v = c.g / v
+    out = np.empty(np.broadcast_shapes(state.shape, (*inputs.shape[:-1], 6)))
+    out[..., 0] = v * cos_g * np.cos(chi)
+    out[..., 1] = v * cos_g * np.sin(chi)
+    out[..., 2] = v * sin_g
+    out[..., 3] = g_over_v * (n * np.cos(phi) - cos_g)
+    out[..., 4] = g_over_v * n * np.sin(phi) / cos_g
+    out[..., 5] = (thrust - drag) * c.inv_m - c.g * sin_g
+    return out
+
+
+def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
+             dt_s: float) -> NDArray[np.float64]:
+    """One classical Runge-Kutta step of length ``dt_s`` with the inputs held constant.
+
+    Shapes as in :func:`derivative`; returns the new state, shape (..., 6).
+    """
+    k1 = derivative(params, state, inputs)
+    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs)
+    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs)
+    k4 = derivative(params, state + dt_s * k3, inputs)
+    return state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s: float,
+              n_steps: int) -> NDArray[np.float64]:
+    """Integrate a batch of aircraft with fixed-step RK4.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    state0 : array_like, shape (..., 6)
+        Initial states.
+    inputs : array_like, shape (..., 3) or (n_steps, ..., 3)
+        Inputs held over the whole run, or one set per step (zero-order hold).
+    dt_s : float
+        Step, s (positive).
+    n_steps : int
+        Number of steps (non-negative).
+
+    Returns
+    -------
+    ndarray, shape (n_steps + 1, ..., 6)
+        The states at ``t = 0, dt_s, ..., n_steps * dt_s``.
+    """
+    state = np.asarray(state0, dtype=float)
+    u = np.asarray(inputs, dtype=float)
+    if state.ndim < 1 or state.shape[-1] != 6:
+        raise ValueError(f"state0: expected shape (..., 6), got {state.shape}")
+    if not np.all(np.isfinite(state)):
+        raise ValueError("state0: expected finite values")
+    if not np.all(state[..., 5] > 0):
+        raise ValueError("state0: expected positive speed (last component)")
+    if u.ndim < 1 or u.shape[-1] != 3 or not np.all(np.isfinite(u)):
+        raise ValueError(f"inputs: expected finite values of shape (..., 3), got {u.shape}")
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise ValueError(f"dt_s: expected a positive step, got {dt_s!r}")
+    if int(n_steps) != n_steps or n_steps < 0:
+        raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
+    per_step = u.ndim == state.ndim + 1 and u.shape[0] == n_steps
+    out = np.empty((int(n_steps) + 1, *state.shape))
+    out[0] = state
+    for i in range(int(n_steps)):
+        state = rk4_step(params, state, u[i] if per_step else u, dt_s)
+        out[i + 1] = state
+    return out

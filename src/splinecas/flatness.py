@@ -1,0 +1,249 @@
+"""Differential flatness of the point-mass model: flat-output derivatives -> states and inputs.
+
+The flat output is the position ``(x, y, z)``. From its velocity ``v`` and acceleration ``a``
+every state and input of eq. (2) follows (``ERRATA.md``, eqs. 4-9). This module computes them
+through the *specific force* ``f = a + g e_z`` that lift and thrust must provide:
+
+- along the velocity, ``s = f . v / V = V_dot + g sin(gamma) = (T - D) / m``;
+- across it, the lift per unit mass ``n g``, whose components on the horizontal normal and the
+  upward normal are ``q_h = V chi_dot cos(gamma)`` and ``q_u = V gamma_dot + g cos(gamma)``.
+
+So ``n = |(q_h, q_u)| / g``, ``phi = atan2(q_h, q_u)`` and ``T = m s + D(V, n)``, the errata's
+formulas written without any ``arcsin`` or ``arctan`` of a ratio. The same expressions give the
+analytic Jacobians with respect to ``v`` and ``a`` that the planner's gradient needs.
+
+Near vertical flight (``V_h -> 0``) heading and bank are undefined. ``V_h`` is regularised as
+``sqrt(vx^2 + vy^2 + eps^2)`` with ``eps = 1e-6`` m/s, so every output stays finite (no NaN
+leaks out); the values there are meaningless, which a fixed-wing aircraft never needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .aircraft import AircraftParams, _constants
+
+__all__ = ["LIMITED_QUANTITIES", "FlatState", "flat_inputs", "flat_state"]
+
+_EPS_MPS = 1e-6
+LIMITED_QUANTITIES = ("speed_mps", "flight_path_rad", "bank_rad", "load_factor", "thrust_n")
+"""Order of the quantities returned by :func:`limited_quantities` (same as AircraftLimits)."""
+
+
+@dataclass(frozen=True)
+class FlatState:
+    """States and inputs recovered from the flat output, arrays of the input's batch shape."""
+
+    speed_mps: NDArray[np.float64]
+    flight_path_rad: NDArray[np.float64]
+    heading_rad: NDArray[np.float64]
+    speed_rate_mps2: NDArray[np.float64]
+    flight_path_rate_radps: NDArray[np.float64]
+    heading_rate_radps: NDArray[np.float64]
+    bank_rad: NDArray[np.float64]
+    load_factor: NDArray[np.float64]
+    thrust_n: NDArray[np.float64]
+
+    def state(self, position_m: ArrayLike) -> NDArray[np.float64]:
+        """The model state ``[x, y, z, gamma, chi, V]`` given the positions (..., 3)."""
+        p = np.asarray(position_m, dtype=float)
+        return np.concatenate([p, np.stack([self.flight_path_rad, self.heading_rad,
+                                            self.speed_mps], axis=-1)], axis=-1)
+
+    def inputs(self) -> NDArray[np.float64]:
+        """The model inputs ``[phi, T, n]``, shape (..., 3)."""
+        return np.stack([self.bank_rad, self.thrust_n, self.load_factor], axis=-1)
+
+
+class _Core(NamedTuple):
+    v: NDArray[np.float64]       # speed
+    vh: NDArray[np.float64]      # horizontal speed (regularised)
+    gamma: NDArray[np.float64]
+    chi: NDArray[np.float64]
+    s: NDArray[np.float64]       # specific force along the velocity
+    q_h: NDArray[np.float64]     # lift per mass, horizontal normal
+    q_u: NDArray[np.float64]     # lift per mass, upward normal
+    n: NDArray[np.float64]
+    phi: NDArray[np.float64]
+    thrust: NDArray[np.float64]
+
+
+def _core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float64]) -> _Core:
+    c = _constants(params)
+    vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
+    ax, ay, fz = acc[..., 0], acc[..., 1], acc[..., 2] + c.g
+    vh2 = vx * vx + vy * vy + _EPS_MPS**2
+    vh = np.sqrt(vh2)
+    speed = np.sqrt(vh2 + vz * vz)
+    s = (vx * ax + vy * ay + vz * fz) / speed
+    q_h = (vx * ay - vy * ax) / vh
+    q_u = (speed * fz - vz * s) / vh
+    lift = np.hypot(q_h, q_u)
+    n = lift / c.g
+    thrust = s / c.inv_m + c.half_rho_s_cd0 * speed * speed + c.k_w2_over_half_rho_s * n * n / (
+        speed * speed)
+    return _Core(speed, vh, np.arctan2(vz, vh), np.arctan2(vy, vx), s, q_h, q_u, n,
+                 np.arctan2(q_h, q_u), thrust)
+
+
+def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim < 1 or arr.shape[-1] != 3:
+        raise ValueError(f"{name}: expected an array of shape (..., 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected finite values")
+    return arr
+
+
+def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
+               acceleration_mps2: ArrayLike) -> FlatState:
+    """States and inputs of the point-mass model from the flat output's derivatives.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft (mass, drag polar, gravity).
+    velocity_mps : array_like, shape (..., 3)
+        Earth-axis velocity ``(x_dot, y_dot, z_dot)``, m/s.
+    acceleration_mps2 : array_like, shape (..., 3)
+        Earth-axis acceleration, m/s^2; broadcast against the velocity.
+
+    Returns
+    -------
+    FlatState
+        ``V`` (m/s), ``gamma``, ``chi`` (rad), their rates (m/s^2, rad/s), bank ``phi`` (rad),
+        load factor ``n`` and thrust ``T`` (N).
+    """
+    vel = _validated("velocity_mps", velocity_mps)
+    acc = _validated("acceleration_mps2", acceleration_mps2)
+    vel, acc = np.broadcast_arrays(vel, acc)
+    k = _core(params, vel, acc)
+    g = params.gravity_mps2
+    sin_g, cos_g = vel[..., 2] / k.v, k.vh / k.v
+    return FlatState(
+        speed_mps=k.v,
+        flight_path_rad=k.gamma,
+        heading_rad=k.chi,
+        speed_rate_mps2=k.s - g * sin_g,
+        flight_path_rate_radps=(k.q_u - g * cos_g) / k.v,
+        heading_rate_radps=k.q_h / k.vh,
+        bank_rad=k.phi,
+        load_factor=k.n,
+        thrust_n=k.thrust,
+    )
+
+
+def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
+                acceleration_mps2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inputs ``[phi, T, n]`` (..., 3) from velocity and acceleration; no input checks.
+
+    The fast path used inside the closed loop; see :func:`flat_state` for the checked one.
+    """
+    k = _core(params, velocity_mps, acceleration_mps2)
+    return np.stack([k.phi, k.thrust, k.n], axis=-1)
+
+
+class LimitedQuantities(NamedTuple):
+    """Values and Jacobians of the limited quantities, for the cost and its gradient."""
+
+    values: NDArray[np.float64]      # (..., 5) in LIMITED_QUANTITIES order
+    d_velocity: NDArray[np.float64]  # (..., 5, 3) derivative of each value w.r.t. velocity
+    d_acceleration: NDArray[np.float64]  # (..., 5, 3) ... w.r.t. acceleration
+    heading_rad: NDArray[np.float64]  # (...)
+    d_heading_d_velocity: NDArray[np.float64]  # (..., 3)
+
+
+def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
+                       acc: NDArray[np.float64], jacobian: bool = True) -> LimitedQuantities:
+    """Speed, flight-path angle, bank, load factor and thrust with their Jacobians.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    vel, acc : ndarray, shape (..., 3)
+        Velocity (m/s) and acceleration (m/s^2); not checked (inner loop).
+    jacobian : bool
+        When False the derivative arrays are returned empty (shape (0,)).
+    """
+    c = _constants(params)
+    k = _core(params, vel, acc)
+    values = np.stack([k.v, k.gamma, k.phi, k.n, k.thrust], axis=-1)
+    if not jacobian:
+        empty = np.empty(0)
+        return LimitedQuantities(values, empty, empty, k.chi, empty)
+
+    vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
+    ax, ay, fz = acc[..., 0], acc[..., 1], acc[..., 2] + c.g
+    zero = np.zeros_like(vx)
+    v, vh, s, q_h, q_u, n = k.v, k.vh, k.s, k.q_h, k.q_u, k.n
+    v2, vh2 = v * v, vh * vh
+
+    d_v = vel / v[..., None]                                      # dV/dvel
+    d_vh = np.stack([vx / vh, vy / vh, zero], axis=-1)             # dVh/dvel
+    d_gamma = np.stack([-vz * vx, -vz * vy, vh2], axis=-1) / (vh * v2)[..., None]
+    d_chi = np.stack([-vy, vx, zero], axis=-1) / vh2[..., None]
+    f = np.stack([ax, ay, fz], axis=-1)
+    ds_dv = f / v[..., None] - (s / v2)[..., None] * vel
+    ds_da = d_v
+    cross = q_h * vh
+    dqh_dv = np.stack([ay, -ax, zero], axis=-1) / vh[..., None] - (cross / vh2)[..., None] * d_vh
+    dqh_da = np.stack([-vy, vx, zero], axis=-1) / vh[..., None]
+    num = q_u * vh
+    e_z = np.array([0.0, 0.0, 1.0])
+    dnum_dv = fz[..., None] * d_v - vz[..., None] * ds_dv - s[..., None] * e_z
+    dnum_da = v[..., None] * e_z - vz[..., None] * ds_da
+    dqu_dv = dnum_dv / vh[..., None] - (num / vh2)[..., None] * d_vh
+    dqu_da = dnum_da / vh[..., None]
+    lift2 = np.maximum(q_h * q_h + q_u * q_u, 1e-300)
+    lift = np.sqrt(lift2)
+    dn_dv = (q_h[..., None] * dqh_dv + q_u[..., None] * dqu_dv) / (c.g * lift)[..., None]
+    dn_da = (q_h[..., None] * dqh_da + q_u[..., None] * dqu_da) / (c.g * lift)[..., None]
+    dphi_dv = (q_u[..., None] * dqh_dv - q_h[..., None] * dqu_dv) / lift2[..., None]
+    dphi_da = (q_u[..., None] * dqh_da - q_h[..., None] * dqu_da) / lift2[..., None]
+    dd_dspeed = 2.0 * c.half_rho_s_cd0 * v - 2.0 * c.k_w2_over_half_rho_s * n * n / (v2 * v)
+    dd_dn = 2.0 * c.k_w2_over_half_rho_s * n / v2
+    m = 1.0 / c.inv_m
+    dt_dv = m * ds_dv + dd_dspeed[..., None] * d_v + dd_dn[..., None] * dn_dv
+    dt_da = m * ds_da + dd_dn[..., None] * dn_da
+
+    d_velocity = np.stack([d_v, d_gamma, dphi_dv, dn_dv, dt_dv], axis=-2)
+    d_acceleration = np.stack([np.zeros_like(d_v), np.zeros_like(d_v), dphi_da, dn_da, dt_da],
+                              axis=-2)
+    return LimitedQuantities(values, d_velocity, d_acceleration, k.chi, d_chi)
+
+
+def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
+                     inputs: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                           NDArray[np.float64]]:
+    """The forward map: velocity and acceleration of the flat output from state and inputs.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    state : ndarray, shape (..., 6)
+        ``[x, y, z, gamma, chi, V]``.
+    inputs : ndarray, shape (..., 3)
+        ``[phi, T, n]``.
+
+    Returns
+    -------
+    velocity_mps, acceleration_mps2 : ndarray, shape (..., 3)
+    """
+    from .aircraft import derivative
+
+    d = derivative(params, state, inputs)
+    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
+    g_dot, c_dot, v_dot = d[..., 3], d[..., 4], d[..., 5]
+    cg, sg, cc, sc = np.cos(gamma), np.sin(gamma), np.cos(chi), np.sin(chi)
+    acc = np.stack([
+        v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot,
+        v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot,
+        v_dot * sg + v * cg * g_dot,
+    ], axis=-1)
+    return d[..., :3], acc

@@ -1,0 +1,172 @@
+"""Spherical obstacles and intruders: straight-line prediction and distances.
+
+An obstacle is a sphere (its protection zone) whose centre moves in a straight line at constant
+velocity, ``center(t) = center_m + velocity_mps * t`` (the paper's straight projection; a static
+obstacle has zero velocity). It becomes known to the aircraft at ``appears_s`` (a pop-up).
+:class:`ObstacleField` holds many obstacles as arrays so that distances over (obstacle, time)
+are computed in one vectorised expression.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["ObstacleField", "SphereObstacle"]
+
+
+def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected 3 finite numbers, got {value!r}")
+    return float(arr[0]), float(arr[1]), float(arr[2])
+
+
+@dataclass(frozen=True)
+class SphereObstacle:
+    """A spherical protection zone, static or moving at constant velocity.
+
+    Parameters
+    ----------
+    center_m : tuple of 3 floats
+        Centre at t = 0 s, m.
+    radius_m : float
+        Radius of the zone the aircraft must stay outside, m (positive).
+    velocity_mps : tuple of 3 floats, optional
+        Constant velocity of the centre, m/s (default static).
+    appears_s : float, optional
+        Time at which the obstacle becomes known, s (default 0: known from the start).
+    id : str, optional
+        Identifier used in outputs.
+    """
+
+    center_m: tuple[float, float, float]
+    radius_m: float
+    velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    appears_s: float = 0.0
+    id: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center_m", _vector3("center_m", self.center_m))
+        object.__setattr__(self, "velocity_mps", _vector3("velocity_mps", self.velocity_mps))
+        if not (isinstance(self.radius_m, (int, float)) and math.isfinite(self.radius_m)
+                and self.radius_m > 0):
+            raise ValueError(f"radius_m: expected a positive finite number, got {self.radius_m!r}")
+        if not (isinstance(self.appears_s, (int, float)) and math.isfinite(self.appears_s)):
+            raise ValueError(f"appears_s: expected a finite number, got {self.appears_s!r}")
+        object.__setattr__(self, "radius_m", float(self.radius_m))
+        object.__setattr__(self, "appears_s", float(self.appears_s))
+
+    @property
+    def is_moving(self) -> bool:
+        """True for an intruder (non-zero velocity)."""
+        return any(v != 0.0 for v in self.velocity_mps)
+
+    def center_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """Centre position at times ``t_s``, m; shape ``(*shape(t_s), 3)``."""
+        t = np.asarray(t_s, dtype=float)[..., None]
+        return np.asarray(self.center_m) + np.asarray(self.velocity_mps) * t
+
+
+@dataclass(frozen=True, eq=False)
+class ObstacleField:
+    """A set of spherical obstacles stored as arrays (K obstacles).
+
+    Build it with :meth:`from_obstacles`. Attributes are read-only arrays:
+    ``centers_m`` (K, 3), ``velocities_mps`` (K, 3), ``radii_m`` (K,), ``appears_s`` (K,)
+    and the tuple ``ids``.
+    """
+
+    centers_m: NDArray[np.float64]
+    velocities_mps: NDArray[np.float64]
+    radii_m: NDArray[np.float64]
+    appears_s: NDArray[np.float64]
+    ids: tuple[str, ...]
+
+    @classmethod
+    def from_obstacles(cls, obstacles: Iterable[SphereObstacle]) -> ObstacleField:
+        """Stack validated :class:`SphereObstacle` objects into a field."""
+        obs: Sequence[SphereObstacle] = tuple(obstacles)
+        for i, ob in enumerate(obs):
+            if not isinstance(ob, SphereObstacle):
+                raise ValueError(f"obstacles[{i}]: expected a SphereObstacle, "
+                                 f"got {type(ob).__name__}")
+        def stack(values: list, width: int) -> NDArray[np.float64]:
+            arr = np.array(values, dtype=float).reshape(len(obs), *((width,) if width else ()))
+            arr.setflags(write=False)
+            return arr
+        return cls(stack([o.center_m for o in obs], 3), stack([o.velocity_mps for o in obs], 3),
+                   stack([o.radius_m for o in obs], 0), stack([o.appears_s for o in obs], 0),
+                   tuple(o.id for o in obs))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def obstacles(self) -> tuple[SphereObstacle, ...]:
+        """The obstacles as :class:`SphereObstacle` objects."""
+        return tuple(SphereObstacle(tuple(c), float(r), tuple(v), float(a), i)
+                     for c, r, v, a, i in zip(self.centers_m, self.radii_m, self.velocities_mps,
+                                              self.appears_s, self.ids, strict=True))
+
+    def known_at(self, t_s: float) -> ObstacleField:
+        """The obstacles that have appeared by time ``t_s`` (``appears_s <= t_s``)."""
+        keep = self.appears_s <= t_s
+        if keep.all():
+            return self
+        return self._subset(keep)
+
+    def _subset(self, keep: NDArray[np.bool_]) -> ObstacleField:
+        def pick(a: NDArray[np.float64]) -> NDArray[np.float64]:
+            out = a[keep]
+            out.setflags(write=False)
+            return out
+        return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
+                             pick(self.appears_s),
+                             tuple(i for i, k in zip(self.ids, keep, strict=True) if k))
+
+    def centers_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """Predicted centres at times ``t_s`` (N,), m; shape (K, N, 3)."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        return self.centers_m[:, None, :] + self.velocities_mps[:, None, :] * t[None, :, None]
+
+    def center_distance_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
+        """Distance from each point to each obstacle's centre at the point's time.
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3)
+            Positions, m.
+        t_s : array_like, shape (N,)
+            The time of each position, s.
+
+        Returns
+        -------
+        ndarray, shape (K, N)
+        """
+        rel = np.asarray(points_m, dtype=float)[None, :, :] - self.centers_at(t_s)
+        return np.sqrt(np.einsum("knj,knj->kn", rel, rel))
+
+    def surface_distance_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
+        """Distance to the nearest point of each sphere (negative inside), m; shape (K, N)."""
+        return self.center_distance_m(points_m, t_s) - self.radii_m[:, None]
+
+    def surface_distance_and_direction(
+        self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Surface distances (K, N) and their gradients with respect to the points (K, N, 3).
+
+        The gradient is the unit vector from the centre to the point; at the centre itself
+        (a measure-zero case) it is taken as +z so that it stays finite.
+        """
+        rel = points_m[None, :, :] - self.centers_at(t_s)
+        dist = np.sqrt(np.einsum("knj,knj->kn", rel, rel))
+        safe = np.where(dist > 1e-9, dist, 1.0)
+        direction = rel / safe[..., None]
+        at_centre = dist <= 1e-9
+        if at_centre.any():
+            direction[at_centre] = (0.0, 0.0, 1.0)
+        return dist - self.radii_m[:, None], direction

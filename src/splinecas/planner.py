@@ -1,0 +1,520 @@
+"""The local trajectory planner: candidates -> best seed -> gradient solve -> :class:`Plan`.
+
+One replan (paper, sections IV-C to IV-G):
+
+1. the initial conditions (velocity, acceleration, jerk) come from the current state and inputs;
+2. the reference and the known obstacles are sampled on the horizon grid (moving obstacles by
+   straight-line projection);
+3. seeds: the 27 extreme-input candidates (:mod:`splinecas.candidates`) fitted to the
+   parameterisation, the previous plan shifted to now, and the reference itself fitted;
+4. the seed of least cost starts a quasi-Newton solve (L-BFGS-B with the analytic gradient)
+   under an iteration and time budget;
+5. the plan returned is the best *safe* trajectory among the solution and the seeds: outside
+   every protection zone, then within the limits, then of least cost; ``Plan.status`` says
+   which it was.
+
+:meth:`Planner.plan` checks its input once and never raises for legal input afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.optimize
+from numpy.typing import ArrayLike, NDArray
+
+from .aircraft import AircraftParams
+from .candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from .cost import CostConfig, CostProblem, CostTerms
+from .flatness import FlatState, flat_derivatives, flat_state, limited_quantities
+from .obstacles import ObstacleField, SphereObstacle
+from .profile import ProfileGrid, TrajectorySamples
+from .reference import Reference
+from .splines import SplineBasis
+
+__all__ = ["Plan", "Planner", "PlannerConfig"]
+
+STATUSES = ("optimal", "iteration-limit", "time-limit", "seed", "unsafe")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Configuration of a :class:`Planner` (defaults: the paper's).
+
+    Parameters
+    ----------
+    horizon_s : float
+        Planning horizon, s (paper: 100).
+    step_s : float
+        Grid step at which the cost is evaluated, s (paper: 0.2).
+    basis : {"bezier", "bspline", "nurbs"}
+        Velocity-profile basis: the paper's Bezier, a clamped uniform B-spline, or a NURBS with
+        ``weights``.
+    degree : int
+        Spline degree (>= 3; paper: 6).
+    control_points : int
+        Control points per axis (>= degree + 1; Bezier: degree + 1).
+    weights : tuple of float, optional
+        NURBS weights, one per control point (only for ``basis="nurbs"``).
+    cost : CostConfig
+        Cost weights and penalty shapes.
+    max_iterations : int
+        Iteration budget of the solver.
+    time_budget_s : float or None
+        Wall-time budget of the solver, s. Default None: only the iteration budget applies, so
+        that results do not depend on the machine's load (campaigns must be reproducible);
+        onboard use should set it.
+    candidate_step_s : float
+        Integration step of the candidate manoeuvres, s (a multiple of ``step_s``): a seed needs
+        shape, not precision.
+    fit_velocity_weight_s : float
+        Weight of velocity errors (s) relative to position errors when fitting seeds.
+    fit_acceleration_weight_s2 : float
+        Weight of acceleration errors (s^2) when fitting candidates: a low-degree spline cannot
+        follow the sharp onset of an extreme manoeuvre, and without this term the least-squares
+        fit oscillates past the aircraft's limits.
+    envelope : EnvelopeProtection
+        Envelope protection used by the candidates.
+    """
+
+    horizon_s: float = 100.0
+    step_s: float = 0.2
+    basis: str = "bezier"
+    degree: int = 6
+    control_points: int = 7
+    weights: tuple[float, ...] | None = None
+    cost: CostConfig = field(default_factory=CostConfig)
+    max_iterations: int = 100
+    time_budget_s: float | None = None
+    candidate_step_s: float = 1.0
+    fit_velocity_weight_s: float = 5.0
+    fit_acceleration_weight_s2: float = 200.0
+    envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
+
+    def __post_init__(self) -> None:
+        if self.basis not in ("bezier", "bspline", "nurbs"):
+            raise ValueError(f"basis: expected 'bezier', 'bspline' or 'nurbs', got {self.basis!r}")
+        if not isinstance(self.degree, int) or self.degree < 3:
+            raise ValueError(f"degree: expected an integer >= 3, got {self.degree!r}")
+        if not isinstance(self.control_points, int) or self.control_points < self.degree + 1:
+            raise ValueError(f"control_points: expected an integer >= degree + 1 = "
+                             f"{self.degree + 1}, got {self.control_points!r}")
+        if self.basis == "bezier" and self.control_points != self.degree + 1:
+            raise ValueError(f"control_points: a Bezier basis has degree + 1 = {self.degree + 1} "
+                             f"control points, got {self.control_points}")
+        if (self.weights is None) != (self.basis != "nurbs"):
+            raise ValueError("weights: expected NURBS weights exactly when basis is 'nurbs'")
+        if not isinstance(self.max_iterations, int) or self.max_iterations < 0:
+            raise ValueError("max_iterations: expected a non-negative integer")
+        for name in ("horizon_s", "step_s", "time_budget_s", "candidate_step_s",
+                     "fit_velocity_weight_s", "fit_acceleration_weight_s2"):
+            value = getattr(self, name)
+            if name == "time_budget_s" and value is None:
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+        ratio = self.candidate_step_s / self.step_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError("candidate_step_s: expected a whole multiple of step_s")
+        n = self.horizon_s / self.step_s
+        if abs(n - round(n)) > 1e-9 * n or round(n) % round(ratio):
+            raise ValueError("candidate_step_s: expected to divide the horizon into whole steps")
+
+    def make_basis(self) -> SplineBasis:
+        """The velocity-profile basis this configuration describes."""
+        if self.basis == "bezier":
+            return SplineBasis.bezier(self.degree)
+        basis = SplineBasis.open_uniform(self.control_points, self.degree)
+        if self.basis == "nurbs":
+            return SplineBasis(basis.knots, self.degree, weights=self.weights)
+        return basis
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A local trajectory over the horizon, with how it was found.
+
+    Attributes
+    ----------
+    t0_s : float
+        Start time, s.
+    grid : ProfileGrid
+        The parameterisation (basis, horizon, grid).
+    position0_m : ndarray, shape (3,)
+        Start position, m.
+    initial : ndarray, shape (3, 3)
+        Initial velocity, acceleration and jerk (rows) per axis.
+    free : ndarray, shape (n_free, 3)
+        Free coefficients.
+    samples : TrajectorySamples
+        Position, velocity, acceleration, jerk on the grid ``t_grid_s``.
+    cost : float
+        Total cost.
+    terms : CostTerms
+        The cost split into its terms.
+    seed : str
+        Name of the seed the solver started from.
+    iterations : int
+        Solver iterations.
+    solve_ms : float
+        Wall time of the whole replan, ms.
+    status : str
+        ``"optimal"`` (solver converged), ``"iteration-limit"`` or ``"time-limit"`` (budget
+        reached, still an improvement), ``"seed"`` (the solver did not improve on the seeds:
+        the best seed is returned), ``"unsafe"`` (no trajectory found that stays outside every
+        zone and within the limits: the best available is returned).
+    min_margin_m : float
+        Smallest predicted distance outside a protection zone over the plan (inf without
+        obstacles); negative means a predicted intrusion.
+    within_limits : bool
+        Whether the planned speed, flight path, bank, load factor and thrust stay in limits.
+    message : str
+        Human-readable detail (solver message, fallback reason).
+    """
+
+    t0_s: float
+    grid: ProfileGrid
+    position0_m: NDArray[np.float64]
+    initial: NDArray[np.float64]
+    free: NDArray[np.float64]
+    samples: TrajectorySamples
+    cost: float
+    terms: CostTerms
+    seed: str
+    iterations: int
+    solve_ms: float
+    status: str
+    min_margin_m: float
+    within_limits: bool
+    message: str = ""
+    aircraft: AircraftParams | None = None
+
+    @property
+    def horizon_s(self) -> float:
+        return self.grid.horizon_s
+
+    @property
+    def t_grid_s(self) -> NDArray[np.float64]:
+        """Absolute grid times, s."""
+        return self.t0_s + self.grid.t_s
+
+    @property
+    def safe(self) -> bool:
+        """No predicted zone entry and no limit exceeded."""
+        return self.min_margin_m >= 0.0 and self.within_limits
+
+    @property
+    def control_points(self) -> NDArray[np.float64]:
+        """Velocity control points (M, 3), m/s."""
+        return self.grid.control_points(self.initial, self.free)
+
+    def at(self, t_s: ArrayLike) -> TrajectorySamples:
+        """Position, velocity, acceleration and jerk at absolute times inside the horizon.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (T,)
+            Times, s, within ``[t0_s, t0_s + horizon_s]``.
+        """
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        if t.ndim != 1 or not np.all(np.isfinite(t)):
+            raise ValueError("t_s: expected a finite 1-D array of times")
+        rel = t - self.t0_s
+        if rel.min() < -1e-9 or rel.max() > self.horizon_s + 1e-9:
+            raise ValueError(f"t_s: expected times within [{self.t0_s}, "
+                             f"{self.t0_s + self.horizon_s}] s")
+        basis = self.grid.basis
+        a, b = basis.domain
+        rate = (b - a) / self.horizon_s
+        s = np.clip(a + rate * rel, a, b)
+        c = self.control_points
+        return TrajectorySamples(
+            self.position0_m + (basis.integral(s) / rate) @ c,
+            basis.matrix(s, 0) @ c,
+            (basis.matrix(s, 1) * rate) @ c,
+            (basis.matrix(s, 2) * rate**2) @ c,
+        )
+
+    def flat_state_at(self, t_s: ArrayLike) -> FlatState:
+        """States and inputs (via flatness) at absolute times inside the horizon."""
+        if self.aircraft is None:
+            raise ValueError("aircraft: this plan was built without an aircraft")
+        x = self.at(t_s)
+        return flat_state(self.aircraft, x.velocity_mps, x.acceleration_mps2)
+
+
+def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
+    if obstacles is None:
+        return ObstacleField.from_obstacles(())
+    if isinstance(obstacles, ObstacleField):
+        return obstacles
+    try:
+        return ObstacleField.from_obstacles(obstacles)
+    except TypeError:
+        raise ValueError("obstacles: expected an ObstacleField or a sequence of "
+                         "SphereObstacle") from None
+
+
+class Planner:
+    """Plans local trajectories for one aircraft; build once, call :meth:`plan` every replan.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft model and limits.
+    config : PlannerConfig, optional
+        Horizon, grid, basis, cost and solver settings (default: the paper's).
+    """
+
+    def __init__(self, aircraft: AircraftParams, config: PlannerConfig | None = None) -> None:
+        if not isinstance(aircraft, AircraftParams):
+            raise ValueError(f"aircraft: expected AircraftParams, got {type(aircraft).__name__}")
+        config = PlannerConfig() if config is None else config
+        if not isinstance(config, PlannerConfig):
+            raise ValueError(f"config: expected PlannerConfig, got {type(config).__name__}")
+        self.aircraft = aircraft
+        self.config = config
+        self.grid = ProfileGrid(config.make_basis(), config.horizon_s, config.step_s)
+        self._every = round(config.candidate_step_s / config.step_s)
+        self._fit_coarse = self.grid.fit_matrix(config.fit_velocity_weight_s, self._every,
+                                                config.fit_acceleration_weight_s2)
+        self._fit_fine = self.grid.fit_matrix(config.fit_velocity_weight_s, 1)
+        # Gradient chain rule: dJ/dz = P^T dJ/dp + V^T dJ/dv + A^T dJ/da over rows 1..N.
+        self._pos_free_t = np.ascontiguousarray(self.grid.pos_free[1:].T)
+        self._vel_free_t = np.ascontiguousarray(self.grid.vel_free[1:].T)
+        self._acc_free_t = np.ascontiguousarray(self.grid.acc_free[1:].T)
+        self._lim = aircraft.limits.as_array()
+        # Preconditioner: the tracking terms are the quadratic z^T H0 z + ... with a constant
+        # H0; solving in y = L^T z (H0 = L L^T) makes that part perfectly conditioned.
+        pf, vf = self.grid.pos_free[1:], self.grid.vel_free[1:]
+        n = pf.shape[0]
+        h0 = (2.0 / n) * (config.cost.position_weight * pf.T @ pf
+                          + config.cost.speed_weight * vf.T @ vf)
+        h0 += 1e-9 * np.trace(h0) * np.eye(h0.shape[0])
+        self._precondition = np.linalg.inv(np.linalg.cholesky(h0))  # L^-1
+
+    # ------------------------------------------------------------------ boundary
+    def plan(self, state: ArrayLike, t_s: float, reference: Reference,
+             obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
+             inputs: ArrayLike | None = None, previous: Plan | None = None,
+             allow_inside: bool = False) -> Plan:
+        """Plan the local trajectory from the current state.
+
+        Parameters
+        ----------
+        state : array_like, shape (6,)
+            Current ``[x, y, z, gamma, chi, V]`` (m, rad, m/s).
+        t_s : float
+            Current time, s.
+        reference : Reference
+            The global trajectory to track.
+        obstacles : ObstacleField or sequence of SphereObstacle, optional
+            Obstacles; only those with ``appears_s <= t_s`` are used.
+        inputs : array_like, shape (3,), optional
+            Current ``[phi, T, n]``; default: the inputs of steady flight along the current
+            velocity (wings level, no speed change).
+        previous : Plan, optional
+            The plan being flown, used as a warm start and for the initial jerk.
+        allow_inside : bool
+            Plan even if the aircraft is already inside a zone (the closed loop uses this to
+            degrade gracefully); by default that is an error.
+
+        Returns
+        -------
+        Plan
+        """
+        x = np.asarray(state, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"state: expected 6 finite numbers [x, y, z, gamma, chi, V], "
+                             f"got {np.asarray(state).tolist()!r}")
+        if x[5] <= 0 or abs(x[3]) >= 0.5 * math.pi:
+            raise ValueError("state: expected positive speed and |flight path| < pi/2")
+        if not (isinstance(t_s, (int, float)) and math.isfinite(t_s)):
+            raise ValueError(f"t_s: expected a finite time, got {t_s!r}")
+        if not isinstance(reference, Reference):
+            raise ValueError(f"reference: expected a Reference, got {type(reference).__name__}")
+        field_ = _as_field(obstacles).known_at(float(t_s))
+        if inputs is None:
+            u = self.steady_inputs(x)
+        else:
+            u = np.asarray(inputs, dtype=float)
+            if u.shape != (3,) or not np.all(np.isfinite(u)):
+                raise ValueError("inputs: expected 3 finite numbers [phi, T, n]")
+        if previous is not None and not isinstance(previous, Plan):
+            raise ValueError(f"previous: expected a Plan, got {type(previous).__name__}")
+        if len(field_) and not allow_inside:
+            margin = field_.surface_distance_m(x[None, :3], np.array([float(t_s)]))[:, 0]
+            if margin.min() < 0:
+                k = int(np.argmin(margin))
+                raise ValueError(f"state: the aircraft is inside obstacle {field_.ids[k]!r} "
+                                 f"({-margin[k]:.1f} m inside its {field_.radii_m[k]:.0f} m zone)")
+        return self._plan(x, float(t_s), reference, field_, u, previous)
+
+    def steady_inputs(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Inputs of unaccelerated flight along the current velocity, clipped to limits."""
+        gamma, v = state[3], state[5]
+        n = math.cos(gamma)
+        thrust = float(self.aircraft.drag_n(v, n)) + self.aircraft.mass_kg * \
+            self.aircraft.gravity_mps2 * math.sin(gamma)
+        return np.clip([0.0, thrust, n], self.aircraft.limits.input_low,
+                       self.aircraft.limits.input_high)
+
+    # ------------------------------------------------------------------ inner loop
+    def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
+              field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None) -> Plan:
+        start = time.perf_counter()
+        cfg, grid = self.config, self.grid
+        vel0, acc0 = flat_derivatives(self.aircraft, x, u)
+        jerk0 = np.zeros(3)
+        if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
+            jerk0 = previous.at([t0]).jerk_mps3[0]
+        ic = np.stack([vel0, acc0, jerk0])
+        p0 = x[:3].copy()
+        t_abs = t0 + grid.t_s
+        ref_pos, ref_vel, _ = reference.sample(t_abs)
+        problem = CostProblem(self.aircraft, cfg.cost, ref_pos[1:], ref_vel[1:],
+                              field_.centers_at(t_abs[1:]), field_.radii_m)
+
+        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
+        samples = grid.sample(p0, ic, seeds)
+        costs = problem.batch_total(samples.position_m[:, 1:], samples.velocity_mps[:, 1:],
+                                    samples.acceleration_mps2[:, 1:])
+        best = int(np.argmin(costs))
+
+        z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best],
+                                                         start)
+        options = [(z_opt, status, message)] if z_opt is not None else []
+        options += [(seeds[i], "seed", f"seed {names[i]}") for i in np.argsort(costs)]
+        chosen = self._choose(problem, p0, ic, options)
+        z, status, message = chosen[0], chosen[1], chosen[2]
+        samples = grid.sample(p0, ic, z)
+        terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
+                              samples.acceleration_mps2[1:])
+        margin, within = self._safety(problem, samples)
+        if margin < 0 or not within:
+            status = "unsafe"
+        return Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
+                    (time.perf_counter() - start) * 1e3, status, margin, within, message,
+                    self.aircraft)
+
+    def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel,
+               previous: Plan | None) -> tuple[NDArray[np.float64], list[str]]:
+        cfg, grid = self.config, self.grid
+        every = self._every
+        demands, names = candidate_demands(self.aircraft, u)
+        n_coarse = grid.n_steps // every
+        states, applied = simulate_candidates(self.aircraft, x, demands, cfg.candidate_step_s,
+                                              n_coarse, cfg.envelope)
+        vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
+        z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
+                          every=every, target_acceleration_mps2=acc,
+                          acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
+        extra = [grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine)]
+        extra_names = ["reference"]
+        if previous is not None:
+            shifted = self._shift(previous, t_abs)
+            if shifted is not None:
+                extra.append(grid.fit(p0, ic, shifted[0], shifted[1], operator=self._fit_fine))
+                extra_names.append("previous")
+        seeds = np.concatenate([z_cand, np.stack(extra)])
+        return seeds, [*names, *extra_names]
+
+    @staticmethod
+    def _shift(previous: Plan, t_abs: NDArray[np.float64]):
+        """The previous plan on the new grid, continued at constant velocity past its end."""
+        end = previous.t0_s + previous.horizon_s
+        inside = t_abs <= end
+        if not inside.any() or t_abs[0] < previous.t0_s:
+            return None
+        s = previous.at(t_abs[inside])
+        pos = np.empty((len(t_abs), 3))
+        vel = np.empty((len(t_abs), 3))
+        k = int(inside.sum())
+        pos[:k], vel[:k] = s.position_m, s.velocity_mps
+        if k < len(t_abs):
+            vel[k:] = s.velocity_mps[-1]
+            pos[k:] = s.position_m[-1] + (t_abs[k:] - t_abs[k - 1])[:, None] * s.velocity_mps[-1]
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+            return None
+        return pos, vel
+
+    def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float):
+        cfg, grid = self.config, self.grid
+        shape = z0.shape
+        lin = self._precondition  # z = lin^T y, dJ/dy = lin dJ/dz
+        pos_ic = p0 + grid.pos_ic[1:] @ ic
+        vel_ic = grid.vel_ic[1:] @ ic
+        acc_ic = grid.acc_ic[1:] @ ic
+        pf, vf, af = grid.pos_free[1:], grid.vel_free[1:], grid.acc_free[1:]
+
+        def fun(yflat: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+            z = lin.T @ yflat.reshape(shape)
+            j, gp, gv, ga = problem.value_and_gradient(pos_ic + pf @ z, vel_ic + vf @ z,
+                                                       acc_ic + af @ z)
+            grad = lin @ (self._pos_free_t @ gp + self._vel_free_t @ gv + self._acc_free_t @ ga)
+            if not (math.isfinite(j) and np.all(np.isfinite(grad))):
+                return math.inf, np.zeros(yflat.size)
+            return j, grad.ravel()
+
+        deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
+        timed_out = False
+
+        def callback(intermediate: Any) -> None:
+            nonlocal timed_out
+            if time.perf_counter() > deadline:
+                timed_out = True
+                raise StopIteration
+
+        if cfg.max_iterations == 0:
+            return None, 0, "solver disabled", "seed"
+        try:
+            y0 = np.linalg.solve(lin.T, z0)
+            res = scipy.optimize.minimize(fun, y0.ravel(), jac=True, method="L-BFGS-B",
+                                          callback=callback,
+                                          options={"maxiter": cfg.max_iterations, "gtol": 1e-7,
+                                                   "ftol": 1e-12})
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            return None, 0, f"solver failed: {exc}", "seed"
+        if not np.all(np.isfinite(res.x)):
+            return None, int(res.nit), "solver returned non-finite values", "seed"
+        if timed_out:
+            status = "time-limit"
+        elif res.success:
+            status = "optimal"
+        elif res.nit >= cfg.max_iterations:
+            status = "iteration-limit"
+        else:
+            status = "optimal" if res.status == 2 else "iteration-limit"  # precision loss
+        return lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status
+
+    def _safety(self, problem: CostProblem, samples: TrajectorySamples) -> tuple[float, bool]:
+        pos = samples.position_m[..., 1:, :]
+        margin = math.inf
+        if problem.n_obstacles:
+            margin = float(problem.obstacle_margin_m(pos).min())
+        values = limited_quantities(self.aircraft, samples.velocity_mps[..., 1:, :],
+                                    samples.acceleration_mps2[..., 1:, :],
+                                    jacobian=False).values
+        tol = 1e-6 * (self._lim[:, 1] - self._lim[:, 0])
+        within = bool(np.all(values >= self._lim[:, 0] - tol)
+                      and np.all(values <= self._lim[:, 1] + tol))
+        return margin, within
+
+    def _choose(self, problem: CostProblem, p0, ic, options):
+        """The first option that is safe; else the one with the largest zone margin."""
+        best, best_key = options[0], None
+        for z, status, message in options:
+            samples = self.grid.sample(p0, ic, z)
+            margin, within = self._safety(problem, samples)
+            if margin >= 0 and within:
+                return z, status, message
+            # Prefer staying out of zones over staying in limits when nothing is safe.
+            key = (min(margin, 0.0), within)
+            if best_key is None or key > best_key:
+                best, best_key = (z, status, message), key
+        return best

@@ -1,0 +1,244 @@
+"""The velocity-profile parameterisation of a local trajectory (paper, sections IV-B and IV-C).
+
+Each earth axis has a velocity spline over the horizon ``t_h``::
+
+    v(t) = sum_i c_i N_i(s(t)),   s(t) = a + (b - a) t / t_h,
+
+where ``N_i`` is the spline basis on its domain ``[a, b]`` (the paper's degree-6 Bezier has 7
+control points on ``[0, 1]``). Acceleration and jerk are derivatives with the chain-rule factor
+``(b - a) / t_h`` per order, and the position is the cumulative integral (the errata's fix of
+eq. 22) plus the initial position.
+
+The initial velocity, acceleration and jerk fix the first three control points per axis
+(eq. 26 and its B-spline generalisation): with ``D0`` the 3 x M matrix of basis value, first and
+second time derivative at ``t = 0``, ``D0 c = [v0, a0, j0]`` is solved for ``c_0..c_2`` given the
+rest. The control points are therefore an affine map of the free coefficients ``z``::
+
+    c = E @ ic + F @ z,
+
+and every sampled quantity is ``X = X_ic @ ic + X_free @ z`` with matrices computed once per
+(basis, horizon, grid). A trajectory is then a few small matrix products.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .splines import SplineBasis
+
+__all__ = ["ProfileGrid", "TrajectorySamples"]
+
+
+@dataclass(frozen=True)
+class TrajectorySamples:
+    """Sampled trajectory: arrays of shape (..., N + 1, 3) on the grid ``t_s`` (plan-relative)."""
+
+    position_m: NDArray[np.float64]
+    velocity_mps: NDArray[np.float64]
+    acceleration_mps2: NDArray[np.float64]
+    jerk_mps3: NDArray[np.float64]
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class ProfileGrid:
+    """Basis matrices of a velocity-profile parameterisation on a fixed time grid.
+
+    Parameters
+    ----------
+    basis : SplineBasis
+        The velocity spline basis (B-spline, NURBS or Bezier); its first three basis functions'
+        value and first two derivatives at the domain start must be independent.
+    horizon_s : float
+        Planning horizon ``t_h``, s.
+    step_s : float
+        Grid step, s; ``horizon_s / step_s`` must be a whole number N (within 1e-9).
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (N + 1,)
+        Grid times from the start of the plan, ``0, step_s, ..., horizon_s``.
+    n_free : int
+        Free coefficients per axis (control points minus three).
+    """
+
+    basis: SplineBasis
+    horizon_s: float
+    step_s: float
+    t_s: NDArray[np.float64] = field(init=False, repr=False)
+    n_free: int = field(init=False)
+    # affine maps: sample = *_ic @ ic + *_free @ z, shapes (N+1, 3) and (N+1, n_free)
+    pos_ic: NDArray[np.float64] = field(init=False, repr=False)
+    pos_free: NDArray[np.float64] = field(init=False, repr=False)
+    vel_ic: NDArray[np.float64] = field(init=False, repr=False)
+    vel_free: NDArray[np.float64] = field(init=False, repr=False)
+    acc_ic: NDArray[np.float64] = field(init=False, repr=False)
+    acc_free: NDArray[np.float64] = field(init=False, repr=False)
+    jerk_ic: NDArray[np.float64] = field(init=False, repr=False)
+    jerk_free: NDArray[np.float64] = field(init=False, repr=False)
+    ic_map: NDArray[np.float64] = field(init=False, repr=False)    # E, (M, 3)
+    free_map: NDArray[np.float64] = field(init=False, repr=False)  # F, (M, n_free)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.basis, SplineBasis):
+            raise ValueError(f"basis: expected a SplineBasis, got {type(self.basis).__name__}")
+        for name in ("horizon_s", "step_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+        n_steps = round(self.horizon_s / self.step_s)
+        if n_steps < 1 or abs(n_steps * self.step_s - self.horizon_s) > 1e-9 * self.horizon_s:
+            raise ValueError(f"step_s: expected horizon_s / step_s to be a whole number, got "
+                             f"{self.horizon_s} / {self.step_s}")
+        m = self.basis.n_basis
+        if m < 4:
+            raise ValueError(f"basis: expected at least 4 control points (3 are fixed by the "
+                             f"initial conditions), got {m}")
+        a, b = self.basis.domain
+        rate = (b - a) / self.horizon_s  # ds/dt
+        t = np.linspace(0.0, self.horizon_s, n_steps + 1)
+        s = a + rate * t
+        s[-1] = b
+
+        # Initial conditions: D0 c = [v0, a0, j0] for each axis.
+        start = np.array([a])
+        d0 = np.vstack([self.basis.matrix(start, 0), self.basis.matrix(start, 1) * rate,
+                        self.basis.matrix(start, 2) * rate**2])
+        fixed = d0[:, :3]
+        if abs(np.linalg.det(fixed)) < 1e-12 * max(1.0, np.abs(fixed).max()) ** 3:
+            raise ValueError("basis: the first three basis functions do not determine the "
+                             "initial velocity, acceleration and jerk")
+        inv = np.linalg.inv(fixed)
+        ic_map = np.zeros((m, 3))
+        ic_map[:3] = inv
+        free_map = np.zeros((m, m - 3))
+        free_map[:3] = -inv @ d0[:, 3:]
+        free_map[3:] = np.eye(m - 3)
+
+        value = self.basis.matrix(s, 0)
+        first = self.basis.matrix(s, 1) * rate
+        second = self.basis.matrix(s, 2) * rate**2
+        integral = self.basis.integral(s) / rate
+        set_ = object.__setattr__
+        set_(self, "t_s", _frozen(t))
+        set_(self, "n_free", m - 3)
+        set_(self, "ic_map", _frozen(ic_map))
+        set_(self, "free_map", _frozen(free_map))
+        for name, mat in (("pos", integral), ("vel", value), ("acc", first), ("jerk", second)):
+            set_(self, f"{name}_ic", _frozen(mat @ ic_map))
+            set_(self, f"{name}_free", _frozen(mat @ free_map))
+
+    @property
+    def n_steps(self) -> int:
+        """Number of grid steps N (the grid has N + 1 points)."""
+        return len(self.t_s) - 1
+
+    def control_points(self, initial: ArrayLike, free: ArrayLike) -> NDArray[np.float64]:
+        """Control points ``c = E ic + F z`` of shape (..., M, 3).
+
+        Parameters
+        ----------
+        initial : array_like, shape (..., 3, 3)
+            Rows: initial velocity (m/s), acceleration (m/s^2), jerk (m/s^3); columns: axes.
+        free : array_like, shape (..., n_free, 3)
+            Free coefficients, m/s.
+        """
+        return self.ic_map @ np.asarray(initial, float) + self.free_map @ np.asarray(free, float)
+
+    def sample(self, position0_m: ArrayLike, initial: ArrayLike,
+               free: ArrayLike) -> TrajectorySamples:
+        """Position, velocity, acceleration and jerk on the grid, shape (..., N + 1, 3).
+
+        Parameters
+        ----------
+        position0_m : array_like, shape (..., 3)
+            Position at the start of the plan, m.
+        initial : array_like, shape (..., 3, 3)
+            Initial velocity, acceleration and jerk (rows) per axis (columns).
+        free : array_like, shape (..., n_free, 3)
+            Free coefficients.
+        """
+        ic = np.asarray(initial, float)
+        z = np.asarray(free, float)
+        p0 = np.asarray(position0_m, float)[..., None, :]
+        return TrajectorySamples(
+            p0 + self.pos_ic @ ic + self.pos_free @ z,
+            self.vel_ic @ ic + self.vel_free @ z,
+            self.acc_ic @ ic + self.acc_free @ z,
+            self.jerk_ic @ ic + self.jerk_free @ z,
+        )
+
+    def fit_matrix(self, velocity_weight_s: float, every: int = 1,
+                   acceleration_weight_s2: float = 0.0) -> NDArray[np.float64]:
+        """Least-squares operator for :meth:`fit` on grid rows ``every, 2 every, ...``.
+
+        Computed on demand; cache it when reused.
+        """
+        rows = slice(every, None, every)
+        a = np.vstack([self.pos_free[rows], velocity_weight_s * self.vel_free[rows],
+                       acceleration_weight_s2 * self.acc_free[rows]])
+        return np.linalg.pinv(a)
+
+    def fit(self, position0_m: ArrayLike, initial: ArrayLike, target_position_m: ArrayLike,
+            target_velocity_mps: ArrayLike, *, velocity_weight_s: float = 5.0,
+            operator: NDArray[np.float64] | None = None, every: int = 1,
+            target_acceleration_mps2: ArrayLike | None = None,
+            acceleration_weight_s2: float = 0.0) -> NDArray[np.float64]:
+        """Free coefficients whose trajectory best matches target samples.
+
+        Minimises ``sum |p - p*|^2 + w^2 |v - v*|^2 + w_a^2 |a - a*|^2`` over grid points 1..N
+        with the initial conditions held exactly (a zero ``a*`` when no target acceleration is
+        given: a smoothing term). With ``every > 1`` only grid rows ``every, 2 every, ...`` are
+        fitted and the targets hold just those rows, shape (..., N // every, 3).
+
+        Parameters
+        ----------
+        position0_m : array_like, shape (..., 3)
+            Start position, m.
+        initial : array_like, shape (..., 3, 3)
+            Initial velocity, acceleration and jerk.
+        target_position_m, target_velocity_mps : array_like, shape (..., N + 1, 3)
+            Targets on the grid (row 0 is ignored), or on the fitted rows only when
+            ``every > 1``.
+        velocity_weight_s : float
+            Weight ``w`` of velocity errors relative to position errors, s.
+        target_acceleration_mps2 : array_like, optional
+            Target accelerations, shaped like the targets.
+        acceleration_weight_s2 : float
+            Weight ``w_a`` of acceleration errors, s^2.
+        operator : ndarray, optional
+            A precomputed ``fit_matrix(velocity_weight_s, every, acceleration_weight_s2)``.
+        every : int
+            Fit every ``every``-th grid row (must divide N).
+
+        Returns
+        -------
+        ndarray, shape (..., n_free, 3)
+        """
+        op = (self.fit_matrix(velocity_weight_s, every, acceleration_weight_s2)
+              if operator is None else operator)
+        ic = np.asarray(initial, float)
+        p0 = np.asarray(position0_m, float)[..., None, :]
+        rows = slice(every, None, every)
+        tp = np.asarray(target_position_m, float)
+        tv = np.asarray(target_velocity_mps, float)
+        if every == 1:
+            tp, tv = tp[..., 1:, :], tv[..., 1:, :]
+        rp = tp - p0 - self.pos_ic[rows] @ ic
+        rv = tv - self.vel_ic[rows] @ ic
+        ta = (np.zeros_like(tv) if target_acceleration_mps2 is None
+              else np.asarray(target_acceleration_mps2, float))
+        if every == 1 and target_acceleration_mps2 is not None:
+            ta = ta[..., 1:, :]
+        ra = ta - self.acc_ic[rows] @ ic
+        return op @ np.concatenate([rp, velocity_weight_s * rv, acceleration_weight_s2 * ra],
+                                   axis=-2)
