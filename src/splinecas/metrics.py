@@ -1,0 +1,450 @@
+"""Run metrics (``metrics.json``) and the trajectory table (``trajectory.csv``).
+
+:func:`compute_metrics` turns a :class:`~splinecas.simulation.SimulationResult` into the
+format-1 ``metrics.json`` mapping of ``shared/scenario-format.md`` ("Run outputs"); the writers
+and :func:`read_trajectory_csv` handle the files. Nothing here prints or plots.
+
+How each number is computed
+---------------------------
+Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
+    The distance from the aircraft to the obstacle's *centre* over ``t >= appears_s``. Besides
+    the output samples, every step ``[t_k, t_k+1]`` is minimised analytically with the relative
+    position ``p(t) - c(t)`` taken linear within the step: exact for the obstacle (it moves in
+    a straight line) and a chord of the aircraft's arc (the chord sags from the arc by about
+    ``V^2 dt^2 / (8 R)``, 3 cm for 30 m/s, 0.2 s and a 150 m turn radius). A step that
+    contains ``appears_s`` is measured from the relative position interpolated at
+    ``appears_s``. An obstacle that appears after the last sample was never met: its distance
+    and time are ``null`` and it is not violated.
+``violated``, ``violations``, ``min_clearance_m``
+    ``min_distance_m < radius_m``; the count of violated obstacles; the smallest
+    ``min_distance_m - radius_m`` (``null`` when no obstacle was met). Each obstacle also
+    carries its own ``clearance_m`` (extra key).
+``path``
+    ``max_cross_track_m`` and ``final_cross_track_m`` are the distances from the output samples
+    to the nearest point of the scenario's reference path; ``final_along_track_lag_m`` is how
+    far the last sample is behind the reference's own position at the last time (negative:
+    ahead). Extra: ``extra_distance_m``, the distance flown (the integral of the speed, trapezoid
+    rule) minus the reference's ``speed * (t_end - t_start)``.
+``limits.exceeded``
+    One entry per limited quantity (``speed_mps``, ``flight_path_deg``, ``bank_deg``,
+    ``load_factor``, ``thrust_n``; file units) whose samples went outside the aircraft's interval
+    ``[low, high]`` by more than ``1e-6 * (high - low)`` (so that values sitting on a limit up to
+    rounding are not reported). ``worst`` is the sample farthest outside, ``time_s`` (extra key)
+    its time. The inputs are checked on every row of ``result.inputs`` (the last row is the
+    command at the final time); non-finite samples are ignored.
+``replans``
+    ``count`` and the 50th / 99th percentiles (linear interpolation, ``numpy.percentile``) and
+    maximum of ``solve_ms``; ``null`` without replans. Extra keys: ``fallbacks`` (replans in which
+    the solver's result was not flown: status ``"seed"``, a seed flown because the solution was
+    not predicted safe; ``"unsafe"``; or a planner error, ``"error: ..."``; a solve stopped by
+    its iteration or time budget still flies an improved, safe plan and is not a fallback),
+    ``unsafe`` (status ``"unsafe"``: no plan outside every zone and within the limits was
+    found), ``statuses`` and ``reasons`` (counts per status and per reason).
+
+Floats are rounded to 4 decimals (0.1 mm, 0.1 ms, 1e-4 deg); non-finite values become ``null``
+and every value is a plain Python type, so the mapping is valid strict JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from .simulation import SimulationResult
+
+__all__ = [
+    "FORMAT_VERSION",
+    "LIMIT_TOLERANCE",
+    "TRAJECTORY_COLUMNS",
+    "ClosestApproach",
+    "closest_approach",
+    "closest_approaches",
+    "compute_metrics",
+    "read_trajectory_csv",
+    "write_metrics_json",
+    "write_trajectory_csv",
+]
+
+FORMAT_VERSION = 1
+"""Version of the ``metrics.json`` and ``trajectory.csv`` formats written here."""
+
+TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "speed_mps", "flight_path_deg",
+                      "heading_deg", "bank_deg", "load_factor", "thrust_n")
+"""Columns of ``trajectory.csv``, in order."""
+
+LIMIT_TOLERANCE = 1e-6
+"""A limit counts as exceeded beyond this fraction of its interval's width."""
+
+_DECIMALS = 4
+_FALLBACK_STATUSES = ("seed", "unsafe")
+"""Planner statuses in which the solver's result was not flown (see ``splinecas.planner``)."""
+
+
+@dataclass(frozen=True)
+class ClosestApproach:
+    """The closest approach of the aircraft to one obstacle's centre.
+
+    Parameters
+    ----------
+    id : str
+        The obstacle's identifier.
+    radius_m : float
+        Radius of its protection zone, m.
+    min_distance_m : float or None
+        Smallest centre distance over ``t >= appears_s``, m; None if the obstacle appeared
+        after the run ended.
+    time_s : float or None
+        Time of the closest approach, s.
+    aircraft_m : tuple of 3 floats or None
+        Aircraft position at that time (linear within the step), m.
+    center_m : tuple of 3 floats or None
+        Obstacle centre at that time, m.
+    """
+
+    id: str
+    radius_m: float
+    min_distance_m: float | None
+    time_s: float | None
+    aircraft_m: tuple[float, float, float] | None
+    center_m: tuple[float, float, float] | None
+
+    @property
+    def violated(self) -> bool:
+        """True when the aircraft entered the protection zone."""
+        return self.min_distance_m is not None and self.min_distance_m < self.radius_m
+
+    @property
+    def clearance_m(self) -> float | None:
+        """``min_distance_m - radius_m``, m (negative inside the zone)."""
+        return None if self.min_distance_m is None else self.min_distance_m - self.radius_m
+
+
+def closest_approach(t_s: ArrayLike, points_m: ArrayLike, center_m: ArrayLike,
+                     velocity_mps: ArrayLike = (0.0, 0.0, 0.0), appears_s: float = -math.inf,
+                     ) -> tuple[float, float, NDArray[np.float64]] | None:
+    """Closest approach of a sampled track to a point moving at constant velocity.
+
+    The relative position is taken linear within each step (see the module notes).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Strictly increasing sample times, s.
+    points_m : array_like, shape (N, 3)
+        Track positions at ``t_s``, m.
+    center_m : array_like, shape (3,)
+        The moving point at t = 0 s, m.
+    velocity_mps : array_like, shape (3,), optional
+        Its constant velocity, m/s.
+    appears_s : float, optional
+        Only times ``t >= appears_s`` count, s (default: all).
+
+    Returns
+    -------
+    (distance_m, time_s, track_point_m) or None
+        The smallest distance, m, its time, s, and the track position then, m (shape (3,));
+        None when no sample time reaches ``appears_s``.
+    """
+    t = np.asarray(t_s, dtype=float)
+    p = np.asarray(points_m, dtype=float)
+    if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("t_s: expected a non-empty 1-D array of strictly increasing finite times")
+    if p.shape != (t.size, 3) or not np.all(np.isfinite(p)):
+        raise ValueError(f"points_m: expected finite values of shape ({t.size}, 3), got {p.shape}")
+    c0 = np.asarray(center_m, dtype=float)
+    v = np.asarray(velocity_mps, dtype=float)
+    if c0.shape != (3,) or v.shape != (3,):
+        raise ValueError("center_m, velocity_mps: expected 3 numbers each")
+    return _closest_approach(t, p, c0, v, float(appears_s))
+
+
+def _closest_approach(t: NDArray[np.float64], p: NDArray[np.float64], c0: NDArray[np.float64],
+                      v: NDArray[np.float64], appears_s: float,
+                      ) -> tuple[float, float, NDArray[np.float64]] | None:
+    if t[-1] < appears_s:
+        return None
+    rel = p - (c0[None, :] + v[None, :] * t[:, None])
+    if t.size == 1:
+        return float(np.linalg.norm(rel[0])), float(t[0]), p[0].copy()
+    r0, d = rel[:-1], np.diff(rel, axis=0)
+    dt = np.diff(t)
+    keep = t[1:] >= appears_s
+    s_low = np.clip((appears_s - t[:-1]) / dt, 0.0, 1.0)
+    dd = np.einsum("ij,ij->i", d, d)
+    s_free = np.divide(-np.einsum("ij,ij->i", r0, d), dd, out=np.zeros_like(dd), where=dd > 0)
+    s = np.clip(s_free, s_low, 1.0)
+    closest = r0 + s[:, None] * d
+    dist = np.sqrt(np.einsum("ij,ij->i", closest, closest))
+    dist[~keep] = np.inf
+    i = int(np.argmin(dist))
+    point = p[i] + s[i] * (p[i + 1] - p[i])
+    return float(dist[i]), float(t[i] + s[i] * dt[i]), point
+
+
+def _check_result(result: SimulationResult) -> None:
+    t = np.asarray(result.t_s)
+    n = t.shape[0] if t.ndim == 1 else -1
+    if n < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("result: expected t_s to be a non-empty 1-D array of strictly "
+                         "increasing finite times")
+    if np.shape(result.state) != (n, 6) or not np.all(np.isfinite(result.state)):
+        raise ValueError(f"result: expected state to hold finite values of shape ({n}, 6), "
+                         f"got {np.shape(result.state)}")
+    if np.shape(result.inputs) != (n, 3):
+        raise ValueError(f"result: expected inputs of shape ({n}, 3), "
+                         f"got {np.shape(result.inputs)}")
+
+
+def closest_approaches(result: SimulationResult) -> list[ClosestApproach]:
+    """The closest approach to each of the scenario's obstacles, in scenario order.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A closed-loop run.
+
+    Returns
+    -------
+    list of ClosestApproach
+    """
+    _check_result(result)
+    return _closest_approaches(result)
+
+
+def _closest_approaches(result: SimulationResult) -> list[ClosestApproach]:
+    t = np.asarray(result.t_s, dtype=float)
+    p = np.asarray(result.position_m, dtype=float)
+    out = []
+    for ob in result.scenario.obstacles:
+        c0, v = np.asarray(ob.center_m, dtype=float), np.asarray(ob.velocity_mps, dtype=float)
+        found = _closest_approach(t, p, c0, v, ob.appears_s)
+        if found is None:
+            out.append(ClosestApproach(ob.id, ob.radius_m, None, None, None, None))
+            continue
+        dist, when, point = found
+        centre = c0 + v * when
+        out.append(ClosestApproach(ob.id, ob.radius_m, dist, when,
+                                   (float(point[0]), float(point[1]), float(point[2])),
+                                   (float(centre[0]), float(centre[1]), float(centre[2]))))
+    return out
+
+
+def _percentile(values: NDArray[np.float64], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values.size else None
+
+
+def _limit_quantities(result: SimulationResult) -> list[tuple[str, NDArray[np.float64],
+                                                             tuple[float, float], float]]:
+    """(file name, SI samples, SI interval, SI -> file-unit factor) per limited quantity."""
+    lim = result.scenario.aircraft.limits
+    deg = 180.0 / math.pi
+    return [
+        ("speed_mps", np.asarray(result.speed_mps, dtype=float), lim.speed_mps, 1.0),
+        ("flight_path_deg", np.asarray(result.flight_path_rad, dtype=float),
+         lim.flight_path_rad, deg),
+        ("bank_deg", np.asarray(result.bank_rad, dtype=float), lim.bank_rad, deg),
+        ("load_factor", np.asarray(result.load_factor, dtype=float), lim.load_factor, 1.0),
+        ("thrust_n", np.asarray(result.thrust_n, dtype=float), lim.thrust_n, 1.0),
+    ]
+
+
+def _limits_exceeded(result: SimulationResult) -> list[dict[str, Any]]:
+    t = np.asarray(result.t_s, dtype=float)
+    exceeded = []
+    for name, values, (low, high), factor in _limit_quantities(result):
+        tol = LIMIT_TOLERANCE * (high - low)
+        outside = np.maximum(values - high, low - values)
+        outside = np.where(np.isfinite(outside), outside, -np.inf)
+        i = int(np.argmax(outside))
+        if outside[i] > tol:
+            exceeded.append({"limit": name, "low": low * factor, "high": high * factor,
+                             "worst": float(values[i]) * factor, "time_s": float(t[i])})
+    return exceeded
+
+
+def _path_metrics(result: SimulationResult) -> dict[str, Any]:
+    ref = result.scenario.reference
+    t = np.asarray(result.t_s, dtype=float)
+    p = np.asarray(result.position_m, dtype=float)
+    cross = np.asarray(ref.cross_track_m(p), dtype=float)
+    lag = np.asarray(ref.along_track_lag_m(p[-1:], t[-1:]), dtype=float).reshape(-1)
+    speed = np.asarray(result.speed_mps, dtype=float)
+    flown_m = float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t)))    # trapezoid rule
+    return {
+        "max_cross_track_m": float(np.max(cross)),
+        "final_cross_track_m": float(cross[-1]),
+        "final_along_track_lag_m": float(lag[-1]),
+        "extra_distance_m": flown_m - float(ref.speed_mps) * float(t[-1] - t[0]),
+    }
+
+
+def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
+    solve = np.array([r.solve_ms for r in result.replans], dtype=float)
+    solve = solve[np.isfinite(solve)]
+    return {
+        "count": len(result.replans),
+        "solve_ms_p50": _percentile(solve, 50.0),
+        "solve_ms_p99": _percentile(solve, 99.0),
+        "solve_ms_max": float(solve.max()) if solve.size else None,
+        "fallbacks": sum(1 for r in result.replans
+                         if r.status in _FALLBACK_STATUSES or r.status.startswith("error")),
+        "unsafe": sum(1 for r in result.replans if r.status == "unsafe"),
+        "statuses": dict(Counter(str(r.status) for r in result.replans)),
+        "reasons": dict(Counter(str(r.reason) for r in result.replans)),
+    }
+
+
+def compute_metrics(result: SimulationResult) -> dict[str, Any]:
+    """The format-1 ``metrics.json`` mapping of a run (see the module notes).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A closed-loop run: times ``t_s`` (N,) in s, states (N, 6) and inputs (N, 3) in SI units,
+        its scenario (obstacles, reference, aircraft limits) and replans.
+
+    Returns
+    -------
+    dict
+        Plain JSON-serialisable values (floats rounded to 4 decimals, ``None`` for missing or
+        non-finite values).
+    """
+    _check_result(result)
+    approaches = _closest_approaches(result)
+    obstacles = [{"id": a.id, "radius_m": a.radius_m, "min_distance_m": a.min_distance_m,
+                  "time_of_min_s": a.time_s, "violated": a.violated,
+                  "clearance_m": a.clearance_m} for a in approaches]
+    clearances = [a.clearance_m for a in approaches if a.clearance_m is not None]
+    metrics = {
+        "format": FORMAT_VERSION,
+        "scenario": result.scenario.name,
+        "source": result.scenario.source,
+        "duration_s": float(result.scenario.duration_s),
+        "obstacles": obstacles,
+        "min_clearance_m": min(clearances) if clearances else None,
+        "violations": sum(1 for a in approaches if a.violated),
+        "path": _path_metrics(result),
+        "limits": {"exceeded": _limits_exceeded(result)},
+        "replans": _replan_metrics(result),
+    }
+    return _to_json(metrics)
+
+
+def _to_json(value: Any) -> Any:
+    """Plain Python types, floats rounded, non-finite -> None (recursively)."""
+    if isinstance(value, Mapping):
+        return {str(k): _to_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_to_json(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        x = float(value)
+        if not math.isfinite(x):
+            return None
+        x = round(x, _DECIMALS)
+        return 0.0 if x == 0.0 else x          # no "-0.0" in the file
+    return value
+
+
+def write_metrics_json(metrics: Mapping[str, Any], path: str | os.PathLike) -> Path:
+    """Write a metrics mapping as strict JSON (indented, UTF-8, trailing newline).
+
+    Parameters
+    ----------
+    metrics : mapping
+        Usually the output of :func:`compute_metrics`; numpy values and non-finite floats are
+        converted as there.
+    path : str or path-like
+        Output file; its directory must exist.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    out = Path(path)
+    text = json.dumps(_to_json(metrics), indent=2, allow_nan=False)
+    out.write_text(text + "\n", encoding="utf-8")
+    return out
+
+
+def _trajectory_table(result: SimulationResult) -> NDArray[np.float64]:
+    deg = 180.0 / math.pi
+    heading = np.round(np.asarray(result.heading_rad, dtype=float) * deg, 6)
+    heading = 180.0 - np.mod(180.0 - heading, 360.0)          # wrapped to (-180, 180]
+    p = np.asarray(result.position_m, dtype=float)
+    return np.column_stack([
+        np.asarray(result.t_s, dtype=float), p[:, 0], p[:, 1], p[:, 2],
+        np.asarray(result.speed_mps, dtype=float),
+        np.asarray(result.flight_path_rad, dtype=float) * deg, heading,
+        np.asarray(result.bank_rad, dtype=float) * deg,
+        np.asarray(result.load_factor, dtype=float), np.asarray(result.thrust_n, dtype=float),
+    ])
+
+
+def write_trajectory_csv(result: SimulationResult, path: str | os.PathLike) -> Path:
+    """Write ``trajectory.csv``: one row per output sample, columns :data:`TRAJECTORY_COLUMNS`.
+
+    Angles are in degrees, heading wrapped to (-180, 180]; every value is written with
+    6 decimals (1 um, 1e-6 deg). The header line is the column names joined by commas.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    path : str or path-like
+        Output file; its directory must exist.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    _check_result(result)
+    out = Path(path)
+    table = _trajectory_table(result)
+    with out.open("w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
+        np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+    return out
+
+
+def read_trajectory_csv(path: str | os.PathLike) -> dict[str, NDArray[np.float64]]:
+    """Read a ``trajectory.csv`` back.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A file written by :func:`write_trajectory_csv`.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One float array (N,) per column of :data:`TRAJECTORY_COLUMNS`, in file units.
+    """
+    src = Path(path)
+    with src.open(encoding="utf-8") as fh:
+        header = fh.readline().strip()
+        if tuple(header.split(",")) != TRAJECTORY_COLUMNS:
+            raise ValueError(f"path: expected {src} to start with the header "
+                             f"{','.join(TRAJECTORY_COLUMNS)!r}, got {header!r}")
+        table = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2)
+    if table.size == 0:
+        table = np.empty((0, len(TRAJECTORY_COLUMNS)))
+    if table.shape[1] != len(TRAJECTORY_COLUMNS):
+        raise ValueError(f"path: expected {len(TRAJECTORY_COLUMNS)} columns in {src}, "
+                         f"got {table.shape[1]}")
+    return {name: table[:, j].copy() for j, name in enumerate(TRAJECTORY_COLUMNS)}

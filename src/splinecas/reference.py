@@ -1,0 +1,592 @@
+"""The global (reference) trajectory the aircraft must follow and return to.
+
+A reference is a geometric path flown at constant speed ``speed_mps``. Its arc length from the
+start is ``s = speed_mps * t``: at ``t = 0`` the reference is at its start, and for ``t < 0``
+and beyond the end of the defined path it continues straight along the first and the last
+direction. Frame: ``x, y`` horizontal, ``z`` altitude (positive up), metres; headings are
+measured from the +x axis towards the +y axis.
+
+Two kinds exist (the ``kind: line`` and ``kind: waypoints`` references of the scenario format):
+
+- :class:`LineReference`: a straight line at constant heading and flight-path angle.
+- :class:`WaypointReference`: a 3-D polyline whose interior corners are blended by circular
+  fillets. The fillet at a corner with turn angle ``delta`` (the angle between the incoming and
+  the outgoing direction) has radius ``R``, lies in the plane of the two segments, is tangent to
+  both, and starts and ends at the *tangent length* ``T = R tan(delta / 2)`` from the corner.
+  Velocity is therefore continuous, with acceleration ``speed^2 / R`` towards the arc centre on
+  an arc and zero on a straight part.
+
+  **Fillets that do not fit are shrunk.** The tangent length of a corner may use at most half of
+  a neighbouring segment (the whole of it when that segment is the first or the last one, which
+  only has a fillet at one end). When ``turn_radius_m tan(delta / 2)`` exceeds that, the corner
+  gets the largest radius that fits, ``R = T_max / tan(delta / 2)``; the radii actually used are
+  in :attr:`WaypointReference.turn_radii_m`. Corners whose segments are collinear (turn angle
+  below ``1e-8`` rad) get no arc.
+
+Distances to the path (:meth:`Reference.cross_track_m`) are not time-indexed: they are to the
+nearest point of the geometric path, which extends infinitely straight beyond both ends. The
+along-track position (:meth:`Reference.along_track_m`) is the arc length of that nearest point,
+negative before the start; when several parts of the path are equally near, the one with the
+smallest arc length is used.
+
+All evaluations are vectorised over the points (NumPy, no Python loop over points); the path
+pieces (lines and arcs) are precomputed once, as read-only arrays, at construction.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["MAX_SEGMENT_SLOPE_RAD", "LineReference", "Reference", "WaypointReference"]
+
+MAX_SEGMENT_SLOPE_RAD = math.radians(60.0)
+"""Steepest climb or descent a waypoint segment (or fillet) may have, rad (60 deg)."""
+
+_COLLINEAR_RAD = 1e-8      # corners turning less than this get no fillet
+_REVERSAL_RAD = 1e-6       # corners turning more than pi minus this are rejected
+_MIN_SEGMENT_M = 1e-6      # consecutive waypoints closer than this are duplicates
+
+
+# --------------------------------------------------------------------------------------------
+# validation helpers (public boundary only)
+
+def _finite_real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _positive_real(name: str, value: Any) -> float:
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not math.isfinite(value) or not value > 0):
+        raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _readonly(arr: NDArray[np.float64]) -> NDArray[np.float64]:
+    arr = np.ascontiguousarray(arr, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+def _angles_from_velocity(vel: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    """Heading ``atan2(vy, vx)`` and flight-path angle ``asin(vz / V)``, rad."""
+    heading = np.arctan2(vel[:, 1], vel[:, 0])
+    # atan2(vz, V_h) equals asin(vz / V) and stays accurate near +-90 deg.
+    flight_path = np.arctan2(vel[:, 2], np.hypot(vel[:, 0], vel[:, 1]))
+    return heading, flight_path
+
+
+def _like_input(t_s: ArrayLike, values: NDArray[np.float64]) -> float | NDArray[np.float64]:
+    return float(values[0]) if np.ndim(t_s) == 0 else values
+
+
+# --------------------------------------------------------------------------------------------
+# abstract base
+
+class Reference(abc.ABC):
+    """A global trajectory: a geometric path flown at the constant speed :attr:`speed_mps`.
+
+    Subclasses implement :meth:`sample`, :meth:`cross_track_m`, :meth:`along_track_m` and
+    :attr:`length_m`; the other methods derive from them.
+    """
+
+    speed_mps: float
+    """Constant speed along the path, m/s."""
+
+    @property
+    @abc.abstractmethod
+    def length_m(self) -> float:
+        """Length of the defined path from its start to its end, m."""
+
+    @abc.abstractmethod
+    def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+        """Position, velocity and acceleration of the reference at times ``t_s``.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (N,) or scalar
+            Times, s. Any real time: before 0 and beyond the end the reference continues
+            straight along the first and the last direction.
+
+        Returns
+        -------
+        pos_m : ndarray, shape (N, 3)
+            Positions, m.
+        vel_mps : ndarray, shape (N, 3)
+            Velocities, m/s (magnitude ``speed_mps``).
+        acc_mps2 : ndarray, shape (N, 3)
+            Accelerations, m/s^2.
+        """
+
+    @abc.abstractmethod
+    def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Distance from each point to the nearest point of the path, m.
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3) or (3,)
+            Points, m.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Distances, m, to the geometric path (extended straight beyond both ends).
+        """
+
+    @abc.abstractmethod
+    def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Arc length, from the start, of the path point nearest to each point.
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3) or (3,)
+            Points, m.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Arc lengths, m (negative before the start, above :attr:`length_m` after the end).
+        """
+
+    def along_track_lag_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
+        """How far behind the reference's own position at time ``t_s`` each point is.
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3) or (3,)
+            Aircraft positions, m.
+        t_s : array_like, shape (N,) or scalar
+            Time of each position, s.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ``speed_mps * t_s - along_track_m(points_m)``, m: positive when the point is behind.
+        """
+        return self.speed_mps * np.asarray(t_s, dtype=float) - self.along_track_m(points_m)
+
+    def heading_rad(self, t_s: ArrayLike) -> float | NDArray[np.float64]:
+        """Heading of the reference velocity, ``atan2(vy, vx)``, rad in (-pi, pi].
+
+        Parameters
+        ----------
+        t_s : array_like, shape (N,) or scalar
+            Times, s.
+
+        Returns
+        -------
+        float or ndarray, shape (N,)
+            A float for a scalar ``t_s``.
+        """
+        _, vel, _ = self.sample(t_s)
+        return _like_input(t_s, _angles_from_velocity(vel)[0])
+
+    def flight_path_rad(self, t_s: ArrayLike) -> float | NDArray[np.float64]:
+        """Flight-path angle of the reference velocity, ``asin(vz / V)``, rad.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (N,) or scalar
+            Times, s.
+
+        Returns
+        -------
+        float or ndarray, shape (N,)
+            A float for a scalar ``t_s``.
+        """
+        _, vel, _ = self.sample(t_s)
+        return _like_input(t_s, _angles_from_velocity(vel)[1])
+
+
+# --------------------------------------------------------------------------------------------
+# straight line
+
+@dataclass(frozen=True, init=False, repr=False)
+class LineReference(Reference):
+    """A straight line flown at constant speed.
+
+    Parameters
+    ----------
+    start_m : array_like, shape (3,)
+        Position at t = 0 s, m.
+    heading_rad : float
+        Heading, from the +x axis towards the +y axis, rad.
+    speed_mps : float
+        Speed along the line, m/s (positive).
+    flight_path_rad : float, optional
+        Flight-path (climb) angle, rad, with ``|flight_path_rad| < pi/2`` (default 0: level).
+
+    Attributes
+    ----------
+    start_m : tuple of 3 floats
+        Position at t = 0 s, m.
+    line_heading_rad : float
+        The ``heading_rad`` given, rad (not wrapped). It is stored under this name because
+        :meth:`Reference.heading_rad` is the method giving the heading at a time.
+    speed_mps : float
+        Speed, m/s.
+    line_flight_path_rad : float
+        The ``flight_path_rad`` given, rad (see ``line_heading_rad`` for the name).
+
+    Notes
+    -----
+    The position is ``start_m + speed_mps * t * (cos g cos h, cos g sin h, sin g)``. The line
+    has no end: :attr:`length_m` is ``inf``.
+    """
+
+    start_m: tuple[float, float, float]
+    line_heading_rad: float
+    speed_mps: float
+    line_flight_path_rad: float
+    _direction: NDArray[np.float64] = field(compare=False)
+    _start: NDArray[np.float64] = field(compare=False)
+
+    def __init__(self, start_m: ArrayLike, heading_rad: float, speed_mps: float,
+                 flight_path_rad: float = 0.0) -> None:
+        start = np.asarray(start_m, dtype=float) if _is_numeric(start_m) else None
+        if start is None or start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise ValueError(f"start_m: expected 3 finite numbers, got {start_m!r}")
+        heading = _finite_real("heading_rad", heading_rad)
+        speed = _positive_real("speed_mps", speed_mps)
+        gamma = _finite_real("flight_path_rad", flight_path_rad)
+        if not abs(gamma) < math.pi / 2:
+            raise ValueError(f"flight_path_rad: expected |flight_path_rad| < pi/2 (a fixed-wing "
+                             f"aircraft cannot fly vertically), got {flight_path_rad!r}")
+        object.__setattr__(self, "start_m", tuple(float(v) for v in start))
+        object.__setattr__(self, "line_heading_rad", heading)
+        object.__setattr__(self, "speed_mps", speed)
+        object.__setattr__(self, "line_flight_path_rad", gamma)
+        direction = np.array([math.cos(gamma) * math.cos(heading),
+                              math.cos(gamma) * math.sin(heading), math.sin(gamma)])
+        object.__setattr__(self, "_direction", _readonly(direction))
+        object.__setattr__(self, "_start", _readonly(start))
+
+    def __repr__(self) -> str:
+        return (f"LineReference(start_m={self.start_m!r}, heading_rad={self.line_heading_rad!r}, "
+                f"speed_mps={self.speed_mps!r}, flight_path_rad={self.line_flight_path_rad!r})")
+
+    @property
+    def length_m(self) -> float:
+        """``inf``: a line reference has no end, m."""
+        return math.inf
+
+    @property
+    def direction(self) -> NDArray[np.float64]:
+        """Unit direction of flight, shape (3,) (read-only)."""
+        return self._direction
+
+    def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+        """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
+        s = self.speed_mps * np.asarray(t_s, dtype=float).reshape(-1)
+        pos = self._start + s[:, None] * self._direction
+        vel = np.empty_like(pos)
+        vel[:] = self.speed_mps * self._direction
+        return pos, vel, np.zeros_like(pos)
+
+    def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Signed distance along the line from the start (see :meth:`Reference.along_track_m`)."""
+        rel = np.asarray(points_m, dtype=float).reshape(-1, 3) - self._start
+        return rel @ self._direction
+
+    def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Distance to the (infinite) line, m (see :meth:`Reference.cross_track_m`)."""
+        rel = np.asarray(points_m, dtype=float).reshape(-1, 3) - self._start
+        perp = rel - (rel @ self._direction)[:, None] * self._direction
+        return np.sqrt(np.einsum("ij,ij->i", perp, perp))
+
+
+def _is_numeric(value: Any) -> bool:
+    """True when ``value`` converts to a float array (strings and objects do not)."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError):
+        return False
+    return arr.dtype.kind in "iuf"
+
+
+# --------------------------------------------------------------------------------------------
+# waypoints with circular fillets
+
+@dataclass(frozen=True, eq=False)
+class _Pieces:
+    """The path as P pieces (straight lines and circular arcs), in order of arc length.
+
+    Every piece is written as ``p(sigma) = p0 + b(sigma) u + a(sigma) n`` for the local arc
+    length ``sigma`` from the piece start, with ``b = R sin(k sigma) + line * sigma`` and
+    ``a = R (1 - cos(k sigma))``: a line has ``k = R = 0, line = 1`` and an arc has
+    ``k = 1/R, line = 0``; ``u`` is the unit tangent at the piece start and ``n`` the unit normal
+    towards the arc centre (zero for lines).
+    """
+
+    s0: NDArray[np.float64]        # (P,) arc length at the piece start, m
+    p0: NDArray[np.float64]        # (P, 3) piece start, m
+    u: NDArray[np.float64]         # (P, 3) unit tangent at the start
+    n: NDArray[np.float64]         # (P, 3) unit normal towards the centre (0 for lines)
+    k: NDArray[np.float64]         # (P,) curvature, 1/m
+    r: NDArray[np.float64]         # (P,) radius, m (0 for lines)
+    line: NDArray[np.float64]      # (P,) 1.0 for lines, 0.0 for arcs
+    # cross-track groups
+    line_idx: NDArray[np.intp]     # (PL,) piece index of each line
+    line_lo: NDArray[np.float64]   # (PL,) local arc-length range (-inf for the first piece)
+    line_hi: NDArray[np.float64]   # (PL,) (+inf for the last piece)
+    arc_idx: NDArray[np.intp]      # (PA,) piece index of each arc
+    arc_c: NDArray[np.float64]     # (PA, 3) centre, m
+    arc_e: NDArray[np.float64]     # (PA, 3, 3) rows: centre->start, tangent at start, normal
+    arc_r: NDArray[np.float64]     # (PA,) radius, m
+    arc_theta: NDArray[np.float64]  # (PA,) swept angle (the corner's turn angle), rad
+    length_m: float
+
+
+def _validate_points(points_m: Any) -> NDArray[np.float64]:
+    pts = np.asarray(points_m, dtype=float) if _is_numeric(points_m) else None
+    if pts is None or pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
+        shape = "a non-numeric value" if pts is None else f"shape {pts.shape}"
+        raise ValueError(f"points_m: expected an (M, 3) array of waypoints with M >= 2, "
+                         f"got {shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points_m: expected finite numbers, got a NaN or infinite coordinate")
+    seg = np.diff(pts, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    for i in np.flatnonzero(lengths < _MIN_SEGMENT_M):
+        raise ValueError(f"points_m: waypoints {i} and {i + 1} coincide "
+                         f"({pts[i].tolist()}); consecutive waypoints must differ")
+    slopes = np.arctan2(np.abs(seg[:, 2]), np.hypot(seg[:, 0], seg[:, 1]))
+    for i in np.flatnonzero(slopes > MAX_SEGMENT_SLOPE_RAD + 1e-12):
+        raise ValueError(f"points_m: segment {i} -> {i + 1} climbs or descends at "
+                         f"{math.degrees(slopes[i]):.1f} deg; a fixed-wing aircraft cannot fly "
+                         f"(near-)vertically, the limit is "
+                         f"{math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg")
+    return pts
+
+
+def _build_pieces(pts: NDArray[np.float64], radius_m: float) -> tuple[_Pieces, NDArray]:
+    """Lines and fillet arcs for the waypoints ``pts`` (M, 3); also the radius of each corner."""
+    seg = np.diff(pts, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    dirs = seg / seg_len[:, None]
+    n_seg = len(seg)
+    # tangent length and arc of each interior corner (waypoint i = 1 .. M-2)
+    tangent = np.zeros(n_seg + 1)          # tangent[i]: at waypoint i (0 at both ends)
+    radii = np.full(max(n_seg - 1, 0), math.inf)
+    arcs: dict[int, tuple[float, float, NDArray, NDArray]] = {}
+    max_sin = math.sin(MAX_SEGMENT_SLOPE_RAD)
+    for i in range(1, n_seg):
+        u_in, u_out = dirs[i - 1], dirs[i]
+        cross = np.cross(u_in, u_out)
+        delta = math.atan2(float(np.linalg.norm(cross)), float(u_in @ u_out))
+        if delta < _COLLINEAR_RAD:
+            continue
+        if delta > math.pi - _REVERSAL_RAD:
+            raise ValueError(f"points_m: the path reverses direction at waypoint {i} "
+                             f"({pts[i].tolist()}); no turn fillet can fit")
+        half_tan = math.tan(delta / 2)
+        fit_in = seg_len[i - 1] * (1.0 if i - 1 == 0 else 0.5)
+        fit_out = seg_len[i] * (1.0 if i == n_seg - 1 else 0.5)
+        t_len = min(radius_m * half_tan, fit_in, fit_out)
+        r = t_len / half_tan
+        normal = u_out - (u_out @ u_in) * u_in
+        normal /= np.linalg.norm(normal)
+        # the vertical speed fraction on the arc is u_z cos(a) + n_z sin(a), a in [0, delta]
+        amp = math.hypot(u_in[2], normal[2])
+        a_star = math.atan2(normal[2], u_in[2]) % math.pi   # an extremum of |.|
+        if amp > max_sin + 1e-12 and a_star <= delta:
+            raise ValueError(f"points_m: the turn fillet at waypoint {i} ({pts[i].tolist()}) "
+                             f"would climb or descend at {math.degrees(math.asin(min(amp, 1))):.1f}"
+                             f" deg; the limit is {math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg")
+        tangent[i] = t_len
+        radii[i - 1] = r
+        arcs[i] = (r, delta, u_in, normal)
+
+    s0, p0, u, n, k, r_col, line = [], [], [], [], [], [], []
+    line_idx, line_lo, line_hi = [], [], []
+    arc_idx, arc_c, arc_e, arc_r, arc_theta = [], [], [], [], []
+    s = 0.0
+    for j in range(n_seg):
+        # straight part of segment j (kept even if empty when it is the first or last piece,
+        # because the extensions beyond the ends continue along it)
+        a, b = tangent[j], seg_len[j] - tangent[j + 1]
+        straight = max(b - a, 0.0)
+        if straight > 0.0 or j == 0 or j == n_seg - 1:
+            line_idx.append(len(s0))
+            line_lo.append(-math.inf if j == 0 else 0.0)
+            line_hi.append(math.inf if j == n_seg - 1 else straight)
+            s0.append(s)
+            p0.append(pts[j] + a * dirs[j])
+            u.append(dirs[j])
+            n.append(np.zeros(3))
+            k.append(0.0)
+            r_col.append(0.0)
+            line.append(1.0)
+            s += straight
+        if j + 1 in arcs:
+            r, delta, u_in, normal = arcs[j + 1]
+            start = pts[j + 1] - tangent[j + 1] * u_in
+            arc_idx.append(len(s0))
+            arc_c.append(start + r * normal)
+            arc_e.append(np.stack([-normal, u_in, np.cross(-normal, u_in)]))
+            arc_r.append(r)
+            arc_theta.append(delta)
+            s0.append(s)
+            p0.append(start)
+            u.append(u_in)
+            n.append(normal)
+            k.append(1.0 / r)
+            r_col.append(r)
+            line.append(0.0)
+            s += r * delta
+
+    def arr(values: list, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        return _readonly(np.array(values, dtype=float).reshape(shape))
+
+    def idx(values: list) -> NDArray[np.intp]:
+        out = np.array(values, dtype=np.intp)
+        out.setflags(write=False)
+        return out
+
+    n_arc = len(arc_idx)
+    pieces = _Pieces(
+        s0=arr(s0, (-1,)), p0=arr(p0, (-1, 3)), u=arr(u, (-1, 3)), n=arr(n, (-1, 3)),
+        k=arr(k, (-1,)), r=arr(r_col, (-1,)), line=arr(line, (-1,)),
+        line_idx=idx(line_idx), line_lo=arr(line_lo, (-1,)), line_hi=arr(line_hi, (-1,)),
+        arc_idx=idx(arc_idx), arc_c=arr(arc_c, (n_arc, 3)), arc_e=arr(arc_e, (n_arc, 3, 3)),
+        arc_r=arr(arc_r, (n_arc,)), arc_theta=arr(arc_theta, (n_arc,)), length_m=s)
+    return pieces, _readonly(radii)
+
+
+@dataclass(frozen=True, eq=False)
+class WaypointReference(Reference):
+    """A 3-D polyline through waypoints, flown at constant speed, corners blended by arcs.
+
+    Parameters
+    ----------
+    points_m : array_like, shape (M, 3)
+        Waypoints, m, ``M >= 2``. Consecutive waypoints must differ, no segment may be steeper
+        than 60 deg (:data:`MAX_SEGMENT_SLOPE_RAD`) and the path may not reverse direction.
+    speed_mps : float
+        Speed along the path, m/s (positive).
+    turn_radius_m : float
+        Radius of the circular fillet at each interior corner, m (positive). A corner where
+        that fillet does not fit gets the largest radius that does (see the module notes and
+        :attr:`turn_radii_m`); collinear corners get no fillet.
+
+    Attributes
+    ----------
+    points_m : ndarray, shape (M, 3)
+        The waypoints (read-only).
+    turn_radii_m : ndarray, shape (M - 2,)
+        Fillet radius actually used at each interior waypoint, m (``inf``: collinear, no arc).
+
+    Notes
+    -----
+    At t = 0 the reference is at the first waypoint; the arc length flown is
+    ``s = speed_mps * t``. The path does not pass through the interior waypoints: it cuts each
+    corner at ``R (1/cos(delta/2) - 1)`` from it (``delta``: turn angle), and its length
+    :attr:`length_m` is shorter than the polyline's. Beyond the last waypoint it continues
+    along the last segment; before t = 0 it extends back along the first.
+    """
+
+    points_m: NDArray[np.float64]
+    speed_mps: float
+    turn_radius_m: float
+    turn_radii_m: NDArray[np.float64] = field(init=False)
+    _pieces: _Pieces = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        pts = _validate_points(self.points_m)
+        speed = _positive_real("speed_mps", self.speed_mps)
+        radius = _positive_real("turn_radius_m", self.turn_radius_m)
+        pieces, radii = _build_pieces(pts, radius)
+        object.__setattr__(self, "points_m", _readonly(pts.copy()))
+        object.__setattr__(self, "speed_mps", speed)
+        object.__setattr__(self, "turn_radius_m", radius)
+        object.__setattr__(self, "turn_radii_m", radii)
+        object.__setattr__(self, "_pieces", pieces)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, WaypointReference):
+            return NotImplemented
+        return (self.speed_mps == other.speed_mps and self.turn_radius_m == other.turn_radius_m
+                and np.array_equal(self.points_m, other.points_m))
+
+    def __hash__(self) -> int:
+        return hash((self.points_m.tobytes(), self.points_m.shape, self.speed_mps,
+                     self.turn_radius_m))
+
+    @property
+    def length_m(self) -> float:
+        """Length of the filleted path from the first to the last waypoint, m."""
+        return self._pieces.length_m
+
+    def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+        """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
+        pc = self._pieces
+        v = self.speed_mps
+        s = v * np.asarray(t_s, dtype=float).reshape(-1)
+        i = np.searchsorted(pc.s0, s, side="right") - 1
+        np.clip(i, 0, len(pc.s0) - 1, out=i)
+        sigma = s - pc.s0[i]
+        k = pc.k[i]
+        r = pc.r[i]
+        angle = k * sigma
+        cos_a, sin_a = np.cos(angle), np.sin(angle)
+        u, n = pc.u[i], pc.n[i]
+        b = r * sin_a + pc.line[i] * sigma
+        a = r * (1.0 - cos_a)
+        pos = pc.p0[i] + b[:, None] * u + a[:, None] * n
+        vel = v * (cos_a[:, None] * u + sin_a[:, None] * n)
+        vk = (v * v) * k
+        acc = (vk * cos_a)[:, None] * n - (vk * sin_a)[:, None] * u
+        return pos, vel, acc
+
+    def _project(self, points_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Distance to the nearest path point and that point's arc length, both (N,)."""
+        pc = self._pieces
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        n_pts = len(pts)
+        dist = np.empty((len(pc.s0), n_pts))
+        local = np.empty((len(pc.s0), n_pts))
+        # straight pieces: clamp the projection onto each line to its range
+        p0, u = pc.p0[pc.line_idx], pc.u[pc.line_idx]
+        rel = pts[None, :, :] - p0[:, None, :]                           # (PL, N, 3)
+        t = np.einsum("lnj,lj->ln", rel, u)
+        t = np.clip(t, pc.line_lo[:, None], pc.line_hi[:, None])
+        diff = rel - t[:, :, None] * u[:, None, :]
+        dist[pc.line_idx] = np.sqrt(np.einsum("lnj,lnj->ln", diff, diff))
+        local[pc.line_idx] = t
+        if len(pc.arc_idx):
+            # arcs: coordinates in the arc frame (centre->start, start tangent, plane normal)
+            q = np.einsum("anj,aij->ani", pts[None, :, :] - pc.arc_c[:, None, :], pc.arc_e)
+            x, y, z = q[..., 0], q[..., 1], q[..., 2]
+            r = pc.arc_r[:, None]
+            theta = pc.arc_theta[:, None]
+            phi = np.arctan2(y, x)
+            inside = (phi >= 0.0) & (phi <= theta)
+            d_in = np.hypot(np.hypot(x, y) - r, z)
+            z2 = z * z
+            d_start = np.sqrt((x - r) ** 2 + y * y + z2)
+            d_end = np.sqrt((x - r * np.cos(theta)) ** 2 + (y - r * np.sin(theta)) ** 2 + z2)
+            start_nearer = d_start <= d_end
+            dist[pc.arc_idx] = np.where(inside, d_in, np.where(start_nearer, d_start, d_end))
+            local[pc.arc_idx] = r * np.where(inside, phi, np.where(start_nearer, 0.0, theta))
+        best = np.argmin(dist, axis=0)
+        cols = np.arange(n_pts)
+        return dist[best, cols], pc.s0[best] + local[best, cols]
+
+    def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Distance to the nearest point of the path, m (see :meth:`Reference.cross_track_m`)."""
+        return self._project(points_m)[0]
+
+    def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """Arc length of the nearest path point, m (see :meth:`Reference.along_track_m`)."""
+        return self._project(points_m)[1]

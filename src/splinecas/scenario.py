@@ -1,0 +1,1153 @@
+"""Scenario files (format 1): validation, conversion to SI dataclasses, built-in scenarios.
+
+A scenario file (YAML or JSON, see ``docs/scenario-format.md``) is checked once, before
+anything runs, by pydantic models (unknown keys, missing keys, wrong types, non-finite numbers)
+and then by the domain constructors and the cross checks of this module (impossible values).
+Every problem is reported as one :class:`ScenarioError` naming the file, the key path and what
+was expected, e.g.::
+
+    my.yaml: obstacles[1].radius_m: expected a number greater than 0, got -5 (line 23)
+
+Files use degrees and unit-suffixed keys; the dataclasses returned use SI units and radians.
+:func:`scenario_to_dict` is the inverse of :func:`parse_scenario`, so that generated scenarios
+can be written to files and read back unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from pydantic import (
+    AfterValidator,
+    AllowInfNan,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationError,
+)
+from pydantic_core import PydanticCustomError
+
+from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
+from .obstacles import SphereObstacle
+from .reference import LineReference, Reference, WaypointReference
+
+__all__ = [
+    "FORMAT_VERSION",
+    "OwnshipInitial",
+    "PlannerSettings",
+    "Scenario",
+    "ScenarioError",
+    "builtin_scenario_names",
+    "default_turn_radius_m",
+    "load_scenario",
+    "parse_scenario",
+    "scenario_to_dict",
+]
+
+FORMAT_VERSION = 1
+"""The scenario-file format this module reads and writes."""
+
+DEFAULT_TURN_BANK_DEG = 20.0
+"""Bank angle that sets the default waypoint fillet radius ``V^2 / (g tan(20 deg))``, deg."""
+
+_FILE_SUFFIXES = (".yaml", ".yml", ".json")
+_BUILTIN_PREFIX = "builtin:"
+_BASES = ("bezier", "bspline")
+
+
+# ---------------------------------------------------------------------------------------------
+# the error
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used, with where and what.
+
+    Parameters
+    ----------
+    source : str
+        The file path, ``"builtin:<name>"`` or ``"<memory>"``.
+    key_path : str
+        Dotted key path of the offending value, e.g. ``"obstacles[1].radius_m"``; empty for
+        problems with the file as a whole (missing file, broken YAML, top level not a mapping).
+    expected : str
+        What was expected, usually followed by what was found (``"a number greater than 0,
+        got -5"``).
+    line : int, optional
+        1-based line in the file, when known (YAML files).
+    column : int, optional
+        1-based column, when known (syntax errors).
+
+    Notes
+    -----
+    ``str(error)`` is one line: ``SOURCE: KEY.PATH: expected EXPECTED`` followed by
+    ``(line L)`` when the line is known; without a key path it is ``SOURCE: expected ...``.
+    """
+
+    def __init__(self, source: str, key_path: str, expected: str, line: int | None = None,
+                 column: int | None = None) -> None:
+        self.source = source
+        self.key_path = key_path
+        self.expected = expected
+        self.line = line
+        self.column = column
+        super().__init__(self._text())
+
+    def _text(self) -> str:
+        where = f"{self.source}: {self.key_path}" if self.key_path else self.source
+        text = f"{where}: expected {self.expected}"
+        if self.line is not None:
+            text += f" (line {self.line}" + (f", column {self.column})" if self.column else ")")
+        return " ".join(text.split())          # always one line
+
+    def __str__(self) -> str:
+        return self._text()
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.source, self.key_path, self.expected, self.line, self.column))
+
+
+# ---------------------------------------------------------------------------------------------
+# small validation helpers for the dataclasses
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(value):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _positive(name: str, value: Any) -> float:
+    out = _finite(name, value)
+    if not out > 0.0:
+        raise ValueError(f"{name}: expected a number greater than 0, got {value!r}")
+    return out
+
+
+def _vector3(name: str, value: Any) -> tuple[float, float, float]:
+    try:
+        items = tuple(value)
+    except TypeError:
+        items = ()
+    if len(items) != 3 or isinstance(value, str):
+        raise ValueError(f"{name}: expected 3 finite numbers [x, y, z], got {value!r}")
+    x, y, z = (_finite(name, v) for v in items)
+    return x, y, z
+
+
+def _integer(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}: expected an integer, got {value!r}")
+    return int(value)
+
+
+def _fmt(value: float) -> str:
+    """A short rendering of a number for messages."""
+    return f"{value:.6g}"
+
+
+# ---------------------------------------------------------------------------------------------
+# the dataclasses
+
+@dataclass(frozen=True)
+class OwnshipInitial:
+    """The ownship's state at t = 0 s.
+
+    Parameters
+    ----------
+    position_m : tuple of 3 floats
+        Position ``(x, y, z)``, m (``z`` altitude, positive up).
+    speed_mps : float
+        Airspeed, m/s (positive).
+    heading_rad : float
+        Heading from the +x axis towards the +y axis, rad (any finite value, not wrapped).
+    flight_path_rad : float, optional
+        Flight-path angle, rad, ``|flight_path_rad| < pi/2`` (default 0: level).
+    """
+
+    position_m: tuple[float, float, float]
+    speed_mps: float
+    heading_rad: float
+    flight_path_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position_m", _vector3("position_m", self.position_m))
+        object.__setattr__(self, "speed_mps", _positive("speed_mps", self.speed_mps))
+        object.__setattr__(self, "heading_rad", _finite("heading_rad", self.heading_rad))
+        gamma = _finite("flight_path_rad", self.flight_path_rad)
+        if not abs(gamma) < 0.5 * math.pi:
+            raise ValueError(f"flight_path_rad: expected an angle inside (-pi/2, pi/2), "
+                             f"got {self.flight_path_rad!r}")
+        object.__setattr__(self, "flight_path_rad", gamma)
+
+    def state(self) -> NDArray[np.float64]:
+        """The state vector ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s), shape (6,)."""
+        return np.array([*self.position_m, self.flight_path_rad, self.heading_rad,
+                         self.speed_mps], dtype=float)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Receding-horizon settings (defaults: the paper's values and a degree-6 Bezier profile).
+
+    Parameters
+    ----------
+    horizon_s : float, optional
+        Planning horizon ``t_h``, s; a whole number of steps (default 100).
+    step_s : float, optional
+        Sampling step ``t_s``, s (default 0.2).
+    replan_s : float, optional
+        Time between replans, s; a whole number of steps with
+        ``step_s <= replan_s <= horizon_s`` (default 10).
+    basis : {"bezier", "bspline"}, optional
+        Velocity-profile basis (default ``"bezier"``).
+    degree : int, optional
+        Polynomial degree of the basis, ``>= 3`` (default 6, the paper's).
+    control_points : int, optional
+        Number of control points per axis, ``>= degree + 1``; exactly ``degree + 1`` for
+        ``"bezier"`` (default 7).
+    """
+
+    horizon_s: float = 100.0
+    step_s: float = 0.2
+    replan_s: float = 10.0
+    basis: str = "bezier"
+    degree: int = 6
+    control_points: int = 7
+
+    def __post_init__(self) -> None:
+        for name in ("horizon_s", "step_s", "replan_s"):
+            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+        if self.replan_s < self.step_s:
+            raise ValueError(f"replan_s: expected at least step_s = {_fmt(self.step_s)} s, "
+                             f"got {_fmt(self.replan_s)}")
+        if self.horizon_s < self.replan_s:
+            raise ValueError(f"horizon_s: expected at least replan_s = {_fmt(self.replan_s)} s, "
+                             f"got {_fmt(self.horizon_s)}")
+        for name in ("horizon_s", "replan_s"):
+            steps = getattr(self, name) / self.step_s
+            if abs(steps - round(steps)) > 1e-9:
+                raise ValueError(f"{name}: expected a whole number of steps of step_s = "
+                                 f"{_fmt(self.step_s)} s, got {_fmt(getattr(self, name))} s "
+                                 f"({steps:.6g} steps)")
+        if self.basis not in _BASES:
+            raise ValueError(f"basis: expected 'bezier' or 'bspline', got {self.basis!r}")
+        degree = _integer("degree", self.degree)
+        if degree < 3:
+            raise ValueError(f"degree: expected an integer >= 3, got {degree}")
+        points = _integer("control_points", self.control_points)
+        if points < degree + 1:
+            raise ValueError(f"control_points: expected an integer >= degree + 1 = {degree + 1}, "
+                             f"got {points}")
+        if self.basis == "bezier" and points != degree + 1:
+            raise ValueError(f"control_points: expected degree + 1 = {degree + 1} for basis "
+                             f"'bezier' (one polynomial piece), got {points}")
+        object.__setattr__(self, "degree", degree)
+        object.__setattr__(self, "control_points", points)
+
+    @property
+    def horizon_steps(self) -> int:
+        """Number of steps in the horizon, ``horizon_s / step_s``."""
+        return round(self.horizon_s / self.step_s)
+
+    @property
+    def replan_steps(self) -> int:
+        """Number of steps between replans, ``replan_s / step_s``."""
+        return round(self.replan_s / self.step_s)
+
+
+def _speed_within(limits: AircraftLimits, speed: float) -> bool:
+    return limits.speed_mps[0] <= speed <= limits.speed_mps[1]
+
+
+def _scenario_problem(s: Scenario) -> tuple[str, str] | None:
+    """The first cross-field problem of a scenario as ``(key path, expected)``, or None."""
+    limits = s.aircraft.limits
+    lo, hi = limits.speed_mps
+    if not _speed_within(limits, s.ownship.speed_mps):
+        return ("ownship.speed_mps", f"a speed within the aircraft's limits [{_fmt(lo)}, "
+                f"{_fmt(hi)}] m/s, got {_fmt(s.ownship.speed_mps)}")
+    g_lo, g_hi = limits.flight_path_rad
+    if not g_lo <= s.ownship.flight_path_rad <= g_hi:
+        return ("ownship.flight_path_deg", f"an angle within the aircraft's limits "
+                f"[{_fmt(math.degrees(g_lo))}, {_fmt(math.degrees(g_hi))}] deg, got "
+                f"{_fmt(math.degrees(s.ownship.flight_path_rad))}")
+    if not _speed_within(limits, s.reference.speed_mps):
+        return ("reference.speed_mps", f"a speed within the aircraft's limits [{_fmt(lo)}, "
+                f"{_fmt(hi)}] m/s, got {_fmt(s.reference.speed_mps)}")
+    first_use: dict[str, int] = {}
+    for i, ob in enumerate(s.obstacles):
+        if ob.id in first_use:
+            return (f"obstacles[{i}].id", f"a unique id, {ob.id!r} is already used by "
+                    f"obstacles[{first_use[ob.id]}]")
+        first_use[ob.id] = i
+    own = np.asarray(s.ownship.position_m)
+    for i, ob in enumerate(s.obstacles):
+        if ob.appears_s > 0.0:
+            continue
+        distance = float(np.linalg.norm(own - np.asarray(ob.center_m)))
+        if distance <= ob.radius_m:
+            return (f"obstacles[{i}]", f"a protection zone that does not contain the ownship at "
+                    f"t = 0 s: the ownship is {_fmt(distance)} m from center_m, radius_m is "
+                    f"{_fmt(ob.radius_m)}")
+    return None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One encounter: aircraft, initial state, reference, obstacles and planner settings.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name (non-empty).
+    description : str
+        One-line description.
+    duration_s : float
+        Simulated time, s (positive).
+    aircraft : AircraftParams
+        The ownship's aircraft.
+    ownship : OwnshipInitial
+        State at t = 0 s; speed and flight-path angle within the aircraft's limits.
+    reference : Reference
+        The global trajectory; speed within the aircraft's limits.
+    obstacles : tuple of SphereObstacle, optional
+        Obstacles and intruders, unique ids; none known at t = 0 may contain the ownship.
+    planner : PlannerSettings, optional
+        Receding-horizon settings.
+    source : str or None, optional
+        Where the scenario came from (file path, ``"builtin:<name>"``, ``"<memory>"``); not part
+        of equality.
+
+    Notes
+    -----
+    Cross-field problems are reported as ``ValueError`` whose message starts with the
+    scenario-file key path (``"obstacles[2]: expected ..."``).
+    """
+
+    name: str
+    description: str
+    duration_s: float
+    aircraft: AircraftParams
+    ownship: OwnshipInitial
+    reference: Reference
+    obstacles: tuple[SphereObstacle, ...] = ()
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    source: str | None = field(default=None, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+        if not isinstance(self.description, str):
+            raise ValueError(f"description: expected a string, got {self.description!r}")
+        object.__setattr__(self, "duration_s", _positive("duration_s", self.duration_s))
+        for name, kind in (("aircraft", AircraftParams), ("ownship", OwnshipInitial),
+                           ("reference", Reference), ("planner", PlannerSettings)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name}: expected a {kind.__name__}, "
+                                 f"got {type(getattr(self, name)).__name__}")
+        obstacles = tuple(self.obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, SphereObstacle):
+                raise ValueError(f"obstacles[{i}]: expected a SphereObstacle, "
+                                 f"got {type(ob).__name__}")
+        object.__setattr__(self, "obstacles", obstacles)
+        problem = _scenario_problem(self)
+        if problem is not None:
+            raise ValueError(f"{problem[0]}: expected {problem[1]}")
+
+
+# ---------------------------------------------------------------------------------------------
+# the file schema (pydantic): types, finiteness, signs, unknown and missing keys
+
+def _custom(expected: str) -> PydanticCustomError:
+    return PydanticCustomError("expected", expected)
+
+
+def _length(n: int, what: str) -> AfterValidator:
+    def check(value: list[float]) -> list[float]:
+        if len(value) != n:
+            raise _custom(f"{what}, got {len(value)} item{'s' if len(value) != 1 else ''}")
+        return value
+    return AfterValidator(check)
+
+
+def _increasing(value: list[float]) -> list[float]:
+    if not value[0] < value[1]:
+        raise _custom(f"a pair [low, high] with low < high, got [{_fmt(value[0])}, "
+                      f"{_fmt(value[1])}]")
+    return value
+
+
+def _inside(low: float, high: float, what: str) -> AfterValidator:
+    def check(value: list[float]) -> list[float]:
+        if not (low < value[0] and value[1] < high):
+            raise _custom(f"{what}, got [{_fmt(value[0])}, {_fmt(value[1])}]")
+        return value
+    return AfterValidator(check)
+
+
+def _not_negative_low(value: list[float]) -> list[float]:
+    if value[0] < 0.0:
+        raise _custom(f"a pair [low, high] with low >= 0, got [{_fmt(value[0])}, "
+                      f"{_fmt(value[1])}]")
+    return value
+
+
+def _positive_low(value: list[float]) -> list[float]:
+    if not value[0] > 0.0:
+        raise _custom(f"a pair [low, high] with low > 0, got [{_fmt(value[0])}, "
+                      f"{_fmt(value[1])}]")
+    return value
+
+
+def _open_angle(value: float) -> float:
+    if not -90.0 < value < 90.0:
+        raise _custom(f"an angle inside (-90, 90) degrees, got {_fmt(value)}")
+    return value
+
+
+_Num = Annotated[float, Strict(), AllowInfNan(False)]
+_Pos = Annotated[float, Strict(), AllowInfNan(False), Field(gt=0)]
+_Text = Annotated[str, Strict()]
+_Name = Annotated[str, Strict(), Field(min_length=1)]
+_Int = Annotated[int, Strict()]
+_Angle90 = Annotated[float, Strict(), AllowInfNan(False), AfterValidator(_open_angle)]
+_Vec3 = Annotated[list[_Num], _length(3, "a list of 3 numbers [x, y, z]")]
+_Pair = Annotated[list[_Num], _length(2, "a pair of numbers [low, high]"),
+                  AfterValidator(_increasing)]
+_AnglePair = Annotated[_Pair, _inside(-90.0, 90.0, "a pair [low, high] inside (-90, 90) degrees")]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _LimitsModel(_Model):
+    speed_mps: Annotated[_Pair, AfterValidator(_positive_low)] | None = None
+    flight_path_deg: _AnglePair | None = None
+    bank_deg: _AnglePair | None = None
+    load_factor: Annotated[_Pair, AfterValidator(_not_negative_low)] | None = None
+    thrust_n: Annotated[_Pair, AfterValidator(_not_negative_low)] | None = None
+
+
+class _AircraftModel(_Model):
+    preset: _Text
+    mass_kg: _Pos | None = None
+    wing_area_m2: _Pos | None = None
+    span_m: _Pos | None = None
+    cd0: _Pos | None = None
+    oswald_efficiency: _Pos | None = None
+    air_density_kgpm3: _Pos | None = None
+    limits: _LimitsModel | None = None
+
+
+class _OwnshipModel(_Model):
+    position_m: _Vec3
+    speed_mps: _Pos
+    heading_deg: _Num
+    flight_path_deg: _Angle90 = 0.0
+
+
+class _LineModel(_Model):
+    kind: Literal["line"]
+    start_m: _Vec3
+    heading_deg: _Num
+    flight_path_deg: _Angle90 = 0.0
+    speed_mps: _Pos
+
+
+class _WaypointsModel(_Model):
+    kind: Literal["waypoints"]
+    points_m: Annotated[list[_Vec3], Field(min_length=2)]
+    speed_mps: _Pos
+    turn_radius_m: _Pos | None = None
+
+
+class _ObstacleModel(_Model):
+    id: _Name | None = None
+    center_m: _Vec3
+    velocity_mps: _Vec3 | None = None
+    speed_mps: _Pos | None = None
+    heading_deg: _Num | None = None
+    climb_mps: _Num | None = None
+    radius_m: _Pos
+    appears_s: _Num = 0.0
+
+
+class _PlannerModel(_Model):
+    horizon_s: _Pos = 100.0
+    step_s: _Pos = 0.2
+    replan_s: _Pos = 10.0
+    basis: Literal["bezier", "bspline"] = "bezier"
+    degree: Annotated[_Int, Field(ge=3)] = 6
+    control_points: Annotated[_Int, Field(ge=4)] | None = None
+
+
+class _ScenarioModel(_Model):
+    format: _Int
+    name: _Name
+    description: _Text = ""
+    duration_s: _Pos
+    aircraft: Any
+    ownship: _OwnshipModel
+    reference: dict[str, Any]
+    obstacles: list[dict[str, Any]] | None = None
+    planner: _PlannerModel | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# turning pydantic errors into one ScenarioError
+
+def _join(path: str, segment: str | int) -> str:
+    if isinstance(segment, int):
+        return f"{path}[{segment}]"
+    return f"{path}.{segment}" if path else str(segment)
+
+
+def _path_of(loc: tuple[Any, ...], prefix: str = "") -> str:
+    path = prefix
+    for segment in loc:
+        path = _join(path, segment if isinstance(segment, (int, str)) else str(segment))
+    return path
+
+
+def _show(value: Any) -> str:
+    """How a value found in a file is described in messages."""
+    if value is None:
+        return "null (nothing)"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        text = value if len(value) <= 40 else value[:37] + "..."
+        return f"the string {text!r}"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, (list, tuple)):
+        return f"a list of {len(value)} item{'s' if len(value) != 1 else ''}"
+    return f"a {type(value).__name__}"
+
+
+def _model_at(model: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The schema model that holds the last key of ``loc`` (for listing allowed keys)."""
+    current: type[BaseModel] | None = model
+    for segment in loc[:-1]:
+        if isinstance(segment, int) or current is None:
+            continue
+        info = current.model_fields.get(segment)
+        current = _find_model(info.annotation) if info is not None else None
+    return current
+
+
+def _find_model(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _find_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+_TYPE_WORDS = {
+    "float_type": "a number", "float_parsing": "a number", "int_type": "an integer",
+    "int_parsing": "an integer", "int_from_float": "an integer", "string_type": "a string",
+    "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list",
+    "dict_type": "a mapping", "model_type": "a mapping", "model_attributes_type": "a mapping",
+}
+
+
+def _expected_from(error: Mapping[str, Any], model: type[BaseModel]) -> str:
+    kind = error["type"]
+    value = error.get("input")
+    ctx = error.get("ctx") or {}
+    loc = tuple(error["loc"])
+    if kind == "expected":
+        return str(error["msg"])
+    if kind == "missing":
+        return "a value for this required key, but it is missing"
+    if kind == "extra_forbidden":
+        holder = _model_at(model, loc)
+        allowed = f" (allowed: {', '.join(holder.model_fields)})" if holder else ""
+        return f"a known key{allowed}, got unknown key {loc[-1]!r}"
+    if kind == "invalid_key":
+        return f"a string key, got {_show(value)}"
+    if kind in _TYPE_WORDS:
+        return f"{_TYPE_WORDS[kind]}, got {_show(value)}"
+    if kind == "finite_number":
+        return f"a finite number, got {_show(value)}"
+    if kind == "greater_than":
+        return f"a number greater than {_fmt(ctx.get('gt', 0))}, got {_show(value)}"
+    if kind == "greater_than_equal":
+        what = "an integer" if isinstance(value, int) else "a number"
+        return f"{what} >= {ctx.get('ge')}, got {_show(value)}"
+    if kind == "literal_error":
+        return f"{ctx.get('expected')}, got {_show(value)}"
+    if kind == "string_too_short":
+        return "a non-empty string"
+    if kind == "too_short":
+        return f"a list of at least {ctx.get('min_length')} items, got {_show(value)}"
+    if kind == "too_long":
+        return f"a list of at most {ctx.get('max_length')} items, got {_show(value)}"
+    message = str(error.get("msg", kind))
+    return message[:1].lower() + message[1:]
+
+
+def _validate(model: type[BaseModel], data: Any, prefix: str, ctx: _Context) -> Any:
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise ctx.error(_path_of(tuple(first["loc"]), prefix),
+                        _expected_from(first, model)) from None
+
+
+@dataclass(frozen=True, eq=False)
+class _Context:
+    """Where a scenario comes from: the source name and, for YAML files, key lines."""
+
+    source: str
+    lines: Mapping[str, int] = field(default_factory=dict)
+
+    def line_of(self, key_path: str) -> int | None:
+        path = key_path
+        while path:
+            if path in self.lines:
+                return self.lines[path]
+            path = re.sub(r"(\.[^.\[\]]+|\[\d+\])$|^[^.\[\]]+$", "", path)
+        return None
+
+    def error(self, key_path: str, expected: str) -> ScenarioError:
+        return ScenarioError(self.source, key_path, expected, line=self.line_of(key_path))
+
+    def domain_error(self, exc: ValueError, prefix: str) -> ScenarioError:
+        """A ScenarioError from a constructor's ``"name: expected ..."`` ValueError."""
+        text = " ".join(str(exc).split())
+        match = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", text)
+        name, rest = (match.group(1), match.group(2)) if match else ("", text)
+        name = re.sub(r"_rad\b", "_deg", name)
+        expected = rest[len("expected "):] if rest.startswith("expected ") else \
+            f"a valid value ({rest})"
+        key_path = prefix + ("." if prefix and name and not name.startswith("[") else "") + name
+        return self.error(key_path, expected)
+
+
+# ---------------------------------------------------------------------------------------------
+# file model -> dataclasses
+
+def _cos_sin_deg(angle_deg: float) -> tuple[float, float]:
+    """``cos`` and ``sin`` of an angle in degrees, exact at multiples of 90 degrees."""
+    quarters = angle_deg / 90.0
+    if quarters == math.floor(quarters):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(quarters) % 4]
+    rad = math.radians(angle_deg)
+    return math.cos(rad), math.sin(rad)
+
+
+def default_turn_radius_m(speed_mps: float, gravity_mps2: float = GRAVITY_MPS2) -> float:
+    """Default waypoint fillet radius ``V^2 / (g tan(20 deg))``, m.
+
+    Parameters
+    ----------
+    speed_mps : float
+        Reference speed, m/s.
+    gravity_mps2 : float, optional
+        Gravitational acceleration, m/s^2.
+    """
+    return speed_mps**2 / (gravity_mps2 * math.tan(math.radians(DEFAULT_TURN_BANK_DEG)))
+
+
+def _min_turn_radius_m(aircraft: AircraftParams, speed_mps: float) -> float | None:
+    """Tightest level turn at ``speed_mps`` within the bank limits, m (None: cannot turn)."""
+    lo, hi = aircraft.limits.bank_rad
+    bank = min(-lo, hi)
+    if not bank > 0.0:
+        return None
+    return speed_mps**2 / (aircraft.gravity_mps2 * math.tan(bank))
+
+
+def _build_aircraft(raw: Any, ctx: _Context) -> AircraftParams:
+    names = preset_names()
+    if isinstance(raw, str):
+        if raw not in names:
+            raise ctx.error("aircraft", f"a preset name (one of: {', '.join(names)}), "
+                            f"got {raw!r}")
+        return get_preset(raw)
+    if not isinstance(raw, Mapping):
+        raise ctx.error("aircraft", f"a preset name (one of: {', '.join(names)}) or a mapping "
+                        f"with a preset and overrides, got {_show(raw)}")
+    model = _validate(_AircraftModel, raw, "aircraft", ctx)
+    if model.preset not in names:
+        raise ctx.error("aircraft.preset", f"a preset name (one of: {', '.join(names)}), "
+                        f"got {model.preset!r}")
+    overrides: dict[str, Any] = {
+        key: getattr(model, key) for key in ("mass_kg", "wing_area_m2", "span_m", "cd0",
+                                             "oswald_efficiency", "air_density_kgpm3")
+        if getattr(model, key) is not None}
+    if model.limits is not None:
+        limits: dict[str, tuple[float, float]] = {}
+        for key, value in model.limits.model_dump(exclude_none=True).items():
+            if key.endswith("_deg"):
+                limits[key[:-4] + "_rad"] = (math.radians(value[0]), math.radians(value[1]))
+            else:
+                limits[key] = (value[0], value[1])
+        overrides["limits"] = limits
+    try:
+        return get_preset(model.preset).with_overrides(**overrides)
+    except ValueError as exc:
+        raise ctx.domain_error(exc, "aircraft") from None
+
+
+def _build_ownship(model: _OwnshipModel, ctx: _Context) -> OwnshipInitial:
+    try:
+        return OwnshipInitial(tuple(model.position_m), model.speed_mps,
+                              math.radians(model.heading_deg),
+                              math.radians(model.flight_path_deg))
+    except ValueError as exc:
+        raise ctx.domain_error(exc, "ownship") from None
+
+
+def _build_reference(raw: dict[str, Any], aircraft: AircraftParams, ctx: _Context) -> Reference:
+    kinds = {"line": _LineModel, "waypoints": _WaypointsModel}
+    if "kind" not in raw:
+        raise ctx.error("reference.kind", "'line' or 'waypoints', but the key is missing")
+    if not isinstance(raw["kind"], str) or raw["kind"] not in kinds:
+        raise ctx.error("reference.kind", f"'line' or 'waypoints', got {_show(raw['kind'])}")
+    model = _validate(kinds[raw["kind"]], raw, "reference", ctx)
+    g_lo, g_hi = aircraft.limits.flight_path_rad
+    limits_text = (f"within the aircraft's flight-path limits [{_fmt(math.degrees(g_lo))}, "
+                   f"{_fmt(math.degrees(g_hi))}] deg")
+    if isinstance(model, _LineModel):
+        gamma = math.radians(model.flight_path_deg)
+        if not g_lo <= gamma <= g_hi:
+            raise ctx.error("reference.flight_path_deg",
+                            f"an angle {limits_text}, got {_fmt(model.flight_path_deg)}")
+        try:
+            return LineReference(tuple(model.start_m), math.radians(model.heading_deg),
+                                 model.speed_mps, gamma)
+        except ValueError as exc:
+            raise ctx.domain_error(exc, "reference") from None
+
+    points = np.asarray(model.points_m, dtype=float)
+    for i in range(1, len(points)):
+        seg = points[i] - points[i - 1]
+        if not np.linalg.norm(seg) > 1e-6:
+            raise ctx.error(f"reference.points_m[{i}]", "a waypoint different from the "
+                            f"previous one, got {points[i].tolist()} twice")
+        slope = math.atan2(seg[2], math.hypot(seg[0], seg[1]))
+        if not g_lo <= slope <= g_hi:
+            raise ctx.error(f"reference.points_m[{i}]", f"a segment from points_m[{i - 1}] "
+                            f"with a climb angle {limits_text}, got {_fmt(math.degrees(slope))}"
+                            " deg")
+    given = model.turn_radius_m is not None
+    radius = model.turn_radius_m if given else \
+        default_turn_radius_m(model.speed_mps, aircraft.gravity_mps2)
+    min_radius = _min_turn_radius_m(aircraft, model.speed_mps)
+    if min_radius is not None and radius < min_radius * (1.0 - 1e-9):
+        raise ctx.error("reference.turn_radius_m", f"at least {_fmt(min_radius)} m, the "
+                        f"aircraft's tightest turn at {_fmt(model.speed_mps)} m/s, got "
+                        f"{_fmt(radius)}" + ("" if given else " (the default)"))
+    try:
+        ref = WaypointReference(points, model.speed_mps, radius)
+    except ValueError as exc:
+        raise ctx.domain_error(exc, "reference") from None
+    if min_radius is not None:
+        for i, used in enumerate(ref.turn_radii_m, start=1):
+            if used < min_radius * (1.0 - 1e-9):
+                raise ctx.error(f"reference.points_m[{i}]", f"room for a turn of radius "
+                                f"{_fmt(min_radius)} m or more (the aircraft's tightest turn), "
+                                f"but the segments around this waypoint only leave "
+                                f"{_fmt(float(used))} m")
+    return ref
+
+
+def _build_obstacle(raw: Any, index: int, ctx: _Context) -> SphereObstacle:
+    where = f"obstacles[{index}]"
+    if not isinstance(raw, Mapping):
+        raise ctx.error(where, f"a mapping, got {_show(raw)}")
+    model = _validate(_ObstacleModel, raw, where, ctx)
+    polar = {key: getattr(model, key) for key in ("speed_mps", "heading_deg", "climb_mps")
+             if getattr(model, key) is not None}
+    if model.velocity_mps is not None:
+        if polar:
+            key = next(iter(polar))
+            raise ctx.error(f"{where}.{key}", "either velocity_mps or speed_mps + heading_deg "
+                            f"(+ climb_mps), not both: remove {key} or velocity_mps")
+        velocity = tuple(model.velocity_mps)
+    elif polar:
+        for needed, other in (("speed_mps", "heading_deg"), ("heading_deg", "speed_mps")):
+            if needed not in polar:
+                raise ctx.error(f"{where}.{needed}", f"a value: {needed} is required together "
+                                f"with {other if other in polar else 'climb_mps'}")
+        cos_h, sin_h = _cos_sin_deg(model.heading_deg)
+        speed = model.speed_mps
+        velocity = (speed * cos_h, speed * sin_h, model.climb_mps or 0.0)
+    else:
+        velocity = (0.0, 0.0, 0.0)
+    ident = model.id if model.id is not None else f"obstacle{index + 1}"
+    try:
+        return SphereObstacle(tuple(model.center_m), model.radius_m, velocity, model.appears_s,
+                              ident)
+    except ValueError as exc:
+        raise ctx.domain_error(exc, where) from None
+
+
+def _build_planner(model: _PlannerModel | None, ctx: _Context) -> PlannerSettings:
+    if model is None:
+        return PlannerSettings()
+    points = model.control_points if model.control_points is not None else model.degree + 1
+    try:
+        return PlannerSettings(model.horizon_s, model.step_s, model.replan_s, model.basis,
+                               model.degree, points)
+    except ValueError as exc:
+        raise ctx.domain_error(exc, "planner") from None
+
+
+def _parse(data: Any, ctx: _Context) -> Scenario:
+    if not isinstance(data, Mapping):
+        found = "an empty document" if data is None else _show(data)
+        raise ctx.error("", f"a mapping of keys (format, name, duration_s, aircraft, ownship, "
+                        f"reference, ...) at the top level, got {found}")
+    if "format" not in data:
+        raise ctx.error("format", f"{FORMAT_VERSION} (the format version), but the key is "
+                        "missing")
+    version = data["format"]
+    if isinstance(version, bool) or not isinstance(version, int) or version != FORMAT_VERSION:
+        raise ctx.error("format", f"{FORMAT_VERSION} (the only format this version of "
+                        f"splinecas reads), got {_show(version)}")
+    top = _validate(_ScenarioModel, data, "", ctx)
+    aircraft = _build_aircraft(top.aircraft, ctx)
+    ownship = _build_ownship(top.ownship, ctx)
+    reference = _build_reference(top.reference, aircraft, ctx)
+    obstacles = tuple(_build_obstacle(raw, i, ctx) for i, raw in enumerate(top.obstacles or ()))
+    planner = _build_planner(top.planner, ctx)
+    try:
+        return Scenario(top.name, top.description, top.duration_s, aircraft, ownship, reference,
+                        obstacles, planner, ctx.source)
+    except ValueError as exc:
+        raise ctx.domain_error(exc, "") from None
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenario:
+    """Validate a format-1 mapping (as read from a file) and build the :class:`Scenario`.
+
+    Parameters
+    ----------
+    data : Mapping
+        The scenario as plain data: unit-suffixed keys, degrees (``docs/scenario-format.md``).
+    source : str, optional
+        Name used in error messages and stored as :attr:`Scenario.source`.
+
+    Returns
+    -------
+    Scenario
+        In SI units and radians.
+
+    Raises
+    ------
+    ScenarioError
+        At the first problem: unknown or missing key, wrong type, non-finite number or
+        impossible value, naming ``source``, the key path and what was expected.
+    """
+    return _parse(data, _Context(str(source)))
+
+
+# ---------------------------------------------------------------------------------------------
+# reading files
+
+class _Loader(yaml.SafeLoader):
+    """Safe YAML loader that also reads ``1e3``-style numbers (YAML 1.2) as floats."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def _index_yaml(node: yaml.Node, path: str, lines: dict[str, int], seen: set[int],
+                source: str) -> None:
+    """Record the line of every key path and reject duplicate keys."""
+    if id(node) in seen:
+        return
+    seen.add(id(node))
+    if isinstance(node, yaml.MappingNode):
+        first_line: dict[str, int] = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode) or key_node.tag.endswith(":merge"):
+                continue
+            key = key_node.value
+            sub = _join(path, key)
+            line = key_node.start_mark.line + 1
+            if key in first_line:
+                raise ScenarioError(source, sub, f"each key at most once, but {key!r} is "
+                                    f"repeated (first on line {first_line[key]})", line=line)
+            first_line[key] = line
+            lines.setdefault(sub, line)
+            _index_yaml(value_node, sub, lines, seen, source)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            sub = _join(path, i)
+            lines.setdefault(sub, item.start_mark.line + 1)
+            _index_yaml(item, sub, lines, seen, source)
+
+
+def _read_yaml(text: str, source: str) -> tuple[Any, dict[str, int]]:
+    lines: dict[str, int] = {}
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, lines
+        _index_yaml(node, "", lines, set(), source)
+        return loader.construct_document(node), lines
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        problem = str(exc.problem or exc.context or "unreadable text")
+        problem = problem[4:] if problem.startswith("but ") else problem
+        if exc.problem and exc.context and exc.context_mark and exc.problem_mark \
+                and exc.context_mark.line != exc.problem_mark.line:
+            problem += f" ({exc.context} from line {exc.context_mark.line + 1})"
+        raise ScenarioError(source, "", f"valid YAML: {problem}",
+                            line=mark.line + 1 if mark else None,
+                            column=mark.column + 1 if mark else None) from None
+    except yaml.YAMLError as exc:
+        raise ScenarioError(source, "", f"valid YAML: {exc}") from None
+    finally:
+        loader.dispose()
+
+
+class _DuplicateKeys(dict):
+    """A JSON object in which a key was repeated."""
+
+    duplicate: str = ""
+
+
+def _json_object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    repeated = None
+    for key, value in pairs:
+        if key in out and repeated is None:
+            repeated = key
+        out[key] = value
+    if repeated is None:
+        return out
+    marked = _DuplicateKeys(out)
+    marked.duplicate = repeated
+    return marked
+
+
+def _find_duplicate(value: Any, path: str) -> tuple[str, str] | None:
+    if isinstance(value, _DuplicateKeys):
+        return _join(path, value.duplicate), value.duplicate
+    children: Iterator[tuple[str | int, Any]]
+    if isinstance(value, dict):
+        children = iter(value.items())
+    elif isinstance(value, list):
+        children = iter(enumerate(value))
+    else:
+        return None
+    for key, child in children:
+        found = _find_duplicate(child, _join(path, key))
+        if found is not None:
+            return found
+    return None
+
+
+def _read_json(text: str, source: str) -> Any:
+    try:
+        data = json.loads(text, object_pairs_hook=_json_object)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(source, "", f"valid JSON: {exc.msg}", line=exc.lineno,
+                            column=exc.colno) from None
+    except RecursionError:
+        raise ScenarioError(source, "", "valid JSON: nested too deeply") from None
+    found = _find_duplicate(data, "")
+    if found is not None:
+        raise ScenarioError(source, found[0], f"each key at most once, but {found[1]!r} is "
+                            "repeated")
+    return data
+
+
+def _parse_text(text: str, source: str, json_format: bool) -> Scenario:
+    if json_format:
+        return _parse(_read_json(text, source), _Context(source))
+    data, lines = _read_yaml(text, source)
+    return _parse(data, _Context(source, lines))
+
+
+def _scenarios_dir() -> Any:
+    return resources.files("splinecas").joinpath("scenarios")
+
+
+def builtin_scenario_names() -> tuple[str, ...]:
+    """Names of the scenarios shipped with the package, sorted."""
+    return tuple(sorted(entry.name[:-5] for entry in _scenarios_dir().iterdir()
+                        if entry.name.endswith(".yaml") and entry.is_file()))
+
+
+def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
+    """Read a scenario from a file or by built-in name.
+
+    Parameters
+    ----------
+    path_or_name : str or os.PathLike
+        A ``.yaml``, ``.yml`` or ``.json`` file, or the name of a built-in scenario
+        (:func:`builtin_scenario_names`, optionally written ``"builtin:<name>"``).
+
+    Returns
+    -------
+    Scenario
+        With :attr:`Scenario.source` the path as given or ``"builtin:<name>"``.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing or unreadable, is not valid YAML/JSON, or the scenario is
+        invalid (see :func:`parse_scenario`).
+    """
+    text_arg = os.fspath(path_or_name)
+    path = Path(text_arg)
+    if path.suffix.lower() in _FILE_SUFFIXES:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ScenarioError(text_arg, "", "an existing scenario file, but there is no such "
+                                "file") from None
+        except UnicodeDecodeError:
+            raise ScenarioError(text_arg, "", "a UTF-8 text file") from None
+        except OSError as exc:
+            raise ScenarioError(text_arg, "", f"a readable scenario file "
+                                f"({exc.strerror or exc})") from None
+        return _parse_text(text, text_arg, path.suffix.lower() == ".json")
+    name = text_arg[len(_BUILTIN_PREFIX):] if text_arg.startswith(_BUILTIN_PREFIX) else text_arg
+    names = builtin_scenario_names()
+    if name in names:
+        source = _BUILTIN_PREFIX + name
+        text = _scenarios_dir().joinpath(name + ".yaml").read_text(encoding="utf-8")
+        return _parse_text(text, source, json_format=False)
+    if path.is_file():
+        raise ScenarioError(text_arg, "", "a scenario file ending in .yaml, .yml or .json")
+    raise ScenarioError(text_arg, "", f"a scenario file (.yaml, .yml, .json) or a built-in "
+                        f"scenario name (one of: {', '.join(names)})")
+
+
+# ---------------------------------------------------------------------------------------------
+# writing: Scenario -> format-1 mapping
+
+def _degrees(angle_rad: float) -> float:
+    """Degrees that convert back (``math.radians``) to exactly ``angle_rad``, short if possible.
+
+    Angles read from a file satisfy ``angle_rad == radians(d)`` for the ``d`` written there, so
+    a float with that property exists close to ``degrees(angle_rad)``; the shortest one found
+    is returned, else ``degrees(angle_rad)`` itself.
+    """
+    guess = math.degrees(angle_rad)
+    for digits in range(16):
+        rounded = round(guess, digits)
+        if math.radians(rounded) == angle_rad:
+            return rounded
+    low = high = guess
+    for _ in range(64):
+        if math.radians(low) == angle_rad:
+            return low
+        if math.radians(high) == angle_rad:
+            return high
+        low, high = math.nextafter(low, -math.inf), math.nextafter(high, math.inf)
+    return guess
+
+
+def _aircraft_to_data(aircraft: AircraftParams) -> str | dict[str, Any]:
+    if aircraft.name not in preset_names():
+        raise ValueError(f"scenario.aircraft: expected an aircraft derived from a preset "
+                         f"({', '.join(preset_names())}), got name {aircraft.name!r}")
+    preset = get_preset(aircraft.name)
+    if aircraft.gravity_mps2 != preset.gravity_mps2:
+        raise ValueError("scenario.aircraft: expected the preset's gravity_mps2 (format 1 has "
+                         "no key for it)")
+    out: dict[str, Any] = {"preset": aircraft.name}
+    for key in ("mass_kg", "wing_area_m2", "span_m", "cd0", "oswald_efficiency",
+                "air_density_kgpm3"):
+        if getattr(aircraft, key) != getattr(preset, key):
+            out[key] = getattr(aircraft, key)
+    limits: dict[str, list[float]] = {}
+    for key in AircraftLimits.names():
+        value = getattr(aircraft.limits, key)
+        if value != getattr(preset.limits, key):
+            if key.endswith("_rad"):
+                limits[key[:-4] + "_deg"] = [_degrees(value[0]), _degrees(value[1])]
+            else:
+                limits[key] = [value[0], value[1]]
+    if limits:
+        out["limits"] = limits
+    return out if len(out) > 1 else aircraft.name
+
+
+def _reference_to_data(reference: Reference) -> dict[str, Any]:
+    if isinstance(reference, LineReference):
+        return {"kind": "line", "start_m": list(reference.start_m),
+                "heading_deg": _degrees(reference.line_heading_rad),
+                "flight_path_deg": _degrees(reference.line_flight_path_rad),
+                "speed_mps": reference.speed_mps}
+    if isinstance(reference, WaypointReference):
+        return {"kind": "waypoints",
+                "points_m": [[float(v) for v in p] for p in reference.points_m],
+                "speed_mps": reference.speed_mps, "turn_radius_m": reference.turn_radius_m}
+    raise ValueError(f"scenario.reference: expected a LineReference or WaypointReference, got "
+                     f"{type(reference).__name__}")
+
+
+def _obstacle_to_data(obstacle: SphereObstacle) -> dict[str, Any]:
+    out: dict[str, Any] = {"id": obstacle.id, "center_m": list(obstacle.center_m)}
+    if obstacle.is_moving:
+        out["velocity_mps"] = list(obstacle.velocity_mps)
+    out["radius_m"] = obstacle.radius_m
+    out["appears_s"] = obstacle.appears_s
+    return out
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The scenario as a format-1 mapping (unit-suffixed keys, degrees, plain Python types).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario; its aircraft must be a preset, possibly with overrides.
+
+    Returns
+    -------
+    dict
+        Ready for ``yaml.safe_dump`` or ``json.dump``; ``parse_scenario`` of it gives a
+        scenario equal to ``scenario`` field by field (``source`` aside). Optional keys are
+        written out explicitly, obstacle velocities as ``velocity_mps`` and the aircraft as
+        the preset name plus only the fields that differ from the preset.
+    """
+    own = scenario.ownship
+    planner = scenario.planner
+    return {
+        "format": FORMAT_VERSION,
+        "name": scenario.name,
+        "description": scenario.description,
+        "duration_s": scenario.duration_s,
+        "aircraft": _aircraft_to_data(scenario.aircraft),
+        "ownship": {"position_m": list(own.position_m), "speed_mps": own.speed_mps,
+                    "heading_deg": _degrees(own.heading_rad),
+                    "flight_path_deg": _degrees(own.flight_path_rad)},
+        "reference": _reference_to_data(scenario.reference),
+        "obstacles": [_obstacle_to_data(ob) for ob in scenario.obstacles],
+        "planner": {"horizon_s": planner.horizon_s, "step_s": planner.step_s,
+                    "replan_s": planner.replan_s, "basis": planner.basis,
+                    "degree": planner.degree, "control_points": planner.control_points},
+    }

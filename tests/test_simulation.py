@@ -1,0 +1,183 @@
+"""Closed-loop acceptance: every built-in scenario flown end to end through the CLI.
+
+The checks recompute everything from the written files (trajectory.csv, metrics.json) with
+independent code: closest approaches from the logged track and the obstacles' straight-line
+motion, limits from the logged inputs, and the logged track from the logged bank, load factor
+and speed pushed through eq. (2).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from splinecas.cli import main
+from splinecas.metrics import read_trajectory_csv
+from splinecas.scenario import builtin_scenario_names, load_scenario
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Run every built-in once through `splinecas run` (figures only for paper-b)."""
+    out = {}
+    for name in builtin_scenario_names():
+        folder = tmp_path_factory.mktemp(name)
+        args = ["run", name, "--out", str(folder)]
+        if name != "paper-b":
+            args.append("--no-plots")
+        assert main(args) == 0
+        out[name] = (load_scenario(name), folder)
+    return out
+
+
+def _closest(scenario, log):
+    """Per obstacle: min centre distance over t >= appears_s, recomputed from the CSV."""
+    t = log["t_s"]
+    pos = np.column_stack([log["x_m"], log["y_m"], log["z_m"]])
+    result = {}
+    for ob in scenario.obstacles:
+        keep = t >= ob.appears_s - 1e-9
+        centre = np.asarray(ob.center_m) + np.outer(t[keep], ob.velocity_mps)
+        d = np.linalg.norm(pos[keep] - centre, axis=1)
+        result[ob.id] = (float(d.min()), float(t[keep][np.argmin(d)]))
+    return result
+
+
+def test_builtins_include_required_scenarios():
+    names = set(builtin_scenario_names())
+    assert {"paper-a", "paper-b"} <= names
+    assert len(names) >= 6
+
+
+@pytest.mark.parametrize("name", builtin_scenario_names())
+def test_no_zone_entered_and_metrics_match_trajectory(runs, name):
+    scenario, folder = runs[name]
+    metrics = json.loads((folder / "metrics.json").read_text())
+    log = read_trajectory_csv(folder / "trajectory.csv")
+    closest = _closest(scenario, log)
+    assert metrics["format"] == 1
+    assert metrics["scenario"] == scenario.name
+    assert metrics["violations"] == 0
+    by_id = {o["id"]: o for o in metrics["obstacles"]}
+    for ob in scenario.obstacles:
+        d_csv, t_csv = closest[ob.id]
+        entry = by_id[ob.id]
+        assert d_csv > ob.radius_m, f"{ob.id}: entered the zone ({d_csv:.1f} m)"
+        assert entry["violated"] is False
+        # metrics may refine between samples: never larger than the sampled minimum
+        assert entry["min_distance_m"] <= d_csv + 1e-3
+        assert entry["min_distance_m"] >= d_csv - 5.0
+        assert abs(entry["time_of_min_s"] - t_csv) <= 0.5
+    if scenario.obstacles:
+        expected = min(closest[o.id][0] - o.radius_m for o in scenario.obstacles)
+        assert metrics["min_clearance_m"] == pytest.approx(expected, abs=5.0)
+
+
+@pytest.mark.parametrize("name", builtin_scenario_names())
+def test_limits_respected(runs, name):
+    scenario, folder = runs[name]
+    metrics = json.loads((folder / "metrics.json").read_text())
+    log = read_trajectory_csv(folder / "trajectory.csv")
+    lim = scenario.aircraft.limits
+    checks = {
+        "speed_mps": (log["speed_mps"], lim.speed_mps),
+        "flight_path_deg": (log["flight_path_deg"], np.degrees(lim.flight_path_rad)),
+        "bank_deg": (log["bank_deg"], np.degrees(lim.bank_rad)),
+        "load_factor": (log["load_factor"], lim.load_factor),
+        "thrust_n": (log["thrust_n"], lim.thrust_n),
+    }
+    for key, (values, (lo, hi)) in checks.items():
+        tol = 1e-4 * (hi - lo)
+        assert values.min() >= lo - tol, f"{key} below {lo}: {values.min()}"
+        assert values.max() <= hi + tol, f"{key} above {hi}: {values.max()}"
+    assert metrics["limits"]["exceeded"] == []
+
+
+@pytest.mark.parametrize("name", builtin_scenario_names())
+def test_returns_to_the_reference(runs, name):
+    scenario, folder = runs[name]
+    log = read_trajectory_csv(folder / "trajectory.csv")
+    metrics = json.loads((folder / "metrics.json").read_text())
+    t_end = log["t_s"][-1]
+    end = np.array([[log["x_m"][-1], log["y_m"][-1], log["z_m"][-1]]])
+    # "ends clear of obstacles": no zone within 1 km of the aircraft at the end
+    clear = all(
+        np.linalg.norm(end[0] - (np.asarray(o.center_m) + t_end * np.asarray(o.velocity_mps)))
+        > o.radius_m + 1000.0 for o in scenario.obstacles)
+    cross = float(scenario.reference.cross_track_m(end)[0])
+    assert metrics["path"]["final_cross_track_m"] == pytest.approx(cross, abs=0.05)
+    if clear:
+        assert cross < 10.0
+
+
+@pytest.mark.parametrize("name", builtin_scenario_names())
+def test_logged_inputs_reproduce_the_logged_track(runs, name):
+    """Bank and load factor through eq. (2), with the logged speed, give the logged track."""
+    _, folder = runs[name]
+    log = read_trajectory_csv(folder / "trajectory.csv")
+    t = log["t_s"]
+    speed = log["speed_mps"]
+    phi = np.radians(log["bank_deg"])
+    n = log["load_factor"]
+    pos = np.column_stack([log["x_m"], log["y_m"], log["z_m"]])
+    gamma0 = np.radians(log["flight_path_deg"])
+    chi0 = np.unwrap(np.radians(log["heading_deg"]))
+
+    def rhs(v, gam, chi, ph, nn):
+        return (np.array([v * math.cos(gam) * math.cos(chi), v * math.cos(gam) * math.sin(chi),
+                          v * math.sin(gam)]),
+                G / v * (nn * math.cos(ph) - math.cos(gam)),
+                G / v * nn * math.sin(ph) / math.cos(gam))
+
+    window = 50  # 10 s windows, re-anchored on the log
+    worst_pos, worst_angle = 0.0, 0.0
+    for start in range(0, len(t) - 1, window):
+        p, gam, chi = pos[start].copy(), gamma0[start], chi0[start]
+        for k in range(start, min(start + window, len(t) - 1)):
+            dt = t[k + 1] - t[k]
+            sub = 8
+            h = dt / sub
+            for j in range(sub):  # RK4 with speed interpolated linearly inside the step
+                def v_at(frac, k=k):
+                    return speed[k] + frac * (speed[k + 1] - speed[k])
+                f0 = j / sub
+                k1 = rhs(v_at(f0), gam, chi, phi[k], n[k])
+                k2 = rhs(v_at(f0 + 0.5 / sub), gam + 0.5 * h * k1[1], chi + 0.5 * h * k1[2],
+                         phi[k], n[k])
+                k3 = rhs(v_at(f0 + 0.5 / sub), gam + 0.5 * h * k2[1], chi + 0.5 * h * k2[2],
+                         phi[k], n[k])
+                k4 = rhs(v_at(f0 + 1.0 / sub), gam + h * k3[1], chi + h * k3[2], phi[k], n[k])
+                p = p + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+                gam = gam + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+                chi = chi + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            worst_pos = max(worst_pos, float(np.linalg.norm(p - pos[k + 1])))
+            worst_angle = max(worst_angle, abs(gam - gamma0[k + 1]), abs(chi - chi0[k + 1]))
+    assert worst_pos < 1.0, f"track not reproduced: {worst_pos:.3f} m"
+    assert worst_angle < math.radians(0.5)
+
+
+def test_paper_b_head_on_passed_and_slower_overtaken(runs):
+    scenario, folder = runs["paper-b"]
+    log = read_trajectory_csv(folder / "trajectory.csv")
+    t = log["t_s"]
+    x = log["x_m"]
+    closest = _closest(scenario, log)
+    i1 = next(o for o in scenario.obstacles if o.velocity_mps[0] < 0)
+    i2 = next(o for o in scenario.obstacles if o.velocity_mps[0] > 0)
+    assert closest[i1.id][0] > 200.0 and closest[i2.id][0] > 200.0
+    # passed: the aircraft ends beyond both intruders along x (head-on one behind it)
+    x1_end = i1.center_m[0] + i1.velocity_mps[0] * t[-1]
+    x2_end = i2.center_m[0] + i2.velocity_mps[0] * t[-1]
+    assert x[-1] > x1_end and x[-1] > x2_end
+    # overtaken: the aircraft was behind intruder2 at the start and ahead at the end
+    assert x[0] < i2.center_m[0]
+    cross = scenario.reference.cross_track_m(
+        np.column_stack([x, log["y_m"], log["z_m"]])[-1:])[0]
+    assert cross < 10.0
+    pngs = sorted(p.name for p in folder.glob("*.png"))
+    assert len(pngs) >= 2
