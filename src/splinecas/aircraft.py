@@ -18,12 +18,14 @@ that the planner can simulate its 27 candidate manoeuvres in one call.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ._checks import real_number
 
 __all__ = [
     "GRAVITY_MPS2",
@@ -90,8 +92,10 @@ class AircraftLimits:
             raise ValueError("limits.flight_path_rad: expected an interval inside (-pi/2, pi/2)")
         if not (-half_pi < self.bank_rad[0] and self.bank_rad[1] < half_pi):
             raise ValueError("limits.bank_rad: expected an interval inside (-pi/2, pi/2)")
-        if self.load_factor[0] < 0.0 or self.thrust_n[0] < 0.0:
-            raise ValueError("limits: expected non-negative lower load factor and thrust")
+        for name in ("load_factor", "thrust_n"):
+            if getattr(self, name)[0] < 0.0:
+                raise ValueError(f"limits.{name}: expected a non-negative lower limit, "
+                                 f"got {getattr(self, name)[0]}")
 
     @staticmethod
     def names() -> tuple[str, ...]:
@@ -152,10 +156,7 @@ class AircraftParams:
     def __post_init__(self) -> None:
         for name in ("mass_kg", "wing_area_m2", "span_m", "cd0", "oswald_efficiency",
                      "air_density_kgpm3", "gravity_mps2"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, real_number(name, getattr(self, name), positive=True))
         if not isinstance(self.limits, AircraftLimits):
             raise ValueError(f"limits: expected an AircraftLimits, "
                              f"got {type(self.limits).__name__}")
@@ -188,8 +189,17 @@ class AircraftParams:
 
     def with_overrides(self, **changes: Any) -> AircraftParams:
         """A copy with some fields replaced (validated again); ``limits`` may be a mapping."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"{unknown[0]}: not an aircraft parameter; expected one of "
+                             f"{', '.join(sorted(known))}")
         limits = changes.pop("limits", None)
         if isinstance(limits, dict):
+            bad = sorted(set(limits) - set(AircraftLimits.names()))
+            if bad:
+                raise ValueError(f"limits.{bad[0]}: not an aircraft limit; expected one of "
+                                 f"{', '.join(AircraftLimits.names())}")
             limits = replace(self.limits, **limits)
         if limits is not None:
             changes["limits"] = limits
@@ -334,7 +344,9 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
     state0 : array_like, shape (..., 6)
         Initial states.
     inputs : array_like, shape (..., 3) or (n_steps, ..., 3)
-        Inputs held over the whole run, or one set per step (zero-order hold).
+        Inputs held over the whole run, or one set per step (zero-order hold) when they have
+        one more axis than ``state0`` and it has length ``n_steps``. Batch shapes broadcast
+        (one state with 27 input sets gives 27 trajectories).
     dt_s : float
         Step, s (positive).
     n_steps : int
@@ -342,7 +354,7 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
 
     Returns
     -------
-    ndarray, shape (n_steps + 1, ..., 6)
+    ndarray, shape (n_steps + 1, *batch, 6)
         The states at ``t = 0, dt_s, ..., n_steps * dt_s``.
     """
     state = np.asarray(state0, dtype=float)
@@ -355,14 +367,23 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
         raise ValueError("state0: expected positive speed (last component)")
     if u.ndim < 1 or u.shape[-1] != 3 or not np.all(np.isfinite(u)):
         raise ValueError(f"inputs: expected finite values of shape (..., 3), got {u.shape}")
-    if not (math.isfinite(dt_s) and dt_s > 0):
-        raise ValueError(f"dt_s: expected a positive step, got {dt_s!r}")
-    if int(n_steps) != n_steps or n_steps < 0:
+    real_number("dt_s", dt_s, positive=True)
+    if (isinstance(n_steps, bool) or not isinstance(n_steps, (int, float, np.integer))
+            or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0):
         raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
+    n_steps = int(n_steps)
+    # Per-step inputs carry one more leading axis than the state, of length n_steps.
     per_step = u.ndim == state.ndim + 1 and u.shape[0] == n_steps
-    out = np.empty((int(n_steps) + 1, *state.shape))
+    held_shape = u.shape[1:-1] if per_step else u.shape[:-1]
+    try:
+        batch = np.broadcast_shapes(state.shape[:-1], held_shape)
+    except ValueError:
+        raise ValueError(f"inputs: expected a batch shape compatible with state0's "
+                         f"{state.shape[:-1]}, got {held_shape}") from None
+    state = np.broadcast_to(state, (*batch, 6)).copy()
+    out = np.empty((n_steps + 1, *batch, 6))
     out[0] = state
-    for i in range(int(n_steps)):
+    for i in range(n_steps):
         state = rk4_step(params, state, u[i] if per_step else u, dt_s)
         out[i + 1] = state
     return out

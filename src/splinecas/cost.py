@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ._checks import real_number
 from .aircraft import AircraftParams
 from .flatness import limited_quantities
 
@@ -91,10 +92,7 @@ class CostConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{f.name}: expected a non-negative finite number, "
-                                 f"got {value!r}")
+            real_number(f.name, getattr(self, f.name), non_negative=True)
         for name in ("limit_margin_min_pct", "obstacle_margin_min_m", "limit_scale"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: expected a positive number")

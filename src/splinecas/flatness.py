@@ -27,7 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .aircraft import AircraftParams, _constants
 
-__all__ = ["LIMITED_QUANTITIES", "FlatState", "flat_inputs", "flat_state"]
+__all__ = ["LIMITED_QUANTITIES", "FlatState", "LimitedQuantities", "flat_derivatives",
+           "flat_inputs", "flat_state", "limited_quantities"]
 
 _EPS_MPS = 1e-6
 LIMITED_QUANTITIES = ("speed_mps", "flight_path_rad", "bank_rad", "load_factor", "thrust_n")

@@ -9,12 +9,13 @@ are computed in one vectorised expression.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ._checks import real_number
 
 __all__ = ["ObstacleField", "SphereObstacle"]
 
@@ -53,13 +54,8 @@ class SphereObstacle:
     def __post_init__(self) -> None:
         object.__setattr__(self, "center_m", _vector3("center_m", self.center_m))
         object.__setattr__(self, "velocity_mps", _vector3("velocity_mps", self.velocity_mps))
-        if not (isinstance(self.radius_m, (int, float)) and math.isfinite(self.radius_m)
-                and self.radius_m > 0):
-            raise ValueError(f"radius_m: expected a positive finite number, got {self.radius_m!r}")
-        if not (isinstance(self.appears_s, (int, float)) and math.isfinite(self.appears_s)):
-            raise ValueError(f"appears_s: expected a finite number, got {self.appears_s!r}")
-        object.__setattr__(self, "radius_m", float(self.radius_m))
-        object.__setattr__(self, "appears_s", float(self.appears_s))
+        object.__setattr__(self, "radius_m", real_number("radius_m", self.radius_m, positive=True))
+        object.__setattr__(self, "appears_s", real_number("appears_s", self.appears_s))
 
     @property
     def is_moving(self) -> bool:

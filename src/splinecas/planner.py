@@ -28,6 +28,7 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import real_number
 from .aircraft import AircraftParams
 from .candidates import EnvelopeProtection, candidate_demands, simulate_candidates
 from .cost import CostConfig, CostProblem, CostTerms
@@ -114,10 +115,8 @@ class PlannerConfig:
         for name in ("horizon_s", "step_s", "time_budget_s", "candidate_step_s",
                      "fit_velocity_weight_s", "fit_acceleration_weight_s2"):
             value = getattr(self, name)
-            if name == "time_budget_s" and value is None:
-                continue
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+            if not (name == "time_budget_s" and value is None):
+                real_number(name, value, positive=True)
         ratio = self.candidate_step_s / self.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError("candidate_step_s: expected a whole multiple of step_s")
@@ -334,8 +333,7 @@ class Planner:
                              f"got {np.asarray(state).tolist()!r}")
         if x[5] <= 0 or abs(x[3]) >= 0.5 * math.pi:
             raise ValueError("state: expected positive speed and |flight path| < pi/2")
-        if not (isinstance(t_s, (int, float)) and math.isfinite(t_s)):
-            raise ValueError(f"t_s: expected a finite time, got {t_s!r}")
+        t_s = real_number("t_s", t_s)
         if not isinstance(reference, Reference):
             raise ValueError(f"reference: expected a Reference, got {type(reference).__name__}")
         field_ = _as_field(obstacles).known_at(float(t_s))

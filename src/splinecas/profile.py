@@ -22,12 +22,12 @@ and every sampled quantity is ``X = X_ic @ ic + X_free @ z`` with matrices compu
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ._checks import real_number
 from .splines import SplineBasis
 
 __all__ = ["ProfileGrid", "TrajectorySamples"]
@@ -92,14 +92,15 @@ class ProfileGrid:
         if not isinstance(self.basis, SplineBasis):
             raise ValueError(f"basis: expected a SplineBasis, got {type(self.basis).__name__}")
         for name in ("horizon_s", "step_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
+            object.__setattr__(self, name, real_number(name, getattr(self, name), positive=True))
         n_steps = round(self.horizon_s / self.step_s)
         if n_steps < 1 or abs(n_steps * self.step_s - self.horizon_s) > 1e-9 * self.horizon_s:
             raise ValueError(f"step_s: expected horizon_s / step_s to be a whole number, got "
                              f"{self.horizon_s} / {self.step_s}")
         m = self.basis.n_basis
+        if self.basis.degree < 2:
+            raise ValueError(f"basis: expected degree >= 2 (the initial jerk needs a second "
+                             f"derivative), got degree {self.basis.degree}")
         if m < 4:
             raise ValueError(f"basis: expected at least 4 control points (3 are fixed by the "
                              f"initial conditions), got {m}")
@@ -224,6 +225,10 @@ class ProfileGrid:
         -------
         ndarray, shape (..., n_free, 3)
         """
+        if isinstance(every, bool) or not isinstance(every, int) or every < 1 \
+                or self.n_steps % every:
+            raise ValueError(f"every: expected a positive integer dividing {self.n_steps}, "
+                             f"got {every!r}")
         op = (self.fit_matrix(velocity_weight_s, every, acceleration_weight_s2)
               if operator is None else operator)
         ic = np.asarray(initial, float)
