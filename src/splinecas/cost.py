@@ -33,7 +33,8 @@ from ._checks import real_number
 from .aircraft import AircraftParams
 from .flatness import limited_quantities
 
-__all__ = ["CostConfig", "CostProblem", "CostTerms", "yukawa"]
+__all__ = ["CostConfig", "CostProblem", "CostTerms", "CurvatureTerms", "yukawa",
+           "yukawa_curvature"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +127,30 @@ def yukawa(d: NDArray[np.float64], scale: float, decay: float,
         value = value + h * (slope + 0.5 * curvature * h)
         slope = slope + curvature * h
     return value, slope
+
+
+def yukawa_curvature(d: NDArray[np.float64], scale: float, decay: float,
+                     d_min: float) -> NDArray[np.float64]:
+    """Second derivative of :func:`yukawa` (constant below ``d_min``); always positive."""
+    dc = np.maximum(d, d_min)
+    ad = decay * dc
+    return scale * np.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
+
+
+class CurvatureTerms(NamedTuple):
+    """Pieces of the Gauss-Newton Hessian of the cost, per grid point (N points).
+
+    For the limit penalties ``Y(d(v, a))`` the second derivatives of the margins are dropped
+    (Gauss-Newton: ``Y''(d) grad d grad d^T``, positive semi-definite because ``Y'' > 0``). The
+    obstacle penalties' Hessian with respect to position is exact (it can be indefinite: the
+    solver's damping takes care of that).
+    """
+
+    position: NDArray[np.float64]         # (N, 3, 3) obstacle Hessian w.r.t. position (exact)
+    limit_weights: NDArray[np.float64]    # (N, 5) weighted Y'' of each limited quantity
+    d_velocity: NDArray[np.float64]       # (N, 5, 3) Jacobians of the limited quantities
+    d_acceleration: NDArray[np.float64]   # (N, 5, 3)
+    terminal_velocity: NDArray[np.float64]  # (3, 3) terminal-term curvature w.r.t. v_N
 
 
 def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -232,8 +257,15 @@ class CostProblem:
         cost : float
         d_pos, d_vel, d_acc : ndarray, shape (N, 3)
         """
-        terms, grads = self._evaluate(pos, vel, acc, gradient=True)
+        terms, grads, _ = self._evaluate(pos, vel, acc, gradient=True)
         return terms.total, grads[0], grads[1], grads[2]
+
+    def value_gradient_curvature(
+        self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
+    ) -> tuple[float, tuple[NDArray[np.float64], ...], CurvatureTerms]:
+        """Total cost, its gradients (d_pos, d_vel, d_acc) and the Gauss-Newton curvature."""
+        terms, grads, curvature = self._evaluate(pos, vel, acc, gradient=True, curvature=True)
+        return terms.total, grads, curvature
 
     def _limit_penalty(self, values: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
         cfg = self.config
@@ -246,7 +278,7 @@ class CostProblem:
         return y_lo + y_hi, (s_lo - s_hi) * self._lim_pct
 
     def _evaluate(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                  acc: NDArray[np.float64], gradient: bool):
+                  acc: NDArray[np.float64], gradient: bool, curvature: bool = False):
         cfg = self.config
         inv_n = 1.0 / self._n
         e_pos = pos - self.desired_position_m
@@ -271,7 +303,7 @@ class CostProblem:
         j_term = cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
         terms = CostTerms(j_pos, j_speed, j_lim, j_obs, j_term)
         if not gradient:
-            return terms, None
+            return terms, None, None
 
         g_pos = (2.0 * cfg.position_weight * inv_n) * e_pos
         if self.n_obstacles:
@@ -283,4 +315,30 @@ class CostProblem:
         g_acc = np.einsum("nq,nqj->nj", dlim, lq.d_acceleration)
         g_vel[-1] += -2.0 * cfg.heading_weight * dh * lq.d_heading_d_velocity[-1]
         g_vel[-1] += -2.0 * cfg.flight_path_weight * dg * lq.d_velocity[-1, 1]
-        return terms, (g_pos, g_vel, g_acc)
+        if not curvature:
+            return terms, (g_pos, g_vel, g_acc), None
+
+        if self.n_obstacles:
+            # Exact Hessian of Y(|p - c| - r) w.r.t. p: Y'' u u^T + Y' (I - u u^T) / |p - c|.
+            safe = np.maximum(dist, 1e-9)
+            unit = rel / safe[..., None]
+            scale = cfg.obstacle_weight * inv_n
+            w2 = scale * yukawa_curvature(dist - self._zone_m, cfg.obstacle_scale,
+                                          cfg.obstacle_decay_per_m, cfg.obstacle_margin_min_m)
+            w1 = scale * dy_obs / safe
+            c_pos = np.einsum("kn,kna,knb->nab", w2 - w1, unit, unit)
+            c_pos += w1.sum(axis=0)[:, None, None] * np.eye(3)
+        else:
+            c_pos = np.zeros((self._n, 3, 3))
+        d_lo = (lq.values - self._lim_lo) * self._lim_pct
+        d_hi = (self._lim_hi - lq.values) * self._lim_pct
+        y2 = (yukawa_curvature(d_lo, cfg.limit_scale, cfg.limit_decay_per_pct,
+                               cfg.limit_margin_min_pct)
+              + yukawa_curvature(d_hi, cfg.limit_scale, cfg.limit_decay_per_pct,
+                                 cfg.limit_margin_min_pct))
+        gh, gg = lq.d_heading_d_velocity[-1], lq.d_velocity[-1, 1]
+        c_term = 2.0 * (cfg.heading_weight * np.outer(gh, gh)
+                        + cfg.flight_path_weight * np.outer(gg, gg))
+        curv = CurvatureTerms(c_pos, (cfg.limit_weight * inv_n) * y2 * self._lim_pct**2,
+                              lq.d_velocity, lq.d_acceleration, c_term)
+        return terms, (g_pos, g_vel, g_acc), curv

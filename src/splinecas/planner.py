@@ -7,8 +7,8 @@ One replan (paper, sections IV-C to IV-G):
    straight-line projection);
 3. seeds: the 27 extreme-input candidates (:mod:`splinecas.candidates`) fitted to the
    parameterisation, the previous plan shifted to now, and the reference itself fitted;
-4. the seed of least cost starts a quasi-Newton solve (L-BFGS-B with the analytic gradient)
-   under an iteration and time budget;
+4. the seed of least cost starts a Levenberg-Marquardt solve on the exact gradient and a
+   Gauss-Newton Hessian (:mod:`splinecas.solver`) under an iteration and time budget;
 5. the plan returned is the best *safe* trajectory among the solution and the seeds: outside
    every protection zone, then within the limits, then of least cost; ``Plan.status`` says
    which it was.
@@ -36,6 +36,7 @@ from .flatness import FlatState, flat_derivatives, flat_state, limited_quantitie
 from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples
 from .reference import Reference
+from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
 
 __all__ = ["Plan", "Planner", "PlannerConfig"]
@@ -64,6 +65,10 @@ class PlannerConfig:
         NURBS weights, one per control point (only for ``basis="nurbs"``).
     cost : CostConfig
         Cost weights and penalty shapes.
+    solver : {"levenberg-marquardt", "scipy-lbfgsb"}
+        The gradient solver: splinecas's Levenberg-Marquardt on the Gauss-Newton model
+        (default), or SciPy's L-BFGS-B with the analytic gradient (the baseline), run on
+        coefficients preconditioned by the tracking Hessian.
     max_iterations : int
         Iteration budget of the solver.
     time_budget_s : float or None
@@ -75,6 +80,11 @@ class PlannerConfig:
         shape, not precision.
     fit_velocity_weight_s : float
         Weight of velocity errors (s) relative to position errors when fitting seeds.
+    seed_scales : tuple of float
+        Each candidate also seeds at these fractions of the way from the reference fit to the
+        candidate's fit (1.0 is the candidate itself). A held extreme manoeuvre fitted over the
+        whole horizon ends far from the reference and usually past a limit; what it offers the
+        solver is its direction (left, right, over, under), which a fraction keeps.
     fit_acceleration_weight_s2 : float
         Weight of acceleration errors (s^2) when fitting candidates: a low-degree spline cannot
         follow the sharp onset of an extreme manoeuvre, and without this term the least-squares
@@ -90,11 +100,13 @@ class PlannerConfig:
     control_points: int = 7
     weights: tuple[float, ...] | None = None
     cost: CostConfig = field(default_factory=CostConfig)
-    max_iterations: int = 100
+    solver: str = "levenberg-marquardt"
+    max_iterations: int = 60
     time_budget_s: float | None = None
     candidate_step_s: float = 1.0
     fit_velocity_weight_s: float = 5.0
     fit_acceleration_weight_s2: float = 200.0
+    seed_scales: tuple[float, ...] = (0.25, 0.5, 1.0)
     envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
 
     def __post_init__(self) -> None:
@@ -110,6 +122,9 @@ class PlannerConfig:
                              f"control points, got {self.control_points}")
         if (self.weights is None) != (self.basis != "nurbs"):
             raise ValueError("weights: expected NURBS weights exactly when basis is 'nurbs'")
+        if self.solver not in ("levenberg-marquardt", "scipy-lbfgsb"):
+            raise ValueError(f"solver: expected 'levenberg-marquardt' or 'scipy-lbfgsb', "
+                             f"got {self.solver!r}")
         if not isinstance(self.max_iterations, int) or self.max_iterations < 0:
             raise ValueError("max_iterations: expected a non-negative integer")
         for name in ("horizon_s", "step_s", "time_budget_s", "candidate_step_s",
@@ -117,6 +132,11 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
+        if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
+                or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                       or not 0 < v <= 1 for v in self.seed_scales)):
+            raise ValueError(f"seed_scales: expected a non-empty tuple of numbers in (0, 1], "
+                             f"got {self.seed_scales!r}")
         ratio = self.candidate_step_s / self.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError("candidate_step_s: expected a whole multiple of step_s")
@@ -296,6 +316,7 @@ class Planner:
                           + config.cost.speed_weight * vf.T @ vf)
         h0 += 1e-9 * np.trace(h0) * np.eye(h0.shape[0])
         self._precondition = np.linalg.inv(np.linalg.cholesky(h0))  # L^-1
+        self._h_track = np.kron(h0, np.eye(3))  # for z flattened row-major (n_free, 3)
 
     # ------------------------------------------------------------------ boundary
     def plan(self, state: ArrayLike, t_s: float, reference: Reference,
@@ -412,7 +433,14 @@ class Planner:
         z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
                           every=every, target_acceleration_mps2=acc,
                           acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
-        extra = [grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine)]
+        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine)
+        scaled, scaled_names = [], []
+        for scale in cfg.seed_scales:
+            scaled.append(z_ref + scale * (z_cand - z_ref))
+            scaled_names += (list(names) if scale == 1.0 else [f"{n}@{scale:g}" for n in names])
+        z_cand = np.concatenate(scaled)
+        names = scaled_names
+        extra = [z_ref]
         extra_names = ["reference"]
         if previous is not None:
             shifted = self._shift(previous, t_abs)
@@ -443,6 +471,26 @@ class Planner:
 
     def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float):
         cfg, grid = self.config, self.grid
+        if cfg.max_iterations == 0:
+            return None, 0, "solver disabled", "seed"
+        deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
+        if cfg.solver == "levenberg-marquardt":
+            traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
+                                    grid.acc_ic[1:] @ ic, grid.pos_free[1:],
+                                    grid.vel_free[1:], grid.acc_free[1:])
+            try:
+                res = levenberg_marquardt(problem, traj, self._h_track, z0,
+                                          max_iterations=cfg.max_iterations, deadline=deadline)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                return None, 0, f"solver failed: {exc}", "seed"
+            if not np.all(np.isfinite(res.z)):
+                return None, res.iterations, "solver returned non-finite values", "seed"
+            return res.z, res.iterations, res.message, res.status
+        return self._solve_scipy(problem, p0, ic, z0, deadline)
+
+    def _solve_scipy(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64],
+                     deadline: float):
+        cfg, grid = self.config, self.grid
         shape = z0.shape
         lin = self._precondition  # z = lin^T y, dJ/dy = lin dJ/dz
         pos_ic = p0 + grid.pos_ic[1:] @ ic
@@ -459,7 +507,6 @@ class Planner:
                 return math.inf, np.zeros(yflat.size)
             return j, grad.ravel()
 
-        deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
         timed_out = False
 
         def callback(intermediate: Any) -> None:
@@ -468,8 +515,6 @@ class Planner:
                 timed_out = True
                 raise StopIteration
 
-        if cfg.max_iterations == 0:
-            return None, 0, "solver disabled", "seed"
         try:
             y0 = np.linalg.solve(lin.T, z0)
             res = scipy.optimize.minimize(fun, y0.ravel(), jac=True, method="L-BFGS-B",
