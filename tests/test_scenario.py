@@ -204,7 +204,7 @@ def test_defaults_are_applied() -> None:
     assert s.ownship.flight_path_rad == 0.0
     assert s.reference.line_flight_path_rad == 0.0
     assert s.planner == PlannerSettings(horizon_s=100.0, step_s=0.2, replan_s=10.0,
-                                        basis="bezier", degree=6, control_points=7)
+                                        basis="bspline", degree=5, control_points=12)
     assert (s.planner.horizon_steps, s.planner.replan_steps) == (500, 50)
     assert s.description == ""
     assert s.source == "<memory>"
@@ -377,7 +377,8 @@ BAD_CASES = {
     "too few control points": (_set(("planner",), {"basis": "bspline", "degree": 5,
                                                    "control_points": 5}),
                                "planner.control_points", ">= degree + 1"),
-    "bezier control points": (_set(("planner",), {"control_points": 9}),
+    "bezier control points": (_set(("planner",), {"basis": "bezier", "degree": 6,
+                                                   "control_points": 9}),
                               "planner.control_points", "degree + 1 = 7"),
     "unknown basis": (_set(("planner",), {"basis": "nurbs"}), "planner.basis", "'bspline'"),
     "float degree": (_set(("planner",), {"degree": 6.0}), "planner.degree", "an integer"),

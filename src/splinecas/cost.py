@@ -80,7 +80,7 @@ class CostConfig:
     position_weight: float = 1.0e-4
     speed_weight: float = 2.0e-3
     limit_weight: float = 1.0
-    limit_scale: float = 50.0
+    limit_scale: float = 200.0
     limit_decay_per_pct: float = 0.5
     limit_margin_min_pct: float = 1.0
     obstacle_weight: float = 1.0

@@ -54,13 +54,16 @@ class PlannerConfig:
         Planning horizon, s (paper: 100).
     step_s : float
         Grid step at which the cost is evaluated, s (paper: 0.2).
-    basis : {"bezier", "bspline", "nurbs"}
-        Velocity-profile basis: the paper's Bezier, a clamped uniform B-spline, or a NURBS with
-        ``weights``.
+    basis : {"bspline", "bezier", "nurbs"}
+        Velocity-profile basis: a clamped uniform B-spline (default), the paper's Bezier, or a
+        NURBS with ``weights``. The default departs from the paper: with three control points
+        fixed by the initial state, a degree-6 Bezier has four left to shape the whole 100 s,
+        too stiff to roll out of a bank or to avoid and return gently; a quintic B-spline with
+        12 control points has local control (knots every 14 s).
     degree : int
-        Spline degree (>= 3; paper: 6).
+        Spline degree (>= 3; default 5; paper: 6).
     control_points : int
-        Control points per axis (>= degree + 1; Bezier: degree + 1).
+        Control points per axis (>= degree + 1; default 12; Bezier: degree + 1).
     weights : tuple of float, optional
         NURBS weights, one per control point (only for ``basis="nurbs"``).
     cost : CostConfig
@@ -95,9 +98,9 @@ class PlannerConfig:
 
     horizon_s: float = 100.0
     step_s: float = 0.2
-    basis: str = "bezier"
-    degree: int = 6
-    control_points: int = 7
+    basis: str = "bspline"
+    degree: int = 5
+    control_points: int = 12
     weights: tuple[float, ...] | None = None
     cost: CostConfig = field(default_factory=CostConfig)
     solver: str = "levenberg-marquardt"
@@ -366,6 +369,10 @@ class Planner:
                 raise ValueError("inputs: expected 3 finite numbers [phi, T, n]")
         if previous is not None and not isinstance(previous, Plan):
             raise ValueError(f"previous: expected a Plan, got {type(previous).__name__}")
+        if previous is not None and not all(
+                np.all(np.isfinite(a)) for a in (previous.free, previous.initial,
+                                                 previous.position0_m)):
+            raise ValueError("previous: expected a plan with finite coefficients")
         if len(field_) and not allow_inside:
             margin = field_.surface_distance_m(x[None, :3], np.array([float(t_s)]))[:, 0]
             if margin.min() < 0:
@@ -430,10 +437,11 @@ class Planner:
         states, applied = simulate_candidates(self.aircraft, x, demands, cfg.candidate_step_s,
                                               n_coarse, cfg.envelope)
         vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
+        w_v = cfg.fit_velocity_weight_s
         z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
-                          every=every, target_acceleration_mps2=acc,
+                          velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
                           acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
-        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine)
+        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine, velocity_weight_s=w_v)
         scaled, scaled_names = [], []
         for scale in cfg.seed_scales:
             scaled.append(z_ref + scale * (z_cand - z_ref))
@@ -445,7 +453,8 @@ class Planner:
         if previous is not None:
             shifted = self._shift(previous, t_abs)
             if shifted is not None:
-                extra.append(grid.fit(p0, ic, shifted[0], shifted[1], operator=self._fit_fine))
+                extra.append(grid.fit(p0, ic, shifted[0], shifted[1], operator=self._fit_fine,
+                                      velocity_weight_s=w_v))
                 extra_names.append("previous")
         seeds = np.concatenate([z_cand, np.stack(extra)])
         return seeds, [*names, *extra_names]

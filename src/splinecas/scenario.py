@@ -209,21 +209,22 @@ class PlannerSettings:
     replan_s : float, optional
         Time between replans, s; a whole number of steps with
         ``step_s <= replan_s <= horizon_s`` (default 10).
-    basis : {"bezier", "bspline"}, optional
-        Velocity-profile basis (default ``"bezier"``).
+    basis : {"bspline", "bezier"}, optional
+        Velocity-profile basis (default ``"bspline"``, a clamped uniform B-spline; the paper's
+        is ``"bezier"`` with degree 6).
     degree : int, optional
-        Polynomial degree of the basis, ``>= 3`` (default 6, the paper's).
+        Polynomial degree of the basis, ``>= 3`` (default 5).
     control_points : int, optional
         Number of control points per axis, ``>= degree + 1``; exactly ``degree + 1`` for
-        ``"bezier"`` (default 7).
+        ``"bezier"`` (default 12 for a B-spline, ``degree + 1`` for a Bezier).
     """
 
     horizon_s: float = 100.0
     step_s: float = 0.2
     replan_s: float = 10.0
-    basis: str = "bezier"
-    degree: int = 6
-    control_points: int = 7
+    basis: str = "bspline"
+    degree: int = 5
+    control_points: int = 12
 
     def __post_init__(self) -> None:
         for name in ("horizon_s", "step_s", "replan_s"):
@@ -489,8 +490,8 @@ class _PlannerModel(_Model):
     horizon_s: _Pos = 100.0
     step_s: _Pos = 0.2
     replan_s: _Pos = 10.0
-    basis: Literal["bezier", "bspline"] = "bezier"
-    degree: Annotated[_Int, Field(ge=3)] = 6
+    basis: Literal["bezier", "bspline"] = "bspline"
+    degree: Annotated[_Int, Field(ge=3)] = 5
     control_points: Annotated[_Int, Field(ge=4)] | None = None
 
 
@@ -807,7 +808,9 @@ def _build_obstacle(raw: Any, index: int, ctx: _Context) -> SphereObstacle:
 def _build_planner(model: _PlannerModel | None, ctx: _Context) -> PlannerSettings:
     if model is None:
         return PlannerSettings()
-    points = model.control_points if model.control_points is not None else model.degree + 1
+    points = model.control_points
+    if points is None:
+        points = model.degree + 1 if model.basis == "bezier" else max(12, model.degree + 1)
     try:
         return PlannerSettings(model.horizon_s, model.step_s, model.replan_s, model.basis,
                                model.degree, points)

@@ -1,0 +1,465 @@
+"""Behaviour tests of splinecas.planner: tracking, avoidance, local minima, input handling.
+
+Every safety claim is checked against an independent recomputation: obstacle centres are
+predicted here by hand (``c0 + v t``) and distances taken from ``plan.samples``; limits are
+checked with :func:`splinecas.flatness.flat_state` on the sampled trajectory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import pytest
+
+from splinecas.aircraft import aerosonde
+from splinecas.cost import CostProblem
+from splinecas.flatness import flat_derivatives, flat_state
+from splinecas.obstacles import ObstacleField, SphereObstacle
+from splinecas.planner import STATUSES, Plan, Planner, PlannerConfig
+from splinecas.reference import LineReference
+
+DEG = math.pi / 180.0
+CRUISE = np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0])
+REFERENCE = LineReference((0.0, 10.0, 1000.0), 0.0, 30.0)
+INTRUDER1 = SphereObstacle((2000.0, 10.0, 1000.0), 200.0, (-18.0, 0.0, 0.0), id="intruder1")
+INTRUDER2 = SphereObstacle((2100.0, 10.0, 1000.0), 200.0, (15.0, 0.0, 0.0), id="intruder2")
+SCENARIO_B = (INTRUDER1, INTRUDER2)
+# Exactly symmetric geometry (everything on y = 0): a seed flown in the x-z plane keeps a
+# lateral gradient of exactly zero, so a straight seed is a saddle it cannot leave sideways.
+REFERENCE_Y0 = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+CRUISE_Y0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# fixtures and independent checks
+
+
+@pytest.fixture(scope="module")
+def aircraft():
+    return aerosonde()
+
+
+@pytest.fixture(scope="module")
+def planner(aircraft):
+    return Planner(aircraft)
+
+
+@pytest.fixture(scope="module")
+def free_plan(planner):
+    return planner.plan(CRUISE, 0.0, REFERENCE)
+
+
+@pytest.fixture(scope="module")
+def scenario_b_plan(planner):
+    return planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+
+
+def predicted_margins(plan, obstacles):
+    """Surface distance of every plan point to every obstacle's straight-line prediction."""
+    t = plan.t_grid_s
+    pos = plan.samples.position_m
+    out = []
+    for ob in obstacles:
+        centre = np.asarray(ob.center_m) + t[:, None] * np.asarray(ob.velocity_mps)
+        out.append(np.linalg.norm(pos - centre, axis=1) - ob.radius_m)
+    return np.array(out)
+
+
+def limit_violations(aircraft, plan, tol=1e-6):
+    """Names of limited quantities that flat_state says leave their interval on the plan."""
+    fs = flat_state(aircraft, plan.samples.velocity_mps[1:], plan.samples.acceleration_mps2[1:])
+    bad = []
+    for name in aircraft.limits.names():
+        lo, hi = getattr(aircraft.limits, name)
+        values = getattr(fs, name)
+        slack = tol * (hi - lo)
+        if values.min() < lo - slack or values.max() > hi + slack:
+            bad.append(f"{name} in [{values.min():.4g}, {values.max():.4g}] not in [{lo}, {hi}]")
+    return bad
+
+
+def assert_valid_plan(plan, planner):
+    assert isinstance(plan, Plan)
+    assert plan.status in STATUSES
+    s = plan.samples
+    for arr in (s.position_m, s.velocity_mps, s.acceleration_mps2, s.jerk_mps3):
+        assert arr.shape == (planner.grid.n_steps + 1, 3)
+        assert np.all(np.isfinite(arr))
+    assert np.all(np.isfinite(plan.free)) and math.isfinite(plan.cost)
+    assert not math.isnan(plan.min_margin_m)
+
+
+def problem_and_seeds(planner, state, t0, reference, obstacles, inputs=None, previous=None):
+    """CostProblem, start, initial conditions and seeds exactly as Planner._plan builds them."""
+    field = ObstacleField.from_obstacles(obstacles).known_at(t0)
+    u = planner.steady_inputs(state) if inputs is None else np.asarray(inputs, dtype=float)
+    vel0, acc0 = flat_derivatives(planner.aircraft, state, u)
+    jerk0 = np.zeros(3)
+    if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
+        jerk0 = previous.at([t0]).jerk_mps3[0]
+    ic = np.stack([vel0, acc0, jerk0])
+    p0 = np.asarray(state[:3], dtype=float).copy()
+    t_abs = t0 + planner.grid.t_s
+    ref_pos, ref_vel, _ = reference.sample(t_abs)
+    problem = CostProblem(planner.aircraft, planner.config.cost, ref_pos[1:], ref_vel[1:],
+                          field.centers_at(t_abs[1:]), field.radii_m)
+    seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
+    return problem, p0, ic, seeds, names
+
+
+# ---------------------------------------------------------------------------------------------
+# tracking
+
+
+def test_on_reference_without_obstacles_stays_on_reference(planner, aircraft, free_plan):
+    plan = free_plan
+    assert_valid_plan(plan, planner)
+    ref_pos = REFERENCE.sample(plan.t_grid_s)[0]
+    deviation = np.linalg.norm(plan.samples.position_m - ref_pos, axis=1)
+    assert deviation.max() < 1.0
+    np.testing.assert_allclose(plan.t_grid_s, np.linspace(0.0, 100.0, 501), atol=1e-9)
+    assert plan.min_margin_m == math.inf and plan.within_limits and plan.safe
+    assert limit_violations(aircraft, plan) == []
+
+
+def test_converges_from_100_m_above(planner, aircraft):
+    start = CRUISE + np.array([0.0, 0.0, 100.0, 0.0, 0.0, 0.0])
+    plan = planner.plan(start, 0.0, REFERENCE)
+    assert_valid_plan(plan, planner)
+    deviation = np.linalg.norm(plan.samples.position_m - REFERENCE.sample(plan.t_grid_s)[0],
+                               axis=1)
+    assert deviation[0] == pytest.approx(100.0)
+    assert deviation[-1] < 30.0
+    # Monotone-ish: it never climbs away, closes steadily until within 25 m, then stays close.
+    first_close = int(np.argmax(deviation < 25.0))
+    assert 0 < first_close < 0.7 * len(deviation)
+    assert np.all(np.diff(deviation[: first_close + 1]) < 0.5)
+    assert deviation[first_close:].max() < 25.0
+    assert deviation.max() <= 100.0 + 1e-6
+    # Without breaking a limit: the plan's flag and an independent check.
+    assert plan.within_limits and plan.status != "unsafe"
+    assert limit_violations(aircraft, plan) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# avoidance
+
+
+def test_scenario_b_keeps_every_point_outside_both_zones(planner, aircraft, scenario_b_plan):
+    plan = scenario_b_plan
+    assert_valid_plan(plan, planner)
+    margins = predicted_margins(plan, SCENARIO_B)
+    assert margins.min() > 0.0, f"predicted intrusion {margins.min():.1f} m"
+    assert plan.min_margin_m == pytest.approx(margins[:, 1:].min(), abs=1e-6)
+    assert plan.safe and limit_violations(aircraft, plan) == []
+    # It is a real encounter: the straight line meets intruder1 head-on inside the horizon
+    # (contact at t = 37.5 s); intruder2 (overtaken at 15 m/s) is only reached after 100 s.
+    straight = predicted_margins(dataclasses.replace(
+        plan, samples=dataclasses.replace(plan.samples,
+                                          position_m=REFERENCE.sample(plan.t_grid_s)[0])),
+        SCENARIO_B)
+    assert straight[0].min() < -190.0 and straight[1].min() > 0.0
+
+
+@pytest.mark.parametrize("offset_m", [0.0, 50.0, 150.0])
+def test_static_sphere_ahead_is_avoided(planner, aircraft, offset_m):
+    ob = SphereObstacle((2000.0, 10.0 + offset_m, 1000.0), 200.0, id="sphere")
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob])
+    assert_valid_plan(plan, planner)
+    margin = predicted_margins(plan, [ob]).min()
+    assert margin > 0.0, f"offset {offset_m}: predicted intrusion {margin:.1f} m"
+    assert plan.safe and limit_violations(aircraft, plan) == []
+
+
+@pytest.mark.parametrize(("centre_x", "radius", "velocity_x"),
+                         [(1000.0, 150.0, 0.0), (1500.0, 300.0, -20.0)],
+                         ids=["static-1000m", "head-on-intruder"])
+def test_candidate_seeding_escapes_the_straight_seed_local_minimum(planner, centre_x, radius,
+                                                                  velocity_x):
+    """The straight seed optimised alone stays in its symmetry plane and ends in the zone."""
+    ob = SphereObstacle((centre_x, 0.0, 1000.0), radius, (velocity_x, 0.0, 0.0), id="on-path")
+    problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
+    for straight in ("reference", "bank=cur,thrust=cur,n=cur"):
+        z, _, _, _ = planner._solve(problem, p0, ic, seeds[names.index(straight)],
+                                    time.perf_counter())
+        assert z is not None
+        samples = planner.grid.sample(p0, ic, z)
+        alone = float(problem.obstacle_margin_m(samples.position_m[1:]).min())
+        assert alone < 0.0, f"{straight} alone escaped ({alone:.1f} m)"
+        assert np.abs(samples.position_m[:, 1]).max() < 1e-6  # never left the symmetry plane
+    plan = planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
+    assert_valid_plan(plan, planner)
+    assert plan.seed.startswith(("bank=min", "bank=max"))  # a lateral seed
+    assert predicted_margins(plan, [ob]).min() > 0.0
+
+
+def test_head_on_intruder_on_path_is_avoided_within_limits(planner, aircraft):
+    """REGRESSION (Levenberg-Marquardt solver): the head-on case of the local-minimum test is
+    avoided (26.8 m outside the zone) but the solution banks 30.15 deg, past the 30 deg limit,
+    so the plan is returned "unsafe". SciPy's L-BFGS-B reached a plan 31.4 m out and within
+    limits; the LM solve converges (106 iterations with a 200 budget) to the same 30.17 deg,
+    so this is the penalised cost's minimum: the obstacle penalty outweighs the limit one."""
+    ob = SphereObstacle((1500.0, 0.0, 1000.0), 300.0, (-20.0, 0.0, 0.0), id="on-path")
+    plan = planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
+    assert_valid_plan(plan, planner)
+    assert predicted_margins(plan, [ob]).min() > 0.0
+    assert limit_violations(aircraft, plan) == [] and plan.safe
+
+
+def test_planner_does_not_stop_at_a_seed_trapped_in_the_symmetry_plane(aircraft):
+    """A seed in the symmetry plane only dives under this sphere: optimised alone it ends
+    outside the zone but past the speed and thrust limits (a saddle: its lateral gradient is
+    exactly zero). The planner must still return a safe plan. (With the L-BFGS-B solver and
+    unscaled seeds the least-cost seed was such a seed and the plan came back "unsafe".)
+    The paper's stiff Bezier basis is used: with the default B-spline even the dive stays
+    within the limits."""
+    planner = Planner(aircraft, PlannerConfig(basis="bezier", degree=6, control_points=7))
+    ob = SphereObstacle((2500.0, 0.0, 1000.0), 300.0, id="on-path")
+    problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
+    z, _, _, _ = planner._solve(problem, p0, ic, seeds[names.index("bank=cur,thrust=min,n=cur")],
+                                time.perf_counter())
+    samples = planner.grid.sample(p0, ic, z)
+    margin, within = planner._safety(problem, samples)
+    assert np.abs(samples.position_m[:, 1]).max() < 1e-6 and not (margin >= 0 and within)
+    plan = planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
+    assert_valid_plan(plan, planner)
+    assert plan.safe, (f"status {plan.status}, margin {plan.min_margin_m:.1f} m, "
+                       f"within limits {plan.within_limits}, cost {plan.cost:.1f}")
+
+
+def test_bspline_basis_plans_scenario_b_safely(aircraft):
+    planner = Planner(aircraft, PlannerConfig(basis="bspline", degree=3, control_points=10))
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert_valid_plan(plan, planner)
+    assert plan.control_points.shape == (10, 3)
+    assert predicted_margins(plan, SCENARIO_B).min() > 0.0
+    assert plan.safe and limit_violations(aircraft, plan) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# bad input: a clear ValueError at the boundary
+
+
+@pytest.mark.parametrize(("state", "match"), [
+    ([0.0, 10.0, 1000.0, 0.0, 0.0, math.nan], r"^state:"),
+    ([0.0, 10.0, 1000.0, 0.0, math.inf, 30.0], r"^state:"),
+    ([0.0, 10.0, 1000.0, 0.0, 30.0], r"^state:"),
+    ([[0.0, 10.0, 1000.0, 0.0, 0.0, 30.0]], r"^state:"),
+    ([0.0, 10.0, 1000.0, 0.0, 0.0, -30.0], r"^state:"),
+    ([0.0, 10.0, 1000.0, 0.5 * math.pi, 0.0, 30.0], r"^state:"),
+])
+def test_bad_state_is_rejected(planner, state, match):
+    with pytest.raises(ValueError, match=match):
+        planner.plan(state, 0.0, REFERENCE)
+
+
+def test_bad_arguments_are_rejected(planner, free_plan):
+    with pytest.raises(ValueError, match=r"^reference:"):
+        planner.plan(CRUISE, 0.0, "line")
+    with pytest.raises(ValueError, match=r"^reference:"):
+        planner.plan(CRUISE, 0.0, REFERENCE.sample)
+    with pytest.raises(ValueError, match=r"^t_s:"):
+        planner.plan(CRUISE, math.nan, REFERENCE)
+    with pytest.raises(ValueError, match=r"^inputs:"):
+        planner.plan(CRUISE, 0.0, REFERENCE, inputs=[0.0, 13.0])
+    with pytest.raises(ValueError, match=r"^previous:"):
+        planner.plan(CRUISE, 0.0, REFERENCE, previous=free_plan.samples)
+    with pytest.raises(ValueError, match=r"^obstacles\[0\]:"):
+        planner.plan(CRUISE, 0.0, REFERENCE, [((2000.0, 0.0, 1000.0), 200.0)])
+    with pytest.raises(ValueError, match=r"^radius_m:"):
+        planner.plan(CRUISE, 0.0, REFERENCE, [SphereObstacle((2000.0, 0.0, 1000.0), -5.0)])
+    with pytest.raises(ValueError, match=r"^aircraft:"):
+        Planner("aerosonde")
+    with pytest.raises(ValueError, match=r"^basis:"):
+        PlannerConfig(basis="polynomial")
+    with pytest.raises(ValueError, match=r"^control_points:"):
+        PlannerConfig(basis="bezier", degree=6, control_points=9)
+
+
+def test_aircraft_inside_an_obstacle_is_rejected_naming_it(planner):
+    inside = SphereObstacle((50.0, 10.0, 1000.0), 200.0, id="blob")
+    other = SphereObstacle((3000.0, 10.0, 1000.0), 100.0, id="far")
+    with pytest.raises(ValueError, match=r"^state:.*'blob'"):
+        planner.plan(CRUISE, 0.0, REFERENCE, [other, inside])
+    # A moving obstacle that is around the aircraft at t_s = 20 s (not at t = 0).
+    mover = SphereObstacle((-580.0, 10.0, 1000.0), 100.0, (30.0, 0.0, 0.0), id="mover")
+    with pytest.raises(ValueError, match=r"'mover'"):
+        planner.plan(CRUISE, 20.0, REFERENCE, [mover])
+
+
+# ---------------------------------------------------------------------------------------------
+# awkward legal input: a valid plan, no exception
+
+
+def test_obstacle_reachable_only_at_the_horizon_end(planner, aircraft):
+    ob = SphereObstacle((3100.0, 10.0, 1000.0), 200.0)
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob])
+    assert_valid_plan(plan, planner)
+    assert predicted_margins(plan, [ob]).min() > 0.0
+    assert plan.safe and limit_violations(aircraft, plan) == []
+
+
+def test_obstacle_behind_the_aircraft(planner, free_plan):
+    ob = SphereObstacle((-800.0, 10.0, 1000.0), 200.0)
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob])
+    assert_valid_plan(plan, planner)
+    assert plan.safe
+    assert plan.min_margin_m == pytest.approx(predicted_margins(plan, [ob])[:, 1:].min())
+    assert plan.min_margin_m > 500.0
+    deviation = np.linalg.norm(plan.samples.position_m - free_plan.samples.position_m, axis=1)
+    assert deviation.max() < 1.0  # it does not change the plan
+
+
+def test_obstacle_not_yet_appeared_is_ignored(planner, free_plan):
+    ob = SphereObstacle((1000.0, 10.0, 1000.0), 200.0, appears_s=5.0)
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob])
+    assert_valid_plan(plan, planner)
+    assert plan.min_margin_m == math.inf
+    np.testing.assert_allclose(plan.samples.position_m, free_plan.samples.position_m, atol=1e-9)
+    # Known once it has appeared: the same call at t = 5 s plans around it.
+    later = planner.plan(CRUISE + np.array([150.0, 0, 0, 0, 0, 0]), 5.0, REFERENCE, [ob])
+    assert math.isfinite(later.min_margin_m)
+
+
+def test_allow_inside_returns_a_flagged_plan(planner):
+    ob = SphereObstacle((50.0, 10.0, 1000.0), 200.0, id="blob")
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob], allow_inside=True)
+    assert_valid_plan(plan, planner)
+    assert plan.min_margin_m < 0.0 and not plan.safe and plan.status == "unsafe"
+    assert plan.min_margin_m == pytest.approx(predicted_margins(plan, [ob])[:, 1:].min())
+
+
+def test_previous_plan_is_used_as_warm_start(planner, scenario_b_plan):
+    prev = scenario_b_plan
+    t1 = 10.0
+    fs = prev.flat_state_at([t1])
+    state = fs.state(prev.at([t1]).position_m)[0]
+    inputs = fs.inputs()[0]
+    _, _, ic, _, names = problem_and_seeds(planner, state, t1, REFERENCE, SCENARIO_B, inputs,
+                                           previous=prev)
+    assert names[-1] == "previous" and names[-2] == "reference"
+    plan = planner.plan(state, t1, REFERENCE, SCENARIO_B, inputs=inputs, previous=prev)
+    assert_valid_plan(plan, planner)
+    np.testing.assert_allclose(plan.initial[2], prev.at([t1]).jerk_mps3[0], atol=1e-12)
+    np.testing.assert_allclose(plan.initial, ic, atol=1e-12)
+    assert predicted_margins(plan, SCENARIO_B).min() > 0.0 and plan.safe
+    # A previous plan that does not cover now gives no "previous" seed and no error.
+    _, _, _, _, names = problem_and_seeds(planner, state, 150.0, REFERENCE, [], inputs,
+                                          previous=prev)
+    assert "previous" not in names
+    assert_valid_plan(planner.plan(state, 150.0, REFERENCE, previous=prev), planner)
+
+
+def test_degenerate_previous_seed_gives_finite_output(planner, aircraft):
+    """A previous plan flown the opposite way: its seed has to reverse through near-zero speed."""
+    backwards = planner.plan(np.array([0.0, 10.0, 1000.0, 0.0, math.pi, 30.0]), 0.0, REFERENCE)
+    _, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE, 5.0, REFERENCE, [],
+                                                previous=backwards)
+    k = names.index("previous")
+    s = planner.grid.sample(p0, ic, seeds[k])
+    assert np.linalg.norm(s.velocity_mps, axis=1).min() < 5.0  # degenerate indeed
+    plan = planner.plan(CRUISE, 5.0, REFERENCE, previous=backwards)
+    assert_valid_plan(plan, planner)
+    assert plan.seed != "previous" and plan.safe
+    assert limit_violations(aircraft, plan) == []
+
+
+def test_non_finite_previous_plan_is_rejected_or_ignored(planner, free_plan):
+    """BUG: a Plan with non-finite coefficients passes the boundary check; its jerk becomes the
+    initial jerk and the planner returns NaN samples (status "unsafe", cost nan)."""
+    broken = dataclasses.replace(free_plan, free=np.full_like(free_plan.free, np.nan))
+    try:
+        plan = planner.plan(CRUISE, 5.0, REFERENCE, previous=broken)
+    except ValueError as exc:
+        assert str(exc).startswith("previous:")
+    else:
+        assert_valid_plan(plan, planner)
+
+
+def test_fit_velocity_weight_is_honoured_by_the_seeds(aircraft):
+    """BUG: Planner._seeds passes the precomputed fit operator (built with
+    config.fit_velocity_weight_s) but not the weight itself to ProfileGrid.fit, which then
+    scales the velocity targets by its default 5 s. With any other weight the seeds are wrong:
+    even the exactly representable straight reference is fitted 50-400 m off."""
+    for weight in (1.0, 20.0):
+        planner = Planner(aircraft, PlannerConfig(fit_velocity_weight_s=weight))
+        _, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE, 0.0, REFERENCE, [])
+        ref_pos = REFERENCE.sample(planner.grid.t_s)[0]
+        for name in ("reference", "bank=cur,thrust=cur,n=cur"):
+            s = planner.grid.sample(p0, ic, seeds[names.index(name)])
+            err = np.abs(s.position_m - ref_pos).max()
+            assert err < 1e-6, f"weight {weight}: seed {name} is {err:.1f} m off the line"
+
+
+def test_plan_from_a_banked_turn_without_previous_plan(planner, aircraft):
+    """From a steady 10 deg banked turn with no previous plan (initial jerk taken as zero) the
+    plan must stay within limits. (With the L-BFGS-B solver it overshot the thrust limit.)"""
+    phi = 10.0 * DEG
+    n = 1.0 / math.cos(phi)
+    inputs = [phi, float(aircraft.drag_n(30.0, n)), n]
+    state = np.array([0.0, 10.0, 1000.0, 0.0, 0.3, 30.0])
+    plan = planner.plan(state, 0.0, REFERENCE, inputs=inputs)
+    assert_valid_plan(plan, planner)
+    assert plan.within_limits, limit_violations(aircraft, plan)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plan API
+
+
+def test_plan_at_matches_samples_on_the_grid(scenario_b_plan):
+    plan = scenario_b_plan
+    at = plan.at(plan.t_grid_s)
+    s = plan.samples
+    np.testing.assert_allclose(at.position_m, s.position_m, rtol=1e-12, atol=1e-8)
+    np.testing.assert_allclose(at.velocity_mps, s.velocity_mps, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(at.acceleration_mps2, s.acceleration_mps2, atol=1e-10)
+    np.testing.assert_allclose(at.jerk_mps3, s.jerk_mps3, atol=1e-10)
+    # Between grid points: velocity is the derivative of position (central difference).
+    t = np.array([12.34, 55.5, 99.0])
+    h = 1e-3
+    fd = (plan.at(t + h).position_m - plan.at(t - h).position_m) / (2 * h)
+    np.testing.assert_allclose(plan.at(t).velocity_mps, fd, atol=1e-6)
+    np.testing.assert_allclose(plan.at([0.0]).position_m[0], CRUISE[:3], atol=1e-12)
+    np.testing.assert_allclose(plan.at(0.0).velocity_mps[0], [30.0, 0.0, 0.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("t", [-0.5, 100.01, [10.0, 120.0], math.nan])
+def test_plan_at_outside_horizon_names_t_s(scenario_b_plan, t):
+    with pytest.raises(ValueError, match=r"^t_s:"):
+        scenario_b_plan.at(t)
+
+
+def test_plan_flat_state_terms_and_bookkeeping(planner, aircraft, scenario_b_plan):
+    plan = scenario_b_plan
+    t = np.linspace(0.0, 100.0, 137)
+    fs = plan.flat_state_at(t)
+    lim = aircraft.limits
+    tol = 1e-6
+    for name in lim.names():
+        lo, hi = getattr(lim, name)
+        values = getattr(fs, name)
+        assert values.shape == t.shape
+        assert values.min() >= lo - tol * (hi - lo) and values.max() <= hi + tol * (hi - lo)
+    assert fs.state(plan.at(t).position_m).shape == (137, 6)
+    assert sum(plan.terms) == pytest.approx(plan.cost, rel=1e-12)
+    assert plan.terms.total == pytest.approx(plan.cost, rel=1e-12)
+    assert plan.solve_ms > 0.0
+    assert 0 <= plan.iterations <= planner.config.max_iterations
+    assert plan.status in STATUSES and plan.status != "unsafe"
+    assert plan.horizon_s == 100.0 and plan.t0_s == 0.0
+    assert plan.control_points.shape == (planner.config.control_points, 3)
+    assert plan.seed in problem_and_seeds(planner, CRUISE, 0.0, REFERENCE, SCENARIO_B)[4]
+    # Plans are immutable.
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        plan.cost = 0.0
+
+
+def test_zero_iteration_budget_returns_the_best_seed(aircraft):
+    planner = Planner(aircraft, PlannerConfig(max_iterations=0))
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert_valid_plan(plan, planner)
+    assert plan.iterations == 0 and plan.status in ("seed", "unsafe")
