@@ -87,7 +87,16 @@ LIMIT_TOLERANCE = 1e-6
 
 _DECIMALS = 4
 _FALLBACK_STATUSES = ("seed", "unsafe")
-"""Planner statuses in which the solver's result was not flown (see ``splinecas.planner``)."""
+
+
+def is_fallback(status: str) -> bool:
+    """Whether a replan's status means the solver's result was not flown.
+
+    ``"seed"`` (a seed flown because the solution was not predicted safe), ``"unsafe"`` (nothing
+    safe found) and planner errors (``"error: ..."``) are fallbacks; a solve stopped by its
+    iteration or time budget still flies an improved, safe plan and is not.
+    """
+    return status in _FALLBACK_STATUSES or status.startswith("error")
 
 
 @dataclass(frozen=True)
@@ -296,8 +305,7 @@ def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
         "solve_ms_p50": _percentile(solve, 50.0),
         "solve_ms_p99": _percentile(solve, 99.0),
         "solve_ms_max": float(solve.max()) if solve.size else None,
-        "fallbacks": sum(1 for r in result.replans
-                         if r.status in _FALLBACK_STATUSES or r.status.startswith("error")),
+        "fallbacks": sum(1 for r in result.replans if is_fallback(r.status)),
         "unsafe": sum(1 for r in result.replans if r.status == "unsafe"),
         "statuses": dict(Counter(str(r.status) for r in result.replans)),
         "reasons": dict(Counter(str(r.reason) for r in result.replans)),

@@ -1,0 +1,325 @@
+"""The ``splinecas campaign`` subcommand: :func:`add_parser` and :func:`run`.
+
+``splinecas campaign --n 10000 --seed 1 --out DIR [--workers N] [--scheduler ADDRESS] [--resume]``
+
+Runs the encounters in parallel on the local cores (default) or on a Dask cluster
+(``--scheduler``), streaming one row per encounter to ``DIR/rows/*.parquet``; when every
+encounter has a row it writes ``DIR/summary.json``, ``DIR/encounters.parquet``, the figures and
+the scenarios of the failures, and prints a short summary. A progress line with the time left is
+drawn on stderr (unless ``--quiet``). With ``--resume`` the options not given are taken from the
+campaign's manifest; those given must agree with it.
+
+``splinecas campaign --seed 1 --out DIR --export 12 345`` writes the scenarios of those
+encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown).
+
+Exit status: 0 done (or stopped by ``--stop-after``); 2 usage error, a campaign that does not
+match ``DIR``, a missing optional package or an unreachable scheduler; 1 files that cannot be
+written or a dead worker; 130 interrupted (Ctrl-C or SIGTERM: the finished rows are saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "main", "run"]
+
+PROG = "splinecas"
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+DEFAULT_N = 10000
+DEFAULT_SEED = 1
+
+
+def _error(message: str) -> None:
+    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _weights(text: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.strip().partition("=")
+        if not sep:
+            raise argparse.ArgumentTypeError(f"expected FAMILY=WEIGHT items separated by commas, "
+                                             f"got {item!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number as the weight of {name!r}, "
+                                             f"got {value!r}") from None
+    return out
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``campaign`` subcommand to an ``argparse`` subparsers object.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers()`` returned.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The subcommand's parser (its ``func`` default is :func:`run`).
+    """
+    p = subparsers.add_parser(
+        "campaign", help="safety statistics over many random encounters",
+        description="Fly N random encounters with and without avoidance, in parallel on the "
+                    "local cores or on a Dask cluster, and write per-encounter rows (Parquet), "
+                    "summary.json and figures into DIR. A killed campaign continues with "
+                    "--resume.")
+    p.add_argument("--n", type=_non_negative_int, default=None, metavar="N",
+                   help=f"number of encounters (default {DEFAULT_N}; on --resume: the "
+                        "campaign's)")
+    p.add_argument("--seed", type=_non_negative_int, default=None, metavar="S",
+                   help=f"campaign seed (default {DEFAULT_SEED}; on --resume: the campaign's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="campaign directory")
+    p.add_argument("--workers", type=_non_negative_int, default=None, metavar="N",
+                   help="local worker processes (default: all local cores; 0: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on the Dask cluster of this scheduler (tcp://host:8786, or the "
+                        "path of a scheduler file) instead of local processes")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in DIR: skip the encounters it already has")
+    g = p.add_argument_group("encounters (recorded in DIR/manifest.json)")
+    g.add_argument("--config", default=None, metavar="FILE",
+                   help="encounter settings: a JSON or YAML mapping of EncounterConfig fields "
+                        "(e.g. tca_s: [40, 90]); the options below apply on top")
+    g.add_argument("--radius-m", type=_positive_float, default=None, metavar="R",
+                   help="protection-zone radius, m (default 150)")
+    g.add_argument("--families", type=_weights, default=None, metavar="SPEC",
+                   help="family weights, e.g. head_on=1,crossing=2 (families: head_on, "
+                        "overtaking, crossing, converging_vertical, multi, popup_static; "
+                        "those not named weigh 0)")
+    g.add_argument("--max-duration-s", type=_positive_float, default=None, metavar="T",
+                   help="cap on each encounter's duration, s (default: last closest approach "
+                        "+ 40 s)")
+    g.add_argument("--horizon-s", type=_positive_float, default=None, metavar="T",
+                   help="planner horizon written into the scenarios, s (default 100)")
+    g.add_argument("--max-iterations", type=_non_negative_int, default=None, metavar="K",
+                   help="planner solver iteration budget for the equipped runs (default: the "
+                        "planner's)")
+    o = p.add_argument_group("output")
+    o.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    o.add_argument("--quiet", action="store_true", help="no progress line")
+    o.add_argument("--flush-s", type=_positive_float, default=5.0, metavar="T",
+                   help="write finished rows at least this often, s (default 5)")
+    o.add_argument("--stop-after", type=_non_negative_int, default=None, metavar="K",
+                   help="stop after K new encounters (a controlled interruption)")
+    o.add_argument("--export", type=_non_negative_int, nargs="+", default=None,
+                   metavar="INDEX", help="only write the scenarios of these encounters to "
+                                         "DIR/encounters/ (nothing is flown)")
+    p.set_defaults(func=run)
+    return p
+
+
+def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
+    """The campaign asked for: the manifest's (``base``) with the options given on top."""
+    from dataclasses import replace
+
+    from ..scenario import PlannerSettings
+    from .encounters import EncounterConfig
+    from .runner import CampaignSpec
+
+    config = base.config if base is not None else EncounterConfig()
+    if args.config is not None:
+        config = EncounterConfig.from_dict({**config.to_dict(), **_read_config(args.config)})
+    changes: dict[str, Any] = {}
+    if args.radius_m is not None:
+        changes["radius_m"] = args.radius_m
+    if args.families is not None:
+        changes["family_weights"] = args.families
+    if args.max_duration_s is not None:
+        changes["max_duration_s"] = args.max_duration_s
+    if args.horizon_s is not None:
+        p = config.planner
+        changes["planner"] = PlannerSettings(args.horizon_s, p.step_s, min(p.replan_s,
+                                             args.horizon_s), p.basis, p.degree,
+                                             p.control_points)
+    if changes:
+        config = replace(config, **changes)
+    overrides = dict(base.planner_overrides) if base is not None else {}
+    if args.max_iterations is not None:
+        overrides["max_iterations"] = args.max_iterations
+    n = args.n if args.n is not None else (base.n if base is not None else DEFAULT_N)
+    seed = args.seed if args.seed is not None else (base.seed if base is not None
+                                                    else DEFAULT_SEED)
+    return CampaignSpec(n, seed, config, tuple(overrides.items()))
+
+
+def _read_config(path: str) -> dict[str, Any]:
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"config: expected a readable JSON or YAML file, {path}: {exc}") \
+            from None
+    if not isinstance(data, dict):
+        raise ValueError(f"config: expected a mapping of EncounterConfig fields in {path}")
+    return data
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the campaign like Ctrl-C (rows flushed), in the main thread only."""
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:                     # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _fmt_rate(entry: dict[str, Any]) -> str:
+    if entry["rate"] is None:
+        return f"{entry['count']}/{entry['n']}"
+    lo, hi = entry["ci95"]
+    return f"{entry['count']}/{entry['n']} = {entry['rate']:.4g} (95% CI {lo:.3g} .. {hi:.3g})"
+
+
+def _fmt_ratio(entry: dict[str, Any]) -> str:
+    if entry["value"] is None:
+        return "undefined (no unequipped event)"
+    lo, hi = entry["ci95"]
+    return f"{entry['value']:.4g} (95% CI {lo:.3g} .. {hi:.3g})"
+
+
+def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
+    """A few lines for the terminal about a finished campaign."""
+    eq, un = summary["equipped"], summary["unequipped"]
+    res = summary["resolution"]
+    timing = summary.get("timing", {})
+    lines = [
+        f"{summary['encounters']} encounters ({summary['errors']['count']} errors), "
+        f"{summary['feasibility']['infeasible']} flagged infeasible",
+        f"loss of separation: equipped {_fmt_rate(eq['los'])}; unequipped "
+        f"{_fmt_rate(un['los'])}",
+        f"NMAC: equipped {_fmt_rate(eq['nmac'])}; unequipped {_fmt_rate(un['nmac'])}",
+        f"risk ratio LoS {_fmt_ratio(summary['risk_ratio_los'])}; NMAC "
+        f"{_fmt_ratio(summary['risk_ratio_nmac'])}",
+        f"feasible conflicts (unequipped LoS): {res['unequipped_los_feasible']}, still LoS "
+        f"with avoidance: {res['equipped_los_among_them']}"
+        + (f" (indices {res['unresolved_indices'][:10]})" if res["unresolved_indices"] else "")
+        + f"; induced LoS: {res['induced_los']}",
+    ]
+    if timing.get("campaign_wall_s") is not None:
+        lines.append(f"wall time {timing['campaign_wall_s']:.1f} s over {timing['sessions']} "
+                     f"session(s)")
+    lines.append(f"wrote {out_dir}/summary.json")
+    return "\n".join(lines)
+
+
+def _export(args: argparse.Namespace, out_dir: Path) -> int:
+    from .encounters import campaign_encounter, write_encounter
+    from .runner import CampaignError, CampaignSpec, read_manifest
+
+    try:
+        found = read_manifest(out_dir)
+        base = CampaignSpec.from_manifest(found) if found is not None else None
+        spec = _spec_from_args(args, base)
+    except ValueError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    try:
+        for index in args.export:
+            path = write_encounter(campaign_encounter(spec.seed, index, spec.config),
+                                   out_dir / "encounters" / f"enc-{index:06d}.yaml")
+            print(path)
+    except CampaignError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    except OSError as exc:
+        _error(f"cannot write to {out_dir}: {exc}")
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``campaign`` subcommand (see the module notes); returns the exit status."""
+    from .runner import CampaignSpec, WorkerDiedError, read_manifest, run_campaign
+
+    out_dir = Path(args.out)
+    if args.export:
+        return _export(args, out_dir)
+    try:
+        found = read_manifest(out_dir) if args.resume else None
+        base = CampaignSpec.from_manifest(found) if found is not None else None
+        spec = _spec_from_args(args, base)
+    except ValueError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    try:
+        with _sigterm_as_interrupt():
+            result = run_campaign(out_dir, spec, workers=args.workers, scheduler=args.scheduler,
+                                  resume=args.resume, flush_s=args.flush_s,
+                                  stop_after=args.stop_after,
+                                  progress=None if args.quiet else sys.stderr,
+                                  plots=not args.no_plots)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; the finished encounters are saved in {out_dir}: continue "
+              f"with --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except WorkerDiedError as exc:
+        _error(str(exc))
+        return EXIT_FAILURE
+    except ValueError as exc:               # CampaignError: mismatch, missing package, ...
+        _error(str(exc))
+        return EXIT_USAGE
+    except OSError as exc:
+        _error(f"cannot write the campaign to {out_dir}: {exc}")
+        return EXIT_FAILURE
+    if not result.complete:
+        print(f"stopped with {result.rows_before + result.rows_added}/{spec.n} encounters "
+              f"saved in {out_dir}; continue with --resume")
+        return EXIT_OK
+    print(format_summary(result.summary, out_dir))
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m splinecas.campaign.cli ...``: the subcommand on its own (until it is wired
+    into ``splinecas``); same arguments as ``splinecas campaign``."""
+    parser = argparse.ArgumentParser(prog=f"{PROG} campaign")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    try:
+        args = parser.parse_args(["campaign", *(sys.argv[1:] if argv is None else argv)])
+    except SystemExit as exc:
+        return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

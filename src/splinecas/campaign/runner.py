@@ -1,0 +1,801 @@
+"""Running a campaign: local processes or a Dask cluster, streaming rows to Parquet, resuming.
+
+Layout of a campaign directory ``DIR``:
+
+``manifest.json``
+    What the campaign is: ``n``, ``seed``, ``generator_version``, the encounter configuration
+    and the planner overrides. Written first; ``resume`` refuses a directory whose manifest
+    differs from the campaign asked for.
+``rows/part-*.parquet``
+    The per-encounter rows (:data:`splinecas.campaign.evaluate.ROW_COLUMNS`), in completion
+    order, keyed by ``index``. Rows are buffered in the parent process and written every
+    ``batch_rows`` rows or ``flush_s`` seconds, and whenever the run stops (finished,
+    interrupted, failed); each part is written to a temporary file and renamed, so a part is
+    either complete or absent. A campaign killed outright loses at most the rows of the last
+    ``flush_s`` seconds, which ``resume`` runs again; nothing is run twice into the rows.
+``sessions.jsonl``
+    One line per run or resume: rows added, workers, wall time (timing only).
+``encounters.parquet``
+    All rows sorted by index (written when the campaign is complete).
+``summary.json``
+    :func:`splinecas.campaign.stats.summarize_rows` plus a ``timing`` key (the only part that
+    depends on the machine).
+``figures/*.png``, ``failures/enc-*.yaml``
+    The campaign figures, and the scenarios of the encounters worth a second look (equipped
+    loss of separation, errors) so that ``splinecas run failures/enc-000123.yaml`` replays them.
+
+Parallelism: encounters are independent; a task is ``evaluate_index(seed, index, config,
+overrides)``, a few hundred bytes, and the encounter is regenerated where it runs. Locally a
+``ProcessPoolExecutor`` with the ``spawn`` start method (no state inherited by fork; workers
+ignore SIGINT so that Ctrl-C is handled once, by the parent); with a scheduler address, a
+``distributed.Client``. At most a few tasks per worker are in flight, so stopping is prompt.
+pyarrow and distributed are imported only here, inside the functions that need them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import time
+import uuid
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from .. import __version__
+from .encounters import (
+    GENERATOR_VERSION,
+    EncounterConfig,
+    campaign_encounter,
+    encounter_id,
+    write_encounter,
+)
+from .evaluate import ROW_COLUMNS, TIMING_COLUMNS, evaluate_index
+from .stats import quantiles, round_floats, summarize_rows
+
+__all__ = [
+    "MANIFEST_FORMAT",
+    "CampaignError",
+    "CampaignResult",
+    "CampaignSpec",
+    "ProgressLine",
+    "WorkerDiedError",
+    "arrow_schema",
+    "read_manifest",
+    "read_rows",
+    "run_campaign",
+]
+
+MANIFEST_FORMAT = 1
+"""Version of ``manifest.json``."""
+
+MANIFEST_NAME = "manifest.json"
+ROWS_DIR = "rows"
+SESSIONS_NAME = "sessions.jsonl"
+SUMMARY_NAME = "summary.json"
+CONSOLIDATED_NAME = "encounters.parquet"
+FAILURES_DIR = "failures"
+FIGURES_DIR = "figures"
+MAX_FAILURE_FILES = 200
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class CampaignError(ValueError):
+    """A campaign that cannot start or continue (mismatched manifest, missing package, ...)."""
+
+
+class WorkerDiedError(CampaignError):
+    """A local worker process died; the rows finished before are saved."""
+
+
+# --------------------------------------------------------------------------------------------
+# what a campaign is
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """The identity of a campaign: what ``resume`` checks.
+
+    Parameters
+    ----------
+    n : int
+        Number of encounters (indices ``0 .. n - 1``).
+    seed : int
+        Campaign seed.
+    config : EncounterConfig
+        Sampling settings.
+    planner_overrides : tuple of (str, value) pairs
+        :class:`splinecas.planner.PlannerConfig` fields set for every equipped run.
+    """
+
+    n: int
+    seed: int
+    config: EncounterConfig = field(default_factory=EncounterConfig)
+    planner_overrides: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("n", "seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not isinstance(self.config, EncounterConfig):
+            raise ValueError(f"config: expected an EncounterConfig, got "
+                             f"{type(self.config).__name__}")
+        overrides = self.planner_overrides
+        items = overrides.items() if isinstance(overrides, Mapping) else overrides
+        pairs = tuple(sorted((str(k), v) for k, v in items))
+        if pairs:
+            from ..planner import PlannerConfig
+
+            known = set(PlannerConfig.__dataclass_fields__)
+            unknown = [k for k, _ in pairs if k not in known]
+            if unknown:
+                raise ValueError(f"planner_overrides: unknown PlannerConfig fields "
+                                 f"{', '.join(unknown)}")
+            for _, value in pairs:
+                if not isinstance(value, (int, float, str, bool)) and value is not None:
+                    raise ValueError("planner_overrides: expected plain values (numbers, "
+                                     "strings) so that the manifest can record them")
+        object.__setattr__(self, "planner_overrides", pairs)
+
+    def manifest(self) -> dict[str, Any]:
+        """The ``manifest.json`` mapping."""
+        return {"format": MANIFEST_FORMAT, "kind": "splinecas-campaign", "n": self.n,
+                "seed": self.seed, "generator_version": GENERATOR_VERSION,
+                "config": self.config.to_dict(),
+                "planner_overrides": dict(self.planner_overrides),
+                "splinecas_version": __version__}
+
+    @classmethod
+    def from_manifest(cls, data: Mapping[str, Any]) -> CampaignSpec:
+        """The spec a manifest describes (its generator version must be this one's)."""
+        if data.get("generator_version") != GENERATOR_VERSION:
+            raise CampaignError(f"manifest: expected generator_version {GENERATOR_VERSION}, got "
+                                f"{data.get('generator_version')!r}: this campaign was made by "
+                                f"another version of the encounter generator")
+        return cls(int(data["n"]), int(data["seed"]),
+                   EncounterConfig.from_dict(data["config"]),
+                   tuple(dict(data.get("planner_overrides") or {}).items()))
+
+    def identity(self) -> dict[str, Any]:
+        """What the summary reports about the campaign (no timing, no paths)."""
+        return {"n": self.n, "seed": self.seed, "generator_version": GENERATOR_VERSION,
+                "radius_m": self.config.radius_m,
+                "family_weights": dict(self.config.family_weights),
+                "planner_overrides": dict(self.planner_overrides)}
+
+
+def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
+    keys = ("n", "seed", "generator_version", "config", "planner_overrides")
+    diffs = []
+    for key in keys:
+        a, b = found.get(key), wanted.get(key)
+        if key == "config" and isinstance(a, Mapping) and isinstance(b, Mapping):
+            diffs += [f"config.{k}: {a.get(k)!r} in DIR, {b.get(k)!r} asked"
+                      for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        elif a != b:
+            diffs.append(f"{key}: {a!r} in DIR, {b!r} asked")
+    return diffs
+
+
+def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The campaign's ``manifest.json``, or None when the directory holds none."""
+    path = Path(out_dir) / MANIFEST_NAME
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CampaignError(f"{path}: expected a readable campaign manifest ({exc})") from None
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Parquet rows
+
+def _require(module: str, what: str) -> Any:
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise CampaignError(f"{what} needs the optional package {module.split('.')[0]}; "
+                            f"install it with: pip install 'splinecas[campaign]'") from None
+
+
+def arrow_schema() -> Any:
+    """The pyarrow schema of a row (:data:`ROW_COLUMNS`)."""
+    pa = _require("pyarrow", "writing campaign rows")
+    kinds = {"int": pa.int64(), "float": pa.float64(), "bool": pa.bool_(), "str": pa.string()}
+    return pa.schema([pa.field(name, kinds[kind]) for name, kind in ROW_COLUMNS])
+
+
+def _part_files(out_dir: Path) -> list[Path]:
+    rows = out_dir / ROWS_DIR
+    if not rows.is_dir():
+        return []
+    return sorted(p for p in rows.iterdir() if p.name.startswith("part-")
+                  and p.name.endswith(".parquet"))
+
+
+def read_rows(out_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """Every row saved in a campaign directory, sorted by index, each index once.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The campaign directory.
+
+    Returns
+    -------
+    list of dict
+        Rows (:data:`ROW_COLUMNS`); should an index occur in several parts, the first part
+        (by name) wins.
+    """
+    pq = _require("pyarrow.parquet", "reading campaign rows")
+    out: dict[int, dict[str, Any]] = {}
+    names = [name for name, _ in ROW_COLUMNS]
+    for path in _part_files(Path(out_dir)):
+        for row in pq.read_table(path).to_pylist():
+            index = int(row["index"])
+            if index not in out:
+                out[index] = {name: row.get(name) for name in names}
+    return [out[i] for i in sorted(out)]
+
+
+class _PartWriter:
+    """Buffers rows and writes them as Parquet parts (temporary file, then rename)."""
+
+    def __init__(self, out_dir: Path, batch_rows: int, flush_s: float) -> None:
+        self._dir = out_dir / ROWS_DIR
+        self._dir.mkdir(parents=True, exist_ok=True)
+        for stale in self._dir.glob(".part-*.tmp"):         # left by a killed run
+            stale.unlink(missing_ok=True)
+        self._session = f"{datetime.now(UTC):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:6]}"
+        self._seq = 0
+        self._rows: list[dict[str, Any]] = []
+        self._batch = batch_rows
+        self._flush_s = flush_s
+        self._last = time.monotonic()
+        self._schema = arrow_schema()
+        self.written = 0
+
+    def add(self, row: dict[str, Any]) -> None:
+        self._rows.append(row)
+        if len(self._rows) >= self._batch:
+            self.flush()
+
+    def maybe_flush(self) -> None:
+        if self._rows and time.monotonic() - self._last >= self._flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._last = time.monotonic()
+        if not self._rows:
+            return
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.Table.from_pylist(self._rows, schema=self._schema)
+        name = f"part-{self._session}-{self._seq:05d}.parquet"
+        tmp = self._dir / f".{name}.tmp"
+        pq.write_table(table, tmp)
+        os.replace(tmp, self._dir / name)
+        self._seq += 1
+        self.written += len(self._rows)
+        self._rows = []
+
+
+# --------------------------------------------------------------------------------------------
+# progress
+
+def _clock(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "--:--:--"
+    s = round(seconds)
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+class ProgressLine:
+    """A one-line progress report on a stream: done/total, rate, elapsed and time left.
+
+    On a terminal the line is redrawn in place (at most every ``interval_s``); elsewhere (a log
+    file) a full line is printed every ``log_interval_s``.
+
+    Parameters
+    ----------
+    total : int
+        Encounters in the campaign.
+    done : int
+        Encounters already done before this run (a resume).
+    stream : file-like, optional
+        Where to write (e.g. ``sys.stderr``); None disables the report.
+    interval_s : float, optional
+        Smallest time between redraws on a terminal, s.
+    log_interval_s : float, optional
+        Time between lines when the stream is not a terminal, s.
+    """
+
+    def __init__(self, total: int, done: int = 0, stream: IO[str] | None = None, *,
+                 interval_s: float = 0.25, log_interval_s: float = 30.0) -> None:
+        self.total = total
+        self.done = done
+        self._start_done = done
+        self._stream = stream
+        try:
+            self._tty = bool(stream is not None and stream.isatty())
+        except (AttributeError, ValueError):
+            self._tty = False
+        self._interval = interval_s if self._tty else log_interval_s
+        self._t0 = time.monotonic()
+        self._last = -math.inf
+        self.los = [0, 0]
+        self.errors = 0
+        self._drawn = False
+
+    def text(self) -> str:
+        """The current line."""
+        elapsed = time.monotonic() - self._t0
+        new = self.done - self._start_done
+        rate = new / elapsed if elapsed > 0 else 0.0
+        left = (self.total - self.done) / rate if rate > 0 else math.inf
+        pct = 100.0 * self.done / self.total if self.total else 100.0
+        return (f"campaign: {self.done}/{self.total} ({pct:.1f}%) | {rate:.2f} enc/s | elapsed "
+                f"{_clock(elapsed)} | ETA {_clock(left)} | LoS equipped {self.los[0]} "
+                f"unequipped {self.los[1]} | errors {self.errors}")
+
+    def update(self, row: Mapping[str, Any] | None = None, *, force: bool = False) -> None:
+        """Count a finished row and redraw if it is time."""
+        if row is not None:
+            self.done += 1
+            self.los[0] += bool(row.get("equipped_los"))
+            self.los[1] += bool(row.get("unequipped_los"))
+            self.errors += bool(row.get("error"))
+        if self._stream is None:
+            return
+        now = time.monotonic()
+        if not force and now - self._last < self._interval:
+            return
+        self._last = now
+        if self._tty:
+            self._stream.write("\r" + self.text() + "\x1b[K")
+            self._drawn = True
+        else:
+            self._stream.write(self.text() + "\n")
+        self._stream.flush()
+
+    def close(self) -> None:
+        """Draw the final state and end the line."""
+        if self._stream is None:
+            return
+        self.update(force=True)
+        if self._tty and self._drawn:
+            self._stream.write("\n")
+            self._stream.flush()
+
+
+# --------------------------------------------------------------------------------------------
+# executors
+
+def _worker_init() -> None:
+    """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextlib.contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Child processes start with one BLAS/OpenMP thread each (one encounter per core)."""
+    saved = {k: os.environ.get(k) for k in _THREAD_VARIABLES}
+    for key in _THREAD_VARIABLES:
+        os.environ.setdefault(key, "1")
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+def default_workers() -> int:
+    """The local cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:                          # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _run_serial(todo: Sequence[int], spec: CampaignSpec,
+                sink: Callable[[dict[str, Any]], bool]) -> None:
+    for index in todo:
+        if not sink(evaluate_index(spec.seed, index, spec.config, spec.planner_overrides)):
+            return
+
+
+def _run_local(todo: Sequence[int], spec: CampaignSpec, workers: int,
+               sink: Callable[[dict[str, Any]], bool], tick: Callable[[], None]) -> None:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    window = max(2 * workers, 4)
+    pending = iter(todo)
+    with _single_threaded_children():
+        pool = ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_init)
+        inflight: set[Any] = set()
+        try:
+            def refill() -> None:
+                while len(inflight) < window:
+                    index = next(pending, None)
+                    if index is None:
+                        return
+                    inflight.add(pool.submit(evaluate_index, spec.seed, index, spec.config,
+                                             spec.planner_overrides))
+
+            refill()
+            while inflight:
+                done, _ = wait(inflight, timeout=0.5, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    inflight.discard(fut)
+                    try:
+                        row = fut.result()
+                    except BrokenProcessPool:
+                        raise WorkerDiedError("a local worker process died (out of memory?); the "
+                                            "rows finished so far are saved: rerun with "
+                                            "--resume") from None
+                    if not sink(row):
+                        return
+                tick()
+                refill()
+        finally:
+            for fut in inflight:
+                fut.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask_client(address: str) -> Any:
+    distributed = _require("distributed", "--scheduler")
+    try:
+        if os.path.isfile(address):
+            return distributed.Client(scheduler_file=address, timeout="30s")
+        return distributed.Client(address, timeout="30s")
+    except (OSError, TimeoutError) as exc:
+        raise CampaignError(f"scheduler: cannot connect to the Dask scheduler at {address!r} "
+                            f"({type(exc).__name__}: {exc})") from None
+
+
+def _run_dask(todo: Sequence[int], spec: CampaignSpec, address: str,
+              sink: Callable[[dict[str, Any]], bool], tick: Callable[[], None]) -> int:
+    distributed = _require("distributed", "--scheduler")
+    client = _dask_client(address)
+    token = uuid.uuid4().hex[:8]
+    try:
+        threads = sum(client.nthreads().values()) or 1
+        window = max(4 * threads, 16)
+        pending = iter(todo)
+        futures = distributed.as_completed()
+
+        def submit() -> bool:
+            index = next(pending, None)
+            if index is None:
+                return False
+            futures.add(client.submit(evaluate_index, spec.seed, index, spec.config,
+                                      spec.planner_overrides, pure=False,
+                                      key=f"splinecas-{token}-{encounter_id(index)}"))
+            return True
+
+        for _ in range(window):
+            if not submit():
+                break
+        for fut in futures:
+            try:
+                row = fut.result()
+            except Exception as exc:          # e.g. KilledWorker: recorded, not lost
+                index = int(str(fut.key).rsplit("enc-", 1)[-1])
+                row = {name: None for name, _ in ROW_COLUMNS}
+                row.update({"index": index, "id": encounter_id(index), "seed": spec.seed,
+                            "generator_version": GENERATOR_VERSION,
+                            "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"})
+            fut.release()
+            if not sink(row):
+                futures.clear()
+                return threads
+            tick()
+            submit()
+        return threads
+    finally:
+        client.close()
+
+
+# --------------------------------------------------------------------------------------------
+# the campaign
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """What :func:`run_campaign` did.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The campaign directory.
+    complete : bool
+        Every index ``0 .. n - 1`` has a row (and the summary was written).
+    rows_before : int
+        Rows already saved when this run started.
+    rows_added : int
+        Rows this run added.
+    summary : dict or None
+        The summary written (None when not complete).
+    files : tuple of Path
+        Files written at the end (summary, consolidated rows, figures, failure scenarios).
+    """
+
+    out_dir: Path
+    complete: bool
+    rows_before: int
+    rows_added: int
+    summary: dict[str, Any] | None
+    files: tuple[Path, ...] = ()
+
+
+def _prepare(out_dir: Path, spec: CampaignSpec, resume: bool) -> set[int]:
+    wanted = spec.manifest()
+    found = read_manifest(out_dir)
+    if found is None:
+        if _part_files(out_dir):
+            raise CampaignError(f"out: {out_dir} holds campaign rows but no {MANIFEST_NAME}; "
+                                "choose another directory")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_json_atomic(out_dir / MANIFEST_NAME, wanted)
+        return set()
+    if not resume:
+        raise CampaignError(f"out: {out_dir} already holds a campaign; pass --resume to "
+                            "continue it, or choose another directory")
+    diffs = _manifest_differences(found, wanted)
+    if diffs:
+        raise CampaignError(f"resume: the campaign in {out_dir} is not the one asked for ("
+                            + "; ".join(diffs) + ")")
+    done = {int(r["index"]) for r in read_rows(out_dir)}
+    stray = sorted(i for i in done if not 0 <= i < spec.n)
+    if stray:
+        raise CampaignError(f"resume: {out_dir} holds rows outside 0..{spec.n - 1} "
+                            f"(e.g. {stray[0]})")
+    return done
+
+
+@contextlib.contextmanager
+def _directory_lock(out_dir: Path) -> Iterator[None]:
+    """One campaign process per directory at a time (a second one would repeat encounters)."""
+    lock = out_dir / ".lock"
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(lock.read_text(encoding="utf-8").strip() or "0")
+            except (OSError, ValueError):
+                pid = 0
+            if pid > 0 and _alive(pid):
+                raise CampaignError(f"out: {out_dir} is being written by another campaign "
+                                    f"process (pid {pid}); wait for it or stop it") from None
+            lock.unlink(missing_ok=True)           # left by a process that no longer runs
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(str(os.getpid()))
+        break
+    else:
+        raise CampaignError(f"out: cannot lock {out_dir}")
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _append_session(out_dir: Path, record: Mapping[str, Any]) -> None:
+    with (out_dir / SESSIONS_NAME).open("a", encoding="utf-8") as fh:
+        fh.write(json.dumps(round_floats(dict(record), 3)) + "\n")
+
+
+def _read_sessions(out_dir: Path) -> list[dict[str, Any]]:
+    path = out_dir / SESSIONS_NAME
+    if not path.is_file():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        with contextlib.suppress(json.JSONDecodeError):
+            out.append(json.loads(line))
+    return out
+
+
+def _timing(rows: Sequence[Mapping[str, Any]], sessions: Sequence[Mapping[str, Any]]
+            ) -> dict[str, Any]:
+    wall = [r["wall_s"] for r in rows]
+    total_wall = sum(float(s.get("wall_s") or 0.0) for s in sessions)
+    last = sessions[-1] if sessions else {}
+    rate = (last.get("rows_added") or 0) / last["wall_s"] if last.get("wall_s") else None
+    return round_floats({
+        "sessions": len(sessions),
+        "campaign_wall_s": total_wall,
+        "last_session": {"wall_s": last.get("wall_s"), "rows_added": last.get("rows_added"),
+                         "workers": last.get("workers"), "executor": last.get("executor"),
+                         "encounters_per_s": rate,
+                         "projected_wall_s_for_10000": 1e4 / rate if rate else None},
+        "encounter_wall_s": quantiles(wall),
+        "encounter_wall_s_sum": float(sum(w for w in wall if w is not None)),
+        "solve_ms_p50": quantiles(r["solve_ms_p50"] for r in rows),
+        "solve_ms_max": quantiles(r["solve_ms_max"] for r in rows),
+        "columns": list(TIMING_COLUMNS),
+    }, 4)
+
+
+def _finish(out_dir: Path, spec: CampaignSpec, plots: bool, export: bool
+            ) -> tuple[dict[str, Any], list[Path]]:
+    pa = _require("pyarrow", "writing campaign rows")
+    pq = _require("pyarrow.parquet", "writing campaign rows")
+    rows = read_rows(out_dir)
+    summary = summarize_rows(rows, campaign=spec.identity())
+    summary["timing"] = _timing(rows, _read_sessions(out_dir))
+    files = []
+    path = out_dir / SUMMARY_NAME
+    _write_json_atomic(path, summary)
+    files.append(path)
+    consolidated = out_dir / CONSOLIDATED_NAME
+    tmp = out_dir / f".{CONSOLIDATED_NAME}.tmp"
+    pq.write_table(pa.Table.from_pylist(rows, schema=arrow_schema()), tmp)
+    os.replace(tmp, consolidated)
+    files.append(consolidated)
+    if plots:
+        from .plotting import write_campaign_figures
+
+        files += write_campaign_figures(rows, out_dir / FIGURES_DIR, spec.config.radius_m)
+    if export:
+        worth = [r for r in rows if r["error"] or r["equipped_los"]][:MAX_FAILURE_FILES]
+        for r in worth:
+            with contextlib.suppress(Exception):       # a failure to regenerate is in `error`
+                enc = campaign_encounter(spec.seed, int(r["index"]), spec.config)
+                files.append(write_encounter(enc, out_dir / FAILURES_DIR / f"{enc.id}.yaml"))
+    return summary, files
+
+
+def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec, *, workers: int | None = None,
+                 scheduler: str | None = None, resume: bool = False, batch_rows: int = 200,
+                 flush_s: float = 5.0, stop_after: int | None = None,
+                 progress: IO[str] | None = None, plots: bool = True,
+                 export_failures: bool = True) -> CampaignResult:
+    """Run (or continue) a campaign into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        Campaign directory (created if needed; see the module notes for its layout).
+    spec : CampaignSpec
+        The campaign.
+    workers : int, optional
+        Local worker processes (default: the local cores); 0 runs in this process. Ignored
+        with ``scheduler``.
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``) or the path of its scheduler
+        file; the encounters then run on that cluster's workers.
+    resume : bool, optional
+        Continue the campaign saved in ``out_dir``: its manifest must match ``spec``; encounters
+        with a saved row are skipped. Without it a directory holding a campaign is refused.
+    batch_rows : int, optional
+        Rows per Parquet part (at most).
+    flush_s : float, optional
+        Longest time a finished row waits in memory before it is written, s.
+    stop_after : int, optional
+        Stop after this many new rows (a controlled interruption, for tests and trials).
+    progress : file-like, optional
+        Stream for the progress line (None: no progress).
+    plots : bool, optional
+        Draw the figures when the campaign is complete.
+    export_failures : bool, optional
+        Write the scenarios of the encounters with an equipped loss of separation or an error.
+
+    Returns
+    -------
+    CampaignResult
+
+    Raises
+    ------
+    CampaignError
+        A directory holding another campaign, a missing optional package, an unreachable
+        scheduler, a dead worker process.
+    """
+    if not isinstance(spec, CampaignSpec):
+        raise ValueError(f"spec: expected a CampaignSpec, got {type(spec).__name__}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 0):
+        raise ValueError(f"workers: expected a non-negative integer, got {workers!r}")
+    if stop_after is not None and (not isinstance(stop_after, int) or stop_after < 0):
+        raise ValueError(f"stop_after: expected a non-negative integer, got {stop_after!r}")
+    if not isinstance(batch_rows, int) or batch_rows < 1:
+        raise ValueError(f"batch_rows: expected a positive integer, got {batch_rows!r}")
+    if not (isinstance(flush_s, (int, float)) and flush_s >= 0):
+        raise ValueError(f"flush_s: expected a non-negative number, got {flush_s!r}")
+    arrow_schema()                                   # fail early without pyarrow
+    if scheduler is not None:
+        _require("distributed", "--scheduler")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with _directory_lock(out):
+        return _run_locked(out, spec, workers, scheduler, resume, batch_rows, flush_s,
+                           stop_after, progress, plots, export_failures)
+
+
+def _run_locked(out: Path, spec: CampaignSpec, workers: int | None, scheduler: str | None,
+                resume: bool, batch_rows: int, flush_s: float, stop_after: int | None,
+                progress: IO[str] | None, plots: bool, export_failures: bool
+                ) -> CampaignResult:
+    done = _prepare(out, spec, resume)
+    todo = [i for i in range(spec.n) if i not in done]
+    n_workers = default_workers() if workers is None else workers
+    writer = _PartWriter(out, batch_rows, flush_s)
+    bar = ProgressLine(spec.n, len(done), progress)
+    added = 0
+    started = time.monotonic()
+    session: dict[str, Any] = {"started": datetime.now(UTC).isoformat(timespec="seconds"),
+                               "executor": "dask" if scheduler else
+                               ("serial" if n_workers == 0 else "processes"),
+                               "workers": None if scheduler else n_workers,
+                               "rows_before": len(done)}
+
+    def sink(row: dict[str, Any]) -> bool:
+        nonlocal added
+        writer.add(row)
+        added += 1
+        bar.update(row)
+        return stop_after is None or added < stop_after
+
+    def tick() -> None:
+        writer.maybe_flush()
+        bar.update()
+
+    try:
+        if stop_after == 0 or not todo:
+            pass
+        elif scheduler is not None:
+            session["workers"] = _run_dask(todo, spec, scheduler, sink, tick)
+        elif n_workers == 0:
+            _run_serial(todo, spec, sink)
+        else:
+            _run_local(todo, spec, n_workers, sink, tick)
+    finally:
+        writer.flush()
+        bar.close()
+        session.update({"wall_s": time.monotonic() - started, "rows_added": writer.written})
+        _append_session(out, session)
+    complete = len(done) + added >= spec.n and \
+        len({int(r["index"]) for r in read_rows(out)}) == spec.n
+    if not complete:
+        return CampaignResult(out, False, len(done), added, None)
+    summary, files = _finish(out, spec, plots, export_failures)
+    return CampaignResult(out, True, len(done), added, summary, tuple(files))
+
