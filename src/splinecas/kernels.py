@@ -1,0 +1,1172 @@
+"""Compiled (Numba) kernels for the replan's hot loops: drop-in twins of NumPy reference code.
+
+Numba is an optional dependency (``pip install splinecas[fast]``). Importing this module never
+imports Numba and never compiles anything: the kernels are compiled (or loaded from Numba's
+on-disk cache, ``cache=True``) on the first call of :func:`load` or of any public function.
+Without Numba :data:`AVAILABLE` is False and every public function raises ``RuntimeError``.
+
+Kernels and the reference each one reproduces (same arguments, same results to rounding;
+``tests/test_kernels.py`` checks 1e-9 relative agreement):
+
+- :func:`simulate_candidates_fast` - :func:`splinecas.candidates.simulate_candidates`, the
+  batched RK4 of the candidate manoeuvres with the ``_protect`` envelope law.
+- :func:`from_problem` - wraps a :class:`splinecas.cost.CostProblem` into a :class:`FastCost`
+  whose ``value_and_gradient``, ``batch_total`` and ``terms`` reproduce the problem's methods.
+  The underlying kernels :func:`cost_value_and_gradient_fast` and :func:`cost_batch_total_fast`
+  take plain arrays (packed by :func:`from_problem`).
+- ``FastCost.value_gradient_curvature`` - :meth:`CostProblem.value_gradient_curvature` (the
+  Gauss-Newton curvature pieces, ``cost.CurvatureTerms``).
+- :func:`levenberg_marquardt_fast` - :func:`splinecas.solver.levenberg_marquardt`, the whole
+  solve (value, gradient, model Hessian, damped steps) in one compiled call.
+
+All kernels are ``numba.njit(cache=True, fastmath=False)``: no reassociation, IEEE semantics,
+so results agree with NumPy to a few ulps per operation.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .aircraft import AircraftParams
+    from .candidates import EnvelopeProtection
+    from .cost import CostProblem, CostTerms
+
+__all__ = [
+    "AVAILABLE",
+    "FastCost",
+    "cost_batch_total_fast",
+    "cost_value_and_gradient_fast",
+    "from_problem",
+    "levenberg_marquardt_fast",
+    "load",
+    "simulate_candidates_fast",
+]
+
+AVAILABLE: bool = importlib.util.find_spec("numba") is not None
+"""Whether Numba is installed (checked without importing it)."""
+
+_EPS_MPS = 1e-6  # the regularisation of flatness._core (horizontal speed)
+
+# Layout of the packed scalar parameters of the cost kernels (``FastCost.params``).
+(_W_POS, _W_SPEED, _W_LIM, _A_LIM, _ALPHA_LIM, _DMIN_LIM, _CURV_LIM, _W_OBS, _A_OBS, _ALPHA_OBS,
+ _DMIN_OBS, _CURV_OBS, _W_HEAD, _W_FPA, _HEAD_D, _GAMMA_D, _G, _INV_M, _HRSC, _KW,
+ _EMIN_LIM, _ESPAN_LIM, _N_PARAMS) = range(23)
+# Layout of the packed parameters of the candidate kernel.
+(_S_G, _S_INV_M, _S_HRSC, _S_KW, _S_HEAD0, _S_HCHANGE, _S_TAU, _S_VLO, _S_VHI, _S_GLO, _S_GHI,
+ _S_TLO, _S_THI, _S_NLO, _S_NHI, _S_N_PARAMS) = range(16)
+
+
+# ============================================================================================
+# Kernel bodies. Plain Python here; :func:`load` replaces each by its njit dispatcher in the
+# module namespace (callees first), so that importing this module needs no Numba.
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` for scalars (NaN propagates)."""
+    return a if (a >= b or a != a) else b
+
+
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` for scalars (NaN propagates)."""
+    return a if (a <= b or a != a) else b
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` for scalars: ``minimum(maximum(x, lo), hi)``."""
+    return _minimum(_maximum(x, lo), hi)
+
+
+def _derivative(g, inv_m, hrsc, kw, gamma, chi, v, cos_p, sin_p, thrust, n):
+    """aircraft.derivative for one aircraft, ``cos(phi)`` and ``sin(phi)`` given: the 6 rates."""
+    cos_g = math.cos(gamma)
+    sin_g = math.sin(gamma)
+    v_sq = v * v
+    drag = hrsc * v_sq + kw * n * n / v_sq
+    g_over_v = g / v
+    return (v * cos_g * math.cos(chi), v * cos_g * math.sin(chi), v * sin_g,
+            g_over_v * (n * cos_p - cos_g), g_over_v * n * sin_p / cos_g,
+            (thrust - drag) * inv_m - g * sin_g)
+
+
+def _protect(p, gamma, chi, v, phi, thrust, n):
+    """candidates._protect for one aircraft: the applied ``(phi, T, n)``."""
+    g = p[_S_G]
+    inv_m = p[_S_INV_M]
+    hrsc = p[_S_HRSC]
+    kw = p[_S_KW]
+    tau = p[_S_TAU]
+    dchi = chi - p[_S_HEAD0]
+    rate_lo = (-p[_S_HCHANGE] - dchi) / tau
+    rate_hi = (p[_S_HCHANGE] - dchi) / tau
+    phi = _clip(phi, math.atan(rate_lo * v / g), math.atan(rate_hi * v / g))
+    m = 1.0 / inv_m
+
+    drag = hrsc * v * v + kw * n * n / (v * v)
+    sin_g = math.sin(gamma)
+    vdot_lo = (p[_S_VLO] - v) / tau
+    vdot_hi = (p[_S_VHI] - v) / tau
+    vdot = (thrust - drag) / m - g * sin_g
+    vdot_target = _clip(vdot, vdot_lo, vdot_hi)
+    thrust = _clip(m * (vdot_target + g * sin_g) + drag, p[_S_TLO], p[_S_THI])
+    sin_eq = _clip(((thrust - drag) / m - vdot_target) / g, -1.0, 1.0)
+    gamma_eq = math.asin(sin_eq)
+    g_hi_eff = _minimum(p[_S_GHI], gamma_eq) if vdot < vdot_lo else p[_S_GHI]
+    g_lo_eff = _maximum(p[_S_GLO], gamma_eq) if vdot > vdot_hi else p[_S_GLO]
+    g_lo_eff = _minimum(g_lo_eff, g_hi_eff)
+
+    cos_g = math.cos(gamma)
+    cos_p = math.cos(phi)
+    gdot = g / v * (n * cos_p - cos_g)
+    gdot = _clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
+    n = _clip((v * gdot / g + cos_g) / cos_p, p[_S_NLO], p[_S_NHI])
+    return phi, thrust, n
+
+
+def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
+    """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3)."""
+    g = p[_S_G]
+    inv_m = p[_S_INV_M]
+    hrsc = p[_S_HRSC]
+    kw = p[_S_KW]
+    half = 0.5 * dt
+    sixth = dt / 6.0
+    for b in range(demands.shape[0]):
+        x0, x1, x2, x3, x4, x5 = (state0[0], state0[1], state0[2], state0[3], state0[4],
+                                  state0[5])
+        states[b, 0, 0], states[b, 0, 1], states[b, 0, 2] = x0, x1, x2
+        states[b, 0, 3], states[b, 0, 4], states[b, 0, 5] = x3, x4, x5
+        for i in range(n_steps):
+            phi, thrust, n = _protect(p, x3, x4, x5, demands[b, 0], demands[b, 1],
+                                      demands[b, 2])
+            cp = math.cos(phi)
+            sp = math.sin(phi)
+            # The rates do not depend on the position: stage states carry gamma, chi, V only.
+            a0, a1, a2, a3, a4, a5 = _derivative(g, inv_m, hrsc, kw, x3, x4, x5, cp, sp,
+                                                 thrust, n)
+            b0, b1, b2, b3, b4, b5 = _derivative(g, inv_m, hrsc, kw, x3 + half * a3,
+                                                 x4 + half * a4, x5 + half * a5, cp, sp,
+                                                 thrust, n)
+            c0, c1, c2, c3, c4, c5 = _derivative(g, inv_m, hrsc, kw, x3 + half * b3,
+                                                 x4 + half * b4, x5 + half * b5, cp, sp,
+                                                 thrust, n)
+            d0, d1, d2, d3, d4, d5 = _derivative(g, inv_m, hrsc, kw, x3 + dt * c3,
+                                                 x4 + dt * c4, x5 + dt * c5, cp, sp, thrust, n)
+            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+            x5 = x5 + sixth * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+            states[b, i + 1, 0], states[b, i + 1, 1], states[b, i + 1, 2] = x0, x1, x2
+            states[b, i + 1, 3], states[b, i + 1, 4], states[b, i + 1, 5] = x3, x4, x5
+            inputs[b, i, 0] = phi
+            inputs[b, i, 1] = thrust
+            inputs[b, i, 2] = n
+
+
+def _yukawa_from(d, dc, e, decay, d_min, curvature):
+    """cost.yukawa for one margin ``d`` given ``dc = max(d, d_min)`` and
+    ``e = scale exp(-decay dc)``: ``(Y, dY/dd, d2Y/dd2)``, C2 quadratic below ``d_min``."""
+    value = e / dc
+    slope = -e * (1.0 + decay * dc) / (dc * dc)
+    if d < d_min:
+        h = d - d_min
+        return value + h * (slope + 0.5 * curvature * h), slope + curvature * h, curvature
+    ad = decay * dc
+    return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
+
+
+def _yukawa(d, scale, decay, d_min, curvature):
+    """cost.yukawa for one margin: ``(Y, dY/dd, d2Y/dd2)``."""
+    dc = _maximum(d, d_min)
+    return _yukawa_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
+
+
+def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
+    """Both limit penalties of one quantity ``x`` in ``[lo, hi]`` (cost._limit_penalty):
+    ``(Y_lo + Y_hi, slope per unit of x, Gauss-Newton curvature per unit^2)``.
+
+    One exponential serves both margins: ``d_lo + d_hi = 100`` (percent), so
+    ``exp(-a d_hi) = exp(-100 a) / exp(-a d_lo)`` (``e_span = exp(-100 a)``; ``e_min`` is
+    ``scale exp(-a d_min)``, the clamped value). Agrees with two exponentials to ~1e-14.
+    """
+    d_lo = (x - lo) * pct
+    d_hi = (hi - x) * pct
+    big = math.exp(-decay * d_lo)
+    if d_lo < d_min:
+        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_min, e_min, decay, d_min, curvature)
+    else:
+        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
+    if d_hi < d_min:
+        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_min, e_min, decay, d_min, curvature)
+    else:
+        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_hi, scale * (e_span / big), decay, d_min,
+                                        curvature)
+    return y_lo + y_hi, (s_lo - s_hi) * pct, (c_lo + c_hi) * pct * pct
+
+
+def _wrap(angle):
+    """cost._wrap for a scalar: to (-pi, pi]."""
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
+
+
+def _flat_values(p, vx, vy, vz, ax, ay, az):
+    """flatness._core for one point: speed, flight path, bank, load factor, thrust, and the
+    quantities the Jacobian reuses."""
+    g = p[_G]
+    fz = az + g
+    vh2 = vx * vx + vy * vy + _EPS_MPS * _EPS_MPS
+    vh = math.sqrt(vh2)
+    v = math.sqrt(vh2 + vz * vz)
+    s = (vx * ax + vy * ay + vz * fz) / v
+    q_h = (vx * ay - vy * ax) / vh
+    q_u = (v * fz - vz * s) / vh
+    n = math.sqrt(q_h * q_h + q_u * q_u) / g
+    thrust = s / p[_INV_M] + p[_HRSC] * v * v + p[_KW] * n * n / (v * v)
+    gamma = math.atan2(vz, vh)
+    phi = math.atan2(q_h, q_u)
+    return v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz
+
+
+def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
+    """flatness.limited_quantities' Jacobians for one point into ``jv``, ``ja`` (5, 3).
+
+    Rows: speed, flight path, bank, load factor, thrust; ``jv`` w.r.t. velocity, ``ja`` w.r.t.
+    acceleration. Divisions are done once as reciprocals (agrees with NumPy to a few ulps).
+    """
+    g = p[_G]
+    kw = p[_KW]
+    iv = 1.0 / v
+    ih = 1.0 / vh
+    v2 = v * v
+    vh2 = vh * vh
+    dvx, dvy, dvz = vx * iv, vy * iv, vz * iv                # dV/dvel
+    dhx, dhy = vx * ih, vy * ih                              # dVh/dvel
+    inv = 1.0 / (vh * v2)
+    jv[0, 0], jv[0, 1], jv[0, 2] = dvx, dvy, dvz
+    jv[1, 0], jv[1, 1], jv[1, 2] = -vz * vx * inv, -vz * vy * inv, vh2 * inv
+    sv = s / v2
+    dsx, dsy, dsz = ax * iv - sv * vx, ay * iv - sv * vy, fz * iv - sv * vz   # ds/dvel
+    cr = q_h * vh / vh2
+    dqh_vx, dqh_vy = ay * ih - cr * dhx, -ax * ih - cr * dhy  # dqh/dvel (z: 0)
+    dqh_ax, dqh_ay = -vy * ih, vx * ih                       # dqh/dacc (z: 0)
+    nm = q_u * vh / vh2
+    dqu_vx = (fz * dvx - vz * dsx) * ih - nm * dhx
+    dqu_vy = (fz * dvy - vz * dsy) * ih - nm * dhy
+    dqu_vz = (fz * dvz - vz * dsz - s) * ih
+    dqu_ax, dqu_ay, dqu_az = -vz * dvx * ih, -vz * dvy * ih, (v - vz * dvz) * ih
+    lift2 = _maximum(q_h * q_h + q_u * q_u, 1e-300)
+    igl = 1.0 / (g * math.sqrt(lift2))
+    il2 = 1.0 / lift2
+    jv[3, 0] = (q_h * dqh_vx + q_u * dqu_vx) * igl
+    jv[3, 1] = (q_h * dqh_vy + q_u * dqu_vy) * igl
+    jv[3, 2] = (q_u * dqu_vz) * igl
+    ja[3, 0] = (q_h * dqh_ax + q_u * dqu_ax) * igl
+    ja[3, 1] = (q_h * dqh_ay + q_u * dqu_ay) * igl
+    ja[3, 2] = (q_u * dqu_az) * igl
+    jv[2, 0] = (q_u * dqh_vx - q_h * dqu_vx) * il2
+    jv[2, 1] = (q_u * dqh_vy - q_h * dqu_vy) * il2
+    jv[2, 2] = (-q_h * dqu_vz) * il2
+    ja[2, 0] = (q_u * dqh_ax - q_h * dqu_ax) * il2
+    ja[2, 1] = (q_u * dqh_ay - q_h * dqu_ay) * il2
+    ja[2, 2] = (-q_h * dqu_az) * il2
+    dd_dspeed = 2.0 * p[_HRSC] * v - 2.0 * kw * n * n / (v2 * v)
+    dd_dn = 2.0 * kw * n / v2
+    m = 1.0 / p[_INV_M]
+    jv[4, 0] = m * dsx + dd_dspeed * dvx + dd_dn * jv[3, 0]
+    jv[4, 1] = m * dsy + dd_dspeed * dvy + dd_dn * jv[3, 1]
+    jv[4, 2] = m * dsz + dd_dspeed * dvz + dd_dn * jv[3, 2]
+    ja[4, 0] = m * dvx + dd_dn * ja[3, 0]
+    ja[4, 1] = m * dvy + dd_dn * ja[3, 1]
+    ja[4, 2] = m * dvz + dd_dn * ja[3, 2]
+    for j in range(3):
+        ja[0, j] = 0.0
+        ja[1, j] = 0.0
+
+
+def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
+    """The limit penalties of one point: their sum; slopes and curvatures into ``dy``, ``d2y``."""
+    a, alpha, dmin, curv = p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM], p[_CURV_LIM]
+    e_min, e_span = p[_EMIN_LIM], p[_ESPAN_LIM]
+    y0, dy[0], d2y[0] = _limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv,
+                                    e_min, e_span)
+    y1, dy[1], d2y[1] = _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin,
+                                    curv, e_min, e_span)
+    y2, dy[2], d2y[2] = _limit_pair(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv,
+                                    e_min, e_span)
+    y3, dy[3], d2y[3] = _limit_pair(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv,
+                                    e_min, e_span)
+    y4, dy[4], d2y[4] = _limit_pair(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin,
+                                    curv, e_min, e_span)
+    return y0 + y1 + y2 + y3 + y4
+
+
+def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
+    """The five weighted cost terms of one trajectory (N, 3), no derivatives."""
+    n_pts = pos.shape[0]
+    n_obs = centers.shape[0]
+    inv_n = 1.0 / n_pts
+    a, alpha, dmin, curv = p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM], p[_CURV_LIM]
+    e_min, e_span = p[_EMIN_LIM], p[_ESPAN_LIM]
+    a_o, alpha_o, dmin_o, curv_o = p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS], p[_CURV_OBS]
+    s_pos = 0.0
+    s_vel = 0.0
+    s_lim = 0.0
+    s_obs = 0.0
+    gamma = 0.0
+    vx = vy = 0.0
+    for k in range(n_pts):
+        e0 = pos[k, 0] - des_pos[k, 0]
+        e1 = pos[k, 1] - des_pos[k, 1]
+        e2 = pos[k, 2] - des_pos[k, 2]
+        s_pos += e0 * e0 + e1 * e1 + e2 * e2
+        vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
+        f0 = vx - des_vel[k, 0]
+        f1 = vy - des_vel[k, 1]
+        f2 = vz - des_vel[k, 2]
+        s_vel += f0 * f0 + f1 * f1 + f2 * f2
+        v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
+                                                               acc[k, 1], acc[k, 2])
+        s_lim += (_limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
+                              e_span)[0]
+                  + _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin, curv,
+                                e_min, e_span)[0]
+                  + _limit_pair(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv,
+                                e_min, e_span)[0]
+                  + _limit_pair(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv,
+                                e_min, e_span)[0]
+                  + _limit_pair(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin, curv,
+                                e_min, e_span)[0])
+        for o in range(n_obs):
+            r0 = pos[k, 0] - centers[o, k, 0]
+            r1 = pos[k, 1] - centers[o, k, 1]
+            r2 = pos[k, 2] - centers[o, k, 2]
+            dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            s_obs += _yukawa(dist - zone[o], a_o, alpha_o, dmin_o, curv_o)[0]
+    dh = _wrap(p[_HEAD_D] - math.atan2(vy, vx))
+    dg = p[_GAMMA_D] - gamma
+    return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, p[_W_LIM] * inv_n * s_lim,
+            p[_W_OBS] * inv_n * s_obs, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg)
+
+
+def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
+               gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs):
+    """Cost of one trajectory on grid points 1..N (arrays (N, 3)).
+
+    ``mode`` 0: value only; 1: also the gradients into ``gp``, ``gv``, ``ga`` (N, 3); 2: also the
+    per-point Gauss-Newton pieces for :func:`_gn_hessian`: Jacobians ``jvs``, ``jas`` (N, 5, 3),
+    limit curvatures ``wlim`` (N, 5), obstacle curvatures ``wobs`` (K, N), the obstacles'
+    ``w Y'(d) / dist`` (K, N, the curvature across the direction) and unit directions ``robs``
+    (K, N, 3). Returns the five weighted terms and the terminal (dh, dg, d_chi (3,)).
+    """
+    n_pts = pos.shape[0]
+    n_obs = centers.shape[0]
+    inv_n = 1.0 / n_pts
+    dy = np.empty(5)
+    d2y = np.empty(5)
+    jv = np.empty((5, 3))
+    ja = np.empty((5, 3))
+    s_pos = 0.0
+    s_vel = 0.0
+    s_lim = 0.0
+    s_obs = 0.0
+    c_pos = 2.0 * p[_W_POS] * inv_n
+    c_vel = 2.0 * p[_W_SPEED] * inv_n
+    c_lim = p[_W_LIM] * inv_n
+    c_obs = p[_W_OBS] * inv_n
+    chi_n = 0.0
+    gamma_n = 0.0
+    dchi = np.zeros(3)
+    dgam = np.zeros(3)
+    for k in range(n_pts):
+        e0 = pos[k, 0] - des_pos[k, 0]
+        e1 = pos[k, 1] - des_pos[k, 1]
+        e2 = pos[k, 2] - des_pos[k, 2]
+        s_pos += e0 * e0 + e1 * e1 + e2 * e2
+        f0 = vel[k, 0] - des_vel[k, 0]
+        f1 = vel[k, 1] - des_vel[k, 1]
+        f2 = vel[k, 2] - des_vel[k, 2]
+        s_vel += f0 * f0 + f1 * f1 + f2 * f2
+        vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
+        ax, ay, az = acc[k, 0], acc[k, 1], acc[k, 2]
+        v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz = _flat_values(p, vx, vy, vz, ax, ay, az)
+        s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
+        if mode >= 1:
+            _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja)
+            gp[k, 0] = c_pos * e0
+            gp[k, 1] = c_pos * e1
+            gp[k, 2] = c_pos * e2
+            for j in range(3):
+                acc_v = 0.0
+                acc_a = 0.0
+                for q in range(5):
+                    w = c_lim * dy[q]
+                    acc_v += w * jv[q, j]
+                    acc_a += w * ja[q, j]
+                gv[k, j] = acc_v
+                ga[k, j] = acc_a
+            gv[k, 0] += c_vel * f0
+            gv[k, 1] += c_vel * f1
+            gv[k, 2] += c_vel * f2
+            if mode == 2:
+                for q in range(5):
+                    wlim[k, q] = c_lim * d2y[q]
+                    for j in range(3):
+                        jvs[k, q, j] = jv[q, j]
+                        jas[k, q, j] = ja[q, j]
+            if k == n_pts - 1:
+                vh2 = vh * vh
+                dchi[0] = -vy / vh2
+                dchi[1] = vx / vh2
+                dchi[2] = 0.0
+                for j in range(3):
+                    dgam[j] = jv[1, j]
+        for o in range(n_obs):
+            r0 = pos[k, 0] - centers[o, k, 0]
+            r1 = pos[k, 1] - centers[o, k, 1]
+            r2 = pos[k, 2] - centers[o, k, 2]
+            dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            y_o, s_o, c_o = _yukawa(dist - zone[o], p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS],
+                                    p[_CURV_OBS])
+            s_obs += y_o
+            if mode >= 1:
+                w = c_obs * s_o / _maximum(dist, 1e-9)
+                gp[k, 0] += w * r0
+                gp[k, 1] += w * r1
+                gp[k, 2] += w * r2
+                if mode == 2:
+                    inv_d = 1.0 / _maximum(dist, 1e-9)
+                    wobs[o, k] = c_obs * c_o
+                    wtan[o, k] = c_obs * s_o * inv_d
+                    robs[o, k, 0] = r0 * inv_d
+                    robs[o, k, 1] = r1 * inv_d
+                    robs[o, k, 2] = r2 * inv_d
+        if k == n_pts - 1:
+            chi_n = math.atan2(vy, vx)
+            gamma_n = gamma
+    dh = _wrap(p[_HEAD_D] - chi_n)
+    dg = p[_GAMMA_D] - gamma_n
+    j_term = p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg
+    if mode >= 1:
+        wh = -2.0 * p[_W_HEAD] * dh
+        wf = -2.0 * p[_W_FPA] * dg
+        for j in range(3):
+            gv[n_pts - 1, j] += wh * dchi[j]
+            gv[n_pts - 1, j] += wf * dgam[j]
+    terms = (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, c_lim * s_lim,
+             c_obs * s_obs, j_term)
+    return terms, dh, dg, dchi, dgam
+
+
+def _vg_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, ga):
+    dummy3 = np.empty((0, 0, 0))
+    dummy2 = np.empty((0, 0))
+    terms, _, _, _, _ = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, 1,
+                                   gp, gv, ga, dummy3, dummy3, dummy2, dummy2, dummy2, dummy3)
+    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+
+
+def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
+    """Terms (B, 5) of a batch (B, N, 3) into ``out``."""
+    for b in range(pos.shape[0]):
+        terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b])
+        for t in range(5):
+            out[b, t] = terms[t]
+
+
+def _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc):
+    """Grid samples ``X_ic + X_free @ z`` of position, velocity and acceleration."""
+    n_free = z.shape[0]
+    for k in range(pos_ic.shape[0]):
+        for j in range(3):
+            sp = pos_ic[k, j]
+            sv = vel_ic[k, j]
+            sa = acc_ic[k, j]
+            for i in range(n_free):
+                sp += pf[k, i] * z[i, j]
+                sv += vf[k, i] * z[i, j]
+                sa += af[k, i] * z[i, j]
+            pos[k, j] = sp
+            vel[k, j] = sv
+            acc[k, j] = sa
+
+
+def _free_gradient(pf, vf, af, gp, gv, ga, gz):
+    """Chain rule to the free coefficients: ``P^T gp + V^T gv + A^T ga`` (n_free, 3)."""
+    n_free = gz.shape[0]
+    for i in range(n_free):
+        for j in range(3):
+            gz[i, j] = 0.0
+    for k in range(pf.shape[0]):
+        for i in range(n_free):
+            p_ki, v_ki, a_ki = pf[k, i], vf[k, i], af[k, i]
+            for j in range(3):
+                gz[i, j] += p_ki * gp[k, j] + v_ki * gv[k, j] + a_ki * ga[k, j]
+
+
+def _rank1(h, w, u, idx):
+    """``h += w u u^T`` on the upper triangle (row <= column), over the nonzeros of ``u`` only
+    (B-spline bases have local support: most coefficients do not touch a given grid point).
+    ``idx`` is scratch of the length of ``u``."""
+    n = 0
+    for r in range(u.shape[0]):
+        if u[r] != 0.0:
+            idx[n] = r
+            n += 1
+    for a in range(n):
+        r = idx[a]
+        wr = w * u[r]
+        for b in range(a, n):
+            c = idx[b]
+            h[r, c] += wr * u[c]
+
+
+def _penalty_hessian(h_track, pf, vf, af, norms, jvs, jas, wlim, cpos, cterm, prune, h):
+    """solver._gradient_and_hessian's model Hessian (nz, nz), ``z`` flattened row-major.
+
+    ``h_track`` + obstacles ``sum_n P_ni P_nj C_n`` (exact in position, ``cpos`` (N, 3, 3)) +
+    limits ``sum w J J^T`` (Gauss-Newton) + the terminal curvature ``cterm`` (3, 3) on the last
+    velocity. Limit terms whose trace ``w |J|^2`` is below ``prune`` are skipped (0: none).
+    """
+    n_free = pf.shape[1]
+    nz = 3 * n_free
+    n_pts = pf.shape[0]
+    for r in range(nz):
+        for c in range(nz):
+            h[r, c] = 0.0
+    u = np.empty(nz)
+    idx = np.empty(nz, dtype=np.int64)
+    for k in range(n_pts):
+        for q in range(5):
+            w = wlim[k, q]
+            if w == 0.0:
+                continue
+            if prune > 0.0:
+                # |J|^2 = |jv|^2 |v_k|^2 + 2 (jv.ja)(v_k.a_k) + |ja|^2 |a_k|^2, cheap to test
+                jj = jvs[k, q, 0] ** 2 + jvs[k, q, 1] ** 2 + jvs[k, q, 2] ** 2
+                ja = (jvs[k, q, 0] * jas[k, q, 0] + jvs[k, q, 1] * jas[k, q, 1]
+                      + jvs[k, q, 2] * jas[k, q, 2])
+                aa = jas[k, q, 0] ** 2 + jas[k, q, 1] ** 2 + jas[k, q, 2] ** 2
+                if w * (jj * norms[k, 0] + 2.0 * ja * norms[k, 1] + aa * norms[k, 2]) < prune:
+                    continue
+            for i in range(n_free):
+                for j in range(3):
+                    u[3 * i + j] = jvs[k, q, j] * vf[k, i] + jas[k, q, j] * af[k, i]
+            _rank1(h, w, u, idx)
+        c00 = cpos[k, 0, 0]
+        if (c00 != 0.0 or cpos[k, 1, 1] != 0.0 or cpos[k, 2, 2] != 0.0 or cpos[k, 0, 1] != 0.0
+                or cpos[k, 0, 2] != 0.0 or cpos[k, 1, 2] != 0.0):
+            for i in range(n_free):
+                if pf[k, i] == 0.0:
+                    continue
+                for i2 in range(i, n_free):
+                    pp = pf[k, i] * pf[k, i2]
+                    if pp == 0.0:
+                        continue
+                    for j in range(3):
+                        for j2 in range(3):
+                            h[3 * i + j, 3 * i2 + j2] += pp * cpos[k, j, j2]
+    last = n_pts - 1
+    for i in range(n_free):
+        for i2 in range(i, n_free):
+            vv = vf[last, i] * vf[last, i2]
+            for j in range(3):
+                for j2 in range(3):
+                    h[3 * i + j, 3 * i2 + j2] += vv * cterm[j, j2]
+    # the blocks i < i2 were filled in full (both j orders): mirror the strict upper triangle
+    for r in range(nz):
+        for c in range(r):
+            h[r, c] = h[c, r]
+    for r in range(nz):
+        for c in range(nz):
+            h[r, c] += h_track[r, c]
+
+
+def _cholesky_solve(h, b, work, x):
+    """Solve ``h x = b`` for symmetric positive definite ``h``; False if not positive."""
+    nz = h.shape[0]
+    for r in range(nz):
+        for c in range(nz):
+            work[r, c] = h[r, c]
+    for j in range(nz):
+        d = work[j, j]
+        for m in range(j):
+            d -= work[j, m] * work[j, m]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        work[j, j] = d
+        for r in range(j + 1, nz):
+            s = work[r, j]
+            for m in range(j):
+                s -= work[r, m] * work[j, m]
+            work[r, j] = s / d
+    for r in range(nz):
+        s = b[r]
+        for m in range(r):
+            s -= work[r, m] * x[m]
+        x[r] = s / work[r, r]
+    for r in range(nz - 1, -1, -1):
+        s = x[r]
+        for m in range(r + 1, nz):
+            s -= work[m, r] * x[m]
+        x[r] = s / work[r, r]
+    return True
+
+
+def _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm):
+    """cost.CurvatureTerms' obstacle Hessian in position (N, 3, 3) and terminal (3, 3)."""
+    n_pts = cpos.shape[0]
+    for k in range(n_pts):
+        for a in range(3):
+            for b in range(3):
+                cpos[k, a, b] = 0.0
+        for o in range(n_obs):
+            w = wobs[o, k] - wtan[o, k]
+            for a in range(3):
+                for b in range(3):
+                    cpos[k, a, b] += w * robs[o, k, a] * robs[o, k, b]
+            for a in range(3):
+                cpos[k, a, a] += wtan[o, k]
+    wh = 2.0 * p[_W_HEAD]
+    wf = 2.0 * p[_W_FPA]
+    for a in range(3):
+        for b in range(3):
+            cterm[a, b] = wh * dchi[a] * dchi[b] + wf * dgam[a] * dgam[b]
+
+
+def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, ga, jvs, jas,
+                wlim, cpos, cterm):
+    """Value, gradients and Gauss-Newton curvature (CostProblem.value_gradient_curvature)."""
+    n_obs = centers.shape[0]
+    n_pts = pos.shape[0]
+    wobs = np.empty((n_obs, n_pts))
+    wtan = np.empty((n_obs, n_pts))
+    robs = np.empty((n_obs, n_pts, 3))
+    terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
+                                         2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs)
+    _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+
+
+def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p, lim,
+                         des_pos, des_vel, centers, zone, prune, g, h):
+    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h``."""
+    n_pts = pos_ic.shape[0]
+    n_free = z.shape[0]
+    n_obs = centers.shape[0]
+    pos = np.empty((n_pts, 3))
+    vel = np.empty((n_pts, 3))
+    acc = np.empty((n_pts, 3))
+    gp = np.empty((n_pts, 3))
+    gv = np.empty((n_pts, 3))
+    ga = np.empty((n_pts, 3))
+    jvs = np.empty((n_pts, 5, 3))
+    jas = np.empty((n_pts, 5, 3))
+    wlim = np.empty((n_pts, 5))
+    wobs = np.empty((n_obs, n_pts))
+    wtan = np.empty((n_obs, n_pts))
+    robs = np.empty((n_obs, n_pts, 3))
+    cpos = np.empty((n_pts, 3, 3))
+    cterm = np.empty((3, 3))
+    gz = np.empty((n_free, 3))
+    _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
+    terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
+                                         2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs)
+    _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+    _free_gradient(pf, vf, af, gp, gv, ga, gz)
+    for i in range(n_free):
+        for j in range(3):
+            g[3 * i + j] = gz[i, j]
+    _penalty_hessian(h_track, pf, vf, af, norms, jvs, jas, wlim, cpos, cterm, prune, h)
+    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+
+
+def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p, lim,
+               des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol, prune):
+    """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
+
+    ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz) hold the current point, its gradient and
+    model Hessian; ``st`` = [cost, mu, nu, iterations, status, initialised]: status 0 running,
+    1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible (all three
+    "optimal"); the caller reports "iteration-limit" / "time-limit" when still 0.
+    """
+    n_free = z.shape[0]
+    nz = 3 * n_free
+    n_pts = pos_ic.shape[0]
+    if st[5] == 0.0:
+        st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p,
+                                     lim, des_pos, des_vel, centers, zone, prune, g, h)
+        st[1] = 1.0  # start half-damped: seeds are often far from the optimum
+        st[2] = 2.0
+        st[3] = 0.0
+        st[4] = 0.0
+        st[5] = 1.0
+    f, mu, nu, it = st[0], st[1], st[2], int(st[3])
+    status = 0
+    a = np.empty((nz, nz))
+    work = np.empty((nz, nz))
+    rhs = np.empty(nz)
+    step = np.empty(nz)
+    hs = np.empty(nz)
+    zt = np.empty((n_free, 3))
+    pos = np.empty((n_pts, 3))
+    vel = np.empty((n_pts, 3))
+    acc = np.empty((n_pts, 3))
+    done = 0
+    while it < max_iterations and done < n_steps:
+        done += 1
+        it += 1
+        for r in range(nz):
+            rhs[r] = -g[r]
+            for c in range(nz):
+                a[r, c] = h[r, c] + mu * h_track[r, c]
+        if not _cholesky_solve(a, rhs, work, step):
+            mu, nu = mu * nu, nu * 2.0
+            continue
+        gs = 0.0
+        shs = 0.0
+        for r in range(nz):
+            acc_r = 0.0
+            for c in range(nz):
+                acc_r += h[r, c] * step[c]
+            hs[r] = acc_r
+            gs += g[r] * step[r]
+            shs += step[r] * acc_r
+        predicted = -(gs + 0.5 * shs)
+        if not (math.isfinite(predicted) and predicted > 0.0):
+            status = 1
+            break
+        for i in range(n_free):
+            for j in range(3):
+                zt[i, j] = z[i, j] + step[3 * i + j]
+        _samples(zt, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
+        terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
+        f_new = terms[0] + terms[1]
+        f_new += terms[2]
+        f_new += terms[3]
+        f_new += terms[4]
+        if not math.isfinite(f_new):
+            f_new = math.inf
+        actual = f - f_new
+        if math.isfinite(f_new) and actual > 0.0:
+            for i in range(n_free):
+                for j in range(3):
+                    z[i, j] = zt[i, j]
+            if actual <= rel_tol * (1.0 + abs(f)) or predicted <= rel_tol * (1.0 + abs(f)):
+                f = f_new
+                status = 2
+                break
+            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p,
+                                     lim, des_pos, des_vel, centers, zone, prune, g, h)
+            rho = actual / predicted
+            t = 2.0 * rho - 1.0
+            mu *= max(1.0 / 3.0, 1.0 - t * t * t)
+            nu = 2.0
+        else:
+            mu, nu = mu * nu, nu * 2.0
+            if mu > 1e12:
+                status = 3
+                break
+    st[0], st[1], st[2], st[3], st[4] = f, mu, nu, it, status
+
+
+# Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
+_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_protect", "_simulate_kernel",
+            "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
+            "_limit_values", "_cost_value", "_cost_eval",
+            "_vg_kernel", "_batch_kernel", "_samples", "_free_gradient", "_rank1",
+            "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
+            "_lm_gradient_hessian", "_lm_kernel")
+
+
+@functools.cache
+def _dispatchers() -> dict[str, Any]:
+    if not AVAILABLE:
+        raise RuntimeError("splinecas.kernels: numba is not installed; install the 'fast' "
+                           "extra (pip install 'splinecas[fast]') or use the NumPy code path")
+    try:
+        import numba
+    except Exception as exc:  # a broken installation (e.g. an unsupported NumPy)
+        raise RuntimeError(f"splinecas.kernels: numba failed to import: {exc}") from exc
+    namespace = globals()
+    out = {}
+    for name in _KERNELS:
+        fn = namespace[name]
+        if not isinstance(fn, numba.core.registry.CPUDispatcher):
+            fn = numba.njit(cache=True, fastmath=False)(fn)
+            namespace[name] = fn  # callers compiled later resolve the dispatcher by name
+        out[name] = fn
+    return out
+
+
+def load() -> None:
+    """Import Numba and compile the kernels now (or load them from the cache).
+
+    Without it the first call of each kernel pays its compilation. Raises ``RuntimeError``
+    when Numba is missing or broken; a planner can use that to fall back to NumPy.
+    """
+    k = _dispatchers()
+    # One tiny call per public kernel triggers its compilation for the planner's types.
+    from .aircraft import aerosonde
+    from .candidates import candidate_demands
+
+    ac = aerosonde()
+    x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
+    demands, _ = candidate_demands(ac, np.array([0.0, 13.4, 1.0]))
+    simulate_candidates_fast(ac, x0, demands[:1], 1.0, 1)
+    p = np.zeros(_N_PARAMS)
+    p[_G], p[_INV_M], p[_DMIN_LIM], p[_DMIN_OBS], p[_A_LIM], p[_A_OBS] = 9.81, 0.1, 1, 1, 1, 1
+    lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
+    e = np.zeros((1, 3))
+    e[0, 0] = 30.0
+    c = np.zeros((1, 1, 3))
+    zone = np.zeros(1)
+    k["_vg_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy())
+    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
+    strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
+    k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
+    k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
+                     np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
+                     np.empty((1, 3, 3)), np.empty((3, 3)))
+    pf = np.ones((1, 1))
+    k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e, pf,
+                    pf, pf, np.ones((1, 3)), np.eye(3), p, lim, e, e, c, zone, 0, 0, 1e-7, 0.0)
+
+
+def _need(name: str) -> Any:
+    return _dispatchers()[name]
+
+
+# ============================================================================================
+# Public drop-in wrappers.
+
+def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
+                             demands: NDArray[np.float64], dt_s: float, n_steps: int,
+                             protection: EnvelopeProtection | None = None,
+                             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Compiled :func:`splinecas.candidates.simulate_candidates` (same arguments and results).
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft.
+    state0 : ndarray, shape (6,)
+        Current state ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s).
+    demands : ndarray, shape (B, 3)
+        Held input demands ``[phi, T, n]`` (rad, N, -).
+    dt_s : float
+        Integration and output step, s.
+    n_steps : int
+        Number of steps.
+    protection : EnvelopeProtection, optional
+        Envelope-protection parameters (defaults).
+
+    Returns
+    -------
+    states : ndarray, shape (B, n_steps + 1, 6)
+    inputs : ndarray, shape (B, n_steps, 3)
+        The inputs applied on each step (zero-order hold).
+    """
+    from .aircraft import _constants
+    from .candidates import EnvelopeProtection
+
+    kernel = _need("_simulate_kernel")
+    prot = protection or EnvelopeProtection()
+    c = _constants(aircraft)
+    lim = aircraft.limits
+    x0 = np.ascontiguousarray(state0, dtype=float)
+    dem = np.ascontiguousarray(demands, dtype=float)
+    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
+    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
+    p = np.empty(_S_N_PARAMS)
+    p[_S_G], p[_S_INV_M], p[_S_HRSC], p[_S_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
+                                                  c.k_w2_over_half_rho_s)
+    p[_S_HEAD0], p[_S_HCHANGE], p[_S_TAU] = float(x0[4]), prot.heading_change_rad, \
+        prot.time_constant_s
+    p[_S_VLO], p[_S_VHI] = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
+    p[_S_GLO], p[_S_GHI] = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
+    p[_S_TLO], p[_S_THI] = lim.thrust_n
+    p[_S_NLO], p[_S_NHI] = lim.load_factor
+    n = int(n_steps)
+    states = np.empty((dem.shape[0], n + 1, 6))
+    inputs = np.empty((dem.shape[0], n, 3))
+    kernel(x0, dem, float(dt_s), n, p, states, inputs)
+    return states, inputs
+
+
+def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
+    """The quadratic's curvature below ``d_min``, computed exactly as in cost.yukawa."""
+    ad = decay * d_min
+    return scale * math.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / d_min**3
+
+
+def cost_value_and_gradient_fast(params: NDArray[np.float64], limits: NDArray[np.float64],
+                                 desired_position_m: NDArray[np.float64],
+                                 desired_velocity_mps: NDArray[np.float64],
+                                 obstacle_centers_m: NDArray[np.float64],
+                                 zone_radii_m: NDArray[np.float64], pos: NDArray[np.float64],
+                                 vel: NDArray[np.float64], acc: NDArray[np.float64],
+                                 ) -> tuple[float, NDArray[np.float64], NDArray[np.float64],
+                                            NDArray[np.float64]]:
+    """Compiled :meth:`CostProblem.value_and_gradient` on packed arrays (see :func:`from_problem`).
+
+    Parameters
+    ----------
+    params : ndarray, shape (20,)
+        Packed scalars (:attr:`FastCost.params`).
+    limits : ndarray, shape (3, 5)
+        Rows: lower limits, upper limits, ``100 / (hi - lo)`` (per unit of each quantity).
+    desired_position_m, desired_velocity_mps : ndarray, shape (N, 3)
+        The reference on grid points 1..N, m and m/s.
+    obstacle_centers_m : ndarray, shape (K, N, 3)
+        Predicted obstacle centres, m.
+    zone_radii_m : ndarray, shape (K,)
+        Protection radius plus the cost's buffer, m.
+    pos, vel, acc : ndarray, shape (N, 3)
+        The sampled trajectory (m, m/s, m/s^2), C-contiguous float64.
+
+    Returns
+    -------
+    cost : float
+    d_pos, d_vel, d_acc : ndarray, shape (N, 3)
+    """
+    kernel = _need("_vg_kernel")
+    gp = np.empty(pos.shape)
+    gv = np.empty(pos.shape)
+    ga = np.empty(pos.shape)
+    j = kernel(params, limits, desired_position_m, desired_velocity_mps, obstacle_centers_m,
+               zone_radii_m, pos, vel, acc, gp, gv, ga)
+    return j, gp, gv, ga
+
+
+def cost_batch_total_fast(params: NDArray[np.float64], limits: NDArray[np.float64],
+                          desired_position_m: NDArray[np.float64],
+                          desired_velocity_mps: NDArray[np.float64],
+                          obstacle_centers_m: NDArray[np.float64],
+                          zone_radii_m: NDArray[np.float64], pos: NDArray[np.float64],
+                          vel: NDArray[np.float64], acc: NDArray[np.float64],
+                          ) -> NDArray[np.float64]:
+    """Compiled cost terms of a batch (B, N, 3) -> (B, 5) (position, speed, limits, obstacles,
+    terminal), arguments as :func:`cost_value_and_gradient_fast`."""
+    kernel = _need("_batch_kernel")
+    out = np.empty((pos.shape[0], 5))
+    kernel(params, limits, desired_position_m, desired_velocity_mps, obstacle_centers_m,
+           zone_radii_m, pos, vel, acc, out)
+    return out
+
+
+def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _as64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """float64 without copying (the kernels take any strides)."""
+    return np.asarray(a, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class FastCost:
+    """Compiled twin of one :class:`~splinecas.cost.CostProblem` (build with :func:`from_problem`).
+
+    Its methods take and return what the problem's methods do, so it can stand in for the
+    problem wherever the planner evaluates the cost (``batch_total``, ``terms``,
+    ``value_and_gradient``, ``n_obstacles``, ``obstacle_margin_m``). Arrays of any strides are
+    used in place (no copy); other dtypes are converted to float64.
+    """
+
+    problem: CostProblem
+    params: NDArray[np.float64]
+    limits: NDArray[np.float64]
+    desired_position_m: NDArray[np.float64]
+    desired_velocity_mps: NDArray[np.float64]
+    obstacle_centers_m: NDArray[np.float64]
+    zone_radii_m: NDArray[np.float64]
+
+    @property
+    def n_obstacles(self) -> int:
+        """Number of obstacles (as :attr:`CostProblem.n_obstacles`)."""
+        return self.problem.n_obstacles
+
+    def obstacle_margin_m(self, position_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`CostProblem.obstacle_margin_m` (the NumPy code: called once per option)."""
+        return self.problem.obstacle_margin_m(position_m)
+
+    def _args(self) -> tuple[NDArray[np.float64], ...]:
+        return (self.params, self.limits, self.desired_position_m, self.desired_velocity_mps,
+                self.obstacle_centers_m, self.zone_radii_m)
+
+    def value_and_gradient(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                           acc: NDArray[np.float64]):
+        """:meth:`CostProblem.value_and_gradient`: ``(cost, d_pos, d_vel, d_acc)``."""
+        return cost_value_and_gradient_fast(*self._args(), _as64(pos), _as64(vel), _as64(acc))
+
+    __call__ = value_and_gradient
+
+    def value_gradient_curvature(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                                 acc: NDArray[np.float64]):
+        """:meth:`CostProblem.value_gradient_curvature`: ``(cost, (d_pos, d_vel, d_acc),
+        CurvatureTerms)``."""
+        from .cost import CurvatureTerms
+
+        kernel = _need("_vgc_kernel")
+        pos, vel, acc = _as64(pos), _as64(vel), _as64(acc)
+        n = pos.shape[0]
+        gp, gv, ga = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        jvs, jas = np.empty((n, 5, 3)), np.empty((n, 5, 3))
+        wlim, cpos, cterm = np.empty((n, 5)), np.empty((n, 3, 3)), np.empty((3, 3))
+        j = kernel(*self._args(), pos, vel, acc, gp, gv, ga, jvs, jas, wlim, cpos, cterm)
+        return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)
+
+    def batch_terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The five weighted terms of a batch (B, N, 3) -> (B, 5)."""
+        return cost_batch_total_fast(*self._args(), _as64(pos), _as64(vel), _as64(acc))
+
+    def batch_total(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`CostProblem.batch_total`: (B, N, 3) -> (B,), non-finite costs as inf."""
+        t = self.batch_terms(pos, vel, acc)
+        j = t[:, 0] + t[:, 1]
+        j += t[:, 2]
+        j += t[:, 3]
+        j += t[:, 4]
+        return np.where(np.isfinite(j), j, np.inf)
+
+    def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+              acc: NDArray[np.float64]) -> CostTerms:
+        """:meth:`CostProblem.terms` of one trajectory (N, 3)."""
+        from .cost import CostTerms
+
+        t = self.batch_terms(pos[None], vel[None], acc[None])[0]
+        return CostTerms(*(float(x) for x in t))
+
+
+def from_problem(problem: CostProblem) -> FastCost:
+    """Pack a :class:`~splinecas.cost.CostProblem` for the compiled cost kernels.
+
+    Parameters
+    ----------
+    problem : CostProblem
+        The replan's cost (weights, limits, reference and obstacles on the grid).
+
+    Returns
+    -------
+    FastCost
+        Callable as ``problem.value_and_gradient``; also ``batch_total`` and ``terms``.
+    """
+    from .aircraft import _constants
+
+    _need("_vg_kernel")  # fail early (RuntimeError) without numba
+    cfg = problem.config
+    c = _constants(problem.aircraft)
+    p = np.empty(_N_PARAMS)
+    p[_W_POS], p[_W_SPEED] = cfg.position_weight, cfg.speed_weight
+    p[_W_LIM], p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM] = (
+        cfg.limit_weight, cfg.limit_scale, cfg.limit_decay_per_pct, cfg.limit_margin_min_pct)
+    p[_CURV_LIM] = _yukawa_curvature(cfg.limit_scale, cfg.limit_decay_per_pct,
+                                     cfg.limit_margin_min_pct)
+    p[_EMIN_LIM] = cfg.limit_scale * math.exp(-cfg.limit_decay_per_pct * cfg.limit_margin_min_pct)
+    p[_ESPAN_LIM] = math.exp(-100.0 * cfg.limit_decay_per_pct)
+    p[_W_OBS], p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS] = (
+        cfg.obstacle_weight, cfg.obstacle_scale, cfg.obstacle_decay_per_m,
+        cfg.obstacle_margin_min_m)
+    p[_CURV_OBS] = _yukawa_curvature(cfg.obstacle_scale, cfg.obstacle_decay_per_m,
+                                     cfg.obstacle_margin_min_m)
+    p[_W_HEAD], p[_W_FPA] = cfg.heading_weight, cfg.flight_path_weight
+    p[_HEAD_D], p[_GAMMA_D] = problem._heading_d, problem._gamma_d
+    p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
+                                          c.k_w2_over_half_rho_s)
+    limits = _f64(np.stack([problem._lim_lo, problem._lim_hi, problem._lim_pct]))
+    centers = _f64(problem.obstacle_centers_m).reshape(-1, problem._n, 3)
+    zone = _f64(problem._zone_m[:, 0]) if problem.n_obstacles else np.zeros(0)
+    return FastCost(problem, p, limits, _f64(problem.desired_position_m),
+                    _f64(problem.desired_velocity_mps), centers, zone)
+
+
+_LM_MESSAGES = {1: "no descent direction left (stationary point)",
+                2: "relative decrease below tolerance",
+                3: "no decrease possible (local minimum)"}
+
+
+def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.float64],
+                             z0: NDArray[np.float64], *, max_iterations: int,
+                             deadline: float = math.inf, rel_tol: float = 1e-7,
+                             prune: float = 0.0) -> Any:
+    """Compiled :func:`splinecas.solver.levenberg_marquardt` (same arguments and result).
+
+    The same algorithm step by step: the Gauss-Newton model of
+    :meth:`CostProblem.value_gradient_curvature` (exact obstacle Hessian), damping
+    ``mu H_track`` with Nielsen's rule from ``mu = 1``, trial points scored by the value only,
+    the same stopping rules, statuses and messages. The whole solve runs in one compiled call
+    when ``deadline`` is infinite; otherwise one iteration per call, the deadline checked
+    before each iteration as in the reference.
+
+    Parameters
+    ----------
+    cost : FastCost
+        The replan's cost (:func:`from_problem`).
+    traj : solver.AffineTrajectory
+        Offsets ``pos0, vel0, acc0`` (N, 3) and maps ``p, v, a`` (N, n_free) of the samples.
+    h_track : ndarray, shape (3 n_free, 3 n_free)
+        Tracking Hessian, also the damping metric.
+    z0 : ndarray, shape (n_free, 3)
+        Starting coefficients, m/s.
+    max_iterations : int
+        Iteration budget (accepted and rejected steps both count).
+    deadline : float
+        ``time.perf_counter()`` value after which the solve stops.
+    rel_tol : float
+        Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
+    prune : float
+        Leave limit terms with ``w |J|^2 < prune`` out of the model Hessian (0: exact twin).
+        The Hessian is only the step model: a small threshold (e.g. ``1e-12``) speeds up its
+        assembly without changing the minimum found.
+
+    Returns
+    -------
+    solver.SolveResult
+    """
+    import time
+
+    from .solver import SolveResult
+
+    kernel = _need("_lm_kernel")
+    shape = np.shape(z0)
+    z = np.array(z0, dtype=np.float64).reshape(shape).copy()
+    nz = z.size
+    g = np.empty(nz)
+    h = np.empty((nz, nz))
+    st = np.zeros(6)
+    pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
+    norms = np.stack([np.einsum("ni,ni->n", vf, vf), np.einsum("ni,ni->n", vf, af),
+                      np.einsum("ni,ni->n", af, af)], axis=1)
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), pf, vf, af, norms,
+            _f64(h_track), cost.params, cost.limits, cost.desired_position_m,
+            cost.desired_velocity_mps, cost.obstacle_centers_m, cost.zone_radii_m)
+    max_it = int(max_iterations)
+    timed_out = False
+    if math.isinf(deadline):
+        kernel(z, g, h, st, *args, max_it, max_it, float(rel_tol), float(prune))
+    else:
+        kernel(z, g, h, st, *args, 0, max_it, float(rel_tol), float(prune))  # initial point
+        while int(st[3]) < max_it and st[4] == 0.0:
+            if time.perf_counter() > deadline:
+                timed_out = True
+                break
+            kernel(z, g, h, st, *args, 1, max_it, float(rel_tol), float(prune))
+    code = int(st[4])
+    if code:
+        status, message = "optimal", _LM_MESSAGES[code]
+    elif timed_out:
+        status, message = "time-limit", "time budget reached"
+    else:
+        status, message = "iteration-limit", "iteration budget reached"
+    return SolveResult(z, float(st[0]), int(st[3]), status, message)

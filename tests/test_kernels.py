@@ -1,0 +1,337 @@
+"""Tests for splinecas.kernels: the compiled kernels against the NumPy reference code.
+
+Oracles: :func:`splinecas.candidates.simulate_candidates`, :class:`splinecas.cost.CostProblem`
+(``value_and_gradient``, ``batch_total``, ``terms``) and SciPy's L-BFGS-B run to convergence
+(the minimum :func:`splinecas.kernels.gauss_newton_solve` must find). Agreement is required to
+1e-9 relative: for arrays, ``|fast - ref| <= 1e-9 * max|ref|`` per trailing component (so an
+angle near zero is compared at the scale of that angle's range, not to itself). Nothing is
+timed here; timings are in benchmarks/profile_replan.py.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from splinecas import kernels
+from splinecas.aircraft import aerosonde
+from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from splinecas.cost import CostConfig, CostProblem
+from splinecas.flatness import flat_derivatives
+from splinecas.obstacles import ObstacleField, SphereObstacle
+from splinecas.planner import Planner, PlannerConfig
+from splinecas.reference import LineReference, WaypointReference
+from splinecas.solver import AffineTrajectory, levenberg_marquardt
+
+RTOL = 1e-9
+
+def needs_numba(test):
+    """Numba is a test dependency (the `fast` extra is in `test`): no silent skip."""
+    return test
+
+
+def test_numba_is_installed_for_the_test_suite():
+    assert kernels.AVAILABLE, "install the test extra: pip install -e '.[test]'"
+
+
+def assert_close(fast, ref, rtol=RTOL):
+    """``|fast - ref| <= rtol * max|ref|`` per trailing component, same shape, same non-finite."""
+    fast = np.asarray(fast, dtype=float)
+    ref = np.asarray(ref, dtype=float)
+    assert fast.shape == ref.shape
+    assert np.array_equal(np.isfinite(fast), np.isfinite(ref))
+    ok = np.isfinite(ref)
+    if ref.ndim == 0:
+        assert abs(float(fast) - float(ref)) <= rtol * abs(float(ref))
+        return
+    scale = np.max(np.where(ok, np.abs(ref), 0.0).reshape(-1, ref.shape[-1]), axis=0)
+    err = np.abs(np.where(ok, fast, 0.0) - np.where(ok, ref, 0.0))
+    assert np.all(err <= rtol * scale), f"max error {np.max(err / np.maximum(scale, 1e-300))}"
+
+
+# --------------------------------------------------------------------------------------------
+# import without numba, laziness
+
+def _run(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_import_without_numba_sets_flag_and_functions_raise():
+    code = """
+import sys
+sys.modules["numba"] = None          # makes numba unimportable and invisible to find_spec
+import numpy as np
+from splinecas import kernels
+from splinecas.aircraft import aerosonde
+assert kernels.AVAILABLE is False
+try:
+    kernels.simulate_candidates_fast(aerosonde(), np.array([0, 0, 1000, 0, 0, 30.0]),
+                                     np.zeros((1, 3)), 1.0, 1)
+except RuntimeError as exc:
+    assert "numba" in str(exc)
+    print("raised")
+"""
+    out = _run(code)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "raised"
+
+
+def test_importing_kernels_does_not_import_numba():
+    out = _run("import sys, splinecas.kernels as k; print(k.AVAILABLE, 'numba' in sys.modules)")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[1] == "False"
+
+
+# --------------------------------------------------------------------------------------------
+# candidates
+
+def _random_state(rng):
+    return np.array([rng.uniform(-500, 500), rng.uniform(-500, 500), rng.uniform(500, 1500),
+                     rng.uniform(-0.2, 0.2), rng.uniform(-math.pi, math.pi),
+                     rng.uniform(20.5, 32.5)])
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", range(6))
+def test_simulate_candidates_matches_reference(seed):
+    rng = np.random.default_rng(seed)
+    ac = aerosonde()
+    lim = ac.limits
+    x0 = _random_state(rng)
+    current = rng.uniform(lim.input_low, lim.input_high)
+    demands, _ = candidate_demands(ac, current)
+    demands = np.vstack([demands, rng.uniform(lim.input_low, lim.input_high, size=(5, 3))])
+    protection = None if seed % 2 else EnvelopeProtection(
+        inset_fraction=rng.uniform(0.0, 0.2), time_constant_s=rng.uniform(0.5, 5.0),
+        heading_change_rad=rng.uniform(0.2, 2.0))
+    dt, n = (1.0, 100) if seed < 3 else (0.2, 37)
+    ref_states, ref_inputs = simulate_candidates(ac, x0, demands, dt, n, protection)
+    states, inputs = kernels.simulate_candidates_fast(ac, x0, demands, dt, n, protection)
+    assert_close(states, ref_states)
+    assert_close(inputs, ref_inputs)
+
+
+@needs_numba
+def test_simulate_candidates_single_and_other_aircraft():
+    ac = aerosonde().with_overrides(mass_kg=20.0, limits={"thrust_n": (1.0, 40.0)})
+    x0 = np.array([0.0, 0.0, 1000.0, 0.05, 1.0, 25.0])
+    demand = np.array([[0.3, 35.0, 2.0]])
+    ref = simulate_candidates(ac, x0, demand, 0.5, 60)
+    fast = kernels.simulate_candidates_fast(ac, x0, demand, 0.5, 60)
+    for a, b in zip(fast, ref, strict=True):
+        assert_close(a, b)
+
+
+# --------------------------------------------------------------------------------------------
+# cost
+
+def _problem(rng, n_obstacles, planner, waypoints=False):
+    t = planner.grid.t_s[1:] + rng.uniform(0, 50)
+    if waypoints:
+        ref = WaypointReference([(0, 0, 1000), (1500, 300, 1050), (2500, -400, 1000),
+                                 (4000, 0, 1000)], 28.0, 300.0)
+    else:
+        ref = LineReference((0.0, 0.0, 1000.0), rng.uniform(-math.pi, math.pi), 30.0,
+                            rng.uniform(-0.05, 0.05))
+    pos, vel, _ = ref.sample(t)
+    obstacles = []
+    for _ in range(n_obstacles):
+        k = rng.integers(50, len(t))
+        obstacles.append(SphereObstacle(tuple(pos[k] + rng.normal(0, 150, 3)),
+                                        float(rng.uniform(50, 250)),
+                                        tuple(rng.normal(0, 10, 3))))
+    field_ = ObstacleField.from_obstacles(obstacles)
+    config = CostConfig(position_weight=rng.uniform(5e-5, 2e-4), obstacle_buffer_m=20.0,
+                        heading_weight=rng.uniform(0.5, 2.0))
+    return CostProblem(planner.aircraft, config, pos, vel, field_.centers_at(t),
+                       field_.radii_m)
+
+
+def _trajectories(rng, problem, batch):
+    """Trajectories near the reference with noise, some past the limits and into zones."""
+    n = problem.desired_position_m.shape[0]
+    t = np.linspace(0, 1, n)[None, :, None]
+    amp = rng.uniform(0, 400, size=(batch, 1, 3)) * rng.choice([0.0, 1.0], size=(batch, 1, 1))
+    freq = rng.uniform(0.5, 3.0, size=(batch, 1, 3))
+    pos = problem.desired_position_m[None] + amp * np.sin(2 * np.pi * freq * t)
+    vel = problem.desired_velocity_mps[None] + rng.normal(0, 3.0, size=(batch, n, 3))
+    acc = rng.normal(0, 1.5, size=(batch, n, 3))
+    acc[::3] *= 4.0   # thrust, load factor and bank beyond their limits
+    if problem.n_obstacles:
+        centre = problem.obstacle_centers_m[0]
+        pos[-1] = centre + rng.normal(0, 30, size=(n, 3))  # deep inside a zone
+    return pos, vel, acc
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(aerosonde())
+
+
+@needs_numba
+@pytest.mark.parametrize(("seed", "n_obstacles", "waypoints"),
+                         [(0, 0, False), (1, 1, False), (2, 3, False), (3, 2, True),
+                          (4, 0, True)])
+def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, waypoints):
+    rng = np.random.default_rng(seed)
+    problem = _problem(rng, n_obstacles, planner, waypoints)
+    fast = kernels.from_problem(problem)
+    pos, vel, acc = _trajectories(rng, problem, 6)
+    for b in range(pos.shape[0]):
+        ref = problem.value_and_gradient(pos[b], vel[b], acc[b])
+        got = fast.value_and_gradient(pos[b], vel[b], acc[b])
+        assert_close(got[0], ref[0])
+        for g_fast, g_ref in zip(got[1:], ref[1:], strict=True):
+            assert_close(g_fast, g_ref)
+        assert_close(np.array(fast.terms(pos[b], vel[b], acc[b])),
+                     np.array(problem.terms(pos[b], vel[b], acc[b])))
+    assert fast(pos[0], vel[0], acc[0])[0] == fast.value_and_gradient(pos[0], vel[0], acc[0])[0]
+
+
+@needs_numba
+@pytest.mark.parametrize(("seed", "n_obstacles"), [(10, 0), (11, 2), (12, 4)])
+def test_cost_batch_total_matches_reference(planner, seed, n_obstacles):
+    rng = np.random.default_rng(seed)
+    problem = _problem(rng, n_obstacles, planner)
+    fast = kernels.from_problem(problem)
+    pos, vel, acc = _trajectories(rng, problem, 9)
+    assert_close(fast.batch_total(pos, vel, acc), problem.batch_total(pos, vel, acc))
+    # strided views (as the planner passes samples[:, 1:]) are used in place
+    full = [np.concatenate([a[:, :1], a], axis=1) for a in (pos, vel, acc)]
+    views = [a[:, 1:] for a in full]
+    assert not views[0].flags.c_contiguous
+    assert_close(fast.batch_total(*views), problem.batch_total(*views))
+    # non-finite trajectories cost inf in both
+    vel[2, 7] = np.nan
+    assert_close(fast.batch_total(pos, vel, acc), problem.batch_total(pos, vel, acc))
+    assert np.isinf(fast.batch_total(pos, vel, acc)[2])
+
+
+@needs_numba
+def test_cost_on_planner_seeds_paper_b(planner):
+    """The planner's own seeds for the paper-b initial state (real trajectories)."""
+    x = np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0])
+    ref = LineReference((0, 10, 1000), 0.0, 30.0)
+    field_ = ObstacleField.from_obstacles([
+        SphereObstacle((2000, 10, 1000), 200, (-18, 0, 0)),
+        SphereObstacle((2100, 10, 1000), 200, (15, 0, 0))])
+    u = planner.steady_inputs(x)
+    t_abs = planner.grid.t_s
+    rp, rv, _ = ref.sample(t_abs)
+    problem = CostProblem(planner.aircraft, planner.config.cost, rp[1:], rv[1:],
+                          field_.centers_at(t_abs[1:]), field_.radii_m)
+    vel0, acc0 = flat_derivatives(planner.aircraft, x, u)
+    ic = np.stack([vel0, acc0, np.zeros(3)])
+    seeds, _ = planner._seeds(x, u, x[:3], ic, t_abs, rp, rv, None)
+    s = planner.grid.sample(x[:3], ic, seeds)
+    p, v, a = s.position_m[:, 1:], s.velocity_mps[:, 1:], s.acceleration_mps2[:, 1:]
+    fast = kernels.from_problem(problem)
+    assert_close(fast.batch_total(p, v, a), problem.batch_total(p, v, a))
+    for b in (0, 13, len(seeds) - 1):
+        ref_vg = problem.value_and_gradient(p[b], v[b], a[b])
+        got = fast.value_and_gradient(p[b], v[b], a[b])
+        for x_fast, x_ref in zip(got, ref_vg, strict=True):
+            assert_close(x_fast, x_ref)
+
+
+@needs_numba
+@pytest.mark.parametrize(("seed", "n_obstacles"), [(20, 0), (21, 1), (22, 3)])
+def test_cost_value_gradient_curvature_matches_reference(planner, seed, n_obstacles):
+    rng = np.random.default_rng(seed)
+    problem = _problem(rng, n_obstacles, planner)
+    fast = kernels.from_problem(problem)
+    pos, vel, acc = _trajectories(rng, problem, 4)
+    for b in range(pos.shape[0]):
+        f_ref, g_ref, c_ref = problem.value_gradient_curvature(pos[b], vel[b], acc[b])
+        f_got, g_got, c_got = fast.value_gradient_curvature(pos[b], vel[b], acc[b])
+        assert_close(f_got, f_ref)
+        for a, r in zip(g_got, g_ref, strict=True):
+            assert_close(a, r)
+        assert type(c_got) is type(c_ref)
+        for a, r in zip(c_got, c_ref, strict=True):
+            assert_close(a, r)
+
+
+# --------------------------------------------------------------------------------------------
+# Levenberg-Marquardt twin
+
+def _replan_inputs(case):
+    ac = aerosonde()
+    planner = Planner(ac)
+    if case == "no-obstacle-offset":
+        x = np.array([0.0, 120.0, 1000.0, 0.0, 0.3, 28.0])
+        ref = LineReference((0, 0, 1000), 0.0, 30.0)
+        obstacles = []
+    elif case == "paper-b":
+        x = np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0])
+        ref = LineReference((0, 10, 1000), 0.0, 30.0)
+        obstacles = [SphereObstacle((2000, 10, 1000), 200, (-18, 0, 0)),
+                     SphereObstacle((2100, 10, 1000), 200, (15, 0, 0))]
+    else:
+        x = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
+        ref = LineReference((0, 0, 1000), 0.0, 30.0)
+        obstacles = [SphereObstacle((1500, -1500, 1000), 150, (0, 25, 0))]
+    field_ = ObstacleField.from_obstacles(obstacles)
+    u = planner.steady_inputs(x)
+    t_abs = planner.grid.t_s
+    rp, rv, _ = ref.sample(t_abs)
+    problem = CostProblem(ac, planner.config.cost, rp[1:], rv[1:],
+                          field_.centers_at(t_abs[1:]), field_.radii_m)
+    vel0, acc0 = flat_derivatives(ac, x, u)
+    ic = np.stack([vel0, acc0, np.zeros(3)])
+    p0 = x[:3]
+    seeds, _ = planner._seeds(x, u, p0, ic, t_abs, rp, rv, None)
+    s = planner.grid.sample(p0, ic, seeds)
+    costs = problem.batch_total(s.position_m[:, 1:], s.velocity_mps[:, 1:],
+                                s.acceleration_mps2[:, 1:])
+    g = planner.grid
+    traj = AffineTrajectory(p0 + g.pos_ic[1:] @ ic, g.vel_ic[1:] @ ic, g.acc_ic[1:] @ ic,
+                            g.pos_free[1:], g.vel_free[1:], g.acc_free[1:])
+    return planner, problem, traj, seeds[int(np.argmin(costs))], (p0, ic)
+
+
+@needs_numba
+@pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])
+def test_levenberg_marquardt_fast_is_the_same_solve(case):
+    planner, problem, traj, z0, _ = _replan_inputs(case)
+    fast = kernels.from_problem(problem)
+    for max_iterations in (60, 3):
+        ref = levenberg_marquardt(problem, traj, planner._h_track, z0,
+                                  max_iterations=max_iterations)
+        got = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
+                                               max_iterations=max_iterations)
+        assert (got.iterations, got.status, got.message) == (ref.iterations, ref.status,
+                                                            ref.message)
+        assert got.cost == pytest.approx(ref.cost, rel=RTOL)
+        assert_close(got.z, ref.z, rtol=1e-7)
+        # the deadline path (one iteration per compiled call) takes the same steps
+        timed = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
+                                                 max_iterations=max_iterations, deadline=1e300)
+        assert timed.iterations == got.iterations
+        assert np.array_equal(timed.z, got.z)
+    expired = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
+                                               max_iterations=60, deadline=-1.0)
+    assert (expired.status, expired.iterations) == ("time-limit", 0)
+    assert np.array_equal(expired.z, z0)
+
+
+@needs_numba
+@pytest.mark.parametrize("case", ["paper-b", "crossing"])
+def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
+    """Independent oracle: SciPy's L-BFGS-B run to convergence from the same seed."""
+    planner, problem, traj, z0, (p0, ic) = _replan_inputs(case)
+    long_lbfgsb = Planner(planner.aircraft, PlannerConfig(solver="scipy-lbfgsb",
+                                                          max_iterations=5000))
+    z_ref, _, _, _ = long_lbfgsb._solve(problem, p0, ic, z0, 0.0)
+    fast = kernels.from_problem(problem)
+    got = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
+                                           max_iterations=300)
+    assert got.status == "optimal"
+    j_ref = float(problem.batch_total(*(a[None] for a in traj.sample(z_ref)))[0])
+    assert got.cost <= j_ref * (1 + 1e-6)
+    assert got.cost == pytest.approx(j_ref, rel=1e-5)
