@@ -330,6 +330,12 @@ class Planner:
         self._vel_free_t = np.ascontiguousarray(self.grid.vel_free[1:].T)
         self._acc_free_t = np.ascontiguousarray(self.grid.acc_free[1:].T)
         self._lim = aircraft.limits.as_array()
+        self._warm_operators: dict[int, NDArray[np.float64]] = {}
+        rows = slice(self._every, None, self._every)
+        g = self.grid
+        self._coarse_maps = tuple(np.ascontiguousarray(m[rows]) for m in (
+            g.pos_ic, g.pos_free, g.vel_ic, g.vel_free, g.acc_ic, g.acc_free))
+        self._rescore = 4
         # Preconditioner: the tracking terms are the quadratic z^T H0 z + ... with a constant
         # H0; solving in y = L^T z (H0 = L L^T) makes that part perfectly conditioned.
         pf, vf = self.grid.pos_free[1:], self.grid.vel_free[1:]
@@ -428,9 +434,7 @@ class Planner:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-        samples = grid.sample(p0, ic, seeds)
-        costs = problem.batch_total(samples.position_m[:, 1:], samples.velocity_mps[:, 1:],
-                                    samples.acceleration_mps2[:, 1:])
+        costs = self._score_seeds(problem, p0, ic, seeds, t_abs, ref_pos, ref_vel, field_)
         best = int(np.argmin(costs))
 
         z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best],
@@ -473,32 +477,75 @@ class Planner:
         extra = [z_ref]
         extra_names = ["reference"]
         if previous is not None:
-            shifted = self._shift(previous, t_abs)
-            if shifted is not None:
-                extra.append(grid.fit(p0, ic, shifted[0], shifted[1], operator=self._fit_fine,
-                                      velocity_weight_s=w_v))
+            warm = self._warm_start(previous, p0, ic, t_abs)
+            if warm is not None:
+                extra.append(warm)
                 extra_names.append("previous")
         seeds = np.concatenate([z_cand, np.stack(extra)])
         return seeds, [*names, *extra_names]
 
-    @staticmethod
-    def _shift(previous: Plan, t_abs: NDArray[np.float64]):
-        """The previous plan on the new grid, continued at constant velocity past its end."""
-        end = previous.t0_s + previous.horizon_s
-        inside = t_abs <= end
-        if not inside.any() or t_abs[0] < previous.t0_s:
+    def _score_seeds(self, problem, p0, ic, seeds, t_abs, ref_pos, ref_vel,
+                     field_: ObstacleField) -> NDArray[np.float64]:
+        """Seed costs: all seeds on every ``candidate_step_s``, the best few exactly.
+
+        Scoring ~80 seeds on the full grid is the largest fixed cost of a replan; the coarse
+        grid ranks them almost identically (it is the same cost sampled 5x more sparsely), and
+        the top :attr:`_rescore` are then scored on the full grid, so the seed chosen is the
+        least-cost one among them.
+        """
+        pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
+        rows = slice(self._every, None, self._every)
+        coarse = CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
+                             field_.centers_at(t_abs[rows]), field_.radii_m)
+        if self.uses_kernels:
+            coarse = kernels.from_problem(coarse)
+        costs = coarse.batch_total(p0 + pos_ic @ ic + pos_free @ seeds,
+                                   vel_ic @ ic + vel_free @ seeds, acc_ic @ ic + acc_free @ seeds)
+        top = np.argsort(costs, kind="stable")[:self._rescore]
+        grid = self.grid
+        z = seeds[top]
+        costs[top] = problem.batch_total(
+            p0 + grid.pos_ic[1:] @ ic + grid.pos_free[1:] @ z,
+            grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
+            grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
+        return costs
+
+    def _warm_start(self, previous: Plan, p0, ic, t_abs):
+        """The previous plan fitted on the new grid where it exists, flown straight beyond.
+
+        Past the previous plan's end there is nothing to follow: there the fit only asks for
+        zero acceleration (straight, steady flight). A constant-velocity continuation of the
+        positions, or the reference, as targets there made the fit swing past the limits in
+        the last seconds (seed costs of 1e5 and more instead of the previous optimum's ~3).
+        """
+        grid = self.grid
+        if previous.grid.step_s != grid.step_s or t_abs[0] < previous.t0_s:
             return None
-        s = previous.at(t_abs[inside])
-        pos = np.empty((len(t_abs), 3))
-        vel = np.empty((len(t_abs), 3))
-        k = int(inside.sum())
-        pos[:k], vel[:k] = s.position_m, s.velocity_mps
-        if k < len(t_abs):
-            vel[k:] = s.velocity_mps[-1]
-            pos[k:] = s.position_m[-1] + (t_abs[k:] - t_abs[k - 1])[:, None] * s.velocity_mps[-1]
+        shift = (t_abs[0] - previous.t0_s) / grid.step_s
+        overlap = int(np.count_nonzero(t_abs <= previous.t0_s + previous.horizon_s + 1e-9))
+        if overlap < 2:
+            return None
+        if abs(shift - round(shift)) < 1e-6 and previous.grid is grid:
+            k = round(shift)  # aligned grids: reuse the previous plan's samples
+            pos = previous.samples.position_m[k:k + overlap]
+            vel = previous.samples.velocity_mps[k:k + overlap]
+        else:
+            s = previous.at(t_abs[:overlap])
+            pos, vel = s.position_m, s.velocity_mps
         if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
             return None
-        return pos, vel
+        w_v, w_a = self.config.fit_velocity_weight_s, self.config.fit_acceleration_weight_s2
+        inside, tail = slice(1, overlap), slice(overlap, None)
+        operator = self._warm_operators.get(overlap)
+        if operator is None:
+            operator = np.linalg.pinv(np.vstack([grid.pos_free[inside],
+                                                 w_v * grid.vel_free[inside],
+                                                 w_a * grid.acc_free[tail]]))
+            self._warm_operators[overlap] = operator
+        rhs = np.concatenate([pos[1:] - p0 - grid.pos_ic[inside] @ ic,
+                              w_v * (vel[1:] - grid.vel_ic[inside] @ ic),
+                              -w_a * (grid.acc_ic[tail] @ ic)])
+        return operator @ rhs
 
     def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float):
         cfg, grid = self.config, self.grid

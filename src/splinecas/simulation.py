@@ -152,12 +152,14 @@ class TrackingGains:
     velocity_per_s : float
         ``k_d``, 1/s (twice the damping ratio times the natural frequency).
     substeps : int
-        RK4 steps per output step.
+        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
+        here, the model's time constants being seconds; halving the step changed no closest
+        approach of the built-in scenarios by more than 1 cm).
     """
 
     position_per_s2: float = 0.16
     velocity_per_s: float = 0.72
-    substeps: int = 2
+    substeps: int = 1
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
