@@ -335,3 +335,29 @@ def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
     j_ref = float(problem.batch_total(*(a[None] for a in traj.sample(z_ref)))[0])
     assert got.cost <= j_ref * (1 + 1e-6)
     assert got.cost == pytest.approx(j_ref, rel=1e-5)
+
+
+@needs_numba
+def test_fly_segment_fast_equals_numpy_closed_loop():
+    """The compiled closed-loop segment equals simulation.fly_segment; a whole run too."""
+    from splinecas.scenario import load_scenario
+    from splinecas.simulation import TrackingGains, fly_segment, planner_config_for, simulate
+
+    scenario = load_scenario("paper-b")
+    numpy_run = simulate(scenario, planner_config=planner_config_for(scenario,
+                                                                     use_kernels=False))
+    fast_run = simulate(scenario, planner_config=planner_config_for(scenario, use_kernels=True))
+    # 24 replans carry the plans' rounding-level differences: compare physically.
+    np.testing.assert_allclose(fast_run.state, numpy_run.state, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(fast_run.inputs, numpy_run.inputs, rtol=0, atol=1e-6)
+
+    plan = numpy_run.plans[3]
+    k = round(plan.t0_s / 0.2)
+    x0, u0 = numpy_run.state[k] + [5.0, -3.0, 2.0, 0.01, -0.02, 0.5], numpy_run.inputs[k - 1]
+    for gains, integrate_last, i0 in ((TrackingGains(), True, 0),
+                                      (TrackingGains(0.3, 1.0, 3), False, 480)):
+        ref = fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last, gains, 0.2)
+        fast = kernels.fly_segment_fast(scenario.aircraft, x0, u0, plan, i0, 60,
+                                        integrate_last, gains, 0.2)
+        for a, b in zip(fast, ref, strict=True):
+            assert_close(a, b)

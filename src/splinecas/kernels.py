@@ -44,6 +44,7 @@ __all__ = [
     "FastCost",
     "cost_batch_total_fast",
     "cost_value_and_gradient_fast",
+    "fly_segment_fast",
     "from_problem",
     "levenberg_marquardt_fast",
     "load",
@@ -169,6 +170,61 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
             inputs[b, i, 0] = phi
             inputs[b, i, 1] = thrust
             inputs[b, i, 2] = n
+
+
+def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
+                    lo, hi, p, states, inputs):
+    """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u."""
+    g = p[_G]
+    inv_m = p[_INV_M]
+    hrsc = p[_HRSC]
+    kw = p[_KW]
+    last = pos.shape[0] - 1
+    h = step / substeps
+    xs = np.empty(6)
+    k1 = np.empty(6)
+    k2 = np.empty(6)
+    k3 = np.empty(6)
+    k4 = np.empty(6)
+    for j in range(n):
+        i = min(i0 + j, last)
+        gam, chi, v = x[3], x[4], x[5]
+        cg = math.cos(gam)
+        vx, vy, vz = v * cg * math.cos(chi), v * cg * math.sin(chi), v * math.sin(gam)
+        ax = acc[i, 0] + kp * (pos[i, 0] - x[0]) + kd * (vel[i, 0] - vx)
+        ay = acc[i, 1] + kp * (pos[i, 1] - x[1]) + kd * (vel[i, 1] - vy)
+        az = acc[i, 2] + kp * (pos[i, 2] - x[2]) + kd * (vel[i, 2] - vz)
+        fv = _flat_values(p, vx, vy, vz, ax, ay, az)
+        new = (fv[3], fv[5], fv[4])  # phi, thrust, n
+        for c in range(3):
+            value = new[c] if math.isfinite(new[c]) else u[c]
+            u[c] = _clip(value, lo[c], hi[c])
+        for c in range(6):
+            states[j, c] = x[c]
+        for c in range(3):
+            inputs[j, c] = u[c]
+        if j < n - 1 or integrate_last:
+            cos_p, sin_p = math.cos(u[0]), math.sin(u[0])
+            for _ in range(substeps):
+                d = _derivative(g, inv_m, hrsc, kw, x[3], x[4], x[5], cos_p, sin_p, u[1], u[2])
+                for c in range(6):
+                    k1[c] = d[c]
+                    xs[c] = x[c] + 0.5 * h * d[c]
+                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
+                                u[2])
+                for c in range(6):
+                    k2[c] = d[c]
+                    xs[c] = x[c] + 0.5 * h * d[c]
+                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
+                                u[2])
+                for c in range(6):
+                    k3[c] = d[c]
+                    xs[c] = x[c] + h * d[c]
+                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
+                                u[2])
+                for c in range(6):
+                    k4[c] = d[c]
+                    x[c] = x[c] + (h / 6.0) * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
 
 
 def _yukawa_from(d, dc, e, decay, d_min, curvature):
@@ -780,6 +836,7 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, 
 
 # Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_protect", "_simulate_kernel",
+            "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
             "_limit_values", "_cost_value", "_cost_eval",
             "_vg_kernel", "_batch_kernel", "_samples", "_free_gradient", "_rank1",
@@ -836,6 +893,11 @@ def load() -> None:
     k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
                      np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
                      np.empty((1, 3, 3)), np.empty((3, 3)))
+    seg = np.zeros((2, 3))
+    seg[:, 0] = 30.0
+    k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
+                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, np.empty((1, 6)),
+                         np.empty((1, 3)))
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e, pf,
                     pf, pf, np.ones((1, 3)), np.eye(3), p, lim, e, e, c, zone, 0, 0, 1e-7, 0.0)
@@ -900,6 +962,30 @@ def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float6
     inputs = np.empty((dem.shape[0], n, 3))
     kernel(x0, dem, float(dt_s), n, p, states, inputs)
     return states, inputs
+
+
+def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
+                     plan: Any, i0: int, n: int, integrate_last: bool, gains: Any,
+                     step_s: float):
+    """Compiled :func:`splinecas.simulation.fly_segment` (same arguments and results)."""
+    from .aircraft import _constants
+
+    kernel = _need("_segment_kernel")
+    c = _constants(aircraft)
+    p = np.zeros(_N_PARAMS)
+    p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
+                                          c.k_w2_over_half_rho_s)
+    smp = plan.samples
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    states = np.empty((int(n), 6))
+    inputs = np.empty((int(n), 3))
+    kernel(x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
+           int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
+           float(gains.position_per_s2), float(gains.velocity_per_s),
+           np.ascontiguousarray(aircraft.limits.input_low),
+           np.ascontiguousarray(aircraft.limits.input_high), p, states, inputs)
+    return states, inputs, x, u
 
 
 def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:

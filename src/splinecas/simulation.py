@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .aircraft import rk4_step
+from . import kernels
+from .aircraft import AircraftParams, rk4_step
 from .flatness import flat_inputs
 from .obstacles import ObstacleField
 from .planner import Plan, Planner, PlannerConfig
@@ -37,7 +38,8 @@ from .planner import Plan, Planner, PlannerConfig
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["ReplanRecord", "SimulationResult", "TrackingGains", "planner_config_for", "simulate"]
+__all__ = ["ReplanRecord", "SimulationResult", "TrackingGains", "fly_segment",
+           "planner_config_for", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -206,9 +208,6 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     step = config.step_s
     n_out = round(scenario.duration_s / step)
     replan_every = max(1, round(scenario.planner.replan_s / step))
-    h = step / gains.substeps
-    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    kp, kd = gains.position_per_s2, gains.velocity_per_s
 
     t_out = np.arange(n_out + 1) * step
     states = np.empty((n_out + 1, 6))
@@ -219,10 +218,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     records: list[ReplanRecord] = []
     plans: list[Plan] = []
     appears = field_.appears_s
+    # The first output step at which each obstacle is known (appears_s <= t).
+    popups = sorted({max(0, math.ceil((a - 1e-9) / step)) for a in appears})
+    fly = kernels.fly_segment_fast if planner.uses_kernels else fly_segment
     known = 0
-    since_replan = 0
-
-    for k in range(n_out + 1):
+    last_replan = 0
+    k = 0
+    while k <= n_out:
         t = float(t_out[k])
         now_known = int(np.count_nonzero(appears <= t + 1e-9))
         reason = None
@@ -230,34 +232,84 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             reason = "initial"
         elif now_known > known:
             reason = "pop-up"
-        elif since_replan >= replan_every:
+        elif k - last_replan >= replan_every:
             reason = "periodic"
         known = now_known
         if reason is not None:
             plan = _replan(planner, x, t, scenario, field_, u, plan, reason, records)
             if keep_plans:
                 plans.append(plan)
-            since_replan = 0
+            last_replan = k
             if progress is not None:
                 progress(t / max(scenario.duration_s, 1e-9))
-        since_replan += 1
+        # Fly the plan until the next replan, pop-up or the end.
+        k_end = min([last_replan + replan_every, n_out + 1] + [p for p in popups if p > k])
+        i0 = round((t - plan.t0_s) / step)
+        seg_states, seg_inputs, x, u = fly(aircraft, x, u, plan, i0, k_end - k,
+                                           k_end <= n_out, gains, step)
+        states[k:k_end] = seg_states
+        inputs[k:k_end] = seg_inputs
+        k = k_end
+    if progress is not None:
+        progress(1.0)
+    return SimulationResult(scenario, t_out, states, inputs, tuple(records), tuple(plans))
 
-        # Track the plan: feed-forward acceleration plus PD feedback, through flatness.
-        i = min(round((t - plan.t0_s) / step), plan.grid.n_steps)
-        smp = plan.samples
+
+def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
+                plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
+                step_s: float):
+    """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The flown aircraft.
+    x : ndarray, shape (6,)
+        State at the first step.
+    u : ndarray, shape (3,)
+        Inputs applied before it (kept component-wise where the law gives a non-finite value).
+    plan : Plan
+        The plan tracked; past its end, its last sample.
+    i0 : int
+        Plan grid index of the first step.
+    n : int
+        Number of output steps.
+    integrate_last : bool
+        Integrate after the last step too (False at the end of the run).
+    gains : TrackingGains
+        Tracking-law gains and RK4 sub-steps.
+    step_s : float
+        Output step, s.
+
+    Returns
+    -------
+    states : ndarray, shape (n, 6)
+        The state at each step.
+    inputs : ndarray, shape (n, 3)
+        The inputs applied from each step.
+    x, u : ndarray
+        State after the segment and the last inputs.
+    """
+    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
+    kp, kd = gains.position_per_s2, gains.velocity_per_s
+    h = step_s / gains.substeps
+    smp = plan.samples
+    last = plan.grid.n_steps
+    states = np.empty((n, 6))
+    inputs = np.empty((n, 3))
+    for j in range(n):
+        i = min(i0 + j, last)
         v_now = _velocity(x)
         a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
                  + kd * (smp.velocity_mps[i] - v_now))
         u_new = flat_inputs(aircraft, v_now, a_cmd)
         u = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
-        states[k] = x
-        inputs[k] = u
-        if k < n_out:
+        states[j] = x
+        inputs[j] = u
+        if j < n - 1 or integrate_last:
             for _ in range(gains.substeps):
                 x = rk4_step(aircraft, x, u, h)
-    if progress is not None:
-        progress(1.0)
-    return SimulationResult(scenario, t_out, states, inputs, tuple(records), tuple(plans))
+    return states, inputs, x, u
 
 
 def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
