@@ -49,113 +49,11 @@ from splinecas.candidates import candidate_demands, simulate_candidates
 from splinecas.cost import CostProblem
 from splinecas.flatness import flat_derivatives
 from splinecas.obstacles import ObstacleField, SphereObstacle
-from splinecas.planner import Plan, Planner, PlannerConfig
+from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
-from splinecas.solver import AffineTrajectory
 
 # --------------------------------------------------------------------------------------------
 # The kernels wired into the planner (a prototype of the wiring; see the report).
-
-class FastPlanner(Planner):
-    """:class:`Planner` with the compiled kernels: candidates, cost, and optionally the solver.
-
-    ``_plan`` and ``_seeds`` mirror :class:`Planner`'s with the NumPy calls replaced (marked
-    ``# fast``); keep them in step with planner.py. ``solver``: ``"numpy-lm"`` runs
-    solver.levenberg_marquardt on the compiled cost (:class:`kernels.FastCost` stands in for
-    the CostProblem), ``"fast-lm"`` the compiled twin :func:`kernels.levenberg_marquardt_fast`.
-    """
-
-    def __init__(self, aircraft, config=None, *, solver: str = "fast-lm") -> None:
-        super().__init__(aircraft, config)
-        kernels.load()
-        self.solver = solver
-
-    def _plan(self, x, t0, reference, field_, u, previous):
-        start = time.perf_counter()
-        cfg, grid = self.config, self.grid
-        vel0, acc0 = flat_derivatives(self.aircraft, x, u)
-        jerk0 = np.zeros(3)
-        if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
-            jerk0 = previous.at([t0]).jerk_mps3[0]
-        ic = np.stack([vel0, acc0, jerk0])
-        p0 = x[:3].copy()
-        t_abs = t0 + grid.t_s
-        ref_pos, ref_vel, _ = reference.sample(t_abs)
-        problem = CostProblem(self.aircraft, cfg.cost, ref_pos[1:], ref_vel[1:],
-                              field_.centers_at(t_abs[1:]), field_.radii_m)
-        problem = kernels.from_problem(problem)                                # fast
-
-        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-        samples = grid.sample(p0, ic, seeds)
-        costs = problem.batch_total(samples.position_m[:, 1:], samples.velocity_mps[:, 1:],
-                                    samples.acceleration_mps2[:, 1:])
-        best = int(np.argmin(costs))
-
-        z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best],
-                                                         start)
-        options = [(z_opt, status, message)] if z_opt is not None else []
-        options += [(seeds[i], "seed", f"seed {names[i]}") for i in np.argsort(costs)]
-        chosen = self._choose(problem, p0, ic, options)
-        z, status, message = chosen[0], chosen[1], chosen[2]
-        samples = grid.sample(p0, ic, z)
-        terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
-                              samples.acceleration_mps2[1:])
-        margin, within = self._safety(problem, samples)
-        if margin < 0 or not within:
-            status = "unsafe"
-        return Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
-                    (time.perf_counter() - start) * 1e3, status, margin, within, message,
-                    self.aircraft)
-
-    def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous):
-        cfg, grid = self.config, self.grid
-        every = self._every
-        demands, names = candidate_demands(self.aircraft, u)
-        n_coarse = grid.n_steps // every
-        states, applied = kernels.simulate_candidates_fast(                    # fast
-            self.aircraft, x, demands, cfg.candidate_step_s, n_coarse, cfg.envelope)
-        vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
-        w_v = cfg.fit_velocity_weight_s
-        z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
-                          velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
-                          acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
-        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine, velocity_weight_s=w_v)
-        scaled, scaled_names = [], []
-        for scale in cfg.seed_scales:
-            scaled.append(z_ref + scale * (z_cand - z_ref))
-            scaled_names += (list(names) if scale == 1.0 else [f"{n}@{scale:g}" for n in names])
-        z_cand = np.concatenate(scaled)
-        names = scaled_names
-        extra = [z_ref]
-        extra_names = ["reference"]
-        if previous is not None:
-            shifted = self._shift(previous, t_abs)
-            if shifted is not None:
-                extra.append(grid.fit(p0, ic, shifted[0], shifted[1], operator=self._fit_fine,
-                                      velocity_weight_s=w_v))
-                extra_names.append("previous")
-        seeds = np.concatenate([z_cand, np.stack(extra)])
-        return seeds, [*names, *extra_names]
-
-    def _solve(self, problem, p0, ic, z0, start):
-        cfg, grid = self.config, self.grid
-        if self.solver == "numpy-lm" or cfg.solver != "levenberg-marquardt":
-            return super()._solve(problem, p0, ic, z0, start)   # problem is a FastCost here
-        if cfg.max_iterations == 0:
-            return None, 0, "solver disabled", "seed"
-        deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
-        traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
-                                grid.acc_ic[1:] @ ic, grid.pos_free[1:], grid.vel_free[1:],
-                                grid.acc_free[1:])
-        res = kernels.levenberg_marquardt_fast(problem, traj, self._h_track, z0,   # fast
-                                               max_iterations=cfg.max_iterations,
-                                               deadline=deadline)
-        if not np.all(np.isfinite(res.z)):
-            return None, res.iterations, "solver returned non-finite values", "seed"
-        return res.z, res.iterations, res.message, res.status
-
-
-# --------------------------------------------------------------------------------------------
 
 def paper_b():
     """The paper-b initial state: ownship, reference and the two intruders."""
@@ -262,10 +160,10 @@ def main(argv: list[str] | None = None) -> int:
 
     ac = aerosonde()
     x, reference, field_ = paper_b()
-    numpy_planner = Planner(ac)
-    lbfgsb_planner = Planner(ac, PlannerConfig(solver="scipy-lbfgsb", max_iterations=100))
-    numpy_lm_planner = FastPlanner(ac, solver="numpy-lm")
-    fast_planner = FastPlanner(ac, solver="fast-lm")
+    numpy_planner = Planner(ac, PlannerConfig(use_kernels=False))
+    lbfgsb_planner = Planner(ac, PlannerConfig(solver="scipy-lbfgsb", max_iterations=100,
+                                               use_kernels=False))
+    fast_planner = Planner(ac, PlannerConfig(use_kernels=True))
 
     # Inputs of the pieces, exactly as _plan builds them (with a previous plan: 29 seeds).
     previous = numpy_planner.plan(x, 0.0, reference, field_)
@@ -322,15 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, state, t0, inputs, prev in (("cold", x, 0.0, None, None),
                                           ("warm", x_warm, t_warm, u_warm, previous)):
         t_np, info_np = plan_row("numpy LM", numpy_planner, state, t0, inputs, prev)
-        t_nl, info_nl = plan_row("kernels + numpy LM", numpy_lm_planner, state, t0, inputs,
-                                 prev)
-        t_fl, info_fl = plan_row("kernels + compiled LM", fast_planner, state, t0, inputs,
-                                 prev)
+        t_fl, info_fl = plan_row("compiled kernels", fast_planner, state, t0, inputs, prev)
         t_lb, info_lb = plan_row("numpy L-BFGS-B (old default)", lbfgsb_planner, state, t0,
                                  inputs, prev)
-        rows.append((f"Planner.plan {name}: kernels + numpy LM", t_np, t_nl,
-                     f"{info_np}; {info_nl}"))
-        rows.append((f"Planner.plan {name}: kernels + compiled LM", t_np, t_fl, info_fl))
+        rows.append((f"Planner.plan {name}: numpy vs compiled", t_np, t_fl,
+                     f"{info_np}; {info_fl}"))
         rows.append((f"  vs old L-BFGS-B plan ({name})", t_lb, t_fl, info_lb))
 
     print()

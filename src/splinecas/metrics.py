@@ -345,15 +345,19 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "limits": {"exceeded": _limits_exceeded(result)},
         "replans": _replan_metrics(result),
     }
-    return _to_json(metrics)
+    return json_ready(metrics)
 
 
-def _to_json(value: Any) -> Any:
-    """Plain Python types, floats rounded, non-finite -> None (recursively)."""
+def json_ready(value: Any, decimals: int = _DECIMALS) -> Any:
+    """``value`` as plain Python types for strict JSON, recursively.
+
+    Floats are rounded to ``decimals``, non-finite floats become None, ``-0.0`` becomes 0.0,
+    NumPy scalars and arrays become Python numbers and lists.
+    """
     if isinstance(value, Mapping):
-        return {str(k): _to_json(v) for k, v in value.items()}
+        return {str(k): json_ready(v, decimals) for k, v in value.items()}
     if isinstance(value, (list, tuple, np.ndarray)):
-        return [_to_json(v) for v in value]
+        return [json_ready(v, decimals) for v in value]
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
     if isinstance(value, (int, np.integer)):
@@ -362,7 +366,7 @@ def _to_json(value: Any) -> Any:
         x = float(value)
         if not math.isfinite(x):
             return None
-        x = round(x, _DECIMALS)
+        x = round(x, decimals)
         return 0.0 if x == 0.0 else x          # no "-0.0" in the file
     return value
 
@@ -384,7 +388,7 @@ def write_metrics_json(metrics: Mapping[str, Any], path: str | os.PathLike) -> P
         The file written.
     """
     out = Path(path)
-    text = json.dumps(_to_json(metrics), indent=2, allow_nan=False)
+    text = json.dumps(json_ready(metrics), indent=2, allow_nan=False)
     out.write_text(text + "\n", encoding="utf-8")
     return out
 

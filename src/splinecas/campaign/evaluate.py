@@ -33,7 +33,6 @@ measured columns are null. ``wall_s`` is the wall time of the whole row (timing)
 
 from __future__ import annotations
 
-import math
 import time
 import traceback
 from collections.abc import Mapping
@@ -42,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..metrics import closest_approach, compute_metrics, is_fallback
+from ..metrics import closest_approach, compute_metrics, is_fallback, json_ready
 from .encounters import GENERATOR_VERSION, Encounter, EncounterConfig, campaign_encounter
 
 __all__ = [
@@ -91,17 +90,7 @@ TIMING_COLUMNS = ("solve_ms_p50", "solve_ms_max", "wall_s")
 
 
 def _round(value: Any) -> Any:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        x = float(value)
-        if not math.isfinite(x):
-            return None
-        x = round(x, _DECIMALS)
-        return 0.0 if x == 0.0 else x
-    return value
+    return json_ready(value, _DECIMALS)
 
 
 def nmac_occurs(t_s: NDArray[np.float64], rel_m: NDArray[np.float64],

@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 import scipy.stats
 
+from ..metrics import json_ready
+
 __all__ = [
     "QUANTILES",
     "SUMMARY_FORMAT",
@@ -236,22 +238,8 @@ def quantiles(values: Iterable[float | None]) -> dict[str, Any] | None:
 
 
 def round_floats(value: Any, decimals: int = _DECIMALS) -> Any:
-    """Floats rounded (non-finite -> None), recursively through mappings and sequences."""
-    if isinstance(value, Mapping):
-        return {str(k): round_floats(v, decimals) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [round_floats(v, decimals) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        x = float(value)
-        if not math.isfinite(x):
-            return None
-        x = round(x, decimals)
-        return 0.0 if x == 0.0 else x
-    return value
+    """Round every float in a nested structure (for JSON); see :func:`metrics.json_ready`."""
+    return json_ready(value, decimals)
 
 
 def _count(rows: Sequence[Mapping[str, Any]], key: str) -> int:
