@@ -463,3 +463,11 @@ def test_zero_iteration_budget_returns_the_best_seed(aircraft):
     plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
     assert_valid_plan(plan, planner)
     assert plan.iterations == 0 and plan.status in ("seed", "unsafe")
+
+
+def test_candidate_step_equal_to_grid_step_plans(aircraft):
+    """candidate_step_s == step_s (every grid row fitted) is legal and plans safely."""
+    planner = Planner(aircraft, PlannerConfig(step_s=1.0, candidate_step_s=1.0))
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert_valid_plan(plan, planner)
+    assert predicted_margins(plan, SCENARIO_B).min() > 0.0

@@ -235,6 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
     scenarios = sub.add_parser("scenarios", help="list the built-in scenarios",
                                description="List the built-in scenarios: name and description.")
     scenarios.set_defaults(func=_cmd_scenarios)
+
+    from .bench.run import add_parser as add_bench
+    from .campaign.cli import add_parser as add_campaign
+
+    add_bench(sub)
+    add_campaign(sub)
     return parser
 
 

@@ -203,8 +203,7 @@ class ProfileGrid:
 
         Minimises ``sum |p - p*|^2 + w^2 |v - v*|^2 + w_a^2 |a - a*|^2`` over grid points 1..N
         with the initial conditions held exactly (a zero ``a*`` when no target acceleration is
-        given: a smoothing term). With ``every > 1`` only grid rows ``every, 2 every, ...`` are
-        fitted and the targets hold just those rows, shape (..., N // every, 3).
+        given: a smoothing term). Only grid rows ``every, 2 every, ..., N`` are fitted.
 
         Parameters
         ----------
@@ -212,9 +211,9 @@ class ProfileGrid:
             Start position, m.
         initial : array_like, shape (..., 3, 3)
             Initial velocity, acceleration and jerk.
-        target_position_m, target_velocity_mps : array_like, shape (..., N + 1, 3)
-            Targets on the grid (row 0 is ignored), or on the fitted rows only when
-            ``every > 1``.
+        target_position_m, target_velocity_mps : array_like
+            Targets on the whole grid, shape (..., N + 1, 3), or on the fitted rows only,
+            shape (..., N // every, 3); the two are told apart by their length.
         velocity_weight_s : float
             Weight ``w`` of velocity errors relative to position errors, s.
         target_acceleration_mps2 : array_like, optional
@@ -242,16 +241,23 @@ class ProfileGrid:
         ic = np.asarray(initial, float)
         p0 = np.asarray(position0_m, float)[..., None, :]
         rows = slice(every, None, every)
-        tp = np.asarray(target_position_m, float)
-        tv = np.asarray(target_velocity_mps, float)
-        if every == 1:
-            tp, tv = tp[..., 1:, :], tv[..., 1:, :]
+        n_fit = self.n_steps // every
+
+        def fitted_rows(name: str, value: ArrayLike) -> NDArray[np.float64]:
+            arr = np.asarray(value, float)
+            if arr.ndim >= 2 and arr.shape[-1] == 3 and arr.shape[-2] == self.n_steps + 1:
+                return arr[..., rows, :]
+            if arr.ndim >= 2 and arr.shape[-1] == 3 and arr.shape[-2] == n_fit:
+                return arr
+            raise ValueError(f"{name}: expected shape (..., {self.n_steps + 1}, 3) (the grid) "
+                             f"or (..., {n_fit}, 3) (the fitted rows), got {arr.shape}")
+
+        tp = fitted_rows("target_position_m", target_position_m)
+        tv = fitted_rows("target_velocity_mps", target_velocity_mps)
         rp = tp - p0 - self.pos_ic[rows] @ ic
         rv = tv - self.vel_ic[rows] @ ic
         ta = (np.zeros_like(tv) if target_acceleration_mps2 is None
-              else np.asarray(target_acceleration_mps2, float))
-        if every == 1 and target_acceleration_mps2 is not None:
-            ta = ta[..., 1:, :]
+              else fitted_rows("target_acceleration_mps2", target_acceleration_mps2))
         ra = ta - self.acc_ic[rows] @ ic
         w = 1.0 if row_weights is None else np.asarray(row_weights)[:, None]
         return op @ np.concatenate([w * rp, velocity_weight_s * w * rv,
