@@ -655,21 +655,10 @@ def run_scaling(*, quick: bool, repeats: int, scenarios: Sequence[str],
         note = ""
         for prob in problems:
             say(f"scaling: step {step:g} s, {prob.name}")
-            extra: dict[str, Any] = {}
             p = planner_for(prob.scenario, step_s=step, horizon_s=100.0)
             n_points = p.grid.n_steps
-            try:
-                prob.plan(p)  # warm-up (first use of this grid)
-            except ValueError:
-                # Planner.plan fails when step_s equals candidate_step_s (the candidate fit
-                # drops grid row 0 twice); coarser candidates keep the measurement possible.
-                extra = {"candidate_step_s": 2.0 * p.config.candidate_step_s}
-                p = planner_for(prob.scenario, step_s=step, horizon_s=100.0, **extra)
-                note = (f"candidate_step_s {extra['candidate_step_s']:g} s (the planner fails "
-                        f"with {step:g} s)")
-                prob.plan(p)
-            p0 = planner_for(prob.scenario, step_s=step, horizon_s=100.0, max_iterations=0,
-                             **extra)
+            prob.plan(p)  # warm-up (first use of this grid)
+            p0 = planner_for(prob.scenario, step_s=step, horizon_s=100.0, max_iterations=0)
             prob.plan(p0)
             t_ms, plan = _median_ms(lambda pl=p, pr=prob: pr.plan(pl), repeats)
             t0_ms, _ = _median_ms(lambda pl=p0, pr=prob: pr.plan(pl), repeats)
