@@ -181,3 +181,36 @@ def test_paper_b_head_on_passed_and_slower_overtaken(runs):
     assert cross < 10.0
     pngs = sorted(p.name for p in folder.glob("*.png"))
     assert len(pngs) >= 2
+
+
+@pytest.mark.parametrize("warning_s", [8.0, 6.0])
+def test_late_pop_up_is_avoided_within_limits(warning_s):
+    """A 150 m sphere popping up on the path only `warning_s` before its edge: the default
+    basis cannot turn that fast, the planner's finer-basis fallback must, and the tracking
+    law's envelope protection keeps the flown aircraft inside its limits throughout."""
+    from splinecas.obstacles import ObstacleField
+    from splinecas.scenario import parse_scenario
+    from splinecas.simulation import simulate
+
+    appears = 50.0
+    data = {"format": 1, "name": "late-pop-up", "duration_s": 140, "aircraft": "aerosonde",
+            "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
+            "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
+                          "speed_mps": 30},
+            "obstacles": [{"id": "late", "radius_m": 150, "appears_s": appears,
+                           "center_m": [30 * (appears + warning_s) + 150, 0, 1000]}]}
+    scenario = parse_scenario(data, "late-pop-up")
+    result = simulate(scenario)
+    field_ = ObstacleField.from_obstacles(scenario.obstacles)
+    seen = result.t_s >= appears
+    d = field_.center_distance_m(result.position_m[seen], result.t_s[seen])[0]
+    assert d.min() > 150.0
+    lim = scenario.aircraft.limits
+    for values, (lo, hi) in ((result.speed_mps, lim.speed_mps),
+                             (result.flight_path_rad, lim.flight_path_rad),
+                             (result.bank_rad, lim.bank_rad),
+                             (result.load_factor, lim.load_factor),
+                             (result.thrust_n, lim.thrust_n)):
+        assert np.all(np.isfinite(values))
+        assert values.min() >= lo - 1e-9 and values.max() <= hi + 1e-9
+    assert any("finer basis" in p.message for p in result.plans)

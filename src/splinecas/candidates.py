@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from .aircraft import AircraftParams, _constants, rk4_step
 
-__all__ = ["EnvelopeProtection", "candidate_demands", "simulate_candidates"]
+__all__ = ["EnvelopeProtection", "candidate_demands", "protect_envelope", "simulate_candidates"]
 
 
 @dataclass(frozen=True)
@@ -84,8 +84,9 @@ def candidate_demands(aircraft: AircraftParams,
     return np.array(demands), tuple(names)
 
 
-def _protect(aircraft: AircraftParams, state: NDArray[np.float64], demand: NDArray[np.float64],
-             heading0_rad: float, prot: EnvelopeProtection) -> NDArray[np.float64]:
+def protect_envelope(aircraft: AircraftParams, state: NDArray[np.float64],
+                     demand: NDArray[np.float64],
+                     heading0_rad: float, prot: EnvelopeProtection) -> NDArray[np.float64]:
     """Inputs (B, 3) that follow the demands (B, 3) but keep speed and flight path inside."""
     c = _constants(aircraft)
     lim = aircraft.limits
@@ -163,7 +164,7 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
     x = np.broadcast_to(state0, (batch, 6)).astype(float)
     states[0] = x
     for i in range(n_steps):
-        u = _protect(aircraft, x, demands, float(state0[4]), prot)
+        u = protect_envelope(aircraft, x, demands, float(state0[4]), prot)
         x = rk4_step(aircraft, x, u, dt_s)
         inputs[i] = u
         states[i + 1] = x

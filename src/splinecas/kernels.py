@@ -173,7 +173,7 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
 
 
 def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
-                    lo, hi, p, states, inputs):
+                    lo, hi, p, ps, states, inputs):
     """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u."""
     g = p[_G]
     inv_m = p[_INV_M]
@@ -197,8 +197,12 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
         fv = _flat_values(p, vx, vy, vz, ax, ay, az)
         new = (fv[3], fv[5], fv[4])  # phi, thrust, n
         for c in range(3):
-            value = new[c] if math.isfinite(new[c]) else u[c]
-            u[c] = _clip(value, lo[c], hi[c])
+            if math.isfinite(new[c]):
+                u[c] = new[c]
+            u[c] = _clip(u[c], lo[c], hi[c])  # the protection assumes a legal bank
+        prot = _protect(ps, x[3], x[4], x[5], u[0], u[1], u[2])  # envelope protection
+        for c in range(3):
+            u[c] = _clip(prot[c], lo[c], hi[c])
         for c in range(6):
             states[j, c] = x[c]
         for c in range(3):
@@ -895,8 +899,11 @@ def load() -> None:
                      np.empty((1, 3, 3)), np.empty((3, 3)))
     seg = np.zeros((2, 3))
     seg[:, 0] = 30.0
+    from .candidates import EnvelopeProtection
+
+    ps = _protection_params(ac, EnvelopeProtection(heading_change_rad=math.inf), 0.0)
     k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
-                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, np.empty((1, 6)),
+                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.empty((1, 6)),
                          np.empty((1, 3)))
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e, pf,
@@ -937,31 +944,39 @@ def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float6
     inputs : ndarray, shape (B, n_steps, 3)
         The inputs applied on each step (zero-order hold).
     """
-    from .aircraft import _constants
     from .candidates import EnvelopeProtection
 
     kernel = _need("_simulate_kernel")
     prot = protection or EnvelopeProtection()
-    c = _constants(aircraft)
-    lim = aircraft.limits
     x0 = np.ascontiguousarray(state0, dtype=float)
     dem = np.ascontiguousarray(demands, dtype=float)
-    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
-    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
-    p = np.empty(_S_N_PARAMS)
-    p[_S_G], p[_S_INV_M], p[_S_HRSC], p[_S_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
-                                                  c.k_w2_over_half_rho_s)
-    p[_S_HEAD0], p[_S_HCHANGE], p[_S_TAU] = float(x0[4]), prot.heading_change_rad, \
-        prot.time_constant_s
-    p[_S_VLO], p[_S_VHI] = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
-    p[_S_GLO], p[_S_GHI] = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
-    p[_S_TLO], p[_S_THI] = lim.thrust_n
-    p[_S_NLO], p[_S_NHI] = lim.load_factor
+    p = _protection_params(aircraft, prot, float(x0[4]))
     n = int(n_steps)
     states = np.empty((dem.shape[0], n + 1, 6))
     inputs = np.empty((dem.shape[0], n, 3))
     kernel(x0, dem, float(dt_s), n, p, states, inputs)
     return states, inputs
+
+
+def _protection_params(aircraft: AircraftParams, prot: Any,
+                       heading0_rad: float) -> NDArray[np.float64]:
+    """The packed parameters of :func:`_protect` (candidates.protect_envelope)."""
+    from .aircraft import _constants
+
+    c = _constants(aircraft)
+    lim = aircraft.limits
+    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
+    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
+    p = np.empty(_S_N_PARAMS)
+    p[_S_G], p[_S_INV_M], p[_S_HRSC], p[_S_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
+                                                  c.k_w2_over_half_rho_s)
+    p[_S_HEAD0], p[_S_HCHANGE], p[_S_TAU] = heading0_rad, prot.heading_change_rad, \
+        prot.time_constant_s
+    p[_S_VLO], p[_S_VHI] = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
+    p[_S_GLO], p[_S_GHI] = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
+    p[_S_TLO], p[_S_THI] = lim.thrust_n
+    p[_S_NLO], p[_S_NHI] = lim.load_factor
+    return p
 
 
 def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
@@ -978,13 +993,14 @@ def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArra
     smp = plan.samples
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
+    ps = _protection_params(aircraft, gains.envelope, 0.0)
     states = np.empty((int(n), 6))
     inputs = np.empty((int(n), 3))
     kernel(x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
            int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
            float(gains.position_per_s2), float(gains.velocity_per_s),
            np.ascontiguousarray(aircraft.limits.input_low),
-           np.ascontiguousarray(aircraft.limits.input_high), p, states, inputs)
+           np.ascontiguousarray(aircraft.limits.input_high), p, ps, states, inputs)
     return states, inputs, x, u
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -95,6 +95,12 @@ class PlannerConfig:
         fit oscillates past the aircraft's limits.
     envelope : EnvelopeProtection
         Envelope protection used by the candidates.
+    fallback_control_points : int or None
+        When no safe plan is found with the B-spline basis, plan once more with this many
+        control points (a finer basis: knots every 3.5 s instead of 14 s) and keep the safer
+        of the two. The default basis cannot turn hard within a few seconds; with pop-ups 8 s
+        or less before the zone, it ended inside it (-1.7 m at 8 s, -42 m at 6 s) where the
+        32-point basis clears (+63 m, +42 m). None disables it; ignored for Bezier and NURBS.
     use_kernels : bool or None
         Use the compiled kernels of :mod:`splinecas.kernels` (the ``fast`` extra, Numba) for
         the candidates, the cost and the solve: the same plan, 4x faster. None (default): when
@@ -116,9 +122,16 @@ class PlannerConfig:
     fit_acceleration_weight_s2: float = 200.0
     seed_scales: tuple[float, ...] = (0.25, 0.5, 1.0)
     envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
+    fallback_control_points: int | None = 32
     use_kernels: bool | None = None
 
     def __post_init__(self) -> None:
+        if self.fallback_control_points is not None and (
+                isinstance(self.fallback_control_points, bool)
+                or not isinstance(self.fallback_control_points, int)
+                or self.fallback_control_points < self.degree + 1):
+            raise ValueError(f"fallback_control_points: expected None or an integer >= "
+                             f"degree + 1, got {self.fallback_control_points!r}")
         if self.use_kernels not in (None, True, False):
             raise ValueError(f"use_kernels: expected None, True or False, "
                              f"got {self.use_kernels!r}")
@@ -336,6 +349,12 @@ class Planner:
         self._coarse_maps = tuple(np.ascontiguousarray(m[rows]) for m in (
             g.pos_ic, g.pos_free, g.vel_ic, g.vel_free, g.acc_ic, g.acc_free))
         self._rescore = 4
+        self._fallback: Planner | None = None
+        if (config.basis == "bspline" and config.fallback_control_points is not None
+                and config.fallback_control_points > config.control_points):
+            self._fallback = Planner(aircraft, replace(
+                config, control_points=config.fallback_control_points,
+                fallback_control_points=None))
         # Preconditioner: the tracking terms are the quadratic z^T H0 z + ... with a constant
         # H0; solving in y = L^T z (H0 = L L^T) makes that part perfectly conditioned.
         pf, vf = self.grid.pos_free[1:], self.grid.vel_free[1:]
@@ -449,9 +468,18 @@ class Planner:
         margin, within = self._safety(problem, samples)
         if margin < 0 or not within:
             status = "unsafe"
-        return Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
+        plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
                     (time.perf_counter() - start) * 1e3, status, margin, within, message,
                     self.aircraft)
+        if status == "unsafe" and self._fallback is not None:
+            finer = self._fallback._plan(x, t0, reference, field_, u, previous)
+            if (finer.min_margin_m >= 0, finer.within_limits, finer.min_margin_m) > (
+                    margin >= 0, within, margin):
+                plan = replace(finer, message=f"finer basis "
+                               f"({self.config.fallback_control_points} control points): "
+                               f"{finer.message}")
+            plan = replace(plan, solve_ms=(time.perf_counter() - start) * 1e3)
+        return plan
 
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel,
                previous: Plan | None) -> tuple[NDArray[np.float64], list[str]]:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from . import kernels
 from .aircraft import AircraftParams, rk4_step
+from .candidates import EnvelopeProtection, protect_envelope
 from .flatness import flat_inputs
 from .obstacles import ObstacleField
 from .planner import Plan, Planner, PlannerConfig
@@ -153,6 +154,11 @@ class TrackingGains:
         ``k_p``, 1/s^2 (natural frequency squared).
     velocity_per_s : float
         ``k_d``, 1/s (twice the damping ratio times the natural frequency).
+    envelope : EnvelopeProtection
+        Envelope protection applied to the tracking law's inputs (the candidates' law of
+        :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
+        a heading window): however bad the plan, the flown aircraft does not leave its speed
+        and flight-path envelope, so it can neither stall nor overspeed.
     substeps : int
         RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
         here, the model's time constants being seconds; halving the step changed no closest
@@ -162,6 +168,8 @@ class TrackingGains:
     position_per_s2: float = 0.16
     velocity_per_s: float = 0.72
     substeps: int = 1
+    envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
+        inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
@@ -303,7 +311,11 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
                  + kd * (smp.velocity_mps[i] - v_now))
         u_new = flat_inputs(aircraft, v_now, a_cmd)
-        u = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
+        # Inputs within their limits first: the protection's load factor assumes a legal bank.
+        u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
+        u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
+                                     gains.envelope)[0],
+                    lo, hi)
         states[j] = x
         inputs[j] = u
         if j < n - 1 or integrate_last:
