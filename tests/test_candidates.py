@@ -10,8 +10,6 @@ import pytest
 
 from splinecas.aircraft import aerosonde, rk4_step
 from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
-from splinecas.cost import CostProblem
-from splinecas.flatness import flat_derivatives
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import Planner
 from splinecas.reference import LineReference
@@ -187,13 +185,8 @@ def _seed_costs(planner, state, reference, obstacles):
     """Recompute every seed's cost as Planner._plan does, with CostProblem.batch_total."""
     field = ObstacleField.from_obstacles(obstacles).known_at(0.0)
     u = planner.steady_inputs(state)
-    vel0, acc0 = flat_derivatives(planner.aircraft, state, u)
-    ic = np.stack([vel0, acc0, np.zeros(3)])
-    p0 = state[:3].copy()
-    t_abs = planner.grid.t_s
-    ref_pos, ref_vel, _ = reference.sample(t_abs)
-    problem = CostProblem(planner.aircraft, planner.config.cost, ref_pos[1:], ref_vel[1:],
-                          field.centers_at(t_abs[1:]), field.radii_m)
+    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, 0.0, reference,
+                                                                      field, u, None)
     seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, None)
     s = planner.grid.sample(p0, ic, seeds)
     costs = problem.batch_total(s.position_m[:, 1:], s.velocity_mps[:, 1:],

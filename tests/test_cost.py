@@ -15,7 +15,7 @@ import pytest
 
 from splinecas.aircraft import aerosonde
 from splinecas.cost import CostConfig, CostProblem, CostTerms, yukawa, yukawa_curvature
-from splinecas.flatness import flat_derivatives, limited_quantities
+from splinecas.flatness import limited_quantities
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
@@ -53,13 +53,9 @@ def build_problem(planner, state, t0, reference, obstacles, inputs=None):
     """The CostProblem, start position, initial conditions and seeds, as ``Planner._plan``."""
     field = ObstacleField.from_obstacles(obstacles).known_at(t0)
     u = planner.steady_inputs(state) if inputs is None else np.asarray(inputs, dtype=float)
-    vel0, acc0 = flat_derivatives(planner.aircraft, state, u)
-    ic = np.stack([vel0, acc0, np.zeros(3)])
-    p0 = np.asarray(state[:3], dtype=float).copy()
-    t_abs = t0 + planner.grid.t_s
-    ref_pos, ref_vel, _ = reference.sample(t_abs)
-    problem = CostProblem(planner.aircraft, planner.config.cost, ref_pos[1:], ref_vel[1:],
-                          field.centers_at(t_abs[1:]), field.radii_m)
+    state = np.asarray(state, dtype=float)
+    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, t0, reference,
+                                                                      field, u, None)
     seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, None)
     return problem, p0, ic, seeds, names
 

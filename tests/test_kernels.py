@@ -29,11 +29,6 @@ from splinecas.solver import AffineTrajectory, levenberg_marquardt
 
 RTOL = 1e-9
 
-def needs_numba(test):
-    """Numba is a test dependency (the `fast` extra is in `test`): no silent skip."""
-    return test
-
-
 def test_numba_is_installed_for_the_test_suite():
     assert kernels.AVAILABLE, "install the test extra: pip install -e '.[test]'"
 
@@ -96,7 +91,6 @@ def _random_state(rng):
                      rng.uniform(20.5, 32.5)])
 
 
-@needs_numba
 @pytest.mark.parametrize("seed", range(6))
 def test_simulate_candidates_matches_reference(seed):
     rng = np.random.default_rng(seed)
@@ -116,7 +110,6 @@ def test_simulate_candidates_matches_reference(seed):
     assert_close(inputs, ref_inputs)
 
 
-@needs_numba
 def test_simulate_candidates_single_and_other_aircraft():
     ac = aerosonde().with_overrides(mass_kg=20.0, limits={"thrust_n": (1.0, 40.0)})
     x0 = np.array([0.0, 0.0, 1000.0, 0.05, 1.0, 25.0])
@@ -173,7 +166,6 @@ def planner():
     return Planner(aerosonde())
 
 
-@needs_numba
 @pytest.mark.parametrize(("seed", "n_obstacles", "waypoints"),
                          [(0, 0, False), (1, 1, False), (2, 3, False), (3, 2, True),
                           (4, 0, True)])
@@ -193,7 +185,6 @@ def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, way
     assert fast(pos[0], vel[0], acc[0])[0] == fast.value_and_gradient(pos[0], vel[0], acc[0])[0]
 
 
-@needs_numba
 @pytest.mark.parametrize(("seed", "n_obstacles"), [(10, 0), (11, 2), (12, 4)])
 def test_cost_batch_total_matches_reference(planner, seed, n_obstacles):
     rng = np.random.default_rng(seed)
@@ -212,7 +203,6 @@ def test_cost_batch_total_matches_reference(planner, seed, n_obstacles):
     assert np.isinf(fast.batch_total(pos, vel, acc)[2])
 
 
-@needs_numba
 def test_cost_on_planner_seeds_paper_b(planner):
     """The planner's own seeds for the paper-b initial state (real trajectories)."""
     x = np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0])
@@ -239,7 +229,6 @@ def test_cost_on_planner_seeds_paper_b(planner):
             assert_close(x_fast, x_ref)
 
 
-@needs_numba
 @pytest.mark.parametrize(("seed", "n_obstacles"), [(20, 0), (21, 1), (22, 3)])
 def test_cost_value_gradient_curvature_matches_reference(planner, seed, n_obstacles):
     rng = np.random.default_rng(seed)
@@ -295,7 +284,6 @@ def _replan_inputs(case):
     return planner, problem, traj, seeds[int(np.argmin(costs))], (p0, ic)
 
 
-@needs_numba
 @pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])
 def test_levenberg_marquardt_fast_is_the_same_solve(case):
     planner, problem, traj, z0, _ = _replan_inputs(case)
@@ -320,7 +308,6 @@ def test_levenberg_marquardt_fast_is_the_same_solve(case):
     assert np.array_equal(expired.z, z0)
 
 
-@needs_numba
 @pytest.mark.parametrize("case", ["paper-b", "crossing"])
 def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
     """Independent oracle: SciPy's L-BFGS-B run to convergence from the same seed."""
@@ -337,7 +324,6 @@ def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
     assert got.cost == pytest.approx(j_ref, rel=1e-5)
 
 
-@needs_numba
 def test_fly_segment_fast_equals_numpy_closed_loop():
     """The compiled closed-loop segment equals simulation.fly_segment; a whole run too."""
     from splinecas.scenario import load_scenario

@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 
 from splinecas.aircraft import aerosonde
-from splinecas.cost import CostProblem
-from splinecas.flatness import flat_derivatives, flat_state
+from splinecas.flatness import flat_state
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import STATUSES, Plan, Planner, PlannerConfig
 from splinecas.reference import LineReference
@@ -96,16 +95,9 @@ def problem_and_seeds(planner, state, t0, reference, obstacles, inputs=None, pre
     """CostProblem, start, initial conditions and seeds exactly as Planner._plan builds them."""
     field = ObstacleField.from_obstacles(obstacles).known_at(t0)
     u = planner.steady_inputs(state) if inputs is None else np.asarray(inputs, dtype=float)
-    vel0, acc0 = flat_derivatives(planner.aircraft, state, u)
-    jerk0 = np.zeros(3)
-    if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
-        jerk0 = previous.at([t0]).jerk_mps3[0]
-    ic = np.stack([vel0, acc0, jerk0])
-    p0 = np.asarray(state[:3], dtype=float).copy()
-    t_abs = t0 + planner.grid.t_s
-    ref_pos, ref_vel, _ = reference.sample(t_abs)
-    problem = CostProblem(planner.aircraft, planner.config.cost, ref_pos[1:], ref_vel[1:],
-                          field.centers_at(t_abs[1:]), field.radii_m)
+    state = np.asarray(state, dtype=float)
+    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, t0, reference,
+                                                                      field, u, previous)
     seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
     return problem, p0, ic, seeds, names
 

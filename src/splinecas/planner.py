@@ -22,7 +22,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.optimize
@@ -292,6 +292,17 @@ class Plan:
         return flat_state(self.aircraft, x.velocity_mps, x.acceleration_mps2)
 
 
+class ReplanSetup(NamedTuple):
+    """One replan's numbers: start, initial conditions, grid times, reference and cost."""
+
+    position0_m: NDArray[np.float64]      # (3,)
+    initial: NDArray[np.float64]          # (3, 3): velocity, acceleration, jerk per axis
+    t_abs_s: NDArray[np.float64]          # (N + 1,) absolute grid times
+    reference_position_m: NDArray[np.float64]  # (N + 1, 3)
+    reference_velocity_mps: NDArray[np.float64]  # (N + 1, 3)
+    cost: CostProblem                     # on grid points 1..N
+
+
 def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
     if obstacles is None:
         return ObstacleField.from_obstacles(())
@@ -435,20 +446,33 @@ class Planner:
                        self.aircraft.limits.input_high)
 
     # ------------------------------------------------------------------ inner loop
-    def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
-              field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None) -> Plan:
-        start = time.perf_counter()
-        cfg, grid = self.config, self.grid
+    def replan_problem(self, x: NDArray[np.float64], t0: float, reference: Reference,
+                       field_: ObstacleField, u: NDArray[np.float64],
+                       previous: Plan | None) -> ReplanSetup:
+        """The numeric problem of one replan (unchecked input; see :meth:`plan`).
+
+        The initial velocity and acceleration come from the state and inputs through flatness,
+        the jerk from the previous plan when it covers ``t0`` (else zero); the reference and
+        the obstacles ``field_`` (already filtered to the known ones) are sampled on the grid.
+        Benchmarks use it to give other solvers exactly the planner's problem.
+        """
         vel0, acc0 = flat_derivatives(self.aircraft, x, u)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
             jerk0 = previous.at([t0]).jerk_mps3[0]
-        ic = np.stack([vel0, acc0, jerk0])
-        p0 = x[:3].copy()
-        t_abs = t0 + grid.t_s
+        t_abs = t0 + self.grid.t_s
         ref_pos, ref_vel, _ = reference.sample(t_abs)
-        problem = CostProblem(self.aircraft, cfg.cost, ref_pos[1:], ref_vel[1:],
-                              field_.centers_at(t_abs[1:]), field_.radii_m)
+        cost = CostProblem(self.aircraft, self.config.cost, ref_pos[1:], ref_vel[1:],
+                           field_.centers_at(t_abs[1:]), field_.radii_m)
+        return ReplanSetup(x[:3].copy(), np.stack([vel0, acc0, jerk0]), t_abs, ref_pos,
+                             ref_vel, cost)
+
+    def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
+              field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None) -> Plan:
+        start = time.perf_counter()
+        grid = self.grid
+        p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
+                                                                       u, previous)
         if self.uses_kernels:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
@@ -460,12 +484,9 @@ class Planner:
                                                          start)
         options = [(z_opt, status, message)] if z_opt is not None else []
         options += [(seeds[i], "seed", f"seed {names[i]}") for i in np.argsort(costs)]
-        chosen = self._choose(problem, p0, ic, options)
-        z, status, message = chosen[0], chosen[1], chosen[2]
-        samples = grid.sample(p0, ic, z)
+        z, status, message, samples, margin, within = self._choose(problem, p0, ic, options)
         terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                               samples.acceleration_mps2[1:])
-        margin, within = self._safety(problem, samples)
         if margin < 0 or not within:
             status = "unsafe"
         plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
@@ -660,15 +681,18 @@ class Planner:
         return margin, within
 
     def _choose(self, problem: CostProblem, p0, ic, options):
-        """The first option that is safe; else the one with the largest zone margin."""
-        best, best_key = options[0], None
+        """The first option that is safe; else the one with the largest zone margin.
+
+        Returns ``(z, status, message, samples, margin_m, within_limits)`` of that option.
+        """
+        best, best_key = None, None
         for z, status, message in options:
             samples = self.grid.sample(p0, ic, z)
             margin, within = self._safety(problem, samples)
             if margin >= 0 and within:
-                return z, status, message
+                return z, status, message, samples, margin, within
             # Prefer staying out of zones over staying in limits when nothing is safe.
             key = (min(margin, 0.0), within)
             if best_key is None or key > best_key:
-                best, best_key = (z, status, message), key
+                best, best_key = (z, status, message, samples, margin, within), key
         return best

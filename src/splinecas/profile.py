@@ -179,26 +179,21 @@ class ProfileGrid:
         )
 
     def fit_matrix(self, velocity_weight_s: float, every: int = 1,
-                   acceleration_weight_s2: float = 0.0,
-                   row_weights: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+                   acceleration_weight_s2: float = 0.0) -> NDArray[np.float64]:
         """Least-squares operator for :meth:`fit` on grid rows ``every, 2 every, ...``.
 
-        ``row_weights`` (one per fitted row) scale each row's residuals. Computed on demand;
-        cache it when reused.
+        Computed on demand; cache it when reused.
         """
         rows = slice(every, None, every)
-        w = np.ones(self.n_steps // every) if row_weights is None else np.asarray(row_weights)
-        a = np.vstack([w[:, None] * self.pos_free[rows],
-                       (velocity_weight_s * w)[:, None] * self.vel_free[rows],
-                       (acceleration_weight_s2 * w)[:, None] * self.acc_free[rows]])
+        a = np.vstack([self.pos_free[rows], velocity_weight_s * self.vel_free[rows],
+                       acceleration_weight_s2 * self.acc_free[rows]])
         return np.linalg.pinv(a)
 
     def fit(self, position0_m: ArrayLike, initial: ArrayLike, target_position_m: ArrayLike,
             target_velocity_mps: ArrayLike, *, velocity_weight_s: float = 5.0,
             operator: NDArray[np.float64] | None = None, every: int = 1,
             target_acceleration_mps2: ArrayLike | None = None,
-            acceleration_weight_s2: float = 0.0,
-            row_weights: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+            acceleration_weight_s2: float = 0.0) -> NDArray[np.float64]:
         """Free coefficients whose trajectory best matches target samples.
 
         Minimises ``sum |p - p*|^2 + w^2 |v - v*|^2 + w_a^2 |a - a*|^2`` over grid points 1..N
@@ -220,9 +215,6 @@ class ProfileGrid:
             Target accelerations, shaped like the targets.
         acceleration_weight_s2 : float
             Weight ``w_a`` of acceleration errors, s^2.
-        row_weights : ndarray, optional
-            Weight of each fitted row's residuals (default 1); the operator must have been
-            built with the same weights.
         operator : ndarray, optional
             A precomputed ``fit_matrix(velocity_weight_s, every, acceleration_weight_s2)``.
         every : int
@@ -236,7 +228,7 @@ class ProfileGrid:
                 or self.n_steps % every:
             raise ValueError(f"every: expected a positive integer dividing {self.n_steps}, "
                              f"got {every!r}")
-        op = (self.fit_matrix(velocity_weight_s, every, acceleration_weight_s2, row_weights)
+        op = (self.fit_matrix(velocity_weight_s, every, acceleration_weight_s2)
               if operator is None else operator)
         ic = np.asarray(initial, float)
         p0 = np.asarray(position0_m, float)[..., None, :]
@@ -259,6 +251,5 @@ class ProfileGrid:
         ta = (np.zeros_like(tv) if target_acceleration_mps2 is None
               else fitted_rows("target_acceleration_mps2", target_acceleration_mps2))
         ra = ta - self.acc_ic[rows] @ ic
-        w = 1.0 if row_weights is None else np.asarray(row_weights)[:, None]
-        return op @ np.concatenate([w * rp, velocity_weight_s * w * rv,
-                                    acceleration_weight_s2 * w * ra], axis=-2)
+        return op @ np.concatenate([rp, velocity_weight_s * rv, acceleration_weight_s2 * ra],
+                                   axis=-2)

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..cost import CostProblem
-from ..flatness import flat_derivatives, limited_quantities
+from ..flatness import limited_quantities
 from ..obstacles import ObstacleField
 from ..planner import Plan, Planner, PlannerConfig
 from ..profile import ProfileGrid, TrajectorySamples
@@ -241,27 +241,14 @@ class ProblemData:
 def problem_data(problem: ReplanProblem, planner: Planner) -> ProblemData:
     """The numeric problem ``planner`` solves for ``problem`` (same grid, same initial state).
 
-    The initial conditions follow :meth:`splinecas.planner.Planner.plan`: velocity and
-    acceleration from the state and inputs through flatness, the jerk from the previous plan
-    when it covers the replan time (else zero).
+    Built by :meth:`splinecas.planner.Planner.replan_problem`, the planner's own setup.
     """
-    aircraft = problem.scenario.aircraft
-    grid = planner.grid
-    x, t0 = problem.state, problem.t_s
-    vel0, acc0 = flat_derivatives(aircraft, x, problem.inputs)
-    jerk0 = np.zeros(3)
-    prev = problem.previous
-    if prev is not None and prev.t0_s <= t0 <= prev.t0_s + prev.horizon_s:
-        jerk0 = prev.at([t0]).jerk_mps3[0]
-    ic = np.stack([vel0, acc0, jerk0])
-    t_abs = t0 + grid.t_s
-    ref_pos, ref_vel, _ = problem.reference.sample(t_abs)
-    field_ = problem.obstacles
-    centers = field_.centers_at(t_abs[1:])
-    radii = np.asarray(field_.radii_m, float)
-    cost = CostProblem(aircraft, planner.config.cost, ref_pos[1:], ref_vel[1:], centers, radii)
-    return ProblemData(problem, grid, planner.config, x[:3].copy(), ic, ref_pos[1:].copy(),
-                       ref_vel[1:].copy(), centers, radii, cost)
+    rp = planner.replan_problem(problem.state, problem.t_s, problem.reference,
+                                problem.obstacles, problem.inputs, problem.previous)
+    cost = rp.cost
+    return ProblemData(problem, planner.grid, planner.config, rp.position0_m, rp.initial,
+                       cost.desired_position_m, cost.desired_velocity_mps,
+                       cost.obstacle_centers_m, np.asarray(cost.obstacle_radii_m, float), cost)
 
 
 @dataclass(frozen=True)
