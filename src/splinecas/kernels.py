@@ -34,6 +34,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .profile import support_spans
+
 if TYPE_CHECKING:  # pragma: no cover
     from .aircraft import AircraftParams
     from .candidates import EnvelopeProtection
@@ -571,82 +573,62 @@ def _free_gradient(pf, vf, af, gp, gv, ga, gz):
                 gz[i, j] += p_ki * gp[k, j] + v_ki * gv[k, j] + a_ki * ga[k, j]
 
 
-def _rank1(h, w, u, idx):
-    """``h += w u u^T`` on the upper triangle (row <= column), over the nonzeros of ``u`` only
-    (B-spline bases have local support: most coefficients do not touch a given grid point).
-    ``idx`` is scratch of the length of ``u``."""
-    n = 0
-    for r in range(u.shape[0]):
-        if u[r] != 0.0:
-            idx[n] = r
-            n += 1
-    for a in range(n):
-        r = idx[a]
-        wr = w * u[r]
-        for b in range(a, n):
-            c = idx[b]
-            h[r, c] += wr * u[c]
-
-
-def _penalty_hessian(h_track, pf, vf, af, norms, jvs, jas, wlim, cpos, cterm, prune, h):
+def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h):
     """solver._gradient_and_hessian's model Hessian (nz, nz), ``z`` flattened row-major.
 
-    ``h_track`` + obstacles ``sum_n P_ni P_nj C_n`` (exact in position, ``cpos`` (N, 3, 3)) +
-    limits ``sum w J J^T`` (Gauss-Newton) + the terminal curvature ``cterm`` (3, 3) on the last
-    velocity. Limit terms whose trace ``w |J|^2`` is below ``prune`` are skipped (0: none).
+    ``h_track`` + limits ``sum w J J^T`` (Gauss-Newton) + obstacles ``sum_n P_ni P_nj C_n``
+    (exact in position, ``cpos`` (N, 3, 3)) + the terminal curvature ``cterm`` (3, 3) on the
+    last velocity. Both sums are BLAS products: the limit rows of each run of grid points
+    with the same B-spline support (``spans`` rows ``[k0, k1, first, count]``, see
+    :func:`support_spans`) touch only ``3 count`` coefficients, so each run is one small
+    ``U^T U``; the obstacles are six weighted Grams ``P^T diag(C_ab) P``.
     """
     n_free = pf.shape[1]
     nz = 3 * n_free
     n_pts = pf.shape[0]
     for r in range(nz):
         for c in range(nz):
-            h[r, c] = 0.0
-    u = np.empty(nz)
-    idx = np.empty(nz, dtype=np.int64)
-    for k in range(n_pts):
-        for q in range(5):
-            w = wlim[k, q]
-            if w == 0.0:
-                continue
-            if prune > 0.0:
-                # |J|^2 = |jv|^2 |v_k|^2 + 2 (jv.ja)(v_k.a_k) + |ja|^2 |a_k|^2, cheap to test
-                jj = jvs[k, q, 0] ** 2 + jvs[k, q, 1] ** 2 + jvs[k, q, 2] ** 2
-                ja = (jvs[k, q, 0] * jas[k, q, 0] + jvs[k, q, 1] * jas[k, q, 1]
-                      + jvs[k, q, 2] * jas[k, q, 2])
-                aa = jas[k, q, 0] ** 2 + jas[k, q, 1] ** 2 + jas[k, q, 2] ** 2
-                if w * (jj * norms[k, 0] + 2.0 * ja * norms[k, 1] + aa * norms[k, 2]) < prune:
-                    continue
-            for i in range(n_free):
-                for j in range(3):
-                    u[3 * i + j] = jvs[k, q, j] * vf[k, i] + jas[k, q, j] * af[k, i]
-            _rank1(h, w, u, idx)
-        c00 = cpos[k, 0, 0]
-        if (c00 != 0.0 or cpos[k, 1, 1] != 0.0 or cpos[k, 2, 2] != 0.0 or cpos[k, 0, 1] != 0.0
-                or cpos[k, 0, 2] != 0.0 or cpos[k, 1, 2] != 0.0):
-            for i in range(n_free):
-                if pf[k, i] == 0.0:
-                    continue
-                for i2 in range(i, n_free):
-                    pp = pf[k, i] * pf[k, i2]
-                    if pp == 0.0:
-                        continue
+            h[r, c] = h_track[r, c]
+    for s in range(spans.shape[0]):
+        k0, k1, a0, na = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
+        m = 3 * na
+        u = np.empty((5 * (k1 - k0), m))
+        row = 0
+        for k in range(k0, k1):
+            for q in range(5):
+                sw = math.sqrt(wlim[k, q])  # Y'' > 0: the Yukawa and its continuation are convex
+                for i in range(na):
+                    bv = vf[k, a0 + i] * sw
+                    ba = af[k, a0 + i] * sw
                     for j in range(3):
-                        for j2 in range(3):
-                            h[3 * i + j, 3 * i2 + j2] += pp * cpos[k, j, j2]
+                        u[row, 3 * i + j] = jvs[k, q, j] * bv + jas[k, q, j] * ba
+                row += 1
+        g = np.dot(u.T, u)
+        base = 3 * a0
+        for r in range(m):
+            for c in range(m):
+                h[base + r, base + c] += g[r, c]
+    if cpos.shape[0] and np.any(cpos != 0.0):
+        wp = np.empty((n_pts, n_free))
+        for a in range(3):
+            for b in range(a, 3):
+                for k in range(n_pts):
+                    c_ab = cpos[k, a, b]
+                    for i in range(n_free):
+                        wp[k, i] = pf[k, i] * c_ab
+                g = np.dot(pf_t, wp)
+                for i in range(n_free):
+                    for i2 in range(n_free):
+                        h[3 * i + a, 3 * i2 + b] += g[i, i2]
+                        if b != a:
+                            h[3 * i + b, 3 * i2 + a] += g[i, i2]
     last = n_pts - 1
     for i in range(n_free):
-        for i2 in range(i, n_free):
+        for i2 in range(n_free):
             vv = vf[last, i] * vf[last, i2]
             for j in range(3):
                 for j2 in range(3):
                     h[3 * i + j, 3 * i2 + j2] += vv * cterm[j, j2]
-    # the blocks i < i2 were filled in full (both j orders): mirror the strict upper triangle
-    for r in range(nz):
-        for c in range(r):
-            h[r, c] = h[c, r]
-    for r in range(nz):
-        for c in range(nz):
-            h[r, c] += h_track[r, c]
 
 
 def _cholesky_solve(h, b, work, x):
@@ -716,8 +698,8 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
-def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, prune, g, h):
+def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
+                         des_pos, des_vel, centers, zone, g, h):
     """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h``."""
     n_pts = pos_ic.shape[0]
     n_free = z.shape[0]
@@ -745,12 +727,12 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, 
     for i in range(n_free):
         for j in range(3):
             g[3 * i + j] = gz[i, j]
-    _penalty_hessian(h_track, pf, vf, af, norms, jvs, jas, wlim, cpos, cterm, prune, h)
+    _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
-def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p, lim,
-               des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol, prune):
+def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
+               des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol):
     """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz) hold the current point, its gradient and
@@ -762,8 +744,8 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, 
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
     if st[5] == 0.0:
-        st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p,
-                                     lim, des_pos, des_vel, centers, zone, prune, g, h)
+        st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, g, h)
         st[1] = 1.0  # start half-damped: seeds are often far from the optimum
         st[2] = 2.0
         st[3] = 0.0
@@ -824,8 +806,8 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, 
                 f = f_new
                 status = 2
                 break
-            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf, vf, af, norms, h_track, p,
-                                     lim, des_pos, des_vel, centers, zone, prune, g, h)
+            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, g, h)
             rho = actual / predicted
             t = 2.0 * rho - 1.0
             mu *= max(1.0 / 3.0, 1.0 - t * t * t)
@@ -843,7 +825,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_protect", "_simula
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
             "_limit_values", "_cost_value", "_cost_eval",
-            "_vg_kernel", "_batch_kernel", "_samples", "_free_gradient", "_rank1",
+            "_vg_kernel", "_batch_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
@@ -907,7 +889,8 @@ def load() -> None:
                          np.empty((1, 3)))
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e, pf,
-                    pf, pf, np.ones((1, 3)), np.eye(3), p, lim, e, e, c, zone, 0, 0, 1e-7, 0.0)
+                    pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3), p, lim, e, e, c, zone, 0, 0,
+                    1e-7)
 
 
 def _need(name: str) -> Any:
@@ -1200,8 +1183,7 @@ _LM_MESSAGES = {1: "no descent direction left (stationary point)",
 
 def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.float64],
                              z0: NDArray[np.float64], *, max_iterations: int,
-                             deadline: float = math.inf, rel_tol: float = 1e-7,
-                             prune: float = 0.0) -> Any:
+                             deadline: float = math.inf, rel_tol: float = 1e-7) -> Any:
     """Compiled :func:`splinecas.solver.levenberg_marquardt` (same arguments and result).
 
     The same algorithm step by step: the Gauss-Newton model of
@@ -1227,10 +1209,6 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
         ``time.perf_counter()`` value after which the solve stops.
     rel_tol : float
         Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
-    prune : float
-        Leave limit terms with ``w |J|^2 < prune`` out of the model Hessian (0: exact twin).
-        The Hessian is only the step model: a small threshold (e.g. ``1e-12``) speeds up its
-        assembly without changing the minimum found.
 
     Returns
     -------
@@ -1248,22 +1226,22 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
     h = np.empty((nz, nz))
     st = np.zeros(6)
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
-    norms = np.stack([np.einsum("ni,ni->n", vf, vf), np.einsum("ni,ni->n", vf, af),
-                      np.einsum("ni,ni->n", af, af)], axis=1)
-    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), pf, vf, af, norms,
+    spans = traj.spans if traj.spans is not None else support_spans(vf, af)
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
+            vf, af, spans,
             _f64(h_track), cost.params, cost.limits, cost.desired_position_m,
             cost.desired_velocity_mps, cost.obstacle_centers_m, cost.zone_radii_m)
     max_it = int(max_iterations)
     timed_out = False
     if math.isinf(deadline):
-        kernel(z, g, h, st, *args, max_it, max_it, float(rel_tol), float(prune))
+        kernel(z, g, h, st, *args, max_it, max_it, float(rel_tol))
     else:
-        kernel(z, g, h, st, *args, 0, max_it, float(rel_tol), float(prune))  # initial point
+        kernel(z, g, h, st, *args, 0, max_it, float(rel_tol))  # initial point
         while int(st[3]) < max_it and st[4] == 0.0:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
-            kernel(z, g, h, st, *args, 1, max_it, float(rel_tol), float(prune))
+            kernel(z, g, h, st, *args, 1, max_it, float(rel_tol))
     code = int(st[4])
     if code:
         status, message = "optimal", _LM_MESSAGES[code]

@@ -604,7 +604,7 @@ class Planner:
         if cfg.solver == "levenberg-marquardt":
             traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
                                     grid.acc_ic[1:] @ ic, grid.pos_free[1:],
-                                    grid.vel_free[1:], grid.acc_free[1:])
+                                    grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
             try:
                 solve = levenberg_marquardt
                 if self.uses_kernels:

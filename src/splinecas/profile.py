@@ -22,6 +22,7 @@ and every sampled quantity is ``X = X_ic @ ic + X_free @ z`` with matrices compu
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from ._checks import real_number
 from .splines import SplineBasis
 
-__all__ = ["ProfileGrid", "TrajectorySamples"]
+__all__ = ["ProfileGrid", "TrajectorySamples", "support_spans"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,38 @@ class TrajectorySamples:
     velocity_mps: NDArray[np.float64]
     acceleration_mps2: NDArray[np.float64]
     jerk_mps3: NDArray[np.float64]
+
+
+def support_spans(*maps: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Runs of rows that touch the same range of coefficients, for block-sparse products.
+
+    A B-spline basis has local support: a grid point's velocity and acceleration depend on
+    ``degree + 1`` consecutive coefficients only. The solver's Gauss-Newton Hessian sums one
+    small block per run instead of the full matrix per point.
+
+    Parameters
+    ----------
+    *maps : ndarray, shape (N, n)
+        Affine maps with the same rows (e.g. velocity and acceleration).
+
+    Returns
+    -------
+    ndarray of int64, shape (S, 4)
+        One row ``[k0, k1, first, count]`` per run: rows ``k0 <= k < k1`` have all their
+        nonzeros in columns ``first .. first + count - 1`` of every map (``count`` 0 for rows
+        that are zero everywhere).
+    """
+    nonzero = np.zeros(np.shape(maps[0]), dtype=bool)
+    for m in maps:
+        nonzero |= np.asarray(m) != 0.0
+    n_rows, n_cols = nonzero.shape
+    any_ = nonzero.any(axis=1)
+    first = np.where(any_, np.argmax(nonzero, axis=1), 0)
+    count = np.where(any_, n_cols - np.argmax(nonzero[:, ::-1], axis=1) - first, 0)
+    change = np.flatnonzero((np.diff(first) != 0) | (np.diff(count) != 0)) + 1
+    k0 = np.concatenate([[0], change])
+    k1 = np.concatenate([change, [n_rows]])
+    return np.stack([k0, k1, first[k0], count[k0]], axis=1).astype(np.int64)
 
 
 def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -137,6 +170,13 @@ class ProfileGrid:
         for name, mat in (("pos", integral), ("vel", value), ("acc", first), ("jerk", second)):
             set_(self, f"{name}_ic", _frozen(mat @ ic_map))
             set_(self, f"{name}_free", _frozen(mat @ free_map))
+
+    @functools.cached_property
+    def solver_spans(self) -> NDArray[np.int64]:
+        """:func:`support_spans` of the velocity and acceleration maps on rows 1..N."""
+        spans = support_spans(self.vel_free[1:], self.acc_free[1:])
+        spans.setflags(write=False)
+        return spans
 
     @property
     def n_steps(self) -> int:

@@ -45,6 +45,7 @@ class AffineTrajectory:
     p: NDArray[np.float64]
     v: NDArray[np.float64]
     a: NDArray[np.float64]
+    spans: NDArray[np.int64] | None = None  # profile.support_spans(v, a), if precomputed
 
     def sample(self, z: NDArray[np.float64]):
         return self.pos0 + self.p @ z, self.vel0 + self.v @ z, self.acc0 + self.a @ z
