@@ -247,6 +247,17 @@ class CostProblem:
         j += cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
         return np.where(np.isfinite(j), j, np.inf)
 
+    def lowest(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64], count: int,
+               order: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
+        """Indices of the ``count`` trajectories of least cost in a batch (B, N, 3).
+
+        Ascending cost, ties in index order; ``order`` (the order in which to score them) only
+        matters to the compiled twin, which stops scoring a trajectory once it cannot be among
+        the lowest, so it should put the likely best first.
+        """
+        return np.argsort(self.batch_total(pos, vel, acc), kind="stable")[:count]
+
     def value_and_gradient(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
     ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

@@ -372,6 +372,14 @@ def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
 
 def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     """The five weighted cost terms of one trajectory (N, 3), no derivatives."""
+    return _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
+                             math.inf)[:5]
+
+
+def _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, bound):
+    """:func:`_cost_value` and whether it finished: every term is a sum of non-negative
+    parts, so once the running total exceeds ``bound`` (checked every 16 points) the
+    trajectory cannot cost less; the partial terms are then returned with False."""
     n_pts = pos.shape[0]
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
@@ -385,6 +393,10 @@ def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     gamma = 0.0
     vx = vy = 0.0
     for k in range(n_pts):
+        if k % 16 == 15 and (p[_W_POS] * s_pos + p[_W_SPEED] * s_vel + p[_W_LIM] * s_lim
+                             + p[_W_OBS] * s_obs) * inv_n > bound:
+            return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel,
+                    p[_W_LIM] * inv_n * s_lim, p[_W_OBS] * inv_n * s_obs, 0.0, False)
         e0 = pos[k, 0] - des_pos[k, 0]
         e1 = pos[k, 1] - des_pos[k, 1]
         e2 = pos[k, 2] - des_pos[k, 2]
@@ -415,7 +427,7 @@ def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     dh = _wrap(p[_HEAD_D] - math.atan2(vy, vx))
     dg = p[_GAMMA_D] - gamma
     return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, p[_W_LIM] * inv_n * s_lim,
-            p[_W_OBS] * inv_n * s_obs, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg)
+            p[_W_OBS] * inv_n * s_obs, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg, True)
 
 
 def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
@@ -541,6 +553,34 @@ def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
         terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b])
         for t in range(5):
             out[b, t] = terms[t]
+
+
+def _lowest_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, order, count,
+                   out):
+    """Totals of a batch (B, N, 3) into ``out`` (B,), exact for the ``count`` lowest.
+
+    Trajectories are scored in ``order``; once ``count`` are known, the others stop as soon
+    as their running total passes the ``count``-th lowest so far, and ``out`` holds that
+    partial total (a lower bound above the ``count`` lowest). Non-finite totals are inf.
+    """
+    best = np.full(max(count, 1), np.inf)  # the count lowest exact totals, ascending
+    for b in order:
+        bound = best[count - 1] if count > 0 else -math.inf
+        t = _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b],
+                              bound)
+        total = t[0] + t[1]
+        total += t[2]
+        total += t[3]
+        total += t[4]
+        if not math.isfinite(total):
+            total = math.inf
+        out[b] = total
+        if t[5] and count > 0 and total < best[count - 1]:
+            i = count - 1
+            while i > 0 and best[i - 1] > total:
+                best[i] = best[i - 1]
+                i -= 1
+            best[i] = total
 
 
 def _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc):
@@ -824,8 +864,8 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
 _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_protect", "_simulate_kernel",
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
-            "_limit_values", "_cost_value", "_cost_eval",
-            "_vg_kernel", "_batch_kernel", "_samples", "_free_gradient",
+            "_limit_values", "_cost_value_below", "_cost_value", "_cost_eval",
+            "_vg_kernel", "_batch_kernel", "_lowest_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
@@ -876,6 +916,8 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
+    k["_lowest_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None],
+                        np.zeros(1, dtype=np.int64), 1, np.empty(1))
     k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
                      np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
                      np.empty((1, 3, 3)), np.empty((3, 3)))
@@ -1124,6 +1166,18 @@ class FastCost:
         j += t[:, 3]
         j += t[:, 4]
         return np.where(np.isfinite(j), j, np.inf)
+
+    def lowest(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64], count: int,
+               order: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
+        """:meth:`CostProblem.lowest`: the same indices, without finishing the costs of
+        trajectories that are already known not to be among them."""
+        n = len(pos)
+        order = np.arange(n) if order is None else np.asarray(order, dtype=np.int64)
+        out = np.empty(n)
+        _need("_lowest_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc), order,
+                                int(min(count, n)), out)
+        return np.argsort(out, kind="stable")[:count]
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:

@@ -459,7 +459,9 @@ class Planner:
         vel0, acc0 = flat_derivatives(self.aircraft, x, u)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
-            jerk0 = previous.at([t0]).jerk_mps3[0]
+            k = self._aligned_row(previous, t0)
+            jerk0 = (previous.samples.jerk_mps3[k].copy() if k is not None
+                     else previous.at([t0]).jerk_mps3[0])
         t_abs = t0 + self.grid.t_s
         ref_pos, ref_vel, _ = reference.sample(t_abs)
         cost = CostProblem(self.aircraft, self.config.cost, ref_pos[1:], ref_vel[1:],
@@ -477,14 +479,26 @@ class Planner:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-        costs = self._score_seeds(problem, p0, ic, seeds, t_abs, ref_pos, ref_vel, field_)
-        best = int(np.argmin(costs))
+        first = names.index("reference")
+        top = self._best_seeds(problem, p0, ic, seeds, t_abs, ref_pos, ref_vel, field_, first)
+        best = top[0]
 
         z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best],
                                                          start)
-        options = [(z_opt, status, message)] if z_opt is not None else []
-        options += [(seeds[i], "seed", f"seed {names[i]}") for i in np.argsort(costs)]
-        z, status, message, samples, margin, within = self._choose(problem, p0, ic, options)
+
+        def options():
+            if z_opt is not None:
+                yield z_opt, status, message
+            for i in top:
+                yield seeds[i], "seed", f"seed {names[i]}"
+            # Only when neither the solution nor the best seeds are safe: all the others, by
+            # their cost on the full grid.
+            rest = np.setdiff1d(np.arange(len(seeds)), top)
+            for i in rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
+                                     kind="stable")]:
+                yield seeds[i], "seed", f"seed {names[i]}"
+
+        z, status, message, samples, margin, within = self._choose(problem, p0, ic, options())
         terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                               samples.acceleration_mps2[1:])
         if margin < 0 or not within:
@@ -504,6 +518,8 @@ class Planner:
 
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel,
                previous: Plan | None) -> tuple[NDArray[np.float64], list[str]]:
+        """The seeds (B, n_free, 3) and their names: the candidates at each scale, then the
+        reference fit and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         every = self._every
         demands, names = candidate_demands(self.aircraft, u)
@@ -533,14 +549,22 @@ class Planner:
         seeds = np.concatenate([z_cand, np.stack(extra)])
         return seeds, [*names, *extra_names]
 
-    def _score_seeds(self, problem, p0, ic, seeds, t_abs, ref_pos, ref_vel,
-                     field_: ObstacleField) -> NDArray[np.float64]:
-        """Seed costs: all seeds on every ``candidate_step_s``, the best few exactly.
+    def _seed_costs(self, problem: CostProblem, p0, ic, z) -> NDArray[np.float64]:
+        """Costs of seeds ``z`` (B, n_free, 3) on the full grid."""
+        grid = self.grid
+        return problem.batch_total(p0 + grid.pos_ic[1:] @ ic + grid.pos_free[1:] @ z,
+                                   grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
+                                   grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
+
+    def _best_seeds(self, problem, p0, ic, seeds, t_abs, ref_pos, ref_vel,
+                    field_: ObstacleField, first: int) -> NDArray[np.int64]:
+        """The :attr:`_rescore` best seeds, ordered by their cost on the full grid.
 
         Scoring ~80 seeds on the full grid is the largest fixed cost of a replan; the coarse
-        grid ranks them almost identically (it is the same cost sampled 5x more sparsely), and
-        the top :attr:`_rescore` are then scored on the full grid, so the seed chosen is the
-        least-cost one among them.
+        grid (every ``candidate_step_s``) ranks them almost identically, and the best few are
+        then ranked on the full grid, so the seed chosen is the least-cost one among them.
+        Seeds from ``first`` on (the warm start and the reference) are scored first: they are
+        usually the best, which lets the compiled scorer drop the others early.
         """
         pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
         rows = slice(self._every, None, self._every)
@@ -548,16 +572,23 @@ class Planner:
                              field_.centers_at(t_abs[rows]), field_.radii_m)
         if self.uses_kernels:
             coarse = kernels.from_problem(coarse)
-        costs = coarse.batch_total(p0 + pos_ic @ ic + pos_free @ seeds,
-                                   vel_ic @ ic + vel_free @ seeds, acc_ic @ ic + acc_free @ seeds)
-        top = np.argsort(costs, kind="stable")[:self._rescore]
-        grid = self.grid
-        z = seeds[top]
-        costs[top] = problem.batch_total(
-            p0 + grid.pos_ic[1:] @ ic + grid.pos_free[1:] @ z,
-            grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
-            grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
-        return costs
+        n = len(seeds)
+        order = np.concatenate([np.arange(first, n), np.arange(first)])
+        top = coarse.lowest(p0 + pos_ic @ ic + pos_free @ seeds,
+                            vel_ic @ ic + vel_free @ seeds, acc_ic @ ic + acc_free @ seeds,
+                            self._rescore, order)
+        costs = self._seed_costs(problem, p0, ic, seeds[top])
+        return top[np.argsort(costs, kind="stable")]
+
+    def _aligned_row(self, previous: Plan, t_s: float) -> int | None:
+        """Row of ``previous.samples`` at time ``t_s`` if the plan was made on this grid and
+        ``t_s`` is one of its grid times (the closed loop replans on grid times), else None."""
+        shift = (t_s - previous.t0_s) / self.grid.step_s
+        k = round(shift)
+        if abs(shift - k) < 1e-6 and 0 <= k <= self.grid.n_steps and self.grid.same_as(
+                previous.grid):
+            return k
+        return None
 
     def _warm_start(self, previous: Plan, p0, ic, t_abs):
         """The previous plan fitted on the new grid where it exists, flown straight beyond.
@@ -570,12 +601,11 @@ class Planner:
         grid = self.grid
         if previous.grid.step_s != grid.step_s or t_abs[0] < previous.t0_s:
             return None
-        shift = (t_abs[0] - previous.t0_s) / grid.step_s
         overlap = int(np.count_nonzero(t_abs <= previous.t0_s + previous.horizon_s + 1e-9))
         if overlap < 2:
             return None
-        if abs(shift - round(shift)) < 1e-6 and previous.grid is grid:
-            k = round(shift)  # aligned grids: reuse the previous plan's samples
+        k = self._aligned_row(previous, t_abs[0])
+        if k is not None:  # aligned grids: reuse the previous plan's samples
             pos = previous.samples.position_m[k:k + overlap]
             vel = previous.samples.velocity_mps[k:k + overlap]
         else:

@@ -171,6 +171,11 @@ class ProfileGrid:
             set_(self, f"{name}_ic", _frozen(mat @ ic_map))
             set_(self, f"{name}_free", _frozen(mat @ free_map))
 
+    def same_as(self, other: ProfileGrid) -> bool:
+        """Whether ``other`` has the same basis, horizon and step (so the same matrices)."""
+        return self is other or (self.basis == other.basis and self.horizon_s == other.horizon_s
+                                 and self.step_s == other.step_s)
+
     @functools.cached_property
     def solver_spans(self) -> NDArray[np.int64]:
         """:func:`support_spans` of the velocity and acceleration maps on rows 1..N."""
