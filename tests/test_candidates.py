@@ -10,6 +10,7 @@ import pytest
 
 from splinecas.aircraft import aerosonde, rk4_step
 from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from splinecas.cost import CostProblem
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import Planner
 from splinecas.reference import LineReference
@@ -182,7 +183,8 @@ def test_envelope_protection_narrower_speed_inset(aircraft, planner):
 
 
 def _seed_costs(planner, state, reference, obstacles):
-    """Recompute every seed's cost as Planner._plan does, with CostProblem.batch_total."""
+    """Every seed's cost with CostProblem.batch_total: on the coarse grid (every
+    candidate_step_s, where the planner picks its seed) and on the full grid."""
     field = ObstacleField.from_obstacles(obstacles).known_at(0.0)
     u = planner.steady_inputs(state)
     p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, 0.0, reference,
@@ -191,7 +193,13 @@ def _seed_costs(planner, state, reference, obstacles):
     s = planner.grid.sample(p0, ic, seeds)
     costs = problem.batch_total(s.position_m[:, 1:], s.velocity_mps[:, 1:],
                                 s.acceleration_mps2[:, 1:])
-    return names, costs
+    every = round(planner.config.candidate_step_s / planner.config.step_s)
+    rows = slice(every, None, every)
+    coarse = CostProblem(planner.aircraft, planner.config.cost, ref_pos[rows], ref_vel[rows],
+                         field.centers_at(t_abs[rows]), field.radii_m)
+    coarse_costs = coarse.batch_total(s.position_m[:, rows], s.velocity_mps[:, rows],
+                                      s.acceleration_mps2[:, rows])
+    return names, coarse_costs, costs
 
 
 @pytest.mark.parametrize("geometry", ["scenario-b", "static-far-side", "free"])
@@ -203,15 +211,18 @@ def test_planner_starts_from_the_least_cost_seed(planner, geometry):
         "static-far-side": [SphereObstacle((2500.0, 160.0, 1000.0), 250.0)],
         "free": [],
     }[geometry]
-    names, costs = _seed_costs(planner, CRUISE, reference, obstacles)
+    names, coarse_costs, costs = _seed_costs(planner, CRUISE, reference, obstacles)
     # The 27 candidates (possibly also scaled towards the reference fit) and the reference.
     scales = getattr(planner.config, "seed_scales", (1.0,))
     assert len(names) == 27 * len(scales) + 1 and names[-1] == "reference"
     assert set(candidate_demands(planner.aircraft, cruise_inputs(planner))[1]) <= set(names)
-    assert np.all(np.isfinite(costs))
+    assert np.all(np.isfinite(costs)) and np.all(np.isfinite(coarse_costs))
     plan = planner.plan(CRUISE, 0.0, reference, obstacles)
-    assert plan.seed == names[int(np.argmin(costs))]
-    # The solution is no worse than its seed.
+    least = coarse_costs.min()  # ties within 1e-9 go to the lowest index
+    best = int(np.flatnonzero(coarse_costs <= least + 1e-9 * (1 + least))[0])
+    assert plan.seed == names[best]
+    # The solution is no worse than its seed, nor than any seed on the full grid.
+    assert plan.cost <= costs[best] * (1 + 1e-9)
     assert plan.cost <= costs.min() * (1 + 1e-9)
     if obstacles:
         # With an obstacle on the path the straight seeds are far from the best ones.

@@ -99,6 +99,10 @@ class CostConfig:
                 raise ValueError(f"{name}: expected a positive number")
 
 
+TIE_TOLERANCE = 1e-9
+"""Relative difference below which two costs count as equal in :meth:`CostProblem.argmin`."""
+
+
 def yukawa(d: NDArray[np.float64], scale: float, decay: float,
            d_min: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Yukawa potential ``A exp(-alpha d) / d`` and its derivative, C2-continued below d_min.
@@ -247,16 +251,22 @@ class CostProblem:
         j += cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
         return np.where(np.isfinite(j), j, np.inf)
 
-    def lowest(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64], count: int,
-               order: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
-        """Indices of the ``count`` trajectories of least cost in a batch (B, N, 3).
+    def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64], order: NDArray[np.int64] | None = None) -> int:
+        """Index of the trajectory of least cost in a batch (B, N, 3).
 
-        Ascending cost, ties in index order; ``order`` (the order in which to score them) only
-        matters to the compiled twin, which stops scoring a trajectory once it cannot be among
-        the lowest, so it should put the likely best first.
+        Costs within ``TIE_TOLERANCE (1 + J_min)`` of the least are ties, won by the lowest
+        index: mirror-symmetric seeds (left and right of a head-on intruder) cost the same up
+        to rounding, and the choice must not depend on how the sums were rounded (the
+        compiled twin rounds differently). ``order``, the order in which to score them, only
+        matters to the compiled twin, which stops scoring a trajectory once it has lost, so
+        it should put the likely best first. Index 0 if no cost is finite.
         """
-        return np.argsort(self.batch_total(pos, vel, acc), kind="stable")[:count]
+        costs = self.batch_total(pos, vel, acc)
+        best = float(costs.min()) if costs.size else math.inf
+        if not math.isfinite(best):
+            return 0
+        return int(np.flatnonzero(costs <= best + TIE_TOLERANCE * (1.0 + best))[0])
 
     def value_and_gradient(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]

@@ -46,6 +46,7 @@ __all__ = [
     "FastCost",
     "cost_batch_total_fast",
     "cost_value_and_gradient_fast",
+    "flat_derivatives_fast",
     "fly_segment_fast",
     "from_problem",
     "levenberg_marquardt_fast",
@@ -130,6 +131,21 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
     gdot = _clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
     n = _clip((v * gdot / g + cos_g) / cos_p, p[_S_NLO], p[_S_NHI])
     return phi, thrust, n
+
+
+def _flat_derivatives_kernel(g, inv_m, hrsc, kw, states, inputs, vel, acc):
+    """flatness.flat_derivatives for rows of ``states`` (M, 6), ``inputs`` (M, 3)."""
+    for r in range(states.shape[0]):
+        gamma, chi, v = states[r, 3], states[r, 4], states[r, 5]
+        phi = inputs[r, 0]
+        d0, d1, d2, g_dot, c_dot, v_dot = _derivative(g, inv_m, hrsc, kw, gamma, chi, v,
+                                                      math.cos(phi), math.sin(phi),
+                                                      inputs[r, 1], inputs[r, 2])
+        cg, sg, cc, sc = math.cos(gamma), math.sin(gamma), math.cos(chi), math.sin(chi)
+        vel[r, 0], vel[r, 1], vel[r, 2] = d0, d1, d2
+        acc[r, 0] = v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot
+        acc[r, 1] = v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot
+        acc[r, 2] = v_dot * sg + v * cg * g_dot
 
 
 def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
@@ -555,32 +571,35 @@ def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
             out[b, t] = terms[t]
 
 
-def _lowest_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, order, count,
-                   out):
-    """Totals of a batch (B, N, 3) into ``out`` (B,), exact for the ``count`` lowest.
+def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, order, tie):
+    """:meth:`FastCost.argmin` of a batch (B, N, 3), scoring in ``order``.
 
-    Trajectories are scored in ``order``; once ``count`` are known, the others stop as soon
-    as their running total passes the ``count``-th lowest so far, and ``out`` holds that
-    partial total (a lower bound above the ``count`` lowest). Non-finite totals are inf.
+    Once a total is known, the others stop as soon as their running total passes it (plus the
+    tie tolerance): they cannot win. Costs within ``tie (1 + best)`` of the least are ties,
+    won by the lowest index; non-finite totals never win (index 0 if none is finite).
     """
-    best = np.full(max(count, 1), np.inf)  # the count lowest exact totals, ascending
+    n = pos.shape[0]
+    total = np.full(n, np.inf)
+    best = math.inf
     for b in order:
-        bound = best[count - 1] if count > 0 else -math.inf
+        bound = best + tie * (1.0 + best)
         t = _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b],
                               bound)
-        total = t[0] + t[1]
-        total += t[2]
-        total += t[3]
-        total += t[4]
-        if not math.isfinite(total):
-            total = math.inf
-        out[b] = total
-        if t[5] and count > 0 and total < best[count - 1]:
-            i = count - 1
-            while i > 0 and best[i - 1] > total:
-                best[i] = best[i - 1]
-                i -= 1
-            best[i] = total
+        if not t[5]:
+            continue
+        j = t[0] + t[1]
+        j += t[2]
+        j += t[3]
+        j += t[4]
+        if math.isfinite(j):
+            total[b] = j
+            if j < best:
+                best = j
+    threshold = best + tie * (1.0 + best)
+    for b in range(n):
+        if total[b] <= threshold:
+            return b
+    return 0
 
 
 def _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc):
@@ -861,11 +880,12 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
 
 
 # Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
-_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_protect", "_simulate_kernel",
+_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_derivatives_kernel",
+            "_protect", "_simulate_kernel",
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
             "_limit_values", "_cost_value_below", "_cost_value", "_cost_eval",
-            "_vg_kernel", "_batch_kernel", "_lowest_kernel", "_samples", "_free_gradient",
+            "_vg_kernel", "_batch_kernel", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
@@ -916,8 +936,10 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
-    k["_lowest_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None],
-                        np.zeros(1, dtype=np.int64), 1, np.empty(1))
+    k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)),
+                                  np.empty((1, 3)), np.empty((1, 3)))
+    k["_argmin_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None],
+                        np.zeros(1, dtype=np.int64), 1e-9)
     k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
                      np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
                      np.empty((1, 3, 3)), np.empty((3, 3)))
@@ -941,6 +963,32 @@ def _need(name: str) -> Any:
 
 # ============================================================================================
 # Public drop-in wrappers.
+
+def flat_derivatives_fast(aircraft: AircraftParams, state: NDArray[np.float64],
+                          inputs: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                                NDArray[np.float64]]:
+    """Compiled :func:`splinecas.flatness.flat_derivatives` (same arguments and results).
+
+    ``state`` (..., 6) and ``inputs`` (..., 3) with the same leading shape; returns velocity
+    and acceleration (..., 3), m/s and m/s^2.
+    """
+    from .aircraft import _constants
+
+    state = np.asarray(state, dtype=float)
+    inputs = np.asarray(inputs, dtype=float)
+    if state.shape[:-1] != inputs.shape[:-1]:
+        raise ValueError(f"inputs: expected the leading shape of state {state.shape[:-1]}, "
+                         f"got {inputs.shape[:-1]}")
+    c = _constants(aircraft)
+    lead = state.shape[:-1]
+    rows = np.ascontiguousarray(state.reshape(-1, 6))
+    vel = np.empty((rows.shape[0], 3))
+    acc = np.empty((rows.shape[0], 3))
+    _need("_flat_derivatives_kernel")(c.g, c.inv_m, c.half_rho_s_cd0, c.k_w2_over_half_rho_s,
+                                      rows, np.ascontiguousarray(inputs.reshape(-1, 3)), vel,
+                                      acc)
+    return vel.reshape(*lead, 3), acc.reshape(*lead, 3)
+
 
 def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
                              demands: NDArray[np.float64], dt_s: float, n_steps: int,
@@ -1167,17 +1215,15 @@ class FastCost:
         j += t[:, 4]
         return np.where(np.isfinite(j), j, np.inf)
 
-    def lowest(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64], count: int,
-               order: NDArray[np.int64] | None = None) -> NDArray[np.int64]:
-        """:meth:`CostProblem.lowest`: the same indices, without finishing the costs of
-        trajectories that are already known not to be among them."""
-        n = len(pos)
-        order = np.arange(n) if order is None else np.asarray(order, dtype=np.int64)
-        out = np.empty(n)
-        _need("_lowest_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc), order,
-                                int(min(count, n)), out)
-        return np.argsort(out, kind="stable")[:count]
+    def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64], order: NDArray[np.int64] | None = None) -> int:
+        """:meth:`CostProblem.argmin`: the same index, without finishing the costs of
+        trajectories that are already known to lose."""
+        from .cost import TIE_TOLERANCE
+
+        order = np.arange(len(pos)) if order is None else np.asarray(order, dtype=np.int64)
+        return int(_need("_argmin_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc),
+                                           order, TIE_TOLERANCE))
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:

@@ -35,12 +35,14 @@ from .candidates import EnvelopeProtection, candidate_demands, simulate_candidat
 from .cost import CostConfig, CostProblem, CostTerms
 from .flatness import FlatState, flat_derivatives, flat_state, limited_quantities
 from .obstacles import ObstacleField, SphereObstacle
-from .profile import ProfileGrid, TrajectorySamples
+from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
 from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
 
 __all__ = ["Plan", "Planner", "PlannerConfig"]
+
+
 
 STATUSES = ("optimal", "iteration-limit", "time-limit", "seed", "unsafe")
 
@@ -101,6 +103,11 @@ class PlannerConfig:
         of the two. The default basis cannot turn hard within a few seconds; with pop-ups 8 s
         or less before the zone, it ended inside it (-1.7 m at 8 s, -42 m at 6 s) where the
         32-point basis clears (+63 m, +42 m). None disables it; ignored for Bezier and NURBS.
+    presolve : bool
+        Levenberg-Marquardt only: solve first on the coarse grid (every ``candidate_step_s``,
+        where the seeds are scored), then polish on the full grid from there. The optimum is
+        the full grid's (the polish runs to the same tolerance); the coarse iterations cost a
+        fifth as much, and the polish usually needs one or two steps.
     use_kernels : bool or None
         Use the compiled kernels of :mod:`splinecas.kernels` (the ``fast`` extra, Numba) for
         the candidates, the cost and the solve: the same plan, 4x faster. None (default): when
@@ -123,6 +130,7 @@ class PlannerConfig:
     seed_scales: tuple[float, ...] = (0.25, 0.5, 1.0)
     envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
     fallback_control_points: int | None = 32
+    presolve: bool = True
     use_kernels: bool | None = None
 
     def __post_init__(self) -> None:
@@ -152,6 +160,8 @@ class PlannerConfig:
                              f"got {self.solver!r}")
         if not isinstance(self.max_iterations, int) or self.max_iterations < 0:
             raise ValueError("max_iterations: expected a non-negative integer")
+        if not isinstance(self.presolve, bool):
+            raise ValueError(f"presolve: expected True or False, got {self.presolve!r}")
         for name in ("horizon_s", "step_s", "time_budget_s", "candidate_step_s",
                      "fit_velocity_weight_s", "fit_acceleration_weight_s2"):
             value = getattr(self, name)
@@ -359,7 +369,8 @@ class Planner:
         g = self.grid
         self._coarse_maps = tuple(np.ascontiguousarray(m[rows]) for m in (
             g.pos_ic, g.pos_free, g.vel_ic, g.vel_free, g.acc_ic, g.acc_free))
-        self._rescore = 4
+        self._coarse_ic = np.vstack(self._coarse_maps[0::2])    # (3 rows, 3): pos, vel, acc
+        self._coarse_free = np.vstack(self._coarse_maps[1::2])  # (3 rows, n_free)
         self._fallback: Planner | None = None
         if (config.basis == "bspline" and config.fallback_control_points is not None
                 and config.fallback_control_points > config.control_points):
@@ -375,6 +386,12 @@ class Planner:
         h0 += 1e-9 * np.trace(h0) * np.eye(h0.shape[0])
         self._precondition = np.linalg.inv(np.linalg.cholesky(h0))  # L^-1
         self._h_track = np.kron(h0, np.eye(3))  # for z flattened row-major (n_free, 3)
+        pc, vc = self._coarse_maps[1], self._coarse_maps[3]
+        h0c = (2.0 / pc.shape[0]) * (config.cost.position_weight * pc.T @ pc
+                                     + config.cost.speed_weight * vc.T @ vc)
+        h0c += 1e-9 * np.trace(h0c) * np.eye(h0c.shape[0])
+        self._h_track_coarse = np.kron(h0c, np.eye(3))
+        self._coarse_spans = support_spans(self._coarse_maps[3], self._coarse_maps[5])
 
     # ------------------------------------------------------------------ boundary
     def plan(self, state: ArrayLike, t_s: float, reference: Reference,
@@ -478,22 +495,24 @@ class Planner:
         if self.uses_kernels:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
+        rows = slice(self._every, None, self._every)
+        coarse = CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
+                             field_.centers_at(t_abs[rows]), field_.radii_m)
+        if self.uses_kernels:
+            coarse = kernels.from_problem(coarse)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-        first = names.index("reference")
-        top = self._best_seeds(problem, p0, ic, seeds, t_abs, ref_pos, ref_vel, field_, first)
-        best = top[0]
+        best = self._best_seed(coarse, p0, ic, seeds, names.index("reference"))
 
-        z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best],
-                                                         start)
+        z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best], start,
+                                                         coarse)
 
         def options():
             if z_opt is not None:
                 yield z_opt, status, message
-            for i in top:
-                yield seeds[i], "seed", f"seed {names[i]}"
-            # Only when neither the solution nor the best seeds are safe: all the others, by
+            yield seeds[best], "seed", f"seed {names[best]}"
+            # Only when neither the solution nor the best seed is safe: all the others, by
             # their cost on the full grid.
-            rest = np.setdiff1d(np.arange(len(seeds)), top)
+            rest = np.delete(np.arange(len(seeds)), best)
             for i in rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
                                      kind="stable")]:
                 yield seeds[i], "seed", f"seed {names[i]}"
@@ -527,7 +546,8 @@ class Planner:
         simulate = kernels.simulate_candidates_fast if self.uses_kernels else simulate_candidates
         states, applied = simulate(self.aircraft, x, demands, cfg.candidate_step_s, n_coarse,
                                    cfg.envelope)
-        vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
+        derivatives = kernels.flat_derivatives_fast if self.uses_kernels else flat_derivatives
+        vel, acc = derivatives(self.aircraft, states[:, 1:], applied)
         w_v = cfg.fit_velocity_weight_s
         z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
                           velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
@@ -556,29 +576,33 @@ class Planner:
                                    grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
                                    grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
 
-    def _best_seeds(self, problem, p0, ic, seeds, t_abs, ref_pos, ref_vel,
-                    field_: ObstacleField, first: int) -> NDArray[np.int64]:
-        """The :attr:`_rescore` best seeds, ordered by their cost on the full grid.
+    def _best_seed(self, coarse, p0, ic, seeds, first: int) -> int:
+        """Index of the seed of least cost on the coarse grid (problem ``coarse``).
 
-        Scoring ~80 seeds on the full grid is the largest fixed cost of a replan; the coarse
-        grid (every ``candidate_step_s``) ranks them almost identically, and the best few are
-        then ranked on the full grid, so the seed chosen is the least-cost one among them.
-        Seeds from ``first`` on (the warm start and the reference) are scored first: they are
-        usually the best, which lets the compiled scorer drop the others early.
+        The solver's presolve runs on that grid too. Seeds from ``first`` on (the reference
+        fit and the warm start) are scored first: they are usually the best, which lets the
+        compiled scorer stop scoring the others early.
         """
-        pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
-        rows = slice(self._every, None, self._every)
-        coarse = CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
-                             field_.centers_at(t_abs[rows]), field_.radii_m)
-        if self.uses_kernels:
-            coarse = kernels.from_problem(coarse)
         n = len(seeds)
         order = np.concatenate([np.arange(first, n), np.arange(first)])
-        top = coarse.lowest(p0 + pos_ic @ ic + pos_free @ seeds,
-                            vel_ic @ ic + vel_free @ seeds, acc_ic @ ic + acc_free @ seeds,
-                            self._rescore, order)
-        costs = self._seed_costs(problem, p0, ic, seeds[top])
-        return top[np.argsort(costs, kind="stable")]
+        pos, vel, acc = self._coarse_samples(p0, ic, seeds)
+        return coarse.argmin(pos, vel, acc, order)
+
+    def _coarse_samples(self, p0, ic, z):
+        """Position, velocity, acceleration (B, N // every, 3) of coefficients z (B, n, 3) on
+        the coarse grid: one matrix product for the whole batch."""
+        n_batch, n_free, _ = z.shape
+        rows = self._coarse_free.shape[0] // 3
+        out = self._coarse_free @ z.transpose(1, 0, 2).reshape(n_free, -1)  # (3 rows, B 3)
+        out = out.reshape(3, rows, n_batch, 3).transpose(0, 2, 1, 3)
+        out += self._coarse_offset(p0, ic)[:, None]
+        return out[0], out[1], out[2]
+
+    def _coarse_offset(self, p0, ic):
+        """The initial-condition part of the coarse samples, (3, rows, 3)."""
+        off = (self._coarse_ic @ ic).reshape(3, -1, 3)
+        off[0] += p0
+        return off
 
     def _aligned_row(self, previous: Plan, t_s: float) -> int | None:
         """Row of ``previous.samples`` at time ``t_s`` if the plan was made on this grid and
@@ -626,29 +650,50 @@ class Planner:
                               -w_a * (grid.acc_ic[tail] @ ic)])
         return operator @ rhs
 
-    def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float):
+    def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float,
+               coarse: CostProblem | None = None):
+        """Solve from ``z0``: presolved on the coarse grid when ``coarse`` (the same cost on
+        the coarse grid) is given and the configuration asks for it, then on the full grid.
+        Returns ``(z or None, iterations, message, status)``."""
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
             return None, 0, "solver disabled", "seed"
         deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
-        if cfg.solver == "levenberg-marquardt":
-            traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
-                                    grid.acc_ic[1:] @ ic, grid.pos_free[1:],
-                                    grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
+        if cfg.solver != "levenberg-marquardt":
+            return self._solve_scipy(problem, p0, ic, z0, deadline)
+        solve = kernels.levenberg_marquardt_fast if self.uses_kernels else levenberg_marquardt
+        if self.uses_kernels and not isinstance(problem, kernels.FastCost):
+            problem = kernels.from_problem(problem)
+        z, presolved = z0, 0
+        if cfg.presolve and coarse is not None:
+            pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
+            traj = AffineTrajectory(p0 + pos_ic @ ic, vel_ic @ ic, acc_ic @ ic, pos_free,
+                                    vel_free, acc_free, self._coarse_spans)
             try:
-                solve = levenberg_marquardt
-                if self.uses_kernels:
-                    solve = kernels.levenberg_marquardt_fast
-                    if not isinstance(problem, kernels.FastCost):
-                        problem = kernels.from_problem(problem)
-                res = solve(problem, traj, self._h_track, z0,
-                            max_iterations=cfg.max_iterations, deadline=deadline)
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-                return None, 0, f"solver failed: {exc}", "seed"
-            if not np.all(np.isfinite(res.z)):
-                return None, res.iterations, "solver returned non-finite values", "seed"
-            return res.z, res.iterations, res.message, res.status
-        return self._solve_scipy(problem, p0, ic, z0, deadline)
+                res = solve(coarse, traj, self._h_track_coarse, z0,
+                            max_iterations=cfg.max_iterations, deadline=deadline,
+                            )
+                presolved = res.iterations
+                if np.all(np.isfinite(res.z)):
+                    z = res.z
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                pass  # polish from the seed, as without presolve
+        traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
+                                grid.acc_ic[1:] @ ic, grid.pos_free[1:],
+                                grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
+        try:
+            res = solve(problem, traj, self._h_track, z, max_iterations=cfg.max_iterations,
+                        deadline=deadline)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            return None, presolved, f"solver failed: {exc}", "seed"
+        iterations = presolved + res.iterations
+        if not np.all(np.isfinite(res.z)):
+            return None, iterations, "solver returned non-finite values", "seed"
+        message = res.message
+        if cfg.presolve and coarse is not None:
+            message = (f"{presolved} iterations on the coarse grid, {res.iterations} on the "
+                       f"full grid: {message}")
+        return res.z, iterations, message, res.status
 
     def _solve_scipy(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64],
                      deadline: float):

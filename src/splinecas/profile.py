@@ -296,5 +296,10 @@ class ProfileGrid:
         ta = (np.zeros_like(tv) if target_acceleration_mps2 is None
               else fitted_rows("target_acceleration_mps2", target_acceleration_mps2))
         ra = ta - self.acc_ic[rows] @ ic
-        return op @ np.concatenate([rp, velocity_weight_s * rv, acceleration_weight_s2 * ra],
-                                   axis=-2)
+        rhs = np.concatenate([rp, velocity_weight_s * rv, acceleration_weight_s2 * ra], axis=-2)
+        if rhs.ndim == 2:
+            return op @ rhs
+        # A batch: one matrix product with the batch and the axes as columns.
+        cols = np.moveaxis(rhs, -2, 0)
+        z = op @ cols.reshape(cols.shape[0], -1)
+        return np.moveaxis(z.reshape(op.shape[0], *cols.shape[1:]), 0, -2)
