@@ -938,8 +938,11 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
     k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)),
                                   np.empty((1, 3)), np.empty((1, 3)))
-    k["_argmin_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None],
-                        np.zeros(1, dtype=np.int64), 1e-9)
+    e2 = np.zeros((2, 3))
+    # the planner passes strided views of one product (Planner._coarse_samples)
+    for batch in (e2[None], np.zeros((3, 2, 2, 3)).transpose(0, 2, 1, 3)[0]):
+        k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, batch, batch, batch,
+                            np.arange(len(batch)), 1e-9)
     k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
                      np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
                      np.empty((1, 3, 3)), np.empty((3, 3)))
@@ -951,10 +954,14 @@ def load() -> None:
     k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
                          1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.empty((1, 6)),
                          np.empty((1, 3)))
-    pf = np.ones((1, 1))
-    k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e, pf,
-                    pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3), p, lim, e, e, c, zone, 0, 0,
-                    1e-7)
+    spans = np.array([[0, 1, 0, 1]])
+    for writable in (True, False):  # the coarse maps are copies, the full grid's frozen
+        pf = np.ones((1, 1))
+        pf.setflags(write=writable)
+        spans.setflags(write=writable)
+        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e,
+                        np.ones((1, 1)), pf, pf, pf, spans, np.eye(3), p, lim, e, e, c, zone,
+                        0, 0, 1e-7)
 
 
 def _need(name: str) -> Any:
