@@ -24,6 +24,7 @@ from splinecas.cost import CostConfig, CostProblem
 from splinecas.flatness import flat_derivatives
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import Planner, PlannerConfig
+from splinecas.profile import support_spans
 from splinecas.reference import LineReference, WaypointReference
 from splinecas.solver import AffineTrajectory, levenberg_marquardt
 
@@ -203,6 +204,48 @@ def test_cost_batch_total_matches_reference(planner, seed, n_obstacles):
     assert np.isinf(fast.batch_total(pos, vel, acc)[2])
 
 
+@pytest.mark.parametrize(("seed", "n_obstacles"), [(30, 0), (31, 2), (32, 4)])
+def test_argmin_is_the_least_cost_trajectory(planner, seed, n_obstacles):
+    """Branch and bound against the plain minimum of every total; ties by lowest index."""
+    rng = np.random.default_rng(seed)
+    problem = _problem(rng, n_obstacles, planner)
+    fast = kernels.from_problem(problem)
+    pos, vel, acc = _trajectories(rng, problem, 12)
+    costs = problem.batch_total(pos, vel, acc)
+    assert problem.argmin(pos, vel, acc) == int(np.argmin(costs))
+    assert fast.argmin(pos, vel, acc) == int(np.argmin(costs))
+    # the best one repeated later, and a copy shifted by rounding noise: the first wins
+    best = int(np.argmin(costs))
+    noisy = [np.concatenate([a, a[best:best + 1] * (1 + 1e-15), a[best:best + 1]])
+             for a in (pos, vel, acc)]
+    assert problem.argmin(*noisy) == best
+    assert fast.argmin(*noisy) == best
+    # strided views, as the planner passes them
+    views = [np.ascontiguousarray(np.swapaxes(a, 0, 1)).swapaxes(0, 1) for a in (pos, vel, acc)]
+    assert not views[0].flags.c_contiguous
+    assert fast.argmin(*views) == best
+    # non-finite trajectories never win; none finite: index 0
+    vel[best, 3] = np.nan
+    costs = problem.batch_total(pos, vel, acc)
+    assert fast.argmin(pos, vel, acc) == problem.argmin(pos, vel, acc) == int(np.argmin(costs))
+    vel[:, 3] = np.nan
+    assert fast.argmin(pos, vel, acc) == problem.argmin(pos, vel, acc) == 0
+
+
+def test_flat_derivatives_fast_matches_reference():
+    rng = np.random.default_rng(5)
+    ac = aerosonde()
+    states = np.stack([_random_state(rng) for _ in range(40)]).reshape(4, 10, 6)
+    inputs = np.stack([rng.uniform([-0.5, 0.0, 0.2], [0.5, 22.0, 2.5]) for _ in range(40)])
+    inputs = inputs.reshape(4, 10, 3)
+    for got, ref in zip(kernels.flat_derivatives_fast(ac, states, inputs),
+                        flat_derivatives(ac, states, inputs), strict=True):
+        assert got.shape == ref.shape
+        assert_close(got, ref)
+    with pytest.raises(ValueError, match="inputs"):
+        kernels.flat_derivatives_fast(ac, states, inputs[:, :5])
+
+
 def test_cost_on_planner_seeds_paper_b(planner):
     """The planner's own seeds for the paper-b initial state (real trajectories)."""
     x = np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0])
@@ -282,6 +325,29 @@ def _replan_inputs(case):
     traj = AffineTrajectory(p0 + g.pos_ic[1:] @ ic, g.vel_ic[1:] @ ic, g.acc_ic[1:] @ ic,
                             g.pos_free[1:], g.vel_free[1:], g.acc_free[1:])
     return planner, problem, traj, seeds[int(np.argmin(costs))], (p0, ic)
+
+
+@pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])
+def test_model_hessian_matches_reference(case):
+    """The compiled block-sparse Hessian equals solver._gradient_and_hessian's dense one."""
+    from splinecas.solver import _gradient_and_hessian
+
+    planner, problem, traj, z0, _ = _replan_inputs(case)
+    f_ref, g_ref, h_ref = _gradient_and_hessian(problem, traj, planner._h_track, z0)
+    fast = kernels.from_problem(problem)
+    nz = z0.size
+    g, h = np.empty(nz), np.empty((nz, nz))
+    pf, vf, af = (np.ascontiguousarray(m) for m in (traj.p, traj.v, traj.a))
+    f = kernels._need("_lm_gradient_hessian")(
+        z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
+        np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
+        fast.params,
+        fast.limits, fast.desired_position_m, fast.desired_velocity_mps,
+        fast.obstacle_centers_m, fast.zone_radii_m, g, h)
+    assert_close(f, f_ref)
+    assert_close(g, g_ref)
+    assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
+    assert np.abs(h - h.T).max() <= 1e-14 * np.abs(h).max()
 
 
 @pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])

@@ -13,8 +13,8 @@ import pytest
 from scipy.integrate import cumulative_simpson, quad
 from scipy.interpolate import BSpline
 
-from splinecas.profile import ProfileGrid, TrajectorySamples
-from splinecas.splines import SplineBasis
+from splinecas.profile import ProfileGrid, TrajectorySamples, support_spans
+from splinecas.splines import SplineBasis, open_uniform_knots
 
 HORIZON_S, STEP_S = 100.0, 0.2
 FORWARD_MPS = np.array([30.0, 0.0, 0.0])
@@ -373,3 +373,30 @@ def test_grid_is_immutable(grids):
         grid.horizon_s = 10.0  # type: ignore[misc]
     with pytest.raises(ValueError):
         grid.pos_free[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("basis", [SplineBasis.open_uniform(12, 5), SplineBasis.open_uniform(9, 3),
+                                   SplineBasis.bezier(6),
+                                   SplineBasis(tuple(open_uniform_knots(8, 4)), 4,
+                                               weights=(1, 2, 1, 0.5, 1, 3, 1, 1))])
+def test_support_spans_cover_every_nonzero(basis):
+    """Each run's column range holds all the nonzeros of its rows, for B-spline, Bezier and
+    NURBS maps; runs tile the rows; a B-spline row touches at most degree + 1 columns."""
+    grid = ProfileGrid(basis, 100.0, 0.2)
+    v, a = grid.vel_free[1:], grid.acc_free[1:]
+    spans = grid.solver_spans
+    np.testing.assert_array_equal(spans, support_spans(v, a))
+    assert spans[0, 0] == 0 and spans[-1, 1] == len(v)
+    np.testing.assert_array_equal(spans[1:, 0], spans[:-1, 1])
+    for k0, k1, first, count in spans:
+        inside = np.zeros(v.shape[1], dtype=bool)
+        inside[first:first + count] = True
+        assert not np.any(v[k0:k1, ~inside]) and not np.any(a[k0:k1, ~inside])
+        if basis.weights is None and len(basis.knots) > 2 * (basis.degree + 1):
+            assert count <= basis.degree + 1
+    assert not spans.flags.writeable
+
+
+def test_support_spans_of_zero_rows_and_gaps():
+    m = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 2.0]])
+    np.testing.assert_array_equal(support_spans(m), [[0, 1, 0, 0], [1, 3, 1, 1], [3, 4, 0, 3]])

@@ -252,15 +252,14 @@ class CostProblem:
         return np.where(np.isfinite(j), j, np.inf)
 
     def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64], order: NDArray[np.int64] | None = None) -> int:
+               acc: NDArray[np.float64]) -> int:
         """Index of the trajectory of least cost in a batch (B, N, 3).
 
         Costs within ``TIE_TOLERANCE (1 + J_min)`` of the least are ties, won by the lowest
         index: mirror-symmetric seeds (left and right of a head-on intruder) cost the same up
         to rounding, and the choice must not depend on how the sums were rounded (the
-        compiled twin rounds differently). ``order``, the order in which to score them, only
-        matters to the compiled twin, which stops scoring a trajectory once it has lost, so
-        it should put the likely best first. Index 0 if no cost is finite.
+        compiled twin rounds differently, and stops scoring a trajectory once it has lost).
+        Index 0 if no cost is finite.
         """
         costs = self.batch_total(pos, vel, acc)
         best = float(costs.min()) if costs.size else math.inf

@@ -388,40 +388,52 @@ def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
 
 def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     """The five weighted cost terms of one trajectory (N, 3), no derivatives."""
-    return _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
-                             math.inf)[:5]
+    inv_n = 1.0 / pos.shape[0]
+    s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos, vel)
+    s_lim, s_obs, _, j_term = _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, 0.0,
+                                                  math.inf)
+    return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, p[_W_LIM] * inv_n * s_lim,
+            p[_W_OBS] * inv_n * s_obs, j_term)
 
 
-def _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, bound):
-    """:func:`_cost_value` and whether it finished: every term is a sum of non-negative
-    parts, so once the running total exceeds ``bound`` (checked every 16 points) the
-    trajectory cannot cost less; the partial terms are then returned with False."""
+def _tracking_sums(des_pos, des_vel, pos, vel):
+    """Sums of squared position and velocity errors over the points."""
+    s_pos = 0.0
+    s_vel = 0.0
+    for k in range(pos.shape[0]):
+        e0 = pos[k, 0] - des_pos[k, 0]
+        e1 = pos[k, 1] - des_pos[k, 1]
+        e2 = pos[k, 2] - des_pos[k, 2]
+        s_pos += e0 * e0 + e1 * e1 + e2 * e2
+        f0 = vel[k, 0] - des_vel[k, 0]
+        f1 = vel[k, 1] - des_vel[k, 1]
+        f2 = vel[k, 2] - des_vel[k, 2]
+        s_vel += f0 * f0 + f1 * f1 + f2 * f2
+    return s_pos, s_vel
+
+
+def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
+    """Sums of the limit and obstacle penalties over the points, and the weighted terminal
+    term: ``(s_lim, s_obs, finished, j_term)``.
+
+    Every penalty is positive, so once ``base`` plus the weighted running sums exceeds
+    ``bound`` (checked every 8 points) the total cannot end below it: the partial sums are
+    returned with ``finished`` False and no terminal term.
+    """
     n_pts = pos.shape[0]
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
     a, alpha, dmin, curv = p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM], p[_CURV_LIM]
     e_min, e_span = p[_EMIN_LIM], p[_ESPAN_LIM]
     a_o, alpha_o, dmin_o, curv_o = p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS], p[_CURV_OBS]
-    s_pos = 0.0
-    s_vel = 0.0
     s_lim = 0.0
     s_obs = 0.0
     gamma = 0.0
     vx = vy = 0.0
     for k in range(n_pts):
-        if k % 16 == 15 and (p[_W_POS] * s_pos + p[_W_SPEED] * s_vel + p[_W_LIM] * s_lim
-                             + p[_W_OBS] * s_obs) * inv_n > bound:
-            return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel,
-                    p[_W_LIM] * inv_n * s_lim, p[_W_OBS] * inv_n * s_obs, 0.0, False)
-        e0 = pos[k, 0] - des_pos[k, 0]
-        e1 = pos[k, 1] - des_pos[k, 1]
-        e2 = pos[k, 2] - des_pos[k, 2]
-        s_pos += e0 * e0 + e1 * e1 + e2 * e2
+        if k % 8 == 7 and base + (p[_W_LIM] * s_lim + p[_W_OBS] * s_obs) * inv_n > bound:
+            return s_lim, s_obs, False, 0.0
         vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
-        f0 = vx - des_vel[k, 0]
-        f1 = vy - des_vel[k, 1]
-        f2 = vz - des_vel[k, 2]
-        s_vel += f0 * f0 + f1 * f1 + f2 * f2
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
         s_lim += (_limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
@@ -442,8 +454,7 @@ def _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, bo
             s_obs += _yukawa(dist - zone[o], a_o, alpha_o, dmin_o, curv_o)[0]
     dh = _wrap(p[_HEAD_D] - math.atan2(vy, vx))
     dg = p[_GAMMA_D] - gamma
-    return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, p[_W_LIM] * inv_n * s_lim,
-            p[_W_OBS] * inv_n * s_obs, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg, True)
+    return s_lim, s_obs, True, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg
 
 
 def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
@@ -571,26 +582,35 @@ def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
             out[b, t] = terms[t]
 
 
-def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, order, tie):
-    """:meth:`FastCost.argmin` of a batch (B, N, 3), scoring in ``order``.
+def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
+    """:meth:`FastCost.argmin` of a batch (B, N, 3): branch and bound.
 
-    Once a total is known, the others stop as soon as their running total passes it (plus the
-    tie tolerance): they cannot win. Costs within ``tie (1 + best)`` of the least are ties,
-    won by the lowest index; non-finite totals never win (index 0 if none is finite).
+    The tracking terms of all trajectories come first (cheap); they bound each total from
+    below, so trajectories are then completed in order of that bound, skipped once it passes
+    the least total found (plus the tie tolerance), and dropped as soon as their running
+    penalties do. Costs within ``tie (1 + best)`` of the least are ties, won by the lowest
+    index; non-finite totals never win (index 0 if none is finite).
     """
     n = pos.shape[0]
+    inv_n = 1.0 / pos.shape[1]
+    tracking = np.empty(n)
+    for b in range(n):
+        s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos[b], vel[b])
+        tracking[b] = p[_W_POS] * inv_n * s_pos + p[_W_SPEED] * inv_n * s_vel
     total = np.full(n, np.inf)
     best = math.inf
-    for b in order:
+    for b in np.argsort(tracking):
         bound = best + tie * (1.0 + best)
-        t = _cost_value_below(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b],
-                              bound)
-        if not t[5]:
+        if tracking[b] > bound:
+            break  # sorted: no later one can win either
+        s_lim, s_obs, finished, j_term = _penalty_sums_below(p, lim, centers, zone, pos[b],
+                                                             vel[b], acc[b], tracking[b],
+                                                             bound)
+        if not finished:
             continue
-        j = t[0] + t[1]
-        j += t[2]
-        j += t[3]
-        j += t[4]
+        j = tracking[b] + p[_W_LIM] * inv_n * s_lim
+        j += p[_W_OBS] * inv_n * s_obs
+        j += j_term
         if math.isfinite(j):
             total[b] = j
             if j < best:
@@ -884,7 +904,8 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_derivatives_k
             "_protect", "_simulate_kernel",
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
-            "_limit_values", "_cost_value_below", "_cost_value", "_cost_eval",
+            "_limit_values", "_tracking_sums", "_penalty_sums_below", "_cost_value",
+            "_cost_eval",
             "_vg_kernel", "_batch_kernel", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
@@ -942,7 +963,7 @@ def load() -> None:
     # the planner passes strided views of one product (Planner._coarse_samples)
     for batch in (e2[None], np.zeros((3, 2, 2, 3)).transpose(0, 2, 1, 3)[0]):
         k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, batch, batch, batch,
-                            np.arange(len(batch)), 1e-9)
+                            1e-9)
     k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
                      np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
                      np.empty((1, 3, 3)), np.empty((3, 3)))
@@ -1223,14 +1244,13 @@ class FastCost:
         return np.where(np.isfinite(j), j, np.inf)
 
     def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64], order: NDArray[np.int64] | None = None) -> int:
+               acc: NDArray[np.float64]) -> int:
         """:meth:`CostProblem.argmin`: the same index, without finishing the costs of
-        trajectories that are already known to lose."""
+        trajectories that are already known to lose (see :func:`_argmin_kernel`)."""
         from .cost import TIE_TOLERANCE
 
-        order = np.arange(len(pos)) if order is None else np.asarray(order, dtype=np.int64)
         return int(_need("_argmin_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc),
-                                           order, TIE_TOLERANCE))
+                                           TIE_TOLERANCE))
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:

@@ -501,7 +501,7 @@ class Planner:
         if self.uses_kernels:
             coarse = kernels.from_problem(coarse)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-        best = self._best_seed(coarse, p0, ic, seeds, names.index("reference"))
+        best = self._best_seed(coarse, p0, ic, seeds)
 
         z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best], start,
                                                          coarse)
@@ -576,26 +576,22 @@ class Planner:
                                    grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
                                    grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
 
-    def _best_seed(self, coarse, p0, ic, seeds, first: int) -> int:
-        """Index of the seed of least cost on the coarse grid (problem ``coarse``).
-
-        The solver's presolve runs on that grid too. Seeds from ``first`` on (the reference
-        fit and the warm start) are scored first: they are usually the best, which lets the
-        compiled scorer stop scoring the others early.
-        """
-        n = len(seeds)
-        order = np.concatenate([np.arange(first, n), np.arange(first)])
-        pos, vel, acc = self._coarse_samples(p0, ic, seeds)
-        return coarse.argmin(pos, vel, acc, order)
+    def _best_seed(self, coarse, p0, ic, seeds) -> int:
+        """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
+        solver's presolve runs too."""
+        return coarse.argmin(*self._coarse_samples(p0, ic, seeds))
 
     def _coarse_samples(self, p0, ic, z):
         """Position, velocity, acceleration (B, N // every, 3) of coefficients z (B, n, 3) on
-        the coarse grid: one matrix product for the whole batch."""
+        the coarse grid: one matrix product for the whole batch, the initial-condition part
+        included (``[X_free, X_ic ic] @ [z; I]``)."""
         n_batch, n_free, _ = z.shape
-        rows = self._coarse_free.shape[0] // 3
-        out = self._coarse_free @ z.transpose(1, 0, 2).reshape(n_free, -1)  # (3 rows, B 3)
-        out = out.reshape(3, rows, n_batch, 3).transpose(0, 2, 1, 3)
-        out += self._coarse_offset(p0, ic)[:, None]
+        maps = np.hstack([self._coarse_free, self._coarse_offset(p0, ic).reshape(-1, 3)])
+        stacked = np.empty((n_free + 3, n_batch, 3))
+        stacked[:n_free] = z.transpose(1, 0, 2)
+        stacked[n_free:] = np.eye(3)[:, None, :]
+        out = (maps @ stacked.reshape(n_free + 3, -1)).reshape(3, -1, n_batch, 3)
+        out = out.transpose(0, 2, 1, 3)
         return out[0], out[1], out[2]
 
     def _coarse_offset(self, p0, ic):
