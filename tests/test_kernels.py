@@ -232,6 +232,26 @@ def test_argmin_is_the_least_cost_trajectory(planner, seed, n_obstacles):
     assert fast.argmin(pos, vel, acc) == problem.argmin(pos, vel, acc) == 0
 
 
+@pytest.mark.parametrize(("seed", "n_obstacles"), [(40, 0), (41, 1), (42, 3)])
+def test_safety_matches_reference(planner, seed, n_obstacles):
+    rng = np.random.default_rng(seed)
+    problem = _problem(rng, n_obstacles, planner)
+    fast = kernels.from_problem(problem)
+    pos, vel, acc = _trajectories(rng, problem, 8)
+    vel[1] = problem.desired_velocity_mps  # straight along the reference: within the limits
+    acc[1] = 0.0
+    outcomes = set()
+    for b in range(len(pos)):
+        ref = problem.safety(pos[b], vel[b], acc[b])
+        got = fast.safety(pos[b], vel[b], acc[b])
+        assert got[1] == ref[1]
+        assert_close(got[0], ref[0]) if math.isfinite(ref[0]) else (got[0] == ref[0])
+        outcomes.add(ref[1])
+    assert outcomes == {True, False}
+    vel[0, 5] = np.nan
+    assert fast.safety(pos[0], vel[0], acc[0])[1] is problem.safety(pos[0], vel[0], acc[0])[1]
+
+
 def test_flat_derivatives_fast_matches_reference():
     rng = np.random.default_rng(5)
     ac = aerosonde()

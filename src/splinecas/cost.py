@@ -99,6 +99,8 @@ class CostConfig:
                 raise ValueError(f"{name}: expected a positive number")
 
 
+LIMIT_TOLERANCE = 1e-6
+"""A limit counts as kept within this fraction of its range (:meth:`CostProblem.safety`)."""
 TIE_TOLERANCE = 1e-9
 """Relative difference below which two costs count as equal in :meth:`CostProblem.argmin`."""
 
@@ -223,6 +225,22 @@ class CostProblem:
         """Distance outside each protection zone (negative inside), (..., K, N)."""
         rel = position_m[..., None, :, :] - self.obstacle_centers_m
         return np.sqrt(np.einsum("...j,...j->...", rel, rel)) - self.obstacle_radii_m[:, None]
+
+    def safety(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64]) -> tuple[float, bool]:
+        """Whether one trajectory (N, 3) is safe: ``(margin_m, within_limits)``.
+
+        ``margin_m`` is the smallest distance outside a protection zone (no buffer; negative
+        inside; inf without obstacles); ``within_limits`` whether speed, flight path, bank,
+        load factor and thrust stay within their limits to ``LIMIT_TOLERANCE`` of each range.
+        """
+        margin = math.inf
+        if self.n_obstacles:
+            margin = float(self.obstacle_margin_m(pos).min())
+        values = limited_quantities(self.aircraft, vel, acc, jacobian=False).values
+        tol = LIMIT_TOLERANCE * (self._lim_hi - self._lim_lo)
+        within = bool(np.all(values >= self._lim_lo - tol) and np.all(values <= self._lim_hi + tol))
+        return margin, within
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:

@@ -582,6 +582,27 @@ def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
             out[b, t] = terms[t]
 
 
+def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
+    """:meth:`FastCost.safety`: the smallest zone margin and whether the limits hold."""
+    margin = math.inf
+    within = True
+    for k in range(pos.shape[0]):
+        v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(
+            p, vel[k, 0], vel[k, 1], vel[k, 2], acc[k, 0], acc[k, 1], acc[k, 2])
+        if within:
+            q = 0
+            for value in (v, gamma, phi, n, thrust):
+                if not (value >= lim[0, q] - tol[q] and value <= lim[1, q] + tol[q]):
+                    within = False
+                q += 1
+        for o in range(centers.shape[0]):
+            r0 = pos[k, 0] - centers[o, k, 0]
+            r1 = pos[k, 1] - centers[o, k, 1]
+            r2 = pos[k, 2] - centers[o, k, 2]
+            margin = _minimum(margin, math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - radii[o])
+    return margin, within
+
+
 def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
     """:meth:`FastCost.argmin` of a batch (B, N, 3): branch and bound.
 
@@ -816,8 +837,9 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz) hold the current point, its gradient and
     model Hessian; ``st`` = [cost, mu, nu, iterations, status, initialised]: status 0 running,
-    1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible (all three
-    "optimal"); the caller reports "iteration-limit" / "time-limit" when still 0.
+    1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible, 4 predicted
+    decrease below tolerance (all "optimal"); the caller reports "iteration-limit" or
+    "time-limit" when still 0.
     """
     n_free = z.shape[0]
     nz = 3 * n_free
@@ -865,6 +887,9 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
         if not (math.isfinite(predicted) and predicted > 0.0):
             status = 1
             break
+        if mu <= 1.0 and predicted <= rel_tol * (1.0 + abs(f)):
+            status = 4
+            break
         for i in range(n_free):
             for j in range(3):
                 zt[i, j] = z[i, j] + step[3 * i + j]
@@ -905,8 +930,8 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_derivatives_k
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
             "_limit_values", "_tracking_sums", "_penalty_sums_below", "_cost_value",
-            "_cost_eval",
-            "_vg_kernel", "_batch_kernel", "_argmin_kernel", "_samples", "_free_gradient",
+            "_cost_eval", "_vg_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
+            "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
@@ -959,6 +984,8 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
     k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)),
                                   np.empty((1, 3)), np.empty((1, 3)))
+    for view in (e, np.zeros((2, 3))[1:]):  # grid samples are passed as [1:] views
+        k["_safety_kernel"](p, lim, c, zone, view, view, view, np.zeros(5))
     e2 = np.zeros((2, 3))
     # the planner passes strided views of one product (Planner._coarse_samples)
     for batch in (e2[None], np.zeros((3, 2, 2, 3)).transpose(0, 2, 1, 3)[0]):
@@ -1252,6 +1279,18 @@ class FastCost:
         return int(_need("_argmin_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc),
                                            TIE_TOLERANCE))
 
+    def safety(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64]) -> tuple[float, bool]:
+        """:meth:`CostProblem.safety` of one trajectory (N, 3)."""
+        from .cost import LIMIT_TOLERANCE
+
+        lim = self.limits
+        radii = _f64(self.problem.obstacle_radii_m)
+        margin, within = _need("_safety_kernel")(
+            self.params, lim, self.obstacle_centers_m, radii, _as64(pos), _as64(vel),
+            _as64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
+        return float(margin), bool(within)
+
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:
         """:meth:`CostProblem.terms` of one trajectory (N, 3)."""
@@ -1305,7 +1344,8 @@ def from_problem(problem: CostProblem) -> FastCost:
 
 _LM_MESSAGES = {1: "no descent direction left (stationary point)",
                 2: "relative decrease below tolerance",
-                3: "no decrease possible (local minimum)"}
+                3: "no decrease possible (local minimum)",
+                4: "predicted decrease below tolerance"}
 
 
 def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.float64],

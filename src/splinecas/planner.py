@@ -33,7 +33,7 @@ from ._checks import real_number
 from .aircraft import AircraftParams
 from .candidates import EnvelopeProtection, candidate_demands, simulate_candidates
 from .cost import CostConfig, CostProblem, CostTerms
-from .flatness import FlatState, flat_derivatives, flat_state, limited_quantities
+from .flatness import FlatState, flat_derivatives, flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
@@ -739,17 +739,8 @@ class Planner:
         return lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status
 
     def _safety(self, problem: CostProblem, samples: TrajectorySamples) -> tuple[float, bool]:
-        pos = samples.position_m[..., 1:, :]
-        margin = math.inf
-        if problem.n_obstacles:
-            margin = float(problem.obstacle_margin_m(pos).min())
-        values = limited_quantities(self.aircraft, samples.velocity_mps[..., 1:, :],
-                                    samples.acceleration_mps2[..., 1:, :],
-                                    jacobian=False).values
-        tol = 1e-6 * (self._lim[:, 1] - self._lim[:, 0])
-        within = bool(np.all(values >= self._lim[:, 0] - tol)
-                      and np.all(values <= self._lim[:, 1] + tol))
-        return margin, within
+        return problem.safety(samples.position_m[1:], samples.velocity_mps[1:],
+                              samples.acceleration_mps2[1:])
 
     def _choose(self, problem: CostProblem, p0, ic, options):
         """The first option that is safe; else the one with the largest zone margin.

@@ -125,6 +125,10 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         if not (math.isfinite(predicted) and predicted > 0):
             status, message = "optimal", "no descent direction left (stationary point)"
             break
+        if mu <= 1.0 and predicted <= rel_tol * (1.0 + abs(f)):
+            # At most half-damped, the model promises no decrease worth a trial point.
+            status, message = "optimal", "predicted decrease below tolerance"
+            break
         z_new = z + step
         pos, vel, acc = traj.sample(z_new.reshape(shape))
         f_new = float(problem.batch_total(pos[None], vel[None], acc[None])[0])
