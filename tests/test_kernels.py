@@ -363,7 +363,7 @@ def test_model_hessian_matches_reference(case):
         np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
         fast.params,
         fast.limits, fast.desired_position_m, fast.desired_velocity_mps,
-        fast.obstacle_centers_m, fast.zone_radii_m, g, h)
+        fast.obstacle_centers_m, fast.zone_radii_m, True, g, h)
     assert_close(f, f_ref)
     assert_close(g, g_ref)
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()

@@ -352,7 +352,8 @@ def test_degenerate_previous_seed_gives_finite_output(planner, aircraft):
                                                 previous=backwards)
     k = names.index("previous")
     s = planner.grid.sample(p0, ic, seeds[k])
-    assert np.linalg.norm(s.velocity_mps, axis=1).min() < 5.0  # degenerate indeed
+    # degenerate indeed: it slows far below the stall speed to turn around
+    assert np.linalg.norm(s.velocity_mps, axis=1).min() < 0.6 * aircraft.limits.speed_mps[0]
     plan = planner.plan(CRUISE, 5.0, REFERENCE, previous=backwards)
     assert_valid_plan(plan, planner)
     assert plan.seed != "previous" and plan.safe

@@ -799,8 +799,9 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, g, h):
-    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h``."""
+                         des_pos, des_vel, centers, zone, hessian, g, h):
+    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), and ``h``
+    unless ``hessian`` is False."""
     n_pts = pos_ic.shape[0]
     n_free = z.shape[0]
     n_obs = centers.shape[0]
@@ -821,13 +822,15 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     gz = np.empty((n_free, 3))
     _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
-                                         2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs)
-    _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+                                         2 if hessian else 1, gp, gv, ga, jvs, jas, wlim, wobs,
+                                         wtan, robs)
     _free_gradient(pf, vf, af, gp, gv, ga, gz)
     for i in range(n_free):
         for j in range(3):
             g[3 * i + j] = gz[i, j]
-    _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
+    if hessian:
+        _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+        _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
@@ -836,7 +839,8 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz) hold the current point, its gradient and
-    model Hessian; ``st`` = [cost, mu, nu, iterations, status, initialised]: status 0 running,
+    model Hessian; ``st`` = [cost, mu, nu, iterations, status, initialised (0 no, 1 yes, 2 no but
+    ``h`` holds the model Hessian to start with)]: status 0 running,
     1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible, 4 predicted
     decrease below tolerance (all "optimal"); the caller reports "iteration-limit" or
     "time-limit" when still 0.
@@ -844,9 +848,10 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
-    if st[5] == 0.0:
+    if st[5] != 1.0:  # 0: start; 2: start with the model Hessian given in h
         st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, g, h)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone,
+                                     st[5] == 0.0, g, h)
         st[1] = 1.0  # start half-damped: seeds are often far from the optimum
         st[2] = 2.0
         st[3] = 0.0
@@ -911,7 +916,8 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
                 status = 2
                 break
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, g, h)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
+                                     g, h)
             rho = actual / predicted
             t = 2.0 * rho - 1.0
             mu *= max(1.0 / 3.0, 1.0 - t * t * t)
@@ -1350,7 +1356,8 @@ _LM_MESSAGES = {1: "no descent direction left (stationary point)",
 
 def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.float64],
                              z0: NDArray[np.float64], *, max_iterations: int,
-                             deadline: float = math.inf, rel_tol: float = 1e-7) -> Any:
+                             deadline: float = math.inf, rel_tol: float = 1e-7,
+                             model_hessian: NDArray[np.float64] | None = None) -> Any:
     """Compiled :func:`splinecas.solver.levenberg_marquardt` (same arguments and result).
 
     The same algorithm step by step: the Gauss-Newton model of
@@ -1376,6 +1383,8 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
         ``time.perf_counter()`` value after which the solve stops.
     rel_tol : float
         Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
+    model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
+        Model Hessian for the first step instead of the one at ``z0``.
 
     Returns
     -------
@@ -1392,6 +1401,9 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
     g = np.empty(nz)
     h = np.empty((nz, nz))
     st = np.zeros(6)
+    if model_hessian is not None:
+        h[:] = model_hessian
+        st[5] = 2.0
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
     args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
@@ -1416,4 +1428,4 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
         status, message = "time-limit", "time budget reached"
     else:
         status, message = "iteration-limit", "iteration budget reached"
-    return SolveResult(z, float(st[0]), int(st[3]), status, message)
+    return SolveResult(z, float(st[0]), int(st[3]), status, message, h)

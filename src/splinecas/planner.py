@@ -473,7 +473,8 @@ class Planner:
         the obstacles ``field_`` (already filtered to the known ones) are sampled on the grid.
         Benchmarks use it to give other solvers exactly the planner's problem.
         """
-        vel0, acc0 = flat_derivatives(self.aircraft, x, u)
+        derivatives = kernels.flat_derivatives_fast if self.uses_kernels else flat_derivatives
+        vel0, acc0 = derivatives(self.aircraft, x, u)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
             k = self._aligned_row(previous, t0)
@@ -660,7 +661,7 @@ class Planner:
         solve = kernels.levenberg_marquardt_fast if self.uses_kernels else levenberg_marquardt
         if self.uses_kernels and not isinstance(problem, kernels.FastCost):
             problem = kernels.from_problem(problem)
-        z, presolved = z0, 0
+        z, presolved, model = z0, 0, None
         if cfg.presolve and coarse is not None:
             pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
             traj = AffineTrajectory(p0 + pos_ic @ ic, vel_ic @ ic, acc_ic @ ic, pos_free,
@@ -670,8 +671,10 @@ class Planner:
                             max_iterations=cfg.max_iterations, deadline=deadline,
                             )
                 presolved = res.iterations
-                if np.all(np.isfinite(res.z)):
-                    z = res.z
+                if np.all(np.isfinite(res.z)) and np.all(np.isfinite(res.hessian)):
+                    # the polish's first step uses the presolve's model Hessian: the same cost
+                    # sampled 5x more sparsely, at nearly the same point
+                    z, model = res.z, res.hessian
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 pass  # polish from the seed, as without presolve
         traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
@@ -679,7 +682,7 @@ class Planner:
                                 grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
         try:
             res = solve(problem, traj, self._h_track, z, max_iterations=cfg.max_iterations,
-                        deadline=deadline)
+                        deadline=deadline, model_hessian=model)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             return None, presolved, f"solver failed: {exc}", "seed"
         iterations = presolved + res.iterations

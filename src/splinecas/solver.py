@@ -60,6 +60,13 @@ class SolveResult:
     iterations: int
     status: str  # "optimal", "iteration-limit", "time-limit"
     message: str
+    hessian: NDArray[np.float64] | None = None  # the last model Hessian
+
+
+def _gradient(problem: CostProblem, traj: AffineTrajectory, z: NDArray[np.float64]):
+    pos, vel, acc = traj.sample(z)
+    f, gp, gv, ga = problem.value_and_gradient(pos, vel, acc)
+    return f, (traj.p.T @ gp + traj.v.T @ gv + traj.a.T @ ga).ravel()
 
 
 def _gradient_and_hessian(problem: CostProblem, traj: AffineTrajectory,
@@ -83,7 +90,8 @@ def _gradient_and_hessian(problem: CostProblem, traj: AffineTrajectory,
 def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                         h_track: NDArray[np.float64], z0: NDArray[np.float64], *,
                         max_iterations: int, deadline: float = math.inf,
-                        rel_tol: float = 1e-7) -> SolveResult:
+                        rel_tol: float = 1e-7,
+                        model_hessian: NDArray[np.float64] | None = None) -> SolveResult:
     """Minimise the cost over the free coefficients from ``z0``.
 
     Parameters
@@ -102,10 +110,17 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         ``time.perf_counter()`` value after which the solve stops.
     rel_tol : float
         Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
+    model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
+        Model Hessian for the first step instead of the one at ``z0`` (the planner's polish
+        starts with the presolve's: the same cost sampled more coarsely, near the same point).
     """
     shape = z0.shape
     z = z0.ravel().copy()
-    f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+    if model_hessian is None:
+        f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+    else:
+        f, g = _gradient(problem, traj, z.reshape(shape))
+        h = np.array(model_hessian, dtype=float)
     mu, nu = 1.0, 2.0  # start half-damped: seeds are often far from the optimum
     status, message = "iteration-limit", "iteration budget reached"
     it = 0
@@ -148,4 +163,4 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
             if mu > 1e12:
                 status, message = "optimal", "no decrease possible (local minimum)"
                 break
-    return SolveResult(z.reshape(shape), float(f), it, status, message)
+    return SolveResult(z.reshape(shape), float(f), it, status, message, h)
