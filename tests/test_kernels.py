@@ -363,7 +363,7 @@ def test_model_hessian_matches_reference(case):
         np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
         fast.params,
         fast.limits, fast.desired_position_m, fast.desired_velocity_mps,
-        fast.obstacle_centers_m, fast.zone_radii_m, True, g, h)
+        fast.obstacle_centers_m, fast.zone_radii_m, True, g, h, np.empty(5))
     assert_close(f, f_ref)
     assert_close(g, g_ref)
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
@@ -400,7 +400,7 @@ def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
     planner, problem, traj, z0, (p0, ic) = _replan_inputs(case)
     long_lbfgsb = Planner(planner.aircraft, PlannerConfig(solver="scipy-lbfgsb",
                                                           max_iterations=5000))
-    z_ref, _, _, _ = long_lbfgsb._solve(problem, p0, ic, z0, 0.0)
+    z_ref = long_lbfgsb._solve(problem, p0, ic, z0, 0.0).z
     fast = kernels.from_problem(problem)
     got = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
                                            max_iterations=300)

@@ -175,8 +175,8 @@ def test_candidate_seeding_escapes_the_straight_seed_local_minimum(planner, cent
     ob = SphereObstacle((centre_x, 0.0, 1000.0), radius, (velocity_x, 0.0, 0.0), id="on-path")
     problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
     for straight in ("reference", "bank=cur,thrust=cur,n=cur"):
-        z, _, _, _ = planner._solve(problem, p0, ic, seeds[names.index(straight)],
-                                    time.perf_counter())
+        z = planner._solve(problem, p0, ic, seeds[names.index(straight)],
+                           time.perf_counter()).z
         assert z is not None
         samples = planner.grid.sample(p0, ic, z)
         alone = float(problem.obstacle_margin_m(samples.position_m[1:]).min())
@@ -211,8 +211,8 @@ def test_planner_does_not_stop_at_a_seed_trapped_in_the_symmetry_plane(aircraft)
     planner = Planner(aircraft, PlannerConfig(basis="bezier", degree=6, control_points=7))
     ob = SphereObstacle((2500.0, 0.0, 1000.0), 300.0, id="on-path")
     problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
-    z, _, _, _ = planner._solve(problem, p0, ic, seeds[names.index("bank=cur,thrust=min,n=cur")],
-                                time.perf_counter())
+    z = planner._solve(problem, p0, ic, seeds[names.index("bank=cur,thrust=min,n=cur")],
+                       time.perf_counter()).z
     samples = planner.grid.sample(p0, ic, z)
     margin, within = planner._safety(problem, samples)
     assert np.abs(samples.position_m[:, 1]).max() < 1e-6 and not (margin >= 0 and within)
@@ -440,8 +440,13 @@ def test_plan_flat_state_terms_and_bookkeeping(planner, aircraft, scenario_b_pla
     assert fs.state(plan.at(t).position_m).shape == (137, 6)
     assert sum(plan.terms) == pytest.approx(plan.cost, rel=1e-12)
     assert plan.terms.total == pytest.approx(plan.cost, rel=1e-12)
+    problem = problem_and_seeds(planner, CRUISE, 0.0, REFERENCE, SCENARIO_B)[0]
+    s = plan.samples
+    again = problem.terms(s.position_m[1:], s.velocity_mps[1:], s.acceleration_mps2[1:])
+    np.testing.assert_allclose(np.array(plan.terms), np.array(again), rtol=1e-9, atol=1e-15)
     assert plan.solve_ms > 0.0
-    assert 0 <= plan.iterations <= planner.config.max_iterations
+    # the budget applies to the presolve and to the polish
+    assert 0 <= plan.iterations <= 2 * planner.config.max_iterations
     assert plan.status in STATUSES and plan.status != "unsafe"
     assert plan.horizon_s == 100.0 and plan.t0_s == 0.0
     assert plan.control_points.shape == (planner.config.control_points, 3)

@@ -799,9 +799,9 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, hessian, g, h):
-    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), and ``h``
-    unless ``hessian`` is False."""
+                         des_pos, des_vel, centers, zone, hessian, g, h, tm):
+    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h`` unless
+    ``hessian`` is False, and the five cost terms into ``tm``."""
     n_pts = pos_ic.shape[0]
     n_free = z.shape[0]
     n_obs = centers.shape[0]
@@ -831,16 +831,19 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     if hessian:
         _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
         _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
+    for t in range(5):
+        tm[t] = terms[t]
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
-def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-               des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol):
+def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p,
+               lim, des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol):
     """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
 
-    ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz) hold the current point, its gradient and
-    model Hessian; ``st`` = [cost, mu, nu, iterations, status, initialised (0 no, 1 yes, 2 no but
-    ``h`` holds the model Hessian to start with)]: status 0 running,
+    ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (5,) hold the current point, its
+    gradient, model Hessian and cost terms; ``st`` = [cost, mu, nu, iterations, status,
+    initialised (0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start with)]: status 0
+    running,
     1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible, 4 predicted
     decrease below tolerance (all "optimal"); the caller reports "iteration-limit" or
     "time-limit" when still 0.
@@ -851,7 +854,7 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     if st[5] != 1.0:  # 0: start; 2: start with the model Hessian given in h
         st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone,
-                                     st[5] == 0.0, g, h)
+                                     st[5] == 0.0, g, h, tm)
         st[1] = 1.0  # start half-damped: seeds are often far from the optimum
         st[2] = 2.0
         st[3] = 0.0
@@ -911,13 +914,15 @@ def _lm_kernel(z, g, h, st, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
             for i in range(n_free):
                 for j in range(3):
                     z[i, j] = zt[i, j]
+            for t in range(5):
+                tm[t] = terms[t]
             if actual <= rel_tol * (1.0 + abs(f)) or predicted <= rel_tol * (1.0 + abs(f)):
                 f = f_new
                 status = 2
                 break
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h)
+                                     g, h, tm)
             rho = actual / predicted
             t = 2.0 * rho - 1.0
             mu *= max(1.0 / 3.0, 1.0 - t * t * t)
@@ -1013,7 +1018,8 @@ def load() -> None:
         pf = np.ones((1, 1))
         pf.setflags(write=writable)
         spans.setflags(write=writable)
-        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6), e, e, e,
+        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6),
+                        np.zeros(5), e, e, e,
                         np.ones((1, 1)), pf, pf, pf, spans, np.eye(3), p, lim, e, e, c, zone,
                         0, 0, 1e-7)
 
@@ -1401,6 +1407,7 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
     g = np.empty(nz)
     h = np.empty((nz, nz))
     st = np.zeros(6)
+    terms = np.zeros(5)
     if model_hessian is not None:
         h[:] = model_hessian
         st[5] = 2.0
@@ -1413,14 +1420,14 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
     max_it = int(max_iterations)
     timed_out = False
     if math.isinf(deadline):
-        kernel(z, g, h, st, *args, max_it, max_it, float(rel_tol))
+        kernel(z, g, h, st, terms, *args, max_it, max_it, float(rel_tol))
     else:
-        kernel(z, g, h, st, *args, 0, max_it, float(rel_tol))  # initial point
+        kernel(z, g, h, st, terms, *args, 0, max_it, float(rel_tol))  # initial point
         while int(st[3]) < max_it and st[4] == 0.0:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
-            kernel(z, g, h, st, *args, 1, max_it, float(rel_tol))
+            kernel(z, g, h, st, terms, *args, 1, max_it, float(rel_tol))
     code = int(st[4])
     if code:
         status, message = "optimal", _LM_MESSAGES[code]
@@ -1428,4 +1435,7 @@ def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.floa
         status, message = "time-limit", "time budget reached"
     else:
         status, message = "iteration-limit", "iteration budget reached"
-    return SolveResult(z, float(st[0]), int(st[3]), status, message, h)
+    from .cost import CostTerms
+
+    return SolveResult(z, float(st[0]), int(st[3]), status, message, h,
+                       CostTerms(*(float(t) for t in terms)))

@@ -76,7 +76,7 @@ class PlannerConfig:
         (default), or SciPy's L-BFGS-B with the analytic gradient (the baseline), run on
         coefficients preconditioned by the tracking Hessian.
     max_iterations : int
-        Iteration budget of the solver.
+        Iteration budget of the solver (of the presolve and of the polish each).
     time_budget_s : float or None
         Wall-time budget of the solver, s. Default None: only the iteration budget applies, so
         that results do not depend on the machine's load (campaigns must be reproducible);
@@ -214,7 +214,7 @@ class Plan:
     seed : str
         Name of the seed the solver started from.
     iterations : int
-        Solver iterations.
+        Solver iterations (presolve and polish together).
     solve_ms : float
         Wall time of the whole replan, ms.
     status : str
@@ -311,6 +311,17 @@ class ReplanSetup(NamedTuple):
     reference_position_m: NDArray[np.float64]  # (N + 1, 3)
     reference_velocity_mps: NDArray[np.float64]  # (N + 1, 3)
     cost: CostProblem                     # on grid points 1..N
+
+
+class Solved(NamedTuple):
+    """What :meth:`Planner._solve` found: the coefficients (None if the solver failed), its
+    iterations, message and status, and the cost terms at ``z`` if the solver has them."""
+
+    z: NDArray[np.float64] | None
+    iterations: int
+    message: str
+    status: str
+    terms: CostTerms | None = None
 
 
 def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
@@ -504,8 +515,8 @@ class Planner:
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
         best = self._best_seed(coarse, p0, ic, seeds)
 
-        z_opt, iterations, message, status = self._solve(problem, p0, ic, seeds[best], start,
-                                                         coarse)
+        solved = self._solve(problem, p0, ic, seeds[best], start, coarse)
+        z_opt, iterations, message, status = solved[:4]
 
         def options():
             if z_opt is not None:
@@ -519,8 +530,10 @@ class Planner:
                 yield seeds[i], "seed", f"seed {names[i]}"
 
         z, status, message, samples, margin, within = self._choose(problem, p0, ic, options())
-        terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
-                              samples.acceleration_mps2[1:])
+        terms = solved.terms if z is z_opt else None
+        if terms is None:
+            terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
+                                  samples.acceleration_mps2[1:])
         if margin < 0 or not within:
             status = "unsafe"
         plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
@@ -654,7 +667,7 @@ class Planner:
         Returns ``(z or None, iterations, message, status)``."""
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
-            return None, 0, "solver disabled", "seed"
+            return Solved(None, 0, "solver disabled", "seed")
         deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
         if cfg.solver != "levenberg-marquardt":
             return self._solve_scipy(problem, p0, ic, z0, deadline)
@@ -684,15 +697,15 @@ class Planner:
             res = solve(problem, traj, self._h_track, z, max_iterations=cfg.max_iterations,
                         deadline=deadline, model_hessian=model)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return None, presolved, f"solver failed: {exc}", "seed"
+            return Solved(None, presolved, f"solver failed: {exc}", "seed")
         iterations = presolved + res.iterations
         if not np.all(np.isfinite(res.z)):
-            return None, iterations, "solver returned non-finite values", "seed"
+            return Solved(None, iterations, "solver returned non-finite values", "seed")
         message = res.message
         if cfg.presolve and coarse is not None:
             message = (f"{presolved} iterations on the coarse grid, {res.iterations} on the "
                        f"full grid: {message}")
-        return res.z, iterations, message, res.status
+        return Solved(res.z, iterations, message, res.status, res.terms)
 
     def _solve_scipy(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64],
                      deadline: float):
@@ -728,9 +741,9 @@ class Planner:
                                           options={"maxiter": cfg.max_iterations, "gtol": 1e-7,
                                                    "ftol": 1e-12})
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return None, 0, f"solver failed: {exc}", "seed"
+            return Solved(None, 0, f"solver failed: {exc}", "seed")
         if not np.all(np.isfinite(res.x)):
-            return None, int(res.nit), "solver returned non-finite values", "seed"
+            return Solved(None, int(res.nit), "solver returned non-finite values", "seed")
         if timed_out:
             status = "time-limit"
         elif res.success:
@@ -739,7 +752,7 @@ class Planner:
             status = "iteration-limit"
         else:
             status = "optimal" if res.status == 2 else "iteration-limit"  # precision loss
-        return lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status
+        return Solved(lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status)
 
     def _safety(self, problem: CostProblem, samples: TrajectorySamples) -> tuple[float, bool]:
         return problem.safety(samples.position_m[1:], samples.velocity_mps[1:],

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .cost import CostProblem
+from .cost import CostProblem, CostTerms
 
 __all__ = ["AffineTrajectory", "SolveResult", "levenberg_marquardt"]
 
@@ -61,6 +61,7 @@ class SolveResult:
     status: str  # "optimal", "iteration-limit", "time-limit"
     message: str
     hessian: NDArray[np.float64] | None = None  # the last model Hessian
+    terms: CostTerms | None = None  # the cost terms at z, when the solver has them
 
 
 def _gradient(problem: CostProblem, traj: AffineTrajectory, z: NDArray[np.float64]):
