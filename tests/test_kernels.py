@@ -111,6 +111,35 @@ def test_simulate_candidates_matches_reference(seed):
     assert_close(inputs, ref_inputs)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_candidate_fit_targets_match_reference(seed):
+    """The fused kernel's targets are the NumPy simulation and flatness, in the fit layout."""
+    rng = np.random.default_rng(100 + seed)
+    ac = aerosonde()
+    x0 = _random_state(rng)
+    demands, _ = candidate_demands(ac, rng.uniform(ac.limits.input_low, ac.limits.input_high))
+    protection = EnvelopeProtection(inset_fraction=rng.uniform(0.0, 0.2))
+    w_v, w_a = rng.uniform(1, 10), rng.uniform(10, 300)
+    states, inputs = simulate_candidates(ac, x0, demands, 1.0, 50, protection)
+    vel, acc = flat_derivatives(ac, states[:, 1:], inputs)
+    expected = np.concatenate([states[:, 1:, :3], w_v * vel, w_a * acc], axis=1)  # (B, 150, 3)
+    expected = expected.transpose(1, 0, 2).reshape(150, -1)
+    got = kernels.candidate_fit_targets_fast(ac, x0, demands, 1.0, 50, protection, w_v, w_a)
+    assert got.shape == (150, 3 * len(demands))
+    assert_close(got, expected)
+
+
+def test_planner_candidate_fits_equal_numpy_path():
+    x = np.array([0.0, 40.0, 1000.0, 0.02, 0.3, 27.0])
+    fast, ref = Planner(aerosonde()), Planner(aerosonde(), PlannerConfig(use_kernels=False))
+    u = ref.steady_inputs(x)
+    vel0, acc0 = flat_derivatives(ref.aircraft, x, u)
+    ic = np.stack([vel0, acc0, np.array([0.01, -0.02, 0.0])])
+    demands, _ = candidate_demands(ref.aircraft, u)
+    assert_close(fast._candidate_fits(x, x[:3], ic, demands),
+                 ref._candidate_fits(x, x[:3], ic, demands))
+
+
 def test_simulate_candidates_single_and_other_aircraft():
     ac = aerosonde().with_overrides(mass_kg=20.0, limits={"thrust_n": (1.0, 40.0)})
     x0 = np.array([0.0, 0.0, 1000.0, 0.05, 1.0, 25.0])

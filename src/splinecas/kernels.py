@@ -44,6 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "AVAILABLE",
     "FastCost",
+    "candidate_fit_targets_fast",
     "cost_batch_total_fast",
     "cost_value_and_gradient_fast",
     "flat_derivatives_fast",
@@ -133,23 +134,32 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
     return phi, thrust, n
 
 
+def _flat_point(g, inv_m, hrsc, kw, gamma, chi, v, phi, thrust, n):
+    """flatness.flat_derivatives for one state and input: velocity and acceleration (6)."""
+    d0, d1, d2, g_dot, c_dot, v_dot = _derivative(g, inv_m, hrsc, kw, gamma, chi, v,
+                                                  math.cos(phi), math.sin(phi), thrust, n)
+    cg, sg, cc, sc = math.cos(gamma), math.sin(gamma), math.cos(chi), math.sin(chi)
+    return (d0, d1, d2, v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot,
+            v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot,
+            v_dot * sg + v * cg * g_dot)
+
+
 def _flat_derivatives_kernel(g, inv_m, hrsc, kw, states, inputs, vel, acc):
     """flatness.flat_derivatives for rows of ``states`` (M, 6), ``inputs`` (M, 3)."""
     for r in range(states.shape[0]):
-        gamma, chi, v = states[r, 3], states[r, 4], states[r, 5]
-        phi = inputs[r, 0]
-        d0, d1, d2, g_dot, c_dot, v_dot = _derivative(g, inv_m, hrsc, kw, gamma, chi, v,
-                                                      math.cos(phi), math.sin(phi),
-                                                      inputs[r, 1], inputs[r, 2])
-        cg, sg, cc, sc = math.cos(gamma), math.sin(gamma), math.cos(chi), math.sin(chi)
-        vel[r, 0], vel[r, 1], vel[r, 2] = d0, d1, d2
-        acc[r, 0] = v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot
-        acc[r, 1] = v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot
-        acc[r, 2] = v_dot * sg + v * cg * g_dot
+        vel[r, 0], vel[r, 1], vel[r, 2], acc[r, 0], acc[r, 1], acc[r, 2] = _flat_point(
+            g, inv_m, hrsc, kw, states[r, 3], states[r, 4], states[r, 5], inputs[r, 0],
+            inputs[r, 1], inputs[r, 2])
 
 
-def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
-    """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3)."""
+def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs, fit, w_v, w_a):
+    """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3).
+
+    Unless ``fit`` is empty, also fill it (3 n_steps, 3 B) with the seed fit's targets of
+    every step's end: position, ``w_v`` times the velocity and ``w_a`` times the
+    acceleration (flatness.flat_derivatives of the state with the step's input), in rows,
+    for candidate ``b`` and axis ``j`` in column ``3 b + j`` (:func:`candidate_fit_targets_fast`).
+    """
     g = p[_S_G]
     inv_m = p[_S_INV_M]
     hrsc = p[_S_HRSC]
@@ -188,6 +198,15 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs):
             inputs[b, i, 0] = phi
             inputs[b, i, 1] = thrust
             inputs[b, i, 2] = n
+            if fit.shape[0]:
+                c = 3 * b
+                fit[i, c], fit[i, c + 1], fit[i, c + 2] = x0, x1, x2
+                v0, v1, v2, a0, a1, a2 = _flat_point(g, inv_m, hrsc, kw, x3, x4, x5, phi,
+                                                     thrust, n)
+                r = n_steps + i
+                fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_v * v0, w_v * v1, w_v * v2
+                r += n_steps
+                fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_a * a0, w_a * a1, w_a * a2
 
 
 def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
@@ -936,7 +955,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
 
 # Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
-_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_derivatives_kernel",
+_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point",
+            "_flat_derivatives_kernel",
             "_protect", "_simulate_kernel",
             "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
@@ -976,12 +996,13 @@ def load() -> None:
     k = _dispatchers()
     # One tiny call per public kernel triggers its compilation for the planner's types.
     from .aircraft import aerosonde
-    from .candidates import candidate_demands
+    from .candidates import EnvelopeProtection, candidate_demands
 
     ac = aerosonde()
     x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
     demands, _ = candidate_demands(ac, np.array([0.0, 13.4, 1.0]))
     simulate_candidates_fast(ac, x0, demands[:1], 1.0, 1)
+    candidate_fit_targets_fast(ac, x0, demands[:1], 1.0, 1, EnvelopeProtection(), 1.0, 1.0)
     p = np.zeros(_N_PARAMS)
     p[_G], p[_INV_M], p[_DMIN_LIM], p[_DMIN_OBS], p[_A_LIM], p[_A_OBS] = 9.81, 0.1, 1, 1, 1, 1
     lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
@@ -1007,8 +1028,6 @@ def load() -> None:
                      np.empty((1, 3, 3)), np.empty((3, 3)))
     seg = np.zeros((2, 3))
     seg[:, 0] = 30.0
-    from .candidates import EnvelopeProtection
-
     ps = _protection_params(ac, EnvelopeProtection(heading_change_rad=math.inf), 0.0)
     k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
                          1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.empty((1, 6)),
@@ -1094,8 +1113,31 @@ def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float6
     n = int(n_steps)
     states = np.empty((dem.shape[0], n + 1, 6))
     inputs = np.empty((dem.shape[0], n, 3))
-    kernel(x0, dem, float(dt_s), n, p, states, inputs)
+    kernel(x0, dem, float(dt_s), n, p, states, inputs, np.empty((0, 0)), 0.0, 0.0)
     return states, inputs
+
+
+def candidate_fit_targets_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
+                               demands: NDArray[np.float64], dt_s: float, n_steps: int,
+                               protection: EnvelopeProtection, velocity_weight_s: float,
+                               acceleration_weight_s2: float) -> NDArray[np.float64]:
+    """The candidates simulated straight into the seed fit's targets (one compiled pass).
+
+    Equals stacking, for :func:`splinecas.candidates.simulate_candidates` ``(states,
+    inputs)``: ``states[:, 1:, :3]``, ``w_v vel`` and ``w_a acc`` with ``vel, acc =
+    flatness.flat_derivatives(aircraft, states[:, 1:], inputs)``, as rows
+    (``3 n_steps``) by candidate and axis (``3 B`` columns, ``3 b + j``): the layout of a
+    single matrix product with :meth:`splinecas.profile.ProfileGrid.fit_matrix`.
+    """
+    x0 = np.ascontiguousarray(state0, dtype=float)
+    dem = np.ascontiguousarray(demands, dtype=float)
+    n, batch = int(n_steps), dem.shape[0]
+    fit = np.empty((3 * n, 3 * batch))
+    _need("_simulate_kernel")(x0, dem, float(dt_s), n,
+                              _protection_params(aircraft, protection, float(x0[4])),
+                              np.empty((batch, n + 1, 6)), np.empty((batch, n, 3)), fit,
+                              float(velocity_weight_s), float(acceleration_weight_s2))
+    return fit
 
 
 def _protection_params(aircraft: AircraftParams, prot: Any,

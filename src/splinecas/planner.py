@@ -376,6 +376,7 @@ class Planner:
         self._acc_free_t = np.ascontiguousarray(self.grid.acc_free[1:].T)
         self._lim = aircraft.limits.as_array()
         self._warm_operators: dict[int, NDArray[np.float64]] = {}
+        self._names: dict[tuple[str, ...], list[str]] = {}
         rows = slice(self._every, None, self._every)
         g = self.grid
         self._coarse_maps = tuple(np.ascontiguousarray(m[rows]) for m in (
@@ -554,25 +555,13 @@ class Planner:
         """The seeds (B, n_free, 3) and their names: the candidates at each scale, then the
         reference fit and the warm start (if any)."""
         cfg, grid = self.config, self.grid
-        every = self._every
         demands, names = candidate_demands(self.aircraft, u)
-        n_coarse = grid.n_steps // every
-        simulate = kernels.simulate_candidates_fast if self.uses_kernels else simulate_candidates
-        states, applied = simulate(self.aircraft, x, demands, cfg.candidate_step_s, n_coarse,
-                                   cfg.envelope)
-        derivatives = kernels.flat_derivatives_fast if self.uses_kernels else flat_derivatives
-        vel, acc = derivatives(self.aircraft, states[:, 1:], applied)
-        w_v = cfg.fit_velocity_weight_s
-        z_cand = grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
-                          velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
-                          acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
-        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine, velocity_weight_s=w_v)
-        scaled, scaled_names = [], []
-        for scale in cfg.seed_scales:
-            scaled.append(z_ref + scale * (z_cand - z_ref))
-            scaled_names += (list(names) if scale == 1.0 else [f"{n}@{scale:g}" for n in names])
-        z_cand = np.concatenate(scaled)
-        names = scaled_names
+        z_cand = self._candidate_fits(x, p0, ic, demands)
+        z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
+                         velocity_weight_s=cfg.fit_velocity_weight_s)
+        scales = np.asarray(cfg.seed_scales)[:, None, None, None]
+        z_cand = (z_ref + scales * (z_cand - z_ref)).reshape(-1, *z_ref.shape)
+        names = self._scaled_names(tuple(names))
         extra = [z_ref]
         extra_names = ["reference"]
         if previous is not None:
@@ -589,6 +578,40 @@ class Planner:
         return problem.batch_total(p0 + grid.pos_ic[1:] @ ic + grid.pos_free[1:] @ z,
                                    grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
                                    grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
+
+    def _candidate_fits(self, x, p0, ic, demands) -> NDArray[np.float64]:
+        """The candidate manoeuvres (B demands) simulated and fitted: (B, n_free, 3)."""
+        cfg, grid = self.config, self.grid
+        every = self._every
+        n_coarse = grid.n_steps // every
+        w_v, w_a = cfg.fit_velocity_weight_s, cfg.fit_acceleration_weight_s2
+        if not self.uses_kernels:
+            states, applied = simulate_candidates(self.aircraft, x, demands,
+                                                  cfg.candidate_step_s, n_coarse, cfg.envelope)
+            vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
+            return grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
+                            velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
+                            acceleration_weight_s2=w_a)
+        # The same fit as one product: the kernel writes the targets in the fit's layout.
+        targets = kernels.candidate_fit_targets_fast(self.aircraft, x, demands,
+                                                     cfg.candidate_step_s, n_coarse,
+                                                     cfg.envelope, w_v, w_a)
+        rows = slice(every, None, every)
+        offset = np.concatenate([p0 + grid.pos_ic[rows] @ ic, w_v * (grid.vel_ic[rows] @ ic),
+                                 w_a * (grid.acc_ic[rows] @ ic)])
+        z = (self._fit_coarse @ targets).reshape(grid.n_free, len(demands), 3)
+        z -= (self._fit_coarse @ offset)[:, None, :]
+        return z.transpose(1, 0, 2)
+
+    def _scaled_names(self, names: tuple[str, ...]) -> list[str]:
+        """Seed names of the candidates at each of ``seed_scales`` (cached: they repeat)."""
+        out = self._names.get(names)
+        if out is None:
+            out = []
+            for scale in self.config.seed_scales:
+                out += list(names) if scale == 1.0 else [f"{n}@{scale:g}" for n in names]
+            self._names[names] = out
+        return list(out)
 
     def _best_seed(self, coarse, p0, ic, seeds) -> int:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
