@@ -110,7 +110,16 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
     dchi = chi - p[_S_HEAD0]
     rate_lo = (-p[_S_HCHANGE] - dchi) / tau
     rate_hi = (p[_S_HCHANGE] - dchi) / tau
-    phi = _clip(phi, math.atan(rate_lo * v / g), math.atan(rate_hi * v / g))
+    tan_lo = rate_lo * v / g
+    tan_hi = rate_hi * v / g
+    if abs(phi) < 0.5 * math.pi:  # compare tangents: the arctangents only when clipping
+        tan_p = math.tan(phi)
+        if tan_p < tan_lo:
+            phi = math.atan(tan_lo)
+        elif tan_p > tan_hi:
+            phi = math.atan(tan_hi)
+    else:
+        phi = _clip(phi, math.atan(tan_lo), math.atan(tan_hi))
     m = 1.0 / inv_m
 
     drag = hrsc * v * v + kw * n * n / (v * v)
@@ -120,10 +129,14 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
     vdot = (thrust - drag) / m - g * sin_g
     vdot_target = _clip(vdot, vdot_lo, vdot_hi)
     thrust = _clip(m * (vdot_target + g * sin_g) + drag, p[_S_TLO], p[_S_THI])
-    sin_eq = _clip(((thrust - drag) / m - vdot_target) / g, -1.0, 1.0)
-    gamma_eq = math.asin(sin_eq)
-    g_hi_eff = _minimum(p[_S_GHI], gamma_eq) if vdot < vdot_lo else p[_S_GHI]
-    g_lo_eff = _maximum(p[_S_GLO], gamma_eq) if vdot > vdot_hi else p[_S_GLO]
+    g_hi_eff = p[_S_GHI]
+    g_lo_eff = p[_S_GLO]
+    if vdot < vdot_lo or vdot > vdot_hi:
+        gamma_eq = math.asin(_clip(((thrust - drag) / m - vdot_target) / g, -1.0, 1.0))
+        if vdot < vdot_lo:
+            g_hi_eff = _minimum(g_hi_eff, gamma_eq)
+        else:
+            g_lo_eff = _maximum(g_lo_eff, gamma_eq)
     g_lo_eff = _minimum(g_lo_eff, g_hi_eff)
 
     cos_g = math.cos(gamma)
