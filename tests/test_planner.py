@@ -469,3 +469,28 @@ def test_candidate_step_equal_to_grid_step_plans(aircraft):
     plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
     assert_valid_plan(plan, planner)
     assert predicted_margins(plan, SCENARIO_B).min() > 0.0
+
+
+@pytest.mark.parametrize("use_kernels", [False, True])
+def test_presolve_failure_is_polished_from_the_seed(monkeypatch, aircraft, use_kernels):
+    """A presolve that raises must not lose the replan: the full-grid solve starts from the
+    seed, the plan is still safe, and the message says what happened."""
+    import splinecas.planner as planner_module
+
+    name = "levenberg_marquardt_fast" if use_kernels else "levenberg_marquardt"
+    owner = planner_module.kernels if use_kernels else planner_module
+    original = getattr(owner, name)
+
+    def failing_on_the_coarse_grid(problem, traj, *args, **kwargs):
+        if traj.p.shape[0] < 200:
+            raise FloatingPointError("injected")
+        return original(problem, traj, *args, **kwargs)
+
+    planner = Planner(aircraft, PlannerConfig(use_kernels=use_kernels))
+    reference_plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    monkeypatch.setattr(owner, name, failing_on_the_coarse_grid)
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert plan.message.startswith("presolve failed (injected); 0 iterations on the coarse")
+    assert plan.safe and plan.status in ("optimal", "iteration-limit")
+    # the same optimum, found the long way
+    assert plan.cost == pytest.approx(reference_plan.cost, rel=1e-3)

@@ -508,6 +508,7 @@ class Planner:
         if self.uses_kernels:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
+        # The same cost every candidate_step_s: seed scoring and presolve.
         rows = slice(self._every, None, self._every)
         coarse = CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
                              field_.centers_at(t_abs[rows]), field_.radii_m)
@@ -515,13 +516,11 @@ class Planner:
             coarse = kernels.from_problem(coarse)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
         best = self._best_seed(coarse, p0, ic, seeds)
-
         solved = self._solve(problem, p0, ic, seeds[best], start, coarse)
-        z_opt, iterations, message, status = solved[:4]
 
         def options():
-            if z_opt is not None:
-                yield z_opt, status, message
+            if solved.z is not None:
+                yield solved.z, solved.status, solved.message
             yield seeds[best], "seed", f"seed {names[best]}"
             # Only when neither the solution nor the best seed is safe: all the others, by
             # their cost on the full grid.
@@ -531,15 +530,15 @@ class Planner:
                 yield seeds[i], "seed", f"seed {names[i]}"
 
         z, status, message, samples, margin, within = self._choose(problem, p0, ic, options())
-        terms = solved.terms if z is z_opt else None
+        terms = solved.terms if z is solved.z else None
         if terms is None:
             terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                                   samples.acceleration_mps2[1:])
         if margin < 0 or not within:
             status = "unsafe"
-        plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best], iterations,
-                    (time.perf_counter() - start) * 1e3, status, margin, within, message,
-                    self.aircraft)
+        plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best],
+                    solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
+                    within, message, self.aircraft)
         if status == "unsafe" and self._fallback is not None:
             finer = self._fallback._plan(x, t0, reference, field_, u, previous)
             if (finer.min_margin_m >= 0, finer.within_limits, finer.min_margin_m) > (
@@ -687,7 +686,7 @@ class Planner:
                coarse: CostProblem | None = None):
         """Solve from ``z0``: presolved on the coarse grid when ``coarse`` (the same cost on
         the coarse grid) is given and the configuration asks for it, then on the full grid.
-        Returns ``(z or None, iterations, message, status)``."""
+        Never raises: a failed presolve is polished from ``z0`` and said in the message."""
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
             return Solved(None, 0, "solver disabled", "seed")
@@ -697,22 +696,23 @@ class Planner:
         solve = kernels.levenberg_marquardt_fast if self.uses_kernels else levenberg_marquardt
         if self.uses_kernels and not isinstance(problem, kernels.FastCost):
             problem = kernels.from_problem(problem)
-        z, presolved, model = z0, 0, None
+        z, presolved, model, note = z0, 0, None, ""
         if cfg.presolve and coarse is not None:
             pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
             traj = AffineTrajectory(p0 + pos_ic @ ic, vel_ic @ ic, acc_ic @ ic, pos_free,
                                     vel_free, acc_free, self._coarse_spans)
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
-                            max_iterations=cfg.max_iterations, deadline=deadline,
-                            )
+                            max_iterations=cfg.max_iterations, deadline=deadline)
                 presolved = res.iterations
                 if np.all(np.isfinite(res.z)) and np.all(np.isfinite(res.hessian)):
                     # the polish's first step uses the presolve's model Hessian: the same cost
                     # sampled 5x more sparsely, at nearly the same point
                     z, model = res.z, res.hessian
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-                pass  # polish from the seed, as without presolve
+                else:
+                    note = "presolve returned non-finite values; "
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                note = f"presolve failed ({exc}); "  # polish from the seed
         traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
                                 grid.acc_ic[1:] @ ic, grid.pos_free[1:],
                                 grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
@@ -726,8 +726,8 @@ class Planner:
             return Solved(None, iterations, "solver returned non-finite values", "seed")
         message = res.message
         if cfg.presolve and coarse is not None:
-            message = (f"{presolved} iterations on the coarse grid, {res.iterations} on the "
-                       f"full grid: {message}")
+            message = (f"{note}{presolved} iterations on the coarse grid, {res.iterations} on "
+                       f"the full grid: {message}")
         return Solved(res.z, iterations, message, res.status, res.terms)
 
     def _solve_scipy(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64],
