@@ -696,8 +696,10 @@ class Planner:
         solve = kernels.levenberg_marquardt_fast if self.uses_kernels else levenberg_marquardt
         if self.uses_kernels and not isinstance(problem, kernels.FastCost):
             problem = kernels.from_problem(problem)
+        # (without a coarser grid, e.g. step_s == candidate_step_s, nothing to presolve on)
+        presolve = cfg.presolve and coarse is not None and self._every > 1
         z, presolved, model, note = z0, 0, None, ""
-        if cfg.presolve and coarse is not None:
+        if presolve:
             pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
             traj = AffineTrajectory(p0 + pos_ic @ ic, vel_ic @ ic, acc_ic @ ic, pos_free,
                                     vel_free, acc_free, self._coarse_spans)
@@ -725,7 +727,7 @@ class Planner:
         if not np.all(np.isfinite(res.z)):
             return Solved(None, iterations, "solver returned non-finite values", "seed")
         message = res.message
-        if cfg.presolve and coarse is not None:
+        if presolve:
             message = (f"{note}{presolved} iterations on the coarse grid, {res.iterations} on "
                        f"the full grid: {message}")
         return Solved(res.z, iterations, message, res.status, res.terms)
