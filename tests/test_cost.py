@@ -37,11 +37,19 @@ def aircraft():
     return aerosonde()
 
 
+# Long-range penalties (the defaults until December 2026): every term is active at the
+# margins of the gradient cases below (5-50 m beyond the buffer, 10-20 % from a limit). The
+# default cost's walls are checked by test_gradient_default_basis.
+LONG_RANGE = CostConfig(obstacle_scale=2000.0, obstacle_decay_per_m=0.05,
+                        limit_decay_per_pct=0.5)
+
+
 @pytest.fixture(scope="module")
 def planner(aircraft):
     # The paper's degree-6 Bezier: its plans fly close to the limits, which the gradient cases
     # below need; the default B-spline basis is checked by test_gradient_default_basis.
-    return Planner(aircraft, PlannerConfig(basis="bezier", degree=6, control_points=7))
+    return Planner(aircraft, PlannerConfig(basis="bezier", degree=6, control_points=7,
+                                           cost=LONG_RANGE))
 
 
 @pytest.fixture(scope="module")

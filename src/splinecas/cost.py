@@ -81,11 +81,11 @@ class CostConfig:
     speed_weight: float = 2.0e-3
     limit_weight: float = 1.0
     limit_scale: float = 200.0
-    limit_decay_per_pct: float = 0.5
+    limit_decay_per_pct: float = 2.0
     limit_margin_min_pct: float = 1.0
     obstacle_weight: float = 1.0
-    obstacle_scale: float = 2.0e3
-    obstacle_decay_per_m: float = 0.05
+    obstacle_scale: float = 3.0
+    obstacle_decay_per_m: float = 0.5
     obstacle_margin_min_m: float = 1.0
     obstacle_buffer_m: float = 20.0
     heading_weight: float = 1.0

@@ -874,7 +874,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (5,) hold the current point, its
     gradient, model Hessian and cost terms; ``st`` = [cost, mu, nu, iterations, status,
-    initialised (0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start with)]: status 0
+    initialised (0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start with, 3 yes and
+    still on that model: replaced by the model at ``z`` if its step fails)]: status 0
     running,
     1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible, 4 predicted
     decrease below tolerance (all "optimal"); the caller reports "iteration-limit" or
@@ -883,7 +884,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
-    if st[5] != 1.0:  # 0: start; 2: start with the model Hessian given in h
+    if st[5] == 0.0 or st[5] == 2.0:  # start (2: with the model Hessian given in h)
         st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone,
                                      st[5] == 0.0, g, h, tm)
@@ -891,7 +892,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
         st[2] = 2.0
         st[3] = 0.0
         st[4] = 0.0
-        st[5] = 1.0
+        st[5] = 3.0 if st[5] == 2.0 else 1.0  # 3: running on the given model
     f, mu, nu, it = st[0], st[1], st[2], int(st[3])
     status = 0
     a = np.empty((nz, nz))
@@ -912,6 +913,12 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             for c in range(nz):
                 a[r, c] = h[r, c] + mu * h_track[r, c]
         if not _cholesky_solve(a, rhs, work, step):
+            if st[5] == 3.0:  # the given model does not fit here: make the model at z
+                f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
+                                         h_track, p, lim, des_pos, des_vel, centers, zone,
+                                         True, g, h, tm)
+                st[5] = 1.0
+                continue
             mu, nu = mu * nu, nu * 2.0
             continue
         gs = 0.0
@@ -955,10 +962,16 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
                                      g, h, tm)
+            st[5] = 1.0
             rho = actual / predicted
             t = 2.0 * rho - 1.0
             mu *= max(1.0 / 3.0, 1.0 - t * t * t)
             nu = 2.0
+        elif st[5] == 3.0:  # rejected on the given model: make the model at z instead
+            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
+                                     g, h, tm)
+            st[5] = 1.0
         else:
             mu, nu = mu * nu, nu * 2.0
             if mu > 1e12:

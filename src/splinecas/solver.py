@@ -114,14 +114,16 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
     model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
         Model Hessian for the first step instead of the one at ``z0`` (the planner's polish
         starts with the presolve's: the same cost sampled more coarsely, near the same point).
+        If its step fails, the model at ``z0`` replaces it, without raising the damping.
     """
     shape = z0.shape
     z = z0.ravel().copy()
-    if model_hessian is None:
-        f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
-    else:
+    borrowed = model_hessian is not None  # until its step fails or one is accepted
+    if borrowed:
         f, g = _gradient(problem, traj, z.reshape(shape))
         h = np.array(model_hessian, dtype=float)
+    else:
+        f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
     mu, nu = 1.0, 2.0  # start half-damped: seeds are often far from the optimum
     status, message = "iteration-limit", "iteration budget reached"
     it = 0
@@ -135,6 +137,10 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
             chol = np.linalg.cholesky(h + mu * h_track)
             step = -np.linalg.solve(chol.T, np.linalg.solve(chol, g))
         except np.linalg.LinAlgError:
+            if borrowed:  # the given model does not fit here: make the model at z
+                f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+                borrowed = False
+                continue
             mu, nu = mu * nu, nu * 2.0
             continue
         predicted = -(g @ step + 0.5 * step @ (h @ step))
@@ -156,9 +162,13 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                 status, message = "optimal", "relative decrease below tolerance"
                 break
             f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+            borrowed = False
             rho = actual / predicted
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
+        elif borrowed:  # the given model's step failed: make the model at z instead
+            f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+            borrowed = False
         else:
             mu, nu = mu * nu, nu * 2.0
             if mu > 1e12:
