@@ -40,8 +40,7 @@ def aircraft():
 # Long-range penalties (the defaults until December 2026): every term is active at the
 # margins of the gradient cases below (5-50 m beyond the buffer, 10-20 % from a limit). The
 # default cost's walls are checked by test_gradient_default_basis.
-LONG_RANGE = CostConfig(obstacle_scale=2000.0, obstacle_decay_per_m=0.05,
-                        limit_decay_per_pct=0.5)
+LONG_RANGE = CostConfig.long_range()
 
 
 @pytest.fixture(scope="module")
@@ -490,3 +489,20 @@ def test_gradient_default_basis(name, default_planner):
     fd = finite_difference(default_planner, problem, p0, ic, z)
     rel = np.linalg.norm(grad - fd) / np.linalg.norm(fd)
     assert rel < 1e-5, f"{name}: relative gradient error {rel:.2e}"
+
+
+def test_long_range_preset_keeps_a_wider_margin(aircraft):
+    """CostConfig.long_range: the first default's shapes; the plan turns away earlier and
+    keeps tens of metres beyond the buffer, where the default keeps about the buffer."""
+    lr = CostConfig.long_range(heading_weight=2.0)
+    assert (lr.obstacle_scale, lr.obstacle_decay_per_m, lr.limit_decay_per_pct) == (
+        2000.0, 0.05, 0.5)
+    assert lr.heading_weight == 2.0 and lr.obstacle_buffer_m == CostConfig().obstacle_buffer_m
+    margins = {}
+    for name, cost in (("default", CostConfig()), ("long-range", lr)):
+        plan = Planner(aircraft, PlannerConfig(cost=cost)).plan(CRUISE, 0.0, REFERENCE,
+                                                               SCENARIO_B)
+        assert plan.safe
+        margins[name] = plan.min_margin_m - cost.obstacle_buffer_m
+    assert 0.0 < margins["default"] < 5.0
+    assert margins["long-range"] > 20.0

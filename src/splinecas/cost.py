@@ -43,8 +43,10 @@ class CostConfig:
 
     The defaults were chosen by experiment on the closed loop (see ``docs/method.md``,
     "Choosing the weights"): tracking weights so that a 100 m offset is recovered within about
-    a third of the horizon without approaching a limit; penalty scales so that a plan never
-    enters a protection zone or passes a limit while the penalties are negligible in cruise.
+    a third of the horizon without approaching a limit; penalties that are walls at the
+    buffer and at the last few percent of each limit, so that a plan keeps the buffer and the
+    limits while tracking within a few percent of the hard-constrained optimum.
+    :meth:`long_range` gives the earlier, wider-margin shapes.
 
     Parameters
     ----------
@@ -90,6 +92,22 @@ class CostConfig:
     obstacle_buffer_m: float = 20.0
     heading_weight: float = 1.0
     flight_path_weight: float = 1.0
+
+    @classmethod
+    def long_range(cls, **overrides: float) -> CostConfig:
+        """The first default's penalty shapes: an obstacle potential that reaches about 100 m
+        past the buffer (``A = 2000``, ``alpha = 0.05 /m``) and gentler limit walls
+        (``alpha = 0.5 /%``).
+
+        Plans then turn away earlier and keep 40-85 m beyond the buffer on the built-in
+        scenarios instead of about 1 m, at about twice the tracking cost of the
+        hard-constrained optimum; the solve is less stiff (p90 24 iterations instead of
+        45-60). ``overrides`` sets other fields.
+        """
+        values = {"obstacle_scale": 2.0e3, "obstacle_decay_per_m": 0.05,
+                  "limit_decay_per_pct": 0.5}
+        values.update(overrides)
+        return cls(**values)
 
     def __post_init__(self) -> None:
         for f in fields(self):
