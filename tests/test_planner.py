@@ -494,3 +494,19 @@ def test_presolve_failure_is_polished_from_the_seed(monkeypatch, aircraft, use_k
     assert plan.safe and plan.status in ("optimal", "iteration-limit")
     # the same optimum, found the long way
     assert plan.cost == pytest.approx(reference_plan.cost, rel=1e-3)
+
+
+def test_polish_budget(aircraft):
+    """polish_max_iterations bounds the full-grid polish after a presolve; 0 flies the
+    presolved plan (reported as "iteration-limit"), still safe here."""
+    with pytest.raises(ValueError, match="polish_max_iterations"):
+        PlannerConfig(polish_max_iterations=-1)
+    with pytest.raises(ValueError, match="polish_max_iterations"):
+        PlannerConfig(polish_max_iterations=True)
+    plan = Planner(aircraft, PlannerConfig(polish_max_iterations=0)).plan(
+        CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert ", 0 on the full grid" in plan.message
+    assert plan.status == "iteration-limit" and plan.safe
+    full = Planner(aircraft, PlannerConfig(polish_max_iterations=200)).plan(
+        CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert full.cost <= plan.cost

@@ -76,7 +76,7 @@ class PlannerConfig:
         (default), or SciPy's L-BFGS-B with the analytic gradient (the baseline), run on
         coefficients preconditioned by the tracking Hessian.
     max_iterations : int
-        Iteration budget of the solver (of the presolve and of the polish each).
+        Iteration budget of the solver (of the presolve; of the whole solve without one).
     time_budget_s : float or None
         Wall-time budget of the solver, s. Default None: only the iteration budget applies, so
         that results do not depend on the machine's load (campaigns must be reproducible);
@@ -108,6 +108,11 @@ class PlannerConfig:
         where the seeds are scored), then polish on the full grid from there. The optimum is
         the full grid's (the polish runs to the same tolerance); the coarse iterations cost a
         fifth as much, and the polish usually needs one or two steps.
+    polish_max_iterations : int
+        Iteration budget of the polish after a successful presolve (default 10). Next to a
+        zone's wall the solve is stiff and the polish could take 20-60 iterations of the full
+        grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
+        about 8 ms, and a capped polish reports ``"iteration-limit"``.
     use_kernels : bool or None
         Use the compiled kernels of :mod:`splinecas.kernels` (the ``fast`` extra, Numba) for
         the candidates, the cost and the solve: the same plan, 4x faster. None (default): when
@@ -131,6 +136,7 @@ class PlannerConfig:
     envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
     fallback_control_points: int | None = 32
     presolve: bool = True
+    polish_max_iterations: int = 10
     use_kernels: bool | None = None
 
     def __post_init__(self) -> None:
@@ -158,8 +164,10 @@ class PlannerConfig:
         if self.solver not in ("levenberg-marquardt", "scipy-lbfgsb"):
             raise ValueError(f"solver: expected 'levenberg-marquardt' or 'scipy-lbfgsb', "
                              f"got {self.solver!r}")
-        if not isinstance(self.max_iterations, int) or self.max_iterations < 0:
-            raise ValueError("max_iterations: expected a non-negative integer")
+        for name in ("max_iterations", "polish_max_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
         if not isinstance(self.presolve, bool):
             raise ValueError(f"presolve: expected True or False, got {self.presolve!r}")
         for name in ("horizon_s", "step_s", "time_budget_s", "candidate_step_s",
@@ -719,7 +727,8 @@ class Planner:
                                 grid.acc_ic[1:] @ ic, grid.pos_free[1:],
                                 grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
         try:
-            res = solve(problem, traj, self._h_track, z, max_iterations=cfg.max_iterations,
+            budget = cfg.polish_max_iterations if model is not None else cfg.max_iterations
+            res = solve(problem, traj, self._h_track, z, max_iterations=budget,
                         deadline=deadline, model_hessian=model)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             return Solved(None, presolved, f"solver failed: {exc}", "seed")
