@@ -115,7 +115,7 @@ class PlannerConfig:
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
     use_kernels : bool or None
         Use the compiled kernels of :mod:`splinecas.kernels` (the ``fast`` extra, Numba) for
-        the candidates, the cost and the solve: the same plan, 4x faster. None (default): when
+        the candidates, the cost and the solve: the same plan, 10-15x faster. None (default): when
         Numba is installed; False: the pure-NumPy reference path; True: require them.
     """
 
