@@ -455,9 +455,9 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
     n_pts = pos.shape[0]
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
-    a, alpha, dmin, curv = p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM], p[_CURV_LIM]
-    e_min, e_span = p[_EMIN_LIM], p[_ESPAN_LIM]
     a_o, alpha_o, dmin_o, curv_o = p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS], p[_CURV_OBS]
+    dy = np.empty(5)  # slopes and curvatures of _limit_values, not needed here
+    d2y = np.empty(5)
     s_lim = 0.0
     s_obs = 0.0
     gamma = 0.0
@@ -468,16 +468,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
         vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
-        s_lim += (_limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
-                              e_span)[0]
-                  + _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin, curv,
-                                e_min, e_span)[0]
-                  + _limit_pair(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv,
-                                e_min, e_span)[0]
-                  + _limit_pair(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv,
-                                e_min, e_span)[0]
-                  + _limit_pair(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin, curv,
-                                e_min, e_span)[0])
+        s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
         for o in range(n_obs):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
@@ -874,12 +865,11 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (5,) hold the current point, its
     gradient, model Hessian and cost terms; ``st`` = [cost, mu, nu, iterations, status,
-    initialised (0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start with, 3 yes and
-    still on that model: replaced by the model at ``z`` if its step fails)]: status 0
-    running,
-    1 stationary point, 2 relative decrease below tolerance, 3 no decrease possible, 4 predicted
-    decrease below tolerance (all "optimal"); the caller reports "iteration-limit" or
-    "time-limit" when still 0.
+    initialised]. Initialised: 0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start
+    with, 3 yes and still on that model (replaced by the model at ``z`` if its step fails).
+    Status: 0 running, 1 stationary point, 2 relative decrease below tolerance, 3 no decrease
+    possible, 4 predicted decrease below tolerance (all "optimal"); the caller reports
+    "iteration-limit" or "time-limit" when still 0.
     """
     n_free = z.shape[0]
     nz = 3 * n_free
@@ -982,9 +972,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
 # Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point",
-            "_flat_derivatives_kernel",
-            "_protect", "_simulate_kernel",
-            "_segment_kernel",
+            "_flat_derivatives_kernel", "_protect", "_simulate_kernel", "_segment_kernel",
             "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
             "_limit_values", "_tracking_sums", "_penalty_sums_below", "_cost_value",
             "_cost_eval", "_vg_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",

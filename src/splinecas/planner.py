@@ -42,8 +42,6 @@ from .splines import SplineBasis
 
 __all__ = ["Plan", "Planner", "PlannerConfig"]
 
-
-
 STATUSES = ("optimal", "iteration-limit", "time-limit", "seed", "unsafe")
 
 
@@ -382,7 +380,6 @@ class Planner:
         self._pos_free_t = np.ascontiguousarray(self.grid.pos_free[1:].T)
         self._vel_free_t = np.ascontiguousarray(self.grid.vel_free[1:].T)
         self._acc_free_t = np.ascontiguousarray(self.grid.acc_free[1:].T)
-        self._lim = aircraft.limits.as_array()
         self._warm_operators: dict[int, NDArray[np.float64]] = {}
         self._names: dict[tuple[str, ...], list[str]] = {}
         rows = slice(self._every, None, self._every)
@@ -399,19 +396,21 @@ class Planner:
                 fallback_control_points=None))
         # Preconditioner: the tracking terms are the quadratic z^T H0 z + ... with a constant
         # H0; solving in y = L^T z (H0 = L L^T) makes that part perfectly conditioned.
-        pf, vf = self.grid.pos_free[1:], self.grid.vel_free[1:]
-        n = pf.shape[0]
-        h0 = (2.0 / n) * (config.cost.position_weight * pf.T @ pf
-                          + config.cost.speed_weight * vf.T @ vf)
-        h0 += 1e-9 * np.trace(h0) * np.eye(h0.shape[0])
+        h0 = self._tracking_hessian(self.grid.pos_free[1:], self.grid.vel_free[1:])
         self._precondition = np.linalg.inv(np.linalg.cholesky(h0))  # L^-1
         self._h_track = np.kron(h0, np.eye(3))  # for z flattened row-major (n_free, 3)
-        pc, vc = self._coarse_maps[1], self._coarse_maps[3]
-        h0c = (2.0 / pc.shape[0]) * (config.cost.position_weight * pc.T @ pc
-                                     + config.cost.speed_weight * vc.T @ vc)
-        h0c += 1e-9 * np.trace(h0c) * np.eye(h0c.shape[0])
-        self._h_track_coarse = np.kron(h0c, np.eye(3))
+        self._h_track_coarse = np.kron(
+            self._tracking_hessian(self._coarse_maps[1], self._coarse_maps[3]), np.eye(3))
         self._coarse_spans = support_spans(self._coarse_maps[3], self._coarse_maps[5])
+
+    def _tracking_hessian(self, pos_free: NDArray[np.float64],
+                          vel_free: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Hessian (n_free, n_free) per axis of the time-averaged tracking terms on the rows
+        of these maps, regularised by 1e-9 of its trace (it is the damping metric too)."""
+        cost = self.config.cost
+        h0 = (2.0 / pos_free.shape[0]) * (cost.position_weight * pos_free.T @ pos_free
+                                          + cost.speed_weight * vel_free.T @ vel_free)
+        return h0 + 1e-9 * np.trace(h0) * np.eye(h0.shape[0])
 
     # ------------------------------------------------------------------ boundary
     def plan(self, state: ArrayLike, t_s: float, reference: Reference,
@@ -502,10 +501,15 @@ class Planner:
                      else previous.at([t0]).jerk_mps3[0])
         t_abs = t0 + self.grid.t_s
         ref_pos, ref_vel, _ = reference.sample(t_abs)
-        cost = CostProblem(self.aircraft, self.config.cost, ref_pos[1:], ref_vel[1:],
-                           field_.centers_at(t_abs[1:]), field_.radii_m)
+        cost = self._cost_on(slice(1, None), t_abs, ref_pos, ref_vel, field_)
         return ReplanSetup(x[:3].copy(), np.stack([vel0, acc0, jerk0]), t_abs, ref_pos,
                              ref_vel, cost)
+
+    def _cost_on(self, rows: slice, t_abs, ref_pos, ref_vel,
+                 field_: ObstacleField) -> CostProblem:
+        """The replan's cost on grid ``rows`` (the full grid: rows 1..N)."""
+        return CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
+                           field_.centers_at(t_abs[rows]), field_.radii_m)
 
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
               field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None) -> Plan:
@@ -517,9 +521,8 @@ class Planner:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
         # The same cost every candidate_step_s: seed scoring and presolve.
-        rows = slice(self._every, None, self._every)
-        coarse = CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
-                             field_.centers_at(t_abs[rows]), field_.radii_m)
+        coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
+                               field_)
         if self.uses_kernels:
             coarse = kernels.from_problem(coarse)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
@@ -603,9 +606,8 @@ class Planner:
         targets = kernels.candidate_fit_targets_fast(self.aircraft, x, demands,
                                                      cfg.candidate_step_s, n_coarse,
                                                      cfg.envelope, w_v, w_a)
-        rows = slice(every, None, every)
-        offset = np.concatenate([p0 + grid.pos_ic[rows] @ ic, w_v * (grid.vel_ic[rows] @ ic),
-                                 w_a * (grid.acc_ic[rows] @ ic)])
+        off = self._coarse_offset(p0, ic)
+        offset = np.concatenate([off[0], w_v * off[1], w_a * off[2]])
         z = (self._fit_coarse @ targets).reshape(grid.n_free, len(demands), 3)
         z -= (self._fit_coarse @ offset)[:, None, :]
         return z.transpose(1, 0, 2)
@@ -708,9 +710,9 @@ class Planner:
         presolve = cfg.presolve and coarse is not None and self._every > 1
         z, presolved, model, note = z0, 0, None, ""
         if presolve:
-            pos_ic, pos_free, vel_ic, vel_free, acc_ic, acc_free = self._coarse_maps
-            traj = AffineTrajectory(p0 + pos_ic @ ic, vel_ic @ ic, acc_ic @ ic, pos_free,
-                                    vel_free, acc_free, self._coarse_spans)
+            off = self._coarse_offset(p0, ic)
+            traj = AffineTrajectory(off[0], off[1], off[2], *self._coarse_maps[1::2],
+                                    self._coarse_spans)
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
                             max_iterations=cfg.max_iterations, deadline=deadline)
