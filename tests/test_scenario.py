@@ -444,7 +444,11 @@ def test_bad_values_are_rejected_with_file_and_key_path(case: str, tmp_path: Pat
     err = info.value
     assert err.source == str(path)
     assert err.key_path == key_path
-    assert str(err).startswith(f"{path}: {key_path}: expected ")
+    if err.problem is not None:       # an unknown key says so, not "expected"
+        assert err.problem.startswith("unknown key")
+        assert str(err).startswith(f"{path}: {key_path}: unknown key")
+    else:
+        assert str(err).startswith(f"{path}: {key_path}: expected ")
     assert fragment in err.expected
     assert "\n" not in str(err)
     # the same data in memory gives the same key path

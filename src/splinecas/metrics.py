@@ -7,14 +7,17 @@ and :func:`read_trajectory_csv` handle the files. Nothing here prints or plots.
 How each number is computed
 ---------------------------
 Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
-    The distance from the aircraft to the obstacle's *centre* over ``t >= appears_s``. Besides
-    the output samples, every step ``[t_k, t_k+1]`` is minimised analytically with the relative
-    position ``p(t) - c(t)`` taken linear within the step: exact for the obstacle (it moves in
-    a straight line) and a chord of the aircraft's arc (the chord sags from the arc by about
+    The distance from the aircraft to the obstacle's *true* centre
+    (``SimulationResult.obstacle_positions_m``: straight lines, manoeuvres, recorded tracks and
+    the traffic aircraft as flown; never what surveillance reported) over ``t >= appears_s``.
+    Besides the output samples, every step ``[t_k, t_k+1]`` is minimised analytically with the
+    relative position ``p(t) - c(t)`` taken linear within the step: exact for a straight-line
+    obstacle and a chord of the aircraft's arc otherwise (the chord sags from the arc by about
     ``V^2 dt^2 / (8 R)``, 3 cm for 30 m/s, 0.2 s and a 150 m turn radius). A step that
     contains ``appears_s`` is measured from the relative position interpolated at
     ``appears_s``. An obstacle that appears after the last sample was never met: its distance
-    and time are ``null`` and it is not violated.
+    and time are ``null`` and it is not violated. The traffic aircraft are listed after the
+    obstacles, with their ``radius_m``.
 ``violated``, ``violations``, ``min_clearance_m``
     ``min_distance_m < radius_m``; the count of violated obstacles; the smallest
     ``min_distance_m - radius_m`` (``null`` when no obstacle was met). Each obstacle also
@@ -36,8 +39,9 @@ Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
     ``count`` and the 50th / 99th percentiles (linear interpolation, ``numpy.percentile``) and
     maximum of ``solve_ms``; ``null`` without replans. Extra keys: ``fallbacks`` (replans in which
     the solver's result was not flown: status ``"seed"``, a seed flown because the solution was
-    not predicted safe; ``"unsafe"``; or a planner error, ``"error: ..."``; a solve stopped by
-    its iteration or time budget still flies an improved, safe plan and is not a fallback),
+    not predicted safe; ``"unsafe"``; or a planner error, ``ReplanRecord.error`` set, counted
+    apart in ``errors``; a solve stopped by its iteration or time budget still flies an
+    improved, safe plan and is not a fallback),
     ``unsafe`` (status ``"unsafe"``: no plan outside every zone and within the limits was
     found), ``statuses`` and ``reasons`` (counts per status and per reason).
 
@@ -65,13 +69,18 @@ if TYPE_CHECKING:
 __all__ = [
     "FORMAT_VERSION",
     "LIMIT_TOLERANCE",
+    "OBSTACLE_COLUMNS",
     "TRAJECTORY_COLUMNS",
+    "WIND_COLUMNS",
     "ClosestApproach",
     "closest_approach",
     "closest_approaches",
     "compute_metrics",
+    "read_obstacles_csv",
     "read_trajectory_csv",
     "write_metrics_json",
+    "write_obstacles_csv",
+    "write_run_files",
     "write_trajectory_csv",
 ]
 
@@ -82,21 +91,33 @@ TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "z_m", "speed_mps", "flight_path_deg"
                       "heading_deg", "bank_deg", "load_factor", "thrust_n")
 """Columns of ``trajectory.csv``, in order."""
 
+WIND_COLUMNS = ("wind_x_mps", "wind_y_mps", "wind_z_mps")
+"""Columns appended to ``trajectory.csv`` when the scenario has a ``wind`` section."""
+
+OBSTACLE_COLUMNS = ("t_s", "id", "x_m", "y_m", "z_m")
+"""Columns of ``obstacles.csv``, in order."""
+
 LIMIT_TOLERANCE = 1e-6
 """A limit counts as exceeded beyond this fraction of its interval's width."""
 
 _DECIMALS = 4
-_FALLBACK_STATUSES = ("seed", "unsafe")
+_FALLBACK_STATUSES = ("seed", "unsafe")      # PlanStatus.SEED, PlanStatus.UNSAFE (StrEnum)
 
 
-def is_fallback(status: str) -> bool:
-    """Whether a replan's status means the solver's result was not flown.
+def is_fallback(record: Any) -> bool:
+    """Whether a replan did not fly the solver's result.
 
-    ``"seed"`` (a seed flown because the solution was not predicted safe), ``"unsafe"`` (nothing
-    safe found) and planner errors (``"error: ..."``) are fallbacks; a solve stopped by its
-    iteration or time budget still flies an improved, safe plan and is not.
+    Parameters
+    ----------
+    record : ReplanRecord
+        A replan. Its fields are read: ``error`` set (the planner raised and the plan being
+        flown was kept), or ``status`` ``"seed"`` (a seed flown because the solution was not
+        predicted safe) or ``"unsafe"`` (nothing safe found). A solve stopped by its
+        iteration or time budget still flies an improved, safe plan and is not a fallback.
     """
-    return status in _FALLBACK_STATUSES or status.startswith("error")
+    if getattr(record, "error", None) is not None:
+        return True
+    return str(getattr(record, "status", record)) in _FALLBACK_STATUSES
 
 
 @dataclass(frozen=True)
@@ -180,9 +201,15 @@ def closest_approach(t_s: ArrayLike, points_m: ArrayLike, center_m: ArrayLike,
 def _closest_approach(t: NDArray[np.float64], p: NDArray[np.float64], c0: NDArray[np.float64],
                       v: NDArray[np.float64], appears_s: float,
                       ) -> tuple[float, float, NDArray[np.float64]] | None:
+    return _closest_sampled(t, p, c0[None, :] + v[None, :] * t[:, None], appears_s)
+
+
+def _closest_sampled(t: NDArray[np.float64], p: NDArray[np.float64], q: NDArray[np.float64],
+                     appears_s: float) -> tuple[float, float, NDArray[np.float64]] | None:
+    """Closest approach of track ``p`` to sampled positions ``q`` (both (N, 3) at ``t``)."""
     if t[-1] < appears_s:
         return None
-    rel = p - (c0[None, :] + v[None, :] * t[:, None])
+    rel = p - q
     if t.size == 1:
         return float(np.linalg.norm(rel[0])), float(t[0]), p[0].copy()
     r0, d = rel[:-1], np.diff(rel, axis=0)
@@ -215,7 +242,9 @@ def _check_result(result: SimulationResult) -> None:
 
 
 def closest_approaches(result: SimulationResult) -> list[ClosestApproach]:
-    """The closest approach to each of the scenario's obstacles, in scenario order.
+    """The closest approach to each obstacle's and traffic aircraft's true position.
+
+    In the order of ``result.obstacle_ids`` (the scenario's obstacles, then its traffic).
 
     Parameters
     ----------
@@ -233,16 +262,19 @@ def closest_approaches(result: SimulationResult) -> list[ClosestApproach]:
 def _closest_approaches(result: SimulationResult) -> list[ClosestApproach]:
     t = np.asarray(result.t_s, dtype=float)
     p = np.asarray(result.position_m, dtype=float)
+    truth = np.asarray(result.obstacle_positions_m, dtype=float)
     out = []
-    for ob in result.scenario.obstacles:
-        c0, v = np.asarray(ob.center_m, dtype=float), np.asarray(ob.velocity_mps, dtype=float)
-        found = _closest_approach(t, p, c0, v, ob.appears_s)
+    for ident, radius, appears, q in zip(result.obstacle_ids, result.obstacle_radii_m,
+                                         result.obstacle_appears_s, truth, strict=True):
+        found = _closest_sampled(t, p, q, float(appears))
         if found is None:
-            out.append(ClosestApproach(ob.id, ob.radius_m, None, None, None, None))
+            out.append(ClosestApproach(ident, float(radius), None, None, None, None))
             continue
         dist, when, point = found
-        centre = c0 + v * when
-        out.append(ClosestApproach(ob.id, ob.radius_m, dist, when,
+        i = min(int(np.searchsorted(t, when, side="right")) - 1, t.size - 2) if t.size > 1 else 0
+        frac = (when - t[i]) / (t[i + 1] - t[i]) if t.size > 1 else 0.0
+        centre = q[i] + frac * (q[i + 1] - q[i]) if t.size > 1 else q[0]
+        out.append(ClosestApproach(ident, float(radius), dist, when,
                                    (float(point[0]), float(point[1]), float(point[2])),
                                    (float(centre[0]), float(centre[1]), float(centre[2]))))
     return out
@@ -305,8 +337,9 @@ def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
         "solve_ms_p50": _percentile(solve, 50.0),
         "solve_ms_p99": _percentile(solve, 99.0),
         "solve_ms_max": float(solve.max()) if solve.size else None,
-        "fallbacks": sum(1 for r in result.replans if is_fallback(r.status)),
-        "unsafe": sum(1 for r in result.replans if r.status == "unsafe"),
+        "fallbacks": sum(1 for r in result.replans if is_fallback(r)),
+        "errors": sum(1 for r in result.replans if getattr(r, "error", None) is not None),
+        "unsafe": sum(1 for r in result.replans if str(r.status) == "unsafe"),
         "statuses": dict(Counter(str(r.status) for r in result.replans)),
         "reasons": dict(Counter(str(r.reason) for r in result.replans)),
     }
@@ -393,7 +426,7 @@ def write_metrics_json(metrics: Mapping[str, Any], path: str | os.PathLike) -> P
     return out
 
 
-def _trajectory_table(result: SimulationResult) -> NDArray[np.float64]:
+def _trajectory_table(result: Any, wind: bool = False) -> NDArray[np.float64]:
     deg = 180.0 / math.pi
     heading = np.round(np.asarray(result.heading_rad, dtype=float) * deg, 6)
     heading = 180.0 - np.mod(180.0 - heading, 360.0)          # wrapped to (-180, 180]
@@ -404,14 +437,32 @@ def _trajectory_table(result: SimulationResult) -> NDArray[np.float64]:
         np.asarray(result.flight_path_rad, dtype=float) * deg, heading,
         np.asarray(result.bank_rad, dtype=float) * deg,
         np.asarray(result.load_factor, dtype=float), np.asarray(result.thrust_n, dtype=float),
+        *((np.asarray(result.wind_mps, dtype=float),) if wind else ()),
     ])
+
+
+def _has_wind(result: Any) -> bool:
+    scenario = getattr(result, "scenario", None)
+    return scenario is not None and getattr(scenario, "wind", None) is not None
+
+
+def _write_table(path: str | os.PathLike, columns: tuple[str, ...],
+                 table: NDArray[np.float64]) -> Path:
+    out = Path(path)
+    with out.open("w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(columns) + "\n")
+        np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+    return out
 
 
 def write_trajectory_csv(result: SimulationResult, path: str | os.PathLike) -> Path:
     """Write ``trajectory.csv``: one row per output sample, columns :data:`TRAJECTORY_COLUMNS`.
 
     Angles are in degrees, heading wrapped to (-180, 180]; every value is written with
-    6 decimals (1 um, 1e-6 deg). The header line is the column names joined by commas.
+    6 decimals (1 um, 1e-6 deg). The header line is the column names joined by commas. When
+    the scenario has a ``wind`` section the columns :data:`WIND_COLUMNS` follow (the wind at
+    the aircraft on each step, gusts included, m/s); ``x, y, z`` stay ground positions and
+    ``speed_mps`` the airspeed.
 
     Parameters
     ----------
@@ -426,16 +477,100 @@ def write_trajectory_csv(result: SimulationResult, path: str | os.PathLike) -> P
         The file written.
     """
     _check_result(result)
+    wind = _has_wind(result)
+    columns = TRAJECTORY_COLUMNS + (WIND_COLUMNS if wind else ())
+    return _write_table(path, columns, _trajectory_table(result, wind))
+
+
+def write_obstacles_csv(result: SimulationResult, path: str | os.PathLike) -> Path:
+    """Write ``obstacles.csv``: every obstacle's and traffic aircraft's true position.
+
+    One row per (output step, obstacle), time-major, columns :data:`OBSTACLE_COLUMNS`
+    (static obstacles included, before their ``appears_s`` too); 6 decimals.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run (``obstacle_ids``, ``obstacle_positions_m``).
+    path : str or path-like
+        Output file; its directory must exist.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    _check_result(result)
+    t = np.asarray(result.t_s, dtype=float)
+    q = np.asarray(result.obstacle_positions_m, dtype=float)      # (K, N, 3)
+    ids = list(result.obstacle_ids)
     out = Path(path)
-    table = _trajectory_table(result)
     with out.open("w", encoding="utf-8", newline="\n") as fh:
-        fh.write(",".join(TRAJECTORY_COLUMNS) + "\n")
-        np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+        fh.write(",".join(OBSTACLE_COLUMNS) + "\n")
+        for j, ident in enumerate(ids):
+            if "," in ident or "\n" in ident or '"' in ident:
+                ids[j] = '"' + ident.replace('"', '""') + '"'
+        lines = []
+        for n in range(t.size):
+            for j, ident in enumerate(ids):
+                x, y, z = q[j, n]
+                lines.append(f"{t[n]:.6f},{ident},{x:.6f},{y:.6f},{z:.6f}\n")
+        fh.write("".join(lines))
     return out
 
 
+def read_obstacles_csv(path: str | os.PathLike) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """Read an ``obstacles.csv`` back: per id, arrays ``t_s``, ``x_m``, ``y_m``, ``z_m``."""
+    import csv
+
+    src = Path(path)
+    out: dict[str, dict[str, list[float]]] = {}
+    with src.open(encoding="utf-8", newline="") as fh:
+        reader = csv.reader(fh)
+        header = tuple(next(reader, ()))
+        if header != OBSTACLE_COLUMNS:
+            raise ValueError(f"path: expected {src} to start with the header "
+                             f"{','.join(OBSTACLE_COLUMNS)!r}, got {','.join(header)!r}")
+        for row in reader:
+            entry = out.setdefault(row[1], {k: [] for k in ("t_s", "x_m", "y_m", "z_m")})
+            for key, cell in zip(("t_s", "x_m", "y_m", "z_m"), (row[0], *row[2:5]), strict=True):
+                entry[key].append(float(cell))
+    return {ident: {k: np.array(v) for k, v in cols.items()} for ident, cols in out.items()}
+
+
+def write_run_files(result: SimulationResult, out_dir: str | os.PathLike) -> list[Path]:
+    """Write the run's data files into ``out_dir`` (format 1, second edition).
+
+    ``metrics.json``, ``trajectory.csv``, ``obstacles.csv`` (when there are obstacles or
+    traffic) and one ``trajectory-<id>.csv`` per traffic aircraft (the ownship's columns).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    out_dir : str or path-like
+        An existing folder.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    folder = Path(out_dir)
+    files = [write_metrics_json(compute_metrics(result), folder / "metrics.json"),
+             write_trajectory_csv(result, folder / "trajectory.csv")]
+    if len(result.obstacle_ids):
+        files.append(write_obstacles_csv(result, folder / "obstacles.csv"))
+    wind = _has_wind(result)
+    columns = TRAJECTORY_COLUMNS + (WIND_COLUMNS if wind else ())
+    for tr in result.traffic:
+        files.append(_write_table(folder / f"trajectory-{tr.id}.csv", columns,
+                                  _trajectory_table(tr, wind)))
+    return files
+
+
 def read_trajectory_csv(path: str | os.PathLike) -> dict[str, NDArray[np.float64]]:
-    """Read a ``trajectory.csv`` back.
+    """Read a ``trajectory.csv`` (or a ``trajectory-<id>.csv``) back.
 
     Parameters
     ----------
@@ -445,18 +580,21 @@ def read_trajectory_csv(path: str | os.PathLike) -> dict[str, NDArray[np.float64
     Returns
     -------
     dict of str to ndarray
-        One float array (N,) per column of :data:`TRAJECTORY_COLUMNS`, in file units.
+        One float array (N,) per column of :data:`TRAJECTORY_COLUMNS` (and of
+        :data:`WIND_COLUMNS` when present), in file units.
     """
     src = Path(path)
     with src.open(encoding="utf-8") as fh:
         header = fh.readline().strip()
-        if tuple(header.split(",")) != TRAJECTORY_COLUMNS:
+        columns = tuple(header.split(","))
+        if columns not in (TRAJECTORY_COLUMNS, TRAJECTORY_COLUMNS + WIND_COLUMNS):
             raise ValueError(f"path: expected {src} to start with the header "
-                             f"{','.join(TRAJECTORY_COLUMNS)!r}, got {header!r}")
+                             f"{','.join(TRAJECTORY_COLUMNS)!r} (optionally followed by "
+                             f"{','.join(WIND_COLUMNS)!r}), got {header!r}")
         table = np.loadtxt(fh, delimiter=",", dtype=float, ndmin=2)
     if table.size == 0:
-        table = np.empty((0, len(TRAJECTORY_COLUMNS)))
-    if table.shape[1] != len(TRAJECTORY_COLUMNS):
-        raise ValueError(f"path: expected {len(TRAJECTORY_COLUMNS)} columns in {src}, "
+        table = np.empty((0, len(columns)))
+    if table.shape[1] != len(columns):
+        raise ValueError(f"path: expected {len(columns)} columns in {src}, "
                          f"got {table.shape[1]}")
-    return {name: table[:, j].copy() for j, name in enumerate(TRAJECTORY_COLUMNS)}
+    return {name: table[:, j].copy() for j, name in enumerate(columns)}

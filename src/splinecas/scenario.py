@@ -15,6 +15,7 @@ can be written to files and read back unchanged.
 
 from __future__ import annotations
 
+import difflib
 import json
 import math
 import os
@@ -35,6 +36,7 @@ from pydantic import (
     ConfigDict,
     Field,
     Strict,
+    StrictBool,
     ValidationError,
 )
 from pydantic_core import PydanticCustomError
@@ -42,6 +44,10 @@ from pydantic_core import PydanticCustomError
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
+from .world.motion import IntruderMotion, Manoeuvre, Motion, RecordedTrack, TrackFileError
+from .world.surveillance import SurveillanceSettings
+from .world.traffic import TrafficAircraft, pair_radius_m
+from .world.wind import TURBULENCE_LEVELS, WindSettings
 
 __all__ = [
     "FORMAT_VERSION",
@@ -49,6 +55,7 @@ __all__ = [
     "PlannerSettings",
     "Scenario",
     "ScenarioError",
+    "SettingError",
     "builtin_scenario_names",
     "default_turn_radius_m",
     "load_scenario",
@@ -61,6 +68,12 @@ FORMAT_VERSION = 1
 
 DEFAULT_TURN_BANK_DEG = 20.0
 """Bank angle that sets the default waypoint fillet radius ``V^2 / (g tan(20 deg))``, deg."""
+
+MAX_STEPS = 1_000_000
+"""Most output steps a run may have (``duration_s / step_s``): 55 h at 0.2 s."""
+
+MAX_OBSTACLE_SAMPLES = 20_000_000
+"""Most (obstacle or aircraft) x (horizon or run step) samples a run may hold."""
 
 _FILE_SUFFIXES = (".yaml", ".yml", ".json")
 _BUILTIN_PREFIX = "builtin:"
@@ -87,25 +100,37 @@ class ScenarioError(ValueError):
         1-based line in the file, when known (YAML files).
     column : int, optional
         1-based column, when known (syntax errors).
+    problem : str, optional
+        What is wrong when it is not a value (``"unknown key"``); the message then reads
+        ``KEY.PATH: PROBLEM`` instead of ``KEY.PATH: expected EXPECTED``.
+    suggestion : str, optional
+        The known key closest to a misspelled one.
 
     Notes
     -----
     ``str(error)`` is one line: ``SOURCE: KEY.PATH: expected EXPECTED`` followed by
     ``(line L)`` when the line is known; without a key path it is ``SOURCE: expected ...``.
+    An unknown key reads ``SOURCE: KEY.PATH: unknown key; did you mean SUGGESTION?``.
     """
 
     def __init__(self, source: str, key_path: str, expected: str, line: int | None = None,
-                 column: int | None = None) -> None:
+                 column: int | None = None, problem: str | None = None,
+                 suggestion: str | None = None) -> None:
         self.source = source
         self.key_path = key_path
         self.expected = expected
         self.line = line
         self.column = column
+        self.problem = problem
+        self.suggestion = suggestion
         super().__init__(self._text())
 
     def _text(self) -> str:
         where = f"{self.source}: {self.key_path}" if self.key_path else self.source
-        text = f"{where}: expected {self.expected}"
+        if self.problem is not None:
+            text = f"{where}: {self.problem}"
+        else:
+            text = f"{where}: expected {self.expected}"
         if self.line is not None:
             text += f" (line {self.line}" + (f", column {self.column})" if self.column else ")")
         return " ".join(text.split())          # always one line
@@ -114,7 +139,32 @@ class ScenarioError(ValueError):
         return self._text()
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (type(self), (self.source, self.key_path, self.expected, self.line, self.column))
+        return (type(self), (self.source, self.key_path, self.expected, self.line, self.column,
+                             self.problem, self.suggestion))
+
+
+class SettingError(ValueError):
+    """A value the scenario's dataclasses do not accept, as ``key`` and ``expected``.
+
+    Raised by the constructors of this module (``PlannerSettings``, ``OwnshipInitial``,
+    ``Scenario``); the parser turns it into a :class:`ScenarioError` by reading the two
+    fields (no message parsing).
+
+    Parameters
+    ----------
+    key : str
+        Key path relative to the object being built (``"replan_s"``, ``"obstacles[2]"``).
+    expected : str
+        What was expected, and what was found.
+    """
+
+    def __init__(self, key: str, expected: str) -> None:
+        self.key = key
+        self.expected = expected
+        super().__init__(f"{key}: expected {expected}" if key else f"expected {expected}")
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.key, self.expected))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -123,14 +173,14 @@ class ScenarioError(ValueError):
 def _finite(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
             or not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        raise SettingError(name, f"a finite number, got {value!r}")
     return float(value)
 
 
 def _positive(name: str, value: Any) -> float:
     out = _finite(name, value)
     if not out > 0.0:
-        raise ValueError(f"{name}: expected a number greater than 0, got {value!r}")
+        raise SettingError(name, f"a number greater than 0, got {value!r}")
     return out
 
 
@@ -140,14 +190,14 @@ def _vector3(name: str, value: Any) -> tuple[float, float, float]:
     except TypeError:
         items = ()
     if len(items) != 3 or isinstance(value, str):
-        raise ValueError(f"{name}: expected 3 finite numbers [x, y, z], got {value!r}")
+        raise SettingError(name, f"3 finite numbers [x, y, z], got {value!r}")
     x, y, z = (_finite(name, v) for v in items)
     return x, y, z
 
 
 def _integer(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
+        raise SettingError(name, f"an integer, got {value!r}")
     return int(value)
 
 
@@ -186,7 +236,7 @@ class OwnshipInitial:
         object.__setattr__(self, "heading_rad", _finite("heading_rad", self.heading_rad))
         gamma = _finite("flight_path_rad", self.flight_path_rad)
         if not abs(gamma) < 0.5 * math.pi:
-            raise ValueError(f"flight_path_rad: expected an angle inside (-pi/2, pi/2), "
+            raise SettingError("flight_path_rad", f"an angle inside (-pi/2, pi/2), "
                              f"got {self.flight_path_rad!r}")
         object.__setattr__(self, "flight_path_rad", gamma)
 
@@ -214,9 +264,15 @@ class PlannerSettings:
         is ``"bezier"`` with degree 6).
     degree : int, optional
         Polynomial degree of the basis, ``>= 3`` (default 5).
-    control_points : int, optional
+    control_points : int or None, optional
         Number of control points per axis, ``>= degree + 1``; exactly ``degree + 1`` for
-        ``"bezier"`` (default 12 for a B-spline, ``degree + 1`` for a Bezier).
+        ``"bezier"``. None (default): ``max(12, degree + 1)`` for a B-spline, ``degree + 1``
+        for a Bezier.
+
+    Notes
+    -----
+    This class is the one place where the file's planner settings get their defaults and
+    their rules: the file schema only checks types and reads missing keys as these defaults.
     """
 
     horizon_s: float = 100.0
@@ -224,34 +280,38 @@ class PlannerSettings:
     replan_s: float = 10.0
     basis: str = "bspline"
     degree: int = 5
-    control_points: int = 12
+    control_points: int | None = None
 
     def __post_init__(self) -> None:
+        if self.control_points is None:
+            degree = _integer("degree", self.degree)
+            object.__setattr__(self, "control_points",
+                               degree + 1 if self.basis == "bezier" else max(12, degree + 1))
         for name in ("horizon_s", "step_s", "replan_s"):
             object.__setattr__(self, name, _positive(name, getattr(self, name)))
         if self.replan_s < self.step_s:
-            raise ValueError(f"replan_s: expected at least step_s = {_fmt(self.step_s)} s, "
+            raise SettingError("replan_s", f"at least step_s = {_fmt(self.step_s)} s, "
                              f"got {_fmt(self.replan_s)}")
         if self.horizon_s < self.replan_s:
-            raise ValueError(f"horizon_s: expected at least replan_s = {_fmt(self.replan_s)} s, "
+            raise SettingError("horizon_s", f"at least replan_s = {_fmt(self.replan_s)} s, "
                              f"got {_fmt(self.horizon_s)}")
         for name in ("horizon_s", "replan_s"):
             steps = getattr(self, name) / self.step_s
             if abs(steps - round(steps)) > 1e-9:
-                raise ValueError(f"{name}: expected a whole number of steps of step_s = "
+                raise SettingError(name, f"a whole number of steps of step_s = "
                                  f"{_fmt(self.step_s)} s, got {_fmt(getattr(self, name))} s "
                                  f"({steps:.6g} steps)")
         if self.basis not in _BASES:
-            raise ValueError(f"basis: expected 'bezier' or 'bspline', got {self.basis!r}")
+            raise SettingError("basis", f"'bezier' or 'bspline', got {self.basis!r}")
         degree = _integer("degree", self.degree)
         if degree < 3:
-            raise ValueError(f"degree: expected an integer >= 3, got {degree}")
+            raise SettingError("degree", f"an integer >= 3, got {degree}")
         points = _integer("control_points", self.control_points)
         if points < degree + 1:
-            raise ValueError(f"control_points: expected an integer >= degree + 1 = {degree + 1}, "
+            raise SettingError("control_points", f"an integer >= degree + 1 = {degree + 1}, "
                              f"got {points}")
         if self.basis == "bezier" and points != degree + 1:
-            raise ValueError(f"control_points: expected degree + 1 = {degree + 1} for basis "
+            raise SettingError("control_points", f"degree + 1 = {degree + 1} for basis "
                              f"'bezier' (one polynomial piece), got {points}")
         object.__setattr__(self, "degree", degree)
         object.__setattr__(self, "control_points", points)
@@ -286,21 +346,77 @@ def _scenario_problem(s: Scenario) -> tuple[str, str] | None:
     if not _speed_within(limits, s.reference.speed_mps):
         return ("reference.speed_mps", f"a speed within the aircraft's limits [{_fmt(lo)}, "
                 f"{_fmt(hi)}] m/s, got {_fmt(s.reference.speed_mps)}")
-    first_use: dict[str, int] = {}
-    for i, ob in enumerate(s.obstacles):
-        if ob.id in first_use:
-            return (f"obstacles[{i}].id", f"a unique id, {ob.id!r} is already used by "
-                    f"obstacles[{first_use[ob.id]}]")
-        first_use[ob.id] = i
-    own = np.asarray(s.ownship.position_m)
-    for i, ob in enumerate(s.obstacles):
-        if ob.appears_s > 0.0:
-            continue
-        distance = float(np.linalg.norm(own - np.asarray(ob.center_m)))
-        if distance <= ob.radius_m:
-            return (f"obstacles[{i}]", f"a protection zone that does not contain the ownship at "
-                    f"t = 0 s: the ownship is {_fmt(distance)} m from center_m, radius_m is "
-                    f"{_fmt(ob.radius_m)}")
+    first_use: dict[str, str] = {}
+    named = [(f"obstacles[{i}]", ob.id) for i, ob in enumerate(s.obstacles)]
+    named += [(f"traffic[{i}]", tr.id) for i, tr in enumerate(s.traffic)]
+    for where, ident in named:
+        if ident in first_use:
+            return (f"{where}.id", f"a unique id, {ident!r} is already used by "
+                    f"{first_use[ident]}")
+        first_use[ident] = where
+    flyers = [("the ownship", "", np.asarray(s.ownship.position_m), None)]
+    flyers += [(f"traffic[{i}] ({tr.id})", f"traffic[{i}]", np.asarray(tr.position_m),
+                tr.radius_m) for i, tr in enumerate(s.traffic)]
+    for name, _where, pos, _ in flyers:
+        for i, ob in enumerate(s.obstacles):
+            if ob.appears_s > 0.0:
+                continue
+            distance = float(np.linalg.norm(pos - np.asarray(ob.center_m)))
+            if distance <= ob.radius_m:
+                return (f"obstacles[{i}]", f"a protection zone that does not contain {name} at "
+                        f"t = 0 s: it is {_fmt(distance)} m from center_m, radius_m is "
+                        f"{_fmt(ob.radius_m)}")
+    for a in range(len(flyers)):
+        for b in range(a + 1, len(flyers)):
+            radius = pair_radius_m(flyers[a][3], flyers[b][3])
+            distance = float(np.linalg.norm(flyers[a][2] - flyers[b][2]))
+            if distance <= radius:
+                return (f"{flyers[b][1]}.start.position_m", f"a start at least radius_m = "
+                        f"{_fmt(radius)} m from {flyers[a][0]}, got {_fmt(distance)} m")
+    if s.wind is not None:
+        refs = [("reference", s.reference, s.aircraft)]
+        refs += [(f"traffic[{i}].reference", tr.reference, tr.aircraft)
+                 for i, tr in enumerate(s.traffic)]
+        for where, ref, aircraft in refs:
+            problem = _wind_problem(ref, aircraft, np.asarray(s.wind.velocity_mps))
+            if problem is not None:
+                return (f"{where}.speed_mps", problem)
+    return None
+
+
+def _reference_directions(reference: Reference) -> list[tuple[str, NDArray[np.float64]]]:
+    """Unit ground-track directions a reference flies, named for messages (turns sampled)."""
+    if isinstance(reference, LineReference):
+        g, h = reference.line_flight_path_rad, reference.line_heading_rad
+        return [("the line", np.array([math.cos(g) * math.cos(h), math.cos(g) * math.sin(h),
+                                       math.sin(g)]))]
+    points = np.asarray(reference.points_m, dtype=float)
+    seg = np.diff(points, axis=0)
+    dirs = seg / np.linalg.norm(seg, axis=1)[:, None]
+    out = [(f"the segment to points_m[{i + 1}]", d) for i, d in enumerate(dirs)]
+    for i in range(len(dirs) - 1):              # the turn at points_m[i + 1], sampled
+        for f in np.linspace(0.0, 1.0, 17)[1:-1]:
+            d = (1 - f) * dirs[i] + f * dirs[i + 1]
+            norm = np.linalg.norm(d)
+            if norm > 1e-9:
+                out.append((f"the turn at points_m[{i + 1}]", d / norm))
+    return out
+
+
+def _wind_problem(reference: Reference, aircraft: AircraftParams,
+                  wind: NDArray[np.float64]) -> str | None:
+    """Why a reference's ground speed cannot be flown in a steady wind, or None.
+
+    The reference's ``speed_mps`` is a ground speed along its path; the airspeed it needs is
+    ``|speed * direction - wind|``, which must lie within the aircraft's speed limits.
+    """
+    lo, hi = aircraft.limits.speed_mps
+    for name, d in _reference_directions(reference):
+        air = float(np.linalg.norm(reference.speed_mps * d - wind))
+        if not lo <= air <= hi:
+            return (f"a ground speed the aircraft can fly in the wind: along {name} the wind "
+                    f"{[_fmt(v) for v in wind]} m/s demands an airspeed of {_fmt(air)} m/s, "
+                    f"outside the aircraft's limits [{_fmt(lo)}, {_fmt(hi)}] m/s")
     return None
 
 
@@ -329,6 +445,18 @@ class Scenario:
     source : str or None, optional
         Where the scenario came from (file path, ``"builtin:<name>"``, ``"<memory>"``); not part
         of equality.
+    motions : tuple of Motion, optional
+        The true motion of each obstacle (same order), when any obstacle has ``manoeuvres`` or
+        a ``track_csv``; empty (default): every obstacle flies its straight line.
+    surveillance : SurveillanceSettings or None, optional
+        What the aircraft are told of moving obstacles and of each other; None (default):
+        their current position and velocity, exactly.
+    wind : WindSettings or None, optional
+        Steady wind and turbulence; None (default): calm air.
+    right_of_way : bool, optional
+        The ``rules.right_of_way`` key (stored; see ``docs/world.md``).
+    traffic : tuple of TrafficAircraft, optional
+        Other equipped aircraft.
 
     Notes
     -----
@@ -345,27 +473,51 @@ class Scenario:
     obstacles: tuple[SphereObstacle, ...] = ()
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     source: str | None = field(default=None, compare=False)
+    motions: tuple[Motion, ...] = ()
+    surveillance: SurveillanceSettings | None = None
+    wind: WindSettings | None = None
+    right_of_way: bool = False
+    traffic: tuple[TrafficAircraft, ...] = ()
+
+    def obstacle_motions(self) -> tuple[Motion, ...]:
+        """The true motion of every obstacle, in order (straight lines unless given)."""
+        if self.motions:
+            return self.motions
+        return tuple(IntruderMotion(ob.center_m, ob.velocity_mps) for ob in self.obstacles)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
+            raise SettingError("name", f"a non-empty string, got {self.name!r}")
         if not isinstance(self.description, str):
-            raise ValueError(f"description: expected a string, got {self.description!r}")
+            raise SettingError("description", f"a string, got {self.description!r}")
         object.__setattr__(self, "duration_s", _positive("duration_s", self.duration_s))
         for name, kind in (("aircraft", AircraftParams), ("ownship", OwnshipInitial),
                            ("reference", Reference), ("planner", PlannerSettings)):
             if not isinstance(getattr(self, name), kind):
-                raise ValueError(f"{name}: expected a {kind.__name__}, "
+                raise SettingError(name, f"a {kind.__name__}, "
                                  f"got {type(getattr(self, name)).__name__}")
         obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, SphereObstacle):
-                raise ValueError(f"obstacles[{i}]: expected a SphereObstacle, "
+                raise SettingError(f"obstacles[{i}]", f"a SphereObstacle, "
                                  f"got {type(ob).__name__}")
         object.__setattr__(self, "obstacles", obstacles)
+        motions = tuple(self.motions)
+        if motions and (len(motions) != len(obstacles)
+                        or not all(isinstance(m, Motion) for m in motions)):
+            raise SettingError("motions", f"one Motion per obstacle ({len(obstacles)}) or none")
+        object.__setattr__(self, "motions", motions)
+        object.__setattr__(self, "traffic", tuple(self.traffic))
+        for name, kind in (("surveillance", SurveillanceSettings), ("wind", WindSettings)):
+            if getattr(self, name) is not None and not isinstance(getattr(self, name), kind):
+                raise SettingError(name, f"a {kind.__name__} or None")
+        for i, tr in enumerate(self.traffic):
+            if not isinstance(tr, TrafficAircraft):
+                raise SettingError(f"traffic[{i}]", f"a TrafficAircraft, got "
+                                   f"{type(tr).__name__}")
         problem = _scenario_problem(self)
         if problem is not None:
-            raise ValueError(f"{problem[0]}: expected {problem[1]}")
+            raise SettingError(f"{problem[0]}", f"{problem[1]}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -475,9 +627,52 @@ class _WaypointsModel(_Model):
     turn_radius_m: _Pos | None = None
 
 
+_NonNeg = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
+_Seed = Annotated[int, Strict(), Field(ge=0)]
+
+
+class _ManoeuvreModel(_Model):
+    start_s: _NonNeg
+    duration_s: _Pos
+    turn_rate_deg_s: _Num = 0.0
+    accel_mps2: _Num = 0.0
+    climb_mps: _Num = 0.0
+
+
+class _SurveillanceModel(_Model):
+    update_s: _Pos = 1.0
+    position_sigma_m: _NonNeg = 0.0
+    altitude_sigma_m: _NonNeg = 0.0
+    velocity_sigma_mps: _NonNeg = 0.0
+    latency_s: _NonNeg = 0.0
+    range_m: _Pos | None = None
+    dropout_probability: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0, lt=1)] = 0.0
+    seed: _Seed = 0
+
+
+class _WindModel(_Model):
+    velocity_mps: _Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0])
+    turbulence: Literal[TURBULENCE_LEVELS] = "none"  # type: ignore[valid-type]
+    seed: _Seed = 0
+
+
+class _RulesModel(_Model):
+    right_of_way: StrictBool = False
+
+
+class _TrafficModel(_Model):
+    id: _Name
+    aircraft: Any = None
+    start: _OwnshipModel
+    reference: dict[str, Any]
+    radius_m: _Pos
+
+
 class _ObstacleModel(_Model):
     id: _Name | None = None
-    center_m: _Vec3
+    center_m: _Vec3 | None = None
+    track_csv: _Name | None = None
+    manoeuvres: list[_ManoeuvreModel] | None = None
     velocity_mps: _Vec3 | None = None
     speed_mps: _Pos | None = None
     heading_deg: _Num | None = None
@@ -487,12 +682,13 @@ class _ObstacleModel(_Model):
 
 
 class _PlannerModel(_Model):
-    horizon_s: _Pos = 100.0
-    step_s: _Pos = 0.2
-    replan_s: _Pos = 10.0
-    basis: Literal["bezier", "bspline"] = "bspline"
-    degree: Annotated[_Int, Field(ge=3)] = 5
-    control_points: Annotated[_Int, Field(ge=4)] | None = None
+    # Types only: defaults and rules live in PlannerSettings (None: use its default).
+    horizon_s: _Pos | None = None
+    step_s: _Pos | None = None
+    replan_s: _Pos | None = None
+    basis: Literal["bezier", "bspline"] | None = None
+    degree: _Int | None = None
+    control_points: _Int | None = None
 
 
 class _ScenarioModel(_Model):
@@ -505,6 +701,10 @@ class _ScenarioModel(_Model):
     reference: dict[str, Any]
     obstacles: list[dict[str, Any]] | None = None
     planner: _PlannerModel | None = None
+    surveillance: _SurveillanceModel | None = None
+    wind: _WindModel | None = None
+    rules: _RulesModel | None = None
+    traffic: list[dict[str, Any]] | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -606,13 +806,32 @@ def _expected_from(error: Mapping[str, Any], model: type[BaseModel]) -> str:
     return message[:1].lower() + message[1:]
 
 
+def _suggest(word: str, allowed: list[str]) -> str | None:
+    """The allowed key closest to a misspelled one (difflib), or None."""
+    found = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
+    return found[0] if found else None
+
+
 def _validate(model: type[BaseModel], data: Any, prefix: str, ctx: _Context) -> Any:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        raise ctx.error(_path_of(tuple(first["loc"]), prefix),
-                        _expected_from(first, model)) from None
+        errors = exc.errors()
+        # An unknown key first: a misspelled required key is reported as what it is (the
+        # unknown key, with a suggestion), not as the required key missing.
+        unknown = [e for e in errors if e["type"] == "extra_forbidden"]
+        first = unknown[0] if unknown else errors[0]
+        path = _path_of(tuple(first["loc"]), prefix)
+        expected = _expected_from(first, model)
+        if unknown:
+            key = str(first["loc"][-1])
+            holder = _model_at(model, tuple(first["loc"]))
+            allowed = list(holder.model_fields) if holder else []
+            hint = _suggest(key, allowed)
+            problem = "unknown key" + (f"; did you mean {hint}?" if hint else
+                                       (f" (allowed: {', '.join(allowed)})" if allowed else ""))
+            raise ctx.error(path, expected, problem=problem, suggestion=hint) from None
+        raise ctx.error(path, expected) from None
 
 
 @dataclass(frozen=True, eq=False)
@@ -621,6 +840,7 @@ class _Context:
 
     source: str
     lines: Mapping[str, int] = field(default_factory=dict)
+    base_dir: Path = field(default_factory=Path.cwd)
 
     def line_of(self, key_path: str) -> int | None:
         path = key_path
@@ -630,19 +850,44 @@ class _Context:
             path = re.sub(r"(\.[^.\[\]]+|\[\d+\])$|^[^.\[\]]+$", "", path)
         return None
 
-    def error(self, key_path: str, expected: str) -> ScenarioError:
-        return ScenarioError(self.source, key_path, expected, line=self.line_of(key_path))
+    def error(self, key_path: str, expected: str, problem: str | None = None,
+              suggestion: str | None = None) -> ScenarioError:
+        return ScenarioError(self.source, key_path, expected, line=self.line_of(key_path),
+                             problem=problem, suggestion=suggestion)
 
     def domain_error(self, exc: ValueError, prefix: str) -> ScenarioError:
-        """A ScenarioError from a constructor's ``"name: expected ..."`` ValueError."""
+        """A ScenarioError from a constructor's error.
+
+        A :class:`SettingError` gives its key (an SI ``_rad`` name becomes the file's
+        ``_deg`` key) and expectation; any other ``ValueError`` (a constructor of another
+        module refusing a value the schema let through) is reported at ``prefix`` with its
+        message as the detail.
+        """
+        if isinstance(exc, SettingError):
+            name = exc.key
+            for si, file_key in _SI_TO_FILE_KEYS.items():
+                if name == si or name.endswith("." + si):
+                    name = name[: len(name) - len(si)] + file_key
+            sep = "." if prefix and name and not name.startswith("[") else ""
+            return self.error(prefix + sep + name, exc.expected)
+        # Another module's constructor: by the project's convention (``_checks``) its message
+        # starts with the argument's name; an argument that is also a file key names the key.
         text = " ".join(str(exc).split())
-        match = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", text)
-        name, rest = (match.group(1), match.group(2)) if match else ("", text)
-        name = re.sub(r"_rad\b", "_deg", name)
-        expected = rest[len("expected "):] if rest.startswith("expected ") else \
-            f"a valid value ({rest})"
-        key_path = prefix + ("." if prefix and name and not name.startswith("[") else "") + name
-        return self.error(key_path, expected)
+        name, sep, rest = text.partition(": ")
+        name = _SI_TO_FILE_KEYS.get(name, name)
+        if sep and name in _FOREIGN_ARGUMENTS:
+            rest = rest[len("expected "):] if rest.startswith("expected ") else rest
+            return self.error(f"{prefix}.{name}" if prefix else name, rest)
+        return self.error(prefix, f"a valid value ({text})")
+
+
+_FOREIGN_ARGUMENTS = frozenset({"points_m", "speed_mps", "turn_radius_m", "start_m",
+                                "heading_deg", "flight_path_deg", "center_m", "radius_m",
+                                "velocity_mps", "appears_s"})
+"""Constructor arguments of other modules that are also scenario-file keys."""
+
+_SI_TO_FILE_KEYS = {"heading_rad": "heading_deg", "flight_path_rad": "flight_path_deg",
+                    "bank_rad": "bank_deg"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -679,19 +924,19 @@ def _min_turn_radius_m(aircraft: AircraftParams, speed_mps: float) -> float | No
     return speed_mps**2 / (aircraft.gravity_mps2 * math.tan(bank))
 
 
-def _build_aircraft(raw: Any, ctx: _Context) -> AircraftParams:
+def _build_aircraft(raw: Any, ctx: _Context, where: str = "aircraft") -> AircraftParams:
     names = preset_names()
     if isinstance(raw, str):
         if raw not in names:
-            raise ctx.error("aircraft", f"a preset name (one of: {', '.join(names)}), "
+            raise ctx.error(where, f"a preset name (one of: {', '.join(names)}), "
                             f"got {raw!r}")
         return get_preset(raw)
     if not isinstance(raw, Mapping):
-        raise ctx.error("aircraft", f"a preset name (one of: {', '.join(names)}) or a mapping "
+        raise ctx.error(where, f"a preset name (one of: {', '.join(names)}) or a mapping "
                         f"with a preset and overrides, got {_show(raw)}")
-    model = _validate(_AircraftModel, raw, "aircraft", ctx)
+    model = _validate(_AircraftModel, raw, where, ctx)
     if model.preset not in names:
-        raise ctx.error("aircraft.preset", f"a preset name (one of: {', '.join(names)}), "
+        raise ctx.error(f"{where}.preset", f"a preset name (one of: {', '.join(names)}), "
                         f"got {model.preset!r}")
     overrides: dict[str, Any] = {
         key: getattr(model, key) for key in ("mass_kg", "wing_area_m2", "span_m", "cd0",
@@ -708,48 +953,50 @@ def _build_aircraft(raw: Any, ctx: _Context) -> AircraftParams:
     try:
         return get_preset(model.preset).with_overrides(**overrides)
     except ValueError as exc:
-        raise ctx.domain_error(exc, "aircraft") from None
+        raise ctx.domain_error(exc, where) from None
 
 
-def _build_ownship(model: _OwnshipModel, ctx: _Context) -> OwnshipInitial:
+def _build_ownship(model: _OwnshipModel, ctx: _Context, where: str = "ownship",
+                   ) -> OwnshipInitial:
     try:
         return OwnshipInitial(tuple(model.position_m), model.speed_mps,
                               math.radians(model.heading_deg),
                               math.radians(model.flight_path_deg))
     except ValueError as exc:
-        raise ctx.domain_error(exc, "ownship") from None
+        raise ctx.domain_error(exc, where) from None
 
 
-def _build_reference(raw: dict[str, Any], aircraft: AircraftParams, ctx: _Context) -> Reference:
+def _build_reference(raw: dict[str, Any], aircraft: AircraftParams, ctx: _Context,
+                     where: str = "reference") -> Reference:
     kinds = {"line": _LineModel, "waypoints": _WaypointsModel}
     if "kind" not in raw:
-        raise ctx.error("reference.kind", "'line' or 'waypoints', but the key is missing")
+        raise ctx.error(f"{where}.kind", "'line' or 'waypoints', but the key is missing")
     if not isinstance(raw["kind"], str) or raw["kind"] not in kinds:
-        raise ctx.error("reference.kind", f"'line' or 'waypoints', got {_show(raw['kind'])}")
-    model = _validate(kinds[raw["kind"]], raw, "reference", ctx)
+        raise ctx.error(f"{where}.kind", f"'line' or 'waypoints', got {_show(raw['kind'])}")
+    model = _validate(kinds[raw["kind"]], raw, where, ctx)
     g_lo, g_hi = aircraft.limits.flight_path_rad
     limits_text = (f"within the aircraft's flight-path limits [{_fmt(math.degrees(g_lo))}, "
                    f"{_fmt(math.degrees(g_hi))}] deg")
     if isinstance(model, _LineModel):
         gamma = math.radians(model.flight_path_deg)
         if not g_lo <= gamma <= g_hi:
-            raise ctx.error("reference.flight_path_deg",
+            raise ctx.error(f"{where}.flight_path_deg",
                             f"an angle {limits_text}, got {_fmt(model.flight_path_deg)}")
         try:
             return LineReference(tuple(model.start_m), math.radians(model.heading_deg),
                                  model.speed_mps, gamma)
         except ValueError as exc:
-            raise ctx.domain_error(exc, "reference") from None
+            raise ctx.domain_error(exc, where) from None
 
     points = np.asarray(model.points_m, dtype=float)
     for i in range(1, len(points)):
         seg = points[i] - points[i - 1]
         if not np.linalg.norm(seg) > 1e-6:
-            raise ctx.error(f"reference.points_m[{i}]", "a waypoint different from the "
+            raise ctx.error(f"{where}.points_m[{i}]", "a waypoint different from the "
                             f"previous one, got {points[i].tolist()} twice")
         slope = math.atan2(seg[2], math.hypot(seg[0], seg[1]))
         if not g_lo <= slope <= g_hi:
-            raise ctx.error(f"reference.points_m[{i}]", f"a segment from points_m[{i - 1}] "
+            raise ctx.error(f"{where}.points_m[{i}]", f"a segment from points_m[{i - 1}] "
                             f"with a climb angle {limits_text}, got {_fmt(math.degrees(slope))}"
                             " deg")
     given = model.turn_radius_m is not None
@@ -757,30 +1004,61 @@ def _build_reference(raw: dict[str, Any], aircraft: AircraftParams, ctx: _Contex
         default_turn_radius_m(model.speed_mps, aircraft.gravity_mps2)
     min_radius = _min_turn_radius_m(aircraft, model.speed_mps)
     if min_radius is not None and radius < min_radius * (1.0 - 1e-9):
-        raise ctx.error("reference.turn_radius_m", f"at least {_fmt(min_radius)} m, the "
+        raise ctx.error(f"{where}.turn_radius_m", f"at least {_fmt(min_radius)} m, the "
                         f"aircraft's tightest turn at {_fmt(model.speed_mps)} m/s, got "
                         f"{_fmt(radius)}" + ("" if given else " (the default)"))
     try:
         ref = WaypointReference(points, model.speed_mps, radius)
     except ValueError as exc:
-        raise ctx.domain_error(exc, "reference") from None
+        raise ctx.domain_error(exc, where) from None
     if min_radius is not None:
         for i, used in enumerate(ref.turn_radii_m, start=1):
             if used < min_radius * (1.0 - 1e-9):
-                raise ctx.error(f"reference.points_m[{i}]", f"room for a turn of radius "
+                raise ctx.error(f"{where}.points_m[{i}]", f"room for a turn of radius "
                                 f"{_fmt(min_radius)} m or more (the aircraft's tightest turn), "
                                 f"but the segments around this waypoint only leave "
                                 f"{_fmt(float(used))} m")
     return ref
 
 
-def _build_obstacle(raw: Any, index: int, ctx: _Context) -> SphereObstacle:
+def _build_obstacle(raw: Any, index: int, ctx: _Context,
+                    ) -> tuple[SphereObstacle, Motion | None]:
+    """The obstacle as the scenario's ``SphereObstacle`` (its state at t = 0) and its motion.
+
+    The motion is None for a straight-line obstacle (the sphere says it all).
+    """
     where = f"obstacles[{index}]"
     if not isinstance(raw, Mapping):
         raise ctx.error(where, f"a mapping, got {_show(raw)}")
     model = _validate(_ObstacleModel, raw, where, ctx)
     polar = {key: getattr(model, key) for key in ("speed_mps", "heading_deg", "climb_mps")
              if getattr(model, key) is not None}
+    ident = model.id if model.id is not None else f"obstacle{index + 1}"
+    if model.track_csv is not None:
+        for key in ("center_m", "velocity_mps", *polar, "manoeuvres"):
+            if getattr(model, key) is not None:
+                raise ctx.error(f"{where}.{key}", "no motion keys next to track_csv (the "
+                                f"recorded path is the whole truth): remove {key}")
+        path = Path(model.track_csv)
+        if not path.is_absolute():
+            path = ctx.base_dir / path
+        try:
+            track = RecordedTrack.from_csv(path, written_as=model.track_csv)
+        except TrackFileError as exc:
+            raise ctx.error(f"{where}.track_csv", exc.expected) from None
+        if track.t_s.size > MAX_STEPS:
+            raise ctx.error(f"{where}.track_csv", f"at most {MAX_STEPS} rows, got "
+                            f"{track.t_s.size}")
+        centre = tuple(float(v) for v in track.position_at(0.0))
+        velocity = tuple(float(v) for v in track.velocity_at(0.0))
+        try:
+            return SphereObstacle(centre, model.radius_m, velocity, model.appears_s,
+                                  ident), track
+        except ValueError as exc:
+            raise ctx.domain_error(exc, where) from None
+    if model.center_m is None:
+        raise ctx.error(f"{where}.center_m", "a value for this required key (or track_csv), "
+                        "but it is missing")
     if model.velocity_mps is not None:
         if polar:
             key = next(iter(polar))
@@ -797,25 +1075,70 @@ def _build_obstacle(raw: Any, index: int, ctx: _Context) -> SphereObstacle:
         velocity = (speed * cos_h, speed * sin_h, model.climb_mps or 0.0)
     else:
         velocity = (0.0, 0.0, 0.0)
-    ident = model.id if model.id is not None else f"obstacle{index + 1}"
     try:
-        return SphereObstacle(tuple(model.center_m), model.radius_m, velocity, model.appears_s,
-                              ident)
+        obstacle = SphereObstacle(tuple(model.center_m), model.radius_m, velocity,
+                                  model.appears_s, ident)
     except ValueError as exc:
         raise ctx.domain_error(exc, where) from None
+    if not model.manoeuvres:
+        if model.manoeuvres is not None:
+            raise ctx.error(f"{where}.manoeuvres", "at least one segment (or no "
+                            "manoeuvres key)")
+        return obstacle, None
+    segments = tuple(Manoeuvre(m.start_s, m.duration_s, math.radians(m.turn_rate_deg_s),
+                               m.accel_mps2, m.climb_mps) for m in model.manoeuvres)
+    try:
+        motion = IntruderMotion(obstacle.center_m, obstacle.velocity_mps, segments)
+    except ValueError as exc:
+        raise ctx.error(f"{where}.manoeuvres", "segments that keep the horizontal speed >= 0 "
+                        f"({' '.join(str(exc).split())})") from None
+    return obstacle, motion
 
 
 def _build_planner(model: _PlannerModel | None, ctx: _Context) -> PlannerSettings:
-    if model is None:
-        return PlannerSettings()
-    points = model.control_points
-    if points is None:
-        points = model.degree + 1 if model.basis == "bezier" else max(12, model.degree + 1)
+    given = {} if model is None else model.model_dump(exclude_none=True)
     try:
-        return PlannerSettings(model.horizon_s, model.step_s, model.replan_s, model.basis,
-                               model.degree, points)
+        return PlannerSettings(**given)
     except ValueError as exc:
         raise ctx.domain_error(exc, "planner") from None
+
+
+def _build_surveillance(model: _SurveillanceModel | None) -> SurveillanceSettings | None:
+    if model is None:
+        return None
+    values = model.model_dump()
+    values["range_m"] = math.inf if values["range_m"] is None else values["range_m"]
+    return SurveillanceSettings(**values)
+
+
+def _build_wind(model: _WindModel | None) -> WindSettings | None:
+    if model is None:
+        return None
+    return WindSettings(tuple(model.velocity_mps), model.turbulence, model.seed)
+
+
+def _build_traffic(raw: Any, index: int, default_aircraft: Any, ctx: _Context,
+                   ) -> TrafficAircraft:
+    where = f"traffic[{index}]"
+    if not isinstance(raw, Mapping):
+        raise ctx.error(where, f"a mapping, got {_show(raw)}")
+    model = _validate(_TrafficModel, raw, where, ctx)
+    aircraft = (_build_aircraft(model.aircraft, ctx, f"{where}.aircraft")
+                if model.aircraft is not None else default_aircraft)
+    start = _build_ownship(model.start, ctx, f"{where}.start")
+    reference = _build_reference(model.reference, aircraft, ctx, f"{where}.reference")
+    lo, hi = aircraft.limits.speed_mps
+    for key, speed in (("start.speed_mps", start.speed_mps),
+                       ("reference.speed_mps", reference.speed_mps)):
+        if not lo <= speed <= hi:
+            raise ctx.error(f"{where}.{key}", f"a speed within the aircraft's limits "
+                            f"[{_fmt(lo)}, {_fmt(hi)}] m/s, got {_fmt(speed)}")
+    g_lo, g_hi = aircraft.limits.flight_path_rad
+    if not g_lo <= start.flight_path_rad <= g_hi:
+        raise ctx.error(f"{where}.start.flight_path_deg", f"an angle within the aircraft's "
+                        f"limits [{_fmt(math.degrees(g_lo))}, {_fmt(math.degrees(g_hi))}] deg")
+    return TrafficAircraft(model.id, aircraft, start.position_m, start.speed_mps,
+                           start.heading_rad, start.flight_path_rad, reference, model.radius_m)
 
 
 def _parse(data: Any, ctx: _Context) -> Scenario:
@@ -831,19 +1154,50 @@ def _parse(data: Any, ctx: _Context) -> Scenario:
         raise ctx.error("format", f"{FORMAT_VERSION} (the only format this version of "
                         f"splinecas reads), got {_show(version)}")
     top = _validate(_ScenarioModel, data, "", ctx)
+    planner = _build_planner(top.planner, ctx)
+    steps = top.duration_s / planner.step_s
+    if not steps <= MAX_STEPS:
+        raise ctx.error("duration_s", f"at most {MAX_STEPS} output steps of step_s = "
+                        f"{_fmt(planner.step_s)} s ({_fmt(MAX_STEPS * planner.step_s)} s), got "
+                        f"{_fmt(top.duration_s)} s ({steps:.3g} steps)")
+    count = len(top.obstacles or ()) + len(top.traffic or ())
+    for what, n in (("the run", steps + 1), ("the horizon", planner.horizon_steps + 1)):
+        if count * n > MAX_OBSTACLE_SAMPLES:
+            raise ctx.error("obstacles", f"at most {MAX_OBSTACLE_SAMPLES} obstacle samples "
+                            f"(obstacles and traffic x steps of {what}), got {count} x "
+                            f"{n:.3g} = {count * n:.3g}")
     aircraft = _build_aircraft(top.aircraft, ctx)
     ownship = _build_ownship(top.ownship, ctx)
     reference = _build_reference(top.reference, aircraft, ctx)
-    obstacles = tuple(_build_obstacle(raw, i, ctx) for i, raw in enumerate(top.obstacles or ()))
-    planner = _build_planner(top.planner, ctx)
+    built = [_build_obstacle(raw, i, ctx) for i, raw in enumerate(top.obstacles or ())]
+    obstacles = tuple(ob for ob, _ in built)
+    motions: tuple[Motion, ...] = ()
+    if any(m is not None for _, m in built):
+        motions = tuple(m if m is not None else IntruderMotion(ob.center_m, ob.velocity_mps)
+                        for ob, m in built)
+    traffic = tuple(_build_traffic(raw, i, aircraft, ctx)
+                    for i, raw in enumerate(top.traffic or ()))
     try:
         return Scenario(top.name, top.description, top.duration_s, aircraft, ownship, reference,
-                        obstacles, planner, ctx.source)
+                        obstacles, planner, ctx.source, motions=motions,
+                        surveillance=_build_surveillance(top.surveillance),
+                        wind=_build_wind(top.wind),
+                        right_of_way=top.rules.right_of_way if top.rules else False,
+                        traffic=traffic)
     except ValueError as exc:
         raise ctx.domain_error(exc, "") from None
 
 
-def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenario:
+def _default_base_dir(source: str) -> Path:
+    if source.startswith(_BUILTIN_PREFIX):
+        return Path(str(_scenarios_dir()))
+    if Path(source).suffix.lower() in _FILE_SUFFIXES:
+        return Path(source).parent
+    return Path.cwd()
+
+
+def parse_scenario(data: Mapping[str, Any], source: str = "<memory>", *,
+                   base_dir: str | os.PathLike[str] | None = None) -> Scenario:
     """Validate a format-1 mapping (as read from a file) and build the :class:`Scenario`.
 
     Parameters
@@ -852,6 +1206,10 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         The scenario as plain data: unit-suffixed keys, degrees (``docs/scenario-format.md``).
     source : str, optional
         Name used in error messages and stored as :attr:`Scenario.source`.
+    base_dir : str or path-like, optional
+        Folder against which relative ``track_csv`` paths are resolved. Default: the folder
+        of ``source`` when it names a scenario file, the package's scenarios for
+        ``"builtin:<name>"``, else the current directory.
 
     Returns
     -------
@@ -864,7 +1222,9 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         At the first problem: unknown or missing key, wrong type, non-finite number or
         impossible value, naming ``source``, the key path and what was expected.
     """
-    return _parse(data, _Context(str(source)))
+    source = str(source)
+    folder = Path(base_dir) if base_dir is not None else _default_base_dir(source)
+    return _parse(data, _Context(source, base_dir=folder))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -985,10 +1345,11 @@ def _read_json(text: str, source: str) -> Any:
 
 
 def _parse_text(text: str, source: str, json_format: bool) -> Scenario:
+    folder = _default_base_dir(source)
     if json_format:
-        return _parse(_read_json(text, source), _Context(source))
+        return _parse(_read_json(text, source), _Context(source, base_dir=folder))
     data, lines = _read_yaml(text, source)
-    return _parse(data, _Context(source, lines))
+    return _parse(data, _Context(source, lines, folder))
 
 
 def _scenarios_dir() -> Any:

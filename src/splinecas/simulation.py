@@ -33,14 +33,20 @@ from . import kernels
 from .aircraft import AircraftParams, rk4_step
 from .candidates import EnvelopeProtection, protect_envelope
 from .flatness import flat_inputs
-from .obstacles import ObstacleField
+from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig
+from .reference import Reference
+from .world.motion import IntruderMotion, Motion
+from .world.surveillance import ReportLog, Surveillance
+from .world.tracking import Tracker
+from .world.traffic import TrafficAircraft, pair_radius_m
+from .world.wind import WindField
 
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["ReplanRecord", "SimulationResult", "TrackingGains", "fly_segment",
-           "planner_config_for", "simulate"]
+__all__ = ["ReplanRecord", "Reported", "SimulationResult", "TrackingGains", "TrafficResult",
+           "fly_segment", "planner_config_for", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -53,8 +59,9 @@ class ReplanRecord:
         Simulation time of the replan, s.
     solve_ms : float
         Wall time of the whole replan (candidates and optimisation), ms.
-    status : str
-        The planner's status (see :class:`splinecas.planner.Plan`).
+    status : PlanStatus or str
+        The status of the plan flown after this replan (see :class:`splinecas.planner.Plan`);
+        after a planner error, the status of the plan kept.
     cost : float
         Cost of the plan flown.
     seed : str
@@ -62,7 +69,9 @@ class ReplanRecord:
     iterations : int
         Solver iterations.
     reason : str
-        ``"initial"``, ``"periodic"`` or ``"pop-up"``.
+        ``"initial"``, ``"periodic"`` or ``"pop-up"`` (an obstacle or track became known).
+    error : str or None, optional
+        The planner's error when it raised (the plan being flown was kept), else None.
     """
 
     t_s: float
@@ -72,48 +81,29 @@ class ReplanRecord:
     seed: str
     iterations: int
     reason: str
+    error: str | None = None
 
 
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
-    """Everything a metric or a figure needs from one closed-loop run.
+class _FlownTrack:
+    """Accessors shared by the ownship's and the traffic's results (``state``, ``inputs``)."""
 
-    Parameters
-    ----------
-    scenario : Scenario
-        The scenario that was flown.
-    t_s : ndarray, shape (N,)
-        Output times, s.
-    state : ndarray, shape (N, 6)
-        ``[x, y, z, gamma, chi, V]`` at ``t_s`` (m, rad, m/s).
-    inputs : ndarray, shape (N, 3)
-        ``[phi, T, n]`` applied on ``[t_k, t_k+1)`` (zero-order hold), rad, N, -.
-    replans : tuple of ReplanRecord
-        The replans, in time order.
-    plans : tuple
-        The plans flown (``splinecas.planner.Plan``), for drawing; may be empty.
-    """
-
-    scenario: Scenario
-    t_s: NDArray[np.float64]
     state: NDArray[np.float64]
     inputs: NDArray[np.float64]
-    replans: tuple[ReplanRecord, ...] = ()
-    plans: tuple[Any, ...] = ()
+    wind_mps: NDArray[np.float64]
 
     @property
     def position_m(self) -> NDArray[np.float64]:
-        """Positions, m, shape (N, 3)."""
+        """Ground positions, m, shape (N, 3)."""
         return self.state[:, :3]
 
     @property
     def flight_path_rad(self) -> NDArray[np.float64]:
-        """Flight-path angle, rad."""
+        """Air-relative flight-path angle, rad."""
         return self.state[:, 3]
 
     @property
     def heading_rad(self) -> NDArray[np.float64]:
-        """Heading from +x towards +y, rad."""
+        """Air-relative heading from +x towards +y, rad."""
         return self.state[:, 4]
 
     @property
@@ -122,11 +112,16 @@ class SimulationResult:
         return self.state[:, 5]
 
     @property
-    def velocity_mps(self) -> NDArray[np.float64]:
-        """Earth-axis velocity, m/s, shape (N, 3)."""
+    def air_velocity_mps(self) -> NDArray[np.float64]:
+        """Velocity relative to the air, m/s, shape (N, 3)."""
         g, c, v = self.state[:, 3], self.state[:, 4], self.state[:, 5]
         return np.column_stack([v * np.cos(g) * np.cos(c), v * np.cos(g) * np.sin(c),
                                 v * np.sin(g)])
+
+    @property
+    def velocity_mps(self) -> NDArray[np.float64]:
+        """Earth-axis (ground) velocity: air velocity plus the wind, m/s, shape (N, 3)."""
+        return self.air_velocity_mps + self.wind_mps
 
     @property
     def bank_rad(self) -> NDArray[np.float64]:
@@ -142,6 +137,137 @@ class SimulationResult:
     def load_factor(self) -> NDArray[np.float64]:
         """Load factor applied."""
         return self.inputs[:, 2]
+
+
+@dataclass(frozen=True, eq=False)
+class Reported:
+    """What one aircraft was told of the world.
+
+    Parameters
+    ----------
+    reports : dict of str to dict
+        Per reported target id (moving obstacles and other aircraft): the surveillance reports
+        that arrived, as arrays ``arrival_s`` (R,), ``measured_s`` (R,), ``position_m``
+        (R, 3), ``velocity_mps`` (R, 3). Empty without a ``surveillance`` section.
+    told : tuple of ObstacleField
+        At each replan (same order as the replans), the obstacles handed to the planner: the
+        static obstacles known then, and for each moving obstacle or aircraft its track
+        estimate (or, without surveillance, its true current state) as a straight-line
+        obstacle, ``centers_at(t)`` being the told position at time ``t``.
+    """
+
+    reports: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)
+    told: tuple[ObstacleField, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class TrafficResult(_FlownTrack):
+    """One traffic aircraft's run (the same arrays as :class:`SimulationResult`).
+
+    Parameters
+    ----------
+    traffic : TrafficAircraft
+        Its definition (aircraft, start, reference, radius).
+    t_s : ndarray, shape (N,)
+        Output times, s (the ownship's).
+    state : ndarray, shape (N, 6)
+        ``[x, y, z, gamma, chi, V]`` (ground position; air-relative angles and speed).
+    inputs : ndarray, shape (N, 3)
+        ``[phi, T, n]`` applied from each step.
+    wind_mps : ndarray, shape (N, 3)
+        The wind at the aircraft on each step, m/s.
+    replans : tuple of ReplanRecord
+        Its replans.
+    reported : Reported
+        What it was told.
+    plans : tuple
+        Its plans (empty unless kept).
+    """
+
+    traffic: TrafficAircraft
+    t_s: NDArray[np.float64]
+    state: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    wind_mps: NDArray[np.float64]
+    replans: tuple[ReplanRecord, ...] = ()
+    reported: Reported = field(default_factory=Reported)
+    plans: tuple[Any, ...] = ()
+
+    @property
+    def id(self) -> str:
+        """The aircraft's id."""
+        return self.traffic.id
+
+
+@dataclass(frozen=True, eq=False)
+class SimulationResult(_FlownTrack):
+    """Everything a metric or a figure needs from one closed-loop run.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario that was flown.
+    t_s : ndarray, shape (N,)
+        Output times, s.
+    state : ndarray, shape (N, 6)
+        ``[x, y, z, gamma, chi, V]`` at ``t_s`` (m, rad, m/s): ground position, air-relative
+        flight-path angle, heading and airspeed.
+    inputs : ndarray, shape (N, 3)
+        ``[phi, T, n]`` applied on ``[t_k, t_k+1)`` (zero-order hold), rad, N, -.
+    replans : tuple of ReplanRecord
+        The replans, in time order.
+    plans : tuple
+        The plans flown (``splinecas.planner.Plan``), for drawing; may be empty.
+    obstacle_ids : tuple of str, optional
+        The scenario's obstacles then its traffic aircraft (K entries).
+    obstacle_radii_m : ndarray, shape (K,), optional
+        Their zone radii, m.
+    obstacle_appears_s : ndarray, shape (K,), optional
+        When each exists from, s (traffic: 0).
+    obstacle_positions_m : ndarray, shape (K, N, 3), optional
+        The TRUE position of each at every output time, m. Every separation is measured
+        against these. Default (a result built by hand): the scenario's obstacles on their
+        straight lines.
+    wind_mps : ndarray, shape (N, 3), optional
+        The wind at the ownship on each step ``[t_k, t_k+1)`` (steady plus gusts), m/s;
+        zeros in calm air.
+    reported : Reported, optional
+        What the ownship was told (surveillance reports, and what each replan was given).
+    traffic : tuple of TrafficResult, optional
+        The traffic aircraft's runs, in scenario order.
+    """
+
+    scenario: Scenario
+    t_s: NDArray[np.float64]
+    state: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    replans: tuple[ReplanRecord, ...] = ()
+    plans: tuple[Any, ...] = ()
+    obstacle_ids: tuple[str, ...] | None = None
+    obstacle_radii_m: NDArray[np.float64] | None = None
+    obstacle_appears_s: NDArray[np.float64] | None = None
+    obstacle_positions_m: NDArray[np.float64] | None = None
+    wind_mps: NDArray[np.float64] | None = None
+    reported: Reported = field(default_factory=Reported)
+    traffic: tuple[TrafficResult, ...] = ()
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t_s, dtype=float).reshape(-1)
+        obs = tuple(self.scenario.obstacles)
+        if self.obstacle_ids is None:
+            object.__setattr__(self, "obstacle_ids", tuple(o.id for o in obs))
+        if self.obstacle_radii_m is None:
+            object.__setattr__(self, "obstacle_radii_m",
+                               np.array([o.radius_m for o in obs], dtype=float))
+        if self.obstacle_appears_s is None:
+            object.__setattr__(self, "obstacle_appears_s",
+                               np.array([o.appears_s for o in obs], dtype=float))
+        if self.obstacle_positions_m is None:
+            positions = (np.stack([o.center_at(t) for o in obs]) if obs
+                         else np.empty((0, t.size, 3)))
+            object.__setattr__(self, "obstacle_positions_m", positions)
+        if self.wind_mps is None:
+            object.__setattr__(self, "wind_mps", np.zeros((t.size, 3)))
 
 
 @dataclass(frozen=True)
@@ -181,22 +307,106 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
     return PlannerConfig(**values)
 
 
+_TINY = 1e-9
+
+
+class _Target:
+    """Something an aircraft must keep clear of, as the world knows it (the truth)."""
+
+    def __init__(self, ident: str, radius_m: float, appears_s: float, moving: bool,
+                 state_at: Callable[[float], tuple[NDArray[np.float64], NDArray[np.float64]]],
+                 flyer: int | None = None, obstacle: SphereObstacle | None = None) -> None:
+        self.id = ident
+        self.radius_m = radius_m
+        self.appears_s = appears_s
+        self.moving = moving
+        self.state_at = state_at
+        self.flyer = flyer              # index of the aircraft it is, None for obstacles
+        self.obstacle = obstacle        # the scenario's obstacle when its motion is straight
+
+
+class _Flyer:
+    """One equipped aircraft in the closed loop (the ownship or a traffic aircraft)."""
+
+    def __init__(self, index: int, aircraft: AircraftParams, x0: NDArray[np.float64],
+                 reference: Reference, planner: Planner, radius_m: float | None, n_out: int,
+                 wind: WindField) -> None:
+        self.index = index
+        self.aircraft = aircraft
+        self.reference = reference
+        self.planner = planner
+        self.radius_m = radius_m
+        self.x = np.array(x0, dtype=float)
+        self.u = planner.steady_inputs(self.x)
+        self.plan: Plan | None = None
+        self.records: list[ReplanRecord] = []
+        self.plans: list[Plan] = []
+        self.told: list[ObstacleField] = []
+        self.states = np.empty((n_out + 1, 6))
+        self.inputs = np.empty((n_out + 1, 3))
+        self.winds = np.zeros((n_out + 1, 3))
+        self.wind = wind
+        self.last_replan = 0
+        self.known: set[str] = set()
+        self.streams: dict[str, Surveillance] = {}
+        self.trackers: dict[str, Tracker] = {}
+        self.logs: dict[str, ReportLog] = {}
+        self.fly = kernels.fly_segment_fast if planner.uses_kernels else fly_segment
+
+    def ground_velocity(self, k: int) -> NDArray[np.float64]:
+        return _velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
+
+
+def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
+    """The true (position, ground velocity) of an aircraft at a past time, from its log."""
+    def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        k_now = current_k[0]
+        if t >= k_now * step_s - _TINY:
+            return flyer.x[:3].copy(), flyer.ground_velocity(k_now)
+        if t <= 0.0:
+            v0 = _velocity(flyer.states[0]) + flyer.winds[0]
+            return flyer.states[0, :3] + v0 * t, v0
+        f = t / step_s
+        i = min(math.floor(f), k_now - 1)
+        w = f - i
+        p0 = flyer.states[i, :3]
+        p1 = flyer.states[i + 1, :3] if i + 1 < k_now else flyer.x[:3]
+        v = _velocity(flyer.states[i]) + flyer.winds[i]
+        return p0 + w * (p1 - p0), v
+    return state_at
+
+
+def _motion_state_at(motion: Motion):
+    def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return motion.position_at(t), motion.velocity_at(t)
+    return state_at
+
+
 def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
              gains: TrackingGains | None = None,
              progress: Callable[[float], None] | None = None,
              keep_plans: bool = True) -> SimulationResult:
     """Fly a scenario in closed loop with receding-horizon replanning.
 
+    The world (``docs/world.md``): obstacles move as the scenario says (straight,
+    ``manoeuvres`` or ``track_csv``); each equipped aircraft (the ownship and every
+    ``traffic`` aircraft) is told of the moving obstacles and of the other aircraft through
+    the ``surveillance`` section (a constant-velocity Kalman track per target), or exactly
+    (true current position and velocity at each replan) without one; static obstacles are
+    known exactly from ``appears_s``. The ``wind`` moves every aircraft; the planner is told
+    the steady part. All aircraft are flown in lock-step on the output grid.
+
     Parameters
     ----------
     scenario : Scenario
         What to fly (``splinecas.load_scenario``).
     planner_config : PlannerConfig, optional
-        Planner settings; default from the scenario's ``planner`` section.
+        Planner settings; default from the scenario's ``planner`` section (used by every
+        equipped aircraft).
     gains : TrackingGains, optional
         Tracking-law gains.
     progress : callable, optional
-        Called with the completed fraction (0..1) after each replan.
+        Called with the completed fraction (0..1) after each of the ownship's replans.
     keep_plans : bool
         Keep every plan flown in the result (for drawing).
 
@@ -210,57 +420,171 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
     gains = gains or TrackingGains()
     config = planner_config or planner_config_for(scenario)
-    aircraft = scenario.aircraft
-    planner = Planner(aircraft, config)
-    field_ = ObstacleField.from_obstacles(scenario.obstacles)
     step = config.step_s
     n_out = round(scenario.duration_s / step)
     replan_every = max(1, round(scenario.planner.replan_s / step))
-
     t_out = np.arange(n_out + 1) * step
-    states = np.empty((n_out + 1, 6))
-    inputs = np.empty((n_out + 1, 3))
-    x = scenario.ownship.state()
-    u = planner.steady_inputs(x)
-    plan: Plan | None = None
-    records: list[ReplanRecord] = []
-    plans: list[Plan] = []
-    appears = field_.appears_s
-    # The first output step at which each obstacle is known (appears_s <= t).
-    popups = sorted({max(0, math.ceil((a - 1e-9) / step)) for a in appears})
-    fly = kernels.fly_segment_fast if planner.uses_kernels else fly_segment
-    known = 0
-    last_replan = 0
+    sur = scenario.surveillance
+    wind_settings = scenario.wind
+    steady = np.array(wind_settings.velocity_mps) if wind_settings else np.zeros(3)
+    known_wind = steady if np.any(steady) else None
+    windy = wind_settings is not None and (np.any(steady) or wind_settings.turbulence != "none")
+
+    # --- the aircraft
+    def wind_for(i: int, x0: NDArray[np.float64]) -> WindField:
+        seed = wind_settings.seed if wind_settings else 0
+        return WindField(wind_settings, float(x0[2]), float(x0[5]), step, n_out + 1,
+                         np.random.default_rng([seed, i]))
+
+    x_own = scenario.ownship.state()
+    flyers = [_Flyer(0, scenario.aircraft, x_own, scenario.reference,
+                     Planner(scenario.aircraft, config), None, n_out, wind_for(0, x_own))]
+    for i, tr in enumerate(scenario.traffic, start=1):
+        x0 = tr.state()
+        flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, Planner(tr.aircraft, config),
+                             tr.radius_m, n_out, wind_for(i, x0)))
+
+    # --- the truth of the obstacles, and what is a target
+    current_k = [0]
+    motions = scenario.obstacle_motions()
+    obstacle_targets = []
+    for ob, motion in zip(scenario.obstacles, motions, strict=True):
+        straight = isinstance(motion, IntruderMotion) and not motion.manoeuvres
+        obstacle_targets.append(_Target(ob.id, ob.radius_m, ob.appears_s, motion.is_moving,
+                                        _motion_state_at(motion), None,
+                                        ob if straight else None))
+    aircraft_targets = [_Target(tr.id, tr.radius_m, 0.0, True,
+                                _history_state_at(flyers[i], step, current_k), i)
+                        for i, tr in enumerate(scenario.traffic, start=1)]
+    ownship_target = _Target("ownship", 0.0, 0.0, True,
+                             _history_state_at(flyers[0], step, current_k), 0)
+    all_aircraft = [ownship_target, *aircraft_targets]
+
+    def targets_of(f: _Flyer) -> list[tuple[_Target, float]]:
+        out = [(tg, tg.radius_m) for tg in obstacle_targets]
+        for tg in all_aircraft:
+            if tg.flyer != f.index:
+                other = flyers[tg.flyer]
+                out.append((tg, pair_radius_m(f.radius_m, other.radius_m)))
+        return out
+
+    flyer_targets = [targets_of(f) for f in flyers]
+    if sur is not None:
+        for f, tgs in zip(flyers, flyer_targets, strict=True):
+            for j, (tg, _) in enumerate(tgs):
+                if tg.moving:
+                    f.streams[tg.id] = Surveillance(
+                        sur, np.random.default_rng([sur.seed, f.index, j]), tg.appears_s)
+                    f.trackers[tg.id] = Tracker(sur)
+                    f.logs[tg.id] = ReportLog()
+
+    # Steps at which something becomes known without surveillance (appears_s), and at which
+    # reports arrive with it.
+    appear_steps = sorted({max(0, math.ceil((tg.appears_s - _TINY) / step))
+                           for tg in obstacle_targets if sur is None or not tg.moving})
+    has_reports = sur is not None and any(f.streams for f in flyers)
+
+    def next_report_step(k: int) -> int:
+        if not has_reports:
+            return n_out + 1
+        t_next = (math.floor((k * step + _TINY) / sur.update_s) + 1) * sur.update_s
+        return max(k + 1, math.ceil((t_next - _TINY) / step))
+
+    def told_field(f: _Flyer, t: float) -> tuple[ObstacleField, set[str]]:
+        told: list[SphereObstacle] = []
+        known: set[str] = set()
+        for tg, radius in flyer_targets[f.index]:
+            if tg.moving and sur is not None:
+                est = f.trackers[tg.id].estimate(t)
+                if est is None:
+                    continue
+                p, v = est.position_m, est.velocity_mps
+            elif tg.appears_s > t + _TINY:
+                continue
+            elif tg.obstacle is not None:
+                told.append(tg.obstacle)
+                known.add(tg.id)
+                continue
+            else:
+                p, v = tg.state_at(t)
+            told.append(SphereObstacle(tuple(np.asarray(p) - np.asarray(v) * t), radius,
+                                       tuple(v), min(tg.appears_s, t), tg.id))
+            known.add(tg.id)
+        return ObstacleField.from_obstacles(told), known
+
     k = 0
     while k <= n_out:
         t = float(t_out[k])
-        now_known = int(np.count_nonzero(appears <= t + 1e-9))
-        reason = None
-        if plan is None:
-            reason = "initial"
-        elif now_known > known:
-            reason = "pop-up"
-        elif k - last_replan >= replan_every:
-            reason = "periodic"
-        known = now_known
-        if reason is not None:
-            plan = _replan(planner, x, t, scenario, field_, u, plan, reason, records)
+        current_k[0] = k
+        for f in flyers:
+            for ident, stream in f.streams.items():
+                tg = next(tg for tg, _ in flyer_targets[f.index] if tg.id == ident)
+                for rep in stream.reports(t, tg.state_at, ownship_target.state_at
+                                          if f.index == 0 else all_aircraft[f.index].state_at):
+                    f.trackers[ident].update(rep)
+                    f.logs[ident].add(rep)
+        for f in flyers:
+            told, known = told_field(f, t)
+            reason = None
+            if f.plan is None:
+                reason = "initial"
+            elif known - f.known:
+                reason = "pop-up"
+            elif k - f.last_replan >= replan_every:
+                reason = "periodic"
+            f.known = known
+            if reason is None:
+                continue
+            f.plan = _replan(f, t, told, reason, known_wind)
+            f.told.append(told)
             if keep_plans:
-                plans.append(plan)
-            last_replan = k
-            if progress is not None:
+                f.plans.append(f.plan)
+            f.last_replan = k
+            if f.index == 0 and progress is not None:
                 progress(t / max(scenario.duration_s, 1e-9))
-        # Fly the plan until the next replan, pop-up or the end.
-        k_end = min([last_replan + replan_every, n_out + 1] + [p for p in popups if p > k])
-        i0 = round((t - plan.t0_s) / step)
-        seg_states, seg_inputs, x, u = fly(aircraft, x, u, plan, i0, k_end - k,
-                                           k_end <= n_out, gains, step)
-        states[k:k_end] = seg_states
-        inputs[k:k_end] = seg_inputs
+        # Fly every aircraft until the next replan, appearance, report or the end.
+        k_end = min([f.last_replan + replan_every for f in flyers]
+                    + [n_out + 1, next_report_step(k)] + [p for p in appear_steps if p > k])
+        for f in flyers:
+            plan = f.plan
+            i0 = round((t - plan.t0_s) / step)
+            n = k_end - k
+            if windy:
+                idx = np.minimum(np.arange(i0, i0 + n), plan.grid.n_steps)
+                vel = plan.samples.velocity_mps[idx]
+                course = np.arctan2(vel[:, 1], vel[:, 0])
+                w = f.wind.at(k, course)
+                f.winds[k:k_end] = w
+                seg_states, seg_inputs, f.x, f.u = f.fly(
+                    f.aircraft, f.x, f.u, plan, i0, n, k_end <= n_out, gains, step,
+                    wind_mps=w, known_wind_mps=known_wind)
+            else:
+                seg_states, seg_inputs, f.x, f.u = f.fly(f.aircraft, f.x, f.u, plan, i0, n,
+                                                         k_end <= n_out, gains, step)
+            f.states[k:k_end] = seg_states
+            f.inputs[k:k_end] = seg_inputs
         k = k_end
     if progress is not None:
         progress(1.0)
-    return SimulationResult(scenario, t_out, states, inputs, tuple(records), tuple(plans))
+
+    def reported(f: _Flyer) -> Reported:
+        return Reported({ident: log.arrays() for ident, log in f.logs.items()}, tuple(f.told))
+
+    traffic = tuple(TrafficResult(tr, t_out, f.states, f.inputs, f.winds, tuple(f.records),
+                                  reported(f), tuple(f.plans))
+                    for tr, f in zip(scenario.traffic, flyers[1:], strict=True))
+    truth = [motion.position_at(t_out) for motion in motions]
+    truth += [f.states[:, :3].copy() for f in flyers[1:]]
+    positions = np.stack(truth) if truth else np.empty((0, t_out.size, 3))
+    own = flyers[0]
+    ids = tuple(ob.id for ob in scenario.obstacles) + tuple(tr.id for tr in scenario.traffic)
+    radii = np.array([ob.radius_m for ob in scenario.obstacles]
+                     + [tr.radius_m for tr in scenario.traffic], dtype=float)
+    appears = np.array([ob.appears_s for ob in scenario.obstacles]
+                       + [0.0] * len(scenario.traffic), dtype=float)
+    return SimulationResult(scenario, t_out, own.states, own.inputs, tuple(own.records),
+                            tuple(own.plans), ids, radii, appears, positions, own.winds,
+                            reported(own), traffic)
 
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
@@ -330,19 +654,22 @@ def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
                      x[5] * math.sin(x[3])])
 
 
-def _replan(planner: Planner, x, t: float, scenario: Scenario, field_: ObstacleField, u,
-            plan: Plan | None, reason: str, records: list[ReplanRecord]) -> Plan:
+def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
+            known_wind: NDArray[np.float64] | None) -> Plan:
     """One replan; on an unexpected planner error keep flying the current plan."""
     start = time.perf_counter()
+    extra = {} if known_wind is None else {"wind_mps": known_wind}
+    plan = f.plan
     try:
-        new = planner.plan(x, t, scenario.reference, field_, inputs=u, previous=plan,
-                           allow_inside=True)
+        new = f.planner.plan(f.x, t, f.reference, told, inputs=f.u, previous=plan,
+                             allow_inside=True, **extra)
     except Exception as exc:  # the loop must not stop: degrade to the plan being flown
         if plan is None:
             raise
-        records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3,
-                                    f"error: {exc}", plan.cost, plan.seed, 0, reason))
+        f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
+                                      plan.cost, plan.seed, 0, reason,
+                                      f"{type(exc).__name__}: {exc}"))
         return plan
-    records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
-                                new.seed, new.iterations, reason))
+    f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
+                                  new.seed, new.iterations, reason))
     return new
