@@ -2,15 +2,19 @@
 
 The model is eq. (2) of the paper with the flight-path row corrected (``ERRATA.md``)::
 
-    x_dot     = V cos(gamma) cos(chi)
-    y_dot     = V cos(gamma) sin(chi)
-    z_dot     = V sin(gamma)
+    x_dot     = V cos(gamma) cos(chi) + w_x
+    y_dot     = V cos(gamma) sin(chi) + w_y
+    z_dot     = V sin(gamma)          + w_z
     gamma_dot = (g / V) (n cos(phi) - cos(gamma))
     chi_dot   = (g / V) n sin(phi) / cos(gamma)
     V_dot     = (T - D(V, n)) / m - g sin(gamma)
 
 State vectors are ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s) and input vectors
-``[phi, T, n]`` (rad, N, -). ``z`` is altitude, positive up; heading ``chi`` is measured from
+``[phi, T, n]`` (rad, N, -). ``gamma``, ``chi`` and ``V`` are **air-relative** (flight-path
+angle, heading and airspeed); the position moves with the ground velocity, the air velocity
+plus the wind ``w`` (m/s, default calm). The air-relative rates do not see the wind: a gust's
+acceleration of the air mass is not fed into them (a point-mass simplification, exact for a
+steady wind). ``z`` is altitude, positive up; heading ``chi`` is measured from
 the +x axis towards the +y axis. Every function here accepts a leading batch of aircraft so
 that the planner can simulate its 27 candidate manoeuvres in one call.
 """
@@ -39,6 +43,7 @@ __all__ = [
     "integrate",
     "preset_names",
     "rk4_step",
+    "wind_array",
 ]
 
 GRAVITY_MPS2 = 9.81
@@ -286,7 +291,8 @@ def _constants(params: AircraftParams) -> _DynamicsConstants:
 
 
 def derivative(params: AircraftParams, state: NDArray[np.float64],
-               inputs: NDArray[np.float64]) -> NDArray[np.float64]:
+               inputs: NDArray[np.float64],
+               wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """Time derivative of the state, eq. (2) corrected.
 
     Parameters
@@ -297,6 +303,8 @@ def derivative(params: AircraftParams, state: NDArray[np.float64],
         ``[x, y, z, gamma, chi, V]`` in m, m, m, rad, rad, m/s.
     inputs : ndarray, shape (..., 3)
         ``[phi, T, n]`` in rad, N and dimensionless; broadcast against ``state``.
+    wind_mps : ndarray, shape (3,) or (..., 3), optional
+        Wind velocity in Earth axes, m/s (default calm); added to the position rates.
 
     Returns
     -------
@@ -317,24 +325,27 @@ def derivative(params: AircraftParams, state: NDArray[np.float64],
     out[..., 3] = g_over_v * (n * np.cos(phi) - cos_g)
     out[..., 4] = g_over_v * n * np.sin(phi) / cos_g
     out[..., 5] = (thrust - drag) * c.inv_m - c.g * sin_g
+    if wind_mps is not None:
+        out[..., :3] += wind_mps
     return out
 
 
 def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
-             dt_s: float) -> NDArray[np.float64]:
-    """One classical Runge-Kutta step of length ``dt_s`` with the inputs held constant.
+             dt_s: float, wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """One classical Runge-Kutta step of length ``dt_s`` with the inputs (and wind) held.
 
-    Shapes as in :func:`derivative`; returns the new state, shape (..., 6).
+    Shapes as in :func:`derivative`; ``wind_mps`` (3,) m/s, default calm. Returns the new
+    state, shape (..., 6).
     """
-    k1 = derivative(params, state, inputs)
-    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs)
-    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs)
-    k4 = derivative(params, state + dt_s * k3, inputs)
+    k1 = derivative(params, state, inputs, wind_mps)
+    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs, wind_mps)
+    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs, wind_mps)
+    k4 = derivative(params, state + dt_s * k3, inputs, wind_mps)
     return state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s: float,
-              n_steps: int) -> NDArray[np.float64]:
+              n_steps: int, wind_mps: ArrayLike | None = None) -> NDArray[np.float64]:
     """Integrate a batch of aircraft with fixed-step RK4.
 
     Parameters
@@ -351,6 +362,8 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
         Step, s (positive).
     n_steps : int
         Number of steps (non-negative).
+    wind_mps : array_like, shape (3,) or (n_steps, 3), optional
+        Wind in Earth axes, m/s: steady, or one value per step held over it (default calm).
 
     Returns
     -------
@@ -372,6 +385,7 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
             or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0):
         raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
     n_steps = int(n_steps)
+    wind = wind_array("wind_mps", wind_mps, n_steps)
     # Per-step inputs carry one more leading axis than the state, of length n_steps.
     per_step = u.ndim == state.ndim + 1 and u.shape[0] == n_steps
     held_shape = u.shape[1:-1] if per_step else u.shape[:-1]
@@ -384,6 +398,25 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
     out = np.empty((n_steps + 1, *batch, 6))
     out[0] = state
     for i in range(n_steps):
-        state = rk4_step(params, state, u[i] if per_step else u, dt_s)
+        state = rk4_step(params, state, u[i] if per_step else u, dt_s,
+                         None if wind is None else wind[i])
         out[i + 1] = state
     return out
+
+
+def wind_array(name: str, wind_mps: ArrayLike | None,
+               n_steps: int) -> NDArray[np.float64] | None:
+    """Validate a wind given as None (calm), shape (3,) (steady) or (n_steps, 3) (per step).
+
+    Returns None or an array of shape (n_steps, 3) (a steady wind repeated).
+    """
+    if wind_mps is None:
+        return None
+    w = np.asarray(wind_mps, dtype=float)
+    if w.shape == (3,):
+        w = np.broadcast_to(w, (n_steps, 3))
+    elif w.shape != (n_steps, 3):
+        raise ValueError(f"{name}: expected None, shape (3,) or ({n_steps}, 3), got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError(f"{name}: expected finite values")
+    return w

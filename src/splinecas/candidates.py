@@ -133,6 +133,7 @@ def protect_envelope(aircraft: AircraftParams, state: NDArray[np.float64],
 def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
                         demands: NDArray[np.float64], dt_s: float, n_steps: int,
                         protection: EnvelopeProtection | None = None,
+                        wind_mps: NDArray[np.float64] | None = None,
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Simulate every demand from the same state with envelope protection.
 
@@ -150,6 +151,8 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
         Number of steps.
     protection : EnvelopeProtection, optional
         Protection parameters (defaults).
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm): it carries the positions along.
 
     Returns
     -------
@@ -165,7 +168,7 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
     states[0] = x
     for i in range(n_steps):
         u = protect_envelope(aircraft, x, demands, float(state0[4]), prot)
-        x = rk4_step(aircraft, x, u, dt_s)
+        x = rk4_step(aircraft, x, u, dt_s, wind_mps)
         inputs[i] = u
         states[i + 1] = x
     return states.transpose(1, 0, 2), inputs.transpose(1, 0, 2)

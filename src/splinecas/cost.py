@@ -214,6 +214,11 @@ class CostProblem:
         Predicted obstacle centres on the grid.
     obstacle_radii_m : ndarray, shape (K,)
         Protection radii, m.
+    wind_mps : ndarray, shape (3,), optional
+        The known steady wind, m/s (default calm). Positions and velocities are
+        ground-relative; the limit terms and the terminal heading and flight path are those of
+        the air velocity ``v - wind`` (the desired ones of ``v_desired - wind``, the crab that
+        flies the reference's track).
     """
 
     aircraft: AircraftParams
@@ -222,9 +227,12 @@ class CostProblem:
     desired_velocity_mps: NDArray[np.float64]
     obstacle_centers_m: NDArray[np.float64]
     obstacle_radii_m: NDArray[np.float64]
+    wind_mps: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
-        vd = self.desired_velocity_mps[-1]
+        wind = np.zeros(3) if self.wind_mps is None else np.asarray(self.wind_mps, dtype=float)
+        object.__setattr__(self, "wind_mps", wind)
+        vd = self.desired_velocity_mps[-1] - wind
         set_ = object.__setattr__
         set_(self, "_heading_d", math.atan2(vd[1], vd[0]))
         set_(self, "_gamma_d", math.atan2(vd[2], math.hypot(vd[0], vd[1])))
@@ -255,7 +263,8 @@ class CostProblem:
         margin = math.inf
         if self.n_obstacles:
             margin = float(self.obstacle_margin_m(pos).min())
-        values = limited_quantities(self.aircraft, vel, acc, jacobian=False).values
+        values = limited_quantities(self.aircraft, vel, acc, jacobian=False,
+                                    wind_mps=self.wind_mps).values
         tol = LIMIT_TOLERANCE * (self._lim_hi - self._lim_lo)
         within = bool(np.all(values >= self._lim_lo - tol) and np.all(values <= self._lim_hi + tol))
         return margin, within
@@ -274,7 +283,7 @@ class CostProblem:
         j = cfg.position_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
         e = vel - self.desired_velocity_mps
         j += cfg.speed_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
-        lq = limited_quantities(self.aircraft, vel, acc, jacobian=False)
+        lq = limited_quantities(self.aircraft, vel, acc, jacobian=False, wind_mps=self.wind_mps)
         j += cfg.limit_weight * inv_n * self._limit_penalty(lq.values)[0].sum(axis=(-1, -2))
         if self.n_obstacles:
             rel = pos[:, None, :, :] - self.obstacle_centers_m
@@ -342,7 +351,8 @@ class CostProblem:
         j_pos = cfg.position_weight * inv_n * float(np.einsum("nj,nj->", e_pos, e_pos))
         j_speed = cfg.speed_weight * inv_n * float(np.einsum("nj,nj->", e_vel, e_vel))
 
-        lq = limited_quantities(self.aircraft, vel, acc, jacobian=gradient)
+        lq = limited_quantities(self.aircraft, vel, acc, jacobian=gradient,
+                                wind_mps=self.wind_mps)
         y_lim, dy_lim = self._limit_penalty(lq.values)
         j_lim = cfg.limit_weight * inv_n * float(y_lim.sum())
 

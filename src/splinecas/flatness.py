@@ -12,6 +12,11 @@ So ``n = |(q_h, q_u)| / g``, ``phi = atan2(q_h, q_u)`` and ``T = m s + D(V, n)``
 formulas written without any ``arcsin`` or ``arctan`` of a ratio. The same expressions give the
 analytic Jacobians with respect to ``v`` and ``a`` that the planner's gradient needs.
 
+In wind the flat output's velocity is the **ground** velocity; every function here takes the
+wind ``wind_mps`` (Earth axes, m/s, default calm) and works on the air velocity
+``v_air = v_ground - wind``. The wind is taken steady over the map (ground and air
+accelerations are equal), so speed, flight path, heading and every limit are air-relative.
+
 Near vertical flight (``V_h -> 0``) heading and bank are undefined. ``V_h`` is regularised as
 ``sqrt(vx^2 + vy^2 + eps^2)`` with ``eps = 1e-6`` m/s, so every output stays finite (no NaN
 leaks out); the values there are meaningless, which a fixed-wing aircraft never needs.
@@ -91,6 +96,12 @@ def _core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.floa
                  np.arctan2(q_h, q_u), thrust)
 
 
+def _air(velocity: NDArray[np.float64],
+         wind_mps: ArrayLike | None) -> NDArray[np.float64]:
+    """The air velocity ``v_ground - wind`` (the velocity itself in calm air)."""
+    return velocity if wind_mps is None else velocity - np.asarray(wind_mps, dtype=float)
+
+
 def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
     arr = np.asarray(value, dtype=float)
     if arr.ndim < 1 or arr.shape[-1] != 3:
@@ -101,7 +112,7 @@ def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
 
 
 def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
-               acceleration_mps2: ArrayLike) -> FlatState:
+               acceleration_mps2: ArrayLike, wind_mps: ArrayLike | None = None) -> FlatState:
     """States and inputs of the point-mass model from the flat output's derivatives.
 
     Parameters
@@ -109,18 +120,25 @@ def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
     params : AircraftParams
         The aircraft (mass, drag polar, gravity).
     velocity_mps : array_like, shape (..., 3)
-        Earth-axis velocity ``(x_dot, y_dot, z_dot)``, m/s.
+        Earth-axis ground velocity ``(x_dot, y_dot, z_dot)``, m/s.
     acceleration_mps2 : array_like, shape (..., 3)
         Earth-axis acceleration, m/s^2; broadcast against the velocity.
+    wind_mps : array_like, shape (3,), optional
+        Steady wind, m/s (default calm): the map works on ``velocity_mps - wind_mps``.
 
     Returns
     -------
     FlatState
-        ``V`` (m/s), ``gamma``, ``chi`` (rad), their rates (m/s^2, rad/s), bank ``phi`` (rad),
-        load factor ``n`` and thrust ``T`` (N).
+        Airspeed ``V`` (m/s), air-relative ``gamma``, ``chi`` (rad), their rates (m/s^2,
+        rad/s), bank ``phi`` (rad), load factor ``n`` and thrust ``T`` (N).
     """
     vel = _validated("velocity_mps", velocity_mps)
     acc = _validated("acceleration_mps2", acceleration_mps2)
+    if wind_mps is not None:
+        wind = np.asarray(wind_mps, dtype=float)
+        if wind.shape != (3,) or not np.all(np.isfinite(wind)):
+            raise ValueError(f"wind_mps: expected 3 finite numbers, got {wind_mps!r}")
+        vel = vel - wind
     vel, acc = np.broadcast_arrays(vel, acc)
     k = _core(params, vel, acc)
     g = params.gravity_mps2
@@ -139,12 +157,14 @@ def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
 
 
 def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
-                acceleration_mps2: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inputs ``[phi, T, n]`` (..., 3) from velocity and acceleration; no input checks.
+                acceleration_mps2: NDArray[np.float64],
+                wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Inputs ``[phi, T, n]`` (..., 3) from ground velocity and acceleration; no input checks.
 
-    The fast path used inside the closed loop; see :func:`flat_state` for the checked one.
+    The fast path used inside the closed loop; see :func:`flat_state` for the checked one
+    (and the meaning of ``wind_mps``).
     """
-    k = _core(params, velocity_mps, acceleration_mps2)
+    k = _core(params, _air(velocity_mps, wind_mps), acceleration_mps2)
     return np.stack([k.phi, k.thrust, k.n], axis=-1)
 
 
@@ -159,7 +179,8 @@ class LimitedQuantities(NamedTuple):
 
 
 def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
-                       acc: NDArray[np.float64], jacobian: bool = True) -> LimitedQuantities:
+                       acc: NDArray[np.float64], jacobian: bool = True,
+                       wind_mps: NDArray[np.float64] | None = None) -> LimitedQuantities:
     """Speed, flight-path angle, bank, load factor and thrust with their Jacobians.
 
     Parameters
@@ -167,11 +188,16 @@ def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
     params : AircraftParams
         The aircraft.
     vel, acc : ndarray, shape (..., 3)
-        Velocity (m/s) and acceleration (m/s^2); not checked (inner loop).
+        Ground velocity (m/s) and acceleration (m/s^2); not checked (inner loop).
     jacobian : bool
         When False the derivative arrays are returned empty (shape (0,)).
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm). The quantities are those of the air velocity
+        ``vel - wind``; their derivatives with respect to ``vel`` are the same as with respect
+        to the air velocity.
     """
     c = _constants(params)
+    vel = _air(vel, wind_mps)
     k = _core(params, vel, acc)
     values = np.stack([k.v, k.gamma, k.phi, k.n, k.thrust], axis=-1)
     if not jacobian:
@@ -219,8 +245,9 @@ def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
 
 
 def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
-                     inputs: NDArray[np.float64]) -> tuple[NDArray[np.float64],
-                                                           NDArray[np.float64]]:
+                     inputs: NDArray[np.float64],
+                     wind_mps: NDArray[np.float64] | None = None,
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The forward map: velocity and acceleration of the flat output from state and inputs.
 
     Parameters
@@ -231,14 +258,17 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
         ``[x, y, z, gamma, chi, V]``.
     inputs : ndarray, shape (..., 3)
         ``[phi, T, n]``.
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm).
 
     Returns
     -------
     velocity_mps, acceleration_mps2 : ndarray, shape (..., 3)
+        Ground velocity (air velocity plus wind) and acceleration.
     """
     from .aircraft import derivative
 
-    d = derivative(params, state, inputs)
+    d = derivative(params, state, inputs, wind_mps)
     gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
     g_dot, c_dot, v_dot = d[..., 3], d[..., 4], d[..., 5]
     cg, sg, cc, sc = np.cos(gamma), np.sin(gamma), np.cos(chi), np.sin(chi)

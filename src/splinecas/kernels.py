@@ -63,7 +63,7 @@ _EPS_MPS = 1e-6  # the regularisation of flatness._core (horizontal speed)
 # Layout of the packed scalar parameters of the cost kernels (``FastCost.params``).
 (_W_POS, _W_SPEED, _W_LIM, _A_LIM, _ALPHA_LIM, _DMIN_LIM, _CURV_LIM, _W_OBS, _A_OBS, _ALPHA_OBS,
  _DMIN_OBS, _CURV_OBS, _W_HEAD, _W_FPA, _HEAD_D, _GAMMA_D, _G, _INV_M, _HRSC, _KW,
- _EMIN_LIM, _ESPAN_LIM, _N_PARAMS) = range(23)
+ _EMIN_LIM, _ESPAN_LIM, _WIND_X, _WIND_Y, _WIND_Z, _N_PARAMS) = range(26)
 # Layout of the packed parameters of the candidate kernel.
 (_S_G, _S_INV_M, _S_HRSC, _S_KW, _S_HEAD0, _S_HCHANGE, _S_TAU, _S_VLO, _S_VHI, _S_GLO, _S_GHI,
  _S_TLO, _S_THI, _S_NLO, _S_NHI, _S_N_PARAMS) = range(16)
@@ -157,16 +157,21 @@ def _flat_point(g, inv_m, hrsc, kw, gamma, chi, v, phi, thrust, n):
             v_dot * sg + v * cg * g_dot)
 
 
-def _flat_derivatives_kernel(g, inv_m, hrsc, kw, states, inputs, vel, acc):
-    """flatness.flat_derivatives for rows of ``states`` (M, 6), ``inputs`` (M, 3)."""
+def _flat_derivatives_kernel(g, inv_m, hrsc, kw, states, inputs, wind, vel, acc):
+    """flatness.flat_derivatives for rows of ``states`` (M, 6), ``inputs`` (M, 3) in the
+    steady ``wind`` (3,): ground velocity and acceleration."""
     for r in range(states.shape[0]):
         vel[r, 0], vel[r, 1], vel[r, 2], acc[r, 0], acc[r, 1], acc[r, 2] = _flat_point(
             g, inv_m, hrsc, kw, states[r, 3], states[r, 4], states[r, 5], inputs[r, 0],
             inputs[r, 1], inputs[r, 2])
+        vel[r, 0] += wind[0]
+        vel[r, 1] += wind[1]
+        vel[r, 2] += wind[2]
 
 
-def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs, fit, w_v, w_a):
-    """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3).
+def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit, w_v, w_a):
+    """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3) in the steady
+    ``wind`` (3,) (it carries the positions: RK4 of a constant rate is exact).
 
     Unless ``fit`` is empty, also fill it (3 n_steps, 3 B) with the seed fit's targets of
     every step's end: position, ``w_v`` times the velocity and ``w_a`` times the
@@ -200,9 +205,9 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs, fit, w_v, 
                                                  thrust, n)
             d0, d1, d2, d3, d4, d5 = _derivative(g, inv_m, hrsc, kw, x3 + dt * c3,
                                                  x4 + dt * c4, x5 + dt * c5, cp, sp, thrust, n)
-            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0) + dt * wind[0]
+            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1) + dt * wind[1]
+            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2) + dt * wind[2]
             x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
             x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
             x5 = x5 + sixth * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
@@ -217,14 +222,18 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, states, inputs, fit, w_v, 
                 v0, v1, v2, a0, a1, a2 = _flat_point(g, inv_m, hrsc, kw, x3, x4, x5, phi,
                                                      thrust, n)
                 r = n_steps + i
+                v0, v1, v2 = v0 + wind[0], v1 + wind[1], v2 + wind[2]  # ground velocity
                 fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_v * v0, w_v * v1, w_v * v2
                 r += n_steps
                 fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_a * a0, w_a * a1, w_a * a2
 
 
 def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
-                    lo, hi, p, ps, states, inputs):
-    """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u."""
+                    lo, hi, p, ps, winds, states, inputs):
+    """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u.
+
+    ``winds`` (n, 3) is the true wind over each output step (or (0, 3): calm); the tracking
+    law's flatness inversion uses the known wind in ``p``."""
     g = p[_G]
     inv_m = p[_INV_M]
     hrsc = p[_HRSC]
@@ -240,11 +249,17 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
         i = min(i0 + j, last)
         gam, chi, v = x[3], x[4], x[5]
         cg = math.cos(gam)
-        vx, vy, vz = v * cg * math.cos(chi), v * cg * math.sin(chi), v * math.sin(gam)
+        wx = wy = wz = 0.0
+        if winds.shape[0]:
+            wx, wy, wz = winds[j, 0], winds[j, 1], winds[j, 2]
+        # ground velocity: the air velocity plus the true wind
+        vx = v * cg * math.cos(chi) + wx
+        vy = v * cg * math.sin(chi) + wy
+        vz = v * math.sin(gam) + wz
         ax = acc[i, 0] + kp * (pos[i, 0] - x[0]) + kd * (vel[i, 0] - vx)
         ay = acc[i, 1] + kp * (pos[i, 1] - x[1]) + kd * (vel[i, 1] - vy)
         az = acc[i, 2] + kp * (pos[i, 2] - x[2]) + kd * (vel[i, 2] - vz)
-        fv = _flat_values(p, vx, vy, vz, ax, ay, az)
+        fv = _flat_values(p, vx - p[_WIND_X], vy - p[_WIND_Y], vz - p[_WIND_Z], ax, ay, az)
         new = (fv[3], fv[5], fv[4])  # phi, thrust, n
         for c in range(3):
             if math.isfinite(new[c]):
@@ -279,6 +294,9 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
                 for c in range(6):
                     k4[c] = d[c]
                     x[c] = x[c] + (h / 6.0) * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
+                x[0] += h * wx
+                x[1] += h * wy
+                x[2] += h * wz
 
 
 def _yukawa_from(d, dc, e, decay, d_min, curvature):
@@ -465,7 +483,9 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
     for k in range(n_pts):
         if k % 8 == 7 and base + (p[_W_LIM] * s_lim + p[_W_OBS] * s_obs) * inv_n > bound:
             return s_lim, s_obs, False, 0.0
-        vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
+        vx = vel[k, 0] - p[_WIND_X]  # the air velocity
+        vy = vel[k, 1] - p[_WIND_Y]
+        vz = vel[k, 2] - p[_WIND_Z]
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
         s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
@@ -518,7 +538,9 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
         f1 = vel[k, 1] - des_vel[k, 1]
         f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
-        vx, vy, vz = vel[k, 0], vel[k, 1], vel[k, 2]
+        vx = vel[k, 0] - p[_WIND_X]  # the air velocity: limits and terminal angles
+        vy = vel[k, 1] - p[_WIND_Y]
+        vz = vel[k, 2] - p[_WIND_Z]
         ax, ay, az = acc[k, 0], acc[k, 1], acc[k, 2]
         v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz = _flat_values(p, vx, vy, vz, ax, ay, az)
         s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
@@ -611,7 +633,8 @@ def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
     within = True
     for k in range(pos.shape[0]):
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(
-            p, vel[k, 0], vel[k, 1], vel[k, 2], acc[k, 0], acc[k, 1], acc[k, 2])
+            p, vel[k, 0] - p[_WIND_X], vel[k, 1] - p[_WIND_Y], vel[k, 2] - p[_WIND_Z],
+            acc[k, 0], acc[k, 1], acc[k, 2])
         if within:
             q = 0
             for value in (v, gamma, phi, n, thrust):
@@ -1019,6 +1042,7 @@ def load() -> None:
     candidate_fit_targets_fast(ac, x0, demands[:1], 1.0, 1, EnvelopeProtection(), 1.0, 1.0)
     p = np.zeros(_N_PARAMS)
     p[_G], p[_INV_M], p[_DMIN_LIM], p[_DMIN_OBS], p[_A_LIM], p[_A_OBS] = 9.81, 0.1, 1, 1, 1, 1
+    calm = np.zeros(3)
     lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
     e = np.zeros((1, 3))
     e[0, 0] = 30.0
@@ -1028,7 +1052,7 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
-    k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)),
+    k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)), calm,
                                   np.empty((1, 3)), np.empty((1, 3)))
     for view in (e, np.zeros((2, 3))[1:]):  # grid samples are passed as [1:] views
         k["_safety_kernel"](p, lim, c, zone, view, view, view, np.zeros(5))
@@ -1044,8 +1068,8 @@ def load() -> None:
     seg[:, 0] = 30.0
     ps = _protection_params(ac, EnvelopeProtection(heading_change_rad=math.inf), 0.0)
     k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
-                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.empty((1, 6)),
-                         np.empty((1, 3)))
+                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.zeros((1, 3)),
+                         np.empty((1, 6)), np.empty((1, 3)))
     spans = np.array([[0, 1, 0, 1]])
     for writable in (True, False):  # the coarse maps are copies, the full grid's frozen
         pf = np.ones((1, 1))
@@ -1065,8 +1089,9 @@ def _need(name: str) -> Any:
 # Public drop-in wrappers.
 
 def flat_derivatives_fast(aircraft: AircraftParams, state: NDArray[np.float64],
-                          inputs: NDArray[np.float64]) -> tuple[NDArray[np.float64],
-                                                                NDArray[np.float64]]:
+                          inputs: NDArray[np.float64],
+                          wind_mps: NDArray[np.float64] | None = None,
+                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Compiled :func:`splinecas.flatness.flat_derivatives` (same arguments and results).
 
     ``state`` (..., 6) and ``inputs`` (..., 3) with the same leading shape; returns velocity
@@ -1085,14 +1110,15 @@ def flat_derivatives_fast(aircraft: AircraftParams, state: NDArray[np.float64],
     vel = np.empty((rows.shape[0], 3))
     acc = np.empty((rows.shape[0], 3))
     _need("_flat_derivatives_kernel")(c.g, c.inv_m, c.half_rho_s_cd0, c.k_w2_over_half_rho_s,
-                                      rows, np.ascontiguousarray(inputs.reshape(-1, 3)), vel,
-                                      acc)
+                                      rows, np.ascontiguousarray(inputs.reshape(-1, 3)),
+                                      _wind3(wind_mps), vel, acc)
     return vel.reshape(*lead, 3), acc.reshape(*lead, 3)
 
 
 def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
                              demands: NDArray[np.float64], dt_s: float, n_steps: int,
                              protection: EnvelopeProtection | None = None,
+                             wind_mps: NDArray[np.float64] | None = None,
                              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Compiled :func:`splinecas.candidates.simulate_candidates` (same arguments and results).
 
@@ -1110,6 +1136,8 @@ def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float6
         Number of steps.
     protection : EnvelopeProtection, optional
         Envelope-protection parameters (defaults).
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm).
 
     Returns
     -------
@@ -1127,14 +1155,17 @@ def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float6
     n = int(n_steps)
     states = np.empty((dem.shape[0], n + 1, 6))
     inputs = np.empty((dem.shape[0], n, 3))
-    kernel(x0, dem, float(dt_s), n, p, states, inputs, np.empty((0, 0)), 0.0, 0.0)
+    kernel(x0, dem, float(dt_s), n, p, _wind3(wind_mps), states, inputs, np.empty((0, 0)),
+           0.0, 0.0)
     return states, inputs
 
 
 def candidate_fit_targets_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
                                demands: NDArray[np.float64], dt_s: float, n_steps: int,
                                protection: EnvelopeProtection, velocity_weight_s: float,
-                               acceleration_weight_s2: float) -> NDArray[np.float64]:
+                               acceleration_weight_s2: float,
+                               wind_mps: NDArray[np.float64] | None = None,
+                               ) -> NDArray[np.float64]:
     """The candidates simulated straight into the seed fit's targets (one compiled pass).
 
     Equals stacking, for :func:`splinecas.candidates.simulate_candidates` ``(states,
@@ -1149,7 +1180,8 @@ def candidate_fit_targets_fast(aircraft: AircraftParams, state0: NDArray[np.floa
     fit = np.empty((3 * n, 3 * batch))
     _need("_simulate_kernel")(x0, dem, float(dt_s), n,
                               _protection_params(aircraft, protection, float(x0[4])),
-                              np.empty((batch, n + 1, 6)), np.empty((batch, n, 3)), fit,
+                              _wind3(wind_mps), np.empty((batch, n + 1, 6)),
+                              np.empty((batch, n, 3)), fit,
                               float(velocity_weight_s), float(acceleration_weight_s2))
     return fit
 
@@ -1177,15 +1209,19 @@ def _protection_params(aircraft: AircraftParams, prot: Any,
 
 def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
                      plan: Any, i0: int, n: int, integrate_last: bool, gains: Any,
-                     step_s: float):
+                     step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
+                     known_wind_mps: NDArray[np.float64] | None = None):
     """Compiled :func:`splinecas.simulation.fly_segment` (same arguments and results)."""
-    from .aircraft import _constants
+    from .aircraft import _constants, wind_array
 
     kernel = _need("_segment_kernel")
     c = _constants(aircraft)
     p = np.zeros(_N_PARAMS)
     p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
                                           c.k_w2_over_half_rho_s)
+    p[_WIND_X], p[_WIND_Y], p[_WIND_Z] = _wind3(known_wind_mps)
+    winds = wind_array("wind_mps", wind_mps, int(n))
+    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
     smp = plan.samples
     x = np.array(x, dtype=float)
     u = np.array(u, dtype=float)
@@ -1196,7 +1232,7 @@ def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArra
            int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
            float(gains.position_per_s2), float(gains.velocity_per_s),
            np.ascontiguousarray(aircraft.limits.input_low),
-           np.ascontiguousarray(aircraft.limits.input_high), p, ps, states, inputs)
+           np.ascontiguousarray(aircraft.limits.input_high), p, ps, winds, states, inputs)
     return states, inputs, x, u
 
 
@@ -1259,6 +1295,13 @@ def cost_batch_total_fast(params: NDArray[np.float64], limits: NDArray[np.float6
     kernel(params, limits, desired_position_m, desired_velocity_mps, obstacle_centers_m,
            zone_radii_m, pos, vel, acc, out)
     return out
+
+
+def _wind3(wind_mps: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """A steady wind as a float64 array (3,) (zeros for calm air)."""
+    if wind_mps is None:
+        return np.zeros(3)
+    return np.ascontiguousarray(wind_mps, dtype=np.float64).reshape(3)
 
 
 def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1403,6 +1446,7 @@ def from_problem(problem: CostProblem) -> FastCost:
     p[_HEAD_D], p[_GAMMA_D] = problem._heading_d, problem._gamma_d
     p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
                                           c.k_w2_over_half_rho_s)
+    p[_WIND_X], p[_WIND_Y], p[_WIND_Z] = problem.wind_mps
     limits = _f64(np.stack([problem._lim_lo, problem._lim_hi, problem._lim_pct]))
     centers = _f64(problem.obstacle_centers_m).reshape(-1, problem._n, 3)
     zone = _f64(problem._zone_m[:, 0]) if problem.n_obstacles else np.zeros(0)

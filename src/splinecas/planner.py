@@ -235,6 +235,11 @@ class Plan:
         Whether the planned speed, flight path, bank, load factor and thrust stay in limits.
     message : str
         Human-readable detail (solver message, fallback reason).
+    aircraft : AircraftParams or None
+        The aircraft planned for (for :meth:`flat_state_at`).
+    wind_mps : ndarray, shape (3,)
+        The steady wind the plan was made for, m/s: positions and velocities are
+        ground-relative, the limits air-relative.
     """
 
     t0_s: float
@@ -253,6 +258,7 @@ class Plan:
     within_limits: bool
     message: str = ""
     aircraft: AircraftParams | None = None
+    wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     @property
     def horizon_s(self) -> float:
@@ -305,7 +311,7 @@ class Plan:
         if self.aircraft is None:
             raise ValueError("aircraft: this plan was built without an aircraft")
         x = self.at(t_s)
-        return flat_state(self.aircraft, x.velocity_mps, x.acceleration_mps2)
+        return flat_state(self.aircraft, x.velocity_mps, x.acceleration_mps2, self.wind_mps)
 
 
 class ReplanSetup(NamedTuple):
@@ -416,7 +422,7 @@ class Planner:
     def plan(self, state: ArrayLike, t_s: float, reference: Reference,
              obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
              inputs: ArrayLike | None = None, previous: Plan | None = None,
-             allow_inside: bool = False) -> Plan:
+             allow_inside: bool = False, wind_mps: ArrayLike | None = None) -> Plan:
         """Plan the local trajectory from the current state.
 
         Parameters
@@ -437,6 +443,11 @@ class Planner:
         allow_inside : bool
             Plan even if the aircraft is already inside a zone (the closed loop uses this to
             degrade gracefully); by default that is an error.
+        wind_mps : array_like, shape (3,), optional
+            The known steady wind in Earth axes, m/s (default calm). The candidates fly in
+            it, and the cost's limit terms and the safety check use the air velocity
+            ``v - wind``: the plan's positions and velocities are ground-relative, every limit
+            stays an airspeed limit.
 
         Returns
         -------
@@ -470,7 +481,11 @@ class Planner:
                 k = int(np.argmin(margin))
                 raise ValueError(f"state: the aircraft is inside obstacle {field_.ids[k]!r} "
                                  f"({-margin[k]:.1f} m inside its {field_.radii_m[k]:.0f} m zone)")
-        return self._plan(x, float(t_s), reference, field_, u, previous)
+        wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
+        if wind.shape != (3,) or not np.all(np.isfinite(wind)):
+            raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
+                             f"got {np.asarray(wind_mps).tolist()!r}")
+        return self._plan(x, float(t_s), reference, field_, u, previous, wind)
 
     def steady_inputs(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
         """Inputs of unaccelerated flight along the current velocity, clipped to limits."""
@@ -484,16 +499,19 @@ class Planner:
     # ------------------------------------------------------------------ inner loop
     def replan_problem(self, x: NDArray[np.float64], t0: float, reference: Reference,
                        field_: ObstacleField, u: NDArray[np.float64],
-                       previous: Plan | None) -> ReplanSetup:
+                       previous: Plan | None,
+                       wind_mps: NDArray[np.float64] | None = None) -> ReplanSetup:
         """The numeric problem of one replan (unchecked input; see :meth:`plan`).
 
         The initial velocity and acceleration come from the state and inputs through flatness,
         the jerk from the previous plan when it covers ``t0`` (else zero); the reference and
         the obstacles ``field_`` (already filtered to the known ones) are sampled on the grid.
-        Benchmarks use it to give other solvers exactly the planner's problem.
+        Benchmarks use it to give other solvers exactly the planner's problem. ``wind_mps``
+        is the known steady wind (default calm).
         """
+        wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
         derivatives = kernels.flat_derivatives_fast if self.uses_kernels else flat_derivatives
-        vel0, acc0 = derivatives(self.aircraft, x, u)
+        vel0, acc0 = derivatives(self.aircraft, x, u, wind)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
             k = self._aligned_row(previous, t0)
@@ -501,31 +519,32 @@ class Planner:
                      else previous.at([t0]).jerk_mps3[0])
         t_abs = t0 + self.grid.t_s
         ref_pos, ref_vel, _ = reference.sample(t_abs)
-        cost = self._cost_on(slice(1, None), t_abs, ref_pos, ref_vel, field_)
+        cost = self._cost_on(slice(1, None), t_abs, ref_pos, ref_vel, field_, wind)
         return ReplanSetup(x[:3].copy(), np.stack([vel0, acc0, jerk0]), t_abs, ref_pos,
                              ref_vel, cost)
 
     def _cost_on(self, rows: slice, t_abs, ref_pos, ref_vel,
-                 field_: ObstacleField) -> CostProblem:
+                 field_: ObstacleField, wind: NDArray[np.float64]) -> CostProblem:
         """The replan's cost on grid ``rows`` (the full grid: rows 1..N)."""
         return CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
-                           field_.centers_at(t_abs[rows]), field_.radii_m)
+                           field_.centers_at(t_abs[rows]), field_.radii_m, wind)
 
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
-              field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None) -> Plan:
+              field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
+              wind: NDArray[np.float64]) -> Plan:
         start = time.perf_counter()
         grid = self.grid
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
-                                                                       u, previous)
+                                                                       u, previous, wind)
         if self.uses_kernels:
             problem = kernels.from_problem(problem)  # same interface, compiled
 
         # The same cost every candidate_step_s: seed scoring and presolve.
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
-                               field_)
+                               field_, wind)
         if self.uses_kernels:
             coarse = kernels.from_problem(coarse)
-        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
+        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
         best = self._best_seed(coarse, p0, ic, seeds)
         solved = self._solve(problem, p0, ic, seeds[best], start, coarse)
 
@@ -549,9 +568,9 @@ class Planner:
             status = "unsafe"
         plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
-                    within, message, self.aircraft)
+                    within, message, self.aircraft, wind)
         if status == "unsafe" and self._fallback is not None:
-            finer = self._fallback._plan(x, t0, reference, field_, u, previous)
+            finer = self._fallback._plan(x, t0, reference, field_, u, previous, wind)
             if (finer.min_margin_m >= 0, finer.within_limits, finer.min_margin_m) > (
                     margin >= 0, within, margin):
                 plan = replace(finer, message=f"finer basis "
@@ -560,13 +579,14 @@ class Planner:
             plan = replace(plan, solve_ms=(time.perf_counter() - start) * 1e3)
         return plan
 
-    def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel,
-               previous: Plan | None) -> tuple[NDArray[np.float64], list[str]]:
+    def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous: Plan | None,
+               wind: NDArray[np.float64] | None = None,
+               ) -> tuple[NDArray[np.float64], list[str]]:
         """The seeds (B, n_free, 3) and their names: the candidates at each scale, then the
         reference fit and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         demands, names = candidate_demands(self.aircraft, u)
-        z_cand = self._candidate_fits(x, p0, ic, demands)
+        z_cand = self._candidate_fits(x, p0, ic, demands, wind)
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
         scales = np.asarray(cfg.seed_scales)[:, None, None, None]
@@ -589,7 +609,7 @@ class Planner:
                                    grid.vel_ic[1:] @ ic + grid.vel_free[1:] @ z,
                                    grid.acc_ic[1:] @ ic + grid.acc_free[1:] @ z)
 
-    def _candidate_fits(self, x, p0, ic, demands) -> NDArray[np.float64]:
+    def _candidate_fits(self, x, p0, ic, demands, wind=None) -> NDArray[np.float64]:
         """The candidate manoeuvres (B demands) simulated and fitted: (B, n_free, 3)."""
         cfg, grid = self.config, self.grid
         every = self._every
@@ -597,15 +617,16 @@ class Planner:
         w_v, w_a = cfg.fit_velocity_weight_s, cfg.fit_acceleration_weight_s2
         if not self.uses_kernels:
             states, applied = simulate_candidates(self.aircraft, x, demands,
-                                                  cfg.candidate_step_s, n_coarse, cfg.envelope)
-            vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied)
+                                                  cfg.candidate_step_s, n_coarse, cfg.envelope,
+                                                  wind)
+            vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied, wind)
             return grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
                             velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
                             acceleration_weight_s2=w_a)
         # The same fit as one product: the kernel writes the targets in the fit's layout.
         targets = kernels.candidate_fit_targets_fast(self.aircraft, x, demands,
                                                      cfg.candidate_step_s, n_coarse,
-                                                     cfg.envelope, w_v, w_a)
+                                                     cfg.envelope, w_v, w_a, wind)
         off = self._coarse_offset(p0, ic)
         offset = np.concatenate([off[0], w_v * off[1], w_a * off[2]])
         z = (self._fit_coarse @ targets).reshape(grid.n_free, len(demands), 3)

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
-from .aircraft import AircraftParams, rk4_step
+from .aircraft import AircraftParams, rk4_step, wind_array
 from .candidates import EnvelopeProtection, protect_envelope
 from .flatness import flat_inputs
 from .obstacles import ObstacleField
@@ -265,8 +265,14 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
                 plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
-                step_s: float):
+                step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
+                known_wind_mps: NDArray[np.float64] | None = None):
     """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
+
+    In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
+    velocity (its air velocity plus the true wind, as satellite navigation measures it) and
+    inverts flatness on ``v_ground - known_wind_mps``; the aircraft is integrated in the true
+    wind, held over each output step.
 
     Parameters
     ----------
@@ -288,6 +294,12 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         Tracking-law gains and RK4 sub-steps.
     step_s : float
         Output step, s.
+    wind_mps : ndarray, shape (3,) or (n, 3), optional
+        The true wind at the aircraft, m/s: steady, or one value per output step held over it
+        (steady plus turbulence). Default calm.
+    known_wind_mps : ndarray, shape (3,), optional
+        The wind the tracking law assumes in its flatness inversion (the known steady wind),
+        m/s. Default calm.
 
     Returns
     -------
@@ -303,14 +315,20 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     h = step_s / gains.substeps
     smp = plan.samples
     last = plan.grid.n_steps
+    winds = wind_array("wind_mps", wind_mps, n)
+    known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
+    if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
+        raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
+                         f"got {known_wind_mps!r}")
     states = np.empty((n, 6))
     inputs = np.empty((n, 3))
     for j in range(n):
         i = min(i0 + j, last)
-        v_now = _velocity(x)
+        wind = None if winds is None else winds[j]
+        v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
         a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
                  + kd * (smp.velocity_mps[i] - v_now))
-        u_new = flat_inputs(aircraft, v_now, a_cmd)
+        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
         # Inputs within their limits first: the protection's load factor assumes a legal bank.
         u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
         u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
@@ -320,7 +338,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         inputs[j] = u
         if j < n - 1 or integrate_last:
             for _ in range(gains.substeps):
-                x = rk4_step(aircraft, x, u, h)
+                x = rk4_step(aircraft, x, u, h, wind)
     return states, inputs, x, u
 
 
