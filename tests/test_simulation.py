@@ -1,9 +1,9 @@
 """Closed-loop acceptance: every built-in scenario flown end to end through the CLI.
 
-The checks recompute everything from the written files (trajectory.csv, metrics.json) with
-independent code: closest approaches from the logged track and the obstacles' straight-line
-motion, limits from the logged inputs, and the logged track from the logged bank, load factor
-and speed pushed through eq. (2).
+The checks recompute everything from the written files (trajectory.csv, obstacles.csv,
+trajectory-<id>.csv, metrics.json) with independent code: closest approaches from the logged
+track and the obstacles' true positions, limits from the logged inputs, and the logged track
+from the logged bank, load factor, airspeed and wind pushed through eq. (2).
 """
 
 from __future__ import annotations
@@ -15,43 +15,64 @@ import numpy as np
 import pytest
 
 from splinecas.cli import main
-from splinecas.metrics import read_trajectory_csv
+from splinecas.metrics import read_obstacles_csv, read_trajectory_csv, write_run_files
 from splinecas.scenario import builtin_scenario_names, load_scenario
+from splinecas.simulation import simulate
 
 G = 9.81
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Run every built-in once through `splinecas run` (figures only for paper-b)."""
+    """Fly every built-in once and write its files (paper-b through `splinecas run`)."""
     out = {}
     for name in builtin_scenario_names():
         folder = tmp_path_factory.mktemp(name)
-        args = ["run", name, "--out", str(folder)]
-        if name != "paper-b":
-            args.append("--no-plots")
-        assert main(args) == 0
+        if name == "paper-b":
+            assert main(["run", name, "--out", str(folder)]) == 0
+        else:
+            write_run_files(simulate(load_scenario(name), keep_plans=False), folder)
         out[name] = (load_scenario(name), folder)
     return out
 
 
-def _closest(scenario, log):
-    """Per obstacle: min centre distance over t >= appears_s, recomputed from the CSV."""
+def _zones(scenario, folder, t):
+    """(id, radius, appears_s, true centre at t) of every obstacle and traffic aircraft."""
+    zones = []
+    truth = (read_obstacles_csv(folder / "obstacles.csv")
+             if (folder / "obstacles.csv").exists() else {})
+    for ob in scenario.obstacles:
+        if ob.id in truth:
+            c = np.column_stack([truth[ob.id][k] for k in ("x_m", "y_m", "z_m")])
+            assert np.allclose(truth[ob.id]["t_s"], t)
+        else:       # a file without obstacles.csv (the CLI of this branch): straight lines
+            assert not ob.is_moving or not scenario.motions
+            c = np.asarray(ob.center_m) + np.outer(t, ob.velocity_mps)
+        zones.append((ob.id, ob.radius_m, ob.appears_s, c))
+    for tr in scenario.traffic:
+        other = read_trajectory_csv(folder / f"trajectory-{tr.id}.csv")
+        zones.append((tr.id, tr.radius_m, 0.0,
+                      np.column_stack([other["x_m"], other["y_m"], other["z_m"]])))
+    return zones
+
+
+def _closest(scenario, log, folder):
+    """Per obstacle: min centre distance over t >= appears_s, recomputed from the CSVs."""
     t = log["t_s"]
     pos = np.column_stack([log["x_m"], log["y_m"], log["z_m"]])
     result = {}
-    for ob in scenario.obstacles:
-        keep = t >= ob.appears_s - 1e-9
-        centre = np.asarray(ob.center_m) + np.outer(t[keep], ob.velocity_mps)
-        d = np.linalg.norm(pos[keep] - centre, axis=1)
-        result[ob.id] = (float(d.min()), float(t[keep][np.argmin(d)]))
+    for ident, _, appears, centre in _zones(scenario, folder, t):
+        keep = t >= appears - 1e-9
+        d = np.linalg.norm(pos[keep] - centre[keep], axis=1)
+        result[ident] = (float(d.min()), float(t[keep][np.argmin(d)]))
     return result
 
 
 def test_builtins_include_required_scenarios():
     names = set(builtin_scenario_names())
-    assert {"paper-a", "paper-b"} <= names
-    assert len(names) >= 6
+    assert {"paper-a", "paper-b", "turning-intruder", "noisy-head-on", "windy-waypoints",
+            "equipped-head-on"} <= names
+    assert len(names) >= 10
 
 
 @pytest.mark.parametrize("name", builtin_scenario_names())
@@ -59,23 +80,24 @@ def test_no_zone_entered_and_metrics_match_trajectory(runs, name):
     scenario, folder = runs[name]
     metrics = json.loads((folder / "metrics.json").read_text())
     log = read_trajectory_csv(folder / "trajectory.csv")
-    closest = _closest(scenario, log)
+    closest = _closest(scenario, log, folder)
+    zones = {ident: radius for ident, radius, _, _ in _zones(scenario, folder, log["t_s"])}
     assert metrics["format"] == 1
     assert metrics["scenario"] == scenario.name
     assert metrics["violations"] == 0
     by_id = {o["id"]: o for o in metrics["obstacles"]}
-    for ob in scenario.obstacles:
-        d_csv, t_csv = closest[ob.id]
-        entry = by_id[ob.id]
-        assert d_csv > ob.radius_m, f"{ob.id}: entered the zone ({d_csv:.1f} m)"
+    assert set(by_id) == set(zones) and zones     # every built-in has something to avoid
+    for ident, radius in zones.items():
+        d_csv, t_csv = closest[ident]
+        entry = by_id[ident]
+        assert d_csv > radius, f"{ident}: entered the zone ({d_csv:.1f} m)"
         assert entry["violated"] is False
         # metrics may refine between samples: never larger than the sampled minimum
         assert entry["min_distance_m"] <= d_csv + 1e-3
         assert entry["min_distance_m"] >= d_csv - 5.0
         assert abs(entry["time_of_min_s"] - t_csv) <= 0.5
-    if scenario.obstacles:
-        expected = min(closest[o.id][0] - o.radius_m for o in scenario.obstacles)
-        assert metrics["min_clearance_m"] == pytest.approx(expected, abs=5.0)
+    expected = min(closest[i][0] - r for i, r in zones.items())
+    assert metrics["min_clearance_m"] == pytest.approx(expected, abs=5.0)
 
 
 @pytest.mark.parametrize("name", builtin_scenario_names())
@@ -103,23 +125,29 @@ def test_returns_to_the_reference(runs, name):
     scenario, folder = runs[name]
     log = read_trajectory_csv(folder / "trajectory.csv")
     metrics = json.loads((folder / "metrics.json").read_text())
-    t_end = log["t_s"][-1]
     end = np.array([[log["x_m"][-1], log["y_m"][-1], log["z_m"][-1]]])
-    # "ends clear of obstacles": no zone within 1 km of the aircraft at the end
-    clear = all(
-        np.linalg.norm(end[0] - (np.asarray(o.center_m) + t_end * np.asarray(o.velocity_mps)))
-        > o.radius_m + 1000.0 for o in scenario.obstacles)
+    # Every built-in ends clear of its obstacles (no zone within 1 km of the aircraft), so
+    # the aircraft must be back on its reference.
+    for ident, radius, _, centre in _zones(scenario, folder, log["t_s"]):
+        gap = float(np.linalg.norm(end[0] - centre[-1]))
+        assert gap > radius + 1000.0, f"{ident}: the built-in does not end clear ({gap:.0f} m)"
     cross = float(scenario.reference.cross_track_m(end)[0])
     assert metrics["path"]["final_cross_track_m"] == pytest.approx(cross, abs=0.05)
-    if clear:
-        assert cross < 10.0
+    assert cross < 10.0
+    for tr in scenario.traffic:          # the traffic is back on its own reference too
+        other = read_trajectory_csv(folder / f"trajectory-{tr.id}.csv")
+        last = np.array([[other["x_m"][-1], other["y_m"][-1], other["z_m"][-1]]])
+        assert float(tr.reference.cross_track_m(last)[0]) < 10.0
 
 
 @pytest.mark.parametrize("name", builtin_scenario_names())
 def test_logged_inputs_reproduce_the_logged_track(runs, name):
-    """Bank and load factor through eq. (2), with the logged speed, give the logged track."""
+    """Bank and load factor through eq. (2), with the logged airspeed and wind, give the
+    logged (ground) track."""
     _, folder = runs[name]
     log = read_trajectory_csv(folder / "trajectory.csv")
+    wind = (np.column_stack([log["wind_x_mps"], log["wind_y_mps"], log["wind_z_mps"]])
+            if "wind_x_mps" in log else np.zeros((len(log["t_s"]), 3)))
     t = log["t_s"]
     speed = log["speed_mps"]
     phi = np.radians(log["bank_deg"])
@@ -128,9 +156,9 @@ def test_logged_inputs_reproduce_the_logged_track(runs, name):
     gamma0 = np.radians(log["flight_path_deg"])
     chi0 = np.unwrap(np.radians(log["heading_deg"]))
 
-    def rhs(v, gam, chi, ph, nn):
-        return (np.array([v * math.cos(gam) * math.cos(chi), v * math.cos(gam) * math.sin(chi),
-                          v * math.sin(gam)]),
+    def rhs(v, gam, chi, ph, nn, w=(0.0, 0.0, 0.0)):
+        return (np.array([v * math.cos(gam) * math.cos(chi) + w[0],
+                          v * math.cos(gam) * math.sin(chi) + w[1], v * math.sin(gam) + w[2]]),
                 G / v * (nn * math.cos(ph) - math.cos(gam)),
                 G / v * nn * math.sin(ph) / math.cos(gam))
 
@@ -146,12 +174,14 @@ def test_logged_inputs_reproduce_the_logged_track(runs, name):
                 def v_at(frac, k=k):
                     return speed[k] + frac * (speed[k + 1] - speed[k])
                 f0 = j / sub
-                k1 = rhs(v_at(f0), gam, chi, phi[k], n[k])
+                w = wind[k]                    # held over the step
+                k1 = rhs(v_at(f0), gam, chi, phi[k], n[k], w)
                 k2 = rhs(v_at(f0 + 0.5 / sub), gam + 0.5 * h * k1[1], chi + 0.5 * h * k1[2],
-                         phi[k], n[k])
+                         phi[k], n[k], w)
                 k3 = rhs(v_at(f0 + 0.5 / sub), gam + 0.5 * h * k2[1], chi + 0.5 * h * k2[2],
-                         phi[k], n[k])
-                k4 = rhs(v_at(f0 + 1.0 / sub), gam + h * k3[1], chi + h * k3[2], phi[k], n[k])
+                         phi[k], n[k], w)
+                k4 = rhs(v_at(f0 + 1.0 / sub), gam + h * k3[1], chi + h * k3[2], phi[k], n[k],
+                         w)
                 p = p + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
                 gam = gam + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
                 chi = chi + h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
@@ -166,7 +196,7 @@ def test_paper_b_head_on_passed_and_slower_overtaken(runs):
     log = read_trajectory_csv(folder / "trajectory.csv")
     t = log["t_s"]
     x = log["x_m"]
-    closest = _closest(scenario, log)
+    closest = _closest(scenario, log, folder)
     i1 = next(o for o in scenario.obstacles if o.velocity_mps[0] < 0)
     i2 = next(o for o in scenario.obstacles if o.velocity_mps[0] > 0)
     assert closest[i1.id][0] > 200.0 and closest[i2.id][0] > 200.0
