@@ -1473,12 +1473,49 @@ def _reference_to_data(reference: Reference) -> dict[str, Any]:
                      f"{type(reference).__name__}")
 
 
-def _obstacle_to_data(obstacle: SphereObstacle) -> dict[str, Any]:
+def _obstacle_to_data(obstacle: SphereObstacle, motion: Motion | None = None) -> dict[str, Any]:
+    if isinstance(motion, RecordedTrack):
+        return {"id": obstacle.id, "track_csv": motion.path, "radius_m": obstacle.radius_m,
+                "appears_s": obstacle.appears_s}
     out: dict[str, Any] = {"id": obstacle.id, "center_m": list(obstacle.center_m)}
     if obstacle.is_moving:
         out["velocity_mps"] = list(obstacle.velocity_mps)
     out["radius_m"] = obstacle.radius_m
     out["appears_s"] = obstacle.appears_s
+    if isinstance(motion, IntruderMotion) and motion.manoeuvres:
+        out["manoeuvres"] = [{"start_s": m.start_s, "duration_s": m.duration_s,
+                              "turn_rate_deg_s": _degrees(m.turn_rate_rad_s),
+                              "accel_mps2": m.accel_mps2, "climb_mps": m.climb_mps}
+                             for m in motion.manoeuvres]
+    return out
+
+
+def _traffic_to_data(tr: TrafficAircraft) -> dict[str, Any]:
+    return {"id": tr.id, "aircraft": _aircraft_to_data(tr.aircraft),
+            "start": {"position_m": list(tr.position_m), "speed_mps": tr.speed_mps,
+                      "heading_deg": _degrees(tr.heading_rad),
+                      "flight_path_deg": _degrees(tr.flight_path_rad)},
+            "reference": _reference_to_data(tr.reference), "radius_m": tr.radius_m}
+
+
+def _world_to_data(scenario: Scenario) -> dict[str, Any]:
+    """The second-edition sections a scenario uses (none for an old-world scenario)."""
+    out: dict[str, Any] = {}
+    sur = scenario.surveillance
+    if sur is not None:
+        out["surveillance"] = {
+            "update_s": sur.update_s, "position_sigma_m": sur.position_sigma_m,
+            "altitude_sigma_m": sur.altitude_sigma_m,
+            "velocity_sigma_mps": sur.velocity_sigma_mps, "latency_s": sur.latency_s,
+            **({"range_m": sur.range_m} if math.isfinite(sur.range_m) else {}),
+            "dropout_probability": sur.dropout_probability, "seed": int(sur.seed)}
+    if scenario.wind is not None:
+        out["wind"] = {"velocity_mps": list(scenario.wind.velocity_mps),
+                       "turbulence": scenario.wind.turbulence, "seed": int(scenario.wind.seed)}
+    if scenario.right_of_way:
+        out["rules"] = {"right_of_way": True}
+    if scenario.traffic:
+        out["traffic"] = [_traffic_to_data(tr) for tr in scenario.traffic]
     return out
 
 
@@ -1496,7 +1533,10 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         Ready for ``yaml.safe_dump`` or ``json.dump``; ``parse_scenario`` of it gives a
         scenario equal to ``scenario`` field by field (``source`` aside). Optional keys are
         written out explicitly, obstacle velocities as ``velocity_mps`` and the aircraft as
-        the preset name plus only the fields that differ from the preset.
+        the preset name plus only the fields that differ from the preset. The second-edition
+        sections (``surveillance``, ``wind``, ``rules``, ``traffic``, ``manoeuvres``,
+        ``track_csv``) appear only when the scenario uses them; a ``track_csv`` is written as
+        the path the scenario was read with (relative paths stay relative to its folder).
     """
     own = scenario.ownship
     planner = scenario.planner
@@ -1510,8 +1550,11 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
                     "heading_deg": _degrees(own.heading_rad),
                     "flight_path_deg": _degrees(own.flight_path_rad)},
         "reference": _reference_to_data(scenario.reference),
-        "obstacles": [_obstacle_to_data(ob) for ob in scenario.obstacles],
+        "obstacles": [_obstacle_to_data(ob, m) for ob, m in
+                      zip(scenario.obstacles, scenario.motions or [None] * len(scenario.obstacles),
+                          strict=True)],
         "planner": {"horizon_s": planner.horizon_s, "step_s": planner.step_s,
                     "replan_s": planner.replan_s, "basis": planner.basis,
                     "degree": planner.degree, "control_points": planner.control_points},
+        **_world_to_data(scenario),
     }

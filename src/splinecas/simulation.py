@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -418,6 +419,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    if scenario.right_of_way:
+        warnings.warn("rules.right_of_way: the planner of this version does not apply the "
+                      "rules of the air yet; every aircraft avoids as if it had to give way",
+                      UserWarning, stacklevel=2)
     gains = gains or TrackingGains()
     config = planner_config or planner_config_for(scenario)
     step = config.step_s

@@ -171,6 +171,10 @@ class IntruderMotion(Motion):
 
     def _state(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         t = np.asarray(t_s, dtype=float)
+        if not self.manoeuvres:          # straight: exactly center + velocity t
+            v = np.asarray(self.velocity_mps)
+            pos = np.asarray(self.center_m) + v * t[..., None]
+            return pos, np.broadcast_to(v, pos.shape).copy()
         flat = t.reshape(-1)
         table = self._pieces[0]
         idx = np.clip(np.searchsorted(table[:, 0], flat, side="right") - 1, 0, None)
