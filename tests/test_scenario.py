@@ -27,9 +27,10 @@ from splinecas.scenario import (
     parse_scenario,
     scenario_to_dict,
 )
+from splinecas.world.motion import RecordedTrack
 
-BUILTINS = ("climbing-intruder", "crossing", "paper-a", "paper-b", "three-intruders",
-            "waypoint-turn")
+BUILTINS = ("climbing-intruder", "crossing", "equipped-head-on", "noisy-head-on", "paper-a",
+            "paper-b", "three-intruders", "turning-intruder", "waypoint-turn", "windy-waypoints")
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "src" / "splinecas" / "scenarios"
 
 BASE: dict[str, Any] = {
@@ -429,6 +430,62 @@ BAD_CASES = {
     "coincident waypoints": (_set(("reference",), {"kind": "waypoints", "speed_mps": 30,
                                                    "points_m": [[0, 0, 1000], [0, 0, 1000]]}),
                              "reference.points_m[1]", "different"),
+    # second edition: every new key validated at load
+    "negative sigma": (_set(("surveillance",), {"position_sigma_m": -1}),
+                       "surveillance.position_sigma_m", ">= 0"),
+    "dropout of one": (_set(("surveillance",), {"dropout_probability": 1.0}),
+                       "surveillance.dropout_probability", "less than 1"),
+    "zero update": (_set(("surveillance",), {"update_s": 0}), "surveillance.update_s",
+                    "greater than 0"),
+    "unknown turbulence": (_set(("wind",), {"turbulence": "extreme"}), "wind.turbulence",
+                           "'severe'"),
+    "wind of two numbers": (_set(("wind",), {"velocity_mps": [3, 4]}), "wind.velocity_mps",
+                            "3 numbers"),
+    "negative wind seed": (_set(("wind",), {"seed": -1}), "wind.seed", ">= 0"),
+    "rules not a bool": (_set(("rules",), {"right_of_way": "yes"}), "rules.right_of_way",
+                         "true or false"),
+    "zero-length manoeuvre": (_set(("obstacles", 1, "manoeuvres"),
+                                   [{"start_s": 5, "duration_s": 0, "turn_rate_deg_s": 3}]),
+                              "obstacles[1].manoeuvres[0].duration_s", "greater than 0"),
+    "manoeuvre to a negative speed": (_set(("obstacles", 1, "manoeuvres"),
+                                           [{"start_s": 0, "duration_s": 30, "accel_mps2": -1}]),
+                                      "obstacles[1].manoeuvres", "speed >= 0"),
+    "unknown manoeuvre key": (_set(("obstacles", 1, "manoeuvres"),
+                                   [{"start_s": 0, "duration_s": 3, "turn_rate": 3}]),
+                              "obstacles[1].manoeuvres[0].turn_rate", "known key"),
+    "track and centre": (_set(("obstacles", 1, "track_csv"), "x.csv"),
+                         "obstacles[1].center_m", "track_csv"),
+    "missing track file": (lambda d: d["obstacles"].__setitem__(
+        1, {"track_csv": "nowhere.csv", "radius_m": 50}),
+        "obstacles[1].track_csv", "does not exist"),
+    "traffic without radius": (_set(("traffic",), [{
+        "id": "uav2", "start": {"position_m": [4000, 0, 1000], "speed_mps": 30,
+                                "heading_deg": 180},
+        "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
+                      "speed_mps": 30}}]), "traffic[0].radius_m", "required"),
+    "traffic too fast": (_set(("traffic",), [{
+        "id": "uav2", "start": {"position_m": [4000, 0, 1000], "speed_mps": 60,
+                                "heading_deg": 180},
+        "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
+                      "speed_mps": 30}, "radius_m": 150}]), "traffic[0].start.speed_mps",
+        "within the aircraft's limits"),
+    "traffic id taken": (_set(("traffic",), [{
+        "id": "obstacle1", "start": {"position_m": [4000, 0, 1000], "speed_mps": 30,
+                                     "heading_deg": 180},
+        "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
+                      "speed_mps": 30}, "radius_m": 150}]), "traffic[0].id", "unique"),
+    "traffic on top of the ownship": (_set(("traffic",), [{
+        "id": "uav2", "start": {"position_m": [100, 0, 1000], "speed_mps": 30,
+                                "heading_deg": 180},
+        "reference": {"kind": "line", "start_m": [100, 0, 1000], "heading_deg": 180,
+                      "speed_mps": 30}, "radius_m": 150}]), "traffic[0].start.position_m",
+        "at least radius_m"),
+    "headwind beyond the aircraft": (_set(("wind",), {"velocity_mps": [-10, 0, 0]}),
+                                     "reference.speed_mps", "demands an airspeed of 40"),
+    "absurd duration": (_set(("duration_s",), 1e12), "duration_s", "at most 1000000 output"),
+    "absurd obstacle count": (_set(("obstacles",), [{"center_m": [5000 + 10 * i, 0, 1000],
+                                                     "radius_m": 1} for i in range(40000)]),
+                              "obstacles", "obstacle samples"),
 }
 
 
@@ -562,3 +619,119 @@ def test_documented_example_parses() -> None:
     paper = load_scenario("paper-b")
     assert s.obstacles == paper.obstacles
     assert (s.ownship, s.reference, s.planner) == (paper.ownship, paper.reference, paper.planner)
+
+
+# ---------------------------------------------------------------------------------------------
+# second edition: misspellings, track files, round trips
+
+
+def test_a_misspelled_required_key_is_reported_as_unknown_with_a_suggestion(tmp_path):
+    data = base()
+    data["ownship"]["sped_mps"] = data["ownship"].pop("speed_mps")
+    path = tmp_path / "typo.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    err = info.value
+    assert err.key_path == "ownship.sped_mps"
+    assert err.suggestion == "speed_mps"
+    assert str(err).startswith(f"{path}: ownship.sped_mps: unknown key; did you mean "
+                               "speed_mps?")
+    assert "missing" not in str(err)
+
+
+def test_structured_errors_carry_key_and_expectation_from_the_settings():
+    from splinecas.scenario import SettingError
+
+    with pytest.raises(SettingError) as info:
+        PlannerSettings(horizon_s=100.0, step_s=0.2, replan_s=0.3)
+    assert info.value.key == "replan_s" and "whole number of steps" in info.value.expected
+    data = base()
+    data["planner"] = {"replan_s": 0.3}
+    with pytest.raises(ScenarioError) as err:
+        parse_scenario(data, "mem")
+    assert err.value.key_path == "planner.replan_s"
+    assert err.value.expected == info.value.expected      # one rule, one text
+
+
+def test_planner_defaults_live_in_one_place():
+    data = base()
+    data["planner"] = {"basis": "bezier", "degree": 6}
+    assert parse_scenario(data).planner == PlannerSettings(basis="bezier", degree=6)
+    assert parse_scenario(data).planner.control_points == 7
+    assert parse_scenario(base()).planner == PlannerSettings()
+    assert PlannerSettings().control_points == 12
+
+
+def _track(tmp_path, text):
+    (tmp_path / "tracks").mkdir(exist_ok=True)
+    (tmp_path / "tracks" / "t.csv").write_text(text)
+    data = base()
+    data["obstacles"][1] = {"id": "rec", "track_csv": "tracks/t.csv", "radius_m": 100}
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def test_a_track_csv_is_read_relative_to_the_scenario_file(tmp_path, monkeypatch):
+    path = _track(tmp_path, "t_s,x_m,y_m,z_m\n0,3000,500,1000\n10,3000,600,1000\n"
+                            "20,2900,700,1010\n")
+    monkeypatch.chdir("/")
+    scenario = load_scenario(path)
+    motion = scenario.obstacle_motions()[1]
+    assert isinstance(motion, RecordedTrack)
+    assert np.allclose(motion.position_at(15.0), [2950, 650, 1005])
+    assert scenario.obstacles[1].center_m == (3000.0, 500.0, 1000.0)
+    assert scenario.obstacles[1].velocity_mps == (0.0, 10.0, 0.0)
+    back = scenario_to_dict(scenario)
+    assert back["obstacles"][1]["track_csv"] == "tracks/t.csv"
+    assert parse_scenario(back, str(path)) == scenario
+
+
+@pytest.mark.parametrize(("text", "fragment"), [
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n", "at least 2 rows"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2,3\n4,1,2,3\n", "strictly increasing"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,nan,3\n", "finite"),
+    ("t,x,y,z\n0,1,2,3\n5,1,2,3\n", "header"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2\n", "4 numbers"),
+])
+def test_a_bad_track_csv_is_rejected_before_anything_runs(tmp_path, text, fragment):
+    path = _track(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key_path == "obstacles[1].track_csv"
+    assert fragment in str(info.value) and "\n" not in str(info.value)
+    assert str(info.value).startswith(str(path))
+
+
+def test_second_edition_round_trip():
+    data = base()
+    data["obstacles"][1]["manoeuvres"] = [{"start_s": 5, "duration_s": 10,
+                                           "turn_rate_deg_s": 3, "climb_mps": 1}]
+    data["surveillance"] = {"update_s": 1, "position_sigma_m": 15, "altitude_sigma_m": 10,
+                            "velocity_sigma_mps": 1.5, "latency_s": 0.5, "range_m": 8000,
+                            "dropout_probability": 0.05, "seed": 7}
+    data["wind"] = {"velocity_mps": [0.5, -4, 0], "turbulence": "light", "seed": 3}
+    data["rules"] = {"right_of_way": True}
+    data["traffic"] = [{"id": "uav2", "aircraft": "aerosonde",
+                        "start": {"position_m": [4000, 0, 1000], "speed_mps": 30,
+                                  "heading_deg": 180},
+                        "reference": {"kind": "line", "start_m": [4000, 0, 1000],
+                                      "heading_deg": 180, "speed_mps": 30},
+                        "radius_m": 150}]
+    scenario = parse_scenario(data)
+    assert scenario.surveillance.latency_s == 0.5 and scenario.wind.turbulence == "light"
+    assert scenario.right_of_way and scenario.traffic[0].id == "uav2"
+    assert scenario.motions[1].manoeuvres[0].turn_rate_rad_s == pytest.approx(math.radians(3))
+    again = parse_scenario(json.loads(json.dumps(scenario_to_dict(scenario))))
+    assert_field_equal(scenario, again)
+
+
+def test_old_files_have_none_of_the_new_sections():
+    scenario = parse_scenario(base())
+    assert scenario.motions == () and scenario.traffic == ()
+    assert scenario.surveillance is None and scenario.wind is None
+    assert not scenario.right_of_way
+    assert set(scenario_to_dict(scenario)) == {"format", "name", "description", "duration_s",
+                                               "aircraft", "ownship", "reference", "obstacles",
+                                               "planner"}
