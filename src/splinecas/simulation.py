@@ -495,9 +495,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         t_next = (math.floor((k * step + _TINY) / sur.update_s) + 1) * sur.update_s
         return max(k + 1, math.ceil((t_next - _TINY) / step))
 
-    def told_field(f: _Flyer, t: float) -> tuple[ObstacleField, set[str]]:
+    def known_ids(f: _Flyer, t: float) -> set[str]:
+        """The ids an aircraft knows of at ``t`` (a new one triggers a pop-up replan)."""
+        return {tg.id for tg, _ in flyer_targets[f.index]
+                if (f.trackers[tg.id].alive(t) if tg.moving and sur is not None
+                    else tg.appears_s <= t + _TINY)}
+
+    def told_field(f: _Flyer, t: float) -> ObstacleField:
+        """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
-        known: set[str] = set()
         for tg, radius in flyer_targets[f.index]:
             if tg.moving and sur is not None:
                 est = f.trackers[tg.id].estimate(t)
@@ -508,14 +514,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 continue
             elif tg.obstacle is not None:
                 told.append(tg.obstacle)
-                known.add(tg.id)
                 continue
             else:
                 p, v = tg.state_at(t)
             told.append(SphereObstacle(tuple(np.asarray(p) - np.asarray(v) * t), radius,
                                        tuple(v), min(tg.appears_s, t), tg.id))
-            known.add(tg.id)
-        return ObstacleField.from_obstacles(told), known
+        return ObstacleField.from_obstacles(told)
 
     k = 0
     while k <= n_out:
@@ -529,7 +533,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     f.trackers[ident].update(rep)
                     f.logs[ident].add(rep)
         for f in flyers:
-            told, known = told_field(f, t)
+            known = known_ids(f, t)
             reason = None
             if f.plan is None:
                 reason = "initial"
@@ -540,6 +544,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             f.known = known
             if reason is None:
                 continue
+            told = told_field(f, t)
             f.plan = _replan(f, t, told, reason, known_wind)
             f.told.append(told)
             if keep_plans:

@@ -114,9 +114,13 @@ class Tracker:
         return Q_continuous_white_noise(dim=2, dt=dt, spectral_density=self.accel_psd,
                                         block_size=3, order_by_dim=False)
 
+    def alive(self, t_s: float) -> bool:
+        """Whether :meth:`estimate` gives an estimate at ``t_s`` (started, not coasted out)."""
+        return self._kf is not None and t_s - self.last_s <= self.coast_s
+
     def estimate(self, t_s: float) -> TrackEstimate | None:
         """The prediction to ``t_s`` (the filter itself is not changed); None without a track."""
-        if self._kf is None or t_s - self.last_s > self.coast_s:
+        if not self.alive(t_s):
             return None
         dt = max(t_s - self.last_s, 0.0)
         f = _transition(dt)

@@ -18,7 +18,8 @@ and ``Phi_w`` as ``Phi_v`` with ``L_w, sigma_w``. They are the outputs of the fo
 white noise of two-sided intensity ``pi``. Each filter (``scipy.signal.TransferFunction`` ->
 state space) is discretised *exactly* for a white-noise input (the state transition
 ``expm(A dt)`` and the noise covariance of Van Loan's method), so the samples have the
-continuous process's covariance at every lag, whatever the step.
+continuous process's covariance at every lag, whatever the step (the recursion itself is
+a plain loop: ``scipy.signal.dlsim`` spent 0.1 s on a 240 s run).
 
 Intensities and scale lengths (altitude ``h`` in ft, from the aircraft's initial altitude):
 - ``h <= 1000 ft`` (low altitude): ``sigma_w = 0.1 W20``, ``sigma_u = sigma_v =
@@ -233,12 +234,21 @@ class DrydenTurbulence:
         if level == "none":
             self.filters: tuple[scipy.signal.StateSpace, ...] = ()
             self._discrete: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...] = ()
+            self._recursions: tuple[tuple[NDArray[np.float64], ...], ...] = ()
             return
         self.filters = tuple(_forming_filter(float(s), float(lg), self.airspeed_mps, j == 0)
                              for j, (s, lg) in enumerate(zip(self.sigma_mps, self.scale_m,
                                                              strict=True)))
         self._discrete = tuple(_discretise(f, self.step_s, _WHITE_INTENSITY)
                                for f in self.filters)
+        recursions = []
+        for ss, (phi, q) in zip(self.filters, self._discrete, strict=True):
+            dim = phi.shape[0]
+            p0 = stationary_covariance(ss, _WHITE_INTENSITY)
+            recursions.append((phi, np.linalg.cholesky(q + 1e-18 * np.trace(q) * np.eye(dim)),
+                               np.asarray(ss.C, dtype=float).reshape(-1),
+                               np.linalg.cholesky(p0 + 1e-18 * np.trace(p0) * np.eye(dim))))
+        self._recursions = tuple(recursions)
 
     def sample(self, n: int, rng: np.random.Generator) -> NDArray[np.float64]:
         """``n`` consecutive gust samples from the stationary distribution, m/s, shape (n, 3).
@@ -253,16 +263,29 @@ class DrydenTurbulence:
         out = np.zeros((n, 3))
         if self.level == "none" or n <= 0:
             return out
-        for j, (ss, (phi, q)) in enumerate(zip(self.filters, self._discrete, strict=True)):
-            c = np.asarray(ss.C, dtype=float).reshape(-1)
+        for j, (phi, q_chol, c, p_chol) in enumerate(self._recursions):
             dim = phi.shape[0]
-            p0 = stationary_covariance(ss, _WHITE_INTENSITY)
-            x = np.linalg.cholesky(p0 + 1e-300 * np.eye(dim)) @ rng.standard_normal(dim)
-            chol = np.linalg.cholesky(q + 1e-18 * np.trace(q) * np.eye(dim))
-            noise = rng.standard_normal((n, dim)) @ chol.T
-            system = (phi, np.eye(dim), c[None, :], np.zeros((1, dim)), self.step_s)
-            _, y, _ = scipy.signal.dlsim(system, noise, x0=x)
-            out[:, j] = y[:, 0]
+            x = p_chol @ rng.standard_normal(dim)          # stationary start: no transient
+            noise = rng.standard_normal((n, dim)) @ q_chol.T
+            # x_{k+1} = phi x_k + w_k, y_k = c x_k (phi is 1x1 or 2x2: a plain loop is
+            # several times faster than scipy.signal.dlsim here)
+            if dim == 1:
+                a = float(phi[0, 0])
+                xs = np.empty(n)
+                xk = float(x[0])
+                for k in range(n):
+                    xs[k] = xk
+                    xk = a * xk + noise[k, 0]
+                out[:, j] = c[0] * xs
+            else:
+                (a11, a12), (a21, a22) = phi
+                c1, c2 = c
+                x1, x2 = float(x[0]), float(x[1])
+                col = out[:, j]
+                for k in range(n):
+                    col[k] = c1 * x1 + c2 * x2
+                    x1, x2 = (a11 * x1 + a12 * x2 + noise[k, 0],
+                              a21 * x1 + a22 * x2 + noise[k, 1])
         return out
 
 
