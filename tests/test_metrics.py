@@ -211,6 +211,43 @@ def test_replan_statistics_against_statistics_module():
     assert empty["solve_ms_max"] is None
 
 
+def test_fallbacks_read_the_record_fields_not_status_texts():
+    from splinecas.metrics import is_fallback
+
+    records = [ReplanRecord(0.0, 1.0, "optimal", 1.0, "c0", 5, "initial"),
+               ReplanRecord(2.0, 1.0, "optimal", 1.0, "c0", 0, "periodic",
+                            error="RuntimeError: boom"),
+               ReplanRecord(4.0, 1.0, "error: a status that only looks like one", 1.0, "c0", 5,
+                            "periodic"),
+               ReplanRecord(6.0, 1.0, "seed", 1.0, "c0", 5, "periodic")]
+    assert [is_fallback(r) for r in records] == [False, True, False, True]
+    rep = compute_metrics(straight_result(replans=records))["replans"]
+    assert rep["fallbacks"] == 2 and rep["errors"] == 1
+
+
+def test_a_planner_error_keeps_the_plan_and_is_recorded(monkeypatch):
+    from splinecas.planner import Planner
+    from splinecas.scenario import load_scenario
+    from splinecas.simulation import simulate
+
+    calls = {"n": 0}
+    original = Planner.plan
+
+    def failing(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise RuntimeError("solver exploded")
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Planner, "plan", failing)
+    result = simulate(load_scenario("paper-b"), keep_plans=False)
+    bad = result.replans[2]
+    assert bad.error == "RuntimeError: solver exploded"
+    assert bad.status == result.replans[1].status and bad.iterations == 0
+    assert all(r.error is None for i, r in enumerate(result.replans) if i != 2)
+    assert compute_metrics(result)["replans"]["errors"] == 1
+
+
 def _no_constants(name):
     raise AssertionError(f"non-standard JSON constant {name}")
 
