@@ -21,7 +21,6 @@ import time
 
 import numpy as np
 
-from splinecas import kernels
 from splinecas import planner as planner_module
 from splinecas.bench.problems import collect_problems, planner_for
 
@@ -52,8 +51,7 @@ def main() -> None:
 
     for name, label in STAGES:
         wrap(planner_module.Planner, name, label)
-    if kernels.AVAILABLE:
-        wrap(kernels, "candidate_fit_targets_fast", "  candidates (compiled)")
+    wrap(planner_module, "candidate_fit_targets", "  candidates (compiled)")
     problems = collect_problems()
     planners = {}
     for p in problems:

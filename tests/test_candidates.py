@@ -186,10 +186,8 @@ def _seed_costs(planner, state, reference, obstacles):
     """Every seed's cost with CostProblem.batch_total: on the coarse grid (every
     candidate_step_s, where the planner picks its seed) and on the full grid."""
     field = ObstacleField.from_obstacles(obstacles).known_at(0.0)
-    u = planner.steady_inputs(state)
-    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, 0.0, reference,
-                                                                      field, u, None)
-    seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, None)
+    setup, seeds, names = planner.seeds(state, 0.0, reference, field)
+    p0, ic, t_abs, ref_pos, ref_vel, problem = setup
     s = planner.grid.sample(p0, ic, seeds)
     costs = problem.batch_total(s.position_m[:, 1:], s.velocity_mps[:, 1:],
                                 s.acceleration_mps2[:, 1:])

@@ -13,10 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from splinecas import kernels
 from splinecas.aircraft import aerosonde
-from splinecas.cost import CostConfig, CostProblem, CostTerms, yukawa, yukawa_curvature
+from splinecas.cost import CostConfig, CostProblem, CostTerms
 from splinecas.flatness import limited_quantities
-from splinecas.obstacles import ObstacleField, SphereObstacle
+from splinecas.obstacles import SphereObstacle
 from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
 
@@ -58,13 +59,8 @@ def default_planner(aircraft):
 
 def build_problem(planner, state, t0, reference, obstacles, inputs=None):
     """The CostProblem, start position, initial conditions and seeds, as ``Planner._plan``."""
-    field = ObstacleField.from_obstacles(obstacles).known_at(t0)
-    u = planner.steady_inputs(state) if inputs is None else np.asarray(inputs, dtype=float)
-    state = np.asarray(state, dtype=float)
-    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, t0, reference,
-                                                                      field, u, None)
-    seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, None)
-    return problem, p0, ic, seeds, names
+    setup, seeds, names = planner.seeds(state, t0, reference, obstacles, inputs=inputs)
+    return setup.cost, setup.position0_m, setup.initial, seeds, list(names)
 
 
 def grid_rows(planner, p0, ic, z):
@@ -120,6 +116,26 @@ def limit_margins_pct(aircraft, vel, acc):
 
 # ---------------------------------------------------------------------------------------------
 # Yukawa penalty
+
+def _yukawa_all(d, a, alpha, d_min):
+    """The package's Yukawa penalty (the compiled scalar ``kernels._yukawa``) over an array:
+    value, slope and curvature."""
+    kernel = kernels.need("_yukawa")
+    curvature = kernels._yukawa_curvature(a, alpha, d_min)
+    d = np.asarray(d, dtype=float)
+    out = np.array([kernel(float(x), a, alpha, d_min, curvature) for x in d.ravel()])
+    return tuple(out[:, i].reshape(d.shape) for i in range(3))
+
+
+def yukawa(d, a, alpha, d_min):
+    """Value and slope of the package's Yukawa penalty."""
+    return _yukawa_all(d, a, alpha, d_min)[:2]
+
+
+def yukawa_curvature(d, a, alpha, d_min):
+    """Curvature of the package's Yukawa penalty."""
+    return _yukawa_all(d, a, alpha, d_min)[2]
+
 
 YUKAWA_PARAMS = [(2.0e3, 0.05, 1.0), (50.0, 0.5, 1.0), (3.0, 0.2, 4.0)]
 

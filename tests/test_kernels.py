@@ -1,11 +1,11 @@
-"""Tests for splinecas.kernels: the compiled kernels against the NumPy reference code.
+"""Tests for the compiled kernels (the one implementation) against simple NumPy oracles.
 
-Oracles: :func:`splinecas.candidates.simulate_candidates`, :class:`splinecas.cost.CostProblem`
-(``value_and_gradient``, ``batch_total``, ``terms``) and SciPy's L-BFGS-B run to convergence
-(the minimum :func:`splinecas.kernels.gauss_newton_solve` must find). Agreement is required to
-1e-9 relative: for arrays, ``|fast - ref| <= 1e-9 * max|ref|`` per trailing component (so an
-angle near zero is compared at the scale of that angle's range, not to itself). Nothing is
-timed here; timings are in benchmarks/profile_replan.py.
+Oracles: ``tests/reference_impl.py`` (the vectorised NumPy cost, candidates, solver and tracking
+law: :class:`ReferenceCost`, ``simulate_candidates``, ``levenberg_marquardt``,
+``fly_segment``) and SciPy's L-BFGS-B run to convergence (the minimum the solver must find).
+Agreement is required to 1e-9 relative: for arrays, ``|fast - ref| <= 1e-9 * max|ref|`` per
+trailing component (so an angle near zero is compared at the scale of that angle's range, not
+to itself). Nothing is timed here; timings are in benchmarks/profile_replan.py.
 """
 
 from __future__ import annotations
@@ -16,10 +16,17 @@ import sys
 
 import numpy as np
 import pytest
+import reference_impl as oracle
+from reference_impl import ReferenceCost
 
 from splinecas import kernels
 from splinecas.aircraft import aerosonde
-from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from splinecas.candidates import (
+    EnvelopeProtection,
+    candidate_demands,
+    candidate_fit_targets,
+    simulate_candidates,
+)
 from splinecas.cost import CostConfig, CostProblem
 from splinecas.flatness import flat_derivatives
 from splinecas.obstacles import ObstacleField, SphereObstacle
@@ -30,8 +37,8 @@ from splinecas.solver import AffineTrajectory, levenberg_marquardt
 
 RTOL = 1e-9
 
-def test_numba_is_installed_for_the_test_suite():
-    assert kernels.AVAILABLE, "install the test extra: pip install -e '.[test]'"
+def test_numba_is_installed():
+    assert kernels.AVAILABLE, "numba is a dependency: pip install -e ."
 
 
 def assert_close(fast, ref, rtol=RTOL):
@@ -57,17 +64,17 @@ def _run(code: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
-def test_import_without_numba_sets_flag_and_functions_raise():
+def test_without_numba_the_planner_raises_a_clear_error():
     code = """
 import sys
 sys.modules["numba"] = None          # makes numba unimportable and invisible to find_spec
 import numpy as np
 from splinecas import kernels
 from splinecas.aircraft import aerosonde
+from splinecas.planner import Planner
 assert kernels.AVAILABLE is False
 try:
-    kernels.simulate_candidates_fast(aerosonde(), np.array([0, 0, 1000, 0, 0, 30.0]),
-                                     np.zeros((1, 3)), 1.0, 1)
+    Planner(aerosonde())
 except RuntimeError as exc:
     assert "numba" in str(exc)
     print("raised")
@@ -105,8 +112,8 @@ def test_simulate_candidates_matches_reference(seed):
         inset_fraction=rng.uniform(0.0, 0.2), time_constant_s=rng.uniform(0.5, 5.0),
         heading_change_rad=rng.uniform(0.2, 2.0))
     dt, n = (1.0, 100) if seed < 3 else (0.2, 37)
-    ref_states, ref_inputs = simulate_candidates(ac, x0, demands, dt, n, protection)
-    states, inputs = kernels.simulate_candidates_fast(ac, x0, demands, dt, n, protection)
+    ref_states, ref_inputs = oracle.simulate_candidates(ac, x0, demands, dt, n, protection)
+    states, inputs = simulate_candidates(ac, x0, demands, dt, n, protection)
     assert_close(states, ref_states)
     assert_close(inputs, ref_inputs)
 
@@ -120,32 +127,43 @@ def test_candidate_fit_targets_match_reference(seed):
     demands, _ = candidate_demands(ac, rng.uniform(ac.limits.input_low, ac.limits.input_high))
     protection = EnvelopeProtection(inset_fraction=rng.uniform(0.0, 0.2))
     w_v, w_a = rng.uniform(1, 10), rng.uniform(10, 300)
-    states, inputs = simulate_candidates(ac, x0, demands, 1.0, 50, protection)
+    states, inputs = oracle.simulate_candidates(ac, x0, demands, 1.0, 50, protection)
     vel, acc = flat_derivatives(ac, states[:, 1:], inputs)
     expected = np.concatenate([states[:, 1:, :3], w_v * vel, w_a * acc], axis=1)  # (B, 150, 3)
     expected = expected.transpose(1, 0, 2).reshape(150, -1)
-    got = kernels.candidate_fit_targets_fast(ac, x0, demands, 1.0, 50, protection, w_v, w_a)
+    got = candidate_fit_targets(ac, x0, demands, 1.0, 50, protection, w_v, w_a)
     assert got.shape == (150, 3 * len(demands))
     assert_close(got, expected)
 
 
-def test_planner_candidate_fits_equal_numpy_path():
+def test_planner_candidate_fits_equal_the_least_squares_fit_of_the_oracle():
+    """The fused kernel + one product equals simulating (oracle) and fitting with
+    ProfileGrid.fit."""
     x = np.array([0.0, 40.0, 1000.0, 0.02, 0.3, 27.0])
-    fast, ref = Planner(aerosonde()), Planner(aerosonde(), PlannerConfig(use_kernels=False))
-    u = ref.steady_inputs(x)
-    vel0, acc0 = flat_derivatives(ref.aircraft, x, u)
+    planner = Planner(aerosonde())
+    cfg, grid = planner.config, planner.grid
+    u = planner.steady_inputs(x)
+    vel0, acc0 = flat_derivatives(planner.aircraft, x, u)
     ic = np.stack([vel0, acc0, np.array([0.01, -0.02, 0.0])])
-    demands, _ = candidate_demands(ref.aircraft, u)
-    assert_close(fast._candidate_fits(x, x[:3], ic, demands),
-                 ref._candidate_fits(x, x[:3], ic, demands))
+    demands, _ = candidate_demands(planner.aircraft, u)
+    every = planner._every
+    states, applied = oracle.simulate_candidates(planner.aircraft, x, demands,
+                                                 cfg.candidate_step_s, grid.n_steps // every,
+                                                 cfg.envelope)
+    vel, acc = flat_derivatives(planner.aircraft, states[:, 1:], applied)
+    expected = grid.fit(x[:3], ic, states[:, 1:, :3], vel, operator=planner._fit_coarse,
+                        velocity_weight_s=cfg.fit_velocity_weight_s, every=every,
+                        target_acceleration_mps2=acc,
+                        acceleration_weight_s2=cfg.fit_acceleration_weight_s2)
+    assert_close(planner._candidate_fits(x, x[:3], ic, demands), expected)
 
 
 def test_simulate_candidates_single_and_other_aircraft():
     ac = aerosonde().with_overrides(mass_kg=20.0, limits={"thrust_n": (1.0, 40.0)})
     x0 = np.array([0.0, 0.0, 1000.0, 0.05, 1.0, 25.0])
     demand = np.array([[0.3, 35.0, 2.0]])
-    ref = simulate_candidates(ac, x0, demand, 0.5, 60)
-    fast = kernels.simulate_candidates_fast(ac, x0, demand, 0.5, 60)
+    ref = oracle.simulate_candidates(ac, x0, demand, 0.5, 60)
+    fast = simulate_candidates(ac, x0, demand, 0.5, 60)
     for a, b in zip(fast, ref, strict=True):
         assert_close(a, b)
 
@@ -202,7 +220,7 @@ def planner():
 def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, waypoints):
     rng = np.random.default_rng(seed)
     problem = _problem(rng, n_obstacles, planner, waypoints)
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     pos, vel, acc = _trajectories(rng, problem, 6)
     for b in range(pos.shape[0]):
         ref = problem.value_and_gradient(pos[b], vel[b], acc[b])
@@ -219,7 +237,7 @@ def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, way
 def test_cost_batch_total_matches_reference(planner, seed, n_obstacles):
     rng = np.random.default_rng(seed)
     problem = _problem(rng, n_obstacles, planner)
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     pos, vel, acc = _trajectories(rng, problem, 9)
     assert_close(fast.batch_total(pos, vel, acc), problem.batch_total(pos, vel, acc))
     # strided views (as the planner passes samples[:, 1:]) are used in place
@@ -238,7 +256,7 @@ def test_argmin_is_the_least_cost_trajectory(planner, seed, n_obstacles):
     """Branch and bound against the plain minimum of every total; ties by lowest index."""
     rng = np.random.default_rng(seed)
     problem = _problem(rng, n_obstacles, planner)
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     pos, vel, acc = _trajectories(rng, problem, 12)
     costs = problem.batch_total(pos, vel, acc)
     assert problem.argmin(pos, vel, acc) == int(np.argmin(costs))
@@ -265,7 +283,7 @@ def test_argmin_is_the_least_cost_trajectory(planner, seed, n_obstacles):
 def test_safety_matches_reference(planner, seed, n_obstacles):
     rng = np.random.default_rng(seed)
     problem = _problem(rng, n_obstacles, planner)
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     pos, vel, acc = _trajectories(rng, problem, 8)
     vel[1] = problem.desired_velocity_mps  # straight along the reference: within the limits
     acc[1] = 0.0
@@ -274,25 +292,14 @@ def test_safety_matches_reference(planner, seed, n_obstacles):
         ref = problem.safety(pos[b], vel[b], acc[b])
         got = fast.safety(pos[b], vel[b], acc[b])
         assert got[1] == ref[1]
-        assert_close(got[0], ref[0]) if math.isfinite(ref[0]) else (got[0] == ref[0])
+        if math.isfinite(ref[0]):
+            assert_close(got[0], ref[0])
+        else:
+            assert got[0] == ref[0] == math.inf
         outcomes.add(ref[1])
     assert outcomes == {True, False}
     vel[0, 5] = np.nan
     assert fast.safety(pos[0], vel[0], acc[0])[1] is problem.safety(pos[0], vel[0], acc[0])[1]
-
-
-def test_flat_derivatives_fast_matches_reference():
-    rng = np.random.default_rng(5)
-    ac = aerosonde()
-    states = np.stack([_random_state(rng) for _ in range(40)]).reshape(4, 10, 6)
-    inputs = np.stack([rng.uniform([-0.5, 0.0, 0.2], [0.5, 22.0, 2.5]) for _ in range(40)])
-    inputs = inputs.reshape(4, 10, 3)
-    for got, ref in zip(kernels.flat_derivatives_fast(ac, states, inputs),
-                        flat_derivatives(ac, states, inputs), strict=True):
-        assert got.shape == ref.shape
-        assert_close(got, ref)
-    with pytest.raises(ValueError, match="inputs"):
-        kernels.flat_derivatives_fast(ac, states, inputs[:, :5])
 
 
 def test_cost_on_planner_seeds_paper_b(planner):
@@ -307,12 +314,11 @@ def test_cost_on_planner_seeds_paper_b(planner):
     rp, rv, _ = ref.sample(t_abs)
     problem = CostProblem(planner.aircraft, planner.config.cost, rp[1:], rv[1:],
                           field_.centers_at(t_abs[1:]), field_.radii_m)
-    vel0, acc0 = flat_derivatives(planner.aircraft, x, u)
-    ic = np.stack([vel0, acc0, np.zeros(3)])
-    seeds, _ = planner._seeds(x, u, x[:3], ic, t_abs, rp, rv, None)
+    setup, seeds, _ = planner.seeds(x, 0.0, ref, field_, inputs=u)
+    ic = setup.initial
     s = planner.grid.sample(x[:3], ic, seeds)
     p, v, a = s.position_m[:, 1:], s.velocity_mps[:, 1:], s.acceleration_mps2[:, 1:]
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     assert_close(fast.batch_total(p, v, a), problem.batch_total(p, v, a))
     for b in (0, 13, len(seeds) - 1):
         ref_vg = problem.value_and_gradient(p[b], v[b], a[b])
@@ -325,7 +331,7 @@ def test_cost_on_planner_seeds_paper_b(planner):
 def test_cost_value_gradient_curvature_matches_reference(planner, seed, n_obstacles):
     rng = np.random.default_rng(seed)
     problem = _problem(rng, n_obstacles, planner)
-    fast = kernels.from_problem(problem)
+    fast, problem = problem, ReferenceCost(problem)
     pos, vel, acc = _trajectories(rng, problem, 4)
     for b in range(pos.shape[0]):
         f_ref, g_ref, c_ref = problem.value_gradient_curvature(pos[b], vel[b], acc[b])
@@ -363,10 +369,8 @@ def _replan_inputs(case):
     rp, rv, _ = ref.sample(t_abs)
     problem = CostProblem(ac, planner.config.cost, rp[1:], rv[1:],
                           field_.centers_at(t_abs[1:]), field_.radii_m)
-    vel0, acc0 = flat_derivatives(ac, x, u)
-    ic = np.stack([vel0, acc0, np.zeros(3)])
-    p0 = x[:3]
-    seeds, _ = planner._seeds(x, u, p0, ic, t_abs, rp, rv, None)
+    setup, seeds, _ = planner.seeds(x, 0.0, ref, field_, inputs=u)
+    p0, ic = x[:3], setup.initial
     s = planner.grid.sample(p0, ic, seeds)
     costs = problem.batch_total(s.position_m[:, 1:], s.velocity_mps[:, 1:],
                                 s.acceleration_mps2[:, 1:])
@@ -378,21 +382,17 @@ def _replan_inputs(case):
 
 @pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])
 def test_model_hessian_matches_reference(case):
-    """The compiled block-sparse Hessian equals solver._gradient_and_hessian's dense one."""
-    from splinecas.solver import _gradient_and_hessian
-
+    """The compiled block-sparse Hessian equals the oracle's dense one."""
     planner, problem, traj, z0, _ = _replan_inputs(case)
-    f_ref, g_ref, h_ref = _gradient_and_hessian(problem, traj, planner._h_track, z0)
-    fast = kernels.from_problem(problem)
+    f_ref, g_ref, h_ref = oracle._gradient_and_hessian(ReferenceCost(problem), traj,
+                                                       planner._h_track, z0)
     nz = z0.size
     g, h = np.empty(nz), np.empty((nz, nz))
     pf, vf, af = (np.ascontiguousarray(m) for m in (traj.p, traj.v, traj.a))
-    f = kernels._need("_lm_gradient_hessian")(
+    f = kernels.need("_lm_gradient_hessian")(
         z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
         np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
-        fast.params,
-        fast.limits, fast.desired_position_m, fast.desired_velocity_mps,
-        fast.obstacle_centers_m, fast.zone_radii_m, True, g, h, np.empty(5))
+        problem.params, *problem._arrays, True, g, h, np.empty(5))
     assert_close(f, f_ref)
     assert np.abs(g - g_ref).max() <= 1e-9 * np.abs(g_ref).max()
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
@@ -400,39 +400,36 @@ def test_model_hessian_matches_reference(case):
 
 
 @pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])
-def test_levenberg_marquardt_fast_is_the_same_solve(case):
+def test_levenberg_marquardt_is_the_oracles_solve(case):
     planner, problem, traj, z0, _ = _replan_inputs(case)
-    fast = kernels.from_problem(problem)
     for max_iterations in (60, 3):
-        ref = levenberg_marquardt(problem, traj, planner._h_track, z0,
+        ref = oracle.levenberg_marquardt(ReferenceCost(problem), traj, planner._h_track, z0,
+                                         max_iterations=max_iterations)
+        got = levenberg_marquardt(problem, traj, planner._h_track, z0,
                                   max_iterations=max_iterations)
-        got = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
-                                               max_iterations=max_iterations)
         assert (got.iterations, got.status, got.message) == (ref.iterations, ref.status,
                                                             ref.message)
         assert got.cost == pytest.approx(ref.cost, rel=RTOL)
         assert_close(got.z, ref.z, rtol=1e-7)
         # the deadline path (one iteration per compiled call) takes the same steps
-        timed = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
-                                                 max_iterations=max_iterations, deadline=1e300)
+        timed = levenberg_marquardt(problem, traj, planner._h_track, z0,
+                                    max_iterations=max_iterations, deadline=1e300)
         assert timed.iterations == got.iterations
         assert np.array_equal(timed.z, got.z)
-    expired = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
-                                               max_iterations=60, deadline=-1.0)
+    expired = levenberg_marquardt(problem, traj, planner._h_track, z0, max_iterations=60,
+                                  deadline=-1.0)
     assert (expired.status, expired.iterations) == ("time-limit", 0)
     assert np.array_equal(expired.z, z0)
 
 
 @pytest.mark.parametrize("case", ["paper-b", "crossing"])
-def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
+def test_levenberg_marquardt_reaches_the_lbfgsb_minimum(case):
     """Independent oracle: SciPy's L-BFGS-B run to convergence from the same seed."""
     planner, problem, traj, z0, (p0, ic) = _replan_inputs(case)
     long_lbfgsb = Planner(planner.aircraft, PlannerConfig(solver="scipy-lbfgsb",
                                                           max_iterations=5000))
     z_ref = long_lbfgsb._solve(problem, p0, ic, z0, 0.0).z
-    fast = kernels.from_problem(problem)
-    got = kernels.levenberg_marquardt_fast(fast, traj, planner._h_track, z0,
-                                           max_iterations=300)
+    got = levenberg_marquardt(problem, traj, planner._h_track, z0, max_iterations=300)
     assert got.status == "optimal"
     j_ref = float(problem.batch_total(*(a[None] for a in traj.sample(z_ref)))[0])
     # to the solver's tolerance, rel_tol (1 + J) with rel_tol = 1e-7
@@ -440,35 +437,20 @@ def test_levenberg_marquardt_fast_reaches_the_lbfgsb_minimum(case):
     assert got.cost == pytest.approx(j_ref, rel=1e-5, abs=1e-6)
 
 
-def test_fly_segment_fast_equals_numpy_closed_loop():
-    """The compiled closed-loop segment equals simulation.fly_segment; a whole run too."""
+def test_fly_segment_equals_the_oracles_tracking_law():
+    """The compiled closed-loop segment equals the NumPy tracking law (reference_impl)."""
     from splinecas.scenario import load_scenario
-    from splinecas.simulation import TrackingGains, fly_segment, planner_config_for, simulate
+    from splinecas.simulation import TrackingGains, fly_segment, simulate
 
     scenario = load_scenario("paper-b")
-    numpy_run = simulate(scenario, planner_config=planner_config_for(scenario,
-                                                                     use_kernels=False))
-    fast_run = simulate(scenario, planner_config=planner_config_for(scenario, use_kernels=True))
-    # 24 replans carry the plans' rounding-level differences, and a stiff solve (50-60
-    # iterations near a zone's wall) can amplify them into a different last iterate within
-    # the solver's tolerance: compare physically (1 cm, 1e-4 rad, 1e-3 m/s, 1e-3 of each
-    # input's range).
-    np.testing.assert_allclose(fast_run.state[:, :3], numpy_run.state[:, :3], rtol=0,
-                               atol=1e-2)
-    np.testing.assert_allclose(fast_run.state[:, 3:5], numpy_run.state[:, 3:5], rtol=0,
-                               atol=1e-4)
-    np.testing.assert_allclose(fast_run.state[:, 5], numpy_run.state[:, 5], rtol=0, atol=1e-3)
-    lim = scenario.aircraft.limits
-    assert np.all(np.abs(fast_run.inputs - numpy_run.inputs)
-                  <= 1e-3 * (lim.input_high - lim.input_low))
-
-    plan = numpy_run.plans[3]
+    run = simulate(scenario)
+    plan = run.plans[3]
     k = round(plan.t0_s / 0.2)
-    x0, u0 = numpy_run.state[k] + [5.0, -3.0, 2.0, 0.01, -0.02, 0.5], numpy_run.inputs[k - 1]
+    x0, u0 = run.state[k] + [5.0, -3.0, 2.0, 0.01, -0.02, 0.5], run.inputs[k - 1]
     for gains, integrate_last, i0 in ((TrackingGains(), True, 0),
                                       (TrackingGains(0.3, 1.0, 3), False, 480)):
-        ref = fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last, gains, 0.2)
-        fast = kernels.fly_segment_fast(scenario.aircraft, x0, u0, plan, i0, 60,
-                                        integrate_last, gains, 0.2)
-        for a, b in zip(fast, ref, strict=True):
+        ref = oracle.fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last,
+                                 gains, 0.2)
+        got = fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last, gains, 0.2)
+        for a, b in zip(got, ref, strict=True):
             assert_close(a, b)

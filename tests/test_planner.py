@@ -17,7 +17,7 @@ import pytest
 from splinecas.aircraft import aerosonde
 from splinecas.flatness import flat_state
 from splinecas.obstacles import ObstacleField, SphereObstacle
-from splinecas.planner import STATUSES, Plan, Planner, PlannerConfig
+from splinecas.planner import STATUSES, Plan, Planner, PlannerConfig, PlanStatus
 from splinecas.reference import LineReference
 
 DEG = math.pi / 180.0
@@ -92,14 +92,10 @@ def assert_valid_plan(plan, planner):
 
 
 def problem_and_seeds(planner, state, t0, reference, obstacles, inputs=None, previous=None):
-    """CostProblem, start, initial conditions and seeds exactly as Planner._plan builds them."""
-    field = ObstacleField.from_obstacles(obstacles).known_at(t0)
-    u = planner.steady_inputs(state) if inputs is None else np.asarray(inputs, dtype=float)
-    state = np.asarray(state, dtype=float)
-    p0, ic, t_abs, ref_pos, ref_vel, problem = planner.replan_problem(state, t0, reference,
-                                                                      field, u, previous)
-    seeds, names = planner._seeds(state, u, p0, ic, t_abs, ref_pos, ref_vel, previous)
-    return problem, p0, ic, seeds, names
+    """CostProblem, start, initial conditions and seeds exactly as Planner.plan builds them."""
+    setup, seeds, names = planner.seeds(state, t0, reference, obstacles, inputs=inputs,
+                                        previous=previous)
+    return setup.cost, setup.position0_m, setup.initial, seeds, list(names)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -360,16 +356,15 @@ def test_degenerate_previous_seed_gives_finite_output(planner, aircraft):
     assert limit_violations(aircraft, plan) == []
 
 
-def test_non_finite_previous_plan_is_rejected_or_ignored(planner, free_plan):
-    """BUG: a Plan with non-finite coefficients passes the boundary check; its jerk becomes the
-    initial jerk and the planner returns NaN samples (status "unsafe", cost nan)."""
-    broken = dataclasses.replace(free_plan, free=np.full_like(free_plan.free, np.nan))
-    try:
-        plan = planner.plan(CRUISE, 5.0, REFERENCE, previous=broken)
-    except ValueError as exc:
-        assert str(exc).startswith("previous:")
-    else:
-        assert_valid_plan(plan, planner)
+def test_non_finite_previous_plan_is_rejected(planner, free_plan):
+    """Formerly a BUG: a Plan with non-finite coefficients passed the boundary check; its jerk
+    became the initial jerk and the planner returned NaN samples. It is bad input, rejected
+    at the boundary with the argument's name."""
+    for name in ("free", "initial", "position0_m"):
+        value = getattr(free_plan, name)
+        broken = dataclasses.replace(free_plan, **{name: np.full_like(value, np.nan)})
+        with pytest.raises(ValueError, match=r"^previous: expected a plan with finite"):
+            planner.plan(CRUISE, 5.0, REFERENCE, previous=broken)
 
 
 def test_fit_velocity_weight_is_honoured_by_the_seeds(aircraft):
@@ -457,10 +452,25 @@ def test_plan_flat_state_terms_and_bookkeeping(planner, aircraft, scenario_b_pla
 
 
 def test_zero_iteration_budget_returns_the_best_seed(aircraft):
+    """Without a solve the plan is the seed of least cost on the coarse grid (here safe),
+    with status SEED and no solver stage."""
     planner = Planner(aircraft, PlannerConfig(max_iterations=0))
     plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
     assert_valid_plan(plan, planner)
-    assert plan.iterations == 0 and plan.status in ("seed", "unsafe")
+    assert plan.iterations == 0 and plan.stages == ()
+    assert plan.status == PlanStatus.SEED == "seed" and plan.safe
+    setup, seeds, names = planner.seeds(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    every = planner._every
+    rows = slice(every, None, every)
+    coarse = planner._cost_on(rows, setup.t_abs_s, setup.reference_position_m,
+                              setup.reference_velocity_mps,
+                              ObstacleField.from_obstacles(SCENARIO_B), np.zeros(3))
+    s = planner.grid.sample(setup.position0_m, setup.initial, seeds)
+    costs = coarse.batch_total(s.position_m[:, rows], s.velocity_mps[:, rows],
+                               s.acceleration_mps2[:, rows])
+    best = int(np.argmin(costs))
+    assert plan.seed == names[best] and plan.message == f"seed {names[best]}"
+    np.testing.assert_array_equal(plan.free, seeds[best])
 
 
 def test_candidate_step_equal_to_grid_step_plans(aircraft):
@@ -471,27 +481,33 @@ def test_candidate_step_equal_to_grid_step_plans(aircraft):
     assert predicted_margins(plan, SCENARIO_B).min() > 0.0
 
 
-@pytest.mark.parametrize("use_kernels", [False, True])
-def test_presolve_failure_is_polished_from_the_seed(monkeypatch, aircraft, use_kernels):
+def test_presolve_failure_is_polished_from_the_seed(monkeypatch, aircraft):
     """A presolve that raises must not lose the replan: the full-grid solve starts from the
-    seed, the plan is still safe, and the message says what happened."""
+    seed, the plan is still safe, and its stages say what happened."""
     import splinecas.planner as planner_module
 
-    name = "levenberg_marquardt_fast" if use_kernels else "levenberg_marquardt"
-    owner = planner_module.kernels if use_kernels else planner_module
-    original = getattr(owner, name)
+    original = planner_module.levenberg_marquardt
+    calls = []
 
-    def failing_on_the_coarse_grid(problem, traj, *args, **kwargs):
-        if traj.p.shape[0] < 200:
+    def first_call_fails(problem, traj, *args, **kwargs):
+        calls.append(problem)
+        if len(calls) == 1:  # the presolve is the first solve of a replan
             raise FloatingPointError("injected")
         return original(problem, traj, *args, **kwargs)
 
-    planner = Planner(aircraft, PlannerConfig(use_kernels=use_kernels))
+    planner = Planner(aircraft)
     reference_plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
-    monkeypatch.setattr(owner, name, failing_on_the_coarse_grid)
+    assert [stage.grid for stage in reference_plan.stages] == ["coarse", "full"]
+    assert all(stage.error is None for stage in reference_plan.stages)
+    monkeypatch.setattr(planner_module, "levenberg_marquardt", first_call_fails)
     plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert len(calls) == 2
+    coarse, full = plan.stages
+    assert (coarse.grid, coarse.iterations, coarse.status, coarse.error) == (
+        "coarse", 0, None, "injected")
+    assert full.grid == "full" and full.error is None and full.iterations > 0
     assert plan.message.startswith("presolve failed (injected); 0 iterations on the coarse")
-    assert plan.safe and plan.status in ("optimal", "iteration-limit")
+    assert plan.safe and plan.status in (PlanStatus.OPTIMAL, PlanStatus.ITERATION_LIMIT)
     # the same optimum, found the long way
     assert plan.cost == pytest.approx(reference_plan.cost, rel=1e-3)
 

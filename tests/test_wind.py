@@ -13,11 +13,17 @@ import math
 
 import numpy as np
 import pytest
+import reference_impl as oracle
+from reference_impl import ReferenceCost
 from scipy.integrate import solve_ivp
 
-from splinecas import kernels
 from splinecas.aircraft import aerosonde, integrate, rk4_step
-from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from splinecas.candidates import (
+    EnvelopeProtection,
+    candidate_demands,
+    candidate_fit_targets,
+    simulate_candidates,
+)
 from splinecas.cost import CostConfig, CostProblem
 from splinecas.flatness import flat_derivatives, flat_inputs, flat_state, limited_quantities
 from splinecas.planner import Planner, PlannerConfig
@@ -89,15 +95,14 @@ def test_steady_wind_only_carries_the_positions(params):
                                atol=1e-12)
 
 
-def test_compiled_candidates_in_wind_equal_the_numpy_ones(params):
+def test_candidates_in_wind_equal_the_numpy_oracle(params):
     demands, _ = candidate_demands(params, np.array([0.1, 14.0, 1.0]))
-    ref = simulate_candidates(params, X0, demands, 1.0, 40, EnvelopeProtection(), WIND)
-    fast = kernels.simulate_candidates_fast(params, X0, demands, 1.0, 40, EnvelopeProtection(),
-                                            WIND)
-    for a, b in zip(fast, ref, strict=True):
+    ref = oracle.simulate_candidates(params, X0, demands, 1.0, 40, EnvelopeProtection(), WIND)
+    got = simulate_candidates(params, X0, demands, 1.0, 40, EnvelopeProtection(), WIND)
+    for a, b in zip(got, ref, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
-    targets = kernels.candidate_fit_targets_fast(params, X0, demands, 1.0, 40,
-                                                 EnvelopeProtection(), 5.0, 200.0, WIND)
+    targets = candidate_fit_targets(params, X0, demands, 1.0, 40, EnvelopeProtection(), 5.0,
+                                    200.0, WIND)
     vel, acc = flat_derivatives(params, ref[0][:, 1:], ref[1], WIND)
     # column 3 b + j, rows: positions, 5 vel, 200 acc
     np.testing.assert_allclose(targets[40:80, 0::3].T, 5.0 * vel[..., 0], atol=1e-9)
@@ -126,9 +131,6 @@ def test_flatness_round_trip_in_wind(params):
     np.testing.assert_allclose(flat_inputs(params, vel, acc, WIND), inputs, atol=1e-9)
     # the ground speed is not the airspeed
     assert np.abs(np.linalg.norm(vel, axis=1) - v).max() > 3.0
-    fast_vel, fast_acc = kernels.flat_derivatives_fast(params, states, inputs, WIND)
-    np.testing.assert_allclose(fast_vel, vel, atol=1e-12)
-    np.testing.assert_allclose(fast_acc, acc, atol=1e-11)
     with pytest.raises(ValueError, match="wind_mps"):
         flat_state(params, vel, acc, [1.0, 2.0])
 
@@ -148,14 +150,16 @@ def _cost_case(params, wind):
 
 
 def test_cost_in_wind_uses_the_air_velocity(params):
-    problem, pos, vel, acc = _cost_case(params, WIND)
+    compiled, pos, vel, acc = _cost_case(params, WIND)
+    problem = ReferenceCost(compiled)
     lq = limited_quantities(params, vel, acc, jacobian=False, wind_mps=WIND)
     calm = limited_quantities(params, vel - WIND, acc, jacobian=False)
     np.testing.assert_array_equal(lq.values, calm.values)
     # the limit term equals the calm cost's on the air velocity
-    calm_problem = CostProblem(params, CostConfig(), problem.desired_position_m,
-                               problem.desired_velocity_mps - WIND,
-                               problem.obstacle_centers_m, problem.obstacle_radii_m)
+    calm_problem = ReferenceCost(CostProblem(params, CostConfig(), problem.desired_position_m,
+                                             problem.desired_velocity_mps - WIND,
+                                             problem.obstacle_centers_m,
+                                             problem.obstacle_radii_m))
     assert problem.terms(pos, vel, acc).limits == pytest.approx(
         calm_problem.terms(pos, vel - WIND, acc).limits, rel=1e-13)
     assert problem.terms(pos, vel, acc).terminal == pytest.approx(
@@ -174,23 +178,25 @@ def test_cost_in_wind_uses_the_air_velocity(params):
                   - problem.value_and_gradient(*args_dn)[0]) / (2 * h)
             assert grad[k, i] == pytest.approx(fd, rel=1e-5, abs=1e-6)
     # the compiled cost agrees
-    fast = kernels.from_problem(problem)
-    jf, gpf, gvf, gaf = fast.value_and_gradient(pos, vel, acc)
+    jf, gpf, gvf, gaf = compiled.value_and_gradient(pos, vel, acc)
     assert jf == pytest.approx(j, rel=1e-12)
     for a, b in ((gpf, gp), (gvf, gv), (gaf, ga)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
-    assert fast.safety(pos, vel, acc) == problem.safety(pos, vel, acc)
+    assert compiled.safety(pos, vel, acc) == problem.safety(pos, vel, acc)
+    assert compiled.terms(pos, vel, acc).limits == pytest.approx(
+        problem.terms(pos, vel, acc).limits, rel=1e-12)
 
 
-def _fly_line_in_wind(params, use_kernels, wind, known, duration_s=120.0):
-    """Plan every 10 s and track a straight eastbound 30 m/s (ground) reference in wind."""
+def _fly_line_in_wind(params, law, wind, known, duration_s=120.0):
+    """Plan every 10 s and track a straight eastbound 30 m/s (ground) reference in wind with
+    the tracking law ``law`` ("compiled": the package's, "oracle": reference_impl's)."""
     reference = LineReference([0.0, 0.0, 1000.0], 0.0, 30.0)
-    planner = Planner(params, PlannerConfig(use_kernels=use_kernels))
+    planner = Planner(params, PlannerConfig())
     ground = np.array([30.0, 0.0, 0.0])
     air = ground - (np.zeros(3) if known is None else known)
     x = np.array([0.0, 0.0, 1000.0, 0.0, math.atan2(air[1], air[0]), np.linalg.norm(air)])
     u = planner.steady_inputs(x)
-    fly = kernels.fly_segment_fast if use_kernels else fly_segment
+    fly = fly_segment if law == "compiled" else oracle.fly_segment
     gains, step = TrackingGains(), 0.2
     per = round(10.0 / step)
     states, plans = [], []
@@ -205,9 +211,9 @@ def _fly_line_in_wind(params, use_kernels, wind, known, duration_s=120.0):
     return np.concatenate(states), plans
 
 
-@pytest.mark.parametrize("use_kernels", [True, False])
-def test_closed_loop_tracks_a_line_in_steady_wind(params, use_kernels):
-    states, plans = _fly_line_in_wind(params, use_kernels, WIND, WIND)
+@pytest.mark.parametrize("law", ["compiled", "oracle"])
+def test_closed_loop_tracks_a_line_in_steady_wind(params, law):
+    states, plans = _fly_line_in_wind(params, law, WIND, WIND)
     t = np.arange(states.shape[0]) * 0.2
     cross_track = np.abs(states[:, 1])
     along = states[:, 0] - 30.0 * t
@@ -246,8 +252,8 @@ def test_a_headwind_needs_airspeed_the_limit_term_sees(params):
     assert ground_speed.max() < 27.5  # at most 33 - 6 (plus the limit term's give)
 
 
-@pytest.mark.parametrize("use_kernels", [True, False])
-def test_turbulent_wind_per_step_is_flown_and_both_paths_agree(params, use_kernels):
+@pytest.mark.parametrize("law", ["compiled", "oracle"])
+def test_turbulent_wind_per_step_is_flown(params, law):
     """Light turbulence (first-order gusts, 0.3 m/s rms, 5 s correlation) on the steady wind:
     the aircraft keeps within a few metres of the line (the law knows only the steady part).
 
@@ -260,13 +266,13 @@ def test_turbulent_wind_per_step_is_flown_and_both_paths_agree(params, use_kerne
     for k in range(1, n):
         gust[k] = a * gust[k - 1] + math.sqrt(1 - a * a) * rng.normal(0.0, 1.0, 3)
     wind = WIND + 0.3 * gust
-    states, _ = _fly_line_in_wind(params, use_kernels, wind, WIND)
+    states, _ = _fly_line_in_wind(params, law, wind, WIND)
     assert 0.5 < np.abs(states[:, 1]).max() < 10.0  # disturbed, and still tracking
     lo, hi = params.limits.speed_mps
     assert np.all((states[:, 5] >= lo) & (states[:, 5] <= hi))
 
 
-def test_fly_segment_in_wind_compiled_equals_numpy(params):
+def test_fly_segment_in_wind_equals_the_numpy_oracle(params):
     reference = LineReference([0.0, 0.0, 1000.0], 0.2, 28.0)
     planner = Planner(params, PlannerConfig())
     x = np.array([3.0, -2.0, 1002.0, 0.0, 0.1, 26.0])
@@ -274,10 +280,10 @@ def test_fly_segment_in_wind_compiled_equals_numpy(params):
     plan = planner.plan(x, 0.0, reference, inputs=u, wind_mps=WIND)
     winds = WIND + np.random.default_rng(1).normal(0.0, 1.0, (40, 3))
     for wind, known in ((WIND, WIND), (winds, WIND), (WIND, None), (None, WIND)):
-        ref = fly_segment(params, x, u, plan, 0, 40, True, TrackingGains(), 0.2,
-                          wind_mps=wind, known_wind_mps=known)
-        fast = kernels.fly_segment_fast(params, x, u, plan, 0, 40, True, TrackingGains(), 0.2,
-                                        wind_mps=wind, known_wind_mps=known)
+        ref = oracle.fly_segment(params, x, u, plan, 0, 40, True, TrackingGains(), 0.2,
+                                 wind_mps=wind, known_wind_mps=known)
+        fast = fly_segment(params, x, u, plan, 0, 40, True, TrackingGains(), 0.2,
+                           wind_mps=wind, known_wind_mps=known)
         for a, b in zip(fast, ref, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-9)
     with pytest.raises(ValueError, match="wind_mps"):

@@ -18,8 +18,8 @@ through an envelope protection, the way a fixed-wing autopilot protects its enve
   can represent, where 100 s of circling cannot be fitted at all and would leave the solver
   without lateral seeds (a symmetric head-on geometry then has no way to break symmetry).
 
-The candidates are simulated together with the batched RK4 integrator of
-:mod:`splinecas.aircraft`.
+The candidates are simulated together, in one compiled pass (:mod:`splinecas.kernels`: the
+protection law ``_protect`` and RK4 of the model of :mod:`splinecas.aircraft`).
 """
 
 from __future__ import annotations
@@ -30,9 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .aircraft import AircraftParams, _constants, rk4_step
+from . import kernels
+from .aircraft import AircraftParams
 
-__all__ = ["EnvelopeProtection", "candidate_demands", "protect_envelope", "simulate_candidates"]
+__all__ = ["EnvelopeProtection", "candidate_demands", "candidate_fit_targets",
+           "simulate_candidates"]
 
 
 @dataclass(frozen=True)
@@ -84,52 +86,6 @@ def candidate_demands(aircraft: AircraftParams,
     return np.array(demands), tuple(names)
 
 
-def protect_envelope(aircraft: AircraftParams, state: NDArray[np.float64],
-                     demand: NDArray[np.float64],
-                     heading0_rad: float, prot: EnvelopeProtection) -> NDArray[np.float64]:
-    """Inputs (B, 3) that follow the demands (B, 3) but keep speed and flight path inside."""
-    c = _constants(aircraft)
-    lim = aircraft.limits
-    gamma, chi, v = state[:, 3], state[:, 4], state[:, 5]
-    phi, thrust, n = demand[:, 0], demand[:, 1], demand[:, 2]
-    tau = prot.time_constant_s
-
-    # Heading window: bank for a heading rate that relaxes towards the window's edge
-    # (level-turn relation chi_dot = g tan(phi) / V).
-    dchi = chi - heading0_rad
-    rate_lo = (-prot.heading_change_rad - dchi) / tau
-    rate_hi = (prot.heading_change_rad - dchi) / tau
-    phi = np.clip(phi, np.arctan(rate_lo * v / c.g), np.arctan(rate_hi * v / c.g))
-    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
-    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
-    v_lo, v_hi = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
-    g_lo, g_hi = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
-    m = 1.0 / c.inv_m
-
-    # Speed: thrust first, then the flight-path window.
-    drag = c.half_rho_s_cd0 * v * v + c.k_w2_over_half_rho_s * n * n / (v * v)
-    sin_g = np.sin(gamma)
-    vdot_lo, vdot_hi = (v_lo - v) / tau, (v_hi - v) / tau
-    vdot = (thrust - drag) / m - c.g * sin_g
-    vdot_target = np.clip(vdot, vdot_lo, vdot_hi)
-    thrust = np.clip(m * (vdot_target + c.g * sin_g) + drag, lim.thrust_n[0], lim.thrust_n[1])
-    # Flight-path angle at which the saturated thrust gives the target speed rate.
-    sin_eq = np.clip(((thrust - drag) / m - vdot_target) / c.g, -1.0, 1.0)
-    gamma_eq = np.arcsin(sin_eq)
-    slow = vdot < vdot_lo
-    fast = vdot > vdot_hi
-    g_hi_eff = np.where(slow, np.minimum(g_hi, gamma_eq), g_hi)
-    g_lo_eff = np.where(fast, np.maximum(g_lo, gamma_eq), g_lo)
-    g_lo_eff = np.minimum(g_lo_eff, g_hi_eff)
-
-    # Flight path: load factor.
-    cos_g, cos_p = np.cos(gamma), np.cos(phi)
-    gdot = c.g / v * (n * cos_p - cos_g)
-    gdot = np.clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
-    n = np.clip((v * gdot / c.g + cos_g) / cos_p, lim.load_factor[0], lim.load_factor[1])
-    return np.stack([phi, thrust, n], axis=-1)
-
-
 def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
                         demands: NDArray[np.float64], dt_s: float, n_steps: int,
                         protection: EnvelopeProtection | None = None,
@@ -142,9 +98,9 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
     aircraft : AircraftParams
         The aircraft.
     state0 : ndarray, shape (6,)
-        Current state ``[x, y, z, gamma, chi, V]``.
+        Current state ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s).
     demands : ndarray, shape (B, 3)
-        Held input demands ``[phi, T, n]``.
+        Held input demands ``[phi, T, n]`` (rad, N, -).
     dt_s : float
         Integration and output step, s.
     n_steps : int
@@ -160,15 +116,69 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
     inputs : ndarray, shape (B, n_steps, 3)
         The inputs actually applied on each step (zero-order hold).
     """
-    prot = protection or EnvelopeProtection()
-    batch = demands.shape[0]
-    states = np.empty((n_steps + 1, batch, 6))
-    inputs = np.empty((n_steps, batch, 3))
-    x = np.broadcast_to(state0, (batch, 6)).astype(float)
-    states[0] = x
-    for i in range(n_steps):
-        u = protect_envelope(aircraft, x, demands, float(state0[4]), prot)
-        x = rk4_step(aircraft, x, u, dt_s, wind_mps)
-        inputs[i] = u
-        states[i + 1] = x
-    return states.transpose(1, 0, 2), inputs.transpose(1, 0, 2)
+    x0 = np.ascontiguousarray(state0, dtype=float)
+    dem = np.ascontiguousarray(demands, dtype=float)
+    n = int(n_steps)
+    states = np.empty((dem.shape[0], n + 1, 6))
+    inputs = np.empty((dem.shape[0], n, 3))
+    kernels.need("_simulate_kernel")(
+        x0, dem, float(dt_s), n,
+        kernels.protect_params(aircraft, protection or EnvelopeProtection(), float(x0[4])),
+        _wind3(wind_mps), states, inputs, np.empty((0, 0)), 0.0, 0.0)
+    return states, inputs
+
+
+def candidate_fit_targets(aircraft: AircraftParams, state0: NDArray[np.float64],
+                          demands: NDArray[np.float64], dt_s: float, n_steps: int,
+                          protection: EnvelopeProtection, velocity_weight_s: float,
+                          acceleration_weight_s2: float,
+                          wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """The candidates simulated straight into the seed fit's targets (one compiled pass).
+
+    Equals stacking, for :func:`simulate_candidates` ``(states, inputs)``:
+    ``states[:, 1:, :3]``, ``w_v vel`` and ``w_a acc`` with ``vel, acc =
+    flatness.flat_derivatives(aircraft, states[:, 1:], inputs, wind_mps)``, as rows
+    (``3 n_steps``) by candidate and axis (``3 B`` columns, ``3 b + j``): the layout of a
+    single matrix product with :meth:`splinecas.profile.ProfileGrid.fit_matrix`.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft.
+    state0 : ndarray, shape (6,)
+        Current state.
+    demands : ndarray, shape (B, 3)
+        Held input demands.
+    dt_s : float
+        Integration and output step, s.
+    n_steps : int
+        Number of steps.
+    protection : EnvelopeProtection
+        Protection parameters.
+    velocity_weight_s : float
+        ``w_v``, s.
+    acceleration_weight_s2 : float
+        ``w_a``, s^2.
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm).
+
+    Returns
+    -------
+    ndarray, shape (3 n_steps, 3 B)
+    """
+    x0 = np.ascontiguousarray(state0, dtype=float)
+    dem = np.ascontiguousarray(demands, dtype=float)
+    n, batch = int(n_steps), dem.shape[0]
+    fit = np.empty((3 * n, 3 * batch))
+    kernels.need("_simulate_kernel")(
+        x0, dem, float(dt_s), n, kernels.protect_params(aircraft, protection, float(x0[4])),
+        _wind3(wind_mps), np.empty((batch, n + 1, 6)), np.empty((batch, n, 3)), fit,
+        float(velocity_weight_s), float(acceleration_weight_s2))
+    return fit
+
+
+def _wind3(wind_mps: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """A steady wind as a float64 array (3,) (zeros for calm air)."""
+    if wind_mps is None:
+        return np.zeros(3)
+    return np.ascontiguousarray(wind_mps, dtype=np.float64).reshape(3)

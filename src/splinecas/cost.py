@@ -23,18 +23,19 @@ For a sampled local trajectory on the grid points ``k = 1..N``::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels
 from ._checks import real_number
 from .aircraft import AircraftParams
-from .flatness import limited_quantities
 
-__all__ = ["CostConfig", "CostProblem", "CostTerms", "CurvatureTerms", "yukawa",
-           "yukawa_curvature"]
+__all__ = ["LIMIT_TOLERANCE", "TIE_TOLERANCE", "CostConfig", "CostProblem", "CostTerms",
+           "CurvatureTerms"]
 
 
 @dataclass(frozen=True)
@@ -123,44 +124,6 @@ TIE_TOLERANCE = 1e-9
 """Relative difference below which two costs count as equal in :meth:`CostProblem.argmin`."""
 
 
-def yukawa(d: NDArray[np.float64], scale: float, decay: float,
-           d_min: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Yukawa potential ``A exp(-alpha d) / d`` and its derivative, C2-continued below d_min.
-
-    Parameters
-    ----------
-    d : ndarray
-        Margins (same unit as ``1 / decay`` and ``d_min``).
-    scale, decay, d_min : float
-        ``A``, ``alpha`` and the margin below which the tangent line is used.
-
-    Returns
-    -------
-    value, slope : ndarray
-        ``Y(d)`` and ``dY/dd``.
-    """
-    dc = np.maximum(d, d_min)
-    e = scale * np.exp(-decay * dc)
-    value = e / dc
-    slope = -e * (1.0 + decay * dc) / (dc * dc)
-    below = d < d_min
-    if below.any():
-        ad = decay * d_min
-        curvature = scale * math.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / d_min**3
-        h = np.minimum(d - d_min, 0.0)
-        value = value + h * (slope + 0.5 * curvature * h)
-        slope = slope + curvature * h
-    return value, slope
-
-
-def yukawa_curvature(d: NDArray[np.float64], scale: float, decay: float,
-                     d_min: float) -> NDArray[np.float64]:
-    """Second derivative of :func:`yukawa` (constant below ``d_min``); always positive."""
-    dc = np.maximum(d, d_min)
-    ad = decay * dc
-    return scale * np.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
-
-
 class CurvatureTerms(NamedTuple):
     """Pieces of the Gauss-Newton Hessian of the cost, per grid point (N points).
 
@@ -175,11 +138,6 @@ class CurvatureTerms(NamedTuple):
     d_velocity: NDArray[np.float64]       # (N, 5, 3) Jacobians of the limited quantities
     d_acceleration: NDArray[np.float64]   # (N, 5, 3)
     terminal_velocity: NDArray[np.float64]  # (3, 3) terminal-term curvature w.r.t. v_N
-
-
-def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
 
 
 class CostTerms(NamedTuple):
@@ -201,6 +159,8 @@ class CostProblem:
     """The cost of one replan: desired trajectory and predicted obstacles on the grid.
 
     All arrays cover grid points ``1..N`` (the start point is fixed by the initial state).
+    Every evaluation runs the compiled kernels of :mod:`splinecas.kernels` (one
+    implementation: a single trajectory is a batch of one).
 
     Parameters
     ----------
@@ -208,10 +168,12 @@ class CostProblem:
         The aircraft (limits, drag polar).
     config : CostConfig
         Weights and penalty shapes.
-    desired_position_m, desired_velocity_mps : ndarray, shape (N, 3)
-        The reference on the grid.
+    desired_position_m : ndarray, shape (N, 3)
+        The reference's positions on the grid, m.
+    desired_velocity_mps : ndarray, shape (N, 3)
+        The reference's (ground) velocities on the grid, m/s.
     obstacle_centers_m : ndarray, shape (K, N, 3)
-        Predicted obstacle centres on the grid.
+        Predicted obstacle centres on the grid, m.
     obstacle_radii_m : ndarray, shape (K,)
         Protection radii, m.
     wind_mps : ndarray, shape (3,), optional
@@ -227,24 +189,37 @@ class CostProblem:
     desired_velocity_mps: NDArray[np.float64]
     obstacle_centers_m: NDArray[np.float64]
     obstacle_radii_m: NDArray[np.float64]
-    wind_mps: NDArray[np.float64] | None = None
+    wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
-    def __post_init__(self) -> None:
+    @cached_property
+    def params(self) -> kernels.CostParams:
+        """The kernels' scalars: weights, shapes, drag polar, desired terminal air angles."""
         wind = np.zeros(3) if self.wind_mps is None else np.asarray(self.wind_mps, dtype=float)
-        object.__setattr__(self, "wind_mps", wind)
-        vd = self.desired_velocity_mps[-1] - wind
-        set_ = object.__setattr__
-        set_(self, "_heading_d", math.atan2(vd[1], vd[0]))
-        set_(self, "_gamma_d", math.atan2(vd[2], math.hypot(vd[0], vd[1])))
+        vd = np.asarray(self.desired_velocity_mps[-1], dtype=float) - wind
+        return kernels.cost_params(self.aircraft, self.config, math.atan2(vd[1], vd[0]),
+                                   math.atan2(vd[2], math.hypot(vd[0], vd[1])), wind)
+
+    @cached_property
+    def limit_table(self) -> NDArray[np.float64]:
+        """Rows: lower limits, upper limits, ``100 / (hi - lo)``; columns in the order of
+        :meth:`splinecas.aircraft.AircraftLimits.names`, shape (3, 5)."""
         lim = self.aircraft.limits.as_array()
-        set_(self, "_lim_lo", lim[:, 0])
-        set_(self, "_lim_pct", 100.0 / (lim[:, 1] - lim[:, 0]))
-        set_(self, "_lim_hi", lim[:, 1])
-        set_(self, "_zone_m", self.obstacle_radii_m[:, None] + self.config.obstacle_buffer_m)
-        set_(self, "_n", self.desired_position_m.shape[0])
+        return np.ascontiguousarray(np.stack([lim[:, 0], lim[:, 1],
+                                              100.0 / (lim[:, 1] - lim[:, 0])]))
+
+    @cached_property
+    def _arrays(self) -> tuple[NDArray[np.float64], ...]:
+        """The kernels' arrays after the scalars: limits, reference, centres, zone radii."""
+        n = self.desired_position_m.shape[0]
+        centers = np.ascontiguousarray(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
+        zone = np.asarray(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
+        return (self.limit_table, np.ascontiguousarray(self.desired_position_m, dtype=float),
+                np.ascontiguousarray(self.desired_velocity_mps, dtype=float), centers,
+                np.ascontiguousarray(zone))
 
     @property
     def n_obstacles(self) -> int:
+        """Number of obstacles K."""
         return self.obstacle_radii_m.shape[0]
 
     def obstacle_margin_m(self, position_m: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -260,40 +235,35 @@ class CostProblem:
         inside; inf without obstacles); ``within_limits`` whether speed, flight path, bank,
         load factor and thrust stay within their limits to ``LIMIT_TOLERANCE`` of each range.
         """
-        margin = math.inf
-        if self.n_obstacles:
-            margin = float(self.obstacle_margin_m(pos).min())
-        values = limited_quantities(self.aircraft, vel, acc, jacobian=False,
-                                    wind_mps=self.wind_mps).values
-        tol = LIMIT_TOLERANCE * (self._lim_hi - self._lim_lo)
-        within = bool(np.all(values >= self._lim_lo - tol) and np.all(values <= self._lim_hi + tol))
-        return margin, within
+        lim, _, _, centers, _ = self._arrays
+        margin, within = kernels.need("_safety_kernel")(
+            self.params, lim, centers, np.ascontiguousarray(self.obstacle_radii_m, dtype=float),
+            _f64(pos), _f64(vel), _f64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
+        return float(margin), bool(within)
+
+    def batch_terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The five weighted terms (position, speed, limits, obstacles, terminal) of a batch of
+        trajectories (B, N, 3) -> (B, 5): the one evaluation of the cost's value."""
+        out = np.empty((pos.shape[0], 5))
+        kernels.need("_batch_kernel")(self.params, *self._arrays, _f64(pos), _f64(vel),
+                                      _f64(acc), out)
+        return out
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:
         """The weighted cost terms of one trajectory sampled on grid points 1..N (N, 3)."""
-        return self._evaluate(pos, vel, acc, gradient=False)[0]
+        return CostTerms(*(float(t) for t in self.batch_terms(pos[None], vel[None],
+                                                              acc[None])[0]))
 
     def batch_total(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
                     acc: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Total cost of a batch of trajectories (B, N, 3) -> (B,); no gradient."""
-        cfg = self.config
-        inv_n = 1.0 / self._n
-        e = pos - self.desired_position_m
-        j = cfg.position_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
-        e = vel - self.desired_velocity_mps
-        j += cfg.speed_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
-        lq = limited_quantities(self.aircraft, vel, acc, jacobian=False, wind_mps=self.wind_mps)
-        j += cfg.limit_weight * inv_n * self._limit_penalty(lq.values)[0].sum(axis=(-1, -2))
-        if self.n_obstacles:
-            rel = pos[:, None, :, :] - self.obstacle_centers_m
-            dist = np.sqrt(np.einsum("bknj,bknj->bkn", rel, rel))
-            y, _ = yukawa(dist - self._zone_m, cfg.obstacle_scale, cfg.obstacle_decay_per_m,
-                          cfg.obstacle_margin_min_m)
-            j += cfg.obstacle_weight * inv_n * y.sum(axis=(-1, -2))
-        dh = _wrap(self._heading_d - lq.heading_rad[:, -1])
-        dg = self._gamma_d - lq.values[:, -1, 1]
-        j += cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
+        """Total cost of a batch of trajectories (B, N, 3) -> (B,); non-finite costs as inf."""
+        t = self.batch_terms(pos, vel, acc)
+        j = t[:, 0] + t[:, 1]
+        j += t[:, 2]
+        j += t[:, 3]
+        j += t[:, 4]
         return np.where(np.isfinite(j), j, np.inf)
 
     def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
@@ -302,15 +272,12 @@ class CostProblem:
 
         Costs within ``TIE_TOLERANCE (1 + J_min)`` of the least are ties, won by the lowest
         index: mirror-symmetric seeds (left and right of a head-on intruder) cost the same up
-        to rounding, and the choice must not depend on how the sums were rounded (the
-        compiled twin rounds differently, and stops scoring a trajectory once it has lost).
-        Index 0 if no cost is finite.
+        to rounding, and the choice must not depend on how the sums were rounded. The kernel
+        stops scoring a trajectory once it has lost (branch and bound). Index 0 if no cost is
+        finite.
         """
-        costs = self.batch_total(pos, vel, acc)
-        best = float(costs.min()) if costs.size else math.inf
-        if not math.isfinite(best):
-            return 0
-        return int(np.flatnonzero(costs <= best + TIE_TOLERANCE * (1.0 + best))[0])
+        return int(kernels.need("_argmin_kernel")(self.params, *self._arrays, _f64(pos),
+                                                  _f64(vel), _f64(acc), TIE_TOLERANCE))
 
     def value_and_gradient(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
@@ -322,89 +289,26 @@ class CostProblem:
         cost : float
         d_pos, d_vel, d_acc : ndarray, shape (N, 3)
         """
-        terms, grads, _ = self._evaluate(pos, vel, acc, gradient=True)
-        return terms.total, grads[0], grads[1], grads[2]
+        gp, gv, ga = np.empty(pos.shape), np.empty(pos.shape), np.empty(pos.shape)
+        j = kernels.need("_vg_kernel")(self.params, *self._arrays, _f64(pos), _f64(vel),
+                                       _f64(acc), gp, gv, ga)
+        return j, gp, gv, ga
+
+    __call__ = value_and_gradient
 
     def value_gradient_curvature(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
     ) -> tuple[float, tuple[NDArray[np.float64], ...], CurvatureTerms]:
         """Total cost, its gradients (d_pos, d_vel, d_acc) and the Gauss-Newton curvature."""
-        terms, grads, curvature = self._evaluate(pos, vel, acc, gradient=True, curvature=True)
-        return terms.total, grads, curvature
+        n = pos.shape[0]
+        gp, gv, ga = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
+        jvs, jas = np.empty((n, 5, 3)), np.empty((n, 5, 3))
+        wlim, cpos, cterm = np.empty((n, 5)), np.empty((n, 3, 3)), np.empty((3, 3))
+        j = kernels.need("_vgc_kernel")(self.params, *self._arrays, _f64(pos), _f64(vel),
+                                        _f64(acc), gp, gv, ga, jvs, jas, wlim, cpos, cterm)
+        return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)
 
-    def _limit_penalty(self, values: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-        cfg = self.config
-        d_lo = (values - self._lim_lo) * self._lim_pct
-        d_hi = (self._lim_hi - values) * self._lim_pct
-        y_lo, s_lo = yukawa(d_lo, cfg.limit_scale, cfg.limit_decay_per_pct,
-                            cfg.limit_margin_min_pct)
-        y_hi, s_hi = yukawa(d_hi, cfg.limit_scale, cfg.limit_decay_per_pct,
-                            cfg.limit_margin_min_pct)
-        return y_lo + y_hi, (s_lo - s_hi) * self._lim_pct
 
-    def _evaluate(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                  acc: NDArray[np.float64], gradient: bool, curvature: bool = False):
-        cfg = self.config
-        inv_n = 1.0 / self._n
-        e_pos = pos - self.desired_position_m
-        e_vel = vel - self.desired_velocity_mps
-        j_pos = cfg.position_weight * inv_n * float(np.einsum("nj,nj->", e_pos, e_pos))
-        j_speed = cfg.speed_weight * inv_n * float(np.einsum("nj,nj->", e_vel, e_vel))
-
-        lq = limited_quantities(self.aircraft, vel, acc, jacobian=gradient,
-                                wind_mps=self.wind_mps)
-        y_lim, dy_lim = self._limit_penalty(lq.values)
-        j_lim = cfg.limit_weight * inv_n * float(y_lim.sum())
-
-        j_obs = 0.0
-        if self.n_obstacles:
-            rel = pos[None, :, :] - self.obstacle_centers_m
-            dist = np.sqrt(np.einsum("knj,knj->kn", rel, rel))
-            y_obs, dy_obs = yukawa(dist - self._zone_m, cfg.obstacle_scale,
-                                   cfg.obstacle_decay_per_m, cfg.obstacle_margin_min_m)
-            j_obs = cfg.obstacle_weight * inv_n * float(y_obs.sum())
-
-        dh = float(_wrap(self._heading_d - lq.heading_rad[-1]))
-        dg = self._gamma_d - float(lq.values[-1, 1])
-        j_term = cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
-        terms = CostTerms(j_pos, j_speed, j_lim, j_obs, j_term)
-        if not gradient:
-            return terms, None, None
-
-        g_pos = (2.0 * cfg.position_weight * inv_n) * e_pos
-        if self.n_obstacles:
-            w = (cfg.obstacle_weight * inv_n) * dy_obs / np.maximum(dist, 1e-9)
-            g_pos += np.einsum("kn,knj->nj", w, rel)
-        dlim = (cfg.limit_weight * inv_n) * dy_lim  # (N, 5)
-        g_vel = (2.0 * cfg.speed_weight * inv_n) * e_vel + np.einsum(
-            "nq,nqj->nj", dlim, lq.d_velocity)
-        g_acc = np.einsum("nq,nqj->nj", dlim, lq.d_acceleration)
-        g_vel[-1] += -2.0 * cfg.heading_weight * dh * lq.d_heading_d_velocity[-1]
-        g_vel[-1] += -2.0 * cfg.flight_path_weight * dg * lq.d_velocity[-1, 1]
-        if not curvature:
-            return terms, (g_pos, g_vel, g_acc), None
-
-        if self.n_obstacles:
-            # Exact Hessian of Y(|p - c| - r) w.r.t. p: Y'' u u^T + Y' (I - u u^T) / |p - c|.
-            safe = np.maximum(dist, 1e-9)
-            unit = rel / safe[..., None]
-            scale = cfg.obstacle_weight * inv_n
-            w2 = scale * yukawa_curvature(dist - self._zone_m, cfg.obstacle_scale,
-                                          cfg.obstacle_decay_per_m, cfg.obstacle_margin_min_m)
-            w1 = scale * dy_obs / safe
-            c_pos = np.einsum("kn,kna,knb->nab", w2 - w1, unit, unit)
-            c_pos += w1.sum(axis=0)[:, None, None] * np.eye(3)
-        else:
-            c_pos = np.zeros((self._n, 3, 3))
-        d_lo = (lq.values - self._lim_lo) * self._lim_pct
-        d_hi = (self._lim_hi - lq.values) * self._lim_pct
-        y2 = (yukawa_curvature(d_lo, cfg.limit_scale, cfg.limit_decay_per_pct,
-                               cfg.limit_margin_min_pct)
-              + yukawa_curvature(d_hi, cfg.limit_scale, cfg.limit_decay_per_pct,
-                                 cfg.limit_margin_min_pct))
-        gh, gg = lq.d_heading_d_velocity[-1], lq.d_velocity[-1, 1]
-        c_term = 2.0 * (cfg.heading_weight * np.outer(gh, gh)
-                        + cfg.flight_path_weight * np.outer(gg, gg))
-        curv = CurvatureTerms(c_pos, (cfg.limit_weight * inv_n) * y2 * self._lim_pct**2,
-                              lq.d_velocity, lq.d_acceleration, c_term)
-        return terms, (g_pos, g_vel, g_acc), curv
+def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """float64 without copying (the kernels take any strides)."""
+    return np.asarray(a, dtype=np.float64)

@@ -1,26 +1,27 @@
-"""Compiled (Numba) kernels for the replan's hot loops: drop-in twins of NumPy reference code.
+"""The planner's hot loops, written once: scalar kernels compiled with Numba.
 
-Numba is an optional dependency (``pip install splinecas[fast]``). Importing this module never
-imports Numba and never compiles anything: the kernels are compiled (or loaded from Numba's
-on-disk cache, ``cache=True``) on the first call of :func:`load` or of any public function.
-Without Numba :data:`AVAILABLE` is False and every public function raises ``RuntimeError``.
+Every algorithm of the replan's inner loop exists once, here: the point-mass derivative and
+RK4, the candidates' envelope protection, the flatness values and Jacobians, the Yukawa
+penalties, the cost with its gradient and Gauss-Newton curvature, the branch-and-bound seed
+choice, the safety check, the Levenberg-Marquardt solve and the closed loop's tracking law.
+The modules that own each concept call them (:mod:`splinecas.cost`,
+:mod:`splinecas.candidates`, :mod:`splinecas.solver`, :func:`splinecas.simulation.fly_segment`);
+the simple NumPy versions they replaced live on in ``tests/reference_impl.py`` as oracles.
 
-Kernels and the reference each one reproduces (same arguments, same results to rounding;
-``tests/test_kernels.py`` checks 1e-9 relative agreement):
+Scalars reach the kernels as named structures, not packed arrays: :class:`CostParams` (weights,
+penalty shapes, the aircraft's drag polar, the desired terminal angles and the known wind) and
+:class:`ProtectParams` (the envelope protection), both ``NamedTuple`` types that Numba
+compiles to typed tuples with attribute access; the solver's state between calls is a
+structured array of dtype :data:`LM_STATE`. A field cannot be read at a stale position.
 
-- :func:`simulate_candidates_fast` - :func:`splinecas.candidates.simulate_candidates`, the
-  batched RK4 of the candidate manoeuvres with the ``_protect`` envelope law.
-- :func:`from_problem` - wraps a :class:`splinecas.cost.CostProblem` into a :class:`FastCost`
-  whose ``value_and_gradient``, ``batch_total`` and ``terms`` reproduce the problem's methods.
-  The underlying kernels :func:`cost_value_and_gradient_fast` and :func:`cost_batch_total_fast`
-  take plain arrays (packed by :func:`from_problem`).
-- ``FastCost.value_gradient_curvature`` - :meth:`CostProblem.value_gradient_curvature` (the
-  Gauss-Newton curvature pieces, ``cost.CurvatureTerms``).
-- :func:`levenberg_marquardt_fast` - :func:`splinecas.solver.levenberg_marquardt`, the whole
-  solve (value, gradient, model Hessian, damped steps) in one compiled call.
+Importing this module imports no Numba and compiles nothing. :func:`load` (called by the first
+:class:`~splinecas.planner.Planner`) compiles the kernels a planner uses, with
+``cache=True``: the machine code is cached on disk, so only the first run after an install (or
+a change of this file) compiles, and it says so on stderr (``compiling the planner's kernels,
+once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slowly), which
+is how to step through it in a debugger.
 
-All kernels are ``numba.njit(cache=True, fastmath=False)``: no reassociation, IEEE semantics,
-so results agree with NumPy to a few ulps per operation.
+All kernels are ``numba.njit(cache=True, fastmath=False)``: no reassociation, IEEE semantics.
 """
 
 from __future__ import annotations
@@ -28,45 +29,136 @@ from __future__ import annotations
 import functools
 import importlib.util
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+import os
+import sys
+import time
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .profile import support_spans
-
 if TYPE_CHECKING:  # pragma: no cover
     from .aircraft import AircraftParams
     from .candidates import EnvelopeProtection
-    from .cost import CostProblem, CostTerms
+    from .cost import CostConfig
 
-__all__ = [
-    "AVAILABLE",
-    "FastCost",
-    "candidate_fit_targets_fast",
-    "cost_batch_total_fast",
-    "cost_value_and_gradient_fast",
-    "flat_derivatives_fast",
-    "fly_segment_fast",
-    "from_problem",
-    "levenberg_marquardt_fast",
-    "load",
-    "simulate_candidates_fast",
-]
+__all__ = ["AVAILABLE", "LM_STATE", "CostParams", "ProtectParams", "cost_params", "load",
+           "need", "protect_params"]
 
 AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 """Whether Numba is installed (checked without importing it)."""
 
 _EPS_MPS = 1e-6  # the regularisation of flatness._core (horizontal speed)
 
-# Layout of the packed scalar parameters of the cost kernels (``FastCost.params``).
-(_W_POS, _W_SPEED, _W_LIM, _A_LIM, _ALPHA_LIM, _DMIN_LIM, _CURV_LIM, _W_OBS, _A_OBS, _ALPHA_OBS,
- _DMIN_OBS, _CURV_OBS, _W_HEAD, _W_FPA, _HEAD_D, _GAMMA_D, _G, _INV_M, _HRSC, _KW,
- _EMIN_LIM, _ESPAN_LIM, _WIND_X, _WIND_Y, _WIND_Z, _N_PARAMS) = range(26)
-# Layout of the packed parameters of the candidate kernel.
-(_S_G, _S_INV_M, _S_HRSC, _S_KW, _S_HEAD0, _S_HCHANGE, _S_TAU, _S_VLO, _S_VHI, _S_GLO, _S_GHI,
- _S_TLO, _S_THI, _S_NLO, _S_NHI, _S_N_PARAMS) = range(16)
+
+class CostParams(NamedTuple):
+    """The scalars of the cost kernels (and of the flatness values they share)."""
+
+    w_pos: float        # position weight, 1/m^2
+    w_speed: float      # velocity weight, 1/(m/s)^2
+    w_lim: float        # limit-penalty weight
+    a_lim: float        # limit Yukawa scale A
+    alpha_lim: float    # limit Yukawa decay, 1/%
+    dmin_lim: float     # limit d_min, %
+    curv_lim: float     # limit Yukawa curvature below d_min
+    emin_lim: float     # a_lim exp(-alpha_lim dmin_lim): the clamped exponential
+    espan_lim: float    # exp(-100 alpha_lim): the two margins of a limit sum to 100 %
+    w_obs: float        # obstacle-penalty weight
+    a_obs: float        # obstacle Yukawa scale A, m
+    alpha_obs: float    # obstacle Yukawa decay, 1/m
+    dmin_obs: float     # obstacle d_min, m
+    curv_obs: float     # obstacle Yukawa curvature below d_min
+    w_head: float       # terminal heading weight, 1/rad^2
+    w_fpa: float        # terminal flight-path weight, 1/rad^2
+    head_d: float       # desired terminal (air) heading, rad
+    gamma_d: float      # desired terminal (air) flight path, rad
+    g: float            # gravity, m/s^2
+    inv_m: float        # 1 / mass, 1/kg
+    hrsc: float         # 0.5 rho S C_D0, kg/m
+    kw: float           # k W^2 / (0.5 rho S), N m^2/s^2 (induced drag times V^2 / n^2)
+    wind_x: float       # the known steady wind, m/s
+    wind_y: float
+    wind_z: float
+
+
+class ProtectParams(NamedTuple):
+    """The scalars of the envelope protection (:func:`_protect`)."""
+
+    g: float
+    inv_m: float
+    hrsc: float
+    kw: float
+    head0: float        # initial heading, rad
+    hchange: float      # largest heading change, rad
+    tau: float          # relaxation time, s
+    vlo: float          # protected airspeed window, m/s
+    vhi: float
+    glo: float          # protected flight-path window, rad
+    ghi: float
+    tlo: float          # thrust limits, N
+    thi: float
+    nlo: float          # load-factor limits
+    nhi: float
+
+
+LM_STATE = np.dtype([("cost", "f8"), ("mu", "f8"), ("nu", "f8"), ("iterations", "i8"),
+                     ("status", "i8"), ("initialised", "i8")])
+"""The Levenberg-Marquardt state carried between calls of the solve kernel."""
+
+
+def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
+    """The quadratic's curvature below ``d_min``: ``Y''(d_min)``."""
+    ad = decay * d_min
+    return scale * math.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / d_min**3
+
+
+def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
+                heading_d_rad: float = 0.0, flight_path_d_rad: float = 0.0,
+                wind_mps: NDArray[np.float64] | None = None) -> CostParams:
+    """The :class:`CostParams` of an aircraft, cost configuration (None: zero weights, for
+    the tracking law's flatness values), desired terminal angles and known wind."""
+    from .aircraft import _constants
+
+    c = _constants(aircraft)
+    w = (0.0, 0.0, 0.0) if wind_mps is None else tuple(float(v) for v in wind_mps)
+    model = dict(g=c.g, inv_m=c.inv_m, hrsc=c.half_rho_s_cd0, kw=c.k_w2_over_half_rho_s,
+                 wind_x=w[0], wind_y=w[1], wind_z=w[2])
+    if config is None:
+        return CostParams(**dict.fromkeys(CostParams._fields, 0.0) | model)
+    cfg = config
+    return CostParams(
+        w_pos=cfg.position_weight, w_speed=cfg.speed_weight, w_lim=cfg.limit_weight,
+        a_lim=cfg.limit_scale, alpha_lim=cfg.limit_decay_per_pct,
+        dmin_lim=cfg.limit_margin_min_pct,
+        curv_lim=_yukawa_curvature(cfg.limit_scale, cfg.limit_decay_per_pct,
+                                   cfg.limit_margin_min_pct),
+        emin_lim=cfg.limit_scale * math.exp(-cfg.limit_decay_per_pct * cfg.limit_margin_min_pct),
+        espan_lim=math.exp(-100.0 * cfg.limit_decay_per_pct),
+        w_obs=cfg.obstacle_weight, a_obs=cfg.obstacle_scale, alpha_obs=cfg.obstacle_decay_per_m,
+        dmin_obs=cfg.obstacle_margin_min_m,
+        curv_obs=_yukawa_curvature(cfg.obstacle_scale, cfg.obstacle_decay_per_m,
+                                   cfg.obstacle_margin_min_m),
+        w_head=cfg.heading_weight, w_fpa=cfg.flight_path_weight,
+        head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad), **model)
+
+
+def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
+                   heading0_rad: float) -> ProtectParams:
+    """The :class:`ProtectParams` of an aircraft and envelope protection."""
+    from .aircraft import _constants
+
+    c = _constants(aircraft)
+    lim = aircraft.limits
+    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
+    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
+    return ProtectParams(
+        g=c.g, inv_m=c.inv_m, hrsc=c.half_rho_s_cd0, kw=c.k_w2_over_half_rho_s,
+        head0=float(heading0_rad), hchange=float(prot.heading_change_rad),
+        tau=float(prot.time_constant_s),
+        vlo=lim.speed_mps[0] + inset_v, vhi=lim.speed_mps[1] - inset_v,
+        glo=lim.flight_path_rad[0] + inset_g, ghi=lim.flight_path_rad[1] - inset_g,
+        tlo=lim.thrust_n[0], thi=lim.thrust_n[1], nlo=lim.load_factor[0],
+        nhi=lim.load_factor[1])
 
 
 # ============================================================================================
@@ -102,14 +194,14 @@ def _derivative(g, inv_m, hrsc, kw, gamma, chi, v, cos_p, sin_p, thrust, n):
 
 def _protect(p, gamma, chi, v, phi, thrust, n):
     """candidates._protect for one aircraft: the applied ``(phi, T, n)``."""
-    g = p[_S_G]
-    inv_m = p[_S_INV_M]
-    hrsc = p[_S_HRSC]
-    kw = p[_S_KW]
-    tau = p[_S_TAU]
-    dchi = chi - p[_S_HEAD0]
-    rate_lo = (-p[_S_HCHANGE] - dchi) / tau
-    rate_hi = (p[_S_HCHANGE] - dchi) / tau
+    g = p.g
+    inv_m = p.inv_m
+    hrsc = p.hrsc
+    kw = p.kw
+    tau = p.tau
+    dchi = chi - p.head0
+    rate_lo = (-p.hchange - dchi) / tau
+    rate_hi = (p.hchange - dchi) / tau
     tan_lo = rate_lo * v / g
     tan_hi = rate_hi * v / g
     if abs(phi) < 0.5 * math.pi:  # compare tangents: the arctangents only when clipping
@@ -124,13 +216,13 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
 
     drag = hrsc * v * v + kw * n * n / (v * v)
     sin_g = math.sin(gamma)
-    vdot_lo = (p[_S_VLO] - v) / tau
-    vdot_hi = (p[_S_VHI] - v) / tau
+    vdot_lo = (p.vlo - v) / tau
+    vdot_hi = (p.vhi - v) / tau
     vdot = (thrust - drag) / m - g * sin_g
     vdot_target = _clip(vdot, vdot_lo, vdot_hi)
-    thrust = _clip(m * (vdot_target + g * sin_g) + drag, p[_S_TLO], p[_S_THI])
-    g_hi_eff = p[_S_GHI]
-    g_lo_eff = p[_S_GLO]
+    thrust = _clip(m * (vdot_target + g * sin_g) + drag, p.tlo, p.thi)
+    g_hi_eff = p.ghi
+    g_lo_eff = p.glo
     if vdot < vdot_lo or vdot > vdot_hi:
         gamma_eq = math.asin(_clip(((thrust - drag) / m - vdot_target) / g, -1.0, 1.0))
         if vdot < vdot_lo:
@@ -143,7 +235,7 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
     cos_p = math.cos(phi)
     gdot = g / v * (n * cos_p - cos_g)
     gdot = _clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
-    n = _clip((v * gdot / g + cos_g) / cos_p, p[_S_NLO], p[_S_NHI])
+    n = _clip((v * gdot / g + cos_g) / cos_p, p.nlo, p.nhi)
     return phi, thrust, n
 
 
@@ -157,18 +249,6 @@ def _flat_point(g, inv_m, hrsc, kw, gamma, chi, v, phi, thrust, n):
             v_dot * sg + v * cg * g_dot)
 
 
-def _flat_derivatives_kernel(g, inv_m, hrsc, kw, states, inputs, wind, vel, acc):
-    """flatness.flat_derivatives for rows of ``states`` (M, 6), ``inputs`` (M, 3) in the
-    steady ``wind`` (3,): ground velocity and acceleration."""
-    for r in range(states.shape[0]):
-        vel[r, 0], vel[r, 1], vel[r, 2], acc[r, 0], acc[r, 1], acc[r, 2] = _flat_point(
-            g, inv_m, hrsc, kw, states[r, 3], states[r, 4], states[r, 5], inputs[r, 0],
-            inputs[r, 1], inputs[r, 2])
-        vel[r, 0] += wind[0]
-        vel[r, 1] += wind[1]
-        vel[r, 2] += wind[2]
-
-
 def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit, w_v, w_a):
     """Fill ``states`` (B, n_steps + 1, 6) and ``inputs`` (B, n_steps, 3) in the steady
     ``wind`` (3,) (it carries the positions: RK4 of a constant rate is exact).
@@ -176,12 +256,13 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit,
     Unless ``fit`` is empty, also fill it (3 n_steps, 3 B) with the seed fit's targets of
     every step's end: position, ``w_v`` times the velocity and ``w_a`` times the
     acceleration (flatness.flat_derivatives of the state with the step's input), in rows,
-    for candidate ``b`` and axis ``j`` in column ``3 b + j`` (:func:`candidate_fit_targets_fast`).
+    for candidate ``b`` and axis ``j`` in column ``3 b + j``
+    (:func:`splinecas.candidates.candidate_fit_targets`).
     """
-    g = p[_S_G]
-    inv_m = p[_S_INV_M]
-    hrsc = p[_S_HRSC]
-    kw = p[_S_KW]
+    g = p.g
+    inv_m = p.inv_m
+    hrsc = p.hrsc
+    kw = p.kw
     half = 0.5 * dt
     sixth = dt / 6.0
     for b in range(demands.shape[0]):
@@ -234,10 +315,10 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
 
     ``winds`` (n, 3) is the true wind over each output step (or (0, 3): calm); the tracking
     law's flatness inversion uses the known wind in ``p``."""
-    g = p[_G]
-    inv_m = p[_INV_M]
-    hrsc = p[_HRSC]
-    kw = p[_KW]
+    g = p.g
+    inv_m = p.inv_m
+    hrsc = p.hrsc
+    kw = p.kw
     last = pos.shape[0] - 1
     h = step / substeps
     xs = np.empty(6)
@@ -259,7 +340,7 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
         ax = acc[i, 0] + kp * (pos[i, 0] - x[0]) + kd * (vel[i, 0] - vx)
         ay = acc[i, 1] + kp * (pos[i, 1] - x[1]) + kd * (vel[i, 1] - vy)
         az = acc[i, 2] + kp * (pos[i, 2] - x[2]) + kd * (vel[i, 2] - vz)
-        fv = _flat_values(p, vx - p[_WIND_X], vy - p[_WIND_Y], vz - p[_WIND_Z], ax, ay, az)
+        fv = _flat_values(p, vx - p.wind_x, vy - p.wind_y, vz - p.wind_z, ax, ay, az)
         new = (fv[3], fv[5], fv[4])  # phi, thrust, n
         for c in range(3):
             if math.isfinite(new[c]):
@@ -348,7 +429,7 @@ def _wrap(angle):
 def _flat_values(p, vx, vy, vz, ax, ay, az):
     """flatness._core for one point: speed, flight path, bank, load factor, thrust, and the
     quantities the Jacobian reuses."""
-    g = p[_G]
+    g = p.g
     fz = az + g
     vh2 = vx * vx + vy * vy + _EPS_MPS * _EPS_MPS
     vh = math.sqrt(vh2)
@@ -357,7 +438,7 @@ def _flat_values(p, vx, vy, vz, ax, ay, az):
     q_h = (vx * ay - vy * ax) / vh
     q_u = (v * fz - vz * s) / vh
     n = math.sqrt(q_h * q_h + q_u * q_u) / g
-    thrust = s / p[_INV_M] + p[_HRSC] * v * v + p[_KW] * n * n / (v * v)
+    thrust = s / p.inv_m + p.hrsc * v * v + p.kw * n * n / (v * v)
     gamma = math.atan2(vz, vh)
     phi = math.atan2(q_h, q_u)
     return v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz
@@ -369,8 +450,8 @@ def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
     Rows: speed, flight path, bank, load factor, thrust; ``jv`` w.r.t. velocity, ``ja`` w.r.t.
     acceleration. Divisions are done once as reciprocals (agrees with NumPy to a few ulps).
     """
-    g = p[_G]
-    kw = p[_KW]
+    g = p.g
+    kw = p.kw
     iv = 1.0 / v
     ih = 1.0 / vh
     v2 = v * v
@@ -405,9 +486,9 @@ def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
     ja[2, 0] = (q_u * dqh_ax - q_h * dqu_ax) * il2
     ja[2, 1] = (q_u * dqh_ay - q_h * dqu_ay) * il2
     ja[2, 2] = (-q_h * dqu_az) * il2
-    dd_dspeed = 2.0 * p[_HRSC] * v - 2.0 * kw * n * n / (v2 * v)
+    dd_dspeed = 2.0 * p.hrsc * v - 2.0 * kw * n * n / (v2 * v)
     dd_dn = 2.0 * kw * n / v2
-    m = 1.0 / p[_INV_M]
+    m = 1.0 / p.inv_m
     jv[4, 0] = m * dsx + dd_dspeed * dvx + dd_dn * jv[3, 0]
     jv[4, 1] = m * dsy + dd_dspeed * dvy + dd_dn * jv[3, 1]
     jv[4, 2] = m * dsz + dd_dspeed * dvz + dd_dn * jv[3, 2]
@@ -421,8 +502,8 @@ def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
 
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
     """The limit penalties of one point: their sum; slopes and curvatures into ``dy``, ``d2y``."""
-    a, alpha, dmin, curv = p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM], p[_CURV_LIM]
-    e_min, e_span = p[_EMIN_LIM], p[_ESPAN_LIM]
+    a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
+    e_min, e_span = p.emin_lim, p.espan_lim
     y0, dy[0], d2y[0] = _limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv,
                                     e_min, e_span)
     y1, dy[1], d2y[1] = _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin,
@@ -442,8 +523,8 @@ def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos, vel)
     s_lim, s_obs, _, j_term = _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, 0.0,
                                                   math.inf)
-    return (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, p[_W_LIM] * inv_n * s_lim,
-            p[_W_OBS] * inv_n * s_obs, j_term)
+    return (p.w_pos * inv_n * s_pos, p.w_speed * inv_n * s_vel, p.w_lim * inv_n * s_lim,
+            p.w_obs * inv_n * s_obs, j_term)
 
 
 def _tracking_sums(des_pos, des_vel, pos, vel):
@@ -473,7 +554,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
     n_pts = pos.shape[0]
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
-    a_o, alpha_o, dmin_o, curv_o = p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS], p[_CURV_OBS]
+    a_o, alpha_o, dmin_o, curv_o = p.a_obs, p.alpha_obs, p.dmin_obs, p.curv_obs
     dy = np.empty(5)  # slopes and curvatures of _limit_values, not needed here
     d2y = np.empty(5)
     s_lim = 0.0
@@ -481,11 +562,11 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
     gamma = 0.0
     vx = vy = 0.0
     for k in range(n_pts):
-        if k % 8 == 7 and base + (p[_W_LIM] * s_lim + p[_W_OBS] * s_obs) * inv_n > bound:
+        if k % 8 == 7 and base + (p.w_lim * s_lim + p.w_obs * s_obs) * inv_n > bound:
             return s_lim, s_obs, False, 0.0
-        vx = vel[k, 0] - p[_WIND_X]  # the air velocity
-        vy = vel[k, 1] - p[_WIND_Y]
-        vz = vel[k, 2] - p[_WIND_Z]
+        vx = vel[k, 0] - p.wind_x  # the air velocity
+        vy = vel[k, 1] - p.wind_y
+        vz = vel[k, 2] - p.wind_z
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
         s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
@@ -495,9 +576,9 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
             r2 = pos[k, 2] - centers[o, k, 2]
             dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
             s_obs += _yukawa(dist - zone[o], a_o, alpha_o, dmin_o, curv_o)[0]
-    dh = _wrap(p[_HEAD_D] - math.atan2(vy, vx))
-    dg = p[_GAMMA_D] - gamma
-    return s_lim, s_obs, True, p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg
+    dh = _wrap(p.head_d - math.atan2(vy, vx))
+    dg = p.gamma_d - gamma
+    return s_lim, s_obs, True, p.w_head * dh * dh + p.w_fpa * dg * dg
 
 
 def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
@@ -521,10 +602,10 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     s_vel = 0.0
     s_lim = 0.0
     s_obs = 0.0
-    c_pos = 2.0 * p[_W_POS] * inv_n
-    c_vel = 2.0 * p[_W_SPEED] * inv_n
-    c_lim = p[_W_LIM] * inv_n
-    c_obs = p[_W_OBS] * inv_n
+    c_pos = 2.0 * p.w_pos * inv_n
+    c_vel = 2.0 * p.w_speed * inv_n
+    c_lim = p.w_lim * inv_n
+    c_obs = p.w_obs * inv_n
     chi_n = 0.0
     gamma_n = 0.0
     dchi = np.zeros(3)
@@ -538,9 +619,9 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
         f1 = vel[k, 1] - des_vel[k, 1]
         f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
-        vx = vel[k, 0] - p[_WIND_X]  # the air velocity: limits and terminal angles
-        vy = vel[k, 1] - p[_WIND_Y]
-        vz = vel[k, 2] - p[_WIND_Z]
+        vx = vel[k, 0] - p.wind_x  # the air velocity: limits and terminal angles
+        vy = vel[k, 1] - p.wind_y
+        vz = vel[k, 2] - p.wind_z
         ax, ay, az = acc[k, 0], acc[k, 1], acc[k, 2]
         v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz = _flat_values(p, vx, vy, vz, ax, ay, az)
         s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
@@ -579,8 +660,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            y_o, s_o, c_o = _yukawa(dist - zone[o], p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS],
-                                    p[_CURV_OBS])
+            y_o, s_o, c_o = _yukawa(dist - zone[o], p.a_obs, p.alpha_obs, p.dmin_obs,
+                                    p.curv_obs)
             s_obs += y_o
             if mode >= 1:
                 w = c_obs * s_o / _maximum(dist, 1e-9)
@@ -597,16 +678,16 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
         if k == n_pts - 1:
             chi_n = math.atan2(vy, vx)
             gamma_n = gamma
-    dh = _wrap(p[_HEAD_D] - chi_n)
-    dg = p[_GAMMA_D] - gamma_n
-    j_term = p[_W_HEAD] * dh * dh + p[_W_FPA] * dg * dg
+    dh = _wrap(p.head_d - chi_n)
+    dg = p.gamma_d - gamma_n
+    j_term = p.w_head * dh * dh + p.w_fpa * dg * dg
     if mode >= 1:
-        wh = -2.0 * p[_W_HEAD] * dh
-        wf = -2.0 * p[_W_FPA] * dg
+        wh = -2.0 * p.w_head * dh
+        wf = -2.0 * p.w_fpa * dg
         for j in range(3):
             gv[n_pts - 1, j] += wh * dchi[j]
             gv[n_pts - 1, j] += wf * dgam[j]
-    terms = (p[_W_POS] * inv_n * s_pos, p[_W_SPEED] * inv_n * s_vel, c_lim * s_lim,
+    terms = (p.w_pos * inv_n * s_pos, p.w_speed * inv_n * s_vel, c_lim * s_lim,
              c_obs * s_obs, j_term)
     return terms, dh, dg, dchi, dgam
 
@@ -633,7 +714,7 @@ def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
     within = True
     for k in range(pos.shape[0]):
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(
-            p, vel[k, 0] - p[_WIND_X], vel[k, 1] - p[_WIND_Y], vel[k, 2] - p[_WIND_Z],
+            p, vel[k, 0] - p.wind_x, vel[k, 1] - p.wind_y, vel[k, 2] - p.wind_z,
             acc[k, 0], acc[k, 1], acc[k, 2])
         if within:
             q = 0
@@ -663,7 +744,7 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
     tracking = np.empty(n)
     for b in range(n):
         s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos[b], vel[b])
-        tracking[b] = p[_W_POS] * inv_n * s_pos + p[_W_SPEED] * inv_n * s_vel
+        tracking[b] = p.w_pos * inv_n * s_pos + p.w_speed * inv_n * s_vel
     total = np.full(n, np.inf)
     best = math.inf
     for b in np.argsort(tracking):
@@ -675,8 +756,8 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
                                                              bound)
         if not finished:
             continue
-        j = tracking[b] + p[_W_LIM] * inv_n * s_lim
-        j += p[_W_OBS] * inv_n * s_obs
+        j = tracking[b] + p.w_lim * inv_n * s_lim
+        j += p.w_obs * inv_n * s_obs
         j += j_term
         if math.isfinite(j):
             total[b] = j
@@ -823,8 +904,8 @@ def _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm):
                     cpos[k, a, b] += w * robs[o, k, a] * robs[o, k, b]
             for a in range(3):
                 cpos[k, a, a] += wtan[o, k]
-    wh = 2.0 * p[_W_HEAD]
-    wf = 2.0 * p[_W_FPA]
+    wh = 2.0 * p.w_head
+    wf = 2.0 * p.w_fpa
     for a in range(3):
         for b in range(3):
             cterm[a, b] = wh * dchi[a] * dchi[b] + wf * dgam[a] * dgam[b]
@@ -887,8 +968,9 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
 
     ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (5,) hold the current point, its
-    gradient, model Hessian and cost terms; ``st`` = [cost, mu, nu, iterations, status,
-    initialised]. Initialised: 0 no, 1 yes, 2 no but ``h`` holds the model Hessian to start
+    gradient, model Hessian and cost terms; ``st`` is a one-element array of dtype
+    :data:`LM_STATE` (cost, mu, nu, iterations, status, initialised). Initialised: 0 no,
+    1 yes, 2 no but ``h`` holds the model Hessian to start
     with, 3 yes and still on that model (replaced by the model at ``z`` if its step fails).
     Status: 0 running, 1 stationary point, 2 relative decrease below tolerance, 3 no decrease
     possible, 4 predicted decrease below tolerance (all "optimal"); the caller reports
@@ -897,16 +979,16 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
-    if st[5] == 0.0 or st[5] == 2.0:  # start (2: with the model Hessian given in h)
-        st[0] = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
+    if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
+        st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone,
-                                     st[5] == 0.0, g, h, tm)
-        st[1] = 1.0  # start half-damped: seeds are often far from the optimum
-        st[2] = 2.0
-        st[3] = 0.0
-        st[4] = 0.0
-        st[5] = 3.0 if st[5] == 2.0 else 1.0  # 3: running on the given model
-    f, mu, nu, it = st[0], st[1], st[2], int(st[3])
+                                     st[0].initialised == 0, g, h, tm)
+        st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
+        st[0].nu = 2.0
+        st[0].iterations = 0
+        st[0].status = 0
+        st[0].initialised = 3 if st[0].initialised == 2 else 1  # 3: running on the given model
+    f, mu, nu, it = st[0].cost, st[0].mu, st[0].nu, st[0].iterations
     status = 0
     a = np.empty((nz, nz))
     work = np.empty((nz, nz))
@@ -926,11 +1008,11 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             for c in range(nz):
                 a[r, c] = h[r, c] + mu * h_track[r, c]
         if not _cholesky_solve(a, rhs, work, step):
-            if st[5] == 3.0:  # the given model does not fit here: make the model at z
+            if st[0].initialised == 3:  # the given model does not fit here: the model at z
                 f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                          h_track, p, lim, des_pos, des_vel, centers, zone,
                                          True, g, h, tm)
-                st[5] = 1.0
+                st[0].initialised = 1
                 continue
             mu, nu = mu * nu, nu * 2.0
             continue
@@ -975,40 +1057,46 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
                                      g, h, tm)
-            st[5] = 1.0
+            st[0].initialised = 1
             rho = actual / predicted
             t = 2.0 * rho - 1.0
             mu *= max(1.0 / 3.0, 1.0 - t * t * t)
             nu = 2.0
-        elif st[5] == 3.0:  # rejected on the given model: make the model at z instead
+        elif st[0].initialised == 3:  # rejected on the given model: make the model at z
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
                                      g, h, tm)
-            st[5] = 1.0
+            st[0].initialised = 1
         else:
             mu, nu = mu * nu, nu * 2.0
             if mu > 1e12:
                 status = 3
                 break
-    st[0], st[1], st[2], st[3], st[4] = f, mu, nu, it, status
+    st[0].cost = f
+    st[0].mu = mu
+    st[0].nu = nu
+    st[0].iterations = it
+    st[0].status = status
 
 
-# Kernel bodies in dependency order (callees first): :func:`load` compiles them in this order.
-_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point",
-            "_flat_derivatives_kernel", "_protect", "_simulate_kernel", "_segment_kernel",
-            "_yukawa_from", "_yukawa", "_limit_pair", "_wrap", "_flat_values", "_flat_jacobian",
-            "_limit_values", "_tracking_sums", "_penalty_sums_below", "_cost_value",
-            "_cost_eval", "_vg_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
-            "_samples", "_free_gradient",
+# Kernel bodies in dependency order (callees first), compiled in this order.
+_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_protect",
+            "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
+            "_wrap", "_flat_values", "_flat_jacobian", "_limit_values", "_tracking_sums",
+            "_penalty_sums_below", "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
+            "_safety_kernel", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
+
+COMPILE_ESTIMATE_S = 40
+"""Seconds the first compilation took on a loaded 2-core machine (the notice's ~N)."""
 
 
 @functools.cache
 def _dispatchers() -> dict[str, Any]:
     if not AVAILABLE:
-        raise RuntimeError("splinecas.kernels: numba is not installed; install the 'fast' "
-                           "extra (pip install 'splinecas[fast]') or use the NumPy code path")
+        raise RuntimeError("splinecas.kernels: numba is not installed "
+                           "(pip install 'numba>=0.59'; it is a dependency of splinecas)")
     try:
         import numba
     except Exception as exc:  # a broken installation (e.g. an unsupported NumPy)
@@ -1024,25 +1112,88 @@ def _dispatchers() -> dict[str, Any]:
     return out
 
 
-def load() -> None:
-    """Import Numba and compile the kernels now (or load them from the cache).
+def need(name: str) -> Any:
+    """The compiled kernel ``name`` (compiled on its first call if :func:`load` did not)."""
+    return _dispatchers()[name]
 
-    Without it the first call of each kernel pays its compilation. Raises ``RuntimeError``
-    when Numba is missing or broken; a planner can use that to fall back to NumPy.
+
+def _cache_is_warm(names: tuple[str, ...]) -> bool:
+    """Whether Numba's on-disk cache holds every kernel of ``names`` for this source file.
+
+    Numba keeps an index per function next to its cached machine code, stamped with this
+    file's modification time and size (read here through Numba's private cache object; on any
+    surprise the cache counts as cold). With NUMBA_DISABLE_JIT nothing compiles at all.
     """
-    k = _dispatchers()
-    # One tiny call per public kernel triggers its compilation for the planner's types.
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return True
+    try:
+        for name in names:
+            # Numba's index of the cached overloads; empty when missing or stale
+            if not need(name)._cache._cache_file._load_index():
+                return False
+    except Exception:  # another Numba's private layout: assume cold, and say so
+        return False
+    return True
+
+
+_PLANNER_KERNELS = ("_simulate_kernel", "_vg_kernel", "_batch_kernel", "_safety_kernel",
+                    "_argmin_kernel", "_vgc_kernel", "_lm_kernel")
+_TRACKING_KERNELS = ("_segment_kernel",)
+_loaded: set[str] = set()
+
+
+def load(part: str = "planner") -> float:
+    """Compile the kernels one part of a run uses (or load them from Numba's disk cache).
+
+    Parameters
+    ----------
+    part : {"planner", "tracking"}
+        ``"planner"``: the candidates, the cost, the seed choice, the safety check and the
+        solver (a :class:`~splinecas.planner.Planner` calls this when it is built, so that no
+        replan's ``solve_ms`` includes compilation); ``"tracking"``: the closed loop's tracking
+        law (:func:`splinecas.simulation.fly_segment`).
+
+    Returns
+    -------
+    float
+        Seconds spent compiling or loading (0 when already loaded in this process).
+
+    Raises
+    ------
+    RuntimeError
+        When Numba is missing or broken.
+    """
+    if part in _loaded:
+        return 0.0
+    names = {"planner": _PLANNER_KERNELS, "tracking": _TRACKING_KERNELS}.get(part)
+    if names is None:
+        raise ValueError(f"part: expected 'planner' or 'tracking', got {part!r}")
+    start = time.perf_counter()
+    _dispatchers()
+    if not _cache_is_warm(names):
+        print(f"splinecas: compiling the {part}'s kernels, once, ~{COMPILE_ESTIMATE_S} s",
+              file=sys.stderr, flush=True)
+    (_warm_planner if part == "planner" else _warm_tracking)()
+    _loaded.add(part)
+    return time.perf_counter() - start
+
+
+def _warm_planner() -> None:
+    """One tiny call per kernel with each argument layout the planner passes."""
     from .aircraft import aerosonde
     from .candidates import EnvelopeProtection, candidate_demands
+    from .cost import CostConfig
 
+    k = _dispatchers()
     ac = aerosonde()
     x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
     demands, _ = candidate_demands(ac, np.array([0.0, 13.4, 1.0]))
-    simulate_candidates_fast(ac, x0, demands[:1], 1.0, 1)
-    candidate_fit_targets_fast(ac, x0, demands[:1], 1.0, 1, EnvelopeProtection(), 1.0, 1.0)
-    p = np.zeros(_N_PARAMS)
-    p[_G], p[_INV_M], p[_DMIN_LIM], p[_DMIN_OBS], p[_A_LIM], p[_A_OBS] = 9.81, 0.1, 1, 1, 1, 1
+    pp = protect_params(ac, EnvelopeProtection(), 0.0)
     calm = np.zeros(3)
+    for fit in (np.empty((0, 0)), np.empty((3, 3))):
+        k["_simulate_kernel"](x0, demands[:1], 1.0, 1, pp, calm, np.empty((1, 2, 6)),
+                              np.empty((1, 1, 3)), fit, 1.0, 1.0)
+    p = cost_params(ac, CostConfig())
     lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
     e = np.zeros((1, 3))
     e[0, 0] = 30.0
@@ -1052,8 +1203,6 @@ def load() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
     k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
-    k["_flat_derivatives_kernel"](1.0, 1.0, 1.0, 1.0, x0[None], np.ones((1, 3)), calm,
-                                  np.empty((1, 3)), np.empty((1, 3)))
     for view in (e, np.zeros((2, 3))[1:]):  # grid samples are passed as [1:] views
         k["_safety_kernel"](p, lim, c, zone, view, view, view, np.zeros(5))
     e2 = np.zeros((2, 3))
@@ -1061,481 +1210,37 @@ def load() -> None:
     for batch in (e2[None], np.zeros((3, 2, 2, 3)).transpose(0, 2, 1, 3)[0]):
         k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, batch, batch, batch,
                             1e-9)
-    k["_vgc_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy(),
-                     np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
-                     np.empty((1, 3, 3)), np.empty((3, 3)))
-    seg = np.zeros((2, 3))
-    seg[:, 0] = 30.0
-    ps = _protection_params(ac, EnvelopeProtection(heading_change_rad=math.inf), 0.0)
-    k["_segment_kernel"](x0.copy(), np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2,
-                         1, 0.1, 0.1, np.zeros(3), np.ones(3) * 30, p, ps, np.zeros((1, 3)),
-                         np.empty((1, 6)), np.empty((1, 3)))
+    for view in (e, np.zeros((2, 3))[1:]):
+        k["_vgc_kernel"](p, lim, e, e, c, zone, view, view, view, e.copy(), e.copy(), e.copy(),
+                         np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
+                         np.empty((1, 3, 3)), np.empty((3, 3)))
     spans = np.array([[0, 1, 0, 1]])
     for writable in (True, False):  # the coarse maps are copies, the full grid's frozen
         pf = np.ones((1, 1))
         pf.setflags(write=writable)
         spans.setflags(write=writable)
-        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(6),
-                        np.zeros(5), e, e, e,
-                        np.ones((1, 1)), pf, pf, pf, spans, np.eye(3), p, lim, e, e, c, zone,
-                        0, 0, 1e-7)
+        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)),
+                        np.zeros(1, LM_STATE), np.zeros(5), e, e, e, np.ones((1, 1)), pf, pf,
+                        pf, spans, np.eye(3), p, lim, e, e, c, zone, 0, 0, 1e-7)
 
 
-def _need(name: str) -> Any:
-    return _dispatchers()[name]
-
-
-# ============================================================================================
-# Public drop-in wrappers.
-
-def flat_derivatives_fast(aircraft: AircraftParams, state: NDArray[np.float64],
-                          inputs: NDArray[np.float64],
-                          wind_mps: NDArray[np.float64] | None = None,
-                          ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Compiled :func:`splinecas.flatness.flat_derivatives` (same arguments and results).
-
-    ``state`` (..., 6) and ``inputs`` (..., 3) with the same leading shape; returns velocity
-    and acceleration (..., 3), m/s and m/s^2.
-    """
-    from .aircraft import _constants
-
-    state = np.asarray(state, dtype=float)
-    inputs = np.asarray(inputs, dtype=float)
-    if state.shape[:-1] != inputs.shape[:-1]:
-        raise ValueError(f"inputs: expected the leading shape of state {state.shape[:-1]}, "
-                         f"got {inputs.shape[:-1]}")
-    c = _constants(aircraft)
-    lead = state.shape[:-1]
-    rows = np.ascontiguousarray(state.reshape(-1, 6))
-    vel = np.empty((rows.shape[0], 3))
-    acc = np.empty((rows.shape[0], 3))
-    _need("_flat_derivatives_kernel")(c.g, c.inv_m, c.half_rho_s_cd0, c.k_w2_over_half_rho_s,
-                                      rows, np.ascontiguousarray(inputs.reshape(-1, 3)),
-                                      _wind3(wind_mps), vel, acc)
-    return vel.reshape(*lead, 3), acc.reshape(*lead, 3)
-
-
-def simulate_candidates_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
-                             demands: NDArray[np.float64], dt_s: float, n_steps: int,
-                             protection: EnvelopeProtection | None = None,
-                             wind_mps: NDArray[np.float64] | None = None,
-                             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Compiled :func:`splinecas.candidates.simulate_candidates` (same arguments and results).
-
-    Parameters
-    ----------
-    aircraft : AircraftParams
-        The aircraft.
-    state0 : ndarray, shape (6,)
-        Current state ``[x, y, z, gamma, chi, V]`` (m, m, m, rad, rad, m/s).
-    demands : ndarray, shape (B, 3)
-        Held input demands ``[phi, T, n]`` (rad, N, -).
-    dt_s : float
-        Integration and output step, s.
-    n_steps : int
-        Number of steps.
-    protection : EnvelopeProtection, optional
-        Envelope-protection parameters (defaults).
-    wind_mps : ndarray, shape (3,), optional
-        Steady wind, m/s (default calm).
-
-    Returns
-    -------
-    states : ndarray, shape (B, n_steps + 1, 6)
-    inputs : ndarray, shape (B, n_steps, 3)
-        The inputs applied on each step (zero-order hold).
-    """
+def _warm_tracking() -> None:
+    from .aircraft import aerosonde
     from .candidates import EnvelopeProtection
 
-    kernel = _need("_simulate_kernel")
-    prot = protection or EnvelopeProtection()
-    x0 = np.ascontiguousarray(state0, dtype=float)
-    dem = np.ascontiguousarray(demands, dtype=float)
-    p = _protection_params(aircraft, prot, float(x0[4]))
-    n = int(n_steps)
-    states = np.empty((dem.shape[0], n + 1, 6))
-    inputs = np.empty((dem.shape[0], n, 3))
-    kernel(x0, dem, float(dt_s), n, p, _wind3(wind_mps), states, inputs, np.empty((0, 0)),
-           0.0, 0.0)
-    return states, inputs
+    ac = aerosonde()
+    seg = np.zeros((2, 3))
+    seg[:, 0] = 30.0
+    ps = protect_params(ac, EnvelopeProtection(heading_change_rad=math.inf), 0.0)
+    for winds in (np.zeros((0, 3)), np.zeros((1, 3))):
+        need("_segment_kernel")(np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0]),
+                                np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2, 1,
+                                0.1, 0.1, np.zeros(3), np.ones(3) * 30, cost_params(ac), ps,
+                                winds, np.empty((1, 6)), np.empty((1, 3)))
 
 
-def candidate_fit_targets_fast(aircraft: AircraftParams, state0: NDArray[np.float64],
-                               demands: NDArray[np.float64], dt_s: float, n_steps: int,
-                               protection: EnvelopeProtection, velocity_weight_s: float,
-                               acceleration_weight_s2: float,
-                               wind_mps: NDArray[np.float64] | None = None,
-                               ) -> NDArray[np.float64]:
-    """The candidates simulated straight into the seed fit's targets (one compiled pass).
+def fly_segment_fast(*args: Any, **kwargs: Any):
+    """Deprecated alias of :func:`splinecas.simulation.fly_segment` (one implementation now)."""
+    from .simulation import fly_segment
 
-    Equals stacking, for :func:`splinecas.candidates.simulate_candidates` ``(states,
-    inputs)``: ``states[:, 1:, :3]``, ``w_v vel`` and ``w_a acc`` with ``vel, acc =
-    flatness.flat_derivatives(aircraft, states[:, 1:], inputs)``, as rows
-    (``3 n_steps``) by candidate and axis (``3 B`` columns, ``3 b + j``): the layout of a
-    single matrix product with :meth:`splinecas.profile.ProfileGrid.fit_matrix`.
-    """
-    x0 = np.ascontiguousarray(state0, dtype=float)
-    dem = np.ascontiguousarray(demands, dtype=float)
-    n, batch = int(n_steps), dem.shape[0]
-    fit = np.empty((3 * n, 3 * batch))
-    _need("_simulate_kernel")(x0, dem, float(dt_s), n,
-                              _protection_params(aircraft, protection, float(x0[4])),
-                              _wind3(wind_mps), np.empty((batch, n + 1, 6)),
-                              np.empty((batch, n, 3)), fit,
-                              float(velocity_weight_s), float(acceleration_weight_s2))
-    return fit
-
-
-def _protection_params(aircraft: AircraftParams, prot: Any,
-                       heading0_rad: float) -> NDArray[np.float64]:
-    """The packed parameters of :func:`_protect` (candidates.protect_envelope)."""
-    from .aircraft import _constants
-
-    c = _constants(aircraft)
-    lim = aircraft.limits
-    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
-    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
-    p = np.empty(_S_N_PARAMS)
-    p[_S_G], p[_S_INV_M], p[_S_HRSC], p[_S_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
-                                                  c.k_w2_over_half_rho_s)
-    p[_S_HEAD0], p[_S_HCHANGE], p[_S_TAU] = heading0_rad, prot.heading_change_rad, \
-        prot.time_constant_s
-    p[_S_VLO], p[_S_VHI] = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
-    p[_S_GLO], p[_S_GHI] = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
-    p[_S_TLO], p[_S_THI] = lim.thrust_n
-    p[_S_NLO], p[_S_NHI] = lim.load_factor
-    return p
-
-
-def fly_segment_fast(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
-                     plan: Any, i0: int, n: int, integrate_last: bool, gains: Any,
-                     step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
-                     known_wind_mps: NDArray[np.float64] | None = None):
-    """Compiled :func:`splinecas.simulation.fly_segment` (same arguments and results)."""
-    from .aircraft import _constants, wind_array
-
-    kernel = _need("_segment_kernel")
-    c = _constants(aircraft)
-    p = np.zeros(_N_PARAMS)
-    p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
-                                          c.k_w2_over_half_rho_s)
-    p[_WIND_X], p[_WIND_Y], p[_WIND_Z] = _wind3(known_wind_mps)
-    winds = wind_array("wind_mps", wind_mps, int(n))
-    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
-    smp = plan.samples
-    x = np.array(x, dtype=float)
-    u = np.array(u, dtype=float)
-    ps = _protection_params(aircraft, gains.envelope, 0.0)
-    states = np.empty((int(n), 6))
-    inputs = np.empty((int(n), 3))
-    kernel(x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
-           int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
-           float(gains.position_per_s2), float(gains.velocity_per_s),
-           np.ascontiguousarray(aircraft.limits.input_low),
-           np.ascontiguousarray(aircraft.limits.input_high), p, ps, winds, states, inputs)
-    return states, inputs, x, u
-
-
-def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
-    """The quadratic's curvature below ``d_min``, computed exactly as in cost.yukawa."""
-    ad = decay * d_min
-    return scale * math.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / d_min**3
-
-
-def cost_value_and_gradient_fast(params: NDArray[np.float64], limits: NDArray[np.float64],
-                                 desired_position_m: NDArray[np.float64],
-                                 desired_velocity_mps: NDArray[np.float64],
-                                 obstacle_centers_m: NDArray[np.float64],
-                                 zone_radii_m: NDArray[np.float64], pos: NDArray[np.float64],
-                                 vel: NDArray[np.float64], acc: NDArray[np.float64],
-                                 ) -> tuple[float, NDArray[np.float64], NDArray[np.float64],
-                                            NDArray[np.float64]]:
-    """Compiled :meth:`CostProblem.value_and_gradient` on packed arrays (see :func:`from_problem`).
-
-    Parameters
-    ----------
-    params : ndarray, shape (20,)
-        Packed scalars (:attr:`FastCost.params`).
-    limits : ndarray, shape (3, 5)
-        Rows: lower limits, upper limits, ``100 / (hi - lo)`` (per unit of each quantity).
-    desired_position_m, desired_velocity_mps : ndarray, shape (N, 3)
-        The reference on grid points 1..N, m and m/s.
-    obstacle_centers_m : ndarray, shape (K, N, 3)
-        Predicted obstacle centres, m.
-    zone_radii_m : ndarray, shape (K,)
-        Protection radius plus the cost's buffer, m.
-    pos, vel, acc : ndarray, shape (N, 3)
-        The sampled trajectory (m, m/s, m/s^2), C-contiguous float64.
-
-    Returns
-    -------
-    cost : float
-    d_pos, d_vel, d_acc : ndarray, shape (N, 3)
-    """
-    kernel = _need("_vg_kernel")
-    gp = np.empty(pos.shape)
-    gv = np.empty(pos.shape)
-    ga = np.empty(pos.shape)
-    j = kernel(params, limits, desired_position_m, desired_velocity_mps, obstacle_centers_m,
-               zone_radii_m, pos, vel, acc, gp, gv, ga)
-    return j, gp, gv, ga
-
-
-def cost_batch_total_fast(params: NDArray[np.float64], limits: NDArray[np.float64],
-                          desired_position_m: NDArray[np.float64],
-                          desired_velocity_mps: NDArray[np.float64],
-                          obstacle_centers_m: NDArray[np.float64],
-                          zone_radii_m: NDArray[np.float64], pos: NDArray[np.float64],
-                          vel: NDArray[np.float64], acc: NDArray[np.float64],
-                          ) -> NDArray[np.float64]:
-    """Compiled cost terms of a batch (B, N, 3) -> (B, 5) (position, speed, limits, obstacles,
-    terminal), arguments as :func:`cost_value_and_gradient_fast`."""
-    kernel = _need("_batch_kernel")
-    out = np.empty((pos.shape[0], 5))
-    kernel(params, limits, desired_position_m, desired_velocity_mps, obstacle_centers_m,
-           zone_radii_m, pos, vel, acc, out)
-    return out
-
-
-def _wind3(wind_mps: NDArray[np.float64] | None) -> NDArray[np.float64]:
-    """A steady wind as a float64 array (3,) (zeros for calm air)."""
-    if wind_mps is None:
-        return np.zeros(3)
-    return np.ascontiguousarray(wind_mps, dtype=np.float64).reshape(3)
-
-
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _as64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """float64 without copying (the kernels take any strides)."""
-    return np.asarray(a, dtype=np.float64)
-
-
-@dataclass(frozen=True, eq=False)
-class FastCost:
-    """Compiled twin of one :class:`~splinecas.cost.CostProblem` (build with :func:`from_problem`).
-
-    Its methods take and return what the problem's methods do, so it can stand in for the
-    problem wherever the planner evaluates the cost (``batch_total``, ``terms``,
-    ``value_and_gradient``, ``n_obstacles``, ``obstacle_margin_m``). Arrays of any strides are
-    used in place (no copy); other dtypes are converted to float64.
-    """
-
-    problem: CostProblem
-    params: NDArray[np.float64]
-    limits: NDArray[np.float64]
-    desired_position_m: NDArray[np.float64]
-    desired_velocity_mps: NDArray[np.float64]
-    obstacle_centers_m: NDArray[np.float64]
-    zone_radii_m: NDArray[np.float64]
-
-    @property
-    def n_obstacles(self) -> int:
-        """Number of obstacles (as :attr:`CostProblem.n_obstacles`)."""
-        return self.problem.n_obstacles
-
-    def obstacle_margin_m(self, position_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`CostProblem.obstacle_margin_m` (the NumPy code: called once per option)."""
-        return self.problem.obstacle_margin_m(position_m)
-
-    def _args(self) -> tuple[NDArray[np.float64], ...]:
-        return (self.params, self.limits, self.desired_position_m, self.desired_velocity_mps,
-                self.obstacle_centers_m, self.zone_radii_m)
-
-    def value_and_gradient(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                           acc: NDArray[np.float64]):
-        """:meth:`CostProblem.value_and_gradient`: ``(cost, d_pos, d_vel, d_acc)``."""
-        return cost_value_and_gradient_fast(*self._args(), _as64(pos), _as64(vel), _as64(acc))
-
-    __call__ = value_and_gradient
-
-    def value_gradient_curvature(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                                 acc: NDArray[np.float64]):
-        """:meth:`CostProblem.value_gradient_curvature`: ``(cost, (d_pos, d_vel, d_acc),
-        CurvatureTerms)``."""
-        from .cost import CurvatureTerms
-
-        kernel = _need("_vgc_kernel")
-        pos, vel, acc = _as64(pos), _as64(vel), _as64(acc)
-        n = pos.shape[0]
-        gp, gv, ga = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-        jvs, jas = np.empty((n, 5, 3)), np.empty((n, 5, 3))
-        wlim, cpos, cterm = np.empty((n, 5)), np.empty((n, 3, 3)), np.empty((3, 3))
-        j = kernel(*self._args(), pos, vel, acc, gp, gv, ga, jvs, jas, wlim, cpos, cterm)
-        return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)
-
-    def batch_terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The five weighted terms of a batch (B, N, 3) -> (B, 5)."""
-        return cost_batch_total_fast(*self._args(), _as64(pos), _as64(vel), _as64(acc))
-
-    def batch_total(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`CostProblem.batch_total`: (B, N, 3) -> (B,), non-finite costs as inf."""
-        t = self.batch_terms(pos, vel, acc)
-        j = t[:, 0] + t[:, 1]
-        j += t[:, 2]
-        j += t[:, 3]
-        j += t[:, 4]
-        return np.where(np.isfinite(j), j, np.inf)
-
-    def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64]) -> int:
-        """:meth:`CostProblem.argmin`: the same index, without finishing the costs of
-        trajectories that are already known to lose (see :func:`_argmin_kernel`)."""
-        from .cost import TIE_TOLERANCE
-
-        return int(_need("_argmin_kernel")(*self._args(), _as64(pos), _as64(vel), _as64(acc),
-                                           TIE_TOLERANCE))
-
-    def safety(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-               acc: NDArray[np.float64]) -> tuple[float, bool]:
-        """:meth:`CostProblem.safety` of one trajectory (N, 3)."""
-        from .cost import LIMIT_TOLERANCE
-
-        lim = self.limits
-        radii = _f64(self.problem.obstacle_radii_m)
-        margin, within = _need("_safety_kernel")(
-            self.params, lim, self.obstacle_centers_m, radii, _as64(pos), _as64(vel),
-            _as64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
-        return float(margin), bool(within)
-
-    def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
-              acc: NDArray[np.float64]) -> CostTerms:
-        """:meth:`CostProblem.terms` of one trajectory (N, 3)."""
-        from .cost import CostTerms
-
-        t = self.batch_terms(pos[None], vel[None], acc[None])[0]
-        return CostTerms(*(float(x) for x in t))
-
-
-def from_problem(problem: CostProblem) -> FastCost:
-    """Pack a :class:`~splinecas.cost.CostProblem` for the compiled cost kernels.
-
-    Parameters
-    ----------
-    problem : CostProblem
-        The replan's cost (weights, limits, reference and obstacles on the grid).
-
-    Returns
-    -------
-    FastCost
-        Callable as ``problem.value_and_gradient``; also ``batch_total`` and ``terms``.
-    """
-    from .aircraft import _constants
-
-    _need("_vg_kernel")  # fail early (RuntimeError) without numba
-    cfg = problem.config
-    c = _constants(problem.aircraft)
-    p = np.empty(_N_PARAMS)
-    p[_W_POS], p[_W_SPEED] = cfg.position_weight, cfg.speed_weight
-    p[_W_LIM], p[_A_LIM], p[_ALPHA_LIM], p[_DMIN_LIM] = (
-        cfg.limit_weight, cfg.limit_scale, cfg.limit_decay_per_pct, cfg.limit_margin_min_pct)
-    p[_CURV_LIM] = _yukawa_curvature(cfg.limit_scale, cfg.limit_decay_per_pct,
-                                     cfg.limit_margin_min_pct)
-    p[_EMIN_LIM] = cfg.limit_scale * math.exp(-cfg.limit_decay_per_pct * cfg.limit_margin_min_pct)
-    p[_ESPAN_LIM] = math.exp(-100.0 * cfg.limit_decay_per_pct)
-    p[_W_OBS], p[_A_OBS], p[_ALPHA_OBS], p[_DMIN_OBS] = (
-        cfg.obstacle_weight, cfg.obstacle_scale, cfg.obstacle_decay_per_m,
-        cfg.obstacle_margin_min_m)
-    p[_CURV_OBS] = _yukawa_curvature(cfg.obstacle_scale, cfg.obstacle_decay_per_m,
-                                     cfg.obstacle_margin_min_m)
-    p[_W_HEAD], p[_W_FPA] = cfg.heading_weight, cfg.flight_path_weight
-    p[_HEAD_D], p[_GAMMA_D] = problem._heading_d, problem._gamma_d
-    p[_G], p[_INV_M], p[_HRSC], p[_KW] = (c.g, c.inv_m, c.half_rho_s_cd0,
-                                          c.k_w2_over_half_rho_s)
-    p[_WIND_X], p[_WIND_Y], p[_WIND_Z] = problem.wind_mps
-    limits = _f64(np.stack([problem._lim_lo, problem._lim_hi, problem._lim_pct]))
-    centers = _f64(problem.obstacle_centers_m).reshape(-1, problem._n, 3)
-    zone = _f64(problem._zone_m[:, 0]) if problem.n_obstacles else np.zeros(0)
-    return FastCost(problem, p, limits, _f64(problem.desired_position_m),
-                    _f64(problem.desired_velocity_mps), centers, zone)
-
-
-_LM_MESSAGES = {1: "no descent direction left (stationary point)",
-                2: "relative decrease below tolerance",
-                3: "no decrease possible (local minimum)",
-                4: "predicted decrease below tolerance"}
-
-
-def levenberg_marquardt_fast(cost: FastCost, traj: Any, h_track: NDArray[np.float64],
-                             z0: NDArray[np.float64], *, max_iterations: int,
-                             deadline: float = math.inf, rel_tol: float = 1e-7,
-                             model_hessian: NDArray[np.float64] | None = None) -> Any:
-    """Compiled :func:`splinecas.solver.levenberg_marquardt` (same arguments and result).
-
-    The same algorithm step by step: the Gauss-Newton model of
-    :meth:`CostProblem.value_gradient_curvature` (exact obstacle Hessian), damping
-    ``mu H_track`` with Nielsen's rule from ``mu = 1``, trial points scored by the value only,
-    the same stopping rules, statuses and messages. The whole solve runs in one compiled call
-    when ``deadline`` is infinite; otherwise one iteration per call, the deadline checked
-    before each iteration as in the reference.
-
-    Parameters
-    ----------
-    cost : FastCost
-        The replan's cost (:func:`from_problem`).
-    traj : solver.AffineTrajectory
-        Offsets ``pos0, vel0, acc0`` (N, 3) and maps ``p, v, a`` (N, n_free) of the samples.
-    h_track : ndarray, shape (3 n_free, 3 n_free)
-        Tracking Hessian, also the damping metric.
-    z0 : ndarray, shape (n_free, 3)
-        Starting coefficients, m/s.
-    max_iterations : int
-        Iteration budget (accepted and rejected steps both count).
-    deadline : float
-        ``time.perf_counter()`` value after which the solve stops.
-    rel_tol : float
-        Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
-    model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
-        Model Hessian for the first step instead of the one at ``z0``.
-
-    Returns
-    -------
-    solver.SolveResult
-    """
-    import time
-
-    from .solver import SolveResult
-
-    kernel = _need("_lm_kernel")
-    shape = np.shape(z0)
-    z = np.array(z0, dtype=np.float64).reshape(shape).copy()
-    nz = z.size
-    g = np.empty(nz)
-    h = np.empty((nz, nz))
-    st = np.zeros(6)
-    terms = np.zeros(5)
-    if model_hessian is not None:
-        h[:] = model_hessian
-        st[5] = 2.0
-    pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
-    spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
-            vf, af, spans,
-            _f64(h_track), cost.params, cost.limits, cost.desired_position_m,
-            cost.desired_velocity_mps, cost.obstacle_centers_m, cost.zone_radii_m)
-    max_it = int(max_iterations)
-    timed_out = False
-    if math.isinf(deadline):
-        kernel(z, g, h, st, terms, *args, max_it, max_it, float(rel_tol))
-    else:
-        kernel(z, g, h, st, terms, *args, 0, max_it, float(rel_tol))  # initial point
-        while int(st[3]) < max_it and st[4] == 0.0:
-            if time.perf_counter() > deadline:
-                timed_out = True
-                break
-            kernel(z, g, h, st, terms, *args, 1, max_it, float(rel_tol))
-    code = int(st[4])
-    if code:
-        status, message = "optimal", _LM_MESSAGES[code]
-    elif timed_out:
-        status, message = "time-limit", "time budget reached"
-    else:
-        status, message = "iteration-limit", "iteration budget reached"
-    from .cost import CostTerms
-
-    return SolveResult(z, float(st[0]), int(st[3]), status, message, h,
-                       CostTerms(*(float(t) for t in terms)))
+    return fly_segment(*args, **kwargs)

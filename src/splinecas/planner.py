@@ -18,6 +18,7 @@ One replan (paper, sections IV-C to IV-G):
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from collections.abc import Sequence
@@ -31,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import kernels
 from ._checks import real_number
 from .aircraft import AircraftParams
-from .candidates import EnvelopeProtection, candidate_demands, simulate_candidates
+from .candidates import EnvelopeProtection, candidate_demands, candidate_fit_targets
 from .cost import CostConfig, CostProblem, CostTerms
 from .flatness import FlatState, flat_derivatives, flat_state
 from .obstacles import ObstacleField, SphereObstacle
@@ -40,9 +41,103 @@ from .reference import Reference
 from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
 
-__all__ = ["Plan", "Planner", "PlannerConfig"]
+__all__ = ["STATUSES", "Plan", "PlanStatus", "Planner", "PlannerConfig", "ReplanSetup",
+           "SafetyRank", "SeedSet", "SolveStage"]
 
-STATUSES = ("optimal", "iteration-limit", "time-limit", "seed", "unsafe")
+class PlanStatus(enum.StrEnum):
+    """How a plan was found (:attr:`Plan.status`); each equals its string value."""
+
+    OPTIMAL = "optimal"
+    """The solver converged."""
+    ITERATION_LIMIT = "iteration-limit"
+    """The iteration budget was reached (still an improvement on the seed)."""
+    TIME_LIMIT = "time-limit"
+    """The time budget was reached (still an improvement on the seed)."""
+    SEED = "seed"
+    """The solver did not improve on the seeds: the best safe seed is returned."""
+    UNSAFE = "unsafe"
+    """No trajectory found that stays outside every zone and within the limits."""
+
+
+STATUSES = tuple(PlanStatus)
+"""Every :class:`PlanStatus`, in order."""
+
+
+class SolveStage(NamedTuple):
+    """One stage of a replan's solve (:attr:`Plan.stages`).
+
+    Attributes
+    ----------
+    grid : {"coarse", "full"}
+        The grid the stage ran on: the presolve on the coarse grid (every
+        ``candidate_step_s``), the polish or the whole solve on the full grid.
+    iterations : int
+        Iterations of the stage.
+    status : PlanStatus or None
+        The solver's outcome (``OPTIMAL``, ``ITERATION_LIMIT``, ``TIME_LIMIT``); None if the
+        stage failed.
+    message : str
+        The solver's message.
+    error : str or None
+        Why the stage failed (an exception's text, non-finite values), else None.
+    """
+
+    grid: str
+    iterations: int
+    status: PlanStatus | None
+    message: str
+    error: str | None = None
+
+
+class SafetyRank(NamedTuple):
+    """How safe a trajectory is, for ranking (greater is safer; equal ranks keep the first).
+
+    Staying out of the protection zones comes before staying within the limits: ``depth``
+    is ``min(margin, 0)`` (0 outside every zone, else minus the deepest intrusion, m), then
+    ``within_limits``. A trajectory is safe when its rank is ``(0, True)``, the greatest.
+    """
+
+    depth_m: float
+    within_limits: bool
+
+    @classmethod
+    def of(cls, margin_m: float, within_limits: bool) -> SafetyRank:
+        """The rank of a trajectory ``margin_m`` outside the nearest zone (negative inside)."""
+        return cls(min(margin_m, 0.0), bool(within_limits))
+
+    @property
+    def safe(self) -> bool:
+        """Outside every zone and within the limits."""
+        return self.depth_m >= 0.0 and self.within_limits
+
+
+class GridMaps(NamedTuple):
+    """The affine maps of the samples on some grid rows: ``X = X_ic @ ic + X_free @ z``."""
+
+    pos_ic: NDArray[np.float64]
+    pos_free: NDArray[np.float64]
+    vel_ic: NDArray[np.float64]
+    vel_free: NDArray[np.float64]
+    acc_ic: NDArray[np.float64]
+    acc_free: NDArray[np.float64]
+
+
+class Option(NamedTuple):
+    """A candidate answer of one replan: coefficients, the status it would have, a message."""
+
+    z: NDArray[np.float64]
+    status: PlanStatus
+    message: str
+
+
+class Chosen(NamedTuple):
+    """An option with its samples and safety (:meth:`Planner._choose`)."""
+
+    option: Option
+    samples: TrajectorySamples
+    margin_m: float
+    within_limits: bool
+    rank: SafetyRank
 
 
 @dataclass(frozen=True)
@@ -111,10 +206,6 @@ class PlannerConfig:
         zone's wall the solve is stiff and the polish could take 20-60 iterations of the full
         grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
-    use_kernels : bool or None
-        Use the compiled kernels of :mod:`splinecas.kernels` (the ``fast`` extra, Numba) for
-        the candidates, the cost and the solve: the same plan, 10-15x faster. None (default): when
-        Numba is installed; False: the pure-NumPy reference path; True: require them.
     """
 
     horizon_s: float = 100.0
@@ -135,7 +226,6 @@ class PlannerConfig:
     fallback_control_points: int | None = 32
     presolve: bool = True
     polish_max_iterations: int = 10
-    use_kernels: bool | None = None
 
     def __post_init__(self) -> None:
         if self.fallback_control_points is not None and (
@@ -144,9 +234,6 @@ class PlannerConfig:
                 or self.fallback_control_points < self.degree + 1):
             raise ValueError(f"fallback_control_points: expected None or an integer >= "
                              f"degree + 1, got {self.fallback_control_points!r}")
-        if self.use_kernels not in (None, True, False):
-            raise ValueError(f"use_kernels: expected None, True or False, "
-                             f"got {self.use_kernels!r}")
         if self.basis not in ("bezier", "bspline", "nurbs"):
             raise ValueError(f"basis: expected 'bezier', 'bspline' or 'nurbs', got {self.basis!r}")
         if not isinstance(self.degree, int) or self.degree < 3:
@@ -223,11 +310,12 @@ class Plan:
         Solver iterations (presolve and polish together).
     solve_ms : float
         Wall time of the whole replan, ms.
-    status : str
-        ``"optimal"`` (solver converged), ``"iteration-limit"`` or ``"time-limit"`` (budget
-        reached, still an improvement), ``"seed"`` (the solver did not improve on the seeds:
-        the best seed is returned), ``"unsafe"`` (no trajectory found that stays outside every
-        zone and within the limits: the best available is returned).
+    status : PlanStatus
+        ``OPTIMAL`` (solver converged), ``ITERATION_LIMIT`` or ``TIME_LIMIT`` (budget
+        reached, still an improvement), ``SEED`` (the solver did not improve on the seeds:
+        the best seed is returned), ``UNSAFE`` (no trajectory found that stays outside every
+        zone and within the limits: the best available is returned). Equal to its string
+        (``"optimal"``, ...).
     min_margin_m : float
         Smallest predicted distance outside a protection zone over the plan (inf without
         obstacles); negative means a predicted intrusion.
@@ -240,6 +328,11 @@ class Plan:
     wind_mps : ndarray, shape (3,)
         The steady wind the plan was made for, m/s: positions and velocities are
         ground-relative, the limits air-relative.
+    stages : tuple of SolveStage
+        The solver's stages (presolve, polish), in order; empty when the solver did not run.
+    finer_basis : bool
+        Whether the plan comes from the fallback planner with the finer basis
+        (``fallback_control_points``).
     """
 
     t0_s: float
@@ -253,12 +346,14 @@ class Plan:
     seed: str
     iterations: int
     solve_ms: float
-    status: str
+    status: PlanStatus
     min_margin_m: float
     within_limits: bool
     message: str = ""
     aircraft: AircraftParams | None = None
     wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    stages: tuple[SolveStage, ...] = ()
+    finer_basis: bool = False
 
     @property
     def horizon_s(self) -> float:
@@ -270,9 +365,14 @@ class Plan:
         return self.t0_s + self.grid.t_s
 
     @property
+    def safety_rank(self) -> SafetyRank:
+        """How safe the plan is (:class:`SafetyRank`; greater is safer)."""
+        return SafetyRank.of(self.min_margin_m, self.within_limits)
+
+    @property
     def safe(self) -> bool:
         """No predicted zone entry and no limit exceeded."""
-        return self.min_margin_m >= 0.0 and self.within_limits
+        return self.safety_rank.safe
 
     @property
     def control_points(self) -> NDArray[np.float64]:
@@ -325,14 +425,24 @@ class ReplanSetup(NamedTuple):
     cost: CostProblem                     # on grid points 1..N
 
 
+class SeedSet(NamedTuple):
+    """A replan's problem and seeds (:meth:`Planner.seeds`)."""
+
+    setup: ReplanSetup
+    coefficients: NDArray[np.float64]  # (B, n_free, 3)
+    names: tuple[str, ...]
+
+
 class Solved(NamedTuple):
     """What :meth:`Planner._solve` found: the coefficients (None if the solver failed), its
-    iterations, message and status, and the cost terms at ``z`` if the solver has them."""
+    iterations, message and status (``SEED`` when it failed), its stages, and the cost terms
+    at ``z`` if the solver has them."""
 
     z: NDArray[np.float64] | None
     iterations: int
     message: str
-    status: str
+    status: PlanStatus
+    stages: tuple[SolveStage, ...] = ()
     terms: CostTerms | None = None
 
 
@@ -368,16 +478,10 @@ class Planner:
         self.aircraft = aircraft
         self.config = config
         self.grid = ProfileGrid(config.make_basis(), config.horizon_s, config.step_s)
-        self.uses_kernels = False
-        if config.use_kernels is not False and kernels.AVAILABLE:
-            try:
-                kernels.load()
-                self.uses_kernels = True
-            except RuntimeError:
-                if config.use_kernels:
-                    raise
-        elif config.use_kernels:
-            raise ValueError("use_kernels: Numba is not installed (pip install 'splinecas[fast]')")
+        # Compile (or load from Numba's cache) the kernels now, so that no replan's solve_ms
+        # includes compilation; the time is kept in compile_s.
+        self.compile_s = kernels.load("planner")
+        self.uses_kernels = True  # kept for simulate(); there is one (compiled) code path
         self._every = round(config.candidate_step_s / config.step_s)
         self._fit_coarse = self.grid.fit_matrix(config.fit_velocity_weight_s, self._every,
                                                 config.fit_acceleration_weight_s2)
@@ -390,10 +494,11 @@ class Planner:
         self._names: dict[tuple[str, ...], list[str]] = {}
         rows = slice(self._every, None, self._every)
         g = self.grid
-        self._coarse_maps = tuple(np.ascontiguousarray(m[rows]) for m in (
-            g.pos_ic, g.pos_free, g.vel_ic, g.vel_free, g.acc_ic, g.acc_free))
-        self._coarse_ic = np.vstack(self._coarse_maps[0::2])    # (3 rows, 3): pos, vel, acc
-        self._coarse_free = np.vstack(self._coarse_maps[1::2])  # (3 rows, n_free)
+        self._coarse = GridMaps(*(np.ascontiguousarray(m[rows]) for m in (
+            g.pos_ic, g.pos_free, g.vel_ic, g.vel_free, g.acc_ic, g.acc_free)))
+        c = self._coarse
+        self._coarse_ic = np.vstack([c.pos_ic, c.vel_ic, c.acc_ic])        # (3 rows, 3)
+        self._coarse_free = np.vstack([c.pos_free, c.vel_free, c.acc_free])  # (3 rows, n_free)
         self._fallback: Planner | None = None
         if (config.basis == "bspline" and config.fallback_control_points is not None
                 and config.fallback_control_points > config.control_points):
@@ -405,9 +510,8 @@ class Planner:
         h0 = self._tracking_hessian(self.grid.pos_free[1:], self.grid.vel_free[1:])
         self._precondition = np.linalg.inv(np.linalg.cholesky(h0))  # L^-1
         self._h_track = np.kron(h0, np.eye(3))  # for z flattened row-major (n_free, 3)
-        self._h_track_coarse = np.kron(
-            self._tracking_hessian(self._coarse_maps[1], self._coarse_maps[3]), np.eye(3))
-        self._coarse_spans = support_spans(self._coarse_maps[3], self._coarse_maps[5])
+        self._h_track_coarse = np.kron(self._tracking_hessian(c.pos_free, c.vel_free), np.eye(3))
+        self._coarse_spans = support_spans(c.vel_free, c.acc_free)
 
     def _tracking_hessian(self, pos_free: NDArray[np.float64],
                           vel_free: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -487,6 +591,29 @@ class Planner:
                              f"got {np.asarray(wind_mps).tolist()!r}")
         return self._plan(x, float(t_s), reference, field_, u, previous, wind)
 
+    def seeds(self, state: ArrayLike, t_s: float, reference: Reference,
+              obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
+              inputs: ArrayLike | None = None, previous: Plan | None = None,
+              wind_mps: ArrayLike | None = None) -> SeedSet:
+        """The replan's problem and its seeds, as :meth:`plan` builds them (for benchmarks,
+        tests and diagnostics; arguments as :meth:`plan`, not checked).
+
+        Returns
+        -------
+        SeedSet
+            ``setup`` (:class:`ReplanSetup`), ``coefficients`` (B, n_free, 3) and ``names``:
+            the candidates at each of ``seed_scales``, the reference fit, the warm start.
+        """
+        x = np.asarray(state, dtype=float)
+        u = self.steady_inputs(x) if inputs is None else np.asarray(inputs, dtype=float)
+        wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
+        field_ = _as_field(obstacles).known_at(float(t_s))
+        setup = self.replan_problem(x, float(t_s), reference, field_, u, previous, wind)
+        z, names = self._seeds(x, u, setup.position0_m, setup.initial, setup.t_abs_s,
+                               setup.reference_position_m, setup.reference_velocity_mps,
+                               previous, wind)
+        return SeedSet(setup, z, tuple(names))
+
     def steady_inputs(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
         """Inputs of unaccelerated flight along the current velocity, clipped to limits."""
         gamma, v = state[3], state[5]
@@ -510,8 +637,7 @@ class Planner:
         is the known steady wind (default calm).
         """
         wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
-        derivatives = kernels.flat_derivatives_fast if self.uses_kernels else flat_derivatives
-        vel0, acc0 = derivatives(self.aircraft, x, u, wind)
+        vel0, acc0 = flat_derivatives(self.aircraft, x, u, wind)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
             k = self._aligned_row(previous, t0)
@@ -536,46 +662,41 @@ class Planner:
         grid = self.grid
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
                                                                        u, previous, wind)
-        if self.uses_kernels:
-            problem = kernels.from_problem(problem)  # same interface, compiled
 
         # The same cost every candidate_step_s: seed scoring and presolve.
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
-        if self.uses_kernels:
-            coarse = kernels.from_problem(coarse)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
         best = self._best_seed(coarse, p0, ic, seeds)
         solved = self._solve(problem, p0, ic, seeds[best], start, coarse)
 
-        def options():
-            if solved.z is not None:
-                yield solved.z, solved.status, solved.message
-            yield seeds[best], "seed", f"seed {names[best]}"
-            # Only when neither the solution nor the best seed is safe: all the others, by
-            # their cost on the full grid.
+        # The options, in order of preference: the solution, then the best seed; only when
+        # neither is safe, every other seed by its cost on the full grid.
+        options = [Option(seeds[best], PlanStatus.SEED, f"seed {names[best]}")]
+        if solved.z is not None:
+            options.insert(0, Option(solved.z, solved.status, solved.message))
+        chosen = self._choose(problem, p0, ic, options)
+        if not chosen.rank.safe:
             rest = np.delete(np.arange(len(seeds)), best)
-            for i in rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
-                                     kind="stable")]:
-                yield seeds[i], "seed", f"seed {names[i]}"
-
-        z, status, message, samples, margin, within = self._choose(problem, p0, ic, options())
-        terms = solved.terms if z is solved.z else None
+            order = rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
+                                    kind="stable")]
+            chosen = self._choose(problem, p0, ic, [
+                Option(seeds[i], PlanStatus.SEED, f"seed {names[i]}") for i in order], chosen)
+        option, samples, margin, within, rank = chosen
+        terms = solved.terms if option.z is solved.z else None
         if terms is None:
             terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                                   samples.acceleration_mps2[1:])
-        if margin < 0 or not within:
-            status = "unsafe"
-        plan = Plan(t0, grid, p0, ic, z, samples, terms.total, terms, names[best],
+        status = option.status if rank.safe else PlanStatus.UNSAFE
+        plan = Plan(t0, grid, p0, ic, option.z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
-                    within, message, self.aircraft, wind)
-        if status == "unsafe" and self._fallback is not None:
+                    within, option.message, self.aircraft, wind, solved.stages)
+        if status == PlanStatus.UNSAFE and self._fallback is not None:
             finer = self._fallback._plan(x, t0, reference, field_, u, previous, wind)
-            if (finer.min_margin_m >= 0, finer.within_limits, finer.min_margin_m) > (
-                    margin >= 0, within, margin):
-                plan = replace(finer, message=f"finer basis "
-                               f"({self.config.fallback_control_points} control points): "
-                               f"{finer.message}")
+            if finer.safety_rank > plan.safety_rank:
+                plan = replace(finer, finer_basis=True, message=(
+                    f"finer basis ({self.config.fallback_control_points} control points): "
+                    f"{finer.message}"))
             plan = replace(plan, solve_ms=(time.perf_counter() - start) * 1e3)
         return plan
 
@@ -615,18 +736,9 @@ class Planner:
         every = self._every
         n_coarse = grid.n_steps // every
         w_v, w_a = cfg.fit_velocity_weight_s, cfg.fit_acceleration_weight_s2
-        if not self.uses_kernels:
-            states, applied = simulate_candidates(self.aircraft, x, demands,
-                                                  cfg.candidate_step_s, n_coarse, cfg.envelope,
-                                                  wind)
-            vel, acc = flat_derivatives(self.aircraft, states[:, 1:], applied, wind)
-            return grid.fit(p0, ic, states[:, 1:, :3], vel, operator=self._fit_coarse,
-                            velocity_weight_s=w_v, every=every, target_acceleration_mps2=acc,
-                            acceleration_weight_s2=w_a)
-        # The same fit as one product: the kernel writes the targets in the fit's layout.
-        targets = kernels.candidate_fit_targets_fast(self.aircraft, x, demands,
-                                                     cfg.candidate_step_s, n_coarse,
-                                                     cfg.envelope, w_v, w_a, wind)
+        # The fit as one product: the kernel writes the targets in the fit's layout.
+        targets = candidate_fit_targets(self.aircraft, x, demands, cfg.candidate_step_s,
+                                        n_coarse, cfg.envelope, w_v, w_a, wind)
         off = self._coarse_offset(p0, ic)
         offset = np.concatenate([off[0], w_v * off[1], w_a * off[2]])
         z = (self._fit_coarse @ targets).reshape(grid.n_free, len(demands), 3)
@@ -720,32 +832,34 @@ class Planner:
         Never raises: a failed presolve is polished from ``z0`` and said in the message."""
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
-            return Solved(None, 0, "solver disabled", "seed")
+            return Solved(None, 0, "solver disabled", PlanStatus.SEED)
         deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
         if cfg.solver != "levenberg-marquardt":
             return self._solve_scipy(problem, p0, ic, z0, deadline)
-        solve = kernels.levenberg_marquardt_fast if self.uses_kernels else levenberg_marquardt
-        if self.uses_kernels and not isinstance(problem, kernels.FastCost):
-            problem = kernels.from_problem(problem)
+        solve = levenberg_marquardt
+        stages: list[SolveStage] = []
         # (without a coarser grid, e.g. step_s == candidate_step_s, nothing to presolve on)
         presolve = cfg.presolve and coarse is not None and self._every > 1
-        z, presolved, model, note = z0, 0, None, ""
+        z, model = z0, None
         if presolve:
-            off = self._coarse_offset(p0, ic)
-            traj = AffineTrajectory(off[0], off[1], off[2], *self._coarse_maps[1::2],
-                                    self._coarse_spans)
+            off, maps = self._coarse_offset(p0, ic), self._coarse
+            traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
+                                    maps.acc_free, self._coarse_spans)
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
                             max_iterations=cfg.max_iterations, deadline=deadline)
-                presolved = res.iterations
                 if np.all(np.isfinite(res.z)) and np.all(np.isfinite(res.hessian)):
                     # the polish's first step uses the presolve's model Hessian: the same cost
                     # sampled 5x more sparsely, at nearly the same point
                     z, model = res.z, res.hessian
+                    stages.append(SolveStage("coarse", res.iterations, PlanStatus(res.status),
+                                             res.message))
                 else:
-                    note = "presolve returned non-finite values; "
+                    stages.append(SolveStage("coarse", res.iterations, None, res.message,
+                                             "non-finite values"))
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-                note = f"presolve failed ({exc}); "  # polish from the seed
+                stages.append(SolveStage("coarse", 0, None, "", str(exc)))  # polish the seed
+        presolved = sum(stage.iterations for stage in stages)
         traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
                                 grid.acc_ic[1:] @ ic, grid.pos_free[1:],
                                 grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
@@ -754,15 +868,24 @@ class Planner:
             res = solve(problem, traj, self._h_track, z, max_iterations=budget,
                         deadline=deadline, model_hessian=model)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return Solved(None, presolved, f"solver failed: {exc}", "seed")
+            stages.append(SolveStage("full", 0, None, "", str(exc)))
+            return Solved(None, presolved, f"solver failed: {exc}", PlanStatus.SEED,
+                          tuple(stages))
         iterations = presolved + res.iterations
         if not np.all(np.isfinite(res.z)):
-            return Solved(None, iterations, "solver returned non-finite values", "seed")
+            stages.append(SolveStage("full", res.iterations, None, res.message,
+                                     "non-finite values"))
+            return Solved(None, iterations, "solver returned non-finite values",
+                          PlanStatus.SEED, tuple(stages))
+        stages.append(SolveStage("full", res.iterations, PlanStatus(res.status), res.message))
         message = res.message
         if presolve:
+            first = stages[0]
+            note = "" if first.error is None else f"presolve failed ({first.error}); "
             message = (f"{note}{presolved} iterations on the coarse grid, {res.iterations} on "
                        f"the full grid: {message}")
-        return Solved(res.z, iterations, message, res.status, res.terms)
+        return Solved(res.z, iterations, message, PlanStatus(res.status), tuple(stages),
+                      res.terms)
 
     def _solve_scipy(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64],
                      deadline: float):
@@ -798,36 +921,40 @@ class Planner:
                                           options={"maxiter": cfg.max_iterations, "gtol": 1e-7,
                                                    "ftol": 1e-12})
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            return Solved(None, 0, f"solver failed: {exc}", "seed")
+            return Solved(None, 0, f"solver failed: {exc}", PlanStatus.SEED,
+                          (SolveStage("full", 0, None, "", str(exc)),))
         if not np.all(np.isfinite(res.x)):
-            return Solved(None, int(res.nit), "solver returned non-finite values", "seed")
+            return Solved(None, int(res.nit), "solver returned non-finite values",
+                          PlanStatus.SEED, (SolveStage("full", int(res.nit), None,
+                                                       str(res.message), "non-finite values"),))
         if timed_out:
-            status = "time-limit"
+            status = PlanStatus.TIME_LIMIT
         elif res.success:
-            status = "optimal"
+            status = PlanStatus.OPTIMAL
         elif res.nit >= cfg.max_iterations:
-            status = "iteration-limit"
-        else:
-            status = "optimal" if res.status == 2 else "iteration-limit"  # precision loss
-        return Solved(lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status)
+            status = PlanStatus.ITERATION_LIMIT
+        else:  # precision loss
+            status = PlanStatus.OPTIMAL if res.status == 2 else PlanStatus.ITERATION_LIMIT
+        return Solved(lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status,
+                      (SolveStage("full", int(res.nit), status, str(res.message)),))
 
     def _safety(self, problem: CostProblem, samples: TrajectorySamples) -> tuple[float, bool]:
         return problem.safety(samples.position_m[1:], samples.velocity_mps[1:],
                               samples.acceleration_mps2[1:])
 
-    def _choose(self, problem: CostProblem, p0, ic, options):
-        """The first option that is safe; else the one with the largest zone margin.
-
-        Returns ``(z, status, message, samples, margin_m, within_limits)`` of that option.
-        """
-        best, best_key = None, None
-        for z, status, message in options:
-            samples = self.grid.sample(p0, ic, z)
+    def _choose(self, problem: CostProblem, p0, ic, options: Sequence[Option],
+                incumbent: Chosen | None = None) -> Chosen:
+        """The first option that is safe; else the safest (:class:`SafetyRank`; on equal ranks
+        the earliest, ``incumbent`` coming before ``options``)."""
+        best = incumbent
+        for option in options:
+            samples = self.grid.sample(p0, ic, option.z)
             margin, within = self._safety(problem, samples)
-            if margin >= 0 and within:
-                return z, status, message, samples, margin, within
-            # Prefer staying out of zones over staying in limits when nothing is safe.
-            key = (min(margin, 0.0), within)
-            if best_key is None or key > best_key:
-                best, best_key = (z, status, message, samples, margin, within), key
+            chosen = Chosen(option, samples, margin, within, SafetyRank.of(margin, within))
+            if chosen.rank.safe:
+                return chosen
+            if best is None or chosen.rank > best.rank:
+                best = chosen
+        if best is None:
+            raise ValueError("options: expected at least one option")
         return best

@@ -30,9 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
-from .aircraft import AircraftParams, rk4_step, wind_array
-from .candidates import EnvelopeProtection, protect_envelope
-from .flatness import flat_inputs
+from .aircraft import AircraftParams, wind_array
+from .candidates import EnvelopeProtection
 from .obstacles import ObstacleField
 from .planner import Plan, Planner, PlannerConfig
 
@@ -310,42 +309,31 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     x, u : ndarray
         State after the segment and the last inputs.
     """
-    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    kp, kd = gains.position_per_s2, gains.velocity_per_s
-    h = step_s / gains.substeps
-    smp = plan.samples
-    last = plan.grid.n_steps
-    winds = wind_array("wind_mps", wind_mps, n)
     known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
     if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
                          f"got {known_wind_mps!r}")
-    states = np.empty((n, 6))
-    inputs = np.empty((n, 3))
-    for j in range(n):
-        i = min(i0 + j, last)
-        wind = None if winds is None else winds[j]
-        v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
-        a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
-                 + kd * (smp.velocity_mps[i] - v_now))
-        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
-        # Inputs within their limits first: the protection's load factor assumes a legal bank.
-        u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
-        u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
-                                     gains.envelope)[0],
-                    lo, hi)
-        states[j] = x
-        inputs[j] = u
-        if j < n - 1 or integrate_last:
-            for _ in range(gains.substeps):
-                x = rk4_step(aircraft, x, u, h, wind)
+    winds = wind_array("wind_mps", wind_mps, int(n))
+    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
+    kernels.load("tracking")
+    smp = plan.samples
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    states = np.empty((int(n), 6))
+    inputs = np.empty((int(n), 3))
+    kernels.need("_segment_kernel")(
+        x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
+        int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
+        float(gains.position_per_s2), float(gains.velocity_per_s),
+        np.ascontiguousarray(aircraft.limits.input_low),
+        np.ascontiguousarray(aircraft.limits.input_high),
+        kernels.cost_params(aircraft, None, wind_mps=known),
+        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
     return states, inputs, x, u
 
 
-def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    cg = math.cos(x[3])
-    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
-                     x[5] * math.sin(x[3])])
+def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _replan(planner: Planner, x, t: float, scenario: Scenario, field_: ObstacleField, u,

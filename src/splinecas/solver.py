@@ -26,7 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels
 from .cost import CostProblem, CostTerms
+from .profile import support_spans
 
 __all__ = ["AffineTrajectory", "SolveResult", "levenberg_marquardt"]
 
@@ -64,28 +66,10 @@ class SolveResult:
     terms: CostTerms | None = None  # the cost terms at z, when the solver has them
 
 
-def _gradient(problem: CostProblem, traj: AffineTrajectory, z: NDArray[np.float64]):
-    pos, vel, acc = traj.sample(z)
-    f, gp, gv, ga = problem.value_and_gradient(pos, vel, acc)
-    return f, (traj.p.T @ gp + traj.v.T @ gv + traj.a.T @ ga).ravel()
-
-
-def _gradient_and_hessian(problem: CostProblem, traj: AffineTrajectory,
-                          h_track: NDArray[np.float64], z: NDArray[np.float64]):
-    pos, vel, acc = traj.sample(z)
-    f, (gp, gv, ga), c = problem.value_gradient_curvature(pos, vel, acc)
-    grad = traj.p.T @ gp + traj.v.T @ gv + traj.a.T @ ga  # (n_free, 3)
-    m = z.shape[0]
-    # Obstacles: sum_n P_ni P_nj C_n[a, b]
-    h = np.einsum("ni,nj,nab->iajb", traj.p, traj.p, c.position, optimize=True)
-    # Limits: J[n, q, (i, a)] = dq/dv_a V_ni + dq/da_a A_ni, weighted by Y''.
-    jac = (c.d_velocity[:, :, None, :] * traj.v[:, None, :, None]
-           + c.d_acceleration[:, :, None, :] * traj.a[:, None, :, None])
-    jac = jac.reshape(-1, 3 * m) * np.sqrt(c.limit_weights).reshape(-1, 1)
-    h = h.reshape(3 * m, 3 * m) + jac.T @ jac
-    last = traj.v[-1]
-    h += np.einsum("i,j,ab->iajb", last, last, c.terminal_velocity).reshape(3 * m, 3 * m)
-    return f, grad.ravel(), h + h_track
+_LM_MESSAGES = {1: "no descent direction left (stationary point)",
+                2: "relative decrease below tolerance",
+                3: "no decrease possible (local minimum)",
+                4: "predicted decrease below tolerance"}
 
 
 def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
@@ -94,6 +78,9 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                         rel_tol: float = 1e-7,
                         model_hessian: NDArray[np.float64] | None = None) -> SolveResult:
     """Minimise the cost over the free coefficients from ``z0``.
+
+    The whole solve runs in one compiled call (``kernels._lm_kernel``) when ``deadline`` is
+    infinite; otherwise one iteration per call, the deadline checked before each.
 
     Parameters
     ----------
@@ -115,63 +102,47 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         Model Hessian for the first step instead of the one at ``z0`` (the planner's polish
         starts with the presolve's: the same cost sampled more coarsely, near the same point).
         If its step fails, the model at ``z0`` replaces it, without raising the damping.
+
+    Returns
+    -------
+    SolveResult
     """
-    shape = z0.shape
-    z = z0.ravel().copy()
-    borrowed = model_hessian is not None  # until its step fails or one is accepted
-    if borrowed:
-        f, g = _gradient(problem, traj, z.reshape(shape))
-        h = np.array(model_hessian, dtype=float)
+    kernel = kernels.need("_lm_kernel")
+    shape = np.shape(z0)
+    z = np.array(z0, dtype=np.float64).reshape(shape).copy()
+    nz = z.size
+    g = np.empty(nz)
+    h = np.empty((nz, nz))
+    st = np.zeros(1, kernels.LM_STATE)
+    terms = np.zeros(5)
+    if model_hessian is not None:
+        h[:] = model_hessian
+        st[0]["initialised"] = 2
+    pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
+    spans = traj.spans if traj.spans is not None else support_spans(vf, af)
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
+            vf, af, spans, _f64(h_track), problem.params, *problem._arrays)
+    max_it = int(max_iterations)
+    timed_out = False
+    if math.isinf(deadline):
+        kernel(z, g, h, st, terms, *args, max_it, max_it, float(rel_tol))
     else:
-        f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
-    mu, nu = 1.0, 2.0  # start half-damped: seeds are often far from the optimum
-    status, message = "iteration-limit", "iteration budget reached"
-    it = 0
-    while it < max_iterations:
-        if time.perf_counter() > deadline:
-            status, message = "time-limit", "time budget reached"
-            break
-        it += 1
-        try:
-            # Cholesky both solves and proves the damped model positive definite.
-            chol = np.linalg.cholesky(h + mu * h_track)
-            step = -np.linalg.solve(chol.T, np.linalg.solve(chol, g))
-        except np.linalg.LinAlgError:
-            if borrowed:  # the given model does not fit here: make the model at z
-                f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
-                borrowed = False
-                continue
-            mu, nu = mu * nu, nu * 2.0
-            continue
-        predicted = -(g @ step + 0.5 * step @ (h @ step))
-        if not (math.isfinite(predicted) and predicted > 0):
-            status, message = "optimal", "no descent direction left (stationary point)"
-            break
-        if mu <= 1.0 and predicted <= rel_tol * (1.0 + abs(f)):
-            # At most half-damped, the model promises no decrease worth a trial point.
-            status, message = "optimal", "predicted decrease below tolerance"
-            break
-        z_new = z + step
-        pos, vel, acc = traj.sample(z_new.reshape(shape))
-        f_new = float(problem.batch_total(pos[None], vel[None], acc[None])[0])
-        actual = f - f_new
-        if math.isfinite(f_new) and actual > 0:
-            z = z_new
-            if actual <= rel_tol * (1.0 + abs(f)) or predicted <= rel_tol * (1.0 + abs(f)):
-                f = f_new
-                status, message = "optimal", "relative decrease below tolerance"
+        kernel(z, g, h, st, terms, *args, 0, max_it, float(rel_tol))  # initial point
+        while int(st[0]["iterations"]) < max_it and st[0]["status"] == 0:
+            if time.perf_counter() > deadline:
+                timed_out = True
                 break
-            f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
-            borrowed = False
-            rho = actual / predicted
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-        elif borrowed:  # the given model's step failed: make the model at z instead
-            f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
-            borrowed = False
-        else:
-            mu, nu = mu * nu, nu * 2.0
-            if mu > 1e12:
-                status, message = "optimal", "no decrease possible (local minimum)"
-                break
-    return SolveResult(z.reshape(shape), float(f), it, status, message, h)
+            kernel(z, g, h, st, terms, *args, 1, max_it, float(rel_tol))
+    code = int(st[0]["status"])
+    if code:
+        status, message = "optimal", _LM_MESSAGES[code]
+    elif timed_out:
+        status, message = "time-limit", "time budget reached"
+    else:
+        status, message = "iteration-limit", "iteration budget reached"
+    return SolveResult(z, float(st[0]["cost"]), int(st[0]["iterations"]), status, message, h,
+                       CostTerms(*(float(t) for t in terms)))
+
+
+def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(a, dtype=np.float64)

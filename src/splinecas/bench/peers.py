@@ -112,20 +112,13 @@ class PeerResult:
 def splinecas_seed(planner: Planner, data: ProblemData, plan: Plan) -> tuple[NDArray, str]:
     """The seed splinecas's solver started from on this problem, and its name.
 
-    Rebuilt with the planner's own seeding (candidates, reference fit, previous plan): names
-    are the planner's (``"bank=min,thrust=cur,n=max"``, ``"reference"``, ``"previous"``). Falls
-    back to the reference fit, named ``"fallback:reference"``, if the planner's seeding (a
-    private method) cannot be called.
+    Rebuilt with the planner's own seeding (:meth:`Planner.seeds`: candidates, reference fit,
+    previous plan): names are the planner's (``"bank=min,thrust=cur,n=max"``,
+    ``"reference"``, ``"previous"``).
     """
     p = data.problem
-    t_abs = p.t_s + data.grid.t_s
-    ref_pos = np.vstack([data.position0_m, data.desired_position_m])
-    ref_vel = np.vstack([data.initial[0], data.desired_velocity_mps])
-    try:
-        seeds, names = planner._seeds(p.state, p.inputs, data.position0_m, data.initial,
-                                      t_abs, ref_pos, ref_vel, p.previous)
-    except Exception:  # a private API: degrade to the reference fit
-        return data.reference_fit(), "fallback:reference"
+    _, seeds, names = planner.seeds(p.state, p.t_s, p.reference, p.obstacles, inputs=p.inputs,
+                                    previous=p.previous)
     if plan.seed in names:
         i = names.index(plan.seed)
         return np.asarray(seeds[i]), str(names[i])

@@ -1,0 +1,551 @@
+"""Simple NumPy reference implementations: the oracles of the compiled planner code.
+
+These were the package's NumPy code path before the compiled kernels became the only
+implementation (issue 15). They are kept here, vectorised and written for clarity, as
+independent oracles next to finite differences, SciPy and closed forms: the cost, its gradient
+and Gauss-Newton curvature (:class:`ReferenceCost`), the Levenberg-Marquardt solve
+(:func:`levenberg_marquardt`), the candidates' envelope protection and batched RK4
+(:func:`protect_envelope`, :func:`simulate_candidates`) and the tracking law
+(:func:`fly_segment`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from splinecas.aircraft import AircraftParams, _constants, rk4_step, wind_array
+from splinecas.candidates import EnvelopeProtection
+from splinecas.cost import LIMIT_TOLERANCE, TIE_TOLERANCE, CostProblem, CostTerms, CurvatureTerms
+from splinecas.flatness import flat_inputs, limited_quantities
+from splinecas.solver import AffineTrajectory, SolveResult
+
+if TYPE_CHECKING:
+    from splinecas.planner import Plan
+    from splinecas.simulation import TrackingGains
+
+
+def yukawa(d: NDArray[np.float64], scale: float, decay: float,
+           d_min: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Yukawa potential ``A exp(-alpha d) / d`` and its derivative, C2-continued below d_min.
+
+    Parameters
+    ----------
+    d : ndarray
+        Margins (same unit as ``1 / decay`` and ``d_min``).
+    scale, decay, d_min : float
+        ``A``, ``alpha`` and the margin below which the tangent line is used.
+
+    Returns
+    -------
+    value, slope : ndarray
+        ``Y(d)`` and ``dY/dd``.
+    """
+    dc = np.maximum(d, d_min)
+    e = scale * np.exp(-decay * dc)
+    value = e / dc
+    slope = -e * (1.0 + decay * dc) / (dc * dc)
+    below = d < d_min
+    if below.any():
+        ad = decay * d_min
+        curvature = scale * math.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / d_min**3
+        h = np.minimum(d - d_min, 0.0)
+        value = value + h * (slope + 0.5 * curvature * h)
+        slope = slope + curvature * h
+    return value, slope
+
+
+def yukawa_curvature(d: NDArray[np.float64], scale: float, decay: float,
+                     d_min: float) -> NDArray[np.float64]:
+    """Second derivative of :func:`yukawa` (constant below ``d_min``); always positive."""
+    dc = np.maximum(d, d_min)
+    ad = decay * dc
+    return scale * np.exp(-ad) * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
+
+
+def _wrap(angle: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Wrap to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - angle, 2.0 * np.pi)
+
+
+class ReferenceCost:
+    """NumPy evaluation of a :class:`splinecas.cost.CostProblem` (same methods and results)."""
+
+    def __init__(self, problem: CostProblem) -> None:
+        self.problem = problem
+        self.aircraft = problem.aircraft
+        self.config = problem.config
+        self.desired_position_m = problem.desired_position_m
+        self.desired_velocity_mps = problem.desired_velocity_mps
+        self.obstacle_centers_m = problem.obstacle_centers_m
+        self.obstacle_radii_m = problem.obstacle_radii_m
+        self.wind_mps = np.zeros(3) if problem.wind_mps is None else problem.wind_mps
+        vd = self.desired_velocity_mps[-1] - self.wind_mps
+        self._heading_d = math.atan2(vd[1], vd[0])
+        self._gamma_d = math.atan2(vd[2], math.hypot(vd[0], vd[1]))
+        lim = self.aircraft.limits.as_array()
+        self._lim_lo = lim[:, 0]
+        self._lim_pct = 100.0 / (lim[:, 1] - lim[:, 0])
+        self._lim_hi = lim[:, 1]
+        self._zone_m = self.obstacle_radii_m[:, None] + self.config.obstacle_buffer_m
+        self._n = self.desired_position_m.shape[0]
+
+    @property
+    def n_obstacles(self) -> int:
+        return self.obstacle_radii_m.shape[0]
+
+    def obstacle_margin_m(self, position_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Distance outside each protection zone (negative inside), (..., K, N)."""
+        rel = position_m[..., None, :, :] - self.obstacle_centers_m
+        return np.sqrt(np.einsum("...j,...j->...", rel, rel)) - self.obstacle_radii_m[:, None]
+
+    def safety(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64]) -> tuple[float, bool]:
+        """Whether one trajectory (N, 3) is safe: ``(margin_m, within_limits)``.
+
+        ``margin_m`` is the smallest distance outside a protection zone (no buffer; negative
+        inside; inf without obstacles); ``within_limits`` whether speed, flight path, bank,
+        load factor and thrust stay within their limits to ``LIMIT_TOLERANCE`` of each range.
+        """
+        margin = math.inf
+        if self.n_obstacles:
+            margin = float(self.obstacle_margin_m(pos).min())
+        values = limited_quantities(self.aircraft, vel, acc, jacobian=False,
+                                    wind_mps=self.wind_mps).values
+        tol = LIMIT_TOLERANCE * (self._lim_hi - self._lim_lo)
+        within = bool(np.all(values >= self._lim_lo - tol) and np.all(values <= self._lim_hi + tol))
+        return margin, within
+
+    def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+              acc: NDArray[np.float64]) -> CostTerms:
+        """The weighted cost terms of one trajectory sampled on grid points 1..N (N, 3)."""
+        return self._evaluate(pos, vel, acc, gradient=False)[0]
+
+    def batch_total(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                    acc: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Total cost of a batch of trajectories (B, N, 3) -> (B,); no gradient."""
+        cfg = self.config
+        inv_n = 1.0 / self._n
+        e = pos - self.desired_position_m
+        j = cfg.position_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
+        e = vel - self.desired_velocity_mps
+        j += cfg.speed_weight * inv_n * np.einsum("bnj,bnj->b", e, e)
+        lq = limited_quantities(self.aircraft, vel, acc, jacobian=False, wind_mps=self.wind_mps)
+        j += cfg.limit_weight * inv_n * self._limit_penalty(lq.values)[0].sum(axis=(-1, -2))
+        if self.n_obstacles:
+            rel = pos[:, None, :, :] - self.obstacle_centers_m
+            dist = np.sqrt(np.einsum("bknj,bknj->bkn", rel, rel))
+            y, _ = yukawa(dist - self._zone_m, cfg.obstacle_scale, cfg.obstacle_decay_per_m,
+                          cfg.obstacle_margin_min_m)
+            j += cfg.obstacle_weight * inv_n * y.sum(axis=(-1, -2))
+        dh = _wrap(self._heading_d - lq.heading_rad[:, -1])
+        dg = self._gamma_d - lq.values[:, -1, 1]
+        j += cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
+        return np.where(np.isfinite(j), j, np.inf)
+
+    def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+               acc: NDArray[np.float64]) -> int:
+        """Index of the trajectory of least cost in a batch (B, N, 3).
+
+        Costs within ``TIE_TOLERANCE (1 + J_min)`` of the least are ties, won by the lowest
+        index: mirror-symmetric seeds (left and right of a head-on intruder) cost the same up
+        to rounding, and the choice must not depend on how the sums were rounded (the
+        compiled twin rounds differently, and stops scoring a trajectory once it has lost).
+        Index 0 if no cost is finite.
+        """
+        costs = self.batch_total(pos, vel, acc)
+        best = float(costs.min()) if costs.size else math.inf
+        if not math.isfinite(best):
+            return 0
+        return int(np.flatnonzero(costs <= best + TIE_TOLERANCE * (1.0 + best))[0])
+
+    def value_and_gradient(
+        self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
+    ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Total cost and its gradients w.r.t. the sampled positions, velocities, accelerations.
+
+        Returns
+        -------
+        cost : float
+        d_pos, d_vel, d_acc : ndarray, shape (N, 3)
+        """
+        terms, grads, _ = self._evaluate(pos, vel, acc, gradient=True)
+        return terms.total, grads[0], grads[1], grads[2]
+
+    def value_gradient_curvature(
+        self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
+    ) -> tuple[float, tuple[NDArray[np.float64], ...], CurvatureTerms]:
+        """Total cost, its gradients (d_pos, d_vel, d_acc) and the Gauss-Newton curvature."""
+        terms, grads, curvature = self._evaluate(pos, vel, acc, gradient=True, curvature=True)
+        return terms.total, grads, curvature
+
+    def _limit_penalty(self, values: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        cfg = self.config
+        d_lo = (values - self._lim_lo) * self._lim_pct
+        d_hi = (self._lim_hi - values) * self._lim_pct
+        y_lo, s_lo = yukawa(d_lo, cfg.limit_scale, cfg.limit_decay_per_pct,
+                            cfg.limit_margin_min_pct)
+        y_hi, s_hi = yukawa(d_hi, cfg.limit_scale, cfg.limit_decay_per_pct,
+                            cfg.limit_margin_min_pct)
+        return y_lo + y_hi, (s_lo - s_hi) * self._lim_pct
+
+    def _evaluate(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
+                  acc: NDArray[np.float64], gradient: bool, curvature: bool = False):
+        cfg = self.config
+        inv_n = 1.0 / self._n
+        e_pos = pos - self.desired_position_m
+        e_vel = vel - self.desired_velocity_mps
+        j_pos = cfg.position_weight * inv_n * float(np.einsum("nj,nj->", e_pos, e_pos))
+        j_speed = cfg.speed_weight * inv_n * float(np.einsum("nj,nj->", e_vel, e_vel))
+
+        lq = limited_quantities(self.aircraft, vel, acc, jacobian=gradient,
+                                wind_mps=self.wind_mps)
+        y_lim, dy_lim = self._limit_penalty(lq.values)
+        j_lim = cfg.limit_weight * inv_n * float(y_lim.sum())
+
+        j_obs = 0.0
+        if self.n_obstacles:
+            rel = pos[None, :, :] - self.obstacle_centers_m
+            dist = np.sqrt(np.einsum("knj,knj->kn", rel, rel))
+            y_obs, dy_obs = yukawa(dist - self._zone_m, cfg.obstacle_scale,
+                                   cfg.obstacle_decay_per_m, cfg.obstacle_margin_min_m)
+            j_obs = cfg.obstacle_weight * inv_n * float(y_obs.sum())
+
+        dh = float(_wrap(self._heading_d - lq.heading_rad[-1]))
+        dg = self._gamma_d - float(lq.values[-1, 1])
+        j_term = cfg.heading_weight * dh * dh + cfg.flight_path_weight * dg * dg
+        terms = CostTerms(j_pos, j_speed, j_lim, j_obs, j_term)
+        if not gradient:
+            return terms, None, None
+
+        g_pos = (2.0 * cfg.position_weight * inv_n) * e_pos
+        if self.n_obstacles:
+            w = (cfg.obstacle_weight * inv_n) * dy_obs / np.maximum(dist, 1e-9)
+            g_pos += np.einsum("kn,knj->nj", w, rel)
+        dlim = (cfg.limit_weight * inv_n) * dy_lim  # (N, 5)
+        g_vel = (2.0 * cfg.speed_weight * inv_n) * e_vel + np.einsum(
+            "nq,nqj->nj", dlim, lq.d_velocity)
+        g_acc = np.einsum("nq,nqj->nj", dlim, lq.d_acceleration)
+        g_vel[-1] += -2.0 * cfg.heading_weight * dh * lq.d_heading_d_velocity[-1]
+        g_vel[-1] += -2.0 * cfg.flight_path_weight * dg * lq.d_velocity[-1, 1]
+        if not curvature:
+            return terms, (g_pos, g_vel, g_acc), None
+
+        if self.n_obstacles:
+            # Exact Hessian of Y(|p - c| - r) w.r.t. p: Y'' u u^T + Y' (I - u u^T) / |p - c|.
+            safe = np.maximum(dist, 1e-9)
+            unit = rel / safe[..., None]
+            scale = cfg.obstacle_weight * inv_n
+            w2 = scale * yukawa_curvature(dist - self._zone_m, cfg.obstacle_scale,
+                                          cfg.obstacle_decay_per_m, cfg.obstacle_margin_min_m)
+            w1 = scale * dy_obs / safe
+            c_pos = np.einsum("kn,kna,knb->nab", w2 - w1, unit, unit)
+            c_pos += w1.sum(axis=0)[:, None, None] * np.eye(3)
+        else:
+            c_pos = np.zeros((self._n, 3, 3))
+        d_lo = (lq.values - self._lim_lo) * self._lim_pct
+        d_hi = (self._lim_hi - lq.values) * self._lim_pct
+        y2 = (yukawa_curvature(d_lo, cfg.limit_scale, cfg.limit_decay_per_pct,
+                               cfg.limit_margin_min_pct)
+              + yukawa_curvature(d_hi, cfg.limit_scale, cfg.limit_decay_per_pct,
+                                 cfg.limit_margin_min_pct))
+        gh, gg = lq.d_heading_d_velocity[-1], lq.d_velocity[-1, 1]
+        c_term = 2.0 * (cfg.heading_weight * np.outer(gh, gh)
+                        + cfg.flight_path_weight * np.outer(gg, gg))
+        curv = CurvatureTerms(c_pos, (cfg.limit_weight * inv_n) * y2 * self._lim_pct**2,
+                              lq.d_velocity, lq.d_acceleration, c_term)
+        return terms, (g_pos, g_vel, g_acc), curv
+
+
+def _gradient(problem: CostProblem, traj: AffineTrajectory, z: NDArray[np.float64]):
+    pos, vel, acc = traj.sample(z)
+    f, gp, gv, ga = problem.value_and_gradient(pos, vel, acc)
+    return f, (traj.p.T @ gp + traj.v.T @ gv + traj.a.T @ ga).ravel()
+
+
+def _gradient_and_hessian(problem: CostProblem, traj: AffineTrajectory,
+                          h_track: NDArray[np.float64], z: NDArray[np.float64]):
+    pos, vel, acc = traj.sample(z)
+    f, (gp, gv, ga), c = problem.value_gradient_curvature(pos, vel, acc)
+    grad = traj.p.T @ gp + traj.v.T @ gv + traj.a.T @ ga  # (n_free, 3)
+    m = z.shape[0]
+    # Obstacles: sum_n P_ni P_nj C_n[a, b]
+    h = np.einsum("ni,nj,nab->iajb", traj.p, traj.p, c.position, optimize=True)
+    # Limits: J[n, q, (i, a)] = dq/dv_a V_ni + dq/da_a A_ni, weighted by Y''.
+    jac = (c.d_velocity[:, :, None, :] * traj.v[:, None, :, None]
+           + c.d_acceleration[:, :, None, :] * traj.a[:, None, :, None])
+    jac = jac.reshape(-1, 3 * m) * np.sqrt(c.limit_weights).reshape(-1, 1)
+    h = h.reshape(3 * m, 3 * m) + jac.T @ jac
+    last = traj.v[-1]
+    h += np.einsum("i,j,ab->iajb", last, last, c.terminal_velocity).reshape(3 * m, 3 * m)
+    return f, grad.ravel(), h + h_track
+
+
+def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
+                        h_track: NDArray[np.float64], z0: NDArray[np.float64], *,
+                        max_iterations: int, deadline: float = math.inf,
+                        rel_tol: float = 1e-7,
+                        model_hessian: NDArray[np.float64] | None = None) -> SolveResult:
+    """Minimise the cost over the free coefficients from ``z0``.
+
+    Parameters
+    ----------
+    problem : CostProblem
+        The cost of this replan.
+    traj : AffineTrajectory
+        The trajectory's affine dependence on ``z``.
+    h_track : ndarray, shape (3 n_free, 3 n_free)
+        Hessian of the tracking terms (constant), also the damping metric.
+    z0 : ndarray, shape (n_free, 3)
+        Starting coefficients.
+    max_iterations : int
+        Iteration budget (accepted and rejected steps both count).
+    deadline : float
+        ``time.perf_counter()`` value after which the solve stops.
+    rel_tol : float
+        Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
+    model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
+        Model Hessian for the first step instead of the one at ``z0`` (the planner's polish
+        starts with the presolve's: the same cost sampled more coarsely, near the same point).
+        If its step fails, the model at ``z0`` replaces it, without raising the damping.
+    """
+    shape = z0.shape
+    z = z0.ravel().copy()
+    borrowed = model_hessian is not None  # until its step fails or one is accepted
+    if borrowed:
+        f, g = _gradient(problem, traj, z.reshape(shape))
+        h = np.array(model_hessian, dtype=float)
+    else:
+        f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+    mu, nu = 1.0, 2.0  # start half-damped: seeds are often far from the optimum
+    status, message = "iteration-limit", "iteration budget reached"
+    it = 0
+    while it < max_iterations:
+        if time.perf_counter() > deadline:
+            status, message = "time-limit", "time budget reached"
+            break
+        it += 1
+        try:
+            # Cholesky both solves and proves the damped model positive definite.
+            chol = np.linalg.cholesky(h + mu * h_track)
+            step = -np.linalg.solve(chol.T, np.linalg.solve(chol, g))
+        except np.linalg.LinAlgError:
+            if borrowed:  # the given model does not fit here: make the model at z
+                f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+                borrowed = False
+                continue
+            mu, nu = mu * nu, nu * 2.0
+            continue
+        predicted = -(g @ step + 0.5 * step @ (h @ step))
+        if not (math.isfinite(predicted) and predicted > 0):
+            status, message = "optimal", "no descent direction left (stationary point)"
+            break
+        if mu <= 1.0 and predicted <= rel_tol * (1.0 + abs(f)):
+            # At most half-damped, the model promises no decrease worth a trial point.
+            status, message = "optimal", "predicted decrease below tolerance"
+            break
+        z_new = z + step
+        pos, vel, acc = traj.sample(z_new.reshape(shape))
+        f_new = float(problem.batch_total(pos[None], vel[None], acc[None])[0])
+        actual = f - f_new
+        if math.isfinite(f_new) and actual > 0:
+            z = z_new
+            if actual <= rel_tol * (1.0 + abs(f)) or predicted <= rel_tol * (1.0 + abs(f)):
+                f = f_new
+                status, message = "optimal", "relative decrease below tolerance"
+                break
+            f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+            borrowed = False
+            rho = actual / predicted
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+        elif borrowed:  # the given model's step failed: make the model at z instead
+            f, g, h = _gradient_and_hessian(problem, traj, h_track, z.reshape(shape))
+            borrowed = False
+        else:
+            mu, nu = mu * nu, nu * 2.0
+            if mu > 1e12:
+                status, message = "optimal", "no decrease possible (local minimum)"
+                break
+    return SolveResult(z.reshape(shape), float(f), it, status, message, h)
+
+
+def protect_envelope(aircraft: AircraftParams, state: NDArray[np.float64],
+                     demand: NDArray[np.float64],
+                     heading0_rad: float, prot: EnvelopeProtection) -> NDArray[np.float64]:
+    """Inputs (B, 3) that follow the demands (B, 3) but keep speed and flight path inside."""
+    c = _constants(aircraft)
+    lim = aircraft.limits
+    gamma, chi, v = state[:, 3], state[:, 4], state[:, 5]
+    phi, thrust, n = demand[:, 0], demand[:, 1], demand[:, 2]
+    tau = prot.time_constant_s
+
+    # Heading window: bank for a heading rate that relaxes towards the window's edge
+    # (level-turn relation chi_dot = g tan(phi) / V).
+    dchi = chi - heading0_rad
+    rate_lo = (-prot.heading_change_rad - dchi) / tau
+    rate_hi = (prot.heading_change_rad - dchi) / tau
+    phi = np.clip(phi, np.arctan(rate_lo * v / c.g), np.arctan(rate_hi * v / c.g))
+    inset_v = prot.inset_fraction * (lim.speed_mps[1] - lim.speed_mps[0])
+    inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
+    v_lo, v_hi = lim.speed_mps[0] + inset_v, lim.speed_mps[1] - inset_v
+    g_lo, g_hi = lim.flight_path_rad[0] + inset_g, lim.flight_path_rad[1] - inset_g
+    m = 1.0 / c.inv_m
+
+    # Speed: thrust first, then the flight-path window.
+    drag = c.half_rho_s_cd0 * v * v + c.k_w2_over_half_rho_s * n * n / (v * v)
+    sin_g = np.sin(gamma)
+    vdot_lo, vdot_hi = (v_lo - v) / tau, (v_hi - v) / tau
+    vdot = (thrust - drag) / m - c.g * sin_g
+    vdot_target = np.clip(vdot, vdot_lo, vdot_hi)
+    thrust = np.clip(m * (vdot_target + c.g * sin_g) + drag, lim.thrust_n[0], lim.thrust_n[1])
+    # Flight-path angle at which the saturated thrust gives the target speed rate.
+    sin_eq = np.clip(((thrust - drag) / m - vdot_target) / c.g, -1.0, 1.0)
+    gamma_eq = np.arcsin(sin_eq)
+    slow = vdot < vdot_lo
+    fast = vdot > vdot_hi
+    g_hi_eff = np.where(slow, np.minimum(g_hi, gamma_eq), g_hi)
+    g_lo_eff = np.where(fast, np.maximum(g_lo, gamma_eq), g_lo)
+    g_lo_eff = np.minimum(g_lo_eff, g_hi_eff)
+
+    # Flight path: load factor.
+    cos_g, cos_p = np.cos(gamma), np.cos(phi)
+    gdot = c.g / v * (n * cos_p - cos_g)
+    gdot = np.clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
+    n = np.clip((v * gdot / c.g + cos_g) / cos_p, lim.load_factor[0], lim.load_factor[1])
+    return np.stack([phi, thrust, n], axis=-1)
+
+
+def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
+                        demands: NDArray[np.float64], dt_s: float, n_steps: int,
+                        protection: EnvelopeProtection | None = None,
+                        wind_mps: NDArray[np.float64] | None = None,
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Simulate every demand from the same state with envelope protection.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft.
+    state0 : ndarray, shape (6,)
+        Current state ``[x, y, z, gamma, chi, V]``.
+    demands : ndarray, shape (B, 3)
+        Held input demands ``[phi, T, n]``.
+    dt_s : float
+        Integration and output step, s.
+    n_steps : int
+        Number of steps.
+    protection : EnvelopeProtection, optional
+        Protection parameters (defaults).
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm): it carries the positions along.
+
+    Returns
+    -------
+    states : ndarray, shape (B, n_steps + 1, 6)
+    inputs : ndarray, shape (B, n_steps, 3)
+        The inputs actually applied on each step (zero-order hold).
+    """
+    prot = protection or EnvelopeProtection()
+    batch = demands.shape[0]
+    states = np.empty((n_steps + 1, batch, 6))
+    inputs = np.empty((n_steps, batch, 3))
+    x = np.broadcast_to(state0, (batch, 6)).astype(float)
+    states[0] = x
+    for i in range(n_steps):
+        u = protect_envelope(aircraft, x, demands, float(state0[4]), prot)
+        x = rk4_step(aircraft, x, u, dt_s, wind_mps)
+        inputs[i] = u
+        states[i + 1] = x
+    return states.transpose(1, 0, 2), inputs.transpose(1, 0, 2)
+
+
+def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
+                plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
+                step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
+                known_wind_mps: NDArray[np.float64] | None = None):
+    """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
+
+    In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
+    velocity (its air velocity plus the true wind, as satellite navigation measures it) and
+    inverts flatness on ``v_ground - known_wind_mps``; the aircraft is integrated in the true
+    wind, held over each output step.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The flown aircraft.
+    x : ndarray, shape (6,)
+        State at the first step.
+    u : ndarray, shape (3,)
+        Inputs applied before it (kept component-wise where the law gives a non-finite value).
+    plan : Plan
+        The plan tracked; past its end, its last sample.
+    i0 : int
+        Plan grid index of the first step.
+    n : int
+        Number of output steps.
+    integrate_last : bool
+        Integrate after the last step too (False at the end of the run).
+    gains : TrackingGains
+        Tracking-law gains and RK4 sub-steps.
+    step_s : float
+        Output step, s.
+    wind_mps : ndarray, shape (3,) or (n, 3), optional
+        The true wind at the aircraft, m/s: steady, or one value per output step held over it
+        (steady plus turbulence). Default calm.
+    known_wind_mps : ndarray, shape (3,), optional
+        The wind the tracking law assumes in its flatness inversion (the known steady wind),
+        m/s. Default calm.
+
+    Returns
+    -------
+    states : ndarray, shape (n, 6)
+        The state at each step.
+    inputs : ndarray, shape (n, 3)
+        The inputs applied from each step.
+    x, u : ndarray
+        State after the segment and the last inputs.
+    """
+    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
+    kp, kd = gains.position_per_s2, gains.velocity_per_s
+    h = step_s / gains.substeps
+    smp = plan.samples
+    last = plan.grid.n_steps
+    winds = wind_array("wind_mps", wind_mps, n)
+    known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
+    if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
+        raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
+                         f"got {known_wind_mps!r}")
+    states = np.empty((n, 6))
+    inputs = np.empty((n, 3))
+    for j in range(n):
+        i = min(i0 + j, last)
+        wind = None if winds is None else winds[j]
+        v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
+        a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
+                 + kd * (smp.velocity_mps[i] - v_now))
+        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
+        # Inputs within their limits first: the protection's load factor assumes a legal bank.
+        u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
+        u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
+                                     gains.envelope)[0],
+                    lo, hi)
+        states[j] = x
+        inputs[j] = u
+        if j < n - 1 or integrate_last:
+            for _ in range(gains.substeps):
+                x = rk4_step(aircraft, x, u, h, wind)
+    return states, inputs, x, u
+
+
+def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    cg = math.cos(x[3])
+    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
+                     x[5] * math.sin(x[3])])
+
+
