@@ -31,11 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
-from .aircraft import AircraftParams, rk4_step, wind_array
-from .candidates import EnvelopeProtection, protect_envelope
-from .flatness import flat_inputs
+from .aircraft import AircraftParams, wind_array
+from .candidates import EnvelopeProtection
 from .obstacles import ObstacleField, SphereObstacle
-from .planner import Plan, Planner, PlannerConfig
+from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
 from .world.motion import IntruderMotion, Motion
 from .world.surveillance import ReportLog, Surveillance
@@ -77,7 +76,7 @@ class ReplanRecord:
 
     t_s: float
     solve_ms: float
-    status: str
+    status: PlanStatus | str
     cost: float
     seed: str
     iterations: int
@@ -311,6 +310,13 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
 _TINY = 1e-9
 
 
+def _air_velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The air velocity of a state ``[x, y, z, gamma, chi, V]``, m/s, shape (3,)."""
+    cg = math.cos(x[3])
+    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
+                     x[5] * math.sin(x[3])])
+
+
 class _Target:
     """Something an aircraft must keep clear of, as the world knows it (the truth)."""
 
@@ -352,10 +358,10 @@ class _Flyer:
         self.streams: dict[str, Surveillance] = {}
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
-        self.fly = kernels.fly_segment_fast if planner.uses_kernels else fly_segment
+        self.fly = fly_segment
 
-    def ground_velocity(self, k: int) -> NDArray[np.float64]:
-        return _velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
+    def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
+        return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
 
 
 def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
@@ -363,16 +369,16 @@ def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
     def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         k_now = current_k[0]
         if t >= k_now * step_s - _TINY:
-            return flyer.x[:3].copy(), flyer.ground_velocity(k_now)
+            return flyer.x[:3].copy(), flyer.ground_air_velocity(k_now)
         if t <= 0.0:
-            v0 = _velocity(flyer.states[0]) + flyer.winds[0]
+            v0 = _air_velocity(flyer.states[0]) + flyer.winds[0]
             return flyer.states[0, :3] + v0 * t, v0
         f = t / step_s
         i = min(math.floor(f), k_now - 1)
         w = f - i
         p0 = flyer.states[i, :3]
         p1 = flyer.states[i + 1, :3] if i + 1 < k_now else flyer.x[:3]
-        v = _velocity(flyer.states[i]) + flyer.winds[i]
+        v = _air_velocity(flyer.states[i]) + flyer.winds[i]
         return p0 + w * (p1 - p0), v
     return state_at
 
@@ -644,42 +650,31 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     x, u : ndarray
         State after the segment and the last inputs.
     """
-    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    kp, kd = gains.position_per_s2, gains.velocity_per_s
-    h = step_s / gains.substeps
-    smp = plan.samples
-    last = plan.grid.n_steps
-    winds = wind_array("wind_mps", wind_mps, n)
     known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
     if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
                          f"got {known_wind_mps!r}")
-    states = np.empty((n, 6))
-    inputs = np.empty((n, 3))
-    for j in range(n):
-        i = min(i0 + j, last)
-        wind = None if winds is None else winds[j]
-        v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
-        a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
-                 + kd * (smp.velocity_mps[i] - v_now))
-        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
-        # Inputs within their limits first: the protection's load factor assumes a legal bank.
-        u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
-        u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
-                                     gains.envelope)[0],
-                    lo, hi)
-        states[j] = x
-        inputs[j] = u
-        if j < n - 1 or integrate_last:
-            for _ in range(gains.substeps):
-                x = rk4_step(aircraft, x, u, h, wind)
+    winds = wind_array("wind_mps", wind_mps, int(n))
+    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
+    kernels.load("tracking")
+    smp = plan.samples
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    states = np.empty((int(n), 6))
+    inputs = np.empty((int(n), 3))
+    kernels.need("_segment_kernel")(
+        x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
+        int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
+        float(gains.position_per_s2), float(gains.velocity_per_s),
+        np.ascontiguousarray(aircraft.limits.input_low),
+        np.ascontiguousarray(aircraft.limits.input_high),
+        kernels.cost_params(aircraft, None, wind_mps=known),
+        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
     return states, inputs, x, u
 
 
-def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    cg = math.cos(x[3])
-    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
-                     x[5] * math.sin(x[3])])
+def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
