@@ -474,6 +474,7 @@ BAD_CASES = {
                                      "heading_deg": 180},
         "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
                       "speed_mps": 30}, "radius_m": 150}]), "traffic[0].id", "unique"),
+    "reserved id": (_set(("obstacles", 0, "id"), "ownship"), "obstacles[0].id", "'ownship'"),
     "traffic on top of the ownship": (_set(("traffic",), [{
         "id": "uav2", "start": {"position_m": [100, 0, 1000], "speed_mps": 30,
                                 "heading_deg": 180},

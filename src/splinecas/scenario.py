@@ -350,6 +350,9 @@ def _scenario_problem(s: Scenario) -> tuple[str, str] | None:
     named = [(f"obstacles[{i}]", ob.id) for i, ob in enumerate(s.obstacles)]
     named += [(f"traffic[{i}]", tr.id) for i, tr in enumerate(s.traffic)]
     for where, ident in named:
+        if ident == "ownship":
+            return (f"{where}.id", "an id other than 'ownship' (the name the traffic aircraft "
+                    "use for the ownship)")
         if ident in first_use:
             return (f"{where}.id", f"a unique id, {ident!r} is already used by "
                     f"{first_use[ident]}")
