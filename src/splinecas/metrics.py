@@ -522,7 +522,18 @@ def write_obstacles_csv(result: SimulationResult, path: str | os.PathLike) -> Pa
 
 
 def read_obstacles_csv(path: str | os.PathLike) -> dict[str, dict[str, NDArray[np.float64]]]:
-    """Read an ``obstacles.csv`` back: per id, arrays ``t_s``, ``x_m``, ``y_m``, ``z_m``."""
+    """Read an ``obstacles.csv`` back.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A file written by :func:`write_obstacles_csv`.
+
+    Returns
+    -------
+    dict of str to dict of str to ndarray
+        Per id, float arrays ``t_s``, ``x_m``, ``y_m``, ``z_m`` (N,), in file order.
+    """
     import csv
 
     src = Path(path)

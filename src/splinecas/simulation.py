@@ -299,7 +299,19 @@ class TrackingGains:
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
-    """The :class:`PlannerConfig` a scenario's ``planner`` section asks for."""
+    """The :class:`PlannerConfig` a scenario's ``planner`` section asks for.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its ``planner`` section: horizon, step, basis, degree, control points).
+    **overrides
+        Further :class:`PlannerConfig` fields, overriding the scenario's.
+
+    Returns
+    -------
+    PlannerConfig
+    """
     ps = scenario.planner
     values: dict[str, Any] = {"horizon_s": ps.horizon_s, "step_s": ps.step_s, "basis": ps.basis,
                               "degree": ps.degree, "control_points": ps.control_points}

@@ -114,7 +114,19 @@ class Report:
 
 @dataclass
 class ReportLog:
-    """The reports one observer received of one target, in arrival order (for figures)."""
+    """The reports one observer received of one target, in arrival order (for figures).
+
+    Parameters
+    ----------
+    arrival_s : list of float, optional
+        Arrival times, s.
+    measured_s : list of float, optional
+        Times of the states reported, s.
+    position_m : list of ndarray, optional
+        Reported positions (3,), m.
+    velocity_mps : list of ndarray, optional
+        Reported velocities (3,), m/s.
+    """
 
     arrival_s: list[float] = field(default_factory=list)
     measured_s: list[float] = field(default_factory=list)

@@ -79,9 +79,17 @@ class TrafficAircraft:
 def pair_radius_m(radius_i_m: float | None, radius_j_m: float | None) -> float:
     """The zone kept between two aircraft, m.
 
-    ``None`` stands for the ownship (which has no ``radius_m`` of its own): the ownship and a
-    traffic aircraft keep that aircraft's ``radius_m``; two traffic aircraft keep the larger of
-    their two radii.
+    Parameters
+    ----------
+    radius_i_m, radius_j_m : float or None
+        The two aircraft's ``radius_m``, m; ``None`` stands for the ownship (which has no
+        ``radius_m`` of its own).
+
+    Returns
+    -------
+    float
+        The ownship and a traffic aircraft keep that aircraft's ``radius_m``; two traffic
+        aircraft keep the larger of their two radii.
     """
     radii = [r for r in (radius_i_m, radius_j_m) if r is not None]
     if not radii:
