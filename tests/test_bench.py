@@ -215,8 +215,9 @@ def test_run_quick_without_peers_prints_the_table(capsys, tmp_path):
     p50, p99 = float(row.group(2)), float(row.group(3))
     assert 0 < p50 <= p99
     assert "machine:" in text and "obstacles" in text and "grid points" in text
-    for count in (1, 4, 16, 64):
-        assert re.search(rf"^{count}\s+1\s+[\d.]+", text, re.M)
+    for count, kind in ((1, "random"), (4, "random"), (16, "random"), (64, "random"),
+                        (2000, "block")):
+        assert re.search(rf"^{count}\s+{kind}\s+1\s+[\d.]+", text, re.M), text
     report = json.loads(out_json.read_text())
     assert [r["method"] for r in report["summary"]] == ["splinecas"]
     assert report["summary"][0]["p50_ms"] == pytest.approx(p50, abs=0.051)

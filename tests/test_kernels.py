@@ -41,8 +41,10 @@ def test_numba_is_installed():
     assert kernels.AVAILABLE, "numba is a dependency: pip install -e ."
 
 
-def assert_close(fast, ref, rtol=RTOL):
-    """``|fast - ref| <= rtol * max|ref|`` per trailing component, same shape, same non-finite."""
+def assert_close(fast, ref, rtol=RTOL, atol=1e-12):
+    """``|fast - ref| <= rtol * max|ref| + atol`` per trailing component, same shape, same
+    non-finite (``atol``: the compiled cost drops obstacle penalties below 1e-30, see
+    ``CostConfig.obstacle_cutoff_m``)."""
     fast = np.asarray(fast, dtype=float)
     ref = np.asarray(ref, dtype=float)
     assert fast.shape == ref.shape
@@ -53,7 +55,8 @@ def assert_close(fast, ref, rtol=RTOL):
         return
     scale = np.max(np.where(ok, np.abs(ref), 0.0).reshape(-1, ref.shape[-1]), axis=0)
     err = np.abs(np.where(ok, fast, 0.0) - np.where(ok, ref, 0.0))
-    assert np.all(err <= rtol * scale), f"max error {np.max(err / np.maximum(scale, 1e-300))}"
+    assert np.all(err <= rtol * scale + atol), \
+        f"max error {np.max(err / np.maximum(scale, 1e-300))}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -228,8 +231,10 @@ def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, way
         assert_close(got[0], ref[0])
         for g_fast, g_ref in zip(got[1:], ref[1:], strict=True):
             assert_close(g_fast, g_ref)
-        assert_close(np.array(fast.terms(pos[b], vel[b], acc[b])),
-                     np.array(problem.terms(pos[b], vel[b], acc[b])))
+        # the compiled cost drops penalties below 1e-30 (CostConfig.obstacle_cutoff_m)
+        np.testing.assert_allclose(np.array(fast.terms(pos[b], vel[b], acc[b])),
+                                   np.array(problem.terms(pos[b], vel[b], acc[b])),
+                                   rtol=RTOL, atol=1e-12)
     assert fast(pos[0], vel[0], acc[0])[0] == fast.value_and_gradient(pos[0], vel[0], acc[0])[0]
 
 

@@ -221,3 +221,37 @@ def test_surface_direction_is_distance_gradient():
                                                       np.array([0.0]))
     assert d[0, 0] == pytest.approx(-5.0)
     np.testing.assert_array_equal(u[0, 0], [0.0, 0.0, 1.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# the k-d tree queries used to cull static obstacles
+
+
+def _brute_gaps(field, points):
+    rel = points[:, None, :] - field.centers_m[None]
+    return np.sqrt((rel**2).sum(-1)) - field.radii_m[None]  # (M, K)
+
+
+def test_static_near_and_static_margin_equal_brute_force():
+    rng = np.random.default_rng(4)
+    obstacles = [SphereObstacle(tuple(rng.uniform(-2000, 2000, 3)), float(rng.uniform(5, 80)),
+                                tuple(rng.normal(0, 5, 3)) if k % 7 == 0 else (0.0, 0.0, 0.0))
+                 for k in range(300)]
+    field = ObstacleField.from_obstacles(obstacles)
+    static = field.is_static
+    assert 0 < static.sum() < len(field)
+    points = rng.uniform(-2000, 2000, (40, 3))
+    gaps = _brute_gaps(field, points)
+    for distance in (0.0, 50.0, 300.0):
+        expected = np.flatnonzero(static & np.any(gaps <= distance, axis=0))
+        np.testing.assert_array_equal(field.static_near(points, distance), expected)
+    assert field.static_margin_m(points) == pytest.approx(gaps[:, static].min(), abs=1e-9)
+    # a point inside a static zone: negative margin
+    k = int(np.flatnonzero(static)[0])
+    inside = field.centers_m[k][None] + 0.5 * field.radii_m[k] * np.array([[1.0, 0, 0]])
+    assert field.static_margin_m(inside) == pytest.approx(-0.5 * field.radii_m[k], abs=1e-9)
+    empty = ObstacleField.from_obstacles([])
+    assert empty.static_near(points, 10.0).size == 0
+    assert empty.static_margin_m(points) == math.inf
+    np.testing.assert_array_equal(field.subset(np.array([3, 1])).ids,
+                                  (field.ids[1], field.ids[3]))

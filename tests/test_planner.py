@@ -526,3 +526,31 @@ def test_polish_budget(aircraft):
     full = Planner(aircraft, PlannerConfig(polish_max_iterations=200)).plan(
         CRUISE, 0.0, REFERENCE, SCENARIO_B)
     assert full.cost <= plan.cost
+
+
+# ---------------------------------------------------------------------------------------------
+# many static obstacles: culled with a k-d tree, the same plan
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_culling_many_static_obstacles_gives_the_plan_of_all_of_them(aircraft, monkeypatch,
+                                                                      seed):
+    """A block of 600 buildings (bench.run.building_block): the culled replan (the default
+    above CULL_ABOVE static obstacles) equals the replan on all of them, to the penalty
+    solver's tolerance (the sums over obstacles are rounded in another order); its margin is
+    measured to every obstacle (brute force here)."""
+    import splinecas.planner as planner_module
+    from splinecas.bench.run import building_block
+
+    obstacles = building_block(600, seed)
+    planner = Planner(aircraft)
+    culled = planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, obstacles)
+    monkeypatch.setattr(planner_module, "CULL_ABOVE", 10_000)
+    full = planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, obstacles)
+    assert culled.cost == pytest.approx(full.cost, rel=1e-6)
+    np.testing.assert_allclose(culled.samples.position_m, full.samples.position_m, atol=0.05)
+    assert (culled.status, culled.seed) == (full.status, full.seed)
+    # a detour (the reference runs into raised buildings; straight flight costs ~1e-19)
+    assert full.cost > 1e-4 and culled.safe
+    margins = predicted_margins(culled, obstacles)
+    assert culled.min_margin_m == pytest.approx(margins.min(), abs=1e-6)

@@ -110,6 +110,28 @@ class CostConfig:
         values.update(overrides)
         return cls(**values)
 
+    def obstacle_cutoff_m(self, tolerance: float = 1e-13) -> float:
+        """Margin beyond the buffer past which an obstacle's weighted penalty is below
+        ``tolerance`` at every grid point, m (inf without decay).
+
+        The compiled cost skips the penalty past the cutoff of 1e-30 (no exponential is
+        evaluated for far obstacles; the plans do not change), and the planner keeps only the
+        static obstacles within the cutoff of 1e-13 of its plan
+        (:meth:`splinecas.planner.Planner.plan`).
+        """
+        a, alpha = self.obstacle_scale * self.obstacle_weight, self.obstacle_decay_per_m
+        if a <= tolerance:
+            return self.obstacle_margin_min_m
+        if alpha <= 0.0:
+            return math.inf
+        # A exp(-alpha d) / d <= tol  <=  d >= (ln(A / tol) - ln d) / alpha, from d >= d_min
+        d = max(self.obstacle_margin_min_m, 1.0)
+        for _ in range(60):
+            d = max(d, (math.log(a / tolerance) - math.log(d)) / alpha)
+            if a * math.exp(-alpha * d) / d <= tolerance:
+                break
+        return d
+
     def __post_init__(self) -> None:
         for f in fields(self):
             real_number(f.name, getattr(self, f.name), non_negative=True)

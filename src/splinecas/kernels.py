@@ -68,6 +68,7 @@ class CostParams(NamedTuple):
     alpha_obs: float    # obstacle Yukawa decay, 1/m
     dmin_obs: float     # obstacle d_min, m
     curv_obs: float     # obstacle Yukawa curvature below d_min
+    cut_obs: float      # margin past which the obstacle penalty (< 1e-30) is dropped, m
     w_head: float       # terminal heading weight, 1/rad^2
     w_fpa: float        # terminal flight-path weight, 1/rad^2
     head_d: float       # desired terminal (air) heading, rad
@@ -138,6 +139,7 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
         dmin_obs=cfg.obstacle_margin_min_m,
         curv_obs=_yukawa_curvature(cfg.obstacle_scale, cfg.obstacle_decay_per_m,
                                    cfg.obstacle_margin_min_m),
+        cut_obs=cfg.obstacle_cutoff_m(1e-30),
         w_head=cfg.heading_weight, w_fpa=cfg.flight_path_weight,
         head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad), **model)
 
@@ -574,8 +576,9 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
-            dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            s_obs += _yukawa(dist - zone[o], a_o, alpha_o, dmin_o, curv_o)[0]
+            gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o]
+            if gap <= p.cut_obs:  # beyond it the penalty is below 1e-30
+                s_obs += _yukawa(gap, a_o, alpha_o, dmin_o, curv_o)[0]
     dh = _wrap(p.head_d - math.atan2(vy, vx))
     dg = p.gamma_d - gamma
     return s_lim, s_obs, True, p.w_head * dh * dh + p.w_fpa * dg * dg
@@ -660,6 +663,14 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+            if dist - zone[o] > p.cut_obs:  # the penalty is below 1e-30 there
+                if mode == 2:
+                    wobs[o, k] = 0.0
+                    wtan[o, k] = 0.0
+                    robs[o, k, 0] = 0.0
+                    robs[o, k, 1] = 0.0
+                    robs[o, k, 2] = 0.0
+                continue
             y_o, s_o, c_o = _yukawa(dist - zone[o], p.a_obs, p.alpha_obs, p.dmin_obs,
                                     p.curv_obs)
             s_obs += y_o

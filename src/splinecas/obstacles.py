@@ -4,15 +4,19 @@ An obstacle is a sphere (its protection zone) whose centre moves in a straight l
 velocity, ``center(t) = center_m + velocity_mps * t`` (the paper's straight projection; a static
 obstacle has zero velocity). It becomes known to the aircraft at ``appears_s`` (a pop-up).
 :class:`ObstacleField` holds many obstacles as arrays so that distances over (obstacle, time)
-are computed in one vectorised expression.
+are computed in one vectorised expression, and indexes its static obstacles with a k-d tree
+(:class:`scipy.spatial.cKDTree`) so that a planner can keep only those near a trajectory
+(:meth:`ObstacleField.static_near`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+import scipy.spatial
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import real_number
@@ -123,6 +127,70 @@ class ObstacleField:
         return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
                              pick(self.appears_s),
                              tuple(i for i, k in zip(self.ids, keep, strict=True) if k))
+
+    @cached_property
+    def is_static(self) -> NDArray[np.bool_]:
+        """Which obstacles do not move (zero velocity), (K,)."""
+        return ~np.any(self.velocities_mps != 0.0, axis=1)
+
+    @cached_property
+    def _static_tree(self) -> tuple[scipy.spatial.cKDTree, NDArray[np.intp]]:
+        index = np.flatnonzero(self.is_static)
+        return scipy.spatial.cKDTree(self.centers_m[index]), index
+
+    def static_near(self, points_m: ArrayLike, distance_m: float | ArrayLike
+                    ) -> NDArray[np.intp]:
+        """Indices (sorted) of the static obstacles whose surface comes within ``distance_m``
+        of any of the points (a k-d tree query, built once per field).
+
+        Parameters
+        ----------
+        points_m : array_like, shape (M, 3)
+            Positions, m.
+        distance_m : float or array_like, shape (M,)
+            Distance from the zone's surface, m (one per point, or one for all).
+
+        Returns
+        -------
+        ndarray of int
+            Indices into this field.
+        """
+        tree, index = self._static_tree
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if not index.size or not pts.shape[0]:
+            return np.zeros(0, dtype=np.intp)
+        reach = np.broadcast_to(np.asarray(distance_m, dtype=float) + self.radii_m[index].max(),
+                                (pts.shape[0],))
+        hits = tree.query_ball_point(pts, reach, return_sorted=False)
+        found = np.unique(np.concatenate([np.asarray(h, dtype=np.intp) for h in hits]))
+        if not found.size:
+            return found
+        # exact test on the candidates (the query used the largest radius)
+        cand = index[found]
+        rel = pts[:, None, :] - self.centers_m[cand][None]
+        gap = np.sqrt(np.einsum("mkj,mkj->mk", rel, rel)) - self.radii_m[cand][None]
+        return np.sort(cand[np.any(gap <= reach[:, None] - self.radii_m[index].max(), axis=0)])
+
+    def static_margin_m(self, points_m: ArrayLike) -> float:
+        """Smallest distance from the points to the surface of a static obstacle, m (negative
+        inside; inf without static obstacles): nearest centres from the k-d tree, then the
+        exact margin of every obstacle that can be that close."""
+        tree, index = self._static_tree
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if not index.size or not pts.shape[0]:
+            return float("inf")
+        d, _ = tree.query(pts, k=1)
+        radii = self.radii_m[index]
+        # no obstacle's margin is below min(d) - max(r); those within that of a point decide
+        near = self.static_near(pts, float(d.min() - radii.min()) + 1e-6)  # (rounding)
+        rel = pts[:, None, :] - self.centers_m[near][None]
+        return float((np.sqrt(np.einsum("mkj,mkj->mk", rel, rel)) - self.radii_m[near]).min())
+
+    def subset(self, keep: NDArray[np.bool_] | NDArray[np.intp]) -> ObstacleField:
+        """The obstacles selected by a boolean mask (K,) or an index array."""
+        mask = np.zeros(len(self), dtype=bool)
+        mask[keep] = True
+        return self if mask.all() else self._subset(mask)
 
     def centers_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Predicted centres at times ``t_s`` (N,), m; shape (K, N, 3)."""

@@ -60,6 +60,11 @@ class PlanStatus(enum.StrEnum):
 
 
 STATUSES = tuple(PlanStatus)
+
+CULL_ABOVE = 32
+"""With more static obstacles than this a replan runs on those near the aircraft's paths."""
+_CULL_SLACK_M = 0.0  # extra width of the first cull around the probes, m
+_CULL_ROUNDS = 3
 """Every :class:`PlanStatus`, in order."""
 
 
@@ -658,7 +663,54 @@ class Planner:
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
               field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
               wind: NDArray[np.float64]) -> Plan:
+        """One replan; with more than ``CULL_ABOVE`` static obstacles, on those that matter.
+
+        Static obstacles farther than the cost's cutoff (:meth:`CostConfig.obstacle_cutoff_m`,
+        where a penalty falls below 1e-13) from a trajectory do not change its cost, so the
+        replan runs on the static obstacles near the reference, the previous plan and the
+        current position (a k-d tree query, :meth:`ObstacleField.static_near`; moving
+        obstacles are always kept). The plan found is then checked against every static
+        obstacle: if it comes within the cutoff of one left out, that one joins and the replan
+        runs again (at most ``_CULL_ROUNDS`` times, then on all of them). The plan returned
+        is therefore planned with the exact cost of every obstacle near it; its
+        ``min_margin_m`` is measured to every obstacle.
+        """
         start = time.perf_counter()
+        if int(np.count_nonzero(field_.is_static)) <= CULL_ABOVE:
+            return self._plan_on(x, t0, reference, field_, u, previous, wind, start)
+        cfg = self.config
+        cutoff = cfg.cost.obstacle_buffer_m + cfg.cost.obstacle_cutoff_m()
+        every = max(1, round(2.0 / self.grid.step_s))  # probe points every 2 s
+        probes = [x[None, :3], reference.sample(t0 + self.grid.t_s[::every])[0]]
+        if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
+            probes.append(previous.samples.position_m[::every])
+        # between probes the paths move up to 1 s at the largest ground speed
+        slack = cutoff + _CULL_SLACK_M + (self.aircraft.limits.speed_mps[1]
+                                          + float(np.linalg.norm(wind))) * every * 0.5 * \
+            self.grid.step_s
+        keep = np.zeros(len(field_), dtype=bool)
+        keep[~field_.is_static] = True
+        keep[field_.static_near(np.vstack(probes), slack)] = True
+        for _ in range(_CULL_ROUNDS):
+            plan = self._plan_on(x, t0, reference, field_.subset(keep), u, previous, wind,
+                                 start)
+            near = field_.static_near(plan.samples.position_m, cutoff)
+            missing = near[~keep[near]]
+            if not missing.size:
+                break
+            keep[missing] = True
+        else:
+            plan = self._plan_on(x, t0, reference, field_, u, previous, wind, start)
+            return plan
+        # the margin to every static obstacle, not only those planned with
+        margin = min(plan.min_margin_m, field_.static_margin_m(plan.samples.position_m))
+        return replace(plan, min_margin_m=margin,
+                       solve_ms=(time.perf_counter() - start) * 1e3)
+
+    def _plan_on(self, x: NDArray[np.float64], t0: float, reference: Reference,
+                 field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
+                 wind: NDArray[np.float64], start: float) -> Plan:
+        """One replan on the obstacles ``field_``, timed from ``start``."""
         grid = self.grid
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
                                                                        u, previous, wind)
@@ -692,7 +744,8 @@ class Planner:
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
                     within, option.message, self.aircraft, wind, solved.stages)
         if status == PlanStatus.UNSAFE and self._fallback is not None:
-            finer = self._fallback._plan(x, t0, reference, field_, u, previous, wind)
+            finer = self._fallback._plan_on(x, t0, reference, field_, u, previous, wind,
+                                            time.perf_counter())
             if finer.safety_rank > plan.safety_rank:
                 plan = replace(finer, finer_basis=True, message=(
                     f"finer basis ({self.config.fallback_control_points} control points): "

@@ -79,6 +79,7 @@ __all__ = [
     "BenchSettings",
     "BlasThreads",
     "add_parser",
+    "building_block",
     "format_report",
     "machine_info",
     "random_obstacles",
@@ -89,6 +90,7 @@ __all__ = [
 ]
 
 OBSTACLE_COUNTS = (1, 4, 16, 64)
+BLOCK_COUNTS = (2000,)  # a block of buildings: static 30 m spheres (building_block)
 GRID_STEPS_S = (1.0, 0.2, 0.05)  # 100, 500, 2000 grid points over 100 s
 SPLINECAS = "splinecas"
 
@@ -406,45 +408,15 @@ class _CasadiVariant:
                             f"(the rest is IPOPT itself)")
 
 
-_BLAS_SETTERS = ("openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
-                 "scipy_openblas_set_num_threads", "openblas_set_num_threads64_")
-_BLAS_GETTERS = ("openblas_get_num_threads", "scipy_openblas_get_num_threads64_",
-                 "scipy_openblas_get_num_threads", "openblas_get_num_threads64_")
-
-
-def _openblas_libraries() -> dict[str, tuple[Any, Any]]:
-    """(setter, getter) C functions of every OpenBLAS loaded in this process, by path (Linux)."""
-    import ctypes
-    import re
-
-    try:
-        with open("/proc/self/maps") as fh:
-            paths = sorted({m for m in re.findall(r"(/\S+\.so[.\d]*)", fh.read())
-                            if "openblas" in Path(m).name.lower()})
-    except OSError:
-        return {}
-    out = {}
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        setter = next((getattr(lib, n) for n in _BLAS_SETTERS if hasattr(lib, n)), None)
-        getter = next((getattr(lib, n) for n in _BLAS_GETTERS if hasattr(lib, n)), None)
-        if setter is not None and getter is not None:
-            out[path] = (setter, getter)
-    return out
-
-
 class BlasThreads:
-    """Hold every loaded OpenBLAS (NumPy's, SciPy's, CasADi's) at a thread count.
+    """Hold every loaded BLAS (NumPy's, SciPy's, CasADi's OpenBLAS) at a thread count.
 
     The planner's matrices are small: with OpenBLAS's default of one thread per CPU a replan
     on a loaded 2-CPU machine was measured 3 to 5 times slower than with one thread.
-    ``OPENBLAS_NUM_THREADS`` only acts before NumPy is imported, so the libraries are found in
-    ``/proc/self/maps`` and set through their C API. Call :meth:`apply` again after a library
-    may have been loaded (CasADi loads its own with the first IPOPT solver); use as a context
-    manager to restore the previous counts.
+    ``OPENBLAS_NUM_THREADS`` only acts before NumPy is imported, so the libraries are limited
+    at run time with threadpoolctl. Call :meth:`apply` again after a library may have been
+    loaded (CasADi loads its own with the first IPOPT solver); use as a context manager to
+    restore the previous counts.
 
     Parameters
     ----------
@@ -454,28 +426,25 @@ class BlasThreads:
 
     def __init__(self, threads: int | None) -> None:
         self.threads = int(threads or 0)
-        self._before: dict[str, int] = {}
-        self._libs: dict[str, tuple[Any, Any]] = {}
+        self._limits: list[Any] = []
 
     def apply(self) -> list[int] | None:
-        """Set newly loaded libraries; return the thread counts in force (None if none)."""
-        import ctypes
+        """Limit the libraries loaded so far; return the BLAS thread counts in force (None if
+        no count is set or no BLAS is loaded)."""
+        from threadpoolctl import threadpool_info, threadpool_limits
 
         if not self.threads:
             return None
-        for path, (set_, get) in _openblas_libraries().items():
-            if path not in self._libs:
-                self._libs[path] = (set_, get)
-                self._before[path] = int(get())
-                set_(ctypes.c_int(self.threads))
-        return [int(get()) for _, get in self._libs.values()] or None
+        self._limits.append(threadpool_limits(limits=self.threads, user_api="blas"))
+        counts = [int(lib["num_threads"]) for lib in threadpool_info()
+                  if lib.get("user_api") == "blas"]
+        return counts or None
 
     def restore(self) -> None:
-        """Give every library its thread count from before :meth:`apply`."""
-        import ctypes
-
-        for path, (set_, _) in self._libs.items():
-            set_(ctypes.c_int(self._before[path]))
+        """Give every library its thread count from before the first :meth:`apply`."""
+        for limit in reversed(self._limits):
+            limit.restore_original_limits()
+        self._limits.clear()
 
     def __enter__(self) -> BlasThreads:
         import scipy.linalg  # noqa: F401  (loads SciPy's OpenBLAS)
@@ -595,6 +564,25 @@ def random_obstacles(count: int, seed: int, *, length_m: float = 3000.0,
     return [SphereObstacle(tuple(c[i]), float(r[i]), id=f"o{i}") for i in range(count)]
 
 
+def building_block(count: int, seed: int, *, altitude_m: float = 1000.0
+                   ) -> list[SphereObstacle]:
+    """``count`` static 30 m spheres on a jittered grid under and around a straight path.
+
+    A block of buildings: 50 columns 120 m apart along ``x`` from 400 m and rows 75 m apart
+    across ``y`` (centred on the path), centres 150 m below the path, except one in 30 (seeded)
+    raised to the path's altitude: at flight level the aircraft meets about
+    ``count / 30`` zones of 50 m (radius plus the cost's buffer), below it the rest.
+    """
+    rng = np.random.default_rng(seed)
+    rows = math.ceil(count / 50)
+    i, j = np.divmod(np.arange(count), rows)
+    x = 400.0 + 120.0 * i + rng.uniform(-20.0, 20.0, count)
+    y = 75.0 * (j - (rows - 1) / 2) + rng.uniform(-10.0, 10.0, count)
+    z = np.where(rng.uniform(size=count) < 1 / 30, altitude_m, altitude_m - 150.0)
+    return [SphereObstacle((float(x[k]), float(y[k]), float(z[k])), 30.0, id=f"b{k}")
+            for k in range(count)]
+
+
 def _median_ms(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
     """Median wall time of ``repeats`` calls, ms, and the last call's result."""
     times, out = [], None
@@ -623,11 +611,13 @@ def run_scaling(*, quick: bool, repeats: int, scenarios: Sequence[str],
     planner.plan(state, 0.0, ref, random_obstacles(1, 0))  # warm-up
     fixed_planner.plan(state, 0.0, ref, random_obstacles(1, 0))
     obstacle_rows = []
-    for count in OBSTACLE_COUNTS:
-        say(f"scaling: {count} obstacles")
+    cases = [(count, "random", random_obstacles) for count in OBSTACLE_COUNTS]
+    cases += [(count, "block", building_block) for count in BLOCK_COUNTS]
+    for count, kind, make in cases:
+        say(f"scaling: {count} obstacles ({kind})")
         medians, fixed, per_it, clear, iters, unsafe = [], [], [], [], [], 0
         for seed in range(fields):
-            obs = random_obstacles(count, seed)
+            obs = make(count, seed)
             t_ms, plan = _median_ms(lambda o=obs: planner.plan(state, 0.0, ref, o), repeats)
             t0_ms, _ = _median_ms(lambda o=obs: fixed_planner.plan(state, 0.0, ref, o),
                                   repeats)
@@ -638,7 +628,7 @@ def run_scaling(*, quick: bool, repeats: int, scenarios: Sequence[str],
             clear.append(plan.min_margin_m)
             iters.append(plan.iterations)
             unsafe += plan.status == "unsafe"
-        obstacle_rows.append({"obstacles": count, "fields": fields,
+        obstacle_rows.append({"obstacles": count, "kind": kind, "fields": fields,
                               "p50_ms": _percentile(medians, 50), "max_ms": max(medians),
                               "fixed_ms_p50": _percentile(fixed, 50),
                               "iterations_p50": _percentile(iters, 50),
@@ -744,13 +734,15 @@ def format_report(report: dict[str, Any]) -> str:
     scaling = report.get("scaling") or {}
     if scaling:
         lines += ["", "splinecas replan time against the number of obstacles "
-                      "(random static spheres around a straight path, seed-fixed; fixed ms: "
-                      "the same replan with the solver off, ms/iteration: the rest per solver "
-                      "iteration):"]
-        t = [("obstacles", "fields", "p50 ms", "max ms", "fixed ms", "iterations p50",
+                      "(random: static spheres of 40-120 m around a straight path; block: a "
+                      "block of 30 m buildings, see bench.run.building_block; seed-fixed; fixed "
+                      "ms: the same replan with the solver off, ms/iteration: the rest per "
+                      "solver iteration):"]
+        t = [("obstacles", "kind", "fields", "p50 ms", "max ms", "fixed ms", "iterations p50",
               "ms/iteration", "min clearance m", "unsafe")]
         for r in scaling["obstacles"]:
-            t.append((str(r["obstacles"]), str(r["fields"]), _f(r["p50_ms"]), _f(r["max_ms"]),
+            t.append((str(r["obstacles"]), r.get("kind", "random"), str(r["fields"]),
+                      _f(r["p50_ms"]), _f(r["max_ms"]),
                       _f(r["fixed_ms_p50"]), _f(r["iterations_p50"], 0),
                       _f(r["ms_per_iteration"], 2), _f(r["min_clearance_m"]),
                       str(r["unsafe"])))
