@@ -1,6 +1,6 @@
 """Tests for splinecas.aircraft against independent oracles.
 
-Oracles: the published Aerosonde values and the drag polar worked out by hand (ERRATA.md),
+Oracles: the published Aerosonde values and the drag polar worked out by hand (docs/errata.md),
 eq. (2) with the corrected flight-path row written out again here, SciPy's ``solve_ivp`` at
 ``rtol = 1e-10`` and the closed-form steady coordinated turn (radius ``V^2 / (g tan(phi))``).
 
@@ -36,7 +36,7 @@ DEG = math.pi / 180.0
 # --------------------------------------------------------------------------------------------
 
 def eq2_rhs(params: AircraftParams, state, inputs):
-    """x_dot of eq. (2) (ERRATA: gamma_dot uses cos(gamma)) for one state, plain math."""
+    """x_dot of eq. (2) (docs/errata.md: gamma_dot uses cos(gamma)) for one state, plain math."""
     _, _, _, gamma, chi, speed = (float(v) for v in state)
     phi, thrust, n = (float(v) for v in inputs)
     g, m = params.gravity_mps2, params.mass_kg
@@ -107,7 +107,7 @@ def test_derived_aerodynamics_match_hand_calculation(params):
     k = 1.0 / (math.pi * 0.9 * aspect)
     assert params.induced_drag_factor == pytest.approx(k, rel=1e-14)
     assert params.induced_drag_factor == pytest.approx(0.0232, abs=5e-5)
-    # cruise at 30 m/s, n = 1 (ERRATA: C_L about 0.48, drag about 13.4 N)
+    # cruise at 30 m/s, n = 1 (docs/errata.md: C_L about 0.48, drag about 13.4 N)
     c_l = 2 * 13.5 * 9.81 / (1.1116 * 0.55 * 30.0**2)
     assert c_l == pytest.approx(0.48, abs=5e-3)
     drag = 0.5 * 1.1116 * 0.55 * 30.0**2 * (0.0434 + k * c_l**2)

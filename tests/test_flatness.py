@@ -1,6 +1,6 @@
 """Tests for splinecas.flatness against independent oracles.
 
-Oracles: eq. (2) (flight-path row corrected, ERRATA.md) integrated with SciPy's ``solve_ivp``,
+Oracles: eq. (2) (flight-path row corrected, docs/errata.md) integrated with SciPy's ``solve_ivp``,
 with the flat output's velocity and acceleration written out here by the chain rule from the
 ODE right-hand side; the forward integration (``aircraft.integrate``) of the inputs that
 flatness computes along a spline trajectory; central finite differences for the Jacobians;

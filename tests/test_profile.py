@@ -1,6 +1,6 @@
 """Tests for splinecas.profile against independent oracles.
 
-Oracles: the eq. (26) closed form for the degree-6 Bezier (ERRATA.md), SciPy's ``BSpline``
+Oracles: the eq. (26) closed form for the degree-6 Bezier (docs/errata.md), SciPy's ``BSpline``
 evaluated with the control points from ``control_points()`` (rational splines as the
 quotient of two ``BSpline`` objects, derivatives by the quotient rule), numerical integration
 (``scipy.integrate.cumulative_simpson`` and ``quad``) and finite differences of the samples.

@@ -2,7 +2,8 @@
 
 Oracles: a naive Cox-de Boor recursion with the derivative recursion of eq. (17) written here,
 SciPy's ``BSpline`` with one-hot coefficients, geomdl's NURBS curves, the closed-form
-Bernstein polynomials of eq. (18) and their integrals (ERRATA.md), and ``scipy.integrate.quad``.
+Bernstein polynomials of eq. (18) and their integrals (docs/errata.md), and
+``scipy.integrate.quad``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Fixed-wing point-mass aircraft: parameters, limits, presets, dynamics and integration.
 
-The model is eq. (2) of the paper with the flight-path row corrected (``ERRATA.md``)::
+The model is eq. (2) of the paper with the flight-path row corrected (``docs/errata.md``)::
 
     x_dot     = V cos(gamma) cos(chi) + w_x
     y_dot     = V cos(gamma) sin(chi) + w_y
@@ -214,7 +214,7 @@ class AircraftParams:
 def aerosonde() -> AircraftParams:
     """The Aerosonde UAV (full fuel), the paper's aircraft.
 
-    Values and sources (see ``ERRATA.md``):
+    Values and sources (see ``docs/errata.md``):
 
     - mass 13.5 kg: AeroSim blockset Aerosonde model; Beard & McLain, *Small Unmanned Aircraft*,
       1st ed. (full fuel; 8.5 kg empty).
@@ -260,7 +260,13 @@ def preset_names() -> tuple[str, ...]:
 
 
 def get_preset(name: str) -> AircraftParams:
-    """The aircraft preset called ``name`` (see :func:`preset_names`)."""
+    """The aircraft preset called ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`preset_names`.
+    """
     try:
         return _PRESETS[name]()
     except KeyError:
@@ -334,8 +340,23 @@ def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray
              dt_s: float, wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """One classical Runge-Kutta step of length ``dt_s`` with the inputs (and wind) held.
 
-    Shapes as in :func:`derivative`; ``wind_mps`` (3,) m/s, default calm. Returns the new
-    state, shape (..., 6).
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    state : ndarray, shape (..., 6)
+        ``[x, y, z, gamma, chi, V]``.
+    inputs : ndarray, shape (..., 3)
+        ``[phi, T, n]``, broadcast against ``state``.
+    dt_s : float
+        Step, s.
+    wind_mps : ndarray, shape (3,) or (..., 3), optional
+        Wind in Earth axes, m/s (default calm).
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        The state after the step.
     """
     k1 = derivative(params, state, inputs, wind_mps)
     k2 = derivative(params, state + 0.5 * dt_s * k1, inputs, wind_mps)
@@ -408,7 +429,19 @@ def wind_array(name: str, wind_mps: ArrayLike | None,
                n_steps: int) -> NDArray[np.float64] | None:
     """Validate a wind given as None (calm), shape (3,) (steady) or (n_steps, 3) (per step).
 
-    Returns None or an array of shape (n_steps, 3) (a steady wind repeated).
+    Parameters
+    ----------
+    name : str
+        The argument's name, for the error message.
+    wind_mps : array_like or None
+        The wind, m/s.
+    n_steps : int
+        Number of steps.
+
+    Returns
+    -------
+    ndarray, shape (n_steps, 3), or None
+        The wind per step (a steady wind repeated), or None for calm air.
     """
     if wind_mps is None:
         return None

@@ -11,7 +11,7 @@ For a sampled local trajectory on the grid points ``k = 1..N``::
   clamp: a flat clamp has zero gradient, so a gradient solver that found itself inside a zone
   or past a limit could not leave; the quadratic keeps the value finite, the gradient pointing
   out and growing with the depth of the violation.
-- Limit margins (eq. 28, as corrected in ``ERRATA.md``): for a quantity ``x`` limited to
+- Limit margins (eq. 28, as corrected in ``docs/errata.md``): for a quantity ``x`` limited to
   ``[lo, hi]`` the two margins ``100 (x - lo) / (hi - lo)`` and ``100 (hi - x) / (hi - lo)``
   (percent of the interval) each get a penalty, for speed, flight-path angle, bank, load factor
   and thrust.

@@ -1,7 +1,7 @@
 """Differential flatness of the point-mass model: flat-output derivatives -> states and inputs.
 
 The flat output is the position ``(x, y, z)``. From its velocity ``v`` and acceleration ``a``
-every state and input of eq. (2) follows (``ERRATA.md``, eqs. 4-9). This module computes them
+every state and input of eq. (2) follows (``docs/errata.md``, eqs. 4-9). This module computes them
 through the *specific force* ``f = a + g e_z`` that lift and thrust must provide:
 
 - along the velocity, ``s = f . v / V = V_dot + g sin(gamma) = (T - D) / m``;
@@ -42,7 +42,29 @@ LIMITED_QUANTITIES = ("speed_mps", "flight_path_rad", "bank_rad", "load_factor",
 
 @dataclass(frozen=True)
 class FlatState:
-    """States and inputs recovered from the flat output, arrays of the input's batch shape."""
+    """States and inputs recovered from the flat output, arrays of the input's batch shape.
+
+    Parameters
+    ----------
+    speed_mps : ndarray
+        Airspeed, m/s.
+    flight_path_rad : ndarray
+        Air-relative flight-path angle, rad.
+    heading_rad : ndarray
+        Air-relative heading, rad.
+    speed_rate_mps2 : ndarray
+        Airspeed rate, m/s^2.
+    flight_path_rate_radps : ndarray
+        Flight-path rate, rad/s.
+    heading_rate_radps : ndarray
+        Heading rate, rad/s.
+    bank_rad : ndarray
+        Bank angle, rad.
+    load_factor : ndarray
+        Load factor.
+    thrust_n : ndarray
+        Thrust, N.
+    """
 
     speed_mps: NDArray[np.float64]
     flight_path_rad: NDArray[np.float64]
@@ -161,8 +183,18 @@ def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
                 wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """Inputs ``[phi, T, n]`` (..., 3) from ground velocity and acceleration; no input checks.
 
-    The fast path used inside the closed loop; see :func:`flat_state` for the checked one
-    (and the meaning of ``wind_mps``).
+    The unchecked form of :func:`flat_state`.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    velocity_mps : ndarray, shape (..., 3)
+        Ground velocity, m/s.
+    acceleration_mps2 : ndarray, shape (..., 3)
+        Acceleration, m/s^2.
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm).
     """
     k = _core(params, _air(velocity_mps, wind_mps), acceleration_mps2)
     return np.stack([k.phi, k.thrust, k.n], axis=-1)

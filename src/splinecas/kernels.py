@@ -116,8 +116,21 @@ def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
 def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
                 heading_d_rad: float = 0.0, flight_path_d_rad: float = 0.0,
                 wind_mps: NDArray[np.float64] | None = None) -> CostParams:
-    """The :class:`CostParams` of an aircraft, cost configuration (None: zero weights, for
-    the tracking law's flatness values), desired terminal angles and known wind."""
+    """The :class:`CostParams` of an aircraft and a cost.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft (drag polar, mass, gravity).
+    config : CostConfig or None
+        Weights and penalty shapes; None gives zero weights (the tracking law's flatness).
+    heading_d_rad : float
+        Desired terminal air heading, rad.
+    flight_path_d_rad : float
+        Desired terminal air flight-path angle, rad.
+    wind_mps : ndarray, shape (3,), optional
+        The known steady wind, m/s (default calm).
+    """
     from .aircraft import _constants
 
     c = _constants(aircraft)
@@ -146,7 +159,17 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
 
 def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
                    heading0_rad: float) -> ProtectParams:
-    """The :class:`ProtectParams` of an aircraft and envelope protection."""
+    """The :class:`ProtectParams` of an aircraft and envelope protection.
+
+    Parameters
+    ----------
+    aircraft : AircraftParams
+        The aircraft (limits, drag polar).
+    prot : EnvelopeProtection
+        The protection's settings.
+    heading0_rad : float
+        The heading the heading window is centred on, rad.
+    """
     from .aircraft import _constants
 
     c = _constants(aircraft)
@@ -1124,7 +1147,13 @@ def _dispatchers() -> dict[str, Any]:
 
 
 def need(name: str) -> Any:
-    """The compiled kernel ``name`` (compiled on its first call if :func:`load` did not)."""
+    """A compiled kernel (compiled on its first call if :func:`load` did not).
+
+    Parameters
+    ----------
+    name : str
+        The kernel body's name in this module (e.g. ``"_lm_kernel"``).
+    """
     return _dispatchers()[name]
 
 

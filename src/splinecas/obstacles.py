@@ -76,9 +76,20 @@ class SphereObstacle:
 class ObstacleField:
     """A set of spherical obstacles stored as arrays (K obstacles).
 
-    Build it with :meth:`from_obstacles`. Attributes are read-only arrays:
-    ``centers_m`` (K, 3), ``velocities_mps`` (K, 3), ``radii_m`` (K,), ``appears_s`` (K,)
-    and the tuple ``ids``.
+    Build it with :meth:`from_obstacles`; the arrays are read-only.
+
+    Parameters
+    ----------
+    centers_m : ndarray, shape (K, 3)
+        Centres at t = 0 s, m.
+    velocities_mps : ndarray, shape (K, 3)
+        Velocities, m/s.
+    radii_m : ndarray, shape (K,)
+        Protection radii, m.
+    appears_s : ndarray, shape (K,)
+        Times at which the obstacles become known, s.
+    ids : tuple of str
+        Identifiers.
     """
 
     centers_m: NDArray[np.float64]

@@ -184,15 +184,15 @@ class PlannerConfig:
         shape, not precision.
     fit_velocity_weight_s : float
         Weight of velocity errors (s) relative to position errors when fitting seeds.
+    fit_acceleration_weight_s2 : float
+        Weight of acceleration errors (s^2) when fitting candidates: a low-degree spline cannot
+        follow the sharp onset of an extreme manoeuvre, and without this term the least-squares
+        fit oscillates past the aircraft's limits.
     seed_scales : tuple of float
         Each candidate also seeds at these fractions of the way from the reference fit to the
         candidate's fit (1.0 is the candidate itself). A held extreme manoeuvre fitted over the
         whole horizon ends far from the reference and usually past a limit; what it offers the
         solver is its direction (left, right, over, under), which a fraction keeps.
-    fit_acceleration_weight_s2 : float
-        Weight of acceleration errors (s^2) when fitting candidates: a low-degree spline cannot
-        follow the sharp onset of an extreme manoeuvre, and without this term the least-squares
-        fit oscillates past the aircraft's limits.
     envelope : EnvelopeProtection
         Envelope protection used by the candidates.
     fallback_control_points : int or None
@@ -291,7 +291,7 @@ class PlannerConfig:
 class Plan:
     """A local trajectory over the horizon, with how it was found.
 
-    Attributes
+    Parameters
     ----------
     t0_s : float
         Start time, s.

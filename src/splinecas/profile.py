@@ -36,7 +36,19 @@ __all__ = ["ProfileGrid", "TrajectorySamples", "support_spans"]
 
 @dataclass(frozen=True)
 class TrajectorySamples:
-    """Sampled trajectory: arrays of shape (..., N + 1, 3) on the grid ``t_s`` (plan-relative)."""
+    """Sampled trajectory: arrays of shape (..., N + 1, 3) on the grid ``t_s`` (plan-relative).
+
+    Parameters
+    ----------
+    position_m : ndarray
+        Positions, m.
+    velocity_mps : ndarray
+        Velocities, m/s.
+    acceleration_mps2 : ndarray
+        Accelerations, m/s^2.
+    jerk_mps3 : ndarray
+        Jerks, m/s^3.
+    """
 
     position_m: NDArray[np.float64]
     velocity_mps: NDArray[np.float64]
@@ -256,14 +268,14 @@ class ProfileGrid:
             shape (..., N // every, 3); the two are told apart by their length.
         velocity_weight_s : float
             Weight ``w`` of velocity errors relative to position errors, s.
-        target_acceleration_mps2 : array_like, optional
-            Target accelerations, shaped like the targets.
-        acceleration_weight_s2 : float
-            Weight ``w_a`` of acceleration errors, s^2.
         operator : ndarray, optional
             A precomputed ``fit_matrix(velocity_weight_s, every, acceleration_weight_s2)``.
         every : int
             Fit every ``every``-th grid row (must divide N).
+        target_acceleration_mps2 : array_like, optional
+            Target accelerations, shaped like the targets.
+        acceleration_weight_s2 : float
+            Weight ``w_a`` of acceleration errors, s^2.
 
         Returns
         -------

@@ -153,15 +153,15 @@ class TrackingGains:
         ``k_p``, 1/s^2 (natural frequency squared).
     velocity_per_s : float
         ``k_d``, 1/s (twice the damping ratio times the natural frequency).
+    substeps : int
+        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
+        here, the model's time constants being seconds; halving the step changed no closest
+        approach of the built-in scenarios by more than 1 cm).
     envelope : EnvelopeProtection
         Envelope protection applied to the tracking law's inputs (the candidates' law of
         :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
         a heading window): however bad the plan, the flown aircraft does not leave its speed
         and flight-path envelope, so it can neither stall nor overspeed.
-    substeps : int
-        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
-        here, the model's time constants being seconds; halving the step changed no closest
-        approach of the built-in scenarios by more than 1 cm).
     """
 
     position_per_s2: float = 0.16

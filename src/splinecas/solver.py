@@ -37,8 +37,16 @@ __all__ = ["AffineTrajectory", "SolveResult", "levenberg_marquardt"]
 class AffineTrajectory:
     """Sampled trajectory as an affine map of the free coefficients, rows 1..N of the grid.
 
-    ``position = pos0 + P @ z`` (and likewise velocity with ``V``, acceleration with ``A``),
-    ``P, V, A`` of shape (N, n_free), offsets of shape (N, 3).
+    ``position = pos0 + P @ z`` (and likewise velocity with ``V``, acceleration with ``A``).
+
+    Parameters
+    ----------
+    pos0, vel0, acc0 : ndarray, shape (N, 3)
+        Offsets (the initial conditions' part), m, m/s, m/s^2.
+    p, v, a : ndarray, shape (N, n_free)
+        Maps of the free coefficients.
+    spans : ndarray of int, optional
+        :func:`splinecas.profile.support_spans` of ``v`` and ``a``, if precomputed.
     """
 
     pos0: NDArray[np.float64]
@@ -55,7 +63,25 @@ class AffineTrajectory:
 
 @dataclass(frozen=True)
 class SolveResult:
-    """Outcome of :func:`levenberg_marquardt`."""
+    """Outcome of :func:`levenberg_marquardt`.
+
+    Parameters
+    ----------
+    z : ndarray, shape (n_free, 3)
+        The coefficients found.
+    cost : float
+        Their cost.
+    iterations : int
+        Iterations taken.
+    status : str
+        ``"optimal"``, ``"iteration-limit"`` or ``"time-limit"``.
+    message : str
+        Why the solve stopped.
+    hessian : ndarray or None
+        The last model Hessian.
+    terms : CostTerms or None
+        The cost terms at ``z``.
+    """
 
     z: NDArray[np.float64]
     cost: float

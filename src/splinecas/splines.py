@@ -19,7 +19,7 @@ with the convention ``0 / 0 = 0``. Its derivatives follow eq. (17)::
 
     N_i,p^(k) = p (N_i,p-1^(k-1) / (u_{i+p} - u_i) - N_{i+1},p-1^(k-1) / (u_{i+p+1} - u_{i+1}))
 
-The rational (NURBS) basis is eq. (12) as corrected in ``ERRATA.md`` (the printed extra
+The rational (NURBS) basis is eq. (12) as corrected in ``docs/errata.md`` (the printed extra
 ``C_i`` is a typo)::
 
     R_i,p(tau) = w_i N_i,p(tau) / W(tau),     W(tau) = sum_j w_j N_j,p(tau)
@@ -31,7 +31,7 @@ and its derivatives come from differentiating ``w_i N_i = R_i W`` with Leibniz' 
 
 A Bezier curve of degree ``p`` is the special case ``U = [0]*(p+1) + [1]*(p+1)`` with unit
 weights; its basis is the Bernstein basis ``B_i,p(tau) = binom(p, i) tau^i (1 - tau)^(p-i)``
-(eq. 18 for ``p = 6``). The position profile needs the *cumulative* integral (``ERRATA.md``,
+(eq. 18 for ``p = 6``). The position profile needs the *cumulative* integral (``docs/errata.md``,
 eq. 22): ``integral_a^tau N_i(s) ds``; for the Bernstein basis on ``[0, 1]``::
 
     integral_0^tau B_i,p(s) ds = 1 / (p + 1) * sum_{j=i+1..p+1} B_j,p+1(tau)
@@ -433,7 +433,7 @@ def integral_matrix(
     """Cumulative integrals of the basis functions from the start of the parameter range.
 
     Entry ``[k, i]`` is ``integral_a^{tau_k} N_i,p(s) ds`` (or ``R_i,p`` with weights), with
-    ``a = knots[p]``: the cumulative form of eq. (22) required by ``ERRATA.md``. For a
+    ``a = knots[p]``: the cumulative form of eq. (22) required by ``docs/errata.md``. For a
     degree-``p`` Bernstein basis on ``[0, 1]`` this is
     ``1/(p+1) * sum_{j=i+1..p+1} B_j,p+1(tau)``. On a horizon ``t_h`` the position is
     ``x = x_0 + t_h * integral_matrix(...) @ c`` for ``tau = t / t_h``.
