@@ -232,12 +232,17 @@ class CostProblem:
     @cached_property
     def _arrays(self) -> tuple[NDArray[np.float64], ...]:
         """The kernels' arrays after the scalars: limits, reference, centres, zone radii."""
+        # writable C-contiguous copies: one array type per argument, so that nothing compiles
+        # again for read-only or strided inputs (ObstacleField's arrays are read-only)
         n = self.desired_position_m.shape[0]
-        centers = np.ascontiguousarray(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
-        zone = np.asarray(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
-        return (self.limit_table, np.ascontiguousarray(self.desired_position_m, dtype=float),
-                np.ascontiguousarray(self.desired_velocity_mps, dtype=float), centers,
-                np.ascontiguousarray(zone))
+        centers = np.array(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
+        zone = np.array(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
+        return (self.limit_table, np.array(self.desired_position_m, dtype=float),
+                np.array(self.desired_velocity_mps, dtype=float), centers, zone)
+
+    @cached_property
+    def _radii(self) -> NDArray[np.float64]:
+        return np.array(self.obstacle_radii_m, dtype=float)
 
     @property
     def n_obstacles(self) -> int:
@@ -259,7 +264,7 @@ class CostProblem:
         """
         lim, _, _, centers, _ = self._arrays
         margin, within = kernels.need("_safety_kernel")(
-            self.params, lim, centers, np.ascontiguousarray(self.obstacle_radii_m, dtype=float),
+            self.params, lim, centers, self._radii,
             _f64(pos), _f64(vel), _f64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
         return float(margin), bool(within)
 
