@@ -459,3 +459,21 @@ def test_fly_segment_equals_the_oracles_tracking_law():
         got = fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last, gains, 0.2)
         for a, b in zip(got, ref, strict=True):
             assert_close(a, b)
+
+
+def test_the_compile_notice_shows_only_when_compiling(tmp_path):
+    """A cold Numba cache: one line on stderr naming the part; warm: silent (cache=True)."""
+    import os
+
+    code = "from splinecas import kernels; print(kernels.load('tracking') >= 0)"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    assert first.stderr.strip() == ("splinecas: compiling the tracking's kernels, once, "
+                                    f"~{kernels.COMPILE_ESTIMATE_S['tracking']} s")
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, timeout=600)
+    assert second.returncode == 0, second.stderr
+    assert second.stderr.strip() == ""
+    assert any(tmp_path.rglob("*.nbi"))  # the index files of Numba's cache

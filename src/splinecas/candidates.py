@@ -116,8 +116,8 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
     inputs : ndarray, shape (B, n_steps, 3)
         The inputs actually applied on each step (zero-order hold).
     """
-    x0 = np.ascontiguousarray(state0, dtype=float)
-    dem = np.ascontiguousarray(demands, dtype=float)
+    x0 = kernels.carray(state0)
+    dem = kernels.carray(demands)
     n = int(n_steps)
     states = np.empty((dem.shape[0], n + 1, 6))
     inputs = np.empty((dem.shape[0], n, 3))
@@ -166,8 +166,8 @@ def candidate_fit_targets(aircraft: AircraftParams, state0: NDArray[np.float64],
     -------
     ndarray, shape (3 n_steps, 3 B)
     """
-    x0 = np.ascontiguousarray(state0, dtype=float)
-    dem = np.ascontiguousarray(demands, dtype=float)
+    x0 = kernels.carray(state0)
+    dem = kernels.carray(demands)
     n, batch = int(n_steps), dem.shape[0]
     fit = np.empty((3 * n, 3 * batch))
     kernels.need("_simulate_kernel")(
@@ -181,4 +181,4 @@ def _wind3(wind_mps: NDArray[np.float64] | None) -> NDArray[np.float64]:
     """A steady wind as a float64 array (3,) (zeros for calm air)."""
     if wind_mps is None:
         return np.zeros(3)
-    return np.ascontiguousarray(wind_mps, dtype=np.float64).reshape(3)
+    return kernels.carray(np.reshape(wind_mps, 3))

@@ -336,6 +336,4 @@ class CostProblem:
         return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """float64 without copying (the kernels take any strides)."""
-    return np.asarray(a, dtype=np.float64)
+_f64 = kernels.carray

@@ -42,8 +42,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .candidates import EnvelopeProtection
     from .cost import CostConfig
 
-__all__ = ["AVAILABLE", "LM_STATE", "CostParams", "ProtectParams", "cost_params", "load",
-           "need", "protect_params"]
+__all__ = ["AVAILABLE", "LM_STATE", "CostParams", "ProtectParams", "carray", "cost_params",
+           "load", "need", "protect_params"]
 
 AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 """Whether Numba is installed (checked without importing it)."""
@@ -105,6 +105,18 @@ class ProtectParams(NamedTuple):
 LM_STATE = np.dtype([("cost", "f8"), ("mu", "f8"), ("nu", "f8"), ("iterations", "i8"),
                      ("status", "i8"), ("initialised", "i8")])
 """The Levenberg-Marquardt state carried between calls of the solve kernel."""
+
+
+def carray(a: Any) -> NDArray[np.float64]:
+    """``a`` as a writable C-contiguous float64 array (a copy only if it is not one already).
+
+    Every array reaches the kernels in this one layout, so that each kernel compiles for one
+    signature (a read-only or strided array is another Numba type: another compilation).
+    """
+    if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+            and a.flags.writeable):
+        return a
+    return np.array(a, dtype=np.float64, order="C")
 
 
 def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
@@ -1122,8 +1134,9 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_pro
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
-COMPILE_ESTIMATE_S = 40
-"""Seconds the first compilation took on a loaded 2-core machine (the notice's ~N)."""
+COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
+"""Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
+time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
 
 
 @functools.cache
@@ -1176,8 +1189,9 @@ def _cache_is_warm(names: tuple[str, ...]) -> bool:
     return True
 
 
-_PLANNER_KERNELS = ("_simulate_kernel", "_vg_kernel", "_batch_kernel", "_safety_kernel",
-                    "_argmin_kernel", "_vgc_kernel", "_lm_kernel")
+_PLANNER_KERNELS = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
+                    "_lm_kernel")
+_GRADIENT_KERNELS = ("_vg_kernel",)
 _TRACKING_KERNELS = ("_segment_kernel",)
 _loaded: set[str] = set()
 
@@ -1187,11 +1201,13 @@ def load(part: str = "planner") -> float:
 
     Parameters
     ----------
-    part : {"planner", "tracking"}
+    part : {"planner", "gradient", "tracking"}
         ``"planner"``: the candidates, the cost, the seed choice, the safety check and the
-        solver (a :class:`~splinecas.planner.Planner` calls this when it is built, so that no
-        replan's ``solve_ms`` includes compilation); ``"tracking"``: the closed loop's tracking
-        law (:func:`splinecas.simulation.fly_segment`).
+        Levenberg-Marquardt solver (a :class:`~splinecas.planner.Planner` calls this when it
+        is built, so that no replan's ``solve_ms`` includes compilation); ``"gradient"``: the
+        cost's value and gradient (for SciPy's L-BFGS-B solver); ``"tracking"``: the closed
+        loop's tracking law (:func:`splinecas.simulation.fly_segment`). Kernels no part uses
+        (the Gauss-Newton curvature for diagnostics) compile on their first call.
 
     Returns
     -------
@@ -1205,21 +1221,22 @@ def load(part: str = "planner") -> float:
     """
     if part in _loaded:
         return 0.0
-    names = {"planner": _PLANNER_KERNELS, "tracking": _TRACKING_KERNELS}.get(part)
+    names = {"planner": _PLANNER_KERNELS, "gradient": _GRADIENT_KERNELS,
+             "tracking": _TRACKING_KERNELS}.get(part)
     if names is None:
-        raise ValueError(f"part: expected 'planner' or 'tracking', got {part!r}")
+        raise ValueError(f"part: expected 'planner', 'gradient' or 'tracking', got {part!r}")
     start = time.perf_counter()
     _dispatchers()
     if not _cache_is_warm(names):
-        print(f"splinecas: compiling the {part}'s kernels, once, ~{COMPILE_ESTIMATE_S} s",
-              file=sys.stderr, flush=True)
-    (_warm_planner if part == "planner" else _warm_tracking)()
+        print(f"splinecas: compiling the {part}'s kernels, once, "
+              f"~{COMPILE_ESTIMATE_S[part]} s", file=sys.stderr, flush=True)
+    {"planner": _warm_planner, "gradient": _warm_gradient, "tracking": _warm_tracking}[part]()
     _loaded.add(part)
     return time.perf_counter() - start
 
 
 def _warm_planner() -> None:
-    """One tiny call per kernel with each argument layout the planner passes."""
+    """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`)."""
     from .aircraft import aerosonde
     from .candidates import EnvelopeProtection, candidate_demands
     from .cost import CostConfig
@@ -1239,29 +1256,27 @@ def _warm_planner() -> None:
     e[0, 0] = 30.0
     c = np.zeros((1, 1, 3))
     zone = np.zeros(1)
-    k["_vg_kernel"](p, lim, e, e, c, zone, e, e, e, e.copy(), e.copy(), e.copy())
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
-    strided = np.zeros((1, 2, 3))[:, 1:]  # the planner passes samples[:, 1:] views
-    k["_batch_kernel"](p, lim, e, e, c, zone, strided, strided, strided, np.empty((1, 5)))
-    for view in (e, np.zeros((2, 3))[1:]):  # grid samples are passed as [1:] views
-        k["_safety_kernel"](p, lim, c, zone, view, view, view, np.zeros(5))
+    k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
     e2 = np.zeros((2, 3))
-    # the planner passes strided views of one product (Planner._coarse_samples)
-    for batch in (e2[None], np.zeros((3, 2, 2, 3)).transpose(0, 2, 1, 3)[0]):
-        k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, batch, batch, batch,
-                            1e-9)
-    for view in (e, np.zeros((2, 3))[1:]):
-        k["_vgc_kernel"](p, lim, e, e, c, zone, view, view, view, e.copy(), e.copy(), e.copy(),
-                         np.empty((1, 5, 3)), np.empty((1, 5, 3)), np.empty((1, 5)),
-                         np.empty((1, 3, 3)), np.empty((3, 3)))
-    spans = np.array([[0, 1, 0, 1]])
-    for writable in (True, False):  # the coarse maps are copies, the full grid's frozen
-        pf = np.ones((1, 1))
-        pf.setflags(write=writable)
-        spans.setflags(write=writable)
-        k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)),
-                        np.zeros(1, LM_STATE), np.zeros(5), e, e, e, np.ones((1, 1)), pf, pf,
-                        pf, spans, np.eye(3), p, lim, e, e, c, zone, 0, 0, 1e-7)
+    k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, e2[None], e2[None], e2[None],
+                        1e-9)
+    pf = np.ones((1, 1))
+    k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
+                    np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
+                    p, lim, e, e, c, zone, 0, 0, 1e-7)
+
+
+def _warm_gradient() -> None:
+    """The value-and-gradient kernel (SciPy's L-BFGS-B solver uses it)."""
+    from .aircraft import aerosonde
+    from .cost import CostConfig
+
+    e = np.zeros((1, 3))
+    e[0, 0] = 30.0
+    need("_vg_kernel")(cost_params(aerosonde(), CostConfig()),
+                       np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5]), e, e, np.zeros((1, 1, 3)),
+                       np.zeros(1), e, e, e, e.copy(), e.copy(), e.copy())
 
 
 def _warm_tracking() -> None:

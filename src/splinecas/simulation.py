@@ -314,7 +314,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
                          f"got {known_wind_mps!r}")
     winds = wind_array("wind_mps", wind_mps, int(n))
-    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
+    winds = np.zeros((0, 3)) if winds is None else _f64(winds)
     kernels.load("tracking")
     smp = plan.samples
     x = np.array(x, dtype=float)
@@ -325,16 +325,13 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
         int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
         float(gains.position_per_s2), float(gains.velocity_per_s),
-        np.ascontiguousarray(aircraft.limits.input_low),
-        np.ascontiguousarray(aircraft.limits.input_high),
+        _f64(aircraft.limits.input_low), _f64(aircraft.limits.input_high),
         kernels.cost_params(aircraft, None, wind_mps=known),
         kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
     return states, inputs, x, u
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
+_f64 = kernels.carray
 
 def _replan(planner: Planner, x, t: float, scenario: Scenario, field_: ObstacleField, u,
             plan: Plan | None, reason: str, records: list[ReplanRecord]) -> Plan:

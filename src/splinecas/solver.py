@@ -146,7 +146,8 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         st[0]["initialised"] = 2
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
+    spans = np.array(spans, dtype=np.int64, order="C")  # writable: one kernel signature
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), _f64(pf.T), pf,
             vf, af, spans, _f64(h_track), problem.params, *problem._arrays)
     max_it = int(max_iterations)
     timed_out = False
@@ -170,5 +171,4 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                        CostTerms(*(float(t) for t in terms)))
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.ascontiguousarray(a, dtype=np.float64)
+_f64 = kernels.carray
