@@ -41,8 +41,10 @@ def test_numba_is_installed():
     assert kernels.AVAILABLE, "numba is a dependency: pip install -e ."
 
 
-def assert_close(fast, ref, rtol=RTOL):
-    """``|fast - ref| <= rtol * max|ref|`` per trailing component, same shape, same non-finite."""
+def assert_close(fast, ref, rtol=RTOL, atol=1e-12):
+    """``|fast - ref| <= rtol * max|ref| + atol`` per trailing component, same shape, same
+    non-finite (``atol``: the compiled cost drops obstacle penalties below 1e-30, see
+    ``CostConfig.obstacle_cutoff_m``)."""
     fast = np.asarray(fast, dtype=float)
     ref = np.asarray(ref, dtype=float)
     assert fast.shape == ref.shape
@@ -53,7 +55,8 @@ def assert_close(fast, ref, rtol=RTOL):
         return
     scale = np.max(np.where(ok, np.abs(ref), 0.0).reshape(-1, ref.shape[-1]), axis=0)
     err = np.abs(np.where(ok, fast, 0.0) - np.where(ok, ref, 0.0))
-    assert np.all(err <= rtol * scale), f"max error {np.max(err / np.maximum(scale, 1e-300))}"
+    assert np.all(err <= rtol * scale + atol), \
+        f"max error {np.max(err / np.maximum(scale, 1e-300))}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -228,8 +231,10 @@ def test_cost_value_and_gradient_match_reference(planner, seed, n_obstacles, way
         assert_close(got[0], ref[0])
         for g_fast, g_ref in zip(got[1:], ref[1:], strict=True):
             assert_close(g_fast, g_ref)
-        assert_close(np.array(fast.terms(pos[b], vel[b], acc[b])),
-                     np.array(problem.terms(pos[b], vel[b], acc[b])))
+        # the compiled cost drops penalties below 1e-30 (CostConfig.obstacle_cutoff_m)
+        np.testing.assert_allclose(np.array(fast.terms(pos[b], vel[b], acc[b])),
+                                   np.array(problem.terms(pos[b], vel[b], acc[b])),
+                                   rtol=RTOL, atol=1e-12)
     assert fast(pos[0], vel[0], acc[0])[0] == fast.value_and_gradient(pos[0], vel[0], acc[0])[0]
 
 
@@ -454,3 +459,21 @@ def test_fly_segment_equals_the_oracles_tracking_law():
         got = fly_segment(scenario.aircraft, x0, u0, plan, i0, 60, integrate_last, gains, 0.2)
         for a, b in zip(got, ref, strict=True):
             assert_close(a, b)
+
+
+def test_the_compile_notice_shows_only_when_compiling(tmp_path):
+    """A cold Numba cache: one line on stderr naming the part; warm: silent (cache=True)."""
+    import os
+
+    code = "from splinecas import kernels; print(kernels.load('tracking') >= 0)"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    assert first.stderr.strip() == ("splinecas: compiling the tracking's kernels, once, "
+                                    f"~{kernels.COMPILE_ESTIMATE_S['tracking']} s")
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                            text=True, timeout=600)
+    assert second.returncode == 0, second.stderr
+    assert second.stderr.strip() == ""
+    assert any(tmp_path.rglob("*.nbi"))  # the index files of Numba's cache

@@ -11,7 +11,7 @@ For a sampled local trajectory on the grid points ``k = 1..N``::
   clamp: a flat clamp has zero gradient, so a gradient solver that found itself inside a zone
   or past a limit could not leave; the quadratic keeps the value finite, the gradient pointing
   out and growing with the depth of the violation.
-- Limit margins (eq. 28, as corrected in ``ERRATA.md``): for a quantity ``x`` limited to
+- Limit margins (eq. 28, as corrected in ``docs/errata.md``): for a quantity ``x`` limited to
   ``[lo, hi]`` the two margins ``100 (x - lo) / (hi - lo)`` and ``100 (hi - x) / (hi - lo)``
   (percent of the interval) each get a penalty, for speed, flight-path angle, bank, load factor
   and thrust.
@@ -109,6 +109,28 @@ class CostConfig:
                   "limit_decay_per_pct": 0.5}
         values.update(overrides)
         return cls(**values)
+
+    def obstacle_cutoff_m(self, tolerance: float = 1e-13) -> float:
+        """Margin beyond the buffer past which an obstacle's weighted penalty is below
+        ``tolerance`` at every grid point, m (inf without decay).
+
+        The compiled cost skips the penalty past the cutoff of 1e-30 (no exponential is
+        evaluated for far obstacles; the plans do not change), and the planner keeps only the
+        static obstacles within the cutoff of 1e-13 of its plan
+        (:meth:`splinecas.planner.Planner.plan`).
+        """
+        a, alpha = self.obstacle_scale * self.obstacle_weight, self.obstacle_decay_per_m
+        if a <= tolerance:
+            return self.obstacle_margin_min_m
+        if alpha <= 0.0:
+            return math.inf
+        # A exp(-alpha d) / d <= tol  <=  d >= (ln(A / tol) - ln d) / alpha, from d >= d_min
+        d = max(self.obstacle_margin_min_m, 1.0)
+        for _ in range(60):
+            d = max(d, (math.log(a / tolerance) - math.log(d)) / alpha)
+            if a * math.exp(-alpha * d) / d <= tolerance:
+                break
+        return d
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -210,12 +232,17 @@ class CostProblem:
     @cached_property
     def _arrays(self) -> tuple[NDArray[np.float64], ...]:
         """The kernels' arrays after the scalars: limits, reference, centres, zone radii."""
+        # writable C-contiguous copies: one array type per argument, so that nothing compiles
+        # again for read-only or strided inputs (ObstacleField's arrays are read-only)
         n = self.desired_position_m.shape[0]
-        centers = np.ascontiguousarray(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
-        zone = np.asarray(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
-        return (self.limit_table, np.ascontiguousarray(self.desired_position_m, dtype=float),
-                np.ascontiguousarray(self.desired_velocity_mps, dtype=float), centers,
-                np.ascontiguousarray(zone))
+        centers = np.array(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
+        zone = np.array(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
+        return (self.limit_table, np.array(self.desired_position_m, dtype=float),
+                np.array(self.desired_velocity_mps, dtype=float), centers, zone)
+
+    @cached_property
+    def _radii(self) -> NDArray[np.float64]:
+        return np.array(self.obstacle_radii_m, dtype=float)
 
     @property
     def n_obstacles(self) -> int:
@@ -237,7 +264,7 @@ class CostProblem:
         """
         lim, _, _, centers, _ = self._arrays
         margin, within = kernels.need("_safety_kernel")(
-            self.params, lim, centers, np.ascontiguousarray(self.obstacle_radii_m, dtype=float),
+            self.params, lim, centers, self._radii,
             _f64(pos), _f64(vel), _f64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
         return float(margin), bool(within)
 
@@ -309,6 +336,4 @@ class CostProblem:
         return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """float64 without copying (the kernels take any strides)."""
-    return np.asarray(a, dtype=np.float64)
+_f64 = kernels.carray

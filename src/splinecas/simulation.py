@@ -280,15 +280,15 @@ class TrackingGains:
         ``k_p``, 1/s^2 (natural frequency squared).
     velocity_per_s : float
         ``k_d``, 1/s (twice the damping ratio times the natural frequency).
+    substeps : int
+        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
+        here, the model's time constants being seconds; halving the step changed no closest
+        approach of the built-in scenarios by more than 1 cm).
     envelope : EnvelopeProtection
         Envelope protection applied to the tracking law's inputs (the candidates' law of
         :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
         a heading window): however bad the plan, the flown aircraft does not leave its speed
         and flight-path envelope, so it can neither stall nor overspeed.
-    substeps : int
-        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
-        here, the model's time constants being seconds; halving the step changed no closest
-        approach of the built-in scenarios by more than 1 cm).
     """
 
     position_per_s2: float = 0.16
@@ -667,7 +667,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
                          f"got {known_wind_mps!r}")
     winds = wind_array("wind_mps", wind_mps, int(n))
-    winds = np.zeros((0, 3)) if winds is None else np.ascontiguousarray(winds)
+    winds = np.zeros((0, 3)) if winds is None else _f64(winds)
     kernels.load("tracking")
     smp = plan.samples
     x = np.array(x, dtype=float)
@@ -678,16 +678,13 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
         int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
         float(gains.position_per_s2), float(gains.velocity_per_s),
-        np.ascontiguousarray(aircraft.limits.input_low),
-        np.ascontiguousarray(aircraft.limits.input_high),
+        _f64(aircraft.limits.input_low), _f64(aircraft.limits.input_high),
         kernels.cost_params(aircraft, None, wind_mps=known),
         kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
     return states, inputs, x, u
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
+_f64 = kernels.carray
 
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
             known_wind: NDArray[np.float64] | None) -> Plan:

@@ -37,8 +37,16 @@ __all__ = ["AffineTrajectory", "SolveResult", "levenberg_marquardt"]
 class AffineTrajectory:
     """Sampled trajectory as an affine map of the free coefficients, rows 1..N of the grid.
 
-    ``position = pos0 + P @ z`` (and likewise velocity with ``V``, acceleration with ``A``),
-    ``P, V, A`` of shape (N, n_free), offsets of shape (N, 3).
+    ``position = pos0 + P @ z`` (and likewise velocity with ``V``, acceleration with ``A``).
+
+    Parameters
+    ----------
+    pos0, vel0, acc0 : ndarray, shape (N, 3)
+        Offsets (the initial conditions' part), m, m/s, m/s^2.
+    p, v, a : ndarray, shape (N, n_free)
+        Maps of the free coefficients.
+    spans : ndarray of int, optional
+        :func:`splinecas.profile.support_spans` of ``v`` and ``a``, if precomputed.
     """
 
     pos0: NDArray[np.float64]
@@ -55,7 +63,25 @@ class AffineTrajectory:
 
 @dataclass(frozen=True)
 class SolveResult:
-    """Outcome of :func:`levenberg_marquardt`."""
+    """Outcome of :func:`levenberg_marquardt`.
+
+    Parameters
+    ----------
+    z : ndarray, shape (n_free, 3)
+        The coefficients found.
+    cost : float
+        Their cost.
+    iterations : int
+        Iterations taken.
+    status : str
+        ``"optimal"``, ``"iteration-limit"`` or ``"time-limit"``.
+    message : str
+        Why the solve stopped.
+    hessian : ndarray or None
+        The last model Hessian.
+    terms : CostTerms or None
+        The cost terms at ``z``.
+    """
 
     z: NDArray[np.float64]
     cost: float
@@ -120,7 +146,8 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         st[0]["initialised"] = 2
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), np.ascontiguousarray(pf.T), pf,
+    spans = np.array(spans, dtype=np.int64, order="C")  # writable: one kernel signature
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), _f64(pf.T), pf,
             vf, af, spans, _f64(h_track), problem.params, *problem._arrays)
     max_it = int(max_iterations)
     timed_out = False
@@ -144,5 +171,4 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                        CostTerms(*(float(t) for t in terms)))
 
 
-def _f64(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.ascontiguousarray(a, dtype=np.float64)
+_f64 = kernels.carray
