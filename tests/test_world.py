@@ -427,3 +427,47 @@ def test_a_headwind_beyond_the_aircraft_is_rejected_at_load():
         _scenario(wind={"velocity_mps": [-6, 0, 0]})
     assert info.value.key_path == "reference.speed_mps"
     assert "airspeed of 36 m/s" in str(info.value)
+
+
+# ------------------------------------------------------------------------------ docstrings
+
+WORLD_MODULES = ["splinecas.world.motion", "splinecas.world.surveillance",
+                 "splinecas.world.tracking", "splinecas.world.wind", "splinecas.world.traffic",
+                 "splinecas.scenario", "splinecas.metrics"]
+WORLD_EXTRA = ["ReplanRecord", "Reported", "SimulationResult", "TrafficResult", "simulate",
+               "planner_config_for"]
+
+
+def _world_objects():
+    import importlib
+    import inspect
+
+    for module_name in WORLD_MODULES:
+        module = importlib.import_module(module_name)
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if inspect.isfunction(obj) or inspect.isclass(obj):
+                yield f"{module_name}.{name}", obj
+    sim = importlib.import_module("splinecas.simulation")
+    for name in WORLD_EXTRA:
+        yield f"splinecas.simulation.{name}", getattr(sim, name)
+
+
+@pytest.mark.parametrize(("name", "obj"), sorted(_world_objects(), key=lambda item: item[0]),
+                         ids=lambda v: v if isinstance(v, str) else "")
+def test_world_docstrings_document_their_parameters(name, obj):
+    """The core's docstring rule (tests/test_docstrings.py) over the world's modules."""
+    import enum
+    import inspect
+
+    from test_docstrings import documented_parameters, signature_parameters
+
+    assert obj.__doc__ and obj.__doc__.strip(), f"{name}: no docstring"
+    if inspect.isclass(obj) and (issubclass(obj, (tuple, BaseException, enum.Enum))):
+        return
+    expected = signature_parameters(obj)
+    documented = documented_parameters(obj.__doc__)
+    if expected:
+        assert documented == expected, f"{name}: documents {documented}, takes {expected}"
+    else:
+        assert not documented, f"{name}: documents {documented}, takes none"

@@ -305,6 +305,9 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
     ----------
     scenario : Scenario
         The scenario (its ``planner`` section: horizon, step, basis, degree, control points).
+
+    Other Parameters
+    ----------------
     **overrides
         Further :class:`PlannerConfig` fields, overriding the scenario's.
 
