@@ -462,12 +462,24 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return WindField(wind_settings, float(x0[2]), float(x0[5]), step, n_out + 1,
                          np.random.default_rng([seed, i]))
 
+    planners: list[Planner] = []
+
+    def planner_for(aircraft: AircraftParams) -> Planner:
+        # A Planner holds only what its aircraft and configuration determine (its caches are
+        # memoised operators), so aircraft of the same type share one: building one costs
+        # about 0.1 s.
+        for planner in planners:
+            if planner.aircraft == aircraft:
+                return planner
+        planners.append(Planner(aircraft, config))
+        return planners[-1]
+
     x_own = scenario.ownship.state()
     flyers = [_Flyer(0, scenario.aircraft, x_own, scenario.reference,
-                     Planner(scenario.aircraft, config), None, n_out, wind_for(0, x_own))]
+                     planner_for(scenario.aircraft), None, n_out, wind_for(0, x_own))]
     for i, tr in enumerate(scenario.traffic, start=1):
         x0 = tr.state()
-        flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, Planner(tr.aircraft, config),
+        flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, planner_for(tr.aircraft),
                              tr.radius_m, n_out, wind_for(i, x0)))
 
     # --- the truth of the obstacles, and what is a target
