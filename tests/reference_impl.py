@@ -31,20 +31,7 @@ if TYPE_CHECKING:
 
 def yukawa(d: NDArray[np.float64], scale: float, decay: float,
            d_min: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Yukawa potential ``A exp(-alpha d) / d`` and its derivative, C2-continued below d_min.
-
-    Parameters
-    ----------
-    d : ndarray
-        Margins (same unit as ``1 / decay`` and ``d_min``).
-    scale, decay, d_min : float
-        ``A``, ``alpha`` and the margin below which the tangent line is used.
-
-    Returns
-    -------
-    value, slope : ndarray
-        ``Y(d)`` and ``dY/dd``.
-    """
+    """Yukawa potential ``A exp(-alpha d) / d`` and its slope, C2-continued below d_min."""
     dc = np.maximum(d, d_min)
     e = scale * np.exp(-decay * dc)
     value = e / dc
@@ -93,24 +80,12 @@ class ReferenceCost:
         self._lim_hi = lim[:, 1]
         self._zone_m = self.obstacle_radii_m[:, None] + self.config.obstacle_buffer_m
         self._n = self.desired_position_m.shape[0]
-
-    @property
-    def n_obstacles(self) -> int:
-        return self.obstacle_radii_m.shape[0]
-
-    def obstacle_margin_m(self, position_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Distance outside each protection zone (negative inside), (..., K, N)."""
-        rel = position_m[..., None, :, :] - self.obstacle_centers_m
-        return np.sqrt(np.einsum("...j,...j->...", rel, rel)) - self.obstacle_radii_m[:, None]
+        self.n_obstacles = problem.n_obstacles
+        self.obstacle_margin_m = problem.obstacle_margin_m  # plain NumPy in the package too
 
     def safety(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
                acc: NDArray[np.float64]) -> tuple[float, bool]:
-        """Whether one trajectory (N, 3) is safe: ``(margin_m, within_limits)``.
-
-        ``margin_m`` is the smallest distance outside a protection zone (no buffer; negative
-        inside; inf without obstacles); ``within_limits`` whether speed, flight path, bank,
-        load factor and thrust stay within their limits to ``LIMIT_TOLERANCE`` of each range.
-        """
+        """``(margin_m, within_limits)`` of one trajectory (CostProblem.safety)."""
         margin = math.inf
         if self.n_obstacles:
             margin = float(self.obstacle_margin_m(pos).min())
@@ -149,14 +124,7 @@ class ReferenceCost:
 
     def argmin(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
                acc: NDArray[np.float64]) -> int:
-        """Index of the trajectory of least cost in a batch (B, N, 3).
-
-        Costs within ``TIE_TOLERANCE (1 + J_min)`` of the least are ties, won by the lowest
-        index: mirror-symmetric seeds (left and right of a head-on intruder) cost the same up
-        to rounding, and the choice must not depend on how the sums were rounded (the
-        compiled twin rounds differently, and stops scoring a trajectory once it has lost).
-        Index 0 if no cost is finite.
-        """
+        """Index of the least cost in a batch, ties to the lowest index (CostProblem.argmin)."""
         costs = self.batch_total(pos, vel, acc)
         best = float(costs.min()) if costs.size else math.inf
         if not math.isfinite(best):
@@ -166,13 +134,7 @@ class ReferenceCost:
     def value_and_gradient(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
     ) -> tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        """Total cost and its gradients w.r.t. the sampled positions, velocities, accelerations.
-
-        Returns
-        -------
-        cost : float
-        d_pos, d_vel, d_acc : ndarray, shape (N, 3)
-        """
+        """Cost and its gradients w.r.t. positions, velocities, accelerations."""
         terms, grads, _ = self._evaluate(pos, vel, acc, gradient=True)
         return terms.total, grads[0], grads[1], grads[2]
 
@@ -290,29 +252,7 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                         max_iterations: int, deadline: float = math.inf,
                         rel_tol: float = 1e-7,
                         model_hessian: NDArray[np.float64] | None = None) -> SolveResult:
-    """Minimise the cost over the free coefficients from ``z0``.
-
-    Parameters
-    ----------
-    problem : CostProblem
-        The cost of this replan.
-    traj : AffineTrajectory
-        The trajectory's affine dependence on ``z``.
-    h_track : ndarray, shape (3 n_free, 3 n_free)
-        Hessian of the tracking terms (constant), also the damping metric.
-    z0 : ndarray, shape (n_free, 3)
-        Starting coefficients.
-    max_iterations : int
-        Iteration budget (accepted and rejected steps both count).
-    deadline : float
-        ``time.perf_counter()`` value after which the solve stops.
-    rel_tol : float
-        Converged when a step's decrease is below ``rel_tol * (1 + |J|)``.
-    model_hessian : ndarray, shape (3 n_free, 3 n_free), optional
-        Model Hessian for the first step instead of the one at ``z0`` (the planner's polish
-        starts with the presolve's: the same cost sampled more coarsely, near the same point).
-        If its step fails, the model at ``z0`` replaces it, without raising the damping.
-    """
+    """Levenberg-Marquardt from z0 (solver.levenberg_marquardt's arguments and results)."""
     shape = z0.shape
     z = z0.ravel().copy()
     borrowed = model_hessian is not None  # until its step fails or one is accepted
@@ -425,31 +365,7 @@ def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],
                         protection: EnvelopeProtection | None = None,
                         wind_mps: NDArray[np.float64] | None = None,
                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Simulate every demand from the same state with envelope protection.
-
-    Parameters
-    ----------
-    aircraft : AircraftParams
-        The aircraft.
-    state0 : ndarray, shape (6,)
-        Current state ``[x, y, z, gamma, chi, V]``.
-    demands : ndarray, shape (B, 3)
-        Held input demands ``[phi, T, n]``.
-    dt_s : float
-        Integration and output step, s.
-    n_steps : int
-        Number of steps.
-    protection : EnvelopeProtection, optional
-        Protection parameters (defaults).
-    wind_mps : ndarray, shape (3,), optional
-        Steady wind, m/s (default calm): it carries the positions along.
-
-    Returns
-    -------
-    states : ndarray, shape (B, n_steps + 1, 6)
-    inputs : ndarray, shape (B, n_steps, 3)
-        The inputs actually applied on each step (zero-order hold).
-    """
+    """The candidates with envelope protection (candidates.simulate_candidates's results)."""
     prot = protection or EnvelopeProtection()
     batch = demands.shape[0]
     states = np.empty((n_steps + 1, batch, 6))
@@ -468,49 +384,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
                 plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
                 step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
                 known_wind_mps: NDArray[np.float64] | None = None):
-    """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
-
-    In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
-    velocity (its air velocity plus the true wind, as satellite navigation measures it) and
-    inverts flatness on ``v_ground - known_wind_mps``; the aircraft is integrated in the true
-    wind, held over each output step.
-
-    Parameters
-    ----------
-    aircraft : AircraftParams
-        The flown aircraft.
-    x : ndarray, shape (6,)
-        State at the first step.
-    u : ndarray, shape (3,)
-        Inputs applied before it (kept component-wise where the law gives a non-finite value).
-    plan : Plan
-        The plan tracked; past its end, its last sample.
-    i0 : int
-        Plan grid index of the first step.
-    n : int
-        Number of output steps.
-    integrate_last : bool
-        Integrate after the last step too (False at the end of the run).
-    gains : TrackingGains
-        Tracking-law gains and RK4 sub-steps.
-    step_s : float
-        Output step, s.
-    wind_mps : ndarray, shape (3,) or (n, 3), optional
-        The true wind at the aircraft, m/s: steady, or one value per output step held over it
-        (steady plus turbulence). Default calm.
-    known_wind_mps : ndarray, shape (3,), optional
-        The wind the tracking law assumes in its flatness inversion (the known steady wind),
-        m/s. Default calm.
-
-    Returns
-    -------
-    states : ndarray, shape (n, 6)
-        The state at each step.
-    inputs : ndarray, shape (n, 3)
-        The inputs applied from each step.
-    x, u : ndarray
-        State after the segment and the last inputs.
-    """
+    """The tracking law over n output steps (simulation.fly_segment's arguments and results)."""
     lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
     kp, kd = gains.position_per_s2, gains.velocity_per_s
     h = step_s / gains.substeps

@@ -112,6 +112,11 @@ def carray(a: Any) -> NDArray[np.float64]:
 
     Every array reaches the kernels in this one layout, so that each kernel compiles for one
     signature (a read-only or strided array is another Numba type: another compilation).
+
+    Parameters
+    ----------
+    a : array_like
+        The values.
     """
     if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
             and a.flags.writeable):
