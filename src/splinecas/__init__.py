@@ -9,7 +9,7 @@ The public API::
 from .aircraft import AircraftLimits, AircraftParams, aerosonde, get_preset
 from .cost import CostConfig
 from .obstacles import ObstacleField, SphereObstacle
-from .planner import Plan, Planner, PlannerConfig
+from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import LineReference, Reference, WaypointReference
 from .scenario import Scenario, ScenarioError, builtin_scenario_names, load_scenario
 from .simulation import SimulationResult, TrackingGains, simulate
@@ -23,6 +23,7 @@ __all__ = [
     "LineReference",
     "ObstacleField",
     "Plan",
+    "PlanStatus",
     "Planner",
     "PlannerConfig",
     "Reference",
