@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from splinecas.aircraft import AircraftParams, _constants, rk4_step, wind_array
 from splinecas.candidates import EnvelopeProtection
 from splinecas.cost import LIMIT_TOLERANCE, TIE_TOLERANCE, CostProblem, CostTerms, CurvatureTerms
-from splinecas.flatness import flat_inputs, limited_quantities
+from splinecas.flatness import LimitedQuantities, _air, _core, flat_inputs
 from splinecas.solver import AffineTrajectory, SolveResult
 
 if TYPE_CHECKING:
@@ -423,3 +423,67 @@ def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
                      x[5] * math.sin(x[3])])
 
 
+def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
+                       acc: NDArray[np.float64], jacobian: bool = True,
+                       wind_mps: NDArray[np.float64] | None = None) -> LimitedQuantities:
+    """flatness.limited_quantities in NumPy: values and Jacobians of the limited quantities.
+
+    Parameters
+    ----------
+    params : AircraftParams
+        The aircraft.
+    vel, acc : ndarray, shape (..., 3)
+        Ground velocity (m/s) and acceleration (m/s^2); not checked (inner loop).
+    jacobian : bool
+        When False the derivative arrays are returned empty (shape (0,)).
+    wind_mps : ndarray, shape (3,), optional
+        Steady wind, m/s (default calm). The quantities are those of the air velocity
+        ``vel - wind``; their derivatives with respect to ``vel`` are the same as with respect
+        to the air velocity.
+    """
+    c = _constants(params)
+    vel = _air(vel, wind_mps)
+    k = _core(params, vel, acc)
+    values = np.stack([k.v, k.gamma, k.phi, k.n, k.thrust], axis=-1)
+    if not jacobian:
+        empty = np.empty(0)
+        return LimitedQuantities(values, empty, empty, k.chi, empty)
+
+    vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
+    ax, ay, fz = acc[..., 0], acc[..., 1], acc[..., 2] + c.g
+    zero = np.zeros_like(vx)
+    v, vh, s, q_h, q_u, n = k.v, k.vh, k.s, k.q_h, k.q_u, k.n
+    v2, vh2 = v * v, vh * vh
+
+    d_v = vel / v[..., None]                                      # dV/dvel
+    d_vh = np.stack([vx / vh, vy / vh, zero], axis=-1)             # dVh/dvel
+    d_gamma = np.stack([-vz * vx, -vz * vy, vh2], axis=-1) / (vh * v2)[..., None]
+    d_chi = np.stack([-vy, vx, zero], axis=-1) / vh2[..., None]
+    f = np.stack([ax, ay, fz], axis=-1)
+    ds_dv = f / v[..., None] - (s / v2)[..., None] * vel
+    ds_da = d_v
+    cross = q_h * vh
+    dqh_dv = np.stack([ay, -ax, zero], axis=-1) / vh[..., None] - (cross / vh2)[..., None] * d_vh
+    dqh_da = np.stack([-vy, vx, zero], axis=-1) / vh[..., None]
+    num = q_u * vh
+    e_z = np.array([0.0, 0.0, 1.0])
+    dnum_dv = fz[..., None] * d_v - vz[..., None] * ds_dv - s[..., None] * e_z
+    dnum_da = v[..., None] * e_z - vz[..., None] * ds_da
+    dqu_dv = dnum_dv / vh[..., None] - (num / vh2)[..., None] * d_vh
+    dqu_da = dnum_da / vh[..., None]
+    lift2 = np.maximum(q_h * q_h + q_u * q_u, 1e-300)
+    lift = np.sqrt(lift2)
+    dn_dv = (q_h[..., None] * dqh_dv + q_u[..., None] * dqu_dv) / (c.g * lift)[..., None]
+    dn_da = (q_h[..., None] * dqh_da + q_u[..., None] * dqu_da) / (c.g * lift)[..., None]
+    dphi_dv = (q_u[..., None] * dqh_dv - q_h[..., None] * dqu_dv) / lift2[..., None]
+    dphi_da = (q_u[..., None] * dqh_da - q_h[..., None] * dqu_da) / lift2[..., None]
+    dd_dspeed = 2.0 * c.half_rho_s_cd0 * v - 2.0 * c.k_w2_over_half_rho_s * n * n / (v2 * v)
+    dd_dn = 2.0 * c.k_w2_over_half_rho_s * n / v2
+    m = 1.0 / c.inv_m
+    dt_dv = m * ds_dv + dd_dspeed[..., None] * d_v + dd_dn[..., None] * dn_dv
+    dt_da = m * ds_da + dd_dn[..., None] * dn_da
+
+    d_velocity = np.stack([d_v, d_gamma, dphi_dv, dn_dv, dt_dv], axis=-2)
+    d_acceleration = np.stack([np.zeros_like(d_v), np.zeros_like(d_v), dphi_da, dn_da, dt_da],
+                              axis=-2)
+    return LimitedQuantities(values, d_velocity, d_acceleration, k.chi, d_chi)

@@ -477,3 +477,22 @@ def test_the_compile_notice_shows_only_when_compiling(tmp_path):
     assert second.returncode == 0, second.stderr
     assert second.stderr.strip() == ""
     assert any(tmp_path.rglob("*.nbi"))  # the index files of Numba's cache
+
+
+def test_limited_quantities_equal_the_numpy_oracle():
+    """flatness.limited_quantities (the kernels' flatness values and Jacobians) against the
+    vectorised NumPy formulas of the oracle, in calm air and in wind, over a batch shape."""
+    from splinecas.flatness import limited_quantities
+
+    rng = np.random.default_rng(9)
+    vel = rng.normal([28.0, 3.0, 0.5], [3.0, 4.0, 1.0], (4, 25, 3))
+    acc = rng.normal(0.0, 1.5, (4, 25, 3))
+    for wind in (None, np.array([5.0, -3.0, 0.2])):
+        got = limited_quantities(aerosonde(), vel, acc, wind_mps=wind)
+        ref = oracle.limited_quantities(aerosonde(), vel, acc, wind_mps=wind)
+        for a, b in zip(got, ref, strict=True):
+            assert a.shape == b.shape
+            assert_close(a, b)
+        bare = limited_quantities(aerosonde(), vel, acc, jacobian=False, wind_mps=wind)
+        assert_close(bare.values, ref.values)
+        assert bare.d_velocity.shape == (0,)

@@ -487,7 +487,7 @@ def _flat_values(p, vx, vy, vz, ax, ay, az):
 
 
 def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
-    """flatness.limited_quantities' Jacobians for one point into ``jv``, ``ja`` (5, 3).
+    """The limited quantities' Jacobians for one point into ``jv``, ``ja`` (5, 3).
 
     Rows: speed, flight path, bank, load factor, thrust; ``jv`` w.r.t. velocity, ``ja`` w.r.t.
     acceleration. Divisions are done once as reciprocals (agrees with NumPy to a few ulps).
@@ -540,6 +540,25 @@ def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
     for j in range(3):
         ja[0, j] = 0.0
         ja[1, j] = 0.0
+
+
+def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
+    """flatness.limited_quantities for rows (M, 3): values (M, 5), air heading (M,) and,
+    when ``jacobian``, the Jacobians (M, 5, 3) and the heading's (M, 3)."""
+    for r in range(vel.shape[0]):
+        vx = vel[r, 0] - p.wind_x
+        vy = vel[r, 1] - p.wind_y
+        vz = vel[r, 2] - p.wind_z
+        v, vh, gamma, phi, n, thrust, s, q_h, q_u, fz = _flat_values(p, vx, vy, vz, acc[r, 0],
+                                                                      acc[r, 1], acc[r, 2])
+        values[r, 0], values[r, 1], values[r, 2] = v, gamma, phi
+        values[r, 3], values[r, 4] = n, thrust
+        chi[r] = math.atan2(vy, vx)
+        if jacobian:
+            _flat_jacobian(p, vx, vy, vz, acc[r, 0], acc[r, 1], fz, v, vh, s, q_h, q_u, n,
+                           jv[r], ja[r])
+            vh2 = vh * vh
+            dchi[r, 0], dchi[r, 1], dchi[r, 2] = -vy / vh2, vx / vh2, 0.0
 
 
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
@@ -1133,7 +1152,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_protect",
             "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
-            "_wrap", "_flat_values", "_flat_jacobian", "_limit_values", "_tracking_sums",
+            "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
+            "_tracking_sums",
             "_penalty_sums_below", "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
