@@ -202,14 +202,29 @@ def test_run_default_scenario_and_out_dir_no_plots(tmp_path, capsys, monkeypatch
     assert main(["run", "--no-plots"]) == 0
     assert [s.name for s in fake_simulate] == ["paper-b"]
     out = tmp_path / "out" / "paper-b"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "trajectory.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "replay.json",
+                                                     "trajectory.csv"]
     assert "paper-b" in capsys.readouterr().out
 
 
-def test_run_reports_unwritable_output(tmp_path, capsys, fake_simulate):
+def test_out_is_checked_before_the_run(tmp_path, capsys, monkeypatch):
+    """--out at a file, or below one, fails at once with status 2: nothing is simulated."""
+    monkeypatch.setattr(cli, "simulate", _must_not_run)
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
-    status = main(["run", "paper-b", "--out", str(blocker / "sub"), "--no-plots"])
+    line = assert_one_line_error(capsys, main(["run", "paper-b", "--out", str(blocker)]),
+                                 "exists and is not a folder")
+    assert str(blocker) in line
+    assert_one_line_error(capsys, main(["run", "paper-b", "--out", str(blocker / "sub")]),
+                          "cannot create the folder")
+    assert blocker.read_text() == "not a directory"
+
+
+def test_run_reports_outputs_that_cannot_be_written(tmp_path, capsys, fake_simulate):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "metrics.json").mkdir()                    # a folder where the file must go
+    status = main(["run", "paper-b", "--out", str(out), "--no-plots"])
     captured = capsys.readouterr()
     assert status == 1
     assert len(captured.err.splitlines()) == 1 and "cannot write" in captured.err
@@ -234,3 +249,118 @@ def test_progress_only_on_a_terminal():
     quiet(0.5)
     quiet.close()
     assert pipe.getvalue() == ""
+
+
+def violating_result(scenario) -> SimulationResult:
+    """A straight flight through intruder1 (no avoidance)."""
+    t = np.arange(0.0, scenario.duration_s + 1e-9, 0.2)
+    state = np.column_stack([30.0 * t, np.full_like(t, 10.0), np.full_like(t, 1000.0),
+                             0 * t, 0 * t, np.full_like(t, 30.0)])
+    return SimulationResult(scenario, t, state, np.tile([0.0, 13.4, 1.0], (t.size, 1)))
+
+
+@pytest.mark.parametrize("flag, status", [([], 0), (["--fail-on-violation"], 3)])
+def test_fail_on_violation_exits_3_after_writing(tmp_path, capsys, monkeypatch, flag, status):
+    monkeypatch.setattr(cli, "simulate", lambda sc, progress=None: violating_result(sc))
+    scenario_file = tmp_path / "good.yaml"
+    scenario_file.write_text(GOOD, encoding="utf-8")
+    out = tmp_path / "o"
+    assert main(["run", str(scenario_file), "--out", str(out), "--no-plots", *flag]) == status
+    captured = capsys.readouterr()
+    assert "VIOLATED" in captured.out                  # the summary is printed either way
+    assert json.loads((out / "metrics.json").read_text())["violations"] >= 1
+    if status:
+        assert "--fail-on-violation" in captured.err and len(captured.err.splitlines()) == 1
+
+
+def test_fail_on_violation_is_0_when_clear(tmp_path, capsys, fake_simulate):
+    scenario_file = tmp_path / "good.yaml"
+    scenario_file.write_text(GOOD, encoding="utf-8")
+    assert main(["run", str(scenario_file), "--out", str(tmp_path / "o"), "--no-plots",
+                 "--fail-on-violation"]) == 0
+
+
+def test_format_dpi_html_and_replay(tmp_path, capsys, fake_simulate):
+    scenario_file = tmp_path / "good.yaml"
+    scenario_file.write_text(GOOD, encoding="utf-8")
+    out = tmp_path / "o"
+    assert main(["run", str(scenario_file), "--out", str(out), "--format", "svg",
+                 "--html"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["metrics.json", "replay.html", "replay.json", "separation-inputs.svg",
+                     "time-histories.svg", "trajectory.csv", "trajectory.svg"]
+    assert "replay.html" in capsys.readouterr().out
+    first = (out / "replay.html").read_text()
+    (out / "replay.html").unlink()
+    assert main(["replay", str(out)]) == 0
+    assert str(out / "replay.html") in capsys.readouterr().out
+    again = (out / "replay.html").read_text()
+    # the folder gives the same page (up to the CSV's 6 decimals)
+    assert abs(len(again) - len(first)) < 100
+    for key in ("t", "aircraft"):
+        assert np.allclose(_payload(again)[key], _payload(first)[key], atol=0.11)
+    assert main(["run", str(scenario_file), "--out", str(tmp_path / "p"), "--dpi", "55"]) == 0
+    data = (tmp_path / "p" / "trajectory.png").read_bytes()
+    assert int.from_bytes(data[16:20], "big") == pytest.approx(12 * 55, abs=2)
+
+
+def _payload(page: str) -> dict:
+    start = page.index('id="replay-data">') + len('id="replay-data">')
+    return json.loads(page[start:page.index("</script>", start)])
+
+
+def test_bad_figure_options_are_usage_errors(capsys, monkeypatch):
+    monkeypatch.setattr(cli, "simulate", _must_not_run)
+    assert main(["run", "--format", "jpeg"]) == 2
+    assert main(["run", "--dpi", "0"]) == 2
+    assert main(["run", "--dpi", "lots"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice" in err and "dots per inch" in err and "Traceback" not in err
+
+
+def test_replay_of_a_folder_without_a_run_is_one_line(tmp_path, capsys):
+    assert_one_line_error(capsys, main(["replay", str(tmp_path)]), "trajectory.csv")
+    assert_one_line_error(capsys, main(["replay", str(tmp_path / "none")]), "not a folder")
+
+
+INFEASIBLE = GOOD.replace("center_m: [2000, 10, 1000]\n    speed_mps: 18",
+                          "center_m: [700, 10, 1000]\n    speed_mps: 60").replace(
+                          "radius_m: 200", "radius_m: 450")
+
+
+def test_infeasible_start_warns_on_stderr_and_still_runs(tmp_path, capsys, fake_simulate):
+    assert "speed_mps: 60" in INFEASIBLE
+    path = tmp_path / "hopeless.yaml"
+    path.write_text(INFEASIBLE, encoding="utf-8")
+    (warning,) = cli.infeasibility_warnings(load_scenario(path))
+    assert "intruder1" in warning and "27" in warning
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("splinecas: warning: ")
+    assert [s.name for s in fake_simulate] == ["cli-test"]
+
+
+def test_infeasibility_check_is_quiet_on_solvable_encounters():
+    for name in builtin_scenario_names():
+        assert cli.infeasibility_warnings(load_scenario(name)) == [], name
+    # the same fast intruder, but 3 km away: there is time to turn away
+    far = INFEASIBLE.replace("center_m: [700, 10, 1000]", "center_m: [3000, 10, 1000]")
+    assert cli.infeasibility_warnings(load_scenario_text(far)) == []
+
+
+def load_scenario_text(text: str):
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "s.yaml"
+        path.write_text(text, encoding="utf-8")
+        return load_scenario(path)
+
+
+def test_progress_waits_for_a_long_run():
+    tty = _Terminal()
+    progress = cli._Progress("x", tty, delay_s=60.0)
+    for f in (0.0, 0.5, 1.0):
+        progress(f)
+    progress.close()
+    assert tty.getvalue() == ""

@@ -12,8 +12,11 @@ from matplotlib.patches import Circle
 
 from splinecas.metrics import closest_approaches
 from splinecas.plotting import (
+    MIN_SPANS,
+    plot_separation_inputs,
     plot_time_histories,
     plot_trajectory,
+    separation_inputs_figure,
     time_histories_figure,
     trajectory_figure,
     write_figures,
@@ -61,24 +64,47 @@ def paper_a():
     return synthetic_result("paper-a")
 
 
+FIGURES = ["trajectory", "time-histories", "separation-inputs"]
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
 @pytest.mark.parametrize("name", ["paper-a", "paper-b"])
-def test_write_figures_writes_two_real_pngs(tmp_path, name):
+def test_write_figures_writes_three_real_pngs_at_the_asked_resolution(tmp_path, name):
     result = synthetic_result(name)
-    files = write_figures(result, tmp_path / "figs")
-    assert [f.name for f in files] == ["trajectory.png", "time-histories.png"]
-    for f in files:
-        data = f.read_bytes()
+    low = write_figures(result, tmp_path / "low", dpi=40)
+    high = write_figures(result, tmp_path / "high", dpi=80)
+    assert [f.name for f in high] == [f"{n}.png" for n in FIGURES]
+    for a, b in zip(low, high, strict=True):
+        data = b.read_bytes()
         assert data[:8] == PNG_SIGNATURE
-        assert len(data) > 20_000
-        width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-        assert (width, height) == (1320, 880)            # 12 x 8 in at 110 dpi
+        # the resolution is honoured: twice the dpi, twice the pixels each way (+-1 rounding)
+        (wa, ha), (wb, hb) = png_size(a.read_bytes()), png_size(data)
+        assert abs(wb - 2 * wa) <= 2 and abs(hb - 2 * ha) <= 2
+        assert wb > hb                                     # landscape pages
+
+
+@pytest.mark.parametrize("fmt, signature", [("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_vector_formats(tmp_path, paper_b, fmt, signature):
+    files = write_figures(paper_b, tmp_path, fmt=fmt)
+    assert [f.name for f in files] == [f"{n}.{fmt}" for n in FIGURES]
+    for f in files:
+        assert f.read_bytes()[:5].startswith(signature)
+    if fmt == "svg":                                       # text stays text
+        text = files[2].read_text()
+        assert "<svg" in text and "separation (m)" in text and "thrust T (N)" in text
+    with pytest.raises(ValueError, match="fmt"):
+        write_figures(paper_b, tmp_path, fmt="jpeg")
 
 
 def test_single_figure_functions(tmp_path, paper_b):
-    for draw, fname in ((plot_trajectory, "a.png"), (plot_time_histories, "b.png")):
-        out = draw(paper_b, tmp_path / fname)
+    for draw, fname in ((plot_trajectory, "a.png"), (plot_time_histories, "b.png"),
+                        (plot_separation_inputs, "c.pdf")):
+        out = draw(paper_b, tmp_path / fname, fmt=fname[-3:])
         assert out == tmp_path / fname
-        assert out.read_bytes()[:8] == PNG_SIGNATURE
+        assert out.read_bytes()[:4] in (PNG_SIGNATURE[:4], b"%PDF")
 
 
 def test_trajectory_figure_draws_zones_at_closest_approach(paper_b):
@@ -87,8 +113,9 @@ def test_trajectory_figure_draws_zones_at_closest_approach(paper_b):
     ax3, ax_xy, ax_xz = fig.axes
     assert ax3.name == "3d"
     approaches = closest_approaches(paper_b)
+    assert ax_xy.get_aspect() == 1.0                   # equal scale: zones are round
+    assert "stretched" in ax_xz.get_title()             # 30 m of climb over 7 km: stretched
     for ax, j in ((ax_xy, 1), (ax_xz, 2)):
-        assert ax.get_aspect() == 1.0                   # equal scale: zones are round
         circles = [p for p in ax.patches if isinstance(p, Circle)]
         assert len(circles) == len(paper_b.scenario.obstacles)
         for circle, ca in zip(circles, approaches, strict=True):
@@ -154,10 +181,13 @@ def test_no_pyplot_and_no_obstacles(tmp_path):
 def test_turning_reference_uses_the_profile_along_the_reference():
     result = synthetic_result("waypoint-turn")
     fig = trajectory_figure(result)
-    by_title = {ax.get_title(): ax for ax in fig.axes}
+    by_title = {ax.get_title().split(" (")[0]: ax for ax in fig.axes}
     profile = by_title["vertical profile along the reference"]
-    plan = by_title["horizontal projection (x-y)"]
-    assert profile.get_aspect() == 1.0 and plan.get_aspect() == 1.0
+    plan = by_title["horizontal projection"]
+    assert plan.get_aspect() == 1.0
+    z = result.position_m[:, 2]
+    lo, hi = profile.get_ylim()
+    assert lo <= z.min() and z.max() <= hi
     (ca,) = closest_approaches(result)
     (circle,) = [p for p in profile.patches if isinstance(p, Circle)]
     along = float(result.scenario.reference.along_track_m(np.asarray(ca.center_m))[0])
@@ -170,3 +200,102 @@ def test_turning_reference_uses_the_profile_along_the_reference():
     p = result.position_m
     assert x0 <= p[:, 0].min() and p[:, 0].max() <= x1
     assert y0 <= p[:, 1].min() and p[:, 1].max() <= y1
+
+
+def drawn(fig):
+    """Lay out and draw a figure (tick labels and offsets exist only after a draw)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig).draw()
+    return fig
+
+
+def test_no_offset_noise_on_a_flat_heading(paper_b):
+    """A heading wandering by +-6e-6 deg is a flat line, with no "1e-6" offset label."""
+    t = paper_b.t_s
+    state = paper_b.state.copy()
+    state[:, 1] = 10.0                                         # straight and level
+    state[:, 2] = 1000.0
+    state[:, 3] = 0.0
+    state[:, 4] = np.radians(6e-6) * np.sin(t / 7.0)
+    state[:, 5] = 30.0 + 1e-7 * np.cos(t)
+    flat = SimulationResult(paper_b.scenario, t, state, paper_b.inputs, paper_b.replans)
+    for fig in (drawn(time_histories_figure(flat)), drawn(separation_inputs_figure(flat)),
+                drawn(trajectory_figure(flat))):
+        for ax in fig.axes:
+            if ax.name == "3d":
+                continue
+            assert ax.yaxis.get_offset_text().get_text() == "", ax.get_ylabel()
+            assert ax.xaxis.get_offset_text().get_text() == "", ax.get_xlabel()
+    axes = time_histories_figure(flat).axes
+    heading = axes[3]
+    assert "heading" in heading.get_ylabel()
+    lo, hi = heading.get_ylim()
+    assert hi - lo >= MIN_SPANS["angle_deg"]
+    speed = axes[1]
+    lo, hi = speed.get_ylim()
+    assert hi - lo >= MIN_SPANS["speed_mps"]
+    for ax in axes[0::2][1:]:                                  # y and z: 20 m at least
+        lo, hi = ax.get_ylim()
+        assert hi - lo >= MIN_SPANS["position_m"]
+
+
+def test_small_climb_is_stretched_into_view(paper_b):
+    fig = trajectory_figure(paper_b)
+    ax3, _, ax_xz = fig.axes
+    z = paper_b.position_m[:, 2]
+    for lo, hi in (ax_xz.get_ylim(), ax3.get_zlim()):
+        assert lo <= z.min() and z.max() <= hi
+        assert hi - lo < 3 * (z.max() - z.min()) + 25.0         # not +-200 m of zone
+    assert "vertical scale x" in ax3.get_title()
+
+
+def test_big_climb_stays_at_true_scale(paper_b):
+    state = paper_b.state.copy()
+    state[:, 2] += 900.0 * np.clip((paper_b.t_s - 60.0) / 120.0, 0.0, 1.0)
+    climb = SimulationResult(paper_b.scenario, paper_b.t_s, state, paper_b.inputs)
+    fig = trajectory_figure(climb)
+    ax3, _, ax_xz = fig.axes
+    assert ax_xz.get_aspect() == 1.0 and "stretched" not in ax_xz.get_title()
+    assert "vertical scale" not in ax3.get_title()
+
+
+def test_separation_panel_measures_from_appearance_with_radius_and_limits(paper_a):
+    fig = separation_inputs_figure(paper_a)
+    ax_sep, ax_bank, ax_n, ax_thrust = fig.axes
+    (popup,) = paper_a.scenario.obstacles
+    t = paper_a.t_s
+    (line,) = [ln for ln in ax_sep.get_lines() if len(ln.get_xdata()) == t.size]
+    d = np.asarray(line.get_ydata(), float)
+    want = np.linalg.norm(paper_a.position_m - popup.center_at(t), axis=1)
+    known = t >= popup.appears_s
+    assert np.all(np.isnan(d[~known]))
+    assert d[known] == pytest.approx(want[known])
+    radii = [ln for ln in ax_sep.get_lines() if ln.get_linestyle() == "--"]
+    assert [float(ln.get_ydata()[0]) for ln in radii] == [popup.radius_m]
+    (ca,) = closest_approaches(paper_a)
+    assert ax_sep.get_ylim()[1] >= 2 * popup.radius_m
+    assert any(f"{ca.min_distance_m:.1f} m" in tx.get_text() for tx in ax_sep.texts)
+    lim = paper_a.scenario.aircraft.limits
+    for ax, interval, factor in ((ax_bank, lim.bank_rad, 180 / np.pi),
+                                 (ax_n, lim.load_factor, 1.0), (ax_thrust, lim.thrust_n, 1.0)):
+        flat = {round(float(ln.get_ydata()[0]), 6) for ln in ax.get_lines()
+                if len(ln.get_ydata()) == 2}
+        assert {round(interval[0] * factor, 6), round(interval[1] * factor, 6)} <= flat
+        lo, hi = ax.get_ylim()
+        assert lo < interval[0] * factor and interval[1] * factor < hi   # limits in view
+    assert "bank" in ax_bank.get_ylabel() and "(N)" in ax_thrust.get_ylabel()
+    assert "(s)" in ax_thrust.get_xlabel()
+
+
+def test_figures_use_the_worlds_truth_when_present(paper_b):
+    import dataclasses
+
+    from test_replay import manoeuvring
+
+    world = manoeuvring(dataclasses.replace(paper_b, plans=()))
+    ax_sep = separation_inputs_figure(world).axes[0]
+    lines = [ln for ln in ax_sep.get_lines() if len(ln.get_xdata()) == world.t_s.size]
+    d = np.asarray(lines[0].get_ydata(), float)
+    want = np.linalg.norm(world.position_m - world.obstacle_positions_m[0], axis=1)
+    assert d == pytest.approx(want)

@@ -14,7 +14,23 @@ global figure state, so runs can draw in parallel threads or processes.
   reference and the obstacles' centres (dashed, dotted, ... from their ``appears_s``), and
   speed, heading and flight-path angle (right column) with the aircraft's limits as thin red
   lines. Replans are short ticks at the bottom of every panel (pop-up replans in purple).
-- :func:`write_figures`: both, as ``trajectory.png`` and ``time-histories.png``.
+- :func:`separation_inputs_figure` / :func:`plot_separation_inputs`: the distance from the
+  aircraft to each obstacle's centre against time with the zone radius (dashed, the obstacle's
+  colour) and the closest approach marked, and the inputs (bank angle, load factor, thrust)
+  with the aircraft's limits.
+- :func:`write_figures`: all three, as ``trajectory``, ``time-histories`` and
+  ``separation-inputs`` in PNG, PDF or SVG.
+
+Readable axes: no axis uses an offset (``1e-6`` above the ticks), and every quantity gets a
+minimum span (:data:`MIN_SPANS`), so a heading that wanders by 1e-6 deg is drawn as a flat
+line, not as noise blown up to fill the panel. When the flight's vertical motion is small
+against its length (paper-b climbs 8 m over 7 km), the 3-D view and the vertical projection
+stretch the vertical scale (the factor is in their titles) instead of drawing a flat line;
+the zones are then cut to the visible altitudes.
+
+Obstacle positions are the run's truth (:func:`splinecas.replay.obstacle_truth`: the result's
+``obstacle_positions_m`` when the world model filled it, else the scenario's constant-velocity
+obstacles).
 """
 
 from __future__ import annotations
@@ -38,9 +54,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "FIGURE_DPI",
+    "FIGURE_FORMATS",
     "FIGURE_SIZE_IN",
+    "MIN_SPANS",
+    "plot_separation_inputs",
     "plot_time_histories",
     "plot_trajectory",
+    "separation_inputs_figure",
     "time_histories_figure",
     "trajectory_figure",
     "write_figures",
@@ -50,7 +70,17 @@ FIGURE_SIZE_IN = (12.0, 8.0)
 """Size of both figures, inches."""
 
 FIGURE_DPI = 110
-"""Resolution of the PNG files, dots per inch."""
+"""Default resolution of the PNG files, dots per inch."""
+
+FIGURE_FORMATS = ("png", "pdf", "svg")
+"""File formats :func:`write_figures` writes."""
+
+MIN_SPANS = {"position_m": 20.0, "speed_mps": 2.0, "angle_deg": 2.0, "load_factor": 0.2,
+             "thrust_n": 2.0, "separation_m": 50.0}
+"""Smallest vertical span of a time-history panel, per quantity (file units)."""
+
+_MIN_Z_HALF_M = 10.0               # smallest half-height of a stretched vertical axis, m
+_STRETCH_BELOW = 0.05              # stretch when the vertical motion is below this fraction
 
 _AIRCRAFT = "C0"
 _REFERENCE = "0.45"
@@ -136,10 +166,62 @@ def _padded_limits(lo: NDArray[np.float64], hi: NDArray[np.float64],
     return centre - half, centre + half
 
 
+def _vertical_view(p: NDArray[np.float64], ref: NDArray[np.float64], lo3: NDArray[np.float64],
+                   hi3: NDArray[np.float64]) -> tuple[tuple[float, float], float, float]:
+    """Vertical limits, box height (in horizontal metres) and stretch factor of the 3-D view.
+
+    At true scale when the aircraft's and the reference's altitude range is at least
+    ``_STRETCH_BELOW`` of the longest horizontal extent; otherwise the limits hug that range
+    (at least ``_MIN_Z_HALF_M`` either side) and the box keeps the smallest 3-D height, so the
+    vertical scale is stretched by the returned factor.
+    """
+    zlo = float(min(p[:, 2].min(), ref[:, 2].min()))
+    zhi = float(max(p[:, 2].max(), ref[:, 2].max()))
+    base = float(max(hi3[0] - lo3[0], hi3[1] - lo3[1]))
+    if zhi - zlo >= _STRETCH_BELOW * base:
+        return (float(lo3[2]), float(hi3[2])), float(hi3[2] - lo3[2]), 1.0
+    half = max(0.5 * (zhi - zlo) * 1.3, _MIN_Z_HALF_M)
+    centre = 0.5 * (zlo + zhi)
+    box = _MIN_ASPECT_3D[1] * base
+    return (centre - half, centre + half), box, box / (2.0 * half)
+
+
+def _no_offset(ax: Any) -> None:
+    """Plain tick labels: no ``1e-6`` offset or scientific multiplier above an axis."""
+    from matplotlib.ticker import ScalarFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        formatter = axis.get_major_formatter()
+        if isinstance(formatter, ScalarFormatter):
+            formatter.set_useOffset(False)
+            formatter.set_scientific(False)
+
+
+def _readable_ylim(ax: Any, values: list[NDArray[np.float64]], min_span: float,
+                   pad_fraction: float = 0.05) -> None:
+    """Y limits around ``values`` that span at least ``min_span``, with plain labels."""
+    finite = np.concatenate([np.asarray(v, dtype=float).reshape(-1) for v in values])
+    finite = finite[np.isfinite(finite)]
+    if finite.size:
+        low, high = float(finite.min()), float(finite.max())
+        if high - low < min_span:
+            mid = 0.5 * (low + high)
+            low, high = mid - 0.5 * min_span, mid + 0.5 * min_span
+        pad = pad_fraction * (high - low)
+        ax.set_ylim(low - pad, high + pad)
+    _no_offset(ax)
+
+
 def _draw_sphere(ax: Any, centre: tuple[float, float, float], radius_m: float,
-                 colour: str) -> None:
+                 colour: str, zlim: tuple[float, float] | None = None) -> None:
     u = np.linspace(0.0, 2.0 * np.pi, 25)
-    v = np.linspace(0.0, np.pi, 13)
+    v_top, v_bottom = 0.0, np.pi
+    if zlim is not None:     # only the zone's slice inside the box (3-D artists are not clipped)
+        v_top = float(np.arccos(np.clip((zlim[1] - centre[2]) / radius_m, -1.0, 1.0)))
+        v_bottom = float(np.arccos(np.clip((zlim[0] - centre[2]) / radius_m, -1.0, 1.0)))
+        if v_bottom - v_top < 1e-9:
+            return
+    v = np.linspace(v_top, v_bottom, 13)
     x = centre[0] + radius_m * np.outer(np.cos(u), np.sin(v))
     y = centre[1] + radius_m * np.outer(np.sin(u), np.sin(v))
     z = centre[2] + radius_m * np.outer(np.ones_like(u), np.cos(v))
@@ -196,6 +278,8 @@ def trajectory_figure(result: SimulationResult) -> Figure:
             hi = np.maximum(hi, np.asarray(ca.center_m) + ob.radius_m)
     lo3, hi3 = _padded_limits(lo, hi)
     span = np.maximum(hi - lo, 1.0)
+    zlim, box_z, stretch = _vertical_view(p, ref, lo3, hi3)
+    lo3[2], hi3[2] = zlim
 
     # Layout: projections as tall as their equal-scale extent needs.
     width_in = 0.88 * FIGURE_SIZE_IN[0]
@@ -204,6 +288,8 @@ def trajectory_figure(result: SimulationResult) -> Figure:
     fig = _new_figure()
     if along_x:
         heights = [min(max(h, 1.1), _MAX_STRIP_IN) for h in heights]
+        if stretch > 1.0:
+            heights[1] = 1.9
         grid = fig.add_gridspec(3, 1, height_ratios=(
             max(FIGURE_SIZE_IN[1] - 2.4 - sum(heights), 2.5), *heights))
         ax3 = fig.add_subplot(grid[0], projection="3d")
@@ -228,20 +314,22 @@ def trajectory_figure(result: SimulationResult) -> Figure:
             ax3.plot(c[:, 0], c[:, 1], c[:, 2], color=colour, linestyle=_obstacle_style(k),
                      linewidth=0.9)
         if ca.center_m is not None and ca.aircraft_m is not None:
-            _draw_sphere(ax3, ca.center_m, ob.radius_m, colour)
+            _draw_sphere(ax3, ca.center_m, ob.radius_m, colour, zlim)
             ax3.scatter(*ca.aircraft_m, color=colour, marker="o", s=22, edgecolor="k",
                         linewidth=0.5, depthshade=False)
     ax3.set_xlim(lo3[0], hi3[0])
     ax3.set_ylim(lo3[1], hi3[1])
     ax3.set_zlim(lo3[2], hi3[2])
-    ax3.set_box_aspect(tuple(hi3 - lo3), zoom=1.75 if along_x else 1.2)
+    ax3.set_box_aspect((hi3[0] - lo3[0], hi3[1] - lo3[1], box_z), zoom=1.75 if along_x else 1.2)
     ax3.view_init(elev=22.0, azim=-62.0)
     for axis, bins in ((ax3.xaxis, 5), (ax3.yaxis, 4), (ax3.zaxis, 3)):
         axis.set_major_locator(MaxNLocator(bins))
     ax3.set_xlabel("x (m)")
     ax3.set_ylabel("y (m)")
     ax3.set_zlabel("z, altitude (m)")
-    ax3.set_title("3-D view (zones at the time of closest approach)", fontsize=10)
+    ax3.set_title("3-D view (zones at the time of closest approach" + (
+        f"; vertical scale x{stretch:.3g}, zones cut to the box)" if stretch > 1.0 else ")"),
+        fontsize=10)
 
     # Projections: (axes, horizontal coordinate, vertical coordinate) as functions of points.
     def xy_h(q: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -253,9 +341,9 @@ def trajectory_figure(result: SimulationResult) -> Figure:
     def z_of(q: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.asarray(q, dtype=float).reshape(-1, 3)[:, 2]
 
-    views = ((ax_xy, xy_h, xy_v, "x (m)", "y (m)", True),
-             (ax_v, abscissa, z_of, abscissa_label, "z, altitude (m)", along_x))
-    for ax, h_of, v_of, h_label, v_label, draw_tracks in views:
+    views = ((ax_xy, xy_h, xy_v, "x (m)", "y (m)", True, False),
+             (ax_v, abscissa, z_of, abscissa_label, "z, altitude (m)", along_x, stretch > 1.0))
+    for ax, h_of, v_of, h_label, v_label, draw_tracks, stretched in views:
         ax.plot(h_of(ref), v_of(ref), color=_REFERENCE, linestyle="--", linewidth=1.0,
                 label="reference")
         ax.plot(h_of(p), v_of(p), color=_AIRCRAFT, linewidth=1.6, label="aircraft")
@@ -279,14 +367,21 @@ def trajectory_figure(result: SimulationResult) -> Figure:
             ax.plot([ah, ch], [av, cv], color=colour, linewidth=0.8, linestyle=":")
             ax.plot(ah, av, color=colour, marker="o", markersize=5, markeredgecolor="k",
                     markeredgewidth=0.5, linestyle="none")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.margins(0.02)
+        if stretched:
+            ax.set_ylim(*zlim)
+            ax.margins(x=0.02)
+        else:
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.margins(0.02)
+        _no_offset(ax)
         ax.set_xlabel(h_label)
         ax.set_ylabel(v_label)
         ax.grid(True, linewidth=0.4, alpha=0.5)
     ax_xy.set_title("horizontal projection (x-y)", fontsize=10)
-    ax_v.set_title("vertical projection (x-z)" if along_x
-                   else "vertical profile along the reference", fontsize=10)
+    v_title = "vertical projection (x-z)" if along_x else "vertical profile along the reference"
+    if stretch > 1.0:
+        v_title += " (vertical scale stretched: zones drawn as their cut through these altitudes)"
+    ax_v.set_title(v_title, fontsize=10)
     fig.text(0.01, 0.93 if along_x else 0.90, _summary_text(approaches, result), fontsize=8.5,
              va="top", ha="left", family="monospace", color="0.2")
     handles, labels = ax_xy.get_legend_handles_labels()
@@ -367,24 +462,27 @@ def time_histories_figure(result: SimulationResult) -> Figure:
         if j > 0:
             low = max(low, min(p[:, j].min(), ref[:, j].min()) - max_radius)
             high = min(high, max(p[:, j].max(), ref[:, j].max()) + max_radius)
-        pad = max(0.05 * (high - low), 1.0)
-        ax.set_ylim(low - pad, high + pad)
+        _readable_ylim(ax, [np.array([low, high])], MIN_SPANS["position_m"])
         ax.set_ylabel(name)
     # Right column: speed, heading, flight path, with limits where they exist.
     heading = np.unwrap(np.asarray(result.heading_rad, dtype=float)) * deg
     right = (
         ("speed (m/s)", np.asarray(result.speed_mps, dtype=float), ref_speed, limits.speed_mps,
-         1.0),
-        ("heading ψ (deg)", heading, ref_heading, None, deg),
+         1.0, MIN_SPANS["speed_mps"]),
+        ("heading ψ (deg)", heading, ref_heading, None, deg, MIN_SPANS["angle_deg"]),
         ("flight-path angle γ (deg)", np.asarray(result.flight_path_rad, dtype=float) * deg,
-         ref_gamma, limits.flight_path_rad, deg),
+         ref_gamma, limits.flight_path_rad, deg, MIN_SPANS["angle_deg"]),
     )
-    for ax, (name, values, ref_values, interval, factor) in zip(axes[:, 1], right, strict=True):
+    for ax, (name, values, ref_values, interval, factor, min_span) in zip(axes[:, 1], right,
+                                                                          strict=True):
         ax.plot(t, ref_values, color=_REFERENCE, linestyle="--", linewidth=0.9)
         ax.plot(t, values, color=_AIRCRAFT, linewidth=1.6)
+        shown = [values, ref_values]
         if interval is not None:
             for bound in interval:
                 ax.axhline(bound * factor, color=_LIMIT, linewidth=0.7, alpha=0.8)
+            shown.append(np.asarray(interval, dtype=float) * factor)
+        _readable_ylim(ax, shown, min_span)
         ax.set_ylabel(name)
     approaches = closest_approaches(result)
     for ax in axes.flat:
@@ -421,67 +519,216 @@ def time_histories_figure(result: SimulationResult) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: str | os.PathLike) -> Path:
+def separation_inputs_figure(result: SimulationResult) -> Figure:
+    """Separation to each obstacle and the inputs against time, with zone radii and limits.
+
+    Top: the distance from the aircraft to each obstacle's centre (from its ``appears_s``),
+    the zone radius as a dashed line in the obstacle's colour and the closest approach marked
+    and labelled; the vertical range stops at five zone radii so that the passes are readable
+    (the start of a head-on encounter, kilometres away, runs off the top). Below: bank angle,
+    load factor and thrust with the aircraft's limits (red); replans are ticks at the bottom.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run (SI units; the bank angle drawn in degrees).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from matplotlib.lines import Line2D
+
+    from .replay import obstacle_truth
+
+    deg = 180.0 / math.pi
+    t = np.asarray(result.t_s, dtype=float)
+    p = np.asarray(result.position_m, dtype=float)
+    ids, radii, appears, centres = obstacle_truth(result)
+    limits = result.scenario.aircraft.limits
+    fig = _new_figure()
+    axes = fig.subplots(4, 1, sharex=True, height_ratios=(1.6, 1.0, 1.0, 1.0))
+    ax_sep = axes[0]
+    handles = []
+    tops = []
+    for k, oid in enumerate(ids):
+        colour = _obstacle_colour(k)
+        known = t >= appears[k] - 1e-9
+        d = np.where(known, np.linalg.norm(centres[k] - p, axis=1), np.nan)
+        ax_sep.plot(t, d, color=colour, linewidth=1.6)
+        if np.isfinite(d).any():
+            i = int(np.nanargmin(d))
+            ax_sep.plot(t[i], d[i], marker="o", color=colour, markeredgecolor="k",
+                        markeredgewidth=0.5, linestyle="none")
+            verdict = "VIOLATED" if d[i] < radii[k] else "clear"
+            ax_sep.annotate(f"{d[i]:.1f} m at {t[i]:.1f} s ({verdict})", (t[i], d[i]),
+                            xytext=(8, 8), textcoords="offset points", fontsize=8,
+                            color=colour, fontweight="bold")
+            tops.append(5.0 * radii[k])
+        handles.append(Line2D([], [], color=colour, linewidth=1.6,
+                              label=f"{oid}: centre distance"))
+    # one dashed line per distinct radius: in the obstacle's colour, black when shared
+    for radius in sorted(set(np.round(radii, 6).tolist())):
+        owners = [k for k in range(len(ids)) if abs(radii[k] - radius) < 1e-6]
+        colour = _obstacle_colour(owners[0]) if len(owners) == 1 else "k"
+        ax_sep.axhline(radius, color=colour, linewidth=1.0, linestyle="--")
+        who = ids[owners[0]] if len(owners) == 1 else ", ".join(ids[k] for k in owners)
+        handles.append(Line2D([], [], color=colour, linewidth=1.0, linestyle="--",
+                              label=f"zone radius {radius:g} m ({who})"))
+    if tops:
+        ax_sep.set_ylim(0.0, max(tops))
+    else:
+        ax_sep.text(0.5, 0.5, "no obstacles", transform=ax_sep.transAxes, ha="center",
+                    va="center", color="0.4")
+        ax_sep.set_ylim(0.0, 1.0)
+    ax_sep.set_ylabel("separation (m)")
+    _no_offset(ax_sep)
+    inputs = (
+        ("bank angle φ (deg)", np.asarray(result.bank_rad, dtype=float) * deg,
+         np.asarray(limits.bank_rad, dtype=float) * deg, MIN_SPANS["angle_deg"]),
+        ("load factor n (-)", np.asarray(result.load_factor, dtype=float),
+         np.asarray(limits.load_factor, dtype=float), MIN_SPANS["load_factor"]),
+        ("thrust T (N)", np.asarray(result.thrust_n, dtype=float),
+         np.asarray(limits.thrust_n, dtype=float), MIN_SPANS["thrust_n"]),
+    )
+    for ax, (name, values, interval, min_span) in zip(axes[1:], inputs, strict=True):
+        # zero-order hold: each input is applied over its step
+        ax.step(t, values, where="post", color=_AIRCRAFT, linewidth=1.4)
+        for bound in interval:
+            ax.axhline(bound, color=_LIMIT, linewidth=0.8, alpha=0.9)
+        _readable_ylim(ax, [values, interval], min_span)
+        ax.set_ylabel(name)
+    for ax in axes:
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+        ax.set_xlim(t[0], t[-1])
+        _replan_ticks(ax, result)
+    axes[-1].set_xlabel("time (s)")
+    handles += [Line2D([], [], color=_AIRCRAFT, linewidth=1.4, label="input applied"),
+                Line2D([], [], color=_LIMIT, linewidth=0.8, label="aircraft limits")]
+    if result.replans:
+        handles.append(Line2D([], [], color="0.35", linewidth=0.8, label="replans (ticks)"))
+    fig.legend(handles=handles, loc="outside lower center",
+               ncol=_legend_columns([h.get_label() for h in handles]), fontsize=8,
+               frameon=False)
+    fig.suptitle(_title(result, "separation and inputs"), fontsize=11)
+    return fig
+
+
+def _save(fig: Figure, path: str | os.PathLike, fmt: str = "png",
+          dpi: float | None = None) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"fmt: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
+    if dpi is not None and not (isinstance(dpi, int | float) and 0 < dpi < 10_000):
+        raise ValueError(f"dpi: expected a positive number of dots per inch, got {dpi!r}")
     out = Path(path)
     FigureCanvasAgg(fig)
-    fig.savefig(out, dpi=FIGURE_DPI, format="png")
+    # svg: keep text as text; pdf/svg metadata without dates, so reruns give the same bytes
+    rc = {"svg.fonttype": "none", "svg.hashsalt": "splinecas"} if fmt == "svg" else {}
+    metadata = {"CreationDate": None} if fmt == "pdf" else (
+        {"Date": None} if fmt == "svg" else None)
+    import matplotlib
+
+    with matplotlib.rc_context(rc):
+        fig.savefig(out, dpi=dpi or FIGURE_DPI, format=fmt, metadata=metadata)
     return out
 
 
-def plot_trajectory(result: SimulationResult, path: str | os.PathLike) -> Path:
-    """Draw :func:`trajectory_figure` into a PNG file.
+def plot_trajectory(result: SimulationResult, path: str | os.PathLike, *, fmt: str = "png",
+                    dpi: float | None = None) -> Path:
+    """Draw :func:`trajectory_figure` into a file.
 
     Parameters
     ----------
     result : SimulationResult
         The run.
     path : str or path-like
-        Output PNG file; its directory must exist.
+        Output file; its directory must exist.
+    fmt : {"png", "pdf", "svg"}, optional
+        File format (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default :data:`FIGURE_DPI`; for PDF and SVG it only sets
+        the size of rasterised parts, of which there are none).
 
     Returns
     -------
     Path
         The file written.
     """
-    return _save(trajectory_figure(result), path)
+    return _save(trajectory_figure(result), path, fmt, dpi)
 
 
-def plot_time_histories(result: SimulationResult, path: str | os.PathLike) -> Path:
-    """Draw :func:`time_histories_figure` into a PNG file.
+def plot_time_histories(result: SimulationResult, path: str | os.PathLike, *,
+                        fmt: str = "png", dpi: float | None = None) -> Path:
+    """Draw :func:`time_histories_figure` into a file.
 
     Parameters
     ----------
     result : SimulationResult
         The run.
     path : str or path-like
-        Output PNG file; its directory must exist.
+        Output file; its directory must exist.
+    fmt : {"png", "pdf", "svg"}, optional
+        File format (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default :data:`FIGURE_DPI`).
 
     Returns
     -------
     Path
         The file written.
     """
-    return _save(time_histories_figure(result), path)
+    return _save(time_histories_figure(result), path, fmt, dpi)
 
 
-def write_figures(result: SimulationResult, out_dir: str | os.PathLike) -> list[Path]:
-    """Write ``trajectory.png`` and ``time-histories.png`` into ``out_dir`` (created if needed).
+def plot_separation_inputs(result: SimulationResult, path: str | os.PathLike, *,
+                           fmt: str = "png", dpi: float | None = None) -> Path:
+    """Draw :func:`separation_inputs_figure` into a file.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    path : str or path-like
+        Output file; its directory must exist.
+    fmt : {"png", "pdf", "svg"}, optional
+        File format (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default :data:`FIGURE_DPI`).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    return _save(separation_inputs_figure(result), path, fmt, dpi)
+
+
+def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: str = "png",
+                  dpi: float | None = None) -> list[Path]:
+    """Write ``trajectory``, ``time-histories`` and ``separation-inputs`` into ``out_dir``.
 
     Parameters
     ----------
     result : SimulationResult
         The run.
     out_dir : str or path-like
-        Output directory.
+        Output directory (created if needed).
+    fmt : {"png", "pdf", "svg"}, optional
+        File format and extension (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default :data:`FIGURE_DPI`).
 
     Returns
     -------
     list of Path
         The files written, in that order.
     """
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"fmt: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [plot_trajectory(result, out / "trajectory.png"),
-            plot_time_histories(result, out / "time-histories.png")]
+    return [plot_trajectory(result, out / f"trajectory.{fmt}", fmt=fmt, dpi=dpi),
+            plot_time_histories(result, out / f"time-histories.{fmt}", fmt=fmt, dpi=dpi),
+            plot_separation_inputs(result, out / f"separation-inputs.{fmt}", fmt=fmt, dpi=dpi)]

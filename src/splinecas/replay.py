@@ -1,0 +1,909 @@
+"""The interactive replay of a run: one self-contained ``replay.html``.
+
+What the page shows (see ``docs/replay.md``)
+--------------------------------------------
+- A 3-D view: the reference (grey, dashed), the flown path (thin), the aircraft at the
+  selected time, the **plan in force** then (the last plan made at or before that time, from
+  the aircraft onwards), the replans as markers where the aircraft was when it replanned
+  (pop-ups in purple), each obstacle's true track and its protection zone at the selected time
+  (hidden before ``appears_s``) and, where surveillance reported the obstacle, the reports
+  (open markers) with the latest report at that time joined to the true position.
+- Separation to each obstacle's centre against time, with the zone radius as a dashed line
+  of the obstacle's colour; bank angle, load factor and thrust against time with the
+  aircraft's limits (red). A vertical cursor marks the selected time in every panel.
+- A time slider, a play/pause button and a speed choice (HTML controls under the plot). They
+  call ``Plotly.update`` on the few traces that move; nothing else is redrawn.
+
+How it is built
+---------------
+The page is :func:`plotly.io.to_html` of one figure with plotly.js **inline** (no CDN: it
+opens offline), followed by a compact JSON block (the per-frame positions, the plans and the
+reports, rounded to 0.1 m) and a short script of this module's own that drives the controls.
+The figure's static arrays are float32 (plotly writes them as base64 typed arrays), and the
+frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's page is plotly.js (4.8 MB)
+plus about 0.1 MB. Plotly's own animation frames were not used: they repeat every moving
+trace in every frame, which would double the file.
+
+Data sources
+------------
+:meth:`ReplayData.from_result` reads a :class:`~splinecas.simulation.SimulationResult`:
+``obstacle_positions_m`` (K, N, 3), ``obstacle_ids``, ``obstacle_radii_m``,
+``obstacle_appears_s`` and ``reported`` when the result has them (the world model's truth),
+otherwise the scenario's constant-velocity obstacles.
+:func:`load_replay` rebuilds the same data from a finished run's folder: ``trajectory.csv``,
+``replay.json`` (written by every ``splinecas run``, :func:`write_replay_record`) and, when
+present, ``obstacles.csv`` (true positions, columns ``t_s, id, x_m, y_m, z_m``).
+
+``replay.json`` (format 1)
+~~~~~~~~~~~~~~~~~~~~~~~~~~
+``scenario``, ``description``, ``limits`` (file units: ``bank_deg``, ``load_factor``,
+``thrust_n``, ``speed_mps``, ``flight_path_deg``, each ``[low, high]``), ``reference_m``
+(the reference position at every ``trajectory.csv`` row), ``obstacles`` (``id``,
+``radius_m``, ``appears_s``, ``center_m``, ``velocity_mps``: the scenario's obstacle at
+t = 0 s), ``replans`` (``t_s, reason, status, solve_ms, seed, cost, iterations``),
+``plans`` (``t0_s``, ``dt_s`` and ``position_m``: the plan's positions every ``dt_s`` over
+its horizon) and ``reported`` (``{id: {"t_s": [...], "position_m": [[x, y, z], ...]}}``,
+empty without surveillance).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import plotly.graph_objects as go
+
+    from .simulation import SimulationResult
+
+__all__ = [
+    "MAX_FRAMES",
+    "REPLAY_FORMAT",
+    "REPLAY_HTML",
+    "REPLAY_RECORD",
+    "ReplayData",
+    "load_replay",
+    "obstacle_truth",
+    "replay_figure",
+    "replay_html",
+    "replay_record",
+    "write_replay_html",
+    "write_replay_record",
+]
+
+REPLAY_FORMAT = 1
+"""Version of ``replay.json``."""
+
+REPLAY_RECORD = "replay.json"
+"""File name of the replay record a run writes."""
+
+REPLAY_HTML = "replay.html"
+"""File name of the replay page."""
+
+MAX_FRAMES = 400
+"""Most slider positions (frames); longer runs are decimated evenly, and the drawn time
+series use the same samples (the file-size budget: plotly.js is 4.8 MB of the 5 MB)."""
+
+PLAN_SAMPLE_S = 2.0
+"""Spacing of a plan's stored positions in ``replay.json``, s."""
+
+_COLOURS = ("#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
+            "#17becf")
+_AIRCRAFT = "#1f77b4"
+_PLAN = "#111111"
+_POPUP = "#9467bd"
+_LIMIT = "#d62728"
+_SPHERE_U, _SPHERE_V = 16, 9            # sphere mesh: points around, rings from pole to pole
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayData:
+    """Everything the replay page draws, in SI units (angles in degrees).
+
+    Parameters
+    ----------
+    scenario : str
+        Scenario name.
+    description : str
+        Scenario description.
+    t_s : ndarray, shape (N,)
+        Output times, s.
+    position_m : ndarray, shape (N, 3)
+        Aircraft positions, m.
+    reference_m : ndarray, shape (N, 3)
+        Reference positions at ``t_s``, m.
+    bank_deg, load_factor, thrust_n : ndarray, shape (N,)
+        Inputs applied (deg, -, N).
+    limits : dict of str to (float, float)
+        ``bank_deg``, ``load_factor``, ``thrust_n`` (and others) intervals, file units.
+    obstacle_ids : tuple of str
+        Obstacle identifiers (K).
+    obstacle_radii_m : ndarray, shape (K,)
+        Zone radii, m.
+    obstacle_appears_s : ndarray, shape (K,)
+        When each obstacle becomes known, s.
+    obstacle_positions_m : ndarray, shape (K, N, 3)
+        True obstacle centres at ``t_s``, m.
+    replans : list of dict
+        One per replan: ``t_s``, ``reason``, ``status``, ``solve_ms``, ...
+    plans : list of (float, float, ndarray)
+        ``(t0_s, dt_s, positions (M, 3))`` of each plan, in time order.
+    reported : dict of str to (ndarray (M,), ndarray (M, 3))
+        Surveillance reports per obstacle id: times, s, and reported positions, m.
+    """
+
+    scenario: str
+    description: str
+    t_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    reference_m: NDArray[np.float64]
+    bank_deg: NDArray[np.float64]
+    load_factor: NDArray[np.float64]
+    thrust_n: NDArray[np.float64]
+    limits: dict[str, tuple[float, float]]
+    obstacle_ids: tuple[str, ...]
+    obstacle_radii_m: NDArray[np.float64]
+    obstacle_appears_s: NDArray[np.float64]
+    obstacle_positions_m: NDArray[np.float64]
+    replans: list[dict[str, Any]] = field(default_factory=list)
+    plans: list[tuple[float, float, NDArray[np.float64]]] = field(default_factory=list)
+    reported: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]] = field(
+        default_factory=dict)
+
+    @property
+    def separation_m(self) -> NDArray[np.float64]:
+        """Distance from the aircraft to each obstacle's centre, m, shape (K, N); NaN before
+        the obstacle appears."""
+        if not self.obstacle_ids:
+            return np.empty((0, self.t_s.size))
+        d = np.linalg.norm(self.obstacle_positions_m - self.position_m[None], axis=2)
+        return np.where(self.t_s[None, :] >= self.obstacle_appears_s[:, None] - 1e-9, d, np.nan)
+
+    @classmethod
+    def from_result(cls, result: SimulationResult) -> ReplayData:
+        """The replay data of a run in memory (see the module notes for the fields read).
+
+        Parameters
+        ----------
+        result : SimulationResult
+            A closed-loop run.
+
+        Returns
+        -------
+        ReplayData
+        """
+        return _data_from_record(replay_record(result), _result_arrays(result),
+                                 obstacle_truth(result))
+
+
+def _limits_file_units(result: SimulationResult) -> dict[str, list[float]]:
+    lim = result.scenario.aircraft.limits
+    deg = 180.0 / math.pi
+    return {"speed_mps": [float(v) for v in lim.speed_mps],
+            "flight_path_deg": [float(v) * deg for v in lim.flight_path_rad],
+            "bank_deg": [float(v) * deg for v in lim.bank_rad],
+            "load_factor": [float(v) for v in lim.load_factor],
+            "thrust_n": [float(v) for v in lim.thrust_n]}
+
+
+def _round(values: Any, digits: int = 2) -> Any:
+    """Nested lists of floats rounded (NaN/inf to None), for JSON."""
+    arr = np.asarray(values, dtype=float)
+    rounded = np.round(arr, digits)
+    out = rounded.tolist()
+    if not np.all(np.isfinite(arr)):
+        def clean(v: Any) -> Any:
+            if isinstance(v, list):
+                return [clean(x) for x in v]
+            return v if math.isfinite(v) else None
+        out = clean(out)
+    return out
+
+
+def _plan_positions(plan: Any) -> tuple[float, float, NDArray[np.float64]] | None:
+    """``(t0_s, dt_s, positions)`` of a plan, every about :data:`PLAN_SAMPLE_S` seconds."""
+    try:
+        pos = np.asarray(plan.samples.position_m, dtype=float)
+        step = float(plan.grid.step_s)
+        t0 = float(plan.t0_s)
+    except AttributeError:
+        return None
+    stride = max(1, round(PLAN_SAMPLE_S / step))
+    picked = pos[::stride]
+    if (pos.shape[0] - 1) % stride:
+        picked = np.vstack([picked, pos[-1:]])      # keep the horizon's end
+    return t0, step * stride, picked
+
+
+def _reported_tracks(result: SimulationResult, ids: Sequence[str],
+                     ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Surveillance reports per obstacle id, from ``result.reported`` when present.
+
+    Accepted shapes (the world model's choice): a mapping ``id -> item`` or a sequence of items
+    in obstacle order, each item having ``t_s`` (M,) and ``position_m`` (M, 3) as attributes
+    or keys (``None`` for an obstacle never reported). Anything else is ignored: the replay
+    then shows the truth only.
+    """
+    reported = getattr(result, "reported", None)
+    if reported is None:
+        return {}
+    if isinstance(reported, Mapping):
+        items = [(str(k), v) for k, v in reported.items()]
+    elif isinstance(reported, Sequence) and not isinstance(reported, str | bytes):
+        items = list(zip(ids, reported, strict=False))
+    else:
+        return {}
+    out = {}
+    for key, item in items:
+        if item is None:
+            continue
+        get = item.get if isinstance(item, Mapping) else (lambda n, i=item: getattr(i, n, None))
+        t = get("t_s")
+        p = get("position_m")
+        if p is None:
+            p = get("positions_m")
+        if t is None or p is None:
+            continue
+        t = np.asarray(t, dtype=float).reshape(-1)
+        p = np.asarray(p, dtype=float)
+        if p.shape == (t.size, 3) and t.size:
+            out[key] = (t, p)
+    return out
+
+
+def obstacle_truth(result: SimulationResult) -> tuple[tuple[str, ...], NDArray[np.float64],
+                                                          NDArray[np.float64],
+                                                          NDArray[np.float64]]:
+    """The obstacles' truth in a run: ``(ids, radii_m, appears_s, positions_m (K, N, 3))``.
+
+    The result's ``obstacle_ids``, ``obstacle_radii_m``, ``obstacle_appears_s`` and
+    ``obstacle_positions_m`` (the world model's true positions at every output time) when it
+    has them with consistent shapes; otherwise the scenario's obstacles at constant velocity
+    (``center_at``), which is the truth for scenarios without manoeuvres.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A closed-loop run.
+
+    Returns
+    -------
+    tuple
+        ``(tuple of str, ndarray (K,) m, ndarray (K,) s, ndarray (K, N, 3) m)``.
+    """
+    t = np.asarray(result.t_s, dtype=float)
+    positions = getattr(result, "obstacle_positions_m", None)
+    obstacles = tuple(result.scenario.obstacles)
+    if positions is not None:
+        positions = np.asarray(positions, dtype=float)
+        k = positions.shape[0] if positions.ndim == 3 else -1
+        ids = tuple(str(i) for i in getattr(result, "obstacle_ids", ()))
+        radii = np.asarray(getattr(result, "obstacle_radii_m", ()), dtype=float).reshape(-1)
+        appears = np.asarray(getattr(result, "obstacle_appears_s", ()), dtype=float).reshape(-1)
+        if (positions.shape[1:] == (t.size, 3) and len(ids) == k and radii.size == k
+                and appears.size == k):
+            return ids, radii, appears, positions
+    ids = tuple(ob.id for ob in obstacles)
+    radii = np.array([ob.radius_m for ob in obstacles], dtype=float)
+    appears = np.array([ob.appears_s for ob in obstacles], dtype=float)
+    positions = (np.stack([np.asarray(ob.center_at(t), dtype=float).reshape(-1, 3)
+                           for ob in obstacles]) if obstacles else np.empty((0, t.size, 3)))
+    return ids, radii, appears, positions
+
+
+def replay_record(result: SimulationResult) -> dict[str, Any]:
+    """The ``replay.json`` mapping of a run (see the module notes).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A closed-loop run.
+
+    Returns
+    -------
+    dict
+        Plain JSON values.
+    """
+    t = np.asarray(result.t_s, dtype=float)
+    ref, _, _ = result.scenario.reference.sample(t)
+    ids, _, _, _ = obstacle_truth(result)
+    obstacles = []
+    for ob in result.scenario.obstacles:
+        velocity = getattr(ob, "velocity_mps", (0.0, 0.0, 0.0))
+        obstacles.append({"id": ob.id, "radius_m": float(ob.radius_m),
+                          "appears_s": float(ob.appears_s),
+                          "center_m": _round(ob.center_m, 3),
+                          "velocity_mps": _round(velocity, 4)})
+    replans = []
+    for r in result.replans:
+        error = getattr(r, "error", None)
+        replans.append({"t_s": float(r.t_s), "reason": str(r.reason), "status": str(r.status),
+                        "solve_ms": _round(r.solve_ms, 3), "seed": str(r.seed),
+                        "cost": _round(r.cost, 4), "iterations": int(r.iterations),
+                        **({"error": str(error)} if error else {})})
+    plans = []
+    for plan in result.plans:
+        found = _plan_positions(plan)
+        if found is not None:
+            t0, dt, pos = found
+            plans.append({"t0_s": t0, "dt_s": dt, "position_m": _round(pos, 2)})
+    reported = {key: {"t_s": _round(tr, 3), "position_m": _round(pr, 2)}
+                for key, (tr, pr) in _reported_tracks(result, ids).items()}
+    return {"format": REPLAY_FORMAT, "scenario": result.scenario.name,
+            "description": " ".join(str(result.scenario.description).split()),
+            "limits": _limits_file_units(result),
+            "reference_m": _round(np.asarray(ref, dtype=float), 3),
+            "obstacles": obstacles, "replans": replans, "plans": plans, "reported": reported}
+
+
+def write_replay_record(result: SimulationResult, path: str | os.PathLike) -> Path:
+    """Write :func:`replay_record` as JSON.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run.
+    path : str or path-like
+        Output file; its directory must exist.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    out = Path(path)
+    out.write_text(json.dumps(replay_record(result), separators=(",", ":"), allow_nan=False),
+                   encoding="utf-8")
+    return out
+
+
+def _result_arrays(result: SimulationResult) -> dict[str, NDArray[np.float64]]:
+    deg = 180.0 / math.pi
+    return {"t_s": np.asarray(result.t_s, dtype=float),
+            "position_m": np.asarray(result.position_m, dtype=float),
+            "bank_deg": np.asarray(result.bank_rad, dtype=float) * deg,
+            "load_factor": np.asarray(result.load_factor, dtype=float),
+            "thrust_n": np.asarray(result.thrust_n, dtype=float)}
+
+
+def _data_from_record(record: Mapping[str, Any], arrays: Mapping[str, NDArray[np.float64]],
+                      truth: tuple[tuple[str, ...], NDArray[np.float64], NDArray[np.float64],
+                                   NDArray[np.float64]]) -> ReplayData:
+    ids, radii, appears, positions = truth
+    t = np.asarray(arrays["t_s"], dtype=float)
+    ref = np.asarray(record["reference_m"], dtype=float).reshape(-1, 3)
+    if ref.shape[0] != t.size:
+        raise ValueError(f"replay record: expected {t.size} reference positions (one per "
+                         f"trajectory row), got {ref.shape[0]}")
+    plans = [(float(p["t0_s"]), float(p["dt_s"]),
+              np.asarray(p["position_m"], dtype=float).reshape(-1, 3))
+             for p in record.get("plans", ())]
+    reported = {str(k): (np.asarray(v["t_s"], dtype=float).reshape(-1),
+                         np.asarray(v["position_m"], dtype=float).reshape(-1, 3))
+                for k, v in dict(record.get("reported", {})).items()}
+    limits = {str(k): (float(v[0]), float(v[1])) for k, v in dict(record["limits"]).items()}
+    return ReplayData(
+        scenario=str(record["scenario"]), description=str(record.get("description", "")),
+        t_s=t, position_m=np.asarray(arrays["position_m"], dtype=float), reference_m=ref,
+        bank_deg=np.asarray(arrays["bank_deg"], dtype=float),
+        load_factor=np.asarray(arrays["load_factor"], dtype=float),
+        thrust_n=np.asarray(arrays["thrust_n"], dtype=float), limits=limits,
+        obstacle_ids=tuple(ids), obstacle_radii_m=np.asarray(radii, dtype=float),
+        obstacle_appears_s=np.asarray(appears, dtype=float),
+        obstacle_positions_m=np.asarray(positions, dtype=float),
+        replans=[dict(r) for r in record.get("replans", ())], plans=plans, reported=reported)
+
+
+def _read_obstacles_csv(path: Path, ids: Sequence[str], t: NDArray[np.float64],
+                        ) -> NDArray[np.float64] | None:
+    """True centres (K, N, 3) at ``t`` from ``obstacles.csv``; None if an id is missing."""
+    with path.open(encoding="utf-8") as fh:
+        header = [h.strip() for h in fh.readline().strip().split(",")]
+        rows = [line.strip().split(",") for line in fh if line.strip()]
+    try:
+        col = {name: header.index(name) for name in ("t_s", "id", "x_m", "y_m", "z_m")}
+    except ValueError:
+        raise ValueError(f"{path}: expected the columns t_s, id, x_m, y_m, z_m, got "
+                         f"{','.join(header)}") from None
+    by_id: dict[str, list[list[float]]] = {}
+    for row in rows:
+        by_id.setdefault(row[col["id"]].strip(), []).append(
+            [float(row[col[c]]) for c in ("t_s", "x_m", "y_m", "z_m")])
+    out = np.empty((len(ids), t.size, 3))
+    for k, key in enumerate(ids):
+        if key not in by_id:
+            return None
+        table = np.asarray(by_id[key], dtype=float)
+        table = table[np.argsort(table[:, 0], kind="stable")]
+        for j in range(3):
+            out[k, :, j] = np.interp(t, table[:, 0], table[:, j + 1])
+    return out
+
+
+def load_replay(out_dir: str | os.PathLike) -> ReplayData:
+    """The replay data of a finished run, from its output folder.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        A folder written by ``splinecas run``: ``trajectory.csv`` and ``replay.json`` are
+        needed; ``obstacles.csv`` is used for the true obstacle positions when present
+        (otherwise the scenario's constant-velocity obstacles from ``replay.json``).
+
+    Returns
+    -------
+    ReplayData
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``out_dir`` is not a folder or a needed file is missing (the message names it).
+    ValueError
+        When a file does not have the expected content.
+    """
+    from .metrics import read_trajectory_csv
+
+    folder = Path(out_dir)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"out_dir: expected a run's output folder, {folder} is not a "
+                                f"folder")
+    for name in ("trajectory.csv", REPLAY_RECORD):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"out_dir: {folder / name} is missing (a run with this "
+                                    f"version of splinecas writes it)")
+    record = json.loads((folder / REPLAY_RECORD).read_text(encoding="utf-8"))
+    if not isinstance(record, dict) or record.get("format") != REPLAY_FORMAT:
+        raise ValueError(f"{folder / REPLAY_RECORD}: expected a replay record of format "
+                         f"{REPLAY_FORMAT}")
+    table = read_trajectory_csv(folder / "trajectory.csv")
+    t = table["t_s"]
+    arrays = {"t_s": t,
+              "position_m": np.column_stack([table["x_m"], table["y_m"], table["z_m"]]),
+              "bank_deg": table["bank_deg"], "load_factor": table["load_factor"],
+              "thrust_n": table["thrust_n"]}
+    obstacles = record.get("obstacles", [])
+    ids = tuple(str(o["id"]) for o in obstacles)
+    radii = np.array([float(o["radius_m"]) for o in obstacles], dtype=float)
+    appears = np.array([float(o["appears_s"]) for o in obstacles], dtype=float)
+    positions = None
+    if (folder / "obstacles.csv").is_file() and ids:
+        positions = _read_obstacles_csv(folder / "obstacles.csv", ids, t)
+    if positions is None:
+        positions = np.stack([np.asarray(o["center_m"], dtype=float)[None, :]
+                              + np.asarray(o["velocity_mps"], dtype=float)[None, :] * t[:, None]
+                              for o in obstacles]) if ids else np.empty((0, t.size, 3))
+    return _data_from_record(record, arrays, (ids, radii, appears, positions))
+
+
+# --------------------------------------------------------------------------------- the page
+
+def _frame_indices(n: int) -> NDArray[np.int64]:
+    """Indices of the samples used as slider positions (first and last always in)."""
+    stride = max(1, math.ceil((n - 1) / (MAX_FRAMES - 1))) if n > 1 else 1
+    idx = np.arange(0, n, stride)
+    if idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    return idx
+
+
+def _unit_sphere() -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Vertices (V, 3) and triangles (F, 3) of a UV sphere of radius 1."""
+    verts = [(0.0, 0.0, 1.0)]
+    for ring in range(1, _SPHERE_V):
+        theta = math.pi * ring / _SPHERE_V
+        for seg in range(_SPHERE_U):
+            phi = 2.0 * math.pi * seg / _SPHERE_U
+            verts.append((math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi),
+                          math.cos(theta)))
+    verts.append((0.0, 0.0, -1.0))
+    faces = []
+    u = _SPHERE_U
+    last = len(verts) - 1
+    for seg in range(u):
+        faces.append((0, 1 + seg, 1 + (seg + 1) % u))
+    for ring in range(_SPHERE_V - 2):
+        a0 = 1 + ring * u
+        b0 = a0 + u
+        for seg in range(u):
+            a, a1 = a0 + seg, a0 + (seg + 1) % u
+            b, b1 = b0 + seg, b0 + (seg + 1) % u
+            faces += [(a, b, b1), (a, b1, a1)]
+    base = 1 + (_SPHERE_V - 2) * u
+    for seg in range(u):
+        faces.append((base + seg, last, base + (seg + 1) % u))
+    return np.asarray(verts, dtype=float), np.asarray(faces, dtype=np.int64)
+
+
+def _f32(values: Any) -> NDArray[np.float32]:
+    return np.asarray(values, dtype=np.float32)
+
+
+def _scene_ranges(data: ReplayData) -> tuple[dict[str, list[float]], dict[str, float], float]:
+    """Axis ranges, aspect ratio and vertical exaggeration of the 3-D view.
+
+    The box covers the aircraft, the reference and the zones (where met). Horizontal axes
+    share one scale; the vertical range covers the aircraft's altitudes (at least 10 m either
+    side) and the zones, up to 0.3 of the longest horizontal side, and the box is at least
+    0.12 of that side high, so a thin flight is stretched upwards (the factor is shown in the
+    axis title; the zones are then ellipsoids).
+    """
+    pts = [data.position_m, data.reference_m]
+    sep = data.separation_m
+    for k in range(len(data.obstacle_ids)):
+        seen = np.isfinite(sep[k])
+        if seen.any():
+            near = seen & (sep[k] <= np.nanmin(sep[k]) + 3.0 * data.obstacle_radii_m[k])
+            c = data.obstacle_positions_m[k, near]
+            r = data.obstacle_radii_m[k]
+            pts += [c - r, c + r]
+    allp = np.vstack(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    half = np.maximum(0.5 * (hi - lo) * 1.05, 1.0)
+    base = max(half[0], half[1])
+    half[:2] = np.maximum(half[:2], 0.25 * base)
+    # vertical: the aircraft's own motion decides, at least 10 m either side
+    zlo = min(data.position_m[:, 2].min(), data.reference_m[:, 2].min())
+    zhi = max(data.position_m[:, 2].max(), data.reference_m[:, 2].max())
+    zhalf = max(0.5 * (zhi - zlo) * 1.3, 10.0, min(half[2], 0.3 * base))
+    zc = 0.5 * (zlo + zhi) if zhalf > half[2] else centre[2]
+    ranges = {"x": [centre[0] - half[0], centre[0] + half[0]],
+              "y": [centre[1] - half[1], centre[1] + half[1]],
+              "z": [zc - zhalf, zc + zhalf]}
+    shown_z = max(zhalf, 0.12 * base)
+    exaggeration = shown_z / zhalf
+    aspect = {"x": half[0] / base * 2.0, "y": half[1] / base * 2.0, "z": shown_z / base * 2.0}
+    return ranges, aspect, exaggeration
+
+
+def replay_figure(data: ReplayData) -> go.Figure:
+    """The replay's plotly figure at the first time (the page's script moves it).
+
+    Traces, in order (the script relies on it): 0 aircraft marker, 1 plan in force,
+    2 reference, 3 flown path, 4 replan markers, then per obstacle ``k`` the zone
+    (``5 + 3k``), its centre marker (``6 + 3k``) and its true track (``7 + 3k``); then the
+    report traces and the 2-D panels.
+
+    Parameters
+    ----------
+    data : ReplayData
+        What to draw.
+
+    Returns
+    -------
+    plotly.graph_objects.Figure
+    """
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+
+    idx = _frame_indices(data.t_s.size)
+    t = data.t_s[idx]
+    p = data.position_m[idx]
+    ref = data.reference_m[idx]
+    k_obs = len(data.obstacle_ids)
+    fig = make_subplots(
+        rows=4, cols=2, column_widths=[0.58, 0.42], horizontal_spacing=0.07,
+        vertical_spacing=0.05, shared_xaxes=True,
+        specs=[[{"type": "scene", "rowspan": 4}, {"type": "xy"}], [None, {"type": "xy"}],
+               [None, {"type": "xy"}], [None, {"type": "xy"}]],
+        subplot_titles=("", "separation to each obstacle's centre (m)", "bank angle (deg)",
+                        "load factor (-)", "thrust (N)"))
+    scene = {"row": 1, "col": 1}
+    fig.add_trace(go.Scatter3d(x=_f32(p[:1, 0]), y=_f32(p[:1, 1]), z=_f32(p[:1, 2]),
+                               mode="markers", name="aircraft",
+                               marker={"size": 6, "color": _AIRCRAFT, "symbol": "diamond"}),
+                  **scene)
+    fig.add_trace(go.Scatter3d(x=[], y=[], z=[], mode="lines", name="plan in force",
+                               line={"color": _PLAN, "width": 4}), **scene)
+    fig.add_trace(go.Scatter3d(x=_f32(ref[:, 0]), y=_f32(ref[:, 1]),
+                               z=_f32(ref[:, 2]), mode="lines", name="reference",
+                               line={"color": "#888888", "width": 2, "dash": "dash"},
+                               hoverinfo="skip"), **scene)
+    fig.add_trace(go.Scatter3d(x=_f32(p[:, 0]), y=_f32(p[:, 1]), z=_f32(p[:, 2]),
+                               mode="lines", name="flown path",
+                               line={"color": _AIRCRAFT, "width": 3}, opacity=0.6,
+                               customdata=_f32(t),
+                               hovertemplate="t = %{customdata:.1f} s<extra>flown</extra>"),
+                  **scene)
+    if data.replans:
+        rt = np.array([r["t_s"] for r in data.replans], dtype=float)
+        rp = np.column_stack([np.interp(rt, data.t_s, data.position_m[:, j])
+                              for j in range(3)])
+        popup = np.array([r.get("reason") == "pop-up" for r in data.replans])
+        text = [f"replan t = {r['t_s']:.1f} s ({r.get('reason')}): {r.get('status')}, "
+                f"{float(r.get('solve_ms') or 0.0):.1f} ms" for r in data.replans]
+        colours = np.where(popup, _POPUP, "#444444").tolist()
+    else:
+        rp, text, colours = np.empty((0, 3)), [], []
+    fig.add_trace(go.Scatter3d(x=_f32(rp[:, 0]), y=_f32(rp[:, 1]), z=_f32(rp[:, 2]),
+                               mode="markers", name="replans", text=text, hoverinfo="text",
+                               marker={"size": 3, "color": colours, "symbol": "circle"}),
+                  **scene)
+    verts, faces = _unit_sphere()
+    sep = data.separation_m[:, idx]
+    for k, oid in enumerate(data.obstacle_ids):
+        colour = _COLOURS[k % len(_COLOURS)]
+        r = float(data.obstacle_radii_m[k])
+        c = data.obstacle_positions_m[k, idx]
+        shown = t >= data.obstacle_appears_s[k] - 1e-9
+        c0 = c[0] if shown[0] else np.empty(0)
+        v = c0[None, :] + r * verts if shown[0] else np.empty((0, 3))
+        fig.add_trace(go.Mesh3d(x=_f32(v[:, 0]), y=_f32(v[:, 1]), z=_f32(v[:, 2]),
+                                i=faces[:, 0].astype(np.int16), j=faces[:, 1].astype(np.int16),
+                                k=faces[:, 2].astype(np.int16), color=colour, opacity=0.25,
+                                name=f"{oid} zone (r = {r:g} m)", showlegend=True,
+                                hoverinfo="name", flatshading=True), **scene)
+        fig.add_trace(go.Scatter3d(x=_f32(c0[:1]), y=_f32(c0[1:2]), z=_f32(c0[2:]),
+                                   mode="markers", name=f"{oid} (true)", showlegend=False,
+                                   marker={"size": 4, "color": colour}), **scene)
+        track = np.where(shown[:, None], c, np.nan)
+        fig.add_trace(go.Scatter3d(x=_f32(track[:, 0]), y=_f32(track[:, 1]),
+                                   z=_f32(track[:, 2]), mode="lines", name=f"{oid} track",
+                                   line={"color": colour, "width": 2, "dash": "dot"},
+                                   hoverinfo="skip"), **scene)
+    for k, oid in enumerate(data.obstacle_ids):
+        if oid not in data.reported:
+            continue
+        colour = _COLOURS[k % len(_COLOURS)]
+        tr, pr = data.reported[oid]
+        fig.add_trace(go.Scatter3d(x=_f32(pr[:, 0]), y=_f32(pr[:, 1]), z=_f32(pr[:, 2]),
+                                   mode="markers", name=f"{oid} reports",
+                                   customdata=_f32(tr),
+                                   hovertemplate="report t = %{customdata:.1f} s<extra></extra>",
+                                   marker={"size": 2, "color": colour, "symbol": "circle-open"}),
+                      **scene)
+        fig.add_trace(go.Scatter3d(x=[], y=[], z=[], mode="lines+markers",
+                                   name=f"{oid}: latest report to truth", showlegend=False,
+                                   line={"color": colour, "width": 3},
+                                   marker={"size": 3, "symbol": "x", "color": colour}), **scene)
+
+    # 2-D panels.
+    max_r = float(data.obstacle_radii_m.max()) if k_obs else 0.0
+    for k, oid in enumerate(data.obstacle_ids):
+        colour = _COLOURS[k % len(_COLOURS)]
+        fig.add_trace(go.Scatter(x=_f32(t), y=_f32(sep[k]), mode="lines", name=f"{oid}",
+                                 line={"color": colour, "width": 2}, legendgroup=oid,
+                                 showlegend=False,
+                                 hovertemplate=f"{oid}: %{{y:.1f}} m at %{{x:.1f}} s"
+                                               "<extra></extra>"), row=1, col=2)
+        fig.add_trace(go.Scatter(x=[float(t[0]), float(t[-1])],
+                                 y=[float(data.obstacle_radii_m[k])] * 2, mode="lines",
+                                 line={"color": colour, "width": 1.2, "dash": "dash"},
+                                 name=f"{oid} zone radius", showlegend=False, hoverinfo="name"),
+                      row=1, col=2)
+    if data.replans:
+        rt = [float(r["t_s"]) for r in data.replans]
+        fig.add_trace(go.Scatter(x=rt, y=[0.0] * len(rt), mode="markers", name="replans (2-D)",
+                                 showlegend=False, text=text, hoverinfo="text",
+                                 marker={"symbol": "triangle-up", "size": 7, "color": colours}),
+                      row=1, col=2)
+    if k_obs:
+        finite = sep[np.isfinite(sep)]
+        top = min(float(finite.max()) if finite.size else 5 * max_r, 5.0 * max_r)
+        fig.update_yaxes(range=[-0.04 * top, top * 1.04], row=1, col=2)
+    inputs = (("bank_deg", data.bank_deg[idx], 2), ("load_factor", data.load_factor[idx], 3),
+              ("thrust_n", data.thrust_n[idx], 4))
+    for name, values, row in inputs:
+        fig.add_trace(go.Scatter(x=_f32(t), y=_f32(values), mode="lines", showlegend=False,
+                                 name=name, line={"color": _AIRCRAFT, "width": 1.6}),
+                      row=row, col=2)
+        if name in data.limits:
+            low, high = data.limits[name]
+            for bound in (low, high):
+                fig.add_trace(go.Scatter(x=[float(t[0]), float(t[-1])], y=[bound, bound],
+                                         mode="lines", showlegend=False,
+                                         name=f"{name} limit {bound:g}", hoverinfo="name",
+                                         line={"color": _LIMIT, "width": 1, "dash": "dot"}),
+                              row=row, col=2)
+            span = high - low
+            vals = values[np.isfinite(values)]
+            vlo = min(low, float(vals.min()) if vals.size else low)
+            vhi = max(high, float(vals.max()) if vals.size else high)
+            fig.update_yaxes(range=[vlo - 0.06 * span, vhi + 0.06 * span], row=row, col=2)
+    fig.update_xaxes(range=[float(t[0]), float(t[-1])], col=2)
+    fig.update_xaxes(title_text="time (s)", row=4, col=2)
+    # one cursor shape per 2-D panel, moved by the script
+    for row in range(1, 5):
+        fig.add_vline(x=float(t[0]), line={"color": "#555555", "width": 1}, row=row, col=2)
+
+    ranges, aspect, exaggeration = _scene_ranges(data)
+    z_title = "z (m)" + (f", vertical scale x{exaggeration:.3g}" if exaggeration > 1.05 else "")
+    fig.update_scenes(xaxis={"title": "x (m)", "range": ranges["x"]},
+                      yaxis={"title": "y (m)", "range": ranges["y"]},
+                      zaxis={"title": z_title, "range": ranges["z"]},
+                      aspectmode="manual", aspectratio=aspect,
+                      domain={"x": [0.0, 0.56], "y": [0.0, 1.0]},
+                      camera={"eye": {"x": -0.75, "y": -1.45, "z": 0.65}})
+    title = f"<b>{data.scenario}</b>: replay"
+    if data.description:
+        title += f"<br><span style='font-size:12px'>{data.description}</span>"
+    fig.update_layout(template="simple_white", title={"text": title, "x": 0.01},
+                      height=780, margin={"l": 10, "r": 10, "t": 70, "b": 40},
+                      legend={"x": 0.0, "y": 0.98, "xanchor": "left", "yanchor": "top",
+                              "font": {"size": 10}, "bgcolor": "rgba(255,255,255,0.6)"},
+                      uirevision="replay")
+    return fig
+
+
+def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
+    """The compact per-frame data the page's script reads."""
+    idx = _frame_indices(data.t_s.size)
+    t = data.t_s[idx]
+    verts, _ = _unit_sphere()
+    n_fixed = 5 + 3 * len(data.obstacle_ids)
+    report_traces = {}
+    j = n_fixed
+    for oid in data.obstacle_ids:
+        if oid in data.reported:
+            report_traces[oid] = j + 1
+            j += 2
+    return {
+        "t": _round(t, 3),
+        "aircraft": _round(data.position_m[idx], 1),
+        "obstacles": [{"id": oid, "r": float(data.obstacle_radii_m[k]),
+                       "appears": float(data.obstacle_appears_s[k]),
+                       "c": _round(data.obstacle_positions_m[k, idx], 1),
+                       "zone": 5 + 3 * k, "centre": 6 + 3 * k,
+                       "report": report_traces.get(oid),
+                       "rt": _round(data.reported[oid][0], 2) if oid in data.reported else [],
+                       "rp": _round(data.reported[oid][1], 1) if oid in data.reported else []}
+                      for k, oid in enumerate(data.obstacle_ids)],
+        "plans": [{"t0": t0, "dt": dt, "p": _round(pos, 1)} for t0, dt, pos in data.plans],
+        "sphere": _round(verts, 4),
+        "shapes": len(fig.layout.shapes),
+    }
+
+
+_SCRIPT = """
+(function () {
+  var gd = document.getElementById("replay-plot");
+  var D = JSON.parse(document.getElementById("replay-data").textContent);
+  var slider = document.getElementById("replay-time");
+  var label = document.getElementById("replay-label");
+  var play = document.getElementById("replay-play");
+  var speed = document.getElementById("replay-speed");
+  var n = D.t.length, timer = null;
+  slider.max = String(n - 1);
+  function lastAtOrBefore(times, t) {
+    var lo = 0, hi = times.length - 1, ans = -1;
+    while (lo <= hi) { var mid = (lo + hi) >> 1;
+      if (times[mid] <= t + 1e-9) { ans = mid; lo = mid + 1; } else { hi = mid - 1; } }
+    return ans;
+  }
+  var planT0 = D.plans.map(function (p) { return p.t0; });
+  function draw(i) {
+    var t = D.t[i], a = D.aircraft[i];
+    var xs = [], ys = [], zs = [], idx = [];
+    xs.push([a[0]]); ys.push([a[1]]); zs.push([a[2]]); idx.push(0);
+    var px = [], py = [], pz = [], j = lastAtOrBefore(planT0, t);
+    if (j >= 0) { var P = D.plans[j], s = Math.max(0, Math.floor((t - P.t0) / P.dt));
+      for (var q = s; q < P.p.length; q++) {
+        px.push(P.p[q][0]); py.push(P.p[q][1]); pz.push(P.p[q][2]);
+      }
+    }
+    xs.push(px); ys.push(py); zs.push(pz); idx.push(1);
+    D.obstacles.forEach(function (o) {
+      var known = t >= o.appears - 1e-9, c = o.c[i];
+      var vx = [], vy = [], vz = [];
+      if (known) { D.sphere.forEach(function (v) {
+          vx.push(c[0] + o.r * v[0]); vy.push(c[1] + o.r * v[1]); vz.push(c[2] + o.r * v[2]); }); }
+      xs.push(vx); ys.push(vy); zs.push(vz); idx.push(o.zone);
+      xs.push(known ? [c[0]] : []); ys.push(known ? [c[1]] : []); zs.push(known ? [c[2]] : []);
+      idx.push(o.centre);
+      if (o.report !== null) { var r = lastAtOrBefore(o.rt, t);
+        if (r >= 0 && known) { var rp = o.rp[r];
+          xs.push([rp[0], c[0]]); ys.push([rp[1], c[1]]); zs.push([rp[2], c[2]]); }
+        else { xs.push([]); ys.push([]); zs.push([]); }
+        idx.push(o.report); }
+    });
+    var lay = {};
+    for (var s2 = 0; s2 < D.shapes; s2++) {
+      lay["shapes[" + s2 + "].x0"] = t; lay["shapes[" + s2 + "].x1"] = t;
+    }
+    label.textContent = "t = " + t.toFixed(1) + " s";
+    return Plotly.update(gd, {x: xs, y: ys, z: zs}, lay, idx);
+  }
+  window.replayDraw = function (i) { slider.value = String(i); return draw(+i); };
+  slider.addEventListener("input", function () { draw(+slider.value); });
+  function stop() {
+    if (timer) { clearInterval(timer); timer = null; }
+    play.textContent = "\\u25B6 play";
+  }
+  play.addEventListener("click", function () {
+    if (timer) { stop(); return; }
+    if (+slider.value >= n - 1) { slider.value = "0"; }
+    play.textContent = "\\u275A\\u275A pause";
+    var dt = n > 1 ? (D.t[n - 1] - D.t[0]) / (n - 1) : 1;
+    timer = setInterval(function () {
+      var steps = Math.max(1, Math.round(+speed.value * 0.05 / dt));
+      var i = Math.min(n - 1, +slider.value + steps);
+      slider.value = String(i); draw(i);
+      if (i >= n - 1) { stop(); }
+    }, 50);
+  });
+  window.replayReady = draw(0).then(function () {
+    window.replayReadyMs = performance.now();
+    document.body.dataset.replay = "ready";
+  });
+})();
+"""
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<style>
+body {{ font-family: sans-serif; margin: 8px; }}
+#replay-controls {{ display: flex; gap: 12px; align-items: center; margin: 4px 10px; }}
+#replay-time {{ flex: 1; }}
+#replay-label {{ font-family: monospace; min-width: 9em; }}
+</style></head>
+<body>
+<div id="replay-controls">
+<button id="replay-play" type="button">&#9654; play</button>
+<label>speed <select id="replay-speed">
+<option value="1">x1</option><option value="5">x5</option>
+<option value="10" selected>x10</option><option value="30">x30</option></select></label>
+<input id="replay-time" type="range" min="0" max="0" step="1" value="0"
+ aria-label="time">
+<span id="replay-label">t = 0.0 s</span>
+</div>
+{plot}
+<script type="application/json" id="replay-data">{payload}</script>
+<script>{script}</script>
+</body></html>
+"""
+
+
+def replay_html(data: ReplayData) -> str:
+    """The self-contained replay page (plotly.js inline).
+
+    Parameters
+    ----------
+    data : ReplayData
+        What to draw.
+
+    Returns
+    -------
+    str
+        A complete HTML document.
+    """
+    import html
+
+    import plotly.io as pio
+
+    fig = replay_figure(data)
+    plot = pio.to_html(fig, include_plotlyjs=True, full_html=False, div_id="replay-plot",
+                       config={"displaylogo": False, "responsive": True})
+    payload = json.dumps(_frames_payload(data, fig), separators=(",", ":"), allow_nan=False)
+    payload = payload.replace("</", "<\\/")
+    return _PAGE.format(title=html.escape(f"{data.scenario}: replay"), plot=plot,
+                        payload=payload, script=_SCRIPT)
+
+
+def write_replay_html(data: ReplayData | SimulationResult, path: str | os.PathLike) -> Path:
+    """Write :func:`replay_html` to ``path``.
+
+    Parameters
+    ----------
+    data : ReplayData or SimulationResult
+        What to draw (a result is converted with :meth:`ReplayData.from_result`).
+    path : str or path-like
+        Output file; its directory must exist.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    if not isinstance(data, ReplayData):
+        data = ReplayData.from_result(data)
+    out = Path(path)
+    out.write_text(replay_html(data), encoding="utf-8")
+    return out

@@ -1,0 +1,193 @@
+"""The replay's data and page, without a browser: what is recorded, read back and embedded."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from test_plotting import synthetic_result
+
+from splinecas.metrics import write_trajectory_csv
+from splinecas.replay import (
+    MAX_FRAMES,
+    REPLAY_RECORD,
+    ReplayData,
+    load_replay,
+    obstacle_truth,
+    replay_html,
+    replay_record,
+    write_replay_html,
+    write_replay_record,
+)
+from splinecas.simulation import SimulationResult
+
+
+def fake_plans(result, every_s=10.0, horizon_s=100.0, step_s=0.2):
+    """Plans that are straight lines from the aircraft, each 40 m higher than the last."""
+    plans = []
+    for n, t0 in enumerate(np.arange(0.0, float(result.t_s[-1]), every_s)):
+        i = int(np.argmin(np.abs(result.t_s - t0)))
+        tau = np.arange(0.0, horizon_s + 1e-9, step_s)
+        pos = result.position_m[i] + np.column_stack([30.0 * tau, 0 * tau, 0 * tau + 40.0 * n])
+        plans.append(SimpleNamespace(t0_s=float(t0), grid=SimpleNamespace(step_s=step_s),
+                                     samples=SimpleNamespace(position_m=pos)))
+    return tuple(plans)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WorldResult(SimulationResult):
+    """A result carrying the world model's truth and reports (the agreed field names)."""
+
+    obstacle_ids: tuple = ()
+    obstacle_radii_m: np.ndarray = None
+    obstacle_appears_s: np.ndarray = None
+    obstacle_positions_m: np.ndarray = None
+    reported: dict = None
+
+
+@pytest.fixture(scope="module")
+def paper_b():
+    r = synthetic_result("paper-b")
+    return dataclasses.replace(r, plans=fake_plans(r))
+
+
+def manoeuvring(result):
+    """The same run with intruder1 really turning (truth differs from constant velocity)."""
+    ids, radii, appears, pos = obstacle_truth(result)
+    pos = pos.copy()
+    pos[0, :, 1] += 300.0 * np.sin(result.t_s / 40.0)
+    reported = {"intruder1": {"t_s": result.t_s[::5],
+                              "position_m": pos[0, ::5] + np.array([15.0, -10.0, 5.0])}}
+    return WorldResult(result.scenario, result.t_s, result.state, result.inputs,
+                       result.replans, result.plans, ids, radii, appears, pos, reported)
+
+
+def test_record_is_strict_json_with_a_plan_per_replan(paper_b):
+    record = replay_record(paper_b)
+    text = json.dumps(record, allow_nan=False)
+    back = json.loads(text)
+    assert back["format"] == 1 and back["scenario"] == "paper-b"
+    assert len(back["reference_m"]) == paper_b.t_s.size
+    assert [o["id"] for o in back["obstacles"]] == ["intruder1", "intruder2"]
+    assert back["obstacles"][0]["velocity_mps"] == pytest.approx([-18.0, 0.0, 0.0], abs=1e-6)
+    assert len(back["plans"]) == len(paper_b.plans)
+    first = back["plans"][1]
+    assert first["t0_s"] == pytest.approx(10.0) and first["dt_s"] == pytest.approx(2.0)
+    plan_pos = np.asarray(first["position_m"])
+    assert plan_pos.shape == (51, 3)                         # 100 s every 2 s, both ends
+    assert plan_pos[-1] == pytest.approx(paper_b.plans[1].samples.position_m[-1], abs=0.01)
+    assert [r["reason"] for r in back["replans"]][:2] == ["initial", "periodic"]
+    assert back["limits"]["bank_deg"] == pytest.approx([-30.0, 30.0])
+    assert back["reported"] == {}
+
+
+def test_load_replay_round_trip_with_the_constant_velocity_fallback(tmp_path, paper_b):
+    write_trajectory_csv(paper_b, tmp_path / "trajectory.csv")
+    write_replay_record(paper_b, tmp_path / REPLAY_RECORD)
+    data = load_replay(tmp_path)
+    direct = ReplayData.from_result(paper_b)
+    assert data.t_s == pytest.approx(direct.t_s)
+    assert np.abs(data.position_m - direct.position_m).max() < 1e-5
+    assert np.abs(data.obstacle_positions_m - direct.obstacle_positions_m).max() < 1e-3
+    ob = paper_b.scenario.obstacles[0]
+    assert data.obstacle_positions_m[0, 100] == pytest.approx(ob.center_at(data.t_s[100]),
+                                                              abs=1e-3)
+    assert np.nanmin(data.separation_m[0]) == pytest.approx(np.nanmin(direct.separation_m[0]),
+                                                            abs=1e-3)
+    assert np.abs(data.bank_deg - direct.bank_deg).max() < 1e-5
+    assert len(data.plans) == len(direct.plans)
+
+
+def test_load_replay_reads_the_truth_from_obstacles_csv(tmp_path, paper_b):
+    world = manoeuvring(paper_b)
+    write_trajectory_csv(world, tmp_path / "trajectory.csv")
+    write_replay_record(world, tmp_path / REPLAY_RECORD)
+    _, _, _, pos = obstacle_truth(world)
+    with (tmp_path / "obstacles.csv").open("w") as fh:
+        fh.write("t_s,id,x_m,y_m,z_m\n")
+        for i, t in enumerate(world.t_s):
+            for k, oid in enumerate(world.obstacle_ids):
+                fh.write(f"{t:.6f},{oid},{pos[k, i, 0]:.6f},{pos[k, i, 1]:.6f},"
+                         f"{pos[k, i, 2]:.6f}\n")
+    data = load_replay(tmp_path)
+    assert np.abs(data.obstacle_positions_m - pos).max() < 1e-4
+    # not the constant-velocity prediction: the intruder really turned
+    ob = paper_b.scenario.obstacles[0]
+    assert np.abs(data.obstacle_positions_m[0, :, 1] - ob.center_at(data.t_s)[:, 1]).max() > 250
+    assert data.reported["intruder1"][1][0] == pytest.approx(pos[0, 0] + [15, -10, 5], abs=0.01)
+
+
+def test_from_result_prefers_the_worlds_truth_and_reports(paper_b):
+    world = manoeuvring(paper_b)
+    data = ReplayData.from_result(world)
+    assert data.obstacle_positions_m == pytest.approx(world.obstacle_positions_m)
+    assert set(data.reported) == {"intruder1"}
+    t_rep, p_rep = data.reported["intruder1"]
+    assert t_rep.size == world.t_s[::5].size and p_rep.shape == (t_rep.size, 3)
+
+
+def test_load_replay_names_what_is_missing(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a folder"):
+        load_replay(tmp_path / "nope")
+    (tmp_path / "trajectory.csv").write_text("x")
+    with pytest.raises(FileNotFoundError, match=REPLAY_RECORD):
+        load_replay(tmp_path)
+
+
+def _payload(page: str) -> dict:
+    m = re.search(r'<script type="application/json" id="replay-data">(.*?)</script>', page,
+                  re.S)
+    return json.loads(m.group(1))
+
+
+def test_page_is_self_contained_and_small(tmp_path, paper_b):
+    path = write_replay_html(manoeuvring(paper_b), tmp_path / "replay.html")
+    page = path.read_text(encoding="utf-8")
+    assert path.stat().st_size < 5_000_000
+    assert "plotly.js v" in page[:20_000]                     # the library itself, inline
+    assert not re.search(r"<script[^>]+src=", page)           # no script fetched
+    assert not re.search(r"<link[^>]+href=", page)            # no style sheet either
+    payload = _payload(page)
+    n = len(payload["t"])
+    assert 100 < n <= MAX_FRAMES
+    assert payload["t"][0] == pytest.approx(0.0) and payload["t"][-1] == pytest.approx(240.0)
+    assert np.asarray(payload["aircraft"]).shape == (n, 3)
+    obs = payload["obstacles"]
+    assert [o["id"] for o in obs] == ["intruder1", "intruder2"]
+    assert np.asarray(obs[0]["c"]).shape == (n, 3)
+    assert obs[0]["report"] is not None and obs[1]["report"] is None
+    assert len(payload["plans"]) == len(paper_b.plans)
+
+
+def test_figure_panels_and_trace_order(paper_b):
+    from splinecas.replay import replay_figure
+
+    data = ReplayData.from_result(paper_b)
+    fig = replay_figure(data)
+    names = [tr.name for tr in fig.data]
+    assert names[:5] == ["aircraft", "plan in force", "reference", "flown path", "replans"]
+    assert names[5].startswith("intruder1 zone") and fig.data[5].type == "mesh3d"
+    assert names[7] == "intruder1 track" and names[8].startswith("intruder2 zone")
+    titles = [a.text for a in fig.layout.annotations]
+    for want in ("separation", "bank angle", "load factor", "thrust"):
+        assert any(want in t for t in titles)
+    # limit lines on the input panels, zone radii on the separation panel
+    limit_y = {round(tr.y[0], 6) for tr in fig.data if tr.name and "limit" in tr.name}
+    assert {-30.0, 30.0, 0.0, 2.5, 22.0} <= limit_y
+    radius = [tr for tr in fig.data if tr.name == "intruder1 zone radius"]
+    assert radius and list(radius[0].y) == [200.0, 200.0]
+    # the 3-D scene's vertical range shows the flight (not only the 400 m zones)
+    z0, z1 = fig.layout.scene.zaxis.range
+    assert z0 <= data.position_m[:, 2].min() and data.position_m[:, 2].max() <= z1
+    assert len(fig.layout.shapes) == 4                        # one time cursor per 2-D panel
+
+
+def test_no_obstacles_still_gives_a_page(paper_b):
+    empty = dataclasses.replace(paper_b.scenario, obstacles=())
+    r = dataclasses.replace(paper_b, scenario=empty)
+    page = replay_html(ReplayData.from_result(r))
+    assert _payload(page)["obstacles"] == []
