@@ -299,3 +299,41 @@ def test_figures_use_the_worlds_truth_when_present(paper_b):
     d = np.asarray(lines[0].get_ydata(), float)
     want = np.linalg.norm(world.position_m - world.obstacle_positions_m[0], axis=1)
     assert d == pytest.approx(want)
+
+
+def campaign_rows(n=120, seed=3):
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        un = float(rng.uniform(0.0, 300.0))
+        eq = max(un, 170.0 + float(rng.uniform(0, 10)))
+        rows.append({"equipped_min_distance_m": eq, "unequipped_min_distance_m": un,
+                     "equipped_los": eq < 150, "unequipped_los": un < 150,
+                     "equipped_nmac": False, "unequipped_nmac": un < 40,
+                     "equipped_cpa_horizontal_m": eq, "equipped_cpa_vertical_m": 10.0,
+                     "unequipped_cpa_horizontal_m": un, "unequipped_cpa_vertical_m": 10.0,
+                     "error": None if i else "boom"})
+    return rows
+
+
+def test_campaign_histograms_overlap_legibly(tmp_path):
+    """Unequipped: a light filled area; equipped: an unfilled bold outline over it."""
+    from matplotlib.patches import Polygon
+
+    from splinecas.campaign.plotting import closest_approach_figure, write_campaign_figures
+
+    rows = campaign_rows()
+    ax = closest_approach_figure(rows, 150.0).axes[0]
+    polys = [p for p in ax.patches if isinstance(p, Polygon)]
+    filled = [p for p in polys if p.get_fill()]
+    outlines = [p for p in polys if not p.get_fill()]
+    assert len(filled) == 1 and filled[0].get_alpha() <= 0.4          # see-through area
+    assert any(p.get_linewidth() >= 1.5 for p in outlines)           # the equipped outline
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(s.startswith("unequipped") for s in labels)
+    assert any(s.startswith("equipped") for s in labels)
+    assert ax.get_yscale() == "log"
+    files = write_campaign_figures(rows, tmp_path, 150.0, fmt="pdf")
+    assert [f.name for f in files] == ["closest-approach.pdf", "miss-distance.pdf",
+                                       "paired.pdf"]
+    assert all(f.read_bytes()[:4] == b"%PDF" for f in files)

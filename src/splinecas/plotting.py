@@ -289,9 +289,9 @@ def trajectory_figure(result: SimulationResult) -> Figure:
     if along_x:
         heights = [min(max(h, 1.1), _MAX_STRIP_IN) for h in heights]
         if stretch > 1.0:
-            heights[1] = 1.9
+            heights[1] = 1.6
         grid = fig.add_gridspec(3, 1, height_ratios=(
-            max(FIGURE_SIZE_IN[1] - 2.4 - sum(heights), 2.5), *heights))
+            max(FIGURE_SIZE_IN[1] - 2.0 - sum(heights), 3.0), *heights))
         ax3 = fig.add_subplot(grid[0], projection="3d")
         ax_xy = fig.add_subplot(grid[1])
         ax_v = fig.add_subplot(grid[2])
@@ -320,7 +320,7 @@ def trajectory_figure(result: SimulationResult) -> Figure:
     ax3.set_xlim(lo3[0], hi3[0])
     ax3.set_ylim(lo3[1], hi3[1])
     ax3.set_zlim(lo3[2], hi3[2])
-    ax3.set_box_aspect((hi3[0] - lo3[0], hi3[1] - lo3[1], box_z), zoom=1.75 if along_x else 1.2)
+    ax3.set_box_aspect((hi3[0] - lo3[0], hi3[1] - lo3[1], box_z), zoom=2.0 if along_x else 1.2)
     ax3.view_init(elev=22.0, azim=-62.0)
     for axis, bins in ((ax3.xaxis, 5), (ax3.yaxis, 4), (ax3.zaxis, 3)):
         axis.set_major_locator(MaxNLocator(bins))
@@ -545,6 +545,7 @@ def separation_inputs_figure(result: SimulationResult) -> Figure:
     t = np.asarray(result.t_s, dtype=float)
     p = np.asarray(result.position_m, dtype=float)
     ids, radii, appears, centres = obstacle_truth(result)
+    approaches = {ca.id: ca for ca in closest_approaches(result)}
     limits = result.scenario.aircraft.limits
     fig = _new_figure()
     axes = fig.subplots(4, 1, sharex=True, height_ratios=(1.6, 1.0, 1.0, 1.0))
@@ -558,10 +559,14 @@ def separation_inputs_figure(result: SimulationResult) -> Figure:
         ax_sep.plot(t, d, color=colour, linewidth=1.6)
         if np.isfinite(d).any():
             i = int(np.nanargmin(d))
-            ax_sep.plot(t[i], d[i], marker="o", color=colour, markeredgecolor="k",
+            when, dist = float(t[i]), float(d[i])
+            ca = approaches.get(oid)
+            if ca is not None and ca.min_distance_m is not None:   # metrics.json's numbers
+                when, dist = float(ca.time_s), float(ca.min_distance_m)
+            ax_sep.plot(when, dist, marker="o", color=colour, markeredgecolor="k",
                         markeredgewidth=0.5, linestyle="none")
-            verdict = "VIOLATED" if d[i] < radii[k] else "clear"
-            ax_sep.annotate(f"{d[i]:.1f} m at {t[i]:.1f} s ({verdict})", (t[i], d[i]),
+            verdict = "VIOLATED" if dist < radii[k] else "clear"
+            ax_sep.annotate(f"{dist:.1f} m at {when:.1f} s ({verdict})", (when, dist),
                             xytext=(8, 8), textcoords="offset points", fontsize=8,
                             color=colour, fontweight="bold")
             tops.append(5.0 * radii[k])

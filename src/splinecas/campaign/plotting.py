@@ -1,13 +1,14 @@
 """Campaign figures (matplotlib ``Figure`` objects on the Agg canvas, no pyplot).
 
 - :func:`closest_approach_figure`: histograms of the closest approach (distance to the
-  nearest obstacle centre) with and without avoidance, the zone radius marked.
+  nearest obstacle centre) with and without avoidance, the zone radius marked: unequipped as
+  a light filled area, equipped as a bold outline on top, so overlapping bins stay legible.
 - :func:`miss_distance_figure`: horizontal against vertical separation at the closest approach,
   unequipped and equipped side by side, with the protection zone (a sphere: the quarter circle
   ``h^2 + v^2 = R^2``) and the NMAC box (152.4 m by 30.48 m).
 - :func:`paired_figure`: each encounter's closest approach with avoidance against without it.
 
-:func:`write_campaign_figures` writes all three as PNG files.
+:func:`write_campaign_figures` writes all three as PNG (default), PDF or SVG files.
 """
 
 from __future__ import annotations
@@ -67,9 +68,15 @@ def closest_approach_figure(rows: Sequence[Mapping[str, Any]], radius_m: float) 
     finite = np.concatenate([eq[np.isfinite(eq)], un[np.isfinite(un)]])
     top = max(float(np.quantile(finite, 0.98)) if finite.size else 0.0, 2.5 * radius_m)
     bins = np.linspace(0.0, top, 61)
-    ax.hist(np.clip(un[np.isfinite(un)], 0, top), bins=bins, color=_UNEQUIPPED, alpha=0.45,
+    # Overlaps stay legible: the unequipped counts are a light filled area, the equipped ones
+    # an outline on top (no blending of two fills into an unlabelled third colour).
+    ax.hist(np.clip(un[np.isfinite(un)], 0, top), bins=bins, histtype="stepfilled",
+            facecolor=_UNEQUIPPED, alpha=0.3, edgecolor="none",
             label=f"unequipped (flies the reference): {_counts(rows, 'unequipped')}")
-    ax.hist(np.clip(eq[np.isfinite(eq)], 0, top), bins=bins, color=_EQUIPPED, alpha=0.55,
+    ax.hist(np.clip(un[np.isfinite(un)], 0, top), bins=bins, histtype="step",
+            color=_UNEQUIPPED, linewidth=0.8, alpha=0.8)
+    ax.hist(np.clip(eq[np.isfinite(eq)], 0, top), bins=bins, histtype="step",
+            color=_EQUIPPED, linewidth=2.0,
             label=f"equipped (avoidance): {_counts(rows, 'equipped')}")
     ax.axvline(radius_m, color="k", lw=1.2, ls="--", label=f"zone radius {radius_m:g} m")
     ax.set_xlabel("closest approach to an obstacle centre, m (last bin: this or more)")
@@ -156,17 +163,18 @@ def paired_figure(rows: Sequence[Mapping[str, Any]], radius_m: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path, fmt: str = "png", dpi: float | None = None) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=_DPI, format="png")
+    fig.savefig(path, dpi=dpi or _DPI, format=fmt)
     return path
 
 
 def write_campaign_figures(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike,
-                           radius_m: float) -> list[Path]:
-    """Write ``closest-approach.png``, ``miss-distance.png`` and ``paired.png``.
+                           radius_m: float, *, fmt: str = "png",
+                           dpi: float | None = None) -> list[Path]:
+    """Write ``closest-approach``, ``miss-distance`` and ``paired`` figures.
 
     Parameters
     ----------
@@ -176,14 +184,21 @@ def write_campaign_figures(rows: Sequence[Mapping[str, Any]], out_dir: str | os.
         Output directory (created if needed).
     radius_m : float
         Protection-zone radius, m.
+    fmt : {"png", "pdf", "svg"}, optional
+        File format and extension (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default 110).
 
     Returns
     -------
     list of Path
         The files written.
     """
+    if fmt not in ("png", "pdf", "svg"):
+        raise ValueError(f"fmt: expected png, pdf or svg, got {fmt!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [_save(closest_approach_figure(rows, radius_m), out / "closest-approach.png"),
-            _save(miss_distance_figure(rows, radius_m), out / "miss-distance.png"),
-            _save(paired_figure(rows, radius_m), out / "paired.png")]
+    return [_save(closest_approach_figure(rows, radius_m), out / f"closest-approach.{fmt}",
+                  fmt, dpi),
+            _save(miss_distance_figure(rows, radius_m), out / f"miss-distance.{fmt}", fmt, dpi),
+            _save(paired_figure(rows, radius_m), out / f"paired.{fmt}", fmt, dpi)]
