@@ -159,8 +159,13 @@ def test_page_is_self_contained_and_small(tmp_path, paper_b):
     obs = payload["obstacles"]
     assert [o["id"] for o in obs] == ["intruder1", "intruder2"]
     assert np.asarray(obs[0]["c"]).shape == (n, 3)
-    assert obs[0]["report"] is not None and obs[1]["report"] is None
+    assert len(obs[0]["rt"]) == world_reports(paper_b) and obs[1]["rt"] == []
+    assert payload["links"] == 8
     assert len(payload["plans"]) == len(paper_b.plans)
+
+
+def world_reports(result) -> int:
+    return result.t_s[::5].size
 
 
 def test_figure_panels_and_trace_order(paper_b):
@@ -169,9 +174,18 @@ def test_figure_panels_and_trace_order(paper_b):
     data = ReplayData.from_result(paper_b)
     fig = replay_figure(data)
     names = [tr.name for tr in fig.data]
-    assert names[:5] == ["aircraft", "plan in force", "reference", "flown path", "replans"]
-    assert names[5].startswith("intruder1 zone") and fig.data[5].type == "mesh3d"
-    assert names[7] == "intruder1 track" and names[8].startswith("intruder2 zone")
+    assert names[0].startswith("aircraft") and names[1:5] == ["plan in force", "reference",
+                                                               "flown path", "replans"]
+    assert fig.data[5].type == "mesh3d" and "zones" in names[5]
+    assert "tracks" in names[6]
+    # few WebGL objects: the 3-D view has 7 traces whatever the number of obstacles
+    assert sum(tr.type in ("scatter3d", "mesh3d") for tr in fig.data) == 7
+    # at t = 0 both intruders are known: their zones are full spheres of radius 200 m
+    z = np.asarray(fig.data[5].z, dtype=float)
+    half = z.size // 2
+    for part, k in ((z[:half], 0), (z[half:], 1)):
+        centre = data.obstacle_positions_m[k, 0, 2]
+        assert part.max() - centre == pytest.approx(200.0, abs=0.01)
     titles = [a.text for a in fig.layout.annotations]
     for want in ("separation", "bank angle", "load factor", "thrust"):
         assert any(want in t for t in titles)

@@ -567,10 +567,11 @@ def _scene_ranges(data: ReplayData) -> tuple[dict[str, list[float]], dict[str, f
 def replay_figure(data: ReplayData) -> go.Figure:
     """The replay's plotly figure at the first time (the page's script moves it).
 
-    Traces, in order (the script relies on it): 0 aircraft marker, 1 plan in force,
-    2 reference, 3 flown path, 4 replan markers, then per obstacle ``k`` the zone
-    (``5 + 3k``), its centre marker (``6 + 3k``) and its true track (``7 + 3k``); then the
-    report traces and the 2-D panels.
+    Traces, in order (the script relies on it): 0 the aircraft and the obstacles' centres
+    (markers), 1 plan in force, 2 reference, 3 flown path, 4 replan markers, 5 every zone (one
+    mesh), 6 every obstacle's track; with reports, 7 the reports and 8 the latest report
+    joined to the truth; then the 2-D panels. The 3-D view has few traces on purpose: each
+    is a WebGL object, and setting them up is most of the page's opening time.
 
     Parameters
     ----------
@@ -597,9 +598,18 @@ def replay_figure(data: ReplayData) -> go.Figure:
         subplot_titles=("", "separation to each obstacle's centre (m)", "bank angle (deg)",
                         "load factor (-)", "thrust (N)"))
     scene = {"row": 1, "col": 1}
-    fig.add_trace(go.Scatter3d(x=_f32(p[:1, 0]), y=_f32(p[:1, 1]), z=_f32(p[:1, 2]),
-                               mode="markers", name="aircraft",
-                               marker={"size": 6, "color": _AIRCRAFT, "symbol": "diamond"}),
+    colours_k = [_COLOURS[k % len(_COLOURS)] for k in range(k_obs)]
+    shown0 = [bool(t[0] >= data.obstacle_appears_s[k] - 1e-9) for k in range(k_obs)]
+    # 0: the aircraft and every obstacle's centre at the selected time (one trace: fewer WebGL
+    # objects is what makes the page open faster)
+    c0 = data.obstacle_positions_m[:, idx[0]] if k_obs else np.empty((0, 3))
+    marks = np.vstack([p[:1], np.where(np.array(shown0)[:, None], c0, np.nan)]) \
+        if k_obs else p[:1]
+    fig.add_trace(go.Scatter3d(x=_f32(marks[:, 0]), y=_f32(marks[:, 1]), z=_f32(marks[:, 2]),
+                               mode="markers", name="aircraft (obstacle centres: dots)",
+                               marker={"size": [7] + [4] * k_obs,
+                                       "color": [_AIRCRAFT, *colours_k],
+                                       "symbol": ["diamond"] + ["circle"] * k_obs}),
                   **scene)
     fig.add_trace(go.Scatter3d(x=[], y=[], z=[], mode="lines", name="plan in force",
                                line={"color": _PLAN, "width": 4}), **scene)
@@ -627,43 +637,54 @@ def replay_figure(data: ReplayData) -> go.Figure:
                                mode="markers", name="replans", text=text, hoverinfo="text",
                                marker={"size": 3, "color": colours, "symbol": "circle"}),
                   **scene)
+    # 5: every zone in one mesh; a zone not yet known is collapsed onto its centre (no area)
     verts, faces = _unit_sphere()
+    nv = verts.shape[0]
+    vx, fx, fcol = [], [], []
+    for k in range(k_obs):
+        r = float(data.obstacle_radii_m[k]) if shown0[k] else 0.0
+        vx.append(c0[k][None, :] + r * verts)
+        fx.append(faces + k * nv)
+        fcol += [colours_k[k]] * faces.shape[0]
+    vx_a = np.vstack(vx) if vx else np.empty((0, 3))
+    fx_a = np.vstack(fx) if fx else np.empty((0, 3), dtype=np.int64)
+    fig.add_trace(go.Mesh3d(x=_f32(vx_a[:, 0]), y=_f32(vx_a[:, 1]), z=_f32(vx_a[:, 2]),
+                            i=fx_a[:, 0].astype(np.int32), j=fx_a[:, 1].astype(np.int32),
+                            k=fx_a[:, 2].astype(np.int32), facecolor=fcol, opacity=0.25,
+                            name="protection zones (at the selected time)", showlegend=True,
+                            hoverinfo="skip", flatshading=True), **scene)
+    # 6: every obstacle's true track, NaN between obstacles, coloured per obstacle
     sep = data.separation_m[:, idx]
-    for k, oid in enumerate(data.obstacle_ids):
-        colour = _COLOURS[k % len(_COLOURS)]
-        r = float(data.obstacle_radii_m[k])
-        c = data.obstacle_positions_m[k, idx]
+    tracks, track_col = [], []
+    for k in range(k_obs):
         shown = t >= data.obstacle_appears_s[k] - 1e-9
-        c0 = c[0] if shown[0] else np.empty(0)
-        v = c0[None, :] + r * verts if shown[0] else np.empty((0, 3))
-        fig.add_trace(go.Mesh3d(x=_f32(v[:, 0]), y=_f32(v[:, 1]), z=_f32(v[:, 2]),
-                                i=faces[:, 0].astype(np.int16), j=faces[:, 1].astype(np.int16),
-                                k=faces[:, 2].astype(np.int16), color=colour, opacity=0.25,
-                                name=f"{oid} zone (r = {r:g} m)", showlegend=True,
-                                hoverinfo="name", flatshading=True), **scene)
-        fig.add_trace(go.Scatter3d(x=_f32(c0[:1]), y=_f32(c0[1:2]), z=_f32(c0[2:]),
-                                   mode="markers", name=f"{oid} (true)", showlegend=False,
-                                   marker={"size": 4, "color": colour}), **scene)
-        track = np.where(shown[:, None], c, np.nan)
-        fig.add_trace(go.Scatter3d(x=_f32(track[:, 0]), y=_f32(track[:, 1]),
-                                   z=_f32(track[:, 2]), mode="lines", name=f"{oid} track",
-                                   line={"color": colour, "width": 2, "dash": "dot"},
-                                   hoverinfo="skip"), **scene)
-    for k, oid in enumerate(data.obstacle_ids):
-        if oid not in data.reported:
-            continue
-        colour = _COLOURS[k % len(_COLOURS)]
-        tr, pr = data.reported[oid]
-        fig.add_trace(go.Scatter3d(x=_f32(pr[:, 0]), y=_f32(pr[:, 1]), z=_f32(pr[:, 2]),
-                                   mode="markers", name=f"{oid} reports",
-                                   customdata=_f32(tr),
+        c = np.where(shown[:, None], data.obstacle_positions_m[k, idx], np.nan)
+        tracks += [c, np.full((1, 3), np.nan)]
+        track_col += [colours_k[k]] * (c.shape[0] + 1)
+    tr_a = np.vstack(tracks) if tracks else np.empty((0, 3))
+    fig.add_trace(go.Scatter3d(x=_f32(tr_a[:, 0]), y=_f32(tr_a[:, 1]), z=_f32(tr_a[:, 2]),
+                               mode="lines", name="obstacle tracks (truth)",
+                               line={"color": track_col, "width": 2, "dash": "dot"},
+                               hoverinfo="skip"), **scene)
+    # 7, 8: surveillance reports and the latest report joined to the truth (when reported)
+    reported = [k for k, oid in enumerate(data.obstacle_ids) if oid in data.reported]
+    if reported:
+        pts, cols, when = [], [], []
+        for k in reported:
+            tr, pr = data.reported[data.obstacle_ids[k]]
+            pts.append(pr)
+            cols += [colours_k[k]] * pr.shape[0]
+            when.append(tr)
+        pts_a, when_a = np.vstack(pts), np.concatenate(when)
+        fig.add_trace(go.Scatter3d(x=_f32(pts_a[:, 0]), y=_f32(pts_a[:, 1]),
+                                   z=_f32(pts_a[:, 2]), mode="markers",
+                                   name="surveillance reports", customdata=_f32(when_a),
                                    hovertemplate="report t = %{customdata:.1f} s<extra></extra>",
-                                   marker={"size": 2, "color": colour, "symbol": "circle-open"}),
+                                   marker={"size": 2, "color": cols, "symbol": "circle-open"}),
                       **scene)
-        fig.add_trace(go.Scatter3d(x=[], y=[], z=[], mode="lines+markers",
-                                   name=f"{oid}: latest report to truth", showlegend=False,
-                                   line={"color": colour, "width": 3},
-                                   marker={"size": 3, "symbol": "x", "color": colour}), **scene)
+        fig.add_trace(go.Scatter3d(x=[], y=[], z=[], mode="lines",
+                                   name="latest report to truth", line={"color": "#000000",
+                                                                        "width": 4}), **scene)
 
     # 2-D panels.
     max_r = float(data.obstacle_radii_m.max()) if k_obs else 0.0
@@ -671,7 +692,7 @@ def replay_figure(data: ReplayData) -> go.Figure:
         colour = _COLOURS[k % len(_COLOURS)]
         fig.add_trace(go.Scatter(x=_f32(t), y=_f32(sep[k]), mode="lines", name=f"{oid}",
                                  line={"color": colour, "width": 2}, legendgroup=oid,
-                                 showlegend=False,
+                                 showlegend=True,
                                  hovertemplate=f"{oid}: %{{y:.1f}} m at %{{x:.1f}} s"
                                                "<extra></extra>"), row=1, col=2)
         fig.add_trace(go.Scatter(x=[float(t[0]), float(t[-1])],
@@ -721,7 +742,7 @@ def replay_figure(data: ReplayData) -> go.Figure:
                       zaxis={"title": z_title, "range": ranges["z"]},
                       aspectmode="manual", aspectratio=aspect,
                       domain={"x": [0.0, 0.56], "y": [0.0, 1.0]},
-                      camera={"eye": {"x": -0.75, "y": -1.45, "z": 0.65}})
+                      camera={"eye": {"x": -1.0, "y": -1.9, "z": 0.85}})
     title = f"<b>{data.scenario}</b>: replay"
     if data.description:
         title += f"<br><span style='font-size:12px'>{data.description}</span>"
@@ -738,26 +759,19 @@ def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
     idx = _frame_indices(data.t_s.size)
     t = data.t_s[idx]
     verts, _ = _unit_sphere()
-    n_fixed = 5 + 3 * len(data.obstacle_ids)
-    report_traces = {}
-    j = n_fixed
-    for oid in data.obstacle_ids:
-        if oid in data.reported:
-            report_traces[oid] = j + 1
-            j += 2
+    has_reports = any(oid in data.reported for oid in data.obstacle_ids)
     return {
         "t": _round(t, 3),
         "aircraft": _round(data.position_m[idx], 1),
         "obstacles": [{"id": oid, "r": float(data.obstacle_radii_m[k]),
                        "appears": float(data.obstacle_appears_s[k]),
                        "c": _round(data.obstacle_positions_m[k, idx], 1),
-                       "zone": 5 + 3 * k, "centre": 6 + 3 * k,
-                       "report": report_traces.get(oid),
                        "rt": _round(data.reported[oid][0], 2) if oid in data.reported else [],
                        "rp": _round(data.reported[oid][1], 1) if oid in data.reported else []}
                       for k, oid in enumerate(data.obstacle_ids)],
         "plans": [{"t0": t0, "dt": dt, "p": _round(pos, 1)} for t0, dt, pos in data.plans],
         "sphere": _round(verts, 4),
+        "links": 8 if has_reports else None,
         "shapes": len(fig.layout.shapes),
     }
 
@@ -782,28 +796,36 @@ _SCRIPT = """
   function draw(i) {
     var t = D.t[i], a = D.aircraft[i];
     var xs = [], ys = [], zs = [], idx = [];
-    xs.push([a[0]]); ys.push([a[1]]); zs.push([a[2]]); idx.push(0);
+    // 0: the aircraft and the obstacles' centres (null: not known yet)
+    var mx = [a[0]], my = [a[1]], mz = [a[2]];
+    // 5: the zones, one mesh; an unknown zone collapses onto its centre
+    var vx = [], vy = [], vz = [];
+    // 8: each latest report joined to the truth, null between obstacles
+    var lx = [], ly = [], lz = [];
+    D.obstacles.forEach(function (o) {
+      var known = t >= o.appears - 1e-9, c = o.c[i], r = known ? o.r : 0;
+      mx.push(known ? c[0] : null); my.push(known ? c[1] : null); mz.push(known ? c[2] : null);
+      D.sphere.forEach(function (v) {
+        vx.push(c[0] + r * v[0]); vy.push(c[1] + r * v[1]); vz.push(c[2] + r * v[2]);
+      });
+      var k = known ? lastAtOrBefore(o.rt, t) : -1;
+      if (k >= 0) {
+        var q = o.rp[k];
+        lx.push(q[0], c[0], null); ly.push(q[1], c[1], null); lz.push(q[2], c[2], null);
+      }
+    });
+    xs.push(mx); ys.push(my); zs.push(mz); idx.push(0);
+    // 1: the plan in force, from the aircraft's time onwards
     var px = [], py = [], pz = [], j = lastAtOrBefore(planT0, t);
-    if (j >= 0) { var P = D.plans[j], s = Math.max(0, Math.floor((t - P.t0) / P.dt));
+    if (j >= 0) {
+      var P = D.plans[j], s = Math.max(0, Math.floor((t - P.t0) / P.dt + 1e-9));
       for (var q = s; q < P.p.length; q++) {
         px.push(P.p[q][0]); py.push(P.p[q][1]); pz.push(P.p[q][2]);
       }
     }
     xs.push(px); ys.push(py); zs.push(pz); idx.push(1);
-    D.obstacles.forEach(function (o) {
-      var known = t >= o.appears - 1e-9, c = o.c[i];
-      var vx = [], vy = [], vz = [];
-      if (known) { D.sphere.forEach(function (v) {
-          vx.push(c[0] + o.r * v[0]); vy.push(c[1] + o.r * v[1]); vz.push(c[2] + o.r * v[2]); }); }
-      xs.push(vx); ys.push(vy); zs.push(vz); idx.push(o.zone);
-      xs.push(known ? [c[0]] : []); ys.push(known ? [c[1]] : []); zs.push(known ? [c[2]] : []);
-      idx.push(o.centre);
-      if (o.report !== null) { var r = lastAtOrBefore(o.rt, t);
-        if (r >= 0 && known) { var rp = o.rp[r];
-          xs.push([rp[0], c[0]]); ys.push([rp[1], c[1]]); zs.push([rp[2], c[2]]); }
-        else { xs.push([]); ys.push([]); zs.push([]); }
-        idx.push(o.report); }
-    });
+    if (D.obstacles.length) { xs.push(vx); ys.push(vy); zs.push(vz); idx.push(5); }
+    if (D.links !== null) { xs.push(lx); ys.push(ly); zs.push(lz); idx.push(D.links); }
     var lay = {};
     for (var s2 = 0; s2 < D.shapes; s2++) {
       lay["shapes[" + s2 + "].x0"] = t; lay["shapes[" + s2 + "].x1"] = t;
