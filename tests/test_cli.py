@@ -364,3 +364,20 @@ def test_progress_waits_for_a_long_run():
         progress(f)
     progress.close()
     assert tty.getvalue() == ""
+
+
+def test_without_plotly_figures_still_work_and_html_fails_first(tmp_path, capsys, monkeypatch,
+                                                                fake_simulate):
+    """The core install (no plotly): run writes every figure and replay.json; --html and
+    replay stop at once with a one-line hint, before flying."""
+    monkeypatch.setitem(sys.modules, "plotly", None)          # import plotly -> ImportError
+    out = tmp_path / "core"
+    assert main(["run", "paper-b", "--out", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert "replay.json" in names and "separation-inputs.png" in names
+    capsys.readouterr()
+    fake_simulate.clear()
+    line = assert_one_line_error(capsys, main(["run", "paper-b", "--out", str(out), "--html"]),
+                                 "splinecas[viz]")
+    assert "--html" in line and fake_simulate == []
+    assert_one_line_error(capsys, main(["replay", str(out)]), "plotly")

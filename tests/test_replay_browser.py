@@ -239,6 +239,7 @@ def test_replay_renders_in_chromium_and_the_slider_moves_it(browser, page, tmp_p
     changed = np.any(shot0.astype(int) != shot1.astype(int), axis=2).mean()
     assert changed > 0.002
     assert browser.errors() == []
+    print(f"replay opened in {seconds:.2f} s")
     # generous: CI machines are shared; the paper-b goal (2 s) is measured in docs/replay.md
     assert seconds < 30.0
 
