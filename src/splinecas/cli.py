@@ -44,13 +44,14 @@ from typing import IO, TYPE_CHECKING, Any
 
 from . import __version__
 from .metrics import compute_metrics, write_metrics_json, write_trajectory_csv
+from .plotting import FIGURE_FORMATS
 from .scenario import ScenarioError, builtin_scenario_names, load_scenario
 
 if TYPE_CHECKING:
     from .scenario import Scenario
     from .simulation import SimulationResult
 
-__all__ = ["DEFAULT_SCENARIO", "EXIT_VIOLATION", "FIGURE_FORMATS", "build_parser",
+__all__ = ["DEFAULT_SCENARIO", "EXIT_VIOLATION", "build_parser",
            "format_summary", "infeasibility_warnings", "main", "simulate"]
 
 PROG = "splinecas"
@@ -61,8 +62,6 @@ EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 EXIT_VIOLATION = 3
 """Exit status of ``run --fail-on-violation`` when a protection zone was entered."""
 
-FIGURE_FORMATS = ("png", "pdf", "svg")
-"""Figure formats ``run --format`` accepts."""
 
 
 def simulate(scenario: Scenario, *,

@@ -60,6 +60,7 @@ __all__ = [
     "plot_separation_inputs",
     "plot_time_histories",
     "plot_trajectory",
+    "save_figure",
     "separation_inputs_figure",
     "time_histories_figure",
     "trajectory_figure",
@@ -619,12 +620,37 @@ def separation_inputs_figure(result: SimulationResult) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: str | os.PathLike, fmt: str = "png",
-          dpi: float | None = None) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
+def _check_format(fmt: str) -> None:
     if fmt not in FIGURE_FORMATS:
         raise ValueError(f"fmt: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, fmt: str = "png",
+                dpi: float | None = None) -> Path:
+    """Render ``fig`` on the Agg canvas into a PNG, PDF or SVG file (no pyplot).
+
+    SVG keeps its text as text; PDF and SVG carry no creation date, so a rerun writes the
+    same bytes.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure.
+    path : str or path-like
+        Output file; its directory must exist.
+    fmt : {"png", "pdf", "svg"}, optional
+        File format (default PNG).
+    dpi : float, optional
+        Resolution, dots per inch (default :data:`FIGURE_DPI`).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    _check_format(fmt)
     if dpi is not None and not (isinstance(dpi, int | float) and 0 < dpi < 10_000):
         raise ValueError(f"dpi: expected a positive number of dots per inch, got {dpi!r}")
     out = Path(path)
@@ -661,7 +687,7 @@ def plot_trajectory(result: SimulationResult, path: str | os.PathLike, *, fmt: s
     Path
         The file written.
     """
-    return _save(trajectory_figure(result), path, fmt, dpi)
+    return save_figure(trajectory_figure(result), path, fmt, dpi)
 
 
 def plot_time_histories(result: SimulationResult, path: str | os.PathLike, *,
@@ -684,7 +710,7 @@ def plot_time_histories(result: SimulationResult, path: str | os.PathLike, *,
     Path
         The file written.
     """
-    return _save(time_histories_figure(result), path, fmt, dpi)
+    return save_figure(time_histories_figure(result), path, fmt, dpi)
 
 
 def plot_separation_inputs(result: SimulationResult, path: str | os.PathLike, *,
@@ -707,7 +733,7 @@ def plot_separation_inputs(result: SimulationResult, path: str | os.PathLike, *,
     Path
         The file written.
     """
-    return _save(separation_inputs_figure(result), path, fmt, dpi)
+    return save_figure(separation_inputs_figure(result), path, fmt, dpi)
 
 
 def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: str = "png",
@@ -730,8 +756,7 @@ def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: 
     list of Path
         The files written, in that order.
     """
-    if fmt not in FIGURE_FORMATS:
-        raise ValueError(f"fmt: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
+    _check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [plot_trajectory(result, out / f"trajectory.{fmt}", fmt=fmt, dpi=dpi),

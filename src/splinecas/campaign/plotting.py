@@ -163,14 +163,6 @@ def paired_figure(rows: Sequence[Mapping[str, Any]], radius_m: float) -> Figure:
     return fig
 
 
-def _save(fig: Figure, path: Path, fmt: str = "png", dpi: float | None = None) -> Path:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=dpi or _DPI, format=fmt)
-    return path
-
-
 def write_campaign_figures(rows: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike,
                            radius_m: float, *, fmt: str = "png",
                            dpi: float | None = None) -> list[Path]:
@@ -194,11 +186,13 @@ def write_campaign_figures(rows: Sequence[Mapping[str, Any]], out_dir: str | os.
     list of Path
         The files written.
     """
-    if fmt not in ("png", "pdf", "svg"):
-        raise ValueError(f"fmt: expected png, pdf or svg, got {fmt!r}")
+    from ..plotting import save_figure
+
+    dpi = dpi or _DPI
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [_save(closest_approach_figure(rows, radius_m), out / f"closest-approach.{fmt}",
-                  fmt, dpi),
-            _save(miss_distance_figure(rows, radius_m), out / f"miss-distance.{fmt}", fmt, dpi),
-            _save(paired_figure(rows, radius_m), out / f"paired.{fmt}", fmt, dpi)]
+    return [save_figure(closest_approach_figure(rows, radius_m), out / f"closest-approach.{fmt}",
+                        fmt, dpi),
+            save_figure(miss_distance_figure(rows, radius_m), out / f"miss-distance.{fmt}",
+                        fmt, dpi),
+            save_figure(paired_figure(rows, radius_m), out / f"paired.{fmt}", fmt, dpi)]
