@@ -205,3 +205,21 @@ def test_no_obstacles_still_gives_a_page(paper_b):
     r = dataclasses.replace(paper_b, scenario=empty)
     page = replay_html(ReplayData.from_result(r))
     assert _payload(page)["obstacles"] == []
+
+
+def test_reports_in_the_world_models_shape(paper_b):
+    """``result.reported.reports[id]`` with ``arrival_s`` / ``measured_s`` / ``position_m``:
+    the replay keys each report by its arrival (what the ownship knew then)."""
+    world = manoeuvring(paper_b)
+    measured = world.t_s[::5]
+    told = world.obstacle_positions_m[0, ::5]
+    reports = SimpleNamespace(reports={"intruder1": {
+        "arrival_s": measured + 0.5, "measured_s": measured, "position_m": told,
+        "velocity_mps": np.zeros_like(told)}}, told=())
+    shaped = dataclasses.replace(world, reported=reports)
+    data = ReplayData.from_result(shaped)
+    t_rep, p_rep = data.reported["intruder1"]
+    assert t_rep == pytest.approx(measured + 0.5)
+    assert p_rep == pytest.approx(told, abs=0.01)
+    record = replay_record(shaped)
+    assert record["reported"]["intruder1"]["t_s"][:2] == pytest.approx([0.5, 1.5])

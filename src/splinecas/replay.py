@@ -227,12 +227,17 @@ def _reported_tracks(result: SimulationResult, ids: Sequence[str],
                      ) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
     """Surveillance reports per obstacle id, from ``result.reported`` when present.
 
-    Accepted shapes (the world model's choice): a mapping ``id -> item`` or a sequence of items
-    in obstacle order, each item having ``t_s`` (M,) and ``position_m`` (M, 3) as attributes
-    or keys (``None`` for an obstacle never reported). Anything else is ignored: the replay
-    then shows the truth only.
+    Accepted shapes: the world model's ``Reported`` (an object whose ``reports`` maps each
+    id to arrays ``arrival_s``, ``measured_s``, ``position_m``, ...), a mapping ``id -> item``
+    or a sequence of items in obstacle order; each item has ``position_m`` (M, 3) and a time
+    (M,), as attributes or keys: ``arrival_s`` (when the report reached the ownship: the
+    replay shows, at time t, the latest report that had *arrived*, i.e. what the ownship knew
+    then), else ``t_s``, else ``measured_s``. Anything else is ignored: the replay then shows
+    the truth only.
     """
     reported = getattr(result, "reported", None)
+    if reported is not None and not isinstance(reported, Mapping | Sequence):
+        reported = getattr(reported, "reports", None)
     if reported is None:
         return {}
     if isinstance(reported, Mapping):
@@ -246,7 +251,8 @@ def _reported_tracks(result: SimulationResult, ids: Sequence[str],
         if item is None:
             continue
         get = item.get if isinstance(item, Mapping) else (lambda n, i=item: getattr(i, n, None))
-        t = get("t_s")
+        t = next((v for v in (get("arrival_s"), get("t_s"), get("measured_s"))
+                  if v is not None), None)
         p = get("position_m")
         if p is None:
             p = get("positions_m")
@@ -255,7 +261,8 @@ def _reported_tracks(result: SimulationResult, ids: Sequence[str],
         t = np.asarray(t, dtype=float).reshape(-1)
         p = np.asarray(p, dtype=float)
         if p.shape == (t.size, 3) and t.size:
-            out[key] = (t, p)
+            order = np.argsort(t, kind="stable")
+            out[key] = (t[order], p[order])
     return out
 
 
@@ -314,14 +321,20 @@ def replay_record(result: SimulationResult) -> dict[str, Any]:
     """
     t = np.asarray(result.t_s, dtype=float)
     ref, _, _ = result.scenario.reference.sample(t)
-    ids, _, _, _ = obstacle_truth(result)
+    ids, radii, appears, positions = obstacle_truth(result)
+    defined = {ob.id: ob for ob in result.scenario.obstacles}
     obstacles = []
-    for ob in result.scenario.obstacles:
-        velocity = getattr(ob, "velocity_mps", (0.0, 0.0, 0.0))
-        obstacles.append({"id": ob.id, "radius_m": float(ob.radius_m),
-                          "appears_s": float(ob.appears_s),
-                          "center_m": _round(ob.center_m, 3),
-                          "velocity_mps": _round(velocity, 4)})
+    for k, oid in enumerate(ids):
+        ob = defined.get(oid)
+        if ob is not None and hasattr(ob, "center_m"):
+            centre, velocity = ob.center_m, getattr(ob, "velocity_mps", (0.0, 0.0, 0.0))
+        else:         # traffic or a recorded track: its straight line through the first steps
+            centre = positions[k, 0]
+            velocity = ((positions[k, 1] - positions[k, 0]) / (t[1] - t[0]) if t.size > 1
+                        else np.zeros(3))
+            centre = np.asarray(centre) - np.asarray(velocity) * t[0]
+        obstacles.append({"id": oid, "radius_m": float(radii[k]), "appears_s": float(appears[k]),
+                          "center_m": _round(centre, 3), "velocity_mps": _round(velocity, 4)})
     replans = []
     for r in result.replans:
         error = getattr(r, "error", None)
@@ -405,9 +418,12 @@ def _data_from_record(record: Mapping[str, Any], arrays: Mapping[str, NDArray[np
 def _read_obstacles_csv(path: Path, ids: Sequence[str], t: NDArray[np.float64],
                         ) -> NDArray[np.float64] | None:
     """True centres (K, N, 3) at ``t`` from ``obstacles.csv``; None if an id is missing."""
-    with path.open(encoding="utf-8") as fh:
-        header = [h.strip() for h in fh.readline().strip().split(",")]
-        rows = [line.strip().split(",") for line in fh if line.strip()]
+    import csv
+
+    with path.open(encoding="utf-8", newline="") as fh:
+        reader = csv.reader(fh)
+        header = [h.strip() for h in next(reader, [])]
+        rows = [row for row in reader if row]
     try:
         col = {name: header.index(name) for name in ("t_s", "id", "x_m", "y_m", "z_m")}
     except ValueError:
