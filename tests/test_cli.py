@@ -202,8 +202,12 @@ def test_run_default_scenario_and_out_dir_no_plots(tmp_path, capsys, monkeypatch
     assert main(["run", "--no-plots"]) == 0
     assert [s.name for s in fake_simulate] == ["paper-b"]
     out = tmp_path / "out" / "paper-b"
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "replay.json",
-                                                     "trajectory.csv"]
+    import splinecas.metrics
+
+    expected = ["metrics.json", "replay.json", "trajectory.csv"]
+    if hasattr(splinecas.metrics, "write_run_files"):      # the world model's data files
+        expected.append("obstacles.csv")
+    assert sorted(p.name for p in out.iterdir()) == sorted(expected)
     assert "paper-b" in capsys.readouterr().out
 
 
@@ -286,7 +290,7 @@ def test_format_dpi_html_and_replay(tmp_path, capsys, fake_simulate):
     out = tmp_path / "o"
     assert main(["run", str(scenario_file), "--out", str(out), "--format", "svg",
                  "--html"]) == 0
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != "obstacles.csv")
     assert names == ["metrics.json", "replay.html", "replay.json", "separation-inputs.svg",
                      "time-histories.svg", "trajectory.csv", "trajectory.svg"]
     assert "replay.html" in capsys.readouterr().out

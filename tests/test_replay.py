@@ -38,15 +38,18 @@ def fake_plans(result, every_s=10.0, horizon_s=100.0, step_s=0.2):
     return tuple(plans)
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class WorldResult(SimulationResult):
-    """A result carrying the world model's truth and reports (the agreed field names)."""
+if "obstacle_positions_m" in {f.name for f in dataclasses.fields(SimulationResult)}:
+    WorldResult = SimulationResult          # the world model's result has the fields itself
+else:
+    @dataclasses.dataclass(frozen=True, eq=False)
+    class WorldResult(SimulationResult):
+        """A result carrying the world model's truth and reports (the agreed field names)."""
 
-    obstacle_ids: tuple = ()
-    obstacle_radii_m: np.ndarray = None
-    obstacle_appears_s: np.ndarray = None
-    obstacle_positions_m: np.ndarray = None
-    reported: dict = None
+        obstacle_ids: tuple = ()
+        obstacle_radii_m: np.ndarray = None
+        obstacle_appears_s: np.ndarray = None
+        obstacle_positions_m: np.ndarray = None
+        reported: object = None
 
 
 @pytest.fixture(scope="module")
@@ -60,10 +63,13 @@ def manoeuvring(result):
     ids, radii, appears, pos = obstacle_truth(result)
     pos = pos.copy()
     pos[0, :, 1] += 300.0 * np.sin(result.t_s / 40.0)
-    reported = {"intruder1": {"t_s": result.t_s[::5],
-                              "position_m": pos[0, ::5] + np.array([15.0, -10.0, 5.0])}}
+    # the world model's shape: ``reported.reports[id]`` with arrays (here keyed ``t_s``)
+    reported = SimpleNamespace(reports={"intruder1": {
+        "t_s": result.t_s[::5], "position_m": pos[0, ::5] + np.array([15.0, -10.0, 5.0])}})
     return WorldResult(result.scenario, result.t_s, result.state, result.inputs,
-                       result.replans, result.plans, ids, radii, appears, pos, reported)
+                       replans=result.replans, plans=result.plans, obstacle_ids=ids,
+                       obstacle_radii_m=radii, obstacle_appears_s=appears,
+                       obstacle_positions_m=pos, reported=reported)
 
 
 def test_record_is_strict_json_with_a_plan_per_replan(paper_b):
@@ -202,7 +208,7 @@ def test_figure_panels_and_trace_order(paper_b):
 
 def test_no_obstacles_still_gives_a_page(paper_b):
     empty = dataclasses.replace(paper_b.scenario, obstacles=())
-    r = dataclasses.replace(paper_b, scenario=empty)
+    r = SimulationResult(empty, paper_b.t_s, paper_b.state, paper_b.inputs, paper_b.replans)
     page = replay_html(ReplayData.from_result(r))
     assert _payload(page)["obstacles"] == []
 
