@@ -39,6 +39,7 @@ import math
 import os
 import textwrap
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -119,13 +120,36 @@ def _reference_track(result: SimulationResult) -> tuple[NDArray[np.float64], NDA
     return np.asarray(pos, dtype=float), np.asarray(vel, dtype=float)
 
 
-def _obstacle_track(ob: Any, t: NDArray[np.float64]) -> tuple[NDArray[np.float64],
-                                                                NDArray[np.float64]]:
-    """Times from ``appears_s`` (inclusive) to the end of the run, and the centres then."""
-    ts = t[t >= ob.appears_s]
-    if ob.appears_s > t[0] and ob.appears_s <= t[-1]:
-        ts = np.concatenate([[ob.appears_s], ts])
-    return ts, np.asarray(ob.center_at(ts), dtype=float).reshape(-1, 3)
+@dataclass(frozen=True)
+class _Obstacle:
+    """One obstacle or traffic aircraft as the figures draw it (from the run's truth)."""
+
+    id: str
+    radius_m: float
+    appears_s: float
+    is_moving: bool
+    track_t_s: NDArray[np.float64]       # from appears_s (inclusive) to the end
+    track_m: NDArray[np.float64]         # the true centres then, (M, 3)
+
+
+def _obstacles(result: SimulationResult) -> list[_Obstacle]:
+    """Every obstacle and traffic aircraft of the run, with its true track.
+
+    The track starts at ``appears_s`` (the centre there interpolated between the samples).
+    """
+    from .replay import obstacle_truth
+
+    t = np.asarray(result.t_s, dtype=float)
+    out = []
+    for oid, radius, appears, pos in zip(*obstacle_truth(result), strict=True):
+        keep = t >= appears
+        ts, c = t[keep], pos[keep]
+        if t[0] < appears <= t[-1] and not np.isclose(ts[0], appears):
+            first = np.array([np.interp(appears, t, pos[:, j]) for j in range(3)])
+            ts, c = np.concatenate([[appears], ts]), np.vstack([first, c])
+        moving = bool(np.ptp(pos, axis=0).max() > 1e-6) if pos.size else False
+        out.append(_Obstacle(str(oid), float(radius), float(appears), moving, ts, c))
+    return out
 
 
 def _approach_label(ob: Any, ca: ClosestApproach) -> str:
@@ -262,12 +286,11 @@ def trajectory_figure(result: SimulationResult) -> Figure:
     from matplotlib.patches import Circle
     from matplotlib.ticker import MaxNLocator
 
-    t = np.asarray(result.t_s, dtype=float)
     p = np.asarray(result.position_m, dtype=float)
     ref, _ = _reference_track(result)
-    obstacles = tuple(result.scenario.obstacles)
+    obstacles = _obstacles(result)
     approaches = closest_approaches(result)
-    tracks = [_obstacle_track(ob, t) for ob in obstacles]
+    tracks = [(ob.track_t_s, ob.track_m) for ob in obstacles]
 
     # The views cover the aircraft, the reference and the zones at closest approach; intruder
     # tracks are clipped to them. Every view has the same scale on all its axes.
@@ -438,7 +461,7 @@ def time_histories_figure(result: SimulationResult) -> Figure:
     ref_heading = np.unwrap(np.arctan2(ref_vel[:, 1], ref_vel[:, 0])) * deg
     ref_gamma = np.arcsin(np.clip(ref_vel[:, 2] / np.maximum(ref_speed, 1e-12), -1, 1)) * deg
     limits = result.scenario.aircraft.limits
-    obstacles = tuple(result.scenario.obstacles)
+    obstacles = _obstacles(result)
     max_radius = max((ob.radius_m for ob in obstacles), default=0.0)
 
     fig = _new_figure()
@@ -452,7 +475,7 @@ def time_histories_figure(result: SimulationResult) -> Figure:
         # aircraft's deviation stays readable.
         values = [p[:, j], ref[:, j]]
         for k, ob in enumerate(obstacles):
-            ts, c = _obstacle_track(ob, t)
+            ts, c = ob.track_t_s, ob.track_m
             if len(ts):
                 ax.plot(ts, c[:, j], color=_obstacle_colour(k), linestyle=_obstacle_style(k),
                         linewidth=1.3, scaley=False)

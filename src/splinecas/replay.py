@@ -66,6 +66,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_FRAMES",
+    "MAX_PLAN_POINTS",
     "REPLAY_FORMAT",
     "REPLAY_HTML",
     "REPLAY_RECORD",
@@ -94,6 +95,10 @@ series use the same samples (the file-size budget: plotly.js is 4.8 MB of the 5 
 
 PLAN_SAMPLE_S = 2.0
 """Spacing of a plan's stored positions in ``replay.json``, s."""
+
+MAX_PLAN_POINTS = 2500
+"""Most plan positions the page carries (all plans together); with more replans, every plan
+is thinned by the same whole factor (size budget: about 20 bytes per point)."""
 
 _COLOURS = ("#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22",
             "#17becf")
@@ -623,7 +628,7 @@ def replay_figure(data: ReplayData) -> go.Figure:
         if k_obs else p[:1]
     fig.add_trace(go.Scatter3d(x=_f32(marks[:, 0]), y=_f32(marks[:, 1]), z=_f32(marks[:, 2]),
                                mode="markers", name="aircraft (obstacle centres: dots)",
-                               marker={"size": [7] + [4] * k_obs,
+                               marker={"size": [9] + [5] * k_obs,
                                        "color": [_AIRCRAFT, *colours_k],
                                        "symbol": ["diamond"] + ["circle"] * k_obs}),
                   **scene)
@@ -646,12 +651,12 @@ def replay_figure(data: ReplayData) -> go.Figure:
         popup = np.array([r.get("reason") == "pop-up" for r in data.replans])
         text = [f"replan t = {r['t_s']:.1f} s ({r.get('reason')}): {r.get('status')}, "
                 f"{float(r.get('solve_ms') or 0.0):.1f} ms" for r in data.replans]
-        colours = np.where(popup, _POPUP, "#444444").tolist()
+        colours = np.where(popup, _POPUP, "#9a9a9a").tolist()
     else:
         rp, text, colours = np.empty((0, 3)), [], []
     fig.add_trace(go.Scatter3d(x=_f32(rp[:, 0]), y=_f32(rp[:, 1]), z=_f32(rp[:, 2]),
                                mode="markers", name="replans", text=text, hoverinfo="text",
-                               marker={"size": 3, "color": colours, "symbol": "circle"}),
+                               marker={"size": 2, "color": colours, "symbol": "circle"}),
                   **scene)
     # 5: every zone in one mesh; a zone not yet known is collapsed onto its centre (no area)
     verts, faces = _unit_sphere()
@@ -770,6 +775,20 @@ def replay_figure(data: ReplayData) -> go.Figure:
     return fig
 
 
+def _thinned_plans(plans: Sequence[tuple[float, float, NDArray[np.float64]]],
+                   ) -> list[dict[str, Any]]:
+    """The plans for the page, at most :data:`MAX_PLAN_POINTS` positions in all."""
+    total = sum(pos.shape[0] for _, _, pos in plans)
+    stride = max(1, math.ceil(total / MAX_PLAN_POINTS))
+    out = []
+    for t0, dt, pos in plans:
+        picked = pos[::stride]
+        if (pos.shape[0] - 1) % stride:
+            picked = np.vstack([picked, pos[-1:]])        # keep the horizon's end
+        out.append({"t0": t0, "dt": dt * stride, "p": _round(picked, 1)})
+    return out
+
+
 def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
     """The compact per-frame data the page's script reads."""
     idx = _frame_indices(data.t_s.size)
@@ -785,7 +804,7 @@ def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
                        "rt": _round(data.reported[oid][0], 2) if oid in data.reported else [],
                        "rp": _round(data.reported[oid][1], 1) if oid in data.reported else []}
                       for k, oid in enumerate(data.obstacle_ids)],
-        "plans": [{"t0": t0, "dt": dt, "p": _round(pos, 1)} for t0, dt, pos in data.plans],
+        "plans": _thinned_plans(data.plans),
         "sphere": _round(verts, 4),
         "links": 8 if has_reports else None,
         "shapes": len(fig.layout.shapes),
