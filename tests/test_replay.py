@@ -229,3 +229,18 @@ def test_reports_in_the_world_models_shape(paper_b):
     assert p_rep == pytest.approx(told, abs=0.01)
     record = replay_record(shaped)
     assert record["reported"]["intruder1"]["t_s"][:2] == pytest.approx([0.5, 1.5])
+
+
+def test_many_replans_are_thinned_to_the_size_budget(paper_b):
+    from splinecas.replay import MAX_PLAN_POINTS
+
+    many = dataclasses.replace(paper_b, plans=fake_plans(paper_b, every_s=2.0))
+    data = ReplayData.from_result(many)
+    assert sum(pos.shape[0] for _, _, pos in data.plans) > 2 * MAX_PLAN_POINTS
+    plans = _payload(replay_html(data))["plans"]
+    assert len(plans) == len(data.plans)
+    assert sum(len(p["p"]) for p in plans) <= MAX_PLAN_POINTS + len(plans)
+    for sent, (t0, dt, pos) in zip(plans, data.plans, strict=True):
+        assert sent["t0"] == t0 and sent["dt"] > dt                  # coarser, same start
+        assert sent["p"][0] == pytest.approx(pos[0], abs=0.06)
+        assert sent["p"][-1] == pytest.approx(pos[-1], abs=0.06)       # horizon's end kept
