@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from . import __version__
-from .metrics import compute_metrics, write_metrics_json, write_trajectory_csv
+from .metrics import compute_metrics, write_run_files
 from .plotting import FIGURE_FORMATS
 from .scenario import ScenarioError, builtin_scenario_names, load_scenario
 
@@ -292,19 +292,6 @@ def _needs_plotly(option: str) -> str | None:
     return None
 
 
-def _write_data_files(result: SimulationResult, metrics: dict[str, Any],
-                      out_dir: Path) -> list[Path]:
-    """``metrics.json``, ``trajectory.csv`` and, with the world model's writer
-    (``metrics.write_run_files``: ``obstacles.csv``, ``trajectory-<id>.csv``), the rest."""
-    from . import metrics as metrics_module
-
-    write_run_files = getattr(metrics_module, "write_run_files", None)
-    if write_run_files is not None:
-        return list(write_run_files(result, out_dir))
-    return [write_metrics_json(metrics, out_dir / "metrics.json"),
-            write_trajectory_csv(result, out_dir / "trajectory.csv")]
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
     """``splinecas run``: check, load, simulate, write the outputs, print a summary."""
     if args.html and (problem := _needs_plotly("--html")):
@@ -334,7 +321,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
-        files = [*_write_data_files(result, metrics, out_dir),
+        files = [*write_run_files(result, out_dir, metrics),
                  write_replay_record(result, out_dir / REPLAY_RECORD)]
         if not args.no_plots:
             from .plotting import write_figures

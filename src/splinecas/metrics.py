@@ -551,7 +551,8 @@ def read_obstacles_csv(path: str | os.PathLike) -> dict[str, dict[str, NDArray[n
     return {ident: {k: np.array(v) for k, v in cols.items()} for ident, cols in out.items()}
 
 
-def write_run_files(result: SimulationResult, out_dir: str | os.PathLike) -> list[Path]:
+def write_run_files(result: SimulationResult, out_dir: str | os.PathLike,
+                    metrics: Mapping[str, Any] | None = None) -> list[Path]:
     """Write the run's data files into ``out_dir`` (format 1, second edition).
 
     ``metrics.json``, ``trajectory.csv``, ``obstacles.csv`` (when there are obstacles or
@@ -563,6 +564,8 @@ def write_run_files(result: SimulationResult, out_dir: str | os.PathLike) -> lis
         The run.
     out_dir : str or path-like
         An existing folder.
+    metrics : mapping, optional
+        The run's :func:`compute_metrics`, when the caller has it already (computed if not).
 
     Returns
     -------
@@ -570,7 +573,8 @@ def write_run_files(result: SimulationResult, out_dir: str | os.PathLike) -> lis
         The files written.
     """
     folder = Path(out_dir)
-    files = [write_metrics_json(compute_metrics(result), folder / "metrics.json"),
+    metrics = compute_metrics(result) if metrics is None else metrics
+    files = [write_metrics_json(metrics, folder / "metrics.json"),
              write_trajectory_csv(result, folder / "trajectory.csv")]
     if len(result.obstacle_ids):
         files.append(write_obstacles_csv(result, folder / "obstacles.csv"))
