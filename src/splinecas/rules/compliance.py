@@ -1,0 +1,338 @@
+"""Compliance with the rules of the air, measured on flown trajectories.
+
+For one conflict (an ownship, an intruder, the :class:`~splinecas.rules.RuleDecision` taken at
+its first detection) this module says which side the ownship passed on and whether that obeyed
+the rule:
+
+- **side passed** (:func:`passing_side`): at the closest approach after detection, with ``r``
+  the ownship minus the intruder and ``v_rel`` the ownship's velocity relative to the intruder
+  (central differences of the positions), ``sign(cross_z(v_rel, r))``: +1 the ownship passed
+  to the left of the intruder, -1 to its right (the relative frame of
+  :mod:`splinecas.rules.classify`; passing *behind* a converging intruder is a side there).
+  With ``reference_direction`` the side is measured against that fixed direction instead
+  (``sign(cross_z(d, r))``, the ownship's course): the same for head-on and overtaking pairs.
+- **complied**: a give-way ownship (or a stand-on one whose last resort was active at
+  detection) passed on the required side; a stand-on ownship kept its course, i.e. stayed
+  within ``stand_on_tolerance_m`` of its reference (or of the straight line it flew at
+  detection) from detection to the closest approach or to the last-resort time. None when no
+  rule applied.
+- **feasible_compliant**: could a give-way ownship have reached the compliant side? At
+  detection, the straight-line miss in the relative frame ``lambda`` must become
+  ``side * lambda >= zone_radius``; a turn at ``turn_rate_rps`` (to at most 90 degrees, then
+  straight) gives the lateral displacement ``(V / w)(1 - cos w T)`` within the time ``T`` to
+  the predicted closest approach, counted by its component across ``v_rel``. Speed changes
+  and climbs are ignored, so the estimate is conservative for lateral passes only. None when
+  ``turn_rate_rps`` is not given or no rule applied; True for a stand-on ownship (keeping
+  course is always possible).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._checks import real_number
+from .classify import EncounterClass, Role, RuleDecision, Side
+from .geometry import cross_z
+
+__all__ = ["ComplianceResult", "PassingSide", "assess_compliance", "lateral_reach_m",
+           "pass_sides", "passing_side"]
+
+
+@dataclass(frozen=True)
+class PassingSide:
+    """Where and on which side a pass happened.
+
+    Attributes
+    ----------
+    index : int
+        Sample of the closest approach.
+    t_s : float
+        Its time, s.
+    distance_m : float
+        Distance at the closest approach, m.
+    side : Side
+        Side passed (module notes); ``Side.NONE`` for a pass through the intruder's centre
+        line (lateral miss within the tolerance) or without relative motion.
+    lateral_m : float
+        Signed lateral miss, m: ``cross_z(u, r)`` with ``u`` the unit direction the side is
+        measured against (+: the ownship to the left).
+    """
+
+    index: int
+    t_s: float
+    distance_m: float
+    side: Side
+    lateral_m: float
+
+
+def _arrays(t_s: ArrayLike, own: ArrayLike,
+            intruder: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+    t = np.asarray(t_s, dtype=float)
+    p = np.asarray(own, dtype=float)
+    q = np.asarray(intruder, dtype=float)
+    if t.ndim != 1 or t.size < 3 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError("t_s: expected at least 3 finite, increasing times")
+    for name, a in (("own_position_m", p), ("intruder_position_m", q)):
+        if a.shape != (t.size, 3) or not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: expected finite positions of shape ({t.size}, 3), "
+                             f"got {a.shape}")
+    return t, p, q
+
+
+def _side_of(lateral: float, tolerance_m: float) -> Side:
+    if lateral > tolerance_m:
+        return Side.LEFT
+    if lateral < -tolerance_m:
+        return Side.RIGHT
+    return Side.NONE
+
+
+def passing_side(t_s: ArrayLike, own_position_m: ArrayLike, intruder_position_m: ArrayLike,
+                 *, reference_direction: ArrayLike | None = None, start: int = 0,
+                 tolerance_m: float = 1e-3) -> PassingSide:
+    """The side on which the ownship passed the intruder (module notes).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Sample times, s, increasing.
+    own_position_m, intruder_position_m : array_like, shape (N, 3)
+        Positions at those times, m.
+    reference_direction : array_like, shape (3,), optional
+        Measure the side against this horizontal direction (e.g. the ownship's reference
+        course) instead of the relative velocity at closest approach.
+    start : int
+        First sample considered (e.g. the detection), default 0.
+    tolerance_m : float
+        Lateral misses smaller than this count as no side, m.
+
+    Returns
+    -------
+    PassingSide
+    """
+    t, p, q = _arrays(t_s, own_position_m, intruder_position_m)
+    if isinstance(start, bool) or not isinstance(start, (int, np.integer)) \
+            or not 0 <= start < t.size - 1:
+        raise ValueError(f"start: expected an index in [0, {t.size - 1}), got {start!r}")
+    tol = real_number("tolerance_m", tolerance_m, non_negative=True)
+    if reference_direction is not None:
+        u = np.asarray(reference_direction, dtype=float)
+        if u.shape != (3,) or not np.all(np.isfinite(u)) or math.hypot(u[0], u[1]) <= 0:
+            raise ValueError("reference_direction: expected 3 finite numbers with a "
+                             "horizontal part")
+    else:
+        u = None
+    k, dist, lateral = pass_sides(t[start:], (p - q)[start:], u)
+    k = int(k) + start
+    return PassingSide(k, float(t[k]), float(dist), _side_of(float(lateral), tol),
+                       float(lateral))
+
+
+def pass_sides(t_s: NDArray[np.float64], relative_m: NDArray[np.float64],
+               direction: NDArray[np.float64] | None = None,
+               ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Closest approach and signed lateral miss of many relative trajectories at once.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (N,)
+        Times, s (N >= 2).
+    relative_m : ndarray, shape (..., N, 3)
+        Ownship minus intruder positions, m.
+    direction : ndarray, shape (3,), optional
+        Fixed direction to measure the side against; default the relative velocity at the
+        closest approach (central differences).
+
+    Returns
+    -------
+    index : ndarray of int, shape (...)
+        Sample of the closest approach.
+    distance_m : ndarray, shape (...)
+        Distance there, m.
+    lateral_m : ndarray, shape (...)
+        ``cross_z(u, r) / |u_h|`` there (0 where ``u`` has no horizontal part), m: its sign is
+        the side passed (+ left).
+    """
+    dist = np.sqrt(np.einsum("...j,...j->...", relative_m, relative_m))
+    k = np.argmin(dist, axis=-1)
+    take = k[..., None, None]
+    r = np.take_along_axis(relative_m, take, axis=-2)[..., 0, :]
+    if direction is None:
+        u = np.take_along_axis(np.gradient(relative_m, t_s, axis=-2), take, axis=-2)[..., 0, :]
+    else:
+        u = np.broadcast_to(direction, r.shape)
+    h = np.hypot(u[..., 0], u[..., 1])
+    lateral = np.where(h > 1e-12, cross_z(u, r) / np.where(h > 1e-12, h, 1.0), 0.0)
+    return k, np.take_along_axis(dist, k[..., None], axis=-1)[..., 0], lateral
+
+
+def lateral_reach_m(time_s: float, speed_mps: float, turn_rate_rps: float) -> float:
+    """Lateral displacement of a turn at constant rate to 90 degrees, then straight, m.
+
+    ``(V / w)(1 - cos w T)`` while ``w T <= pi / 2``, then ``V / w + V (T - pi / (2 w))``.
+
+    Parameters
+    ----------
+    time_s : float
+        Duration, s (negative counts as 0).
+    speed_mps : float
+        Speed, m/s.
+    turn_rate_rps : float
+        Turn rate, rad/s (positive).
+    """
+    t = max(0.0, time_s)
+    w = turn_rate_rps
+    if w * t <= 0.5 * math.pi:
+        return speed_mps / w * (1.0 - math.cos(w * t))
+    return speed_mps / w + speed_mps * (t - 0.5 * math.pi / w)
+
+
+@dataclass(frozen=True)
+class ComplianceResult:
+    """One conflict's compliance with the rules (module notes).
+
+    Attributes
+    ----------
+    encounter : EncounterClass
+        Class decided at detection.
+    role : Role
+        The ownship's role at detection.
+    rule : str
+        The rule applied.
+    required_side : Side
+        The side the rule asked for (``Side.NONE`` for stand-on).
+    side_passed : Side
+        The side the ownship passed on.
+    complied : bool or None
+        Whether the ownship obeyed the rule (None when no rule applied).
+    feasible_compliant : bool or None
+        Whether compliance was judged feasible at detection (module notes).
+    detected_s : float
+        Time of detection, s.
+    t_cpa_s : float
+        Time of the closest approach after detection, s.
+    distance_m : float
+        Distance at closest approach, m.
+    stand_on_deviation_m : float or None
+        A stand-on ownship's largest deviation from its course before the closest approach
+        (or the last resort), m.
+    """
+
+    encounter: EncounterClass
+    role: Role
+    rule: str
+    required_side: Side
+    side_passed: Side
+    complied: bool | None
+    feasible_compliant: bool | None
+    detected_s: float
+    t_cpa_s: float
+    distance_m: float
+    stand_on_deviation_m: float | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready mapping, for ``metrics.json``."""
+        return {"class": str(self.encounter), "role": str(self.role), "rule": self.rule,
+                "required_side": int(self.required_side), "side_passed": int(self.side_passed),
+                "complied": self.complied, "feasible_compliant": self.feasible_compliant,
+                "detected_s": self.detected_s, "t_cpa_s": self.t_cpa_s,
+                "distance_m": self.distance_m,
+                "stand_on_deviation_m": self.stand_on_deviation_m}
+
+
+def assess_compliance(t_s: ArrayLike, own_position_m: ArrayLike,
+                      intruder_position_m: ArrayLike, decision: RuleDecision,
+                      detected_s: float, zone_radius_m: float, *,
+                      own_reference_m: ArrayLike | None = None,
+                      stand_on_tolerance_m: float = 30.0,
+                      last_resort_s: float | None = None,
+                      turn_rate_rps: float | None = None) -> ComplianceResult:
+    """Whether the ownship obeyed the rule decided at the conflict's first detection.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Sample times, s.
+    own_position_m, intruder_position_m : array_like, shape (N, 3)
+        Flown (true) positions, m.
+    decision : RuleDecision
+        The decision at first detection (:meth:`ConflictClassifier.first_decision`).
+    detected_s : float
+        Time of that detection, s (within ``t_s``).
+    zone_radius_m : float
+        Protection-zone radius, m (for the feasibility estimate).
+    own_reference_m : array_like, shape (N, 3), optional
+        The ownship's reference positions; a stand-on ownship's deviation is measured from
+        them. Default: from the straight line it flew at detection.
+    stand_on_tolerance_m : float
+        Largest deviation that still counts as keeping course, m (default 30: the tracking
+        error of the closed loop plus the buffer-sized adjustments of routine replans).
+    last_resort_s : float, optional
+        Time at which a stand-on ownship's last resort began, s: its deviation is only
+        measured before it.
+    turn_rate_rps : float, optional
+        The ownship's sustained turn rate, rad/s (e.g. ``g tan(bank_max) / V``), for
+        ``feasible_compliant``.
+
+    Returns
+    -------
+    ComplianceResult
+    """
+    if not isinstance(decision, RuleDecision):
+        raise ValueError(f"decision: expected a RuleDecision, got {type(decision).__name__}")
+    t, p, q = _arrays(t_s, own_position_m, intruder_position_m)
+    t_det = real_number("detected_s", detected_s)
+    if not t[0] - 1e-9 <= t_det <= t[-1] + 1e-9:
+        raise ValueError(f"detected_s: expected a time within [{t[0]}, {t[-1]}] s, got {t_det}")
+    radius = real_number("zone_radius_m", zone_radius_m, positive=True)
+    tol = real_number("stand_on_tolerance_m", stand_on_tolerance_m, non_negative=True)
+    i_det = min(int(np.searchsorted(t, t_det - 1e-9)), t.size - 2)
+    passed = passing_side(t, p, q, start=i_det)
+    role, required = decision.role, decision.side
+    base = dict(encounter=decision.encounter, role=role, rule=decision.rule,
+                required_side=required, side_passed=passed.side, detected_s=float(t[i_det]),
+                t_cpa_s=passed.t_s, distance_m=passed.distance_m)
+    if role is Role.NONE or decision.encounter is EncounterClass.NONE:
+        return ComplianceResult(complied=None, feasible_compliant=None, **base)
+    if role is Role.STAND_ON and not decision.last_resort:
+        end = passed.index
+        if last_resort_s is not None:
+            end = min(end, int(np.searchsorted(t, real_number("last_resort_s", last_resort_s))))
+        window = slice(i_det, max(end, i_det) + 1)
+        if own_reference_m is not None:
+            ref = np.asarray(own_reference_m, dtype=float)
+            if ref.shape != p.shape or not np.all(np.isfinite(ref)):
+                raise ValueError(f"own_reference_m: expected finite positions of shape "
+                                 f"{p.shape}")
+            dev = np.linalg.norm((p - ref)[window, :2], axis=1)
+        else:
+            v = np.gradient(p, t, axis=0)[i_det]
+            h = math.hypot(v[0], v[1])
+            if h <= 1e-12:
+                raise ValueError("own_position_m: the ownship does not move at detection")
+            dev = np.abs(cross_z(v / h, p[window] - p[i_det]))
+        worst = float(np.max(dev))
+        return ComplianceResult(complied=worst <= tol, feasible_compliant=True,
+                                stand_on_deviation_m=worst, **base)
+    feasible = None
+    if turn_rate_rps is not None and required is not Side.NONE:
+        w = real_number("turn_rate_rps", turn_rate_rps, positive=True)
+        rel = p - q
+        v_rel = np.gradient(rel, t, axis=0)[i_det]
+        v_own = np.gradient(p, t, axis=0)[i_det]
+        hv = math.hypot(v_rel[0], v_rel[1])
+        speed = math.hypot(v_own[0], v_own[1])
+        if hv > 1e-12 and speed > 1e-12:
+            e = np.array([v_rel[0] / hv, v_rel[1] / hv, 0.0])
+            r = rel[i_det]
+            t_cpa = max(0.0, -float(r[:2] @ v_rel[:2]) / hv**2)
+            miss = float(cross_z(e, r))  # lateral miss of straight flight, relative frame
+            need = max(0.0, radius - int(required) * miss)
+            across = max(0.2, abs(float(v_own[:2] @ e[:2])) / speed)
+            feasible = lateral_reach_m(t_cpa, speed, w) * across >= need
+    return ComplianceResult(complied=passed.side == required, feasible_compliant=feasible,
+                            **base)

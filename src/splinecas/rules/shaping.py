@@ -1,0 +1,204 @@
+"""Prototype of how the planner gives way on the rule's side: a cost term and a seed filter.
+
+Both work on the planner's arrays only (grid positions, predicted intruder centres), so that
+the planner can call them without knowing the rules; ``docs/rules.md`` says how to wire them.
+
+**Side-of-passing term.** For each intruder ``k`` with a required side ``s_k`` (+1, -1;
+0 = none) and its predicted closest-approach time ``t_k``, let ``d_k = s_k rot90(e_k)`` be the
+horizontal unit vector that moves the ownship towards side ``s_k`` in the relative frame
+(``e_k`` the unit horizontal direction of the ownship's reference velocity relative to the
+intruder, ``rot90(x, y) = (-y, x)``). The term charges every grid point before the closest
+approach for its displacement from the reference *towards the other side*::
+
+    J_side = (w / N) sum_k sum_{n: t_n <= t_k} max(0, -(p_n - p_n^ref) . d_k)^2
+
+It is zero on the compliant side, so it does not change a compliant plan, and it is a
+quadratic wall on the other: a plan that drifts the wrong way first (the "wrong-way jog") or
+passes on the wrong side costs more. Its gradient is ``-(2 w / N) max(0, .) d_k`` per point
+and its Hessian (exact where the hinge is not at its corner) ``(2 w / N) d_k d_k^T`` on the
+active points: it fits the planner's Gauss-Newton solve as is. With the rules off, the side of
+the best seed's pass (:func:`seed_sides`) can be used to keep the plan from jogging the other
+way before it.
+
+**Seed filter.** :func:`compliant_seed_mask` keeps the seeds whose predicted pass is on every
+required side: the planner then starts its local solve on the right side of the wall, where a
+side term alone might leave a seed on the wrong side in a local minimum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._checks import real_number
+from .compliance import pass_sides
+
+__all__ = ["active_until", "compliant_seed_mask", "seed_sides", "side_curvature",
+           "side_directions", "side_penalty"]
+
+
+def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayLike,
+                    sides: ArrayLike) -> NDArray[np.float64]:
+    """Unit horizontal directions ``d_k`` towards each required side (module notes).
+
+    Parameters
+    ----------
+    own_velocity_mps : array_like, shape (3,)
+        The ownship's reference (course) velocity, m/s.
+    intruder_velocities_mps : array_like, shape (K, 3)
+        Predicted intruder velocities, m/s.
+    sides : array_like of int, shape (K,)
+        Required sides (+1 left, -1 right, 0 none).
+
+    Returns
+    -------
+    ndarray, shape (K, 3)
+        ``s_k rot90(e_k)``; zero rows where the side is 0 or there is no relative motion.
+    """
+    v = np.asarray(own_velocity_mps, dtype=float)
+    vi = np.asarray(intruder_velocities_mps, dtype=float).reshape(-1, 3)
+    s = np.asarray(sides, dtype=float).reshape(-1)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError("own_velocity_mps: expected 3 finite numbers")
+    if not np.all(np.isfinite(vi)):
+        raise ValueError("intruder_velocities_mps: expected finite velocities of shape (K, 3)")
+    if s.shape != (vi.shape[0],) or not np.all(np.isin(s, (-1.0, 0.0, 1.0))):
+        raise ValueError(f"sides: expected {vi.shape[0]} values in {{-1, 0, 1}}")
+    e = v[None, :2] - vi[:, :2]
+    h = np.hypot(e[:, 0], e[:, 1])
+    ok = h > 1e-9
+    e = np.where(ok[:, None], e / np.where(ok, h, 1.0)[:, None], 0.0)
+    out = np.zeros((vi.shape[0], 3))
+    out[:, 0] = -e[:, 1] * s
+    out[:, 1] = e[:, 0] * s
+    return out
+
+
+def active_until(t_s: ArrayLike, t_cpa_s: ArrayLike) -> NDArray[np.bool_]:
+    """Mask (K, N) of the grid times ``t_s`` (N,) at or before each closest approach (K,), s."""
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    tc = np.asarray(t_cpa_s, dtype=float).reshape(-1)
+    return t[None, :] <= tc[:, None] + 1e-9
+
+
+def _wrong_way(position_m, reference_m, directions, active):
+    e = np.asarray(position_m, dtype=float) - np.asarray(reference_m, dtype=float)
+    u = -np.einsum("nj,kj->kn", e, directions)
+    return np.where(active, np.maximum(u, 0.0), 0.0)
+
+
+def side_penalty(position_m: ArrayLike, reference_m: ArrayLike, directions: ArrayLike,
+                 active: ArrayLike, weight: float) -> tuple[float, NDArray[np.float64]]:
+    """The side-of-passing term and its gradient w.r.t. the positions (module notes).
+
+    Parameters
+    ----------
+    position_m : array_like, shape (N, 3)
+        The plan's positions on grid points 1..N, m.
+    reference_m : array_like, shape (N, 3)
+        The reference positions there, m.
+    directions : array_like, shape (K, 3)
+        :func:`side_directions`.
+    active : array_like of bool, shape (K, N)
+        :func:`active_until`.
+    weight : float
+        ``w``, per m^2 (like the cost's ``position_weight``).
+
+    Returns
+    -------
+    value : float
+    gradient : ndarray, shape (N, 3)
+        d value / d position, per m.
+    """
+    w = real_number("weight", weight, non_negative=True)
+    d = np.asarray(directions, dtype=float).reshape(-1, 3)
+    p = np.asarray(position_m, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"position_m: expected shape (N, 3), got {p.shape}")
+    act = np.asarray(active, dtype=bool)
+    if act.shape != (d.shape[0], p.shape[0]):
+        raise ValueError(f"active: expected shape ({d.shape[0]}, {p.shape[0]}), got {act.shape}")
+    h = _wrong_way(p, reference_m, d, act)
+    scale = w / p.shape[0]
+    value = scale * float(np.einsum("kn,kn->", h, h))
+    grad = -2.0 * scale * np.einsum("kn,kj->nj", h, d)
+    return value, grad
+
+
+def side_curvature(position_m: ArrayLike, reference_m: ArrayLike, directions: ArrayLike,
+                   active: ArrayLike, weight: float) -> NDArray[np.float64]:
+    """Hessian of :func:`side_penalty` w.r.t. each position, (N, 3, 3), per m^2·m^-2.
+
+    ``(2 w / N) sum_k [wrong-way > 0] d_k d_k^T``: exact away from the hinge's corner,
+    positive semi-definite (the Gauss-Newton term the planner's solver adds).
+    """
+    d = np.asarray(directions, dtype=float).reshape(-1, 3)
+    p = np.asarray(position_m, dtype=float)
+    on = (_wrong_way(p, reference_m, d, np.asarray(active, dtype=bool)) > 0).astype(float)
+    return (2.0 * weight / p.shape[0]) * np.einsum("kn,ka,kb->nab", on, d, d)
+
+
+def seed_sides(t_s: ArrayLike, seed_positions_m: ArrayLike,
+               intruder_centers_m: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.float64],
+                                                       NDArray[np.float64]]:
+    """Side each seed passes each intruder on, its closest-approach time and distance.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Grid times, s.
+    seed_positions_m : array_like, shape (B, N, 3)
+        The seeds' positions on the grid, m.
+    intruder_centers_m : array_like, shape (K, N, 3)
+        Predicted intruder centres on the grid, m.
+
+    Returns
+    -------
+    sides : ndarray of int, shape (B, K)
+        +1 left, -1 right, 0 (a pass through the centre line).
+    t_cpa_s : ndarray, shape (B, K)
+        Time of each closest approach, s.
+    distance_m : ndarray, shape (B, K)
+        Distance there, m.
+    """
+    t = np.asarray(t_s, dtype=float)
+    seeds = np.asarray(seed_positions_m, dtype=float)
+    centers = np.asarray(intruder_centers_m, dtype=float)
+    if seeds.ndim != 3 or seeds.shape[1:] != (t.size, 3):
+        raise ValueError(f"seed_positions_m: expected shape (B, {t.size}, 3), got {seeds.shape}")
+    if centers.ndim != 3 or centers.shape[1:] != (t.size, 3):
+        raise ValueError(f"intruder_centers_m: expected shape (K, {t.size}, 3), "
+                         f"got {centers.shape}")
+    rel = seeds[:, None, :, :] - centers[None, :, :, :]
+    k, dist, lateral = pass_sides(t, rel)
+    return np.sign(np.where(np.abs(lateral) > 1e-3, lateral, 0.0)).astype(np.int64), t[k], dist
+
+
+def compliant_seed_mask(t_s: ArrayLike, seed_positions_m: ArrayLike,
+                        intruder_centers_m: ArrayLike, sides: ArrayLike,
+                        clear_m: float | None = None) -> NDArray[np.bool_]:
+    """Which seeds pass every intruder on its required side.
+
+    Parameters
+    ----------
+    t_s, seed_positions_m, intruder_centers_m
+        As in :func:`seed_sides`.
+    sides : array_like of int, shape (K,)
+        Required sides (0: any side).
+    clear_m : float, optional
+        A seed that passes an intruder at least this far away complies with any side for it
+        (no risk of collision, no rule), m. Default: the side is always required.
+
+    Returns
+    -------
+    ndarray of bool, shape (B,)
+        The planner should keep all seeds when none complies (never leave it without any).
+    """
+    s = np.asarray(sides).reshape(-1)
+    got, _, dist = seed_sides(t_s, seed_positions_m, intruder_centers_m)
+    if s.shape != (got.shape[1],) or not np.all(np.isin(s, (-1, 0, 1))):
+        raise ValueError(f"sides: expected {got.shape[1]} values in {{-1, 0, 1}}")
+    ok = (s[None, :] == 0) | (got == s[None, :])
+    if clear_m is not None:
+        ok |= dist >= real_number("clear_m", clear_m, non_negative=True)
+    return np.all(ok, axis=1)
