@@ -313,10 +313,17 @@ def test_compliance_rejects_bad_input():
 # the planner-side prototype: side term and seed filter
 
 
-def test_side_direction_of_a_head_on_right_pass_points_right():
-    d = side_directions(velocity(30, 0), [velocity(18, 180), velocity(30, 90)], [-1, 0])
-    np.testing.assert_allclose(d[0], [0, -1, 0], atol=1e-12)
-    np.testing.assert_allclose(d[1], 0.0)
+def test_side_directions_point_across_the_course_to_the_side():
+    d = side_directions(velocity(30, 0), [velocity(18, 180), velocity(30, 90), velocity(25, 90),
+                                          velocity(40, 0)], [-1, 0, -1, -1])
+    np.testing.assert_allclose(d[0], [0, -1, 0], atol=1e-12)  # head-on, right
+    np.testing.assert_allclose(d[1], 0.0)                     # no side asked
+    np.testing.assert_allclose(d[2], [0, -1, 0], atol=1e-12)  # behind a crosser from the right
+    # overtaken by a faster aircraft passing on its right (side -1 for the pair): move left
+    np.testing.assert_allclose(d[3], [0, 1, 0], atol=1e-12)
+    # a displacement along d moves the relative-frame lateral miss towards the side
+    e = velocity(30, 0) - velocity(25, 90)
+    assert np.array([-e[1], e[0], 0.0]) @ d[2] < 0  # towards side -1
 
 
 def side_case(seed=3):

@@ -32,6 +32,7 @@ from .shaping import (
     side_curvature,
     side_directions,
     side_penalty,
+    start_allowance_m,
 )
 
 __all__ = [
@@ -55,5 +56,6 @@ __all__ = [
     "side_curvature",
     "side_directions",
     "side_penalty",
+    "start_allowance_m",
     "time_to_loss_s",
 ]

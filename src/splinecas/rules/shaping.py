@@ -4,13 +4,15 @@ Both work on the planner's arrays only (grid positions, predicted intruder centr
 the planner can call them without knowing the rules; ``docs/rules.md`` says how to wire them.
 
 **Side-of-passing term.** For each intruder ``k`` with a required side ``s_k`` (+1, -1;
-0 = none) and its predicted closest-approach time ``t_k``, let ``d_k = s_k rot90(e_k)`` be the
-horizontal unit vector that moves the ownship towards side ``s_k`` in the relative frame
-(``e_k`` the unit horizontal direction of the ownship's reference velocity relative to the
-intruder, ``rot90(x, y) = (-y, x)``). The term charges every grid point before the closest
-approach for its displacement from the reference *towards the other side*::
+0 = none) and its predicted closest-approach time ``t_k``, let ``d_k`` be the horizontal unit
+vector across the ownship's course that moves it towards side ``s_k`` in the relative frame
+(:func:`side_directions`; ``rot90(x, y) = (-y, x)``). The term charges every grid point before
+the closest approach for its displacement from the reference *towards the other side*::
 
-    J_side = (w / N) sum_k sum_{n: t_n <= t_k} max(0, -(p_n - p_n^ref) . d_k)^2
+    J_side = (w / N) sum_k sum_{n: t_n <= t_k} max(0, -(p_n - p_n^ref) . d_k - a_k)^2
+
+(``a_k`` >= 0 an allowance, by default 0; :func:`start_allowance_m` sets it to the wrong-way
+offset the plan starts with.)
 
 It is zero on the compliant side, so it does not change a compliant plan, and it is a
 quadratic wall on the other: a plan that drifts the wrong way first (the "wrong-way jog") or
@@ -34,12 +36,20 @@ from .._checks import real_number
 from .compliance import pass_sides
 
 __all__ = ["active_until", "compliant_seed_mask", "seed_sides", "side_curvature",
-           "side_directions", "side_penalty"]
+           "side_directions", "side_penalty", "start_allowance_m"]
 
 
 def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayLike,
                     sides: ArrayLike) -> NDArray[np.float64]:
-    """Unit horizontal directions ``d_k`` towards each required side (module notes).
+    """Unit horizontal directions ``d_k`` across the ownship's course towards each side.
+
+    A displacement ``delta`` of the ownship moves its relative-frame lateral miss by
+    ``rot90(e) . delta`` (``e`` the unit relative velocity). ``d_k`` is the unit vector
+    *across the ownship's course* (``+-rot90(v_hat)``) that moves it towards side ``s_k``:
+    ``d_k = s_k sign(e . v_hat) rot90(v_hat)``, since ``rot90(e) . rot90(v_hat) = e . v_hat``.
+    Across the course rather than across ``e``: along ``e`` a converging plan could move the
+    wrong way sideways while lagging behind its reference and not be charged (measured: a
+    6.9 m wrong-way jog left in the crossing scenario).
 
     Parameters
     ----------
@@ -48,29 +58,29 @@ def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayL
     intruder_velocities_mps : array_like, shape (K, 3)
         Predicted intruder velocities, m/s.
     sides : array_like of int, shape (K,)
-        Required sides (+1 left, -1 right, 0 none).
+        Required sides in the relative frame (+1 left, -1 right, 0 none).
 
     Returns
     -------
     ndarray, shape (K, 3)
-        ``s_k rot90(e_k)``; zero rows where the side is 0 or there is no relative motion.
+        Zero rows where the side is 0, or where the relative velocity is across the course
+        (``e . v_hat = 0``: no sideways move changes the side).
     """
     v = np.asarray(own_velocity_mps, dtype=float)
     vi = np.asarray(intruder_velocities_mps, dtype=float).reshape(-1, 3)
     s = np.asarray(sides, dtype=float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ValueError("own_velocity_mps: expected 3 finite numbers")
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.hypot(v[0], v[1]) <= 1e-9:
+        raise ValueError("own_velocity_mps: expected 3 finite numbers with a horizontal part")
     if not np.all(np.isfinite(vi)):
         raise ValueError("intruder_velocities_mps: expected finite velocities of shape (K, 3)")
     if s.shape != (vi.shape[0],) or not np.all(np.isin(s, (-1.0, 0.0, 1.0))):
         raise ValueError(f"sides: expected {vi.shape[0]} values in {{-1, 0, 1}}")
-    e = v[None, :2] - vi[:, :2]
-    h = np.hypot(e[:, 0], e[:, 1])
-    ok = h > 1e-9
-    e = np.where(ok[:, None], e / np.where(ok, h, 1.0)[:, None], 0.0)
+    vh = v[:2] / np.hypot(v[0], v[1])
+    along = (v[None, :2] - vi[:, :2]) @ vh  # |v_rel| (e . v_hat)
+    sign = np.where(np.abs(along) > 1e-9, np.sign(along), 0.0) * s
     out = np.zeros((vi.shape[0], 3))
-    out[:, 0] = -e[:, 1] * s
-    out[:, 1] = e[:, 0] * s
+    out[:, 0] = -vh[1] * sign
+    out[:, 1] = vh[0] * sign
     return out
 
 
@@ -81,14 +91,33 @@ def active_until(t_s: ArrayLike, t_cpa_s: ArrayLike) -> NDArray[np.bool_]:
     return t[None, :] <= tc[:, None] + 1e-9
 
 
-def _wrong_way(position_m, reference_m, directions, active):
+def _wrong_way(position_m, reference_m, directions, active, allowance_m):
     e = np.asarray(position_m, dtype=float) - np.asarray(reference_m, dtype=float)
     u = -np.einsum("nj,kj->kn", e, directions)
+    if allowance_m is not None:
+        a = np.asarray(allowance_m, dtype=float).reshape(-1)
+        if a.shape != (directions.shape[0],) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"allowance_m: expected {directions.shape[0]} non-negative "
+                             f"finite numbers")
+        u = u - a[:, None]
     return np.where(active, np.maximum(u, 0.0), 0.0)
 
 
+def start_allowance_m(position0_m: ArrayLike, reference0_m: ArrayLike,
+                      directions: ArrayLike) -> NDArray[np.float64]:
+    """The wrong-way offset the plan already starts with, per intruder (K,), m.
+
+    Passed as ``allowance_m``, it makes the term charge only *further* moves the wrong way: an
+    aircraft that a previous avoidance left on the other side is not asked for an impossible
+    jump at the start of its plan (its first point is fixed by the state).
+    """
+    e = np.asarray(position0_m, dtype=float) - np.asarray(reference0_m, dtype=float)
+    return np.maximum(-(np.asarray(directions, dtype=float).reshape(-1, 3) @ e), 0.0)
+
+
 def side_penalty(position_m: ArrayLike, reference_m: ArrayLike, directions: ArrayLike,
-                 active: ArrayLike, weight: float) -> tuple[float, NDArray[np.float64]]:
+                 active: ArrayLike, weight: float,
+                 allowance_m: ArrayLike | None = None) -> tuple[float, NDArray[np.float64]]:
     """The side-of-passing term and its gradient w.r.t. the positions (module notes).
 
     Parameters
@@ -103,6 +132,9 @@ def side_penalty(position_m: ArrayLike, reference_m: ArrayLike, directions: Arra
         :func:`active_until`.
     weight : float
         ``w``, per m^2 (like the cost's ``position_weight``).
+    allowance_m : array_like, shape (K,), optional
+        Wrong-way displacement charged from this value on instead of from 0, m
+        (:func:`start_allowance_m`).
 
     Returns
     -------
@@ -118,7 +150,7 @@ def side_penalty(position_m: ArrayLike, reference_m: ArrayLike, directions: Arra
     act = np.asarray(active, dtype=bool)
     if act.shape != (d.shape[0], p.shape[0]):
         raise ValueError(f"active: expected shape ({d.shape[0]}, {p.shape[0]}), got {act.shape}")
-    h = _wrong_way(p, reference_m, d, act)
+    h = _wrong_way(p, reference_m, d, act, allowance_m)
     scale = w / p.shape[0]
     value = scale * float(np.einsum("kn,kn->", h, h))
     grad = -2.0 * scale * np.einsum("kn,kj->nj", h, d)
@@ -126,7 +158,8 @@ def side_penalty(position_m: ArrayLike, reference_m: ArrayLike, directions: Arra
 
 
 def side_curvature(position_m: ArrayLike, reference_m: ArrayLike, directions: ArrayLike,
-                   active: ArrayLike, weight: float) -> NDArray[np.float64]:
+                   active: ArrayLike, weight: float,
+                   allowance_m: ArrayLike | None = None) -> NDArray[np.float64]:
     """Hessian of :func:`side_penalty` w.r.t. each position, (N, 3, 3), per m^2·m^-2.
 
     ``(2 w / N) sum_k [wrong-way > 0] d_k d_k^T``: exact away from the hinge's corner,
@@ -134,7 +167,8 @@ def side_curvature(position_m: ArrayLike, reference_m: ArrayLike, directions: Ar
     """
     d = np.asarray(directions, dtype=float).reshape(-1, 3)
     p = np.asarray(position_m, dtype=float)
-    on = (_wrong_way(p, reference_m, d, np.asarray(active, dtype=bool)) > 0).astype(float)
+    on = (_wrong_way(p, reference_m, d, np.asarray(active, dtype=bool), allowance_m) > 0
+          ).astype(float)
     return (2.0 * weight / p.shape[0]) * np.einsum("kn,ka,kb->nab", on, d, d)
 
 
