@@ -393,3 +393,23 @@ def test_seed_filter_keeps_the_compliant_swerve():
     far[:, 1] = 1500.0
     mask = compliant_seed_mask(t, np.stack([far, right]), centers, [-1], clear_m=1000.0)
     assert mask.tolist() == [True, True]
+
+
+def test_same_level_test_has_hysteresis():
+    cfg = RulesConfig(latch=False)
+    clf = ConflictClassifier(cfg, lookahead_s=1.0)
+    levels = []
+    for dz in (100.0, 160.0, 145.0, 170.0, 140.0, 160.0):
+        d = clf.update("x", 0.0, [0, 0, Z], velocity(30, 0), [3000, 0, Z + dz],
+                       velocity(18, 180), 150)
+        levels.append(d.same_level)
+    # same level at 100 m; 160 m is inside the 152.4 + 15 m band, 170 m beyond it; coming
+    # back, 145 m is not yet below 152.4 - 15 m, 140 m is not either
+    assert levels == [True, True, True, False, False, False]
+
+
+def test_classifier_rejects_bad_config():
+    with pytest.raises(ValueError, match="config"):
+        ConflictClassifier({"latch": True})
+    with pytest.raises(ValueError, match="lookahead_s"):
+        ConflictClassifier(lookahead_s=0.0)
