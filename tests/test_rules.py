@@ -413,3 +413,24 @@ def test_classifier_rejects_bad_config():
         ConflictClassifier({"latch": True})
     with pytest.raises(ValueError, match="lookahead_s"):
         ConflictClassifier(lookahead_s=0.0)
+
+
+def test_assess_run_finds_each_conflict_and_its_compliance():
+    from splinecas.rules import assess_run
+
+    t = np.linspace(0.0, 120.0, 601)
+    own = np.stack([30 * t, 250 * np.exp(-(((t - 40) / 12) ** 2))
+                    - 250 * np.exp(-(((t - 62.5) / 12) ** 2)), np.full_like(t, Z)], 1)
+    head_on = np.stack([3000 - 18 * t, np.zeros_like(t), np.full_like(t, Z)], 1)
+    slower = np.stack([600 + 15 * t, np.zeros_like(t), np.full_like(t, Z)], 1)
+    high = np.stack([4000 - 20 * t, np.zeros_like(t), np.full_like(t, Z + 160)], 1)
+    far = head_on + np.array([0.0, 2000.0, 0.0])  # never a conflict
+    course = np.tile([30.0, 0.0, 0.0], (t.size, 1))
+    got = assess_run(t, own, course, np.stack([head_on, slower, high, far]),
+                     [150, 150, 200, 150], ["h", "o", "x", "f"], check_every_s=2.0)
+    assert got["h"].encounter is EncounterClass.HEAD_ON and got["h"].complied
+    assert got["o"].encounter is EncounterClass.OVERTAKING
+    assert got["o"].side_passed is Side.LEFT and got["o"].complied is False
+    # 160 m above a 200 m zone: a conflict, but not at the same level, so no rule
+    assert got["x"].role is Role.NONE and got["x"].complied is None
+    assert "f" not in got

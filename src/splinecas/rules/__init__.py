@@ -23,7 +23,13 @@ from .classify import (
     classify_encounter,
     decide,
 )
-from .compliance import ComplianceResult, PassingSide, assess_compliance, passing_side
+from .compliance import (
+    ComplianceResult,
+    PassingSide,
+    assess_compliance,
+    assess_run,
+    passing_side,
+)
 from .geometry import closest_approach, time_to_loss_s
 from .shaping import (
     active_until,
@@ -47,6 +53,7 @@ __all__ = [
     "Side",
     "active_until",
     "assess_compliance",
+    "assess_run",
     "classify_encounter",
     "closest_approach",
     "compliant_seed_mask",

@@ -35,11 +35,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._checks import real_number
-from .classify import EncounterClass, Role, RuleDecision, Side
+from .classify import ConflictClassifier, EncounterClass, Role, RuleDecision, RulesConfig, Side
 from .geometry import cross_z
 
-__all__ = ["ComplianceResult", "PassingSide", "assess_compliance", "lateral_reach_m",
-           "pass_sides", "passing_side"]
+__all__ = ["ComplianceResult", "PassingSide", "assess_compliance", "assess_run",
+           "lateral_reach_m", "pass_sides", "passing_side"]
 
 
 @dataclass(frozen=True)
@@ -336,3 +336,83 @@ def assess_compliance(t_s: ArrayLike, own_position_m: ArrayLike,
             feasible = lateral_reach_m(t_cpa, speed, w) * across >= need
     return ComplianceResult(complied=passed.side == required, feasible_compliant=feasible,
                             **base)
+
+
+def assess_run(t_s: ArrayLike, own_position_m: ArrayLike, own_course_mps: ArrayLike,
+               intruder_positions_m: ArrayLike, zone_radii_m: ArrayLike,
+               intruder_ids: tuple[str, ...] | list[str], *, check_every_s: float = 1.0,
+               config: RulesConfig | None = None, lookahead_s: float = 100.0,
+               turn_rate_rps: float | None = None,
+               own_reference_m: ArrayLike | None = None,
+               stand_on_tolerance_m: float = 30.0) -> dict[str, ComplianceResult]:
+    """Every conflict of a flown run and its compliance: what ``metrics.json`` records.
+
+    Replays a :class:`~splinecas.rules.ConflictClassifier` over the run (every
+    ``check_every_s``, with the true positions and their finite-difference velocities), takes
+    each intruder's decision at first detection and assesses it (:func:`assess_compliance`).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Output times, s.
+    own_position_m : array_like, shape (N, 3)
+        The ownship's true positions, m.
+    own_course_mps : array_like, shape (N, 3)
+        The ownship's course at each time (its reference velocity), m/s.
+    intruder_positions_m : array_like, shape (K, N, 3)
+        True positions of the other aircraft (``SimulationResult.obstacle_positions_m``), m.
+    zone_radii_m : array_like, shape (K,)
+        Their protection radii, m.
+    intruder_ids : sequence of str, length K
+        Their ids.
+    check_every_s : float
+        Classification interval, s (default 1; the closed loop's replan interval is fine).
+    config, lookahead_s
+        As for :class:`~splinecas.rules.ConflictClassifier`.
+    turn_rate_rps, own_reference_m, stand_on_tolerance_m
+        As for :func:`assess_compliance`.
+
+    Returns
+    -------
+    dict
+        ``{intruder_id: ComplianceResult}`` for the intruders with a detected conflict.
+    """
+    t, p, _ = _arrays(t_s, own_position_m, own_position_m)
+    course = np.asarray(own_course_mps, dtype=float)
+    q = np.asarray(intruder_positions_m, dtype=float)
+    radii = np.asarray(zone_radii_m, dtype=float).reshape(-1)
+    ids = tuple(intruder_ids)
+    if course.shape != p.shape or not np.all(np.isfinite(course)):
+        raise ValueError(f"own_course_mps: expected finite velocities of shape {p.shape}")
+    if q.ndim != 3 or q.shape[1:] != p.shape or not np.all(np.isfinite(q)):
+        raise ValueError(f"intruder_positions_m: expected finite positions of shape "
+                         f"(K, {p.shape[0]}, 3), got {q.shape}")
+    if radii.shape != (q.shape[0],) or len(ids) != q.shape[0] or not np.all(radii > 0):
+        raise ValueError(f"zone_radii_m, intruder_ids: expected {q.shape[0]} positive radii "
+                         f"and ids")
+    every = real_number("check_every_s", check_every_s, positive=True)
+    clf = ConflictClassifier(config, lookahead_s)
+    v_int = np.gradient(q, t, axis=1)
+    next_t = t[0]
+    for n in range(t.size - 1):
+        if t[n] + 1e-9 < next_t:
+            continue
+        next_t = t[n] + every
+        for k, name in enumerate(ids):
+            if np.hypot(*(q[k, n, :2] - p[n, :2])) <= 1e-6:
+                continue
+            try:
+                clf.update(name, float(t[n]), p[n], course[n], q[k, n], v_int[k, n], radii[k])
+            except ValueError:  # no horizontal course at this sample: skip it
+                continue
+    out: dict[str, ComplianceResult] = {}
+    for k, name in enumerate(ids):
+        first = clf.first_decision(name)
+        if first is None:
+            continue
+        t_det, decision = first
+        out[name] = assess_compliance(t, p, q[k], decision, t_det, float(radii[k]),
+                                      own_reference_m=own_reference_m,
+                                      stand_on_tolerance_m=stand_on_tolerance_m,
+                                      turn_rate_rps=turn_rate_rps)
+    return out
