@@ -434,3 +434,15 @@ def test_assess_run_finds_each_conflict_and_its_compliance():
     # 160 m above a 200 m zone: a conflict, but not at the same level, so no rule
     assert got["x"].role is Role.NONE and got["x"].complied is None
     assert "f" not in got
+
+
+def test_docs_example_runs_and_says_what_it_claims(capsys):
+    import re
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "rules.md"
+    (block,) = re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)[:1]
+    exec(compile(block, str(page), "exec"), {"__name__": "__docs__"})
+    out = capsys.readouterr().out
+    assert "head-on give-way -1 False" in out
+    assert "'side_passed': -1, 'complied': True, 'feasible_compliant': True" in out
