@@ -133,9 +133,13 @@ def test_stand_on_last_resort_only_when_late_and_not_given_way():
     assert early.role is Role.STAND_ON and not early.last_resort and early.side is Side.NONE
     assert late.last_resort and late.side is Side.RIGHT
     assert not known.last_resort
-    # the side agrees with the one the give-way aircraft is asked for (module notes)
+    # a dead-centre miss: the side agrees with the one the give-way aircraft is asked for
     other = decide(args[2], args[3], args[0], args[1], 150)
     assert other.role is Role.GIVE_WAY and other.side == late.side
+    # straight flight would take the ownship 42 m behind the intruder (which crosses 60 m
+    # ahead of it), the left side in the relative frame: the last resort widens that miss
+    offset = decide([0, 0, Z], velocity(30, 0), [1060, 1000, Z], velocity(30, -90), 150, 10.0)
+    assert offset.last_resort and offset.side is Side.LEFT
 
 
 def test_decide_rejects_bad_input():

@@ -297,7 +297,8 @@ class RuleDecision:
     last_resort : bool
         A stand-on ownship must manoeuvre now: the time to loss of separation is below
         ``last_resort_s`` and the other is not (known to be) giving way. ``side`` is then the
-        side that complements the other's expected give-way manoeuvre.
+        side of the predicted straight-line miss (widen it), or for a dead-centre miss the
+        side the give-way aircraft is asked for.
     time_to_los_s : float
         Time to loss of separation used, s (inf: none predicted).
     rule : str
@@ -330,8 +331,8 @@ def _side_behind(crossing: float) -> Side:
     return Side.RIGHT  # parallel: keep to the right, like a head-on or overtaking pass
 
 
-def _decision(cls: EncounterClass, same_level: bool, crossing: float, t_los: float,
-              cfg: RulesConfig, other_giving_way: bool | None) -> RuleDecision:
+def _decision(cls: EncounterClass, same_level: bool, crossing: float, miss_m: float,
+              t_los: float, cfg: RulesConfig, other_giving_way: bool | None) -> RuleDecision:
     if cls is EncounterClass.NONE or not same_level:
         rule = RULE_TEXT[EncounterClass.NONE] if cls is EncounterClass.NONE else \
             "no right-of-way rule: not at about the same level"
@@ -346,8 +347,15 @@ def _decision(cls: EncounterClass, same_level: bool, crossing: float, t_los: flo
     last = t_los < cfg.last_resort_s and other_giving_way is not True
     side = Side.NONE
     if last:
-        # the side the give-way aircraft is asked to take: the pair agrees on it (module notes)
-        side = Side.RIGHT if cls is EncounterClass.OVERTAKEN else _side_behind(-crossing)
+        # Widen the predicted miss on the side it already has: the miss is the same number
+        # for both aircraft of the pair (relative frame), so a late give-way aircraft widening
+        # it too adds to the manoeuvre. Only a dead-centre miss takes the side the give-way
+        # aircraft is asked for. (Taking that side always put the ownship in front of an
+        # overtaker closing from the right rear in three-intruders: a -13.6 m loss.)
+        if abs(miss_m) > 1.0:
+            side = Side.LEFT if miss_m > 0 else Side.RIGHT
+        else:
+            side = Side.RIGHT if cls is EncounterClass.OVERTAKEN else _side_behind(-crossing)
         rule += f"; last resort: time to loss of separation {t_los:.1f} s"
     return RuleDecision(cls, True, Role.STAND_ON, side, last, t_los, rule)
 
@@ -403,8 +411,12 @@ def decide(own_position_m: ArrayLike, own_velocity_mps: ArrayLike,
         same_level = level if same_level is None else same_level
     elif same_level is None:
         same_level = classify_encounter(geometry, cfg)[1]
-    return _decision(EncounterClass(encounter), bool(same_level), geometry.crossing, t_los,
-                     cfg, other_giving_way)
+    rel_v = np.subtract(own_velocity_mps, intruder_velocity_mps)
+    cpa = closest_approach(np.subtract(own_position_m, intruder_position_m), rel_v)
+    h = math.hypot(rel_v[0], rel_v[1])
+    miss = float(cross_z(rel_v, cpa.relative_position_m)) / h if h > 1e-9 else 0.0
+    return _decision(EncounterClass(encounter), bool(same_level), geometry.crossing, miss,
+                     t_los, cfg, other_giving_way)
 
 
 @dataclass
