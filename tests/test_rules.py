@@ -450,3 +450,16 @@ def test_docs_example_runs_and_says_what_it_claims(capsys):
     out = capsys.readouterr().out
     assert "head-on give-way -1 False" in out
     assert "'side_passed': -1, 'complied': True, 'feasible_compliant': True" in out
+
+
+def test_plan_time_to_loss_against_closed_form():
+    from splinecas.rules import plan_time_to_loss_s
+
+    t = np.linspace(0.0, 60.0, 301)
+    plan = np.stack([30 * t, np.zeros_like(t), np.full_like(t, Z)], 1)
+    ahead = np.stack([2000 - 18 * t, np.zeros_like(t), np.full_like(t, Z)], 1)
+    aside = ahead + np.array([0.0, 400.0, 0.0])
+    got = plan_time_to_loss_s(t, plan, np.stack([ahead, aside]), [200.0, 200.0])
+    # the first grid time at which 2000 - 48 t < 200, i.e. after 37.5 s
+    assert got[0] == pytest.approx(37.6, abs=1e-9)
+    assert got[1] == math.inf

@@ -34,6 +34,7 @@ from .geometry import closest_approach, time_to_loss_s
 from .shaping import (
     active_until,
     compliant_seed_mask,
+    plan_time_to_loss_s,
     seed_sides,
     side_curvature,
     side_directions,
@@ -59,6 +60,7 @@ __all__ = [
     "compliant_seed_mask",
     "decide",
     "passing_side",
+    "plan_time_to_loss_s",
     "seed_sides",
     "side_curvature",
     "side_directions",

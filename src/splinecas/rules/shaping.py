@@ -35,8 +35,8 @@ from numpy.typing import ArrayLike, NDArray
 from .._checks import real_number
 from .compliance import pass_sides
 
-__all__ = ["active_until", "compliant_seed_mask", "seed_sides", "side_curvature",
-           "side_directions", "side_penalty", "start_allowance_m"]
+__all__ = ["active_until", "compliant_seed_mask", "plan_time_to_loss_s", "seed_sides",
+           "side_curvature", "side_directions", "side_penalty", "start_allowance_m"]
 
 
 def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayLike,
@@ -236,3 +236,42 @@ def compliant_seed_mask(t_s: ArrayLike, seed_positions_m: ArrayLike,
     if clear_m is not None:
         ok |= dist >= real_number("clear_m", clear_m, non_negative=True)
     return np.all(ok, axis=1)
+
+
+def plan_time_to_loss_s(t_s: ArrayLike, plan_positions_m: ArrayLike,
+                        intruder_centers_m: ArrayLike, radii_m: ArrayLike) -> NDArray[np.float64]:
+    """Time from the plan's start until the plan first enters each intruder's zone, s.
+
+    The last resort of a stand-on aircraft judged on the plan it is about to fly (planned
+    without that intruder) rather than on a straight projection of its current velocity,
+    which its own avoidance of other traffic keeps changing (``docs/rules.md``).
+
+    Parameters
+    ----------
+    t_s : array_like, shape (N,)
+        Plan times, s (the first is the plan's start).
+    plan_positions_m : array_like, shape (N, 3)
+        Planned positions, m.
+    intruder_centers_m : array_like, shape (K, N, 3)
+        Predicted intruder centres at those times, m.
+    radii_m : array_like, shape (K,)
+        Zone radii, m.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        ``inf`` where the plan stays outside the zone over its horizon.
+    """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    p = np.asarray(plan_positions_m, dtype=float)
+    c = np.asarray(intruder_centers_m, dtype=float)
+    r = np.asarray(radii_m, dtype=float).reshape(-1)
+    if p.shape != (t.size, 3):
+        raise ValueError(f"plan_positions_m: expected shape ({t.size}, 3), got {p.shape}")
+    if c.ndim != 3 or c.shape[1:] != (t.size, 3) or r.shape != (c.shape[0],):
+        raise ValueError(f"intruder_centers_m, radii_m: expected shapes (K, {t.size}, 3) "
+                         f"and (K,)")
+    rel = p[None] - c
+    inside = np.einsum("knj,knj->kn", rel, rel) < (r * r)[:, None]
+    first = np.argmax(inside, axis=1)
+    return np.where(inside.any(axis=1), t[first] - t[0], np.inf)
