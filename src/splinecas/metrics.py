@@ -1,7 +1,7 @@
 """Run metrics (``metrics.json``) and the trajectory table (``trajectory.csv``).
 
 :func:`compute_metrics` turns a :class:`~splinecas.simulation.SimulationResult` into the
-format-1 ``metrics.json`` mapping of ``shared/scenario-format.md`` ("Run outputs"); the writers
+format-1 ``metrics.json`` mapping of ``docs/scenario-format.md`` ("Run outputs"); the writers
 and :func:`read_trajectory_csv` handle the files. Nothing here prints or plots.
 
 How each number is computed
