@@ -76,8 +76,7 @@ from numpy.typing import NDArray
 
 from ..aircraft import get_preset
 from ..obstacles import SphereObstacle
-from ..reference import LineReference
-from ..scenario import OwnshipInitial, PlannerSettings, Scenario, scenario_to_dict
+from ..scenario import PlannerSettings, Scenario, scenario_to_dict
 
 __all__ = [
     "DEFAULT_FAMILY_WEIGHTS",
@@ -107,6 +106,19 @@ INTRUDER_FAMILIES = FAMILIES[:4]
 DEFAULT_FAMILY_WEIGHTS = {"head_on": 1.0, "overtaking": 1.0, "crossing": 2.0,
                           "converging_vertical": 1.0, "multi": 1.0, "popup_static": 1.0}
 """Relative weights of the families (crossing counts double: it covers every angle)."""
+
+SURVEILLANCE_CLASSES: dict[str, dict[str, float] | None] = {
+    "exact": None,
+    "adsb": {"update_s": 1.0, "position_sigma_m": 15.0, "altitude_sigma_m": 10.0,
+             "velocity_sigma_mps": 1.5, "latency_s": 0.5},
+    "radar": {"update_s": 1.0, "position_sigma_m": 50.0, "altitude_sigma_m": 30.0,
+              "velocity_sigma_mps": 4.0, "latency_s": 0.5},
+}
+"""Surveillance classes: the scenario file's ``surveillance`` section (its ``seed`` is drawn
+per encounter). ``exact``: no section, the ownship knows every intruder's state exactly."""
+
+TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
+"""Dryden turbulence levels of the scenario file's ``wind.turbulence``."""
 
 _ESCAPE_HEADINGS_DEG = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 _ESCAPE_STEP_S = 0.2
@@ -197,6 +209,30 @@ class EncounterConfig:
         Flight-path angle of the climb and descent escapes, deg (capped by the aircraft).
     max_tries : int
         Draws per encounter before giving up (only an impossible configuration needs many).
+    condition : str
+        Name of the preset these settings came from (:data:`CONDITIONS`), or ``""``; recorded
+        in the manifest and the summary, it changes nothing by itself.
+    turn_rate_deg_s : (float, float)
+        Magnitude of each intruder's turn rate, deg/s (left or right with equal odds);
+        ``(0, 0)``: intruders fly straight. The turn is a ``manoeuvres`` segment of the
+        scenario file: the ownship is never told.
+    turn_start_before_tca_s : (float, float)
+        How long before its ``tca_s`` an intruder starts turning, s (not before t = 0).
+    turn_duration_s : float or None
+        How long the turn lasts, s (None: to the end of the run).
+    surveillance : str or mapping
+        A class of :data:`SURVEILLANCE_CLASSES` (``exact``, ``adsb``, ``radar``) or a
+        ``surveillance`` section of the file format (without ``seed``).
+    wind_speed_mps : (float, float)
+        Steady wind speed, m/s (``(0, 0)``: calm air, no ``wind`` section).
+    wind_direction_deg : (float, float)
+        Direction the air mass moves *towards*, deg from +x towards +y (the ownship flies +x).
+    turbulence : str
+        Dryden turbulence level (:data:`TURBULENCE_LEVELS`), with a wind section only.
+    equipped_traffic : bool
+        Every intruder is a traffic aircraft flying its own splinecas planner (``traffic`` in
+        the file): its reference is its straight path. Intruder families only (no pop-ups) and
+        intruder speeds within the aircraft's limits.
     """
 
     radius_m: float = 150.0
@@ -222,9 +258,19 @@ class EncounterConfig:
     reaction_s: float = 1.0
     escape_climb_deg: float = 10.0
     max_tries: int = 1000
+    condition: str = ""
+    turn_rate_deg_s: tuple[float, float] = (0.0, 0.0)
+    turn_start_before_tca_s: tuple[float, float] = (5.0, 40.0)
+    turn_duration_s: float | None = None
+    surveillance: Any = "exact"
+    wind_speed_mps: tuple[float, float] = (0.0, 0.0)
+    wind_direction_deg: tuple[float, float] = (0.0, 360.0)
+    turbulence: str = "none"
+    equipped_traffic: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        self._check_world()
         set_(self, "radius_m", _number("radius_m", self.radius_m))
         set_(self, "tca_s", _pair("tca_s", self.tca_s, low=0.0))
         set_(self, "horizontal_miss_m", _pair("horizontal_miss_m", self.horizontal_miss_m,
@@ -273,6 +319,54 @@ class EncounterConfig:
                              "multi) can be drawn")
         if weights.get("popup_static", 0.0) > 0.0 and self.popup_ahead_s[0] > self.tca_s[1]:
             raise ValueError("popup_ahead_s: expected a low end at most the high end of tca_s")
+        if self.equipped_traffic:
+            if weights.get("popup_static", 0.0) > 0.0:
+                raise ValueError("family_weights: expected no popup_static with "
+                                 "equipped_traffic (a pop-up obstacle is not an aircraft)")
+            if not (lo <= self.intruder_speed_mps[0] and self.intruder_speed_mps[1] <= hi):
+                raise ValueError(f"intruder_speed_mps: expected speeds within the aircraft's "
+                                 f"limits [{lo:g}, {hi:g}] m/s with equipped_traffic, got "
+                                 f"{self.intruder_speed_mps!r}")
+
+    def _check_world(self) -> None:
+        """Validate the world's dimensions (manoeuvres, surveillance, wind, traffic)."""
+        set_ = object.__setattr__
+        if not isinstance(self.condition, str):
+            raise ValueError(f"condition: expected a string, got {self.condition!r}")
+        set_(self, "turn_rate_deg_s", _pair("turn_rate_deg_s", self.turn_rate_deg_s, low=0.0))
+        set_(self, "turn_start_before_tca_s", _pair("turn_start_before_tca_s",
+                                                    self.turn_start_before_tca_s, low=0.0))
+        if self.turn_duration_s is not None:
+            set_(self, "turn_duration_s", _number("turn_duration_s", self.turn_duration_s))
+        if isinstance(self.surveillance, str):
+            if self.surveillance not in SURVEILLANCE_CLASSES:
+                raise ValueError(f"surveillance: expected one of "
+                                 f"{', '.join(SURVEILLANCE_CLASSES)} or a surveillance section, "
+                                 f"got {self.surveillance!r}")
+        elif isinstance(self.surveillance, Mapping):
+            if "seed" in self.surveillance:
+                raise ValueError("surveillance: expected no seed (each encounter draws its own)")
+            set_(self, "surveillance", dict(self.surveillance))
+        else:
+            raise ValueError(f"surveillance: expected a class name or a mapping, got "
+                             f"{self.surveillance!r}")
+        set_(self, "wind_speed_mps", _pair("wind_speed_mps", self.wind_speed_mps, low=0.0))
+        set_(self, "wind_direction_deg", _pair("wind_direction_deg", self.wind_direction_deg))
+        if self.turbulence not in TURBULENCE_LEVELS:
+            raise ValueError(f"turbulence: expected one of {', '.join(TURBULENCE_LEVELS)}, got "
+                             f"{self.turbulence!r}")
+        if self.wind_speed_mps[1] >= self.ownship_speed_mps:
+            raise ValueError(f"wind_speed_mps: expected less than ownship_speed_mps = "
+                             f"{self.ownship_speed_mps:g} (the ownship must make way), got "
+                             f"{self.wind_speed_mps!r}")
+        if not isinstance(self.equipped_traffic, bool):
+            raise ValueError(f"equipped_traffic: expected true or false, got "
+                             f"{self.equipped_traffic!r}")
+
+    @property
+    def has_wind(self) -> bool:
+        """Whether the encounters carry a ``wind`` section (steady wind or turbulence)."""
+        return self.wind_speed_mps[1] > 0.0 or self.turbulence != "none"
 
     @property
     def weights(self) -> dict[str, float]:
@@ -292,6 +386,8 @@ class EncounterConfig:
                          "degree": value.degree, "control_points": value.control_points}
             elif isinstance(value, tuple):
                 value = list(value)
+            elif isinstance(value, dict):
+                value = dict(value)
             out[name] = value
         return out
 
@@ -306,7 +402,8 @@ class EncounterConfig:
             values["planner"] = PlannerSettings(**values["planner"])
         for name in ("tca_s", "horizontal_miss_m", "vertical_miss_m", "intruder_speed_mps",
                      "crossing_angle_deg", "vertical_rate_mps", "multi_intruders",
-                     "popup_ahead_s"):
+                     "popup_ahead_s", "turn_rate_deg_s", "turn_start_before_tca_s",
+                     "wind_speed_mps", "wind_direction_deg"):
             if name in values:
                 values[name] = tuple(values[name])
         return cls(**values)
@@ -357,6 +454,10 @@ class Threat:
         Vertical speed, m/s.
     appears_s : float
         When the threat becomes known, s.
+    turn_rate_deg_s : float, optional
+        Its turn rate while it manoeuvres, deg/s (+ counter-clockwise; 0: straight).
+    turn_start_s : float or None, optional
+        When the turn starts, s (None: no turn).
     """
 
     id: str
@@ -369,6 +470,8 @@ class Threat:
     heading_deg: float | None
     vertical_rate_mps: float
     appears_s: float
+    turn_rate_deg_s: float = 0.0
+    turn_start_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a plain mapping."""
@@ -397,6 +500,15 @@ class Encounter:
         The first such manoeuvre (``"straight"``, ``"left-90"``, ``"climb"``, ...) or ``""``.
     tries : int
         Draws needed to meet the warning condition.
+    data : dict
+        The scenario as a file-format mapping (what ``--export`` writes; ``scenario`` is
+        ``parse_scenario(data)``).
+    wind_mps : tuple of 3 floats
+        The steady wind, m/s.
+    surveillance : str
+        The surveillance class (or ``"custom"``).
+    traffic : int
+        How many intruders are equipped traffic aircraft.
     """
 
     index: int
@@ -407,6 +519,11 @@ class Encounter:
     feasible: bool
     escape: str
     tries: int
+    data: dict[str, Any] = field(default_factory=dict)
+    wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    surveillance: str = "exact"
+    turbulence: str = "none"
+    traffic: int = 0
 
     @property
     def primary(self) -> Threat:
@@ -423,11 +540,25 @@ class Encounter:
                 "intruder_speed_mps": p.speed_mps if p.family != "popup_static" else None,
                 "intruder_heading_deg": p.heading_deg, "vertical_rate_mps": p.vertical_rate_mps,
                 "appears_s": p.appears_s, "last_tca_s": max(t.tca_s for t in self.threats),
-                "feasible": self.feasible, "escape": self.escape, "tries": self.tries}
+                "feasible": self.feasible, "escape": self.escape, "tries": self.tries,
+                "radius_m": self.scenario_radius_m,
+                "turn_rate_deg_s": p.turn_rate_deg_s if p.turn_start_s is not None else None,
+                "turn_start_s": p.turn_start_s,
+                "wind_speed_mps": float(np.linalg.norm(self.wind_mps)),
+                "turbulence": self.turbulence, "surveillance": self.surveillance,
+                "traffic": self.traffic}
+
+    @property
+    def scenario_radius_m(self) -> float:
+        """The zone radius of the encounter's threats, m."""
+        entries = list(self.data.get("obstacles") or []) + list(self.data.get("traffic") or [])
+        return float(entries[0]["radius_m"]) if entries else math.nan
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as a format-1 mapping (:func:`splinecas.scenario.scenario_to_dict`)."""
-        return scenario_to_dict(self.scenario)
+        """The scenario as a file-format mapping (a deep copy of :attr:`data`)."""
+        import copy
+
+        return copy.deepcopy(self.data)
 
 
 # --------------------------------------------------------------------------------------------
@@ -458,7 +589,7 @@ def _sign(rng: np.random.Generator) -> int:
 
 
 def _draw_intruder(rng: np.random.Generator, family: str, cfg: EncounterConfig,
-                   ident: str) -> Threat | None:
+                   ident: str, v_track: float) -> Threat | None:
     """One intruder's geometry (None: this draw has too little horizontal closing speed)."""
     speed_lo, speed_hi = cfg.intruder_speed_mps
     tca = round(_uniform(rng, cfg.tca_s), 3)
@@ -471,8 +602,7 @@ def _draw_intruder(rng: np.random.Generator, family: str, cfg: EncounterConfig,
         speed = _uniform(rng, (speed_lo, speed_hi))
     elif family == "overtaking":
         heading = _uniform(rng, (-cfg.overtaking_deviation_deg, cfg.overtaking_deviation_deg))
-        speed = _uniform(rng, (speed_lo, min(speed_hi,
-                                             cfg.ownship_speed_mps - cfg.min_closing_mps)))
+        speed = _uniform(rng, (speed_lo, min(speed_hi, v_track - cfg.min_closing_mps)))
     elif family == "crossing":
         heading = _sign(rng) * _uniform(rng, cfg.crossing_angle_deg)
         speed = _uniform(rng, (speed_lo, speed_hi))
@@ -484,7 +614,7 @@ def _draw_intruder(rng: np.random.Generator, family: str, cfg: EncounterConfig,
         raise ValueError(f"family: expected one of {', '.join(INTRUDER_FAMILIES)}, got {family!r}")
     heading, speed = round(heading, 4), round(speed, 4)
     h = math.radians(heading)
-    rel = np.array([speed * math.cos(h) - cfg.ownship_speed_mps, speed * math.sin(h)])
+    rel = np.array([speed * math.cos(h) - v_track, speed * math.sin(h)])
     if np.hypot(*rel) < max(cfg.min_closing_mps, 1e-6):
         return None
     return Threat(ident, family, tca, miss_h, side, miss_v, speed, heading, rate, 0.0)
@@ -501,9 +631,11 @@ def _draw_popup(rng: np.random.Generator, cfg: EncounterConfig, ident: str) -> T
                   max(0.0, round(tca - ahead, 3)))
 
 
-def _place(threat: Threat, cfg: EncounterConfig) -> SphereObstacle:
-    """The obstacle whose straight track meets the reference track with the threat's geometry."""
-    v_own = cfg.ownship_speed_mps
+def _place(threat: Threat, cfg: EncounterConfig, v_own: float) -> SphereObstacle:
+    """The obstacle whose straight track meets the reference track with the threat's geometry.
+
+    ``v_own`` is the reference's ground speed along +x, m/s.
+    """
     own_at_tca = np.array([v_own * threat.tca_s, 0.0, cfg.altitude_m])
     if threat.heading_deg is None:                      # static: perpendicular to the track
         velocity = np.zeros(3)
@@ -532,8 +664,10 @@ def _min_distance_linear(p0: NDArray[np.float64], w: NDArray[np.float64], t0: fl
     return float(np.linalg.norm(p0 + w * t))
 
 
-def _warning_ok(obstacles: tuple[SphereObstacle, ...], cfg: EncounterConfig) -> bool:
-    v_own = np.array([cfg.ownship_speed_mps, 0.0, 0.0])
+def _warning_ok(obstacles: tuple[SphereObstacle, ...], cfg: EncounterConfig,
+                v_track: float) -> bool:
+    """Whether the unequipped track stays outside every straight threat's zone for warning_s."""
+    v_own = np.array([v_track, 0.0, 0.0])
     own0 = np.array([0.0, 0.0, cfg.altitude_m])
     for ob in obstacles:
         rel0 = np.asarray(ob.center_m) - own0
@@ -544,9 +678,32 @@ def _warning_ok(obstacles: tuple[SphereObstacle, ...], cfg: EncounterConfig) -> 
     return True
 
 
-def _escape_tracks(cfg: EncounterConfig, t_start: float, t_s: NDArray[np.float64]
-                   ) -> tuple[list[str], NDArray[np.float64]]:
-    """Positions (M, N, 3) of the escape manoeuvres at times ``t_s``, and their names."""
+@dataclass(frozen=True)
+class _OwnTrack:
+    """The unequipped ownship: ground speed along +x, the wind, its crab (air) heading."""
+
+    speed_mps: float
+    wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    heading_rad: float = 0.0
+
+
+def _own_track(cfg: EncounterConfig, wind: tuple[float, float, float]) -> _OwnTrack:
+    """Fly +x over the ground at airspeed ``ownship_speed_mps`` in a steady ``wind``."""
+    v = cfg.ownship_speed_mps
+    wx, wy, _ = wind
+    if wx == 0.0 and wy == 0.0:
+        return _OwnTrack(v, wind, 0.0)
+    heading = -math.asin(wy / v)                   # crab so that the ground track is +x
+    return _OwnTrack(wx + math.sqrt(v * v - wy * wy), wind, heading)
+
+
+def _escape_tracks(cfg: EncounterConfig, own: _OwnTrack, t_start: float,
+                   t_s: NDArray[np.float64]) -> tuple[list[str], NDArray[np.float64]]:
+    """Positions (M, N, 3) of the escape manoeuvres at times ``t_s``, and their names.
+
+    Each escape is flown at constant airspeed in the air mass (a turn at the bank limit is a
+    circle there), which drifts with the steady wind; before ``t_start`` it is the reference.
+    """
     aircraft = get_preset(cfg.aircraft)
     v = cfg.ownship_speed_mps
     lo, hi = aircraft.limits.bank_rad
@@ -556,41 +713,66 @@ def _escape_tracks(cfg: EncounterConfig, t_start: float, t_s: NDArray[np.float64
     climb = min(math.radians(cfg.escape_climb_deg), g_hi)
     descent = max(-math.radians(cfg.escape_climb_deg), g_lo)
     tau = np.maximum(t_s - t_start, 0.0)
-    x_start = v * t_start
+    zero = np.zeros_like(t_s)
     names: list[str] = ["straight"]
-    base = np.stack([v * t_s, np.zeros_like(t_s), np.full_like(t_s, cfg.altitude_m)], axis=-1)
-    tracks = [base]
+    moves = [np.stack([v * tau, zero, zero], axis=-1)]          # air-mass frame, heading 0
     for angle_deg in _ESCAPE_HEADINGS_DEG:
         turn = math.radians(angle_deg)
         t_turn = turn / omega
         in_turn = np.minimum(tau, t_turn)
         after = tau - in_turn
         for sign, label in ((1.0, "left"), (-1.0, "right")):
-            x = x_start + (v / omega) * np.sin(omega * in_turn) + after * v * math.cos(turn)
+            x = (v / omega) * np.sin(omega * in_turn) + after * v * math.cos(turn)
             y = sign * ((v / omega) * (1.0 - np.cos(omega * in_turn)) + after * v * math.sin(turn))
-            tracks.append(np.stack([x, y, np.full_like(t_s, cfg.altitude_m)], axis=-1))
+            moves.append(np.stack([x, y, zero], axis=-1))
             names.append(f"{label}-{angle_deg:g}")
     for gamma, label in ((climb, "climb"), (descent, "descend")):
-        x = x_start + tau * v * math.cos(gamma)
-        z = cfg.altitude_m + tau * v * math.sin(gamma)
-        tracks.append(np.stack([x, np.zeros_like(t_s), z], axis=-1))
+        moves.append(np.stack([tau * v * math.cos(gamma), zero, tau * v * math.sin(gamma)],
+                              axis=-1))
         names.append(label)
-    return names, np.stack(tracks)
+    move = np.stack(moves)                                       # (M, N, 3)
+    c, s_ = math.cos(own.heading_rad), math.sin(own.heading_rad)
+    rotated = np.stack([c * move[..., 0] - s_ * move[..., 1], s_ * move[..., 0]
+                        + c * move[..., 1], move[..., 2]], axis=-1)
+    start = np.array([own.speed_mps * min(t_start, float(t_s[-1])), 0.0, cfg.altitude_m])
+    before = np.stack([own.speed_mps * np.minimum(t_s, t_start), zero,
+                       np.full_like(t_s, cfg.altitude_m)], axis=-1)
+    drift = np.asarray(own.wind_mps)[None, :] * tau[:, None]
+    after_start = start[None, None, :] + rotated + drift[None]
+    tracks = np.where((t_s <= t_start)[None, :, None], before[None], after_start)
+    return names, tracks
 
 
-def _feasibility(obstacles: tuple[SphereObstacle, ...], duration_s: float,
-                 cfg: EncounterConfig) -> tuple[bool, str]:
-    t_start = max(max(ob.appears_s for ob in obstacles), 0.0) + cfg.reaction_s
-    t = np.arange(0.0, duration_s + 0.5 * _ESCAPE_STEP_S, _ESCAPE_STEP_S)
-    names, tracks = _escape_tracks(cfg, t_start, t)
+def _feasibility(truth: list[tuple[float, float, NDArray[np.float64]]],
+                 t: NDArray[np.float64], cfg: EncounterConfig, own: _OwnTrack
+                 ) -> tuple[bool, str]:
+    """Whether an escape clears every zone; ``truth``: (radius, appears_s, centres (N, 3))."""
+    t_start = max(max(appears for _, appears, _ in truth), 0.0) + cfg.reaction_s
+    names, tracks = _escape_tracks(cfg, own, t_start, t)
     clear = np.ones(len(names), dtype=bool)
-    for ob in obstacles:
-        centre = ob.center_at(t)                                    # (N, 3)
+    for radius, appears, centre in truth:
         dist = np.linalg.norm(tracks - centre[None], axis=-1)       # (M, N)
-        dist = np.where(t[None, :] >= ob.appears_s, dist, np.inf)
-        clear &= dist.min(axis=1) >= ob.radius_m
+        dist = np.where(t[None, :] >= appears, dist, np.inf)
+        clear &= dist.min(axis=1) >= radius
     hits = np.flatnonzero(clear)
     return (True, names[int(hits[0])]) if hits.size else (False, "")
+
+
+def _true_centres(scenario: Scenario, t: NDArray[np.float64]
+                  ) -> list[tuple[float, float, NDArray[np.float64]]]:
+    """(radius, appears_s, true centre at ``t``) of every threat the unequipped ownship meets.
+
+    Obstacles move along their true path (manoeuvres included); a traffic aircraft, which
+    avoids nobody when nobody is equipped, along its own reference.
+    """
+    out = []
+    for ob in scenario.obstacles:
+        motion = getattr(ob, "position_at", None)
+        centre = np.asarray(motion(t), dtype=float) if callable(motion) else ob.center_at(t)
+        out.append((float(ob.radius_m), float(ob.appears_s), centre))
+    for tr in getattr(scenario, "traffic", ()) or ():
+        out.append((float(tr.radius_m), 0.0, tr.reference.sample(t)[0]))
+    return out
 
 
 def generate_encounter(rng: np.random.Generator, index: int = 0,
@@ -620,47 +802,204 @@ def generate_encounter(rng: np.random.Generator, index: int = 0,
     return _generate(rng, int(index), cfg)
 
 
+def _draw_world(rng: np.random.Generator, cfg: EncounterConfig) -> tuple[float, float, float]:
+    """The steady wind of one encounter, m/s (drawn only when the config has wind)."""
+    if cfg.wind_speed_mps[1] == 0.0:
+        return (0.0, 0.0, 0.0)
+    speed = round(_uniform(rng, cfg.wind_speed_mps), 3)
+    direction = math.radians(round(_uniform(rng, cfg.wind_direction_deg), 3))
+    return (round(speed * math.cos(direction), 4), round(speed * math.sin(direction), 4), 0.0)
+
+
+def _draw_turns(rng: np.random.Generator, threats: list[Threat], cfg: EncounterConfig,
+                duration_s: float) -> list[Threat]:
+    """Give each moving threat its turn (when the config asks for turns)."""
+    if cfg.turn_rate_deg_s[1] == 0.0:
+        return threats
+    out = []
+    for th in threats:
+        if th.heading_deg is None:
+            out.append(th)
+            continue
+        rate = round(_sign(rng) * _uniform(rng, cfg.turn_rate_deg_s), 4)
+        start = round(max(0.0, th.tca_s - _uniform(rng, cfg.turn_start_before_tca_s)), 3)
+        if rate == 0.0 or start >= duration_s:
+            out.append(th)
+        else:
+            out.append(replace(th, turn_rate_deg_s=rate, turn_start_s=start))
+    return out
+
+
+def _duration(threats: list[Threat], cfg: EncounterConfig) -> float:
+    duration = float(math.ceil(max(th.tca_s for th in threats) + cfg.post_tca_s))
+    return duration if cfg.max_duration_s is None else min(duration, cfg.max_duration_s)
+
+
+def _heading_speed(velocity: NDArray[np.float64]) -> tuple[float, float, float]:
+    """Heading (deg), speed (m/s) and flight-path angle (deg) of a velocity."""
+    speed = float(np.linalg.norm(velocity))
+    heading = math.degrees(math.atan2(velocity[1], velocity[0]))
+    gamma = math.degrees(math.asin(velocity[2] / speed)) if speed > 0 else 0.0
+    return round(heading, 6), round(speed, 6), round(gamma, 6)
+
+
+def _threat_entry(ob: SphereObstacle, th: Threat, cfg: EncounterConfig,
+                  wind: tuple[float, float, float], duration_s: float) -> tuple[str, dict]:
+    """The file-format entry of one threat: (``obstacles`` or ``traffic``, mapping)."""
+    if cfg.equipped_traffic and th.heading_deg is not None:
+        ground = np.asarray(ob.velocity_mps, dtype=float)
+        air = ground - np.asarray(wind)
+        heading, airspeed, gamma = _heading_speed(air)
+        g_heading, g_speed, g_gamma = _heading_speed(ground)
+        start = [float(c) for c in ob.center_m]
+        return "traffic", {
+            "id": ob.id, "aircraft": cfg.aircraft,
+            "start": {"position_m": start, "speed_mps": airspeed, "heading_deg": heading,
+                      "flight_path_deg": gamma},
+            "reference": {"kind": "line", "start_m": start, "heading_deg": g_heading,
+                          "flight_path_deg": g_gamma, "speed_mps": g_speed},
+            "radius_m": ob.radius_m}
+    entry: dict[str, Any] = {"id": ob.id, "center_m": [float(c) for c in ob.center_m]}
+    if ob.is_moving:
+        entry["velocity_mps"] = [float(v) for v in ob.velocity_mps]
+    entry["radius_m"] = ob.radius_m
+    entry["appears_s"] = ob.appears_s
+    if th.turn_start_s is not None:
+        length = duration_s - th.turn_start_s if cfg.turn_duration_s is None else \
+            cfg.turn_duration_s
+        entry["manoeuvres"] = [{"start_s": th.turn_start_s, "duration_s": round(length, 3),
+                                "turn_rate_deg_s": th.turn_rate_deg_s}]
+    return "obstacles", entry
+
+
+def _surveillance_section(rng: np.random.Generator, cfg: EncounterConfig
+                          ) -> tuple[str, dict[str, Any] | None]:
+    if isinstance(cfg.surveillance, str):
+        base = SURVEILLANCE_CLASSES[cfg.surveillance]
+        label = cfg.surveillance
+    else:
+        base, label = cfg.surveillance, "custom"
+    if base is None:
+        return label, None
+    return label, {**base, "seed": int(rng.integers(0, 2**31 - 1))}
+
+
+def encounter_data(scenario_name: str, description: str, duration_s: float,
+                   cfg: EncounterConfig, own: _OwnTrack, entries: list[tuple[str, dict]],
+                   surveillance: dict[str, Any] | None, wind_seed: int | None
+                   ) -> dict[str, Any]:
+    """Assemble an encounter's scenario as a file-format mapping (``docs/scenario-format.md``).
+
+    Parameters
+    ----------
+    scenario_name : str
+        The scenario's ``name``.
+    description : str
+        Its ``description``.
+    duration_s : float
+        Simulated time, s.
+    cfg : EncounterConfig
+        Aircraft, altitude, speed and planner settings.
+    own : _OwnTrack
+        The ownship's ground speed along +x, the steady wind and its crab heading.
+    entries : list of (str, dict)
+        ``("obstacles", entry)`` or ``("traffic", entry)`` per threat.
+    surveillance : dict or None
+        The ``surveillance`` section (None: exact knowledge).
+    wind_seed : int or None
+        Seed of the turbulence (with a ``wind`` section).
+
+    Returns
+    -------
+    dict
+        Plain data, ready for ``yaml.safe_dump`` and ``parse_scenario``.
+    """
+    start = [0.0, 0.0, float(cfg.altitude_m)]
+    p = cfg.planner
+    data: dict[str, Any] = {
+        "format": 1, "name": scenario_name, "description": description,
+        "duration_s": duration_s, "aircraft": cfg.aircraft,
+        "ownship": {"position_m": list(start), "speed_mps": cfg.ownship_speed_mps,
+                    "heading_deg": round(math.degrees(own.heading_rad), 9)
+                    if own.heading_rad else 0.0, "flight_path_deg": 0.0},
+        "reference": {"kind": "line", "start_m": list(start), "heading_deg": 0.0,
+                      "flight_path_deg": 0.0, "speed_mps": round(own.speed_mps, 6)},
+        "obstacles": [e for kind, e in entries if kind == "obstacles"],
+        "planner": {"horizon_s": p.horizon_s, "step_s": p.step_s, "replan_s": p.replan_s,
+                    "basis": p.basis, "degree": p.degree, "control_points": p.control_points},
+    }
+    traffic = [e for kind, e in entries if kind == "traffic"]
+    if traffic:
+        data["traffic"] = traffic
+    if surveillance is not None:
+        data["surveillance"] = surveillance
+    if cfg.has_wind:
+        data["wind"] = {"velocity_mps": list(own.wind_mps), "turbulence": cfg.turbulence}
+        if wind_seed is not None:
+            data["wind"]["seed"] = wind_seed
+    return data
+
+
+def _sampled_warning_ok(scenario: Scenario, cfg: EncounterConfig) -> bool:
+    """The warning condition checked on a 0.1 s grid against the true paths (manoeuvres)."""
+    t = np.arange(0.0, scenario.duration_s + 1e-9, 0.1)
+    own = scenario.reference.sample(t)[0]
+    for radius, appears, centre in _true_centres(scenario, t):
+        start = max(appears, 0.0)
+        window = (t >= start) & (t <= start + cfg.warning_s)
+        if window.any() and np.min(np.linalg.norm(own[window] - centre[window], axis=1)) <= \
+                radius:
+            return False
+    return True
+
+
 def _generate(rng: np.random.Generator, index: int, cfg: EncounterConfig) -> Encounter:
+    from ..scenario import parse_scenario
+
     names = [f for f, _ in cfg.family_weights]
     weights = np.array([w for _, w in cfg.family_weights])
     family = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+    own = _own_track(cfg, _draw_world(rng, cfg))
+    ident = encounter_id(index)
     tries = 0
     while True:
         if tries >= cfg.max_tries:
             raise ValueError(f"config: no {family} encounter meeting the warning condition "
                              f"(warning_s = {cfg.warning_s:g} s) in {cfg.max_tries} draws")
         tries += 1
-        drawn = _draw_threats(rng, family, cfg)
+        drawn = _draw_threats(rng, family, cfg, own.speed_mps)
         if drawn is None:
             continue
         threats = [replace(th, id=f"{'popup' if th.family == 'popup_static' else 'intruder'}"
                                   f"{k + 1}")
                    for k, th in enumerate(sorted(drawn, key=lambda th: th.tca_s))]
-        obstacles = tuple(_place(th, cfg) for th in threats)
-        if _warning_ok(obstacles, cfg):
-            break
-    duration = float(math.ceil(max(th.tca_s for th in threats) + cfg.post_tca_s))
-    if cfg.max_duration_s is not None:
-        duration = min(duration, cfg.max_duration_s)
-    feasible, escape = _feasibility(obstacles, duration, cfg)
-    ident = encounter_id(index)
-    start = (0.0, 0.0, cfg.altitude_m)
-    scenario = Scenario(
-        name=ident,
-        description=_describe(family, threats),
-        duration_s=duration,
-        aircraft=get_preset(cfg.aircraft),
-        ownship=OwnshipInitial(start, cfg.ownship_speed_mps, 0.0),
-        reference=LineReference(start, 0.0, cfg.ownship_speed_mps),
-        obstacles=obstacles,
-        planner=cfg.planner,
-        source=f"campaign:{ident}",
-    )
-    return Encounter(index, ident, family, scenario, tuple(threats), feasible, escape, tries)
+        obstacles = tuple(_place(th, cfg, own.speed_mps) for th in threats)
+        if not _warning_ok(obstacles, cfg, own.speed_mps):
+            continue
+        duration = _duration(threats, cfg)
+        threats = _draw_turns(rng, threats, cfg, duration)
+        entries = [_threat_entry(ob, th, cfg, own.wind_mps, duration)
+                   for ob, th in zip(obstacles, threats, strict=True)]
+        data = encounter_data(ident, _describe(family, threats), duration, cfg, own, entries,
+                              None, None)
+        if any(th.turn_start_s is not None for th in threats):
+            if not _sampled_warning_ok(parse_scenario(data, f"campaign:{ident}"), cfg):
+                continue
+        break
+    label, surveillance = _surveillance_section(rng, cfg)
+    wind_seed = int(rng.integers(0, 2**31 - 1)) if cfg.turbulence != "none" else None
+    data = encounter_data(ident, _describe(family, threats), duration, cfg, own, entries,
+                          surveillance, wind_seed)
+    scenario = parse_scenario(data, f"campaign:{ident}")
+    t = np.arange(0.0, duration + 0.5 * _ESCAPE_STEP_S, _ESCAPE_STEP_S)
+    feasible, escape = _feasibility(_true_centres(scenario, t), t, cfg, own)
+    return Encounter(index, ident, family, scenario, tuple(threats), feasible, escape, tries,
+                     data, own.wind_mps, label, cfg.turbulence,
+                     sum(1 for kind, _ in entries if kind == "traffic"))
 
 
-def _draw_threats(rng: np.random.Generator, family: str,
-                  cfg: EncounterConfig) -> list[Threat] | None:
+def _draw_threats(rng: np.random.Generator, family: str, cfg: EncounterConfig,
+                  v_track: float) -> list[Threat] | None:
     if family == "popup_static":
         return [_draw_popup(rng, cfg, "popup")]
     if family == "multi":
@@ -669,12 +1008,12 @@ def _draw_threats(rng: np.random.Generator, family: str,
         out = []
         for k in range(count):
             member = INTRUDER_FAMILIES[int(rng.integers(len(INTRUDER_FAMILIES)))]
-            threat = _draw_intruder(rng, member, cfg, f"intruder{k + 1}")
+            threat = _draw_intruder(rng, member, cfg, f"intruder{k + 1}", v_track)
             if threat is None:
                 return None
             out.append(threat)
         return out
-    threat = _draw_intruder(rng, family, cfg, "intruder1")
+    threat = _draw_intruder(rng, family, cfg, "intruder1", v_track)
     return None if threat is None else [threat]
 
 
@@ -745,14 +1084,17 @@ def write_encounter(encounter: Encounter | Scenario, path: str | os.PathLike) ->
     """
     import yaml
 
-    scenario = encounter.scenario if isinstance(encounter, Encounter) else encounter
-    if not isinstance(scenario, Scenario):
+    if isinstance(encounter, Encounter):
+        scenario, data = encounter.scenario, encounter.to_dict()
+    elif isinstance(encounter, Scenario):
+        scenario, data = encounter, scenario_to_dict(encounter)
+    else:
         raise ValueError(f"encounter: expected an Encounter or a Scenario, got "
                          f"{type(encounter).__name__}")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     header = f"# {scenario.name}: written by splinecas.campaign (generator version " \
              f"{GENERATOR_VERSION})\n"
-    text = yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False, width=100)
+    text = yaml.safe_dump(data, sort_keys=False, width=100)
     out.write_text(header + text, encoding="utf-8")
     return out

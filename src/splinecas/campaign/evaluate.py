@@ -33,26 +33,40 @@ measured columns are null. ``wall_s`` is the wall time of the whole row (timing)
 
 from __future__ import annotations
 
+import os
 import time
 import traceback
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..metrics import closest_approach, compute_metrics, is_fallback, json_ready
-from .encounters import GENERATOR_VERSION, Encounter, EncounterConfig, campaign_encounter
+from ..metrics import compute_metrics, is_fallback, json_ready
+from .encounters import (
+    GENERATOR_VERSION,
+    Encounter,
+    EncounterConfig,
+    campaign_encounter,
+    encounter_id,
+)
 
 __all__ = [
     "NMAC_HORIZONTAL_M",
     "NMAC_VERTICAL_M",
     "ROW_COLUMNS",
     "TIMING_COLUMNS",
+    "TruthTrack",
+    "error_row",
     "evaluate_encounter",
+    "evaluate_file",
     "evaluate_index",
+    "evaluate_scenario",
     "nmac_occurs",
     "separation_metrics",
+    "truth_tracks",
+    "unequipped_tracks",
 ]
 
 NMAC_HORIZONTAL_M = 152.4
@@ -65,12 +79,14 @@ NMAC_VERTICAL_M = 30.48
 _DECIMALS = 4
 
 ROW_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("index", "int"), ("id", "str"), ("seed", "int"), ("generator_version", "int"),
+    ("index", "int"), ("id", "str"), ("file", "str"), ("seed", "int"), ("generator_version", "int"),
     ("family", "str"), ("n_obstacles", "int"), ("duration_s", "float"), ("tca_s", "float"),
     ("horizontal_miss_m", "float"), ("miss_side", "int"), ("vertical_miss_m", "float"),
     ("intruder_speed_mps", "float"), ("intruder_heading_deg", "float"),
     ("vertical_rate_mps", "float"), ("appears_s", "float"), ("last_tca_s", "float"),
-    ("feasible", "bool"), ("escape", "str"), ("tries", "int"),
+    ("feasible", "bool"), ("escape", "str"), ("tries", "int"), ("radius_m", "float"),
+    ("turn_rate_deg_s", "float"), ("turn_start_s", "float"), ("wind_speed_mps", "float"),
+    ("turbulence", "str"), ("surveillance", "str"), ("traffic", "int"),
     ("equipped_min_distance_m", "float"), ("equipped_min_clearance_m", "float"),
     ("equipped_cpa_horizontal_m", "float"), ("equipped_cpa_vertical_m", "float"),
     ("equipped_time_of_min_s", "float"), ("equipped_los", "bool"), ("equipped_nmac", "bool"),
@@ -148,9 +164,74 @@ def nmac_occurs(t_s: NDArray[np.float64], rel_m: NDArray[np.float64],
     return bool(np.any(lo < hi))
 
 
+@dataclass(frozen=True, eq=False)
+class TruthTrack:
+    """The true path of one obstacle or aircraft, sampled at a run's output times.
+
+    Parameters
+    ----------
+    id : str
+        Obstacle or aircraft id.
+    radius_m : float
+        Its protection zone's radius, m.
+    appears_s : float
+        From when it counts, s.
+    positions_m : ndarray, shape (N, 3)
+        Its true centre at each output time, m.
+    """
+
+    id: str
+    radius_m: float
+    appears_s: float
+    positions_m: NDArray[np.float64]
+
+
+def _as_track(ob: Any, t: NDArray[np.float64]) -> TruthTrack:
+    if isinstance(ob, TruthTrack):
+        if np.shape(ob.positions_m) != (t.size, 3):
+            raise ValueError(f"obstacles: expected positions of shape ({t.size}, 3) for "
+                             f"{ob.id!r}, got {np.shape(ob.positions_m)}")
+        return ob
+    return TruthTrack(ob.id, float(ob.radius_m), float(ob.appears_s), ob.center_at(t))
+
+
+def _from_appearance(t: NDArray[np.float64], rel: NDArray[np.float64], appears_s: float
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The relative track from ``appears_s`` on (the straddling step cut at ``appears_s``)."""
+    keep = t >= appears_s
+    if not keep.any():
+        return None
+    k0 = int(np.argmax(keep))
+    tt, rr = t[k0:], rel[k0:]
+    if k0 > 0 and t[k0] > appears_s:
+        s = (appears_s - t[k0 - 1]) / (t[k0] - t[k0 - 1])
+        first = rel[k0 - 1] + s * (rel[k0] - rel[k0 - 1])
+        tt, rr = np.concatenate([[appears_s], tt]), np.vstack([first, rr])
+    return tt, rr
+
+
+def _closest(tt: NDArray[np.float64], rr: NDArray[np.float64]
+             ) -> tuple[float, float, NDArray[np.float64]]:
+    """Smallest ``|rel|`` of a piecewise-linear relative track: distance, time, relative vector."""
+    if tt.size == 1:
+        return float(np.linalg.norm(rr[0])), float(tt[0]), rr[0]
+    r0, d = rr[:-1], np.diff(rr, axis=0)
+    dd = np.einsum("ij,ij->i", d, d)
+    s = np.clip(np.divide(-np.einsum("ij,ij->i", r0, d), dd, out=np.zeros_like(dd),
+                          where=dd > 0), 0.0, 1.0)
+    closest = r0 + s[:, None] * d
+    dist = np.sqrt(np.einsum("ij,ij->i", closest, closest))
+    i = int(np.argmin(dist))
+    return float(dist[i]), float(tt[i] + s[i] * (tt[i + 1] - tt[i])), closest[i]
+
+
 def separation_metrics(t_s: NDArray[np.float64], points_m: NDArray[np.float64],
                        obstacles: Any) -> dict[str, Any]:
     """Closest approach, loss of separation and NMAC of a track against obstacles.
+
+    Both the track and each obstacle are known at the output times; between two of them the
+    relative position is taken linear (exact for straight-line motion, and what "sampled at the
+    output step" means for anything else).
 
     Parameters
     ----------
@@ -158,57 +239,203 @@ def separation_metrics(t_s: NDArray[np.float64], points_m: NDArray[np.float64],
         Strictly increasing times, s.
     points_m : ndarray, shape (N, 3)
         Track positions, m.
-    obstacles : sequence of SphereObstacle
-        The obstacles (each counts from its ``appears_s``).
+    obstacles : sequence of TruthTrack or SphereObstacle
+        The obstacles' true paths (a ``SphereObstacle`` stands for its straight,
+        constant-velocity path); each counts from its ``appears_s``.
 
     Returns
     -------
     dict
         ``min_distance_m``, ``min_clearance_m``, ``cpa_horizontal_m``, ``cpa_vertical_m``,
-        ``time_of_min_s`` (None without an obstacle met), ``los`` and ``nmac`` (bool).
+        ``time_of_min_s``, ``radius_m`` (of the obstacle with the smallest clearance; all None
+        without an obstacle met), ``los`` and ``nmac`` (bool).
     """
     t = np.asarray(t_s, dtype=float)
     p = np.asarray(points_m, dtype=float)
-    best: tuple[float, float, float, float, float] | None = None
+    if t.ndim != 1 or t.size == 0 or np.any(np.diff(t) <= 0):
+        raise ValueError("t_s: expected a non-empty 1-D array of strictly increasing times")
+    if p.shape != (t.size, 3):
+        raise ValueError(f"points_m: expected shape ({t.size}, 3), got {p.shape}")
+    best: tuple[float, float, float, float, float, float] | None = None
     los = nmac = False
     for ob in obstacles:
-        c0 = np.asarray(ob.center_m, dtype=float)
-        v = np.asarray(ob.velocity_mps, dtype=float)
-        found = closest_approach(t, p, c0, v, ob.appears_s)
-        if found is None:
+        track = _as_track(ob, t)
+        cut = _from_appearance(t, p - np.asarray(track.positions_m, dtype=float),
+                               track.appears_s)
+        if cut is None:
             continue
-        dist, when, point = found
-        rel_cpa = point - (c0 + v * when)
-        clearance = dist - ob.radius_m
-        los = los or dist < ob.radius_m
+        tt, rr = cut
+        dist, when, rel_cpa = _closest(tt, rr)
+        clearance = dist - track.radius_m
+        los = los or dist < track.radius_m
         if best is None or clearance < best[1]:
             best = (dist, clearance, float(np.hypot(rel_cpa[0], rel_cpa[1])),
-                    float(abs(rel_cpa[2])), when)
-        keep = t >= ob.appears_s
-        if not nmac and keep.any():
-            k0 = int(np.argmax(keep))
-            rel = p[k0:] - (c0[None, :] + v[None, :] * t[k0:, None])
-            tt = t[k0:]
-            if k0 > 0 and t[k0] > ob.appears_s:          # the step that straddles appears_s
-                prev = p[k0 - 1] - (c0 + v * t[k0 - 1])
-                s = (ob.appears_s - t[k0 - 1]) / (t[k0] - t[k0 - 1])
-                rel = np.vstack([prev + s * (rel[0] - prev), rel])
-                tt = np.concatenate([[ob.appears_s], tt])
-            nmac = nmac_occurs(tt, rel)
+                    float(abs(rel_cpa[2])), when, track.radius_m)
+        nmac = nmac or nmac_occurs(tt, rr)
     if best is None:
         return {"min_distance_m": None, "min_clearance_m": None, "cpa_horizontal_m": None,
-                "cpa_vertical_m": None, "time_of_min_s": None, "los": False, "nmac": False}
+                "cpa_vertical_m": None, "time_of_min_s": None, "radius_m": None, "los": False,
+                "nmac": False}
     return {"min_distance_m": best[0], "min_clearance_m": best[1], "cpa_horizontal_m": best[2],
-            "cpa_vertical_m": best[3], "time_of_min_s": best[4], "los": bool(los),
-            "nmac": bool(nmac)}
+            "cpa_vertical_m": best[3], "time_of_min_s": best[4], "radius_m": best[5],
+            "los": bool(los), "nmac": bool(nmac)}
 
 
 def _prefixed(prefix: str, values: Mapping[str, Any]) -> dict[str, Any]:
-    return {f"{prefix}_{k}": v for k, v in values.items()}
+    return {f"{prefix}_{k}": v for k, v in values.items() if k != "radius_m"}
 
 
 def _empty_row() -> dict[str, Any]:
     return {name: None for name, _ in ROW_COLUMNS}
+
+
+def _finish_row(row: Mapping[str, Any]) -> dict[str, Any]:
+    return {name: _round(row.get(name)) for name, _ in ROW_COLUMNS}
+
+
+def error_row(index: int, error: BaseException | str, **known: Any) -> dict[str, Any]:
+    """The row of a task that failed: its identity, the error, every measured column null.
+
+    Parameters
+    ----------
+    index : int
+        Row index.
+    error : BaseException or str
+        What went wrong; an exception becomes ``"Type: message (at file.py:123)"``.
+    **known : Any
+        Columns known anyway (``id``, ``seed``, ``file``, the geometry, ``wall_s``, ...).
+
+    Returns
+    -------
+    dict
+        One value per :data:`ROW_COLUMNS` name.
+    """
+    if isinstance(error, BaseException):
+        last = traceback.extract_tb(error.__traceback__)[-1:] if error.__traceback__ else []
+        where = f" (at {last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
+        text = f"{type(error).__name__}: {' '.join(str(error).split())}{where}"
+    else:
+        text = " ".join(str(error).split())
+    row = _empty_row()
+    row.update({k: v for k, v in known.items() if k in row})
+    row.update({"index": int(index), "error": text or "error"})
+    return _finish_row(row)
+
+
+def truth_tracks(result: Any) -> list[TruthTrack]:
+    """Every obstacle's and traffic aircraft's TRUE path in a closed-loop run.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run. When it carries ``obstacle_positions_m`` (K, N, 3) with ``obstacle_ids``,
+        ``obstacle_radii_m`` and ``obstacle_appears_s`` (the world's truth: manoeuvres, recorded
+        tracks, traffic as flown), those are used; otherwise (a run without a world model) every
+        obstacle flies the straight line of its scenario entry.
+
+    Returns
+    -------
+    list of TruthTrack
+    """
+    t = np.asarray(result.t_s, dtype=float)
+    positions = getattr(result, "obstacle_positions_m", None)
+    if positions is None:
+        return [_as_track(ob, t) for ob in result.scenario.obstacles]
+    positions = np.asarray(positions, dtype=float)
+    return [TruthTrack(str(ident), float(radius), float(appears), positions[k])
+            for k, (ident, radius, appears) in enumerate(zip(
+                result.obstacle_ids, np.asarray(result.obstacle_radii_m, dtype=float),
+                np.asarray(result.obstacle_appears_s, dtype=float), strict=True))]
+
+
+def unequipped_tracks(scenario: Any, t_s: NDArray[np.float64], equipped: list[TruthTrack]
+                      ) -> tuple[NDArray[np.float64], list[TruthTrack]]:
+    """The world without avoidance: the ownship and every traffic aircraft on its reference.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario flown.
+    t_s : ndarray, shape (N,)
+        Output times, s.
+    equipped : list of TruthTrack
+        The true paths of the equipped run (:func:`truth_tracks`). Obstacles do not react to
+        the ownship, so theirs are the same without avoidance; a traffic aircraft's is replaced
+        by its own reference.
+
+    Returns
+    -------
+    (ownship positions (N, 3), tracks)
+    """
+    t = np.asarray(t_s, dtype=float)
+    own = scenario.reference.sample(t)[0]
+    refs = {str(tr.id): tr.reference for tr in getattr(scenario, "traffic", ()) or ()}
+    tracks = [TruthTrack(tr.id, tr.radius_m, tr.appears_s, refs[tr.id].sample(t)[0])
+              if tr.id in refs else tr for tr in equipped]
+    return own, tracks
+
+
+def _scenario_columns(scenario: Any) -> dict[str, Any]:
+    """World columns read from a scenario (for files; generated encounters know theirs)."""
+    out: dict[str, Any] = {"traffic": len(getattr(scenario, "traffic", ()) or ())}
+    wind = getattr(scenario, "wind", None)
+    velocity = getattr(wind, "velocity_mps", None) if wind is not None else None
+    if velocity is not None:
+        out["wind_speed_mps"] = float(np.linalg.norm(np.asarray(velocity, dtype=float)))
+        out["turbulence"] = str(getattr(wind, "turbulence", "none"))
+    return out
+
+
+def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | None = None
+                      ) -> dict[str, Any]:
+    """Fly a scenario with and without avoidance and measure both against the truth.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to fly.
+    planner_overrides : mapping, optional
+        :class:`splinecas.planner.PlannerConfig` fields to override for the equipped run.
+
+    Returns
+    -------
+    dict
+        The measured columns of a row (not rounded; identity columns absent).
+    """
+    from ..simulation import planner_config_for, simulate
+
+    config = planner_config_for(scenario, **dict(planner_overrides or {}))
+    result = simulate(scenario, planner_config=config, keep_plans=False)
+    t = np.asarray(result.t_s, dtype=float)
+    truth = truth_tracks(result)
+    row: dict[str, Any] = {}
+    equipped = separation_metrics(t, result.position_m, truth)
+    row.update(_prefixed("equipped", equipped))
+    own, tracks = unequipped_tracks(scenario, t, truth)
+    unequipped = separation_metrics(t, own, tracks)
+    row.update(_prefixed("unequipped", unequipped))
+    row["radius_m"] = equipped["radius_m"] if equipped["radius_m"] is not None else \
+        unequipped["radius_m"]
+    metrics = compute_metrics(result)
+    path, replans = metrics["path"], metrics["replans"]
+    row.update({
+        "max_cross_track_m": path["max_cross_track_m"],
+        "final_cross_track_m": path["final_cross_track_m"],
+        "extra_distance_m": path.get("extra_distance_m"),
+        "replans": len(result.replans),
+        "solve_ms_p50": replans["solve_ms_p50"],
+        "solve_ms_max": replans["solve_ms_max"],
+        "fallbacks": sum(1 for r in result.replans if _fallback(r)),
+        "unsafe_replans": sum(1 for r in result.replans if r.status == "unsafe"),
+        "limits_exceeded": ",".join(e["limit"] for e in metrics["limits"]["exceeded"]),
+    })
+    return row
+
+
+def _fallback(record: Any) -> bool:
+    if getattr(record, "error", None):
+        return True
+    return bool(is_fallback(str(record.status)))
 
 
 def evaluate_encounter(encounter: Encounter, *, seed: int | None = None,
@@ -230,39 +457,15 @@ def evaluate_encounter(encounter: Encounter, *, seed: int | None = None,
     dict
         One value per :data:`ROW_COLUMNS` name (floats rounded to 4 decimals).
     """
-    from ..simulation import planner_config_for, simulate
-
     start = time.perf_counter()
-    scenario = encounter.scenario
     row = _empty_row()
     row.update({"index": encounter.index, "id": encounter.id, "seed": seed,
                 "generator_version": GENERATOR_VERSION, "error": ""})
     row.update(encounter.params())
-
-    config = planner_config_for(scenario, **dict(planner_overrides or {}))
-    result = simulate(scenario, planner_config=config, keep_plans=False)
-    t = np.asarray(result.t_s, dtype=float)
-    row.update(_prefixed("equipped", separation_metrics(t, result.position_m,
-                                                        scenario.obstacles)))
-    reference_track = scenario.reference.sample(t)[0]
-    row.update(_prefixed("unequipped", separation_metrics(t, reference_track,
-                                                          scenario.obstacles)))
-
-    metrics = compute_metrics(result)
-    path, replans = metrics["path"], metrics["replans"]
-    row.update({
-        "max_cross_track_m": path["max_cross_track_m"],
-        "final_cross_track_m": path["final_cross_track_m"],
-        "extra_distance_m": path.get("extra_distance_m"),
-        "replans": len(result.replans),
-        "solve_ms_p50": replans["solve_ms_p50"],
-        "solve_ms_max": replans["solve_ms_max"],
-        "fallbacks": sum(1 for r in result.replans if is_fallback(r.status)),
-        "unsafe_replans": sum(1 for r in result.replans if r.status == "unsafe"),
-        "limits_exceeded": ",".join(e["limit"] for e in metrics["limits"]["exceeded"]),
-    })
+    row.update(evaluate_scenario(encounter.scenario, planner_overrides=planner_overrides))
+    row["radius_m"] = encounter.params().get("radius_m", row["radius_m"])
     row["wall_s"] = time.perf_counter() - start
-    return {name: _round(row[name]) for name, _ in ROW_COLUMNS}
+    return _finish_row(row)
 
 
 def evaluate_index(seed: int, index: int, config: EncounterConfig | None = None,
@@ -270,8 +473,8 @@ def evaluate_index(seed: int, index: int, config: EncounterConfig | None = None,
                    ) -> dict[str, Any]:
     """Generate and evaluate encounter ``index`` of the campaign ``seed``; never raises.
 
-    This is the task a campaign ships to its workers (local processes or Dask): its arguments
-    are small and picklable, and the encounter is regenerated where it runs.
+    This is the task a generated campaign ships to its workers (local processes or Dask): its
+    arguments are small and picklable, and the encounter is regenerated where it runs.
 
     Parameters
     ----------
@@ -295,15 +498,61 @@ def evaluate_index(seed: int, index: int, config: EncounterConfig | None = None,
         return evaluate_encounter(encounter, seed=seed,
                                   planner_overrides=dict(planner_overrides or {}))
     except Exception as exc:          # recorded, never lost: a failing encounter is a result
-        row = _empty_row()
-        last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
-        where = f" (at {last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
-        row.update({"index": int(index), "id": f"enc-{int(index):06d}", "seed": int(seed),
-                    "generator_version": GENERATOR_VERSION,
-                    "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}{where}",
-                    "wall_s": time.perf_counter() - start})
+        known: dict[str, Any] = {"id": encounter_id(int(index)), "seed": int(seed),
+                                 "generator_version": GENERATOR_VERSION}
         try:                                    # the geometry, when generation itself worked
-            row.update(campaign_encounter(seed, index, config).params())
+            known.update(campaign_encounter(seed, index, config).params())
         except Exception:
             pass
-        return {name: _round(row[name]) for name, _ in ROW_COLUMNS}
+        known["wall_s"] = time.perf_counter() - start
+        return error_row(index, exc, **known)
+
+
+def evaluate_file(path: str, index: int, root: str | None = None,
+                  planner_overrides: Mapping[str, Any] | tuple | None = None
+                  ) -> dict[str, Any]:
+    """Load and evaluate one scenario file of an encounter set; never raises.
+
+    The task of ``splinecas campaign --scenarios DIR``: the file is read where the task runs
+    (so on a Dask cluster ``DIR`` must be visible to the workers at the same path).
+
+    Parameters
+    ----------
+    path : str
+        The scenario file (``.yaml``, ``.yml`` or ``.json``).
+    index : int
+        Its position in the set (files sorted by name).
+    root : str, optional
+        The set's directory; the row's ``file`` is the path relative to it.
+    planner_overrides : mapping or tuple of (name, value) pairs, optional
+        Planner settings for the equipped run.
+
+    Returns
+    -------
+    dict
+        The row, ``file`` naming the file and ``id`` the scenario's name; a file that cannot
+        be read or flown is a row whose ``error`` is the loader's one-line message (file, key,
+        expectation).
+    """
+    from ..scenario import load_scenario
+
+    start = time.perf_counter()
+    name = os.path.relpath(path, root) if root else os.path.basename(path)
+    known: dict[str, Any] = {"id": os.path.splitext(os.path.basename(path))[0], "file": name,
+                             "family": "file"}
+    try:
+        scenario = load_scenario(path)
+        known.update({"id": scenario.name, "duration_s": scenario.duration_s,
+                      "n_obstacles": len(scenario.obstacles)
+                      + len(getattr(scenario, "traffic", ()) or ())})
+        known.update(_scenario_columns(scenario))
+        row = _empty_row()
+        row.update(known)
+        row.update({"index": int(index), "error": ""})
+        row.update(evaluate_scenario(scenario, planner_overrides=dict(planner_overrides or {})))
+        row["wall_s"] = time.perf_counter() - start
+        return _finish_row(row)
+    except Exception as exc:          # a bad file is a row, never the end of the campaign
+        known["wall_s"] = time.perf_counter() - start
+        message = str(exc) if type(exc).__name__ == "ScenarioError" else exc
+        return error_row(index, message, **known)

@@ -34,13 +34,14 @@ pyarrow and distributed are imported only here, inside the functions that need t
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import json
 import math
 import os
 import time
 import uuid
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -56,20 +57,28 @@ from .encounters import (
     encounter_id,
     write_encounter,
 )
-from .evaluate import ROW_COLUMNS, TIMING_COLUMNS, evaluate_index
+from .evaluate import ROW_COLUMNS, TIMING_COLUMNS, error_row, evaluate_file, evaluate_index
 from .stats import quantiles, round_floats, summarize_rows
 
 __all__ = [
     "MANIFEST_FORMAT",
+    "SCENARIO_SUFFIXES",
     "CampaignError",
     "CampaignResult",
     "CampaignSpec",
+    "ExecutorHandle",
+    "InlineExecutor",
     "ProgressLine",
+    "ScenarioSetSpec",
     "WorkerDiedError",
     "arrow_schema",
+    "drive",
+    "load_spec",
+    "open_executor",
     "read_manifest",
     "read_rows",
     "run_campaign",
+    "scenario_files",
 ]
 
 MANIFEST_FORMAT = 1
@@ -97,6 +106,25 @@ class WorkerDiedError(CampaignError):
 
 # --------------------------------------------------------------------------------------------
 # what a campaign is
+
+def _check_overrides(overrides: Any) -> tuple[tuple[str, Any], ...]:
+    """Planner overrides as sorted ``(name, value)`` pairs of known PlannerConfig fields."""
+    items = overrides.items() if isinstance(overrides, Mapping) else overrides
+    pairs = tuple(sorted((str(k), v) for k, v in items))
+    if pairs:
+        from ..planner import PlannerConfig
+
+        known = set(PlannerConfig.__dataclass_fields__)
+        unknown = [k for k, _ in pairs if k not in known]
+        if unknown:
+            raise ValueError(f"planner_overrides: unknown PlannerConfig fields "
+                             f"{', '.join(unknown)}")
+        for _, value in pairs:
+            if not isinstance(value, (int, float, str, bool)) and value is not None:
+                raise ValueError("planner_overrides: expected plain values (numbers, "
+                                 "strings) so that the manifest can record them")
+    return pairs
+
 
 @dataclass(frozen=True)
 class CampaignSpec:
@@ -128,26 +156,12 @@ class CampaignSpec:
         if not isinstance(self.config, EncounterConfig):
             raise ValueError(f"config: expected an EncounterConfig, got "
                              f"{type(self.config).__name__}")
-        overrides = self.planner_overrides
-        items = overrides.items() if isinstance(overrides, Mapping) else overrides
-        pairs = tuple(sorted((str(k), v) for k, v in items))
-        if pairs:
-            from ..planner import PlannerConfig
-
-            known = set(PlannerConfig.__dataclass_fields__)
-            unknown = [k for k, _ in pairs if k not in known]
-            if unknown:
-                raise ValueError(f"planner_overrides: unknown PlannerConfig fields "
-                                 f"{', '.join(unknown)}")
-            for _, value in pairs:
-                if not isinstance(value, (int, float, str, bool)) and value is not None:
-                    raise ValueError("planner_overrides: expected plain values (numbers, "
-                                     "strings) so that the manifest can record them")
-        object.__setattr__(self, "planner_overrides", pairs)
+        object.__setattr__(self, "planner_overrides", _check_overrides(self.planner_overrides))
 
     def manifest(self) -> dict[str, Any]:
         """The ``manifest.json`` mapping."""
-        return {"format": MANIFEST_FORMAT, "kind": "splinecas-campaign", "n": self.n,
+        return {"format": MANIFEST_FORMAT, "kind": "splinecas-campaign", "source": "generator",
+                "n": self.n,
                 "seed": self.seed, "generator_version": GENERATOR_VERSION,
                 "config": self.config.to_dict(),
                 "planner_overrides": dict(self.planner_overrides),
@@ -166,20 +180,195 @@ class CampaignSpec:
 
     def identity(self) -> dict[str, Any]:
         """What the summary reports about the campaign (no timing, no paths)."""
-        return {"n": self.n, "seed": self.seed, "generator_version": GENERATOR_VERSION,
+        return {"source": "generator", "n": self.n, "seed": self.seed,
+                "generator_version": GENERATOR_VERSION, "condition": self.config.condition,
                 "radius_m": self.config.radius_m,
                 "family_weights": dict(self.config.family_weights),
                 "planner_overrides": dict(self.planner_overrides)}
 
+    def task(self, index: int) -> tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]:
+        """The function and arguments that compute row ``index`` (small and picklable)."""
+        return evaluate_index, (self.seed, index, self.config, self.planner_overrides)
+
+    def error_row(self, index: int, error: BaseException) -> dict[str, Any]:
+        """Row ``index`` when its task itself failed (e.g. a Dask worker was killed)."""
+        return error_row(index, error, id=encounter_id(index), seed=self.seed,
+                         generator_version=GENERATOR_VERSION)
+
+    def zone_radius_m(self, rows: Sequence[Mapping[str, Any]]) -> float:
+        """The protection-zone radius drawn in the figures, m."""
+        return self.config.radius_m
+
+    def write_failures(self, rows: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+        """Scenario files of the rows worth a second look (equipped LoS or an error)."""
+        files = []
+        worth = [r for r in rows if r["error"] or r["equipped_los"]][:MAX_FAILURE_FILES]
+        for r in worth:
+            with contextlib.suppress(Exception):       # a failure to regenerate is in `error`
+                enc = campaign_encounter(self.seed, int(r["index"]), self.config)
+                files.append(write_encounter(enc, out_dir / FAILURES_DIR / f"{enc.id}.yaml"))
+        return files
+
+
+SCENARIO_SUFFIXES = (".yaml", ".yml", ".json")
+"""File endings of the scenario files a ``--scenarios DIR`` campaign flies."""
+
+
+def scenario_files(directory: str | os.PathLike) -> tuple[str, ...]:
+    """The scenario files directly in ``directory``, sorted by name.
+
+    Parameters
+    ----------
+    directory : str or path-like
+        The encounter set's folder (sub-folders are not searched, so a folder of recorded
+        tracks next to the files is left alone).
+
+    Returns
+    -------
+    tuple of str
+        File names (not paths) ending in ``.yaml``, ``.yml`` or ``.json`` (any case).
+
+    Raises
+    ------
+    CampaignError
+        If ``directory`` is not a folder or holds no scenario file.
+    """
+    root = Path(directory)
+    if not root.is_dir():
+        raise CampaignError(f"scenarios: expected a directory of scenario files, got "
+                            f"{os.fspath(directory)!r}")
+    names = tuple(sorted(p.name for p in root.iterdir()
+                         if p.is_file() and p.suffix.lower() in SCENARIO_SUFFIXES))
+    if not names:
+        raise CampaignError(f"scenarios: expected at least one .yaml, .yml or .json file in "
+                            f"{os.fspath(directory)}")
+    return names
+
+
+def _file_digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ScenarioSetSpec:
+    """A campaign over a user's own encounter set: every scenario file in a directory.
+
+    Row ``i`` is the ``i``-th file by name. Each file is read and checked where its task runs;
+    a file that is not a valid scenario is an error row naming the file, the key and what was
+    expected (it never stops the campaign). The manifest records each file's name and SHA-256,
+    so ``resume`` refuses a set that changed.
+
+    Parameters
+    ----------
+    directory : str
+        The folder (stored absolute).
+    files : tuple of str
+        File names in it, sorted (default: :func:`scenario_files`).
+    planner_overrides : tuple of (str, value) pairs
+        :class:`splinecas.planner.PlannerConfig` fields set for every equipped run.
+    digests : tuple of str
+        SHA-256 of each file (default: computed now).
+    """
+
+    directory: str
+    files: tuple[str, ...] = ()
+    planner_overrides: tuple[tuple[str, Any], ...] = ()
+    digests: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        root = Path(self.directory).resolve()
+        object.__setattr__(self, "directory", str(root))
+        files = tuple(self.files) or scenario_files(root)
+        object.__setattr__(self, "files", files)
+        if not self.digests:
+            try:
+                digests = tuple(_file_digest(root / name) for name in files)
+            except OSError as exc:
+                raise CampaignError(f"scenarios: cannot read {exc.filename}: "
+                                    f"{exc.strerror}") from None
+            object.__setattr__(self, "digests", digests)
+        if len(self.digests) != len(files):
+            raise ValueError("digests: expected one per file")
+        object.__setattr__(self, "planner_overrides", _check_overrides(self.planner_overrides))
+
+    @property
+    def n(self) -> int:
+        """Number of files (rows)."""
+        return len(self.files)
+
+    def manifest(self) -> dict[str, Any]:
+        """The ``manifest.json`` mapping."""
+        return {"format": MANIFEST_FORMAT, "kind": "splinecas-campaign", "source": "scenarios",
+                "n": self.n, "scenarios_dir": self.directory,
+                "files": [{"name": f, "sha256": d}
+                          for f, d in zip(self.files, self.digests, strict=True)],
+                "planner_overrides": dict(self.planner_overrides),
+                "splinecas_version": __version__}
+
+    @classmethod
+    def from_manifest(cls, data: Mapping[str, Any]) -> ScenarioSetSpec:
+        """The spec a manifest describes (the files as recorded, not as they are now)."""
+        entries = list(data.get("files") or [])
+        return cls(str(data["scenarios_dir"]), tuple(str(e["name"]) for e in entries),
+                   tuple(dict(data.get("planner_overrides") or {}).items()),
+                   tuple(str(e["sha256"]) for e in entries))
+
+    def identity(self) -> dict[str, Any]:
+        """What the summary reports about the campaign."""
+        return {"source": "scenarios", "n": self.n, "scenarios_dir": self.directory,
+                "planner_overrides": dict(self.planner_overrides)}
+
+    def task(self, index: int) -> tuple[Callable[..., dict[str, Any]], tuple[Any, ...]]:
+        """The function and arguments that compute row ``index``."""
+        return evaluate_file, (str(Path(self.directory) / self.files[index]), index,
+                               self.directory, self.planner_overrides)
+
+    def error_row(self, index: int, error: BaseException) -> dict[str, Any]:
+        """Row ``index`` when its task itself failed."""
+        name = self.files[index]
+        return error_row(index, error, id=Path(name).stem, file=name, family="file")
+
+    def zone_radius_m(self, rows: Sequence[Mapping[str, Any]]) -> float:
+        """The most common zone radius of the rows (drawn in the figures), m."""
+        from collections import Counter
+
+        radii = Counter(float(r["radius_m"]) for r in rows if r.get("radius_m") is not None)
+        return radii.most_common(1)[0][0] if radii else 150.0
+
+    def write_failures(self, rows: Sequence[Mapping[str, Any]], out_dir: Path) -> list[Path]:
+        """Nothing to write: the files worth a second look are the user's own (rows name them)."""
+        return []
+
+
+def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
+    """The spec of a ``manifest.json`` of either kind of campaign."""
+    if data.get("source") == "scenarios":
+        return ScenarioSetSpec.from_manifest(data)
+    return CampaignSpec.from_manifest(data)
+
 
 def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
-    keys = ("n", "seed", "generator_version", "config", "planner_overrides")
+    keys = ("source", "n", "seed", "generator_version", "config", "scenarios_dir", "files",
+            "planner_overrides")
     diffs = []
     for key in keys:
         a, b = found.get(key), wanted.get(key)
+        if key == "source":
+            a, b = a or "generator", b or "generator"
         if key == "config" and isinstance(a, Mapping) and isinstance(b, Mapping):
             diffs += [f"config.{k}: {a.get(k)!r} in DIR, {b.get(k)!r} asked"
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        elif key == "files" and isinstance(a, list) and isinstance(b, list):
+            old = {e.get("name"): e.get("sha256") for e in a if isinstance(e, Mapping)}
+            new = {e.get("name"): e.get("sha256") for e in b if isinstance(e, Mapping)}
+            changed = sorted(name for name in set(old) | set(new)
+                             if old.get(name) != new.get(name))
+            if changed:
+                shown = ", ".join(str(c) for c in changed[:5])
+                diffs.append(f"files: {len(changed)} added, removed or edited since the "
+                             f"campaign started ({shown}{', ...' if len(changed) > 5 else ''})")
         elif a != b:
             diffs.append(f"{key}: {a!r} in DIR, {b!r} asked")
     return diffs
@@ -387,7 +576,7 @@ class ProgressLine:
 
 
 # --------------------------------------------------------------------------------------------
-# executors
+# executors: one windowed loop over anything with concurrent.futures' submit()
 
 def _worker_init() -> None:
     """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself."""
@@ -420,54 +609,152 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _run_serial(todo: Sequence[int], spec: CampaignSpec,
-                sink: Callable[[dict[str, Any]], bool]) -> None:
-    for index in todo:
-        if not sink(evaluate_index(spec.seed, index, spec.config, spec.planner_overrides)):
-            return
+class InlineExecutor(concurrent.futures.Executor):
+    """An executor that runs each task in the calling process when it is submitted.
+
+    It gives the in-process campaign (``workers=0``) the same ``submit`` / future interface as
+    a process pool or a Dask cluster, so one loop (:func:`drive`) serves all three.
+    """
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any
+               ) -> concurrent.futures.Future:
+        """Run ``fn(*args, **kwargs)`` now; return a finished future holding its outcome."""
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as exc:            # stored like a pool would; KeyboardInterrupt too
+            if not isinstance(exc, Exception):
+                raise
+            future.set_exception(exc)
+        return future
 
 
-def _run_local(todo: Sequence[int], spec: CampaignSpec, workers: int,
-               sink: Callable[[dict[str, Any]], bool], tick: Callable[[], None]) -> None:
+@dataclass(frozen=True)
+class ExecutorHandle:
+    """An open executor and how the campaign describes it.
+
+    Parameters
+    ----------
+    executor : concurrent.futures.Executor
+        Anything with ``submit(fn, *args)`` returning ``concurrent.futures.Future`` objects.
+    kind : str
+        ``"serial"``, ``"processes"`` or ``"dask"`` (recorded in ``sessions.jsonl``).
+    workers : int
+        Parallel slots (processes or Dask worker threads; 0 in-process).
+    window : int
+        Tasks kept in flight (a few per slot: enough to keep every slot busy, few enough that a
+        stop is prompt).
+    """
+
+    executor: Any
+    kind: str
+    workers: int
+    window: int
+
+
+@contextlib.contextmanager
+def open_executor(workers: int, scheduler: str | None = None) -> Iterator[ExecutorHandle]:
+    """The executor a campaign runs on: in-process, local processes or a Dask cluster.
+
+    Parameters
+    ----------
+    workers : int
+        Local worker processes; 0 runs every task in this process. Ignored with ``scheduler``.
+    scheduler : str, optional
+        A Dask scheduler address or scheduler file: tasks go to that cluster through
+        ``distributed.Client.get_executor()``.
+
+    Yields
+    ------
+    ExecutorHandle
+        Shut down (pending tasks cancelled) when the block ends.
+    """
+    if scheduler is not None:
+        client = _dask_client(scheduler)
+        try:
+            threads = sum(client.nthreads().values()) or 1
+            executor = client.get_executor(pure=False)
+            yield ExecutorHandle(executor, "dask", threads, max(4 * threads, 16))
+        finally:
+            client.close()
+        return
+    if workers == 0:
+        yield ExecutorHandle(InlineExecutor(), "serial", 0, 1)
+        return
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+    from concurrent.futures import ProcessPoolExecutor
 
-    window = max(2 * workers, 4)
-    pending = iter(todo)
     with _single_threaded_children():
         pool = ProcessPoolExecutor(max_workers=workers,
                                    mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_worker_init)
-        inflight: set[Any] = set()
         try:
-            def refill() -> None:
-                while len(inflight) < window:
-                    index = next(pending, None)
-                    if index is None:
-                        return
-                    inflight.add(pool.submit(evaluate_index, spec.seed, index, spec.config,
-                                             spec.planner_overrides))
-
-            refill()
-            while inflight:
-                done, _ = wait(inflight, timeout=0.5, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    inflight.discard(fut)
-                    try:
-                        row = fut.result()
-                    except BrokenProcessPool:
-                        raise WorkerDiedError("a local worker process died (out of memory?); the "
-                                            "rows finished so far are saved: rerun with "
-                                            "--resume") from None
-                    if not sink(row):
-                        return
-                tick()
-                refill()
+            yield ExecutorHandle(pool, "processes", workers, max(2 * workers, 4))
         finally:
-            for fut in inflight:
-                fut.cancel()
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def drive(handle: ExecutorHandle, todo: Iterable[int], spec: Any,
+          sink: Callable[[dict[str, Any]], bool], tick: Callable[[], None],
+          poll_s: float = 0.5) -> None:
+    """Run the tasks of ``todo`` on an executor, at most ``handle.window`` in flight.
+
+    Parameters
+    ----------
+    handle : ExecutorHandle
+        Where the tasks run (:func:`open_executor`).
+    todo : iterable of int
+        Row indices to compute.
+    spec : CampaignSpec or ScenarioSetSpec
+        Gives each index's task (``spec.task(index)``) and the row of a task whose future
+        failed (``spec.error_row(index, exc)``: a dead Dask worker, an unpicklable result).
+    sink : callable
+        Receives each finished row, in completion order; returning False stops the run.
+    tick : callable
+        Called after every wait (at least every ``poll_s``): flushing, progress.
+    poll_s : float, optional
+        Longest wait for a finished task before ``tick`` runs, s.
+
+    Raises
+    ------
+    WorkerDiedError
+        A local worker process died (the pool is broken; the rows finished are kept).
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending = iter(todo)
+    inflight: dict[concurrent.futures.Future, int] = {}
+
+    def refill() -> None:
+        while len(inflight) < handle.window:
+            index = next(pending, None)
+            if index is None:
+                return
+            fn, args = spec.task(index)
+            inflight[handle.executor.submit(fn, *args)] = index
+
+    try:
+        refill()
+        while inflight:
+            done, _ = wait(list(inflight), timeout=poll_s, return_when=FIRST_COMPLETED)
+            for fut in done:
+                index = inflight.pop(fut)
+                try:
+                    row = fut.result()
+                except BrokenProcessPool:
+                    raise WorkerDiedError("a local worker process died (out of memory?); the "
+                                          "rows finished so far are saved: rerun with "
+                                          "--resume") from None
+                except Exception as exc:          # e.g. KilledWorker: recorded, not lost
+                    row = spec.error_row(index, exc)
+                if not sink(row):
+                    return
+            tick()
+            refill()
+    finally:
+        for fut in inflight:
+            fut.cancel()
 
 
 def _dask_client(address: str) -> Any:
@@ -479,49 +766,6 @@ def _dask_client(address: str) -> Any:
     except (OSError, TimeoutError) as exc:
         raise CampaignError(f"scheduler: cannot connect to the Dask scheduler at {address!r} "
                             f"({type(exc).__name__}: {exc})") from None
-
-
-def _run_dask(todo: Sequence[int], spec: CampaignSpec, address: str,
-              sink: Callable[[dict[str, Any]], bool], tick: Callable[[], None]) -> int:
-    distributed = _require("distributed", "--scheduler")
-    client = _dask_client(address)
-    token = uuid.uuid4().hex[:8]
-    try:
-        threads = sum(client.nthreads().values()) or 1
-        window = max(4 * threads, 16)
-        pending = iter(todo)
-        futures = distributed.as_completed()
-
-        def submit() -> bool:
-            index = next(pending, None)
-            if index is None:
-                return False
-            futures.add(client.submit(evaluate_index, spec.seed, index, spec.config,
-                                      spec.planner_overrides, pure=False,
-                                      key=f"splinecas-{token}-{encounter_id(index)}"))
-            return True
-
-        for _ in range(window):
-            if not submit():
-                break
-        for fut in futures:
-            try:
-                row = fut.result()
-            except Exception as exc:          # e.g. KilledWorker: recorded, not lost
-                index = int(str(fut.key).rsplit("enc-", 1)[-1])
-                row = {name: None for name, _ in ROW_COLUMNS}
-                row.update({"index": index, "id": encounter_id(index), "seed": spec.seed,
-                            "generator_version": GENERATOR_VERSION,
-                            "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"})
-            fut.release()
-            if not sink(row):
-                futures.clear()
-                return threads
-            tick()
-            submit()
-        return threads
-    finally:
-        client.close()
 
 
 # --------------------------------------------------------------------------------------------
@@ -555,7 +799,7 @@ class CampaignResult:
     files: tuple[Path, ...] = ()
 
 
-def _prepare(out_dir: Path, spec: CampaignSpec, resume: bool) -> set[int]:
+def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) -> set[int]:
     wanted = spec.manifest()
     found = read_manifest(out_dir)
     if found is None:
@@ -655,7 +899,7 @@ def _timing(rows: Sequence[Mapping[str, Any]], sessions: Sequence[Mapping[str, A
     }, 4)
 
 
-def _finish(out_dir: Path, spec: CampaignSpec, plots: bool, export: bool
+def _finish(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, plots: bool, export: bool
             ) -> tuple[dict[str, Any], list[Path]]:
     pa = _require("pyarrow", "writing campaign rows")
     pq = _require("pyarrow.parquet", "writing campaign rows")
@@ -674,18 +918,15 @@ def _finish(out_dir: Path, spec: CampaignSpec, plots: bool, export: bool
     if plots:
         from .plotting import write_campaign_figures
 
-        files += write_campaign_figures(rows, out_dir / FIGURES_DIR, spec.config.radius_m)
+        files += write_campaign_figures(rows, out_dir / FIGURES_DIR, spec.zone_radius_m(rows))
     if export:
-        worth = [r for r in rows if r["error"] or r["equipped_los"]][:MAX_FAILURE_FILES]
-        for r in worth:
-            with contextlib.suppress(Exception):       # a failure to regenerate is in `error`
-                enc = campaign_encounter(spec.seed, int(r["index"]), spec.config)
-                files.append(write_encounter(enc, out_dir / FAILURES_DIR / f"{enc.id}.yaml"))
+        files += spec.write_failures(rows, out_dir)
     return summary, files
 
 
-def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec, *, workers: int | None = None,
-                 scheduler: str | None = None, resume: bool = False, batch_rows: int = 200,
+def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec | ScenarioSetSpec, *,
+                 workers: int | None = None, scheduler: str | None = None,
+                 resume: bool = False, batch_rows: int = 200,
                  flush_s: float = 5.0, stop_after: int | None = None,
                  progress: IO[str] | None = None, plots: bool = True,
                  export_failures: bool = True) -> CampaignResult:
@@ -695,8 +936,8 @@ def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec, *, workers: int
     ----------
     out_dir : str or path-like
         Campaign directory (created if needed; see the module notes for its layout).
-    spec : CampaignSpec
-        The campaign.
+    spec : CampaignSpec or ScenarioSetSpec
+        The campaign: generated encounters, or every scenario file of a directory.
     workers : int, optional
         Local worker processes (default: the local cores); 0 runs in this process. Ignored
         with ``scheduler``.
@@ -729,8 +970,9 @@ def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec, *, workers: int
         A directory holding another campaign, a missing optional package, an unreachable
         scheduler, a dead worker process.
     """
-    if not isinstance(spec, CampaignSpec):
-        raise ValueError(f"spec: expected a CampaignSpec, got {type(spec).__name__}")
+    if not isinstance(spec, (CampaignSpec, ScenarioSetSpec)):
+        raise ValueError(f"spec: expected a CampaignSpec or a ScenarioSetSpec, got "
+                         f"{type(spec).__name__}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 0):
         raise ValueError(f"workers: expected a non-negative integer, got {workers!r}")
@@ -750,10 +992,10 @@ def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec, *, workers: int
                            stop_after, progress, plots, export_failures)
 
 
-def _run_locked(out: Path, spec: CampaignSpec, workers: int | None, scheduler: str | None,
-                resume: bool, batch_rows: int, flush_s: float, stop_after: int | None,
-                progress: IO[str] | None, plots: bool, export_failures: bool
-                ) -> CampaignResult:
+def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | None,
+                scheduler: str | None, resume: bool, batch_rows: int, flush_s: float,
+                stop_after: int | None, progress: IO[str] | None, plots: bool,
+                export_failures: bool) -> CampaignResult:
     done = _prepare(out, spec, resume)
     todo = [i for i in range(spec.n) if i not in done]
     n_workers = default_workers() if workers is None else workers
@@ -779,14 +1021,10 @@ def _run_locked(out: Path, spec: CampaignSpec, workers: int | None, scheduler: s
         bar.update()
 
     try:
-        if stop_after == 0 or not todo:
-            pass
-        elif scheduler is not None:
-            session["workers"] = _run_dask(todo, spec, scheduler, sink, tick)
-        elif n_workers == 0:
-            _run_serial(todo, spec, sink)
-        else:
-            _run_local(todo, spec, n_workers, sink, tick)
+        if stop_after != 0 and todo:
+            with open_executor(n_workers, scheduler) as handle:
+                session["workers"] = handle.workers
+                drive(handle, todo, spec, sink, tick)
     finally:
         writer.flush()
         bar.close()
@@ -798,4 +1036,3 @@ def _run_locked(out: Path, spec: CampaignSpec, workers: int | None, scheduler: s
         return CampaignResult(out, False, len(done), added, None)
     summary, files = _finish(out, spec, plots, export_failures)
     return CampaignResult(out, True, len(done), added, summary, tuple(files))
-
