@@ -9,6 +9,14 @@ the scenarios of the failures, and prints a short summary. A progress line with 
 drawn on stderr (unless ``--quiet``). With ``--resume`` the options not given are taken from the
 campaign's manifest; those given must agree with it.
 
+``splinecas campaign --condition turn3 --n 2000 --out DIR`` runs one of the named conditions
+(:data:`splinecas.campaign.encounters.CONDITIONS`: manoeuvring intruders, surveillance classes,
+wind, equipped traffic).
+
+``splinecas campaign --scenarios SETDIR --out DIR`` flies every scenario file in ``SETDIR``
+(sorted by name) instead of generated encounters: the same rows (each naming its file), the same
+``summary.json``, the same resume.
+
 ``splinecas campaign --seed 1 --out DIR --export 12 345`` writes the scenarios of those
 encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown).
 
@@ -26,6 +34,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from .encounters import CONDITIONS
 
 __all__ = ["add_parser", "main", "run"]
 
@@ -106,7 +116,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "path of a scheduler file) instead of local processes")
     p.add_argument("--resume", action="store_true",
                    help="continue the campaign in DIR: skip the encounters it already has")
+    p.add_argument("--scenarios", default=None, metavar="SETDIR",
+                   help="fly every scenario file (.yaml, .yml, .json) in SETDIR, sorted by name, "
+                        "instead of generated encounters (a file that is not a valid scenario "
+                        "is an error row naming it)")
     g = p.add_argument_group("encounters (recorded in DIR/manifest.json)")
+    g.add_argument("--condition", default=None, metavar="NAME", choices=sorted(CONDITIONS),
+                   help="a named world condition: " + ", ".join(CONDITIONS)
+                        + " (docs/campaigns.md); --config and the options below apply on top")
     g.add_argument("--config", default=None, metavar="FILE",
                    help="encounter settings: a JSON or YAML mapping of EncounterConfig fields "
                         "(e.g. tca_s: [40, 90]); the options below apply on top")
@@ -138,15 +155,51 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+_GENERATOR_OPTIONS = ("n", "seed", "config", "condition", "radius_m", "families",
+                      "max_duration_s", "horizon_s")
+
+
 def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     """The campaign asked for: the manifest's (``base``) with the options given on top."""
+    from .runner import ScenarioSetSpec
+
+    if args.scenarios is not None or isinstance(base, ScenarioSetSpec):
+        return _set_spec_from_args(args, base)
+    return _generated_spec_from_args(args, base)
+
+
+def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
+    from .runner import CampaignSpec, ScenarioSetSpec
+
+    given = [f"--{name.replace('_', '-')}" for name in _GENERATOR_OPTIONS
+             if getattr(args, name, None) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)}: not used with --scenarios (the encounters are "
+                         f"the files)")
+    if isinstance(base, CampaignSpec):
+        raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
+                         "directory of scenario files")
+    overrides = dict(base.planner_overrides) if base is not None else {}
+    if args.max_iterations is not None:
+        overrides["max_iterations"] = args.max_iterations
+    if base is not None and args.scenarios is None:
+        return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
+                               base.digests)
+    return ScenarioSetSpec(args.scenarios, planner_overrides=tuple(overrides.items()))
+
+
+def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from dataclasses import replace
 
     from ..scenario import PlannerSettings
-    from .encounters import EncounterConfig
+    from .encounters import EncounterConfig, condition_config
     from .runner import CampaignSpec
 
     config = base.config if base is not None else EncounterConfig()
+    if args.condition is not None:
+        config = condition_config(args.condition, EncounterConfig() if base is None else
+                                  EncounterConfig.from_dict({**config.to_dict(),
+                                                             "condition": ""}))
     if args.config is not None:
         config = EncounterConfig.from_dict({**config.to_dict(), **_read_config(args.config)})
     changes: dict[str, Any] = {}
@@ -223,7 +276,9 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     timing = summary.get("timing", {})
     lines = [
         f"{summary['encounters']} encounters ({summary['errors']['count']} errors), "
-        f"{summary['feasibility']['infeasible']} flagged infeasible",
+        f"{summary['feasibility']['infeasible']} flagged infeasible"
+        + (f", {summary['feasibility']['unknown']} of unknown feasibility"
+           if summary["feasibility"].get("unknown") else ""),
         f"loss of separation: equipped {_fmt_rate(eq['los'])}; unequipped "
         f"{_fmt_rate(un['los'])}",
         f"NMAC: equipped {_fmt_rate(eq['nmac'])}; unequipped {_fmt_rate(un['nmac'])}",
@@ -237,18 +292,25 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     if timing.get("campaign_wall_s") is not None:
         lines.append(f"wall time {timing['campaign_wall_s']:.1f} s over {timing['sessions']} "
                      f"session(s)")
+    for entry in summary["errors"]["first"][:3]:
+        lines.append(f"error: {entry['error']}")
     lines.append(f"wrote {out_dir}/summary.json")
     return "\n".join(lines)
 
 
 def _export(args: argparse.Namespace, out_dir: Path) -> int:
     from .encounters import campaign_encounter, write_encounter
-    from .runner import CampaignError, CampaignSpec, read_manifest
+    from .runner import CampaignError, CampaignSpec, load_spec, read_manifest
 
     try:
+        if args.scenarios is not None:
+            raise ValueError("export: not used with --scenarios (the files are the scenarios)")
         found = read_manifest(out_dir)
-        base = CampaignSpec.from_manifest(found) if found is not None else None
+        base = load_spec(found) if found is not None else None
         spec = _spec_from_args(args, base)
+        if not isinstance(spec, CampaignSpec):
+            raise ValueError(f"export: the campaign in {out_dir} flies scenario files; they are "
+                             f"in {spec.directory}")
     except ValueError as exc:
         _error(str(exc))
         return EXIT_USAGE
@@ -268,14 +330,14 @@ def _export(args: argparse.Namespace, out_dir: Path) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run the ``campaign`` subcommand (see the module notes); returns the exit status."""
-    from .runner import CampaignSpec, WorkerDiedError, read_manifest, run_campaign
+    from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
 
     out_dir = Path(args.out)
     if args.export:
         return _export(args, out_dir)
     try:
         found = read_manifest(out_dir) if args.resume else None
-        base = CampaignSpec.from_manifest(found) if found is not None else None
+        base = load_spec(found) if found is not None else None
         spec = _spec_from_args(args, base)
     except ValueError as exc:
         _error(str(exc))

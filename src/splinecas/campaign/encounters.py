@@ -79,14 +79,20 @@ from ..obstacles import SphereObstacle
 from ..scenario import PlannerSettings, Scenario, scenario_to_dict
 
 __all__ = [
+    "CONDITIONS",
     "DEFAULT_FAMILY_WEIGHTS",
     "FAMILIES",
     "GENERATOR_VERSION",
     "INTRUDER_FAMILIES",
+    "SINGLE_INTRUDER_WEIGHTS",
+    "SURVEILLANCE_CLASSES",
+    "TURBULENCE_LEVELS",
     "Encounter",
     "EncounterConfig",
     "Threat",
     "campaign_encounter",
+    "condition_config",
+    "encounter_data",
     "encounter_id",
     "encounter_rng",
     "generate_encounter",
@@ -122,6 +128,77 @@ TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 
 _ESCAPE_HEADINGS_DEG = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 _ESCAPE_STEP_S = 0.2
+
+
+SINGLE_INTRUDER_WEIGHTS = {"head_on": 1.0, "overtaking": 1.0, "crossing": 2.0,
+                           "converging_vertical": 1.0}
+"""The family weights of the condition presets: one intruder, every geometry."""
+
+_REPLAN_2S = {"horizon_s": 100.0, "step_s": 0.2, "replan_s": 2.0}
+
+CONDITIONS: dict[str, tuple[str, dict[str, Any]]] = {
+    "straight": ("straight intruder, exact knowledge",
+                 {"family_weights": SINGLE_INTRUDER_WEIGHTS}),
+    "turn3": ("the intruder starts a 3 deg/s turn 5-40 s before closest approach",
+              {"family_weights": SINGLE_INTRUDER_WEIGHTS, "turn_rate_deg_s": (3.0, 3.0)}),
+    "turn6": ("the same at 6 deg/s",
+              {"family_weights": SINGLE_INTRUDER_WEIGHTS, "turn_rate_deg_s": (6.0, 6.0)}),
+    "turn3-replan2": ("turn3 with replans every 2 s",
+                      {"family_weights": SINGLE_INTRUDER_WEIGHTS, "turn_rate_deg_s": (3.0, 3.0),
+                       "planner": _REPLAN_2S}),
+    "adsb": ("reports with ADS-B-like errors (1 s, 15 m, 1.5 m/s, 0.5 s latency)",
+             {"family_weights": SINGLE_INTRUDER_WEIGHTS, "surveillance": "adsb"}),
+    "radar": ("reports with radar-like errors (1 s, 50 m, 4 m/s, 0.5 s latency)",
+              {"family_weights": SINGLE_INTRUDER_WEIGHTS, "surveillance": "radar"}),
+    "wind8": ("steady 8 m/s wind from any direction (known to the planner)",
+              {"family_weights": SINGLE_INTRUDER_WEIGHTS, "wind_speed_mps": (8.0, 8.0)}),
+    "wind8-moderate": ("steady 8 m/s wind plus moderate Dryden turbulence (not known)",
+                       {"family_weights": SINGLE_INTRUDER_WEIGHTS,
+                        "wind_speed_mps": (8.0, 8.0), "turbulence": "moderate"}),
+    "equipped-head-on": ("both aircraft equipped with splinecas, head-on",
+                         {"family_weights": {"head_on": 1.0}, "equipped_traffic": True,
+                          "intruder_speed_mps": (22.0, 32.0)}),
+    "equipped-crossing": ("both aircraft equipped with splinecas, crossing",
+                          {"family_weights": {"crossing": 1.0}, "equipped_traffic": True,
+                           "intruder_speed_mps": (22.0, 32.0)}),
+    "equipped-overtaking": ("both aircraft equipped with splinecas, the ownship overtaking",
+                            {"family_weights": {"overtaking": 1.0}, "equipped_traffic": True,
+                             "intruder_speed_mps": (20.0, 22.0)}),
+    "equipped-head-on-replan2": ("equipped-head-on with replans every 2 s",
+                                 {"family_weights": {"head_on": 1.0},
+                                  "equipped_traffic": True,
+                                  "intruder_speed_mps": (22.0, 32.0), "planner": _REPLAN_2S}),
+    "equipped-crossing-replan2": ("equipped-crossing with replans every 2 s",
+                                  {"family_weights": {"crossing": 1.0},
+                                   "equipped_traffic": True,
+                                   "intruder_speed_mps": (22.0, 32.0),
+                                   "planner": _REPLAN_2S}),
+}
+"""Named presets, one per condition of issue 10's table: name -> (description, the
+:class:`EncounterConfig` fields it sets). 150 m zones, the Aerosonde at 30 m/s."""
+
+
+def condition_config(name: str, base: EncounterConfig | None = None) -> EncounterConfig:
+    """The encounter settings of a named condition (:data:`CONDITIONS`).
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`CONDITIONS`.
+    base : EncounterConfig, optional
+        Settings the preset is applied on top of (default: the defaults).
+
+    Returns
+    -------
+    EncounterConfig
+        With ``condition`` set to ``name``.
+    """
+    if name not in CONDITIONS:
+        raise ValueError(f"condition: expected one of {', '.join(CONDITIONS)}, got {name!r}")
+    data = (base or EncounterConfig()).to_dict()
+    data.update(CONDITIONS[name][1])
+    data["condition"] = name
+    return EncounterConfig.from_dict(data)
 
 
 def encounter_id(index: int) -> str:

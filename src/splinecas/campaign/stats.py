@@ -291,10 +291,12 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
     k_eq_los, k_un_los = _count(ok, "equipped_los"), _count(ok, "unequipped_los")
     k_eq_nmac, k_un_nmac = _count(ok, "equipped_nmac"), _count(ok, "unequipped_nmac")
 
-    conflicts = [r for r in ok if r["unequipped_los"] and r["feasible"]]
+    conflicts = [r for r in ok if r["unequipped_los"] and r.get("feasible") is True]
     unresolved = [r for r in conflicts if r["equipped_los"]]
+    unknown_conflicts = [r for r in ok if r["unequipped_los"] and r.get("feasible") is None]
     induced = [r for r in ok if r["equipped_los"] and not r["unequipped_los"]]
-    infeasible = [r for r in ok if not r["feasible"]]
+    infeasible = [r for r in ok if r.get("feasible") is False]
+    unknown = [r for r in ok if r.get("feasible") is None]
 
     families: dict[str, dict[str, Any]] = {}
     for r in ok:
@@ -304,7 +306,7 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
         fam["encounters"] += 1
         for key in ("equipped_los", "unequipped_los", "equipped_nmac", "unequipped_nmac"):
             fam[key] += bool(r[key])
-        fam["infeasible"] += not r["feasible"]
+        fam["infeasible"] += r.get("feasible") is False
 
     summary: dict[str, Any] = {
         "format": SUMMARY_FORMAT,
@@ -313,7 +315,8 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
         "encounters": len(ordered),
         "evaluated": n,
         "errors": {"count": len(errors), "indices": _indices(errors, list_limit),
-                   "first": [{"index": int(r["index"]), "error": r["error"]}
+                   "first": [{"index": int(r["index"]), "error": r["error"],
+                              **({"file": r["file"]} if r.get("file") else {})}
                              for r in errors[:10]]},
         "equipped": _side(ok, "equipped", confidence),
         "unequipped": _side(ok, "unequipped", confidence),
@@ -325,10 +328,14 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
             "equipped_los_among_them": len(unresolved),
             "unresolved_indices": _indices(unresolved, list_limit),
             "holds": len(unresolved) == 0,
+            "unequipped_los_feasibility_unknown": len(unknown_conflicts),
+            "equipped_los_among_unknown": sum(1 for r in unknown_conflicts
+                                              if r["equipped_los"]),
             "induced_los": len(induced),
             "induced_indices": _indices(induced, list_limit),
         },
-        "feasibility": {"feasible": n - len(infeasible), "infeasible": len(infeasible),
+        "feasibility": {"feasible": n - len(infeasible) - len(unknown),
+                        "infeasible": len(infeasible), "unknown": len(unknown),
                         "infeasible_indices": _indices(infeasible, list_limit)},
         "by_family": {name: families[name] for name in sorted(families)},
         "path": {

@@ -1,0 +1,363 @@
+"""Campaigns over a user's own encounter set, the executor loop, world dimensions, converters.
+
+Oracles: hand-written scenario files whose outcome is known from their geometry (an intruder on
+a collision course loses separation without avoidance and not with it; one passing 600 m away
+never does); dense brute-force sampling for closest approaches of curved true paths; closed
+forms of the WGS-84 ellipsoid for the coordinate conversion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from splinecas.campaign import CampaignError, EncounterConfig, campaign_encounter, run_campaign
+from splinecas.campaign.cli import add_parser
+from splinecas.campaign.cli import run as cli_run
+from splinecas.campaign.convert import (
+    WGS84_A_M,
+    WGS84_F,
+    geodetic_to_local,
+    manoeuvres_from_controls,
+    write_track_csv,
+)
+from splinecas.campaign.encounters import (
+    CONDITIONS,
+    SINGLE_INTRUDER_WEIGHTS,
+    _escape_tracks,
+    _own_track,
+    condition_config,
+    write_encounter,
+)
+from splinecas.campaign.evaluate import TruthTrack, separation_metrics
+from splinecas.campaign.runner import (
+    ExecutorHandle,
+    InlineExecutor,
+    ScenarioSetSpec,
+    drive,
+    read_rows,
+    scenario_files,
+)
+from splinecas.obstacles import SphereObstacle
+from splinecas.scenario import load_scenario, parse_scenario
+
+OVERRIDES = (("max_iterations", 5),)
+
+_HEADER = """format: 1
+duration_s: 44
+aircraft: aerosonde
+ownship: {position_m: [0, 0, 1000], speed_mps: 30, heading_deg: 0}
+reference: {kind: line, start_m: [0, 0, 1000], heading_deg: 0, speed_mps: 30}
+planner: {horizon_s: 30}
+"""
+
+# name -> (text, unequipped LoS, equipped LoS); None: the file is bad
+SET = {
+    "a-collision.yaml": (_HEADER + "name: collision\nobstacles:\n  - {id: intruder1, center_m: "
+                         "[1500, 0, 1000], velocity_mps: [-20, 0, 0], radius_m: 150}\n",
+                         True, False),
+    "b-clear.yaml": (_HEADER + "name: clear\nobstacles:\n  - {id: intruder1, center_m: "
+                     "[1500, 600, 1000], velocity_mps: [-20, 0, 0], radius_m: 150}\n",
+                     False, False),
+    "c-crossing.json": (json.dumps({
+        "format": 1, "name": "crossing-json", "duration_s": 44, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
+        "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
+                      "speed_mps": 30},
+        "obstacles": [{"id": "crosser", "center_m": [900, -750, 1000],
+                       "velocity_mps": [0, 25, 0], "radius_m": 150}],
+        "planner": {"horizon_s": 30}}), True, False),
+    "d-bad.yml": (_HEADER.replace("heading_deg: 0}", "heading_deg: 0, bank_deg: 3}", 1)
+                  + "name: bad\n", None, None),
+}
+
+
+@pytest.fixture(scope="module")
+def encounter_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("set")
+    for name, (text, _, _) in SET.items():
+        (root / name).write_text(text, encoding="utf-8")
+    (root / "notes.txt").write_text("not a scenario\n")
+    (root / "tracks").mkdir()
+    (root / "tracks" / "ignored.yaml").write_text("not: flown\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def set_run(encounter_set: Path, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("set-out")
+    result = run_campaign(out, ScenarioSetSpec(str(encounter_set), planner_overrides=OVERRIDES),
+                          workers=2, plots=True)
+    return out, result
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["campaign", *argv])
+
+
+# --------------------------------------------------------------------------------------------
+# flying your own encounter set
+
+def test_scenario_files_are_the_sorted_scenario_files_of_the_folder(encounter_set):
+    assert scenario_files(encounter_set) == tuple(sorted(SET))
+    with pytest.raises(CampaignError, match="expected a directory of scenario files"):
+        scenario_files(encounter_set / "missing")
+    empty = encounter_set.parent / "empty-set"
+    empty.mkdir(exist_ok=True)
+    with pytest.raises(CampaignError, match=r"at least one \.yaml"):
+        scenario_files(empty)
+
+
+def test_hand_written_set_gives_the_known_outcomes(set_run, encounter_set):
+    out, result = set_run
+    assert result.complete
+    rows = read_rows(out)
+    assert [r["file"] for r in rows] == sorted(SET)
+    for row in rows:
+        _, unequipped, equipped = SET[row["file"]]
+        if unequipped is None:
+            assert row["equipped_los"] is None and row["unequipped_los"] is None
+            assert str(encounter_set / row["file"]) in row["error"]
+            assert "ownship" in row["error"] and "bank_deg" in row["error"]
+            continue
+        assert row["error"] == "", row["error"]
+        assert row["unequipped_los"] is unequipped, row["file"]
+        assert row["equipped_los"] is equipped, row["file"]
+        assert row["radius_m"] == 150.0 and row["family"] == "file"
+    by_file = {r["file"]: r for r in rows}
+    assert by_file["a-collision.yaml"]["id"] == "collision"
+    # the collision course: the unequipped track passes through the intruder's centre
+    assert by_file["a-collision.yaml"]["unequipped_min_distance_m"] == pytest.approx(0.0,
+                                                                                     abs=1e-6)
+    assert by_file["b-clear.yaml"]["unequipped_min_distance_m"] == pytest.approx(600.0, abs=1e-6)
+    s = result.summary
+    assert s["encounters"] == 4 and s["errors"]["count"] == 1
+    assert s["errors"]["first"][0]["file"] == "d-bad.yml"
+    assert s["unequipped"]["los"]["count"] == 2 and s["equipped"]["los"]["count"] == 0
+    assert s["risk_ratio_los"]["value"] == 0.0 and s["risk_ratio_los"]["ci95"][1] > 0
+    assert s["feasibility"]["unknown"] == 3
+    assert s["resolution"]["unequipped_los_feasibility_unknown"] == 2
+    assert s["campaign"]["source"] == "scenarios"
+    assert pq.read_table(out / "encounters.parquet").to_pylist() == rows
+    assert (out / "figures" / "paired.png").stat().st_size > 10_000
+
+
+def test_set_campaign_resumes_and_refuses_a_changed_set(set_run, encounter_set, tmp_path):
+    copy = tmp_path / "set"
+    copy.mkdir()
+    for name in SET:
+        (copy / name).write_text((encounter_set / name).read_text())
+    out = tmp_path / "c"
+    spec = ScenarioSetSpec(str(copy), planner_overrides=OVERRIDES)
+    first = run_campaign(out, spec, workers=0, stop_after=1, plots=False)
+    assert not first.complete and first.rows_added == 1
+    args = _parse(["--out", str(out), "--resume", "--workers", "0", "--quiet", "--no-plots"])
+    assert cli_run(args) == 0
+    strip = ("wall_s", "solve_ms_p50", "solve_ms_max")
+    rows = [{k: v for k, v in r.items() if k not in strip} for r in read_rows(out)]
+    expect = [{k: v for k, v in r.items() if k not in strip} for r in read_rows(set_run[0])]
+    assert [r["file"] for r in rows] == [r["file"] for r in expect]
+    for a, b in zip(rows, expect, strict=True):
+        assert {k: v for k, v in a.items() if k != "error"} == \
+            {k: v for k, v in b.items() if k != "error"}
+    again = tmp_path / "d"
+    run_campaign(again, spec, workers=0, stop_after=1, plots=False)
+    (copy / "b-clear.yaml").write_text((encounter_set / "a-collision.yaml").read_text())
+    with pytest.raises(CampaignError, match=r"files: 1 added, removed or edited.*b-clear"):
+        run_campaign(again, ScenarioSetSpec(str(copy), planner_overrides=OVERRIDES),
+                     workers=0, resume=True)
+
+
+def test_command_line_with_scenarios(encounter_set, tmp_path, capsys):
+    out = tmp_path / "cli"
+    base = ["--scenarios", str(encounter_set), "--out", str(out), "--workers", "0",
+            "--max-iterations", "5", "--quiet", "--no-plots"]
+    assert cli_run(_parse([*base, "--n", "5"])) == 2
+    assert "--n: not used with --scenarios" in capsys.readouterr().err
+    assert cli_run(_parse([*base, "--export", "1"])) == 2
+    assert "export: not used with --scenarios" in capsys.readouterr().err
+    assert cli_run(_parse(base)) == 0
+    text = capsys.readouterr().out
+    assert "4 encounters (1 errors)" in text and "d-bad.yml" in text
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["source"] == "scenarios" and [f["name"] for f in manifest["files"]] == \
+        sorted(SET)
+    assert cli_run(_parse(["--out", str(out), "--resume", "--seed", "3"])) == 2
+    assert "--seed: not used with --scenarios" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------------------------
+# the executor loop
+
+def _boom() -> dict:
+    raise RuntimeError("worker lost")
+
+
+class _Spec:
+    """A spec whose odd indices fail inside the executor."""
+
+    def task(self, index):
+        return (_boom, ()) if index % 2 else (dict, ({"index": index, "ok": True},))
+
+    def error_row(self, index, error):
+        return {"index": index, "error": f"{type(error).__name__}: {error}"}
+
+
+@pytest.mark.parametrize("kind", ["inline", "threads"])
+def test_drive_turns_failed_futures_into_error_rows_and_stops_when_asked(kind):
+    executor = InlineExecutor() if kind == "inline" else \
+        concurrent.futures.ThreadPoolExecutor(2)
+    handle = ExecutorHandle(executor, kind, 2, 3)
+    rows: list[dict] = []
+    drive(handle, range(6), _Spec(), lambda row: rows.append(row) or True, lambda: None)
+    assert sorted(r["index"] for r in rows) == list(range(6))
+    assert all(r["error"] == "RuntimeError: worker lost" for r in rows if r["index"] % 2)
+    assert all(r.get("ok") for r in rows if r["index"] % 2 == 0)
+    stopped: list[dict] = []
+    drive(handle, range(100), _Spec(), lambda row: stopped.append(row) or len(stopped) < 4,
+          lambda: None)
+    assert len(stopped) == 4
+    executor.shutdown()
+
+
+# --------------------------------------------------------------------------------------------
+# separations against true paths
+
+def test_truth_tracks_agree_with_straight_obstacles_and_curved_paths_with_dense_sampling():
+    t = np.arange(0.0, 60.0 + 1e-9, 0.2)
+    own = np.stack([30.0 * t, np.zeros_like(t), np.full_like(t, 1000.0)], axis=-1)
+    ob = SphereObstacle((1500.0, 80.0, 1010.0), 150.0, (-20.0, 0.0, 0.0), 3.1, "i")
+    straight = separation_metrics(t, own, [ob])
+    as_track = separation_metrics(t, own, [TruthTrack("i", 150.0, 3.1, ob.center_at(t))])
+    assert as_track == straight
+    assert straight["min_distance_m"] == pytest.approx(math.hypot(80.0, 10.0), abs=1e-9)
+    # a circular arc: the intruder turns at 6 deg/s round (1500, 400)
+    w = math.radians(6.0)
+    arc = np.stack([1500.0 + 400.0 * np.cos(w * t), 400.0 + 400.0 * np.sin(w * t - math.pi),
+                    np.full_like(t, 1000.0)], axis=-1)
+    m = separation_metrics(t, own, [TruthTrack("arc", 150.0, 0.0, arc)])
+    fine = np.arange(0.0, 60.0, 0.001)
+    own_f = np.stack([30.0 * fine, np.zeros_like(fine)], axis=-1)
+    arc_f = np.stack([1500.0 + 400.0 * np.cos(w * fine), 400.0 + 400.0 * np.sin(w * fine
+                                                                               - math.pi)],
+                     axis=-1)
+    brute = float(np.min(np.linalg.norm(own_f - arc_f, axis=1)))
+    assert m["min_distance_m"] == pytest.approx(brute, abs=0.5)      # 0.2 s chords of the arc
+    assert m["los"] is (brute < 150.0)
+
+
+# --------------------------------------------------------------------------------------------
+# the generator: format dicts, presets, wind
+
+def test_encounters_are_format_dicts_that_parse_to_their_scenario(tmp_path):
+    for index in range(8):
+        enc = campaign_encounter(3, index)
+        assert parse_scenario(enc.to_dict(), "x") == enc.scenario
+        path = write_encounter(enc, tmp_path / f"{enc.id}.yaml")
+        assert load_scenario(path) == enc.scenario
+        enc.to_dict()["name"] = "changed"             # a copy: the encounter keeps its data
+        assert enc.data["name"] == enc.id
+
+
+def test_condition_presets_set_their_fields():
+    assert set(CONDITIONS) >= {"straight", "turn3", "turn6", "turn3-replan2", "adsb", "radar",
+                               "wind8", "equipped-head-on", "equipped-crossing"}
+    straight = condition_config("straight")
+    assert straight.condition == "straight" and straight.weights == {
+        **{f: 0.0 for f in ("multi", "popup_static")}, **SINGLE_INTRUDER_WEIGHTS}
+    assert condition_config("turn6").turn_rate_deg_s == (6.0, 6.0)
+    assert condition_config("turn3-replan2").planner.replan_s == 2.0
+    assert condition_config("radar").surveillance == "radar"
+    head_on = condition_config("equipped-head-on")
+    assert head_on.equipped_traffic and head_on.weights["head_on"] == 1.0
+    assert sum(head_on.weights.values()) == 1.0
+    with pytest.raises(ValueError, match=r"^condition: expected one of"):
+        condition_config("turn9")
+    with pytest.raises(ValueError, match=r"^surveillance: expected one of"):
+        EncounterConfig(surveillance="lidar")
+    with pytest.raises(ValueError, match=r"^family_weights: expected no popup_static"):
+        EncounterConfig(equipped_traffic=True, intruder_speed_mps=(22.0, 32.0))
+    with pytest.raises(ValueError, match=r"^intruder_speed_mps: expected speeds within"):
+        EncounterConfig(equipped_traffic=True, family_weights={"head_on": 1.0})
+    with pytest.raises(ValueError, match=r"^wind_speed_mps: expected less than"):
+        EncounterConfig(wind_speed_mps=(0.0, 30.0))
+
+
+@pytest.mark.parametrize("wind", [(8.0, 0.0, 0.0), (-8.0, 0.0, 0.0), (3.0, -7.0, 0.0),
+                                  (0.0, 8.0, 0.0)])
+def test_own_track_in_wind_flies_plus_x_at_its_airspeed(wind):
+    cfg = EncounterConfig()
+    own = _own_track(cfg, wind)
+    air = 30.0 * np.array([math.cos(own.heading_rad), math.sin(own.heading_rad)])
+    ground = air + np.array(wind[:2])
+    assert ground[1] == pytest.approx(0.0, abs=1e-12)
+    assert ground[0] == pytest.approx(own.speed_mps, rel=1e-12)
+    # the "straight" escape, flown in the air mass drifting with the wind, is the reference
+    t = np.arange(0.0, 60.0, 0.2)
+    names, tracks = _escape_tracks(cfg, own, 10.0, t)
+    assert names[0] == "straight"
+    expect = np.stack([own.speed_mps * t, np.zeros_like(t), np.full_like(t, 1000.0)], axis=-1)
+    assert np.allclose(tracks[0], expect, atol=1e-9)
+    # a turn keeps its airspeed: ground speed minus wind has length 30 m/s everywhere
+    velocity = np.diff(tracks[1], axis=0) / 0.2 - np.array(wind)
+    after = t[1:] > 10.2
+    assert np.allclose(np.linalg.norm(velocity[after], axis=1), 30.0, rtol=2e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# converters
+
+def test_geodetic_to_local_against_the_ellipsoids_radii():
+    e2 = WGS84_F * (2.0 - WGS84_F)
+    origin = (0.0, 10.0, 0.0)
+    p = geodetic_to_local([0.0, 0.001, 0.0, 0.0], [10.0, 10.0, 10.001, 10.0],
+                          [0.0, 0.0, 0.0, 250.0], origin)
+    assert np.allclose(p[0], 0.0, atol=1e-6)
+    meridian = WGS84_A_M * (1.0 - e2)                  # radius of curvature north at 0 deg
+    assert p[1, 1] == pytest.approx(meridian * math.radians(0.001), rel=1e-6)
+    assert abs(p[1, 0]) < 1e-6
+    assert p[2, 0] == pytest.approx(WGS84_A_M * math.radians(0.001), rel=1e-6)
+    assert np.allclose(p[3], [0.0, 0.0, 250.0], atol=1e-6)
+    # at 45 deg the east distance shrinks with the parallel's radius N cos(lat)
+    lat = math.radians(45.0)
+    n = WGS84_A_M / math.sqrt(1.0 - e2 * math.sin(lat) ** 2)
+    q = geodetic_to_local([45.0], [0.002], [0.0], (45.0, 0.0, 0.0))
+    assert q[0, 0] == pytest.approx(n * math.cos(lat) * math.radians(0.002), rel=1e-6)
+    with pytest.raises(ValueError, match=r"^lat_deg: expected latitudes"):
+        geodetic_to_local([91.0], [0.0], [0.0], origin)
+
+
+def test_write_track_csv_round_trips_and_rejects_what_the_loader_would(tmp_path):
+    t = np.array([0.0, 1.0, 2.5])
+    p = np.array([[0.0, 1.0, 1000.0], [20.0, 1.0, 1000.0], [50.0, 2.0, 1001.0]])
+    path = write_track_csv(tmp_path / "tracks" / "a.csv", t, p)
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert np.allclose(data[:, 0], t) and np.allclose(data[:, 1:], p)
+    assert path.read_text().splitlines()[0] == "t_s,x_m,y_m,z_m"
+    with pytest.raises(ValueError, match=r"^t_s: expected strictly increasing"):
+        write_track_csv(tmp_path / "b.csv", t[::-1], p)
+    with pytest.raises(ValueError, match=r"^t_s: expected at least two"):
+        write_track_csv(tmp_path / "b.csv", t[:1], p[:1])
+    with pytest.raises(ValueError, match="finite"):
+        write_track_csv(tmp_path / "b.csv", t, p * np.array([1.0, np.nan, 1.0]))
+
+
+def test_manoeuvres_from_controls():
+    segs = manoeuvres_from_controls([0.0, 10.0, 25.0], 60.0, turn_rate_deg_s=[0.0, 3.0, 0.0],
+                                    vertical_rate_mps=[1.0, 1.0, -2.0],
+                                    initial_vertical_rate_mps=1.0)
+    assert segs == [{"start_s": 10.0, "duration_s": 15.0, "turn_rate_deg_s": 3.0},
+                    {"start_s": 25.0, "duration_s": 35.0, "climb_mps": -3.0}]
+    with pytest.raises(ValueError, match=r"^end_s: "):
+        manoeuvres_from_controls([0.0, 10.0], 5.0, turn_rate_deg_s=[1.0, 2.0])
+    with pytest.raises(ValueError, match=r"^turn_rate_deg_s: expected 2"):
+        manoeuvres_from_controls([0.0, 10.0], 50.0, turn_rate_deg_s=[1.0])
