@@ -1,8 +1,16 @@
-"""Encounter generator: random, reproducible, avoidable encounters as format-1 scenarios.
+"""Encounter generator: random, reproducible, avoidable encounters as scenario-file mappings.
 
-Every encounter has the ownship at ``(0, 0, altitude_m)`` flying heading 0 (+x) at
-``ownship_speed_mps`` on a straight, level line reference that starts where the ownship is, so
-the *unequipped* aircraft (no avoidance) flies exactly ``reference.sample(t)``. Each threat is
+Each encounter is first a mapping in the scenario file format (``docs/scenario-format.md``,
+second edition): :attr:`Encounter.data`, built by :func:`encounter_data` and turned into the
+:class:`~splinecas.scenario.Scenario` that is flown by ``splinecas.scenario.parse_scenario``.
+So ``--export`` (:func:`write_encounter`) writes exactly what was flown, by construction, and
+every world dimension below is a key of the file format, validated by its loader.
+
+Every encounter has the ownship at ``(0, 0, altitude_m)`` flying a straight, level line
+reference along +x that starts where the ownship is, at airspeed ``ownship_speed_mps`` (in a
+steady wind it crabs so that its ground track stays +x; the reference's speed is then its
+ground speed), so the *unequipped* aircraft (no avoidance) flies exactly
+``reference.sample(t)``. Each threat is
 placed from its sampled geometry at the closest approach of that unequipped track:
 
 ``tca_s``
@@ -44,6 +52,25 @@ distributions above are conditioned on them):
   pop-up), the unequipped track stays outside its zone. In particular the ownship never starts
   inside a zone.
 
+World dimensions (all off by default; :data:`CONDITIONS` names the presets of issue 10's
+table):
+
+*manoeuvres*  ``turn_rate_deg_s`` (magnitude; left or right at random) from
+              ``turn_start_before_tca_s`` before the threat's ``tca_s`` (for
+              ``turn_duration_s``, default to the end of the run): a ``manoeuvres`` segment.
+              The threat is placed by its *straight* geometry, so the turn is what the planner
+              is not told; the warning condition is checked on the true (turning) path.
+*surveillance*  a class of :data:`SURVEILLANCE_CLASSES` (``exact``, ``adsb``, ``radar``) or a
+              section of the file format; its ``seed`` is drawn per encounter.
+*wind*        a steady wind of ``wind_speed_mps`` towards ``wind_direction_deg`` and
+              ``turbulence`` (Dryden level; its ``seed`` drawn per encounter).
+*traffic*     ``equipped_traffic``: each intruder is a traffic aircraft that flies its own
+              splinecas planner along its straight path (its reference) instead of an
+              obstacle.
+
+Random draws for a dimension happen only when it is switched on, so the default encounters are
+those of generator version 1.
+
 Feasibility (recorded, not enforced): an encounter is *feasible* when at least one of a fixed
 set of simple escape manoeuvres keeps the aircraft outside every zone (distance to the centre at
 least ``radius_m``) until the end of the run. The escapes start ``reaction_s`` after the last
@@ -53,7 +80,10 @@ heading has changed by 30, 60, 90, 120, 150 or 180 deg, then straight on; or a s
 descent at ``escape_climb_deg``. Each of these is exactly flyable by the point-mass model at
 constant speed (bank is an input, and the load factor 1/cos(30 deg) = 1.15 and the thrust needed
 are inside the Aerosonde's limits), so a feasible encounter is certainly avoidable; an
-infeasible one may still be (the set is not exhaustive), so the flag is conservative.
+infeasible one may still be (the set is not exhaustive), so the flag is conservative. In a
+steady wind the escapes are flown in the air mass, which drifts with the wind; they are checked
+against the threats' true paths (turns included; a traffic aircraft on its reference), and
+turbulence and surveillance errors are ignored.
 
 Reproducibility: encounter ``i`` of a campaign with seed ``s`` is drawn from
 ``numpy.random.default_rng(numpy.random.SeedSequence(s, spawn_key=(i,)))`` (:func:`encounter_rng`;

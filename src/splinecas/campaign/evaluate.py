@@ -1,14 +1,22 @@
-"""One encounter -> one flat row: the equipped run, the unequipped track, their metrics.
+"""One encounter -> one flat row: the equipped run, the unequipped run, their metrics.
 
-The *equipped* aircraft flies the scenario in closed loop (:func:`splinecas.simulation.simulate`).
-The *unequipped* aircraft flies the reference exactly: its track is ``reference.sample(t)`` on the
-same output times. Both tracks are measured the same way against every obstacle, from the time
-it exists (``t >= appears_s``), with the relative position taken linear within each output step
-(exact for straight-line tracks):
+The *equipped* aircraft flies the scenario in closed loop (:func:`splinecas.simulation.simulate`):
+its planner works from what surveillance tells it, in the wind, with every traffic aircraft
+flying its own planner. The *unequipped* world is the same world without avoidance: the ownship
+flies its reference exactly (``reference.sample(t)``) and so does every traffic aircraft, while
+obstacles follow their true paths, which do not depend on the ownship.
+
+Every separation is measured against TRUE positions, never against reports: the run's
+``obstacle_positions_m`` (K, N, 3) when the simulation provides them (manoeuvres, recorded
+tracks, traffic as flown), else each obstacle's straight path (:func:`truth_tracks`). Both
+tracks are measured the same way against every obstacle, from the time it exists
+(``t >= appears_s``), with the relative position taken linear within each output step (exact
+for straight-line motion):
 
 ``*_min_distance_m``
-    The smallest distance to an obstacle's centre (:func:`splinecas.metrics.closest_approach`);
-    ``*_min_clearance_m`` is the smallest distance minus the zone radius.
+    The smallest distance to an obstacle's centre; ``*_min_clearance_m`` is the smallest
+    distance minus the zone radius (``radius_m``: the zone of the obstacle with the smallest
+    clearance).
 ``*_cpa_horizontal_m``, ``*_cpa_vertical_m``
     Horizontal and vertical separation at that closest approach (to the obstacle with the
     smallest clearance).
@@ -24,11 +32,15 @@ Path and planner columns come from the equipped run: ``max_cross_track_m``,
 ``final_cross_track_m`` and ``extra_distance_m`` as in ``metrics.json``; ``replans``;
 ``solve_ms_p50`` and ``solve_ms_max`` (timing); ``fallbacks``, the replans in which the
 solver's result was not flown (:func:`splinecas.metrics.is_fallback`: ``"seed"``, ``"unsafe"``
-or an error);
-``unsafe_replans``; ``limits_exceeded`` (comma-separated names).
+or an error); ``unsafe_replans``; ``limits_exceeded`` (comma-separated names).
 
-An encounter that raises anywhere is still a row: ``error`` holds ``"Type: message"`` and the
-measured columns are null. ``wall_s`` is the wall time of the whole row (timing).
+World columns: ``turn_rate_deg_s`` and ``turn_start_s`` (the first threat's turn),
+``wind_speed_mps``, ``turbulence``, ``surveillance`` (class), ``traffic`` (equipped traffic
+aircraft). ``file`` names the scenario file of a ``--scenarios`` campaign.
+
+A task that raises anywhere is still a row (:func:`error_row`): ``error`` holds
+``"Type: message"`` (for a bad scenario file, the loader's one line naming file, key and
+expectation) and the measured columns are null. ``wall_s`` is the wall time of the row (timing).
 """
 
 from __future__ import annotations

@@ -24,12 +24,20 @@ Layout of a campaign directory ``DIR``:
     The campaign figures, and the scenarios of the encounters worth a second look (equipped
     loss of separation, errors) so that ``splinecas run failures/enc-000123.yaml`` replays them.
 
-Parallelism: encounters are independent; a task is ``evaluate_index(seed, index, config,
-overrides)``, a few hundred bytes, and the encounter is regenerated where it runs. Locally a
-``ProcessPoolExecutor`` with the ``spawn`` start method (no state inherited by fork; workers
-ignore SIGINT so that Ctrl-C is handled once, by the parent); with a scheduler address, a
-``distributed.Client``. At most a few tasks per worker are in flight, so stopping is prompt.
-pyarrow and distributed are imported only here, inside the functions that need them.
+Two kinds of campaign share all of this: :class:`CampaignSpec` (generated encounters; a task is
+``evaluate_index(seed, index, config, overrides)``, a few hundred bytes, and the encounter is
+regenerated where it runs) and :class:`ScenarioSetSpec` (every scenario file of a folder; a task
+is ``evaluate_file(path, index, root, overrides)`` and the file is read where it runs).
+
+Parallelism: one windowed loop (:func:`drive`) over anything with the ``concurrent.futures``
+``submit`` interface (:func:`open_executor`): :class:`InlineExecutor` in this process
+(``workers=0``), a ``ProcessPoolExecutor`` with the ``spawn`` start method (no state inherited
+by fork; workers ignore SIGINT so that Ctrl-C is handled once, by the parent), or a Dask
+cluster through ``distributed.Client.get_executor()``. At most a few tasks per slot are in
+flight, so stopping is prompt; a task whose future fails (a killed Dask worker) becomes an
+error row through the spec's one error-row builder, a dead local process stops the run with
+the finished rows saved. pyarrow and distributed are imported only inside the functions that
+need them.
 """
 
 from __future__ import annotations
