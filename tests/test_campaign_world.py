@@ -361,3 +361,27 @@ def test_manoeuvres_from_controls():
         manoeuvres_from_controls([0.0, 10.0], 5.0, turn_rate_deg_s=[1.0, 2.0])
     with pytest.raises(ValueError, match=r"^turn_rate_deg_s: expected 2"):
         manoeuvres_from_controls([0.0, 10.0], 50.0, turn_rate_deg_s=[1.0])
+
+
+def test_a_larger_n_extends_a_generated_campaign_and_a_smaller_one_is_refused(tmp_path):
+    from splinecas.campaign import CampaignSpec
+    from splinecas.scenario import PlannerSettings
+
+    fast = EncounterConfig(tca_s=(22.0, 26.0), warning_s=18.0, post_tca_s=2.0,
+                           horizontal_miss_m=(0.0, 120.0), popup_ahead_s=(19.0, 21.0),
+                           planner=PlannerSettings(horizon_s=30.0))
+    out = tmp_path / "grow"
+    run_campaign(out, CampaignSpec(2, 4, fast, OVERRIDES), workers=0, plots=False)
+    with pytest.raises(CampaignError, match=r"n: 2 in DIR, 1 asked"):
+        run_campaign(out, CampaignSpec(1, 4, fast, OVERRIDES), workers=0, resume=True)
+    grown = run_campaign(out, CampaignSpec(4, 4, fast, OVERRIDES), workers=0, resume=True,
+                         plots=False)
+    assert grown.complete and grown.rows_before == 2 and grown.rows_added == 2
+    assert json.loads((out / "manifest.json").read_text())["n"] == 4
+    fresh = run_campaign(tmp_path / "fresh", CampaignSpec(4, 4, fast, OVERRIDES), workers=0,
+                         plots=False)
+    strip = ("wall_s", "solve_ms_p50", "solve_ms_max")
+    assert [{k: v for k, v in r.items() if k not in strip} for r in read_rows(out)] == \
+        [{k: v for k, v in r.items() if k not in strip} for r in read_rows(tmp_path / "fresh")]
+    assert {k: v for k, v in grown.summary.items() if k != "timing"} == \
+        {k: v for k, v in fresh.summary.items() if k != "timing"}

@@ -4,8 +4,10 @@ Layout of a campaign directory ``DIR``:
 
 ``manifest.json``
     What the campaign is: ``n``, ``seed``, ``generator_version``, the encounter configuration
-    and the planner overrides. Written first; ``resume`` refuses a directory whose manifest
-    differs from the campaign asked for.
+    and the planner overrides (or the scenario files and their SHA-256). Written first;
+    ``resume`` refuses a directory whose manifest differs from the campaign asked for, except
+    for a generated campaign asked with a larger ``n``, which it extends (encounter ``i`` does
+    not depend on ``n``).
 ``rows/part-*.parquet``
     The per-encounter rows (:data:`splinecas.campaign.evaluate.ROW_COLUMNS`), in completion
     order, keyed by ``index``. Rows are buffered in the parent process and written every
@@ -821,7 +823,12 @@ def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) 
         raise CampaignError(f"out: {out_dir} already holds a campaign; pass --resume to "
                             "continue it, or choose another directory")
     diffs = _manifest_differences(found, wanted)
-    if diffs:
+    grows = isinstance(spec, CampaignSpec) and isinstance(found.get("n"), int) and \
+        spec.n > found["n"] and diffs == [f"n: {found['n']!r} in DIR, {spec.n!r} asked"]
+    if grows:
+        # encounter i does not depend on n: a larger n extends the campaign
+        _write_json_atomic(out_dir / MANIFEST_NAME, wanted)
+    elif diffs:
         raise CampaignError(f"resume: the campaign in {out_dir} is not the one asked for ("
                             + "; ".join(diffs) + ")")
     done = {int(r["index"]) for r in read_rows(out_dir)}
