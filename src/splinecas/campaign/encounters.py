@@ -873,9 +873,11 @@ def _true_centres(scenario: Scenario, t: NDArray[np.float64]
     avoids nobody when nobody is equipped, along its own reference.
     """
     out = []
-    for ob in scenario.obstacles:
-        motion = getattr(ob, "position_at", None)
-        centre = np.asarray(motion(t), dtype=float) if callable(motion) else ob.center_at(t)
+    true_motions = getattr(scenario, "obstacle_motions", None)
+    motions = true_motions() if callable(true_motions) else [None] * len(scenario.obstacles)
+    for ob, motion in zip(scenario.obstacles, motions, strict=True):
+        centre = ob.center_at(t) if motion is None else \
+            np.asarray(motion.position_at(t), dtype=float)
         out.append((float(ob.radius_m), float(ob.appears_s), centre))
     for tr in getattr(scenario, "traffic", ()) or ():
         out.append((float(tr.radius_m), 0.0, tr.reference.sample(t)[0]))

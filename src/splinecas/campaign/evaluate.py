@@ -36,7 +36,9 @@ or an error); ``unsafe_replans``; ``limits_exceeded`` (comma-separated names).
 
 World columns: ``turn_rate_deg_s`` and ``turn_start_s`` (the first threat's turn),
 ``wind_speed_mps``, ``turbulence``, ``surveillance`` (class), ``traffic`` (equipped traffic
-aircraft). ``file`` names the scenario file of a ``--scenarios`` campaign.
+aircraft), ``told_error_max_m`` and ``cpa_prediction_error_m`` (what the ownship was told vs
+what happened, :func:`told_errors`). ``file`` names the scenario file of a ``--scenarios``
+campaign.
 
 A task that raises anywhere is still a row (:func:`error_row`): ``error`` holds
 ``"Type: message"`` (for a bad scenario file, the loader's one line naming file, key and
@@ -77,6 +79,7 @@ __all__ = [
     "evaluate_scenario",
     "nmac_occurs",
     "separation_metrics",
+    "told_errors",
     "truth_tracks",
     "unequipped_tracks",
 ]
@@ -99,6 +102,7 @@ ROW_COLUMNS: tuple[tuple[str, str], ...] = (
     ("feasible", "bool"), ("escape", "str"), ("tries", "int"), ("radius_m", "float"),
     ("turn_rate_deg_s", "float"), ("turn_start_s", "float"), ("wind_speed_mps", "float"),
     ("turbulence", "str"), ("surveillance", "str"), ("traffic", "int"),
+    ("told_error_max_m", "float"), ("cpa_prediction_error_m", "float"),
     ("equipped_min_distance_m", "float"), ("equipped_min_clearance_m", "float"),
     ("equipped_cpa_horizontal_m", "float"), ("equipped_cpa_vertical_m", "float"),
     ("equipped_time_of_min_s", "float"), ("equipped_los", "bool"), ("equipped_nmac", "bool"),
@@ -259,8 +263,8 @@ def separation_metrics(t_s: NDArray[np.float64], points_m: NDArray[np.float64],
     -------
     dict
         ``min_distance_m``, ``min_clearance_m``, ``cpa_horizontal_m``, ``cpa_vertical_m``,
-        ``time_of_min_s``, ``radius_m`` (of the obstacle with the smallest clearance; all None
-        without an obstacle met), ``los`` and ``nmac`` (bool).
+        ``time_of_min_s``, ``radius_m`` and ``obstacle_id`` (of the obstacle with the smallest
+        clearance; all None without an obstacle met), ``los`` and ``nmac`` (bool).
     """
     t = np.asarray(t_s, dtype=float)
     p = np.asarray(points_m, dtype=float)
@@ -268,7 +272,7 @@ def separation_metrics(t_s: NDArray[np.float64], points_m: NDArray[np.float64],
         raise ValueError("t_s: expected a non-empty 1-D array of strictly increasing times")
     if p.shape != (t.size, 3):
         raise ValueError(f"points_m: expected shape ({t.size}, 3), got {p.shape}")
-    best: tuple[float, float, float, float, float, float] | None = None
+    best: tuple[float, float, float, float, float, float, str] | None = None
     los = nmac = False
     for ob in obstacles:
         track = _as_track(ob, t)
@@ -282,19 +286,19 @@ def separation_metrics(t_s: NDArray[np.float64], points_m: NDArray[np.float64],
         los = los or dist < track.radius_m
         if best is None or clearance < best[1]:
             best = (dist, clearance, float(np.hypot(rel_cpa[0], rel_cpa[1])),
-                    float(abs(rel_cpa[2])), when, track.radius_m)
+                    float(abs(rel_cpa[2])), when, track.radius_m, str(track.id))
         nmac = nmac or nmac_occurs(tt, rr)
     if best is None:
         return {"min_distance_m": None, "min_clearance_m": None, "cpa_horizontal_m": None,
-                "cpa_vertical_m": None, "time_of_min_s": None, "radius_m": None, "los": False,
-                "nmac": False}
+                "cpa_vertical_m": None, "time_of_min_s": None, "radius_m": None,
+                "obstacle_id": None, "los": False, "nmac": False}
     return {"min_distance_m": best[0], "min_clearance_m": best[1], "cpa_horizontal_m": best[2],
             "cpa_vertical_m": best[3], "time_of_min_s": best[4], "radius_m": best[5],
-            "los": bool(los), "nmac": bool(nmac)}
+            "obstacle_id": best[6], "los": bool(los), "nmac": bool(nmac)}
 
 
 def _prefixed(prefix: str, values: Mapping[str, Any]) -> dict[str, Any]:
-    return {f"{prefix}_{k}": v for k, v in values.items() if k != "radius_m"}
+    return {f"{prefix}_{k}": v for k, v in values.items() if k not in ("radius_m", "obstacle_id")}
 
 
 def _empty_row() -> dict[str, Any]:
@@ -387,6 +391,63 @@ def unequipped_tracks(scenario: Any, t_s: NDArray[np.float64], equipped: list[Tr
     return own, tracks
 
 
+def _true_at(track: TruthTrack, t: NDArray[np.float64], when: float) -> NDArray[np.float64]:
+    pos = np.asarray(track.positions_m, dtype=float)
+    return np.array([np.interp(when, t, pos[:, k]) for k in range(3)])
+
+
+def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,
+                closest_s: float | None) -> dict[str, float | None]:
+    """How wrong what the ownship was told was: at its replans, and where it mattered.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The equipped run; ``result.reported.told`` holds, per replan, the obstacles handed to
+        the planner (straight-line predictions from the tracks).
+    truth : list of TruthTrack
+        The true paths (:func:`truth_tracks`).
+    closest_id : str or None
+        The obstacle of the equipped closest approach.
+    closest_s : float or None
+        Its time, s.
+
+    Returns
+    -------
+    dict
+        ``told_error_max_m``: the largest distance, over replans and obstacles, between the
+        position the planner was given for the replan's time and the true one, m;
+        ``cpa_prediction_error_m``: at the equipped closest approach, the distance between
+        where the last replan before it predicted that obstacle and where it really was, m.
+        None when the run records nothing told.
+    """
+    told = tuple(getattr(getattr(result, "reported", None), "told", ()) or ())
+    out: dict[str, float | None] = {"told_error_max_m": None, "cpa_prediction_error_m": None}
+    if not told:
+        return out
+    t = np.asarray(result.t_s, dtype=float)
+    by_id = {tr.id: tr for tr in truth}
+    worst = 0.0
+    last = None
+    for record, field in zip(result.replans, told, strict=False):
+        when = float(record.t_s)
+        if len(field):
+            centres = field.centers_at([when])[:, 0, :]
+            for k, ident in enumerate(field.ids):
+                if ident in by_id:
+                    worst = max(worst, float(np.linalg.norm(centres[k]
+                                                            - _true_at(by_id[ident], t, when))))
+        if closest_s is not None and when <= closest_s:
+            last = field
+    out["told_error_max_m"] = worst
+    if last is not None and closest_id in by_id and closest_id in last.ids:
+        k = last.ids.index(closest_id)
+        predicted = last.centers_at([closest_s])[k, 0, :]
+        out["cpa_prediction_error_m"] = float(np.linalg.norm(
+            predicted - _true_at(by_id[closest_id], t, float(closest_s))))
+    return out
+
+
 def _scenario_columns(scenario: Any) -> dict[str, Any]:
     """World columns read from a scenario (for files; generated encounters know theirs)."""
     out: dict[str, Any] = {"traffic": len(getattr(scenario, "traffic", ()) or ())}
@@ -428,6 +489,7 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
     row.update(_prefixed("unequipped", unequipped))
     row["radius_m"] = equipped["radius_m"] if equipped["radius_m"] is not None else \
         unequipped["radius_m"]
+    row.update(told_errors(result, truth, equipped["obstacle_id"], equipped["time_of_min_s"]))
     metrics = compute_metrics(result)
     path, replans = metrics["path"], metrics["replans"]
     row.update({
