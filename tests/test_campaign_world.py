@@ -297,20 +297,23 @@ def test_condition_presets_set_their_fields():
 def test_own_track_in_wind_flies_plus_x_at_its_airspeed(wind):
     cfg = EncounterConfig()
     own = _own_track(cfg, wind)
-    air = 30.0 * np.array([math.cos(own.heading_rad), math.sin(own.heading_rad)])
+    air = own.airspeed_mps * np.array([math.cos(own.heading_rad), math.sin(own.heading_rad)])
     ground = air + np.array(wind[:2])
     assert ground[1] == pytest.approx(0.0, abs=1e-12)
     assert ground[0] == pytest.approx(own.speed_mps, rel=1e-12)
+    assert 20.0 <= own.speed_mps <= 33.0 and 20.0 <= own.airspeed_mps <= 33.0
+    if own.speed_mps < 33.0:                # not capped: the aircraft keeps 30 m/s in the air
+        assert own.airspeed_mps == pytest.approx(30.0, rel=1e-6)
     # the "straight" escape, flown in the air mass drifting with the wind, is the reference
     t = np.arange(0.0, 60.0, 0.2)
     names, tracks = _escape_tracks(cfg, own, 10.0, t)
     assert names[0] == "straight"
     expect = np.stack([own.speed_mps * t, np.zeros_like(t), np.full_like(t, 1000.0)], axis=-1)
     assert np.allclose(tracks[0], expect, atol=1e-9)
-    # a turn keeps its airspeed: ground speed minus wind has length 30 m/s everywhere
+    # a turn keeps its airspeed: ground speed minus wind has the airspeed's length everywhere
     velocity = np.diff(tracks[1], axis=0) / 0.2 - np.array(wind)
     after = t[1:] > 10.2
-    assert np.allclose(np.linalg.norm(velocity[after], axis=1), 30.0, rtol=2e-3)
+    assert np.allclose(np.linalg.norm(velocity[after], axis=1), own.airspeed_mps, rtol=2e-3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -385,3 +388,138 @@ def test_a_larger_n_extends_a_generated_campaign_and_a_smaller_one_is_refused(tm
         [{k: v for k, v in r.items() if k not in strip} for r in read_rows(tmp_path / "fresh")]
     assert {k: v for k, v in grown.summary.items() if k != "timing"} == \
         {k: v for k, v in fresh.summary.items() if k != "timing"}
+
+
+# --------------------------------------------------------------------------------------------
+# the world: manoeuvres, surveillance, traffic measured against the truth
+
+_WORLD = """format: 1
+name: {name}
+duration_s: 44
+aircraft: aerosonde
+ownship: {{position_m: [0, 0, 1000], speed_mps: 30, heading_deg: 0}}
+reference: {{kind: line, start_m: [0, 0, 1000], heading_deg: 0, speed_mps: 30}}
+planner: {{horizon_s: 30}}
+"""
+
+
+def _world_file(tmp_path: Path, name: str, body: str) -> Path:
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(_WORLD.format(name=name) + body, encoding="utf-8")
+    return path
+
+
+def test_unequipped_loss_is_measured_on_the_true_descending_path(tmp_path):
+    """Told straight, 300 m above; truly descending onto the ownship's altitude."""
+    from splinecas.campaign.evaluate import evaluate_file
+
+    above = ("obstacles:\n  - {id: i1, center_m: [1500, 0, 1300], velocity_mps: [-20, 0, 0], "
+             "radius_m: 150")
+    straight = _world_file(tmp_path, "straight-above", above + "}\n")
+    descends = _world_file(tmp_path, "descends", above + ", manoeuvres: [{start_s: 0, "
+                           "duration_s: 25, climb_mps: -12}]}\n")
+    row_straight = evaluate_file(str(straight), 0, str(tmp_path), OVERRIDES)
+    row_descends = evaluate_file(str(descends), 1, str(tmp_path), OVERRIDES)
+    assert row_straight["error"] == "" and row_descends["error"] == ""
+    assert row_straight["unequipped_min_distance_m"] == pytest.approx(300.0, abs=1e-6)
+    assert not row_straight["unequipped_los"] and not row_straight["equipped_los"]
+    # at t = 30 s both are at (900, 0, 1000): the truth is a collision
+    assert row_descends["unequipped_min_distance_m"] == pytest.approx(0.0, abs=1e-6)
+    assert row_descends["unequipped_los"] and row_descends["unequipped_nmac"]
+    # told the current state exactly at each replan (every 10 s): the straight prediction of
+    # the last replan before the closest approach misses only the end of the descent at 25 s
+    assert row_descends["told_error_max_m"] == pytest.approx(0.0, abs=1e-6)
+    t_cpa = row_descends["equipped_time_of_min_s"]
+    last_replan = 10.0 * math.floor(t_cpa / 10.0)
+    expect = 12.0 * (t_cpa - 25.0) if last_replan < 25.0 < t_cpa else 0.0
+    assert row_descends["cpa_prediction_error_m"] == pytest.approx(expect, abs=1e-3)
+
+
+def test_told_errors_against_hand_computed_predictions():
+    from types import SimpleNamespace
+
+    from splinecas.campaign.evaluate import told_errors
+    from splinecas.obstacles import ObstacleField
+
+    t = np.arange(0.0, 20.0 + 1e-9, 0.5)
+    truth = [TruthTrack("a", 100.0, 0.0, np.stack([10.0 * t, 0.5 * t**2, 0 * t], axis=-1))]
+    told = []
+    replans = []
+    for r in (0.0, 10.0):                    # told position 3 m off in x, true velocity
+        at_r, v = np.array([10.0 * r + 3.0, 0.5 * r * r, 0.0]), np.array([10.0, r, 0.0])
+        told.append(ObstacleField.from_obstacles([SphereObstacle(   # centre given at t = 0
+            tuple(at_r - v * r), 100.0, tuple(v), 0.0, "a")]))
+        replans.append(SimpleNamespace(t_s=r))
+    result = SimpleNamespace(t_s=t, replans=tuple(replans),
+                             reported=SimpleNamespace(told=tuple(told)))
+    out = told_errors(result, truth, "a", 15.0)
+    assert out["told_error_max_m"] == pytest.approx(3.0, abs=1e-9)
+    # from the replan at 10 s: predicted y = 50 + 10 * 5 = 100, true 0.5 * 15^2 = 112.5
+    assert out["cpa_prediction_error_m"] == pytest.approx(math.hypot(3.0, 12.5), abs=1e-9)
+    assert told_errors(SimpleNamespace(t_s=t, replans=()), truth, "a", 15.0) == \
+        {"told_error_max_m": None, "cpa_prediction_error_m": None}
+
+
+def test_traffic_flies_its_reference_without_avoidance_and_reports_are_errors(tmp_path):
+    from splinecas.campaign.evaluate import evaluate_file
+
+    traffic = _world_file(tmp_path, "pair", (
+        "traffic:\n  - id: uav2\n    aircraft: aerosonde\n"
+        "    start: {position_m: [1800, 0, 1000], speed_mps: 30, heading_deg: 180}\n"
+        "    reference: {kind: line, start_m: [1800, 0, 1000], heading_deg: 180, "
+        "speed_mps: 30}\n    radius_m: 150\n"))
+    row = evaluate_file(str(traffic), 0, str(tmp_path), OVERRIDES)
+    assert row["error"] == "" and row["traffic"] == 1 and row["n_obstacles"] == 1
+    # head-on at 60 m/s closing on the same line: the references meet at t = 30 s
+    assert row["unequipped_min_distance_m"] == pytest.approx(0.0, abs=1e-6)
+    assert row["unequipped_los"] is True
+    assert row["equipped_min_distance_m"] > 0.0
+    noisy = _world_file(tmp_path, "noisy", (
+        "obstacles:\n  - {id: i1, center_m: [1500, 400, 1000], velocity_mps: [-20, 0, 0], "
+        "radius_m: 150}\nsurveillance: {update_s: 1.0, position_sigma_m: 50, "
+        "altitude_sigma_m: 30, velocity_sigma_mps: 4, latency_s: 0.5, seed: 3}\n"))
+    row = evaluate_file(str(noisy), 0, str(tmp_path), OVERRIDES)
+    assert row["error"] == "" and row["unequipped_min_distance_m"] == pytest.approx(400.0,
+                                                                                   abs=1e-6)
+    assert 5.0 < row["told_error_max_m"] < 1000.0          # the track, not the truth
+
+
+@pytest.mark.parametrize("name", sorted(CONDITIONS))
+def test_condition_encounters_export_to_files_that_reproduce_them(name, tmp_path):
+    cfg = condition_config(name)
+    for index in range(3):
+        enc = campaign_encounter(7, index, cfg)
+        path = write_encounter(enc, tmp_path / f"{enc.id}.yaml")
+        assert load_scenario(path) == enc.scenario
+        data = enc.data
+        if cfg.turn_rate_deg_s[1] > 0:
+            (seg,) = data["obstacles"][0]["manoeuvres"]
+            assert abs(seg["turn_rate_deg_s"]) == cfg.turn_rate_deg_s[0]
+            tca = enc.threats[0].tca_s
+            assert tca - 40.0 - 1e-9 <= seg["start_s"] <= tca - 5.0 + 1e-9 or seg["start_s"] == 0
+            assert seg["start_s"] + seg["duration_s"] == pytest.approx(data["duration_s"])
+        if cfg.equipped_traffic:
+            assert "traffic" in data and not data["obstacles"]
+            assert enc.params()["traffic"] == 1
+        if cfg.surveillance != "exact":
+            assert data["surveillance"]["position_sigma_m"] in (15.0, 50.0)
+            assert isinstance(data["surveillance"]["seed"], int)
+        if cfg.has_wind:
+            assert np.linalg.norm(data["wind"]["velocity_mps"]) == pytest.approx(8.0, abs=1e-3)
+
+
+def test_turning_intruder_is_placed_by_its_straight_geometry_then_turns():
+    from splinecas.campaign.encounters import _true_centres
+
+    enc = campaign_encounter(7, 0, condition_config("turn6"))
+    (seg,) = enc.data["obstacles"][0]["manoeuvres"]
+    t = np.arange(0.0, enc.scenario.duration_s, 0.2)
+    ((radius, appears, truth),) = _true_centres(enc.scenario, t)
+    assert radius == 150.0 and appears == 0.0
+    straight = enc.scenario.obstacles[0].center_at(t)
+    before = t <= seg["start_s"]
+    assert np.allclose(truth[before], straight[before], atol=1e-6)
+    assert np.max(np.linalg.norm(truth - straight, axis=1)) > 50.0
+    # the turn keeps the speed: a circular arc of radius s / w
+    speed = np.linalg.norm(np.diff(truth[~before], axis=0), axis=1) / 0.2
+    assert np.allclose(speed, enc.threats[0].speed_mps, rtol=1e-3)

@@ -787,21 +787,30 @@ def _warning_ok(obstacles: tuple[SphereObstacle, ...], cfg: EncounterConfig,
 
 @dataclass(frozen=True)
 class _OwnTrack:
-    """The unequipped ownship: ground speed along +x, the wind, its crab (air) heading."""
+    """The unequipped ownship: ground speed along +x, the wind, its airspeed and air heading."""
 
     speed_mps: float
     wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     heading_rad: float = 0.0
+    airspeed_mps: float = 30.0
 
 
 def _own_track(cfg: EncounterConfig, wind: tuple[float, float, float]) -> _OwnTrack:
-    """Fly +x over the ground at airspeed ``ownship_speed_mps`` in a steady ``wind``."""
+    """Fly +x over the ground at airspeed ``ownship_speed_mps`` in a steady ``wind``.
+
+    The ground speed is kept within the aircraft's speed limits (the scenario loader checks a
+    reference's speed against them): in a strong tailwind the ground speed is capped at the
+    top of the range and the aircraft flies slower through the air, in a strong headwind
+    raised to the bottom and it flies faster.
+    """
     v = cfg.ownship_speed_mps
     wx, wy, _ = wind
     if wx == 0.0 and wy == 0.0:
-        return _OwnTrack(v, wind, 0.0)
-    heading = -math.asin(wy / v)                   # crab so that the ground track is +x
-    return _OwnTrack(wx + math.sqrt(v * v - wy * wy), wind, heading)
+        return _OwnTrack(v, wind, 0.0, v)
+    lo, hi = get_preset(cfg.aircraft).limits.speed_mps
+    ground = round(min(max(wx + math.sqrt(v * v - wy * wy), lo), hi), 6)
+    air = (ground - wx, -wy)                       # crab so that the ground track is +x
+    return _OwnTrack(ground, wind, math.atan2(air[1], air[0]), math.hypot(*air))
 
 
 def _escape_tracks(cfg: EncounterConfig, own: _OwnTrack, t_start: float,
@@ -812,7 +821,7 @@ def _escape_tracks(cfg: EncounterConfig, own: _OwnTrack, t_start: float,
     circle there), which drifts with the steady wind; before ``t_start`` it is the reference.
     """
     aircraft = get_preset(cfg.aircraft)
-    v = cfg.ownship_speed_mps
+    v = own.airspeed_mps
     lo, hi = aircraft.limits.bank_rad
     bank = min(-lo, hi)
     omega = aircraft.gravity_mps2 * math.tan(bank) / v       # turn rate, rad/s
@@ -1028,7 +1037,7 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
     data: dict[str, Any] = {
         "format": 1, "name": scenario_name, "description": description,
         "duration_s": duration_s, "aircraft": cfg.aircraft,
-        "ownship": {"position_m": list(start), "speed_mps": cfg.ownship_speed_mps,
+        "ownship": {"position_m": list(start), "speed_mps": round(own.airspeed_mps, 6),
                     "heading_deg": round(math.degrees(own.heading_rad), 9)
                     if own.heading_rad else 0.0, "flight_path_deg": 0.0},
         "reference": {"kind": "line", "start_m": list(start), "heading_deg": 0.0,
