@@ -523,3 +523,57 @@ def test_turning_intruder_is_placed_by_its_straight_geometry_then_turns():
     # the turn keeps the speed: a circular arc of radius s / w
     speed = np.linalg.norm(np.diff(truth[~before], axis=0), axis=1) / 0.2
     assert np.allclose(speed, enc.threats[0].speed_mps, rtol=1e-3)
+
+
+def _doc_blocks() -> list[str]:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "campaigns.md").read_text()
+    section = text.split("### Converting encounters from elsewhere", 1)[1].split("\n## ", 1)[0]
+    return [block.split("```", 1)[0] for block in section.split("```python\n")[1:]]
+
+
+def test_the_documented_conversions_write_valid_scenario_files(tmp_path, monkeypatch):
+    adsb, lincoln = _doc_blocks()
+    monkeypatch.chdir(tmp_path)
+    # OpenSky-like state vectors: one aircraft flying north through the origin at 25 m/s,
+    # one with a single report (skipped), a row without position, a duplicated time
+    lat0, lon0 = 47.26, 11.35
+    metres_per_deg = 111_200.0
+    rows = ["time,icao24,lat,lon,geoaltitude"]
+    for k in range(61):
+        y = -750.0 + 25.0 * k
+        rows.append(f"{1_700_000_000 + k},abc123,{lat0 + y / metres_per_deg:.7f},{lon0},1000")
+    rows.append(f"{1_700_000_030},abc123,{lat0:.7f},{lon0},1000")       # duplicate time
+    rows.append(f"{1_700_000_005},def456,{lat0},{lon0 + 0.02},900")
+    rows.append(f"{1_700_000_006},def456,,,")
+    (tmp_path / "states.csv").write_text("\n".join(rows) + "\n")
+    exec(compile(adsb, "campaigns.md (ADS-B)", "exec"), {})
+    written = sorted(p.name for p in (tmp_path / "my-encounters").glob("*.yaml"))
+    assert written == ["adsb-abc123.yaml"]
+    scenario = load_scenario(tmp_path / "my-encounters" / "adsb-abc123.yaml")
+    assert scenario.duration_s == pytest.approx(60.0)
+    assert scenario.surveillance is not None
+    # the ownship meets the recorded aircraft where it was half-way through its record
+    motion = scenario.obstacle_motions()[0]
+    meet = np.asarray(motion.position_at(np.array([30.0])))[0]
+    own = scenario.reference.sample(np.array([30.0]))[0][0]
+    assert np.linalg.norm(own - meet) < 1.0
+    assert np.linalg.norm(meet[:2]) < 5.0 and meet[2] == pytest.approx(1000.0, abs=1.0)
+    namespace: dict = {}
+    exec(compile(lincoln, "campaigns.md (encounter model)", "exec"), namespace)
+    sample = {"duration_s": 80.0,
+              "own": {"x_ft": 0.0, "y_ft": 0.0, "alt_ft": 3280.84, "speed_kt": 58.3,
+                      "heading_deg": 0.0, "vrate_fpm": 0.0},
+              "intruder": {"x_ft": 9000.0, "y_ft": 500.0, "alt_ft": 3400.0, "speed_kt": 50.0,
+                           "heading_deg": 180.0, "vrate_fpm": 0.0,
+                           "controls": {"t_s": [0.0, 20.0, 40.0],
+                                        "turn_rate_deg_s": [0.0, 3.0, 0.0],
+                                        "accel_kt_s": [0.0, 0.0, -0.5],
+                                        "vrate_fpm": [0.0, -300.0, 0.0]}}}
+    data = namespace["lincoln_sample_to_scenario"](sample, "ll-0001")
+    scenario = parse_scenario(data, "ll-0001")
+    assert [s["start_s"] for s in data["obstacles"][0]["manoeuvres"]] == [20.0, 40.0]
+    # the intruder turns through 60 deg between 20 and 40 s, then flies straight
+    motion = scenario.obstacle_motions()[0]
+    v = np.asarray(motion.velocity_at(np.array([10.0, 50.0])))
+    turned = math.degrees(math.atan2(v[1, 1], v[1, 0]) - math.atan2(v[0, 1], v[0, 0])) % 360
+    assert turned == pytest.approx(60.0, abs=1e-6)
