@@ -577,3 +577,19 @@ def test_the_documented_conversions_write_valid_scenario_files(tmp_path, monkeyp
     v = np.asarray(motion.velocity_at(np.array([10.0, 50.0])))
     turned = math.degrees(math.atan2(v[1, 1], v[1, 0]) - math.atan2(v[0, 1], v[0, 0])) % 360
     assert turned == pytest.approx(60.0, abs=1e-6)
+
+
+def test_explain_prints_told_vs_true_replan_by_replan(encounter_set, tmp_path, capsys):
+    args = _parse(["--scenarios", str(encounter_set), "--out", str(tmp_path / "x"),
+                   "--explain", "0", "--max-iterations", "5"])
+    assert cli_run(args) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("collision: closest approach to intruder1 with avoidance")
+    assert "without 0.0 m at 30.0 s (LoS)" in lines[0]
+    replans = [line for line in lines[3:] if line.strip()]
+    assert [float(line.split()[0]) for line in replans] == [0.0, 10.0, 20.0, 30.0, 40.0]
+    # exact knowledge of a straight intruder: told = true, and every prediction is right
+    assert all("(0 m)" in line for line in replans)
+    assert cli_run(_parse(["--scenarios", str(encounter_set), "--out", str(tmp_path / "x"),
+                           "--explain", "9"])) == 2
+    assert "explain: expected an index in 0..3" in capsys.readouterr().err

@@ -18,7 +18,9 @@ wind, equipped traffic).
 ``summary.json``, the same resume.
 
 ``splinecas campaign --seed 1 --out DIR --export 12 345`` writes the scenarios of those
-encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown).
+encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown);
+``--explain 12`` flies encounter 12 once and prints what the ownship was told at each replan
+vs what happened.
 
 Exit status: 0 done (or stopped by ``--stop-after``); 2 usage error, a campaign that does not
 match ``DIR``, a missing optional package or an unreachable scheduler; 1 files that cannot be
@@ -151,6 +153,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     o.add_argument("--export", type=_non_negative_int, nargs="+", default=None,
                    metavar="INDEX", help="only write the scenarios of these encounters to "
                                          "DIR/encounters/ (nothing is flown)")
+    o.add_argument("--explain", type=_non_negative_int, default=None, metavar="INDEX",
+                   help="fly encounter INDEX of the campaign in DIR (or asked for) once and "
+                        "print, replan by replan, what the ownship was told of the obstacle "
+                        "it came closest to vs where that obstacle really was")
     p.set_defaults(func=run)
     return p
 
@@ -328,6 +334,30 @@ def _export(args: argparse.Namespace, out_dir: Path) -> int:
     return EXIT_OK
 
 
+def _explain(args: argparse.Namespace, out_dir: Path) -> int:
+    from ..scenario import ScenarioError, load_scenario
+    from .encounters import campaign_encounter
+    from .explain import explain_encounter, format_explanation
+    from .runner import CampaignSpec, load_spec, read_manifest
+
+    try:
+        found = read_manifest(out_dir)
+        base = load_spec(found) if found is not None else None
+        spec = _spec_from_args(args, base)
+        if not 0 <= args.explain < spec.n:
+            raise ValueError(f"explain: expected an index in 0..{spec.n - 1}, got {args.explain}")
+        if isinstance(spec, CampaignSpec):
+            scenario = campaign_encounter(spec.seed, args.explain, spec.config).scenario
+        else:
+            scenario = load_scenario(Path(spec.directory) / spec.files[args.explain])
+    except (ValueError, ScenarioError) as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    info = explain_encounter(scenario, planner_overrides=dict(spec.planner_overrides))
+    print(format_explanation(info))
+    return EXIT_OK
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the ``campaign`` subcommand (see the module notes); returns the exit status."""
     from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
@@ -335,6 +365,8 @@ def run(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     if args.export:
         return _export(args, out_dir)
+    if args.explain is not None:
+        return _explain(args, out_dir)
     try:
         found = read_manifest(out_dir) if args.resume else None
         base = load_spec(found) if found is not None else None
