@@ -368,6 +368,8 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
         if key == "source":
             a, b = a or "generator", b or "generator"
         if key == "config" and isinstance(a, Mapping) and isinstance(b, Mapping):
+            # a manifest written before a setting existed meant its default
+            a = {**EncounterConfig().to_dict(), **a}
             diffs += [f"config.{k}: {a.get(k)!r} in DIR, {b.get(k)!r} asked"
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
         elif key == "files" and isinstance(a, list) and isinstance(b, list):
