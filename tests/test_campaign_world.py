@@ -593,3 +593,16 @@ def test_explain_prints_told_vs_true_replan_by_replan(encounter_set, tmp_path, c
     assert cli_run(_parse(["--scenarios", str(encounter_set), "--out", str(tmp_path / "x"),
                            "--explain", "9"])) == 2
     assert "explain: expected an index in 0..3" in capsys.readouterr().err
+
+
+def test_overtaking_in_a_headwind_redraws_the_wind_instead_of_failing():
+    cfg = EncounterConfig(wind_speed_mps=(8.0, 8.0), family_weights={"overtaking": 1.0})
+    for index in range(40):
+        enc = campaign_encounter(10, index, cfg)
+        ground = enc.data["reference"]["speed_mps"]
+        threat = enc.threats[0]
+        h = math.radians(threat.heading_deg)
+        closing = math.hypot(threat.speed_mps * math.cos(h) - ground,
+                             threat.speed_mps * math.sin(h))
+        assert closing >= cfg.min_closing_mps - 1e-9
+        assert threat.speed_mps < ground

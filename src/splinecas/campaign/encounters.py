@@ -1077,7 +1077,6 @@ def _generate(rng: np.random.Generator, index: int, cfg: EncounterConfig) -> Enc
     names = [f for f, _ in cfg.family_weights]
     weights = np.array([w for _, w in cfg.family_weights])
     family = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-    own = _own_track(cfg, _draw_world(rng, cfg))
     ident = encounter_id(index)
     tries = 0
     while True:
@@ -1085,6 +1084,9 @@ def _generate(rng: np.random.Generator, index: int, cfg: EncounterConfig) -> Enc
             raise ValueError(f"config: no {family} encounter meeting the warning condition "
                              f"(warning_s = {cfg.warning_s:g} s) in {cfg.max_tries} draws")
         tries += 1
+        # the wind is part of the draw: a strong headwind can leave an overtaking intruder no
+        # speed that is slower than the ownship's ground speed by min_closing_mps
+        own = _own_track(cfg, _draw_world(rng, cfg))
         drawn = _draw_threats(rng, family, cfg, own.speed_mps)
         if drawn is None:
             continue
