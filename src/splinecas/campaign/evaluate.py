@@ -391,9 +391,15 @@ def unequipped_tracks(scenario: Any, t_s: NDArray[np.float64], equipped: list[Tr
     return own, tracks
 
 
+def sample_at(t_s: NDArray[np.float64], values: NDArray[np.float64], when: float
+              ) -> NDArray[np.float64]:
+    """Linear interpolation of sampled vectors ``values`` (N, D) at times ``t_s`` to ``when``."""
+    v = np.asarray(values, dtype=float)
+    return np.array([np.interp(when, t_s, v[:, k]) for k in range(v.shape[1])])
+
+
 def _true_at(track: TruthTrack, t: NDArray[np.float64], when: float) -> NDArray[np.float64]:
-    pos = np.asarray(track.positions_m, dtype=float)
-    return np.array([np.interp(when, t, pos[:, k]) for k in range(3)])
+    return sample_at(t, track.positions_m, when)
 
 
 def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,

@@ -14,13 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate import sample_at as _interp
 from .evaluate import separation_metrics, truth_tracks, unequipped_tracks
 
 __all__ = ["explain_encounter", "format_explanation"]
-
-
-def _interp(t: np.ndarray, values: np.ndarray, when: float) -> np.ndarray:
-    return np.array([np.interp(when, t, values[:, k]) for k in range(values.shape[1])])
 
 
 def explain_encounter(scenario: Any, *, planner_overrides: Mapping[str, Any] | None = None
