@@ -359,7 +359,18 @@ def _explain(args: argparse.Namespace, out_dir: Path) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the ``campaign`` subcommand (see the module notes); returns the exit status."""
+    """Run the ``campaign`` subcommand (see the module notes).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (:func:`add_parser`).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
 
     out_dir = Path(args.out)
@@ -403,8 +414,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m splinecas.campaign.cli ...``: the subcommand on its own (until it is wired
-    into ``splinecas``); same arguments as ``splinecas campaign``."""
+    """``python -m splinecas.campaign.cli ...``: the subcommand on its own.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments of ``splinecas campaign`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     parser = argparse.ArgumentParser(prog=f"{PROG} campaign")
     sub = parser.add_subparsers(dest="command", required=True)
     add_parser(sub)

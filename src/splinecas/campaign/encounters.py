@@ -232,7 +232,17 @@ def condition_config(name: str, base: EncounterConfig | None = None) -> Encounte
 
 
 def encounter_id(index: int) -> str:
-    """The encounter's identifier, ``enc-000123`` (at least six digits)."""
+    """The encounter's identifier, ``enc-000123`` (at least six digits).
+
+    Parameters
+    ----------
+    index : int
+        Encounter index.
+
+    Returns
+    -------
+    str
+    """
     return f"enc-{index:06d}"
 
 
@@ -614,6 +624,8 @@ class Encounter:
         The steady wind, m/s.
     surveillance : str
         The surveillance class (or ``"custom"``).
+    turbulence : str
+        The turbulence level (``"none"`` in calm air).
     traffic : int
         How many intruders are equipped traffic aircraft.
     """

@@ -318,6 +318,9 @@ def error_row(index: int, error: BaseException | str, **known: Any) -> dict[str,
         Row index.
     error : BaseException or str
         What went wrong; an exception becomes ``"Type: message (at file.py:123)"``.
+
+    Other Parameters
+    ----------------
     **known : Any
         Columns known anyway (``id``, ``seed``, ``file``, the geometry, ``wall_s``, ...).
 

@@ -92,7 +92,17 @@ def _vec(values: Any) -> str:
 
 
 def format_explanation(info: Mapping[str, Any]) -> str:
-    """A few lines for the terminal from :func:`explain_encounter`."""
+    """A few lines for the terminal from :func:`explain_encounter`.
+
+    Parameters
+    ----------
+    info : mapping
+        What :func:`explain_encounter` returned.
+
+    Returns
+    -------
+    str
+    """
     eq, un = info["equipped"], info["unequipped"]
     lines = [f"{info['scenario']}: closest approach to {info['obstacle']} with avoidance "
              f"{eq['min_distance_m']:.1f} m at {eq['time_of_min_s']:.1f} s "

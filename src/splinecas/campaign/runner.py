@@ -353,7 +353,17 @@ class ScenarioSetSpec:
 
 
 def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
-    """The spec of a ``manifest.json`` of either kind of campaign."""
+    """The spec of a ``manifest.json`` of either kind of campaign.
+
+    Parameters
+    ----------
+    data : mapping
+        The manifest (:func:`read_manifest`).
+
+    Returns
+    -------
+    CampaignSpec or ScenarioSetSpec
+    """
     if data.get("source") == "scenarios":
         return ScenarioSetSpec.from_manifest(data)
     return CampaignSpec.from_manifest(data)
@@ -387,7 +397,17 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
 
 
 def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
-    """The campaign's ``manifest.json``, or None when the directory holds none."""
+    """The campaign's ``manifest.json``, or None when the directory holds none.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The campaign directory.
+
+    Returns
+    -------
+    dict or None
+    """
     path = Path(out_dir) / MANIFEST_NAME
     if not path.is_file():
         return None

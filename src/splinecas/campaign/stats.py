@@ -224,7 +224,18 @@ def risk_ratio(k_equipped: int, k_unequipped: int, n: int,
 
 
 def quantiles(values: Iterable[float | None]) -> dict[str, Any] | None:
-    """Quantiles (:data:`QUANTILES`), mean and count of the finite values, or None if none."""
+    """Quantiles (:data:`QUANTILES`), mean and count of the finite values, or None if none.
+
+    Parameters
+    ----------
+    values : iterable of float or None
+        The values (None and non-finite ones are left out).
+
+    Returns
+    -------
+    dict or None
+        ``n``, ``mean``, ``min``, ``p01`` ... ``p99``, ``max``.
+    """
     arr = np.array([v for v in values if v is not None], dtype=float)
     arr = arr[np.isfinite(arr)]
     if arr.size == 0:
@@ -238,7 +249,19 @@ def quantiles(values: Iterable[float | None]) -> dict[str, Any] | None:
 
 
 def round_floats(value: Any, decimals: int = _DECIMALS) -> Any:
-    """Round every float in a nested structure (for JSON); see :func:`metrics.json_ready`."""
+    """Round every float in a nested structure (for JSON); see :func:`metrics.json_ready`.
+
+    Parameters
+    ----------
+    value : Any
+        Nested mappings, sequences and numbers.
+    decimals : int, optional
+        Decimals kept.
+
+    Returns
+    -------
+    Any
+    """
     return json_ready(value, decimals)
 
 
