@@ -63,6 +63,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .planner import PlanStatus
+
 if TYPE_CHECKING:
     from .simulation import SimulationResult
 
@@ -101,7 +103,7 @@ LIMIT_TOLERANCE = 1e-6
 """A limit counts as exceeded beyond this fraction of its interval's width."""
 
 _DECIMALS = 4
-_FALLBACK_STATUSES = ("seed", "unsafe")      # PlanStatus.SEED, PlanStatus.UNSAFE (StrEnum)
+_FALLBACK_STATUSES = (PlanStatus.SEED, PlanStatus.UNSAFE)
 
 
 def is_fallback(record: Any) -> bool:
@@ -339,7 +341,7 @@ def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
         "solve_ms_max": float(solve.max()) if solve.size else None,
         "fallbacks": sum(1 for r in result.replans if is_fallback(r)),
         "errors": sum(1 for r in result.replans if getattr(r, "error", None) is not None),
-        "unsafe": sum(1 for r in result.replans if str(r.status) == "unsafe"),
+        "unsafe": sum(1 for r in result.replans if r.status == PlanStatus.UNSAFE),
         "statuses": dict(Counter(str(r.status) for r in result.replans)),
         "reasons": dict(Counter(str(r.reason) for r in result.replans)),
     }
@@ -520,7 +522,18 @@ def write_obstacles_csv(result: SimulationResult, path: str | os.PathLike) -> Pa
 
 
 def read_obstacles_csv(path: str | os.PathLike) -> dict[str, dict[str, NDArray[np.float64]]]:
-    """Read an ``obstacles.csv`` back: per id, arrays ``t_s``, ``x_m``, ``y_m``, ``z_m``."""
+    """Read an ``obstacles.csv`` back.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A file written by :func:`write_obstacles_csv`.
+
+    Returns
+    -------
+    dict of str to dict of str to ndarray
+        Per id, float arrays ``t_s``, ``x_m``, ``y_m``, ``z_m`` (N,), in file order.
+    """
     import csv
 
     src = Path(path)
