@@ -9,8 +9,18 @@ the scenarios of the failures, and prints a short summary. A progress line with 
 drawn on stderr (unless ``--quiet``). With ``--resume`` the options not given are taken from the
 campaign's manifest; those given must agree with it.
 
+``splinecas campaign --condition turn3 --n 2000 --out DIR`` runs one of the named conditions
+(:data:`splinecas.campaign.encounters.CONDITIONS`: manoeuvring intruders, surveillance classes,
+wind, equipped traffic).
+
+``splinecas campaign --scenarios SETDIR --out DIR`` flies every scenario file in ``SETDIR``
+(sorted by name) instead of generated encounters: the same rows (each naming its file), the same
+``summary.json``, the same resume.
+
 ``splinecas campaign --seed 1 --out DIR --export 12 345`` writes the scenarios of those
-encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown).
+encounters as ``DIR/encounters/enc-000012.yaml``, ... (nothing is flown);
+``--explain 12`` flies encounter 12 once and prints what the ownship was told at each replan
+vs what happened.
 
 Exit status: 0 done (or stopped by ``--stop-after``); 2 usage error, a campaign that does not
 match ``DIR``, a missing optional package or an unreachable scheduler; 1 files that cannot be
@@ -26,6 +36,8 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from .encounters import CONDITIONS
 
 __all__ = ["add_parser", "main", "run"]
 
@@ -106,7 +118,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "path of a scheduler file) instead of local processes")
     p.add_argument("--resume", action="store_true",
                    help="continue the campaign in DIR: skip the encounters it already has")
+    p.add_argument("--scenarios", default=None, metavar="SETDIR",
+                   help="fly every scenario file (.yaml, .yml, .json) in SETDIR, sorted by name, "
+                        "instead of generated encounters (a file that is not a valid scenario "
+                        "is an error row naming it)")
     g = p.add_argument_group("encounters (recorded in DIR/manifest.json)")
+    g.add_argument("--condition", default=None, metavar="NAME", choices=sorted(CONDITIONS),
+                   help="a named world condition: " + ", ".join(CONDITIONS)
+                        + " (docs/campaigns.md); --config and the options below apply on top")
     g.add_argument("--config", default=None, metavar="FILE",
                    help="encounter settings: a JSON or YAML mapping of EncounterConfig fields "
                         "(e.g. tca_s: [40, 90]); the options below apply on top")
@@ -134,19 +153,59 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     o.add_argument("--export", type=_non_negative_int, nargs="+", default=None,
                    metavar="INDEX", help="only write the scenarios of these encounters to "
                                          "DIR/encounters/ (nothing is flown)")
+    o.add_argument("--explain", type=_non_negative_int, default=None, metavar="INDEX",
+                   help="fly encounter INDEX of the campaign in DIR (or asked for) once and "
+                        "print, replan by replan, what the ownship was told of the obstacle "
+                        "it came closest to vs where that obstacle really was")
     p.set_defaults(func=run)
     return p
 
 
+_GENERATOR_OPTIONS = ("n", "seed", "config", "condition", "radius_m", "families",
+                      "max_duration_s", "horizon_s")
+
+
 def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     """The campaign asked for: the manifest's (``base``) with the options given on top."""
+    from .runner import ScenarioSetSpec
+
+    if args.scenarios is not None or isinstance(base, ScenarioSetSpec):
+        return _set_spec_from_args(args, base)
+    return _generated_spec_from_args(args, base)
+
+
+def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
+    from .runner import CampaignSpec, ScenarioSetSpec
+
+    given = [f"--{name.replace('_', '-')}" for name in _GENERATOR_OPTIONS
+             if getattr(args, name, None) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)}: not used with --scenarios (the encounters are "
+                         f"the files)")
+    if isinstance(base, CampaignSpec):
+        raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
+                         "directory of scenario files")
+    overrides = dict(base.planner_overrides) if base is not None else {}
+    if args.max_iterations is not None:
+        overrides["max_iterations"] = args.max_iterations
+    if base is not None and args.scenarios is None:
+        return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
+                               base.digests)
+    return ScenarioSetSpec(args.scenarios, planner_overrides=tuple(overrides.items()))
+
+
+def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from dataclasses import replace
 
     from ..scenario import PlannerSettings
-    from .encounters import EncounterConfig
+    from .encounters import EncounterConfig, condition_config
     from .runner import CampaignSpec
 
     config = base.config if base is not None else EncounterConfig()
+    if args.condition is not None:
+        config = condition_config(args.condition, EncounterConfig() if base is None else
+                                  EncounterConfig.from_dict({**config.to_dict(),
+                                                             "condition": ""}))
     if args.config is not None:
         config = EncounterConfig.from_dict({**config.to_dict(), **_read_config(args.config)})
     changes: dict[str, Any] = {}
@@ -223,7 +282,9 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     timing = summary.get("timing", {})
     lines = [
         f"{summary['encounters']} encounters ({summary['errors']['count']} errors), "
-        f"{summary['feasibility']['infeasible']} flagged infeasible",
+        f"{summary['feasibility']['infeasible']} flagged infeasible"
+        + (f", {summary['feasibility']['unknown']} of unknown feasibility"
+           if summary["feasibility"].get("unknown") else ""),
         f"loss of separation: equipped {_fmt_rate(eq['los'])}; unequipped "
         f"{_fmt_rate(un['los'])}",
         f"NMAC: equipped {_fmt_rate(eq['nmac'])}; unequipped {_fmt_rate(un['nmac'])}",
@@ -237,18 +298,25 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     if timing.get("campaign_wall_s") is not None:
         lines.append(f"wall time {timing['campaign_wall_s']:.1f} s over {timing['sessions']} "
                      f"session(s)")
+    for entry in summary["errors"]["first"][:3]:
+        lines.append(f"error: {entry['error']}")
     lines.append(f"wrote {out_dir}/summary.json")
     return "\n".join(lines)
 
 
 def _export(args: argparse.Namespace, out_dir: Path) -> int:
     from .encounters import campaign_encounter, write_encounter
-    from .runner import CampaignError, CampaignSpec, read_manifest
+    from .runner import CampaignError, CampaignSpec, load_spec, read_manifest
 
     try:
+        if args.scenarios is not None:
+            raise ValueError("export: not used with --scenarios (the files are the scenarios)")
         found = read_manifest(out_dir)
-        base = CampaignSpec.from_manifest(found) if found is not None else None
+        base = load_spec(found) if found is not None else None
         spec = _spec_from_args(args, base)
+        if not isinstance(spec, CampaignSpec):
+            raise ValueError(f"export: the campaign in {out_dir} flies scenario files; they are "
+                             f"in {spec.directory}")
     except ValueError as exc:
         _error(str(exc))
         return EXIT_USAGE
@@ -266,16 +334,53 @@ def _export(args: argparse.Namespace, out_dir: Path) -> int:
     return EXIT_OK
 
 
+def _explain(args: argparse.Namespace, out_dir: Path) -> int:
+    from ..scenario import ScenarioError, load_scenario
+    from .encounters import campaign_encounter
+    from .explain import explain_encounter, format_explanation
+    from .runner import CampaignSpec, load_spec, read_manifest
+
+    try:
+        found = read_manifest(out_dir)
+        base = load_spec(found) if found is not None else None
+        spec = _spec_from_args(args, base)
+        if not 0 <= args.explain < spec.n:
+            raise ValueError(f"explain: expected an index in 0..{spec.n - 1}, got {args.explain}")
+        if isinstance(spec, CampaignSpec):
+            scenario = campaign_encounter(spec.seed, args.explain, spec.config).scenario
+        else:
+            scenario = load_scenario(Path(spec.directory) / spec.files[args.explain])
+    except (ValueError, ScenarioError) as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    info = explain_encounter(scenario, planner_overrides=dict(spec.planner_overrides))
+    print(format_explanation(info))
+    return EXIT_OK
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the ``campaign`` subcommand (see the module notes); returns the exit status."""
-    from .runner import CampaignSpec, WorkerDiedError, read_manifest, run_campaign
+    """Run the ``campaign`` subcommand (see the module notes).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (:func:`add_parser`).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
+    from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
 
     out_dir = Path(args.out)
     if args.export:
         return _export(args, out_dir)
+    if args.explain is not None:
+        return _explain(args, out_dir)
     try:
         found = read_manifest(out_dir) if args.resume else None
-        base = CampaignSpec.from_manifest(found) if found is not None else None
+        base = load_spec(found) if found is not None else None
         spec = _spec_from_args(args, base)
     except ValueError as exc:
         _error(str(exc))
@@ -309,8 +414,18 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m splinecas.campaign.cli ...``: the subcommand on its own (until it is wired
-    into ``splinecas``); same arguments as ``splinecas campaign``."""
+    """``python -m splinecas.campaign.cli ...``: the subcommand on its own.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments of ``splinecas campaign`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status.
+    """
     parser = argparse.ArgumentParser(prog=f"{PROG} campaign")
     sub = parser.add_subparsers(dest="command", required=True)
     add_parser(sub)
