@@ -1,0 +1,278 @@
+"""BlueSky's own conflict detection and resolution as peers (``pip install 'splinecas[peers]'``).
+
+BlueSky (the ``bluesky-simulator`` package, TU Delft) is the open air-traffic simulator whose
+airborne separation assurance (ASAS) methods DAA research compares against. This module calls
+*its* functions, unchanged, on the encounter's states; nothing of BlueSky is copied here:
+
+- detection: :meth:`bluesky.traffic.asas.StateBased.detect` (straight-line projection of every
+  pair, a cylinder ``rpz`` x ``+-hpz``, a look-ahead time);
+- resolution: :meth:`bluesky.traffic.asas.MVP.resolve` (Modified Voltage Potential, Hoekstra
+  et al.; its default horizontal heading + speed mode), ``bluesky.plugins.asas.eby.Eby.resolve``
+  and ``bluesky.plugins.asas.ssd.SSD.resolve`` (solution-space diagram; needs ``pyclipper``).
+
+How they are called without BlueSky's simulator
+-----------------------------------------------
+BlueSky's methods read the traffic through attributes (``lat``, ``lon``, ``alt``, ``trk``,
+``gs``, ``gseast``, ``gsnorth``, ``vs``, ``tas``, ``hdg``, ``perf.vmin``, ``ap.trk``, ...) of
+the objects they are given, so each decision builds a small traffic object (:class:`_Traffic`)
+for the ownship (index 0, id ``"OWN"``) and the observed intruders, and calls ``detect`` and
+``resolve`` on it; the resolution object is created without BlueSky's global simulator
+(``__new__`` plus the attributes its ``__init__`` would set from BlueSky's default settings:
+``resofach = resofacv = 1.01``, no priority rules). No ``bluesky.init`` and no global ``traf``.
+
+- Positions: splinecas's ``x`` is east and ``y`` north (right-handed, ``z`` up), mapped to
+  latitude/longitude about (0, 0) on BlueSky's 6,371 km sphere, so its flat-earth
+  ``kwikqdrdist`` gives back the local distances to better than 1e-6 relative. (SSD uses the
+  WGS-84 ``qdrdist``: distances within 0.6 %, which moves a velocity obstacle's half-angle by
+  as much.) Track ``trk`` = 90 deg - heading, in degrees clockwise from north.
+- The protected zone: BlueSky's zone is a cylinder; the splinecas zone of radius ``R`` is a
+  sphere, contained in the cylinder ``rpz = R``, ``hpz = R``, which is used.
+- Speeds: ``perf.vmin`` / ``vmax`` are the aircraft's airspeed limits; ``perf.vsmin`` /
+  ``vsmax`` the vertical speeds at the flight-path limits. In calm air ``tas = gs``.
+- ``ap`` (the autopilot's own targets) is the route-following command at that time.
+- Eby and SSD read ``conf.rpz`` as one number (written when BlueSky's zone was a global
+  setting); BlueSky 1.1.1 stores it per aircraft, which makes both fail with more than one
+  aircraft (``if discrim < 0`` on an array; a boolean-mask assignment of the wrong size). They
+  get the zone radius as a scalar; MVP, which indexes ``conf.rpz[[i, j]]``, gets the array.
+- When to stop resolving: BlueSky's ``ConflictResolution.resumenav`` reads the global
+  ``bluesky.traf``, so its rule is re-implemented here (:meth:`BlueSkyResolution._still_active`):
+  a resolved pair stays active until it is past its closest approach (relative position .
+  relative velocity > 0), not in horizontal loss of separation and not "bouncing" (tracks
+  within 30 deg and closer than ``rpz * resofach``); as in BlueSky, between conflicts the last
+  resolution is held (``resolve`` runs only while some pair is in conflict).
+- What is flown: the resolution's track, ground speed and vertical speed / altitude
+  (``newtrack, newgs, newvs, alt``) as a :class:`~splinecas.compare.methods.Command`; the
+  autopilot of :mod:`splinecas.compare.loop` flies it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..aircraft import AircraftParams
+from .methods import Command, Observation, own_velocity
+
+__all__ = ["BLUESKY_METHODS", "BlueSkyResolution", "bluesky_available", "bluesky_version"]
+
+BLUESKY_METHODS = ("MVP", "EBY", "SSD")
+"""BlueSky resolution methods this module can call."""
+
+EARTH_RADIUS_M = 6371000.0
+"""BlueSky's Earth radius (``bluesky.tools.aero.Rearth``), m."""
+
+_OWN = "OWN"
+
+
+def _quiet_import(name: str) -> Any:
+    """Import a BlueSky module without its import-time prints (performance-model banners)."""
+    import importlib
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        return importlib.import_module(name)
+
+
+def bluesky_available(method: str = "MVP") -> str | None:
+    """None when BlueSky's ``method`` can be called here, else why not (one line).
+
+    Parameters
+    ----------
+    method : str
+        ``"MVP"``, ``"EBY"`` or ``"SSD"``.
+    """
+    try:
+        _classes(method)
+    except ImportError as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def bluesky_version() -> str | None:
+    """The installed ``bluesky-simulator`` version, or None."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("bluesky-simulator")
+    except PackageNotFoundError:
+        return None
+
+
+def _classes(method: str) -> tuple[type, Any]:
+    """BlueSky's resolution class for ``method`` and its ``StateBased`` detection class."""
+    if method not in BLUESKY_METHODS:
+        raise ValueError(f"method: expected one of {', '.join(BLUESKY_METHODS)}, got {method!r}")
+    statebased = _quiet_import("bluesky.traffic.asas.statebased")
+    if method == "MVP":
+        cls = _quiet_import("bluesky.traffic.asas.mvp").MVP
+    elif method == "EBY":
+        cls = _quiet_import("bluesky.plugins.asas.eby").Eby
+    else:
+        import pyclipper  # noqa: F401  (SSD prints and fails later without it)
+
+        cls = _quiet_import("bluesky.plugins.asas.ssd").SSD
+    return cls, statebased.StateBased
+
+
+def _resolver(cls: type, n: int) -> Any:
+    """An instance of BlueSky's resolution class without BlueSky's simulator."""
+    obj = cls.__new__(cls)
+    obj.swprio = False
+    obj.priocode = ""
+    obj.resofach = 1.01                    # bluesky settings asas_marh
+    obj.resofacv = 1.01                    # asas_marv
+    obj.swresohoriz = True                 # MVP's defaults (horizontal: heading + speed)
+    obj.swresospd = False
+    obj.swresohdg = False
+    obj.swresovert = False
+    obj.noresoac = np.zeros(n, dtype=bool)
+    obj.resooffac = np.zeros(n, dtype=bool)
+    return obj
+
+
+@dataclass
+class BlueSkyResolution:
+    """A BlueSky ASAS method (detection + resolution) as an avoidance method.
+
+    Parameters
+    ----------
+    method : str
+        ``"MVP"``, ``"EBY"`` or ``"SSD"``.
+    aircraft : AircraftParams
+        The ownship (speed and vertical-speed limits for BlueSky's ``perf``).
+    lookahead_s : float
+        Conflict-detection look-ahead, s (BlueSky's default is 300 s for airliners at 5 NM;
+        60 s here, for a 150 m zone and closing speeds of 10-65 m/s).
+    route : callable or None
+        ``route(t_s, own_state) -> Command``: the route command, given to BlueSky as the
+        autopilot's targets (``ap.trk``, ``ap.tas``, ``selalt``); None: the current state.
+    name : str
+        Row name (default: the method in lower case).
+    """
+
+    method: str
+    aircraft: AircraftParams
+    lookahead_s: float = 60.0
+    route: Any = None
+    name: str = ""
+    _cls: Any = field(default=None, init=False, repr=False)
+    _detect: Any = field(default=None, init=False, repr=False)
+    _pairs: set[str] = field(default_factory=set, init=False, repr=False)
+    _last: Command | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.method = str(self.method).upper()
+        self._cls, statebased = _classes(self.method)
+        self._detect = statebased.detect
+        if not self.name:
+            self.name = self.method.lower()
+        if not (isinstance(self.lookahead_s, (int, float)) and self.lookahead_s > 0):
+            raise ValueError(f"lookahead_s: expected a positive number, got {self.lookahead_s!r}")
+
+    # ---------------------------------------------------------------------------------------
+    def traffic(self, t_s: float, own_state: NDArray[np.float64],
+                intruders: Sequence[Observation]) -> SimpleNamespace:
+        """The BlueSky traffic object of this decision (ownship first), SI units and degrees."""
+        n = 1 + len(intruders)
+        pos = np.empty((n, 3))
+        vel = np.empty((n, 3))
+        pos[0] = own_state[:3]
+        vel[0] = own_velocity(own_state)
+        for j, ob in enumerate(intruders, start=1):
+            pos[j] = ob.position_m
+            vel[j] = ob.velocity_mps
+        gs = np.hypot(vel[:, 0], vel[:, 1])
+        trk = np.degrees(np.arctan2(vel[:, 0], vel[:, 1])) % 360.0
+        lim = self.aircraft.limits
+        vs_max = lim.speed_mps[1] * math.sin(lim.flight_path_rad[1])
+        vs_min = lim.speed_mps[1] * math.sin(lim.flight_path_rad[0])
+        ap_trk, ap_tas, ap_vs, sel = trk.copy(), gs.copy(), vel[:, 2].copy(), pos[:, 2].copy()
+        if self.route is not None:
+            cmd = self.route(t_s, own_state)
+            ap_trk[0] = (90.0 - math.degrees(cmd.heading_rad)) % 360.0
+            ap_tas[0] = cmd.speed_mps
+            ap_vs[0] = cmd.vertical_speed_mps
+            if cmd.altitude_m is not None:
+                sel[0] = cmd.altitude_m
+        return SimpleNamespace(
+            ntraf=n, id=[_OWN, *(ob.id for ob in intruders)],
+            lat=np.degrees(pos[:, 1] / EARTH_RADIUS_M), lon=np.degrees(pos[:, 0] / EARTH_RADIUS_M),
+            alt=pos[:, 2].copy(), trk=trk, hdg=trk.copy(), gs=gs, tas=gs.copy(),
+            gseast=vel[:, 0].copy(), gsnorth=vel[:, 1].copy(), vs=vel[:, 2].copy(),
+            selalt=sel, position_m=pos,
+            perf=SimpleNamespace(vmin=np.full(n, lim.speed_mps[0]),
+                                 vmax=np.full(n, lim.speed_mps[1]),
+                                 vsmin=np.full(n, vs_min), vsmax=np.full(n, vs_max)),
+            ap=SimpleNamespace(trk=ap_trk, tas=ap_tas, vs=ap_vs, alt=sel.copy()))
+
+    def detect(self, traf: SimpleNamespace, radius_m: NDArray[np.float64]) -> SimpleNamespace:
+        """BlueSky's state-based detection on ``traf``: its conflict database as an object."""
+        n = traf.ntraf
+        rpz = np.asarray(radius_m, dtype=float)
+        dtlook = np.full(n, float(self.lookahead_s))
+        (confpairs, lospairs, inconf, tcpamax, qdr, dist, dcpa, tcpa,
+         tlos) = self._detect(None, traf, traf, rpz, rpz.copy(), dtlook)
+        scalar = self.method in ("EBY", "SSD")
+        return SimpleNamespace(confpairs=confpairs, lospairs=lospairs, inconf=inconf,
+                               tcpamax=tcpamax, qdr=qdr, dist=dist, dcpa=dcpa, tcpa=tcpa,
+                               tLOS=tlos, rpz=float(rpz.max()) if scalar else rpz,
+                               hpz=float(rpz.max()) if scalar else rpz.copy(),
+                               dtlookahead=dtlook)
+
+    def resolve(self, traf: SimpleNamespace, conf: SimpleNamespace) -> Command:
+        """BlueSky's resolution for the ownship (index 0) as a Command."""
+        resolver = _resolver(self._cls, traf.ntraf)
+        newtrk, newgs, newvs, alt = resolver.resolve(conf, traf, traf)
+        trk0 = float(np.asarray(newtrk).reshape(-1)[0])
+        gs0 = float(np.asarray(newgs).reshape(-1)[0])
+        vs0 = float(np.asarray(newvs).reshape(-1)[0])
+        alt0 = float(np.asarray(alt).reshape(-1)[0])
+        level = alt0 if abs(alt0) < 1e4 else None          # Eby's +-1e5: no level-off
+        return Command(math.radians(90.0 - trk0), gs0, vs0, level)
+
+    def _still_active(self, traf: SimpleNamespace, radius: NDArray[np.float64]) -> bool:
+        """BlueSky's resumenav rule for the ownship's resolved pairs (see the module notes)."""
+        active = False
+        done = set()
+        for ident in self._pairs:
+            if ident not in traf.id:
+                done.add(ident)
+                continue
+            j = traf.id.index(ident)
+            d = traf.position_m[j, :2] - traf.position_m[0, :2]
+            vrel = np.array([traf.gseast[j] - traf.gseast[0], traf.gsnorth[j] - traf.gsnorth[0]])
+            past_cpa = float(d @ vrel) > 0.0
+            rpz = float(max(radius[0], radius[j]))
+            hdist = float(np.linalg.norm(d))
+            dtrk = (traf.trk[0] - traf.trk[j] + 180.0) % 360.0 - 180.0
+            bouncing = abs(dtrk) < 30.0 and hdist < rpz * 1.01
+            if not past_cpa or hdist < rpz or bouncing:
+                active = True
+            else:
+                done.add(ident)
+        self._pairs -= done
+        return active
+
+    def decide(self, t_s: float, own_state: NDArray[np.float64],
+               intruders: Sequence[Observation]) -> Command | None:
+        """Detect with BlueSky, resolve with BlueSky while in conflict, resume as BlueSky does."""
+        traf = self.traffic(t_s, own_state, intruders)
+        radius = np.array([max((ob.radius_m for ob in intruders), default=0.0),
+                           *(ob.radius_m for ob in intruders)])
+        if len(intruders) == 0:
+            self._pairs.clear()
+            return None
+        conf = self.detect(traf, radius)
+        if conf.confpairs:
+            self._last = self.resolve(traf, conf)
+            self._pairs.update(b for a, b in conf.confpairs if a == _OWN)
+        if not self._pairs or not self._still_active(traf, radius):
+            return None
+        return self._last

@@ -1,0 +1,259 @@
+"""The ``splinecas compare`` subcommand: several avoidance methods on one encounter set.
+
+``splinecas compare [--n N --seed S | --scenarios DIR] --out OUT [--methods ...] [--workers N]``
+writes into OUT:
+
+- ``compare.json``: ``{"encounters": N, "methods": {name: {"los": int, "nmac": int,
+  "extra_distance_m_p50": float, "max_deviation_m_p50": float, "decision_ms_p50": float, ...}},
+  "unequipped": ..., "settings": ..., "timing": ...}``;
+- ``rows.jsonl``: one line per (method, encounter);
+- ``table.md``: the table printed on the terminal;
+- ``miss-scatter.png`` and ``deviation-vs-separation.png`` (unless ``--no-plots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "format_table", "main", "run"]
+
+PROG = "splinecas"
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+
+
+def _error(message: str) -> None:
+    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def _methods(text: str) -> tuple[str, ...]:
+    from .run import ALL_METHODS
+
+    names = tuple(m.strip().lower() for m in text.split(",") if m.strip())
+    bad = [m for m in names if m not in ALL_METHODS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"expected names among {','.join(ALL_METHODS)} "
+                                         f"separated by commas, got {text!r}")
+    return names
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``compare`` subcommand to an ``argparse`` subparsers object.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers()`` returned.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The subcommand's parser (its ``func`` default is :func:`run`).
+    """
+    from .run import DEFAULT_METHODS
+
+    p = subparsers.add_parser(
+        "compare", help="several avoidance methods on the same encounters",
+        description="Fly one encounter set (generated, or a folder of scenario files) with "
+                    "several avoidance methods -- no avoidance, splinecas, the paper's "
+                    "configuration, BlueSky's MVP / Eby / SSD, a geometric right turn -- on "
+                    "the same aircraft model, and write one table (OUT/compare.json, "
+                    "OUT/table.md) and figures.")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--n", type=_non_negative_int, default=None, metavar="N",
+                     help="generated encounters (default 200)")
+    src.add_argument("--scenarios", default=None, metavar="DIR",
+                     help="fly every scenario file (*.yaml, *.yml, *.json) in DIR instead")
+    p.add_argument("--seed", type=_non_negative_int, default=1, metavar="S",
+                   help="seed of the generated encounters (default 1)")
+    p.add_argument("--out", required=True, metavar="OUT", help="output folder")
+    p.add_argument("--methods", type=_methods, default=DEFAULT_METHODS, metavar="LIST",
+                   help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)})")
+    p.add_argument("--workers", type=_non_negative_int, default=None, metavar="N",
+                   help="worker processes (default: all local cores; 0: in this process)")
+    p.add_argument("--horizontal-miss-m", type=_positive_float, nargs=2, default=None,
+                   metavar=("LO", "HI"),
+                   help="generated encounters' unavoided horizontal miss range, m "
+                        "(default 0 600)")
+    p.add_argument("--decision-s", type=_positive_float, default=1.0, metavar="T",
+                   help="peers' decision period, s (default 1, BlueSky's ASAS period)")
+    p.add_argument("--lookahead-s", type=_positive_float, default=60.0, metavar="T",
+                   help="BlueSky's conflict-detection look-ahead, s (default 60)")
+    p.add_argument("--geometric-lookahead-s", type=_positive_float, default=30.0, metavar="T",
+                   help="the geometric floor turns when time to closest approach < T, s "
+                        "(default 30)")
+    p.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+    return p
+
+
+def _fmt_ci(entry: dict[str, Any]) -> str:
+    if entry.get("ci95") is None:
+        return f"{entry['count']}/{entry['n']}"
+    lo, hi = entry["ci95"]
+    return f"{entry['count']} ({100 * lo:.1f}-{100 * hi:.1f} %)"
+
+
+def _fmt(value: Any, digits: int = 0) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _fmt_ratio(entry: dict[str, Any]) -> str:
+    if entry.get("value") is None:
+        return "-"
+    lo, hi = entry["ci95"]
+    return f"{entry['value']:.3f} ({lo:.3f}-{hi:.3f})"
+
+
+def format_table(summary: dict[str, Any]) -> str:
+    """The summary as a Markdown table (one row per method)."""
+    header = ("| method | LoS (95 % CI) | NMAC | risk ratio LoS (95 % CI) | extra distance p50 / "
+              "p95, m | in conflicts: extra distance p50, m | in conflicts: max deviation "
+              "p50, m | return to route p50, s (not back) | unnecessary manoeuvres | "
+              "decision p50 / max, ms |")
+    lines = [header, "|" + "---|" * 10]
+    for name, m in summary["methods"].items():
+        un = m["unnecessary_manoeuvres"]
+        unnecessary = (f"{un['count']}/{un['n']}" if un["n"] else "-")
+        lines.append(
+            f"| {name} | {_fmt_ci(m['los_rate'])} | {m['nmac']} | "
+            f"{_fmt_ratio(m['risk_ratio_los']) if name != 'none' else '1'} | "
+            f"{_fmt(m['extra_distance_m_p50'], 1)} / {_fmt(m['extra_distance_m_p95'], 1)} | "
+            f"{_fmt(m['extra_distance_m_p50_conflicts'], 1)} | "
+            f"{_fmt(m['max_deviation_m_p50_conflicts'], 0)} | "
+            f"{_fmt(m['return_s_p50_conflicts'], 0)} ({m['not_returned']}) | {unnecessary} | "
+            f"{_fmt(m['decision_ms_p50'], 2)} / {_fmt(m['decision_ms_max'], 1)} |")
+    un = summary["unequipped"]
+    timing = summary.get("timing", {})
+    lines.append("")
+    lines.append(f"{summary['encounters']} encounters; {un['los']} lose separation and "
+                 f"{un['nmac']} are NMACs without avoidance ('in conflicts' columns: those "
+                 f"{un['los']}); {un['miss_above_500_m']} miss by more than 500 m unavoided "
+                 "(the unnecessary-manoeuvre denominator)."
+                 + (f" Wall time {timing['wall_s']:.0f} s on {timing['workers']} worker(s)."
+                    if timing.get("wall_s") is not None else ""))
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the ``compare`` subcommand; returns the exit status."""
+    from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
+
+    out_dir = Path(args.out)
+    try:
+        paths: tuple[str, ...] = ()
+        if args.scenarios is not None:
+            paths = read_scenario_dir(args.scenarios)
+        changes = {}
+        if args.horizontal_miss_m is not None:
+            changes["horizontal_miss_m"] = tuple(args.horizontal_miss_m)
+        spec = CompareSpec(methods=tuple(args.methods), n=200 if args.n is None else args.n,
+                           seed=args.seed, config=compare_config(**changes),
+                           scenario_paths=paths, decision_s=args.decision_s,
+                           lookahead_s=args.lookahead_s,
+                           geometric_lookahead_s=args.geometric_lookahead_s)
+        missing = _missing_peers(spec.methods)
+        if missing:
+            _error(missing)
+            return EXIT_USAGE
+    except ValueError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+
+    def progress(line: str) -> None:
+        if not args.quiet:
+            print(f"\r{line}", end="", file=sys.stderr, flush=True)
+
+    try:
+        result = run_compare(spec, workers=args.workers, progress=progress)
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted; nothing written", file=sys.stderr)
+        return 130
+    if not args.quiet:
+        print(file=sys.stderr)
+    summary = result["summary"]
+    table = format_table(summary)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "compare.json").write_text(json.dumps(summary, indent=2) + "\n",
+                                              encoding="utf-8")
+        with open(out_dir / "rows.jsonl", "w", encoding="utf-8") as f:
+            for row in result["rows"]:
+                f.write(json.dumps(row) + "\n")
+        (out_dir / "table.md").write_text(table + "\n", encoding="utf-8")
+        if not args.no_plots:
+            from .plotting import plot_deviation_vs_separation, plot_miss_scatter
+
+            radius = _radius(spec)
+            plot_miss_scatter(result["rows"], spec.methods, radius, out_dir / "miss-scatter.png")
+            plot_deviation_vs_separation(result["rows"], spec.methods, radius,
+                                         out_dir / "deviation-vs-separation.png")
+    except OSError as exc:
+        _error(f"cannot write to {out_dir}: {exc}")
+        return EXIT_FAILURE
+    print(table)
+    print(f"wrote {out_dir}/compare.json")
+    return EXIT_OK
+
+
+def _radius(spec: Any) -> float:
+    if not spec.scenario_paths:
+        return float(spec.config.radius_m)
+    from ..scenario import load_scenario
+
+    radii = [ob.radius_m for ob in load_scenario(spec.scenario_paths[0]).obstacles]
+    return float(min(radii)) if radii else 0.0
+
+
+def _missing_peers(methods: Sequence[str]) -> str | None:
+    """Why a requested BlueSky method cannot run here (one line), or None."""
+    from .bluesky_peers import bluesky_available
+
+    for m in methods:
+        if m in ("mvp", "eby", "ssd"):
+            why = bluesky_available(m.upper())
+            if why is not None:
+                return (f"methods: {m} needs BlueSky (pip install 'splinecas[peers]'): {why}")
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m splinecas.compare ...``: the subcommand on its own (same arguments as
+    ``splinecas compare``)."""
+    parser = argparse.ArgumentParser(prog=f"{PROG} compare")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    try:
+        args = parser.parse_args(["compare", *(sys.argv[1:] if argv is None else argv)])
+    except SystemExit as exc:
+        return int(exc.code or 0) if isinstance(exc.code, int) or exc.code is None else 2
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,292 @@
+"""The peer loop: truth -> what the ownship is told -> method -> autopilot -> aircraft.
+
+Every output step ``step_s`` (the scenario's planner step, 0.2 s by default) the flown aircraft
+is the same Aerosonde point-mass model that splinecas flies (:mod:`splinecas.aircraft`,
+classical RK4 at ``step_s``). Every ``decision_s`` (1 s, BlueSky's default ASAS period):
+
+1. the *world* says what the ownship is told about each intruder
+   (:func:`exact_observations`: the true centre, velocity and zone of every obstacle that has
+   appeared, with constant-velocity motion; a surveillance/tracker model plugs in here through
+   the ``observe`` argument);
+2. the method (:class:`splinecas.compare.methods.AvoidanceMethod`) returns a
+   :class:`~splinecas.compare.methods.Command` or ``None``;
+3. ``None`` means "fly the route": :class:`RouteGuidance` aims at the reference's position
+   ``lookahead_s`` ahead in time (heading towards it, the speed that reaches it in
+   ``lookahead_s``, the vertical speed that reaches its altitude in ``lookahead_s``).
+
+The :class:`Autopilot` holds the command every step: heading, speed and vertical-speed (or
+altitude) errors become desired rates (first-order, time constants below), the rates an
+acceleration, and the flatness map of :mod:`splinecas.flatness` turns velocity and
+acceleration into bank, thrust and load factor -- the same inversion splinecas's tracking law
+uses. The inputs are then clipped to their limits and passed through the envelope protection
+of :mod:`splinecas.candidates` (as in :class:`splinecas.simulation.TrackingGains`), so no
+method can stall or overspeed the aircraft. The turn rate is capped at the bank limit's level
+turn rate ``g tan(phi_max) / V`` before the inversion, so a saturated turn flies the bank limit
+at the right load factor.
+
+The loop flies many encounters at once (the aircraft state is a batch (B, 6) for RK4 and the
+autopilot); only the methods' decisions are called one encounter at a time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..aircraft import AircraftParams, rk4_step
+from ..candidates import EnvelopeProtection, protect_envelope
+from ..flatness import flat_inputs
+from .methods import AvoidanceMethod, Command, Observation
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
+    from ..simulation import SimulationResult
+
+__all__ = ["Autopilot", "PeerRun", "RouteGuidance", "exact_observations", "fly_batch"]
+
+
+def exact_observations(scenario: Scenario, t_s: float,
+                       own_state: NDArray[np.float64]) -> list[Observation]:
+    """The straight/exact world: every appeared obstacle's true state (constant velocity).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter.
+    t_s : float
+        Time, s.
+    own_state : ndarray, shape (6,)
+        Ownship state (unused: exact knowledge has no range limit).
+
+    Returns
+    -------
+    list of Observation
+    """
+    out = []
+    for ob in scenario.obstacles:
+        if ob.appears_s <= t_s + 1e-9:
+            out.append(Observation(ob.id, ob.center_at(t_s),
+                                   np.asarray(ob.velocity_mps, dtype=float), ob.radius_m))
+    return out
+
+
+@dataclass(frozen=True)
+class RouteGuidance:
+    """Fly the route: aim at the reference ``lookahead_s`` ahead in time.
+
+    Parameters
+    ----------
+    lookahead_s : float
+        How far ahead along the reference's schedule the aim point is, s (at 30 m/s, 10 s is
+        300 m: a 100 m cross-track error gives an 18 deg intercept).
+    """
+
+    lookahead_s: float = 10.0
+
+    def command(self, scenario: Scenario, t_s: float,
+                own_state: NDArray[np.float64]) -> Command:
+        """The route-following command at ``t_s`` for ``own_state`` (see the class notes)."""
+        aim = scenario.reference.sample(np.array([t_s + self.lookahead_s]))[0][0]
+        d = aim - own_state[:3]
+        lo, hi = scenario.aircraft.limits.speed_mps
+        speed = min(max(math.hypot(d[0], d[1]) / self.lookahead_s, lo), hi)
+        return Command(math.atan2(d[1], d[0]), speed, float(d[2]) / self.lookahead_s,
+                       float(aim[2]))
+
+
+@dataclass(frozen=True)
+class Autopilot:
+    """Heading / speed / vertical-speed hold through the flatness map (see the module notes).
+
+    Parameters
+    ----------
+    heading_time_constant_s : float
+        Desired turn rate = heading error / this, s (capped at the bank limit's turn rate).
+    speed_time_constant_s : float
+        Desired speed rate = speed error / this, s.
+    flight_path_time_constant_s : float
+        Desired flight-path rate = flight-path error / this, s.
+    altitude_time_constant_s : float
+        With a level-off altitude, the vertical speed is the altitude error / this, s, at most
+        the commanded vertical speed (or ``level_rate_mps`` when that is smaller).
+    level_rate_mps : float
+        Smallest vertical-speed magnitude allowed to reach a level-off altitude, m/s.
+    envelope : EnvelopeProtection
+        The protection applied to the inputs (splinecas's tracking-law setting).
+    """
+
+    heading_time_constant_s: float = 2.0
+    speed_time_constant_s: float = 3.0
+    flight_path_time_constant_s: float = 1.5
+    altitude_time_constant_s: float = 5.0
+    level_rate_mps: float = 2.0
+    envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
+        inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
+
+    def inputs(self, aircraft: AircraftParams, state: NDArray[np.float64],
+               command: NDArray[np.float64], previous: NDArray[np.float64]
+               ) -> NDArray[np.float64]:
+        """Inputs ``[phi, T, n]`` (B, 3) that hold ``command`` (B, 4) from ``state`` (B, 6).
+
+        ``command`` rows are ``[heading_rad, speed_mps, vertical_speed_mps, altitude_m]`` with
+        ``altitude_m`` NaN for none; ``previous`` (B, 3) replaces non-finite values.
+        """
+        g = aircraft.gravity_mps2
+        lim = aircraft.limits
+        gamma, chi, v = state[:, 3], state[:, 4], state[:, 5]
+        err = np.angle(np.exp(1j * (command[:, 0] - chi)))
+        bank_max = min(-lim.bank_rad[0], lim.bank_rad[1])
+        rate_max = g * math.tan(bank_max) / v
+        chi_dot = np.clip(err / self.heading_time_constant_s, -rate_max, rate_max)
+        v_dot = (command[:, 1] - v) / self.speed_time_constant_s
+        alt = command[:, 3]
+        level = np.isfinite(alt)
+        vs_lim = np.maximum(np.abs(command[:, 2]), self.level_rate_mps)
+        vs_level = np.clip((np.where(level, alt, 0.0) - state[:, 2])
+                           / self.altitude_time_constant_s, -vs_lim, vs_lim)
+        vs = np.where(level, vs_level, command[:, 2])
+        s_lo, s_hi = math.sin(lim.flight_path_rad[0]), math.sin(lim.flight_path_rad[1])
+        gamma_c = np.arcsin(np.clip(vs / v, s_lo, s_hi))
+        gamma_dot = (gamma_c - gamma) / self.flight_path_time_constant_s
+        cg, sg, cc, sc = np.cos(gamma), np.sin(gamma), np.cos(chi), np.sin(chi)
+        vel = v[:, None] * np.stack([cg * cc, cg * sc, sg], axis=-1)
+        tangent = np.stack([cg * cc, cg * sc, sg], axis=-1)
+        normal_h = np.stack([-sc, cc, np.zeros_like(sc)], axis=-1)
+        normal_u = np.stack([-sg * cc, -sg * sc, cg], axis=-1)
+        acc = (v_dot[:, None] * tangent + (v * gamma_dot)[:, None] * normal_u
+               + (v * cg * chi_dot)[:, None] * normal_h)
+        u = flat_inputs(aircraft, vel, acc)
+        lo, hi = lim.input_low, lim.input_high
+        u = np.clip(np.where(np.isfinite(u), u, previous), lo, hi)
+        return np.clip(protect_envelope(aircraft, state, u, 0.0, self.envelope), lo, hi)
+
+
+@dataclass(frozen=True, eq=False)
+class PeerRun:
+    """One encounter flown by the peer loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter.
+    method : str
+        The method's name.
+    t_s : ndarray, shape (N,)
+        Output times, s.
+    state : ndarray, shape (N, 6)
+        ``[x, y, z, gamma, chi, V]`` (m, rad, m/s).
+    inputs : ndarray, shape (N, 3)
+        ``[phi, T, n]`` applied from each step (rad, N, -).
+    decision_ms : ndarray, shape (D,)
+        Wall time of each decision (the method's ``decide``), ms.
+    resolving : ndarray of bool, shape (D,)
+        Whether the method returned a resolution (not the route) at each decision.
+    """
+
+    scenario: Scenario
+    method: str
+    t_s: NDArray[np.float64]
+    state: NDArray[np.float64]
+    inputs: NDArray[np.float64]
+    decision_ms: NDArray[np.float64]
+    resolving: NDArray[np.bool_]
+
+    def as_result(self) -> SimulationResult:
+        """The run as a :class:`splinecas.simulation.SimulationResult` (no replans)."""
+        from ..simulation import SimulationResult
+
+        return SimulationResult(self.scenario, self.t_s, self.state, self.inputs)
+
+
+def _command_row(cmd: Command) -> tuple[float, float, float, float]:
+    return (cmd.heading_rad, cmd.speed_mps, cmd.vertical_speed_mps,
+            math.nan if cmd.altitude_m is None else cmd.altitude_m)
+
+
+def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod], *,
+              decision_s: float = 1.0,
+              observe: Callable[[Scenario, float, NDArray[np.float64]], Sequence[Observation]]
+              = exact_observations,
+              autopilot: Autopilot | None = None,
+              guidance: RouteGuidance | None = None) -> list[PeerRun]:
+    """Fly encounters with one method instance each, all at once.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The encounters; they must share the aircraft and the output step (``planner.step_s``).
+    methods : sequence of AvoidanceMethod
+        One method instance per scenario (methods may keep state between decisions).
+    decision_s : float, optional
+        Period of the methods' decisions, s (a whole number of output steps).
+    observe : callable, optional
+        ``observe(scenario, t_s, own_state) -> [Observation, ...]``: what the ownship is told
+        (default :func:`exact_observations`).
+    autopilot : Autopilot, optional
+        The command-holding autopilot.
+    guidance : RouteGuidance, optional
+        Route following when a method returns None.
+
+    Returns
+    -------
+    list of PeerRun
+        In the order of ``scenarios``.
+    """
+    if len(scenarios) != len(methods):
+        raise ValueError(f"methods: expected one per scenario ({len(scenarios)}), "
+                         f"got {len(methods)}")
+    if not scenarios:
+        return []
+    aircraft = scenarios[0].aircraft
+    step = scenarios[0].planner.step_s
+    for i, sc in enumerate(scenarios):
+        if sc.aircraft != aircraft or sc.planner.step_s != step:
+            raise ValueError(f"scenarios[{i}]: expected the same aircraft and planner.step_s "
+                             f"as scenarios[0]")
+    every = round(decision_s / step)
+    if every < 1 or abs(every * step - decision_s) > 1e-9:
+        raise ValueError(f"decision_s: expected a positive multiple of the step {step:g} s, "
+                         f"got {decision_s!r}")
+    autopilot = autopilot or Autopilot()
+    guidance = guidance or RouteGuidance()
+    n_steps = np.array([round(sc.duration_s / step) for sc in scenarios])
+    n_max = int(n_steps.max())
+    b = len(scenarios)
+    x = np.stack([sc.ownship.state() for sc in scenarios]).astype(float)
+    states = np.empty((n_max + 1, b, 6))
+    inputs = np.empty((n_max + 1, b, 3))
+    commands = np.empty((b, 4))
+    u = np.zeros((b, 3))
+    decisions: list[list[float]] = [[] for _ in range(b)]
+    resolving: list[list[bool]] = [[] for _ in range(b)]
+    for k in range(n_max + 1):
+        t = k * step
+        if k % every == 0:
+            for i in range(b):
+                if k > n_steps[i]:
+                    continue
+                sc = scenarios[i]
+                start = time.perf_counter()
+                cmd = methods[i].decide(t, x[i], observe(sc, t, x[i]))
+                decisions[i].append((time.perf_counter() - start) * 1e3)
+                resolving[i].append(cmd is not None)
+                commands[i] = _command_row(cmd if cmd is not None
+                                           else guidance.command(sc, t, x[i]))
+        u = autopilot.inputs(aircraft, x, commands, u)
+        states[k] = x
+        inputs[k] = u
+        if k < n_max:
+            x = rk4_step(aircraft, x, u, step)
+    out = []
+    for i, sc in enumerate(scenarios):
+        n = int(n_steps[i]) + 1
+        out.append(PeerRun(sc, methods[i].name, np.arange(n) * step, states[:n, i].copy(),
+                           inputs[:n, i].copy(), np.asarray(decisions[i]),
+                           np.asarray(resolving[i], dtype=bool)))
+    return out

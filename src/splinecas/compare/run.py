@@ -1,0 +1,543 @@
+"""Fly one encounter set with several methods and measure every run the same way.
+
+Methods (row names):
+
+``none``        no avoidance: the reference flown exactly (``reference.sample(t)``), as the
+                campaigns' *unequipped* track;
+``splinecas``   :func:`splinecas.simulation.simulate` with the scenario's planner settings;
+``paper``       the same with the paper's configuration: degree-6 Bezier basis
+                (``PlannerConfig(basis="bezier", degree=6, control_points=7)``) and the
+                paper's long-range penalty shapes (:meth:`splinecas.cost.CostConfig.long_range`);
+``mvp``, ``eby``, ``ssd``  BlueSky's detection + resolution (:mod:`.bluesky_peers`) in the
+                peer loop (:mod:`.loop`);
+``geometric``   the floor (:class:`splinecas.compare.methods.GeometricAvoidance`) in the peer
+                loop.
+
+Every run is measured against the same truth (the scenario's obstacles), as the campaigns do
+(:func:`splinecas.campaign.evaluate.separation_metrics`, :func:`splinecas.metrics.compute_metrics`):
+
+``los``, ``nmac``                  loss of separation (inside a zone) and NMAC (500 ft / 100 ft);
+``min_distance_m``                 smallest distance to an obstacle's centre;
+``unequipped_min_distance_m``      the same for the ``none`` track (the *unavoided miss*);
+``max_deviation_m``                largest distance from the route (``max_cross_track_m``);
+``extra_distance_m``               distance flown minus the reference's over the same time;
+``return_s``                       time from the last unequipped closest approach until the
+                                   aircraft is back within :data:`RETURN_TOLERANCE_M` of the
+                                   route for good (0 if it never left or was back before;
+                                   None if it is not back by the end of the run);
+``manoeuvred``                     ``max_deviation_m`` above :data:`MANOEUVRE_THRESHOLD_M`;
+``decision_ms_p50`` / ``_max``     wall time of the method's decisions (a splinecas replan; a
+                                   peer's ``decide``: detection + resolution), ms.
+
+The *unnecessary-manoeuvre rate* is the share of encounters whose unavoided miss exceeds
+:data:`UNNECESSARY_MISS_M` (500 m) in which the method manoeuvred.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..campaign.encounters import EncounterConfig, campaign_encounter
+from ..campaign.evaluate import separation_metrics
+from ..campaign.stats import quantiles, rate, risk_ratio
+from ..metrics import compute_metrics, json_ready
+
+__all__ = [
+    "ALL_METHODS",
+    "DEFAULT_METHODS",
+    "MANOEUVRE_THRESHOLD_M",
+    "RETURN_TOLERANCE_M",
+    "UNNECESSARY_MISS_M",
+    "CompareSpec",
+    "compare_config",
+    "evaluate_chunk",
+    "measure_track",
+    "run_compare",
+    "summarize",
+]
+
+ALL_METHODS = ("none", "splinecas", "paper", "mvp", "eby", "ssd", "geometric")
+"""Every method name :func:`run_compare` knows."""
+
+DEFAULT_METHODS = ("none", "splinecas", "paper", "mvp", "eby", "ssd", "geometric")
+"""The methods flown by default."""
+
+PEER_METHODS = ("mvp", "eby", "ssd", "geometric")
+"""Methods flown by the peer loop."""
+
+MANOEUVRE_THRESHOLD_M = 10.0
+"""A run *manoeuvred* when it left the route by more than this, m."""
+
+RETURN_TOLERANCE_M = 10.0
+"""Back on the route: within this distance of it, m."""
+
+UNNECESSARY_MISS_M = 500.0
+"""An encounter needs no manoeuvre when the unavoided miss exceeds this, m."""
+
+
+def compare_config(**changes: Any) -> EncounterConfig:
+    """The default encounter configuration of a comparison.
+
+    The campaign generator's defaults except ``horizontal_miss_m = (0, 600)`` (campaigns:
+    0-300 m), so that about a sixth of the single-intruder encounters miss by more than
+    500 m unavoided (the unnecessary-manoeuvre rate has a denominator) while about a quarter
+    still lose separation unavoided. ``changes`` sets
+    other :class:`~splinecas.campaign.encounters.EncounterConfig` fields.
+    """
+    values: dict[str, Any] = {"horizontal_miss_m": (0.0, 600.0)}
+    values.update(changes)
+    return EncounterConfig(**values)
+
+
+@dataclass(frozen=True)
+class CompareSpec:
+    """What to compare.
+
+    Parameters
+    ----------
+    methods : tuple of str
+        Method names (:data:`ALL_METHODS`).
+    n : int
+        Generated encounters (ignored with ``scenario_paths``).
+    seed : int
+        Campaign seed of the generated encounters.
+    config : EncounterConfig
+        Generator settings.
+    scenario_paths : tuple of str
+        Scenario files to fly instead of generated encounters.
+    decision_s : float
+        Peers' decision period, s.
+    lookahead_s : float
+        BlueSky's detection look-ahead, s.
+    geometric_lookahead_s : float
+        The geometric floor's time-to-closest-approach trigger, s.
+    """
+
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    n: int = 200
+    seed: int = 1
+    config: EncounterConfig = field(default_factory=compare_config)
+    scenario_paths: tuple[str, ...] = ()
+    decision_s: float = 1.0
+    lookahead_s: float = 60.0
+    geometric_lookahead_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.methods if m not in ALL_METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"methods: expected names among {', '.join(ALL_METHODS)}, got "
+                             f"{','.join(self.methods) or 'none at all'}")
+        if len(set(self.methods)) != len(self.methods):
+            raise ValueError(f"methods: expected each name once, got {','.join(self.methods)}")
+
+    @property
+    def size(self) -> int:
+        """Number of encounters."""
+        return len(self.scenario_paths) if self.scenario_paths else self.n
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings (for ``compare.json``)."""
+        return {"methods": list(self.methods), "n": self.size, "seed": self.seed,
+                "config": None if self.scenario_paths else self.config.to_dict(),
+                "scenarios": list(self.scenario_paths), "decision_s": self.decision_s,
+                "bluesky_lookahead_s": self.lookahead_s,
+                "geometric_lookahead_s": self.geometric_lookahead_s}
+
+
+# --------------------------------------------------------------------------------------------
+# one run -> one row
+
+def _return_time(t: np.ndarray, cross: np.ndarray, t_cpa: float) -> float | None:
+    off = np.flatnonzero(cross > RETURN_TOLERANCE_M)
+    if off.size == 0:
+        return 0.0
+    last = int(off[-1])
+    if last == t.size - 1:
+        return None
+    return max(0.0, float(t[last + 1]) - t_cpa)
+
+
+def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.ndarray,
+                  replans: tuple = ()) -> dict[str, Any]:
+    """Separation and route measures of one flown track (see the module notes).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter (truth: its obstacles; the route: its reference).
+    t_s : ndarray, shape (N,)
+        Times, s.
+    state : ndarray, shape (N, 6)
+        States ``[x, y, z, gamma, chi, V]``.
+    inputs : ndarray, shape (N, 3)
+        Inputs ``[phi, T, n]``.
+    replans : tuple of ReplanRecord, optional
+        splinecas's replans (their solve times are the decisions).
+
+    Returns
+    -------
+    dict
+    """
+    from ..simulation import SimulationResult
+
+    t = np.asarray(t_s, dtype=float)
+    p = np.asarray(state[:, :3], dtype=float)
+    sep = separation_metrics(t, p, scenario.obstacles)
+    ref_track = scenario.reference.sample(t)[0]
+    unequipped = separation_metrics(t, ref_track, scenario.obstacles)
+    path = compute_metrics(SimulationResult(scenario, t, state, inputs, tuple(replans)))["path"]
+    cross = np.asarray(scenario.reference.cross_track_m(p), dtype=float)
+    t_cpa = _last_cpa_s(t, ref_track, scenario)
+    return {"los": sep["los"], "nmac": sep["nmac"], "min_distance_m": sep["min_distance_m"],
+            "min_clearance_m": sep["min_clearance_m"],
+            "unequipped_min_distance_m": unequipped["min_distance_m"],
+            "unequipped_los": unequipped["los"], "unequipped_nmac": unequipped["nmac"],
+            "max_deviation_m": path["max_cross_track_m"],
+            "extra_distance_m": path["extra_distance_m"],
+            "return_s": _return_time(t, cross, t_cpa),
+            "manoeuvred": bool(path["max_cross_track_m"] > MANOEUVRE_THRESHOLD_M)}
+
+
+def _last_cpa_s(t: np.ndarray, ref_track: np.ndarray, scenario: Any) -> float:
+    """Latest time of closest approach of the unequipped track to any obstacle, s."""
+    latest = 0.0
+    for ob in scenario.obstacles:
+        found = separation_metrics(t, ref_track, [ob])["time_of_min_s"]
+        if found is not None:
+            latest = max(latest, float(found))
+    return latest
+
+
+def _timing(ms: Iterable[float]) -> dict[str, Any]:
+    arr = np.asarray(list(ms), dtype=float)
+    arr = arr[np.isfinite(arr)]
+    if arr.size == 0:
+        return {"decisions": 0, "decision_ms_p50": None, "decision_ms_max": None}
+    return {"decisions": int(arr.size), "decision_ms_p50": float(np.median(arr)),
+            "decision_ms_max": float(arr.max())}
+
+
+def _encounter(item: Any, seed: int, config: EncounterConfig) -> tuple[int, str, str, Any]:
+    """(index, id, family, scenario) of a work item: an index or a scenario path."""
+    if isinstance(item, tuple):
+        index, path = item
+        from ..scenario import load_scenario
+
+        sc = load_scenario(path)
+        return index, sc.name, "", sc
+    enc = campaign_encounter(seed, int(item), config)
+    return enc.index, enc.id, enc.family, enc.scenario
+
+
+def _planner_overrides(method: str) -> dict[str, Any]:
+    if method == "paper":
+        from ..cost import CostConfig
+
+        return {"basis": "bezier", "degree": 6, "control_points": 7,
+                "cost": CostConfig.long_range()}
+    return {}
+
+
+def _peer(method: str, scenario: Any, spec_values: Mapping[str, float]) -> Any:
+    from .loop import RouteGuidance
+    from .methods import GeometricAvoidance, NoAvoidance
+
+    if method == "geometric":
+        return GeometricAvoidance(lookahead_s=spec_values["geometric_lookahead_s"])
+    if method == "none":
+        return NoAvoidance()
+    from .bluesky_peers import BlueSkyResolution
+
+    guidance = RouteGuidance()
+    return BlueSkyResolution(method.upper(), scenario.aircraft,
+                             lookahead_s=spec_values["lookahead_s"],
+                             route=lambda t, x: guidance.command(scenario, t, x), name=method)
+
+
+def _error_row(method: str, index: int, ident: str, exc: BaseException) -> dict[str, Any]:
+    last = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+    where = f" (at {last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
+    return {"method": method, "index": index, "id": ident,
+            "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}{where}"}
+
+
+def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: EncounterConfig,
+                   spec_values: Mapping[str, float]) -> list[dict[str, Any]]:
+    """Fly ``items`` (encounter indices, or ``(index, path)`` pairs) with ``method``; rows.
+
+    Never raises: an encounter that fails is a row whose ``error`` says why.
+    """
+    import warnings
+
+    rows: list[dict[str, Any]] = []
+    encounters = []
+    for item in items:
+        try:
+            encounters.append(_encounter(item, seed, config))
+        except Exception as exc:
+            index = item[0] if isinstance(item, tuple) else int(item)
+            rows.append(_error_row(method, index, f"enc-{index:06d}", exc))
+    base = {"method": method, "error": ""}
+    if method in PEER_METHODS:
+        from .loop import fly_batch
+
+        groups: dict[Any, list[tuple[int, str, str, Any]]] = {}
+        for enc in encounters:
+            groups.setdefault((enc[3].aircraft, enc[3].planner.step_s), []).append(enc)
+        for group in groups.values():
+            start = time.perf_counter()
+            try:
+                with warnings.catch_warnings(), np.errstate(all="ignore"):
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    runs = fly_batch([e[3] for e in group],
+                                     [_peer(method, e[3], spec_values) for e in group],
+                                     decision_s=spec_values["decision_s"])
+            except Exception as exc:          # one bad scenario: fly the group one by one
+                if len(group) > 1:
+                    for e in group:
+                        rows.extend(evaluate_chunk(method, [_item_of(e, items)], seed, config,
+                                                   spec_values))
+                    continue
+                rows.append(_error_row(method, group[0][0], group[0][1], exc))
+                continue
+            wall = (time.perf_counter() - start) / len(group)
+            for (index, ident, family, sc), run in zip(group, runs, strict=True):
+                row = {**base, "index": index, "id": ident, "family": family}
+                try:
+                    row.update(measure_track(sc, run.t_s, run.state, run.inputs))
+                    row.update(_timing(run.decision_ms))
+                    row["resolving_decisions"] = int(np.count_nonzero(run.resolving))
+                except Exception as exc:
+                    row = _error_row(method, index, ident, exc)
+                row["wall_s"] = wall
+                rows.append(row)
+        return rows
+    from ..simulation import planner_config_for, simulate
+
+    for index, ident, family, sc in encounters:
+        start = time.perf_counter()
+        row = {**base, "index": index, "id": ident, "family": family}
+        try:
+            if method == "none":
+                t = np.arange(round(sc.duration_s / sc.planner.step_s) + 1) * sc.planner.step_s
+                pos, vel, acc = sc.reference.sample(t)
+                from ..flatness import flat_state
+
+                fs = flat_state(sc.aircraft, vel, acc)
+                row.update(measure_track(sc, t, fs.state(pos), fs.inputs()))
+                row.update(_timing(()))
+            else:
+                config_ = planner_config_for(sc, **_planner_overrides(method))
+                result = simulate(sc, planner_config=config_, keep_plans=False)
+                row.update(measure_track(sc, result.t_s, result.state, result.inputs,
+                                         result.replans))
+                row.update(_timing(r.solve_ms for r in result.replans))
+        except Exception as exc:
+            row = _error_row(method, index, ident, exc)
+        row["wall_s"] = time.perf_counter() - start
+        rows.append(row)
+    return rows
+
+
+def _item_of(enc: tuple[int, str, str, Any], items: Sequence[Any]) -> Any:
+    for item in items:
+        if (item[0] if isinstance(item, tuple) else int(item)) == enc[0]:
+            return item
+    raise ValueError(f"items: no work item for encounter {enc[0]}")
+
+
+# --------------------------------------------------------------------------------------------
+# the whole comparison
+
+def _chunks(items: Sequence[Any], size: int) -> list[list[Any]]:
+    return [list(items[i:i + size]) for i in range(0, len(items), size)]
+
+
+def _chunk_size(method: str, n: int, workers: int) -> int:
+    if method in PEER_METHODS:                # batched: big chunks, one per worker at least
+        return max(1, min(250, math.ceil(n / max(workers, 1))))
+    return max(1, min(25, math.ceil(n / max(4 * workers, 1))))
+
+
+def run_compare(spec: CompareSpec, *, workers: int | None = None,
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Fly every method on every encounter; the rows and the summary.
+
+    Parameters
+    ----------
+    spec : CompareSpec
+        What to compare.
+    workers : int, optional
+        Worker processes (default: the local cores; 0 or 1: in this process).
+    progress : callable, optional
+        Called with a short line after each finished chunk.
+
+    Returns
+    -------
+    dict
+        ``{"rows": [...], "summary": {...}}`` (see :func:`summarize`).
+    """
+    if spec.scenario_paths:
+        items: list[Any] = [(i, p) for i, p in enumerate(spec.scenario_paths)]
+    else:
+        items = list(range(spec.n))
+    workers = os.cpu_count() or 1 if workers is None else int(workers)
+    values = {"decision_s": spec.decision_s, "lookahead_s": spec.lookahead_s,
+              "geometric_lookahead_s": spec.geometric_lookahead_s}
+    tasks = [(m, chunk) for m in spec.methods
+             for chunk in _chunks(items, _chunk_size(m, len(items), workers))]
+    # The slow methods first, so the pool's last tasks are short.
+    order = {"splinecas": 0, "paper": 1, "ssd": 2, "eby": 3, "mvp": 4, "geometric": 5, "none": 6}
+    tasks.sort(key=lambda task: order.get(task[0], 9))
+    rows: list[dict[str, Any]] = []
+    method_wall: dict[str, float] = {m: 0.0 for m in spec.methods}
+    start = time.perf_counter()
+    done = 0
+    if workers <= 1:
+        for method, chunk in tasks:
+            t0 = time.perf_counter()
+            rows.extend(evaluate_chunk(method, chunk, spec.seed, spec.config, values))
+            method_wall[method] += time.perf_counter() - t0
+            done += 1
+            if progress is not None:
+                progress(f"{done}/{len(tasks)} chunks, {time.perf_counter() - start:.0f} s")
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(evaluate_chunk, m, chunk, spec.seed, spec.config, values): m
+                       for m, chunk in tasks}
+            from concurrent.futures import as_completed
+
+            for future in as_completed(futures):
+                rows.extend(future.result())
+                done += 1
+                if progress is not None:
+                    progress(f"{done}/{len(tasks)} chunks, {time.perf_counter() - start:.0f} s")
+    wall = time.perf_counter() - start
+    rows.sort(key=lambda r: (spec.methods.index(r["method"]), r["index"]))
+    summary = summarize(rows, spec)
+    summary["timing"] = {"wall_s": wall, "workers": workers,
+                         "cpu_s_per_method": {m: sum(r.get("wall_s") or 0.0 for r in rows
+                                                     if r["method"] == m)
+                                              for m in spec.methods}}
+    return {"rows": rows, "summary": json_ready(summary)}
+
+
+def _stat(values: Iterable[Any], key: str) -> float | None:
+    q = quantiles(values)
+    return None if q is None else q[key]
+
+
+def summarize(rows: Sequence[Mapping[str, Any]], spec: CompareSpec) -> dict[str, Any]:
+    """The comparison's summary: one entry per method (the ``compare.json`` shape).
+
+    Parameters
+    ----------
+    rows : sequence of mapping
+        Rows of :func:`evaluate_chunk`.
+    spec : CompareSpec
+        What was compared.
+
+    Returns
+    -------
+    dict
+        ``{"encounters": N, "settings": {...}, "methods": {name: {...}}}``; per method:
+        ``los``, ``nmac`` (counts), ``los_rate`` / ``nmac_rate`` (with Clopper-Pearson
+        intervals), ``risk_ratio_los`` / ``risk_ratio_nmac`` against ``none`` on the same
+        encounters, ``extra_distance_m_p50`` / ``_p95``, ``max_deviation_m_p50`` / ``_p95``,
+        the same over the encounters that lose separation unavoided (``*_conflicts``),
+        ``return_s_p50``, ``not_returned``, ``unnecessary_manoeuvres`` (count, of the
+        encounters with an unavoided miss above 500 m, with its interval),
+        ``decision_ms_p50`` (median over encounters of each encounter's median decision
+        time) and ``decision_ms_max``, ``errors``.
+    """
+    n = spec.size
+    by_method: dict[str, list[Mapping[str, Any]]] = {m: [] for m in spec.methods}
+    for row in rows:
+        by_method.setdefault(row["method"], []).append(row)
+    # The unequipped LoS/NMAC of each encounter, from any row that measured it.
+    uneq_los: dict[int, bool] = {}
+    uneq_nmac: dict[int, bool] = {}
+    uneq_miss: dict[int, float] = {}
+    for row in rows:
+        if not row.get("error") and row.get("unequipped_los") is not None:
+            uneq_los[row["index"]] = bool(row["unequipped_los"])
+            uneq_nmac[row["index"]] = bool(row["unequipped_nmac"])
+            if row.get("unequipped_min_distance_m") is not None:
+                uneq_miss[row["index"]] = float(row["unequipped_min_distance_m"])
+    out: dict[str, Any] = {"encounters": n, "settings": spec.to_dict(),
+                           "unequipped": {"los": sum(uneq_los.values()),
+                                          "nmac": sum(uneq_nmac.values()),
+                                          "miss_above_500_m": sum(1 for v in uneq_miss.values()
+                                                                  if v > UNNECESSARY_MISS_M)},
+                           "methods": {}}
+    for method, mrows in by_method.items():
+        ok = [r for r in mrows if not r.get("error")]
+        k_los = sum(1 for r in ok if r["los"])
+        k_nmac = sum(1 for r in ok if r["nmac"])
+        idx = [r["index"] for r in ok]
+        u_los = sum(1 for i in idx if uneq_los.get(i))
+        u_nmac = sum(1 for i in idx if uneq_nmac.get(i))
+        wide = [r for r in ok if (r.get("unequipped_min_distance_m") or 0.0) > UNNECESSARY_MISS_M]
+        unnecessary = sum(1 for r in wide if r["manoeuvred"])
+        timing = [r.get("decision_ms_p50") for r in ok]
+        conflicts = [r for r in ok if uneq_los.get(r["index"])]
+        out["methods"][method] = {
+            "n": len(ok), "errors": len(mrows) - len(ok),
+            "los": k_los, "nmac": k_nmac,
+            "los_rate": rate(k_los, len(ok)), "nmac_rate": rate(k_nmac, len(ok)),
+            "risk_ratio_los": risk_ratio(k_los, u_los, len(ok)),
+            "risk_ratio_nmac": risk_ratio(k_nmac, u_nmac, len(ok)),
+            "min_distance_m_p50": _stat((r["min_distance_m"] for r in ok), "p50"),
+            "extra_distance_m_p50": _stat((r["extra_distance_m"] for r in ok), "p50"),
+            "extra_distance_m_p95": _stat((r["extra_distance_m"] for r in ok), "p95"),
+            "max_deviation_m_p50": _stat((r["max_deviation_m"] for r in ok), "p50"),
+            "max_deviation_m_p95": _stat((r["max_deviation_m"] for r in ok), "p95"),
+            "conflicts": len(conflicts),
+            "extra_distance_m_p50_conflicts": _stat((r["extra_distance_m"] for r in conflicts),
+                                                    "p50"),
+            "max_deviation_m_p50_conflicts": _stat((r["max_deviation_m"] for r in conflicts),
+                                                   "p50"),
+            "return_s_p50": _stat((r["return_s"] for r in ok), "p50"),
+            "return_s_p50_conflicts": _stat((r["return_s"] for r in conflicts), "p50"),
+            "not_returned": sum(1 for r in ok if r["return_s"] is None),
+            "manoeuvred": sum(1 for r in ok if r["manoeuvred"]),
+            "unnecessary_manoeuvres": rate(unnecessary, len(wide)),
+            "decision_ms_p50": _stat(timing, "p50"),
+            "decision_ms_max": max((r["decision_ms_max"] for r in ok
+                                    if r.get("decision_ms_max") is not None), default=None),
+            "wall_s_per_encounter_p50": _stat((r.get("wall_s") for r in mrows), "p50"),
+        }
+    return out
+
+
+def with_methods(spec: CompareSpec, methods: Sequence[str]) -> CompareSpec:
+    """A copy of ``spec`` with other methods."""
+    return replace(spec, methods=tuple(methods))
+
+
+def read_scenario_dir(directory: str | os.PathLike) -> tuple[str, ...]:
+    """The scenario files (``*.yaml``, ``*.yml``, ``*.json``) of a folder, sorted by name.
+
+    Raises
+    ------
+    ValueError
+        When the folder does not exist or holds no scenario file.
+    """
+    d = Path(directory)
+    if not d.is_dir():
+        raise ValueError(f"scenarios: expected a folder of scenario files, got {str(d)!r}")
+    files = sorted(str(p) for p in d.iterdir()
+                   if p.is_file() and p.suffix.lower() in (".yaml", ".yml", ".json"))
+    if not files:
+        raise ValueError(f"scenarios: no *.yaml, *.yml or *.json file in {str(d)!r}")
+    return tuple(files)
