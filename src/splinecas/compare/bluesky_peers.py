@@ -17,8 +17,10 @@ BlueSky's methods read the traffic through attributes (``lat``, ``lon``, ``alt``
 the objects they are given, so each decision builds a small traffic object (:class:`_Traffic`)
 for the ownship (index 0, id ``"OWN"``) and the observed intruders, and calls ``detect`` and
 ``resolve`` on it; the resolution object is created without BlueSky's global simulator
-(``__new__`` plus the attributes its ``__init__`` would set from BlueSky's default settings:
-``resofach = resofacv = 1.01``, no priority rules). No ``bluesky.init`` and no global ``traf``.
+(``__new__`` plus the attributes its ``__init__`` would set from BlueSky's settings: the
+resolution margins ``resofach = resofacv = 1.05`` of BlueSky's shipped
+``resources/default.cfg`` (``asas_marh``, ``asas_marv``; the code's fallback is 1.01), no
+priority rules). No ``bluesky.init`` and no global ``traf``.
 
 - Positions: splinecas's ``x`` is east and ``y`` north (right-handed, ``z`` up), mapped to
   latitude/longitude about (0, 0) on BlueSky's 6,371 km sphere, so its flat-earth
@@ -50,6 +52,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -121,13 +124,22 @@ def _classes(method: str) -> tuple[type, Any]:
     return cls, statebased.StateBased
 
 
-def _resolver(cls: type, n: int) -> Any:
+@contextlib.contextmanager
+def _quiet_numerics() -> Any:
+    """Silence BlueSky's numerical warnings: MVP's unused vertical term divides 0 by 0 in level
+    flight; ``np.asmatrix`` and ``np.row_stack`` are deprecated."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        yield
+
+
+def _resolver(cls: type, n: int, margin: float = 1.05) -> Any:
     """An instance of BlueSky's resolution class without BlueSky's simulator."""
     obj = cls.__new__(cls)
     obj.swprio = False
     obj.priocode = ""
-    obj.resofach = 1.01                    # bluesky settings asas_marh
-    obj.resofacv = 1.01                    # asas_marv
+    obj.resofach = margin                  # bluesky settings asas_marh
+    obj.resofacv = margin                  # asas_marv
     obj.swresohoriz = True                 # MVP's defaults (horizontal: heading + speed)
     obj.swresospd = False
     obj.swresohdg = False
@@ -155,6 +167,9 @@ class BlueSkyResolution:
         autopilot's targets (``ap.trk``, ``ap.tas``, ``selalt``); None: the current state.
     name : str
         Row name (default: the method in lower case).
+    margin : float
+        BlueSky's resolution margin ``resofach`` (and ``resofacv``): the zone is resolved to
+        ``margin * rpz`` (1.05, BlueSky's ``default.cfg``).
     """
 
     method: str
@@ -162,6 +177,7 @@ class BlueSkyResolution:
     lookahead_s: float = 60.0
     route: Any = None
     name: str = ""
+    margin: float = 1.05
     _cls: Any = field(default=None, init=False, repr=False)
     _detect: Any = field(default=None, init=False, repr=False)
     _pairs: set[str] = field(default_factory=set, init=False, repr=False)
@@ -217,8 +233,9 @@ class BlueSkyResolution:
         n = traf.ntraf
         rpz = np.asarray(radius_m, dtype=float)
         dtlook = np.full(n, float(self.lookahead_s))
-        (confpairs, lospairs, inconf, tcpamax, qdr, dist, dcpa, tcpa,
-         tlos) = self._detect(None, traf, traf, rpz, rpz.copy(), dtlook)
+        with _quiet_numerics():
+            (confpairs, lospairs, inconf, tcpamax, qdr, dist, dcpa, tcpa,
+             tlos) = self._detect(None, traf, traf, rpz, rpz.copy(), dtlook)
         scalar = self.method in ("EBY", "SSD")
         return SimpleNamespace(confpairs=confpairs, lospairs=lospairs, inconf=inconf,
                                tcpamax=tcpamax, qdr=qdr, dist=dist, dcpa=dcpa, tcpa=tcpa,
@@ -228,8 +245,9 @@ class BlueSkyResolution:
 
     def resolve(self, traf: SimpleNamespace, conf: SimpleNamespace) -> Command:
         """BlueSky's resolution for the ownship (index 0) as a Command."""
-        resolver = _resolver(self._cls, traf.ntraf)
-        newtrk, newgs, newvs, alt = resolver.resolve(conf, traf, traf)
+        resolver = _resolver(self._cls, traf.ntraf, self.margin)
+        with _quiet_numerics():
+            newtrk, newgs, newvs, alt = resolver.resolve(conf, traf, traf)
         trk0 = float(np.asarray(newtrk).reshape(-1)[0])
         gs0 = float(np.asarray(newgs).reshape(-1)[0])
         vs0 = float(np.asarray(newvs).reshape(-1)[0])
@@ -252,7 +270,7 @@ class BlueSkyResolution:
             rpz = float(max(radius[0], radius[j]))
             hdist = float(np.linalg.norm(d))
             dtrk = (traf.trk[0] - traf.trk[j] + 180.0) % 360.0 - 180.0
-            bouncing = abs(dtrk) < 30.0 and hdist < rpz * 1.01
+            bouncing = abs(dtrk) < 30.0 and hdist < rpz * self.margin
             if not past_cpa or hdist < rpz or bouncing:
                 active = True
             else:
