@@ -15,8 +15,8 @@ from splinecas.compare import (
     GeometricAvoidance,
     NoAvoidance,
     Observation,
+    WorldObserver,
     closest_approach_linear,
-    exact_observations,
     fly_batch,
 )
 from splinecas.compare.bluesky_peers import BlueSkyResolution
@@ -73,11 +73,12 @@ def test_closest_approach_linear_matches_closed_form_and_sampling():
     assert closest_approach_linear(rel, np.zeros(3)) == (0.0, pytest.approx(np.linalg.norm(rel)))
 
 
-def test_exact_observations_are_the_truth_after_appearance():
+def test_world_observer_tells_the_truth_after_appearance_without_surveillance():
     ob = SphereObstacle((100.0, 0.0, 1000.0), 150.0, (1.0, 2.0, 0.5), 10.0, "p")
     sc = _scenario([ob])
-    assert exact_observations(sc, 5.0, sc.ownship.state()) == []
-    seen = exact_observations(sc, 20.0, sc.ownship.state())
+    observe = WorldObserver(sc)
+    assert observe(5.0, sc.ownship.state()) == []
+    seen = observe(20.0, sc.ownship.state())
     assert len(seen) == 1 and seen[0].id == "p" and seen[0].radius_m == 150.0
     np.testing.assert_allclose(seen[0].position_m, [120.0, 40.0, 1010.0])
 

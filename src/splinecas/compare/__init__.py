@@ -9,7 +9,7 @@
 - :mod:`.cli`: the ``compare`` subcommand.
 """
 
-from .loop import Autopilot, PeerRun, RouteGuidance, exact_observations, fly_batch
+from .loop import Autopilot, PeerRun, RouteGuidance, WorldObserver, fly_batch
 from .methods import (
     AvoidanceMethod,
     Command,
@@ -28,7 +28,7 @@ __all__ = [
     "Observation",
     "PeerRun",
     "RouteGuidance",
+    "WorldObserver",
     "closest_approach_linear",
-    "exact_observations",
     "fly_batch",
 ]

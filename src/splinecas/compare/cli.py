@@ -50,6 +50,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
 def _methods(text: str) -> tuple[str, ...]:
     from .run import ALL_METHODS
 
@@ -99,6 +109,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    metavar=("LO", "HI"),
                    help="generated encounters' unavoided horizontal miss range, m "
                         "(default 0 600)")
+    p.add_argument("--turn-rate-deg-s", type=_non_negative_float, default=None, metavar="W",
+                   help="generated intruders start a turn at W deg/s (left or right) 5-40 s "
+                        "before closest approach, unknown to every method (default 0: "
+                        "straight)")
+    p.add_argument("--surveillance", choices=("exact", "adsb", "radar"), default=None,
+                   help="what the ownship is told of the generated intruders (default exact; "
+                        "adsb: 1 s reports, 15 m, 1.5 m/s, 0.5 s latency; radar: 50 m, 4 m/s)")
     p.add_argument("--decision-s", type=_positive_float, default=1.0, metavar="T",
                    help="peers' decision period, s (default 1, BlueSky's ASAS period)")
     p.add_argument("--lookahead-s", type=_positive_float, default=60.0, metavar="T",
@@ -172,6 +189,10 @@ def run(args: argparse.Namespace) -> int:
         changes = {}
         if args.horizontal_miss_m is not None:
             changes["horizontal_miss_m"] = tuple(args.horizontal_miss_m)
+        if args.turn_rate_deg_s is not None:
+            changes["turn_rate_deg_s"] = (args.turn_rate_deg_s, args.turn_rate_deg_s)
+        if args.surveillance is not None:
+            changes["surveillance"] = args.surveillance
         spec = CompareSpec(methods=tuple(args.methods), n=200 if args.n is None else args.n,
                            seed=args.seed, config=compare_config(**changes),
                            scenario_paths=paths, decision_s=args.decision_s,

@@ -4,10 +4,15 @@ Every output step ``step_s`` (the scenario's planner step, 0.2 s by default) the
 is the same Aerosonde point-mass model that splinecas flies (:mod:`splinecas.aircraft`,
 classical RK4 at ``step_s``). Every ``decision_s`` (1 s, BlueSky's default ASAS period):
 
-1. the *world* says what the ownship is told about each intruder
-   (:func:`exact_observations`: the true centre, velocity and zone of every obstacle that has
-   appeared, with constant-velocity motion; a surveillance/tracker model plugs in here through
-   the ``observe`` argument);
+1. the *world* says what the ownship is told about each intruder (:class:`WorldObserver`,
+   built from the scenario with the pieces of :mod:`splinecas.world`, exactly as
+   :func:`splinecas.simulation.simulate` tells its planner: without a ``surveillance``
+   section, every appeared obstacle's true position and velocity (its manoeuvres included);
+   with one, a :class:`splinecas.world.surveillance.Surveillance` stream per moving obstacle,
+   seeded as the simulation seeds the ownship's (``default_rng([seed, 0, j])`` for obstacle
+   ``j``), so the peers receive the same reports, with the same errors, as splinecas, and a
+   :class:`splinecas.world.tracking.Tracker` per obstacle whose estimate is what the method is
+   told; static obstacles are known exactly from ``appears_s``);
 2. the method (:class:`splinecas.compare.methods.AvoidanceMethod`) returns a
    :class:`~splinecas.compare.methods.Command` or ``None``;
 3. ``None`` means "fly the route": :class:`RouteGuidance` aims at the reference's position
@@ -24,6 +29,10 @@ method can stall or overspeed the aircraft. The turn rate is capped at the bank 
 turn rate ``g tan(phi_max) / V`` before the inversion, so a saturated turn flies the bank limit
 at the right load factor.
 
+The truth (the intruders' motion) comes from the scenario's ``obstacle_motions()``; the peers
+fly calm air (a scenario with a ``wind`` section or ``traffic`` is refused, with a clear
+error, rather than flown wrongly).
+
 The loop flies many encounters at once (the aircraft state is a batch (B, 6) for RK4 and the
 autopilot); only the methods' decisions are called one encounter at a time.
 """
@@ -34,7 +43,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,32 +57,63 @@ if TYPE_CHECKING:
     from ..scenario import Scenario
     from ..simulation import SimulationResult
 
-__all__ = ["Autopilot", "PeerRun", "RouteGuidance", "exact_observations", "fly_batch"]
+__all__ = ["Autopilot", "PeerRun", "RouteGuidance", "WorldObserver", "fly_batch"]
 
 
-def exact_observations(scenario: Scenario, t_s: float,
-                       own_state: NDArray[np.float64]) -> list[Observation]:
-    """The straight/exact world: every appeared obstacle's true state (constant velocity).
+class WorldObserver:
+    """What the ownship of one scenario is told, decision by decision (see the module notes).
 
     Parameters
     ----------
     scenario : Scenario
-        The encounter.
-    t_s : float
-        Time, s.
-    own_state : ndarray, shape (6,)
-        Ownship state (unused: exact knowledge has no range limit).
+        The encounter: its obstacles, their true motions and its ``surveillance`` section.
 
-    Returns
-    -------
-    list of Observation
+    Notes
+    -----
+    The range limit of a surveillance section is checked against the ownship's position at
+    the decision (the simulation uses its position at the report's measurement time, at most
+    one report period earlier).
     """
-    out = []
-    for ob in scenario.obstacles:
-        if ob.appears_s <= t_s + 1e-9:
-            out.append(Observation(ob.id, ob.center_at(t_s),
-                                   np.asarray(ob.velocity_mps, dtype=float), ob.radius_m))
-    return out
+
+    def __init__(self, scenario: Scenario) -> None:
+        from ..world import Surveillance, Tracker
+
+        self.scenario = scenario
+        self.motions = scenario.obstacle_motions()
+        self.settings = getattr(scenario, "surveillance", None)
+        self.streams: dict[int, Any] = {}
+        self.trackers: dict[int, Any] = {}
+        if self.settings is not None:
+            for j, (ob, motion) in enumerate(zip(scenario.obstacles, self.motions,
+                                                 strict=True)):
+                if motion.is_moving:
+                    self.streams[j] = Surveillance(
+                        self.settings,
+                        np.random.default_rng([self.settings.seed, 0, j]), ob.appears_s)
+                    self.trackers[j] = Tracker(self.settings)
+
+    def __call__(self, t_s: float, own_state: NDArray[np.float64]) -> list[Observation]:
+        """Observations at ``t_s`` (reports due by then are drawn and tracked first)."""
+        own = np.asarray(own_state[:3], dtype=float)
+        out = []
+        for j, (ob, motion) in enumerate(zip(self.scenario.obstacles, self.motions,
+                                             strict=True)):
+            if j in self.streams:
+                def target(t: float, motion: Any = motion) -> tuple[Any, Any]:
+                    return motion.position_at(t), motion.velocity_at(t)
+
+                for rep in self.streams[j].reports(t_s, target, lambda t: (own, None)):
+                    self.trackers[j].update(rep)
+                est = self.trackers[j].estimate(t_s)
+                if est is not None:
+                    out.append(Observation(ob.id, np.asarray(est.position_m, dtype=float),
+                                           np.asarray(est.velocity_mps, dtype=float),
+                                           ob.radius_m))
+            elif ob.appears_s <= t_s + 1e-9:
+                out.append(Observation(ob.id, np.asarray(motion.position_at(t_s), dtype=float),
+                                       np.asarray(motion.velocity_at(t_s), dtype=float),
+                                       ob.radius_m))
+        return out
 
 
 @dataclass(frozen=True)
@@ -211,8 +251,8 @@ def _command_row(cmd: Command) -> tuple[float, float, float, float]:
 
 def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod], *,
               decision_s: float = 1.0,
-              observe: Callable[[Scenario, float, NDArray[np.float64]], Sequence[Observation]]
-              = exact_observations,
+              observers: Sequence[Callable[[float, NDArray[np.float64]],
+                                           Sequence[Observation]]] | None = None,
               autopilot: Autopilot | None = None,
               guidance: RouteGuidance | None = None) -> list[PeerRun]:
     """Fly encounters with one method instance each, all at once.
@@ -225,9 +265,9 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
         One method instance per scenario (methods may keep state between decisions).
     decision_s : float, optional
         Period of the methods' decisions, s (a whole number of output steps).
-    observe : callable, optional
-        ``observe(scenario, t_s, own_state) -> [Observation, ...]``: what the ownship is told
-        (default :func:`exact_observations`).
+    observers : sequence of callable, optional
+        One per scenario, ``observer(t_s, own_state) -> [Observation, ...]``: what the ownship
+        is told (default: a :class:`WorldObserver` of each scenario).
     autopilot : Autopilot, optional
         The command-holding autopilot.
     guidance : RouteGuidance, optional
@@ -249,6 +289,14 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
         if sc.aircraft != aircraft or sc.planner.step_s != step:
             raise ValueError(f"scenarios[{i}]: expected the same aircraft and planner.step_s "
                              f"as scenarios[0]")
+        if getattr(sc, "wind", None) is not None or getattr(sc, "traffic", ()):
+            raise ValueError(f"scenarios[{i}]: the peer loop flies calm air without equipped "
+                             f"traffic; expected no wind and no traffic sections")
+    if observers is None:
+        observers = [WorldObserver(sc) for sc in scenarios]
+    elif len(observers) != len(scenarios):
+        raise ValueError(f"observers: expected one per scenario ({len(scenarios)}), "
+                         f"got {len(observers)}")
     every = round(decision_s / step)
     if every < 1 or abs(every * step - decision_s) > 1e-9:
         raise ValueError(f"decision_s: expected a positive multiple of the step {step:g} s, "
@@ -272,8 +320,9 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
                 if k > n_steps[i]:
                     continue
                 sc = scenarios[i]
+                told = observers[i](t, x[i])
                 start = time.perf_counter()
-                cmd = methods[i].decide(t, x[i], observe(sc, t, x[i]))
+                cmd = methods[i].decide(t, x[i], told)
                 decisions[i].append((time.perf_counter() - start) * 1e3)
                 resolving[i].append(cmd is not None)
                 commands[i] = _command_row(cmd if cmd is not None

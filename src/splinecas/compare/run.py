@@ -13,7 +13,8 @@ Methods (row names):
 ``geometric``   the floor (:class:`splinecas.compare.methods.GeometricAvoidance`) in the peer
                 loop.
 
-Every run is measured against the same truth (the scenario's obstacles), as the campaigns do
+Every run is measured against the same truth (the obstacles' true paths, :func:`truth_paths`:
+manoeuvres and recorded tracks included), as the campaigns do
 (:func:`splinecas.campaign.evaluate.separation_metrics`, :func:`splinecas.metrics.compute_metrics`):
 
 ``los``, ``nmac``                  loss of separation (inside a zone) and NMAC (500 ft / 100 ft);
@@ -48,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..campaign.encounters import EncounterConfig, campaign_encounter
-from ..campaign.evaluate import separation_metrics
+from ..campaign.evaluate import TruthTrack, separation_metrics
 from ..campaign.stats import quantiles, rate, risk_ratio
 from ..metrics import compute_metrics, json_ready
 
@@ -64,6 +65,7 @@ __all__ = [
     "measure_track",
     "run_compare",
     "summarize",
+    "truth_paths",
 ]
 
 ALL_METHODS = ("none", "splinecas", "paper", "mvp", "eby", "ssd", "geometric")
@@ -192,12 +194,13 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
 
     t = np.asarray(t_s, dtype=float)
     p = np.asarray(state[:, :3], dtype=float)
-    sep = separation_metrics(t, p, scenario.obstacles)
+    truth = truth_paths(scenario, t)
+    sep = separation_metrics(t, p, truth)
     ref_track = scenario.reference.sample(t)[0]
-    unequipped = separation_metrics(t, ref_track, scenario.obstacles)
+    unequipped = separation_metrics(t, ref_track, truth)
     path = compute_metrics(SimulationResult(scenario, t, state, inputs, tuple(replans)))["path"]
     cross = np.asarray(scenario.reference.cross_track_m(p), dtype=float)
-    t_cpa = _last_cpa_s(t, ref_track, scenario)
+    t_cpa = _last_cpa_s(t, ref_track, truth)
     return {"los": sep["los"], "nmac": sep["nmac"], "min_distance_m": sep["min_distance_m"],
             "min_clearance_m": sep["min_clearance_m"],
             "unequipped_min_distance_m": unequipped["min_distance_m"],
@@ -208,10 +211,22 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
             "manoeuvred": bool(path["max_cross_track_m"] > MANOEUVRE_THRESHOLD_M)}
 
 
-def _last_cpa_s(t: np.ndarray, ref_track: np.ndarray, scenario: Any) -> float:
+def truth_paths(scenario: Any, t_s: np.ndarray) -> list[TruthTrack]:
+    """Every obstacle's TRUE path at ``t_s`` (its manoeuvres or recorded track included).
+
+    Obstacles do not react to the ownship, so these are the same for every method and for
+    the unequipped track.
+    """
+    t = np.asarray(t_s, dtype=float)
+    return [TruthTrack(ob.id, float(ob.radius_m), float(ob.appears_s),
+                       np.asarray(motion.position_at(t), dtype=float))
+            for ob, motion in zip(scenario.obstacles, scenario.obstacle_motions(), strict=True)]
+
+
+def _last_cpa_s(t: np.ndarray, ref_track: np.ndarray, truth: Sequence[TruthTrack]) -> float:
     """Latest time of closest approach of the unequipped track to any obstacle, s."""
     latest = 0.0
-    for ob in scenario.obstacles:
+    for ob in truth:
         found = separation_metrics(t, ref_track, [ob])["time_of_min_s"]
         if found is not None:
             latest = max(latest, float(found))
