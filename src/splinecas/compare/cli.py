@@ -22,42 +22,9 @@ from typing import Any
 
 __all__ = ["add_parser", "format_table", "main", "run"]
 
-PROG = "splinecas"
+from ..campaign.cli import PROG, _error, _non_negative_int, _positive_float
+
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
-
-
-def _error(message: str) -> None:
-    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -109,9 +76,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    metavar=("LO", "HI"),
                    help="generated encounters' unavoided horizontal miss range, m "
                         "(default 0 600)")
-    p.add_argument("--turn-rate-deg-s", type=_non_negative_float, default=None, metavar="W",
+    p.add_argument("--turn-rate-deg-s", type=_positive_float, default=None, metavar="W",
                    help="generated intruders start a turn at W deg/s (left or right) 5-40 s "
-                        "before closest approach, unknown to every method (default 0: "
+                        "before closest approach, unknown to every method (default: "
                         "straight)")
     p.add_argument("--surveillance", choices=("exact", "adsb", "radar"), default=None,
                    help="what the ownship is told of the generated intruders (default exact; "

@@ -79,12 +79,7 @@ def plot_miss_scatter(rows: Sequence[Mapping[str, Any]], methods: Sequence[str],
     for ax in axes[:, 0]:
         ax.set_ylabel("closest approach flown (m)")
     fig.suptitle(f"Miss distance per method (dashed: zone radius {radius_m:g} m)", fontsize=11)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, path)
 
 
 def plot_deviation_vs_separation(rows: Sequence[Mapping[str, Any]], methods: Sequence[str],
@@ -133,6 +128,12 @@ def plot_deviation_vs_separation(rows: Sequence[Mapping[str, Any]], methods: Seq
     ax.set_title(f"Deviation against separation ({len(conflict)} encounters that lose "
                  "separation unavoided)", fontsize=10)
     ax.legend(fontsize=8, loc="lower right")
+    return _save(fig, path)
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
