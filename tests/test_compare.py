@@ -312,3 +312,30 @@ def test_cli_scenarios_folder_and_bad_arguments(tmp_path, capsys):
     assert main(["--scenarios", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "methods" in err and "scenarios" in err
+
+
+def test_world_observer_tells_the_peers_what_the_simulation_tells_splinecas():
+    from splinecas.campaign.encounters import campaign_encounter
+    from splinecas.compare.run import compare_config
+    from splinecas.simulation import simulate
+
+    config = compare_config(turn_rate_deg_s=(3.0, 3.0), surveillance="adsb",
+                            family_weights={"head_on": 1.0}, max_duration_s=40.0)
+    sc = campaign_encounter(4, 0, config).scenario
+    assert sc.surveillance is not None and sc.surveillance.position_sigma_m == 15.0
+    result = simulate(sc, keep_plans=False)
+    observe = WorldObserver(sc)
+    compared = 0
+    for record, told in zip(result.replans, result.reported.told, strict=True):
+        seen = {ob.id: ob for ob in observe(record.t_s, result.state[0])}
+        for k, ident in enumerate(told.ids):
+            centre = told.centers_at([record.t_s])[k, 0]
+            np.testing.assert_allclose(seen[ident].position_m, centre, atol=1e-9)
+            np.testing.assert_allclose(seen[ident].velocity_mps, told.velocities_mps[k],
+                                       atol=1e-12)
+            compared += 1
+    assert compared >= 3
+    # The estimates are not the truth: the reports carry ADS-B-like errors.
+    truth = sc.obstacle_motions()[0].position_at(result.replans[-1].t_s)
+    last = observe(result.replans[-1].t_s, result.state[0])[0].position_m
+    assert 0.0 < np.linalg.norm(last - truth) < 100.0
