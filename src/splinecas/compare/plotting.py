@@ -127,7 +127,7 @@ def plot_deviation_vs_separation(rows: Sequence[Mapping[str, Any]], methods: Seq
     ax.set_ylabel("closest approach flown (m)")
     ax.set_title(f"Deviation against separation ({len(conflict)} encounters that lose "
                  "separation unavoided)", fontsize=10)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper right", framealpha=0.9)
     return _save(fig, path)
 
 
