@@ -12,8 +12,8 @@ import numpy as np
 
 __all__ = ["plot_deviation_vs_separation", "plot_miss_scatter"]
 
-_COLOURS = {"none": "0.5", "splinecas": "tab:blue", "paper": "tab:cyan", "mvp": "tab:red",
-            "eby": "tab:orange", "ssd": "tab:purple", "geometric": "tab:green"}
+_COLOURS = {"none": "0.5", "splinecas": "tab:blue", "splinecas-2s": "navy", "paper": "tab:cyan",
+            "mvp": "tab:red", "eby": "tab:orange", "ssd": "tab:purple", "geometric": "tab:green"}
 
 
 def _by_method(rows: Sequence[Mapping[str, Any]], methods: Sequence[str]

@@ -5,6 +5,8 @@ Methods (row names):
 ``none``        no avoidance: the reference flown exactly (``reference.sample(t)``), as the
                 campaigns' *unequipped* track;
 ``splinecas``   :func:`splinecas.simulation.simulate` with the scenario's planner settings;
+``splinecas-2s`` the same replanning every 2 s instead of the scenario's ``replan_s`` (not in
+                the default set: five times the compute);
 ``paper``       the same with the paper's configuration: degree-6 Bezier basis
                 (``PlannerConfig(basis="bezier", degree=6, control_points=7)``) and the
                 paper's long-range penalty shapes (:meth:`splinecas.cost.CostConfig.long_range`);
@@ -68,7 +70,7 @@ __all__ = [
     "truth_paths",
 ]
 
-ALL_METHODS = ("none", "splinecas", "paper", "mvp", "eby", "ssd", "geometric")
+ALL_METHODS = ("none", "splinecas", "splinecas-2s", "paper", "mvp", "eby", "ssd", "geometric")
 """Every method name :func:`run_compare` knows."""
 
 DEFAULT_METHODS = ("none", "splinecas", "paper", "mvp", "eby", "ssd", "geometric")
@@ -352,8 +354,11 @@ def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: Encount
                 row.update(measure_track(sc, t, fs.state(pos), fs.inputs()))
                 row.update(_timing(()))
             else:
-                config_ = planner_config_for(sc, **_planner_overrides(method))
-                result = simulate(sc, planner_config=config_, keep_plans=False)
+                flown = sc
+                if method == "splinecas-2s":
+                    flown = replace(sc, planner=replace(sc.planner, replan_s=2.0))
+                config_ = planner_config_for(flown, **_planner_overrides(method))
+                result = simulate(flown, planner_config=config_, keep_plans=False)
                 row.update(measure_track(sc, result.t_s, result.state, result.inputs,
                                          result.replans))
                 row.update(_timing(r.solve_ms for r in result.replans))
@@ -412,7 +417,8 @@ def run_compare(spec: CompareSpec, *, workers: int | None = None,
     tasks = [(m, chunk) for m in spec.methods
              for chunk in _chunks(items, _chunk_size(m, len(items), workers))]
     # The slow methods first, so the pool's last tasks are short.
-    order = {"splinecas": 0, "paper": 1, "ssd": 2, "eby": 3, "mvp": 4, "geometric": 5, "none": 6}
+    order = {"splinecas-2s": 0, "splinecas": 0, "paper": 1, "ssd": 2, "eby": 3, "mvp": 4,
+             "geometric": 5, "none": 6}
     tasks.sort(key=lambda task: order.get(task[0], 9))
     rows: list[dict[str, Any]] = []
     method_wall: dict[str, float] = {m: 0.0 for m in spec.methods}
