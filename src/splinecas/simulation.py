@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -30,11 +31,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
-from .aircraft import AircraftParams, rk4_step, wind_array
-from .candidates import EnvelopeProtection, protect_envelope
-from .flatness import flat_inputs
+from .aircraft import AircraftParams, wind_array
+from .candidates import EnvelopeProtection
 from .obstacles import ObstacleField, SphereObstacle
-from .planner import Plan, Planner, PlannerConfig
+from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
 from .world.motion import IntruderMotion, Motion
 from .world.surveillance import ReportLog, Surveillance
@@ -76,7 +76,7 @@ class ReplanRecord:
 
     t_s: float
     solve_ms: float
-    status: str
+    status: PlanStatus | str
     cost: float
     seed: str
     iterations: int
@@ -280,15 +280,15 @@ class TrackingGains:
         ``k_p``, 1/s^2 (natural frequency squared).
     velocity_per_s : float
         ``k_d``, 1/s (twice the damping ratio times the natural frequency).
+    substeps : int
+        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
+        here, the model's time constants being seconds; halving the step changed no closest
+        approach of the built-in scenarios by more than 1 cm).
     envelope : EnvelopeProtection
         Envelope protection applied to the tracking law's inputs (the candidates' law of
         :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
         a heading window): however bad the plan, the flown aircraft does not leave its speed
         and flight-path envelope, so it can neither stall nor overspeed.
-    substeps : int
-        RK4 steps per output step (default 1: RK4 at 0.2 s is accurate to about 1e-6 m per step
-        here, the model's time constants being seconds; halving the step changed no closest
-        approach of the built-in scenarios by more than 1 cm).
     """
 
     position_per_s2: float = 0.16
@@ -299,7 +299,22 @@ class TrackingGains:
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
-    """The :class:`PlannerConfig` a scenario's ``planner`` section asks for."""
+    """The :class:`PlannerConfig` a scenario's ``planner`` section asks for.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its ``planner`` section: horizon, step, basis, degree, control points).
+
+    Other Parameters
+    ----------------
+    **overrides
+        Further :class:`PlannerConfig` fields, overriding the scenario's.
+
+    Returns
+    -------
+    PlannerConfig
+    """
     ps = scenario.planner
     values: dict[str, Any] = {"horizon_s": ps.horizon_s, "step_s": ps.step_s, "basis": ps.basis,
                               "degree": ps.degree, "control_points": ps.control_points}
@@ -308,6 +323,13 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
 
 
 _TINY = 1e-9
+
+
+def _air_velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The air velocity of a state ``[x, y, z, gamma, chi, V]``, m/s, shape (3,)."""
+    cg = math.cos(x[3])
+    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
+                     x[5] * math.sin(x[3])])
 
 
 class _Target:
@@ -351,10 +373,10 @@ class _Flyer:
         self.streams: dict[str, Surveillance] = {}
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
-        self.fly = kernels.fly_segment_fast if planner.uses_kernels else fly_segment
+        self.fly = fly_segment
 
-    def ground_velocity(self, k: int) -> NDArray[np.float64]:
-        return _velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
+    def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
+        return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
 
 
 def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
@@ -362,16 +384,16 @@ def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
     def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         k_now = current_k[0]
         if t >= k_now * step_s - _TINY:
-            return flyer.x[:3].copy(), flyer.ground_velocity(k_now)
+            return flyer.x[:3].copy(), flyer.ground_air_velocity(k_now)
         if t <= 0.0:
-            v0 = _velocity(flyer.states[0]) + flyer.winds[0]
+            v0 = _air_velocity(flyer.states[0]) + flyer.winds[0]
             return flyer.states[0, :3] + v0 * t, v0
         f = t / step_s
         i = min(math.floor(f), k_now - 1)
         w = f - i
         p0 = flyer.states[i, :3]
         p1 = flyer.states[i + 1, :3] if i + 1 < k_now else flyer.x[:3]
-        v = _velocity(flyer.states[i]) + flyer.winds[i]
+        v = _air_velocity(flyer.states[i]) + flyer.winds[i]
         return p0 + w * (p1 - p0), v
     return state_at
 
@@ -418,6 +440,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    if scenario.right_of_way:
+        warnings.warn("rules.right_of_way: the planner of this version does not apply the "
+                      "rules of the air yet; every aircraft avoids as if it had to give way",
+                      UserWarning, stacklevel=2)
     gains = gains or TrackingGains()
     config = planner_config or planner_config_for(scenario)
     step = config.step_s
@@ -436,12 +462,24 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return WindField(wind_settings, float(x0[2]), float(x0[5]), step, n_out + 1,
                          np.random.default_rng([seed, i]))
 
+    planners: list[Planner] = []
+
+    def planner_for(aircraft: AircraftParams) -> Planner:
+        # A Planner holds only what its aircraft and configuration determine (its caches are
+        # memoised operators), so aircraft of the same type share one: building one costs
+        # about 0.1 s.
+        for planner in planners:
+            if planner.aircraft == aircraft:
+                return planner
+        planners.append(Planner(aircraft, config))
+        return planners[-1]
+
     x_own = scenario.ownship.state()
     flyers = [_Flyer(0, scenario.aircraft, x_own, scenario.reference,
-                     Planner(scenario.aircraft, config), None, n_out, wind_for(0, x_own))]
+                     planner_for(scenario.aircraft), None, n_out, wind_for(0, x_own))]
     for i, tr in enumerate(scenario.traffic, start=1):
         x0 = tr.state()
-        flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, Planner(tr.aircraft, config),
+        flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, planner_for(tr.aircraft),
                              tr.radius_m, n_out, wind_for(i, x0)))
 
     # --- the truth of the obstacles, and what is a target
@@ -490,9 +528,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         t_next = (math.floor((k * step + _TINY) / sur.update_s) + 1) * sur.update_s
         return max(k + 1, math.ceil((t_next - _TINY) / step))
 
-    def told_field(f: _Flyer, t: float) -> tuple[ObstacleField, set[str]]:
+    def known_ids(f: _Flyer, t: float) -> set[str]:
+        """The ids an aircraft knows of at ``t`` (a new one triggers a pop-up replan)."""
+        return {tg.id for tg, _ in flyer_targets[f.index]
+                if (f.trackers[tg.id].alive(t) if tg.moving and sur is not None
+                    else tg.appears_s <= t + _TINY)}
+
+    def told_field(f: _Flyer, t: float) -> ObstacleField:
+        """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
-        known: set[str] = set()
         for tg, radius in flyer_targets[f.index]:
             if tg.moving and sur is not None:
                 est = f.trackers[tg.id].estimate(t)
@@ -503,14 +547,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 continue
             elif tg.obstacle is not None:
                 told.append(tg.obstacle)
-                known.add(tg.id)
                 continue
             else:
                 p, v = tg.state_at(t)
             told.append(SphereObstacle(tuple(np.asarray(p) - np.asarray(v) * t), radius,
                                        tuple(v), min(tg.appears_s, t), tg.id))
-            known.add(tg.id)
-        return ObstacleField.from_obstacles(told), known
+        return ObstacleField.from_obstacles(told)
 
     k = 0
     while k <= n_out:
@@ -524,7 +566,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     f.trackers[ident].update(rep)
                     f.logs[ident].add(rep)
         for f in flyers:
-            told, known = told_field(f, t)
+            known = known_ids(f, t)
             reason = None
             if f.plan is None:
                 reason = "initial"
@@ -535,6 +577,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             f.known = known
             if reason is None:
                 continue
+            told = told_field(f, t)
             f.plan = _replan(f, t, told, reason, known_wind)
             f.told.append(told)
             if keep_plans:
@@ -634,43 +677,29 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     x, u : ndarray
         State after the segment and the last inputs.
     """
-    lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    kp, kd = gains.position_per_s2, gains.velocity_per_s
-    h = step_s / gains.substeps
-    smp = plan.samples
-    last = plan.grid.n_steps
-    winds = wind_array("wind_mps", wind_mps, n)
     known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
     if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
                          f"got {known_wind_mps!r}")
-    states = np.empty((n, 6))
-    inputs = np.empty((n, 3))
-    for j in range(n):
-        i = min(i0 + j, last)
-        wind = None if winds is None else winds[j]
-        v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
-        a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
-                 + kd * (smp.velocity_mps[i] - v_now))
-        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
-        # Inputs within their limits first: the protection's load factor assumes a legal bank.
-        u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
-        u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),
-                                     gains.envelope)[0],
-                    lo, hi)
-        states[j] = x
-        inputs[j] = u
-        if j < n - 1 or integrate_last:
-            for _ in range(gains.substeps):
-                x = rk4_step(aircraft, x, u, h, wind)
+    winds = wind_array("wind_mps", wind_mps, int(n))
+    winds = np.zeros((0, 3)) if winds is None else _f64(winds)
+    kernels.load("tracking")
+    smp = plan.samples
+    x = np.array(x, dtype=float)
+    u = np.array(u, dtype=float)
+    states = np.empty((int(n), 6))
+    inputs = np.empty((int(n), 3))
+    kernels.need("_segment_kernel")(
+        x, u, _f64(smp.position_m), _f64(smp.velocity_mps), _f64(smp.acceleration_mps2),
+        int(i0), int(n), bool(integrate_last), float(step_s), int(gains.substeps),
+        float(gains.position_per_s2), float(gains.velocity_per_s),
+        _f64(aircraft.limits.input_low), _f64(aircraft.limits.input_high),
+        kernels.cost_params(aircraft, None, wind_mps=known),
+        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
     return states, inputs, x, u
 
 
-def _velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
-    cg = math.cos(x[3])
-    return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
-                     x[5] * math.sin(x[3])])
-
+_f64 = kernels.carray
 
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
             known_wind: NDArray[np.float64] | None) -> Plan:

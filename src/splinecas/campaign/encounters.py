@@ -232,7 +232,17 @@ def condition_config(name: str, base: EncounterConfig | None = None) -> Encounte
 
 
 def encounter_id(index: int) -> str:
-    """The encounter's identifier, ``enc-000123`` (at least six digits)."""
+    """The encounter's identifier, ``enc-000123`` (at least six digits).
+
+    Parameters
+    ----------
+    index : int
+        Encounter index.
+
+    Returns
+    -------
+    str
+    """
     return f"enc-{index:06d}"
 
 
@@ -614,6 +624,8 @@ class Encounter:
         The steady wind, m/s.
     surveillance : str
         The surveillance class (or ``"custom"``).
+    turbulence : str
+        The turbulence level (``"none"`` in calm air).
     traffic : int
         How many intruders are equipped traffic aircraft.
     """
@@ -1077,7 +1089,6 @@ def _generate(rng: np.random.Generator, index: int, cfg: EncounterConfig) -> Enc
     names = [f for f, _ in cfg.family_weights]
     weights = np.array([w for _, w in cfg.family_weights])
     family = names[int(rng.choice(len(names), p=weights / weights.sum()))]
-    own = _own_track(cfg, _draw_world(rng, cfg))
     ident = encounter_id(index)
     tries = 0
     while True:
@@ -1085,6 +1096,9 @@ def _generate(rng: np.random.Generator, index: int, cfg: EncounterConfig) -> Enc
             raise ValueError(f"config: no {family} encounter meeting the warning condition "
                              f"(warning_s = {cfg.warning_s:g} s) in {cfg.max_tries} draws")
         tries += 1
+        # the wind is part of the draw: a strong headwind can leave an overtaking intruder no
+        # speed that is slower than the ownship's ground speed by min_closing_mps
+        own = _own_track(cfg, _draw_world(rng, cfg))
         drawn = _draw_threats(rng, family, cfg, own.speed_mps)
         if drawn is None:
             continue

@@ -14,13 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate import sample_at as _interp
 from .evaluate import separation_metrics, truth_tracks, unequipped_tracks
 
 __all__ = ["explain_encounter", "format_explanation"]
-
-
-def _interp(t: np.ndarray, values: np.ndarray, when: float) -> np.ndarray:
-    return np.array([np.interp(when, t, values[:, k]) for k in range(values.shape[1])])
 
 
 def explain_encounter(scenario: Any, *, planner_overrides: Mapping[str, Any] | None = None
@@ -95,7 +92,17 @@ def _vec(values: Any) -> str:
 
 
 def format_explanation(info: Mapping[str, Any]) -> str:
-    """A few lines for the terminal from :func:`explain_encounter`."""
+    """A few lines for the terminal from :func:`explain_encounter`.
+
+    Parameters
+    ----------
+    info : mapping
+        What :func:`explain_encounter` returned.
+
+    Returns
+    -------
+    str
+    """
     eq, un = info["equipped"], info["unequipped"]
     lines = [f"{info['scenario']}: closest approach to {info['obstacle']} with avoidance "
              f"{eq['min_distance_m']:.1f} m at {eq['time_of_min_s']:.1f} s "

@@ -353,7 +353,17 @@ class ScenarioSetSpec:
 
 
 def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
-    """The spec of a ``manifest.json`` of either kind of campaign."""
+    """The spec of a ``manifest.json`` of either kind of campaign.
+
+    Parameters
+    ----------
+    data : mapping
+        The manifest (:func:`read_manifest`).
+
+    Returns
+    -------
+    CampaignSpec or ScenarioSetSpec
+    """
     if data.get("source") == "scenarios":
         return ScenarioSetSpec.from_manifest(data)
     return CampaignSpec.from_manifest(data)
@@ -368,6 +378,8 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
         if key == "source":
             a, b = a or "generator", b or "generator"
         if key == "config" and isinstance(a, Mapping) and isinstance(b, Mapping):
+            # a manifest written before a setting existed meant its default
+            a = {**EncounterConfig().to_dict(), **a}
             diffs += [f"config.{k}: {a.get(k)!r} in DIR, {b.get(k)!r} asked"
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
         elif key == "files" and isinstance(a, list) and isinstance(b, list):
@@ -385,7 +397,17 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
 
 
 def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
-    """The campaign's ``manifest.json``, or None when the directory holds none."""
+    """The campaign's ``manifest.json``, or None when the directory holds none.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The campaign directory.
+
+    Returns
+    -------
+    dict or None
+    """
     path = Path(out_dir) / MANIFEST_NAME
     if not path.is_file():
         return None
