@@ -23,9 +23,10 @@ The :class:`Autopilot` holds the command every step: heading, speed and vertical
 altitude) errors become desired rates (first-order, time constants below), the rates an
 acceleration, and the flatness map of :mod:`splinecas.flatness` turns velocity and
 acceleration into bank, thrust and load factor -- the same inversion splinecas's tracking law
-uses. The inputs are then clipped to their limits and passed through the envelope protection
-of :mod:`splinecas.candidates` (as in :class:`splinecas.simulation.TrackingGains`), so no
-method can stall or overspeed the aircraft. The turn rate is capped at the bank limit's level
+uses. The inputs are then clipped to their limits and passed through the candidates' envelope
+protection law (the compiled ``kernels._protect`` with :func:`splinecas.kernels.protect_params`,
+the law and setting of :class:`splinecas.simulation.TrackingGains`), so no method can stall or
+overspeed the aircraft. The turn rate is capped at the bank limit's level
 turn rate ``g tan(phi_max) / V`` before the inversion, so a saturated turn flies the bank limit
 at the right load factor.
 
@@ -48,8 +49,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import kernels
 from ..aircraft import AircraftParams, rk4_step
-from ..candidates import EnvelopeProtection, protect_envelope
+from ..candidates import EnvelopeProtection
 from ..flatness import flat_inputs
 from .methods import AvoidanceMethod, Command, Observation
 
@@ -204,7 +206,13 @@ class Autopilot:
         u = flat_inputs(aircraft, vel, acc)
         lo, hi = lim.input_low, lim.input_high
         u = np.clip(np.where(np.isfinite(u), u, previous), lo, hi)
-        return np.clip(protect_envelope(aircraft, state, u, 0.0, self.envelope), lo, hi)
+        protect = kernels.need("_protect")
+        params = kernels.protect_params(aircraft, self.envelope, 0.0)
+        out = np.empty_like(u)
+        for i in range(u.shape[0]):
+            out[i] = protect(params, float(gamma[i]), float(chi[i]), float(v[i]),
+                             float(u[i, 0]), float(u[i, 1]), float(u[i, 2]))
+        return np.clip(out, lo, hi)
 
 
 @dataclass(frozen=True, eq=False)
