@@ -115,7 +115,13 @@ def _fmt_ratio(entry: dict[str, Any]) -> str:
 
 
 def format_table(summary: dict[str, Any]) -> str:
-    """The summary as a Markdown table (one row per method)."""
+    """The summary as a Markdown table (one row per method).
+
+    Parameters
+    ----------
+    summary : dict
+        The ``compare.json`` mapping (:func:`splinecas.compare.run.summarize`).
+    """
     header = ("| method | LoS (95 % CI) | NMAC | risk ratio LoS (95 % CI) | extra distance p50 / "
               "p95, m | in conflicts: extra distance p50, m | in conflicts: max deviation "
               "p50, m | return to route p50, s (not back) | unnecessary manoeuvres | "
@@ -145,7 +151,14 @@ def format_table(summary: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the ``compare`` subcommand; returns the exit status."""
+    """Run the ``compare`` subcommand; returns the exit status (0, 1 on a write error, 2 on
+    bad arguments, 130 when interrupted).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments of :func:`add_parser`'s subcommand.
+    """
     from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
 
     out_dir = Path(args.out)
@@ -231,8 +244,13 @@ def _missing_peers(methods: Sequence[str]) -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m splinecas.compare ...``: the subcommand on its own (same arguments as
-    ``splinecas compare``)."""
+    """``python -m splinecas.compare ...``: the subcommand on its own.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``splinecas compare`` (default ``sys.argv[1:]``).
+    """
     parser = argparse.ArgumentParser(prog=f"{PROG} compare")
     sub = parser.add_subparsers(dest="command", required=True)
     add_parser(sub)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,7 +73,6 @@ class Command:
     altitude_m: float | None = None
 
 
-@runtime_checkable
 class AvoidanceMethod(Protocol):
     """The interface of a peer: one instance per encounter (it may keep state).
 
@@ -150,6 +149,8 @@ class GeometricAvoidance:
         Time to closest approach below which a conflict is resolved, s.
     margin : float
         Factor on the zone radius that defines a conflict.
+    name : str
+        Row name.
     """
 
     lookahead_s: float = 30.0

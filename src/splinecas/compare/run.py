@@ -218,6 +218,17 @@ def truth_paths(scenario: Any, t_s: np.ndarray) -> list[TruthTrack]:
 
     Obstacles do not react to the ownship, so these are the same for every method and for
     the unequipped track.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter.
+    t_s : ndarray, shape (N,)
+        Times, s.
+
+    Returns
+    -------
+    list of TruthTrack
     """
     t = np.asarray(t_s, dtype=float)
     return [TruthTrack(ob.id, float(ob.radius_m), float(ob.appears_s),
@@ -290,9 +301,26 @@ def _error_row(method: str, index: int, ident: str, exc: BaseException) -> dict[
 
 def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: EncounterConfig,
                    spec_values: Mapping[str, float]) -> list[dict[str, Any]]:
-    """Fly ``items`` (encounter indices, or ``(index, path)`` pairs) with ``method``; rows.
+    """Fly ``items`` with ``method``; one row per encounter (never raises: an encounter that
+    fails is a row whose ``error`` says why).
 
-    Never raises: an encounter that fails is a row whose ``error`` says why.
+    Parameters
+    ----------
+    method : str
+        A name of :data:`ALL_METHODS`.
+    items : sequence
+        Encounter indices of the generated set, or ``(index, path)`` pairs of scenario files.
+    seed : int
+        Seed of the generated set.
+    config : EncounterConfig
+        Generator settings.
+    spec_values : mapping
+        ``decision_s``, ``lookahead_s`` and ``geometric_lookahead_s`` (see
+        :class:`CompareSpec`).
+
+    Returns
+    -------
+    list of dict
     """
     import warnings
 
