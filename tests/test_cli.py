@@ -127,6 +127,14 @@ def test_usage_errors_return_2(capsys):
     assert "--no-plots" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize(("command", "option"), [("campaign", "--scenarios"),
+                                                 ("compare", "--methods"),
+                                                 ("bench", "--json"), ("replay", "OUT_DIR")])
+def test_every_subcommand_is_wired(capsys, command, option):
+    assert main([command, "--help"]) == 0
+    assert option in capsys.readouterr().out
+
+
 def _must_not_run(*args, **kwargs):
     raise AssertionError("simulate must not run for a bad scenario")
 

@@ -438,9 +438,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .bench.run import add_parser as add_bench
     from .campaign.cli import add_parser as add_campaign
+    from .compare.cli import add_parser as add_compare
 
     add_bench(sub)
     add_campaign(sub)
+    add_compare(sub)
     return parser
 
 
