@@ -52,8 +52,8 @@ distributions above are conditioned on them):
   pop-up), the unequipped track stays outside its zone. In particular the ownship never starts
   inside a zone.
 
-World dimensions (all off by default; :data:`CONDITIONS` names the presets of issue 10's
-table):
+World dimensions (all off by default; :data:`CONDITIONS` names the presets of the held-out
+study's table):
 
 *manoeuvres*  ``turn_rate_deg_s`` (magnitude; left or right at random) from
               ``turn_start_before_tca_s`` before the threat's ``tca_s`` (for
@@ -204,7 +204,7 @@ CONDITIONS: dict[str, tuple[str, dict[str, Any]]] = {
                                    "intruder_speed_mps": (22.0, 32.0),
                                    "planner": _REPLAN_2S}),
 }
-"""Named presets, one per condition of issue 10's table: name -> (description, the
+"""Named presets, one per condition of the earlier held-out study: name -> (description, the
 :class:`EncounterConfig` fields it sets). 150 m zones, the Aerosonde at 30 m/s."""
 
 

@@ -1,6 +1,6 @@
 """Tracks from surveillance reports: a constant-velocity Kalman filter (filterpy).
 
-The baseline estimator of issue 10: one :class:`filterpy.kalman.KalmanFilter` per target with
+The baseline estimator: one :class:`filterpy.kalman.KalmanFilter` per target with
 the state ``[x, y, z, vx, vy, vz]``, a constant-velocity transition and continuous white-noise
 acceleration of spectral density ``accel_psd_m2ps3`` (``filterpy.common.
 Q_continuous_white_noise``), measuring position and velocity with the report's sigmas. A report
