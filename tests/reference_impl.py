@@ -403,7 +403,8 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         v_now = _velocity(x) if wind is None else _velocity(x) + wind  # ground velocity
         a_cmd = (smp.acceleration_mps2[i] + kp * (smp.position_m[i] - x[:3])
                  + kd * (smp.velocity_mps[i] - v_now))
-        u_new = flat_inputs(aircraft, v_now, a_cmd, known)
+        # inverted on the true air velocity (ground minus the true wind), as the kernel does
+        u_new = flat_inputs(aircraft, v_now, a_cmd, None if wind is None else wind)
         # Inputs within their limits first: the protection's load factor assumes a legal bank.
         u_new = np.clip(np.where(np.isfinite(u_new), u_new, u), lo, hi)
         u = np.clip(protect_envelope(aircraft, x[None], u_new[None], float(x[4]),

@@ -356,7 +356,7 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
     """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u.
 
     ``winds`` (n, 3) is the true wind over each output step (or (0, 3): calm); the tracking
-    law's flatness inversion uses the known wind in ``p``."""
+    law inverts flatness on the aircraft's true air velocity (ground minus true wind)."""
     g = p.g
     inv_m = p.inv_m
     hrsc = p.hrsc
@@ -382,7 +382,8 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
         ax = acc[i, 0] + kp * (pos[i, 0] - x[0]) + kd * (vel[i, 0] - vx)
         ay = acc[i, 1] + kp * (pos[i, 1] - x[1]) + kd * (vel[i, 1] - vy)
         az = acc[i, 2] + kp * (pos[i, 2] - x[2]) + kd * (vel[i, 2] - vz)
-        fv = _flat_values(p, vx - p.wind_x, vy - p.wind_y, vz - p.wind_z, ax, ay, az)
+        # the aircraft's true air velocity: the inputs that give it a_cmd as it really flies
+        fv = _flat_values(p, vx - wx, vy - wy, vz - wz, ax, ay, az)
         new = (fv[3], fv[5], fv[4])  # phi, thrust, n
         for c in range(3):
             if math.isfinite(new[c]):

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from . import kernels
 from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
+from .flatness import flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
@@ -289,11 +290,28 @@ class TrackingGains:
         :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
         a heading window): however bad the plan, the flown aircraft does not leave its speed
         and flight-path envelope, so it can neither stall nor overspeed.
+    wind_estimate_s : float
+        Time constant of the wind estimate, s: a first-order low-pass of the measured wind
+        (ground velocity from satellite navigation minus air velocity), started at the known
+        steady wind. The planner is told this estimate as its steady wind at every replan, so
+        an unknown steady wind no longer biases each plan's start, while gusts (Dryden
+        correlation times ``L / V`` of 9-18 s at 1000 m) are mostly averaged out. In calm air
+        or a known steady wind the estimate is that wind exactly.
+    replan_from_plan_m : float
+        In turbulence, a replan starts from the plan being flown, at the replan's time (its
+        position, velocity and acceleration), when the aircraft is within this distance of it,
+        m; farther off, from the aircraft's own state. Starting from the instantaneous gusty
+        state would hand the planner a gust's velocity and the tracking law's gust-rejecting
+        acceleration as initial conditions, from which the plans swing (and often end at the
+        iteration limit); the tracking law keeps the aircraft on the plan instead. Not used in
+        calm air or steady wind (there the aircraft is on the plan anyway).
     """
 
     position_per_s2: float = 0.16
     velocity_per_s: float = 0.72
     substeps: int = 1
+    wind_estimate_s: float = 20.0
+    replan_from_plan_m: float = 150.0
     envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
         inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
 
@@ -374,6 +392,17 @@ class _Flyer:
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
         self.fly = fly_segment
+        self.wind_estimate = np.array(wind.steady_mps, dtype=float)
+
+    def estimate_wind(self, k0: int, k1: int, time_constant_s: float, step_s: float) -> None:
+        """Low-pass the measured wind over steps ``k0..k1-1`` into ``wind_estimate``."""
+        a = -math.expm1(-step_s / time_constant_s)
+        w = self.wind_estimate
+        for k in range(k0, k1):
+            # when the measurement equals the estimate (calm, or the known steady wind) this
+            # adds exactly zero: those runs are unchanged bit for bit
+            w = w + a * (self.winds[k] - w)
+        self.wind_estimate = w
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -455,6 +484,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     steady = np.array(wind_settings.velocity_mps) if wind_settings else np.zeros(3)
     known_wind = steady if np.any(steady) else None
     windy = wind_settings is not None and (np.any(steady) or wind_settings.turbulence != "none")
+    turbulent = wind_settings is not None and wind_settings.turbulence != "none"
 
     # --- the aircraft
     def wind_for(i: int, x0: NDArray[np.float64]) -> WindField:
@@ -578,7 +608,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if reason is None:
                 continue
             told = told_field(f, t)
-            f.plan = _replan(f, t, told, reason, known_wind)
+            x_start, u_start, wind_told = f.x, f.u, known_wind
+            if windy:
+                wind_told = f.wind_estimate.copy()
+            if turbulent and f.plan is not None:
+                x_start, u_start = _start_on_plan(f, t, step, wind_told,
+                                                  gains.replan_from_plan_m)
+            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
             f.told.append(told)
             if keep_plans:
                 f.plans.append(f.plan)
@@ -600,12 +636,14 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 f.winds[k:k_end] = w
                 seg_states, seg_inputs, f.x, f.u = f.fly(
                     f.aircraft, f.x, f.u, plan, i0, n, k_end <= n_out, gains, step,
-                    wind_mps=w, known_wind_mps=known_wind)
+                    wind_mps=w, known_wind_mps=plan.wind_mps)
             else:
                 seg_states, seg_inputs, f.x, f.u = f.fly(f.aircraft, f.x, f.u, plan, i0, n,
                                                          k_end <= n_out, gains, step)
             f.states[k:k_end] = seg_states
             f.inputs[k:k_end] = seg_inputs
+            if windy:
+                f.estimate_wind(k, k_end, gains.wind_estimate_s, step)
         k = k_end
     if progress is not None:
         progress(1.0)
@@ -638,8 +676,9 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
 
     In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
     velocity (its air velocity plus the true wind, as satellite navigation measures it) and
-    inverts flatness on ``v_ground - known_wind_mps``; the aircraft is integrated in the true
-    wind, held over each output step.
+    inverts flatness on the aircraft's true air velocity (``v_ground - wind``: the inputs are
+    those that give the commanded acceleration to the aircraft as it really flies, gust or
+    not); the aircraft is integrated in the true wind, held over each output step.
 
     Parameters
     ----------
@@ -665,9 +704,8 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         The true wind at the aircraft, m/s: steady, or one value per output step held over it
         (steady plus turbulence). Default calm.
     known_wind_mps : ndarray, shape (3,), optional
-        The wind the tracking law assumes in its flatness inversion (the known steady wind),
-        m/s. Default calm.
-
+        The wind the plan was made with (the planner's steady wind), m/s; kept for the
+        callers (the law itself now inverts flatness on the true air velocity). Default calm.
     Returns
     -------
     states : ndarray, shape (n, 6)
@@ -701,14 +739,42 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
 
 _f64 = kernels.carray
 
+def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64] | None,
+                   within_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The state and inputs a replan at ``t`` starts from in turbulence.
+
+    The plan's own state at ``t`` (through flatness in the wind told to the new plan, so the
+    new plan starts at the old one's ground position, velocity and acceleration) when the
+    aircraft is within ``within_m`` of it; else the aircraft's state and inputs.
+    """
+    plan = f.plan
+    i = round((t - plan.t0_s) / step_s)
+    smp = plan.samples
+    if not 0 <= i <= plan.grid.n_steps or plan.aircraft is None:
+        return f.x, f.u
+    p = smp.position_m[i]
+    if not float(np.linalg.norm(p - f.x[:3])) <= within_m:
+        return f.x, f.u
+    fs = flat_state(plan.aircraft, smp.velocity_mps[i], smp.acceleration_mps2[i],
+                    np.zeros(3) if wind is None else wind)
+    x, u = fs.state(p), fs.inputs()
+    lim = plan.aircraft.limits
+    if (not np.all(np.isfinite(x)) or not lim.speed_mps[0] <= x[5] <= lim.speed_mps[1]
+            or abs(x[3]) >= 0.5 * math.pi):
+        return f.x, f.u
+    return x, np.clip(u, lim.input_low, lim.input_high)
+
+
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
-            known_wind: NDArray[np.float64] | None) -> Plan:
-    """One replan; on an unexpected planner error keep flying the current plan."""
+            known_wind: NDArray[np.float64] | None, x: NDArray[np.float64],
+            u: NDArray[np.float64]) -> Plan:
+    """One replan from state ``x`` and inputs ``u``; on an unexpected planner error keep
+    flying the current plan."""
     start = time.perf_counter()
     extra = {} if known_wind is None else {"wind_mps": known_wind}
     plan = f.plan
     try:
-        new = f.planner.plan(f.x, t, f.reference, told, inputs=f.u, previous=plan,
+        new = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
                              allow_inside=True, **extra)
     except Exception as exc:  # the loop must not stop: degrade to the plan being flown
         if plan is None:
