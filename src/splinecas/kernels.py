@@ -236,6 +236,11 @@ def _derivative(g, inv_m, hrsc, kw, gamma, chi, v, cos_p, sin_p, thrust, n):
 
 def _protect(p, gamma, chi, v, phi, thrust, n):
     """candidates._protect for one aircraft: the applied ``(phi, T, n)``."""
+    return _protect_in(p, p.vlo, p.vhi, gamma, chi, v, phi, thrust, n)
+
+
+def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
+    """:func:`_protect` with the protected airspeed window ``[vlo, vhi]`` given, m/s."""
     g = p.g
     inv_m = p.inv_m
     hrsc = p.hrsc
@@ -258,8 +263,8 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
 
     drag = hrsc * v * v + kw * n * n / (v * v)
     sin_g = math.sin(gamma)
-    vdot_lo = (p.vlo - v) / tau
-    vdot_hi = (p.vhi - v) / tau
+    vdot_lo = (vlo - v) / tau
+    vdot_hi = (vhi - v) / tau
     vdot = (thrust - drag) / m - g * sin_g
     vdot_target = _clip(vdot, vdot_lo, vdot_hi)
     thrust = _clip(m * (vdot_target + g * sin_g) + drag, p.tlo, p.thi)
@@ -352,11 +357,13 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit,
 
 
 def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
-                    lo, hi, p, ps, winds, states, inputs):
+                    lo, hi, p, ps, winds, states, inputs, v_window):
     """simulation.fly_segment: fill ``states`` (n, 6) and ``inputs`` (n, 3); returns x, u.
 
     ``winds`` (n, 3) is the true wind over each output step (or (0, 3): calm); the tracking
-    law inverts flatness on the aircraft's true air velocity (ground minus true wind)."""
+    law inverts flatness on the aircraft's true air velocity (ground minus true wind).
+    ``v_window`` (m/s, ``inf``: off) narrows the protected airspeed window to the plan's
+    airspeed (its ground velocity minus the known wind in ``p``) plus or minus it."""
     g = p.g
     inv_m = p.inv_m
     hrsc = p.hrsc
@@ -389,7 +396,15 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
             if math.isfinite(new[c]):
                 u[c] = new[c]
             u[c] = _clip(u[c], lo[c], hi[c])  # the protection assumes a legal bank
-        prot = _protect(ps, x[3], x[4], x[5], u[0], u[1], u[2])  # envelope protection
+        vlo, vhi = ps.vlo, ps.vhi
+        if v_window < math.inf:
+            # speed before height: when thrust cannot hold both (an up- or downdraft the
+            # aircraft cannot out-climb), give up height rather than airspeed (as TECS does)
+            rx, ry, rz = vel[i, 0] - p.wind_x, vel[i, 1] - p.wind_y, vel[i, 2] - p.wind_z
+            v_ref = math.sqrt(rx * rx + ry * ry + rz * rz)
+            vlo = _clip(v_ref - v_window, ps.vlo, ps.vhi)
+            vhi = _clip(v_ref + v_window, ps.vlo, ps.vhi)
+        prot = _protect_in(ps, vlo, vhi, x[3], x[4], x[5], u[0], u[1], u[2])  # envelope
         for c in range(3):
             u[c] = _clip(prot[c], lo[c], hi[c])
         for c in range(6):
@@ -1151,7 +1166,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
 
 # Kernel bodies in dependency order (callees first), compiled in this order.
-_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_protect",
+_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_protect_in",
+            "_protect",
             "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
             "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
             "_tracking_sums",
@@ -1317,7 +1333,7 @@ def _warm_tracking() -> None:
         need("_segment_kernel")(np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0]),
                                 np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2, 1,
                                 0.1, 0.1, np.zeros(3), np.ones(3) * 30, cost_params(ac), ps,
-                                winds, np.empty((1, 6)), np.empty((1, 3)))
+                                winds, np.empty((1, 6)), np.empty((1, 3)), math.inf)
 
 
 def fly_segment_fast(*args: Any, **kwargs: Any):

@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = ["ReplanRecord", "Reported", "SimulationResult", "TrackingGains", "TrafficResult",
-           "fly_segment", "planner_config_for", "simulate"]
+           "WindEstimate", "fly_segment", "planner_config_for", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -305,6 +305,13 @@ class TrackingGains:
         acceleration as initial conditions, from which the plans swing (and often end at the
         iteration limit); the tracking law keeps the aircraft on the plan instead. Not used in
         calm air or steady wind (there the aircraft is on the plan anyway).
+    speed_window_mps : float
+        In turbulence, the envelope protection also keeps the airspeed within this of the
+        plan's, m/s (``inf``: off): speed before height. The Aerosonde's excess thrust climbs
+        it at about 2 m/s and idle glides it at 3 m/s, while Dryden vertical gusts of 2-3 m/s
+        rms last 10-20 s; holding height through them traded all the airspeed (down to the
+        stall protection) and then lagged hundreds of metres. Here height gives first, as a
+        total-energy autopilot does.
     """
 
     position_per_s2: float = 0.16
@@ -312,6 +319,7 @@ class TrackingGains:
     substeps: int = 1
     wind_estimate_s: float = 20.0
     replan_from_plan_m: float = 150.0
+    speed_window_mps: float = 3.0
     envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
         inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
 
@@ -348,6 +356,55 @@ def _air_velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
     cg = math.cos(x[3])
     return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
                      x[5] * math.sin(x[3])])
+
+
+class WindEstimate:
+    """The wind an aircraft estimates from its own measurements.
+
+    The measured wind is the ground velocity (satellite navigation) minus the air velocity
+    (air data and heading); the estimate is its first-order low-pass, which keeps a steady
+    wind, unknown or not, and averages the gusts out.
+
+    Parameters
+    ----------
+    initial_mps : array_like, shape (3,)
+        The estimate before any measurement (the known steady wind, or zeros), m/s.
+
+    Attributes
+    ----------
+    mps : ndarray, shape (3,)
+        The current estimate, m/s.
+    """
+
+    def __init__(self, initial_mps: Any) -> None:
+        self.mps = np.array(initial_mps, dtype=float).reshape(3)
+
+    def update(self, measured_mps: NDArray[np.float64], step_s: float,
+               time_constant_s: float) -> NDArray[np.float64]:
+        """Take one measurement per output step.
+
+        Parameters
+        ----------
+        measured_mps : ndarray, shape (n, 3)
+            The measured wind on each step, m/s.
+        step_s : float
+            The step, s.
+        time_constant_s : float
+            The filter's time constant, s.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The estimate after the last measurement, m/s.
+        """
+        a = -math.expm1(-step_s / time_constant_s)
+        w = self.mps
+        for m in np.asarray(measured_mps, dtype=float).reshape(-1, 3):
+            # a measurement equal to the estimate (calm, or the known steady wind) adds
+            # exactly zero: those runs are bit for bit what they were
+            w = w + a * (m - w)
+        self.mps = w
+        return w
 
 
 class _Target:
@@ -392,17 +449,7 @@ class _Flyer:
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
         self.fly = fly_segment
-        self.wind_estimate = np.array(wind.steady_mps, dtype=float)
-
-    def estimate_wind(self, k0: int, k1: int, time_constant_s: float, step_s: float) -> None:
-        """Low-pass the measured wind over steps ``k0..k1-1`` into ``wind_estimate``."""
-        a = -math.expm1(-step_s / time_constant_s)
-        w = self.wind_estimate
-        for k in range(k0, k1):
-            # when the measurement equals the estimate (calm, or the known steady wind) this
-            # adds exactly zero: those runs are unchanged bit for bit
-            w = w + a * (self.winds[k] - w)
-        self.wind_estimate = w
+        self.wind_estimate = WindEstimate(wind.steady_mps)
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -610,7 +657,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             told = told_field(f, t)
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
-                wind_told = f.wind_estimate.copy()
+                wind_told = f.wind_estimate.mps.copy()
             if turbulent and f.plan is not None:
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
@@ -636,14 +683,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 f.winds[k:k_end] = w
                 seg_states, seg_inputs, f.x, f.u = f.fly(
                     f.aircraft, f.x, f.u, plan, i0, n, k_end <= n_out, gains, step,
-                    wind_mps=w, known_wind_mps=plan.wind_mps)
+                    wind_mps=w, known_wind_mps=plan.wind_mps,
+                    speed_window_mps=gains.speed_window_mps if turbulent else math.inf)
             else:
                 seg_states, seg_inputs, f.x, f.u = f.fly(f.aircraft, f.x, f.u, plan, i0, n,
                                                          k_end <= n_out, gains, step)
             f.states[k:k_end] = seg_states
             f.inputs[k:k_end] = seg_inputs
             if windy:
-                f.estimate_wind(k, k_end, gains.wind_estimate_s, step)
+                f.wind_estimate.update(f.winds[k:k_end], step, gains.wind_estimate_s)
         k = k_end
     if progress is not None:
         progress(1.0)
@@ -671,7 +719,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
                 plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
                 step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
-                known_wind_mps: NDArray[np.float64] | None = None):
+                known_wind_mps: NDArray[np.float64] | None = None,
+                speed_window_mps: float = math.inf):
     """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
 
     In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
@@ -705,7 +754,12 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         (steady plus turbulence). Default calm.
     known_wind_mps : ndarray, shape (3,), optional
         The wind the plan was made with (the planner's steady wind), m/s; kept for the
-        callers (the law itself now inverts flatness on the true air velocity). Default calm.
+        callers, and the plan's airspeed (its ground velocity minus it) that
+        ``speed_window_mps`` is centred on. Default calm.
+    speed_window_mps : float, optional
+        Narrows the envelope protection's airspeed window to the plan's airspeed plus or minus
+        this, m/s (default ``inf``: the aircraft's limits only; the closed loop uses
+        :attr:`TrackingGains.speed_window_mps` in turbulence).
     Returns
     -------
     states : ndarray, shape (n, 6)
@@ -733,7 +787,8 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         float(gains.position_per_s2), float(gains.velocity_per_s),
         _f64(aircraft.limits.input_low), _f64(aircraft.limits.input_high),
         kernels.cost_params(aircraft, None, wind_mps=known),
-        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
+        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs,
+        float(speed_window_mps))
     return states, inputs, x, u
 
 
