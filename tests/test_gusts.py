@@ -114,3 +114,11 @@ def test_wind_estimate_keeps_a_steady_wind_exactly_and_averages_gusts():
     est = WindEstimate(np.zeros(3))
     est.update(np.repeat(steady[None], 100, axis=0), 0.2, 20.0)   # one time constant
     np.testing.assert_allclose(est.mps, steady * (1.0 - math.exp(-1.0)), rtol=1e-12)
+
+
+@pytest.mark.parametrize(("name", "value"), [("wind_estimate_s", 0.0),
+                                             ("replan_from_plan_m", math.nan),
+                                             ("speed_window_mps", -1.0)])
+def test_bad_turbulence_gains_are_refused(name, value):
+    with pytest.raises(ValueError, match=name):
+        TrackingGains(**{name: value})

@@ -317,11 +317,20 @@ class TrackingGains:
     position_per_s2: float = 0.16
     velocity_per_s: float = 0.72
     substeps: int = 1
+    envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
+        inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
     wind_estimate_s: float = 20.0
     replan_from_plan_m: float = 150.0
     speed_window_mps: float = 3.0
-    envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
-        inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.wind_estimate_s) and self.wind_estimate_s > 0):
+            raise ValueError(f"wind_estimate_s: expected a positive time constant in s, "
+                             f"got {self.wind_estimate_s!r}")
+        for name in ("replan_from_plan_m", "speed_window_mps"):
+            value = getattr(self, name)
+            if not value > 0:   # inf allowed (no limit); NaN refused
+                raise ValueError(f"{name}: expected a positive number or inf, got {value!r}")
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
@@ -753,13 +762,14 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         The true wind at the aircraft, m/s: steady, or one value per output step held over it
         (steady plus turbulence). Default calm.
     known_wind_mps : ndarray, shape (3,), optional
-        The wind the plan was made with (the planner's steady wind), m/s; kept for the
-        callers, and the plan's airspeed (its ground velocity minus it) that
-        ``speed_window_mps`` is centred on. Default calm.
+        The wind the plan was made with (the planner's steady wind), m/s: the plan's airspeed,
+        on which ``speed_window_mps`` is centred, is its ground velocity minus it. Default
+        calm.
     speed_window_mps : float, optional
         Narrows the envelope protection's airspeed window to the plan's airspeed plus or minus
         this, m/s (default ``inf``: the aircraft's limits only; the closed loop uses
         :attr:`TrackingGains.speed_window_mps` in turbulence).
+
     Returns
     -------
     states : ndarray, shape (n, 6)
@@ -793,6 +803,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
 
 
 _f64 = kernels.carray
+
 
 def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64] | None,
                    within_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
