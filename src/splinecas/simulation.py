@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from . import kernels
 from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
+from .flatness import flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
@@ -46,7 +47,7 @@ if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = ["ReplanRecord", "Reported", "SimulationResult", "TrackingGains", "TrafficResult",
-           "fly_segment", "planner_config_for", "simulate"]
+           "WindEstimate", "fly_segment", "planner_config_for", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -289,6 +290,28 @@ class TrackingGains:
         :mod:`splinecas.candidates`, at 2 % inside the speed and flight-path limits and without
         a heading window): however bad the plan, the flown aircraft does not leave its speed
         and flight-path envelope, so it can neither stall nor overspeed.
+    wind_estimate_s : float
+        Time constant of the wind estimate, s: a first-order low-pass of the measured wind
+        (ground velocity from satellite navigation minus air velocity), started at the known
+        steady wind. The planner is told this estimate as its steady wind at every replan, so
+        an unknown steady wind no longer biases each plan's start, while gusts (Dryden
+        correlation times ``L / V`` of 9-18 s at 1000 m) are mostly averaged out. In calm air
+        or a known steady wind the estimate is that wind exactly.
+    replan_from_plan_m : float
+        In turbulence, a replan starts from the plan being flown, at the replan's time (its
+        position, velocity and acceleration), when the aircraft is within this distance of it,
+        m; farther off, from the aircraft's own state. Starting from the instantaneous gusty
+        state would hand the planner a gust's velocity and the tracking law's gust-rejecting
+        acceleration as initial conditions, from which the plans swing (and often end at the
+        iteration limit); the tracking law keeps the aircraft on the plan instead. Not used in
+        calm air or steady wind (there the aircraft is on the plan anyway).
+    speed_window_mps : float
+        In turbulence, the envelope protection also keeps the airspeed within this of the
+        plan's, m/s (``inf``: off): speed before height. The Aerosonde's excess thrust climbs
+        it at about 2 m/s and idle glides it at 3 m/s, while Dryden vertical gusts of 2-3 m/s
+        rms last 10-20 s; holding height through them traded all the airspeed (down to the
+        stall protection) and then lagged hundreds of metres. Here height gives first, as a
+        total-energy autopilot does.
     """
 
     position_per_s2: float = 0.16
@@ -296,6 +319,18 @@ class TrackingGains:
     substeps: int = 1
     envelope: EnvelopeProtection = field(default_factory=lambda: EnvelopeProtection(
         inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
+    wind_estimate_s: float = 20.0
+    replan_from_plan_m: float = 150.0
+    speed_window_mps: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.wind_estimate_s) and self.wind_estimate_s > 0):
+            raise ValueError(f"wind_estimate_s: expected a positive time constant in s, "
+                             f"got {self.wind_estimate_s!r}")
+        for name in ("replan_from_plan_m", "speed_window_mps"):
+            value = getattr(self, name)
+            if not value > 0:   # inf allowed (no limit); NaN refused
+                raise ValueError(f"{name}: expected a positive number or inf, got {value!r}")
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
@@ -330,6 +365,55 @@ def _air_velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
     cg = math.cos(x[3])
     return np.array([x[5] * cg * math.cos(x[4]), x[5] * cg * math.sin(x[4]),
                      x[5] * math.sin(x[3])])
+
+
+class WindEstimate:
+    """The wind an aircraft estimates from its own measurements.
+
+    The measured wind is the ground velocity (satellite navigation) minus the air velocity
+    (air data and heading); the estimate is its first-order low-pass, which keeps a steady
+    wind, unknown or not, and averages the gusts out.
+
+    Parameters
+    ----------
+    initial_mps : array_like, shape (3,)
+        The estimate before any measurement (the known steady wind, or zeros), m/s.
+
+    Attributes
+    ----------
+    mps : ndarray, shape (3,)
+        The current estimate, m/s.
+    """
+
+    def __init__(self, initial_mps: Any) -> None:
+        self.mps = np.array(initial_mps, dtype=float).reshape(3)
+
+    def update(self, measured_mps: NDArray[np.float64], step_s: float,
+               time_constant_s: float) -> NDArray[np.float64]:
+        """Take one measurement per output step.
+
+        Parameters
+        ----------
+        measured_mps : ndarray, shape (n, 3)
+            The measured wind on each step, m/s.
+        step_s : float
+            The step, s.
+        time_constant_s : float
+            The filter's time constant, s.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+            The estimate after the last measurement, m/s.
+        """
+        a = -math.expm1(-step_s / time_constant_s)
+        w = self.mps
+        for m in np.asarray(measured_mps, dtype=float).reshape(-1, 3):
+            # a measurement equal to the estimate (calm, or the known steady wind) adds
+            # exactly zero: those runs are bit for bit what they were
+            w = w + a * (m - w)
+        self.mps = w
+        return w
 
 
 class _Target:
@@ -374,6 +458,7 @@ class _Flyer:
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
         self.fly = fly_segment
+        self.wind_estimate = WindEstimate(wind.steady_mps)
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -455,6 +540,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     steady = np.array(wind_settings.velocity_mps) if wind_settings else np.zeros(3)
     known_wind = steady if np.any(steady) else None
     windy = wind_settings is not None and (np.any(steady) or wind_settings.turbulence != "none")
+    turbulent = wind_settings is not None and wind_settings.turbulence != "none"
 
     # --- the aircraft
     def wind_for(i: int, x0: NDArray[np.float64]) -> WindField:
@@ -578,7 +664,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if reason is None:
                 continue
             told = told_field(f, t)
-            f.plan = _replan(f, t, told, reason, known_wind)
+            x_start, u_start, wind_told = f.x, f.u, known_wind
+            if windy:
+                wind_told = f.wind_estimate.mps.copy()
+            if turbulent and f.plan is not None:
+                x_start, u_start = _start_on_plan(f, t, step, wind_told,
+                                                  gains.replan_from_plan_m)
+            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
             f.told.append(told)
             if keep_plans:
                 f.plans.append(f.plan)
@@ -600,12 +692,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 f.winds[k:k_end] = w
                 seg_states, seg_inputs, f.x, f.u = f.fly(
                     f.aircraft, f.x, f.u, plan, i0, n, k_end <= n_out, gains, step,
-                    wind_mps=w, known_wind_mps=known_wind)
+                    wind_mps=w, known_wind_mps=plan.wind_mps,
+                    speed_window_mps=gains.speed_window_mps if turbulent else math.inf)
             else:
                 seg_states, seg_inputs, f.x, f.u = f.fly(f.aircraft, f.x, f.u, plan, i0, n,
                                                          k_end <= n_out, gains, step)
             f.states[k:k_end] = seg_states
             f.inputs[k:k_end] = seg_inputs
+            if windy:
+                f.wind_estimate.update(f.winds[k:k_end], step, gains.wind_estimate_s)
         k = k_end
     if progress is not None:
         progress(1.0)
@@ -633,13 +728,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
                 plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
                 step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
-                known_wind_mps: NDArray[np.float64] | None = None):
+                known_wind_mps: NDArray[np.float64] | None = None,
+                speed_window_mps: float = math.inf):
     """Fly ``n`` output steps of ``plan`` from grid index ``i0`` with the tracking law.
 
     In wind the tracking law compares the plan (ground-relative) with the aircraft's ground
     velocity (its air velocity plus the true wind, as satellite navigation measures it) and
-    inverts flatness on ``v_ground - known_wind_mps``; the aircraft is integrated in the true
-    wind, held over each output step.
+    inverts flatness on the aircraft's true air velocity (``v_ground - wind``: the inputs are
+    those that give the commanded acceleration to the aircraft as it really flies, gust or
+    not); the aircraft is integrated in the true wind, held over each output step.
 
     Parameters
     ----------
@@ -665,8 +762,13 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         The true wind at the aircraft, m/s: steady, or one value per output step held over it
         (steady plus turbulence). Default calm.
     known_wind_mps : ndarray, shape (3,), optional
-        The wind the tracking law assumes in its flatness inversion (the known steady wind),
-        m/s. Default calm.
+        The wind the plan was made with (the planner's steady wind), m/s: the plan's airspeed,
+        on which ``speed_window_mps`` is centred, is its ground velocity minus it. Default
+        calm.
+    speed_window_mps : float, optional
+        Narrows the envelope protection's airspeed window to the plan's airspeed plus or minus
+        this, m/s (default ``inf``: the aircraft's limits only; the closed loop uses
+        :attr:`TrackingGains.speed_window_mps` in turbulence).
 
     Returns
     -------
@@ -695,20 +797,50 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         float(gains.position_per_s2), float(gains.velocity_per_s),
         _f64(aircraft.limits.input_low), _f64(aircraft.limits.input_high),
         kernels.cost_params(aircraft, None, wind_mps=known),
-        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs)
+        kernels.protect_params(aircraft, gains.envelope, 0.0), winds, states, inputs,
+        float(speed_window_mps))
     return states, inputs, x, u
 
 
 _f64 = kernels.carray
 
+
+def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64] | None,
+                   within_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The state and inputs a replan at ``t`` starts from in turbulence.
+
+    The plan's own state at ``t`` (through flatness in the wind told to the new plan, so the
+    new plan starts at the old one's ground position, velocity and acceleration) when the
+    aircraft is within ``within_m`` of it; else the aircraft's state and inputs.
+    """
+    plan = f.plan
+    i = round((t - plan.t0_s) / step_s)
+    smp = plan.samples
+    if not 0 <= i <= plan.grid.n_steps or plan.aircraft is None:
+        return f.x, f.u
+    p = smp.position_m[i]
+    if not float(np.linalg.norm(p - f.x[:3])) <= within_m:
+        return f.x, f.u
+    fs = flat_state(plan.aircraft, smp.velocity_mps[i], smp.acceleration_mps2[i],
+                    np.zeros(3) if wind is None else wind)
+    x, u = fs.state(p), fs.inputs()
+    lim = plan.aircraft.limits
+    if (not np.all(np.isfinite(x)) or not lim.speed_mps[0] <= x[5] <= lim.speed_mps[1]
+            or abs(x[3]) >= 0.5 * math.pi):
+        return f.x, f.u
+    return x, np.clip(u, lim.input_low, lim.input_high)
+
+
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
-            known_wind: NDArray[np.float64] | None) -> Plan:
-    """One replan; on an unexpected planner error keep flying the current plan."""
+            known_wind: NDArray[np.float64] | None, x: NDArray[np.float64],
+            u: NDArray[np.float64]) -> Plan:
+    """One replan from state ``x`` and inputs ``u``; on an unexpected planner error keep
+    flying the current plan."""
     start = time.perf_counter()
     extra = {} if known_wind is None else {"wind_mps": known_wind}
     plan = f.plan
     try:
-        new = f.planner.plan(f.x, t, f.reference, told, inputs=f.u, previous=plan,
+        new = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
                              allow_inside=True, **extra)
     except Exception as exc:  # the loop must not stop: degrade to the plan being flown
         if plan is None:
