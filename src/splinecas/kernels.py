@@ -1334,10 +1334,3 @@ def _warm_tracking() -> None:
                                 np.array([0.0, 13.4, 1.0]), seg, seg, seg, 0, 1, True, 0.2, 1,
                                 0.1, 0.1, np.zeros(3), np.ones(3) * 30, cost_params(ac), ps,
                                 winds, np.empty((1, 6)), np.empty((1, 3)), math.inf)
-
-
-def fly_segment_fast(*args: Any, **kwargs: Any):
-    """Deprecated alias of :func:`splinecas.simulation.fly_segment` (one implementation now)."""
-    from .simulation import fly_segment
-
-    return fly_segment(*args, **kwargs)

@@ -488,7 +488,6 @@ class Planner:
         self.compile_s = kernels.load("planner")
         if config.solver == "scipy-lbfgsb":
             self.compile_s += kernels.load("gradient")
-        self.uses_kernels = True  # kept for simulate(); there is one (compiled) code path
         self._every = round(config.candidate_step_s / config.step_s)
         self._fit_coarse = self.grid.fit_matrix(config.fit_velocity_weight_s, self._every,
                                                 config.fit_acceleration_weight_s2)
