@@ -10,6 +10,7 @@ states through its own objects, must give the same track and speed.
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import subprocess
 import sys
@@ -57,7 +58,8 @@ _SCRIPT = textwrap.dedent("""
 
 
 def test_adapter_gives_bluesky_simulators_own_mvp_resolution():
-    pytest.importorskip("bluesky", reason="bluesky-simulator (splinecas[peers]) not installed")
+    # no skip: the test extra installs splinecas[peers]; a missing BlueSky is a failure
+    assert importlib.util.find_spec("bluesky") is not None, "install splinecas[peers]"
     done = subprocess.run([sys.executable, "-c", _SCRIPT], capture_output=True, text=True,
                           timeout=900, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
