@@ -79,6 +79,8 @@ class ReferenceCost:
         self._lim_pct = 100.0 / (lim[:, 1] - lim[:, 0])
         self._lim_hi = lim[:, 1]
         self._zone_m = self.obstacle_radii_m[:, None] + self.config.obstacle_buffer_m
+        if problem.obstacle_margins_m is not None:  # the predictions' uncertainty margins
+            self._zone_m = self._zone_m + problem.obstacle_margins_m
         self._n = self.desired_position_m.shape[0]
         self.n_obstacles = problem.n_obstacles
         self.obstacle_margin_m = problem.obstacle_margin_m  # plain NumPy in the package too

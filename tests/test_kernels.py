@@ -186,14 +186,19 @@ def _problem(rng, n_obstacles, planner, waypoints=False):
     obstacles = []
     for _ in range(n_obstacles):
         k = rng.integers(50, len(t))
+        # every other one a predicted intruder: turning, with a growing uncertainty margin
+        predicted = {} if len(obstacles) % 2 == 0 else {
+            "turn_rate_rps": float(rng.uniform(-0.1, 0.1)),
+            "turn_for_s": float(rng.uniform(5, 60)), "margin_m": float(rng.uniform(0, 30)),
+            "margin_rate_mps": float(rng.uniform(0, 3)), "margin_cap_m": 80.0}
         obstacles.append(SphereObstacle(tuple(pos[k] + rng.normal(0, 150, 3)),
                                         float(rng.uniform(50, 250)),
-                                        tuple(rng.normal(0, 10, 3))))
+                                        tuple(rng.normal(0, 10, 3)), **predicted))
     field_ = ObstacleField.from_obstacles(obstacles)
     config = CostConfig(position_weight=rng.uniform(5e-5, 2e-4), obstacle_buffer_m=20.0,
                         heading_weight=rng.uniform(0.5, 2.0))
     return CostProblem(planner.aircraft, config, pos, vel, field_.centers_at(t),
-                       field_.radii_m)
+                       field_.radii_m, None, field_.margins_at(t))
 
 
 def _trajectories(rng, problem, batch):

@@ -203,6 +203,9 @@ class CostProblem:
         ground-relative; the limit terms and the terminal heading and flight path are those of
         the air velocity ``v - wind`` (the desired ones of ``v_desired - wind``, the crab that
         flies the reference's track).
+    obstacle_margins_m : ndarray, shape (K, N), optional
+        Uncertainty margins of the predictions on the grid, m (default none): the cost keeps
+        ``radius + margin + obstacle_buffer_m`` clear; :meth:`safety` measures to the radius.
     """
 
     aircraft: AircraftParams
@@ -212,6 +215,7 @@ class CostProblem:
     obstacle_centers_m: NDArray[np.float64]
     obstacle_radii_m: NDArray[np.float64]
     wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    obstacle_margins_m: NDArray[np.float64] | None = None
 
     @cached_property
     def params(self) -> kernels.CostParams:
@@ -236,13 +240,21 @@ class CostProblem:
         # again for read-only or strided inputs (ObstacleField's arrays are read-only)
         n = self.desired_position_m.shape[0]
         centers = np.array(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
-        zone = np.array(self.obstacle_radii_m, dtype=float) + self.config.obstacle_buffer_m
+        zone = np.empty(centers.shape[:2])
+        zone[:] = np.asarray(self.obstacle_radii_m, dtype=float)[:, None] + \
+            self.config.obstacle_buffer_m
+        if self.obstacle_margins_m is not None:
+            zone += np.asarray(self.obstacle_margins_m, dtype=float).reshape(zone.shape)
         return (self.limit_table, np.array(self.desired_position_m, dtype=float),
                 np.array(self.desired_velocity_mps, dtype=float), centers, zone)
 
     @cached_property
     def _radii(self) -> NDArray[np.float64]:
-        return np.array(self.obstacle_radii_m, dtype=float)
+        """The protection radii per obstacle and grid point (K, N), for the safety kernel."""
+        n = self.desired_position_m.shape[0]
+        return np.ascontiguousarray(np.broadcast_to(
+            np.asarray(self.obstacle_radii_m, dtype=float)[:, None],
+            (self.n_obstacles, n)))
 
     @property
     def n_obstacles(self) -> int:

@@ -651,7 +651,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
-            gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o]
+            gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o, k]
             if gap <= p.cut_obs:  # beyond it the penalty is below 1e-30
                 s_obs += _yukawa(gap, a_o, alpha_o, dmin_o, curv_o)[0]
     dh = _wrap(p.head_d - math.atan2(vy, vx))
@@ -663,6 +663,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
                gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs):
     """Cost of one trajectory on grid points 1..N (arrays (N, 3)).
 
+    ``centers`` (K, N, 3) are the obstacles' predicted centres and ``zone`` (K, N) the radius
+    the cost keeps clear of at each point (protection radius, uncertainty margin and buffer).
     ``mode`` 0: value only; 1: also the gradients into ``gp``, ``gv``, ``ga`` (N, 3); 2: also the
     per-point Gauss-Newton pieces for :func:`_gn_hessian`: Jacobians ``jvs``, ``jas`` (N, 5, 3),
     limit curvatures ``wlim`` (N, 5), obstacle curvatures ``wobs`` (K, N), the obstacles'
@@ -738,7 +740,7 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             dist = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-            if dist - zone[o] > p.cut_obs:  # the penalty is below 1e-30 there
+            if dist - zone[o, k] > p.cut_obs:  # the penalty is below 1e-30 there
                 if mode == 2:
                     wobs[o, k] = 0.0
                     wtan[o, k] = 0.0
@@ -746,7 +748,7 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
                     robs[o, k, 1] = 0.0
                     robs[o, k, 2] = 0.0
                 continue
-            y_o, s_o, c_o = _yukawa(dist - zone[o], p.a_obs, p.alpha_obs, p.dmin_obs,
+            y_o, s_o, c_o = _yukawa(dist - zone[o, k], p.a_obs, p.alpha_obs, p.dmin_obs,
                                     p.curv_obs)
             s_obs += y_o
             if mode >= 1:
@@ -795,7 +797,8 @@ def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
 
 
 def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
-    """:meth:`FastCost.safety`: the smallest zone margin and whether the limits hold."""
+    """:meth:`CostProblem.safety`: the smallest margin outside the zones ``radii`` (K, N) and
+    whether the limits hold."""
     margin = math.inf
     within = True
     for k in range(pos.shape[0]):
@@ -812,7 +815,7 @@ def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
-            margin = _minimum(margin, math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - radii[o])
+            margin = _minimum(margin, math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - radii[o, k])
     return margin, within
 
 
@@ -1297,12 +1300,12 @@ def _warm_planner() -> None:
     e = np.zeros((1, 3))
     e[0, 0] = 30.0
     c = np.zeros((1, 1, 3))
-    zone = np.zeros(1)
+    zone = np.zeros((1, 1))
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
     e2 = np.zeros((2, 3))
-    k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), zone, e2[None], e2[None], e2[None],
-                        1e-9)
+    k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[None],
+                        e2[None], e2[None], 1e-9)
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
                     np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
@@ -1318,7 +1321,7 @@ def _warm_gradient() -> None:
     e[0, 0] = 30.0
     need("_vg_kernel")(cost_params(aerosonde(), CostConfig()),
                        np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5]), e, e, np.zeros((1, 1, 3)),
-                       np.zeros(1), e, e, e, e.copy(), e.copy(), e.copy())
+                       np.zeros((1, 1)), e, e, e, e.copy(), e.copy(), e.copy())
 
 
 def _warm_tracking() -> None:

@@ -1,8 +1,19 @@
-"""Spherical obstacles and intruders: straight-line prediction and distances.
+"""Spherical obstacles and intruders: their predicted motion, uncertainty margins and distances.
 
 An obstacle is a sphere (its protection zone) whose centre moves in a straight line at constant
-velocity, ``center(t) = center_m + velocity_mps * t`` (the paper's straight projection; a static
-obstacle has zero velocity). It becomes known to the aircraft at ``appears_s`` (a pop-up).
+velocity, ``center(t) = center_m + velocity_mps * (t - epoch_s)`` (the paper's straight
+projection; a static obstacle has zero velocity). It becomes known to the aircraft at
+``appears_s`` (a pop-up).
+
+A *predicted* intruder (what a tracker hands the planner, :mod:`splinecas.world.prediction`)
+may also carry
+
+- a coordinated turn: its horizontal velocity turns at ``turn_rate_rps`` (counter-clockwise
+  positive, about +z) from ``epoch_s`` for ``turn_for_s`` seconds, then it flies straight on;
+- an uncertainty margin that grows with the prediction's age ``tau = t - epoch_s``:
+  ``margin(t) = min(margin_cap_m, sqrt(margin_m**2 + (margin_rate_mps * tau)**2))``. The
+  planner keeps ``radius + margin(t)`` (plus its buffer) clear; the zone itself stays
+  ``radius_m`` for every safety figure.
 :class:`ObstacleField` holds many obstacles as arrays so that distances over (obstacle, time)
 are computed in one vectorised expression, and indexes its static obstacles with a k-d tree
 (:class:`scipy.spatial.cKDTree`) so that a planner can keep only those near a trajectory
@@ -11,8 +22,9 @@ are computed in one vectorised expression, and indexes its static obstacles with
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -22,6 +34,10 @@ from numpy.typing import ArrayLike, NDArray
 from ._checks import real_number
 
 __all__ = ["ObstacleField", "SphereObstacle"]
+
+_PREDICTION = ("epoch_s", "turn_rate_rps", "turn_for_s", "margin_m", "margin_rate_mps",
+               "margin_cap_m")
+"""The prediction fields of :class:`SphereObstacle`, the columns of ObstacleField.prediction."""
 
 
 def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
@@ -47,6 +63,16 @@ class SphereObstacle:
         Time at which the obstacle becomes known, s (default 0: known from the start).
     id : str, optional
         Identifier used in outputs.
+    epoch_s : float, optional
+        Time at which ``center_m`` and ``velocity_mps`` hold, s (default 0).
+    turn_rate_rps : float, optional
+        Predicted horizontal turn rate from ``epoch_s``, rad/s (counter-clockwise positive;
+        default 0: straight).
+    turn_for_s : float, optional
+        How long the predicted turn lasts after ``epoch_s``, s (default inf).
+    margin_m, margin_rate_mps, margin_cap_m : float, optional
+        The uncertainty margin at ``epoch_s`` (m), its growth rate (m/s) and its cap (m)
+        (module notes; default 0, 0, inf: none).
     """
 
     center_m: tuple[float, float, float]
@@ -54,12 +80,28 @@ class SphereObstacle:
     velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     appears_s: float = 0.0
     id: str = "obstacle"
+    epoch_s: float = 0.0
+    turn_rate_rps: float = 0.0
+    turn_for_s: float = math.inf
+    margin_m: float = 0.0
+    margin_rate_mps: float = 0.0
+    margin_cap_m: float = math.inf
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center_m", _vector3("center_m", self.center_m))
         object.__setattr__(self, "velocity_mps", _vector3("velocity_mps", self.velocity_mps))
         object.__setattr__(self, "radius_m", real_number("radius_m", self.radius_m, positive=True))
         object.__setattr__(self, "appears_s", real_number("appears_s", self.appears_s))
+        object.__setattr__(self, "epoch_s", real_number("epoch_s", self.epoch_s))
+        object.__setattr__(self, "turn_rate_rps",
+                           real_number("turn_rate_rps", self.turn_rate_rps))
+        for name in ("turn_for_s", "margin_m", "margin_rate_mps", "margin_cap_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                    and value >= 0 and not math.isnan(value)):
+                raise ValueError(f"{name}: expected a non-negative number (inf allowed), "
+                                 f"got {value!r}")
+            object.__setattr__(self, name, float(value))
 
     @property
     def is_moving(self) -> bool:
@@ -67,9 +109,10 @@ class SphereObstacle:
         return any(v != 0.0 for v in self.velocity_mps)
 
     def center_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
-        """Centre position at times ``t_s``, m; shape ``(*shape(t_s), 3)``."""
-        t = np.asarray(t_s, dtype=float)[..., None]
-        return np.asarray(self.center_m) + np.asarray(self.velocity_mps) * t
+        """Predicted centre at times ``t_s``, m; shape ``(*shape(t_s), 3)``."""
+        t = np.asarray(t_s, dtype=float)
+        return ObstacleField.from_obstacles([self]).centers_at(t.reshape(-1))[0].reshape(
+            *t.shape, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,6 +133,9 @@ class ObstacleField:
         Times at which the obstacles become known, s.
     ids : tuple of str
         Identifiers.
+    prediction : ndarray, shape (K, 6), optional
+        Per obstacle ``epoch_s, turn_rate_rps, turn_for_s, margin_m, margin_rate_mps,
+        margin_cap_m`` (:class:`SphereObstacle`; default: straight from t = 0, no margin).
     """
 
     centers_m: NDArray[np.float64]
@@ -97,6 +143,15 @@ class ObstacleField:
     radii_m: NDArray[np.float64]
     appears_s: NDArray[np.float64]
     ids: tuple[str, ...]
+    prediction: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.prediction is None:
+            pred = np.zeros((len(self.ids), len(_PREDICTION)))
+            pred[:, _PREDICTION.index("turn_for_s")] = np.inf
+            pred[:, _PREDICTION.index("margin_cap_m")] = np.inf
+            pred.setflags(write=False)
+            object.__setattr__(self, "prediction", pred)
 
     @classmethod
     def from_obstacles(cls, obstacles: Iterable[SphereObstacle]) -> ObstacleField:
@@ -112,16 +167,20 @@ class ObstacleField:
             return arr
         return cls(stack([o.center_m for o in obs], 3), stack([o.velocity_mps for o in obs], 3),
                    stack([o.radius_m for o in obs], 0), stack([o.appears_s for o in obs], 0),
-                   tuple(o.id for o in obs))
+                   tuple(o.id for o in obs),
+                   stack([[getattr(o, name) for name in _PREDICTION] for o in obs],
+                         len(_PREDICTION)))
 
     def __len__(self) -> int:
         return len(self.ids)
 
     def obstacles(self) -> tuple[SphereObstacle, ...]:
         """The obstacles as :class:`SphereObstacle` objects."""
-        return tuple(SphereObstacle(tuple(c), float(r), tuple(v), float(a), i)
-                     for c, r, v, a, i in zip(self.centers_m, self.radii_m, self.velocities_mps,
-                                              self.appears_s, self.ids, strict=True))
+        return tuple(SphereObstacle(tuple(c), float(r), tuple(v), float(a), i,
+                                    *(float(x) for x in pred))
+                     for c, r, v, a, i, pred in zip(self.centers_m, self.radii_m,
+                                                    self.velocities_mps, self.appears_s,
+                                                    self.ids, self.prediction, strict=True))
 
     def known_at(self, t_s: float) -> ObstacleField:
         """The obstacles that have appeared by time ``t_s`` (``appears_s <= t_s``)."""
@@ -137,7 +196,8 @@ class ObstacleField:
             return out
         return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
                              pick(self.appears_s),
-                             tuple(i for i, k in zip(self.ids, keep, strict=True) if k))
+                             tuple(i for i, k in zip(self.ids, keep, strict=True) if k),
+                             pick(self.prediction))
 
     @cached_property
     def is_static(self) -> NDArray[np.bool_]:
@@ -204,9 +264,52 @@ class ObstacleField:
         return self if mask.all() else self._subset(mask)
 
     def centers_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
-        """Predicted centres at times ``t_s`` (N,), m; shape (K, N, 3)."""
+        """Predicted centres at times ``t_s`` (N,), m; shape (K, N, 3) (module notes).
+
+        A turn is an exact circular arc: after ``s = clip(t - epoch, 0, turn_for)`` of turning
+        at rate ``w`` the horizontal displacement is ``R(s) v_h`` with
+        ``R = [[sin(ws), cos(ws) - 1], [1 - cos(ws), sin(ws)]] / w``, and the velocity
+        ``v_h`` rotated by ``ws``; the vertical speed is kept.
+        """
         t = np.asarray(t_s, dtype=float).reshape(-1)
-        return self.centers_m[:, None, :] + self.velocities_mps[:, None, :] * t[None, :, None]
+        epoch = self.prediction[:, 0][:, None]
+        tau = t[None, :] - epoch                                            # (K, N)
+        out = self.centers_m[:, None, :] + self.velocities_mps[:, None, :] * tau[..., None]
+        turning = np.flatnonzero(self.prediction[:, 1] != 0.0)
+        if turning.size:
+            w = self.prediction[turning, 1][:, None]
+            s = np.clip(tau[turning], 0.0, self.prediction[turning, 2][:, None])
+            ws = w * s
+            sin, one_minus_cos = np.sin(ws), 2.0 * np.sin(0.5 * ws) ** 2  # exact for small ws
+            vx = self.velocities_mps[turning, 0][:, None]
+            vy = self.velocities_mps[turning, 1][:, None]
+            arc_x = (sin * vx - one_minus_cos * vy) / w
+            arc_y = (one_minus_cos * vx + sin * vy) / w
+            rest = tau[turning] - s                   # straight on after the turn (>= 0)
+            before = np.minimum(tau[turning], 0.0)    # straight back before the epoch (<= 0)
+            cos = np.cos(ws)
+            out[turning, :, 0] = (self.centers_m[turning, 0][:, None] + arc_x
+                                  + (cos * vx - sin * vy) * rest + vx * before)
+            out[turning, :, 1] = (self.centers_m[turning, 1][:, None] + arc_y
+                                  + (sin * vx + cos * vy) * rest + vy * before)
+        return out
+
+    def margins_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """Uncertainty margins at times ``t_s`` (N,), m; shape (K, N) (module notes)."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        pred = self.prediction
+        tau = np.maximum(t[None, :] - pred[:, 0][:, None], 0.0)
+        grown = np.hypot(pred[:, 3][:, None], pred[:, 4][:, None] * tau)
+        return np.minimum(grown, pred[:, 5][:, None])
+
+    @property
+    def max_margin_m(self) -> float:
+        """The largest uncertainty margin any obstacle can reach, m (0 without obstacles)."""
+        if not len(self):
+            return 0.0
+        pred = self.prediction
+        reach = np.where(pred[:, 4] > 0.0, pred[:, 5], np.minimum(pred[:, 3], pred[:, 5]))
+        return float(reach.max())
 
     def center_distance_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
         """Distance from each point to each obstacle's centre at the point's time.

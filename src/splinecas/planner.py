@@ -659,7 +659,8 @@ class Planner:
                  field_: ObstacleField, wind: NDArray[np.float64]) -> CostProblem:
         """The replan's cost on grid ``rows`` (the full grid: rows 1..N)."""
         return CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
-                           field_.centers_at(t_abs[rows]), field_.radii_m, wind)
+                           field_.centers_at(t_abs[rows]), field_.radii_m, wind,
+                           field_.margins_at(t_abs[rows]) if field_.max_margin_m > 0 else None)
 
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
               field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
@@ -680,7 +681,7 @@ class Planner:
         if int(np.count_nonzero(field_.is_static)) <= CULL_ABOVE:
             return self._plan_on(x, t0, reference, field_, u, previous, wind, start)
         cfg = self.config
-        cutoff = cfg.cost.obstacle_buffer_m + cfg.cost.obstacle_cutoff_m()
+        cutoff = cfg.cost.obstacle_buffer_m + cfg.cost.obstacle_cutoff_m() + field_.max_margin_m
         every = max(1, round(2.0 / self.grid.step_s))  # probe points every 2 s
         probes = [x[None, :3], reference.sample(t0 + self.grid.t_s[::every])[0]]
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
