@@ -494,7 +494,8 @@ def test_condition_encounters_export_to_files_that_reproduce_them(name, tmp_path
         data = enc.data
         if cfg.turn_rate_deg_s[1] > 0:
             (seg,) = data["obstacles"][0]["manoeuvres"]
-            assert abs(seg["turn_rate_deg_s"]) == cfg.turn_rate_deg_s[0]
+            lo, hi = cfg.turn_rate_deg_s
+            assert lo <= abs(seg["turn_rate_deg_s"]) <= hi
             tca = enc.threats[0].tca_s
             assert tca - 40.0 - 1e-9 <= seg["start_s"] <= tca - 5.0 + 1e-9 or seg["start_s"] == 0
             assert seg["start_s"] + seg["duration_s"] == pytest.approx(data["duration_s"])

@@ -21,7 +21,7 @@ from splinecas.scenario import parse_scenario
 from splinecas.simulation import simulate
 from splinecas.world.motion import IntruderMotion, Manoeuvre, RecordedTrack
 from splinecas.world.surveillance import Surveillance, SurveillanceSettings
-from splinecas.world.tracking import Tracker
+from splinecas.world.tracking import Tracker, TrackerSettings, transition
 from splinecas.world.wind import (
     FT,
     KNOT,
@@ -173,19 +173,25 @@ def test_a_stream_is_reproducible_and_its_errors_do_not_depend_on_the_observer()
 # ------------------------------------------------------------------------------- tracking
 
 def test_tracker_is_exact_on_perfect_reports_and_filters_noisy_ones():
-    perfect = Tracker(SurveillanceSettings())
+    perfect = Tracker(SurveillanceSettings(), TrackerSettings.constant_velocity())
+    imm = Tracker(SurveillanceSettings())
     stream = Surveillance(SurveillanceSettings(), np.random.default_rng(0))
     for r in stream.reports(20.0, _straight, _observer_at_origin):
         perfect.update(r)
+        imm.update(r)
     est = perfect.estimate(25.0)
     assert np.allclose(est.position_m, _straight(25.0)[0], atol=1e-2)
     assert np.allclose(est.velocity_mps, _straight(25.0)[1], atol=1e-3)
+    # the bank keeps a little weight on the turns: 5.5 s ahead that moves the mean by cm
+    est = imm.estimate(25.0)
+    assert np.allclose(est.position_m, _straight(25.0)[0], atol=0.5)
+    assert est.mode_probabilities[0] > 0.9
 
     settings = SurveillanceSettings(position_sigma_m=30.0, altitude_sigma_m=20.0,
                                     velocity_sigma_mps=3.0, latency_s=0.5)
     errors = []
     for seed in range(40):
-        tracker = Tracker(settings, accel_psd_m2ps3=0.01)
+        tracker = Tracker(settings, TrackerSettings.constant_velocity(accel_psd_m2ps3=0.01))
         stream = Surveillance(settings, np.random.default_rng(seed))
         for r in stream.reports(30.0, _straight, _observer_at_origin):
             tracker.update(r)
@@ -196,8 +202,60 @@ def test_tracker_is_exact_on_perfect_reports_and_filters_noisy_ones():
     assert Tracker(settings).estimate(1.0) is None                # nothing before a report
 
 
+def _turning(t):
+    """A target flying a 3 deg/s left turn from t = 10 s (25 m/s), in closed form."""
+    t = np.asarray(t, dtype=float)
+    w, v = math.radians(3.0), 25.0
+    s = np.clip(t - 10.0, 0.0, None)
+    x = np.where(t < 10.0, v * t, 10.0 * v + v * np.sin(w * s) / w)
+    y = np.where(t < 10.0, 0.0, v * (1.0 - np.cos(w * s)) / w)
+    pos = np.stack([x, y, np.full_like(x, 1000.0)], -1)
+    vel = np.stack([v * np.cos(w * s), v * np.sin(w * s), 0.0 * x], -1)
+    return pos, vel
+
+
+def test_imm_tracker_finds_the_turn_and_predicts_along_it():
+    settings = SurveillanceSettings(position_sigma_m=15.0, altitude_sigma_m=10.0,
+                                    velocity_sigma_mps=1.5, latency_s=0.5)
+    rate_err, imm_err, cv_err = [], [], []
+    for seed in range(20):
+        imm = Tracker(settings)
+        cv = Tracker(settings, TrackerSettings.constant_velocity())
+        stream = Surveillance(settings, np.random.default_rng(seed))
+        for r in stream.reports(30.0, _turning, _observer_at_origin):
+            imm.update(r)
+            cv.update(r)
+        est = imm.estimate(30.0)
+        rate_err.append(math.degrees(est.turn_rate_rps) - 3.0)
+        assert est.mode_probabilities.shape == (5,)
+        assert est.mode_probabilities.sum() == pytest.approx(1.0)
+        truth = _turning(30.0)[0]
+        imm_err.append(np.linalg.norm(est.position_m - truth))
+        cv_err.append(np.linalg.norm(cv.estimate(30.0).position_m - truth))
+    assert abs(np.median(rate_err)) < 1.0          # 3 deg/s found to within 1 deg/s
+    assert np.median(imm_err) < np.median(cv_err)  # the CV filter lags the turn
+    # on a straight target the bank stays on the constant-velocity model
+    imm = Tracker(settings)
+    stream = Surveillance(settings, np.random.default_rng(1))
+    for r in stream.reports(30.0, _straight, _observer_at_origin):
+        imm.update(r)
+    assert abs(math.degrees(imm.estimate(30.0).turn_rate_rps)) < 1.0
+
+
+def test_turn_transition_is_the_exact_arc():
+    w, dt = math.radians(6.0), 7.0
+    x0 = np.array([10.0, -5.0, 900.0, 20.0, 10.0, 1.5])
+    t = np.linspace(0.0, dt, 2)
+    sol = scipy.integrate.solve_ivp(
+        lambda _t, y: [y[3], y[4], y[5], -w * y[4], w * y[3], 0.0], (0.0, dt), x0,
+        t_eval=t, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(transition(dt, w) @ x0, sol.y[:, -1], rtol=1e-8, atol=1e-6)
+    np.testing.assert_allclose(transition(dt, 0.0) @ x0,
+                               np.r_[x0[:3] + dt * x0[3:], x0[3:]], atol=1e-12)
+
+
 def test_a_track_without_reports_is_dropped_after_coasting():
-    tracker = Tracker(SurveillanceSettings(), coast_s=5.0)
+    tracker = Tracker(SurveillanceSettings(), TrackerSettings(coast_s=5.0))
     stream = Surveillance(SurveillanceSettings(), np.random.default_rng(0))
     for r in stream.reports(3.0, _straight, _observer_at_origin):
         tracker.update(r)

@@ -14,8 +14,10 @@ or the small mismatch between a spline and the integrated dynamics).
 The planner runs every ``replan_s`` and also at once when an obstacle becomes known (a pop-up):
 the plan being flown was made without it and may pass through it, and waiting up to
 ``replan_s`` (300 m at 30 m/s) could leave too little room to avoid it. An obstacle is unknown
-before its ``appears_s``. The loop never raises once started: a planner failure keeps the
-current plan and is recorded in the replan's status.
+before its ``appears_s``. Between replans the aircraft checks its plan against the latest
+prediction of every moving target (:mod:`splinecas.world.prediction`) and replans at once when
+the plan no longer keeps clear of it (a ``"conflict"`` replan). The loop never raises once
+started: a planner failure keeps the current plan and is recorded in the replan's status.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -38,6 +40,7 @@ from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
 from .world.motion import IntruderMotion, Motion
+from .world.prediction import PredictionSettings, predict_exact, predict_track
 from .world.surveillance import ReportLog, Surveillance
 from .world.tracking import Tracker
 from .world.traffic import TrafficAircraft, pair_radius_m
@@ -70,7 +73,8 @@ class ReplanRecord:
     iterations : int
         Solver iterations.
     reason : str
-        ``"initial"``, ``"periodic"`` or ``"pop-up"`` (an obstacle or track became known).
+        ``"initial"``, ``"periodic"``, ``"pop-up"`` (an obstacle or track became known) or
+        ``"conflict"`` (the plan flown no longer kept clear of the latest prediction).
     error : str or None, optional
         The planner's error when it raised (the plan being flown was kept), else None.
     """
@@ -152,9 +156,10 @@ class Reported:
         (R, 3), ``velocity_mps`` (R, 3). Empty without a ``surveillance`` section.
     told : tuple of ObstacleField
         At each replan (same order as the replans), the obstacles handed to the planner: the
-        static obstacles known then, and for each moving obstacle or aircraft its track
-        estimate (or, without surveillance, its true current state) as a straight-line
-        obstacle, ``centers_at(t)`` being the told position at time ``t``.
+        static obstacles known then, and for each moving obstacle or aircraft its prediction
+        from its track (or, without surveillance, from its true current state): straight or
+        turning, with its uncertainty margin (:mod:`splinecas.world.prediction`);
+        ``centers_at(t)`` is the predicted position at time ``t``.
     """
 
     reports: dict[str, dict[str, NDArray[np.float64]]] = field(default_factory=dict)
@@ -459,6 +464,15 @@ class _Flyer:
         self.logs: dict[str, ReportLog] = {}
         self.fly = fly_segment
         self.wind_estimate = WindEstimate(wind.steady_mps)
+        self.last_check = 0
+        self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
+
+    def own_error_m(self, k: int, window_steps: int) -> float:
+        """RMS distance from the plan flown over the last ``window_steps`` steps before k, m."""
+        if k <= 0:
+            return 0.0
+        err = self.plan_errors[max(0, k - window_steps):k]
+        return float(math.sqrt(np.mean(err * err)))
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -492,7 +506,8 @@ def _motion_state_at(motion: Motion):
 def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
              gains: TrackingGains | None = None,
              progress: Callable[[float], None] | None = None,
-             keep_plans: bool = True) -> SimulationResult:
+             keep_plans: bool = True,
+             prediction: PredictionSettings | None = None) -> SimulationResult:
     """Fly a scenario in closed loop with receding-horizon replanning.
 
     The world (``docs/world.md``): obstacles move as the scenario says (straight,
@@ -500,8 +515,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     ``traffic`` aircraft) is told of the moving obstacles and of the other aircraft through
     the ``surveillance`` section (a constant-velocity Kalman track per target), or exactly
     (true current position and velocity at each replan) without one; static obstacles are
-    known exactly from ``appears_s``. The ``wind`` moves every aircraft; the planner is told
-    the steady part. All aircraft are flown in lock-step on the output grid.
+    known exactly from ``appears_s``. Tracks become predicted obstacles (straight or turning,
+    with uncertainty margins) as ``prediction`` says, and the aircraft replans when its plan
+    no longer keeps clear of the latest prediction. The ``wind`` moves every aircraft; the
+    planner is told the steady part. All aircraft are flown in lock-step on the output grid.
 
     Parameters
     ----------
@@ -516,6 +533,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         Called with the completed fraction (0..1) after each of the ownship's replans.
     keep_plans : bool
         Keep every plan flown in the result (for drawing).
+    prediction : PredictionSettings, optional
+        Tracker, predictions, margins and replan triggers (default
+        :class:`~splinecas.world.prediction.PredictionSettings`; ``PRESETS["baseline"]`` is the
+        constant-velocity filter with straight predictions, no margins and no triggers).
 
     Returns
     -------
@@ -530,10 +551,18 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                       "rules of the air yet; every aircraft avoids as if it had to give way",
                       UserWarning, stacklevel=2)
     gains = gains or TrackingGains()
+    if prediction is None:
+        prediction = PredictionSettings()
+    elif not isinstance(prediction, PredictionSettings):
+        raise ValueError(f"prediction: expected PredictionSettings, got "
+                         f"{type(prediction).__name__}")
     config = planner_config or planner_config_for(scenario)
     step = config.step_s
     n_out = round(scenario.duration_s / step)
     replan_every = max(1, round(scenario.planner.replan_s / step))
+    check_every = (n_out + 1 if prediction.monitor_s is None
+                   else max(1, round(prediction.monitor_s / step)))
+    error_window = max(1, round(prediction.own_error_window_s / step))
     t_out = np.arange(n_out + 1) * step
     sur = scenario.surveillance
     wind_settings = scenario.wind
@@ -599,7 +628,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 if tg.moving:
                     f.streams[tg.id] = Surveillance(
                         sur, np.random.default_rng([sur.seed, f.index, j]), tg.appears_s)
-                    f.trackers[tg.id] = Tracker(sur)
+                    f.trackers[tg.id] = Tracker(sur, prediction.tracker)
                     f.logs[tg.id] = ReportLog()
 
     # Steps at which something becomes known without surveillance (appears_s), and at which
@@ -620,25 +649,45 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 if (f.trackers[tg.id].alive(t) if tg.moving and sur is not None
                     else tg.appears_s <= t + _TINY)}
 
-    def told_field(f: _Flyer, t: float) -> ObstacleField:
+    def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
+        own = prediction.own_margin_m(f.own_error_m(k, error_window))
         for tg, radius in flyer_targets[f.index]:
             if tg.moving and sur is not None:
                 est = f.trackers[tg.id].estimate(t)
                 if est is None:
                     continue
-                p, v = est.position_m, est.velocity_mps
+                told.append(predict_track(est, radius, tg.id, tg.appears_s, prediction, own))
             elif tg.appears_s > t + _TINY:
                 continue
-            elif tg.obstacle is not None:
-                told.append(tg.obstacle)
-                continue
+            elif tg.obstacle is not None:  # known exactly, straight: the scenario's own
+                told.append(tg.obstacle if own <= 0.0 else
+                            replace(tg.obstacle, margin_m=own, margin_cap_m=own))
             else:
                 p, v = tg.state_at(t)
-            told.append(SphereObstacle(tuple(np.asarray(p) - np.asarray(v) * t), radius,
-                                       tuple(v), min(tg.appears_s, t), tg.id))
+                window = prediction.exact_turn_window_s
+                earlier = tg.state_at(t - window)[1] if t - window >= tg.appears_s else None
+                told.append(predict_exact(np.asarray(p), np.asarray(v), earlier, t, radius,
+                                          tg.id, tg.appears_s, prediction, own))
         return ObstacleField.from_obstacles(told)
+
+    def in_conflict(f: _Flyer, t: float, k: int) -> bool:
+        """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
+        prediction of a moving target (static ones are known exactly)."""
+        told = told_field(f, t, k)
+        moving = ~told.is_static
+        if not moving.any():
+            return False
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        if i0 > plan.grid.n_steps:
+            return False
+        told = told.subset(moving)
+        times = plan.t0_s + plan.grid.t_s[i0:]
+        gap = (told.surface_distance_m(plan.samples.position_m[i0:], times)
+               - told.margins_at(times))
+        return bool(gap.min() < prediction.replan_margin_m)
 
     k = 0
     while k <= n_out:
@@ -660,10 +709,14 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 reason = "pop-up"
             elif k - f.last_replan >= replan_every:
                 reason = "periodic"
+            elif k - max(f.last_check, f.last_replan) >= check_every:
+                f.last_check = k
+                if in_conflict(f, t, k):
+                    reason = "conflict"
             f.known = known
             if reason is None:
                 continue
-            told = told_field(f, t)
+            told = told_field(f, t, k)
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
                 wind_told = f.wind_estimate.mps.copy()
@@ -679,6 +732,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 progress(t / max(scenario.duration_s, 1e-9))
         # Fly every aircraft until the next replan, appearance, report or the end.
         k_end = min([f.last_replan + replan_every for f in flyers]
+                    + [max(f.last_check, f.last_replan) + check_every for f in flyers]
                     + [n_out + 1, next_report_step(k)] + [p for p in appear_steps if p > k])
         for f in flyers:
             plan = f.plan
@@ -699,6 +753,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                                          k_end <= n_out, gains, step)
             f.states[k:k_end] = seg_states
             f.inputs[k:k_end] = seg_inputs
+            rows = np.minimum(np.arange(i0, i0 + n), plan.grid.n_steps)
+            f.plan_errors[k:k_end] = np.linalg.norm(seg_states[:, :3]
+                                                    - plan.samples.position_m[rows], axis=1)
             if windy:
                 f.wind_estimate.update(f.winds[k:k_end], step, gains.wind_estimate_s)
         k = k_end

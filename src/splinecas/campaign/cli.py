@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from ..world.prediction import PRESETS
 from .encounters import CONDITIONS
 
 __all__ = ["add_parser", "main", "run"]
@@ -140,6 +141,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "+ 40 s)")
     g.add_argument("--horizon-s", type=_positive_float, default=None, metavar="T",
                    help="planner horizon written into the scenarios, s (default 100)")
+    g.add_argument("--prediction", default=None, metavar="NAME", choices=sorted(PRESETS),
+                   help="tracker, prediction, margins and replan triggers of the equipped "
+                        "runs: " + ", ".join(PRESETS) + " (default full; baseline: the "
+                        "constant-velocity filter, straight predictions, no margins, no "
+                        "triggers)")
     g.add_argument("--max-iterations", type=_non_negative_int, default=None, metavar="K",
                    help="planner solver iteration budget for the equipped runs (default: the "
                         "planner's)")
@@ -188,6 +194,8 @@ def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     overrides = dict(base.planner_overrides) if base is not None else {}
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
+    if args.prediction is not None:
+        overrides["prediction"] = args.prediction
     if base is not None and args.scenarios is None:
         return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
                                base.digests)
@@ -225,6 +233,8 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
     overrides = dict(base.planner_overrides) if base is not None else {}
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
+    if args.prediction is not None:
+        overrides["prediction"] = args.prediction
     n = args.n if args.n is not None else (base.n if base is not None else DEFAULT_N)
     seed = args.seed if args.seed is not None else (base.seed if base is not None
                                                     else DEFAULT_SEED)

@@ -468,6 +468,30 @@ def _scenario_columns(scenario: Any) -> dict[str, Any]:
     return out
 
 
+def fly_equipped(scenario: Any, planner_overrides: Mapping[str, Any] | None = None) -> Any:
+    """The equipped closed-loop run of a campaign row.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to fly.
+    planner_overrides : mapping, optional
+        :class:`splinecas.planner.PlannerConfig` fields, and ``prediction``: the name of a
+        :data:`splinecas.world.prediction.PRESETS` entry (default ``full``).
+
+    Returns
+    -------
+    SimulationResult
+    """
+    from ..simulation import planner_config_for, simulate
+    from ..world.prediction import PRESETS
+
+    overrides = dict(planner_overrides or {})
+    prediction = PRESETS[overrides.pop("prediction", "full")]
+    config = planner_config_for(scenario, **overrides)
+    return simulate(scenario, planner_config=config, keep_plans=False, prediction=prediction)
+
+
 def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | None = None
                       ) -> dict[str, Any]:
     """Fly a scenario with and without avoidance and measure both against the truth.
@@ -477,17 +501,15 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
     scenario : Scenario
         What to fly.
     planner_overrides : mapping, optional
-        :class:`splinecas.planner.PlannerConfig` fields to override for the equipped run.
+        :class:`splinecas.planner.PlannerConfig` fields to override for the equipped run, and
+        ``prediction`` (:func:`fly_equipped`).
 
     Returns
     -------
     dict
         The measured columns of a row (not rounded; identity columns absent).
     """
-    from ..simulation import planner_config_for, simulate
-
-    config = planner_config_for(scenario, **dict(planner_overrides or {}))
-    result = simulate(scenario, planner_config=config, keep_plans=False)
+    result = fly_equipped(scenario, planner_overrides)
     t = np.asarray(result.t_s, dtype=float)
     truth = truth_tracks(result)
     row: dict[str, Any] = {}

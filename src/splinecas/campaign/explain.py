@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate import fly_equipped, separation_metrics, truth_tracks, unequipped_tracks
 from .evaluate import sample_at as _interp
-from .evaluate import separation_metrics, truth_tracks, unequipped_tracks
 
 __all__ = ["explain_encounter", "format_explanation"]
 
@@ -42,10 +42,7 @@ def explain_encounter(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
         ``prediction_error_at_cpa_m`` (the replan's straight-line prediction at the time of the
         closest approach vs the truth), and ``own_position_m``.
     """
-    from ..simulation import planner_config_for, simulate
-
-    config = planner_config_for(scenario, **dict(planner_overrides or {}))
-    result = simulate(scenario, planner_config=config, keep_plans=False)
+    result = fly_equipped(scenario, planner_overrides)
     t = np.asarray(result.t_s, dtype=float)
     truth = truth_tracks(result)
     equipped = separation_metrics(t, result.position_m, truth)

@@ -118,13 +118,18 @@ class WorkerDiedError(CampaignError):
 # what a campaign is
 
 def _check_overrides(overrides: Any) -> tuple[tuple[str, Any], ...]:
-    """Planner overrides as sorted ``(name, value)`` pairs of known PlannerConfig fields."""
+    """Planner overrides as sorted ``(name, value)`` pairs of known PlannerConfig fields (and
+    ``prediction``: the name of a :data:`splinecas.world.prediction.PRESETS` entry)."""
     items = overrides.items() if isinstance(overrides, Mapping) else overrides
     pairs = tuple(sorted((str(k), v) for k, v in items))
     if pairs:
         from ..planner import PlannerConfig
+        from ..world.prediction import PRESETS
 
-        known = set(PlannerConfig.__dataclass_fields__)
+        known = set(PlannerConfig.__dataclass_fields__) | {"prediction"}
+        for k, v in pairs:
+            if k == "prediction" and v not in PRESETS:
+                raise ValueError(f"prediction: expected one of {', '.join(PRESETS)}, got {v!r}")
         unknown = [k for k, _ in pairs if k not in known]
         if unknown:
             raise ValueError(f"planner_overrides: unknown PlannerConfig fields "

@@ -1,0 +1,217 @@
+"""From tracks to what the planner avoids: predicted paths, uncertainty margins, replan triggers.
+
+A track (:class:`~splinecas.world.tracking.TrackEstimate`, or the exact state without
+surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereObstacle`):
+
+- **Path.** Straight at the estimated velocity, or, when the estimated turn rate is at least
+  ``min_turn_rate_deg_s``, a coordinated turn at that rate until the heading has changed by
+  ``turn_heading_change_deg`` (then straight on): a pilot turns onto a new heading, and a turn
+  predicted for the whole horizon would bring the intruder back round in a circle. Without
+  surveillance the turn rate is the exact velocity's rotation over the last
+  ``exact_turn_window_s`` (what a tracker fed by perfect reports would find).
+- **Margin.** ``margin_sigmas`` times the track's 1-sigma horizontal position error at the
+  replan time, growing at ``margin_sigmas`` times its velocity error (m/s) with the
+  prediction's age, capped at ``margin_cap_m`` (:class:`~splinecas.obstacles.ObstacleField`,
+  module notes). The planner keeps ``radius + margin`` (plus its buffer) clear. Exact knowledge
+  has no margin. In turbulence the aircraft's own recent distance from its plan (RMS over
+  ``own_error_window_s``) times ``own_error_sigmas`` is added to every margin: the buffer must
+  cover how far the aircraft can be blown off the plan it flies. An RMS below
+  ``own_error_floor_m`` (calm air: centimetres) adds nothing; the planner's buffer covers it.
+- **Replan triggers** (``monitor_s``): between periodic replans the aircraft checks, every
+  ``monitor_s``, the plan it flies against the latest prediction:
+  if the plan's smallest margin outside ``radius + margin`` over the rest of the plan falls
+  below ``replan_margin_m``, it replans at once (reason ``"conflict"``). A replan costs
+  milliseconds; waiting up to ``replan_s`` for the next periodic one is what let a turn that
+  began just after a replan go unseen.
+
+:data:`PRESETS` names the configurations of the ablation: ``baseline`` (the constant-velocity
+filter, straight projections, no margin, no triggers: the planner as it was), each ingredient
+alone, and ``full`` (the default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .._checks import real_number
+from ..obstacles import SphereObstacle
+from .tracking import TrackerSettings, TrackEstimate
+
+__all__ = ["PRESETS", "PredictionSettings", "predict_exact", "predict_track", "wrap_angle"]
+
+
+@dataclass(frozen=True)
+class PredictionSettings:
+    """How tracks are turned into predicted obstacles and when the aircraft replans.
+
+    Parameters
+    ----------
+    tracker : TrackerSettings
+        The estimator's model bank (default: the IMM of constant velocity and +-3, +-6 deg/s
+        turns).
+    predict_turns : bool
+        Predict an estimated turn as an arc (else every prediction is straight).
+    min_turn_rate_deg_s : float
+        Estimated turn rates below this are predicted straight, deg/s.
+    turn_heading_change_deg : float
+        A predicted turn lasts until the heading has changed by this much, deg.
+    exact_turn_window_s : float
+        Without surveillance, the turn rate is measured over this window, s.
+    margin_sigmas : float
+        Multiplier of the track's position and velocity sigmas in the margin (0: no margin).
+    margin_cap_m : float
+        The largest margin, m.
+    own_error_sigmas : float
+        Multiplier of the aircraft's own RMS distance from its plan, added to every margin in
+        turbulence (0: none).
+    own_error_window_s : float
+        Window of that RMS, s.
+    own_error_floor_m : float
+        An RMS below this adds nothing, m.
+    monitor_s : float or None
+        Check the plan against the latest prediction this often, s (None: periodic and pop-up
+        replans only).
+    replan_margin_m : float
+        Replan when the plan's predicted margin falls below this, m.
+    """
+
+    tracker: TrackerSettings = field(default_factory=TrackerSettings)
+    predict_turns: bool = True
+    min_turn_rate_deg_s: float = 0.75
+    turn_heading_change_deg: float = 90.0
+    exact_turn_window_s: float = 1.0
+    margin_sigmas: float = 2.0
+    margin_cap_m: float = 150.0
+    own_error_sigmas: float = 2.0
+    own_error_window_s: float = 20.0
+    own_error_floor_m: float = 2.0
+    monitor_s: float | None = 1.0
+    replan_margin_m: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.tracker, TrackerSettings):
+            raise ValueError(f"tracker: expected TrackerSettings, got "
+                             f"{type(self.tracker).__name__}")
+        if not isinstance(self.predict_turns, bool):
+            raise ValueError(f"predict_turns: expected True or False, got "
+                             f"{self.predict_turns!r}")
+        for name in ("min_turn_rate_deg_s", "margin_sigmas", "margin_cap_m",
+                     "own_error_sigmas", "own_error_floor_m", "replan_margin_m"):
+            real_number(name, getattr(self, name), non_negative=True)
+        for name in ("turn_heading_change_deg", "exact_turn_window_s", "own_error_window_s"):
+            real_number(name, getattr(self, name), positive=True)
+        if self.monitor_s is not None:
+            real_number("monitor_s", self.monitor_s, positive=True)
+
+    def own_margin_m(self, rms_error_m: float) -> float:
+        """The margin for the aircraft's own RMS distance from its plan, m (module notes)."""
+        if rms_error_m < self.own_error_floor_m:
+            return 0.0
+        return self.own_error_sigmas * rms_error_m
+
+
+PRESETS: dict[str, PredictionSettings] = {
+    "baseline": PredictionSettings(TrackerSettings.constant_velocity(), predict_turns=False,
+                                   margin_sigmas=0.0, own_error_sigmas=0.0, monitor_s=None),
+}
+_BASE = PRESETS["baseline"]
+PRESETS.update({
+    "estimator": replace(_BASE, tracker=TrackerSettings()),
+    "margins": replace(_BASE, margin_sigmas=2.0, own_error_sigmas=2.0),
+    "turns": replace(_BASE, tracker=TrackerSettings(), predict_turns=True),
+    "triggers": replace(_BASE, monitor_s=1.0),
+    "full": PredictionSettings(),
+})
+"""Named configurations: ``baseline`` (the planner as it was), one ingredient each
+(``estimator``: the IMM instead of the constant-velocity filter; ``margins``; ``turns``: the IMM
+and turning predictions; ``triggers``: replans when the picture changes) and ``full``."""
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """An angle wrapped to [-pi, pi), rad."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _turn(settings: PredictionSettings, rate_rps: float) -> tuple[float, float]:
+    """(turn rate, turn duration) of the prediction for an estimated rate."""
+    if not settings.predict_turns or abs(rate_rps) < math.radians(settings.min_turn_rate_deg_s):
+        return 0.0, math.inf
+    return rate_rps, math.radians(settings.turn_heading_change_deg) / abs(rate_rps)
+
+
+def predict_track(estimate: TrackEstimate, radius_m: float, ident: str, appears_s: float,
+                  settings: PredictionSettings, extra_margin_m: float = 0.0) -> SphereObstacle:
+    """The predicted obstacle of a track (module notes).
+
+    Parameters
+    ----------
+    estimate : TrackEstimate
+        The track's estimate at the replan time (its ``t_s`` is the prediction's epoch).
+    radius_m : float
+        The protection radius, m.
+    ident : str
+        The obstacle's id.
+    appears_s : float
+        When it became known, s.
+    settings : PredictionSettings
+        The prediction.
+    extra_margin_m : float, optional
+        Added to the margin at the epoch (the aircraft's own tracking error), m.
+
+    Returns
+    -------
+    SphereObstacle
+    """
+    rate, lasts = _turn(settings, estimate.turn_rate_rps)
+    k = settings.margin_sigmas
+    cov = estimate.covariance
+    sigma_p = _horizontal_sigma(cov[:2, :2])
+    sigma_v = _horizontal_sigma(cov[3:5, 3:5])
+    return SphereObstacle(tuple(estimate.position_m), radius_m, tuple(estimate.velocity_mps),
+                          min(appears_s, estimate.t_s), ident, estimate.t_s, rate, lasts,
+                          k * sigma_p + extra_margin_m, k * sigma_v,
+                          max(settings.margin_cap_m, extra_margin_m))
+
+
+def predict_exact(position_m: NDArray[np.float64], velocity_mps: NDArray[np.float64],
+                  earlier_velocity_mps: NDArray[np.float64] | None, t_s: float, radius_m: float,
+                  ident: str, appears_s: float, settings: PredictionSettings,
+                  extra_margin_m: float = 0.0) -> SphereObstacle:
+    """The predicted obstacle of an exactly known moving target (no surveillance).
+
+    Parameters
+    ----------
+    position_m, velocity_mps : ndarray, shape (3,)
+        The true position (m) and velocity (m/s) at ``t_s``.
+    earlier_velocity_mps : ndarray, shape (3,) or None
+        The true velocity ``settings.exact_turn_window_s`` earlier (None: not known, straight).
+    t_s : float
+        The time, s (the prediction's epoch).
+    radius_m, ident, appears_s, settings, extra_margin_m
+        As :func:`predict_track`.
+
+    Returns
+    -------
+    SphereObstacle
+    """
+    rate = 0.0
+    if earlier_velocity_mps is not None:
+        a = math.atan2(earlier_velocity_mps[1], earlier_velocity_mps[0])
+        b = math.atan2(velocity_mps[1], velocity_mps[0])
+        if math.hypot(velocity_mps[0], velocity_mps[1]) > 1e-6:
+            rate = wrap_angle(b - a) / settings.exact_turn_window_s
+    rate, lasts = _turn(settings, rate)
+    return SphereObstacle(tuple(position_m), radius_m, tuple(velocity_mps), min(appears_s, t_s),
+                          ident, t_s, rate, lasts, extra_margin_m, 0.0,
+                          max(extra_margin_m, 0.0))
+
+
+def _horizontal_sigma(block: NDArray[np.float64]) -> float:
+    """Square root of the largest eigenvalue of a symmetric 2 x 2 covariance block."""
+    a, b, d = float(block[0, 0]), 0.5 * float(block[0, 1] + block[1, 0]), float(block[1, 1])
+    top = 0.5 * (a + d) + math.sqrt(max(0.25 * (a - d) ** 2 + b * b, 0.0))
+    return math.sqrt(max(top, 0.0))
