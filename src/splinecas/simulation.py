@@ -478,6 +478,28 @@ class _Flyer:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
 
 
+_PLANNERS: dict[tuple[AircraftParams, PlannerConfig], Planner] = {}
+_MAX_PLANNERS = 8
+
+
+def shared_planner(aircraft: AircraftParams, config: PlannerConfig) -> Planner:
+    """The process's :class:`Planner` for this aircraft and configuration.
+
+    A Planner holds only what its aircraft and configuration determine (its caches are
+    memoised operators), so every aircraft of one type, and every run of a campaign in one
+    process, shares one: building one (and its finer fallback) costs 0.2-0.7 s, as much as
+    flying a whole encounter. At most ``_MAX_PLANNERS`` are kept (the oldest is dropped).
+    """
+    key = (aircraft, config)
+    planner = _PLANNERS.get(key)
+    if planner is None:
+        planner = Planner(aircraft, config)
+        if len(_PLANNERS) >= _MAX_PLANNERS:
+            _PLANNERS.pop(next(iter(_PLANNERS)))
+        _PLANNERS[key] = planner
+    return planner
+
+
 def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
     """The true (position, ground velocity) of an aircraft at a past time, from its log."""
     def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -577,17 +599,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return WindField(wind_settings, float(x0[2]), float(x0[5]), step, n_out + 1,
                          np.random.default_rng([seed, i]))
 
-    planners: list[Planner] = []
-
     def planner_for(aircraft: AircraftParams) -> Planner:
-        # A Planner holds only what its aircraft and configuration determine (its caches are
-        # memoised operators), so aircraft of the same type share one: building one costs
-        # about 0.1 s.
-        for planner in planners:
-            if planner.aircraft == aircraft:
-                return planner
-        planners.append(Planner(aircraft, config))
-        return planners[-1]
+        return shared_planner(aircraft, config)
 
     x_own = scenario.ownship.state()
     flyers = [_Flyer(0, scenario.aircraft, x_own, scenario.reference,

@@ -39,6 +39,8 @@ from .surveillance import Report, SurveillanceSettings
 if TYPE_CHECKING:  # filterpy is imported when the first track starts (it takes ~0.5 s)
     from filterpy.kalman import IMMEstimator, KalmanFilter
 
+_LOG_2PI = math.log(2.0 * math.pi)
+
 __all__ = ["TrackEstimate", "Tracker", "TrackerSettings"]
 
 _MIN_SIGMA = 1e-3      # floor of the measurement sigmas (m, m/s): keeps S invertible
@@ -124,6 +126,56 @@ class TrackEstimate:
         return float(math.sqrt(max(np.linalg.eigvalsh(self.covariance[3:, 3:]).max(), 0.0)))
 
 
+def white_noise_q(dt_s: float, psd_m2ps3: float) -> NDArray[np.float64]:
+    """Process noise of continuous white-noise acceleration on ``[x, y, z, vx, vy, vz]``.
+
+    The textbook closed form (``filterpy.common.Q_continuous_white_noise`` with
+    ``block_size=3, order_by_dim=False``, which the tests compare it with), written out because
+    that function builds it through a block diagonal and a reorder on every call, a tenth of a
+    millisecond each, several times per report and bank model.
+
+    Parameters
+    ----------
+    dt_s : float
+        Time step, s.
+    psd_m2ps3 : float
+        Spectral density of the acceleration, m^2/s^3.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+    """
+    q = np.empty((6, 6))
+    eye = np.eye(3)
+    q[:3, :3] = (psd_m2ps3 * dt_s**3 / 3.0) * eye
+    q[:3, 3:] = q[3:, :3] = (psd_m2ps3 * dt_s**2 / 2.0) * eye
+    q[3:, 3:] = (psd_m2ps3 * dt_s) * eye
+    return q
+
+
+def _filter(dim: int) -> KalmanFilter:
+    """filterpy's Kalman filter, its measurement likelihood from the update's own ``S^-1``.
+
+    filterpy evaluates the likelihood the IMM reads with ``scipy.stats.multivariate_normal``
+    (about 1.4 ms a call: it re-factors ``S`` and checks its arguments); the same Gaussian
+    log-density from ``S^-1`` and ``det S`` costs microseconds.
+    """
+    from filterpy.kalman import KalmanFilter
+
+    class _KalmanFilter(KalmanFilter):
+        @property
+        def log_likelihood(self) -> float:
+            if self._log_likelihood is None:
+                y = np.asarray(self.y, dtype=float).reshape(-1)
+                sign, logdet = np.linalg.slogdet(self.S)
+                self._log_likelihood = (-0.5 * (float(y @ self.SI @ y) + logdet
+                                                + y.size * _LOG_2PI)
+                                        if sign > 0 else -math.inf)
+            return self._log_likelihood
+
+    return _KalmanFilter(dim_x=dim, dim_z=dim)
+
+
 def transition(dt_s: float, turn_rate_rps: float = 0.0) -> NDArray[np.float64]:
     """The linear transition over ``dt_s`` of a target turning at a known horizontal rate.
 
@@ -185,11 +237,11 @@ class Tracker:
         return np.ones(1) if self._imm is None else np.asarray(self._imm.mu, dtype=float)
 
     def _start(self, z: NDArray[np.float64]) -> None:
-        from filterpy.kalman import IMMEstimator, KalmanFilter
+        from filterpy.kalman import IMMEstimator
 
         filters = []
         for _ in self._rates:
-            kf = KalmanFilter(dim_x=6, dim_z=6)
+            kf = _filter(6)
             kf.x = z.copy()
             kf.P = self._r.copy()
             kf.H = np.eye(6)
@@ -222,11 +274,7 @@ class Tracker:
         self.last_s = max(self.last_s, report.measured_s)
 
     def _q(self, dt: float) -> NDArray[np.float64]:
-        from filterpy.common import Q_continuous_white_noise
-
-        return Q_continuous_white_noise(dim=2, dt=dt,
-                                        spectral_density=self.settings.accel_psd_m2ps3,
-                                        block_size=3, order_by_dim=False)
+        return white_noise_q(dt, self.settings.accel_psd_m2ps3)
 
     def alive(self, t_s: float) -> bool:
         """Whether :meth:`estimate` gives an estimate at ``t_s`` (started, not coasted out)."""
