@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.signal
+import scipy.stats
 
 from splinecas.metrics import (
     compute_metrics,
@@ -240,6 +241,23 @@ def test_imm_tracker_finds_the_turn_and_predicts_along_it():
     for r in stream.reports(30.0, _straight, _observer_at_origin):
         imm.update(r)
     assert abs(math.degrees(imm.estimate(30.0).turn_rate_rps)) < 1.0
+
+
+def test_process_noise_and_likelihood_match_filterpy_and_scipy():
+    from filterpy.common import Q_continuous_white_noise
+
+    from splinecas.world.tracking import _filter, white_noise_q
+
+    for dt, psd in ((0.3, 1.0), (2.0, 0.05)):
+        np.testing.assert_allclose(
+            white_noise_q(dt, psd),
+            Q_continuous_white_noise(dim=2, dt=dt, spectral_density=psd, block_size=3,
+                                     order_by_dim=False), rtol=1e-14, atol=1e-15)
+    kf = _filter(6)
+    kf.x, kf.P, kf.H, kf.R = np.zeros(6), np.diag([4.0, 9, 1, 2, 2, 1]), np.eye(6), np.eye(6)
+    kf.update(np.array([1.0, -2.0, 0.5, 0.3, 0.0, -1.0]))
+    expected = scipy.stats.multivariate_normal(mean=np.zeros(6), cov=kf.S).logpdf(kf.y)
+    assert kf.log_likelihood == pytest.approx(expected, rel=1e-12)
 
 
 def test_turn_transition_is_the_exact_arc():
