@@ -83,6 +83,13 @@ def test_overlapping_segments_add_and_match_solve_ivp():
     assert np.max(np.abs(p - sol.y[:3].T)) < 1e-4
     v = motion.velocity_at(t_eval)
     assert np.allclose(np.hypot(v[:, 0], v[:, 1]), sol.y[3], atol=1e-8)
+    # the one-time path of the closed loop gives the same numbers
+    for k in range(0, t_eval.size, 7):
+        pos_k, vel_k = motion.state_at(float(t_eval[k]))
+        np.testing.assert_allclose(pos_k, p[k], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(vel_k, v[k], rtol=1e-12, atol=1e-12)
+    for t_k in (-3.0, 0.0, 61.0):
+        np.testing.assert_allclose(motion.state_at(t_k)[0], motion.position_at(t_k), atol=1e-9)
 
 
 def test_velocity_is_the_derivative_of_position():

@@ -520,9 +520,7 @@ def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
 
 
 def _motion_state_at(motion: Motion):
-    def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return motion.position_at(t), motion.velocity_at(t)
-    return state_at
+    return motion.state_at
 
 
 def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
