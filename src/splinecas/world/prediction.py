@@ -17,6 +17,9 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   ``own_error_window_s``) times ``own_error_sigmas`` is added to every margin: the buffer must
   cover how far the aircraft can be blown off the plan it flies. An RMS below
   ``own_error_floor_m`` (calm air: centimetres) adds nothing; the planner's buffer covers it.
+  It is capped at ``own_error_cap_m``: the margin makes the avoidance harder, a harder
+  avoidance leaves the plan further in gusts, and without a cap the two fed each other (margins
+  of 190-290 m, aircraft 500-700 m off track).
 - **Replan triggers** (``monitor_s``): between periodic replans the aircraft checks, every
   ``monitor_s``, the plan it flies against the latest prediction:
   if the plan's smallest margin outside ``radius + margin`` over the rest of the plan falls
@@ -72,6 +75,8 @@ class PredictionSettings:
         Window of that RMS, s.
     own_error_floor_m : float
         An RMS below this adds nothing, m.
+    own_error_cap_m : float
+        The largest margin for the aircraft's own error, m.
     monitor_s : float or None
         Check the plan against the latest prediction this often, s (None: periodic and pop-up
         replans only).
@@ -89,6 +94,7 @@ class PredictionSettings:
     own_error_sigmas: float = 2.0
     own_error_window_s: float = 20.0
     own_error_floor_m: float = 2.0
+    own_error_cap_m: float = 40.0
     monitor_s: float | None = 1.0
     replan_margin_m: float = 10.0
 
@@ -100,7 +106,8 @@ class PredictionSettings:
             raise ValueError(f"predict_turns: expected True or False, got "
                              f"{self.predict_turns!r}")
         for name in ("min_turn_rate_deg_s", "margin_sigmas", "margin_cap_m",
-                     "own_error_sigmas", "own_error_floor_m", "replan_margin_m"):
+                     "own_error_sigmas", "own_error_floor_m", "own_error_cap_m",
+                     "replan_margin_m"):
             real_number(name, getattr(self, name), non_negative=True)
         for name in ("turn_heading_change_deg", "exact_turn_window_s", "own_error_window_s"):
             real_number(name, getattr(self, name), positive=True)
@@ -111,7 +118,7 @@ class PredictionSettings:
         """The margin for the aircraft's own RMS distance from its plan, m (module notes)."""
         if rms_error_m < self.own_error_floor_m:
             return 0.0
-        return self.own_error_sigmas * rms_error_m
+        return min(self.own_error_sigmas * rms_error_m, self.own_error_cap_m)
 
 
 PRESETS: dict[str, PredictionSettings] = {
