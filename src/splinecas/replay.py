@@ -73,6 +73,7 @@ __all__ = [
     "ReplayData",
     "load_replay",
     "obstacle_truth",
+    "plotly_js",
     "replay_figure",
     "replay_html",
     "replay_record",
@@ -106,6 +107,7 @@ _AIRCRAFT = "#1f77b4"
 _PLAN = "#111111"
 _POPUP = "#9467bd"
 _LIMIT = "#d62728"
+_SCENE_TICKS = 4                        # ticks per 3-D axis (each label costs time to draw)
 _SPHERE_U, _SPHERE_V = 16, 9            # sphere mesh: points around, rings from pole to pole
 
 
@@ -757,18 +759,28 @@ def replay_figure(data: ReplayData) -> go.Figure:
         fig.add_vline(x=float(t[0]), line={"color": "#555555", "width": 1}, row=row, col=2)
 
     ranges, aspect, exaggeration = _scene_ranges(data)
-    z_title = "z (m)" + (f", vertical scale x{exaggeration:.3g}" if exaggeration > 1.05 else "")
-    fig.update_scenes(xaxis={"title": "x (m)", "range": ranges["x"]},
-                      yaxis={"title": "y (m)", "range": ranges["y"]},
-                      zaxis={"title": z_title, "range": ranges["z"]},
+    # The 3-D axes' text is turned into triangles in the browser (plotly's gl3d vectorises
+    # every tick label and title: with software WebGL, most of the scene's opening time), so
+    # few ticks and short titles; the vertical scale is told in an ordinary 2-D annotation.
+    ticks = {"nticks": _SCENE_TICKS, "tickfont": {"size": 10}}
+    fig.update_scenes(xaxis={"title": "x (m)", "range": ranges["x"], **ticks},
+                      yaxis={"title": "y (m)", "range": ranges["y"], **ticks},
+                      zaxis={"title": "z (m)", "range": ranges["z"], **ticks},
                       aspectmode="manual", aspectratio=aspect,
                       domain={"x": [0.0, 0.56], "y": [0.0, 1.0]},
                       camera={"eye": {"x": -1.0, "y": -1.9, "z": 0.85}})
+    if exaggeration > 1.05:
+        fig.add_annotation(text=f"vertical scale x{exaggeration:.3g} (zones drawn as "
+                                f"ellipsoids)", xref="paper", yref="paper", x=0.56, y=1.0,
+                           xanchor="right", yanchor="bottom", showarrow=False,
+                           font={"size": 11, "color": "#444444"})
     title = f"<b>{data.scenario}</b>: replay"
     if data.description:
         title += f"<br><span style='font-size:12px'>{data.description}</span>"
     fig.update_layout(template="simple_white", title={"text": title, "x": 0.01},
-                      height=780, margin={"l": 10, "r": 10, "t": 70, "b": 40},
+                      height=780,
+                      # fixed margins: auto-expanding ones make plotly draw everything twice
+                      margin={"l": 10, "r": 10, "t": 70, "b": 40, "autoexpand": False},
                       legend={"x": 0.0, "y": 0.98, "xanchor": "left", "yanchor": "top",
                               "font": {"size": 10}, "bgcolor": "rgba(255,255,255,0.6)"},
                       uirevision="replay")
@@ -813,7 +825,9 @@ def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
 
 _SCRIPT = """
 (function () {
+  performance.mark("replay:plotly-js");
   var gd = document.getElementById("replay-plot");
+  var F = JSON.parse(document.getElementById("replay-figure").textContent);
   var D = JSON.parse(document.getElementById("replay-data").textContent);
   var slider = document.getElementById("replay-time");
   var label = document.getElementById("replay-label");
@@ -828,7 +842,8 @@ _SCRIPT = """
     return ans;
   }
   var planT0 = D.plans.map(function (p) { return p.t0; });
-  function draw(i) {
+  // what moves at frame i: {x, y, z} of the traces in idx, and the cursors' layout keys
+  function state(i) {
     var t = D.t[i], a = D.aircraft[i];
     var xs = [], ys = [], zs = [], idx = [];
     // 0: the aircraft and the obstacles' centres (null: not known yet)
@@ -865,8 +880,12 @@ _SCRIPT = """
     for (var s2 = 0; s2 < D.shapes; s2++) {
       lay["shapes[" + s2 + "].x0"] = t; lay["shapes[" + s2 + "].x1"] = t;
     }
-    label.textContent = "t = " + t.toFixed(1) + " s";
-    return Plotly.update(gd, {x: xs, y: ys, z: zs}, lay, idx);
+    return {t: t, data: {x: xs, y: ys, z: zs}, layout: lay, idx: idx};
+  }
+  function draw(i) {
+    var st = state(i);
+    label.textContent = "t = " + st.t.toFixed(1) + " s";
+    return Plotly.update(gd, st.data, st.layout, st.idx);
   }
   window.replayDraw = function (i) { slider.value = String(i); return draw(+i); };
   slider.addEventListener("input", function () { draw(+slider.value); });
@@ -886,7 +905,23 @@ _SCRIPT = """
       if (i >= n - 1) { stop(); }
     }, 50);
   });
-  window.replayReady = draw(0).then(function () {
+  // the first frame goes into the figure before it is drawn: one render, not two
+  var st0 = state(0);
+  st0.idx.forEach(function (trace, m) {
+    ["x", "y", "z"].forEach(function (a) { F.data[trace][a] = st0.data[a][m]; });
+  });
+  (F.layout.shapes || []).forEach(function (sh) { sh.x0 = st0.t; sh.x1 = st0.t; });
+  label.textContent = "t = " + st0.t.toFixed(1) + " s";
+  // the 3-D view at the screen's resolution (plotly's default renders it at twice that)
+  F.config.plotGlPixelRatio = Math.min(2, Math.max(1, window.devicePixelRatio || 1));
+  window.replayReady = Plotly.newPlot(gd, F.data, F.layout, F.config).then(function () {
+    performance.mark("replay:newplot");
+    // ready when the drawn frame has been painted (two animation frames later)
+    return new Promise(function (resolve) {
+      requestAnimationFrame(function () { requestAnimationFrame(resolve); });
+    });
+  }).then(function () {
+    performance.mark("replay:first-frame");
     window.replayReadyMs = performance.now();
     document.body.dataset.replay = "ready";
   });
@@ -900,6 +935,7 @@ body {{ font-family: sans-serif; margin: 8px; }}
 #replay-controls {{ display: flex; gap: 12px; align-items: center; margin: 4px 10px; }}
 #replay-time {{ flex: 1; }}
 #replay-label {{ font-family: monospace; min-width: 9em; }}
+#replay-plot {{ width: 100%; height: {height}px; }}
 </style></head>
 <body>
 <div id="replay-controls">
@@ -911,15 +947,63 @@ body {{ font-family: sans-serif; margin: 8px; }}
  aria-label="time">
 <span id="replay-label">t = 0.0 s</span>
 </div>
-{plot}
+<div id="replay-plot" data-plotlyjs="{plotlyjs_name}"></div>
+<script>window.PlotlyConfig = {{MathJaxConfig: "local"}};</script>
+<script>{plotlyjs}</script>
+<script type="application/json" id="replay-figure">{figure}</script>
 <script type="application/json" id="replay-data">{payload}</script>
 <script>{script}</script>
 </body></html>
 """
 
+_GL3D_BUNDLE = "plotly-gl3d.min.js"
+
+
+def _bundle_version(source: str) -> str | None:
+    """The ``vX.Y.Z`` in a plotly.js bundle's first comment, without the ``v``."""
+    import re
+
+    found = re.search(r"plotly\.js[^\n]*?\bv(\d+\.\d+\.\d+)", source[:300])
+    return found.group(1) if found else None
+
+
+def plotly_js() -> tuple[str, str]:
+    """The plotly.js the page embeds: ``(source, name)``.
+
+    plotly's own partial bundle with the 3-D traces (``replay_assets/plotly-gl3d.min.js``,
+    about 1.8 MB) when its version equals the plotly.js of the installed plotly package
+    (which writes the figure); otherwise, with a :class:`UserWarning`, that package's full
+    bundle (about 4.8 MB: a larger page that opens more slowly, but the same replay).
+
+    Returns
+    -------
+    tuple of str
+        The script, and ``"plotly.js-gl3d X.Y.Z"`` or ``"plotly.js X.Y.Z"``.
+    """
+    import warnings
+    from importlib import resources
+
+    from plotly.offline import get_plotlyjs, get_plotlyjs_version
+
+    wanted = get_plotlyjs_version()
+    try:
+        gl3d = (resources.files("splinecas") / "replay_assets" / _GL3D_BUNDLE).read_text(
+            encoding="utf-8")
+    except (FileNotFoundError, OSError):
+        gl3d, have = None, None
+    else:
+        have = _bundle_version(gl3d)
+    if gl3d is not None and have == wanted:
+        return gl3d, f"plotly.js-gl3d {have}"
+    warnings.warn(f"replay: the 3-D plotly.js bundle shipped with splinecas is "
+                  f"{have or 'missing'}, the installed plotly writes for plotly.js {wanted}: "
+                  f"embedding plotly's full bundle (a larger page that opens more slowly)",
+                  UserWarning, stacklevel=2)
+    return get_plotlyjs(), f"plotly.js {wanted}"
+
 
 def replay_html(data: ReplayData) -> str:
-    """The self-contained replay page (plotly.js inline).
+    """The self-contained replay page (plotly.js inline, see :func:`plotly_js`).
 
     Parameters
     ----------
@@ -936,12 +1020,17 @@ def replay_html(data: ReplayData) -> str:
     import plotly.io as pio
 
     fig = replay_figure(data)
-    plot = pio.to_html(fig, include_plotlyjs=True, full_html=False, div_id="replay-plot",
-                       config={"displaylogo": False, "responsive": True})
-    payload = json.dumps(_frames_payload(data, fig), separators=(",", ":"), allow_nan=False)
-    payload = payload.replace("</", "<\\/")
-    return _PAGE.format(title=html.escape(f"{data.scenario}: replay"), plot=plot,
-                        payload=payload, script=_SCRIPT)
+    figure = json.loads(pio.to_json(fig, validate=False))
+    figure["config"] = {"displaylogo": False, "responsive": True}
+    source, name = plotly_js()
+
+    def embed(obj: Any) -> str:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+
+    return _PAGE.format(title=html.escape(f"{data.scenario}: replay"),
+                        height=int(fig.layout.height or 780), plotlyjs_name=html.escape(name),
+                        plotlyjs=source, figure=embed(figure),
+                        payload=embed(_frames_payload(data, fig)), script=_SCRIPT)
 
 
 def write_replay_html(data: ReplayData | SimulationResult, path: str | os.PathLike) -> Path:

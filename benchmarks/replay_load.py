@@ -1,0 +1,150 @@
+"""How long a replay page takes to open in headless Chromium, against a trivial plotly page.
+
+Usage::
+
+    python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d]
+
+What is measured
+----------------
+**Load time**: from navigation start (``performance.timeOrigin``; the page's
+``performance.now()`` counts from it) to the page's first full render: the replay page sets
+``window.replayReadyMs`` when ``Plotly.newPlot`` has resolved, the first frame has been drawn
+(``Plotly.update`` resolved) and two animation frames have passed (the WebGL scene and the
+2-D panels are on screen). Each load is **fresh**: a new Chromium with a new, empty profile
+(no HTTP or V8 code cache), as a user opening the file the first time.
+
+**Peer**: a trivial page (one 2-D scatter of three points) with the *same* plotly.js as the
+replay embeds (cut out of the replay file itself), timed the same way. The loads alternate
+peer / replay, so both see the same machine load; the ratio replay/peer is the number that
+travels between machines (the machine this was written on has 2 cores, shared). With
+``--peer-3d`` a second peer (one 3-D line) is timed too: the fixed cost of a WebGL scene.
+
+The page's own marks (``performance.mark``: ``replay:plotly-js`` when plotly.js has been
+evaluated, ``replay:newplot`` when the figure is drawn, ``replay:first-frame``) are printed as
+medians, so one sees where the time goes.
+
+Prints medians over ``--runs`` fresh loads (default 5), the file sizes and the load average.
+No assertion: this is a measurement, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from test_replay_browser import Browser  # the tests' DevTools client
+
+_READY = """
+<script>
+(function () {
+  var gd = document.getElementById("peer");
+  Plotly.newPlot(gd, TRACES, {height: 400}).then(function () {
+    performance.mark("replay:newplot");
+    return new Promise(function (r) { requestAnimationFrame(function () {
+      requestAnimationFrame(r); }); });
+  }).then(function () { window.replayReadyMs = performance.now(); });
+  window.replayReady = new Promise(function (r) {
+    (function poll() { if (window.replayReadyMs) { r(); } else { setTimeout(poll, 5); } })();
+  });
+})();
+</script>
+"""
+
+PEERS = {
+    "2d": '[{"x": [0, 1, 2], "y": [0, 1, 0], "type": "scatter"}]',
+    "3d": '[{"x": [0, 1, 2], "y": [0, 1, 0], "z": [0, 0, 1], "type": "scatter3d", '
+          '"mode": "lines"}]',
+}
+
+
+def plotly_js_of(page: str) -> str:
+    """The inline plotly.js of a page (the largest inline script)."""
+    scripts = re.findall(r"<script[^>]*>(.*?)</script>", page, flags=re.S)
+    return max(scripts, key=len)
+
+
+def peer_page(plotly_js: str, kind: str) -> str:
+    return ("<!DOCTYPE html><html><head><meta charset='utf-8'></head><body>"
+            f"<script>{plotly_js}</script><script>performance.mark('replay:plotly-js')"
+            "</script><div id='peer'></div>" + _READY.replace("TRACES", PEERS[kind])
+            + "</body></html>")
+
+
+def fresh_load(path: Path) -> dict[str, float]:
+    """One load in a new browser with a new profile: the ready time and the marks, ms."""
+    with tempfile.TemporaryDirectory(prefix="replay-bench-", ignore_cleanup_errors=True) as tmp:
+        browser = Browser(Path(tmp) / "profile")
+        try:
+            since = len(browser.events)
+            browser.call("Page.navigate", url=path.resolve().as_uri())
+            browser.wait_event("Page.loadEventFired", 120.0, since)
+            browser.evaluate("window.replayReady.then(() => true)", await_promise=True)
+            out = {"ready": float(browser.evaluate("window.replayReadyMs"))}
+            marks = browser.evaluate(
+                "JSON.stringify(performance.getEntriesByType('mark').map("
+                "m => [m.name, m.startTime]))")
+            import json
+
+            out.update({name: float(ms) for name, ms in json.loads(marks)})
+            errors = browser.errors()
+            if errors:
+                raise RuntimeError(f"{path}: console errors: {errors}")
+            return out
+        finally:
+            browser.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("page", type=Path, help="a replay.html")
+    parser.add_argument("--runs", type=int, default=5, help="fresh loads of each page")
+    parser.add_argument("--peer-3d", action="store_true", help="also time a bare 3-D page")
+    args = parser.parse_args(argv)
+    page = args.page.read_text(encoding="utf-8")
+    js = plotly_js_of(page)
+    kinds = ["2d", "3d"] if args.peer_3d else ["2d"]
+    with tempfile.TemporaryDirectory(prefix="replay-peer-") as tmp:
+        peers = {k: Path(tmp) / f"peer-{k}.html" for k in kinds}
+        for k, p in peers.items():
+            p.write_text(peer_page(js, k), encoding="utf-8")
+        loads: dict[str, list[dict[str, float]]] = {"replay": [], **{k: [] for k in kinds}}
+        load_avg = []
+        for run in range(args.runs):
+            load_avg.append(os.getloadavg()[0])
+            for k, p in peers.items():
+                loads[k].append(fresh_load(p))
+            loads["replay"].append(fresh_load(args.page))
+            print(f"run {run + 1}: replay {loads['replay'][-1]['ready']:.0f} ms, "
+                  + ", ".join(f"peer-{k} {loads[k][-1]['ready']:.0f} ms" for k in kinds),
+                  flush=True)
+        peer_size = peers["2d"].stat().st_size
+
+    def med(name: str, key: str) -> float:
+        vals = [d[key] for d in loads[name] if key in d]
+        return statistics.median(vals) if vals else float("nan")
+
+    print(f"\n{args.page}: {args.page.stat().st_size:,} bytes "
+          f"(plotly.js {len(js.encode()):,} bytes; peer page {peer_size:,} bytes)")
+    print(f"load average (1 min) during the runs: {min(load_avg):.2f}-{max(load_avg):.2f}, "
+          f"{os.cpu_count()} cores")
+    print(f"medians of {args.runs} fresh loads, ms from navigation start:")
+    keys = ["replay:plotly-js", "replay:newplot", "replay:first-frame", "ready"]
+    print(f"  {'page':<8}" + "".join(f"{k.removeprefix('replay:'):>14}" for k in keys))
+    for name in ["replay", *kinds]:
+        label = name if name == "replay" else f"peer-{name}"
+        print(f"  {label:<8}" + "".join(f"{med(name, k):>14.0f}" for k in keys))
+    ratio = med("replay", "ready") / med("2d", "ready")
+    print(f"load median: replay {med('replay', 'ready') / 1000:.2f} s, peer "
+          f"{med('2d', 'ready') / 1000:.2f} s, ratio replay/peer {ratio:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
