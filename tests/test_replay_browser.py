@@ -188,6 +188,18 @@ def test_replay_renders_in_chromium_and_the_slider_moves_it(browser, page, tmp_p
     assert browser.evaluate("document.body.dataset.replay") == "ready"
     n = int(browser.evaluate("+document.getElementById('replay-time').max")) + 1
     assert n > 100
+    # on opening, the first frame is drawn: the plan made at t = 0 from its start, the label
+    t0, _, plan0 = data.plans[0]
+    assert t0 == pytest.approx(0.0)
+    opened = json.loads(browser.evaluate("JSON.stringify(Array.from(document.getElementById("
+                                         "'replay-plot').data[1].x))"))
+    assert len(opened) == plan0.shape[0] and opened[0] == pytest.approx(plan0[0, 0], abs=0.2)
+    assert browser.evaluate("document.getElementById('replay-label').textContent") == \
+        "t = 0.0 s"
+    # the page's own timing marks, in order (benchmarks/replay_load.py reads them)
+    marks = json.loads(browser.evaluate("JSON.stringify(performance.getEntriesByType('mark')"
+                                        ".map(m => m.name))"))
+    assert marks == ["replay:plotly-js", "replay:newplot", "replay:first-frame"]
     before = browser.evaluate("JSON.stringify([Array.from(document.getElementById("
                               "'replay-plot').data[0].x), Array.from(document.getElementById("
                               "'replay-plot').data[5].x).slice(0, 3)])")
