@@ -17,7 +17,10 @@ What is measured
 replay embeds (cut out of the replay file itself), timed the same way. The loads alternate
 peer / replay, so both see the same machine load; the ratio replay/peer is the number that
 travels between machines (the machine this was written on has 2 cores, shared). With
-``--peer-3d`` a second peer (one 3-D line) is timed too: the fixed cost of a WebGL scene.
+``--peer-3d`` a second peer (one 3-D line) is timed too: the fixed cost of a WebGL scene;
+with ``--peer-full`` a third, the trivial 2-D page with plotly's *full* bundle (what
+``plotly.io.to_html`` embeds): a yardstick that stays the same when the replay's bundle
+changes, for comparing pages with different bundles.
 
 The page's own marks (``performance.mark``: ``replay:plotly-js`` when plotly.js has been
 evaluated, ``replay:newplot`` when the figure is drawn, ``replay:first-frame``) are printed as
@@ -106,14 +109,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("page", type=Path, help="a replay.html")
     parser.add_argument("--runs", type=int, default=5, help="fresh loads of each page")
     parser.add_argument("--peer-3d", action="store_true", help="also time a bare 3-D page")
+    parser.add_argument("--peer-full", action="store_true",
+                        help="also time the trivial page with plotly's full bundle")
     args = parser.parse_args(argv)
     page = args.page.read_text(encoding="utf-8")
     js = plotly_js_of(page)
-    kinds = ["2d", "3d"] if args.peer_3d else ["2d"]
+    kinds = ["2d"] + ["3d"] * args.peer_3d + ["full"] * args.peer_full
     with tempfile.TemporaryDirectory(prefix="replay-peer-") as tmp:
         peers = {k: Path(tmp) / f"peer-{k}.html" for k in kinds}
         for k, p in peers.items():
-            p.write_text(peer_page(js, k), encoding="utf-8")
+            if k == "full":
+                from plotly.offline import get_plotlyjs
+
+                p.write_text(peer_page(get_plotlyjs(), "2d"), encoding="utf-8")
+            else:
+                p.write_text(peer_page(js, k), encoding="utf-8")
         loads: dict[str, list[dict[str, float]]] = {"replay": [], **{k: [] for k in kinds}}
         load_avg = []
         for run in range(args.runs):
@@ -143,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     ratio = med("replay", "ready") / med("2d", "ready")
     print(f"load median: replay {med('replay', 'ready') / 1000:.2f} s, peer "
           f"{med('2d', 'ready') / 1000:.2f} s, ratio replay/peer {ratio:.2f}")
+    for k, what in (("3d", "bare 3-D page"), ("full", "trivial page with the full bundle")):
+        if k in kinds:
+            print(f"  ratio replay/{what}: {med('replay', 'ready') / med(k, 'ready'):.2f}")
     return 0
 
 

@@ -16,13 +16,23 @@ What the page shows (see ``docs/replay.md``)
 
 How it is built
 ---------------
-The page is :func:`plotly.io.to_html` of one figure with plotly.js **inline** (no CDN: it
-opens offline), followed by a compact JSON block (the per-frame positions, the plans and the
-reports, rounded to 0.1 m) and a short script of this module's own that drives the controls.
-The figure's static arrays are float32 (plotly writes them as base64 typed arrays), and the
-frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's page is plotly.js (4.8 MB)
-plus about 0.1 MB. Plotly's own animation frames were not used: they repeat every moving
-trace in every frame, which would double the file.
+The page is written by this module, not by :func:`plotly.io.to_html`: plotly.js **inline**
+(no CDN: it opens offline; :func:`plotly_js` picks plotly's own 3-D partial bundle,
+1.75 MB, shipped in ``replay_assets/``), the figure as JSON (:func:`plotly.io.to_json`; its
+static arrays float32, which plotly writes as base64 typed arrays), a compact JSON block (the
+per-frame positions, the plans and the reports, rounded to 0.1 m) and a short script of this
+module's own that puts the first frame into the figure, calls ``Plotly.newPlot`` once and
+drives the controls. The frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's
+page is plotly.js plus about 0.14 MB. Plotly's own animation frames were not used: they
+repeat every moving trace in every frame.
+
+What the opening time is spent on (headless Chromium, software WebGL): evaluating plotly.js,
+setting up the WebGL scene (shader programs: a few per 3-D trace) and turning the 3-D axes'
+text into triangles (plotly's gl3d does that for every tick label and title). Hence: the
+partial bundle, few 3-D traces, :data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins
+(auto-expanding ones make plotly draw everything twice) and the 3-D view at the screen's
+pixel ratio (plotly's default draws it at twice that). The JSON is not a cost (parsing both
+blocks takes about 1 ms). ``benchmarks/replay_load.py`` measures it.
 
 Data sources
 ------------
