@@ -186,6 +186,11 @@ def test_plotly_js_falls_back_to_the_full_bundle_on_a_version_mismatch(monkeypat
     with pytest.warns(UserWarning, match="full bundle"):
         source, name = replay.plotly_js()
     assert name == "plotly.js 99.0.0" and len(source) > 4_000_000
+    monkeypatch.undo()
+    monkeypatch.setattr(replay, "_GL3D_BUNDLE", "not-shipped.js")     # e.g. a wheel without it
+    with pytest.warns(UserWarning, match="missing"):
+        source, name = replay.plotly_js()
+    assert name == f"plotly.js {plotly.offline.get_plotlyjs_version()}"
 
 
 def world_reports(result) -> int:
