@@ -153,12 +153,11 @@ def _payload(page: str) -> dict:
 def test_page_is_self_contained_and_small(tmp_path, paper_b):
     path = write_replay_html(manoeuvring(paper_b), tmp_path / "replay.html")
     page = path.read_text(encoding="utf-8")
-    # plotly's own 3-D partial bundle (1.75 MB), inline, when its version matches plotly's
+    # the installed plotly's own bundle, inline (splinecas ships no plotly.js of its own)
     from plotly.offline import get_plotlyjs_version
 
-    assert f'data-plotlyjs="plotly.js-gl3d {get_plotlyjs_version()}"' in page
-    assert f"plotly.js (gl3d - minified) v{get_plotlyjs_version()}" in page[:20_000]
-    assert path.stat().st_size < 2_500_000
+    assert f'data-plotlyjs="plotly.js {get_plotlyjs_version()}"' in page
+    assert path.stat().st_size < 5_000_000
     assert not re.search(r"<script[^>]+src=", page)           # no script fetched
     assert not re.search(r"<link[^>]+href=", page)            # no style sheet either
     payload = _payload(page)
@@ -172,25 +171,6 @@ def test_page_is_self_contained_and_small(tmp_path, paper_b):
     assert len(obs[0]["rt"]) == world_reports(paper_b) and obs[1]["rt"] == []
     assert payload["links"] == 8
     assert len(payload["plans"]) == len(paper_b.plans)
-
-
-def test_plotly_js_falls_back_to_the_full_bundle_on_a_version_mismatch(monkeypatch):
-    import plotly.offline
-
-    from splinecas import replay
-
-    source, name = replay.plotly_js()
-    assert name.startswith("plotly.js-gl3d ") and 1_000_000 < len(source) < 2_500_000
-    assert replay._bundle_version(source) == plotly.offline.get_plotlyjs_version()
-    monkeypatch.setattr(plotly.offline, "get_plotlyjs_version", lambda: "99.0.0")
-    with pytest.warns(UserWarning, match="full bundle"):
-        source, name = replay.plotly_js()
-    assert name == "plotly.js 99.0.0" and len(source) > 4_000_000
-    monkeypatch.undo()
-    monkeypatch.setattr(replay, "_GL3D_BUNDLE", "not-shipped.js")     # e.g. a wheel without it
-    with pytest.warns(UserWarning, match="missing"):
-        source, name = replay.plotly_js()
-    assert name == f"plotly.js {plotly.offline.get_plotlyjs_version()}"
 
 
 def world_reports(result) -> int:

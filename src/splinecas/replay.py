@@ -17,19 +17,18 @@ What the page shows (see ``docs/replay.md``)
 How it is built
 ---------------
 The page is written by this module, not by :func:`plotly.io.to_html`: plotly.js **inline**
-(no CDN: it opens offline; :func:`plotly_js` picks plotly's own 3-D partial bundle,
-1.75 MB, shipped in ``replay_assets/``), the figure as JSON (:func:`plotly.io.to_json`; its
-static arrays float32, which plotly writes as base64 typed arrays), a compact JSON block (the
-per-frame positions, the plans and the reports, rounded to 0.1 m) and a short script of this
-module's own that puts the first frame into the figure, calls ``Plotly.newPlot`` once and
-drives the controls. The frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's
-page is plotly.js plus about 0.14 MB. Plotly's own animation frames were not used: they
-repeat every moving trace in every frame.
+(no CDN: it opens offline; :func:`plotly_js`: the installed plotly's bundle), the figure as
+JSON (:func:`plotly.io.to_json`; its static arrays float32, which plotly writes as base64
+typed arrays), a compact JSON block (the per-frame positions, the plans and the reports,
+rounded to 0.1 m) and a short script of this module's own that puts the first frame into the
+figure, calls ``Plotly.newPlot`` once and drives the controls. The frames are decimated to at
+most :data:`MAX_FRAMES`, so paper-b's page is plotly.js plus about 0.14 MB. Plotly's own
+animation frames were not used: they repeat every moving trace in every frame.
 
 What the opening time is spent on (headless Chromium, software WebGL): evaluating plotly.js,
 setting up the WebGL scene (shader programs: a few per 3-D trace) and turning the 3-D axes'
-text into triangles (plotly's gl3d does that for every tick label and title). Hence: the
-partial bundle, few 3-D traces, :data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins
+text into triangles (plotly's gl3d does that for every tick label and title). Hence: few
+3-D traces, :data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins
 (auto-expanding ones make plotly draw everything twice) and the 3-D view at the screen's
 pixel ratio (plotly's default draws it at twice that). The JSON is not a cost (parsing both
 blocks takes about 1 ms). ``benchmarks/replay_load.py`` measures it.
@@ -966,50 +965,23 @@ body {{ font-family: sans-serif; margin: 8px; }}
 </body></html>
 """
 
-_GL3D_BUNDLE = "plotly-gl3d.min.js"
-
-
-def _bundle_version(source: str) -> str | None:
-    """The ``vX.Y.Z`` in a plotly.js bundle's first comment, without the ``v``."""
-    import re
-
-    found = re.search(r"plotly\.js[^\n]*?\bv(\d+\.\d+\.\d+)", source[:300])
-    return found.group(1) if found else None
-
-
 def plotly_js() -> tuple[str, str]:
     """The plotly.js the page embeds: ``(source, name)``.
 
-    plotly's own partial bundle with the 3-D traces (``replay_assets/plotly-gl3d.min.js``,
-    about 1.8 MB) when its version equals the plotly.js of the installed plotly package
-    (which writes the figure); otherwise, with a :class:`UserWarning`, that package's full
-    bundle (about 4.8 MB: a larger page that opens more slowly, but the same replay).
+    The installed plotly package's own bundle (``plotly.offline.get_plotlyjs``, about 4.8 MB),
+    so the figure and the library that draws it always match. splinecas ships no copy of
+    plotly.js: a 3-D partial bundle (1.75 MB, plotly.js-gl3d-dist-min on npm) opened the
+    page about twice as fast when tried, but it exists only as an npm package, and a copy
+    would be another project's code inside this one.
 
     Returns
     -------
     tuple of str
-        The script, and ``"plotly.js-gl3d X.Y.Z"`` or ``"plotly.js X.Y.Z"``.
+        The script and ``"plotly.js X.Y.Z"``.
     """
-    import warnings
-    from importlib import resources
-
     from plotly.offline import get_plotlyjs, get_plotlyjs_version
 
-    wanted = get_plotlyjs_version()
-    try:
-        gl3d = (resources.files("splinecas") / "replay_assets" / _GL3D_BUNDLE).read_text(
-            encoding="utf-8")
-    except (FileNotFoundError, OSError):
-        gl3d, have = None, None
-    else:
-        have = _bundle_version(gl3d)
-    if gl3d is not None and have == wanted:
-        return gl3d, f"plotly.js-gl3d {have}"
-    warnings.warn(f"replay: the 3-D plotly.js bundle shipped with splinecas is "
-                  f"{have or 'missing'}, the installed plotly writes for plotly.js {wanted}: "
-                  f"embedding plotly's full bundle (a larger page that opens more slowly)",
-                  UserWarning, stacklevel=2)
-    return get_plotlyjs(), f"plotly.js {wanted}"
+    return get_plotlyjs(), f"plotly.js {get_plotlyjs_version()}"
 
 
 def replay_html(data: ReplayData) -> str:
