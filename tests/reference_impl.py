@@ -5,8 +5,11 @@ implementation (issue 15). They are kept here, vectorised and written for clarit
 independent oracles next to finite differences, SciPy and closed forms: the cost, its gradient
 and Gauss-Newton curvature (:class:`ReferenceCost`), the Levenberg-Marquardt solve
 (:func:`levenberg_marquardt`), the candidates' envelope protection and batched RK4
-(:func:`protect_envelope`, :func:`simulate_candidates`) and the tracking law
-(:func:`fly_segment`).
+(:func:`protect_envelope`, :func:`simulate_candidates`), the tracking law
+(:func:`fly_segment`), and the vectorised point-mass model and flatness map that
+:mod:`splinecas.aircraft` and :mod:`splinecas.flatness` now compute through the kernels
+(:func:`derivative`, :func:`rk4_step`, :func:`integrate`, :func:`flat_state`,
+:func:`flat_inputs`, :func:`flat_derivatives`, :func:`limited_quantities`).
 """
 
 from __future__ import annotations
@@ -18,10 +21,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from splinecas.aircraft import AircraftParams, _constants, rk4_step, wind_array
+from splinecas.aircraft import AircraftParams, _constants, wind_array
 from splinecas.candidates import EnvelopeProtection
 from splinecas.cost import LIMIT_TOLERANCE, TIE_TOLERANCE, CostProblem, CostTerms, CurvatureTerms
-from splinecas.flatness import LimitedQuantities, _air, _core, flat_inputs
+from splinecas.flatness import FlatState, LimitedQuantities, _Core
 from splinecas.solver import AffineTrajectory, SolveResult
 
 if TYPE_CHECKING:
@@ -444,7 +447,7 @@ def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
     """
     c = _constants(params)
     vel = _air(vel, wind_mps)
-    k = _core(params, vel, acc)
+    k = core(params, vel, acc)
     values = np.stack([k.v, k.gamma, k.phi, k.n, k.thrust], axis=-1)
     if not jacobian:
         empty = np.empty(0)
@@ -488,3 +491,125 @@ def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
     d_acceleration = np.stack([np.zeros_like(d_v), np.zeros_like(d_v), dphi_da, dn_da, dt_da],
                               axis=-2)
     return LimitedQuantities(values, d_velocity, d_acceleration, k.chi, d_chi)
+
+
+# --------------------------------------------------------------------------------------------
+# the point-mass model (eq. 2, corrected) and its flatness map, vectorised
+# --------------------------------------------------------------------------------------------
+
+EPS_MPS = 1e-6
+"""The regularisation of the horizontal speed, ``V_h = sqrt(vx^2 + vy^2 + eps^2)``, m/s."""
+
+
+def derivative(params: AircraftParams, state: NDArray[np.float64],
+               inputs: NDArray[np.float64],
+               wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """aircraft.derivative: ``[x_dot, y_dot, z_dot, gamma_dot, chi_dot, V_dot]`` (..., 6)."""
+    c = _constants(params)
+    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
+    phi, thrust, n = inputs[..., 0], inputs[..., 1], inputs[..., 2]
+    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
+    v_sq = v * v
+    drag = c.half_rho_s_cd0 * v_sq + c.k_w2_over_half_rho_s * n * n / v_sq
+    g_over_v = c.g / v
+    out = np.empty(np.broadcast_shapes(state.shape, (*inputs.shape[:-1], 6)))
+    out[..., 0] = v * cos_g * np.cos(chi)
+    out[..., 1] = v * cos_g * np.sin(chi)
+    out[..., 2] = v * sin_g
+    out[..., 3] = g_over_v * (n * np.cos(phi) - cos_g)
+    out[..., 4] = g_over_v * n * np.sin(phi) / cos_g
+    out[..., 5] = (thrust - drag) * c.inv_m - c.g * sin_g
+    if wind_mps is not None:
+        out[..., :3] += wind_mps
+    return out
+
+
+def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
+             dt_s: float, wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """aircraft.rk4_step: one classical Runge-Kutta step, inputs and wind held."""
+    k1 = derivative(params, state, inputs, wind_mps)
+    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs, wind_mps)
+    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs, wind_mps)
+    k4 = derivative(params, state + dt_s * k3, inputs, wind_mps)
+    return state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def integrate(params: AircraftParams, state0: NDArray[np.float64], inputs: NDArray[np.float64],
+              dt_s: float, n_steps: int,
+              wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """aircraft.integrate (valid arguments only): the states (n_steps + 1, *batch, 6)."""
+    state, u = np.asarray(state0, dtype=float), np.asarray(inputs, dtype=float)
+    wind = wind_array("wind_mps", wind_mps, n_steps)
+    per_step = u.ndim == state.ndim + 1 and u.shape[0] == n_steps
+    batch = np.broadcast_shapes(state.shape[:-1], u.shape[1:-1] if per_step else u.shape[:-1])
+    state = np.broadcast_to(state, (*batch, 6)).copy()
+    out = np.empty((n_steps + 1, *batch, 6))
+    out[0] = state
+    for i in range(n_steps):
+        state = rk4_step(params, state, u[i] if per_step else u, dt_s,
+                         None if wind is None else wind[i])
+        out[i + 1] = state
+    return out
+
+
+def _air(velocity: NDArray[np.float64], wind_mps: NDArray[np.float64] | None):
+    """The air velocity ``v_ground - wind`` (the velocity itself in calm air)."""
+    return velocity if wind_mps is None else velocity - np.asarray(wind_mps, dtype=float)
+
+
+def core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float64]) -> _Core:
+    """flatness._core: the flat state of air velocity and acceleration (..., 3), broadcast."""
+    vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
+    c = _constants(params)
+    vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
+    ax, ay, fz = acc[..., 0], acc[..., 1], acc[..., 2] + c.g
+    vh2 = vx * vx + vy * vy + EPS_MPS**2
+    vh = np.sqrt(vh2)
+    speed = np.sqrt(vh2 + vz * vz)
+    s = (vx * ax + vy * ay + vz * fz) / speed
+    q_h = (vx * ay - vy * ax) / vh
+    q_u = (speed * fz - vz * s) / vh
+    lift = np.hypot(q_h, q_u)
+    n = lift / c.g
+    thrust = s / c.inv_m + c.half_rho_s_cd0 * speed * speed + c.k_w2_over_half_rho_s * n * n / (
+        speed * speed)
+    sin_g, cos_g = vz / speed, vh / speed
+    return _Core(speed, vh, np.arctan2(vz, vh), np.arctan2(vy, vx), s, q_h, q_u, n,
+                 np.arctan2(q_h, q_u), thrust, s - c.g * sin_g, (q_u - c.g * cos_g) / speed,
+                 q_h / vh)
+
+
+def flat_state(params: AircraftParams, velocity_mps: NDArray[np.float64],
+               acceleration_mps2: NDArray[np.float64],
+               wind_mps: NDArray[np.float64] | None = None) -> FlatState:
+    """flatness.flat_state (valid arguments only)."""
+    k = core(params, _air(np.asarray(velocity_mps, dtype=float), wind_mps), acceleration_mps2)
+    return FlatState(speed_mps=k.v, flight_path_rad=k.gamma, heading_rad=k.chi,
+                     speed_rate_mps2=k.v_dot, flight_path_rate_radps=k.gamma_dot,
+                     heading_rate_radps=k.chi_dot, bank_rad=k.phi, load_factor=k.n,
+                     thrust_n=k.thrust)
+
+
+def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
+                acceleration_mps2: NDArray[np.float64],
+                wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """flatness.flat_inputs: ``[phi, T, n]`` (..., 3)."""
+    k = core(params, _air(velocity_mps, wind_mps), acceleration_mps2)
+    return np.stack([k.phi, k.thrust, k.n], axis=-1)
+
+
+def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
+                     inputs: NDArray[np.float64],
+                     wind_mps: NDArray[np.float64] | None = None,
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """flatness.flat_derivatives: ground velocity and acceleration (..., 3) of state and input."""
+    d = derivative(params, state, inputs, wind_mps)
+    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
+    g_dot, c_dot, v_dot = d[..., 3], d[..., 4], d[..., 5]
+    cg, sg, cc, sc = np.cos(gamma), np.sin(gamma), np.cos(chi), np.sin(chi)
+    acc = np.stack([
+        v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot,
+        v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot,
+        v_dot * sg + v * cg * g_dot,
+    ], axis=-1)
+    return d[..., :3], acc

@@ -4,6 +4,11 @@ Oracles: the published Aerosonde values and the drag polar worked out by hand (d
 eq. (2) with the corrected flight-path row written out again here, SciPy's ``solve_ivp`` at
 ``rtol = 1e-10`` and the closed-form steady coordinated turn (radius ``V^2 / (g tan(phi))``).
 
+The package computes the dynamics through the compiled kernels; the vectorised NumPy version
+it replaced lives on in ``tests/reference_impl.py``. The oracle tests of ``derivative``,
+``rk4_step`` and ``integrate`` run on both (fixture ``impl``), and the package is held to the
+NumPy version to 1e-9 relative.
+
 The last section holds regression tests for integrate() defects found while writing this file.
 """
 
@@ -11,9 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import reference_impl as oracle
 from scipy.integrate import solve_ivp
 
 from splinecas.aircraft import (
@@ -74,6 +81,19 @@ def params():
     return aerosonde()
 
 
+IMPLEMENTATIONS = {
+    "package": SimpleNamespace(derivative=derivative, rk4_step=rk4_step, integrate=integrate),
+    "numpy-oracle": SimpleNamespace(derivative=oracle.derivative, rk4_step=oracle.rk4_step,
+                                    integrate=oracle.integrate),
+}
+
+
+@pytest.fixture(params=sorted(IMPLEMENTATIONS))
+def impl(request):
+    """The package's dynamics (compiled kernels) or the NumPy reference version."""
+    return IMPLEMENTATIONS[request.param]
+
+
 # --------------------------------------------------------------------------------------------
 # parameters and derived quantities
 # --------------------------------------------------------------------------------------------
@@ -121,9 +141,9 @@ def test_derived_aerodynamics_match_hand_calculation(params):
                                4.0 * (params.drag_n(speeds, 1.0) - d0), rtol=1e-12)
 
 
-def test_cruise_is_an_equilibrium(params):
+def test_cruise_is_an_equilibrium(params, impl):
     drag = float(params.drag_n(30.0, 1.0))
-    d = derivative(params, np.array([10.0, -5.0, 1000.0, 0.0, 0.7, 30.0]),
+    d = impl.derivative(params, np.array([10.0, -5.0, 1000.0, 0.0, 0.7, 30.0]),
                    np.array([0.0, drag, 1.0]))
     np.testing.assert_allclose(d[:3], [30 * math.cos(0.7), 30 * math.sin(0.7), 0.0],
                                atol=1e-13)
@@ -134,29 +154,30 @@ def test_cruise_is_an_equilibrium(params):
 # derivative: eq. (2) and shapes
 # --------------------------------------------------------------------------------------------
 
-def test_derivative_equals_eq2_written_by_hand(params):
+def test_derivative_equals_eq2_written_by_hand(params, impl):
     rng = np.random.default_rng(1)
     states, inputs = random_states(rng, 200), random_inputs(rng, 200)
-    got = derivative(params, states, inputs)
+    got = impl.derivative(params, states, inputs)
     assert got.shape == (200, 6)
     expected = np.array([eq2_rhs(params, s, u) for s, u in zip(states, inputs, strict=True)])
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
     # single (unbatched) call gives the same rows
     for i in range(5):
-        np.testing.assert_allclose(derivative(params, states[i], inputs[i]), expected[i],
+        np.testing.assert_allclose(impl.derivative(params, states[i], inputs[i]), expected[i],
                                    rtol=1e-12, atol=1e-12)
 
 
-def test_derivative_uses_other_parameters(params):
+def test_derivative_uses_other_parameters(params, impl):
     heavy = params.with_overrides(mass_kg=20.0, air_density_kgpm3=0.9, cd0=0.05)
     rng = np.random.default_rng(2)
     states, inputs = random_states(rng, 20), random_inputs(rng, 20)
     expected = np.array([eq2_rhs(heavy, s, u) for s, u in zip(states, inputs, strict=True)])
-    np.testing.assert_allclose(derivative(heavy, states, inputs), expected, rtol=1e-12,
+    np.testing.assert_allclose(impl.derivative(heavy, states, inputs), expected, rtol=1e-12,
                                atol=1e-12)
 
 
-def test_derivative_batch_and_broadcasting(params):
+def test_derivative_batch_and_broadcasting(params, impl):
+    derivative, rk4_step = impl.derivative, impl.rk4_step
     rng = np.random.default_rng(3)
     states, inputs = random_states(rng, 27), random_inputs(rng, 27)
     batch = derivative(params, states, inputs)
@@ -221,7 +242,7 @@ def reference_60s(params):
     return reference_run(params, 60.0)
 
 
-def rk4_run(params, dt_s, duration_s):
+def rk4_run(params, dt_s, duration_s, integrate=integrate):
     n_steps = round(duration_s / dt_s)
     t_start = np.arange(n_steps) * dt_s
     out = integrate(params, STATE0, block_inputs(t_start), dt_s, n_steps)
@@ -230,8 +251,8 @@ def rk4_run(params, dt_s, duration_s):
     return out[::per_block]
 
 
-def test_integrate_matches_solve_ivp(params, reference_60s):
-    rk4 = rk4_run(params, 0.05, 60.0)
+def test_integrate_matches_solve_ivp(params, reference_60s, impl):
+    rk4 = rk4_run(params, 0.05, 60.0, impl.integrate)
     assert rk4.shape == reference_60s.shape == (61, 6)
     position_error = np.linalg.norm(rk4[:, :3] - reference_60s[:, :3], axis=1).max()
     assert position_error < 1e-3
@@ -242,10 +263,10 @@ def test_integrate_matches_solve_ivp(params, reference_60s):
     assert np.ptp(reference_60s[:, 5]) > 2.0
 
 
-def test_rk4_is_fourth_order(params, reference_60s):
+def test_rk4_is_fourth_order(params, reference_60s, impl):
     errors = []
     for dt in (0.5, 0.25, 0.125):
-        rk4 = rk4_run(params, dt, 60.0)
+        rk4 = rk4_run(params, dt, 60.0, impl.integrate)
         errors.append(np.abs(rk4 - reference_60s).max())
     ratios = [errors[0] / errors[1], errors[1] / errors[2]]
     for r in ratios:
@@ -253,7 +274,8 @@ def test_rk4_is_fourth_order(params, reference_60s):
     assert errors[2] > 1e-9  # well above the reference's own error (about 1e-11 here)
 
 
-def test_rk4_step_is_classical_runge_kutta(params):
+def test_rk4_step_is_classical_runge_kutta(params, impl):
+    rk4_step, integrate = impl.rk4_step, impl.integrate
     rng = np.random.default_rng(4)
     x, u, h = random_states(rng, 1)[0], random_inputs(rng, 1)[0], 0.3
     k1 = eq2_rhs(params, x, u)
@@ -266,7 +288,8 @@ def test_rk4_step_is_classical_runge_kutta(params):
     np.testing.assert_array_equal(integrate(params, x, u, h, 0)[0], x)
 
 
-def test_batch_of_27_equals_single_runs(params):
+def test_batch_of_27_equals_single_runs(params, impl):
+    integrate = impl.integrate
     # three levels per input (eq. 36 style): rows low / cruise / high, columns phi, T, n;
     # moderate levels so that every candidate stays finite over the 10 s run
     levels = np.array([[-0.4, 6.0, 0.9], [0.0, float(params.drag_n(30.0, 1.0)), 1.0],
@@ -288,7 +311,7 @@ def test_batch_of_27_equals_single_runs(params):
 
 
 @pytest.mark.parametrize("bank_deg", [10.0, -25.0, 30.0])
-def test_steady_level_turn_is_a_circle(params, bank_deg):
+def test_steady_level_turn_is_a_circle(params, bank_deg, impl):
     phi = bank_deg * DEG
     speed, chi0 = 30.0, 0.3
     n = 1.0 / math.cos(phi)
@@ -297,7 +320,7 @@ def test_steady_level_turn_is_a_circle(params, bank_deg):
     period = 2 * math.pi * radius / speed
     dt = period / 4000
     x0 = np.array([100.0, 200.0, 1000.0, 0.0, chi0, speed])
-    out = integrate(params, x0, np.array([phi, thrust, n]), dt, 4000)
+    out = impl.integrate(params, x0, np.array([phi, thrust, n]), dt, 4000)
     side = math.copysign(1.0, phi)  # positive bank turns towards +chi (left of +x seen from +z)
     center = x0[:2] + side * radius * np.array([-math.sin(chi0), math.cos(chi0)])
     distance = np.linalg.norm(out[:, :2] - center, axis=1)
@@ -461,3 +484,56 @@ def test_integrate_nan_step_count_names_n_steps(params):
             integrate(params, GOOD_STATE, GOOD_INPUT, 0.1, bad)
     assert integrate(params, GOOD_STATE, GOOD_INPUT, 0.1, np.int64(3)).shape == (4, 6)
     assert integrate(params, GOOD_STATE, GOOD_INPUT, 0.1, 3.0).shape == (4, 6)
+
+
+# --------------------------------------------------------------------------------------------
+# the package (compiled kernels) against the NumPy version it replaced
+# --------------------------------------------------------------------------------------------
+
+def relative_error(got, want):
+    """Largest difference relative to the largest magnitude of each state component."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape
+    scale = np.maximum(np.abs(want).reshape(-1, want.shape[-1]).max(axis=0), 1e-300)
+    return float((np.abs(got - want).reshape(-1, want.shape[-1]) / scale).max())
+
+
+WIND = np.array([6.0, -4.0, 0.8])
+
+
+@pytest.mark.parametrize("wind", [None, WIND, WIND * np.linspace(0.0, 1.0, 27)[:, None]])
+def test_derivative_and_rk4_step_match_the_numpy_version(params, wind):
+    rng = np.random.default_rng(31)
+    states, inputs = random_states(rng, 27), random_inputs(rng, 27)
+    for x, u in ((states, inputs), (states, inputs[0]), (states[0], inputs)):
+        assert relative_error(derivative(params, x, u, wind),
+                              oracle.derivative(params, x, u, wind)) < 1e-13
+        assert relative_error(rk4_step(params, x, u, 0.2, wind),
+                              oracle.rk4_step(params, x, u, 0.2, wind)) < 1e-13
+    grid = derivative(params, states[:4, None, :], inputs[:5])
+    assert relative_error(grid, oracle.derivative(params, states[:4, None, :], inputs[:5])) < 1e-13
+
+
+def test_integrate_matches_the_numpy_version(params):
+    """Held and per-step inputs, steady and per-step wind, one state against a batch, 400 steps
+    of a manoeuvring flight: the same trajectories to 1e-9 relative."""
+    rng = np.random.default_rng(32)
+    n_steps, dt = 400, 0.05
+    states = random_states(rng, 27)
+    states[:, 3] = rng.uniform(-0.05, 0.05, 27)
+    states[:, 5] = rng.uniform(25.0, 32.0, 27)
+    held = random_inputs(rng, 27)
+    held[:, 1] = rng.uniform(10.0, 16.0, 27)
+    # n cos(phi) just below one: the stable, gently descending side (see block_inputs)
+    held[:, 2] = rng.uniform(0.994, 0.998, 27) / np.cos(held[:, 0])
+    per_step = held * (1.0 + rng.normal(0.0, [0.02, 0.02, 0.0005], (n_steps, 27, 3)))
+    gusts = WIND + rng.normal(0.0, 1.0, (n_steps, 3))
+    cases = [(states, held, None), (states, per_step, WIND), (states[0], held, gusts),
+             (states, per_step, gusts), (states[3], held[3], None)]
+    for x0, u, wind in cases:
+        got = integrate(params, x0, u, dt, n_steps, wind_mps=wind)
+        want = oracle.integrate(params, x0, u, dt, n_steps, wind_mps=wind)
+        assert np.all(np.isfinite(want))
+        assert np.ptp(want[..., 4]) > 0.5  # the flights really turn
+        assert relative_error(got, want) < 1e-9
+    assert integrate(params, states, held, dt, 0).shape == (1, 27, 6)

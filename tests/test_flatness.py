@@ -5,19 +5,32 @@ with the flat output's velocity and acceleration written out here by the chain r
 ODE right-hand side; the forward integration (``aircraft.integrate``) of the inputs that
 flatness computes along a spline trajectory; central finite differences for the Jacobians;
 closed-form cruise and coordinated level turn.
+
+The package computes the map through the compiled kernels; the vectorised NumPy version it
+replaced lives on in ``tests/reference_impl.py``. The oracle tests run on both (fixture
+``impl``), and the package is held to the NumPy version to 1e-9 relative on random flight.
 """
 
 from __future__ import annotations
 
 import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import reference_impl as oracle
 from scipy.integrate import solve_ivp
 
+import splinecas
+from splinecas import flatness
 from splinecas.aircraft import GRAVITY_MPS2, AircraftLimits, aerosonde, integrate
 from splinecas.flatness import (
     LIMITED_QUANTITIES,
+    FlatState,
     flat_derivatives,
     flat_inputs,
     flat_state,
@@ -32,6 +45,21 @@ G = GRAVITY_MPS2
 @pytest.fixture(scope="module")
 def params():
     return aerosonde()
+
+
+IMPLEMENTATIONS = {
+    "package": SimpleNamespace(flat_state=flat_state, flat_inputs=flat_inputs,
+                               flat_derivatives=flat_derivatives, integrate=integrate),
+    "numpy-oracle": SimpleNamespace(flat_state=oracle.flat_state, flat_inputs=oracle.flat_inputs,
+                                    flat_derivatives=oracle.flat_derivatives,
+                                    integrate=oracle.integrate),
+}
+
+
+@pytest.fixture(params=sorted(IMPLEMENTATIONS))
+def impl(request):
+    """The package's flatness map (compiled kernels) or the NumPy reference version."""
+    return IMPLEMENTATIONS[request.param]
 
 
 def wrap(angle):
@@ -106,7 +134,7 @@ def ode_run(params):
     return t, states, inputs
 
 
-def test_round_trip_ode_to_flat_state(params, ode_run):
+def test_round_trip_ode_to_flat_state(params, ode_run, impl):
     _, states, inputs = ode_run
     # the run really manoeuvres: banks both ways, turns by almost pi (the heading passes +pi,
     # where atan2 wraps), changes speed
@@ -114,7 +142,7 @@ def test_round_trip_ode_to_flat_state(params, ode_run):
     assert states[:, 4].max() > math.pi
     assert np.ptp(states[:, 5]) > 5.0 and np.all(states[:, 5] > 20.0)
     vel, acc, rates = flat_output_derivatives(params, states, inputs)
-    fs = flat_state(params, vel, acc)
+    fs = impl.flat_state(params, vel, acc)
     phi_err = np.abs(fs.bank_rad - inputs[:, 0]).max()
     n_err = np.abs(fs.load_factor - inputs[:, 2]).max()
     thrust_err = np.abs(fs.thrust_n - inputs[:, 1]).max()
@@ -129,7 +157,7 @@ def test_round_trip_ode_to_flat_state(params, ode_run):
     np.testing.assert_allclose(fs.heading_rate_radps, rates[:, 4], atol=1e-10)
     # FlatState helpers and the unchecked fast path agree
     np.testing.assert_allclose(fs.inputs(), inputs, rtol=1e-9, atol=1e-9)
-    np.testing.assert_array_equal(flat_inputs(params, vel, acc), fs.inputs())
+    np.testing.assert_array_equal(impl.flat_inputs(params, vel, acc), fs.inputs())
     rebuilt = fs.state(states[:, :3])
     assert rebuilt.shape == (601, 6)
     np.testing.assert_allclose(rebuilt[:, [0, 1, 2, 3, 5]], states[:, [0, 1, 2, 3, 5]],
@@ -147,7 +175,7 @@ def test_round_trip_positions_differentiate_to_flat_velocity(params, ode_run):
                                atol=1e-3)
 
 
-def test_flat_derivatives_round_trip(params):
+def test_flat_derivatives_round_trip(params, impl):
     """State + inputs -> (vel, acc) by flat_derivatives -> flat_state gives them back."""
     rng = np.random.default_rng(11)
     count = 500
@@ -156,11 +184,11 @@ def test_flat_derivatives_round_trip(params):
         rng.uniform(-math.pi, math.pi, count), rng.uniform(18.0, 40.0, count)])
     inputs = np.column_stack([rng.uniform(-1.2, 1.2, count), rng.uniform(0.0, 40.0, count),
                               rng.uniform(0.2, 3.0, count)])
-    vel, acc = flat_derivatives(params, states, inputs)
+    vel, acc = impl.flat_derivatives(params, states, inputs)
     vel_o, acc_o, _ = flat_output_derivatives(params, states, inputs)
     np.testing.assert_allclose(vel, vel_o, rtol=1e-13, atol=1e-12)
     np.testing.assert_allclose(acc, acc_o, rtol=1e-12, atol=1e-11)
-    fs = flat_state(params, vel, acc)
+    fs = impl.flat_state(params, vel, acc)
     np.testing.assert_allclose(fs.speed_mps, states[:, 5], rtol=1e-12)
     np.testing.assert_allclose(fs.flight_path_rad, states[:, 3], atol=1e-12)
     np.testing.assert_allclose(wrap(fs.heading_rad - states[:, 4]), 0.0, atol=1e-12)
@@ -168,7 +196,7 @@ def test_flat_derivatives_round_trip(params):
     np.testing.assert_allclose(fs.load_factor, inputs[:, 2], rtol=1e-10)
     np.testing.assert_allclose(fs.thrust_n, inputs[:, 1], atol=1e-9)
     # batch shape (27, 6) with (3,) broadcasting
-    v27, a27 = flat_derivatives(params, states[:27], inputs[0])
+    v27, a27 = impl.flat_derivatives(params, states[:27], inputs[0])
     assert v27.shape == a27.shape == (27, 3)
 
 
@@ -176,12 +204,12 @@ def test_flat_derivatives_round_trip(params):
 # round trip 2 (the converse): spline trajectory -> inputs -> forward integration
 # --------------------------------------------------------------------------------------------
 
-def fly_inputs_of_spline(params, grid, free):
+def fly_inputs_of_spline(params, grid, free, impl):
     """Inputs from flatness along a spline from level 30 m/s flight, then RK4 at 0.02 s."""
     initial = np.array([[30.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     p0 = np.array([0.0, 0.0, 1000.0])
     traj = grid.sample(p0, initial, free)
-    fs = flat_state(params, traj.velocity_mps, traj.acceleration_mps2)
+    fs = impl.flat_state(params, traj.velocity_mps, traj.acceleration_mps2)
     inputs = fs.inputs()
     assert np.all(np.isfinite(inputs))
     x0 = fs.state(traj.position_m)[0]
@@ -190,7 +218,7 @@ def fly_inputs_of_spline(params, grid, free):
     n_steps = round(grid.horizon_s / dt)
     t_mid = (np.arange(n_steps) + 0.5) * dt  # inputs interpolated linearly at step midpoints
     held = np.column_stack([np.interp(t_mid, grid.t_s, inputs[:, k]) for k in range(3)])
-    flown = integrate(params, x0, held, dt, n_steps)
+    flown = impl.integrate(params, x0, held, dt, n_steps)
     at_grid = flown[np.round(grid.t_s / dt).astype(int)]
     np.testing.assert_allclose(at_grid[:, 5], fs.speed_mps, atol=1e-3)
     np.testing.assert_allclose(at_grid[:, 3], fs.flight_path_rad, atol=1e-4)
@@ -198,7 +226,7 @@ def fly_inputs_of_spline(params, grid, free):
     return traj, fs, np.linalg.norm(at_grid[:, :3] - traj.position_m, axis=1)
 
 
-def test_spline_inputs_fly_the_spline(params):
+def test_spline_inputs_fly_the_spline(params, impl):
     """The paper's Bezier, 100 s horizon, 0.2 s grid: a gentle S-turn of ~110 m and a 30 m
     climb at ~30 m/s (random small free coefficients)."""
     grid = ProfileGrid(SplineBasis.bezier(6), 100.0, 0.2)
@@ -208,7 +236,7 @@ def test_spline_inputs_fly_the_spline(params):
         np.array([4.0, 4.0, 0.0, 0.0]) + rng.normal(0.0, 0.2, 4),  # lateral S-turn
         np.array([1.05, 1.05, 0.0, 0.0]) + rng.normal(0.0, 0.05, 4),  # climb
     ])
-    traj, _, error = fly_inputs_of_spline(params, grid, free)
+    traj, _, error = fly_inputs_of_spline(params, grid, free, impl)
     offset = traj.position_m[-1] - traj.position_m[0]
     assert 80.0 < offset[1] < 150.0 and 20.0 < offset[2] < 40.0  # the intended manoeuvre
     assert error.max() < 0.5, error.max()
@@ -216,7 +244,7 @@ def test_spline_inputs_fly_the_spline(params):
     assert error.max() < 5e-3, error.max()
 
 
-def test_spline_inputs_fly_a_sharper_bspline_manoeuvre(params):
+def test_spline_inputs_fly_a_sharper_bspline_manoeuvre(params, impl):
     """Cubic B-spline (10 control points): a weave sweeping ~340 m sideways at up to ~12 deg
     of bank with a 100 m climb, thrust up to ~22 N."""
     grid = ProfileGrid(SplineBasis.open_uniform(10, 3), 100.0, 0.2)
@@ -225,7 +253,7 @@ def test_spline_inputs_fly_a_sharper_bspline_manoeuvre(params):
     free = np.column_stack([30.0 + rng.normal(0.0, 0.3, m),
                             12.0 * np.sin(np.linspace(0.5, 2 * np.pi, m)) + rng.normal(0.0, 0.2, m),
                             np.r_[np.full(m - 2, 1.5), 0.0, 0.0]])
-    traj, fs, error = fly_inputs_of_spline(params, grid, free)
+    traj, fs, error = fly_inputs_of_spline(params, grid, free, impl)
     assert np.ptp(traj.position_m[:, 1]) > 300.0
     assert np.abs(fs.bank_rad).max() > 0.17
     assert error.max() < 0.5, error.max()
@@ -267,6 +295,11 @@ def test_limited_quantities_values_equal_flat_state(params):
     for j, name in enumerate(LIMITED_QUANTITIES):
         np.testing.assert_allclose(lq.values[:, j], getattr(fs, name), rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(lq.heading_rad, fs.heading_rad, atol=1e-15)
+    # and the NumPy version of both agrees (values and Jacobians)
+    ref = oracle.limited_quantities(params, vel, acc)
+    np.testing.assert_allclose(lq.values, ref.values, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(lq.d_velocity, ref.d_velocity, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(lq.d_acceleration, ref.d_acceleration, rtol=1e-9, atol=1e-12)
     bare = limited_quantities(params, vel, acc, jacobian=False)
     np.testing.assert_array_equal(bare.values, lq.values)
     assert bare.d_velocity.shape == (0,)
@@ -319,8 +352,8 @@ def test_jacobians_broadcast_over_a_grid(params):
 # closed forms
 # --------------------------------------------------------------------------------------------
 
-def test_cruise(params):
-    fs = flat_state(params, [30.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+def test_cruise(params, impl):
+    fs = impl.flat_state(params, np.array([30.0, 0.0, 0.0]), np.zeros(3))
     assert float(fs.load_factor) == pytest.approx(1.0, rel=1e-14)
     assert float(fs.bank_rad) == 0.0
     assert float(fs.flight_path_rad) == 0.0 and float(fs.heading_rad) == 0.0
@@ -329,7 +362,8 @@ def test_cruise(params):
     assert float(fs.thrust_n) == pytest.approx(13.4, abs=0.05)
     # a steady straight climb at 5 deg: T = D(V, cos(gamma)) + m g sin(gamma)
     gamma = 5 * math.pi / 180
-    fs = flat_state(params, 30.0 * np.array([0.0, math.cos(gamma), math.sin(gamma)]), np.zeros(3))
+    fs = impl.flat_state(params, 30.0 * np.array([0.0, math.cos(gamma), math.sin(gamma)]),
+                         np.zeros(3))
     assert float(fs.heading_rad) == pytest.approx(math.pi / 2, rel=1e-14)
     assert float(fs.flight_path_rad) == pytest.approx(gamma, rel=1e-13)
     assert float(fs.load_factor) == pytest.approx(math.cos(gamma), rel=1e-13)
@@ -338,9 +372,10 @@ def test_cruise(params):
 
 
 @pytest.mark.parametrize("radius_m", [150.0, 400.0, -250.0])
-def test_coordinated_level_turn(params, radius_m):
+def test_coordinated_level_turn(params, radius_m, impl):
     speed = 30.0
-    fs = flat_state(params, [speed, 0.0, 0.0], [0.0, speed**2 / radius_m, 0.0])
+    fs = impl.flat_state(params, np.array([speed, 0.0, 0.0]),
+                         np.array([0.0, speed**2 / radius_m, 0.0]))
     phi = math.atan(speed**2 / (G * radius_m))
     assert float(fs.bank_rad) == pytest.approx(phi, rel=1e-13)
     assert float(fs.load_factor) == pytest.approx(1.0 / math.cos(phi), rel=1e-13)
@@ -395,3 +430,116 @@ def test_broadcasting_of_flat_state(params):
     assert fs.bank_rad.shape == (2,)
     fs = flat_state(params, vel[:, None, :], np.zeros((4, 3)))
     assert fs.thrust_n.shape == (2, 4)
+
+
+# --------------------------------------------------------------------------------------------
+# the package (compiled kernels) against the NumPy version it replaced
+# --------------------------------------------------------------------------------------------
+
+def assert_close_per_field(got, want, rtol=1e-9):
+    """Equal to ``rtol`` relative to each field's magnitude over the sample; returns the worst."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape
+    scale = max(float(np.abs(want).max()), 1e-300)
+    worst = float(np.abs(got - want).max()) / scale
+    assert worst <= rtol, worst
+    return worst
+
+
+def random_flight(rng, count):
+    """Velocities of 15-40 m/s in every direction up to +-60 deg of climb and accelerations of
+    a few g, plus the near-vertical and zero-speed corners."""
+    vel, acc = random_flight_points(rng, count)
+    vel = np.vstack([vel, [[0.0, 0.0, 30.0], [1e-9, -1e-9, -30.0], [0.0, 0.0, 0.0]]])
+    acc = np.vstack([acc * 3.0, [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [1.0, 2.0, -3.0]]])
+    return vel, acc
+
+
+@pytest.mark.parametrize("wind", [None, np.array([4.0, -7.0, 0.5])])
+def test_flat_state_matches_the_numpy_version(params, wind):
+    rng = np.random.default_rng(21)
+    vel, acc = random_flight(rng, 2000)
+    fs = flat_state(params, vel, acc, wind)
+    ref = oracle.flat_state(params, vel, acc, wind)
+    worst = max(assert_close_per_field(getattr(fs, f), getattr(ref, f))
+                for f in FlatState.__dataclass_fields__)
+    assert worst < 1e-12  # measured: a few ulps
+    np.testing.assert_allclose(flat_inputs(params, vel, acc, wind),
+                               oracle.flat_inputs(params, vel, acc, wind), rtol=1e-12,
+                               atol=1e-12)
+    # every field of the private core too (splinecas.bench.peers reads it)
+    k = flatness._core(params, vel, acc, wind)
+    k_ref = oracle.core(params, oracle._air(vel, wind), acc)
+    for name in k._fields:
+        assert_close_per_field(getattr(k, name), getattr(k_ref, name))
+
+
+def test_flat_state_shapes_match_the_numpy_version(params):
+    """Broadcast batch shapes, and one point gives NumPy scalars as before."""
+    rng = np.random.default_rng(22)
+    vel, acc = random_flight_points(rng, 12)
+    for v, a in ((vel.reshape(3, 4, 3), acc.reshape(3, 4, 3)), (vel[:, None, :], acc[:5]),
+                 (vel[0], acc[0]), (vel[0], acc)):
+        fs, ref = flat_state(params, v, a), oracle.flat_state(params, v, a)
+        for f in FlatState.__dataclass_fields__:
+            got, want = getattr(fs, f), getattr(ref, f)
+            assert np.shape(got) == np.shape(want), f
+            assert np.ndim(got) or isinstance(got, np.floating), f
+            assert_close_per_field(got, want)
+    assert flat_state(params, np.zeros((0, 3)), np.zeros((0, 3))).thrust_n.shape == (0,)
+
+
+@pytest.mark.parametrize("wind", [None, np.array([-3.0, 5.0, 1.0])])
+def test_flat_derivatives_match_the_numpy_version(params, wind):
+    rng = np.random.default_rng(23)
+    count = 300
+    states = np.column_stack([
+        rng.uniform(-1e3, 1e3, (count, 3)), rng.uniform(-0.6, 0.6, count),
+        rng.uniform(-4.0, 4.0, count), rng.uniform(15.0, 40.0, count)])
+    inputs = np.column_stack([rng.uniform(-1.4, 1.4, count), rng.uniform(0.0, 40.0, count),
+                              rng.uniform(0.0, 3.0, count)])
+    for x, u in ((states, inputs), (states[:7], inputs[0]), (states[0], inputs[0]),
+                 (states[:4, None, :], inputs[:5])):
+        vel, acc = flat_derivatives(params, x, u, wind)
+        vel_ref, acc_ref = oracle.flat_derivatives(params, x, u, wind)
+        assert vel.shape == vel_ref.shape and acc.shape == acc_ref.shape
+        assert_close_per_field(vel, vel_ref, rtol=1e-12)
+        assert_close_per_field(acc, acc_ref, rtol=1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# the compiled loops are recompiled when a kernel they call changes
+# --------------------------------------------------------------------------------------------
+
+def test_batch_loops_recompile_when_kernels_change(tmp_path):
+    """Numba's disk cache tracks only the file of the cached function; the batch loops are
+    keyed on ``kernels.py`` too, so an edited kernel reaches them (in a copy of the package,
+    three processes: compile, recompile after editing ``kernels._derivative``, load)."""
+    copy = tmp_path / "splinecas"
+    shutil.copytree(Path(splinecas.__file__).parent, copy,
+                    ignore=shutil.ignore_patterns("__pycache__", "scenarios"))
+    code = ("import numpy as np\n"
+            "from splinecas.aircraft import aerosonde, derivative\n"
+            "d = derivative(aerosonde(), np.array([0, 0, 0, 0.1, 0.2, 30.0]),"
+            " np.array([0.1, 13.0, 1.0]))\n"
+            "print(repr(float(d[2])))\n")
+
+    def run():
+        done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=300,
+                              env={"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"})
+        assert done.returncode == 0, done.stderr
+        return float(done.stdout), done.stderr
+
+    z_dot, first = run()
+    assert z_dot == pytest.approx(30.0 * math.sin(0.1), rel=1e-14)
+    assert "splinecas: compiling the batch loop derivative_rows" in first
+    source = copy / "kernels.py"
+    text = source.read_text()
+    assert text.count("v * sin_g,") == 1
+    source.write_text(text.replace("v * sin_g,", "v * sin_g + 1.0,"))
+    changed, second = run()
+    assert changed == pytest.approx(z_dot + 1.0, rel=1e-14)
+    assert "derivative_rows" in second
+    again, third = run()
+    assert again == changed and "compiling" not in third

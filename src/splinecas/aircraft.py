@@ -17,6 +17,10 @@ acceleration of the air mass is not fed into them (a point-mass simplification, 
 steady wind). ``z`` is altitude, positive up; heading ``chi`` is measured from
 the +x axis towards the +y axis. Every function here accepts a leading batch of aircraft so
 that the planner can simulate its 27 candidate manoeuvres in one call.
+
+The dynamics are computed by the planner's compiled kernels (``kernels._derivative``, looped
+over the batch by ``splinecas._batch``): this module checks and shapes the arrays, the kernels
+hold the one implementation of eq. (2). Importing it compiles nothing.
 """
 
 from __future__ import annotations
@@ -51,6 +55,7 @@ GRAVITY_MPS2 = 9.81
 
 STATE_NAMES = ("x_m", "y_m", "z_m", "flight_path_rad", "heading_rad", "speed_mps")
 INPUT_NAMES = ("bank_rad", "thrust_n", "load_factor")
+_NX, _NU = len(STATE_NAMES), len(INPUT_NAMES)
 
 
 def _interval(name: str, value: ArrayLike) -> tuple[float, float]:
@@ -108,7 +113,7 @@ class AircraftLimits:
         return ("speed_mps", "flight_path_rad", "bank_rad", "load_factor", "thrust_n")
 
     def as_array(self) -> NDArray[np.float64]:
-        """Limits as an array of shape ``(5, 2)`` in the order of :meth:`names`."""
+        """Limits as an array of shape ``(len(names()), 2)`` in the order of :meth:`names`."""
         return np.array([getattr(self, name) for name in self.names()], dtype=float)
 
     @property
@@ -317,20 +322,16 @@ def derivative(params: AircraftParams, state: NDArray[np.float64],
     ndarray, shape (..., 6)
         ``[x_dot, y_dot, z_dot, gamma_dot, chi_dot, V_dot]``.
     """
-    c = _constants(params)
-    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
-    phi, thrust, n = inputs[..., 0], inputs[..., 1], inputs[..., 2]
-    cos_g, sin_g = np.cos(gamma), np.sin(gamma)
-    v_sq = v * v
-    drag = c.half_rho_s_cd0 * v_sq + c.k_w2_over_half_rho_s * n * n / v_sq
-    g_over_v = c.g / v
-    out = np.empty(np.broadcast_shapes(state.shape, (*inputs.shape[:-1], 6)))
-    out[..., 0] = v * cos_g * np.cos(chi)
-    out[..., 1] = v * cos_g * np.sin(chi)
-    out[..., 2] = v * sin_g
-    out[..., 3] = g_over_v * (n * np.cos(phi) - cos_g)
-    out[..., 4] = g_over_v * n * np.sin(phi) / cos_g
-    out[..., 5] = (thrust - drag) * c.inv_m - c.g * sin_g
+    from . import _batch, kernels
+
+    state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
+    lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
+    out = np.empty((math.prod(lead), _NX))
+    _batch.need("_derivative_rows")(
+        kernels.cost_params(params, None),
+        kernels.carray(np.broadcast_to(state, (*lead, _NX)).reshape(-1, _NX)),
+        kernels.carray(np.broadcast_to(inputs, (*lead, _NU)).reshape(-1, _NU)), out)
+    out = out.reshape(*lead, _NX)
     if wind_mps is not None:
         out[..., :3] += wind_mps
     return out
@@ -358,11 +359,10 @@ def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray
     ndarray, shape (..., 6)
         The state after the step.
     """
-    k1 = derivative(params, state, inputs, wind_mps)
-    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs, wind_mps)
-    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs, wind_mps)
-    k4 = derivative(params, state + dt_s * k3, inputs, wind_mps)
-    return state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
+    wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
+    lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1], wind.shape[:-1])
+    return _rk4(params, state, inputs[None], wind[None], float(dt_s), 1, lead)[1]
 
 
 def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s: float,
@@ -415,14 +415,34 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
     except ValueError:
         raise ValueError(f"inputs: expected a batch shape compatible with state0's "
                          f"{state.shape[:-1]}, got {held_shape}") from None
-    state = np.broadcast_to(state, (*batch, 6)).copy()
-    out = np.empty((n_steps + 1, *batch, 6))
-    out[0] = state
-    for i in range(n_steps):
-        state = rk4_step(params, state, u[i] if per_step else u, dt_s,
-                         None if wind is None else wind[i])
-        out[i + 1] = state
-    return out
+    held = u if per_step else u[None]
+    winds = np.zeros((1, 3)) if wind is None else wind
+    return _rk4(params, state, held, winds.reshape(-1, *(1,) * len(batch), 3), float(dt_s),
+                n_steps, batch)
+
+
+def _rk4(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
+         winds: NDArray[np.float64], dt_s: float, n_steps: int,
+         batch: tuple[int, ...]) -> NDArray[np.float64]:
+    """RK4 of ``state`` (*batch, 6) with ``inputs`` and ``winds`` (1 or n_steps, *batch, 3),
+    each broadcast over the batch and held over a step: the states (n_steps + 1, *batch, 6)."""
+    from . import _batch, kernels
+
+    rows = math.prod(batch)
+
+    def per_step(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(S, *batch-broadcastable, 3) as (S, 1 or rows, 3) without copying a held value."""
+        s = a.shape[0]
+        if all(d == 1 for d in a.shape[1:-1]):
+            return kernels.carray(a.reshape(s, 1, 3))
+        return kernels.carray(np.broadcast_to(a, (s, *batch, 3)).reshape(s, rows, 3))
+
+    out = np.empty((n_steps + 1, rows, _NX))
+    _batch.need("_rk4_rows")(kernels.cost_params(params, None),
+                             kernels.carray(np.broadcast_to(state, (*batch, _NX))
+                                            .reshape(rows, _NX)),
+                             per_step(inputs), per_step(winds), dt_s, out)
+    return out.reshape(n_steps + 1, *batch, _NX)
 
 
 def wind_array(name: str, wind_mps: ArrayLike | None,

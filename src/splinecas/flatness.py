@@ -20,24 +20,31 @@ accelerations are equal), so speed, flight path, heading and every limit are air
 Near vertical flight (``V_h -> 0``) heading and bank are undefined. ``V_h`` is regularised as
 ``sqrt(vx^2 + vy^2 + eps^2)`` with ``eps = 1e-6`` m/s, so every output stays finite (no NaN
 leaks out); the values there are meaningless, which a fixed-wing aircraft never needs.
+
+Every formula here is computed by the planner's compiled kernels (:mod:`splinecas.kernels`,
+looped over the batch by ``splinecas._batch``): this module checks and shapes arrays, the
+kernels hold the one implementation. Importing it compiles nothing.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .aircraft import AircraftParams, _constants
+from . import kernels
+from .aircraft import AircraftLimits, AircraftParams
 
 __all__ = ["LIMITED_QUANTITIES", "FlatState", "LimitedQuantities", "flat_derivatives",
            "flat_inputs", "flat_state", "limited_quantities"]
 
-_EPS_MPS = 1e-6
-LIMITED_QUANTITIES = ("speed_mps", "flight_path_rad", "bank_rad", "load_factor", "thrust_n")
-"""Order of the quantities returned by :func:`limited_quantities` (same as AircraftLimits)."""
+LIMITED_QUANTITIES = AircraftLimits.names()
+"""Order of the quantities returned by :func:`limited_quantities` (that of AircraftLimits)."""
+
+_N_LIMITED = len(LIMITED_QUANTITIES)
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,9 @@ class FlatState:
 
 
 class _Core(NamedTuple):
+    """The flat state of a batch and the quantities the map goes through (``splinecas._batch``
+    fills them; :mod:`splinecas.bench.peers` reads some by name)."""
+
     v: NDArray[np.float64]       # speed
     vh: NDArray[np.float64]      # horizontal speed (regularised)
     gamma: NDArray[np.float64]
@@ -98,30 +108,24 @@ class _Core(NamedTuple):
     n: NDArray[np.float64]
     phi: NDArray[np.float64]
     thrust: NDArray[np.float64]
+    v_dot: NDArray[np.float64]   # speed rate
+    gamma_dot: NDArray[np.float64]
+    chi_dot: NDArray[np.float64]
 
 
-def _core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float64]) -> _Core:
-    c = _constants(params)
-    vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
-    ax, ay, fz = acc[..., 0], acc[..., 1], acc[..., 2] + c.g
-    vh2 = vx * vx + vy * vy + _EPS_MPS**2
-    vh = np.sqrt(vh2)
-    speed = np.sqrt(vh2 + vz * vz)
-    s = (vx * ax + vy * ay + vz * fz) / speed
-    q_h = (vx * ay - vy * ax) / vh
-    q_u = (speed * fz - vz * s) / vh
-    lift = np.hypot(q_h, q_u)
-    n = lift / c.g
-    thrust = s / c.inv_m + c.half_rho_s_cd0 * speed * speed + c.k_w2_over_half_rho_s * n * n / (
-        speed * speed)
-    return _Core(speed, vh, np.arctan2(vz, vh), np.arctan2(vy, vx), s, q_h, q_u, n,
-                 np.arctan2(q_h, q_u), thrust)
+def _core(params: AircraftParams, vel: ArrayLike, acc: ArrayLike,
+          wind_mps: ArrayLike | None = None) -> _Core:
+    """The flat state of air velocity ``vel - wind`` and acceleration, broadcast; unchecked."""
+    from . import _batch
 
-
-def _air(velocity: NDArray[np.float64],
-         wind_mps: ArrayLike | None) -> NDArray[np.float64]:
-    """The air velocity ``v_ground - wind`` (the velocity itself in calm air)."""
-    return velocity if wind_mps is None else velocity - np.asarray(wind_mps, dtype=float)
+    vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
+    lead = vel.shape[:-1]
+    out = np.empty(math.prod(lead), _batch.FLAT_ROW)
+    _batch.need("_flat_rows")(kernels.cost_params(params, None, wind_mps=wind_mps),
+                              kernels.carray(vel.reshape(-1, 3)),
+                              kernels.carray(acc.reshape(-1, 3)), out)
+    out = out.reshape(lead)  # one contiguous array per field (a NumPy scalar for one point)
+    return _Core(*(np.array(out[name])[()] for name in _Core._fields))
 
 
 def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -160,22 +164,11 @@ def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
         wind = np.asarray(wind_mps, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected 3 finite numbers, got {wind_mps!r}")
-        vel = vel - wind
-    vel, acc = np.broadcast_arrays(vel, acc)
-    k = _core(params, vel, acc)
-    g = params.gravity_mps2
-    sin_g, cos_g = vel[..., 2] / k.v, k.vh / k.v
-    return FlatState(
-        speed_mps=k.v,
-        flight_path_rad=k.gamma,
-        heading_rad=k.chi,
-        speed_rate_mps2=k.s - g * sin_g,
-        flight_path_rate_radps=(k.q_u - g * cos_g) / k.v,
-        heading_rate_radps=k.q_h / k.vh,
-        bank_rad=k.phi,
-        load_factor=k.n,
-        thrust_n=k.thrust,
-    )
+    k = _core(params, vel, acc, wind_mps)
+    return FlatState(speed_mps=k.v, flight_path_rad=k.gamma, heading_rad=k.chi,
+                     speed_rate_mps2=k.v_dot, flight_path_rate_radps=k.gamma_dot,
+                     heading_rate_radps=k.chi_dot, bank_rad=k.phi, load_factor=k.n,
+                     thrust_n=k.thrust)
 
 
 def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
@@ -196,16 +189,16 @@ def flat_inputs(params: AircraftParams, velocity_mps: NDArray[np.float64],
     wind_mps : ndarray, shape (3,), optional
         Steady wind, m/s (default calm).
     """
-    k = _core(params, _air(velocity_mps, wind_mps), acceleration_mps2)
+    k = _core(params, velocity_mps, acceleration_mps2, wind_mps)
     return np.stack([k.phi, k.thrust, k.n], axis=-1)
 
 
 class LimitedQuantities(NamedTuple):
     """Values and Jacobians of the limited quantities, for the cost and its gradient."""
 
-    values: NDArray[np.float64]      # (..., 5) in LIMITED_QUANTITIES order
-    d_velocity: NDArray[np.float64]  # (..., 5, 3) derivative of each value w.r.t. velocity
-    d_acceleration: NDArray[np.float64]  # (..., 5, 3) ... w.r.t. acceleration
+    values: NDArray[np.float64]      # (..., Q) in LIMITED_QUANTITIES order (Q of them)
+    d_velocity: NDArray[np.float64]  # (..., Q, 3) derivative of each value w.r.t. velocity
+    d_acceleration: NDArray[np.float64]  # (..., Q, 3) ... w.r.t. acceleration
     heading_rad: NDArray[np.float64]  # (...)
     d_heading_d_velocity: NDArray[np.float64]  # (..., 3)
 
@@ -231,23 +224,21 @@ def limited_quantities(params: AircraftParams, vel: NDArray[np.float64],
         ``vel - wind``; their derivatives with respect to ``vel`` are the same as with respect
         to the air velocity.
     """
-    from . import kernels
-
     vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
     lead = vel.shape[:-1]
-    rows = int(np.prod(lead, dtype=int))
-    values, chi = np.empty((rows, 5)), np.empty(rows)
-    jv, ja, dchi = np.empty((rows, 5, 3)), np.empty((rows, 5, 3)), np.empty((rows, 3))
+    rows, q = math.prod(lead), _N_LIMITED
+    values, chi = np.empty((rows, q)), np.empty(rows)
+    jv, ja, dchi = np.empty((rows, q, 3)), np.empty((rows, q, 3)), np.empty((rows, 3))
     kernels.need("_quantities_kernel")(
         kernels.cost_params(params, None, wind_mps=wind_mps),
         kernels.carray(vel.reshape(rows, 3)), kernels.carray(acc.reshape(rows, 3)),
         bool(jacobian), values, jv, ja, chi, dchi)
     if not jacobian:
         empty = np.empty(0)
-        return LimitedQuantities(values.reshape(*lead, 5), empty, empty, chi.reshape(lead),
+        return LimitedQuantities(values.reshape(*lead, q), empty, empty, chi.reshape(lead),
                                  empty)
-    return LimitedQuantities(values.reshape(*lead, 5), jv.reshape(*lead, 5, 3),
-                             ja.reshape(*lead, 5, 3), chi.reshape(lead),
+    return LimitedQuantities(values.reshape(*lead, q), jv.reshape(*lead, q, 3),
+                             ja.reshape(*lead, q, 3), chi.reshape(lead),
                              dchi.reshape(*lead, 3))
 
 
@@ -273,15 +264,16 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
     velocity_mps, acceleration_mps2 : ndarray, shape (..., 3)
         Ground velocity (air velocity plus wind) and acceleration.
     """
-    from .aircraft import derivative
-
-    d = derivative(params, state, inputs, wind_mps)
-    gamma, chi, v = state[..., 3], state[..., 4], state[..., 5]
-    g_dot, c_dot, v_dot = d[..., 3], d[..., 4], d[..., 5]
-    cg, sg, cc, sc = np.cos(gamma), np.sin(gamma), np.cos(chi), np.sin(chi)
-    acc = np.stack([
-        v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot,
-        v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot,
-        v_dot * sg + v * cg * g_dot,
-    ], axis=-1)
-    return d[..., :3], acc
+    state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
+    lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
+    x = np.broadcast_to(state, (*lead, 6)).reshape(-1, 6)
+    u = np.broadcast_to(inputs, (*lead, 3)).reshape(-1, 3)
+    c = kernels.cost_params(params, None)
+    # the planner's one point per replan: the scalar kernel, compiled with the planner's
+    point = kernels.need("_flat_point")
+    out = np.array([point(c.g, c.inv_m, c.hrsc, c.kw, *x[r, 3:], *u[r])
+                    for r in range(x.shape[0])]).reshape(*lead, 6)
+    vel, acc = out[..., :3], out[..., 3:]
+    if wind_mps is not None:
+        vel = vel + wind_mps
+    return vel, acc
