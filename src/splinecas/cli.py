@@ -43,9 +43,6 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from . import __version__
-from .metrics import compute_metrics, write_run_files
-from .plotting import FIGURE_FORMATS
-from .scenario import ScenarioError, builtin_scenario_names, load_scenario
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -297,6 +294,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.html and (problem := _needs_plotly("--html")):
         _error(problem)
         return EXIT_USAGE
+    from .metrics import compute_metrics, write_run_files
+    from .scenario import ScenarioError, load_scenario
+
     try:
         scenario = load_scenario(args.scenario)
     except (ScenarioError, OSError) as exc:
@@ -376,6 +376,8 @@ def _dpi(text: str) -> int:
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     """``splinecas scenarios``: one line per built-in, name and description."""
+    from .scenario import ScenarioError, builtin_scenario_names, load_scenario
+
     names = builtin_scenario_names()
     width = max((len(n) for n in names), default=0)
     status = EXIT_OK
@@ -389,8 +391,24 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return status
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser, one subparser per subcommand (each sets ``func``)."""
+_LAZY_COMMANDS = ("bench", "campaign", "compare")
+"""Subcommands whose modules load the most (planner, peers, campaign runner): their parsers
+are built only when the command line may name them."""
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser, one subparser per subcommand (each sets ``func``).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments it will parse. When their command is ``run``, ``replay`` or
+        ``scenarios``, the other subcommands are registered by name only (their modules are
+        not imported: argparse shows their help only for ``--help`` or without a command).
+        Default: every subcommand in full.
+    """
+    from .plotting import FIGURE_FORMATS
+
     parser = argparse.ArgumentParser(
         prog=PROG, description="Real-time collision avoidance for fixed-wing UAVs with "
                                "B-spline velocity profiles.")
@@ -436,6 +454,11 @@ def build_parser() -> argparse.ArgumentParser:
                                description="List the built-in scenarios: name and description.")
     scenarios.set_defaults(func=_cmd_scenarios)
 
+    command = next((a for a in argv or () if not a.startswith("-")), None)
+    if command in sub.choices:
+        for name in _LAZY_COMMANDS:
+            sub.add_parser(name)  # never parsed: the command line names another command
+        return parser
     from .bench.run import add_parser as add_bench
     from .campaign.cli import add_parser as add_campaign
     from .compare.cli import add_parser as add_compare
@@ -468,9 +491,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         The exit status (see the module notes).
     """
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     try:
-        args = parser.parse_args(None if argv is None else list(argv))
+        args = parser.parse_args(argv)
     except SystemExit as exc:           # --help, --version (0) or a usage error (2)
         return _exit_status(exc.code)
     try:
