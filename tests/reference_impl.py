@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from splinecas.aircraft import AircraftParams, _constants, wind_array
 from splinecas.candidates import EnvelopeProtection
 from splinecas.cost import LIMIT_TOLERANCE, TIE_TOLERANCE, CostProblem, CostTerms, CurvatureTerms
-from splinecas.flatness import FlatState, LimitedQuantities, _Core
+from splinecas.flatness import FlatState, LimitedQuantities
 from splinecas.solver import AffineTrajectory, SolveResult
 
 if TYPE_CHECKING:
@@ -557,8 +557,27 @@ def _air(velocity: NDArray[np.float64], wind_mps: NDArray[np.float64] | None):
     return velocity if wind_mps is None else velocity - np.asarray(wind_mps, dtype=float)
 
 
-def core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float64]) -> _Core:
-    """flatness._core: the flat state of air velocity and acceleration (..., 3), broadcast."""
+class Core(NamedTuple):
+    """The flat state and the quantities the map goes through."""
+
+    v: NDArray[np.float64]       # speed
+    vh: NDArray[np.float64]      # horizontal speed (regularised)
+    gamma: NDArray[np.float64]
+    chi: NDArray[np.float64]
+    s: NDArray[np.float64]       # specific force along the velocity
+    q_h: NDArray[np.float64]     # lift per mass, horizontal normal
+    q_u: NDArray[np.float64]     # lift per mass, upward normal
+    n: NDArray[np.float64]
+    phi: NDArray[np.float64]
+    thrust: NDArray[np.float64]
+    v_dot: NDArray[np.float64]   # rates: along the velocity s = V_dot + g sin(gamma), across
+    gamma_dot: NDArray[np.float64]  # it q_u = V gamma_dot + g cos(gamma)
+    chi_dot: NDArray[np.float64]    # and q_h = V chi_dot cos(gamma)
+
+
+def core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float64]) -> Core:
+    """The flat state of air velocity and acceleration (..., 3), broadcast (eqs. 4-9 through the
+    specific force, see :mod:`splinecas.flatness`)."""
     vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
     c = _constants(params)
     vx, vy, vz = vel[..., 0], vel[..., 1], vel[..., 2]
@@ -574,9 +593,9 @@ def core(params: AircraftParams, vel: NDArray[np.float64], acc: NDArray[np.float
     thrust = s / c.inv_m + c.half_rho_s_cd0 * speed * speed + c.k_w2_over_half_rho_s * n * n / (
         speed * speed)
     sin_g, cos_g = vz / speed, vh / speed
-    return _Core(speed, vh, np.arctan2(vz, vh), np.arctan2(vy, vx), s, q_h, q_u, n,
-                 np.arctan2(q_h, q_u), thrust, s - c.g * sin_g, (q_u - c.g * cos_g) / speed,
-                 q_h / vh)
+    return Core(speed, vh, np.arctan2(vz, vh), np.arctan2(vy, vx), s, q_h, q_u, n,
+                np.arctan2(q_h, q_u), thrust, s - c.g * sin_g, (q_u - c.g * cos_g) / speed,
+                q_h / vh)
 
 
 def flat_state(params: AircraftParams, velocity_mps: NDArray[np.float64],

@@ -381,7 +381,7 @@ def test_coordinated_level_turn(params, radius_m, impl):
     assert float(fs.load_factor) == pytest.approx(1.0 / math.cos(phi), rel=1e-13)
     assert float(fs.heading_rate_radps) == pytest.approx(speed / radius_m, rel=1e-13)
     assert float(fs.flight_path_rate_radps) == pytest.approx(0.0, abs=1e-14)
-    assert float(fs.speed_rate_mps2) == 0.0
+    assert float(fs.speed_rate_mps2) == pytest.approx(0.0, abs=1e-14)
     assert float(fs.thrust_n) == pytest.approx(
         float(params.drag_n(speed, 1.0 / math.cos(phi))), rel=1e-13)
 
@@ -446,32 +446,40 @@ def assert_close_per_field(got, want, rtol=1e-9):
     return worst
 
 
-def random_flight(rng, count):
-    """Velocities of 15-40 m/s in every direction up to +-60 deg of climb and accelerations of
-    a few g, plus the near-vertical and zero-speed corners."""
-    vel, acc = random_flight_points(rng, count)
-    vel = np.vstack([vel, [[0.0, 0.0, 30.0], [1e-9, -1e-9, -30.0], [0.0, 0.0, 0.0]]])
-    acc = np.vstack([acc * 3.0, [[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [1.0, 2.0, -3.0]]])
-    return vel, acc
+CORNERS = (np.array([[0.0, 0.0, 30.0], [1e-9, -1e-9, -30.0], [0.0, 0.0, 0.0]]),
+           np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.0], [1.0, 2.0, -3.0]]))
+"""Vertical, almost vertical and zero-speed flight: velocities and accelerations."""
 
 
 @pytest.mark.parametrize("wind", [None, np.array([4.0, -7.0, 0.5])])
 def test_flat_state_matches_the_numpy_version(params, wind):
+    """Velocities of 15-40 m/s in every direction up to +-0.6 rad of climb, accelerations up to
+    about 1 g: every field to 1e-9 of its magnitude (measured: at most 5e-16)."""
     rng = np.random.default_rng(21)
-    vel, acc = random_flight(rng, 2000)
+    vel, acc = random_flight_points(rng, 2000)
+    acc *= 3.0
     fs = flat_state(params, vel, acc, wind)
     ref = oracle.flat_state(params, vel, acc, wind)
     worst = max(assert_close_per_field(getattr(fs, f), getattr(ref, f))
                 for f in FlatState.__dataclass_fields__)
-    assert worst < 1e-12  # measured: a few ulps
+    assert worst < 1e-14
+    # at the corners the heading rate is q_h / V_h there and (g / V) n sin(phi) / cos(gamma)
+    # here, cos(gamma) ~ 3e-8: agreement to 3e-9 (values a fixed-wing never needs); the rest
+    # as above
+    fs, ref = flat_state(params, *CORNERS, wind), oracle.flat_state(params, *CORNERS, wind)
+    for f in FlatState.__dataclass_fields__:
+        assert np.all(np.isfinite(getattr(fs, f))), f
+        assert_close_per_field(getattr(fs, f), getattr(ref, f),
+                               rtol=1e-8 if f == "heading_rate_radps" else 1e-12)
     np.testing.assert_allclose(flat_inputs(params, vel, acc, wind),
                                oracle.flat_inputs(params, vel, acc, wind), rtol=1e-12,
                                atol=1e-12)
     # every field of the private core too (splinecas.bench.peers reads it)
+    vel, acc = np.vstack([vel, CORNERS[0]]), np.vstack([acc, CORNERS[1]])
     k = flatness._core(params, vel, acc, wind)
     k_ref = oracle.core(params, oracle._air(vel, wind), acc)
     for name in k._fields:
-        assert_close_per_field(getattr(k, name), getattr(k_ref, name))
+        assert_close_per_field(getattr(k, name), getattr(k_ref, name), rtol=1e-13)
 
 
 def test_flat_state_shapes_match_the_numpy_version(params):

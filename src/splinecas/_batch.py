@@ -1,11 +1,8 @@
-"""Compiled batch loops over the scalar kernels of :mod:`splinecas.kernels`.
+"""Compiled batch loops over the scalar point-mass kernel ``kernels._derivative``.
 
-:mod:`splinecas.flatness` and :mod:`splinecas.aircraft` keep their vectorised public
-functions, but the arithmetic is the kernels' own (``kernels._flat_values`` and
-``kernels._derivative``): this module only loops those scalar functions over rows, so that
-every formula of the point-mass model and of its flatness map exists once in the package.
-Here live only what no kernel has: the rates of the flat state (in ``_flat_rows``) and the
-fixed-step RK4 loop with held inputs and wind (``_rk4_rows``).
+:mod:`splinecas.aircraft` keeps its vectorised public functions, but the arithmetic of eq. (2)
+is the kernels' own: this module only loops ``kernels._derivative`` over rows
+(``_derivative_rows``) and over the fixed-step RK4 with held inputs and wind (``_rk4_rows``).
 
 Like the kernels, nothing is compiled at import. :func:`need` compiles a loop on its first
 use (or loads it from Numba's on-disk cache, saying so on stderr when it compiles). Numba's
@@ -20,19 +17,14 @@ import functools
 import hashlib
 import math
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import kernels
-from .flatness import _Core
 
-__all__ = ["FLAT_ROW", "compile_all", "need"]
-
-FLAT_ROW = np.dtype([(name, np.float64) for name in _Core._fields])
-"""The structured row ``_flat_rows`` fills: a named field per quantity of ``flatness._Core``."""
+__all__ = ["need"]
 
 COMPILE_ESTIMATE_S = 2
 """Seconds one loop's first compilation takes on one core (measured 0.7-1.6 s, Numba 0.68)."""
@@ -40,34 +32,6 @@ COMPILE_ESTIMATE_S = 2
 
 def _loops(digest: str) -> dict[str, Any]:
     """The loop bodies as closures over ``digest`` (see the module notes); plain Python."""
-
-    def _flat_rows(p, vel, acc, out):
-        """flatness._core for rows (M, 3) of ground velocity and acceleration into ``out``
-        (M,) of dtype :data:`FLAT_ROW`; the air velocity is ``vel`` minus ``p``'s wind."""
-        _ = digest
-        g = p.g
-        for r in range(vel.shape[0]):
-            vx = vel[r, 0] - p.wind_x
-            vy = vel[r, 1] - p.wind_y
-            vz = vel[r, 2] - p.wind_z
-            v, vh, gamma, phi, n, thrust, s, q_h, q_u, _fz = kernels._flat_values(
-                p, vx, vy, vz, acc[r, 0], acc[r, 1], acc[r, 2])
-            o = out[r]
-            o["v"] = v
-            o["vh"] = vh
-            o["gamma"] = gamma
-            o["chi"] = math.atan2(vy, vx)
-            o["s"] = s
-            o["q_h"] = q_h
-            o["q_u"] = q_u
-            o["n"] = n
-            o["phi"] = phi
-            o["thrust"] = thrust
-            # the rates: along the velocity s = V_dot + g sin(gamma); across it the lift
-            # components q_u = V gamma_dot + g cos(gamma) and q_h = V chi_dot cos(gamma)
-            o["v_dot"] = s - g * (vz / v)
-            o["gamma_dot"] = (q_u - g * (vh / v)) / v
-            o["chi_dot"] = q_h / vh
 
     def _derivative_rows(p, states, inputs, out):
         """aircraft.derivative in calm air for rows (M, 6) and (M, 3) into ``out`` (M, 6)."""
@@ -119,8 +83,7 @@ def _loops(digest: str) -> dict[str, Any]:
                                                 + k[3, c])
                     out[i + 1, b, c] = x[c]
 
-    return {"_flat_rows": _flat_rows, "_derivative_rows": _derivative_rows,
-            "_rk4_rows": _rk4_rows}
+    return {"_derivative_rows": _derivative_rows, "_rk4_rows": _rk4_rows}
 
 
 @functools.cache
@@ -136,7 +99,7 @@ def need(name: str) -> Any:
     Parameters
     ----------
     name : str
-        ``"_flat_rows"``, ``"_derivative_rows"`` or ``"_rk4_rows"``.
+        ``"_derivative_rows"`` or ``"_rk4_rows"``.
     """
     import numba
 
@@ -160,11 +123,3 @@ def _cache_is_warm(fn: Any) -> bool:
         return any(key[2] == hashes for key in fn._cache._cache_file._load_index())
     except Exception:
         return False
-
-
-def compile_all() -> float:
-    """Compile (or load) every loop now; returns the seconds it took (for benchmarks)."""
-    start = time.perf_counter()
-    for name in _bodies():
-        need(name)
-    return time.perf_counter() - start

@@ -393,14 +393,14 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
     """
     state = np.asarray(state0, dtype=float)
     u = np.asarray(inputs, dtype=float)
-    if state.ndim < 1 or state.shape[-1] != 6:
-        raise ValueError(f"state0: expected shape (..., 6), got {state.shape}")
+    if state.ndim < 1 or state.shape[-1] != _NX:
+        raise ValueError(f"state0: expected shape (..., {_NX}), got {state.shape}")
     if not np.all(np.isfinite(state)):
         raise ValueError("state0: expected finite values")
     if not np.all(state[..., 5] > 0):
         raise ValueError("state0: expected positive speed (last component)")
-    if u.ndim < 1 or u.shape[-1] != 3 or not np.all(np.isfinite(u)):
-        raise ValueError(f"inputs: expected finite values of shape (..., 3), got {u.shape}")
+    if u.ndim < 1 or u.shape[-1] != _NU or not np.all(np.isfinite(u)):
+        raise ValueError(f"inputs: expected finite values of shape (..., {_NU}), got {u.shape}")
     real_number("dt_s", dt_s, positive=True)
     if (isinstance(n_steps, bool) or not isinstance(n_steps, (int, float, np.integer))
             or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0):

@@ -21,9 +21,10 @@ Near vertical flight (``V_h -> 0``) heading and bank are undefined. ``V_h`` is r
 ``sqrt(vx^2 + vy^2 + eps^2)`` with ``eps = 1e-6`` m/s, so every output stays finite (no NaN
 leaks out); the values there are meaningless, which a fixed-wing aircraft never needs.
 
-Every formula here is computed by the planner's compiled kernels (:mod:`splinecas.kernels`,
-looped over the batch by ``splinecas._batch``): this module checks and shapes arrays, the
-kernels hold the one implementation. Importing it compiles nothing.
+Every formula here is computed by the planner's compiled kernels (:mod:`splinecas.kernels`:
+``_quantities_kernel``, ``_flat_point``; the rates of :func:`flat_state` are those of eq. (2),
+:func:`splinecas.aircraft.derivative`): this module checks and shapes arrays, the kernels hold
+the one implementation. Importing it compiles nothing.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from .aircraft import AircraftLimits, AircraftParams
+from .aircraft import AircraftLimits, AircraftParams, derivative
 
 __all__ = ["LIMITED_QUANTITIES", "FlatState", "LimitedQuantities", "flat_derivatives",
            "flat_inputs", "flat_state", "limited_quantities"]
@@ -95,37 +96,23 @@ class FlatState:
 
 
 class _Core(NamedTuple):
-    """The flat state of a batch and the quantities the map goes through (``splinecas._batch``
-    fills them; :mod:`splinecas.bench.peers` reads some by name)."""
+    """Speed, angles and inputs of a batch (:mod:`splinecas.bench.peers` reads them)."""
 
-    v: NDArray[np.float64]       # speed
-    vh: NDArray[np.float64]      # horizontal speed (regularised)
+    v: NDArray[np.float64]
     gamma: NDArray[np.float64]
     chi: NDArray[np.float64]
-    s: NDArray[np.float64]       # specific force along the velocity
-    q_h: NDArray[np.float64]     # lift per mass, horizontal normal
-    q_u: NDArray[np.float64]     # lift per mass, upward normal
-    n: NDArray[np.float64]
     phi: NDArray[np.float64]
+    n: NDArray[np.float64]
     thrust: NDArray[np.float64]
-    v_dot: NDArray[np.float64]   # speed rate
-    gamma_dot: NDArray[np.float64]
-    chi_dot: NDArray[np.float64]
 
 
 def _core(params: AircraftParams, vel: ArrayLike, acc: ArrayLike,
           wind_mps: ArrayLike | None = None) -> _Core:
-    """The flat state of air velocity ``vel - wind`` and acceleration, broadcast; unchecked."""
-    from . import _batch
-
-    vel, acc = np.broadcast_arrays(np.asarray(vel, dtype=float), np.asarray(acc, dtype=float))
-    lead = vel.shape[:-1]
-    out = np.empty(math.prod(lead), _batch.FLAT_ROW)
-    _batch.need("_flat_rows")(kernels.cost_params(params, None, wind_mps=wind_mps),
-                              kernels.carray(vel.reshape(-1, 3)),
-                              kernels.carray(acc.reshape(-1, 3)), out)
-    out = out.reshape(lead)  # one contiguous array per field (a NumPy scalar for one point)
-    return _Core(*(np.array(out[name])[()] for name in _Core._fields))
+    """:func:`limited_quantities` without Jacobians, by name (NumPy scalars for one point)."""
+    lq = limited_quantities(params, vel, acc, jacobian=False, wind_mps=wind_mps)
+    values = dict(zip(LIMITED_QUANTITIES, np.moveaxis(lq.values, -1, 0), strict=True))
+    return _Core(values["speed_mps"], values["flight_path_rad"], lq.heading_rad[()],
+                 values["bank_rad"], values["load_factor"], values["thrust_n"])
 
 
 def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
@@ -165,9 +152,13 @@ def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected 3 finite numbers, got {wind_mps!r}")
     k = _core(params, vel, acc, wind_mps)
+    # the rates are eq. (2)'s at the state and inputs found (air-relative: no wind in them)
+    x = np.zeros((*np.shape(k.v), 6))
+    x[..., 3], x[..., 4], x[..., 5] = k.gamma, k.chi, k.v
+    rates = np.moveaxis(derivative(params, x, np.stack([k.phi, k.thrust, k.n], axis=-1)), -1, 0)
     return FlatState(speed_mps=k.v, flight_path_rad=k.gamma, heading_rad=k.chi,
-                     speed_rate_mps2=k.v_dot, flight_path_rate_radps=k.gamma_dot,
-                     heading_rate_radps=k.chi_dot, bank_rad=k.phi, load_factor=k.n,
+                     speed_rate_mps2=rates[5], flight_path_rate_radps=rates[3],
+                     heading_rate_radps=rates[4], bank_rad=k.phi, load_factor=k.n,
                      thrust_n=k.thrust)
 
 
