@@ -535,5 +535,5 @@ def test_integrate_matches_the_numpy_version(params):
         want = oracle.integrate(params, x0, u, dt, n_steps, wind_mps=wind)
         assert np.all(np.isfinite(want))
         assert np.ptp(want[..., 4]) > 0.5  # the flights really turn
-        assert relative_error(got, want) < 1e-9
+        assert relative_error(got, want) < 1e-9  # measured: 0 (the same operations)
     assert integrate(params, states, held, dt, 0).shape == (1, 27, 6)
