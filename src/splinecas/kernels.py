@@ -1287,6 +1287,8 @@ def _warm_planner() -> None:
     from .cost import CostConfig
 
     k = _dispatchers()
+    # flatness.flat_derivatives (each replan's initial condition) calls it from Python
+    k["_flat_point"](9.81, 0.07, 0.5, 0.3, 0.0, 0.0, 30.0, 0.0, 13.0, 1.0)
     ac = aerosonde()
     x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
     demands, _ = candidate_demands(ac, np.array([0.0, 13.4, 1.0]))

@@ -44,8 +44,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
+import scipy
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["TURBULENCE_LEVELS", "DrydenTurbulence", "WindField", "WindSettings",
