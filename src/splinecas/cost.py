@@ -78,6 +78,11 @@ class CostConfig:
         ``lambda_t lambda_h``, per rad^2.
     flight_path_weight : float
         ``lambda_t lambda_f``, per rad^2.
+    side_weight : float
+        ``w_side`` of the side-of-passing term, per m^2 (:attr:`CostProblem.side_directions`,
+        ``docs/rules.md``). The term is a wall, a quadratic hinge: 1.0 is 10^4 times
+        ``position_weight``, so that a few metres the wrong way already cost (0.1 left 1 m
+        wrong-way jogs). It acts only on problems with side directions; 0 disables it.
     """
 
     position_weight: float = 1.0e-4
@@ -93,6 +98,7 @@ class CostConfig:
     obstacle_buffer_m: float = 20.0
     heading_weight: float = 1.0
     flight_path_weight: float = 1.0
+    side_weight: float = 1.0
 
     @classmethod
     def long_range(cls, **overrides: float) -> CostConfig:
@@ -163,7 +169,11 @@ class CurvatureTerms(NamedTuple):
 
 
 class CostTerms(NamedTuple):
-    """The cost split into its terms (each already weighted); ``total`` is their sum."""
+    """The cost split into its terms (each already weighted); ``total`` is their sum.
+
+    ``position`` includes the side-of-passing term when the problem has one (a penalty on
+    the position's offset from the reference too; :meth:`CostProblem.side_value` gives it
+    alone)."""
 
     position: float
     speed: float
@@ -203,6 +213,14 @@ class CostProblem:
         ground-relative; the limit terms and the terminal heading and flight path are those of
         the air velocity ``v - wind`` (the desired ones of ``v_desired - wind``, the crab that
         flies the reference's track).
+    side_directions : ndarray, shape (S, N, 3), optional
+        The side-of-passing term (``docs/rules.md``): for each of S required sides, the unit
+        vector ``d_sn`` at each grid point that points towards that side, zero where the
+        requirement is inactive (after the closest approach). The term is
+        ``(side_weight / N) sum_s sum_n max(0, -(p_n - p_n^d) . d_sn - a_s)^2``, counted in
+        the position term. Default None: no term.
+    side_allowance_m : ndarray, shape (S,), optional
+        The allowances ``a_s``, m (default zeros): the wrong-way offset charged from.
     """
 
     aircraft: AircraftParams
@@ -212,14 +230,46 @@ class CostProblem:
     obstacle_centers_m: NDArray[np.float64]
     obstacle_radii_m: NDArray[np.float64]
     wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    side_directions: NDArray[np.float64] | None = None
+    side_allowance_m: NDArray[np.float64] | None = None
 
     @cached_property
     def params(self) -> kernels.CostParams:
-        """The kernels' scalars: weights, shapes, drag polar, desired terminal air angles."""
+        """The kernels' scalars: weights, shapes, drag polar, desired terminal air angles (and
+        the side-of-passing term's arrays)."""
         wind = np.zeros(3) if self.wind_mps is None else np.asarray(self.wind_mps, dtype=float)
         vd = np.asarray(self.desired_velocity_mps[-1], dtype=float) - wind
+        sdir, sallow = self._side_arrays
         return kernels.cost_params(self.aircraft, self.config, math.atan2(vd[1], vd[0]),
-                                   math.atan2(vd[2], math.hypot(vd[0], vd[1])), wind)
+                                   math.atan2(vd[2], math.hypot(vd[0], vd[1])), wind,
+                                   sdir, sallow)
+
+    @cached_property
+    def _side_arrays(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+        """The side term's arrays, checked against the grid (None, None without the term)."""
+        if self.side_directions is None:
+            return None, None
+        n = self.desired_position_m.shape[0]
+        d = np.array(self.side_directions, dtype=float)
+        if d.ndim != 3 or d.shape[1:] != (n, 3) or not np.all(np.isfinite(d)):
+            raise ValueError(f"side_directions: expected finite values of shape (S, {n}, 3), "
+                             f"got {d.shape}")
+        a = (np.zeros(d.shape[0]) if self.side_allowance_m is None
+             else np.array(self.side_allowance_m, dtype=float).reshape(-1))
+        if a.shape != (d.shape[0],) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"side_allowance_m: expected {d.shape[0]} non-negative finite "
+                             f"numbers")
+        return d, a
+
+    def side_value(self, pos: NDArray[np.float64]) -> float:
+        """The side-of-passing term alone (weighted) of one trajectory's positions (N, 3)."""
+        d, a = self._side_arrays
+        if d is None or not d.shape[0]:
+            return 0.0
+        u = -np.einsum("nj,snj->sn", np.asarray(pos, dtype=float) - self.desired_position_m,
+                       d) - a[:, None]
+        h = np.where(np.any(d != 0.0, axis=2), np.maximum(u, 0.0), 0.0)
+        return self.config.side_weight / pos.shape[0] * float(np.sum(h * h))
 
     @cached_property
     def limit_table(self) -> NDArray[np.float64]:

@@ -52,7 +52,8 @@ _EPS_MPS = 1e-6  # the regularisation of flatness._core (horizontal speed)
 
 
 class CostParams(NamedTuple):
-    """The scalars of the cost kernels (and of the flatness values they share)."""
+    """The scalars of the cost kernels (and of the flatness values they share), and the
+    side-of-passing term's arrays (always arrays, empty without the term: one Numba type)."""
 
     w_pos: float        # position weight, 1/m^2
     w_speed: float      # velocity weight, 1/(m/s)^2
@@ -80,6 +81,12 @@ class CostParams(NamedTuple):
     wind_x: float       # the known steady wind, m/s
     wind_y: float
     wind_z: float
+    # The side-of-passing term (cost.CostProblem.side_directions): its weight, 1/m^2, the
+    # directions (S, N, 3) towards each required side per grid point (zero rows: inactive)
+    # and the allowances (S,), m. Arrays, not scalars: each replan has its own.
+    w_side: float = 0.0
+    side_dir: Any = None
+    side_allow: Any = None
 
 
 class ProtectParams(NamedTuple):
@@ -132,7 +139,9 @@ def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:
 
 def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
                 heading_d_rad: float = 0.0, flight_path_d_rad: float = 0.0,
-                wind_mps: NDArray[np.float64] | None = None) -> CostParams:
+                wind_mps: NDArray[np.float64] | None = None,
+                side_directions: NDArray[np.float64] | None = None,
+                side_allowance_m: NDArray[np.float64] | None = None) -> CostParams:
     """The :class:`CostParams` of an aircraft and a cost.
 
     Parameters
@@ -147,15 +156,30 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
         Desired terminal air flight-path angle, rad.
     wind_mps : ndarray, shape (3,), optional
         The known steady wind, m/s (default calm).
+    side_directions : ndarray, shape (S, N, 3), optional
+        The side-of-passing term's unit directions per grid point (zero where inactive;
+        :attr:`splinecas.cost.CostProblem.side_directions`). Default: no term.
+    side_allowance_m : ndarray, shape (S,), optional
+        Its allowances, m (default zeros).
     """
     from .aircraft import _constants
 
     c = _constants(aircraft)
     w = (0.0, 0.0, 0.0) if wind_mps is None else tuple(float(v) for v in wind_mps)
+    if side_directions is None:
+        sdir = np.zeros((0, 0, 3))
+        sallow = np.zeros(0)
+    else:
+        sdir = np.array(side_directions, dtype=np.float64, order="C")
+        if sdir.ndim != 3 or sdir.shape[2] != 3:
+            raise ValueError(f"side_directions: expected shape (S, N, 3), got {sdir.shape}")
+        sallow = (np.zeros(sdir.shape[0]) if side_allowance_m is None
+                  else np.array(side_allowance_m, dtype=np.float64).reshape(sdir.shape[0]))
     model = dict(g=c.g, inv_m=c.inv_m, hrsc=c.half_rho_s_cd0, kw=c.k_w2_over_half_rho_s,
-                 wind_x=w[0], wind_y=w[1], wind_z=w[2])
+                 wind_x=w[0], wind_y=w[1], wind_z=w[2], side_dir=sdir, side_allow=sallow)
     if config is None:
         return CostParams(**dict.fromkeys(CostParams._fields, 0.0) | model)
+    w_side = float(config.side_weight) if sdir.shape[0] else 0.0  # 0: the kernels skip it
     cfg = config
     return CostParams(
         w_pos=cfg.position_weight, w_speed=cfg.speed_weight, w_lim=cfg.limit_weight,
@@ -171,7 +195,7 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
                                    cfg.obstacle_margin_min_m),
         cut_obs=cfg.obstacle_cutoff_m(1e-30),
         w_head=cfg.heading_weight, w_fpa=cfg.flight_path_weight,
-        head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad), **model)
+        head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad), w_side=w_side, **model)
 
 
 def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
@@ -600,8 +624,47 @@ def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos, vel)
     s_lim, s_obs, _, j_term = _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, 0.0,
                                                   math.inf)
-    return (p.w_pos * inv_n * s_pos, p.w_speed * inv_n * s_vel, p.w_lim * inv_n * s_lim,
+    j_pos = p.w_pos * inv_n * s_pos
+    if p.w_side > 0.0:  # the side-of-passing term counts with the position term
+        j_pos += p.w_side * inv_n * _side_sum(p, des_pos, pos)
+    return (j_pos, p.w_speed * inv_n * s_vel, p.w_lim * inv_n * s_lim,
             p.w_obs * inv_n * s_obs, j_term)
+
+
+def _side_hinge(p, des_pos, pos, s, k):
+    """The side-of-passing hinge ``max(0, -(p_k - p_k^ref) . d_sk - a_s)`` (0 where inactive)."""
+    d0 = p.side_dir[s, k, 0]
+    d1 = p.side_dir[s, k, 1]
+    d2 = p.side_dir[s, k, 2]
+    if d0 == 0.0 and d1 == 0.0 and d2 == 0.0:
+        return 0.0
+    u = -((pos[k, 0] - des_pos[k, 0]) * d0 + (pos[k, 1] - des_pos[k, 1]) * d1
+          + (pos[k, 2] - des_pos[k, 2]) * d2) - p.side_allow[s]
+    return u if u > 0.0 else 0.0
+
+
+def _side_sum(p, des_pos, pos):
+    """Sum of the squared side-of-passing hinges over rows and grid points (unweighted)."""
+    total = 0.0
+    for s in range(p.side_dir.shape[0]):
+        for k in range(pos.shape[0]):
+            h = _side_hinge(p, des_pos, pos, s, k)
+            total += h * h
+    return total
+
+
+def _side_curvature(p, des_pos, pos, cpos):
+    """Add the side-of-passing term's Hessian in position, ``(2 w / N) d d^T`` on every
+    point where a hinge is open (exact off its corner), to ``cpos`` (N, 3, 3)."""
+    if p.w_side <= 0.0:
+        return
+    c = 2.0 * p.w_side / pos.shape[0]
+    for s in range(p.side_dir.shape[0]):
+        for k in range(pos.shape[0]):
+            if _side_hinge(p, des_pos, pos, s, k) > 0.0:
+                for a in range(3):
+                    for b in range(3):
+                        cpos[k, a, b] += c * p.side_dir[s, k, a] * p.side_dir[s, k, b]
 
 
 def _tracking_sums(des_pos, des_vel, pos, vel):
@@ -680,6 +743,7 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     s_vel = 0.0
     s_lim = 0.0
     s_obs = 0.0
+    s_side = 0.0
     c_pos = 2.0 * p.w_pos * inv_n
     c_vel = 2.0 * p.w_speed * inv_n
     c_lim = p.w_lim * inv_n
@@ -761,6 +825,16 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
                     robs[o, k, 0] = r0 * inv_d
                     robs[o, k, 1] = r1 * inv_d
                     robs[o, k, 2] = r2 * inv_d
+        if p.w_side > 0.0:  # the side-of-passing hinges at this point
+            for q in range(p.side_dir.shape[0]):
+                h_q = _side_hinge(p, des_pos, pos, q, k)
+                if h_q > 0.0:
+                    s_side += h_q * h_q
+                    if mode >= 1:
+                        w = -2.0 * p.w_side * inv_n * h_q
+                        gp[k, 0] += w * p.side_dir[q, k, 0]
+                        gp[k, 1] += w * p.side_dir[q, k, 1]
+                        gp[k, 2] += w * p.side_dir[q, k, 2]
         if k == n_pts - 1:
             chi_n = math.atan2(vy, vx)
             gamma_n = gamma
@@ -773,8 +847,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
         for j in range(3):
             gv[n_pts - 1, j] += wh * dchi[j]
             gv[n_pts - 1, j] += wf * dgam[j]
-    terms = (p.w_pos * inv_n * s_pos, p.w_speed * inv_n * s_vel, c_lim * s_lim,
-             c_obs * s_obs, j_term)
+    terms = (p.w_pos * inv_n * s_pos + p.w_side * inv_n * s_side, p.w_speed * inv_n * s_vel,
+             c_lim * s_lim, c_obs * s_obs, j_term)
     return terms, dh, dg, dchi, dgam
 
 
@@ -831,6 +905,8 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
     for b in range(n):
         s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos[b], vel[b])
         tracking[b] = p.w_pos * inv_n * s_pos + p.w_speed * inv_n * s_vel
+        if p.w_side > 0.0:  # the side term counts with the position term (a bound as well)
+            tracking[b] += p.w_side * inv_n * _side_sum(p, des_pos, pos[b])
     total = np.full(n, np.inf)
     best = math.inf
     for b in np.argsort(tracking):
@@ -1008,6 +1084,7 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
                                          2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs)
     _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+    _side_curvature(p, des_pos, pos, cpos)
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
@@ -1043,6 +1120,7 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
             g[3 * i + j] = gz[i, j]
     if hessian:
         _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+        _side_curvature(p, des_pos, pos, cpos)
         _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
     for t in range(5):
         tm[t] = terms[t]
@@ -1171,7 +1249,8 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_pro
             "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
             "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
             "_tracking_sums",
-            "_penalty_sums_below", "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
+            "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
+            "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
