@@ -21,7 +21,7 @@ from __future__ import annotations
 import enum
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
@@ -38,11 +38,12 @@ from .flatness import FlatState, flat_derivatives, flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
+from .rules.shaping import seed_sides
 from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
 
 __all__ = ["STATUSES", "Plan", "PlanStatus", "Planner", "PlannerConfig", "ReplanSetup",
-           "SafetyRank", "SeedSet", "SolveStage"]
+           "SafetyRank", "SeedSet", "SideRequest", "SolveStage"]
 
 class PlanStatus(enum.StrEnum):
     """How a plan was found (:attr:`Plan.status`); each equals its string value."""
@@ -114,6 +115,25 @@ class SafetyRank(NamedTuple):
     def safe(self) -> bool:
         """Outside every zone and within the limits."""
         return self.depth_m >= 0.0 and self.within_limits
+
+
+class SideRequest(NamedTuple):
+    """A required side of passing for one obstacle (:meth:`Planner.plan`'s ``sides``).
+
+    Attributes
+    ----------
+    side : int
+        +1: pass on the obstacle's left, -1: on its right, in the relative frame
+        (``docs/rules.md``: the sign of ``cross_z(v_rel, r)`` at the closest approach); 0: none.
+    start_s, end_s : float
+        The absolute times within which the requirement holds, s (default always). The
+        planner applies it on the grid times in the window up to the predicted closest
+        approach.
+    """
+
+    side: int
+    start_s: float = -math.inf
+    end_s: float = math.inf
 
 
 class GridMaps(NamedTuple):
@@ -211,6 +231,11 @@ class PlannerConfig:
         zone's wall the solve is stiff and the polish could take 20-60 iterations of the full
         grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
+    seed_side_reach_m : float or None
+        The wrong-way jog fix (``docs/rules.md``): for an obstacle without a required side
+        that the best seed passes within its zone and buffer plus this distance, m, the plan
+        is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
+        passes on, up to its closest approach. Default 150 m; None disables it.
     """
 
     horizon_s: float = 100.0
@@ -231,6 +256,7 @@ class PlannerConfig:
     fallback_control_points: int | None = 32
     presolve: bool = True
     polish_max_iterations: int = 10
+    seed_side_reach_m: float | None = 150.0
 
     def __post_init__(self) -> None:
         if self.fallback_control_points is not None and (
@@ -265,6 +291,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
+        if self.seed_side_reach_m is not None:
+            real_number("seed_side_reach_m", self.seed_side_reach_m, non_negative=True)
         if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
                 or any(isinstance(v, bool) or not isinstance(v, (int, float))
                        or not 0 < v <= 1 for v in self.seed_scales)):
@@ -306,9 +334,10 @@ class Plan:
     samples : TrajectorySamples
         Position, velocity, acceleration, jerk on the grid ``t_grid_s``.
     cost : float
-        Total cost.
+        Total cost, without the side-of-passing term (a shaping term of the solve, see
+        ``sides``): costs stay comparable with and without the rules.
     terms : CostTerms
-        The cost split into its terms.
+        The cost split into its terms (without the side term).
     seed : str
         Name of the seed the solver started from.
     iterations : int
@@ -338,6 +367,10 @@ class Plan:
     finer_basis : bool
         Whether the plan comes from the fallback planner with the finer basis
         (``fallback_control_points``).
+    sides : dict of str to int
+        The side of passing the cost's side term held per obstacle id (+1 left, -1 right of
+        it, relative frame): the required ones of :meth:`Planner.plan`'s ``sides`` and, for
+        the others it passes near, the best seed's own (the wrong-way jog fix).
     """
 
     t0_s: float
@@ -359,6 +392,7 @@ class Plan:
     wind_mps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     stages: tuple[SolveStage, ...] = ()
     finer_basis: bool = False
+    sides: dict[str, int] = field(default_factory=dict)
 
     @property
     def horizon_s(self) -> float:
@@ -463,6 +497,49 @@ def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> Obs
                          "SphereObstacle") from None
 
 
+def _side_requests(sides: Mapping[str, int | SideRequest] | None,
+                   ids: Sequence[str]) -> dict[str, SideRequest] | None:
+    """``sides`` checked (the boundary of :meth:`Planner.plan`), as SideRequest values."""
+    if sides is None:
+        return None
+    if not isinstance(sides, Mapping):
+        raise ValueError(f"sides: expected a mapping of obstacle id to side, "
+                         f"got {type(sides).__name__}")
+    known = set(ids)
+    out = {}
+    for ident, value in sides.items():
+        if ident not in known:
+            raise ValueError(f"sides: no obstacle with id {ident!r}")
+        req = value if isinstance(value, SideRequest) else SideRequest(value)
+        if isinstance(req.side, bool) or req.side not in (-1, 0, 1):
+            raise ValueError(f"sides[{ident!r}]: expected a side of -1, 0 or +1, "
+                             f"got {req.side!r}")
+        try:
+            lo, hi = float(req.start_s), float(req.end_s)
+        except (TypeError, ValueError):
+            lo = hi = math.nan
+        if not lo <= hi:  # NaN fails too; infinite bounds are open windows
+            raise ValueError(f"sides[{ident!r}]: expected times start_s <= end_s, "
+                             f"got {req.start_s!r}, {req.end_s!r}")
+        if req.side:
+            out[ident] = SideRequest(int(req.side), lo, hi)
+    return out
+
+
+def _required_sides(field_: ObstacleField, sides: Mapping[str, SideRequest] | None,
+                    t_abs: NDArray[np.float64]) -> NDArray[np.int64] | None:
+    """The required side (K, N) of each known obstacle on grid rows 1..N (0: none)."""
+    if not sides:
+        return None
+    t = t_abs[1:]
+    out = np.zeros((len(field_), t.size), dtype=np.int64)
+    for k, ident in enumerate(field_.ids):
+        req = sides.get(ident)
+        if req is not None:
+            out[k, (t >= req.start_s - 1e-9) & (t <= req.end_s + 1e-9)] = req.side
+    return out if np.any(out) else None
+
+
 class Planner:
     """Plans local trajectories for one aircraft; build once, call :meth:`plan` every replan.
 
@@ -532,7 +609,8 @@ class Planner:
     def plan(self, state: ArrayLike, t_s: float, reference: Reference,
              obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
              inputs: ArrayLike | None = None, previous: Plan | None = None,
-             allow_inside: bool = False, wind_mps: ArrayLike | None = None) -> Plan:
+             allow_inside: bool = False, wind_mps: ArrayLike | None = None,
+             sides: Mapping[str, int | SideRequest] | None = None) -> Plan:
         """Plan the local trajectory from the current state.
 
         Parameters
@@ -558,6 +636,13 @@ class Planner:
             it, and the cost's limit terms and the safety check use the air velocity
             ``v - wind``: the plan's positions and velocities are ground-relative, every limit
             stays an airspeed limit.
+        sides : mapping of str to int or SideRequest, optional
+            Required sides of passing by obstacle id (``docs/rules.md``): +1 pass on the
+            obstacle's left, -1 on its right (relative frame), 0 none; a
+            :class:`SideRequest` also bounds the times it holds. The seeds are restricted to
+            those that pass on every required side when any does, and the cost's side term
+            (``CostConfig.side_weight``) holds the plan on it up to the closest approach. Ids
+            not yet known at ``t_s`` are ignored; unknown ids are an error.
 
         Returns
         -------
@@ -595,7 +680,9 @@ class Planner:
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
                              f"got {np.asarray(wind_mps).tolist()!r}")
-        return self._plan(x, float(t_s), reference, field_, u, previous, wind)
+        requests = _side_requests(sides, _as_field(obstacles).ids)
+        return self._plan(x, float(t_s), reference, field_, u, previous, wind,
+                          sides=requests)
 
     def seeds(self, state: ArrayLike, t_s: float, reference: Reference,
               obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
@@ -663,7 +750,8 @@ class Planner:
 
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
               field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
-              wind: NDArray[np.float64]) -> Plan:
+              wind: NDArray[np.float64], *,
+              sides: Mapping[str, SideRequest] | None = None) -> Plan:
         """One replan; with more than ``CULL_ABOVE`` static obstacles, on those that matter.
 
         Static obstacles farther than the cost's cutoff (:meth:`CostConfig.obstacle_cutoff_m`,
@@ -678,7 +766,8 @@ class Planner:
         """
         start = time.perf_counter()
         if int(np.count_nonzero(field_.is_static)) <= CULL_ABOVE:
-            return self._plan_on(x, t0, reference, field_, u, previous, wind, start)
+            return self._plan_on(x, t0, reference, field_, u, previous, wind, start,
+                                 sides=sides)
         cfg = self.config
         cutoff = cfg.cost.obstacle_buffer_m + cfg.cost.obstacle_cutoff_m()
         every = max(1, round(2.0 / self.grid.step_s))  # probe points every 2 s
@@ -694,14 +783,15 @@ class Planner:
         keep[field_.static_near(np.vstack(probes), slack)] = True
         for _ in range(_CULL_ROUNDS):
             plan = self._plan_on(x, t0, reference, field_.subset(keep), u, previous, wind,
-                                 start)
+                                 start, sides=sides)
             near = field_.static_near(plan.samples.position_m, cutoff)
             missing = near[~keep[near]]
             if not missing.size:
                 break
             keep[missing] = True
         else:
-            plan = self._plan_on(x, t0, reference, field_, u, previous, wind, start)
+            plan = self._plan_on(x, t0, reference, field_, u, previous, wind, start,
+                                 sides=sides)
             return plan
         # the margin to every static obstacle, not only those planned with
         margin = min(plan.min_margin_m, field_.static_margin_m(plan.samples.position_m))
@@ -710,7 +800,8 @@ class Planner:
 
     def _plan_on(self, x: NDArray[np.float64], t0: float, reference: Reference,
                  field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
-                 wind: NDArray[np.float64], start: float) -> Plan:
+                 wind: NDArray[np.float64], start: float, *,
+                 sides: Mapping[str, SideRequest] | None = None) -> Plan:
         """One replan on the obstacles ``field_``, timed from ``start``."""
         grid = self.grid
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
@@ -720,8 +811,11 @@ class Planner:
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
-        best = self._best_seed(coarse, p0, ic, seeds)
-        solved = self._solve(problem, p0, ic, seeds[best], start, coarse)
+        required = _required_sides(field_, sides, t_abs)
+        best = self._best_seed(coarse, p0, ic, seeds, required)
+        sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
+                                               ref_vel, field_, seeds[best], required)
+        solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
 
         # The options, in order of preference: the solution, then the best seed; only when
         # neither is safe, every other seed by its cost on the full grid.
@@ -736,17 +830,17 @@ class Planner:
             chosen = self._choose(problem, p0, ic, [
                 Option(seeds[i], PlanStatus.SEED, f"seed {names[i]}") for i in order], chosen)
         option, samples, margin, within, rank = chosen
-        terms = solved.terms if option.z is solved.z else None
-        if terms is None:
+        terms = solved.terms if option.z is solved.z and not held else None
+        if terms is None:  # (the plan's cost is reported without the side term)
             terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                                   samples.acceleration_mps2[1:])
         status = option.status if rank.safe else PlanStatus.UNSAFE
         plan = Plan(t0, grid, p0, ic, option.z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
-                    within, option.message, self.aircraft, wind, solved.stages)
+                    within, option.message, self.aircraft, wind, solved.stages, sides=held)
         if status == PlanStatus.UNSAFE and self._fallback is not None:
             finer = self._fallback._plan_on(x, t0, reference, field_, u, previous, wind,
-                                            time.perf_counter())
+                                            time.perf_counter(), sides=sides)
             if finer.safety_rank > plan.safety_rank:
                 plan = replace(finer, finer_basis=True, message=(
                     f"finer basis ({self.config.fallback_control_points} control points): "
@@ -809,10 +903,97 @@ class Planner:
             self._names[names] = out
         return list(out)
 
-    def _best_seed(self, coarse, p0, ic, seeds) -> int:
+    def _best_seed(self, coarse, p0, ic, seeds, required=None) -> int:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
-        solver's presolve runs too."""
-        return coarse.argmin(*self._coarse_samples(p0, ic, seeds))
+        solver's presolve runs too; with ``required`` sides (K, N_coarse) (:func:`_required_sides`),
+        among the seeds that pass every obstacle on its side when any does."""
+        samples = self._coarse_samples(p0, ic, seeds)
+        if required is None or not np.any(required):
+            return coarse.argmin(*samples)
+        every = self._every
+        req = required[:, every - 1::every]  # on the coarse rows
+        t = np.arange(1, req.shape[1] + 1) * self.config.candidate_step_s
+        got, t_cpa, _ = seed_sides(t, samples[0], coarse.obstacle_centers_m)
+        k_cpa = np.clip(np.rint(t_cpa / self.config.candidate_step_s).astype(int) - 1, 0,
+                        req.shape[1] - 1)
+        need = np.take_along_axis(req[None, :, :].repeat(len(seeds), 0), k_cpa[:, :, None],
+                                  axis=2)[:, :, 0]
+        ok = np.all((need == 0) | (got == need), axis=1)
+        if not ok.any():
+            return coarse.argmin(*samples)
+        idx = np.flatnonzero(ok)
+        return int(idx[coarse.argmin(*(a[idx] for a in samples))])
+
+    def _hold_sides(self, problem: CostProblem, coarse: CostProblem, p0, ic, t_abs, ref_pos,
+                    ref_vel, field_: ObstacleField, z_best, required):
+        """The full and coarse problems with the side-of-passing term (``docs/rules.md``), and
+        the side held per obstacle id.
+
+        Per obstacle: the required side where one holds at the best seed's closest approach;
+        else, with ``seed_side_reach_m``, the best seed's own side when it passes within the
+        zone, the buffer and that distance (the jog fix). The term holds it on the grid times
+        before the seed's closest approach (and within the request's window), across the
+        reference's course.
+        """
+        cfg = self.config
+        reach = cfg.seed_side_reach_m
+        if (cfg.cost.side_weight <= 0.0 or not len(field_)
+                or (reach is None and (required is None or not np.any(required)))):
+            return problem, coarse, {}
+        s = self.grid.sample(p0, ic, z_best)
+        pos = s.position_m[1:]
+        centers = problem.obstacle_centers_m
+        t = t_abs[1:]
+        got, t_cpa, dist = seed_sides(t, pos[None], centers)
+        got, t_cpa, dist = got[0], t_cpa[0], dist[0]
+        n = t.size
+        k_cpa = np.clip(np.searchsorted(t, t_cpa - 1e-9), 0, n - 1)
+        want = np.zeros(len(field_), dtype=np.int64)
+        own = np.zeros(len(field_), dtype=bool)
+        window = np.zeros((len(field_), n), dtype=bool)
+        before = t[None, :] <= t_cpa[:, None] + 1e-9
+        if required is not None:
+            want = required[np.arange(len(field_)), k_cpa].astype(np.int64)
+            window = (required != 0) & before
+        if reach is not None:
+            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+            # a static obstacle acts on the cost only within the cutoff (and the replan on
+            # many of them keeps only those: the same holds with and without the culling)
+            reach_k = np.where(field_.is_static, min(reach, cfg.cost.obstacle_cutoff_m()),
+                               reach)
+            near = dist <= radii + cfg.cost.obstacle_buffer_m + reach_k
+            own = (want == 0) & near & (got != 0)
+            want = np.where(own, got, want)
+            window[own] = before[own]
+        rows = np.flatnonzero((want != 0) & window.any(axis=1))
+        # the course across which the term acts, and the relative velocity at the pass
+        vh = ref_vel[1:, :2]
+        speed = np.hypot(vh[:, 0], vh[:, 1])
+        vh = np.where(speed[:, None] > 1e-9, vh / np.maximum(speed, 1e-9)[:, None], 0.0)
+        d = np.zeros((rows.size, n, 3))
+        allowance = np.zeros(rows.size)
+        for r, k in enumerate(rows):
+            kc = k_cpa[k]
+            lo, hi = max(kc - 1, 0), min(kc + 1, n - 1)
+            v_int = (centers[k, hi] - centers[k, lo]) / max(t[hi] - t[lo], 1e-9)
+            along = float(np.dot(ref_vel[1 + kc, :2] - v_int[:2], vh[kc]))
+            sign = float(want[k]) * (1.0 if along > 1e-9 else -1.0 if along < -1e-9 else 0.0)
+            on = window[k]
+            d[r, on, 0] = -vh[on, 1] * sign
+            d[r, on, 1] = vh[on, 0] * sign
+            allowance[r] = max(0.0, -float(np.dot(p0 - ref_pos[0], d[r, 0] if on[0] else
+                                                  d[r, np.argmax(on)])))
+            if own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0:
+                d[r] = 0.0  # the seed does not move that way to pass it: nothing to hold
+        keep = np.any(d != 0.0, axis=(1, 2))
+        d, allowance, rows = d[keep], allowance[keep], rows[keep]
+        if not rows.size:
+            return problem, coarse, {}
+        every = self._every
+        held = {field_.ids[k]: int(want[k]) for k in rows}
+        return (replace(problem, side_directions=d, side_allowance_m=allowance),
+                replace(coarse, side_directions=np.ascontiguousarray(d[:, every - 1::every]),
+                        side_allowance_m=allowance), held)
 
     def _coarse_samples(self, p0, ic, z):
         """Position, velocity, acceleration (B, N // every, 3) of coefficients z (B, n, 3) on
