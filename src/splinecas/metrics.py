@@ -35,6 +35,17 @@ Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
     rounding are not reported). ``worst`` is the sample farthest outside, ``time_s`` (extra key)
     its time. The inputs are checked on every row of ``result.inputs`` (the last row is the
     command at the final time); non-finite samples are ignored.
+``rules`` (extra key)
+    ``right_of_way``: whether the run applied the rules of the air; ``conflicts``: one entry
+    per moving obstacle or traffic aircraft with a conflict (a loss of separation predicted
+    within the horizon by the straight-line projection of the true states, classified every
+    replan interval with the ownship's course, :func:`splinecas.rules.assess_run`): its
+    ``id``, ``class``, ``role``, ``rule``, ``required_side`` and ``side_passed`` (+1 left,
+    -1 right of the other aircraft, relative frame, ``docs/rules.md``), ``complied``
+    (``null`` when no rule applies), ``feasible_compliant`` (a turn at the bank limit could
+    still have made the required side), ``detected_s``, ``t_cpa_s``, ``distance_m``,
+    ``stand_on_deviation_m`` and ``last_resort_s`` (when the closed loop's last resort began,
+    else ``null``). Computed with the rules on or off, so that compliance can be compared.
 ``replans``
     ``count`` and the 50th / 99th percentiles (linear interpolation, ``numpy.percentile``) and
     maximum of ``solve_ms``; ``null`` without replans. Extra keys: ``fallbacks`` (replans in which
@@ -379,8 +390,41 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "path": _path_metrics(result),
         "limits": {"exceeded": _limits_exceeded(result)},
         "replans": _replan_metrics(result),
+        "rules": _rules_metrics(result),
     }
     return json_ready(metrics)
+
+
+def _rules_metrics(result: SimulationResult) -> dict[str, Any]:
+    """The ``rules`` entry: each conflict with a moving obstacle or aircraft, assessed."""
+    from .rules.compliance import assess_run
+
+    scenario = result.scenario
+    t = np.asarray(result.t_s, dtype=float)
+    positions = np.asarray(result.obstacle_positions_m, dtype=float)
+    moving = [k for k in range(positions.shape[0])
+              if np.ptp(positions[k], axis=0).max() > 1e-6] if t.size > 1 else []
+    log = getattr(result, "rules", None)
+    out: dict[str, Any] = {"right_of_way": bool(getattr(scenario, "right_of_way", False)),
+                           "conflicts": []}
+    if not moving:
+        return out
+    ref_pos, ref_vel, _ = scenario.reference.sample(t)
+    ac = scenario.aircraft
+    speed = max(float(np.median(np.hypot(ref_vel[:, 0], ref_vel[:, 1]))), 1.0)
+    turn_rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
+    ids = tuple(result.obstacle_ids[k] for k in moving)
+    got = assess_run(t, result.position_m, ref_vel, positions[moving],
+                     np.asarray(result.obstacle_radii_m, dtype=float)[moving], ids,
+                     check_every_s=float(scenario.planner.replan_s), turn_rate_rps=turn_rate,
+                     own_reference_m=ref_pos,
+                     last_resort_s=None if log is None else log.last_resort_s)
+    for ident in ids:
+        if ident in got:
+            entry = {"id": ident, **got[ident].as_dict(),
+                     "last_resort_s": None if log is None else log.last_resort_s.get(ident)}
+            out["conflicts"].append(entry)
+    return out
 
 
 def json_ready(value: Any, decimals: int = _DECIMALS) -> Any:

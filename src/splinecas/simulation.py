@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -37,6 +36,8 @@ from .flatness import flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
+from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig
+from .rules.shaping import plan_time_to_loss_s, seed_sides
 from .world.motion import IntruderMotion, Motion
 from .world.surveillance import ReportLog, Surveillance
 from .world.tracking import Tracker
@@ -46,8 +47,8 @@ from .world.wind import WindField
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["ReplanRecord", "Reported", "SimulationResult", "TrackingGains", "TrafficResult",
-           "WindEstimate", "fly_segment", "planner_config_for", "simulate"]
+__all__ = ["ReplanRecord", "Reported", "RulesLog", "SimulationResult", "TrackingGains",
+           "TrafficResult", "WindEstimate", "fly_segment", "planner_config_for", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -141,6 +142,27 @@ class _FlownTrack:
 
 
 @dataclass(frozen=True, eq=False)
+class RulesLog:
+    """What the rules of the air did in one aircraft's closed loop (``rules.right_of_way``).
+
+    Parameters
+    ----------
+    first : dict of str to (float, RuleDecision)
+        Per other aircraft with a detected conflict: the time of first detection, s, and the
+        decision then (:meth:`splinecas.rules.ConflictClassifier.first_decision`).
+    last_resort_s : dict of str to float
+        Per other aircraft it had the right of way over: when its last resort began, s (it
+        was avoided from then on).
+    left_out : dict of str to int
+        Per other aircraft: the replans at which it was left out of the cost (stand-on).
+    """
+
+    first: dict[str, tuple[float, RuleDecision]] = field(default_factory=dict)
+    last_resort_s: dict[str, float] = field(default_factory=dict)
+    left_out: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
 class Reported:
     """What one aircraft was told of the world.
 
@@ -183,6 +205,8 @@ class TrafficResult(_FlownTrack):
         What it was told.
     plans : tuple
         Its plans (empty unless kept).
+    rules : RulesLog or None
+        What the rules of the air did (None with ``rules.right_of_way`` off).
     """
 
     traffic: TrafficAircraft
@@ -193,6 +217,7 @@ class TrafficResult(_FlownTrack):
     replans: tuple[ReplanRecord, ...] = ()
     reported: Reported = field(default_factory=Reported)
     plans: tuple[Any, ...] = ()
+    rules: RulesLog | None = None
 
     @property
     def id(self) -> str:
@@ -236,6 +261,8 @@ class SimulationResult(_FlownTrack):
         What the ownship was told (surveillance reports, and what each replan was given).
     traffic : tuple of TrafficResult, optional
         The traffic aircraft's runs, in scenario order.
+    rules : RulesLog or None, optional
+        What the rules of the air did in the ownship's loop (None with them off).
     """
 
     scenario: Scenario
@@ -251,6 +278,7 @@ class SimulationResult(_FlownTrack):
     wind_mps: NDArray[np.float64] | None = None
     reported: Reported = field(default_factory=Reported)
     traffic: tuple[TrafficResult, ...] = ()
+    rules: RulesLog | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t_s, dtype=float).reshape(-1)
@@ -431,6 +459,29 @@ class _Target:
         self.obstacle = obstacle        # the scenario's obstacle when its motion is straight
 
 
+class _RulesState:
+    """One aircraft's rules of the air: a classifier over the other aircraft, the conflicts
+    under way, and the stand-on aircraft's last resorts (``docs/rules.md``)."""
+
+    def __init__(self, lookahead_s: float, resort_within_s: float,
+                 config: RulesConfig | None = None) -> None:
+        self.classifier = ConflictClassifier(config, lookahead_s)
+        self.lookahead_s = lookahead_s
+        self.resort_within_s = resort_within_s  # the plan check: last_resort_s + replan_s
+        self.active: set[str] = set()            # conflicts under way (until not closing)
+        self.resorting: dict[str, int] = {}      # last resorts under way: the side held
+        self.last_resort_s: dict[str, float] = {}
+        self.left_out: dict[str, int] = {}
+
+    def log(self) -> RulesLog:
+        first = {}
+        for ident in self.classifier.intruder_ids:
+            got = self.classifier.first_decision(ident)
+            if got is not None:
+                first[ident] = got
+        return RulesLog(first, dict(self.last_resort_s), dict(self.left_out))
+
+
 class _Flyer:
     """One equipped aircraft in the closed loop (the ownship or a traffic aircraft)."""
 
@@ -459,6 +510,7 @@ class _Flyer:
         self.logs: dict[str, ReportLog] = {}
         self.fly = fly_segment
         self.wind_estimate = WindEstimate(wind.steady_mps)
+        self.rules: _RulesState | None = None  # with rules.right_of_way
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -525,10 +577,6 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
-    if scenario.right_of_way:
-        warnings.warn("rules.right_of_way: the planner of this version does not apply the "
-                      "rules of the air yet; every aircraft avoids as if it had to give way",
-                      UserWarning, stacklevel=2)
     gains = gains or TrackingGains()
     config = planner_config or planner_config_for(scenario)
     step = config.step_s
@@ -567,6 +615,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         x0 = tr.state()
         flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, planner_for(tr.aircraft),
                              tr.radius_m, n_out, wind_for(i, x0)))
+    if scenario.right_of_way:
+        for f in flyers:
+            f.rules = _RulesState(config.horizon_s, RulesConfig().last_resort_s
+                                  + scenario.planner.replan_s)
 
     # --- the truth of the obstacles, and what is a target
     current_k = [0]
@@ -709,7 +761,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return Reported({ident: log.arrays() for ident, log in f.logs.items()}, tuple(f.told))
 
     traffic = tuple(TrafficResult(tr, t_out, f.states, f.inputs, f.winds, tuple(f.records),
-                                  reported(f), tuple(f.plans))
+                                  reported(f), tuple(f.plans),
+                                  rules=None if f.rules is None else f.rules.log())
                     for tr, f in zip(scenario.traffic, flyers[1:], strict=True))
     truth = [motion.position_at(t_out) for motion in motions]
     truth += [f.states[:, :3].copy() for f in flyers[1:]]
@@ -722,7 +775,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                        + [0.0] * len(scenario.traffic), dtype=float)
     return SimulationResult(scenario, t_out, own.states, own.inputs, tuple(own.records),
                             tuple(own.plans), ids, radii, appears, positions, own.winds,
-                            reported(own), traffic)
+                            reported(own), traffic,
+                            rules=None if own.rules is None else own.rules.log())
 
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
@@ -840,8 +894,11 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
     extra = {} if known_wind is None else {"wind_mps": known_wind}
     plan = f.plan
     try:
-        new = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
-                             allow_inside=True, **extra)
+        if f.rules is None:
+            new = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
+                                 allow_inside=True, **extra)
+        else:
+            new = _plan_by_rules(f, t, told, x, u, extra)
     except Exception as exc:  # the loop must not stop: degrade to the plan being flown
         if plan is None:
             raise
@@ -851,4 +908,82 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
         return plan
     f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
                                   new.seed, new.iterations, reason))
+    return new
+
+
+def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
+                   u: NDArray[np.float64], extra: dict[str, Any]) -> Plan:
+    """One replan under the rules of the air (``docs/rules.md``).
+
+    Every moving obstacle and aircraft told is classified (the ownship's course: its
+    reference velocity). In a conflict (a loss of separation predicted within the horizon,
+    held until the pair stops closing): give way -> the rule's side; stand on -> left out of
+    the cost, unless the plan made without it would enter its zone within
+    ``last_resort_s + replan_s`` (or the straight-line projection trips the classifier's own
+    last resort): then it is avoided from now on, widening the miss on the side the plan
+    already passes it, and the time is recorded.
+    """
+    st = f.rules
+    course = f.reference.sample(np.array([t]))[1][0]
+    sides: dict[str, int] = {}
+    held_out: list[int] = []
+    if len(told):
+        now = told.centers_at(np.array([t, t + 1.0]))
+        static = told.is_static
+        for k, ident in enumerate(told.ids):
+            if static[k]:
+                continue
+            c, v = now[k, 0], now[k, 1] - now[k, 0]
+            radius = float(np.asarray(told.radii_m[k]).reshape(-1)[0])
+            d = st.classifier.update(ident, t, x[:3], course, c, v, radius)
+            closing = float(np.dot(x[:3] - c, course - v)) < 0.0
+            if not closing:
+                st.active.discard(ident)
+                st.resorting.pop(ident, None)
+                continue
+            if d.time_to_los_s <= st.lookahead_s:
+                st.active.add(ident)
+            if ident not in st.active or d.role is Role.NONE:
+                continue
+            if d.role is Role.GIVE_WAY:
+                sides[ident] = int(d.side)
+            elif ident in st.resorting or d.last_resort:
+                if ident not in st.resorting:
+                    st.resorting[ident] = int(d.side)
+                    st.last_resort_s.setdefault(ident, t)
+                if st.resorting[ident]:
+                    sides[ident] = st.resorting[ident]
+            else:
+                held_out.append(k)
+
+    def plan_with(keep: NDArray[np.bool_] | None) -> Plan:
+        field_ = told if keep is None else told.subset(keep)
+        return f.planner.plan(x, t, f.reference, field_, inputs=u, previous=f.plan,
+                              allow_inside=True, sides=sides, **extra)
+
+    if not held_out:
+        return plan_with(None)
+    keep = np.ones(len(told), dtype=bool)
+    keep[held_out] = False
+    new = plan_with(keep)
+    # the last resort judged on the plan about to be flown
+    tt = new.t_grid_s
+    centers = told.centers_at(tt)[held_out]
+    radii = np.array([np.asarray(told.radii_m[k]).reshape(-1)[0] for k in held_out])
+    ttl = plan_time_to_loss_s(tt, new.samples.position_m, centers, radii)
+    tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s]
+    if tripped:
+        got = seed_sides(tt, new.samples.position_m[None], centers)[0][0]
+        for i in tripped:
+            ident = told.ids[held_out[i]]
+            st.resorting[ident] = int(got[i])
+            st.last_resort_s.setdefault(ident, t)
+            if got[i]:
+                sides[ident] = int(got[i])
+            keep[held_out[i]] = True
+        new = plan_with(keep)
+    for i, k in enumerate(held_out):
+        if i not in tripped:
+            ident = told.ids[k]
+            st.left_out[ident] = st.left_out.get(ident, 0) + 1
     return new

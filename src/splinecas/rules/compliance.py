@@ -29,6 +29,7 @@ the rule:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -344,7 +345,9 @@ def assess_run(t_s: ArrayLike, own_position_m: ArrayLike, own_course_mps: ArrayL
                config: RulesConfig | None = None, lookahead_s: float = 100.0,
                turn_rate_rps: float | None = None,
                own_reference_m: ArrayLike | None = None,
-               stand_on_tolerance_m: float = 30.0) -> dict[str, ComplianceResult]:
+               stand_on_tolerance_m: float = 30.0,
+               last_resort_s: Mapping[str, float] | None = None,
+               ) -> dict[str, ComplianceResult]:
     """Every conflict of a flown run and its compliance: what ``metrics.json`` records.
 
     Replays a :class:`~splinecas.rules.ConflictClassifier` over the run (every
@@ -371,6 +374,9 @@ def assess_run(t_s: ArrayLike, own_position_m: ArrayLike, own_course_mps: ArrayL
         As for :class:`~splinecas.rules.ConflictClassifier`.
     turn_rate_rps, own_reference_m, stand_on_tolerance_m
         As for :func:`assess_compliance`.
+    last_resort_s : mapping of str to float, optional
+        Per intruder id, when the closed loop's last resort against it began, s (its
+        ``RulesLog.last_resort_s``): a stand-on ownship's course keeping is judged before it.
 
     Returns
     -------
@@ -411,8 +417,9 @@ def assess_run(t_s: ArrayLike, own_position_m: ArrayLike, own_course_mps: ArrayL
         if first is None:
             continue
         t_det, decision = first
+        resort = None if last_resort_s is None else last_resort_s.get(name)
         out[name] = assess_compliance(t, p, q[k], decision, t_det, float(radii[k]),
                                       own_reference_m=own_reference_m,
                                       stand_on_tolerance_m=stand_on_tolerance_m,
-                                      turn_rate_rps=turn_rate_rps)
+                                      last_resort_s=resort, turn_rate_rps=turn_rate_rps)
     return out
