@@ -906,9 +906,57 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
                                       plan.cost, plan.seed, 0, reason,
                                       f"{type(exc).__name__}: {exc}"))
         return plan
+    kept = _keep_flying(f, t, told, x, u, new, extra)
+    if kept is not None:
+        f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
+                                      kept, "kept: the plan being flown", new.iterations,
+                                      reason))
+        return plan
     f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
                                   new.seed, new.iterations, reason))
     return new
+
+
+def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
+                 u: NDArray[np.float64], new: Plan, extra: dict[str, Any]) -> float | None:
+    """The cost of the plan being flown on the new replan's problem when it beats a new plan
+    that stopped at its budget (``iteration-limit``, ``time-limit``) and is still safe there,
+    else None.
+
+    A budget-limited solve only improves on its seed; when every seed is poor (the aircraft
+    off its plan after an unavoidable conflict: the refitted warm start then needs thrust
+    past the limit) it can end far worse than the plan being flown, which then steers a
+    large new deviation (measured: 157 m off track with the intruder 1.9 km behind). The
+    plan being flown is sampled on the new grid (straight at its last velocity past its end)
+    and costed on the same problem, without the side term.
+    """
+    old = f.plan
+    if (old is None or new.status not in (PlanStatus.ITERATION_LIMIT, PlanStatus.TIME_LIMIT)
+            or not old.safe or not t <= old.t0_s + old.horizon_s):
+        return None
+    try:
+        setup = f.planner.replan_problem(x, t, f.reference, told.known_at(t), u, old,
+                                         extra.get("wind_mps"))
+        times = setup.t_abs_s[1:]
+        end = old.t0_s + old.horizon_s
+        inside = times <= end + 1e-9
+        s = old.at(times[inside])
+        last = old.at([end])
+        pos = np.empty((times.size, 3))
+        vel = np.empty((times.size, 3))
+        acc = np.zeros((times.size, 3))
+        pos[inside], vel[inside], acc[inside] = (s.position_m, s.velocity_mps,
+                                                 s.acceleration_mps2)
+        pos[~inside] = last.position_m + (times[~inside] - end)[:, None] * last.velocity_mps
+        vel[~inside] = last.velocity_mps
+        cost = setup.cost
+        j = float(cost.terms(pos, vel, acc).total)
+        margin, within = cost.safety(pos, vel, acc)
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return None
+    if math.isfinite(j) and j < new.cost and margin >= 0.0 and within:
+        return j
+    return None
 
 
 def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],

@@ -1,0 +1,38 @@
+"""Recovery after an unavoidable conflict: no budget-limited replan is flown when the plan
+being flown is better on the same problem, and the aircraft comes back without a new large
+deviation."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from splinecas.metrics import compute_metrics
+from splinecas.scenario import parse_scenario
+from splinecas.simulation import simulate
+
+FAST = {"format": 1, "name": "fast-head-on", "description": "80 m/s intruder 300 m ahead",
+        "duration_s": 160, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
+        "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
+                      "speed_mps": 30},
+        "obstacles": [{"id": "fast", "center_m": [300, 0, 1000], "velocity_mps": [-80, 0, 0],
+                       "radius_m": 100}]}
+
+
+def test_after_an_unavoidable_intruder_the_aircraft_returns_to_its_route():
+    run = simulate(parse_scenario(FAST))
+    m = compute_metrics(run)
+    assert m["violations"] == 1  # 2.7 s to contact: unavoidable, fair enough
+    ob = run.obstacle_positions_m[0]
+    behind = (ob[:, 0] < run.position_m[:, 0]) & (
+        np.linalg.norm(run.position_m - ob, axis=1) > 500.0)
+    k0 = int(np.argmax(behind))
+    assert behind[k0] and run.t_s[k0] < 10.0
+    ref = run.scenario.reference
+    assert np.max(ref.cross_track_m(run.position_m[k0:])) < 30.0
+    assert np.min(run.speed_mps[k0:]) > 27.0
+    assert m["path"]["final_cross_track_m"] < 1.0
+    # the replan that stopped at its budget with a far worse plan was not flown
+    kept = [r for r in run.replans if r.seed.startswith("kept")]
+    assert kept and all(r.cost < 0.01 for r in kept)
+    assert all(r.status != "iteration-limit" or r.cost < 0.1 for r in run.replans[1:])
