@@ -472,6 +472,7 @@ class _RulesState:
         self.resorting: dict[str, int] = {}      # last resorts under way: the side held
         self.last_resort_s: dict[str, float] = {}
         self.left_out: dict[str, int] = {}
+        self.course: dict[str, NDArray[np.float64]] = {}  # the other's velocity at detection
 
     def log(self) -> RulesLog:
         first = {}
@@ -975,6 +976,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     course = f.reference.sample(np.array([t]))[1][0]
     sides: dict[str, int] = {}
     held_out: list[int] = []
+    held_course: dict[int, NDArray[np.float64]] = {}
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
@@ -988,13 +990,17 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             if not closing:
                 st.active.discard(ident)
                 st.resorting.pop(ident, None)
+                st.course.pop(ident, None)
                 continue
-            if d.time_to_los_s <= st.lookahead_s:
+            if d.time_to_los_s <= st.lookahead_s and ident not in st.active:
                 st.active.add(ident)
+                st.course[ident] = np.array(v, dtype=float)
             if ident not in st.active or d.role is Role.NONE:
                 continue
             if d.role is Role.GIVE_WAY:
                 sides[ident] = int(d.side)
+                if ident in st.course:
+                    held_course[k] = st.course[ident]
             elif ident in st.resorting or d.last_resort:
                 if ident not in st.resorting:
                     st.resorting[ident] = int(d.side)
@@ -1003,6 +1009,19 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                     sides[ident] = st.resorting[ident]
             else:
                 held_out.append(k)
+
+    if held_course:
+        # Under the rules the other aircraft of a give-way conflict is predicted on the course
+        # it had when the conflict was detected (a stand-on aircraft keeps it; a give-way one
+        # returns to it), not on its current velocity: projecting the other's avoidance as a
+        # straight line made both of a coordinated pair believe the other would keep moving
+        # away, and return early.
+        now = told.centers_at(np.array([t]))[:, 0]
+        velocities = np.array(told.velocities_mps, dtype=float)
+        for k, v in held_course.items():
+            velocities[k] = v
+        told = ObstacleField(now - velocities * t, velocities, told.radii_m, told.appears_s,
+                             told.ids)
 
     def plan_with(keep: NDArray[np.bool_] | None) -> Plan:
         field_ = told if keep is None else told.subset(keep)

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -128,7 +128,14 @@ class RulesConfig:
         the overtaking aircraft "until it is entirely past and clear"; and the avoidance itself
         changes the geometry (an aircraft turning right in a head-on soon sees the other on
         its left, i.e. "converging from the left"), so without a latch the roles would swap
-        mid-manoeuvre.
+        mid-manoeuvre. The side a give-way decision found at detection is held as well.
+    head_on_keep_miss_m : float
+        A head-on pair whose straight-line miss already passes left to left by at least this
+        keeps that side and widens it, m (default 50; ``inf``: always to the right). The miss
+        is one number for the pair (relative frame), so both aircraft take the same side: the
+        coordination of the rule is kept, and the pair does not cross over. Forcing the
+        cross-over measured worse: over 200 equipped head-on encounters, 8 losses of
+        separation in 17 with 100-150 m misses on the left, none without the rules.
     """
 
     head_on_deg: float = 20.0
@@ -139,12 +146,15 @@ class RulesConfig:
     last_resort_s: float = 20.0
     min_speed_mps: float = 1.0
     latch: bool = True
+    head_on_keep_miss_m: float = 50.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
             if f.name == "latch":
                 if not isinstance(self.latch, bool):
                     raise ValueError(f"latch: expected True or False, got {self.latch!r}")
+                continue
+            if f.name == "head_on_keep_miss_m" and self.head_on_keep_miss_m == math.inf:
                 continue
             real_number(f.name, getattr(self, f.name), non_negative=True)
         if not 0 < self.head_on_deg < 90:
@@ -338,6 +348,10 @@ def _decision(cls: EncounterClass, same_level: bool, crossing: float, miss_m: fl
             "no right-of-way rule: not at about the same level"
         return RuleDecision(cls, same_level, Role.NONE, Side.NONE, False, t_los, rule)
     rule = RULE_TEXT[cls]
+    if cls is EncounterClass.HEAD_ON and miss_m >= cfg.head_on_keep_miss_m:
+        return RuleDecision(cls, True, Role.GIVE_WAY, Side.LEFT, False, t_los,
+                            rule + f"; already passing left to left ({miss_m:.0f} m): "
+                                   f"widen it")
     if cls in (EncounterClass.HEAD_ON, EncounterClass.OVERTAKING):
         return RuleDecision(cls, True, Role.GIVE_WAY, Side.RIGHT, False, t_los, rule)
     if cls is EncounterClass.CONVERGING_RIGHT:
@@ -486,6 +500,10 @@ class ConflictClassifier:
         decision = decide(own_position_m, own_velocity_mps, intruder_position_m,
                           intruder_velocity_mps, radius, time_to_los_s, config=cfg,
                           encounter=cls, same_level=level, other_giving_way=other_giving_way)
+        if (track.latched and closing and track.first is not None
+                and decision.role is Role.GIVE_WAY and track.first.role is Role.GIVE_WAY):
+            # the side found at detection is held too (the avoidance changes the miss)
+            decision = replace(decision, side=track.first.side, rule=track.first.rule)
         conflict = closing and decision.time_to_los_s <= self.lookahead_s
         if conflict and cls is not EncounterClass.NONE:
             track.latched = cfg.latch
