@@ -232,9 +232,9 @@ class PlannerConfig:
         grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
     seed_side_reach_m : float or None
-        The wrong-way jog fix (``docs/rules.md``): for an obstacle without a required side
-        that the best seed passes within its zone and buffer plus this distance, m, the plan
-        is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
+        The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
+        side that the best seed passes within its zone and buffer plus this distance, m, the
+        plan is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
         passes on, up to its closest approach. Default 150 m; None disables it.
     """
 
@@ -957,12 +957,10 @@ class Planner:
             window = (required != 0) & before
         if reach is not None:
             radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            # a static obstacle acts on the cost only within the cutoff (and the replan on
-            # many of them keeps only those: the same holds with and without the culling)
-            reach_k = np.where(field_.is_static, min(reach, cfg.cost.obstacle_cutoff_m()),
-                               reach)
-            near = dist <= radii + cfg.cost.obstacle_buffer_m + reach_k
-            own = (want == 0) & near & (got != 0)
+            # moving obstacles only: held next to a static one (windy-waypoints' tower) the
+            # term sent the aircraft 431 m off its route, not back on it by the end
+            near = dist <= radii + cfg.cost.obstacle_buffer_m + reach
+            own = (want == 0) & near & (got != 0) & ~field_.is_static
             want = np.where(own, got, want)
             window[own] = before[own]
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
