@@ -64,6 +64,7 @@ study's table):
               section of the file format; its ``seed`` is drawn per encounter.
 *wind*        a steady wind of ``wind_speed_mps`` towards ``wind_direction_deg`` and
               ``turbulence`` (Dryden level; its ``seed`` drawn per encounter).
+*rules*       ``right_of_way``: every equipped aircraft applies the rules of the air.
 *traffic*     ``equipped_traffic``: each intruder is a traffic aircraft that flies its own
               splinecas planner along its straight path (its reference) instead of an
               obstacle.
@@ -202,6 +203,16 @@ CONDITIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "equipped-overtaking": ("both aircraft equipped with splinecas, the ownship overtaking",
                             {"family_weights": {"overtaking": 1.0}, "equipped_traffic": True,
                              "intruder_speed_mps": (20.0, 22.0)}),
+    "equipped-head-on-rules": ("equipped-head-on, both aircraft under the rules of the air",
+                               {"family_weights": {"head_on": 1.0}, "equipped_traffic": True,
+                                "intruder_speed_mps": (22.0, 32.0), "right_of_way": True}),
+    "equipped-crossing-rules": ("equipped-crossing, both aircraft under the rules of the air",
+                                {"family_weights": {"crossing": 1.0}, "equipped_traffic": True,
+                                 "intruder_speed_mps": (22.0, 32.0), "right_of_way": True}),
+    "equipped-overtaking-rules": ("equipped-overtaking, both under the rules of the air",
+                                  {"family_weights": {"overtaking": 1.0},
+                                   "equipped_traffic": True,
+                                   "intruder_speed_mps": (20.0, 22.0), "right_of_way": True}),
     "equipped-head-on-replan2": ("equipped-head-on with replans every 2 s",
                                  {"family_weights": {"head_on": 1.0},
                                   "equipped_traffic": True,
@@ -358,6 +369,9 @@ class EncounterConfig:
         Every intruder is a traffic aircraft flying its own splinecas planner (``traffic`` in
         the file): its reference is its straight path. Intruder families only (no pop-ups) and
         intruder speeds within the aircraft's limits.
+    right_of_way : bool
+        Every equipped aircraft applies the rules of the air (``rules: {right_of_way: true}``
+        in the file). It draws nothing: the same seed gives the same encounters either way.
     """
 
     radius_m: float = 150.0
@@ -392,6 +406,7 @@ class EncounterConfig:
     wind_direction_deg: tuple[float, float] = (0.0, 360.0)
     turbulence: str = "none"
     equipped_traffic: bool = False
+    right_of_way: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -487,6 +502,9 @@ class EncounterConfig:
         if not isinstance(self.equipped_traffic, bool):
             raise ValueError(f"equipped_traffic: expected true or false, got "
                              f"{self.equipped_traffic!r}")
+        if not isinstance(self.right_of_way, bool):
+            raise ValueError(f"right_of_way: expected true or false, got "
+                             f"{self.right_of_way!r}")
 
     @property
     def has_wind(self) -> bool:
@@ -1075,6 +1093,8 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
         data["wind"] = {"velocity_mps": list(own.wind_mps), "turbulence": cfg.turbulence}
         if wind_seed is not None:
             data["wind"]["seed"] = wind_seed
+    if cfg.right_of_way:
+        data["rules"] = {"right_of_way": True}
     return data
 
 
