@@ -83,13 +83,14 @@ def test_overlapping_segments_add_and_match_solve_ivp():
     assert np.max(np.abs(p - sol.y[:3].T)) < 1e-4
     v = motion.velocity_at(t_eval)
     assert np.allclose(np.hypot(v[:, 0], v[:, 1]), sol.y[3], atol=1e-8)
-    # the one-time path of the closed loop gives the same numbers
+    # the one-time state the closed loop reads, against the same integration
     for k in range(0, t_eval.size, 7):
         pos_k, vel_k = motion.state_at(float(t_eval[k]))
-        np.testing.assert_allclose(pos_k, p[k], rtol=1e-12, atol=1e-9)
-        np.testing.assert_allclose(vel_k, v[k], rtol=1e-12, atol=1e-12)
-    for t_k in (-3.0, 0.0, 61.0):
-        np.testing.assert_allclose(motion.state_at(t_k)[0], motion.position_at(t_k), atol=1e-9)
+        assert pos_k.shape == vel_k.shape == (3,)
+        assert np.max(np.abs(pos_k - sol.y[:3, k])) < 1e-4
+        assert math.hypot(vel_k[0], vel_k[1]) == pytest.approx(sol.y[3, k], rel=1e-5, abs=1e-8)
+    # before t = 0: straight back at the initial velocity
+    np.testing.assert_allclose(motion.state_at(-3.0)[0], [-60.0, -15.0, 503.0], atol=1e-9)
 
 
 def test_velocity_is_the_derivative_of_position():

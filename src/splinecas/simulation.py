@@ -736,10 +736,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                           tg.id, tg.appears_s, prediction, own))
         return ObstacleField.from_obstacles(told)
 
-    def in_conflict(f: _Flyer, t: float, k: int) -> bool:
+    def in_conflict(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
-        prediction of a moving target (static ones are known exactly)."""
-        told = told_field(f, t, k)
+        prediction ``told`` of a moving target (static ones are known exactly)."""
         moving = ~told.is_static
         if not moving.any():
             return False
@@ -766,7 +765,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     f.logs[ident].add(rep)
         for f in flyers:
             known = known_ids(f, t)
-            reason = None
+            reason, told = None, None
             if f.plan is None:
                 reason = "initial"
             elif known - f.known:
@@ -775,12 +774,14 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 reason = "periodic"
             elif k - max(f.last_check, f.last_replan) >= check_every:
                 f.last_check = k
-                if in_conflict(f, t, k):
-                    reason = "conflict"
+                told = told_field(f, t, k)
+                if in_conflict(f, t, told):
+                    reason = "conflict"    # replanned on the prediction just checked
             f.known = known
             if reason is None:
                 continue
-            told = told_field(f, t, k)
+            if told is None:
+                told = told_field(f, t, k)
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
                 wind_told = f.wind_estimate.mps.copy()

@@ -200,30 +200,9 @@ class IntruderMotion(Motion):
         return self._state(t_s)[0]
 
     def state_at(self, t_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Position (3,) and velocity (3,) at one time, in plain floats: the closed loop asks
-        for one time at a time, where the vectorised path's array overhead is most of the
-        cost. The same formulas as the vectorised path (tested against it)."""
-        t = float(t_s)
-        if not self.manoeuvres:
-            v = self.velocity_mps
-            return (np.array([c + vi * t for c, vi in zip(self.center_m, v, strict=True)]),
-                    np.array(v))
-        table = self._pieces[0]
-        i = max(int(np.searchsorted(table[:, 0], t, side="right")) - 1, 0)
-        t0, x0, y0, z0, s0, h0, w, a, vz = (float(x) for x in table[i])
-        tau = t - t0
-        if tau < 0.0:
-            w = a = 0.0
-        if abs(w * tau) > _SMALL_TURN:
-            e0, e = complex(math.cos(h0), math.sin(h0)), complex(math.cos(w * tau),
-                                                                 math.sin(w * tau))
-            iw = 1j * w
-            dxy = e0 * ((s0 + a * tau) * e / iw - s0 / iw - a * (e - 1.0) / iw**2)
-        else:
-            dxy = complex(math.cos(h0), math.sin(h0)) * (s0 * tau + 0.5 * a * tau * tau)
-        speed, head = s0 + a * tau, h0 + w * tau
-        return (np.array([x0 + dxy.real, y0 + dxy.imag, z0 + vz * tau]),
-                np.array([speed * math.cos(head), speed * math.sin(head), vz]))
+        """Position (3,) and velocity (3,) at one time ``t_s`` (m, m/s), from one evaluation
+        of the pieces (the closed loop asks for both at once)."""
+        return self._state(float(t_s))
 
     def velocity_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """True velocities at times ``t_s``, m/s; shape ``(*shape(t_s), 3)``."""

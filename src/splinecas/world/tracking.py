@@ -26,6 +26,7 @@ trackers) but its object model costs far more per update than this loop can spen
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -153,12 +154,14 @@ def white_noise_q(dt_s: float, psd_m2ps3: float) -> NDArray[np.float64]:
     return q
 
 
-def _filter(dim: int) -> KalmanFilter:
+@functools.cache
+def _filter_class() -> type:
     """filterpy's Kalman filter, its measurement likelihood from the update's own ``S^-1``.
 
     filterpy evaluates the likelihood the IMM reads with ``scipy.stats.multivariate_normal``
     (about 1.4 ms a call: it re-factors ``S`` and checks its arguments); the same Gaussian
-    log-density from ``S^-1`` and ``det S`` costs microseconds.
+    log-density from ``S^-1`` and ``det S`` costs microseconds. Made once, when the first
+    track starts (filterpy is imported then).
     """
     from filterpy.kalman import KalmanFilter
 
@@ -173,7 +176,12 @@ def _filter(dim: int) -> KalmanFilter:
                                         if sign > 0 else -math.inf)
             return self._log_likelihood
 
-    return _KalmanFilter(dim_x=dim, dim_z=dim)
+    return _KalmanFilter
+
+
+def _filter(dim: int) -> KalmanFilter:
+    """A filter of :func:`_filter_class` with state and measurement of ``dim``."""
+    return _filter_class()(dim_x=dim, dim_z=dim)
 
 
 def transition(dt_s: float, turn_rate_rps: float = 0.0) -> NDArray[np.float64]:
