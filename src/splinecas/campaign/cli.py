@@ -191,15 +191,21 @@ def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     if isinstance(base, CampaignSpec):
         raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
                          "directory of scenario files")
+    overrides = _overrides(args, base)
+    if base is not None and args.scenarios is None:
+        return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
+                               base.digests)
+    return ScenarioSetSpec(args.scenarios, planner_overrides=tuple(overrides.items()))
+
+
+def _overrides(args: argparse.Namespace, base: Any | None) -> dict[str, Any]:
+    """The equipped runs' settings: the campaign's in DIR, then those asked for."""
     overrides = dict(base.planner_overrides) if base is not None else {}
     if args.max_iterations is not None:
         overrides["max_iterations"] = args.max_iterations
     if args.prediction is not None:
         overrides["prediction"] = args.prediction
-    if base is not None and args.scenarios is None:
-        return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
-                               base.digests)
-    return ScenarioSetSpec(args.scenarios, planner_overrides=tuple(overrides.items()))
+    return overrides
 
 
 def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
@@ -230,11 +236,7 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
                                              p.control_points)
     if changes:
         config = replace(config, **changes)
-    overrides = dict(base.planner_overrides) if base is not None else {}
-    if args.max_iterations is not None:
-        overrides["max_iterations"] = args.max_iterations
-    if args.prediction is not None:
-        overrides["prediction"] = args.prediction
+    overrides = _overrides(args, base)
     n = args.n if args.n is not None else (base.n if base is not None else DEFAULT_N)
     seed = args.seed if args.seed is not None else (base.seed if base is not None
                                                     else DEFAULT_SEED)
