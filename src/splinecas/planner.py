@@ -236,6 +236,10 @@ class PlannerConfig:
         side that the best seed passes within its zone and buffer plus this distance, m, the
         plan is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
         passes on, up to its closest approach. Default 150 m; None disables it.
+    seed_side_hysteresis : float or None
+        Once a plan held a side for the jog fix, the next replan keeps it: its best seed is
+        the best one passing on that side when that costs at most this much more (relative,
+        on the coarse grid) than the best seed overall. Default 0.25; None disables it.
     """
 
     horizon_s: float = 100.0
@@ -257,6 +261,7 @@ class PlannerConfig:
     presolve: bool = True
     polish_max_iterations: int = 10
     seed_side_reach_m: float | None = 150.0
+    seed_side_hysteresis: float | None = 4.0
 
     def __post_init__(self) -> None:
         if self.fallback_control_points is not None and (
@@ -291,8 +296,9 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
-        if self.seed_side_reach_m is not None:
-            real_number("seed_side_reach_m", self.seed_side_reach_m, non_negative=True)
+        for name in ("seed_side_reach_m", "seed_side_hysteresis"):
+            if getattr(self, name) is not None:
+                real_number(name, getattr(self, name), non_negative=True)
         if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
                 or any(isinstance(v, bool) or not isinstance(v, (int, float))
                        or not 0 < v <= 1 for v in self.seed_scales)):
@@ -539,6 +545,36 @@ def _required_sides(field_: ObstacleField, sides: Mapping[str, SideRequest] | No
             out[k, (t >= req.start_s - 1e-9) & (t <= req.end_s + 1e-9)] = req.side
     return out if np.any(out) else None
 
+
+def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np.float64],
+                        k_cpa: NDArray[np.int64], seed_offset_m: NDArray[np.float64]) -> None:
+    """Held sides that pull opposite ways on the same grid points: the nearer pass first.
+
+    ``directions`` (S, N, 3) holds each side on the points up to its closest approach (index
+    ``k_cpa``, S). Two sides that point opposite ways across the course (a head-on intruder
+    passed on the right, then an overtaken one passed on the left: paper-b) would both be
+    charged on the points before the first pass, pinning the plan to its reference while
+    the first avoidance must leave it: the solve then fights a quadratic wall hundreds of
+    metres deep and stops at its iteration budget (paper-b's replan at 20 s flew a seed).
+    An aircraft passes one threat at a time, so on those points only the side of the earlier
+    closest approach holds: the later side starts after that pass, charged from where the
+    best seed then is (``seed_offset_m``, its offset from the reference on the grid, (N, 3),
+    m), into ``allowance_m`` (S,). Both arrays are changed in place.
+    """
+    order = np.argsort(k_cpa, kind="stable")
+    for i, r in enumerate(order):
+        trimmed = False
+        for q in order[:i]:
+            if k_cpa[q] == 0:  # passed already (receding at the plan's start): nothing to wait for
+                continue
+            opposite = np.einsum("nj,nj->n", directions[r], directions[q]) < -1e-9
+            if opposite.any():
+                directions[r, :k_cpa[q] + 1] = 0.0
+                trimmed = True
+        on = np.flatnonzero(np.any(directions[r] != 0.0, axis=1))
+        if trimmed and on.size:
+            allowance_m[r] = max(allowance_m[r],
+                                 -float(np.dot(seed_offset_m[on[0]], directions[r, on[0]])))
 
 class Planner:
     """Plans local trajectories for one aircraft; build once, call :meth:`plan` every replan.
@@ -813,7 +849,8 @@ class Planner:
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
         required = _required_sides(field_, sides, t_abs)
-        best = self._best_seed(coarse, p0, ic, seeds, required)
+        best = self._best_seed(coarse, p0, ic, seeds, required,
+                               self._sides_kept(previous, field_, t0, required))
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
@@ -904,26 +941,56 @@ class Planner:
             self._names[names] = out
         return list(out)
 
-    def _best_seed(self, coarse, p0, ic, seeds, required=None) -> int:
+    def _sides_kept(self, previous: Plan | None, field_: ObstacleField, t0: float,
+                    required) -> NDArray[np.int64] | None:
+        """The sides the previous plan held for the wrong-way jog fix (K,), for the obstacles
+        with no required side now; None when there are none (or no hysteresis)."""
+        if (previous is None or not previous.sides or self.config.seed_side_hysteresis is None
+                or not previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s):
+            return None
+        keep = np.array([previous.sides.get(ident, 0) for ident in field_.ids], dtype=np.int64)
+        if required is not None:
+            keep[np.any(required != 0, axis=1)] = 0
+        return keep if np.any(keep) else None
+
+    def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None) -> int:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
         solver's presolve runs too; with ``required`` sides (K, N_coarse) (:func:`_required_sides`),
-        among the seeds that pass every obstacle on its side when any does."""
+        among the seeds that pass every obstacle on its side when any does.
+
+        With ``keep`` (K,), the sides the previous plan held (:meth:`_sides_kept`), the best
+        seed that passes on those sides wins if it costs at most
+        ``PlannerConfig.seed_side_hysteresis`` (relative) more than the best one: the side of
+        passing does not flip between replans over small cost differences (each flip starts
+        a move the other way first: a wrong-way jog)."""
         samples = self._coarse_samples(p0, ic, seeds)
-        if required is None or not np.any(required):
+        if (required is None or not np.any(required)) and keep is None:
             return coarse.argmin(*samples)
-        every = self._every
-        req = required[:, every - 1::every]  # on the coarse rows
-        t = np.arange(1, req.shape[1] + 1) * self.config.candidate_step_s
+        t = np.arange(1, samples[0].shape[1] + 1) * self.config.candidate_step_s
         got, t_cpa, _ = seed_sides(t, samples[0], coarse.obstacle_centers_m)
-        k_cpa = np.clip(np.rint(t_cpa / self.config.candidate_step_s).astype(int) - 1, 0,
-                        req.shape[1] - 1)
-        need = np.take_along_axis(req[None, :, :].repeat(len(seeds), 0), k_cpa[:, :, None],
-                                  axis=2)[:, :, 0]
-        ok = np.all((need == 0) | (got == need), axis=1)
-        if not ok.any():
-            return coarse.argmin(*samples)
+        ok = np.ones(len(seeds), dtype=bool)
+        if required is not None and np.any(required):
+            every = self._every
+            req = required[:, every - 1::every]  # on the coarse rows
+            k_cpa = np.clip(np.rint(t_cpa / self.config.candidate_step_s).astype(int) - 1, 0,
+                            req.shape[1] - 1)
+            need = np.take_along_axis(req[None, :, :].repeat(len(seeds), 0),
+                                      k_cpa[:, :, None], axis=2)[:, :, 0]
+            ok = np.all((need == 0) | (got == need), axis=1)
+            if not ok.any():
+                ok[:] = True
         idx = np.flatnonzero(ok)
-        return int(idx[coarse.argmin(*(a[idx] for a in samples))])
+        best = int(idx[coarse.argmin(*(a[idx] for a in samples))])
+        if keep is None:
+            return best
+        same = ok & np.all((keep[None, :] == 0) | (got == keep[None, :]), axis=1)
+        if same[best] or not same.any():
+            return best
+        idx = np.flatnonzero(same)
+        kept = int(idx[coarse.argmin(*(a[idx] for a in samples))])
+        costs = coarse.batch_total(*(a[[best, kept]] for a in samples))
+        limit = costs[0] * (1.0 + self.config.seed_side_hysteresis)
+        return kept if costs[1] <= limit else best
 
     def _hold_sides(self, problem: CostProblem, coarse: CostProblem, p0, ic, t_abs, ref_pos,
                     ref_vel, field_: ObstacleField, z_best, required):
@@ -984,6 +1051,7 @@ class Planner:
                                                   d[r, np.argmax(on)])))
             if own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0:
                 d[r] = 0.0  # the seed does not move that way to pass it: nothing to hold
+        _one_side_at_a_time(d, allowance, k_cpa[rows], pos - ref_pos[1:])
         keep = np.any(d != 0.0, axis=(1, 2))
         d, allowance, rows = d[keep], allowance[keep], rows[keep]
         if not rows.size:

@@ -31,6 +31,7 @@ from .compliance import (
     passing_side,
 )
 from .geometry import closest_approach, time_to_loss_s
+from .manoeuvre import lateral_offset_m, wrong_way_excursion_m
 from .shaping import (
     active_until,
     compliant_seed_mask,
@@ -59,6 +60,7 @@ __all__ = [
     "closest_approach",
     "compliant_seed_mask",
     "decide",
+    "lateral_offset_m",
     "passing_side",
     "plan_time_to_loss_s",
     "seed_sides",
@@ -67,4 +69,5 @@ __all__ = [
     "side_penalty",
     "start_allowance_m",
     "time_to_loss_s",
+    "wrong_way_excursion_m",
 ]

@@ -1,0 +1,63 @@
+"""The wrong-way jog and the replans of every built-in scenario (``docs/rules.md``).
+
+Usage::
+
+    .venv/bin/python benchmarks/rules_jog.py [--rules] [--variant after|overlap|main|weight=W]
+        [--only NAME ...]
+
+Per built-in: the ownship's largest wrong-way excursion before an avoidance
+(:func:`splinecas.rules.manoeuvre.wrong_way_excursion_m`), the minimum clearance, the replans
+that fell back to a seed or stopped at their iteration budget, and the replans' p99 time (ms,
+wall clock: meaningful only as a ratio on a loaded machine). ``--rules`` flies each with
+``rules: {right_of_way: true}``. ``--variant overlap`` flies the code before the held sides
+were resolved one pass at a time (every held side charged up to its own closest approach);
+``main`` that and no side kept between replans (``seed_side_hysteresis=None``: the code
+before both changes); ``weight=W`` sets ``CostConfig.side_weight``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import numpy as np
+
+from splinecas import planner as planner_module
+from splinecas.metrics import compute_metrics
+from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+from splinecas.scenario import builtin_scenario_names, load_scenario
+from splinecas.simulation import planner_config_for, simulate
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rules", action="store_true")
+    ap.add_argument("--variant", default="after")
+    ap.add_argument("--only", nargs="*")
+    args = ap.parse_args()
+    if args.variant in ("overlap", "main"):
+        planner_module._one_side_at_a_time = lambda *a: None
+    print(f"variant {args.variant}, rules {'on' if args.rules else 'off'}")
+    print(f"{'scenario':18s} {'jog m':>6s} {'clear m':>7s} {'seed':>4s} {'itlim':>5s} "
+          f"{'p50 ms':>6s} {'p99 ms':>6s}")
+    for name in args.only or builtin_scenario_names():
+        sc = load_scenario(name)
+        if args.rules:
+            sc = replace(sc, right_of_way=True)
+        cfg = planner_config_for(sc)
+        if args.variant == "main":
+            cfg = replace(cfg, seed_side_hysteresis=None)
+        if args.variant.startswith("weight="):
+            cfg = replace(cfg, cost=replace(cfg.cost, side_weight=float(args.variant[7:])))
+        r = simulate(sc, planner_config=cfg, keep_plans=False)
+        m = compute_metrics(r)
+        jog = wrong_way_excursion_m(lateral_offset_m(sc.reference, r.t_s, r.position_m))
+        st = m["replans"]["statuses"]
+        solve = np.array([x.solve_ms for x in r.replans])
+        print(f"{name:18s} {jog:6.1f} {m['min_clearance_m'] or float('nan'):7.1f} "
+              f"{m['replans']['fallbacks']:4d} {st.get('iteration-limit', 0):5d} "
+              f"{np.percentile(solve, 50):6.1f} {np.percentile(solve, 99):6.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
