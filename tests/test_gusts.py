@@ -122,3 +122,42 @@ def test_wind_estimate_keeps_a_steady_wind_exactly_and_averages_gusts():
 def test_bad_turbulence_gains_are_refused(name, value):
     with pytest.raises(ValueError, match=name):
         TrackingGains(**{name: value})
+
+
+def test_obstacles_are_told_in_the_aircraft_frame():
+    """A plan that starts ``offset`` from the aircraft sees every obstacle moved by
+    ``-offset``: the plan's start keeps the aircraft's distance to each of them, at every
+    time, moving, turning or static."""
+    from splinecas import SphereObstacle
+    from splinecas.obstacles import ObstacleField
+    from splinecas.simulation import _relative_to
+
+    told = ObstacleField.from_obstacles([
+        SphereObstacle((900.0, 40.0, 1000.0), 150.0, (-20.0, 3.0, 0.5), 0.0, "a",
+                       epoch_s=10.0, turn_rate_rps=0.05, turn_for_s=20.0, margin_m=12.0),
+        SphereObstacle((300.0, -200.0, 980.0), 60.0, (0.0, 0.0, 0.0), 0.0, "b")])
+    aircraft = np.array([120.0, 15.0, 1003.0])
+    plan_start = np.array([190.0, 2.0, 1010.0])
+    moved = _relative_to(told, aircraft - plan_start)
+    times = np.linspace(0.0, 60.0, 31)
+    path = np.repeat(aircraft[None], times.size, axis=0)
+    np.testing.assert_allclose(
+        moved.surface_distance_m(path - aircraft + plan_start, times),
+        told.surface_distance_m(path, times), atol=1e-9)
+    np.testing.assert_array_equal(moved.margins_at(times), told.margins_at(times))
+    assert moved.ids == told.ids
+    np.testing.assert_array_equal(told.centers_m[0], [900.0, 40.0, 1000.0])  # not changed
+
+
+def test_a_crossing_in_moderate_turbulence_is_avoided_where_the_aircraft_is():
+    """A generated crossing in an 8 m/s wind with moderate turbulence (campaign seed 10,
+    encounter 233) in which the aircraft fell 150 m behind its plan in a downdraft: planned
+    from the plan's position it passed 97 m from the intruder (zone 150 m); planned in the
+    aircraft's frame it keeps outside the zone."""
+    from splinecas.campaign.encounters import campaign_encounter, condition_config
+
+    enc = campaign_encounter(10, 233, condition_config("wind8-moderate"))
+    result = simulate(enc.scenario, keep_plans=False)
+    ob = result.obstacle_positions_m[0]
+    gap = np.linalg.norm(result.position_m - ob, axis=1).min()
+    assert gap > enc.scenario.obstacles[0].radius_m, gap

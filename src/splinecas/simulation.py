@@ -18,6 +18,14 @@ before its ``appears_s``. Between replans the aircraft checks its plan against t
 prediction of every moving target (:mod:`splinecas.world.prediction`) and replans at once when
 the plan no longer keeps clear of it (a ``"conflict"`` replan). The loop never raises once
 started: a planner failure keeps the current plan and is recorded in the replan's status.
+
+In turbulence the aircraft can be tens of metres from its plan (moderate turbulence: up to
+100-150 m along the track when a sustained downdraft takes the excess thrust). A replan then
+starts from the plan, whose state is smooth (see :attr:`TrackingGains.replan_from_plan_m`), and
+the planner is told every obstacle moved by the aircraft's offset from that start (aircraft
+minus plan): the avoidance is planned in the aircraft's frame, with the true relative geometry
+at the replan's time. The conflict check likewise measures the plan moved to where the
+aircraft is. Recorded predictions (``Reported.told``) are the unmoved ones.
 """
 
 from __future__ import annotations
@@ -337,7 +345,11 @@ class TrackingGains:
         state would hand the planner a gust's velocity and the tracking law's gust-rejecting
         acceleration as initial conditions, from which the plans swing (and often end at the
         iteration limit); the tracking law keeps the aircraft on the plan instead. Not used in
-        calm air or steady wind (there the aircraft is on the plan anyway).
+        calm air or steady wind (there the aircraft is on the plan anyway). Starting from the
+        plan alone would plan the avoidance from where the aircraft is not: the obstacles the
+        planner is told are therefore moved by the aircraft's offset from the plan (module
+        notes). On 500 ``wind8-moderate`` encounters (seed 11, not the reported set) this took
+        losses of separation from 19 to 2.
     speed_window_mps : float
         In turbulence, the envelope protection also keeps the airspeed within this of the
         plan's, m/s (``inf``: off): speed before height. The Aerosonde's excess thrust climbs
@@ -748,7 +760,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             return False
         told = told.subset(moving)
         times = plan.t0_s + plan.grid.t_s[i0:]
-        gap = (told.surface_distance_m(plan.samples.position_m[i0:], times)
+        path = plan.samples.position_m[i0:]
+        if turbulent:  # where the aircraft is, not where its plan is (module notes)
+            path = path + (f.x[:3] - path[0])
+        gap = (told.surface_distance_m(path, times)
                - told.margins_at(times))
         return bool(gap.min() < prediction.replan_margin_m)
 
@@ -785,10 +800,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
                 wind_told = f.wind_estimate.mps.copy()
+            told_planned = told
             if turbulent and f.plan is not None:
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
-            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
+                if x_start is not f.x:
+                    told_planned = _relative_to(told, f.x[:3] - x_start[:3])
+            f.plan = _replan(f, t, told_planned, reason, wind_told, x_start, u_start)
             f.told.append(told)
             if keep_plans:
                 f.plans.append(f.plan)
@@ -953,6 +971,15 @@ def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64]
             or abs(x[3]) >= 0.5 * math.pi):
         return f.x, f.u
     return x, np.clip(u, lim.input_low, lim.input_high)
+
+
+def _relative_to(told: ObstacleField, offset_m: NDArray[np.float64]) -> ObstacleField:
+    """``told`` moved by ``-offset_m``: the obstacles as seen from a plan that starts
+    ``offset_m`` away from the aircraft (aircraft minus plan), so that the plan keeps the
+    aircraft's true relative geometry to every obstacle."""
+    centers = told.centers_m - np.asarray(offset_m, dtype=float)
+    centers.setflags(write=False)
+    return replace(told, centers_m=centers)
 
 
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
