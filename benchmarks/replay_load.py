@@ -2,16 +2,23 @@
 
 Usage::
 
-    python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d]
+    python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d] [--peer-full]
 
 What is measured
 ----------------
-**Load time**: from navigation start (``performance.timeOrigin``; the page's
-``performance.now()`` counts from it) to the page's first full render: the replay page sets
-``window.replayReadyMs`` when ``Plotly.newPlot`` has resolved, the first frame has been drawn
-(``Plotly.update`` resolved) and two animation frames have passed (the WebGL scene and the
-2-D panels are on screen). Each load is **fresh**: a new Chromium with a new, empty profile
-(no HTTP or V8 code cache), as a user opening the file the first time.
+Two times, from navigation start (``performance.timeOrigin``; the page's
+``performance.now()`` counts from it):
+
+- **usable**: the replay page draws its 2-D panels first and sets ``window.replayReadyMs``
+  when ``Plotly.newPlot`` of the panels has resolved and two animation frames have passed:
+  the panels, the slider and the play button are on screen and work;
+- **3-D drawn**: the page then draws the 3-D view (WebGL) and sets ``window.replaySceneMs``
+  when that ``Plotly.newPlot`` has resolved and two more animation frames have passed.
+
+and the **longest main-thread task** that started after "usable" (a ``PerformanceObserver``
+of ``longtask`` entries, installed before the page runs): mostly the 3-D view's set-up, the
+longest a slider move made in that window waits. Each load is **fresh**: a new Chromium with
+a new, empty profile (no HTTP or V8 code cache), as a user opening the file the first time.
 
 **Peer**: a trivial page (one 2-D scatter of three points) with the *same* plotly.js as the
 replay embeds (cut out of the replay file itself), timed the same way. The loads alternate
@@ -23,8 +30,8 @@ with ``--peer-full`` a third, the trivial 2-D page with plotly's *full* bundle (
 changes, for comparing pages with different bundles.
 
 The page's own marks (``performance.mark``: ``replay:plotly-js`` when plotly.js has been
-evaluated, ``replay:newplot`` when the figure is drawn, ``replay:first-frame``) are printed as
-medians, so one sees where the time goes.
+evaluated, ``replay:interactive``, ``replay:scene-newplot``, ``replay:scene``) show where the
+time goes; the plotly.js one is printed.
 
 Prints medians over ``--runs`` fresh loads (default 5), the file sizes and the load average.
 No assertion: this is a measurement, not a test.
@@ -33,6 +40,7 @@ No assertion: this is a measurement, not a test.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import statistics
@@ -80,21 +88,39 @@ def peer_page(plotly_js: str, kind: str) -> str:
             + "</body></html>")
 
 
+_LONG_TASKS = """
+window.__longTasks = [];
+new PerformanceObserver(function (list) {
+  list.getEntries().forEach(function (e) { window.__longTasks.push([e.startTime, e.duration]); });
+}).observe({type: "longtask", buffered: true});
+"""
+
+
 def fresh_load(path: Path) -> dict[str, float]:
-    """One load in a new browser with a new profile: the ready time and the marks, ms."""
+    """One load in a new browser with a new profile: the times and the marks, ms.
+
+    ``ready``: the page is usable (``window.replayReadyMs``: the 2-D panels and the controls
+    on screen); ``scene``: the 3-D view drawn too (``window.replaySceneMs``; a page without a
+    deferred 3-D view, as the peers, counts as drawn when ready); ``blocked``: the longest
+    main-thread task that started after ``ready`` (a slider move waits at most that long).
+    """
     with tempfile.TemporaryDirectory(prefix="replay-bench-", ignore_cleanup_errors=True) as tmp:
         browser = Browser(Path(tmp) / "profile")
         try:
+            browser.call("Page.addScriptToEvaluateOnNewDocument", source=_LONG_TASKS)
             since = len(browser.events)
             browser.call("Page.navigate", url=path.resolve().as_uri())
             browser.wait_event("Page.loadEventFired", 120.0, since)
             browser.evaluate("window.replayReady.then(() => true)", await_promise=True)
+            browser.evaluate("(window.replaySceneReady || window.replayReady).then(() => true)",
+                             await_promise=True)
             out = {"ready": float(browser.evaluate("window.replayReadyMs"))}
+            out["scene"] = float(browser.evaluate("window.replaySceneMs || window.replayReadyMs"))
+            tasks = json.loads(browser.evaluate("JSON.stringify(window.__longTasks)"))
+            out["blocked"] = max([d for start, d in tasks if start >= out["ready"]], default=0.0)
             marks = browser.evaluate(
                 "JSON.stringify(performance.getEntriesByType('mark').map("
                 "m => [m.name, m.startTime]))")
-            import json
-
             out.update({name: float(ms) for name, ms in json.loads(marks)})
             errors = browser.errors()
             if errors:
@@ -131,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
             for k, p in peers.items():
                 loads[k].append(fresh_load(p))
             loads["replay"].append(fresh_load(args.page))
-            print(f"run {run + 1}: replay {loads['replay'][-1]['ready']:.0f} ms, "
+            rep = loads["replay"][-1]
+            print(f"run {run + 1}: replay usable {rep['ready']:.0f} ms, 3-D drawn "
+                  f"{rep['scene']:.0f} ms, "
                   + ", ".join(f"peer-{k} {loads[k][-1]['ready']:.0f} ms" for k in kinds),
                   flush=True)
         peer_size = peers["2d"].stat().st_size
@@ -145,17 +173,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average (1 min) during the runs: {min(load_avg):.2f}-{max(load_avg):.2f}, "
           f"{os.cpu_count()} cores")
     print(f"medians of {args.runs} fresh loads, ms from navigation start:")
-    keys = ["replay:plotly-js", "replay:newplot", "replay:first-frame", "ready"]
-    print(f"  {'page':<8}" + "".join(f"{k.removeprefix('replay:'):>14}" for k in keys))
+    keys = ["replay:plotly-js", "ready", "scene", "blocked"]
+    heads = ["plotly.js", "usable", "3-D drawn", "longest task"]
+    print("  (usable: 2-D panels and controls on screen; 3-D drawn: the WebGL view too; "
+          "longest task: the longest main-thread task after usable)")
+    print(f"  {'page':<10}" + "".join(f"{h:>14}" for h in heads))
     for name in ["replay", *kinds]:
         label = name if name == "replay" else f"peer-{name}"
-        print(f"  {label:<8}" + "".join(f"{med(name, k):>14.0f}" for k in keys))
-    ratio = med("replay", "ready") / med("2d", "ready")
-    print(f"load median: replay {med('replay', 'ready') / 1000:.2f} s, peer "
-          f"{med('2d', 'ready') / 1000:.2f} s, ratio replay/peer {ratio:.2f}")
-    for k, what in (("3d", "bare 3-D page"), ("full", "trivial page with the full bundle")):
-        if k in kinds:
-            print(f"  ratio replay/{what}: {med('replay', 'ready') / med(k, 'ready'):.2f}")
+        print(f"  {label:<10}" + "".join(f"{med(name, k):>14.0f}" for k in keys))
+    for when, key in (("usable", "ready"), ("3-D drawn", "scene")):
+        ratio = med("replay", key) / med("2d", "ready")
+        line = (f"replay {when}: {med('replay', key) / 1000:.2f} s; ratio to the trivial 2-D "
+                f"page ({med('2d', 'ready') / 1000:.2f} s) {ratio:.2f}")
+        for k, what in (("3d", "bare 3-D page"), ("full", "2-D page, full bundle")):
+            if k in kinds:
+                line += f", to the {what} {med('replay', key) / med(k, 'ready'):.2f}"
+        print(line)
     return 0
 
 

@@ -247,3 +247,28 @@ def test_many_replans_are_thinned_to_the_size_budget(paper_b):
         assert sent["t0"] == t0 and sent["dt"] > dt                  # coarser, same start
         assert sent["p"][0] == pytest.approx(pos[0], abs=0.06)
         assert sent["p"][-1] == pytest.approx(pos[-1], abs=0.06)       # horizon's end kept
+
+
+def test_the_page_has_the_3d_view_and_the_panels_as_two_figures(paper_b):
+    """The page draws the 2-D panels first and the 3-D view after: two figures, the 3-D
+    traces in the order the script relies on, every 2-D trace and cursor in the other."""
+    from splinecas.replay import replay_figure, replay_figures
+
+    data = ReplayData.from_result(manoeuvring(paper_b))
+    scene, panels = replay_figures(data)
+    whole = replay_figure(data)
+    three_d = [tr for tr in whole.data if tr.type in ("scatter3d", "mesh3d")]
+    assert [tr.name for tr in scene.data] == [tr.name for tr in three_d]
+    assert len(scene.data) == 9                              # with reports: 7 and 8
+    assert all(tr.type == "scatter" for tr in panels.data)
+    assert len(panels.data) == len(whole.data) - len(three_d)
+    assert len(panels.layout.shapes) == 4 and not scene.layout.shapes
+    page = replay_html(data)
+    for block in ("replay-scene-figure", "replay-panels-figure"):
+        m = re.search(rf'<script type="application/json" id="{block}">(.*?)</script>', page,
+                      re.S)
+        fig = json.loads(m.group(1))
+        # the template keeps only the defaults of the trace types drawn
+        assert set(fig["layout"]["template"]["data"]) <= {tr["type"] for tr in fig["data"]}
+        assert fig["config"]["displaylogo"] is False
+    assert _payload(page)["shapes"] == 4

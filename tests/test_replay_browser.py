@@ -137,13 +137,26 @@ class Browser:
                 self.proc.kill()
 
 
-def open_replay(browser: Browser, path: Path) -> float:
-    """Navigate to the page, wait until its script has drawn; the load time, s."""
+def open_replay(browser: Browser, path: Path, hold_scene: bool = False) -> tuple[float, float]:
+    """Navigate to the page and wait until its script has drawn the 2-D panels and (unless
+    ``hold_scene``: the page is told to wait for ``replayDrawScene()``) the 3-D view; the
+    times they were on screen, s (the 3-D one NaN when held)."""
+    if hold_scene:
+        browser.call("Page.addScriptToEvaluateOnNewDocument",
+                     source="window.replayHoldScene = true;")
     since = len(browser.events)
     browser.call("Page.navigate", url=path.resolve().as_uri())
     browser.wait_event("Page.loadEventFired", 60.0, since)
     browser.evaluate("window.replayReady.then(() => true)", await_promise=True)
-    return float(browser.evaluate("window.replayReadyMs")) / 1000.0
+    usable = float(browser.evaluate("window.replayReadyMs")) / 1000.0
+    if hold_scene:
+        return usable, float("nan")
+    browser.evaluate("window.replaySceneReady.then(() => true)", await_promise=True)
+    return usable, float(browser.evaluate("window.replaySceneMs")) / 1000.0
+
+
+SCENE = "document.getElementById('replay-scene')"
+PANELS = "document.getElementById('replay-panels')"
 
 
 @pytest.fixture
@@ -174,45 +187,46 @@ def non_blank(img: np.ndarray) -> tuple[float, int]:
 
 def test_replay_renders_in_chromium_and_the_slider_moves_it(browser, page, tmp_path):
     path, data = page
-    seconds = open_replay(browser, path)
+    usable, scene_s = open_replay(browser, path)
+    assert usable <= scene_s
     assert browser.errors() == []
     # offline: the page asked for nothing but itself (and in-page data)
     urls = browser.requested_urls()
     assert path.resolve().as_uri() in urls
     assert all(u.startswith(("file:", "data:", "blob:")) for u in urls), urls
     # the 3-D scene has a WebGL canvas, and the 2-D panels were drawn
-    assert browser.evaluate("document.querySelectorAll('#replay-plot .gl-container canvas')"
+    assert browser.evaluate("document.querySelectorAll('#replay-scene .gl-container canvas')"
                             ".length") >= 1
-    assert browser.evaluate("document.querySelectorAll('#replay-plot .xy .scatterlayer "
+    assert browser.evaluate("document.querySelectorAll('#replay-panels .xy .scatterlayer "
                             ".trace').length") >= 5
+    assert browser.evaluate("document.getElementById('replay-scene-note').hidden") is True
     assert browser.evaluate("document.body.dataset.replay") == "ready"
     n = int(browser.evaluate("+document.getElementById('replay-time').max")) + 1
     assert n > 100
     # on opening, the first frame is drawn: the plan made at t = 0 from its start, the label
     t0, _, plan0 = data.plans[0]
     assert t0 == pytest.approx(0.0)
-    opened = json.loads(browser.evaluate("JSON.stringify(Array.from(document.getElementById("
-                                         "'replay-plot').data[1].x))"))
+    opened = json.loads(browser.evaluate("JSON.stringify(Array.from(" + SCENE
+                                         + ".data[1].x))"))
     assert len(opened) == plan0.shape[0] and opened[0] == pytest.approx(plan0[0, 0], abs=0.2)
     assert browser.evaluate("document.getElementById('replay-label').textContent") == \
         "t = 0.0 s"
     # the page's own timing marks, in order (benchmarks/replay_load.py reads them)
     marks = json.loads(browser.evaluate("JSON.stringify(performance.getEntriesByType('mark')"
                                         ".map(m => m.name))"))
-    assert marks == ["replay:plotly-js", "replay:newplot", "replay:first-frame"]
-    before = browser.evaluate("JSON.stringify([Array.from(document.getElementById("
-                              "'replay-plot').data[0].x), Array.from(document.getElementById("
-                              "'replay-plot').data[5].x).slice(0, 3)])")
+    assert marks == ["replay:plotly-js", "replay:interactive", "replay:scene-newplot",
+                     "replay:scene"]
+    moving = ("JSON.stringify([Array.from(" + SCENE + ".data[0].x), Array.from(" + SCENE
+              + ".data[5].x).slice(0, 3), " + PANELS + ".layout.shapes.map(s => s.x0)])")
+    before = browser.evaluate(moving)
     shot0 = browser.screenshot()
     # move the slider as a user does: set its value and fire "input"
     browser.evaluate(f"(function(){{var s=document.getElementById('replay-time');"
                      f"s.value='{n // 2}';s.dispatchEvent(new Event('input'));}})()")
     browser.evaluate("new Promise(r => setTimeout(r, 300))", await_promise=True)
-    after = browser.evaluate("JSON.stringify([Array.from(document.getElementById("
-                             "'replay-plot').data[0].x), Array.from(document.getElementById("
-                             "'replay-plot').data[5].x).slice(0, 3)])")
-    ac0, zone0 = json.loads(before)
-    ac1, zone1 = json.loads(after)
+    after = browser.evaluate(moving)
+    ac0, zone0, cursor0 = json.loads(before)
+    ac1, zone1, cursor1 = json.loads(after)
     # the aircraft and the first zone moved to where they were at the middle frame
     t_mid = float(browser.evaluate(f"JSON.parse(document.getElementById('replay-data')"
                                    f".textContent).t[{n // 2}]"))
@@ -220,22 +234,23 @@ def test_replay_renders_in_chromium_and_the_slider_moves_it(browser, page, tmp_p
     assert ac1[0] == pytest.approx(data.position_m[i, 0], abs=0.2)
     assert ac0[0] == pytest.approx(data.position_m[0, 0], abs=0.2)
     assert abs(zone1[0] - zone0[0]) > 100.0
+    # the time cursor of every 2-D panel moved to that time
+    assert cursor0 == [pytest.approx(0.0)] * 4
+    assert cursor1 == [pytest.approx(t_mid)] * 4
     # the plan in force: the last plan made at or before t, from the aircraft's time onwards
     t0s = np.array([pl[0] for pl in data.plans])
     j = int(np.nonzero(t0s <= t_mid + 1e-9)[0][-1])
     t0, dt, plan_pos = data.plans[j]
     first = int(np.floor((t_mid - t0) / dt + 1e-9))
-    drawn = json.loads(browser.evaluate("JSON.stringify([1, 2].map(function (a) { return "
-                                        "Array.from(document.getElementById('replay-plot')"
-                                        ".data[1][a === 1 ? 'x' : 'z']); }))"))
+    drawn = json.loads(browser.evaluate("JSON.stringify(['x', 'z'].map(a => Array.from("
+                                        + SCENE + ".data[1][a])))"))
     assert len(drawn[0]) == plan_pos.shape[0] - first
     assert drawn[0][0] == pytest.approx(plan_pos[first, 0], abs=0.2)
     assert drawn[1][0] == pytest.approx(plan_pos[first, 2], abs=0.2)
     # the latest report of intruder1 joined to its true position
     rt, rp = data.reported["intruder1"]
     r = int(np.nonzero(rt <= t_mid + 1e-9)[0][-1])
-    link = json.loads(browser.evaluate("JSON.stringify(Array.from(document.getElementById("
-                                       "'replay-plot').data[8].y))"))
+    link = json.loads(browser.evaluate("JSON.stringify(Array.from(" + SCENE + ".data[8].y))"))
     assert link[0] == pytest.approx(rp[r, 1], abs=0.2)
     assert link[1] == pytest.approx(data.obstacle_positions_m[0, i, 1], abs=0.2)
     label = browser.evaluate("document.getElementById('replay-label').textContent")
@@ -251,14 +266,15 @@ def test_replay_renders_in_chromium_and_the_slider_moves_it(browser, page, tmp_p
     changed = np.any(shot0.astype(int) != shot1.astype(int), axis=2).mean()
     assert changed > 0.002
     assert browser.errors() == []
-    print(f"replay opened in {seconds:.2f} s")
+    print(f"replay usable after {usable:.2f} s, 3-D view drawn after {scene_s:.2f} s")
     # generous: CI machines are shared; the paper-b goal (2 s) is measured in docs/replay.md
-    assert seconds < 30.0
+    assert scene_s < 30.0
 
 
 def test_play_button_advances_the_time(browser, page):
     path, _ = page
     open_replay(browser, path)
+    start = json.loads(browser.evaluate("JSON.stringify(" + SCENE + ".data[0].x)"))
     browser.evaluate("document.getElementById('replay-speed').value='30';"
                      "document.getElementById('replay-play').click()")
     browser.evaluate("new Promise(r => setTimeout(r, 700))", await_promise=True)
@@ -267,4 +283,43 @@ def test_play_button_advances_the_time(browser, page):
     assert value > 0
     assert browser.evaluate("document.getElementById('replay-play').textContent").endswith(
         "play")
+    # playing moved the 3-D aircraft too
+    assert json.loads(browser.evaluate("JSON.stringify(" + SCENE + ".data[0].x)")) != start
+    assert browser.errors() == []
+
+
+def test_the_panels_work_before_the_3d_view_and_it_opens_at_the_sliders_time(browser, page):
+    """The page is usable once the 2-D panels are drawn; a slider move made before the 3-D
+    view exists is where the 3-D view opens."""
+    path, data = page
+    open_replay(browser, path, hold_scene=True)
+    assert browser.evaluate("document.body.dataset.replay") == "interactive"
+    assert browser.evaluate("document.querySelectorAll('#replay-scene .gl-container canvas')"
+                            ".length") == 0
+    assert browser.evaluate("document.getElementById('replay-scene-note').hidden") is False
+    assert browser.evaluate("document.querySelectorAll('#replay-panels .xy .scatterlayer "
+                            ".trace').length") >= 5
+    n = int(browser.evaluate("+document.getElementById('replay-time').max")) + 1
+    k = (3 * n) // 4
+    browser.evaluate(f"(function(){{var s=document.getElementById('replay-time');"
+                     f"s.value='{k}';s.dispatchEvent(new Event('input'));}})()")
+    browser.evaluate("new Promise(r => setTimeout(r, 200))", await_promise=True)
+    t_k = float(browser.evaluate(f"JSON.parse(document.getElementById('replay-data')"
+                                 f".textContent).t[{k}]"))
+    cursors = json.loads(browser.evaluate("JSON.stringify(" + PANELS
+                                          + ".layout.shapes.map(s => s.x0))"))
+    assert cursors == [pytest.approx(t_k)] * 4
+    assert browser.evaluate("document.getElementById('replay-label').textContent") == \
+        f"t = {t_k:.1f} s"
+    browser.evaluate("window.replayDrawScene()", await_promise=True)
+    browser.evaluate("window.replaySceneReady.then(() => true)", await_promise=True)
+    assert browser.evaluate("document.body.dataset.replay") == "ready"
+    assert browser.evaluate("window.replaySceneFrame()") == k
+    i = int(np.argmin(np.abs(data.t_s - t_k)))
+    aircraft = json.loads(browser.evaluate("JSON.stringify([" + SCENE + ".data[0].x[0], "
+                                           + SCENE + ".data[0].y[0]])"))
+    assert aircraft == [pytest.approx(data.position_m[i, 0], abs=0.2),
+                        pytest.approx(data.position_m[i, 1], abs=0.2)]
+    assert browser.evaluate("document.querySelectorAll('#replay-scene .gl-container canvas')"
+                            ".length") >= 1
     assert browser.errors() == []

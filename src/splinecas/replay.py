@@ -84,6 +84,7 @@ __all__ = [
     "obstacle_truth",
     "plotly_js",
     "replay_figure",
+    "replay_figures",
     "replay_html",
     "replay_record",
     "write_replay_html",
@@ -596,40 +597,30 @@ def _scene_ranges(data: ReplayData) -> tuple[dict[str, list[float]], dict[str, f
     return ranges, aspect, exaggeration
 
 
-def replay_figure(data: ReplayData) -> go.Figure:
-    """The replay's plotly figure at the first time (the page's script moves it).
+def _replan_marks(data: ReplayData) -> tuple[NDArray[np.float64], list[str], list[str]]:
+    """Where the aircraft was at each replan (R, 3), the hover texts and the colours."""
+    if data.replans:
+        rt = np.array([r["t_s"] for r in data.replans], dtype=float)
+        rp = np.column_stack([np.interp(rt, data.t_s, data.position_m[:, j])
+                              for j in range(3)])
+        popup = np.array([r.get("reason") == "pop-up" for r in data.replans])
+        text = [f"replan t = {r['t_s']:.1f} s ({r.get('reason')}): {r.get('status')}, "
+                f"{float(r.get('solve_ms') or 0.0):.1f} ms" for r in data.replans]
+        return rp, text, np.where(popup, _POPUP, "#9a9a9a").tolist()
+    return np.empty((0, 3)), [], []
 
-    Traces, in order (the script relies on it): 0 the aircraft and the obstacles' centres
-    (markers), 1 plan in force, 2 reference, 3 flown path, 4 replan markers, 5 every zone (one
-    mesh), 6 every obstacle's track; with reports, 7 the reports and 8 the latest report
-    joined to the truth; then the 2-D panels. The 3-D view has few traces on purpose: each
-    is a WebGL object, and setting them up is most of the page's opening time.
 
-    Parameters
-    ----------
-    data : ReplayData
-        What to draw.
-
-    Returns
-    -------
-    plotly.graph_objects.Figure
-    """
+def _add_scene(fig: go.Figure, data: ReplayData, row: int, col: int) -> None:
+    """The 3-D view's traces, in the order of :func:`replay_figure` (the script relies on
+    it), into the scene at ``row``, ``col``."""
     import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
 
     idx = _frame_indices(data.t_s.size)
     t = data.t_s[idx]
     p = data.position_m[idx]
     ref = data.reference_m[idx]
     k_obs = len(data.obstacle_ids)
-    fig = make_subplots(
-        rows=4, cols=2, column_widths=[0.58, 0.42], horizontal_spacing=0.07,
-        vertical_spacing=0.05, shared_xaxes=True,
-        specs=[[{"type": "scene", "rowspan": 4}, {"type": "xy"}], [None, {"type": "xy"}],
-               [None, {"type": "xy"}], [None, {"type": "xy"}]],
-        subplot_titles=("", "separation to each obstacle's centre (m)", "bank angle (deg)",
-                        "load factor (-)", "thrust (N)"))
-    scene = {"row": 1, "col": 1}
+    scene = {"row": row, "col": col}
     colours_k = [_COLOURS[k % len(_COLOURS)] for k in range(k_obs)]
     shown0 = [bool(t[0] >= data.obstacle_appears_s[k] - 1e-9) for k in range(k_obs)]
     # 0: the aircraft and every obstacle's centre at the selected time (one trace: fewer WebGL
@@ -655,16 +646,7 @@ def replay_figure(data: ReplayData) -> go.Figure:
                                customdata=_f32(t),
                                hovertemplate="t = %{customdata:.1f} s<extra>flown</extra>"),
                   **scene)
-    if data.replans:
-        rt = np.array([r["t_s"] for r in data.replans], dtype=float)
-        rp = np.column_stack([np.interp(rt, data.t_s, data.position_m[:, j])
-                              for j in range(3)])
-        popup = np.array([r.get("reason") == "pop-up" for r in data.replans])
-        text = [f"replan t = {r['t_s']:.1f} s ({r.get('reason')}): {r.get('status')}, "
-                f"{float(r.get('solve_ms') or 0.0):.1f} ms" for r in data.replans]
-        colours = np.where(popup, _POPUP, "#9a9a9a").tolist()
-    else:
-        rp, text, colours = np.empty((0, 3)), [], []
+    rp, text, colours = _replan_marks(data)
     fig.add_trace(go.Scatter3d(x=_f32(rp[:, 0]), y=_f32(rp[:, 1]), z=_f32(rp[:, 2]),
                                mode="markers", name="replans", text=text, hoverinfo="text",
                                marker={"size": 2, "color": colours, "symbol": "circle"}),
@@ -686,7 +668,6 @@ def replay_figure(data: ReplayData) -> go.Figure:
                             name="protection zones (at the selected time)", showlegend=True,
                             hoverinfo="skip", flatshading=True), **scene)
     # 6: every obstacle's true track, NaN between obstacles, coloured per obstacle
-    sep = data.separation_m[:, idx]
     tracks, track_col = [], []
     for k in range(k_obs):
         shown = t >= data.obstacle_appears_s[k] - 1e-9
@@ -718,7 +699,17 @@ def replay_figure(data: ReplayData) -> go.Figure:
                                    name="latest report to truth", line={"color": "#000000",
                                                                         "width": 4}), **scene)
 
-    # 2-D panels.
+
+
+def _add_panels(fig: go.Figure, data: ReplayData, col: int) -> None:
+    """The 2-D panels (separation, bank, load factor, thrust: rows 1-4 of column ``col``) and
+    their time cursors (one layout shape per panel)."""
+    import plotly.graph_objects as go
+
+    idx = _frame_indices(data.t_s.size)
+    t = data.t_s[idx]
+    k_obs = len(data.obstacle_ids)
+    sep = data.separation_m[:, idx]
     max_r = float(data.obstacle_radii_m.max()) if k_obs else 0.0
     for k, oid in enumerate(data.obstacle_ids):
         colour = _COLOURS[k % len(_COLOURS)]
@@ -726,28 +717,29 @@ def replay_figure(data: ReplayData) -> go.Figure:
                                  line={"color": colour, "width": 2}, legendgroup=oid,
                                  showlegend=True,
                                  hovertemplate=f"{oid}: %{{y:.1f}} m at %{{x:.1f}} s"
-                                               "<extra></extra>"), row=1, col=2)
+                                               "<extra></extra>"), row=1, col=col)
         fig.add_trace(go.Scatter(x=[float(t[0]), float(t[-1])],
                                  y=[float(data.obstacle_radii_m[k])] * 2, mode="lines",
                                  line={"color": colour, "width": 1.2, "dash": "dash"},
                                  name=f"{oid} zone radius", showlegend=False, hoverinfo="name"),
-                      row=1, col=2)
+                      row=1, col=col)
     if data.replans:
+        _, text, colours = _replan_marks(data)
         rt = [float(r["t_s"]) for r in data.replans]
         fig.add_trace(go.Scatter(x=rt, y=[0.0] * len(rt), mode="markers", name="replans (2-D)",
                                  showlegend=False, text=text, hoverinfo="text",
                                  marker={"symbol": "triangle-up", "size": 7, "color": colours}),
-                      row=1, col=2)
+                      row=1, col=col)
     if k_obs:
         finite = sep[np.isfinite(sep)]
         top = min(float(finite.max()) if finite.size else 5 * max_r, 5.0 * max_r)
-        fig.update_yaxes(range=[-0.04 * top, top * 1.04], row=1, col=2)
+        fig.update_yaxes(range=[-0.04 * top, top * 1.04], row=1, col=col)
     inputs = (("bank_deg", data.bank_deg[idx], 2), ("load_factor", data.load_factor[idx], 3),
               ("thrust_n", data.thrust_n[idx], 4))
     for name, values, row in inputs:
         fig.add_trace(go.Scatter(x=_f32(t), y=_f32(values), mode="lines", showlegend=False,
                                  name=name, line={"color": _AIRCRAFT, "width": 1.6}),
-                      row=row, col=2)
+                      row=row, col=col)
         if name in data.limits:
             low, high = data.limits[name]
             for bound in (low, high):
@@ -755,18 +747,22 @@ def replay_figure(data: ReplayData) -> go.Figure:
                                          mode="lines", showlegend=False,
                                          name=f"{name} limit {bound:g}", hoverinfo="name",
                                          line={"color": _LIMIT, "width": 1, "dash": "dot"}),
-                              row=row, col=2)
+                              row=row, col=col)
             span = high - low
             vals = values[np.isfinite(values)]
             vlo = min(low, float(vals.min()) if vals.size else low)
             vhi = max(high, float(vals.max()) if vals.size else high)
-            fig.update_yaxes(range=[vlo - 0.06 * span, vhi + 0.06 * span], row=row, col=2)
-    fig.update_xaxes(range=[float(t[0]), float(t[-1])], col=2)
-    fig.update_xaxes(title_text="time (s)", row=4, col=2)
+            fig.update_yaxes(range=[vlo - 0.06 * span, vhi + 0.06 * span], row=row, col=col)
+    fig.update_xaxes(range=[float(t[0]), float(t[-1])], col=col)
+    fig.update_xaxes(title_text="time (s)", row=4, col=col)
     # one cursor shape per 2-D panel, moved by the script
     for row in range(1, 5):
-        fig.add_vline(x=float(t[0]), line={"color": "#555555", "width": 1}, row=row, col=2)
+        fig.add_vline(x=float(t[0]), line={"color": "#555555", "width": 1}, row=row, col=col)
 
+
+
+def _scene_layout(fig: go.Figure, data: ReplayData, domain_x: Sequence[float]) -> None:
+    """Axes, aspect and camera of the 3-D view, and the note on its vertical scale."""
     ranges, aspect, exaggeration = _scene_ranges(data)
     # The 3-D axes' text is turned into triangles in the browser (plotly's gl3d vectorises
     # every tick label and title: with software WebGL, most of the scene's opening time), so
@@ -776,24 +772,103 @@ def replay_figure(data: ReplayData) -> go.Figure:
                       yaxis={"title": "y (m)", "range": ranges["y"], **ticks},
                       zaxis={"title": "z (m)", "range": ranges["z"], **ticks},
                       aspectmode="manual", aspectratio=aspect,
-                      domain={"x": [0.0, 0.56], "y": [0.0, 1.0]},
+                      domain={"x": list(domain_x), "y": [0.0, 1.0]},
                       camera={"eye": {"x": -1.0, "y": -1.9, "z": 0.85}})
     if exaggeration > 1.05:
         fig.add_annotation(text=f"vertical scale x{exaggeration:.3g} (zones drawn as "
-                                f"ellipsoids)", xref="paper", yref="paper", x=0.56, y=1.0,
-                           xanchor="right", yanchor="bottom", showarrow=False,
+                                f"ellipsoids)", xref="paper", yref="paper",
+                           x=domain_x[0] + 0.01, y=0.0,
+                           xanchor="left", yanchor="bottom", showarrow=False,
                            font={"size": 11, "color": "#444444"})
+
+
+_PANEL_TITLES = ("separation to each obstacle's centre (m)", "bank angle (deg)",
+                 "load factor (-)", "thrust (N)")
+_HEIGHT = 700
+
+
+def replay_figure(data: ReplayData) -> go.Figure:
+    """The replay as one plotly figure at the first time, e.g. for a notebook
+    (``replay_figure(data).show()``); the page draws the same traces as two figures
+    (:func:`replay_figures`).
+
+    Traces, in order: 0 the aircraft and the obstacles' centres (markers), 1 plan in force,
+    2 reference, 3 flown path, 4 replan markers, 5 every zone (one mesh), 6 every obstacle's
+    track; with reports, 7 the reports and 8 the latest report joined to the truth; then the
+    2-D panels. The 3-D view has few traces on purpose: each is a WebGL object, and setting
+    them up is most of the 3-D view's opening time.
+
+    Parameters
+    ----------
+    data : ReplayData
+        What to draw.
+
+    Returns
+    -------
+    plotly.graph_objects.Figure
+    """
+    from plotly.subplots import make_subplots
+
+    fig = make_subplots(
+        rows=4, cols=2, column_widths=[0.58, 0.42], horizontal_spacing=0.07,
+        vertical_spacing=0.05, shared_xaxes=True,
+        specs=[[{"type": "scene", "rowspan": 4}, {"type": "xy"}], [None, {"type": "xy"}],
+               [None, {"type": "xy"}], [None, {"type": "xy"}]],
+        subplot_titles=("", *_PANEL_TITLES))
+    _add_scene(fig, data, row=1, col=1)
+    _add_panels(fig, data, col=2)
+    _scene_layout(fig, data, (0.0, 0.56))
     title = f"<b>{data.scenario}</b>: replay"
     if data.description:
         title += f"<br><span style='font-size:12px'>{data.description}</span>"
     fig.update_layout(template="simple_white", title={"text": title, "x": 0.01},
-                      height=780,
-                      # fixed margins: auto-expanding ones make plotly draw everything twice
+                      height=_HEIGHT,
                       margin={"l": 10, "r": 10, "t": 70, "b": 40, "autoexpand": False},
                       legend={"x": 0.0, "y": 0.98, "xanchor": "left", "yanchor": "top",
                               "font": {"size": 10}, "bgcolor": "rgba(255,255,255,0.6)"},
                       uirevision="replay")
     return fig
+
+
+def replay_figures(data: ReplayData) -> tuple[go.Figure, go.Figure]:
+    """The page's two figures at the first time: the 3-D view and the 2-D panels.
+
+    The page draws the panels first (they are cheap, and with them and the controls the page
+    is usable) and the 3-D view right after (its WebGL set-up is the slow part); two figures
+    also keep a slider move from re-rendering the other one. Traces of the 3-D figure in the
+    order of :func:`replay_figure` (0-6, with reports 7-8); the panels' figure holds the 2-D
+    traces and one time cursor (a layout shape) per panel.
+
+    Parameters
+    ----------
+    data : ReplayData
+        What to draw.
+
+    Returns
+    -------
+    tuple of plotly.graph_objects.Figure
+        ``(scene, panels)``.
+    """
+    from plotly.subplots import make_subplots
+
+    scene = make_subplots(rows=1, cols=1, specs=[[{"type": "scene"}]])
+    _add_scene(scene, data, row=1, col=1)
+    _scene_layout(scene, data, (0.0, 1.0))
+    # fixed margins: auto-expanding ones make plotly draw everything twice
+    scene.update_layout(template="simple_white", height=_HEIGHT,
+                        margin={"l": 0, "r": 0, "t": 24, "b": 0, "autoexpand": False},
+                        legend={"x": 0.0, "y": 1.0, "xanchor": "left", "yanchor": "top",
+                                "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
+                        uirevision="replay")
+    panels = make_subplots(rows=4, cols=1, vertical_spacing=0.06, shared_xaxes=True,
+                           subplot_titles=_PANEL_TITLES)
+    _add_panels(panels, data, col=1)
+    panels.update_layout(template="simple_white", height=_HEIGHT,
+                         margin={"l": 64, "r": 12, "t": 28, "b": 44, "autoexpand": False},
+                         legend={"x": 1.0, "y": 1.0, "xanchor": "right", "yanchor": "top",
+                                 "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
+                         uirevision="replay")
+    return scene, panels
 
 
 def _thinned_plans(plans: Sequence[tuple[float, float, NDArray[np.float64]]],
@@ -810,8 +885,9 @@ def _thinned_plans(plans: Sequence[tuple[float, float, NDArray[np.float64]]],
     return out
 
 
-def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
-    """The compact per-frame data the page's script reads."""
+def _frames_payload(data: ReplayData, panels: go.Figure) -> dict[str, Any]:
+    """The compact per-frame data the page's script reads (``panels``: the 2-D figure, whose
+    layout shapes are the time cursors)."""
     idx = _frame_indices(data.t_s.size)
     t = data.t_s[idx]
     verts, _ = _unit_sphere()
@@ -828,21 +904,24 @@ def _frames_payload(data: ReplayData, fig: go.Figure) -> dict[str, Any]:
         "plans": _thinned_plans(data.plans),
         "sphere": _round(verts, 4),
         "links": 8 if has_reports else None,
-        "shapes": len(fig.layout.shapes),
+        "shapes": len(panels.layout.shapes),
     }
 
 
 _SCRIPT = """
 (function () {
   performance.mark("replay:plotly-js");
-  var gd = document.getElementById("replay-plot");
-  var F = JSON.parse(document.getElementById("replay-figure").textContent);
+  var scene = document.getElementById("replay-scene");
+  var panels = document.getElementById("replay-panels");
+  var F3 = JSON.parse(document.getElementById("replay-scene-figure").textContent);
+  var F2 = JSON.parse(document.getElementById("replay-panels-figure").textContent);
   var D = JSON.parse(document.getElementById("replay-data").textContent);
   var slider = document.getElementById("replay-time");
   var label = document.getElementById("replay-label");
   var play = document.getElementById("replay-play");
   var speed = document.getElementById("replay-speed");
-  var n = D.t.length, timer = null;
+  var note = document.getElementById("replay-scene-note");
+  var n = D.t.length, timer = null, sceneDrawn = false, sceneFrame = -1;
   slider.max = String(n - 1);
   function lastAtOrBefore(times, t) {
     var lo = 0, hi = times.length - 1, ans = -1;
@@ -851,7 +930,7 @@ _SCRIPT = """
     return ans;
   }
   var planT0 = D.plans.map(function (p) { return p.t0; });
-  // what moves at frame i: {x, y, z} of the traces in idx, and the cursors' layout keys
+  // what moves at frame i: {x, y, z} of the 3-D traces in idx, and the cursors' layout keys
   function state(i) {
     var t = D.t[i], a = D.aircraft[i];
     var xs = [], ys = [], zs = [], idx = [];
@@ -892,9 +971,10 @@ _SCRIPT = """
     return {t: t, data: {x: xs, y: ys, z: zs}, layout: lay, idx: idx};
   }
   function draw(i) {
-    var st = state(i);
+    var st = state(i), done = [Plotly.relayout(panels, st.layout)];
     label.textContent = "t = " + st.t.toFixed(1) + " s";
-    return Plotly.update(gd, st.data, st.layout, st.idx);
+    if (sceneDrawn) { sceneFrame = i; done.push(Plotly.update(scene, st.data, {}, st.idx)); }
+    return Promise.all(done);
   }
   window.replayDraw = function (i) { slider.value = String(i); return draw(+i); };
   slider.addEventListener("input", function () { draw(+slider.value); });
@@ -914,39 +994,77 @@ _SCRIPT = """
       if (i >= n - 1) { stop(); }
     }, 50);
   });
-  // the first frame goes into the figure before it is drawn: one render, not two
-  var st0 = state(0);
-  st0.idx.forEach(function (trace, m) {
-    ["x", "y", "z"].forEach(function (a) { F.data[trace][a] = st0.data[a][m]; });
-  });
-  (F.layout.shapes || []).forEach(function (sh) { sh.x0 = st0.t; sh.x1 = st0.t; });
-  label.textContent = "t = " + st0.t.toFixed(1) + " s";
-  // the 3-D view at the screen's resolution (plotly's default renders it at twice that)
-  F.config.plotGlPixelRatio = Math.min(2, Math.max(1, window.devicePixelRatio || 1));
-  window.replayReady = Plotly.newPlot(gd, F.data, F.layout, F.config).then(function () {
-    performance.mark("replay:newplot");
-    // ready when the drawn frame has been painted (two animation frames later)
+  function painted() {          // two animation frames: what was drawn is on screen
     return new Promise(function (resolve) {
       requestAnimationFrame(function () { requestAnimationFrame(resolve); });
     });
-  }).then(function () {
-    performance.mark("replay:first-frame");
-    window.replayReadyMs = performance.now();
-    document.body.dataset.replay = "ready";
+  }
+  // The 2-D panels first: with them and the controls the page is usable; the 3-D view's
+  // WebGL set-up (the slow part) follows as soon as they are on screen. Each figure gets
+  // its first frame before it is drawn: one render each, not two.
+  var st0 = state(0);
+  (F2.layout.shapes || []).forEach(function (sh) { sh.x0 = st0.t; sh.x1 = st0.t; });
+  label.textContent = "t = " + st0.t.toFixed(1) + " s";
+  window.replayReady = Plotly.newPlot(panels, F2.data, F2.layout, F2.config)
+    .then(painted).then(function () {
+      performance.mark("replay:interactive");
+      window.replayReadyMs = performance.now();
+      document.body.dataset.replay = "interactive";
+    });
+  var sceneStarted = null;
+  function drawScene() {        // the 3-D view at the slider's time (it may have moved)
+    if (sceneStarted) { return sceneStarted; }
+    var i = +slider.value, st = state(i);
+    st.idx.forEach(function (trace, m) {
+      ["x", "y", "z"].forEach(function (a) { F3.data[trace][a] = st.data[a][m]; });
+    });
+    // at the screen's resolution (plotly's default renders the 3-D view at twice that)
+    F3.config.plotGlPixelRatio = Math.min(2, Math.max(1, window.devicePixelRatio || 1));
+    sceneStarted = Plotly.newPlot(scene, F3.data, F3.layout, F3.config).then(function () {
+      sceneDrawn = true; sceneFrame = i;
+      performance.mark("replay:scene-newplot");
+      if (+slider.value !== i) { return draw(+slider.value); }
+    }).then(painted).then(function () {
+      performance.mark("replay:scene");
+      window.replaySceneMs = performance.now();
+      note.hidden = true;
+      document.body.dataset.replay = "ready";
+    });
+    return sceneStarted;
+  }
+  // tests may hold the 3-D view back (set window.replayHoldScene before the page runs) and
+  // draw it with window.replayDrawScene()
+  window.replayDrawScene = drawScene;
+  window.replaySceneReady = new Promise(function (resolve, reject) {
+    window.replayReady.then(function () {
+      if (!window.replayHoldScene) { setTimeout(function () {
+        drawScene().then(resolve, reject); }, 0); }
+      else { window.replayDrawScene = function () {
+        return drawScene().then(function () { resolve(); }, reject); }; }
+    }, reject);
   });
+  window.replaySceneFrame = function () { return sceneFrame; };
 })();
 """
 
 _PAGE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title}</title>
 <style>
-body {{ font-family: sans-serif; margin: 8px; }}
+body {{ font-family: sans-serif; margin: 8px; color: #222; }}
+#replay-title {{ margin: 2px 10px; font-size: 15px; }}
+#replay-title span {{ font-weight: normal; font-size: 12px; color: #555; }}
 #replay-controls {{ display: flex; gap: 12px; align-items: center; margin: 4px 10px; }}
 #replay-time {{ flex: 1; }}
 #replay-label {{ font-family: monospace; min-width: 9em; }}
-#replay-plot {{ width: 100%; height: {height}px; }}
+#replay-plots {{ display: flex; height: {height}px; }}
+#replay-scene-box {{ flex: 0 0 57%; position: relative; }}
+#replay-scene, #replay-panels {{ height: {height}px; }}
+#replay-panels {{ flex: 1; min-width: 0; }}
+#replay-scene-note {{ position: absolute; top: 45%; width: 100%; text-align: center;
+  color: #888; font-size: 14px; pointer-events: none; }}
 </style></head>
 <body>
+<div id="replay-title"><b>{scenario}</b>: replay <span>{description}</span></div>
 <div id="replay-controls">
 <button id="replay-play" type="button">&#9654; play</button>
 <label>speed <select id="replay-speed">
@@ -956,10 +1074,15 @@ body {{ font-family: sans-serif; margin: 8px; }}
  aria-label="time">
 <span id="replay-label">t = 0.0 s</span>
 </div>
-<div id="replay-plot" data-plotlyjs="{plotlyjs_name}"></div>
+<div id="replay-plots" data-plotlyjs="{plotlyjs_name}">
+<div id="replay-scene-box"><div id="replay-scene"></div>
+<div id="replay-scene-note">drawing the 3-D view&hellip;</div></div>
+<div id="replay-panels"></div>
+</div>
 <script>window.PlotlyConfig = {{MathJaxConfig: "local"}};</script>
 <script>{plotlyjs}</script>
-<script type="application/json" id="replay-figure">{figure}</script>
+<script type="application/json" id="replay-scene-figure">{scene}</script>
+<script type="application/json" id="replay-panels-figure">{panels}</script>
 <script type="application/json" id="replay-data">{payload}</script>
 <script>{script}</script>
 </body></html>
@@ -1001,18 +1124,31 @@ def replay_html(data: ReplayData) -> str:
 
     import plotly.io as pio
 
-    fig = replay_figure(data)
-    figure = json.loads(pio.to_json(fig, validate=False))
-    figure["config"] = {"displaylogo": False, "responsive": True}
+    scene, panels = replay_figures(data)
+    config = {"displaylogo": False, "responsive": True}
     source, name = plotly_js()
 
-    def embed(obj: Any) -> str:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
+    def embed(fig: go.Figure) -> str:
+        obj = json.loads(pio.to_json(fig, validate=False))
+        obj["config"] = dict(config)
+        # the template's defaults for trace types the figure does not have are dead weight
+        template = obj["layout"].get("template", {})
+        used = {tr.get("type", "scatter") for tr in obj["data"]}
+        template["data"] = {k: v for k, v in template.get("data", {}).items() if k in used}
+        return _json(obj)
 
     return _PAGE.format(title=html.escape(f"{data.scenario}: replay"),
-                        height=int(fig.layout.height or 780), plotlyjs_name=html.escape(name),
-                        plotlyjs=source, figure=embed(figure),
-                        payload=embed(_frames_payload(data, fig)), script=_SCRIPT)
+                        scenario=html.escape(data.scenario),
+                        description=html.escape(data.description),
+                        height=int(panels.layout.height or _HEIGHT),
+                        plotlyjs_name=html.escape(name), plotlyjs=source,
+                        scene=embed(scene), panels=embed(panels),
+                        payload=_json(_frames_payload(data, panels)), script=_SCRIPT)
+
+
+def _json(obj: Any) -> str:
+    """Compact JSON that is safe inside a ``<script>`` element."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
 
 
 def write_replay_html(data: ReplayData | SimulationResult, path: str | os.PathLike) -> Path:
