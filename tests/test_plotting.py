@@ -125,6 +125,12 @@ def test_trajectory_figure_draws_zones_at_closest_approach(paper_b):
         xs = np.concatenate([line.get_xdata() for line in ax.get_lines()])
         assert xs.max() >= paper_b.position_m[:, 0].max() - 1e-6
     assert "(m)" in ax_xy.get_ylabel() and "(m)" in ax_xz.get_xlabel()
+    # both projections on one x-axis, fitted to the flight (the equal scale widens y, not x)
+    fig.canvas.draw()
+    assert ax_xy.get_xlim() == pytest.approx(ax_xz.get_xlim())
+    x0, x1 = ax_xy.get_xlim()
+    span = paper_b.position_m[:, 0].max() - paper_b.position_m[:, 0].min()
+    assert x1 - x0 < 1.1 * span
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert "aircraft" in labels and "reference" in labels
     assert any("intruder1" in s and "200 m" in s for s in labels)
@@ -275,7 +281,10 @@ def test_separation_panel_measures_from_appearance_with_radius_and_limits(paper_
     assert [float(ln.get_ydata()[0]) for ln in radii] == [popup.radius_m]
     (ca,) = closest_approaches(paper_a)
     assert ax_sep.get_ylim()[1] >= 2 * popup.radius_m
-    assert any(f"{ca.min_distance_m:.1f} m" in tx.get_text() for tx in ax_sep.texts)
+    (label,) = [tx for tx in ax_sep.texts if f"{ca.min_distance_m:.1f} m" in tx.get_text()]
+    # the label sits under its point (the curve rises on both sides of it), on a white box
+    assert label.get_position()[1] < 0 and label.get_va() == "top"
+    assert label.get_bbox_patch() is not None
     lim = paper_a.scenario.aircraft.limits
     for ax, interval, factor in ((ax_bank, lim.bank_rad, 180 / np.pi),
                                  (ax_n, lim.load_factor, 1.0), (ax_thrust, lim.thrust_n, 1.0)):

@@ -318,7 +318,9 @@ def trajectory_figure(result: SimulationResult) -> Figure:
             max(FIGURE_SIZE_IN[1] - 2.0 - sum(heights), 3.0), *heights))
         ax3 = fig.add_subplot(grid[0], projection="3d")
         ax_xy = fig.add_subplot(grid[1])
-        ax_v = fig.add_subplot(grid[2])
+        # one x-axis for both projections: a point is at the same place in both, and the
+        # equal-scale horizontal view then widens its y range, not its x range
+        ax_v = fig.add_subplot(grid[2], sharex=ax_xy)
     else:
         grid = fig.add_gridspec(2, 2, width_ratios=(1.15, 1.0), height_ratios=(1.6, 1.0))
         ax3 = fig.add_subplot(grid[0, 0], projection="3d")
@@ -590,9 +592,18 @@ def separation_inputs_figure(result: SimulationResult) -> Figure:
             ax_sep.plot(when, dist, marker="o", color=colour, markeredgecolor="k",
                         markeredgewidth=0.5, linestyle="none")
             verdict = "VIOLATED" if dist < radii[k] else "clear"
+            # below the point (under the zone line, where the curves do not go unless the zone
+            # was entered), centred on it but kept inside the axes; on a white box
+            span = float(t[-1] - t[0]) or 1.0
+            where = (when - float(t[0])) / span
+            ha = "left" if where < 0.12 else "right" if where > 0.88 else "center"
+            below = dist > 0.45 * radii[k]
             ax_sep.annotate(f"{dist:.1f} m at {when:.1f} s ({verdict})", (when, dist),
-                            xytext=(8, 8), textcoords="offset points", fontsize=8,
-                            color=colour, fontweight="bold")
+                            xytext=(0, -9 if below else 9), textcoords="offset points",
+                            ha=ha, va="top" if below else "bottom", fontsize=8, color=colour,
+                            fontweight="bold", zorder=5,
+                            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white",
+                                  "edgecolor": "none", "alpha": 0.85})
             tops.append(5.0 * radii[k])
         handles.append(Line2D([], [], color=colour, linewidth=1.6,
                               label=f"{oid}: centre distance"))

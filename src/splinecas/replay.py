@@ -1131,6 +1131,8 @@ def replay_html(data: ReplayData) -> str:
     def embed(fig: go.Figure) -> str:
         obj = json.loads(pio.to_json(fig, validate=False))
         obj["config"] = dict(config)
+        if fig is panels:           # its mode bar would cover the titles; drag still zooms
+            obj["config"]["displayModeBar"] = False
         # the template's defaults for trace types the figure does not have are dead weight
         template = obj["layout"].get("template", {})
         used = {tr.get("type", "scatter") for tr in obj["data"]}
