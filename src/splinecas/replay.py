@@ -773,7 +773,7 @@ def _scene_layout(fig: go.Figure, data: ReplayData, domain_x: Sequence[float]) -
                       zaxis={"title": "z (m)", "range": ranges["z"], **ticks},
                       aspectmode="manual", aspectratio=aspect,
                       domain={"x": list(domain_x), "y": [0.0, 1.0]},
-                      camera={"eye": {"x": -1.0, "y": -1.9, "z": 0.85}})
+                      camera={"eye": {"x": -0.35, "y": -2.0, "z": 1.1}})
     if exaggeration > 1.05:
         fig.add_annotation(text=f"vertical scale x{exaggeration:.3g} (zones drawn as "
                                 f"ellipsoids)", xref="paper", yref="paper",
