@@ -3,6 +3,7 @@
 Usage::
 
     python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d] [--peer-full]
+        [--also OTHER/replay.html]
 
 What is measured
 ----------------
@@ -137,7 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--peer-3d", action="store_true", help="also time a bare 3-D page")
     parser.add_argument("--peer-full", action="store_true",
                         help="also time the trivial page with plotly's full bundle")
+    parser.add_argument("--also", type=Path, action="append", default=[], metavar="PAGE",
+                        help="another replay page to time in the same runs (e.g. the one an "
+                             "earlier version wrote); repeatable")
     args = parser.parse_args(argv)
+    pages = {"replay": args.page, **{f"also-{n + 1}": p for n, p in enumerate(args.also)}}
     page = args.page.read_text(encoding="utf-8")
     js = plotly_js_of(page)
     kinds = ["2d"] + ["3d"] * args.peer_3d + ["full"] * args.peer_full
@@ -150,16 +155,18 @@ def main(argv: list[str] | None = None) -> int:
                 p.write_text(peer_page(get_plotlyjs(), "2d"), encoding="utf-8")
             else:
                 p.write_text(peer_page(js, k), encoding="utf-8")
-        loads: dict[str, list[dict[str, float]]] = {"replay": [], **{k: [] for k in kinds}}
+        loads: dict[str, list[dict[str, float]]] = {**{name: [] for name in pages},
+                                                    **{k: [] for k in kinds}}
         load_avg = []
         for run in range(args.runs):
             load_avg.append(os.getloadavg()[0])
             for k, p in peers.items():
                 loads[k].append(fresh_load(p))
-            loads["replay"].append(fresh_load(args.page))
-            rep = loads["replay"][-1]
-            print(f"run {run + 1}: replay usable {rep['ready']:.0f} ms, 3-D drawn "
-                  f"{rep['scene']:.0f} ms, "
+            for name, path in pages.items():
+                loads[name].append(fresh_load(path))
+            print(f"run {run + 1}: "
+                  + ", ".join(f"{name} usable {loads[name][-1]['ready']:.0f} ms, 3-D drawn "
+                              f"{loads[name][-1]['scene']:.0f} ms" for name in pages) + ", "
                   + ", ".join(f"peer-{k} {loads[k][-1]['ready']:.0f} ms" for k in kinds),
                   flush=True)
         peer_size = peers["2d"].stat().st_size
@@ -168,8 +175,10 @@ def main(argv: list[str] | None = None) -> int:
         vals = [d[key] for d in loads[name] if key in d]
         return statistics.median(vals) if vals else float("nan")
 
-    print(f"\n{args.page}: {args.page.stat().st_size:,} bytes "
-          f"(plotly.js {len(js.encode()):,} bytes; peer page {peer_size:,} bytes)")
+    print()
+    for name, path in pages.items():
+        print(f"{name}: {path}: {path.stat().st_size:,} bytes")
+    print(f"(plotly.js {len(js.encode()):,} bytes; peer page {peer_size:,} bytes)")
     print(f"load average (1 min) during the runs: {min(load_avg):.2f}-{max(load_avg):.2f}, "
           f"{os.cpu_count()} cores")
     print(f"medians of {args.runs} fresh loads, ms from navigation start:")
@@ -178,16 +187,17 @@ def main(argv: list[str] | None = None) -> int:
     print("  (usable: 2-D panels and controls on screen; 3-D drawn: the WebGL view too; "
           "longest task: the longest main-thread task after usable)")
     print(f"  {'page':<10}" + "".join(f"{h:>14}" for h in heads))
-    for name in ["replay", *kinds]:
-        label = name if name == "replay" else f"peer-{name}"
+    for name in [*pages, *kinds]:
+        label = name if name in pages else f"peer-{name}"
         print(f"  {label:<10}" + "".join(f"{med(name, k):>14.0f}" for k in keys))
-    for when, key in (("usable", "ready"), ("3-D drawn", "scene")):
-        ratio = med("replay", key) / med("2d", "ready")
-        line = (f"replay {when}: {med('replay', key) / 1000:.2f} s; ratio to the trivial 2-D "
+    for name, (when, key) in ((n, w) for n in pages
+                              for w in (("usable", "ready"), ("3-D drawn", "scene"))):
+        ratio = med(name, key) / med("2d", "ready")
+        line = (f"{name} {when}: {med(name, key) / 1000:.2f} s; ratio to the trivial 2-D "
                 f"page ({med('2d', 'ready') / 1000:.2f} s) {ratio:.2f}")
         for k, what in (("3d", "bare 3-D page"), ("full", "2-D page, full bundle")):
             if k in kinds:
-                line += f", to the {what} {med('replay', key) / med(k, 'ready'):.2f}"
+                line += f", to the {what} {med(name, key) / med(k, 'ready'):.2f}"
         print(line)
     return 0
 

@@ -95,6 +95,9 @@ def test_vector_formats(tmp_path, paper_b, fmt, signature):
     if fmt == "svg":                                       # text stays text
         text = files[2].read_text()
         assert "<svg" in text and "separation (m)" in text and "thrust T (N)" in text
+    if fmt == "pdf":                                       # TrueType fonts, no Type 3
+        data = files[0].read_bytes()
+        assert b"/Type3" not in data and b"/FontFile2" in data
     with pytest.raises(ValueError, match="fmt"):
         write_figures(paper_b, tmp_path, fmt="jpeg")
 

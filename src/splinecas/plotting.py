@@ -663,8 +663,9 @@ def save_figure(fig: Figure, path: str | os.PathLike, fmt: str = "png",
                 dpi: float | None = None) -> Path:
     """Render ``fig`` on the Agg canvas into a PNG, PDF or SVG file (no pyplot).
 
-    SVG keeps its text as text; PDF and SVG carry no creation date, so a rerun writes the
-    same bytes.
+    SVG keeps its text as text; PDF embeds its fonts as TrueType (Type 42: publishers' PDF
+    checks reject the Type 3 fonts matplotlib writes by default); PDF and SVG carry no
+    creation date, so a rerun writes the same bytes.
 
     Parameters
     ----------
@@ -690,7 +691,8 @@ def save_figure(fig: Figure, path: str | os.PathLike, fmt: str = "png",
     out = Path(path)
     FigureCanvasAgg(fig)
     # svg: keep text as text; pdf/svg metadata without dates, so reruns give the same bytes
-    rc = {"svg.fonttype": "none", "svg.hashsalt": "splinecas"} if fmt == "svg" else {}
+    rc = {"svg.fonttype": "none", "svg.hashsalt": "splinecas"} if fmt == "svg" else (
+        {"pdf.fonttype": 42} if fmt == "pdf" else {})
     metadata = {"CreationDate": None} if fmt == "pdf" else (
         {"Date": None} if fmt == "svg" else None)
     import matplotlib
