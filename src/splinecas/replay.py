@@ -11,27 +11,31 @@ What the page shows (see ``docs/replay.md``)
 - Separation to each obstacle's centre against time, with the zone radius as a dashed line
   of the obstacle's colour; bank angle, load factor and thrust against time with the
   aircraft's limits (red). A vertical cursor marks the selected time in every panel.
-- A time slider, a play/pause button and a speed choice (HTML controls under the plot). They
-  call ``Plotly.update`` on the few traces that move; nothing else is redrawn.
+- A time slider, a play/pause button and a speed choice (HTML controls above the plot). They
+  call ``Plotly.update`` on the few 3-D traces that move and move the 2-D cursors; nothing
+  else is redrawn.
 
 How it is built
 ---------------
 The page is written by this module, not by :func:`plotly.io.to_html`: plotly.js **inline**
-(no CDN: it opens offline; :func:`plotly_js`: the installed plotly's bundle), the figure as
-JSON (:func:`plotly.io.to_json`; its static arrays float32, which plotly writes as base64
-typed arrays), a compact JSON block (the per-frame positions, the plans and the reports,
-rounded to 0.1 m) and a short script of this module's own that puts the first frame into the
-figure, calls ``Plotly.newPlot`` once and drives the controls. The frames are decimated to at
-most :data:`MAX_FRAMES`, so paper-b's page is plotly.js plus about 0.14 MB. Plotly's own
-animation frames were not used: they repeat every moving trace in every frame.
+(no CDN: it opens offline; :func:`plotly_js`: the installed plotly's bundle), two figures as
+JSON (:func:`replay_figures`: the 3-D view and the 2-D panels; :func:`plotly.io.to_json`,
+static arrays float32, which plotly writes as base64 typed arrays), a compact JSON block (the
+per-frame positions, the plans and the reports, rounded to 0.1 m) and a short script of this
+module's own that draws the 2-D panels, then, as soon as they are on screen, the 3-D view
+(with the frame of the slider's time put into the figure first: one render), and drives the
+controls. The frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's page is
+plotly.js plus about 0.14 MB. Plotly's own animation frames were not used: they repeat every
+moving trace in every frame.
 
 What the opening time is spent on (headless Chromium, software WebGL): evaluating plotly.js,
 setting up the WebGL scene (shader programs: a few per 3-D trace) and turning the 3-D axes'
-text into triangles (plotly's gl3d does that for every tick label and title). Hence: few
-3-D traces, :data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins
-(auto-expanding ones make plotly draw everything twice) and the 3-D view at the screen's
-pixel ratio (plotly's default draws it at twice that). The JSON is not a cost (parsing both
-blocks takes about 1 ms). ``benchmarks/replay_load.py`` measures it.
+text into triangles (plotly's gl3d does that for every tick label and title). Hence: the
+2-D panels first (the page is usable before the scene exists), few 3-D traces,
+:data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins (auto-expanding ones make plotly draw
+everything twice) and the 3-D view at the screen's pixel ratio (plotly's default draws it at
+twice that). The JSON is not a cost (parsing the blocks takes about 1 ms).
+``benchmarks/replay_load.py`` measures both times ("usable" and "3-D drawn").
 
 Data sources
 ------------
