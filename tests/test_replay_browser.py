@@ -323,3 +323,24 @@ def test_the_panels_work_before_the_3d_view_and_it_opens_at_the_sliders_time(bro
     assert browser.evaluate("document.querySelectorAll('#replay-scene .gl-container canvas')"
                             ".length") >= 1
     assert browser.errors() == []
+
+
+def test_a_run_without_obstacles_or_plans_opens_without_errors(browser, tmp_path):
+    from splinecas.simulation import SimulationResult
+
+    r = synthetic_result("paper-b")
+    empty = SimulationResult(_without_obstacles(r.scenario), r.t_s, r.state, r.inputs,
+                             r.replans)
+    path = write_replay_html(ReplayData.from_result(empty), tmp_path / "replay.html")
+    usable, scene_s = open_replay(browser, path)
+    assert usable <= scene_s
+    browser.evaluate("window.replayDraw(50).then(() => true)", await_promise=True)
+    assert browser.evaluate("document.getElementById('replay-label').textContent") != \
+        "t = 0.0 s"
+    assert browser.errors() == []
+
+
+def _without_obstacles(scenario):
+    import dataclasses
+
+    return dataclasses.replace(scenario, obstacles=())

@@ -653,7 +653,9 @@ def _add_scene(fig: go.Figure, data: ReplayData, row: int, col: int) -> None:
     rp, text, colours = _replan_marks(data)
     fig.add_trace(go.Scatter3d(x=_f32(rp[:, 0]), y=_f32(rp[:, 1]), z=_f32(rp[:, 2]),
                                mode="markers", name="replans", text=text, hoverinfo="text",
-                               marker={"size": 2, "color": colours, "symbol": "circle"}),
+                               # an empty colour array breaks plotly's legend: a colour
+                               marker={"size": 2, "color": colours or _POPUP,
+                                       "symbol": "circle"}),
                   **scene)
     # 5: every zone in one mesh; a zone not yet known is collapsed onto its centre (no area)
     verts, faces = _unit_sphere()
@@ -668,7 +670,8 @@ def _add_scene(fig: go.Figure, data: ReplayData, row: int, col: int) -> None:
     fx_a = np.vstack(fx) if fx else np.empty((0, 3), dtype=np.int64)
     fig.add_trace(go.Mesh3d(x=_f32(vx_a[:, 0]), y=_f32(vx_a[:, 1]), z=_f32(vx_a[:, 2]),
                             i=fx_a[:, 0].astype(np.int32), j=fx_a[:, 1].astype(np.int32),
-                            k=fx_a[:, 2].astype(np.int32), facecolor=fcol, opacity=0.25,
+                            k=fx_a[:, 2].astype(np.int32), facecolor=fcol or None,
+                            color=None if fcol else _COLOURS[0], opacity=0.25,
                             name="protection zones (at the selected time)", showlegend=True,
                             hoverinfo="skip", flatshading=True), **scene)
     # 6: every obstacle's true track, NaN between obstacles, coloured per obstacle
@@ -681,7 +684,8 @@ def _add_scene(fig: go.Figure, data: ReplayData, row: int, col: int) -> None:
     tr_a = np.vstack(tracks) if tracks else np.empty((0, 3))
     fig.add_trace(go.Scatter3d(x=_f32(tr_a[:, 0]), y=_f32(tr_a[:, 1]), z=_f32(tr_a[:, 2]),
                                mode="lines", name="obstacle tracks (truth)",
-                               line={"color": track_col, "width": 2, "dash": "dot"},
+                               line={"color": track_col or "#888888", "width": 2,
+                                     "dash": "dot"},
                                hoverinfo="skip"), **scene)
     # 7, 8: surveillance reports and the latest report joined to the truth (when reported)
     reported = [k for k, oid in enumerate(data.obstacle_ids) if oid in data.reported]
