@@ -528,12 +528,19 @@ def derivative(params: AircraftParams, state: NDArray[np.float64],
 
 def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
              dt_s: float, wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
-    """aircraft.rk4_step: one classical Runge-Kutta step, inputs and wind held."""
-    k1 = derivative(params, state, inputs, wind_mps)
-    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs, wind_mps)
-    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs, wind_mps)
-    k4 = derivative(params, state + dt_s * k3, inputs, wind_mps)
-    return state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    """aircraft.rk4_step: one classical Runge-Kutta step, inputs and wind held.
+
+    The rates do not depend on the position, and a held wind adds a constant rate to it, of
+    which RK4 is exact: the wind's displacement ``dt_s * wind`` is added after the step (as
+    the kernels' one RK4 step does; the same sum in exact arithmetic)."""
+    k1 = derivative(params, state, inputs)
+    k2 = derivative(params, state + 0.5 * dt_s * k1, inputs)
+    k3 = derivative(params, state + 0.5 * dt_s * k2, inputs)
+    k4 = derivative(params, state + dt_s * k3, inputs)
+    out = state + (dt_s / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if wind_mps is not None:
+        out[..., :3] += dt_s * np.asarray(wind_mps, dtype=float)
+    return out
 
 
 def integrate(params: AircraftParams, state0: NDArray[np.float64], inputs: NDArray[np.float64],

@@ -402,7 +402,8 @@ def test_model_hessian_matches_reference(case):
     f = kernels.need("_lm_gradient_hessian")(
         z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
         np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
-        problem.params, *problem._arrays, True, g, h, np.empty(5))
+        problem.params, *problem._arrays, True, g, h, np.empty(5),
+        *(np.empty(traj.pos0.shape) for _ in range(3)), False)
     assert_close(f, f_ref)
     assert np.abs(g - g_ref).max() <= 1e-9 * np.abs(g_ref).max()
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()

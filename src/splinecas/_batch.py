@@ -2,7 +2,8 @@
 
 :mod:`splinecas.aircraft` keeps its vectorised public functions, but the arithmetic of eq. (2)
 is the kernels' own: this module only loops ``kernels._derivative`` over rows
-(``_derivative_rows``) and over the fixed-step RK4 with held inputs and wind (``_rk4_rows``).
+(``_derivative_rows``) and the kernels' one RK4 step ``kernels._rk4_step`` over steps with
+held inputs and wind (``_rk4_rows``).
 
 Like the kernels, nothing is compiled at import. :func:`need` compiles a loop on its first
 use (or loads it from Numba's on-disk cache, saying so on stderr when it compiles). Numba's
@@ -19,8 +20,6 @@ import math
 import sys
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from . import kernels
 
@@ -52,36 +51,24 @@ def _loops(digest: str) -> dict[str, Any]:
         """
         _ = digest
         n_steps = out.shape[0] - 1
-        k = np.empty((4, 6))
-        xs = np.empty(6)
-        x = np.empty(6)
         for b in range(state0.shape[0]):
+            x0, x1, x2 = state0[b, 0], state0[b, 1], state0[b, 2]
+            x3, x4, x5 = state0[b, 3], state0[b, 4], state0[b, 5]
             for c in range(6):
-                x[c] = state0[b, c]
-                out[0, b, c] = x[c]
+                out[0, b, c] = state0[b, c]
             for i in range(n_steps):
                 iu = i if inputs.shape[0] > 1 else 0
                 bu = b if inputs.shape[1] > 1 else 0
                 iw = i if winds.shape[0] > 1 else 0
                 bw = b if winds.shape[1] > 1 else 0
-                cos_p = math.cos(inputs[iu, bu, 0])
-                sin_p = math.sin(inputs[iu, bu, 0])
-                # classical RK4, k[stage] at x + f k[stage - 1] with f = 0, h/2, h/2, h
-                for stage in range(4):
-                    f = 0.0 if stage == 0 else (dt if stage == 3 else 0.5 * dt)
-                    for c in range(6):
-                        xs[c] = x[c] if stage == 0 else x[c] + f * k[stage - 1, c]
-                    d = kernels._derivative(p.g, p.inv_m, p.hrsc, p.kw, xs[3], xs[4], xs[5],
-                                            cos_p, sin_p, inputs[iu, bu, 1], inputs[iu, bu, 2])
-                    for c in range(6):
-                        k[stage, c] = d[c]
-                    k[stage, 0] += winds[iw, bw, 0]  # the position moves with the ground
-                    k[stage, 1] += winds[iw, bw, 1]
-                    k[stage, 2] += winds[iw, bw, 2]
-                for c in range(6):
-                    x[c] = x[c] + (dt / 6.0) * (k[0, c] + 2.0 * k[1, c] + 2.0 * k[2, c]
-                                                + k[3, c])
-                    out[i + 1, b, c] = x[c]
+                phi = inputs[iu, bu, 0]
+                x0, x1, x2, x3, x4, x5 = kernels._rk4_step(
+                    p.g, p.inv_m, p.hrsc, p.kw, x0, x1, x2, x3, x4, x5, math.cos(x3),
+                    math.sin(x3), math.cos(x4), math.sin(x4), math.cos(phi), math.sin(phi),
+                    inputs[iu, bu, 1], inputs[iu, bu, 2], dt, winds[iw, bw, 0],
+                    winds[iw, bw, 1], winds[iw, bw, 2])
+                out[i + 1, b, 0], out[i + 1, b, 1], out[i + 1, b, 2] = x0, x1, x2
+                out[i + 1, b, 3], out[i + 1, b, 4], out[i + 1, b, 5] = x3, x4, x5
 
     return {"_derivative_rows": _derivative_rows, "_rk4_rows": _rk4_rows}
 

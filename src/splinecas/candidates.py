@@ -76,14 +76,15 @@ def candidate_demands(aircraft: AircraftParams,
         ``"bank=min,thrust=cur,n=max"`` style names, in the same order.
     """
     lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    cur = np.clip(current_inputs, lo, hi)
-    levels = {"min": lo, "cur": cur, "max": hi}
-    demands, names = [], []
-    for (lb, ub), (lt, ut), (ln, un) in itertools.product(
-            *[[(k, levels[k][i]) for k in ("min", "cur", "max")] for i in range(3)]):
-        demands.append((ub, ut, un))
-        names.append(f"bank={lb},thrust={lt},n={ln}")
-    return np.array(demands), tuple(names)
+    levels = np.stack([lo, np.clip(current_inputs, lo, hi), hi])  # (level, input)
+    return levels[_LEVELS, _INPUTS], _NAMES
+
+
+_LEVEL_NAMES = ("min", "cur", "max")
+_LEVELS = np.array(list(itertools.product(range(3), repeat=3)))  # (27, 3): level per input
+_INPUTS = np.arange(3)
+_NAMES = tuple(f"bank={_LEVEL_NAMES[b]},thrust={_LEVEL_NAMES[t]},n={_LEVEL_NAMES[n]}"
+               for b, t, n in _LEVELS)
 
 
 def simulate_candidates(aircraft: AircraftParams, state0: NDArray[np.float64],

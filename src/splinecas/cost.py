@@ -22,6 +22,7 @@ For a sampled local trajectory on the grid points ``k = 1..N``::
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, fields
 from functools import cached_property
@@ -32,7 +33,7 @@ from numpy.typing import NDArray
 
 from . import kernels
 from ._checks import real_number
-from .aircraft import AircraftParams
+from .aircraft import AircraftLimits, AircraftParams
 
 __all__ = ["LIMIT_TOLERANCE", "TIE_TOLERANCE", "CostConfig", "CostProblem", "CostTerms",
            "CurvatureTerms"]
@@ -279,24 +280,23 @@ class CostProblem:
     def limit_table(self) -> NDArray[np.float64]:
         """Rows: lower limits, upper limits, ``100 / (hi - lo)``; columns in the order of
         :meth:`splinecas.aircraft.AircraftLimits.names`, shape (3, 5)."""
-        lim = self.aircraft.limits.as_array()
-        return np.ascontiguousarray(np.stack([lim[:, 0], lim[:, 1],
-                                              100.0 / (lim[:, 1] - lim[:, 0])]))
+        return _limit_table(self.aircraft.limits)
 
     @cached_property
     def _arrays(self) -> tuple[NDArray[np.float64], ...]:
         """The kernels' arrays after the scalars: limits, reference, centres, zone radii."""
         # writable C-contiguous copies: one array type per argument, so that nothing compiles
         # again for read-only or strided inputs (ObstacleField's arrays are read-only)
+        # (no copy of arrays that already are: the kernels only read them)
         n = self.desired_position_m.shape[0]
-        centers = np.array(self.obstacle_centers_m, dtype=float).reshape(-1, n, 3)
+        centers = _f64(self.obstacle_centers_m).reshape(-1, n, 3)
         zone = np.empty(centers.shape[:2])
         zone[:] = np.asarray(self.obstacle_radii_m, dtype=float)[:, None] + \
             self.config.obstacle_buffer_m
         if self.obstacle_margins_m is not None:
             zone += np.asarray(self.obstacle_margins_m, dtype=float).reshape(zone.shape)
-        return (self.limit_table, np.array(self.desired_position_m, dtype=float),
-                np.array(self.desired_velocity_mps, dtype=float), centers, zone)
+        return (self.limit_table, _f64(self.desired_position_m),
+                _f64(self.desired_velocity_mps), centers, zone)
 
     @cached_property
     def _radii(self) -> NDArray[np.float64]:
@@ -365,8 +365,11 @@ class CostProblem:
         stops scoring a trajectory once it has lost (branch and bound). Index 0 if no cost is
         finite.
         """
-        return int(kernels.need("_argmin_kernel")(self.params, *self._arrays, _f64(pos),
-                                                  _f64(vel), _f64(acc), TIE_TOLERANCE))
+        # the kernel takes points first, (N, B, 3): no copy when the batch is a transposed
+        # view of such an array (as the planner's seed samples are)
+        return int(kernels.need("_argmin_kernel")(
+            self.params, *self._arrays, *(_f64(np.asarray(a).transpose(1, 0, 2))
+                                          for a in (pos, vel, acc)), TIE_TOLERANCE))
 
     def value_and_gradient(
         self, pos: NDArray[np.float64], vel: NDArray[np.float64], acc: NDArray[np.float64]
@@ -399,3 +402,11 @@ class CostProblem:
 
 
 _f64 = kernels.carray
+
+
+@functools.lru_cache(maxsize=64)
+def _limit_table(limits: AircraftLimits) -> NDArray[np.float64]:
+    """:attr:`CostProblem.limit_table` of some limits (cached: shared, never written)."""
+    lim = limits.as_array()
+    return np.ascontiguousarray(np.stack([lim[:, 0], lim[:, 1],
+                                          100.0 / (lim[:, 1] - lim[:, 0])]))

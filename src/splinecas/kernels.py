@@ -162,24 +162,41 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
     side_allowance_m : ndarray, shape (S,), optional
         Its allowances, m (default zeros).
     """
-    from .aircraft import _constants
-
-    c = _constants(aircraft)
     w = (0.0, 0.0, 0.0) if wind_mps is None else tuple(float(v) for v in wind_mps)
     if side_directions is None:
-        sdir = np.zeros((0, 0, 3))
-        sallow = np.zeros(0)
+        sdir = _NO_SIDE_DIR
+        sallow = _NO_SIDE_ALLOW
     else:
         sdir = np.array(side_directions, dtype=np.float64, order="C")
         if sdir.ndim != 3 or sdir.shape[2] != 3:
             raise ValueError(f"side_directions: expected shape (S, N, 3), got {sdir.shape}")
         sallow = (np.zeros(sdir.shape[0]) if side_allowance_m is None
                   else np.array(side_allowance_m, dtype=np.float64).reshape(sdir.shape[0]))
+    base = _base_cost_params(aircraft, config)
+    w_side = float(config.side_weight) if config is not None and sdir.shape[0] else 0.0
+    if config is None:  # (the tracking law's flatness: no terminal angles)
+        heading_d_rad = flight_path_d_rad = 0.0
+    return base._replace(head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad),
+                         wind_x=w[0], wind_y=w[1], wind_z=w[2], w_side=w_side,
+                         side_dir=sdir, side_allow=sallow)
+
+
+_NO_SIDE_DIR = np.zeros((0, 0, 3))  # no side term: empty arrays (one Numba type), never written
+_NO_SIDE_ALLOW = np.zeros(0)
+
+
+@functools.lru_cache(maxsize=64)
+def _base_cost_params(aircraft: AircraftParams, config: CostConfig | None) -> CostParams:
+    """The :class:`CostParams` of an aircraft and a cost that do not change between replans
+    (calm air, no side term, zero desired angles); cached: both are frozen and hashable."""
+    from .aircraft import _constants
+
+    c = _constants(aircraft)
     model = dict(g=c.g, inv_m=c.inv_m, hrsc=c.half_rho_s_cd0, kw=c.k_w2_over_half_rho_s,
-                 wind_x=w[0], wind_y=w[1], wind_z=w[2], side_dir=sdir, side_allow=sallow)
+                 wind_x=0.0, wind_y=0.0, wind_z=0.0, side_dir=_NO_SIDE_DIR,
+                 side_allow=_NO_SIDE_ALLOW)
     if config is None:
         return CostParams(**dict.fromkeys(CostParams._fields, 0.0) | model)
-    w_side = float(config.side_weight) if sdir.shape[0] else 0.0  # 0: the kernels skip it
     cfg = config
     return CostParams(
         w_pos=cfg.position_weight, w_speed=cfg.speed_weight, w_lim=cfg.limit_weight,
@@ -195,7 +212,7 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
                                    cfg.obstacle_margin_min_m),
         cut_obs=cfg.obstacle_cutoff_m(1e-30),
         w_head=cfg.heading_weight, w_fpa=cfg.flight_path_weight,
-        head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad), w_side=w_side, **model)
+        head_d=0.0, gamma_d=0.0, w_side=0.0, **model)
 
 
 def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
@@ -211,6 +228,12 @@ def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
     heading0_rad : float
         The heading the heading window is centred on, rad.
     """
+    return _base_protect_params(aircraft, prot)._replace(head0=float(heading0_rad))
+
+
+@functools.lru_cache(maxsize=64)
+def _base_protect_params(aircraft: AircraftParams, prot: EnvelopeProtection) -> ProtectParams:
+    """:func:`protect_params` with a zero initial heading (cached: both are frozen)."""
     from .aircraft import _constants
 
     c = _constants(aircraft)
@@ -219,7 +242,7 @@ def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
     inset_g = prot.inset_fraction * (lim.flight_path_rad[1] - lim.flight_path_rad[0])
     return ProtectParams(
         g=c.g, inv_m=c.inv_m, hrsc=c.half_rho_s_cd0, kw=c.k_w2_over_half_rho_s,
-        head0=float(heading0_rad), hchange=float(prot.heading_change_rad),
+        head0=0.0, hchange=float(prot.heading_change_rad),
         tau=float(prot.time_constant_s),
         vlo=lim.speed_mps[0] + inset_v, vhi=lim.speed_mps[1] - inset_v,
         glo=lim.flight_path_rad[0] + inset_g, ghi=lim.flight_path_rad[1] - inset_g,
@@ -248,12 +271,16 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 def _derivative(g, inv_m, hrsc, kw, gamma, chi, v, cos_p, sin_p, thrust, n):
     """aircraft.derivative for one aircraft, ``cos(phi)`` and ``sin(phi)`` given: the 6 rates."""
-    cos_g = math.cos(gamma)
-    sin_g = math.sin(gamma)
+    return _rates(g, inv_m, hrsc, kw, math.cos(gamma), math.sin(gamma), math.cos(chi),
+                  math.sin(chi), v, cos_p, sin_p, thrust, n)
+
+
+def _rates(g, inv_m, hrsc, kw, cos_g, sin_g, cos_c, sin_c, v, cos_p, sin_p, thrust, n):
+    """:func:`_derivative` with the cosines and sines of gamma and chi given."""
     v_sq = v * v
     drag = hrsc * v_sq + kw * n * n / v_sq
     g_over_v = g / v
-    return (v * cos_g * math.cos(chi), v * cos_g * math.sin(chi), v * sin_g,
+    return (v * cos_g * cos_c, v * cos_g * sin_c, v * sin_g,
             g_over_v * (n * cos_p - cos_g), g_over_v * n * sin_p / cos_g,
             (thrust - drag) * inv_m - g * sin_g)
 
@@ -265,6 +292,14 @@ def _protect(p, gamma, chi, v, phi, thrust, n):
 
 def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
     """:func:`_protect` with the protected airspeed window ``[vlo, vhi]`` given, m/s."""
+    tan_p = math.tan(phi) if abs(phi) < 0.5 * math.pi else 0.0
+    return _protect_trig(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, math.sin(gamma),
+                         math.cos(gamma))
+
+
+def _protect_trig(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, sin_g, cos_g):
+    """:func:`_protect_in` with ``tan(phi)`` (when ``|phi| < pi/2``), ``sin(gamma)`` and
+    ``cos(gamma)`` given."""
     g = p.g
     inv_m = p.inv_m
     hrsc = p.hrsc
@@ -276,7 +311,6 @@ def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
     tan_lo = rate_lo * v / g
     tan_hi = rate_hi * v / g
     if abs(phi) < 0.5 * math.pi:  # compare tangents: the arctangents only when clipping
-        tan_p = math.tan(phi)
         if tan_p < tan_lo:
             phi = math.atan(tan_lo)
         elif tan_p > tan_hi:
@@ -286,7 +320,6 @@ def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
     m = 1.0 / inv_m
 
     drag = hrsc * v * v + kw * n * n / (v * v)
-    sin_g = math.sin(gamma)
     vdot_lo = (vlo - v) / tau
     vdot_hi = (vhi - v) / tau
     vdot = (thrust - drag) / m - g * sin_g
@@ -302,7 +335,6 @@ def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
             g_lo_eff = _maximum(g_lo_eff, gamma_eq)
     g_lo_eff = _minimum(g_lo_eff, g_hi_eff)
 
-    cos_g = math.cos(gamma)
     cos_p = math.cos(phi)
     gdot = g / v * (n * cos_p - cos_g)
     gdot = _clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
@@ -312,9 +344,14 @@ def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
 
 def _flat_point(g, inv_m, hrsc, kw, gamma, chi, v, phi, thrust, n):
     """flatness.flat_derivatives for one state and input: velocity and acceleration (6)."""
-    d0, d1, d2, g_dot, c_dot, v_dot = _derivative(g, inv_m, hrsc, kw, gamma, chi, v,
-                                                  math.cos(phi), math.sin(phi), thrust, n)
-    cg, sg, cc, sc = math.cos(gamma), math.sin(gamma), math.cos(chi), math.sin(chi)
+    return _flat_point_trig(g, inv_m, hrsc, kw, math.cos(gamma), math.sin(gamma), math.cos(chi),
+                            math.sin(chi), v, math.cos(phi), math.sin(phi), thrust, n)
+
+
+def _flat_point_trig(g, inv_m, hrsc, kw, cg, sg, cc, sc, v, cos_p, sin_p, thrust, n):
+    """:func:`_flat_point` with the cosines and sines of gamma, chi and phi given."""
+    d0, d1, d2, g_dot, c_dot, v_dot = _rates(g, inv_m, hrsc, kw, cg, sg, cc, sc, v, cos_p,
+                                             sin_p, thrust, n)
     return (d0, d1, d2, v_dot * cg * cc - v * sg * g_dot * cc - v * cg * sc * c_dot,
             v_dot * cg * sc - v * sg * g_dot * sc + v * cg * cc * c_dot,
             v_dot * sg + v * cg * g_dot)
@@ -334,35 +371,25 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit,
     inv_m = p.inv_m
     hrsc = p.hrsc
     kw = p.kw
-    half = 0.5 * dt
-    sixth = dt / 6.0
     for b in range(demands.shape[0]):
         x0, x1, x2, x3, x4, x5 = (state0[0], state0[1], state0[2], state0[3], state0[4],
                                   state0[5])
         states[b, 0, 0], states[b, 0, 1], states[b, 0, 2] = x0, x1, x2
         states[b, 0, 3], states[b, 0, 4], states[b, 0, 5] = x3, x4, x5
+        # each state's trigonometry once: the protection, the first stage and the fit's
+        # flatness at the step's end share it (the demanded bank's tangent is constant)
+        phi_d = demands[b, 0]
+        tan_d = math.tan(phi_d) if abs(phi_d) < 0.5 * math.pi else 0.0
+        cg, sg, cc, sc = math.cos(x3), math.sin(x3), math.cos(x4), math.sin(x4)
         for i in range(n_steps):
-            phi, thrust, n = _protect(p, x3, x4, x5, demands[b, 0], demands[b, 1],
-                                      demands[b, 2])
+            phi, thrust, n = _protect_trig(p, p.vlo, p.vhi, x3, x4, x5, phi_d, tan_d,
+                                           demands[b, 1], demands[b, 2], sg, cg)
             cp = math.cos(phi)
             sp = math.sin(phi)
-            # The rates do not depend on the position: stage states carry gamma, chi, V only.
-            a0, a1, a2, a3, a4, a5 = _derivative(g, inv_m, hrsc, kw, x3, x4, x5, cp, sp,
-                                                 thrust, n)
-            b0, b1, b2, b3, b4, b5 = _derivative(g, inv_m, hrsc, kw, x3 + half * a3,
-                                                 x4 + half * a4, x5 + half * a5, cp, sp,
-                                                 thrust, n)
-            c0, c1, c2, c3, c4, c5 = _derivative(g, inv_m, hrsc, kw, x3 + half * b3,
-                                                 x4 + half * b4, x5 + half * b5, cp, sp,
-                                                 thrust, n)
-            d0, d1, d2, d3, d4, d5 = _derivative(g, inv_m, hrsc, kw, x3 + dt * c3,
-                                                 x4 + dt * c4, x5 + dt * c5, cp, sp, thrust, n)
-            x0 = x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0) + dt * wind[0]
-            x1 = x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1) + dt * wind[1]
-            x2 = x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2) + dt * wind[2]
-            x3 = x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-            x4 = x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-            x5 = x5 + sixth * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+            x0, x1, x2, x3, x4, x5 = _rk4_step(g, inv_m, hrsc, kw, x0, x1, x2, x3, x4, x5,
+                                               cg, sg, cc, sc, cp, sp, thrust, n, dt,
+                                               wind[0], wind[1], wind[2])
+            cg, sg, cc, sc = math.cos(x3), math.sin(x3), math.cos(x4), math.sin(x4)
             states[b, i + 1, 0], states[b, i + 1, 1], states[b, i + 1, 2] = x0, x1, x2
             states[b, i + 1, 3], states[b, i + 1, 4], states[b, i + 1, 5] = x3, x4, x5
             inputs[b, i, 0] = phi
@@ -371,13 +398,38 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit,
             if fit.shape[0]:
                 c = 3 * b
                 fit[i, c], fit[i, c + 1], fit[i, c + 2] = x0, x1, x2
-                v0, v1, v2, a0, a1, a2 = _flat_point(g, inv_m, hrsc, kw, x3, x4, x5, phi,
-                                                     thrust, n)
+                v0, v1, v2, a0, a1, a2 = _flat_point_trig(g, inv_m, hrsc, kw, cg, sg, cc, sc,
+                                                          x5, cp, sp, thrust, n)
                 r = n_steps + i
                 v0, v1, v2 = v0 + wind[0], v1 + wind[1], v2 + wind[2]  # ground velocity
                 fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_v * v0, w_v * v1, w_v * v2
                 r += n_steps
                 fit[r, c], fit[r, c + 1], fit[r, c + 2] = w_a * a0, w_a * a1, w_a * a2
+
+
+def _rk4_step(g, inv_m, hrsc, kw, x0, x1, x2, x3, x4, x5, cg, sg, cc, sc, cp, sp, thrust, n,
+              h, wx, wy, wz):
+    """One classical RK4 step of the point-mass model (eq. 2) with the inputs held and a
+    steady wind ``(wx, wy, wz)`` carrying the position (RK4 of a constant rate is exact):
+    the new state. ``cg, sg, cc, sc`` are the cosines and sines of ``x3`` (gamma) and
+    ``x4`` (chi); ``cp, sp`` of the bank. The rates do not depend on the position, so the
+    stage states carry gamma, chi and V only. The one RK4 of the package: the candidates,
+    the closed loop's tracking and :func:`splinecas.aircraft.integrate` call it."""
+    half = 0.5 * h
+    sixth = h / 6.0
+    a0, a1, a2, a3, a4, a5 = _rates(g, inv_m, hrsc, kw, cg, sg, cc, sc, x5, cp, sp, thrust, n)
+    b0, b1, b2, b3, b4, b5 = _derivative(g, inv_m, hrsc, kw, x3 + half * a3, x4 + half * a4,
+                                         x5 + half * a5, cp, sp, thrust, n)
+    c0, c1, c2, c3, c4, c5 = _derivative(g, inv_m, hrsc, kw, x3 + half * b3, x4 + half * b4,
+                                         x5 + half * b5, cp, sp, thrust, n)
+    d0, d1, d2, d3, d4, d5 = _derivative(g, inv_m, hrsc, kw, x3 + h * c3, x4 + h * c4,
+                                         x5 + h * c5, cp, sp, thrust, n)
+    return (x0 + sixth * (a0 + 2.0 * b0 + 2.0 * c0 + d0) + h * wx,
+            x1 + sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1) + h * wy,
+            x2 + sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2) + h * wz,
+            x3 + sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+            x4 + sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4),
+            x5 + sixth * (a5 + 2.0 * b5 + 2.0 * c5 + d5))
 
 
 def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, kp, kd,
@@ -394,11 +446,6 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
     kw = p.kw
     last = pos.shape[0] - 1
     h = step / substeps
-    xs = np.empty(6)
-    k1 = np.empty(6)
-    k2 = np.empty(6)
-    k3 = np.empty(6)
-    k4 = np.empty(6)
     for j in range(n):
         i = min(i0 + j, last)
         gam, chi, v = x[3], x[4], x[5]
@@ -438,28 +485,10 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
         if j < n - 1 or integrate_last:
             cos_p, sin_p = math.cos(u[0]), math.sin(u[0])
             for _ in range(substeps):
-                d = _derivative(g, inv_m, hrsc, kw, x[3], x[4], x[5], cos_p, sin_p, u[1], u[2])
-                for c in range(6):
-                    k1[c] = d[c]
-                    xs[c] = x[c] + 0.5 * h * d[c]
-                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
-                                u[2])
-                for c in range(6):
-                    k2[c] = d[c]
-                    xs[c] = x[c] + 0.5 * h * d[c]
-                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
-                                u[2])
-                for c in range(6):
-                    k3[c] = d[c]
-                    xs[c] = x[c] + h * d[c]
-                d = _derivative(g, inv_m, hrsc, kw, xs[3], xs[4], xs[5], cos_p, sin_p, u[1],
-                                u[2])
-                for c in range(6):
-                    k4[c] = d[c]
-                    x[c] = x[c] + (h / 6.0) * (k1[c] + 2.0 * k2[c] + 2.0 * k3[c] + k4[c])
-                x[0] += h * wx
-                x[1] += h * wy
-                x[2] += h * wz
+                x[0], x[1], x[2], x[3], x[4], x[5] = _rk4_step(
+                    g, inv_m, hrsc, kw, x[0], x[1], x[2], x[3], x[4], x[5], math.cos(x[3]),
+                    math.sin(x[3]), math.cos(x[4]), math.sin(x[4]), cos_p, sin_p, u[1], u[2],
+                    h, wx, wy, wz)
 
 
 def _yukawa_from(d, dc, e, decay, d_min, curvature):
@@ -472,6 +501,22 @@ def _yukawa_from(d, dc, e, decay, d_min, curvature):
         return value + h * (slope + 0.5 * curvature * h), slope + curvature * h, curvature
     ad = decay * dc
     return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
+
+
+def _yukawa_value_from(d, dc, e, decay, d_min, curvature):
+    """The value alone of :func:`_yukawa_from` (the same arithmetic, no derivatives)."""
+    value = e / dc
+    if d < d_min:
+        slope = -e * (1.0 + decay * dc) / (dc * dc)
+        h = d - d_min
+        return value + h * (slope + 0.5 * curvature * h)
+    return value
+
+
+def _yukawa_value(d, scale, decay, d_min, curvature):
+    """The value alone of :func:`_yukawa`."""
+    dc = _maximum(d, d_min)
+    return _yukawa_value_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
 
 
 def _yukawa(d, scale, decay, d_min, curvature):
@@ -501,6 +546,22 @@ def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
         y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_hi, scale * (e_span / big), decay, d_min,
                                         curvature)
     return y_lo + y_hi, (s_lo - s_hi) * pct, (c_lo + c_hi) * pct * pct
+
+
+def _limit_pair_value(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
+    """The value alone of :func:`_limit_pair` (the same arithmetic, no derivatives)."""
+    d_lo = (x - lo) * pct
+    d_hi = (hi - x) * pct
+    big = math.exp(-decay * d_lo)
+    if d_lo < d_min:
+        y_lo = _yukawa_value_from(d_lo, d_min, e_min, decay, d_min, curvature)
+    else:
+        y_lo = _yukawa_value_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
+    if d_hi < d_min:
+        y_hi = _yukawa_value_from(d_hi, d_min, e_min, decay, d_min, curvature)
+    else:
+        y_hi = _yukawa_value_from(d_hi, d_hi, scale * (e_span / big), decay, d_min, curvature)
+    return y_lo + y_hi
 
 
 def _wrap(angle):
@@ -618,6 +679,23 @@ def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
     return y0 + y1 + y2 + y3 + y4
 
 
+def _limit_sum(p, lim, v, gamma, phi, n, thrust):
+    """The value alone of :func:`_limit_values`: the sum of one point's limit penalties."""
+    a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
+    e_min, e_span = p.emin_lim, p.espan_lim
+    y0 = _limit_pair_value(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
+                           e_span)
+    y1 = _limit_pair_value(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin, curv, e_min,
+                           e_span)
+    y2 = _limit_pair_value(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv, e_min,
+                           e_span)
+    y3 = _limit_pair_value(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv, e_min,
+                           e_span)
+    y4 = _limit_pair_value(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin, curv,
+                           e_min, e_span)
+    return y0 + y1 + y2 + y3 + y4
+
+
 def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
     """The five weighted cost terms of one trajectory (N, 3), no derivatives."""
     inv_n = 1.0 / pos.shape[0]
@@ -695,8 +773,6 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
     a_o, alpha_o, dmin_o, curv_o = p.a_obs, p.alpha_obs, p.dmin_obs, p.curv_obs
-    dy = np.empty(5)  # slopes and curvatures of _limit_values, not needed here
-    d2y = np.empty(5)
     s_lim = 0.0
     s_obs = 0.0
     gamma = 0.0
@@ -709,14 +785,14 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
         vz = vel[k, 2] - p.wind_z
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
-        s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y)
+        s_lim += _limit_sum(p, lim, v, gamma, phi, n, thrust)  # (values only: no derivatives)
         for o in range(n_obs):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o, k]
             if gap <= p.cut_obs:  # beyond it the penalty is below 1e-30
-                s_obs += _yukawa(gap, a_o, alpha_o, dmin_o, curv_o)[0]
+                s_obs += _yukawa_value(gap, a_o, alpha_o, dmin_o, curv_o)
     dh = _wrap(p.head_d - math.atan2(vy, vx))
     dg = p.gamma_d - gamma
     return s_lim, s_obs, True, p.w_head * dh * dh + p.w_fpa * dg * dg
@@ -894,31 +970,41 @@ def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
 
 
 def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
-    """:meth:`FastCost.argmin` of a batch (B, N, 3): branch and bound.
+    """:meth:`CostProblem.argmin` of a batch given points first, (N, B, 3): branch and bound.
 
+    (Points first is the layout of the planner's one matrix product for all seeds; each
+    trajectory is copied to a contiguous (N, 3) buffer when it is scored.)
     The tracking terms of all trajectories come first (cheap); they bound each total from
     below, so trajectories are then completed in order of that bound, skipped once it passes
     the least total found (plus the tie tolerance), and dropped as soon as their running
     penalties do. Costs within ``tie (1 + best)`` of the least are ties, won by the lowest
     index; non-finite totals never win (index 0 if none is finite).
     """
-    n = pos.shape[0]
-    inv_n = 1.0 / pos.shape[1]
+    n = pos.shape[1]
+    n_pts = pos.shape[0]
+    inv_n = 1.0 / n_pts
     tracking = np.empty(n)
+    bp = np.empty((n_pts, 3))
+    bv = np.empty((n_pts, 3))
+    ba = np.empty((n_pts, 3))
     for b in range(n):
-        s_pos, s_vel = _tracking_sums(des_pos, des_vel, pos[b], vel[b])
+        _take(pos, b, bp)
+        _take(vel, b, bv)
+        s_pos, s_vel = _tracking_sums(des_pos, des_vel, bp, bv)
         tracking[b] = p.w_pos * inv_n * s_pos + p.w_speed * inv_n * s_vel
         if p.w_side > 0.0:  # the side term counts with the position term (a bound as well)
-            tracking[b] += p.w_side * inv_n * _side_sum(p, des_pos, pos[b])
+            tracking[b] += p.w_side * inv_n * _side_sum(p, des_pos, bp)
     total = np.full(n, np.inf)
     best = math.inf
     for b in np.argsort(tracking):
         bound = best + tie * (1.0 + best)
         if tracking[b] > bound:
             break  # sorted: no later one can win either
-        s_lim, s_obs, finished, j_term = _penalty_sums_below(p, lim, centers, zone, pos[b],
-                                                             vel[b], acc[b], tracking[b],
-                                                             bound)
+        _take(pos, b, bp)
+        _take(vel, b, bv)
+        _take(acc, b, ba)
+        s_lim, s_obs, finished, j_term = _penalty_sums_below(p, lim, centers, zone, bp, bv, ba,
+                                                             tracking[b], bound)
         if not finished:
             continue
         j = tracking[b] + p.w_lim * inv_n * s_lim
@@ -933,6 +1019,14 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
         if total[b] <= threshold:
             return b
     return 0
+
+
+def _take(x, b, out):
+    """``out[:] = x[:, b]`` for ``x`` (N, B, 3)."""
+    for k in range(x.shape[0]):
+        out[k, 0] = x[k, b, 0]
+        out[k, 1] = x[k, b, 1]
+        out[k, 2] = x[k, b, 2]
 
 
 def _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc):
@@ -1092,15 +1186,14 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, hessian, g, h, tm):
+                         des_pos, des_vel, centers, zone, hessian, g, h, tm, pos, vel, acc,
+                         sampled):
     """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h`` unless
-    ``hessian`` is False, and the five cost terms into ``tm``."""
+    ``hessian`` is False, and the five cost terms into ``tm``. ``pos``, ``vel``, ``acc``
+    (N, 3) receive the samples of ``z``; with ``sampled`` they hold them already."""
     n_pts = pos_ic.shape[0]
     n_free = z.shape[0]
     n_obs = centers.shape[0]
-    pos = np.empty((n_pts, 3))
-    vel = np.empty((n_pts, 3))
-    acc = np.empty((n_pts, 3))
     gp = np.empty((n_pts, 3))
     gv = np.empty((n_pts, 3))
     ga = np.empty((n_pts, 3))
@@ -1113,7 +1206,8 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     cpos = np.empty((n_pts, 3, 3))
     cterm = np.empty((3, 3))
     gz = np.empty((n_free, 3))
-    _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
+    if not sampled:
+        _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
                                          2 if hessian else 1, gp, gv, ga, jvs, jas, wlim, wobs,
                                          wtan, robs)
@@ -1146,10 +1240,14 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
+    pos = np.empty((n_pts, 3))
+    vel = np.empty((n_pts, 3))
+    acc = np.empty((n_pts, 3))
     if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
         st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone,
-                                     st[0].initialised == 0, g, h, tm)
+                                          h_track, p, lim, des_pos, des_vel, centers, zone,
+                                          st[0].initialised == 0, g, h, tm, pos, vel, acc,
+                                          False)
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
         st[0].nu = 2.0
         st[0].iterations = 0
@@ -1163,9 +1261,6 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     step = np.empty(nz)
     hs = np.empty(nz)
     zt = np.empty((n_free, 3))
-    pos = np.empty((n_pts, 3))
-    vel = np.empty((n_pts, 3))
-    acc = np.empty((n_pts, 3))
     done = 0
     while it < max_iterations and done < n_steps:
         done += 1
@@ -1178,7 +1273,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             if st[0].initialised == 3:  # the given model does not fit here: the model at z
                 f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                          h_track, p, lim, des_pos, des_vel, centers, zone,
-                                         True, g, h, tm)
+                                         True, g, h, tm, pos, vel, acc, False)
                 st[0].initialised = 1
                 continue
             mu, nu = mu * nu, nu * 2.0
@@ -1221,9 +1316,10 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                 f = f_new
                 status = 2
                 break
+            # (pos, vel, acc hold the samples of zt, now z)
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm)
+                                     g, h, tm, pos, vel, acc, True)
             st[0].initialised = 1
             rho = actual / predicted
             t = 2.0 * rho - 1.0
@@ -1232,7 +1328,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
         elif st[0].initialised == 3:  # rejected on the given model: make the model at z
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm)
+                                     g, h, tm, pos, vel, acc, False)
             st[0].initialised = 1
         else:
             mu, nu = mu * nu, nu * 2.0
@@ -1247,14 +1343,15 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
 
 # Kernel bodies in dependency order (callees first), compiled in this order.
-_KERNELS = ("_maximum", "_minimum", "_clip", "_derivative", "_flat_point", "_protect_in",
-            "_protect",
-            "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
-            "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
-            "_tracking_sums",
+_KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
+            "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
+            "_simulate_kernel", "_segment_kernel", "_yukawa_value_from", "_yukawa_value",
+            "_yukawa_from", "_yukawa", "_limit_pair_value", "_limit_pair", "_wrap",
+            "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_sum",
+            "_limit_values", "_tracking_sums",
             "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
-            "_safety_kernel", "_argmin_kernel", "_samples", "_free_gradient",
+            "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_lm_gradient_hessian", "_lm_kernel")
 
@@ -1385,8 +1482,8 @@ def _warm_planner() -> None:
     k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
     e2 = np.zeros((2, 3))
-    k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[None],
-                        e2[None], e2[None], 1e-9)
+    k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[:, None],
+                        e2[:, None], e2[:, None], 1e-9)
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
                     np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),

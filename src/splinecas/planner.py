@@ -595,6 +595,8 @@ class Planner:
         self._h_track = np.kron(h0, np.eye(3))  # for z flattened row-major (n_free, 3)
         self._h_track_coarse = np.kron(self._tracking_hessian(c.pos_free, c.vel_free), np.eye(3))
         self._coarse_spans = support_spans(c.vel_free, c.acc_free)
+        self._coarse_pos_free_t = np.ascontiguousarray(c.pos_free.T)
+        self._full_spans = np.array(self.grid.solver_spans)  # writable: one kernel signature
 
     def _tracking_hessian(self, pos_free: NDArray[np.float64],
                           vel_free: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1078,7 +1080,7 @@ class Planner:
         if presolve:
             off, maps = self._coarse_offset(p0, ic), self._coarse
             traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
-                                    maps.acc_free, self._coarse_spans)
+                                    maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
                             max_iterations=cfg.max_iterations, deadline=deadline)
@@ -1096,7 +1098,8 @@ class Planner:
         presolved = sum(stage.iterations for stage in stages)
         traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
                                 grid.acc_ic[1:] @ ic, grid.pos_free[1:],
-                                grid.vel_free[1:], grid.acc_free[1:], grid.solver_spans)
+                                grid.vel_free[1:], grid.acc_free[1:], self._full_spans,
+                                self._pos_free_t)
         try:
             budget = cfg.polish_max_iterations if model is not None else cfg.max_iterations
             res = solve(problem, traj, self._h_track, z, max_iterations=budget,

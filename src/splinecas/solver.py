@@ -47,6 +47,8 @@ class AffineTrajectory:
         Maps of the free coefficients.
     spans : ndarray of int, optional
         :func:`splinecas.profile.support_spans` of ``v`` and ``a``, if precomputed.
+    p_t : ndarray, shape (n_free, N), optional
+        ``p.T`` as a C-contiguous array, if precomputed (the planner keeps one per grid).
     """
 
     pos0: NDArray[np.float64]
@@ -56,6 +58,7 @@ class AffineTrajectory:
     v: NDArray[np.float64]
     a: NDArray[np.float64]
     spans: NDArray[np.int64] | None = None  # profile.support_spans(v, a), if precomputed
+    p_t: NDArray[np.float64] | None = None  # p.T, C-contiguous, if precomputed
 
     def sample(self, z: NDArray[np.float64]):
         return self.pos0 + self.p @ z, self.vel0 + self.v @ z, self.acc0 + self.a @ z
@@ -146,8 +149,10 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         st[0]["initialised"] = 2
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    spans = np.array(spans, dtype=np.int64, order="C")  # writable: one kernel signature
-    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), _f64(pf.T), pf,
+    if not (spans.dtype == np.int64 and spans.flags.c_contiguous and spans.flags.writeable):
+        spans = np.array(spans, dtype=np.int64, order="C")  # writable: one kernel signature
+    p_t = _f64(traj.p_t if traj.p_t is not None else pf.T)
+    args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), p_t, pf,
             vf, af, spans, _f64(h_track), problem.params, *problem._arrays)
     max_it = int(max_iterations)
     timed_out = False
