@@ -23,6 +23,7 @@ are computed in one vectorised expression, and indexes its static obstacles with
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -165,11 +166,11 @@ class ObstacleField:
             arr = np.array(values, dtype=float).reshape(len(obs), *((width,) if width else ()))
             arr.setflags(write=False)
             return arr
+        prediction = operator.attrgetter(*_PREDICTION)  # one C call per obstacle
         return cls(stack([o.center_m for o in obs], 3), stack([o.velocity_mps for o in obs], 3),
                    stack([o.radius_m for o in obs], 0), stack([o.appears_s for o in obs], 0),
-                   tuple(o.id for o in obs),
-                   stack([[getattr(o, name) for name in _PREDICTION] for o in obs],
-                         len(_PREDICTION)))
+                   tuple(o.id for o in obs), stack([prediction(o) for o in obs],
+                                                   len(_PREDICTION)))
 
     def __len__(self) -> int:
         return len(self.ids)

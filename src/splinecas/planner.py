@@ -659,7 +659,8 @@ class Planner:
         t_s = real_number("t_s", t_s)
         if not isinstance(reference, Reference):
             raise ValueError(f"reference: expected a Reference, got {type(reference).__name__}")
-        field_ = _as_field(obstacles).known_at(float(t_s))
+        every = _as_field(obstacles)  # (once: a sequence of 2,000 obstacles takes ms)
+        field_ = every.known_at(float(t_s))
         if inputs is None:
             u = self.steady_inputs(x)
         else:
@@ -682,7 +683,7 @@ class Planner:
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
                              f"got {np.asarray(wind_mps).tolist()!r}")
-        requests = _side_requests(sides, _as_field(obstacles).ids)
+        requests = _side_requests(sides, every.ids)
         return self._plan(x, float(t_s), reference, field_, u, previous, wind,
                           sides=requests)
 
