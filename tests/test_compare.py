@@ -49,7 +49,7 @@ class _Hold:
     def __init__(self, command: Command) -> None:
         self.command = command
 
-    def decide(self, t_s, own_state, intruders):
+    def decide(self, t_s, own_state, intruders, wind_mps=None):
         return self.command
 
 

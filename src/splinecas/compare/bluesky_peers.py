@@ -30,7 +30,12 @@ priority rules). No ``bluesky.init`` and no global ``traf``.
 - The protected zone: BlueSky's zone is a cylinder; the splinecas zone of radius ``R`` is a
   sphere, contained in the cylinder ``rpz = R``, ``hpz = R``, which is used.
 - Speeds: ``perf.vmin`` / ``vmax`` are the aircraft's airspeed limits; ``perf.vsmin`` /
-  ``vsmax`` the vertical speeds at the flight-path limits. In calm air ``tas = gs``.
+  ``vsmax`` the vertical speeds at the flight-path limits. In calm air ``tas = gs`` and
+  ``hdg = trk``. In wind, ``gs``, ``trk``, ``gseast``, ``gsnorth`` are the ground velocities
+  (the ownship's from its navigation state, the intruders' as reported), and ``tas`` / ``hdg``
+  their horizontal velocity relative to the air with the ownship's wind estimate (ground
+  minus wind), as BlueSky's own traffic keeps them (``traffic.py``: ground = air + wind);
+  the route command's ``ap.tas`` is likewise the airspeed that flies it.
 - ``ap`` (the autopilot's own targets) is the route-following command at that time.
 - Eby and SSD read ``conf.rpz`` as one number (written when BlueSky's zone was a global
   setting); BlueSky 1.1.1 stores it per aircraft, which makes both fail with more than one
@@ -42,6 +47,18 @@ priority rules). No ``bluesky.init`` and no global ``traf``.
   relative velocity > 0), not in horizontal loss of separation and not "bouncing" (tracks
   within 30 deg and closer than ``rpz * resofach``); as in BlueSky, between conflicts the last
   resolution is held (``resolve`` runs only while some pair is in conflict).
+- When BlueSky is not called: BlueSky's detection projects every pair (ownship and
+  intruders, and intruders among themselves) in straight lines and flags a conflict only if
+  the pair's horizontal closest approach is inside the zone and the pair enters it within
+  the look-ahead, not in the past. A pair is certainly clear when, with a margin of 10 m +
+  1 % of its distance ``d`` (for BlueSky's flat-earth distances), it is outside the zone and
+  (a) cannot close the gap within the look-ahead at its relative speed, or (b) is already
+  past its closest approach, or (c) its straight-line closest approach
+  (:func:`~splinecas.compare.methods.closest_approach_linear`) is outside the zone. When
+  every pair is clear BlueSky's detection would return no conflict, so the decision is the
+  one it gives without conflicts (resume or hold, below) without calling it (``prefilter``;
+  a test checks the bound against BlueSky's ``detect`` itself, and that runs with and
+  without it are the same). BlueSky still decides every possible conflict.
 - What is flown: the resolution's track, ground speed and vertical speed / altitude
   (``newtrack, newgs, newvs, alt``) as a :class:`~splinecas.compare.methods.Command`; the
   autopilot of :mod:`splinecas.compare.loop` flies it.
@@ -170,6 +187,9 @@ class BlueSkyResolution:
     margin : float
         BlueSky's resolution margin ``resofach`` (and ``resofacv``): the zone is resolved to
         ``margin * rpz`` (1.05, BlueSky's ``default.cfg``).
+    prefilter : bool
+        Skip BlueSky's detection when no pair can enter a zone within the look-ahead
+        (module notes; the same decisions, faster).
     """
 
     method: str
@@ -178,6 +198,7 @@ class BlueSkyResolution:
     route: Any = None
     name: str = ""
     margin: float = 1.05
+    prefilter: bool = True
     _cls: Any = field(default=None, init=False, repr=False)
     _detect: Any = field(default=None, init=False, repr=False)
     _pairs: set[str] = field(default_factory=set, init=False, repr=False)
@@ -194,8 +215,21 @@ class BlueSkyResolution:
 
     # ---------------------------------------------------------------------------------------
     def traffic(self, t_s: float, own_state: NDArray[np.float64],
-                intruders: Sequence[Observation]) -> SimpleNamespace:
-        """The BlueSky traffic object of this decision (ownship first), SI units and degrees."""
+                intruders: Sequence[Observation],
+                wind_mps: NDArray[np.float64] | None = None) -> SimpleNamespace:
+        """The BlueSky traffic object of this decision (ownship first), SI units and degrees.
+
+        Parameters
+        ----------
+        t_s : float
+            Time, s.
+        own_state : ndarray, shape (6,)
+            The ownship's navigation state (ground-relative angles and speed).
+        intruders : sequence of Observation
+            What the ownship is told.
+        wind_mps : ndarray, shape (3,), optional
+            The ownship's wind estimate, m/s (None: calm air).
+        """
         n = 1 + len(intruders)
         pos = np.empty((n, 3))
         vel = np.empty((n, 3))
@@ -209,18 +243,27 @@ class BlueSkyResolution:
         lim = self.aircraft.limits
         vs_max = lim.speed_mps[1] * math.sin(lim.flight_path_rad[1])
         vs_min = lim.speed_mps[1] * math.sin(lim.flight_path_rad[0])
-        ap_trk, ap_tas, ap_vs, sel = trk.copy(), gs.copy(), vel[:, 2].copy(), pos[:, 2].copy()
+        tas, hdg = gs.copy(), trk.copy()
+        wind = None if wind_mps is None else np.asarray(wind_mps, dtype=float)
+        if wind is not None:
+            air = vel[:, :2] - wind[None, :2]
+            tas = np.hypot(air[:, 0], air[:, 1])
+            hdg = np.degrees(np.arctan2(air[:, 0], air[:, 1])) % 360.0
+        ap_trk, ap_tas, ap_vs, sel = trk.copy(), tas.copy(), vel[:, 2].copy(), pos[:, 2].copy()
         if self.route is not None:
             cmd = self.route(t_s, own_state)
             ap_trk[0] = (90.0 - math.degrees(cmd.heading_rad)) % 360.0
             ap_tas[0] = cmd.speed_mps
+            if wind is not None:
+                ap_tas[0] = math.hypot(cmd.speed_mps * math.cos(cmd.heading_rad) - wind[0],
+                                       cmd.speed_mps * math.sin(cmd.heading_rad) - wind[1])
             ap_vs[0] = cmd.vertical_speed_mps
             if cmd.altitude_m is not None:
                 sel[0] = cmd.altitude_m
         return SimpleNamespace(
             ntraf=n, id=[_OWN, *(ob.id for ob in intruders)],
             lat=np.degrees(pos[:, 1] / EARTH_RADIUS_M), lon=np.degrees(pos[:, 0] / EARTH_RADIUS_M),
-            alt=pos[:, 2].copy(), trk=trk, hdg=trk.copy(), gs=gs, tas=gs.copy(),
+            alt=pos[:, 2].copy(), trk=trk, hdg=hdg, gs=gs, tas=tas,
             gseast=vel[:, 0].copy(), gsnorth=vel[:, 1].copy(), vs=vel[:, 2].copy(),
             selalt=sel, position_m=pos,
             perf=SimpleNamespace(vmin=np.full(n, lim.speed_mps[0]),
@@ -255,6 +298,45 @@ class BlueSkyResolution:
         level = alt0 if abs(alt0) < 1e4 else None          # Eby's +-1e5: no level-off
         return Command(math.radians(90.0 - trk0), gs0, vs0, level)
 
+    def clear_of_conflicts(self, own_state: NDArray[np.float64],
+                           intruders: Sequence[Observation]) -> bool:
+        """True when no pair of aircraft (ownship and intruders, all pairs) can enter a zone
+        within the look-ahead, whatever BlueSky's straight projections (module notes): then
+        BlueSky's detection finds no conflict and no loss of separation.
+
+        Parameters
+        ----------
+        own_state : ndarray, shape (6,)
+            The ownship's navigation state.
+        intruders : sequence of Observation
+            What the ownship is told.
+        """
+        n = 1 + len(intruders)
+        pos = np.empty((n, 2))
+        vel = np.empty((n, 2))
+        radius = np.empty(n)
+        pos[0] = own_state[:2]
+        vel[0] = own_velocity(own_state)[:2]
+        radius[0] = max((ob.radius_m for ob in intruders), default=0.0)
+        for j, ob in enumerate(intruders, start=1):
+            pos[j] = ob.position_m[:2]
+            vel[j] = ob.velocity_mps[:2]
+            radius[j] = ob.radius_m
+        i, j = np.triu_indices(n, 1)
+        rel = pos[j] - pos[i]
+        w = vel[j] - vel[i]
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        speed = np.hypot(w[:, 0], w[:, 1])
+        zone = np.maximum(radius[i], radius[j]) + 10.0 + 0.01 * d
+        closing = -np.einsum("ij,ij->i", rel, w)           # d * (rate of closing)
+        out_of_reach = d - zone > speed * float(self.lookahead_s)
+        receding = closing <= 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tcpa = np.where(speed > 0.0, closing / np.maximum(speed * speed, 1e-300), 0.0)
+        miss = np.hypot(rel[:, 0] + w[:, 0] * tcpa, rel[:, 1] + w[:, 1] * tcpa)
+        wide = miss > zone
+        return bool(np.all((d > zone) & (out_of_reach | receding | wide)))
+
     def _still_active(self, traf: SimpleNamespace, radius: NDArray[np.float64]) -> bool:
         """BlueSky's resumenav rule for the ownship's resolved pairs (see the module notes)."""
         active = False
@@ -279,16 +361,23 @@ class BlueSkyResolution:
         return active
 
     def decide(self, t_s: float, own_state: NDArray[np.float64],
-               intruders: Sequence[Observation]) -> Command | None:
-        """Detect with BlueSky, resolve with BlueSky while in conflict, resume as BlueSky does."""
-        traf = self.traffic(t_s, own_state, intruders)
-        radius = np.array([max((ob.radius_m for ob in intruders), default=0.0),
-                           *(ob.radius_m for ob in intruders)])
+               intruders: Sequence[Observation],
+               wind_mps: NDArray[np.float64] | None = None) -> Command | None:
+        """Detect with BlueSky, resolve with BlueSky while in conflict, resume as BlueSky does.
+
+        ``own_state`` is the ownship's navigation state, ``wind_mps`` its wind estimate (3,),
+        m/s, or None in calm air; the command is BlueSky's track, ground speed and vertical
+        speed (or level-off altitude)."""
         if len(intruders) == 0:
             self._pairs.clear()
             return None
-        conf = self.detect(traf, radius)
-        if conf.confpairs:
+        skip = self.prefilter and self.clear_of_conflicts(own_state, intruders)
+        if skip and not self._pairs:
+            return None
+        traf = self.traffic(t_s, own_state, intruders, wind_mps)
+        radius = np.array([max((ob.radius_m for ob in intruders), default=0.0),
+                           *(ob.radius_m for ob in intruders)])
+        if not skip and (conf := self.detect(traf, radius)).confpairs:
             self._last = self.resolve(traf, conf)
             self._pairs.update(b for a, b in conf.confpairs if a == _OWN)
         if not self._pairs or not self._still_active(traf, radius):

@@ -83,6 +83,13 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--surveillance", choices=("exact", "adsb", "radar"), default=None,
                    help="what the ownship is told of the generated intruders (default exact; "
                         "adsb: 1 s reports, 15 m, 1.5 m/s, 0.5 s latency; radar: 50 m, 4 m/s)")
+    p.add_argument("--wind-speed-mps", type=_positive_float, default=None, metavar="W",
+                   help="generated encounters fly in a steady wind of W m/s from any direction "
+                        "(known to every method; default calm)")
+    p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                   default=None,
+                   help="Dryden turbulence in the generated encounters (not known to any "
+                        "method; default none)")
     p.add_argument("--decision-s", type=_positive_float, default=1.0, metavar="T",
                    help="peers' decision period, s (default 1, BlueSky's ASAS period)")
     p.add_argument("--lookahead-s", type=_positive_float, default=60.0, metavar="T",
@@ -173,6 +180,10 @@ def run(args: argparse.Namespace) -> int:
             changes["turn_rate_deg_s"] = (args.turn_rate_deg_s, args.turn_rate_deg_s)
         if args.surveillance is not None:
             changes["surveillance"] = args.surveillance
+        if args.wind_speed_mps is not None:
+            changes["wind_speed_mps"] = (args.wind_speed_mps, args.wind_speed_mps)
+        if args.turbulence is not None:
+            changes["turbulence"] = args.turbulence
         spec = CompareSpec(methods=tuple(args.methods), n=200 if args.n is None else args.n,
                            seed=args.seed, config=compare_config(**changes),
                            scenario_paths=paths, decision_s=args.decision_s,

@@ -30,9 +30,44 @@ overspeed the aircraft. The turn rate is capped at the bank limit's level
 turn rate ``g tan(phi_max) / V`` before the inversion, so a saturated turn flies the bank limit
 at the right load factor.
 
-The truth (the intruders' motion) comes from the scenario's ``obstacle_motions()``; the peers
-fly calm air (a scenario with a ``wind`` section or ``traffic`` is refused, with a clear
-error, rather than flown wrongly).
+The truth (the intruders' motion) comes from the scenario's ``obstacle_motions()``.
+
+Wind
+----
+A scenario's ``wind`` moves the flown aircraft exactly as :func:`splinecas.simulation.simulate`
+moves the ownship: one :class:`splinecas.world.wind.WindField` per encounter, built and seeded
+as the simulation builds the ownship's (its initial altitude and airspeed, the output step,
+``default_rng([wind.seed, 0])``), so the peers meet the same steady wind and the same Dryden
+gust series; the wind of each step is held over it and added to the position rates of the
+RK4 step (:func:`splinecas.aircraft.rk4_step`). The gusts' frame turns with the flown course
+over the ground in the steady wind (the simulation turns it with the planned course, which is
+the same line while the aircraft follows its plan).
+
+The autopilot works as a real one (and as BlueSky's ``aporasas`` wind correction) does:
+
+- what the method is told about the ownship is its navigation state: position, and the
+  ground velocity that satellite navigation measures (air velocity plus the true wind), as
+  ``[x, y, z, flight path over the ground, track, ground speed]``;
+- a :class:`Command` is a ground track, ground speed and vertical speed (BlueSky's resolutions
+  are: ``newtrack``, ``newgs``), and so is the route guidance;
+- every step the autopilot turns the commanded ground velocity into an air heading and an
+  airspeed with its wind estimate (the first-order low-pass of the measured wind that
+  :class:`splinecas.simulation.WindEstimate` is, with the same time constant
+  ``TrackingGains.wind_estimate_s``, starting from the known steady wind): the crab angle
+  for the steady wind; the gusts, not in the estimate, push the aircraft off its track and the
+  route guidance (or the method) brings it back; the airspeed command is kept within the
+  aircraft's speed limits;
+- heading, airspeed and flight path are then held relative to the air, through the flatness
+  map on the air velocity (the rates of ``gamma, chi, V`` are air-relative: the wind only moves
+  the position).
+
+In calm air all of this is the identity: the runs are bit for bit those of the calm loop.
+
+Equipped traffic (a ``traffic`` section) is refused with a clear error: those aircraft fly
+splinecas's planner themselves and react to the ownship, so flying them would need
+:func:`~splinecas.simulation.simulate`'s closed loop for every traffic aircraft inside the
+peer loop, and the encounter would become a mixed-equipage study (a peer against splinecas),
+not the comparison on the same intruders this loop is for.
 
 The loop flies many encounters at once (the aircraft state is a batch (B, 6) for RK4 and the
 autopilot); only the methods' decisions are called one encounter at a time.
@@ -59,7 +94,8 @@ if TYPE_CHECKING:
     from ..scenario import Scenario
     from ..simulation import SimulationResult
 
-__all__ = ["Autopilot", "PeerRun", "RouteGuidance", "WorldObserver", "fly_batch"]
+__all__ = ["Autopilot", "PeerRun", "RouteGuidance", "SharedObserver", "WorldObserver",
+           "fly_batch", "navigation_state"]
 
 
 class WorldObserver:
@@ -118,6 +154,51 @@ class WorldObserver:
         return out
 
 
+    @property
+    def depends_on_ownship(self) -> bool:
+        """Whether what is told depends on where the ownship flies (a finite surveillance
+        range); otherwise every method flying this encounter is told the same thing."""
+        return self.settings is not None and math.isfinite(self.settings.range_m)
+
+
+class SharedObserver:
+    """One :class:`WorldObserver` for several methods flying the same encounter in lock-step.
+
+    The reports and tracks of an encounter do not depend on the method when the surveillance
+    has no range limit (:attr:`WorldObserver.depends_on_ownship` False): the observations of a
+    decision time are computed once and handed to every method (the same objects; methods do
+    not change them). Call :meth:`view` once per method.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter.
+
+    Raises
+    ------
+    ValueError
+        When the observations depend on the ownship (a finite surveillance range).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.observer = WorldObserver(scenario)
+        if self.observer.depends_on_ownship:
+            raise ValueError("scenario: a surveillance range limit makes what is told depend "
+                             "on the ownship's flight; expected one WorldObserver per method")
+        self._t: float | None = None
+        self._told: list[Observation] = []
+
+    def __call__(self, t_s: float, own_state: NDArray[np.float64]) -> list[Observation]:
+        """The observations at ``t_s`` (computed at the first call for that time)."""
+        if self._t is None or t_s != self._t:
+            if self._t is not None and t_s < self._t:
+                raise ValueError(f"t_s: expected times in increasing order, got {t_s!r} "
+                                 f"after {self._t!r}")
+            self._told = self.observer(t_s, own_state)
+            self._t = t_s
+        return self._told
+
+
 @dataclass(frozen=True)
 class RouteGuidance:
     """Fly the route: aim at the reference ``lookahead_s`` ahead in time.
@@ -172,27 +253,56 @@ class Autopilot:
         inset_fraction=0.02, time_constant_s=2.0, heading_change_rad=math.inf))
 
     def inputs(self, aircraft: AircraftParams, state: NDArray[np.float64],
-               command: NDArray[np.float64], previous: NDArray[np.float64]
-               ) -> NDArray[np.float64]:
+               command: NDArray[np.float64], previous: NDArray[np.float64],
+               wind_mps: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Inputs ``[phi, T, n]`` (B, 3) that hold ``command`` (B, 4) from ``state`` (B, 6).
 
-        ``command`` rows are ``[heading_rad, speed_mps, vertical_speed_mps, altitude_m]`` with
-        ``altitude_m`` NaN for none; ``previous`` (B, 3) replaces non-finite values.
+        Parameters
+        ----------
+        aircraft : AircraftParams
+            The aircraft.
+        state : ndarray, shape (B, 6)
+            The aircraft states ``[x, y, z, gamma, chi, V]`` (air-relative angles and speed).
+        command : ndarray, shape (B, 4)
+            Rows ``[track_rad, ground_speed_mps, vertical_speed_mps, altitude_m]``
+            (``altitude_m`` NaN for none): the ground velocity to hold (module notes).
+        previous : ndarray, shape (B, 3)
+            The previous inputs; they replace non-finite values.
+        wind_mps : ndarray, shape (B, 3), optional
+            The autopilot's wind estimate, m/s. None, or a row of NaN: calm air, where the
+            ground velocity is the air velocity (the command is held as it is).
+
+        Returns
+        -------
+        ndarray, shape (B, 3)
         """
         g = aircraft.gravity_mps2
         lim = aircraft.limits
         gamma, chi, v = state[:, 3], state[:, 4], state[:, 5]
-        err = np.angle(np.exp(1j * (command[:, 0] - chi)))
+        heading_c, speed_c = command[:, 0], command[:, 1]
+        windy = None
+        if wind_mps is not None:        # the wind triangle: ground velocity -> air velocity
+            w = np.asarray(wind_mps, dtype=float)
+            windy = np.all(np.isfinite(w), axis=1)
+            w = np.where(windy[:, None], w, 0.0)
+            air_x = speed_c * np.cos(heading_c) - w[:, 0]
+            air_y = speed_c * np.sin(heading_c) - w[:, 1]
+            heading_c = np.where(windy, np.arctan2(air_y, air_x), heading_c)
+            speed_c = np.where(windy, np.clip(np.hypot(air_x, air_y), *lim.speed_mps),
+                               speed_c)
+        err = np.angle(np.exp(1j * (heading_c - chi)))
         bank_max = min(-lim.bank_rad[0], lim.bank_rad[1])
         rate_max = g * math.tan(bank_max) / v
         chi_dot = np.clip(err / self.heading_time_constant_s, -rate_max, rate_max)
-        v_dot = (command[:, 1] - v) / self.speed_time_constant_s
+        v_dot = (speed_c - v) / self.speed_time_constant_s
         alt = command[:, 3]
         level = np.isfinite(alt)
         vs_lim = np.maximum(np.abs(command[:, 2]), self.level_rate_mps)
         vs_level = np.clip((np.where(level, alt, 0.0) - state[:, 2])
                            / self.altitude_time_constant_s, -vs_lim, vs_lim)
         vs = np.where(level, vs_level, command[:, 2])
+        if windy is not None:           # climb rate through the air (0 in calm rows)
+            vs = vs - w[:, 2]
         s_lo, s_hi = math.sin(lim.flight_path_rad[0]), math.sin(lim.flight_path_rad[1])
         gamma_c = np.arcsin(np.clip(vs / v, s_lo, s_hi))
         gamma_dot = (gamma_c - gamma) / self.flight_path_time_constant_s
@@ -235,6 +345,8 @@ class PeerRun:
         Wall time of each decision (the method's ``decide``), ms.
     resolving : ndarray of bool, shape (D,)
         Whether the method returned a resolution (not the route) at each decision.
+    wind_mps : ndarray, shape (N, 3), optional
+        The true wind at the aircraft on each step ``[t_k, t_k+1)``, m/s (default: calm).
     """
 
     scenario: Scenario
@@ -244,17 +356,115 @@ class PeerRun:
     inputs: NDArray[np.float64]
     decision_ms: NDArray[np.float64]
     resolving: NDArray[np.bool_]
+    wind_mps: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        if self.wind_mps is None:
+            object.__setattr__(self, "wind_mps", np.zeros((np.size(self.t_s), 3)))
 
     def as_result(self) -> SimulationResult:
         """The run as a :class:`splinecas.simulation.SimulationResult` (no replans)."""
         from ..simulation import SimulationResult
 
-        return SimulationResult(self.scenario, self.t_s, self.state, self.inputs)
+        return SimulationResult(self.scenario, self.t_s, self.state, self.inputs,
+                                wind_mps=self.wind_mps)
 
 
 def _command_row(cmd: Command) -> tuple[float, float, float, float]:
     return (cmd.heading_rad, cmd.speed_mps, cmd.vertical_speed_mps,
             math.nan if cmd.altitude_m is None else cmd.altitude_m)
+
+
+class _BatchWind:
+    """The wind of a batch of encounters, step by step (module notes, *Wind*).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The encounters (their ``wind`` sections; None: calm).
+    n_steps : ndarray of int, shape (B,)
+        Output steps of each encounter.
+    step_s : float
+        Output step, s.
+    estimate_time_constant_s : float
+        Time constant of the autopilot's wind estimate, s.
+    """
+
+    def __init__(self, scenarios: Sequence[Scenario], n_steps: NDArray[np.int_], step_s: float,
+                 estimate_time_constant_s: float) -> None:
+        from ..world.wind import WindField
+
+        b = len(scenarios)
+        n_max = int(np.max(n_steps))
+        self.steady = np.zeros((b, 3))
+        self.gusts = np.zeros((b, n_max + 1, 3))   # body frame (along, lateral, vertical)
+        self.windy = np.zeros(b, dtype=bool)
+        for i, sc in enumerate(scenarios):
+            settings = getattr(sc, "wind", None)
+            if settings is None:
+                continue
+            x0 = sc.ownship.state()
+            # as simulate() builds the ownship's wind (aircraft index 0)
+            field_ = WindField(settings, float(x0[2]), float(x0[5]), step_s,
+                               int(n_steps[i]) + 1,
+                               np.random.default_rng([settings.seed, 0]))
+            self.steady[i] = field_.steady_mps
+            self.gusts[i, :field_.gusts_body_mps.shape[0]] = field_.gusts_body_mps
+            self.windy[i] = not field_.calm
+        self.any = bool(self.windy.any())
+        self.estimate = self.steady.copy()        # the known steady wind to start with
+        self._gain = -math.expm1(-step_s / estimate_time_constant_s)
+
+    def at(self, k: int, state: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The true wind of step ``k`` at each aircraft, m/s, shape (B, 3): the steady wind
+        plus the gusts turned to the course over the ground in the steady wind."""
+        cg = np.cos(state[:, 3])
+        course = np.arctan2(state[:, 5] * cg * np.sin(state[:, 4]) + self.steady[:, 1],
+                            state[:, 5] * cg * np.cos(state[:, 4]) + self.steady[:, 0])
+        g = self.gusts[:, k]
+        c, s = np.cos(course), np.sin(course)
+        return self.steady + np.column_stack([g[:, 0] * c - g[:, 1] * s,
+                                              g[:, 0] * s + g[:, 1] * c, g[:, 2]])
+
+    def measure(self, wind: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Update the wind estimates with one step's measured wind (B, 3); the estimates."""
+        self.estimate = self.estimate + self._gain * (wind - self.estimate)
+        return self.estimate
+
+
+def navigation_state(state: NDArray[np.float64], wind_mps: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+    """What satellite navigation tells of an aircraft: position and ground velocity.
+
+    Parameters
+    ----------
+    state : ndarray, shape (..., 6)
+        Aircraft states ``[x, y, z, gamma, chi, V]`` (air-relative angles and speed).
+    wind_mps : ndarray, shape (..., 3)
+        The wind at the aircraft, m/s.
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+        ``[x, y, z, flight path over the ground (rad), track (rad), ground speed (m/s)]``.
+    """
+    x = np.asarray(state, dtype=float)
+    cg = np.cos(x[..., 3])
+    v = np.stack([x[..., 5] * cg * np.cos(x[..., 4]), x[..., 5] * cg * np.sin(x[..., 4]),
+                  x[..., 5] * np.sin(x[..., 3])], axis=-1) + wind_mps
+    speed = np.linalg.norm(v, axis=-1)
+    out = x.copy()
+    out[..., 3] = np.arcsin(np.clip(v[..., 2] / np.maximum(speed, 1e-12), -1.0, 1.0))
+    out[..., 4] = np.arctan2(v[..., 1], v[..., 0])
+    out[..., 5] = speed
+    return out
+
+
+def _decide(method: AvoidanceMethod, t: float, own: NDArray[np.float64],
+            told: Sequence[Observation], wind: NDArray[np.float64] | None) -> Command | None:
+    if wind is None:
+        return method.decide(t, own, told)
+    return method.decide(t, own, told, wind_mps=wind)
 
 
 def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod], *,
@@ -269,8 +479,11 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
     ----------
     scenarios : sequence of Scenario
         The encounters; they must share the aircraft and the output step (``planner.step_s``).
+        A ``wind`` section is flown (module notes); a ``traffic`` section is refused.
     methods : sequence of AvoidanceMethod
-        One method instance per scenario (methods may keep state between decisions).
+        One method instance per scenario (methods may keep state between decisions). In a
+        windy encounter ``decide`` is also given ``wind_mps=``, the autopilot's wind
+        estimate (3,), m/s.
     decision_s : float, optional
         Period of the methods' decisions, s (a whole number of output steps).
     observers : sequence of callable, optional
@@ -285,7 +498,14 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
     -------
     list of PeerRun
         In the order of ``scenarios``.
+
+    Raises
+    ------
+    ValueError
+        On mismatched arguments, or a scenario with a ``traffic`` section (module notes).
     """
+    from ..simulation import TrackingGains
+
     if len(scenarios) != len(methods):
         raise ValueError(f"methods: expected one per scenario ({len(scenarios)}), "
                          f"got {len(methods)}")
@@ -297,9 +517,10 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
         if sc.aircraft != aircraft or sc.planner.step_s != step:
             raise ValueError(f"scenarios[{i}]: expected the same aircraft and planner.step_s "
                              f"as scenarios[0]")
-        if getattr(sc, "wind", None) is not None or getattr(sc, "traffic", ()):
-            raise ValueError(f"scenarios[{i}]: the peer loop flies calm air without equipped "
-                             f"traffic; expected no wind and no traffic sections")
+        if getattr(sc, "traffic", ()):
+            raise ValueError(f"scenarios[{i}]: the peer loop flies the ownship against "
+                             f"intruders that do not react; expected no traffic section (its "
+                             f"aircraft fly splinecas's planner themselves)")
     if observers is None:
         observers = [WorldObserver(sc) for sc in scenarios]
     elif len(observers) != len(scenarios):
@@ -314,36 +535,48 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
     n_steps = np.array([round(sc.duration_s / step) for sc in scenarios])
     n_max = int(n_steps.max())
     b = len(scenarios)
+    wind = _BatchWind(scenarios, n_steps, step, TrackingGains().wind_estimate_s)
     x = np.stack([sc.ownship.state() for sc in scenarios]).astype(float)
     states = np.empty((n_max + 1, b, 6))
     inputs = np.empty((n_max + 1, b, 3))
+    winds = np.zeros((n_max + 1, b, 3))
     commands = np.empty((b, 4))
     u = np.zeros((b, 3))
     decisions: list[list[float]] = [[] for _ in range(b)]
     resolving: list[list[bool]] = [[] for _ in range(b)]
+    w_k = np.zeros((b, 3))
     for k in range(n_max + 1):
         t = k * step
+        nav = x
+        if wind.any:
+            w_k = wind.at(k, x)
+            winds[k] = w_k
+            estimate = wind.measure(w_k)
+            nav = np.where(wind.windy[:, None], navigation_state(x, w_k), x)
         if k % every == 0:
             for i in range(b):
                 if k > n_steps[i]:
                     continue
                 sc = scenarios[i]
-                told = observers[i](t, x[i])
+                told = observers[i](t, nav[i])
+                told_wind = estimate[i].copy() if wind.windy[i] else None
                 start = time.perf_counter()
-                cmd = methods[i].decide(t, x[i], told)
+                cmd = _decide(methods[i], t, nav[i], told, told_wind)
                 decisions[i].append((time.perf_counter() - start) * 1e3)
                 resolving[i].append(cmd is not None)
                 commands[i] = _command_row(cmd if cmd is not None
-                                           else guidance.command(sc, t, x[i]))
-        u = autopilot.inputs(aircraft, x, commands, u)
+                                           else guidance.command(sc, t, nav[i]))
+        u = autopilot.inputs(aircraft, x, commands, u,
+                             np.where(wind.windy[:, None], estimate, np.nan)
+                             if wind.any else None)
         states[k] = x
         inputs[k] = u
         if k < n_max:
-            x = rk4_step(aircraft, x, u, step)
+            x = rk4_step(aircraft, x, u, step, wind_mps=w_k if wind.any else None)
     out = []
     for i, sc in enumerate(scenarios):
         n = int(n_steps[i]) + 1
         out.append(PeerRun(sc, methods[i].name, np.arange(n) * step, states[:n, i].copy(),
                            inputs[:n, i].copy(), np.asarray(decisions[i]),
-                           np.asarray(resolving[i], dtype=bool)))
+                           np.asarray(resolving[i], dtype=bool), winds[:n, i].copy()))
     return out

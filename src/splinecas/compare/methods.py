@@ -1,9 +1,11 @@
 """What an avoidance method sees and says, and the simple methods: none and the geometric floor.
 
 A method of the peer loop (:mod:`splinecas.compare.loop`) is called every ``decision_s`` with
-the ownship's state and what it has been told about the intruders, and returns a
-:class:`Command` (a heading, speed and vertical speed to hold) or ``None`` (no resolution: fly
-the route). The loop's autopilot turns the command into bank, thrust and load factor.
+the ownship's navigation state (position and ground velocity as ``[x, y, z, flight path over
+the ground, track, ground speed]``; in calm air the aircraft state itself) and what it has been
+told about the intruders, and returns a :class:`Command` (a track, ground speed and vertical
+speed to hold) or ``None`` (no resolution: fly the route). The loop's autopilot turns the
+command into bank, thrust and load factor, correcting for the wind it estimates.
 
 Frame: ``x, y, z`` in m with ``z`` up; heading ``chi`` from +x towards +y, so +y is on the
 *left* of an aircraft heading +x and a right turn makes ``chi`` decrease (negative bank).
@@ -58,9 +60,9 @@ class Command:
     Parameters
     ----------
     heading_rad : float
-        Heading (track) to hold, rad, from +x towards +y.
+        Track (course over the ground) to hold, rad, from +x towards +y.
     speed_mps : float
-        Speed to hold, m/s.
+        Ground speed to hold, m/s.
     vertical_speed_mps : float
         Vertical speed to hold, m/s (positive up).
     altitude_m : float or None
@@ -76,21 +78,24 @@ class Command:
 class AvoidanceMethod(Protocol):
     """The interface of a peer: one instance per encounter (it may keep state).
 
-    ``decide(t_s, own_state, intruders)`` receives the time (s), the ownship state
-    ``[x, y, z, gamma, chi, V]`` (m, rad, m/s) and a sequence of :class:`Observation`; it
-    returns a :class:`Command`, or ``None`` to fly the route.
+    ``decide(t_s, own_state, intruders, wind_mps=None)`` receives the time (s), the ownship's
+    navigation state ``[x, y, z, gamma, chi, V]`` (m, rad, m/s; ground-relative angles and
+    speed), a sequence of :class:`Observation` and, in wind, the ownship's wind estimate (3,),
+    m/s (None in calm air); it returns a :class:`Command`, or ``None`` to fly the route.
     """
 
     name: str
 
     def decide(self, t_s: float, own_state: NDArray[np.float64],
-               intruders: Sequence[Observation]) -> Command | None:
+               intruders: Sequence[Observation],
+               wind_mps: NDArray[np.float64] | None = None) -> Command | None:
         """The command to hold until the next decision (None: follow the route)."""
         ...
 
 
 def own_velocity(state: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Earth-axis velocity (3,) of a state ``[x, y, z, gamma, chi, V]``, m/s (calm air)."""
+    """Earth-axis velocity (3,) of a state ``[x, y, z, gamma, chi, V]``, m/s (the ground
+    velocity of a navigation state; the air velocity of an aircraft state)."""
     g, c, v = float(state[3]), float(state[4]), float(state[5])
     return np.array([v * math.cos(g) * math.cos(c), v * math.cos(g) * math.sin(c),
                      v * math.sin(g)])
@@ -125,7 +130,8 @@ class NoAvoidance:
     name = "none"
 
     def decide(self, t_s: float, own_state: NDArray[np.float64],
-               intruders: Sequence[Observation]) -> Command | None:
+               intruders: Sequence[Observation],
+               wind_mps: NDArray[np.float64] | None = None) -> Command | None:
         """Always None (fly the route)."""
         return None
 
@@ -161,8 +167,10 @@ class GeometricAvoidance:
     _threats: set[str] = field(default_factory=set, init=False, repr=False)
 
     def decide(self, t_s: float, own_state: NDArray[np.float64],
-               intruders: Sequence[Observation]) -> Command | None:
-        """Turn right while in conflict, hold until past closest approach, then the route."""
+               intruders: Sequence[Observation],
+               wind_mps: NDArray[np.float64] | None = None) -> Command | None:
+        """Turn right while in conflict, hold until past closest approach, then the route
+        (the geometry is over the ground: ``wind_mps`` is not needed)."""
         v_own = own_velocity(own_state)
         chi, speed = float(own_state[4]), float(own_state[5])
         in_conflict = False

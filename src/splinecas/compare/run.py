@@ -23,7 +23,9 @@ manoeuvres and recorded tracks included), as the campaigns do
 ``min_distance_m``                 smallest distance to an obstacle's centre;
 ``unequipped_min_distance_m``      the same for the ``none`` track (the *unavoided miss*);
 ``max_deviation_m``                largest distance from the route (``max_cross_track_m``);
-``extra_distance_m``               distance flown minus the reference's over the same time;
+``extra_distance_m``               distance flown over the ground minus the reference's over
+                                   the same time (in wind: the integral of the ground speed,
+                                   air velocity plus wind);
 ``return_s``                       time from the last unequipped closest approach until the
                                    aircraft is back within :data:`RETURN_TOLERANCE_M` of the
                                    route for good (0 if it never left or was back before;
@@ -172,7 +174,7 @@ def _return_time(t: np.ndarray, cross: np.ndarray, t_cpa: float) -> float | None
 
 
 def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.ndarray,
-                  replans: tuple = ()) -> dict[str, Any]:
+                  replans: tuple = (), wind_mps: np.ndarray | None = None) -> dict[str, Any]:
     """Separation and route measures of one flown track (see the module notes).
 
     Parameters
@@ -187,6 +189,9 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
         Inputs ``[phi, T, n]``.
     replans : tuple of ReplanRecord, optional
         splinecas's replans (their solve times are the decisions).
+    wind_mps : ndarray, shape (N, 3), optional
+        The wind at the aircraft on each step, m/s (None: calm; ``state`` then holds the
+        ground velocity).
 
     Returns
     -------
@@ -201,6 +206,12 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
     ref_track = scenario.reference.sample(t)[0]
     unequipped = separation_metrics(t, ref_track, truth)
     path = compute_metrics(SimulationResult(scenario, t, state, inputs, tuple(replans)))["path"]
+    if wind_mps is not None:
+        # metrics' extra distance integrates the airspeed; the route is a ground path
+        flown = SimulationResult(scenario, t, state, inputs, wind_mps=np.asarray(wind_mps))
+        ground = np.linalg.norm(flown.velocity_mps, axis=1)
+        path["extra_distance_m"] = (float(np.sum(0.5 * (ground[1:] + ground[:-1]) * np.diff(t)))
+                                    - float(scenario.reference.speed_mps) * float(t[-1] - t[0]))
     cross = np.asarray(scenario.reference.cross_track_m(p), dtype=float)
     t_cpa = _last_cpa_s(t, ref_track, truth)
     return {"los": sep["los"], "nmac": sep["nmac"], "min_distance_m": sep["min_distance_m"],
@@ -299,15 +310,17 @@ def _error_row(method: str, index: int, ident: str, exc: BaseException) -> dict[
             "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}{where}"}
 
 
-def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: EncounterConfig,
-                   spec_values: Mapping[str, float]) -> list[dict[str, Any]]:
-    """Fly ``items`` with ``method``; one row per encounter (never raises: an encounter that
+def evaluate_chunk(method: str | tuple[str, ...], items: Sequence[Any], seed: int,
+                   config: EncounterConfig, spec_values: Mapping[str, float]
+                   ) -> list[dict[str, Any]]:
+    """Fly ``items`` with ``method``; one row per method and encounter (an encounter that
     fails is a row whose ``error`` says why).
 
     Parameters
     ----------
-    method : str
-        A name of :data:`ALL_METHODS`.
+    method : str or tuple of str
+        A name of :data:`ALL_METHODS`, or several of :data:`PEER_METHODS`, flown together
+        in one batch of the peer loop and sharing each encounter's observations.
     items : sequence
         Encounter indices of the generated set, or ``(index, path)`` pairs of scenario files.
     seed : int
@@ -322,8 +335,6 @@ def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: Encount
     -------
     list of dict
     """
-    import warnings
-
     rows: list[dict[str, Any]] = []
     encounters = []
     for item in items:
@@ -331,42 +342,16 @@ def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: Encount
             encounters.append(_encounter(item, seed, config))
         except Exception as exc:
             index = item[0] if isinstance(item, tuple) else int(item)
-            rows.append(_error_row(method, index, f"enc-{index:06d}", exc))
+            rows.extend(_error_row(m, index, f"enc-{index:06d}", exc)
+                        for m in (method if isinstance(method, tuple) else (method,)))
     base = {"method": method, "error": ""}
-    if method in PEER_METHODS:
-        from .loop import fly_batch
-
-        groups: dict[Any, list[tuple[int, str, str, Any]]] = {}
-        for enc in encounters:
-            groups.setdefault((enc[3].aircraft, enc[3].planner.step_s), []).append(enc)
-        for group in groups.values():
-            start = time.perf_counter()
-            try:
-                with warnings.catch_warnings(), np.errstate(all="ignore"):
-                    warnings.simplefilter("ignore", RuntimeWarning)
-                    runs = fly_batch([e[3] for e in group],
-                                     [_peer(method, e[3], spec_values) for e in group],
-                                     decision_s=spec_values["decision_s"])
-            except Exception as exc:          # one bad scenario: fly the group one by one
-                if len(group) > 1:
-                    for e in group:
-                        rows.extend(evaluate_chunk(method, [_item_of(e, items)], seed, config,
-                                                   spec_values))
-                    continue
-                rows.append(_error_row(method, group[0][0], group[0][1], exc))
-                continue
-            wall = (time.perf_counter() - start) / len(group)
-            for (index, ident, family, sc), run in zip(group, runs, strict=True):
-                row = {**base, "index": index, "id": ident, "family": family}
-                try:
-                    row.update(measure_track(sc, run.t_s, run.state, run.inputs))
-                    row.update(_timing(run.decision_ms))
-                    row["resolving_decisions"] = int(np.count_nonzero(run.resolving))
-                except Exception as exc:
-                    row = _error_row(method, index, ident, exc)
-                row["wall_s"] = wall
-                rows.append(row)
-        return rows
+    if isinstance(method, tuple) or method in PEER_METHODS:
+        peers = method if isinstance(method, tuple) else (method,)
+        bad = [m for m in peers if m not in PEER_METHODS]
+        if bad:
+            raise ValueError(f"method: expected peer methods ({', '.join(PEER_METHODS)}) "
+                             f"together, got {','.join(peers)}")
+        return rows + _evaluate_peers(peers, encounters, items, seed, config, spec_values)
     from ..simulation import planner_config_for, simulate
 
     for index, ident, family, sc in encounters:
@@ -388,13 +373,88 @@ def evaluate_chunk(method: str, items: Sequence[Any], seed: int, config: Encount
                 config_ = planner_config_for(flown, **_planner_overrides(method))
                 result = simulate(flown, planner_config=config_, keep_plans=False)
                 row.update(measure_track(sc, result.t_s, result.state, result.inputs,
-                                         result.replans))
+                                         result.replans, _wind_of(sc, result.wind_mps)))
                 row.update(_timing(r.solve_ms for r in result.replans))
         except Exception as exc:
             row = _error_row(method, index, ident, exc)
         row["wall_s"] = time.perf_counter() - start
         rows.append(row)
     return rows
+
+
+def _peer_observers(scenarios: Sequence[Any], n_methods: int) -> list[Any]:
+    """Observers for ``n_methods`` copies of each scenario (method-major order): one shared
+    :class:`~.loop.SharedObserver` per encounter when what is told does not depend on the
+    ownship, else one :class:`~.loop.WorldObserver` per copy."""
+    from .loop import SharedObserver, WorldObserver
+
+    per_encounter: list[Any] = []
+    for sc in scenarios:
+        per_encounter.append(None if WorldObserver(sc).depends_on_ownship
+                             else SharedObserver(sc))
+    return [shared if shared is not None else WorldObserver(sc)
+            for _ in range(n_methods)
+            for sc, shared in zip(scenarios, per_encounter, strict=True)]
+
+
+def _evaluate_peers(methods: tuple[str, ...], encounters: Sequence[tuple[int, str, str, Any]],
+                    items: Sequence[Any], seed: int, config: EncounterConfig,
+                    spec_values: Mapping[str, float]) -> list[dict[str, Any]]:
+    """Fly every peer method of ``methods`` on ``encounters`` in one batch of the peer loop.
+
+    The methods fly each encounter in lock-step and share its observations (the same
+    reports and tracks, computed once: :class:`~.loop.SharedObserver`). A row's ``wall_s`` is
+    the batch's wall time divided by its rows.
+    """
+    import warnings
+
+    from .loop import fly_batch
+
+    rows: list[dict[str, Any]] = []
+    groups: dict[Any, list[tuple[int, str, str, Any]]] = {}
+    for enc in encounters:
+        groups.setdefault((enc[3].aircraft, enc[3].planner.step_s), []).append(enc)
+    for group in groups.values():
+        start = time.perf_counter()
+        scenarios = [e[3] for e in group]
+        try:
+            with warnings.catch_warnings(), np.errstate(all="ignore"):
+                warnings.simplefilter("ignore", RuntimeWarning)
+                runs = fly_batch([sc for _ in methods for sc in scenarios],
+                                 [_peer(m, sc, spec_values) for m in methods
+                                  for sc in scenarios],
+                                 decision_s=spec_values["decision_s"],
+                                 observers=_peer_observers(scenarios, len(methods)))
+        except Exception as exc:          # one bad scenario: fly the group one by one
+            if len(group) > 1:
+                for e in group:
+                    rows.extend(evaluate_chunk(methods, [_item_of(e, items)], seed, config,
+                                               spec_values))
+                continue
+            rows.extend(_error_row(m, group[0][0], group[0][1], exc) for m in methods)
+            continue
+        wall = (time.perf_counter() - start) / len(runs)
+        for j, method in enumerate(methods):
+            for (index, ident, family, sc), run in zip(group, runs[j * len(group):
+                                                                    (j + 1) * len(group)],
+                                                       strict=True):
+                row = {"method": method, "error": "", "index": index, "id": ident,
+                       "family": family}
+                try:
+                    row.update(measure_track(sc, run.t_s, run.state, run.inputs,
+                                             wind_mps=_wind_of(sc, run.wind_mps)))
+                    row.update(_timing(run.decision_ms))
+                    row["resolving_decisions"] = int(np.count_nonzero(run.resolving))
+                except Exception as exc:
+                    row = _error_row(method, index, ident, exc)
+                row["wall_s"] = wall
+                rows.append(row)
+    return rows
+
+
+def _wind_of(scenario: Any, wind_mps: np.ndarray) -> np.ndarray | None:
+    """The flown wind of a windy scenario, None in calm air (measured as before)."""
+    return None if getattr(scenario, "wind", None) is None else wind_mps
 
 
 def _item_of(enc: tuple[int, str, str, Any], items: Sequence[Any]) -> Any:
@@ -411,9 +471,13 @@ def _chunks(items: Sequence[Any], size: int) -> list[list[Any]]:
     return [list(items[i:i + size]) for i in range(0, len(items), size)]
 
 
-def _chunk_size(method: str, n: int, workers: int) -> int:
-    if method in PEER_METHODS:                # batched: big chunks, one per worker at least
-        return max(1, min(250, math.ceil(n / max(workers, 1))))
+def _chunk_size(method: str | tuple[str, ...], n: int, workers: int) -> int:
+    """Encounters per task: the peer loop is batched (bigger chunks pay its per-step overhead
+    once for more encounters; each chunk of every peer method is at most ~400 runs), the
+    closed-loop rows are one process call per encounter (small chunks balance the pool)."""
+    if isinstance(method, tuple) or method in PEER_METHODS:
+        k = len(method) if isinstance(method, tuple) else 1
+        return max(1, min(max(1, 400 // k), math.ceil(n / max(2 * workers, 1))))
     return max(1, min(25, math.ceil(n / max(4 * workers, 1))))
 
 
@@ -442,21 +506,24 @@ def run_compare(spec: CompareSpec, *, workers: int | None = None,
     workers = os.cpu_count() or 1 if workers is None else int(workers)
     values = {"decision_s": spec.decision_s, "lookahead_s": spec.lookahead_s,
               "geometric_lookahead_s": spec.geometric_lookahead_s}
-    tasks = [(m, chunk) for m in spec.methods
-             for chunk in _chunks(items, _chunk_size(m, len(items), workers))]
-    # The slow methods first, so the pool's last tasks are short.
-    order = {"splinecas-2s": 0, "splinecas": 0, "paper": 1, "ssd": 2, "eby": 3, "mvp": 4,
-             "geometric": 5, "none": 6}
-    tasks.sort(key=lambda task: order.get(task[0], 9))
+    peers = tuple(m for m in spec.methods if m in PEER_METHODS)
+    own = [m for m in spec.methods if m not in PEER_METHODS]
+    # The peers fly together (one batch per chunk, sharing each encounter's observations).
+    tasks: list[tuple[Any, list[Any]]] = [
+        (m, chunk) for m in own for chunk in _chunks(items, _chunk_size(m, len(items), workers))]
+    if peers:
+        tasks += [(peers, chunk)
+                  for chunk in _chunks(items, _chunk_size(peers, len(items), workers))]
+    # The long tasks first (the peers' batches, then the closed loops), so the pool's last
+    # tasks are short.
+    order = {"splinecas-2s": 1, "splinecas": 1, "paper": 2, "none": 6}
+    tasks.sort(key=lambda task: order.get(task[0], 0) if isinstance(task[0], str) else 0)
     rows: list[dict[str, Any]] = []
-    method_wall: dict[str, float] = {m: 0.0 for m in spec.methods}
     start = time.perf_counter()
     done = 0
     if workers <= 1:
         for method, chunk in tasks:
-            t0 = time.perf_counter()
             rows.extend(evaluate_chunk(method, chunk, spec.seed, spec.config, values))
-            method_wall[method] += time.perf_counter() - t0
             done += 1
             if progress is not None:
                 progress(f"{done}/{len(tasks)} chunks, {time.perf_counter() - start:.0f} s")
