@@ -339,3 +339,36 @@ def test_world_observer_tells_the_peers_what_the_simulation_tells_splinecas():
     truth = sc.obstacle_motions()[0].position_at(result.replans[-1].t_s)
     last = observe(result.replans[-1].t_s, result.state[0])[0].position_m
     assert 0.0 < np.linalg.norm(last - truth) < 100.0
+
+
+def test_median_ci_covers_the_median_as_often_as_promised():
+    from scipy.stats import binom
+
+    from splinecas.compare.run import median_ci
+
+    rng = np.random.default_rng(8)
+    n, trials = 41, 4000
+    hits = 0
+    for _ in range(trials):
+        lo, hi = median_ci(rng.exponential(1.0, n))
+        hits += lo <= math.log(2.0) <= hi
+    j = int(binom.ppf(0.025, n, 0.5))
+    exact = 1.0 - 2.0 * binom.cdf(j - 1, n, 0.5)          # the order statistics' coverage
+    assert exact >= 0.95
+    assert hits / trials == pytest.approx(exact, abs=0.012)
+    assert median_ci([1.0, 2.0, 3.0]) is None                 # too few for 95 %
+    assert median_ci([None, float("nan")]) is None
+    with pytest.raises(ValueError, match="confidence"):
+        median_ci([1.0], confidence=1.0)
+
+
+def test_summary_pairs_splinecas_with_each_method_on_the_same_encounters():
+    spec = CompareSpec(methods=("none", "splinecas", "mvp"), n=3)
+    rows = [_row("none", i, True, True, 50.0, 0.0, 0.0, False) for i in range(3)]
+    rows += [_row("splinecas", i, False, True, 50.0, 80.0 + i, 10.0 * i, True) for i in range(3)]
+    rows += [_row("mvp", i, False, True, 50.0, 70.0, 4.0 * i, True) for i in range(3)]
+    rows.append(_row("mvp", 3, False, False, 900.0, 0.0, 100.0, False))   # no splinecas twin
+    paired = summarize(rows, spec)["paired_vs_splinecas"]
+    assert set(paired) == {"mvp"} and paired["mvp"]["n"] == 3
+    assert paired["mvp"]["extra_distance_m_p50"] == pytest.approx(6.0)      # 0, 6, 12
+    assert paired["mvp"]["max_deviation_m_p50"] == pytest.approx(11.0)      # 10, 11, 12

@@ -129,19 +129,21 @@ def format_table(summary: dict[str, Any]) -> str:
     summary : dict
         The ``compare.json`` mapping (:func:`splinecas.compare.run.summarize`).
     """
-    header = ("| method | LoS (95 % CI) | NMAC | risk ratio LoS (95 % CI) | extra distance p50 / "
-              "p95, m | in conflicts: extra distance p50, m | in conflicts: max deviation "
-              "p50, m | return to route p50, s (not back) | unnecessary manoeuvres | "
-              "decision p50 / max, ms |")
+    header = ("| method | LoS (95 % CI) | NMAC (95 % CI) | risk ratio LoS (95 % CI) | extra "
+              "distance p50 / p95, m | in conflicts: extra distance p50 (95 % CI), m | in "
+              "conflicts: max deviation p50, m | return to route p50, s (not back) | "
+              "unnecessary manoeuvres | decision p50 / max, ms |")
     lines = [header, "|" + "---|" * 10]
     for name, m in summary["methods"].items():
         un = m["unnecessary_manoeuvres"]
         unnecessary = (f"{un['count']}/{un['n']}" if un["n"] else "-")
+        ci = m.get("extra_distance_m_p50_conflicts_ci95")
+        ci_text = "" if not ci or name == "none" else f" ({ci[0]:.1f} to {ci[1]:.1f})"
         lines.append(
-            f"| {name} | {_fmt_ci(m['los_rate'])} | {m['nmac']} | "
+            f"| {name} | {_fmt_ci(m['los_rate'])} | {_fmt_ci(m['nmac_rate'])} | "
             f"{_fmt_ratio(m['risk_ratio_los']) if name != 'none' else '1'} | "
             f"{_fmt(m['extra_distance_m_p50'], 1)} / {_fmt(m['extra_distance_m_p95'], 1)} | "
-            f"{_fmt(m['extra_distance_m_p50_conflicts'], 1)} | "
+            f"{_fmt(m['extra_distance_m_p50_conflicts'], 1)}{ci_text} | "
             f"{_fmt(m['max_deviation_m_p50_conflicts'], 0)} | "
             f"{_fmt(m['return_s_p50_conflicts'], 0)} ({m['not_returned']}) | {unnecessary} | "
             f"{_fmt(m['decision_ms_p50'], 2)} / {_fmt(m['decision_ms_max'], 1)} |")
@@ -154,6 +156,21 @@ def format_table(summary: dict[str, Any]) -> str:
                  "(the unnecessary-manoeuvre denominator)."
                  + (f" Wall time {timing['wall_s']:.0f} s on {timing['workers']} worker(s)."
                     if timing.get("wall_s") is not None else ""))
+    paired = summary.get("paired_vs_splinecas") or {}
+    if paired:
+        lines.append("")
+        lines.append("splinecas minus each method on the same encounters that lose separation "
+                     "unavoided (median paired difference, 95 % CI):")
+        lines.append("")
+        lines.append("| method | encounters | extra distance, m | largest deviation, m |")
+        lines.append("|---|---|---|---|")
+        for name, entry in paired.items():
+            cells = []
+            for key in ("extra_distance_m", "max_deviation_m"):
+                value, ci = entry.get(f"{key}_p50"), entry.get(f"{key}_p50_ci95")
+                cells.append("-" if value is None else f"{value:+.1f}" + (
+                    f" ({ci[0]:+.1f} to {ci[1]:+.1f})" if ci else ""))
+            lines.append(f"| {name} | {entry['n']} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines)
 
 

@@ -67,6 +67,7 @@ __all__ = [
     "compare_config",
     "evaluate_chunk",
     "measure_track",
+    "median_ci",
     "run_compare",
     "summarize",
     "truth_paths",
@@ -548,6 +549,41 @@ def run_compare(spec: CompareSpec, *, workers: int | None = None,
     return {"rows": rows, "summary": json_ready(summary)}
 
 
+def median_ci(values: Iterable[Any], confidence: float = 0.95) -> list[float] | None:
+    """Distribution-free confidence interval of a median (order statistics).
+
+    The interval ``[x_(j), x_(n-j+1)]`` of the sorted finite values with ``j`` the smallest
+    count whose binomial(n, 1/2) probability of fewer successes is below
+    ``(1 - confidence) / 2``: it covers the population median with probability at least
+    ``confidence`` for any continuous distribution.
+
+    Parameters
+    ----------
+    values : iterable of float or None
+        The sample (None and non-finite values are left out).
+    confidence : float
+        Coverage, in (0, 1).
+
+    Returns
+    -------
+    list of 2 floats or None
+        ``[low, high]``, or None when the sample is too small for that coverage.
+    """
+    from scipy.stats import binom
+
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence: expected a number in (0, 1), got {confidence!r}")
+    arr = np.sort(np.array([v for v in values if v is not None], dtype=float))
+    arr = arr[np.isfinite(arr)]
+    n = arr.size
+    if n == 0:
+        return None
+    j = int(binom.ppf((1.0 - confidence) / 2.0, n, 0.5))
+    if j < 1:
+        return None
+    return [float(arr[j - 1]), float(arr[n - j])]
+
+
 def _stat(values: Iterable[Any], key: str) -> float | None:
     q = quantiles(values)
     return None if q is None else q[key]
@@ -621,6 +657,8 @@ def summarize(rows: Sequence[Mapping[str, Any]], spec: CompareSpec) -> dict[str,
             "conflicts": len(conflicts),
             "extra_distance_m_p50_conflicts": _stat((r["extra_distance_m"] for r in conflicts),
                                                     "p50"),
+            "extra_distance_m_p50_conflicts_ci95": median_ci(r["extra_distance_m"]
+                                                             for r in conflicts),
             "max_deviation_m_p50_conflicts": _stat((r["max_deviation_m"] for r in conflicts),
                                                    "p50"),
             "return_s_p50": _stat((r["return_s"] for r in ok), "p50"),
@@ -633,6 +671,31 @@ def summarize(rows: Sequence[Mapping[str, Any]], spec: CompareSpec) -> dict[str,
                                     if r.get("decision_ms_max") is not None), default=None),
             "wall_s_per_encounter_p50": _stat((r.get("wall_s") for r in mrows), "p50"),
         }
+    out["paired_vs_splinecas"] = _paired(by_method, uneq_los)
+    return out
+
+
+def _paired(by_method: Mapping[str, Sequence[Mapping[str, Any]]],
+            uneq_los: Mapping[int, bool]) -> dict[str, Any]:
+    """splinecas minus each other method on the same encounters that lose separation
+    unavoided: the median paired difference of extra distance and of largest deviation, m,
+    with their distribution-free 95 % intervals."""
+    if "splinecas" not in by_method:
+        return {}
+    own = {r["index"]: r for r in by_method["splinecas"]
+           if not r.get("error") and uneq_los.get(r["index"])}
+    out: dict[str, Any] = {}
+    for method, mrows in by_method.items():
+        if method in ("splinecas", "none"):
+            continue
+        pairs = [(own[r["index"]], r) for r in mrows
+                 if not r.get("error") and r["index"] in own]
+        entry: dict[str, Any] = {"n": len(pairs)}
+        for key in ("extra_distance_m", "max_deviation_m"):
+            diff = [a[key] - b[key] for a, b in pairs]
+            entry[f"{key}_p50"] = float(np.median(diff)) if diff else None
+            entry[f"{key}_p50_ci95"] = median_ci(diff)
+        out[method] = entry
     return out
 
 
