@@ -372,3 +372,23 @@ def test_summary_pairs_splinecas_with_each_method_on_the_same_encounters():
     assert set(paired) == {"mvp"} and paired["mvp"]["n"] == 3
     assert paired["mvp"]["extra_distance_m_p50"] == pytest.approx(6.0)      # 0, 6, 12
     assert paired["mvp"]["max_deviation_m_p50"] == pytest.approx(11.0)      # 10, 11, 12
+
+
+def test_measure_track_path_measures_are_compute_metrics_path_in_calm_air():
+    from splinecas.campaign.encounters import campaign_encounter
+    from splinecas.compare.run import compare_config, measure_track
+    from splinecas.metrics import compute_metrics
+    from splinecas.simulation import SimulationResult, simulate
+
+    sc = campaign_encounter(1, 3, compare_config(max_duration_s=90.0, horizontal_miss_m=(0.0, 50.0),
+                                                 family_weights={"head_on": 1.0})).scenario
+    runs = [fly_batch([sc], [GeometricAvoidance()])[0]]
+    result = simulate(sc, keep_plans=False)
+    for t, state, inputs in ((runs[0].t_s, runs[0].state, runs[0].inputs),
+                             (result.t_s, result.state, result.inputs)):
+        row = measure_track(sc, t, state, inputs)
+        path = compute_metrics(SimulationResult(sc, t, state, inputs))["path"]
+        # compute_metrics rounds its JSON numbers to 1e-4
+        assert row["max_deviation_m"] == pytest.approx(path["max_cross_track_m"], abs=1e-4)
+        assert row["extra_distance_m"] == pytest.approx(path["extra_distance_m"], abs=1e-4)
+        assert row["max_deviation_m"] > 1.0                     # they did manoeuvre

@@ -311,31 +311,33 @@ class BlueSkyResolution:
         intruders : sequence of Observation
             What the ownship is told.
         """
-        n = 1 + len(intruders)
-        pos = np.empty((n, 2))
-        vel = np.empty((n, 2))
-        radius = np.empty(n)
-        pos[0] = own_state[:2]
-        vel[0] = own_velocity(own_state)[:2]
-        radius[0] = max((ob.radius_m for ob in intruders), default=0.0)
-        for j, ob in enumerate(intruders, start=1):
-            pos[j] = ob.position_m[:2]
-            vel[j] = ob.velocity_mps[:2]
-            radius[j] = ob.radius_m
-        i, j = np.triu_indices(n, 1)
-        rel = pos[j] - pos[i]
-        w = vel[j] - vel[i]
-        d = np.hypot(rel[:, 0], rel[:, 1])
-        speed = np.hypot(w[:, 0], w[:, 1])
-        zone = np.maximum(radius[i], radius[j]) + 10.0 + 0.01 * d
-        closing = -np.einsum("ij,ij->i", rel, w)           # d * (rate of closing)
-        out_of_reach = d - zone > speed * float(self.lookahead_s)
-        receding = closing <= 0.0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tcpa = np.where(speed > 0.0, closing / np.maximum(speed * speed, 1e-300), 0.0)
-        miss = np.hypot(rel[:, 0] + w[:, 0] * tcpa, rel[:, 1] + w[:, 1] * tcpa)
-        wide = miss > zone
-        return bool(np.all((d > zone) & (out_of_reach | receding | wide)))
+        # plain floats: a handful of pairs, called every decision
+        v_own = own_velocity(own_state)
+        tracks = [(float(own_state[0]), float(own_state[1]), float(v_own[0]), float(v_own[1]),
+                   max((ob.radius_m for ob in intruders), default=0.0))]
+        tracks += [(float(ob.position_m[0]), float(ob.position_m[1]), float(ob.velocity_mps[0]),
+                    float(ob.velocity_mps[1]), float(ob.radius_m)) for ob in intruders]
+        horizon = float(self.lookahead_s)
+        for a in range(len(tracks)):
+            xa, ya, ua, va, ra = tracks[a]
+            for b in range(a + 1, len(tracks)):
+                xb, yb, ub, vb, rb = tracks[b]
+                rx, ry, wx, wy = xb - xa, yb - ya, ub - ua, vb - va
+                d = math.hypot(rx, ry)
+                zone = max(ra, rb) + 10.0 + 0.01 * d
+                if d <= zone:
+                    return False
+                speed2 = wx * wx + wy * wy
+                if d - zone > math.sqrt(speed2) * horizon:      # (a) out of reach
+                    continue
+                closing = -(rx * wx + ry * wy)
+                if closing <= 0.0:                               # (b) past closest approach
+                    continue
+                tcpa = closing / speed2
+                if math.hypot(rx + wx * tcpa, ry + wy * tcpa) > zone:   # (c) passes wide
+                    continue
+                return False
+        return True
 
     def _still_active(self, traf: SimpleNamespace, radius: NDArray[np.float64]) -> bool:
         """BlueSky's resumenav rule for the ownship's resolved pairs (see the module notes)."""

@@ -213,9 +213,23 @@ class RouteGuidance:
     lookahead_s: float = 10.0
 
     def command(self, scenario: Scenario, t_s: float,
-                own_state: NDArray[np.float64]) -> Command:
-        """The route-following command at ``t_s`` for ``own_state`` (see the class notes)."""
-        aim = scenario.reference.sample(np.array([t_s + self.lookahead_s]))[0][0]
+                own_state: NDArray[np.float64],
+                aim_m: NDArray[np.float64] | None = None) -> Command:
+        """The route-following command at ``t_s`` for ``own_state`` (see the class notes).
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The encounter (its reference and aircraft).
+        t_s : float
+            Time, s.
+        own_state : ndarray, shape (6,)
+            The ownship's (navigation) state; only its position is used.
+        aim_m : ndarray, shape (3,), optional
+            The reference's position at ``t_s + lookahead_s`` when already known, m.
+        """
+        aim = (scenario.reference.sample(np.array([t_s + self.lookahead_s]))[0][0]
+               if aim_m is None else aim_m)
         d = aim - own_state[:3]
         lo, hi = scenario.aircraft.limits.speed_mps
         speed = min(max(math.hypot(d[0], d[1]) / self.lookahead_s, lo), hi)
@@ -545,6 +559,9 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
     decisions: list[list[float]] = [[] for _ in range(b)]
     resolving: list[list[bool]] = [[] for _ in range(b)]
     w_k = np.zeros((b, 3))
+    # the route's aim points at every decision, sampled once per encounter
+    aims = [sc.reference.sample(np.arange(0, int(n) + 1, every) * step + guidance.lookahead_s)[0]
+            for sc, n in zip(scenarios, n_steps, strict=True)]
     for k in range(n_max + 1):
         t = k * step
         nav = x
@@ -565,7 +582,8 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
                 decisions[i].append((time.perf_counter() - start) * 1e3)
                 resolving[i].append(cmd is not None)
                 commands[i] = _command_row(cmd if cmd is not None
-                                           else guidance.command(sc, t, nav[i]))
+                                           else guidance.command(sc, t, nav[i],
+                                                                 aims[i][k // every]))
         u = autopilot.inputs(aircraft, x, commands, u,
                              np.where(wind.windy[:, None], estimate, np.nan)
                              if wind.any else None)

@@ -55,7 +55,7 @@ import numpy as np
 from ..campaign.encounters import EncounterConfig, campaign_encounter
 from ..campaign.evaluate import TruthTrack, separation_metrics
 from ..campaign.stats import quantiles, rate, risk_ratio
-from ..metrics import compute_metrics, json_ready
+from ..metrics import json_ready
 
 __all__ = [
     "ALL_METHODS",
@@ -189,7 +189,8 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
     inputs : ndarray, shape (N, 3)
         Inputs ``[phi, T, n]``.
     replans : tuple of ReplanRecord, optional
-        splinecas's replans (their solve times are the decisions).
+        splinecas's replans (not used by these measures; the decision times are taken from
+        them by the caller).
     wind_mps : ndarray, shape (N, 3), optional
         The wind at the aircraft on each step, m/s (None: calm; ``state`` then holds the
         ground velocity).
@@ -206,23 +207,28 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
     sep = separation_metrics(t, p, truth)
     ref_track = scenario.reference.sample(t)[0]
     unequipped = separation_metrics(t, ref_track, truth)
-    path = compute_metrics(SimulationResult(scenario, t, state, inputs, tuple(replans)))["path"]
-    if wind_mps is not None:
-        # metrics' extra distance integrates the airspeed; the route is a ground path
+    # The path measures of splinecas.metrics ("path": max_cross_track_m, extra_distance_m),
+    # without the rest of compute_metrics (rules, limits: a third of a peer run's time); a
+    # test holds them to compute_metrics. In wind the distance is integrated over the ground
+    # (metrics integrates the airspeed, but the route is a ground path).
+    if wind_mps is None:
+        speed = np.asarray(state[:, 5], dtype=float)
+    else:
         flown = SimulationResult(scenario, t, state, inputs, wind_mps=np.asarray(wind_mps))
-        ground = np.linalg.norm(flown.velocity_mps, axis=1)
-        path["extra_distance_m"] = (float(np.sum(0.5 * (ground[1:] + ground[:-1]) * np.diff(t)))
-                                    - float(scenario.reference.speed_mps) * float(t[-1] - t[0]))
+        speed = np.linalg.norm(flown.velocity_mps, axis=1)
+    extra = (float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t)))
+             - float(scenario.reference.speed_mps) * float(t[-1] - t[0]))
     cross = np.asarray(scenario.reference.cross_track_m(p), dtype=float)
+    max_cross = float(np.max(cross))
     t_cpa = _last_cpa_s(t, ref_track, truth)
     return {"los": sep["los"], "nmac": sep["nmac"], "min_distance_m": sep["min_distance_m"],
             "min_clearance_m": sep["min_clearance_m"],
             "unequipped_min_distance_m": unequipped["min_distance_m"],
             "unequipped_los": unequipped["los"], "unequipped_nmac": unequipped["nmac"],
-            "max_deviation_m": path["max_cross_track_m"],
-            "extra_distance_m": path["extra_distance_m"],
+            "max_deviation_m": max_cross,
+            "extra_distance_m": extra,
             "return_s": _return_time(t, cross, t_cpa),
-            "manoeuvred": bool(path["max_cross_track_m"] > MANOEUVRE_THRESHOLD_M)}
+            "manoeuvred": bool(max_cross > MANOEUVRE_THRESHOLD_M)}
 
 
 def truth_paths(scenario: Any, t_s: np.ndarray) -> list[TruthTrack]:
