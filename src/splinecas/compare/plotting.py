@@ -16,6 +16,11 @@ _COLOURS = {"none": "0.5", "splinecas": "tab:blue", "splinecas-2s": "navy", "pap
             "mvp": "tab:red", "eby": "tab:orange", "ssd": "tab:purple", "geometric": "tab:green"}
 
 
+_MARKERS = {"splinecas": "o", "splinecas-2s": "o", "paper": "s", "mvp": "D", "eby": "^",
+            "ssd": "v", "geometric": "P"}
+"""Median markers: distinct shapes, so that coinciding medians (MVP and SSD) stay visible."""
+
+
 def _by_method(rows: Sequence[Mapping[str, Any]], methods: Sequence[str]
                ) -> dict[str, list[Mapping[str, Any]]]:
     out: dict[str, list[Mapping[str, Any]]] = {m: [] for m in methods}
@@ -118,7 +123,8 @@ def plot_deviation_vs_separation(rows: Sequence[Mapping[str, Any]], methods: Seq
         y = np.array([r["min_distance_m"] for r in rs], dtype=float)
         colour = _COLOURS.get(method, "k")
         ax.scatter(x, y, s=6, color=colour, alpha=0.35, linewidths=0)
-        ax.scatter([np.median(x)], [np.median(y)], s=90, color=colour, edgecolors="k",
+        ax.scatter([np.median(x)], [np.median(y)], s=110, color=colour, edgecolors="k",
+                   marker=_MARKERS.get(method, "o"), zorder=3,
                    label=f"{method}: median {np.median(x):.0f} m off route, "
                          f"{np.median(y):.0f} m miss")
     ax.axhline(radius_m, color="k", lw=0.8, ls="--", label=f"zone radius {radius_m:g} m")
