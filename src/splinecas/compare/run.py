@@ -208,9 +208,9 @@ def measure_track(scenario: Any, t_s: np.ndarray, state: np.ndarray, inputs: np.
     ref_track = scenario.reference.sample(t)[0]
     unequipped = separation_metrics(t, ref_track, truth)
     # The path measures of splinecas.metrics ("path": max_cross_track_m, extra_distance_m),
-    # without the rest of compute_metrics (rules, limits: a third of a peer run's time); a
-    # test holds them to compute_metrics. In wind the distance is integrated over the ground
-    # (metrics integrates the airspeed, but the route is a ground path).
+    # without the rest of compute_metrics (its rules and limit checks: a few per cent of a
+    # peer run); a test holds them to compute_metrics. In wind the distance is integrated
+    # over the ground (metrics integrates the airspeed, but the route is a ground path).
     if wind_mps is None:
         speed = np.asarray(state[:, 5], dtype=float)
     else:
