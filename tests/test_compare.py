@@ -49,7 +49,7 @@ class _Hold:
     def __init__(self, command: Command) -> None:
         self.command = command
 
-    def decide(self, t_s, own_state, intruders):
+    def decide(self, t_s, own_state, intruders, wind_mps=None):
         return self.command
 
 
@@ -339,3 +339,56 @@ def test_world_observer_tells_the_peers_what_the_simulation_tells_splinecas():
     truth = sc.obstacle_motions()[0].position_at(result.replans[-1].t_s)
     last = observe(result.replans[-1].t_s, result.state[0])[0].position_m
     assert 0.0 < np.linalg.norm(last - truth) < 100.0
+
+
+def test_median_ci_covers_the_median_as_often_as_promised():
+    from scipy.stats import binom
+
+    from splinecas.compare.run import median_ci
+
+    rng = np.random.default_rng(8)
+    n, trials = 41, 4000
+    hits = 0
+    for _ in range(trials):
+        lo, hi = median_ci(rng.exponential(1.0, n))
+        hits += lo <= math.log(2.0) <= hi
+    j = int(binom.ppf(0.025, n, 0.5))
+    exact = 1.0 - 2.0 * binom.cdf(j - 1, n, 0.5)          # the order statistics' coverage
+    assert exact >= 0.95
+    assert hits / trials == pytest.approx(exact, abs=0.012)
+    assert median_ci([1.0, 2.0, 3.0]) is None                 # too few for 95 %
+    assert median_ci([None, float("nan")]) is None
+    with pytest.raises(ValueError, match="confidence"):
+        median_ci([1.0], confidence=1.0)
+
+
+def test_summary_pairs_splinecas_with_each_method_on_the_same_encounters():
+    spec = CompareSpec(methods=("none", "splinecas", "mvp"), n=3)
+    rows = [_row("none", i, True, True, 50.0, 0.0, 0.0, False) for i in range(3)]
+    rows += [_row("splinecas", i, False, True, 50.0, 80.0 + i, 10.0 * i, True) for i in range(3)]
+    rows += [_row("mvp", i, False, True, 50.0, 70.0, 4.0 * i, True) for i in range(3)]
+    rows.append(_row("mvp", 3, False, False, 900.0, 0.0, 100.0, False))   # no splinecas twin
+    paired = summarize(rows, spec)["paired_vs_splinecas"]
+    assert set(paired) == {"mvp"} and paired["mvp"]["n"] == 3
+    assert paired["mvp"]["extra_distance_m_p50"] == pytest.approx(6.0)      # 0, 6, 12
+    assert paired["mvp"]["max_deviation_m_p50"] == pytest.approx(11.0)      # 10, 11, 12
+
+
+def test_measure_track_path_measures_are_compute_metrics_path_in_calm_air():
+    from splinecas.campaign.encounters import campaign_encounter
+    from splinecas.compare.run import compare_config, measure_track
+    from splinecas.metrics import compute_metrics
+    from splinecas.simulation import SimulationResult, simulate
+
+    sc = campaign_encounter(1, 3, compare_config(max_duration_s=90.0, horizontal_miss_m=(0.0, 50.0),
+                                                 family_weights={"head_on": 1.0})).scenario
+    runs = [fly_batch([sc], [GeometricAvoidance()])[0]]
+    result = simulate(sc, keep_plans=False)
+    for t, state, inputs in ((runs[0].t_s, runs[0].state, runs[0].inputs),
+                             (result.t_s, result.state, result.inputs)):
+        row = measure_track(sc, t, state, inputs)
+        path = compute_metrics(SimulationResult(sc, t, state, inputs))["path"]
+        # compute_metrics rounds its JSON numbers to 1e-4
+        assert row["max_deviation_m"] == pytest.approx(path["max_cross_track_m"], abs=1e-4)
+        assert row["extra_distance_m"] == pytest.approx(path["extra_distance_m"], abs=1e-4)
+        assert row["max_deviation_m"] > 1.0                     # they did manoeuvre
