@@ -166,6 +166,25 @@ def test_cross_track_and_along_track_lag_of_an_offset_trajectory():
     assert compute_metrics(fast)["path"]["extra_distance_m"] == pytest.approx(100.0, abs=1e-4)
 
 
+def test_extra_distance_is_flown_over_the_ground_in_wind():
+    """Crabbing along the line in a steady 8 m/s crosswind: 30 m/s over the ground, the
+    airspeed sqrt(30^2 + 8^2) = 31.05 m/s, heading into the wind. The distance flown along the
+    reference is the reference's own (extra 0 m); the air distance would be 105 m more."""
+    dt, duration = 0.5, 100.0
+    wind = np.array([0.0, -8.0, 0.0])
+    airspeed = math.hypot(SPEED, 8.0)
+    heading = math.atan2(8.0, SPEED)               # into the wind from the left
+    result = straight_result(speed_mps=airspeed, heading_rad=heading, dt_s=dt,
+                             duration_s=duration)
+    result = SimulationResult(result.scenario, result.t_s, result.state, result.inputs, (),
+                              wind_mps=np.tile(wind, (result.t_s.size, 1)))
+    np.testing.assert_allclose(result.velocity_mps, np.tile([SPEED, 0.0, 0.0],
+                                                            (result.t_s.size, 1)), atol=1e-9)
+    path = compute_metrics(result)["path"]
+    assert path["extra_distance_m"] == pytest.approx(0.0, abs=1e-6)
+    assert (airspeed - SPEED) * duration > 100.0     # what the air distance would have added
+
+
 def test_limits_exceeded_detection():
     n = straight_result().t_s.size
     u = np.tile([0.0, 13.4, 1.0], (n, 1))

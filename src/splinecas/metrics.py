@@ -26,8 +26,8 @@ Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
     ``max_cross_track_m`` and ``final_cross_track_m`` are the distances from the output samples
     to the nearest point of the scenario's reference path; ``final_along_track_lag_m`` is how
     far the last sample is behind the reference's own position at the last time (negative:
-    ahead). Extra: ``extra_distance_m``, the distance flown (the integral of the speed, trapezoid
-    rule) minus the reference's ``speed * (t_end - t_start)``.
+    ahead). Extra: ``extra_distance_m``, the distance flown over the ground (the integral of the
+    ground speed, trapezoid rule) minus the reference's ``speed * (t_end - t_start)``.
 ``limits.exceeded``
     One entry per limited quantity (``speed_mps``, ``flight_path_deg``, ``bank_deg``,
     ``load_factor``, ``thrust_n``; file units) whose samples went outside the aircraft's interval
@@ -332,7 +332,9 @@ def _path_metrics(result: SimulationResult) -> dict[str, Any]:
     p = np.asarray(result.position_m, dtype=float)
     cross = np.asarray(ref.cross_track_m(p), dtype=float)
     lag = np.asarray(ref.along_track_lag_m(p[-1:], t[-1:]), dtype=float).reshape(-1)
-    speed = np.asarray(result.speed_mps, dtype=float)
+    # over the ground, as the reference's distance is: in wind the airspeed is not the speed
+    # along the path
+    speed = np.linalg.norm(np.asarray(result.velocity_mps, dtype=float), axis=1)
     flown_m = float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t)))    # trapezoid rule
     return {
         "max_cross_track_m": float(np.max(cross)),
