@@ -158,3 +158,63 @@ def test_paper_b_has_no_move_towards_either_threat(paper_b):
     y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
     assert wrong_way_excursion_m(y) < 3.0
     assert y.min() < -150.0 and y.max() > 150.0  # it did avoid both, on opposite sides
+
+
+# --- a stand-on aircraft and a give-way aircraft that is turning
+
+
+def test_giving_way_side_sees_a_turn_towards_the_rules_side():
+    """The ownship (east at 30 m/s) has an intruder converging from its left (moving south).
+    The intruder must pass behind it; a turn to the right (its heading towards -x) moves the
+    straight-line miss that way, a turn to the left does not count, nor no turn."""
+    from splinecas.rules.classify import EncounterClass, Side, decide, giving_way_side
+    from splinecas.rules.compliance import passing_side
+
+    own, course = np.array([0.0, 0.0, 1000.0]), np.array([30.0, 0.0, 0.0])
+    other = np.array([1500.0, 1500.0, 1000.0])
+    v_det = np.array([0.0, -30.0, 0.0])
+    assert decide(own, course, other, v_det, 150.0).encounter is EncounterClass.CONVERGING_LEFT
+
+    def turned(deg):
+        a = np.radians(-90.0 + deg)
+        return 30.0 * np.array([np.cos(a), np.sin(a), 0.0])
+
+    behind = giving_way_side(EncounterClass.CONVERGING_LEFT, own, course, other, turned(-20),
+                             v_det, 150.0)
+    assert behind is not Side.NONE
+    # the oracle: fly both straight, the intruder now 400 m further west (it passes behind)
+    t = np.linspace(0.0, 120.0, 1201)
+    p = own + t[:, None] * course
+    q = other + np.array([-400.0, 0.0, 0.0]) + t[:, None] * v_det
+    assert int(passing_side(t, p, q).side) == int(behind)
+    assert giving_way_side(EncounterClass.CONVERGING_LEFT, own, course, other, turned(20),
+                           v_det, 150.0) is Side.NONE
+    assert giving_way_side(EncounterClass.CONVERGING_LEFT, own, course, other, v_det,
+                           v_det, 150.0) is Side.NONE
+    assert giving_way_side(EncounterClass.HEAD_ON, own, course, other, turned(-20),
+                           v_det, 150.0) is Side.NONE
+
+
+def test_an_equipped_crossing_pair_under_the_rules_stands_on_and_passes_behind():
+    """Campaign encounter 8 of equipped-crossing-rules (seed 10): the give-way aircraft turned
+    slowly, the stand-on ownship's straight-line check tripped its last resort and turned it
+    the other way, and the pair passed ahead (243 m, side +1). Judged on the give-way
+    aircraft's own plan (its intent), the ownship keeps its course and the other passes
+    behind it."""
+    from splinecas.campaign.encounters import condition_config, encounter_rng, generate_encounter
+    from splinecas.campaign.evaluate import fly_equipped
+    from splinecas.rules.compliance import passing_side
+
+    enc = generate_encounter(encounter_rng(10, 8), 8,
+                             condition_config("equipped-crossing-rules"))
+    r = fly_equipped(enc.scenario)
+    other = r.traffic[0]
+    assert r.rules.first["intruder1"][1].role.value == "stand-on"
+    assert other.rules.first["ownship"][1].side == -1  # the give-way's side
+    got = passing_side(r.t_s, other.position_m, r.position_m)
+    assert int(got.side) == -1
+    sep = np.linalg.norm(r.position_m - other.position_m, axis=1)
+    assert sep.min() >= other.traffic.radius_m
+    ref = r.scenario.reference.sample(r.t_s)[0]
+    assert np.max(np.linalg.norm(r.position_m - ref, axis=1)) < 30.0  # stood on
+    assert "intruder1" not in r.rules.last_resort_s

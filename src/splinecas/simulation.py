@@ -38,7 +38,7 @@ from .flatness import flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import Reference
-from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig
+from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig, giving_way_side
 from .rules.shaping import plan_time_to_loss_s, seed_sides
 from .world.motion import IntruderMotion, Motion
 from .world.prediction import PredictionSettings, predict_exact, predict_track
@@ -478,6 +478,18 @@ class _RulesState:
         self.last_resort_s: dict[str, float] = {}
         self.left_out: dict[str, int] = {}
         self.course: dict[str, NDArray[np.float64]] = {}  # the other's velocity at detection
+        self.own_id = ""                          # this aircraft's id to the others
+        self.peers: dict[str, _Flyer] = {}        # the other equipped aircraft, by id
+
+    def giving_way_to_me(self, ident: str) -> Plan | None:
+        """The plan of equipped aircraft ``ident`` when its own rules have it giving way to
+        this aircraft in a conflict under way (its broadcast intent), else None."""
+        peer = self.peers.get(ident)
+        theirs = None if peer is None else peer.rules
+        if theirs is None or peer.plan is None or self.own_id not in theirs.active:
+            return None
+        first = theirs.classifier.first_decision(self.own_id)
+        return peer.plan if first is not None and first[1].role is Role.GIVE_WAY else None
 
     def log(self) -> RulesLog:
         first = {}
@@ -657,9 +669,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         flyers.append(_Flyer(i, tr.aircraft, x0, tr.reference, planner_for(tr.aircraft),
                              tr.radius_m, n_out, wind_for(i, x0)))
     if scenario.right_of_way:
+        names = ["ownship", *(tr.id for tr in scenario.traffic)]
         for f in flyers:
             f.rules = _RulesState(config.horizon_s, RulesConfig().last_resort_s
                                   + scenario.planner.replan_s)
+        for f, name in zip(flyers, names, strict=True):  # intent: the others' plans
+            f.rules.own_id = name
+            f.rules.peers = {n: g for n, g in zip(names, flyers, strict=True) if g is not f}
 
     # --- the truth of the obstacles, and what is a target
     current_k = [0]
@@ -1029,6 +1045,30 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
     return None
 
 
+def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A plan's positions at times ``t_s`` (N,), straight at its end velocity past its end
+    and held at its start before it, m (N, 3)."""
+    end = plan.t0_s + plan.horizon_s
+    inside = np.clip(t_s, plan.t0_s, end)
+    s = plan.at(inside)
+    last = plan.at(np.array([end]))
+    beyond = np.maximum(t_s - end, 0.0)[:, None]
+    return s.position_m + beyond * last.velocity_mps[0]
+
+
+def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
+                 course: NDArray[np.float64], c: NDArray[np.float64], v: NDArray[np.float64],
+                 radius: float, widen: int) -> int:
+    """The side of a stand-on aircraft's last resort: the give-way aircraft's side when it is
+    seen giving way (:func:`~splinecas.rules.classify.giving_way_side`: do not fight its
+    turn), else ``widen`` (the side of the predicted miss)."""
+    at_detection = st.course.get(ident)
+    if at_detection is None:
+        return widen
+    side = int(giving_way_side(d.encounter, x[:3], course, c, v, at_detection, radius))
+    return side if side else widen
+
+
 def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
                    u: NDArray[np.float64], extra: dict[str, Any]) -> Plan:
     """One replan under the rules of the air (``docs/rules.md``).
@@ -1046,6 +1086,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     sides: dict[str, int] = {}
     held_out: list[int] = []
     held_course: dict[int, NDArray[np.float64]] = {}
+    seen: dict[int, tuple[RuleDecision, Any, Any, float]] = {}
+    intents: dict[int, Plan] = {}  # stand-on conflicts with a give-way aircraft's plan
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
@@ -1054,7 +1096,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 continue
             c, v = now[k, 0], now[k, 1] - now[k, 0]
             radius = float(np.asarray(told.radii_m[k]).reshape(-1)[0])
-            d = st.classifier.update(ident, t, x[:3], course, c, v, radius)
+            intent = st.giving_way_to_me(ident)
+            d = st.classifier.update(ident, t, x[:3], course, c, v, radius,
+                                     other_giving_way=True if intent is not None else None)
             closing = float(np.dot(x[:3] - c, course - v)) < 0.0
             if not closing:
                 st.active.discard(ident)
@@ -1072,12 +1116,16 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                     held_course[k] = st.course[ident]
             elif ident in st.resorting or d.last_resort:
                 if ident not in st.resorting:
-                    st.resorting[ident] = int(d.side)
+                    st.resorting[ident] = _resort_side(st, ident, d, x, course, c, v, radius,
+                                                       int(d.side))
                     st.last_resort_s.setdefault(ident, t)
                 if st.resorting[ident]:
                     sides[ident] = st.resorting[ident]
             else:
                 held_out.append(k)
+                seen[k] = (d, c, v, radius)
+                if intent is not None:
+                    intents[k] = intent
 
     if held_course:
         # Under the rules the other aircraft of a give-way conflict is predicted on the course
@@ -1108,6 +1156,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     # the last resort judged on the plan about to be flown
     tt = new.t_grid_s
     centers = told.centers_at(tt)[held_out]
+    for i, k in enumerate(held_out):  # a give-way aircraft: judged on its own plan (intent)
+        if k in intents:
+            centers[i] = _plan_positions(intents[k], tt)
     radii = np.array([np.asarray(told.radii_m[k]).reshape(-1)[0] for k in held_out])
     ttl = plan_time_to_loss_s(tt, new.samples.position_m, centers, radii)
     tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s]
@@ -1115,6 +1166,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
         got = seed_sides(tt, new.samples.position_m[None], centers)[0][0]
         for i in tripped:
             ident = told.ids[held_out[i]]
+            d, c, v, radius = seen[held_out[i]]
+            got[i] = _resort_side(st, ident, d, x, course, c, v, radius, int(got[i]))
             st.resorting[ident] = int(got[i])
             st.last_resort_s.setdefault(ident, t)
             if got[i]:

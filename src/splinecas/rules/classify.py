@@ -33,13 +33,13 @@ import math
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .._checks import real_number
 from .geometry import closest_approach, cross_z, time_to_loss_s, vector3, wrap_angle
 
 __all__ = ["ConflictClassifier", "Encounter", "EncounterClass", "Role", "RuleDecision",
-           "RulesConfig", "Side", "classify_encounter", "decide"]
+           "RulesConfig", "Side", "classify_encounter", "decide", "giving_way_side"]
 
 
 class EncounterClass(enum.StrEnum):
@@ -431,6 +431,78 @@ def decide(own_position_m: ArrayLike, own_velocity_mps: ArrayLike,
     miss = float(cross_z(rel_v, cpa.relative_position_m)) / h if h > 1e-9 else 0.0
     return _decision(EncounterClass(encounter), bool(same_level), geometry.crossing, miss,
                      t_los, cfg, other_giving_way)
+
+
+_MIRROR = {EncounterClass.CONVERGING_LEFT: EncounterClass.CONVERGING_RIGHT,
+           EncounterClass.OVERTAKEN: EncounterClass.OVERTAKING}
+
+
+def _miss_m(relative_position_m: NDArray[np.float64], relative_velocity_mps: NDArray[np.float64]
+            ) -> float:
+    """Signed horizontal straight-line miss (relative frame, + left), m."""
+    h = math.hypot(relative_velocity_mps[0], relative_velocity_mps[1])
+    return float(cross_z(relative_velocity_mps, relative_position_m)) / h if h > 1e-9 else 0.0
+
+
+def giving_way_side(encounter: EncounterClass, own_position_m: ArrayLike,
+                    own_course_mps: ArrayLike, intruder_position_m: ArrayLike,
+                    intruder_velocity_mps: ArrayLike, intruder_velocity_at_detection_mps: ArrayLike,
+                    zone_radius_m: float, *, config: RulesConfig | None = None,
+                    threshold_m: float = 10.0) -> Side:
+    """The side a give-way aircraft is seen giving way on, for a stand-on ownship's last resort.
+
+    A stand-on ownship (``encounter`` converging from the left, or overtaken) that must act
+    after all should not fight a give-way aircraft that is already turning: the pass side is
+    one number for the pair, so if the ownship widens the predicted miss on the side it has
+    while the other moves it the rule's way, the two manoeuvres cancel and the pair can end
+    on the wrong side (measured: an equipped crossing pair passed ahead, 243 m, after the
+    stand-on's last resort turned left against the give-way's right turn). The other is seen
+    giving way when its velocity change since the conflict was detected moved the straight-line
+    miss (from the current positions, the ownship on its course) by at least ``threshold_m``
+    towards the side its rule asks for.
+
+    Parameters
+    ----------
+    encounter : EncounterClass
+        The ownship's class of the encounter (latched).
+    own_position_m, intruder_position_m : array_like, shape (3,)
+        Current positions, m.
+    own_course_mps : array_like, shape (3,)
+        The ownship's course (reference velocity), m/s.
+    intruder_velocity_mps, intruder_velocity_at_detection_mps : array_like, shape (3,)
+        The other's velocity now and when the conflict was detected, m/s.
+    zone_radius_m : float
+        Protection radius of the pair, m.
+    config : RulesConfig, optional
+        Thresholds.
+    threshold_m : float
+        How far the other's change must have moved the miss, m (default 10: well above the
+        miss jitter of a filtered track, well below the 150 m a give-way pass needs).
+
+    Returns
+    -------
+    Side
+        The give-way aircraft's required side (relative frame, the same number for both
+        aircraft), or ``Side.NONE`` when the encounter has no give-way aircraft or it is not
+        seen giving way.
+    """
+    cls = EncounterClass(encounter)
+    if cls not in _MIRROR:
+        return Side.NONE
+    thr = real_number("threshold_m", threshold_m, non_negative=True)
+    own = np.asarray(own_position_m, dtype=float)
+    course = np.asarray(own_course_mps, dtype=float)
+    other = np.asarray(intruder_position_m, dtype=float)
+    v_now = np.asarray(intruder_velocity_mps, dtype=float)
+    v_det = np.asarray(intruder_velocity_at_detection_mps, dtype=float)
+    theirs = decide(other, v_det, own, course, zone_radius_m, config=config,
+                    encounter=_MIRROR[cls], same_level=True)
+    side = int(theirs.side)
+    if not side:
+        return Side.NONE
+    rel = own - other
+    moved = _miss_m(rel, course - v_now) - _miss_m(rel, course - v_det)
+    return Side(side) if side * moved >= thr else Side.NONE
 
 
 @dataclass
