@@ -966,12 +966,20 @@ class Planner:
         samples = self._coarse_samples(p0, ic, seeds)
         if (required is None or not np.any(required)) and keep is None:
             return coarse.argmin(*samples)
+        # the sides of the obstacles with a required or kept side only (the others cost
+        # nothing here: with 19 other aircraft, 19 times the work for nothing)
+        sided = np.zeros(coarse.obstacle_centers_m.shape[0], dtype=bool)
+        if required is not None:
+            sided |= np.any(required != 0, axis=1)
+        if keep is not None:
+            sided |= keep != 0
+            keep = keep[sided]
         t = np.arange(1, samples[0].shape[1] + 1) * self.config.candidate_step_s
-        got, t_cpa, _ = seed_sides(t, samples[0], coarse.obstacle_centers_m)
+        got, t_cpa, _ = seed_sides(t, samples[0], coarse.obstacle_centers_m[sided])
         ok = np.ones(len(seeds), dtype=bool)
         if required is not None and np.any(required):
             every = self._every
-            req = required[:, every - 1::every]  # on the coarse rows
+            req = required[sided][:, every - 1::every]  # on the coarse rows
             k_cpa = np.clip(np.rint(t_cpa / self.config.candidate_step_s).astype(int) - 1, 0,
                             req.shape[1] - 1)
             need = np.take_along_axis(req[None, :, :].repeat(len(seeds), 0),
