@@ -489,6 +489,7 @@ class _RulesState:
         self.resorting: dict[str, int] = {}      # last resorts under way: the side held
         self.last_resort_s: dict[str, float] = {}
         self.left_out: dict[str, int] = {}
+        self.standing_on: set[str] = set()       # left out of the plan being flown
         self.course: dict[str, NDArray[np.float64]] = {}  # the other's velocity at detection
         self.own_id = ""                          # this aircraft's id to the others
         self.peers: dict[str, _Flyer] = {}        # the other equipped aircraft, by id
@@ -768,6 +769,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
         prediction ``told`` of a moving target (static ones are known exactly)."""
         moving = ~told.is_static
+        if f.rules is not None and f.rules.standing_on:
+            # a stand-on aircraft's plan leaves the other out on purpose; its last resort is
+            # judged at each replan, within last_resort_s + replan_s
+            moving &= ~np.isin(np.array(told.ids), sorted(f.rules.standing_on))
         if not moving.any():
             return False
         plan = f.plan
@@ -1109,6 +1114,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     already passes it, and the time is recorded.
     """
     st = f.rules
+    st.standing_on.clear()
     course = f.reference.sample(np.array([t]))[1][0]
     sides: dict[str, int] = {}
     held_out: list[int] = []
@@ -1205,4 +1211,5 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
         if i not in tripped:
             ident = told.ids[k]
             st.left_out[ident] = st.left_out.get(ident, 0) + 1
+            st.standing_on.add(ident)
     return new
