@@ -825,8 +825,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if turbulent and f.plan is not None:
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
-                if x_start is not f.x:
-                    told_planned = _relative_to(told, f.x[:3] - x_start[:3])
+                # a start at the aircraft itself moves nothing (offset 0)
+                told_planned = _relative_to(told, f.x[:3] - x_start[:3])
             f.plan = _replan(f, t, told_planned, reason, wind_told, x_start, u_start)
             f.told.append(told)
             if keep_plans:
