@@ -14,16 +14,25 @@ process, after a warm-up:
 Prints the medians and the ratios against ``old``, and the replan counts (the second
 aircraft's planner is most of the difference)::
 
-    python benchmarks/world_cost.py [--turbulence light] [--runs 5]
+    python benchmarks/world_cost.py [--turbulence light] [--runs 5] [--cli]
+
+``--cli`` also times what a user waits for: ``splinecas run FILE --out DIR --no-plots`` in a
+fresh process per run (start-up, loading, the simulation, metrics and CSV files), the three
+worlds written as scenario files.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from splinecas.scenario import load_scenario, parse_scenario, scenario_to_dict
 from splinecas.simulation import simulate
@@ -47,10 +56,43 @@ def _worlds(turbulence: str) -> dict:
             "world": parse_scenario(new, "world")}
 
 
+def _report(title: str, times: dict[str, list[float]], replans: dict[str, int] | None) -> None:
+    base = statistics.median(times["old"])
+    print(title)
+    for name, values in times.items():
+        med = statistics.median(values)
+        extra = f"  replans {replans[name]:4d}" if replans else ""
+        print(f"  {name:8s} {med:6.2f} s  ratio {med / base:4.2f}{extra}  "
+              f"runs {[round(v, 2) for v in values]}")
+
+
+def _cli_times(worlds: dict, runs: int) -> dict[str, list[float]]:
+    """Wall time of ``splinecas run FILE --no-plots`` per world, fresh processes, alternating."""
+    times: dict[str, list[float]] = {k: [] for k in worlds}
+    with tempfile.TemporaryDirectory() as tmp:
+        files = {}
+        for name, sc in worlds.items():
+            files[name] = Path(tmp) / f"{name}.json"
+            files[name].write_text(json.dumps(scenario_to_dict(sc)))
+        command = [sys.executable, "-m", "splinecas", "run"]
+        for name in worlds:          # warm the compiled-kernel cache once
+            subprocess.run([*command, str(files[name]), "--out", f"{tmp}/{name}-warm",
+                            "--no-plots"], check=True, capture_output=True)
+        for i in range(runs):
+            for name in worlds:
+                start = time.perf_counter()
+                subprocess.run([*command, str(files[name]), "--out", f"{tmp}/{name}-{i}",
+                                "--no-plots"], check=True, capture_output=True)
+                times[name].append(time.perf_counter() - start)
+    return times
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--turbulence", default="light", choices=("none", "light", "moderate"))
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--cli", action="store_true",
+                    help="also time `splinecas run --no-plots` in fresh processes")
     args = ap.parse_args()
     worlds = _worlds(args.turbulence)
     for sc in worlds.values():          # compile and warm every path once
@@ -63,13 +105,13 @@ def main() -> None:
             result = simulate(sc, keep_plans=False)
             times[name].append(time.perf_counter() - start)
             replans[name] = len(result.replans) + sum(len(t.replans) for t in result.traffic)
-    base = statistics.median(times["old"])
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
-          f"medians of {args.runs} alternating runs, turbulence {args.turbulence}")
-    for name, values in times.items():
-        med = statistics.median(values)
-        print(f"  {name:8s} {med:6.2f} s  ratio {med / base:4.2f}  replans {replans[name]:4d}  "
-              f"runs {[round(v, 2) for v in values]}")
+    _report(f"simulate(): load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; "
+            f"medians of {args.runs} alternating runs, turbulence {args.turbulence}",
+            times, replans)
+    if args.cli:
+        cli = _cli_times(worlds, args.runs)
+        _report(f"splinecas run --no-plots (fresh processes): load average "
+                f"{os.getloadavg()[0]:.1f}", cli, None)
 
 
 if __name__ == "__main__":
