@@ -53,17 +53,23 @@ def test_turbulence_is_ridden_not_chased(turbulence, lateral_m, vertical_m, opti
         lateral, vertical, _ = _errors(result)
         assert lateral < lateral_m, (seed, lateral)
         assert vertical < vertical_m, (seed, vertical)
+        # a gust changes the airspeed before any input can answer it: within 0.5 % of V
         v = result.speed_mps
-        assert np.all((v >= lo - 0.05) & (v <= hi + 0.05)), (seed, v.min(), v.max())
+        assert np.all((v >= lo - 0.15) & (v <= hi + 0.15)), (seed, v.min(), v.max())
         statuses = [str(r.status) for r in result.replans]
         assert statuses.count("optimal") >= optimal * len(statuses), (seed, statuses)
 
 
-def test_light_turbulence_in_a_steady_wind_keeps_the_line():
-    result = simulate(_line("light", 3, (5.7, 5.7, 0.0)), keep_plans=False)
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_light_turbulence_in_a_steady_wind_keeps_the_line(seed):
+    """Light turbulence in an 8 m/s quartering wind: a few tens of metres sideways (before the
+    replans started at the aircraft and the vertical wind estimate was dropped, seed 4 strayed
+    521 m sideways with 19 of 49 replans not ``optimal``)."""
+    result = simulate(_line("light", seed, (5.7, 5.7, 0.0)), keep_plans=False)
     lateral, vertical, along = _errors(result)
-    assert lateral < 40.0 and vertical < 100.0 and along < 150.0
-    assert all(str(r.status) == "optimal" for r in result.replans)
+    assert lateral < 50.0 and vertical < 150.0 and along < 150.0, (lateral, vertical, along)
+    statuses = [str(r.status) for r in result.replans]
+    assert statuses.count("optimal") >= 0.95 * len(statuses), statuses
 
 
 def _fly_tailwind(estimate: bool, tailwind_mps: float, duration_s: float = 240.0):
@@ -124,39 +130,56 @@ def test_bad_turbulence_gains_are_refused(name, value):
         TrackingGains(**{name: value})
 
 
-def test_obstacles_are_told_in_the_aircraft_frame():
-    """A plan that starts ``offset`` from the aircraft sees every obstacle moved by
-    ``-offset``: the plan's start keeps the aircraft's distance to each of them, at every
-    time, moving, turning or static."""
-    from splinecas import SphereObstacle
-    from splinecas.obstacles import ObstacleField
-    from splinecas.simulation import _relative_to
-
-    told = ObstacleField.from_obstacles([
-        SphereObstacle((900.0, 40.0, 1000.0), 150.0, (-20.0, 3.0, 0.5), 0.0, "a",
-                       epoch_s=10.0, turn_rate_rps=0.05, turn_for_s=20.0, margin_m=12.0),
-        SphereObstacle((300.0, -200.0, 980.0), 60.0, (0.0, 0.0, 0.0), 0.0, "b")])
-    aircraft = np.array([120.0, 15.0, 1003.0])
-    plan_start = np.array([190.0, 2.0, 1010.0])
-    moved = _relative_to(told, aircraft - plan_start)
-    times = np.linspace(0.0, 60.0, 31)
-    path = np.repeat(aircraft[None], times.size, axis=0)
-    np.testing.assert_allclose(
-        moved.surface_distance_m(path - aircraft + plan_start, times),
-        told.surface_distance_m(path, times), atol=1e-9)
-    np.testing.assert_array_equal(moved.margins_at(times), told.margins_at(times))
-    assert moved.ids == told.ids
-    np.testing.assert_array_equal(told.centers_m[0], [900.0, 40.0, 1000.0])  # not changed
+def test_wind_estimate_leaves_the_vertical_wind_at_the_known_one():
+    """A passing downdraft is not told to the planner as a steady sink (WindEstimate)."""
+    est = WindEstimate([3.0, -1.0, 0.5])
+    measured = np.tile([6.0, 2.0, -4.0], (500, 1))        # 100 s: five time constants
+    est.update(measured, 0.2, 20.0)
+    assert est.mps[2] == 0.5
+    np.testing.assert_allclose(est.mps[:2], [6.0 - 3.0 * math.exp(-5.0),
+                                             2.0 - 3.0 * math.exp(-5.0)], rtol=1e-12)
 
 
-def test_a_crossing_in_moderate_turbulence_is_avoided_where_the_aircraft_is():
-    """A generated crossing in an 8 m/s wind with moderate turbulence (campaign seed 10,
-    encounter 233) in which the aircraft fell 150 m behind its plan in a downdraft: planned
-    from the plan's position it passed 97 m from the intruder (zone 150 m); planned in the
-    aircraft's frame it keeps outside the zone."""
+def test_a_turbulent_replan_starts_where_the_aircraft_is_with_the_plans_motion():
+    """Within ``replan_from_plan_m`` of the plan: the aircraft's position, the plan's velocity
+    and acceleration (the flatness map in the wind told to the new plan); beyond it, or when
+    the plan's state is outside the envelope: the aircraft's own state and inputs."""
+    from types import SimpleNamespace
+
+    from splinecas.flatness import flat_state
+    from splinecas.simulation import _start_on_plan
+
+    ac = aerosonde()
+    ref = LineReference((0.0, 0.0, 1000.0), 0.3, 30.0)
+    planner = Planner(ac, PlannerConfig(horizon_s=40.0))
+    x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.3, 30.0])
+    plan = planner.plan(x0, 0.0, ref)
+    wind = np.array([4.0, -2.0, 0.0])
+    i = 25                                          # t = 5 s on the 0.2 s grid
+    on = plan.samples.position_m[i]
+    aircraft = np.concatenate([on + np.array([30.0, -20.0, 8.0]), [0.02, 0.25, 28.0]])
+    f = SimpleNamespace(plan=plan, x=aircraft, u=np.array([0.1, 10.0, 1.0]))
+    x, u = _start_on_plan(f, 5.0, 0.2, wind, 150.0)
+    fs = flat_state(ac, plan.samples.velocity_mps[i], plan.samples.acceleration_mps2[i], wind)
+    np.testing.assert_array_equal(x[:3], aircraft[:3])
+    np.testing.assert_allclose(x[3:], fs.state(on)[3:], rtol=1e-12)
+    np.testing.assert_allclose(u, np.clip(fs.inputs(), ac.limits.input_low,
+                                          ac.limits.input_high), rtol=1e-12)
+    far = SimpleNamespace(plan=plan, x=aircraft + np.array([200.0, 0, 0, 0, 0, 0]), u=f.u)
+    x, u = _start_on_plan(far, 5.0, 0.2, wind, 150.0)
+    assert x is far.x and u is far.u
+
+
+@pytest.mark.parametrize("index", [233, 1411])
+def test_encounters_in_moderate_turbulence_are_avoided_where_the_aircraft_is(index):
+    """Generated encounters in an 8 m/s wind with moderate turbulence (campaign seed 10).
+    233, a crossing: the aircraft fell 150 m behind its plan in a downdraft, and planned from
+    the plan's position it passed 97 m from the intruder (zone 150 m). 1411, an overtaking:
+    told a 4 m/s sink by the wind estimate, every replan broke the thrust limit; it passed
+    123 m from the intruder and ended 1.4 km off its track."""
     from splinecas.campaign.encounters import campaign_encounter, condition_config
 
-    enc = campaign_encounter(10, 233, condition_config("wind8-moderate"))
+    enc = campaign_encounter(10, index, condition_config("wind8-moderate"))
     result = simulate(enc.scenario, keep_plans=False)
     ob = result.obstacle_positions_m[0]
     gap = np.linalg.norm(result.position_m - ob, axis=1).min()

@@ -64,6 +64,12 @@ def test_margins_come_from_the_covariance_and_grow_with_age():
     # the aircraft's own tracking error adds to the margin, not below its floor
     assert settings.own_margin_m(1.0) == 0.0
     assert settings.own_margin_m(8.0) == pytest.approx(16.0)
+    # in turbulence at least the floor, and still capped above it
+    assert settings.own_margin_m(1.0, turbulent=True) == settings.own_error_turbulence_m == 40.0
+    assert settings.own_margin_m(8.0, turbulent=True) == 40.0
+    assert PredictionSettings(own_error_cap_m=60.0).own_margin_m(25.0, True) == 50.0
+    assert PredictionSettings(own_error_cap_m=60.0).own_margin_m(90.0, True) == 60.0
+    assert PRESETS["baseline"].own_margin_m(30.0, turbulent=True) == 0.0
     extra = predict_track(_estimate(), 150.0, "i1", 0.0, settings, extra_margin_m=16.0)
     assert extra.margin_m == pytest.approx(ob.margin_m + 16.0)
 

@@ -21,11 +21,13 @@ started: a planner failure keeps the current plan and is recorded in the replan'
 
 In turbulence the aircraft can be tens of metres from its plan (moderate turbulence: up to
 100-150 m along the track when a sustained downdraft takes the excess thrust). A replan then
-starts from the plan, whose state is smooth (see :attr:`TrackingGains.replan_from_plan_m`), and
-the planner is told every obstacle moved by the aircraft's offset from that start (aircraft
-minus plan): the avoidance is planned in the aircraft's frame, with the true relative geometry
-at the replan's time. The conflict check likewise measures the plan moved to where the
-aircraft is. Recorded predictions (``Reported.told``) are the unmoved ones.
+starts at the aircraft's own position with the plan's velocity and acceleration, which are
+smooth (see :attr:`TrackingGains.replan_from_plan_m`): the avoidance is planned from where the
+aircraft is, and the tracking law does not fight its way back to a plan the gusts have left.
+Between replans the conflict check measures the plan moved to where the aircraft is. The wind
+the planner is told is the aircraft's estimate of the horizontal wind (:class:`WindEstimate`);
+turbulence also adds a least margin for the aircraft's own error to every prediction
+(:class:`~splinecas.world.prediction.PredictionSettings`).
 """
 
 from __future__ import annotations
@@ -339,17 +341,15 @@ class TrackingGains:
         correlation times ``L / V`` of 9-18 s at 1000 m) are mostly averaged out. In calm air
         or a known steady wind the estimate is that wind exactly.
     replan_from_plan_m : float
-        In turbulence, a replan starts from the plan being flown, at the replan's time (its
-        position, velocity and acceleration), when the aircraft is within this distance of it,
-        m; farther off, from the aircraft's own state. Starting from the instantaneous gusty
-        state would hand the planner a gust's velocity and the tracking law's gust-rejecting
-        acceleration as initial conditions, from which the plans swing (and often end at the
-        iteration limit); the tracking law keeps the aircraft on the plan instead. Not used in
-        calm air or steady wind (there the aircraft is on the plan anyway). Starting from the
-        plan alone would plan the avoidance from where the aircraft is not: the obstacles the
-        planner is told are therefore moved by the aircraft's offset from the plan (module
-        notes). On 500 ``wind8-moderate`` encounters (seed 11, not the reported set) this took
-        losses of separation from 19 to 2.
+        In turbulence, a replan starts at the aircraft's own position with the velocity and
+        acceleration of the plan being flown at the replan's time, when the aircraft is within
+        this distance of it, m; farther off, from the aircraft's own state. Starting from the
+        instantaneous gusty state would hand the planner a gust's velocity and the tracking
+        law's gust-rejecting acceleration as initial conditions, from which the plans swing
+        (and often end at the iteration limit). Starting from the plan's own position (as
+        before) planned the avoidance from where the aircraft was not, and left the tracking
+        law flying the aircraft back by up to 150 m, against the gusts, at the input limits.
+        Not used in calm air or steady wind (there the aircraft is on the plan anyway).
     speed_window_mps : float
         In turbulence, the envelope protection also keeps the airspeed within this of the
         plan's, m/s (``inf``: off): speed before height. The Aerosonde's excess thrust climbs
@@ -416,13 +416,21 @@ class WindEstimate:
     """The wind an aircraft estimates from its own measurements.
 
     The measured wind is the ground velocity (satellite navigation) minus the air velocity
-    (air data and heading); the estimate is its first-order low-pass, which keeps a steady
-    wind, unknown or not, and averages the gusts out.
+    (air data and heading); the estimate of its horizontal part is a first-order low-pass,
+    which keeps a steady wind, unknown or not, and averages the gusts out. The vertical part
+    stays at its initial value (the known steady wind's): Dryden vertical gusts at 1000 m are
+    correlated over ``L_w / V`` = 9 s, so a 20 s low-pass still reads a passing downdraft as a
+    steady sink of 2-4 m/s, and a planner told it needs the thrust of a 4-8 deg climb in the
+    air to hold its height: beyond the Aerosonde's, so every seed of a replan breaks the
+    thrust limit (seen in a ``wind8-moderate`` encounter: told a wind of (-2.2, 5.3, -4.0)
+    m/s, all 56 seeds of a replan broke it, and a chain of replans at the iteration limit took
+    the aircraft 1.4 km off its track).
 
     Parameters
     ----------
     initial_mps : array_like, shape (3,)
-        The estimate before any measurement (the known steady wind, or zeros), m/s.
+        The estimate before any measurement (the known steady wind, or zeros), m/s; its
+        vertical part is kept.
 
     Attributes
     ----------
@@ -452,13 +460,13 @@ class WindEstimate:
             The estimate after the last measurement, m/s.
         """
         a = -math.expm1(-step_s / time_constant_s)
-        w = self.mps
+        w = self.mps[:2]
         for m in np.asarray(measured_mps, dtype=float).reshape(-1, 3):
             # a measurement equal to the estimate (calm, or the known steady wind) adds
             # exactly zero: those runs are bit for bit what they were
-            w = w + a * (m - w)
-        self.mps = w
-        return w
+            w = w + a * (m[:2] - w)
+        self.mps = np.array([w[0], w[1], self.mps[2]])
+        return self.mps
 
 
 class _Target:
@@ -745,7 +753,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
-        own = prediction.own_margin_m(f.own_error_m(k, error_window))
+        own = prediction.own_margin_m(f.own_error_m(k, error_window), turbulent)
         for tg, radius in flyer_targets[f.index]:
             if tg.moving and sur is not None:
                 est = f.trackers[tg.id].estimate(t)
@@ -821,13 +829,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
                 wind_told = f.wind_estimate.mps.copy()
-            told_planned = told
             if turbulent and f.plan is not None:
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
-                # a start at the aircraft itself moves nothing (offset 0)
-                told_planned = _relative_to(told, f.x[:3] - x_start[:3])
-            f.plan = _replan(f, t, told_planned, reason, wind_told, x_start, u_start)
+            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
             f.told.append(told)
             if keep_plans:
                 f.plans.append(f.plan)
@@ -972,9 +977,9 @@ def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64]
                    within_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The state and inputs a replan at ``t`` starts from in turbulence.
 
-    The plan's own state at ``t`` (through flatness in the wind told to the new plan, so the
-    new plan starts at the old one's ground position, velocity and acceleration) when the
-    aircraft is within ``within_m`` of it; else the aircraft's state and inputs.
+    The plan's velocity and acceleration at ``t`` (through flatness in the wind told to the new
+    plan), at the aircraft's own position, when the aircraft is within ``within_m`` of the
+    plan; else the aircraft's state and inputs.
     """
     plan = f.plan
     i = round((t - plan.t0_s) / step_s)
@@ -986,21 +991,12 @@ def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64]
         return f.x, f.u
     fs = flat_state(plan.aircraft, smp.velocity_mps[i], smp.acceleration_mps2[i],
                     np.zeros(3) if wind is None else wind)
-    x, u = fs.state(p), fs.inputs()
+    x, u = fs.state(f.x[:3]), fs.inputs()
     lim = plan.aircraft.limits
     if (not np.all(np.isfinite(x)) or not lim.speed_mps[0] <= x[5] <= lim.speed_mps[1]
             or abs(x[3]) >= 0.5 * math.pi):
         return f.x, f.u
     return x, np.clip(u, lim.input_low, lim.input_high)
-
-
-def _relative_to(told: ObstacleField, offset_m: NDArray[np.float64]) -> ObstacleField:
-    """``told`` moved by ``-offset_m``: the obstacles as seen from a plan that starts
-    ``offset_m`` away from the aircraft (aircraft minus plan), so that the plan keeps the
-    aircraft's true relative geometry to every obstacle."""
-    centers = told.centers_m - np.asarray(offset_m, dtype=float)
-    centers.setflags(write=False)
-    return replace(told, centers_m=centers)
 
 
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,

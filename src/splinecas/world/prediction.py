@@ -19,7 +19,12 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   ``own_error_floor_m`` (calm air: centimetres) adds nothing; the planner's buffer covers it.
   It is capped at ``own_error_cap_m``: the margin makes the avoidance harder, a harder
   avoidance leaves the plan further in gusts, and without a cap the two fed each other (margins
-  of 190-290 m, aircraft 500-700 m off track).
+  of 190-290 m, aircraft 500-700 m off track). In turbulence the margin is at least
+  ``own_error_turbulence_m`` from the first replan: each replan starts at the aircraft's own
+  position, so the RMS since the last replans measures only the drift of a few seconds, while
+  the gusts keep moving the aircraft off every plan until the closest approach, tens of seconds
+  later (400 ``wind8-moderate`` encounters, seed 12: with twice the RMS alone 6 lost
+  separation and 14 came within 160 m of the intruder; with the 40 m floor 1 and 2).
 - **Replan triggers** (``monitor_s``): between periodic replans the aircraft checks, every
   ``monitor_s``, the plan it flies against the latest prediction:
   if the plan's smallest margin outside ``radius + margin`` over the rest of the plan falls
@@ -77,6 +82,8 @@ class PredictionSettings:
         An RMS below this adds nothing, m.
     own_error_cap_m : float
         The largest margin for the aircraft's own error, m.
+    own_error_turbulence_m : float
+        In turbulence, the least margin for the aircraft's own error, m (0: none).
     monitor_s : float or None
         Check the plan against the latest prediction this often, s (None: periodic and pop-up
         replans only).
@@ -95,6 +102,7 @@ class PredictionSettings:
     own_error_window_s: float = 20.0
     own_error_floor_m: float = 2.0
     own_error_cap_m: float = 40.0
+    own_error_turbulence_m: float = 40.0
     monitor_s: float | None = 1.0
     replan_margin_m: float = 10.0
 
@@ -107,28 +115,44 @@ class PredictionSettings:
                              f"{self.predict_turns!r}")
         for name in ("min_turn_rate_deg_s", "margin_sigmas", "margin_cap_m",
                      "own_error_sigmas", "own_error_floor_m", "own_error_cap_m",
-                     "replan_margin_m"):
+                     "own_error_turbulence_m", "replan_margin_m"):
             real_number(name, getattr(self, name), non_negative=True)
         for name in ("turn_heading_change_deg", "exact_turn_window_s", "own_error_window_s"):
             real_number(name, getattr(self, name), positive=True)
         if self.monitor_s is not None:
             real_number("monitor_s", self.monitor_s, positive=True)
 
-    def own_margin_m(self, rms_error_m: float) -> float:
-        """The margin for the aircraft's own RMS distance from its plan, m (module notes)."""
+    def own_margin_m(self, rms_error_m: float, turbulent: bool = False) -> float:
+        """The margin for the aircraft's own RMS distance from its plan, m (module notes).
+
+        Parameters
+        ----------
+        rms_error_m : float
+            The aircraft's RMS distance from the plans it flew over ``own_error_window_s``, m.
+        turbulent : bool
+            Whether the air is turbulent (then at least ``own_error_turbulence_m``).
+
+        Returns
+        -------
+        float
+            The margin, m.
+        """
+        least = self.own_error_turbulence_m if turbulent else 0.0
         if rms_error_m < self.own_error_floor_m:
-            return 0.0
-        return min(self.own_error_sigmas * rms_error_m, self.own_error_cap_m)
+            return least
+        return max(least, min(self.own_error_sigmas * rms_error_m, self.own_error_cap_m))
 
 
 PRESETS: dict[str, PredictionSettings] = {
     "baseline": PredictionSettings(TrackerSettings.constant_velocity(), predict_turns=False,
-                                   margin_sigmas=0.0, own_error_sigmas=0.0, monitor_s=None),
+                                   margin_sigmas=0.0, own_error_sigmas=0.0,
+                                   own_error_turbulence_m=0.0, monitor_s=None),
 }
 _BASE = PRESETS["baseline"]
 PRESETS.update({
     "estimator": replace(_BASE, tracker=TrackerSettings()),
-    "margins": replace(_BASE, margin_sigmas=2.0, own_error_sigmas=2.0),
+    "margins": replace(_BASE, margin_sigmas=2.0, own_error_sigmas=2.0,
+                       own_error_turbulence_m=40.0),
     "turns": replace(_BASE, tracker=TrackerSettings(), predict_turns=True),
     "triggers": replace(_BASE, monitor_s=1.0),
     "full": PredictionSettings(),
