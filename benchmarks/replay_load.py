@@ -2,37 +2,36 @@
 
 Usage::
 
-    python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d] [--peer-full]
+    python benchmarks/replay_load.py OUT_DIR/replay.html [--runs 5] [--peer-3d] [--devtools]
         [--also OTHER/replay.html]
 
 What is measured
 ----------------
-Two times, from navigation start (``performance.timeOrigin``; the page's
-``performance.now()`` counts from it):
+Three times, from navigation start (``performance.timeOrigin``; the page's
+``performance.now()`` counts from it), on a **fresh** load each (a new Chromium with a new,
+empty profile: no HTTP or V8 code cache, as a user opening the file the first time):
 
-- **usable**: the replay page draws its 2-D panels first and sets ``window.replayReadyMs``
-  when ``Plotly.newPlot`` of the panels has resolved and two animation frames have passed:
-  the panels, the slider and the play button are on screen and work;
-- **3-D drawn**: the page then draws the 3-D view (WebGL) and sets ``window.replaySceneMs``
-  when that ``Plotly.newPlot`` has resolved and two more animation frames have passed.
+- **3-D drawn**: the page's script has drawn the 3-D view (its own 2-D canvas drawing) and
+  two animation frames have passed: the view, the slider and the play button are on screen
+  and work (``window.replaySceneMs``, mark ``replay:scene``);
+- **plotly.js**: plotly.js has been unpacked and evaluated (mark ``replay:plotly-js``);
+- **whole page drawn**: the 2-D panels too (``window.replayReadyMs``, mark
+  ``replay:interactive``): the page is complete.
 
-and the **longest main-thread task** that started after "usable" (a ``PerformanceObserver``
-of ``longtask`` entries, installed before the page runs): mostly the 3-D view's set-up, the
-longest a slider move made in that window waits. Each load is **fresh**: a new Chromium with
-a new, empty profile (no HTTP or V8 code cache), as a user opening the file the first time.
+and the **longest main-thread task** (a ``PerformanceObserver`` of ``longtask`` entries,
+installed before the page runs): how long a slider move may wait while the page opens.
 
-**Peer**: a trivial page (one 2-D scatter of three points) with the *same* plotly.js as the
-replay embeds (cut out of the replay file itself), timed the same way. The loads alternate
-peer / replay, so both see the same machine load; the ratio replay/peer is the number that
-travels between machines (the machine this was written on has 2 cores, shared). With
-``--peer-3d`` a second peer (one 3-D line) is timed too: the fixed cost of a WebGL scene;
-with ``--peer-full`` a third, the trivial 2-D page with plotly's *full* bundle (what
-``plotly.io.to_html`` embeds): a yardstick that stays the same when the replay's bundle
-changes, for comparing pages with different bundles.
+**Peers**, timed the same way in the same runs, alternating with the replay so that all see
+the same machine load: a trivial page (one 2-D scatter of three points) with plotly's bundle
+inline, as ``plotly.io.to_html`` writes it, and with ``--peer-3d`` a bare plotly 3-D page (one
+3-D line: plotly's WebGL scene alone). The ratio replay / trivial page is the number that
+travels between machines (the machine this was written on has 2 cores, shared).
 
-The page's own marks (``performance.mark``: ``replay:plotly-js`` when plotly.js has been
-evaluated, ``replay:interactive``, ``replay:scene-newplot``, ``replay:scene``) show where the
-time goes; the plotly.js one is printed.
+By default the browser runs **without** the DevTools ``Runtime``, ``Log`` and ``Network``
+domains (errors are read from the page instead): with them on, V8 records a stack trace for
+every exception plotly.js throws and catches while it starts, which adds about 0.7 s that a
+user does not see. ``--devtools`` turns them on (as the browser tests do, and as the numbers
+of earlier versions of this script were measured).
 
 Prints medians over ``--runs`` fresh loads (default 5), the file sizes and the load average.
 No assertion: this is a measurement, not a test.
@@ -43,7 +42,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import statistics
 import sys
 import tempfile
@@ -58,7 +56,6 @@ _READY = """
 (function () {
   var gd = document.getElementById("peer");
   Plotly.newPlot(gd, TRACES, {height: 400}).then(function () {
-    performance.mark("replay:newplot");
     return new Promise(function (r) { requestAnimationFrame(function () {
       requestAnimationFrame(r); }); });
   }).then(function () { window.replayReadyMs = performance.now(); });
@@ -76,13 +73,8 @@ PEERS = {
 }
 
 
-def plotly_js_of(page: str) -> str:
-    """The inline plotly.js of a page (the largest inline script)."""
-    scripts = re.findall(r"<script[^>]*>(.*?)</script>", page, flags=re.S)
-    return max(scripts, key=len)
-
-
 def peer_page(plotly_js: str, kind: str) -> str:
+    """A trivial page of ``kind`` (``"2d"`` or ``"3d"``) with ``plotly_js`` inline."""
     return ("<!DOCTYPE html><html><head><meta charset='utf-8'></head><body>"
             f"<script>{plotly_js}</script><script>performance.mark('replay:plotly-js')"
             "</script><div id='peer'></div>" + _READY.replace("TRACES", PEERS[kind])
@@ -97,28 +89,25 @@ new PerformanceObserver(function (list) {
 """
 
 
-def fresh_load(path: Path) -> dict[str, float]:
+def fresh_load(path: Path, devtools: bool = False) -> dict[str, float]:
     """One load in a new browser with a new profile: the times and the marks, ms.
 
-    ``ready``: the page is usable (``window.replayReadyMs``: the 2-D panels and the controls
-    on screen); ``scene``: the 3-D view drawn too (``window.replaySceneMs``; a page without a
-    deferred 3-D view, as the peers, counts as drawn when ready); ``blocked``: the longest
-    main-thread task that started after ``ready`` (a slider move waits at most that long).
+    ``ready``: the whole page is drawn (``window.replayReadyMs``); ``scene``: the 3-D view
+    is drawn (``window.replaySceneMs``; a page without one, as the 2-D peer, counts it as
+    ``ready``); ``blocked``: the longest main-thread task while the page opened.
     """
     with tempfile.TemporaryDirectory(prefix="replay-bench-", ignore_cleanup_errors=True) as tmp:
-        browser = Browser(Path(tmp) / "profile")
+        browser = Browser(Path(tmp) / "profile", inspect=devtools)
         try:
             browser.call("Page.addScriptToEvaluateOnNewDocument", source=_LONG_TASKS)
             since = len(browser.events)
             browser.call("Page.navigate", url=path.resolve().as_uri())
             browser.wait_event("Page.loadEventFired", 120.0, since)
             browser.evaluate("window.replayReady.then(() => true)", await_promise=True)
-            browser.evaluate("(window.replaySceneReady || window.replayReady).then(() => true)",
-                             await_promise=True)
             out = {"ready": float(browser.evaluate("window.replayReadyMs"))}
             out["scene"] = float(browser.evaluate("window.replaySceneMs || window.replayReadyMs"))
             tasks = json.loads(browser.evaluate("JSON.stringify(window.__longTasks)"))
-            out["blocked"] = max([d for start, d in tasks if start >= out["ready"]], default=0.0)
+            out["blocked"] = max([d for _, d in tasks], default=0.0)
             marks = browser.evaluate(
                 "JSON.stringify(performance.getEntriesByType('mark').map("
                 "m => [m.name, m.startTime]))")
@@ -137,36 +126,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=5, help="fresh loads of each page")
     parser.add_argument("--peer-3d", action="store_true", help="also time a bare 3-D page")
     parser.add_argument("--peer-full", action="store_true",
-                        help="also time the trivial page with plotly's full bundle")
+                        help="(kept for old command lines: the trivial page always has "
+                             "plotly's full bundle)")
+    parser.add_argument("--devtools", action="store_true",
+                        help="time with the DevTools Runtime/Log/Network domains on")
     parser.add_argument("--also", type=Path, action="append", default=[], metavar="PAGE",
                         help="another replay page to time in the same runs (e.g. the one an "
                              "earlier version wrote); repeatable")
     args = parser.parse_args(argv)
+    from plotly.offline import get_plotlyjs
+
     pages = {"replay": args.page, **{f"also-{n + 1}": p for n, p in enumerate(args.also)}}
-    page = args.page.read_text(encoding="utf-8")
-    js = plotly_js_of(page)
-    kinds = ["2d"] + ["3d"] * args.peer_3d + ["full"] * args.peer_full
+    kinds = ["2d"] + ["3d"] * args.peer_3d
     with tempfile.TemporaryDirectory(prefix="replay-peer-") as tmp:
         peers = {k: Path(tmp) / f"peer-{k}.html" for k in kinds}
         for k, p in peers.items():
-            if k == "full":
-                from plotly.offline import get_plotlyjs
-
-                p.write_text(peer_page(get_plotlyjs(), "2d"), encoding="utf-8")
-            else:
-                p.write_text(peer_page(js, k), encoding="utf-8")
+            p.write_text(peer_page(get_plotlyjs(), k), encoding="utf-8")
         loads: dict[str, list[dict[str, float]]] = {**{name: [] for name in pages},
                                                     **{k: [] for k in kinds}}
         load_avg = []
         for run in range(args.runs):
             load_avg.append(os.getloadavg()[0])
             for k, p in peers.items():
-                loads[k].append(fresh_load(p))
+                loads[k].append(fresh_load(p, args.devtools))
             for name, path in pages.items():
-                loads[name].append(fresh_load(path))
-            print(f"run {run + 1}: "
-                  + ", ".join(f"{name} usable {loads[name][-1]['ready']:.0f} ms, 3-D drawn "
-                              f"{loads[name][-1]['scene']:.0f} ms" for name in pages) + ", "
+                loads[name].append(fresh_load(path, args.devtools))
+            print(f"run {run + 1} (load {load_avg[-1]:.2f}): "
+                  + ", ".join(f"{name} 3-D {loads[name][-1]['scene']:.0f} ms, whole "
+                              f"{loads[name][-1]['ready']:.0f} ms" for name in pages) + ", "
                   + ", ".join(f"peer-{k} {loads[k][-1]['ready']:.0f} ms" for k in kinds),
                   flush=True)
         peer_size = peers["2d"].stat().st_size
@@ -178,26 +165,24 @@ def main(argv: list[str] | None = None) -> int:
     print()
     for name, path in pages.items():
         print(f"{name}: {path}: {path.stat().st_size:,} bytes")
-    print(f"(plotly.js {len(js.encode()):,} bytes; peer page {peer_size:,} bytes)")
+    print(f"(trivial peer page {peer_size:,} bytes: plotly.js inline)")
     print(f"load average (1 min) during the runs: {min(load_avg):.2f}-{max(load_avg):.2f}, "
-          f"{os.cpu_count()} cores")
+          f"{os.cpu_count()} cores; DevTools domains {'on' if args.devtools else 'off'}")
     print(f"medians of {args.runs} fresh loads, ms from navigation start:")
-    keys = ["replay:plotly-js", "ready", "scene", "blocked"]
-    heads = ["plotly.js", "usable", "3-D drawn", "longest task"]
-    print("  (usable: 2-D panels and controls on screen; 3-D drawn: the WebGL view too; "
-          "longest task: the longest main-thread task after usable)")
+    keys = ["scene", "replay:plotly-js", "ready", "blocked"]
+    heads = ["3-D drawn", "plotly.js", "whole page", "longest task"]
     print(f"  {'page':<10}" + "".join(f"{h:>14}" for h in heads))
     for name in [*pages, *kinds]:
         label = name if name in pages else f"peer-{name}"
         print(f"  {label:<10}" + "".join(f"{med(name, k):>14.0f}" for k in keys))
     for name, (when, key) in ((n, w) for n in pages
-                              for w in (("usable", "ready"), ("3-D drawn", "scene"))):
+                              for w in (("3-D view drawn", "scene"), ("whole page drawn",
+                                                                      "ready"))):
         ratio = med(name, key) / med("2d", "ready")
-        line = (f"{name} {when}: {med(name, key) / 1000:.2f} s; ratio to the trivial 2-D "
+        line = (f"{name} {when}: {med(name, key) / 1000:.2f} s; ratio to the trivial plotly "
                 f"page ({med('2d', 'ready') / 1000:.2f} s) {ratio:.2f}")
-        for k, what in (("3d", "bare 3-D page"), ("full", "2-D page, full bundle")):
-            if k in kinds:
-                line += f", to the {what} {med(name, key) / med(k, 'ready'):.2f}"
+        if "3d" in kinds:
+            line += f", to the bare 3-D plotly page {med(name, key) / med('3d', 'ready'):.2f}"
         print(line)
     return 0
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import base64
 import dataclasses
+import gzip
 import json
 import re
 from types import SimpleNamespace
@@ -157,7 +159,13 @@ def test_page_is_self_contained_and_small(tmp_path, paper_b):
     from plotly.offline import get_plotlyjs_version
 
     assert f'data-plotlyjs="plotly.js {get_plotlyjs_version()}"' in page
-    assert path.stat().st_size < 5_000_000
+    # plotly.js is carried gzip-compressed: the page is well under the 5 MB budget
+    assert path.stat().st_size < 2_500_000
+    from splinecas.replay import plotly_js
+
+    m = re.search(r'<script type="application/gzip;base64" id="replay-plotlyjs">(.*?)</script>',
+                  page, re.S)
+    assert gzip.decompress(base64.b64decode(m.group(1))).decode("utf-8") == plotly_js()[0]
     assert not re.search(r"<script[^>]+src=", page)           # no script fetched
     assert not re.search(r"<link[^>]+href=", page)            # no style sheet either
     payload = _payload(page)
@@ -169,8 +177,22 @@ def test_page_is_self_contained_and_small(tmp_path, paper_b):
     assert [o["id"] for o in obs] == ["intruder1", "intruder2"]
     assert np.asarray(obs[0]["c"]).shape == (n, 3)
     assert len(obs[0]["rt"]) == world_reports(paper_b) and obs[1]["rt"] == []
-    assert payload["links"] == 8
     assert len(payload["plans"]) == len(paper_b.plans)
+    assert np.asarray(payload["reference"]).shape == (n, 3)
+    assert [o["colour"] for o in obs] == ["#ff7f0e", "#2ca02c"]
+    replans = payload["replans"]
+    assert len(replans) == len(paper_b.replans)
+    assert replans[0]["text"].startswith("replan t = ")
+    # the 3-D view's box holds the flight; its vertical stretch is the figure's
+    view = payload["view"]
+    for a, axis in enumerate("xyz"):
+        lo = view["centre"][a] - view["half"][a] * view["base"] / (
+            view["exaggeration"] if axis == "z" else 1.0)
+        hi = 2 * view["centre"][a] - lo
+        pos = np.asarray(payload["aircraft"])[:, a]
+        assert lo <= pos.min() and pos.max() <= hi
+        assert all(lo - 1e-6 <= v <= hi + 1e-6 for v in view["ticks"][axis])
+        assert 2 <= len(view["ticks"][axis]) <= 6
 
 
 def world_reports(result) -> int:
@@ -249,9 +271,9 @@ def test_many_replans_are_thinned_to_the_size_budget(paper_b):
         assert sent["p"][-1] == pytest.approx(pos[-1], abs=0.06)       # horizon's end kept
 
 
-def test_the_page_has_the_3d_view_and_the_panels_as_two_figures(paper_b):
-    """The page draws the 2-D panels first and the 3-D view after: two figures, the 3-D
-    traces in the order the script relies on, every 2-D trace and cursor in the other."""
+def test_the_page_draws_the_panels_with_plotly_and_the_3d_view_itself(paper_b):
+    """The page carries the 2-D panels as a plotly figure and the 3-D view as data for its
+    own canvas drawing; :func:`replay_figures` still gives both as plotly figures."""
     from splinecas.replay import replay_figure, replay_figures
 
     data = ReplayData.from_result(manoeuvring(paper_b))
@@ -264,11 +286,21 @@ def test_the_page_has_the_3d_view_and_the_panels_as_two_figures(paper_b):
     assert len(panels.data) == len(whole.data) - len(three_d)
     assert len(panels.layout.shapes) == 4 and not scene.layout.shapes
     page = replay_html(data)
-    for block in ("replay-scene-figure", "replay-panels-figure"):
-        m = re.search(rf'<script type="application/json" id="{block}">(.*?)</script>', page,
-                      re.S)
-        fig = json.loads(m.group(1))
-        # the template keeps only the defaults of the trace types drawn
-        assert set(fig["layout"]["template"]["data"]) <= {tr["type"] for tr in fig["data"]}
-        assert fig["config"]["displaylogo"] is False
+    assert "replay-scene-figure" not in page
+    m = re.search(r'<script type="application/json" id="replay-panels-figure">(.*?)</script>',
+                  page, re.S)
+    fig = json.loads(m.group(1))
+    assert {tr["type"] for tr in fig["data"]} == {"scatter"}
+    # the template keeps only the defaults of the trace types drawn
+    assert set(fig["layout"]["template"]["data"]) <= {"scatter"}
+    assert fig["config"]["displaylogo"] is False
     assert _payload(page)["shapes"] == 4
+
+
+def test_nice_ticks():
+    from splinecas.replay import _nice_ticks
+
+    assert _nice_ticks(-3.0, 7050.0) == [0, 2000, 4000, 6000]
+    assert _nice_ticks(990.0, 1012.0) == [990, 1000, 1010]
+    assert _nice_ticks(0.0, 0.9) == pytest.approx([0.0, 0.25, 0.5, 0.75])
+    assert _nice_ticks(5.0, 5.0) == [5.0]

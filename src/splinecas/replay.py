@@ -11,31 +11,34 @@ What the page shows (see ``docs/replay.md``)
 - Separation to each obstacle's centre against time, with the zone radius as a dashed line
   of the obstacle's colour; bank angle, load factor and thrust against time with the
   aircraft's limits (red). A vertical cursor marks the selected time in every panel.
-- A time slider, a play/pause button and a speed choice (HTML controls above the plot). They
-  call ``Plotly.update`` on the few 3-D traces that move and move the 2-D cursors; nothing
-  else is redrawn.
+- A time slider, a play/pause button and a speed choice (HTML controls above the plot). A
+  slider move redraws the 3-D view (a canvas: a few milliseconds) and moves the 2-D cursors
+  (``Plotly.relayout``); nothing else is redrawn.
 
 How it is built
 ---------------
-The page is written by this module, not by :func:`plotly.io.to_html`: plotly.js **inline**
-(no CDN: it opens offline; :func:`plotly_js`: the installed plotly's bundle), two figures as
-JSON (:func:`replay_figures`: the 3-D view and the 2-D panels; :func:`plotly.io.to_json`,
-static arrays float32, which plotly writes as base64 typed arrays), a compact JSON block (the
-per-frame positions, the plans and the reports, rounded to 0.1 m) and a short script of this
-module's own that draws the 2-D panels, then, as soon as they are on screen, the 3-D view
-(with the frame of the slider's time put into the figure first: one render), and drives the
-controls. The frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's page is
-plotly.js plus about 0.14 MB. Plotly's own animation frames were not used: they repeat every
-moving trace in every frame.
+The page is written by this module, not by :func:`plotly.io.to_html`:
 
-What the opening time is spent on (headless Chromium, software WebGL): evaluating plotly.js,
-setting up the WebGL scene (shader programs: a few per 3-D trace) and turning the 3-D axes'
-text into triangles (plotly's gl3d does that for every tick label and title). Hence: the
-2-D panels first (the page is usable before the scene exists), few 3-D traces,
-:data:`_SCENE_TICKS` ticks per 3-D axis, fixed margins (auto-expanding ones make plotly draw
-everything twice) and the 3-D view at the screen's pixel ratio (plotly's default draws it at
-twice that). The JSON is not a cost (parsing the blocks takes about 1 ms).
-``benchmarks/replay_load.py`` measures both times ("usable" and "3-D drawn").
+- **the 3-D view** is drawn by the page's own script on a 2-D ``<canvas>`` (orthographic
+  projection: drag to turn, shift-drag to pan, wheel to zoom, double-click to reset; hover
+  for values; a legend that hides layers), from a compact JSON block (the per-frame
+  positions, the reference, the plans, the reports, the replans, the box and its ticks,
+  rounded to 0.1 m). It needs no library, so it is on screen in a fraction of a second:
+  plotly's WebGL scene (``scatter3d``/``mesh3d``), which the page used before, took more than
+  a second to set up in software WebGL (headless or GPU-less machines) on top of plotly.js
+  itself, more than the 2 s the page has to open. :func:`replay_figure` and
+  :func:`replay_figures` still give the 3-D view as a plotly figure, for a notebook.
+- **the 2-D panels** are a plotly figure (:func:`replay_figures`; static arrays float32,
+  which plotly writes as base64 typed arrays), drawn once plotly.js has run;
+- **plotly.js** is the installed plotly package's own bundle (:func:`plotly_js`), carried
+  gzip-compressed and base64-encoded (:func:`plotly_js_packed`, 4.8 MB become 2.0 MB); the
+  page unpacks it with the browser's ``DecompressionStream`` while the 3-D view is drawn and
+  runs it from a ``blob:`` URL. Nothing is fetched from outside the file: it opens offline.
+
+The frames are decimated to at most :data:`MAX_FRAMES`, so paper-b's page is about 2.1 MB.
+Opening it, the 3-D view and the controls come first, then the panels: what is left of the
+time is evaluating plotly.js (about a second on a busy 2-core machine, a single task during
+which the page does not answer). ``benchmarks/replay_load.py`` measures both times.
 
 Data sources
 ------------
@@ -61,6 +64,9 @@ empty without surveillance).
 
 from __future__ import annotations
 
+import base64
+import functools
+import gzip
 import json
 import math
 import os
@@ -87,6 +93,7 @@ __all__ = [
     "load_replay",
     "obstacle_truth",
     "plotly_js",
+    "plotly_js_packed",
     "replay_figure",
     "replay_figures",
     "replay_html",
@@ -121,7 +128,7 @@ _AIRCRAFT = "#1f77b4"
 _PLAN = "#111111"
 _POPUP = "#9467bd"
 _LIMIT = "#d62728"
-_SCENE_TICKS = 4                        # ticks per 3-D axis (each label costs time to draw)
+_SCENE_TICKS = 4                        # ticks per 3-D axis
 _SPHERE_U, _SPHERE_V = 16, 9            # sphere mesh: points around, rings from pole to pole
 
 
@@ -838,12 +845,29 @@ def replay_figure(data: ReplayData) -> go.Figure:
     return fig
 
 
-def replay_figures(data: ReplayData) -> tuple[go.Figure, go.Figure]:
-    """The page's two figures at the first time: the 3-D view and the 2-D panels.
+def _panels_figure(data: ReplayData) -> go.Figure:
+    """The 2-D panels as one plotly figure: rows separation, bank, load factor, thrust, and
+    one time cursor (a layout shape) per panel."""
+    from plotly.subplots import make_subplots
 
-    The page draws the panels first (they are cheap, and with them and the controls the page
-    is usable) and the 3-D view right after (its WebGL set-up is the slow part); two figures
-    also keep a slider move from re-rendering the other one. Traces of the 3-D figure in the
+    panels = make_subplots(rows=4, cols=1, vertical_spacing=0.06, shared_xaxes=True,
+                           subplot_titles=_PANEL_TITLES)
+    _add_panels(panels, data, col=1)
+    # fixed margins: auto-expanding ones make plotly draw everything twice
+    panels.update_layout(template="simple_white", height=_HEIGHT,
+                         margin={"l": 64, "r": 12, "t": 28, "b": 44, "autoexpand": False},
+                         legend={"x": 1.0, "y": 1.0, "xanchor": "right", "yanchor": "top",
+                                 "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
+                         uirevision="replay")
+    return panels
+
+
+def replay_figures(data: ReplayData) -> tuple[go.Figure, go.Figure]:
+    """The replay's 3-D view and 2-D panels as two plotly figures at the first time.
+
+    The page draws the panels figure; its 3-D view is the page's own canvas drawing of the
+    same things (plotly's WebGL scene took longer to open than the goal allows), and the
+    3-D figure here is for a notebook or for a static image. Traces of the 3-D figure in the
     order of :func:`replay_figure` (0-6, with reports 7-8); the panels' figure holds the 2-D
     traces and one time cursor (a layout shape) per panel.
 
@@ -862,21 +886,12 @@ def replay_figures(data: ReplayData) -> tuple[go.Figure, go.Figure]:
     scene = make_subplots(rows=1, cols=1, specs=[[{"type": "scene"}]])
     _add_scene(scene, data, row=1, col=1)
     _scene_layout(scene, data, (0.0, 1.0))
-    # fixed margins: auto-expanding ones make plotly draw everything twice
     scene.update_layout(template="simple_white", height=_HEIGHT,
                         margin={"l": 0, "r": 0, "t": 24, "b": 0, "autoexpand": False},
                         legend={"x": 0.0, "y": 1.0, "xanchor": "left", "yanchor": "top",
                                 "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
                         uirevision="replay")
-    panels = make_subplots(rows=4, cols=1, vertical_spacing=0.06, shared_xaxes=True,
-                           subplot_titles=_PANEL_TITLES)
-    _add_panels(panels, data, col=1)
-    panels.update_layout(template="simple_white", height=_HEIGHT,
-                         margin={"l": 64, "r": 12, "t": 28, "b": 44, "autoexpand": False},
-                         legend={"x": 1.0, "y": 1.0, "xanchor": "right", "yanchor": "top",
-                                 "font": {"size": 11}, "bgcolor": "rgba(255,255,255,0.7)"},
-                         uirevision="replay")
-    return scene, panels
+    return scene, _panels_figure(data)
 
 
 def _thinned_plans(plans: Sequence[tuple[float, float, NDArray[np.float64]]],
@@ -893,43 +908,77 @@ def _thinned_plans(plans: Sequence[tuple[float, float, NDArray[np.float64]]],
     return out
 
 
+def _nice_ticks(lo: float, hi: float, count: int = _SCENE_TICKS) -> list[float]:
+    """About ``count`` round tick values inside ``[lo, hi]``."""
+    span = hi - lo
+    if not span > 0:
+        return [round(lo, 1)]
+    raw = span / count
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * mag for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * mag >= raw)
+    first = math.ceil(lo / step) * step
+    ticks = [first + q * step for q in range(int((hi - first) / step + 1e-9) + 1)]
+    return [round(v) if step >= 1 else round(v, 6) for v in ticks]
+
+
+def _view_payload(data: ReplayData) -> dict[str, Any]:
+    """The 3-D view's box, scale, ticks and opening camera (see :func:`_scene_ranges`)."""
+    ranges, aspect, exaggeration = _scene_ranges(data)
+    centre = [0.5 * (ranges[a][0] + ranges[a][1]) for a in "xyz"]
+    base = (ranges["x"][1] - ranges["x"][0]) / aspect["x"]
+    eye = (-1.25, -1.75, 1.0)                  # from behind the start, to the left
+    return {"centre": _round(centre, 2), "base": round(base, 3),
+            "half": [round(aspect[a] / 2.0, 6) for a in "xyz"],
+            "exaggeration": round(exaggeration, 6),
+            "ticks": {a: _nice_ticks(*ranges[a]) for a in "xyz"},
+            "azimuth": round(math.atan2(eye[1], eye[0]), 6),
+            "elevation": round(math.atan2(eye[2], math.hypot(eye[0], eye[1])), 6)}
+
+
 def _frames_payload(data: ReplayData, panels: go.Figure) -> dict[str, Any]:
-    """The compact per-frame data the page's script reads (``panels``: the 2-D figure, whose
-    layout shapes are the time cursors)."""
+    """The data the page's script reads: per frame the aircraft's and every obstacle's
+    position, the reference, the plans, the reports, the replans and the 3-D view's box
+    (``panels``: the 2-D figure, whose layout shapes are the time cursors)."""
     idx = _frame_indices(data.t_s.size)
     t = data.t_s[idx]
-    verts, _ = _unit_sphere()
-    has_reports = any(oid in data.reported for oid in data.obstacle_ids)
+    rp, text, _ = _replan_marks(data)
     return {
         "t": _round(t, 3),
         "aircraft": _round(data.position_m[idx], 1),
+        "reference": _round(data.reference_m[idx], 1),
         "obstacles": [{"id": oid, "r": float(data.obstacle_radii_m[k]),
                        "appears": float(data.obstacle_appears_s[k]),
+                       "colour": _COLOURS[k % len(_COLOURS)],
                        "c": _round(data.obstacle_positions_m[k, idx], 1),
                        "rt": _round(data.reported[oid][0], 2) if oid in data.reported else [],
                        "rp": _round(data.reported[oid][1], 1) if oid in data.reported else []}
                       for k, oid in enumerate(data.obstacle_ids)],
         "plans": _thinned_plans(data.plans),
-        "sphere": _round(verts, 4),
-        "links": 8 if has_reports else None,
+        "replans": [{"t": float(r["t_s"]), "p": _round(rp[m], 1),
+                     "popup": r.get("reason") == "pop-up", "text": text[m]}
+                    for m, r in enumerate(data.replans)],
+        "view": _view_payload(data),
         "shapes": len(panels.layout.shapes),
     }
 
 
-_SCRIPT = """
+_SCRIPT = r"""
 (function () {
-  performance.mark("replay:plotly-js");
-  var scene = document.getElementById("replay-scene");
-  var panels = document.getElementById("replay-panels");
-  var F3 = JSON.parse(document.getElementById("replay-scene-figure").textContent);
-  var F2 = JSON.parse(document.getElementById("replay-panels-figure").textContent);
+  "use strict";
   var D = JSON.parse(document.getElementById("replay-data").textContent);
+  var box = document.getElementById("replay-scene-box");
+  var canvas = document.getElementById("replay-scene");
+  var tip = document.getElementById("replay-tip");
+  var legend = document.getElementById("replay-legend");
+  var panels = document.getElementById("replay-panels");
   var slider = document.getElementById("replay-time");
   var label = document.getElementById("replay-label");
   var play = document.getElementById("replay-play");
   var speed = document.getElementById("replay-speed");
-  var note = document.getElementById("replay-scene-note");
-  var n = D.t.length, timer = null, sceneDrawn = false, sceneFrame = -1;
+  var note = document.getElementById("replay-panels-note");
+  var ctx = canvas.getContext("2d");
+  var V = D.view, n = D.t.length, timer = null, frame = 0, panelsDrawn = false;
+  var PLAN = "#111111", AIRCRAFT = "#1f77b4", POPUP = "#9467bd", REF = "#888888";
   slider.max = String(n - 1);
   function lastAtOrBefore(times, t) {
     var lo = 0, hi = times.length - 1, ans = -1;
@@ -938,67 +987,332 @@ _SCRIPT = """
     return ans;
   }
   var planT0 = D.plans.map(function (p) { return p.t0; });
-  // what moves at frame i: {x, y, z} of the 3-D traces in idx, and the cursors' layout keys
+
+  // ------------------------------------------------------------------ what frame i shows
   function state(i) {
-    var t = D.t[i], a = D.aircraft[i];
-    var xs = [], ys = [], zs = [], idx = [];
-    // 0: the aircraft and the obstacles' centres (null: not known yet)
-    var mx = [a[0]], my = [a[1]], mz = [a[2]];
-    // 5: the zones, one mesh; an unknown zone collapses onto its centre
-    var vx = [], vy = [], vz = [];
-    // 8: each latest report joined to the truth, null between obstacles
-    var lx = [], ly = [], lz = [];
-    D.obstacles.forEach(function (o) {
-      var known = t >= o.appears - 1e-9, c = o.c[i], r = known ? o.r : 0;
-      mx.push(known ? c[0] : null); my.push(known ? c[1] : null); mz.push(known ? c[2] : null);
-      D.sphere.forEach(function (v) {
-        vx.push(c[0] + r * v[0]); vy.push(c[1] + r * v[1]); vz.push(c[2] + r * v[2]);
-      });
-      var k = known ? lastAtOrBefore(o.rt, t) : -1;
-      if (k >= 0) {
-        var q = o.rp[k];
-        lx.push(q[0], c[0], null); ly.push(q[1], c[1], null); lz.push(q[2], c[2], null);
-      }
-    });
-    xs.push(mx); ys.push(my); zs.push(mz); idx.push(0);
-    // 1: the plan in force, from the aircraft's time onwards
-    var px = [], py = [], pz = [], j = lastAtOrBefore(planT0, t);
-    if (j >= 0) {
+    var t = D.t[i], out = {t: t, aircraft: D.aircraft[i], plan: [], zones: [], links: []};
+    var j = lastAtOrBefore(planT0, t);
+    if (j >= 0) {             // the plan in force, from the aircraft's time onwards
       var P = D.plans[j], s = Math.max(0, Math.floor((t - P.t0) / P.dt + 1e-9));
-      for (var q = s; q < P.p.length; q++) {
-        px.push(P.p[q][0]); py.push(P.p[q][1]); pz.push(P.p[q][2]);
+      out.plan = P.p.slice(s);
+    }
+    D.obstacles.forEach(function (o, k) {
+      if (t < o.appears - 1e-9) { return; }
+      var c = o.c[i];
+      out.zones.push({k: k, c: c, r: o.r});
+      var m = lastAtOrBefore(o.rt, t);
+      if (m >= 0) { out.links.push({k: k, q: o.rp[m], c: c}); }
+    });
+    return out;
+  }
+
+  // ------------------------------------------------------------------------- the camera
+  // Orthographic. Box coordinates: horizontal (x - cx) / base, vertical (z - cz) * ex / base.
+  var cam = {az: V.azimuth, el: V.elevation, zoom: 1, px: 0, py: 0};
+  var W = 0, H = 0, dpr = 1, fit = 1, R = null, U = null, F = null;
+  function toBox(p) {
+    return [(p[0] - V.centre[0]) / V.base, (p[1] - V.centre[1]) / V.base,
+            (p[2] - V.centre[2]) * V.exaggeration / V.base];
+  }
+  function axes() {
+    var ce = Math.cos(cam.el), e = [ce * Math.cos(cam.az), ce * Math.sin(cam.az), Math.sin(cam.el)];
+    F = [-e[0], -e[1], -e[2]];
+    var r = [F[1], -F[0], 0], rn = Math.hypot(r[0], r[1]) || 1;
+    R = [r[0] / rn, r[1] / rn, 0];
+    U = [R[1] * F[2] - R[2] * F[1], R[2] * F[0] - R[0] * F[2], R[0] * F[1] - R[1] * F[0]];
+  }
+  function projB(b) {          // box coordinates to CSS pixels
+    var s = fit * cam.zoom;
+    return [W / 2 + cam.px + s * (b[0] * R[0] + b[1] * R[1] + b[2] * R[2]),
+            H / 2 + cam.py - s * (b[0] * U[0] + b[1] * U[1] + b[2] * U[2])];
+  }
+  function proj(p) { return projB(toBox(p)); }
+  var corners = [];
+  [-1, 1].forEach(function (a) { [-1, 1].forEach(function (b) { [-1, 1].forEach(function (c) {
+    corners.push([a * V.half[0], b * V.half[1], c * V.half[2]]); }); }); });
+  function refit() {          // the box fills the canvas at zoom 1
+    axes();
+    var s0 = fit; fit = 1;
+    var xs = corners.map(function (c) { return c[0] * R[0] + c[1] * R[1] + c[2] * R[2]; });
+    var ys = corners.map(function (c) { return c[0] * U[0] + c[1] * U[1] + c[2] * U[2]; });
+    var w = Math.max.apply(null, xs) - Math.min.apply(null, xs);
+    var h = Math.max.apply(null, ys) - Math.min.apply(null, ys);
+    fit = Math.min((W - 90) / (w || 1), (H - 90) / (h || 1));
+    return s0;
+  }
+  function resize() {
+    var r = canvas.getBoundingClientRect();
+    dpr = Math.min(2, Math.max(1, window.devicePixelRatio || 1));
+    W = Math.max(1, r.width); H = Math.max(1, r.height);
+    canvas.width = Math.round(W * dpr); canvas.height = Math.round(H * dpr);
+    refit();
+  }
+
+  // ---------------------------------------------------------------------------- drawing
+  var hidden = {};
+  var hoverables = [];
+  function polyline(pts, colour, width, dash, alpha) {
+    ctx.beginPath();
+    var pen = false;
+    for (var q = 0; q < pts.length; q++) {
+      if (pts[q] === null) { pen = false; continue; }
+      var s = proj(pts[q]);
+      if (pen) { ctx.lineTo(s[0], s[1]); } else { ctx.moveTo(s[0], s[1]); pen = true; }
+    }
+    ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.globalAlpha = alpha || 1;
+    ctx.setLineDash(dash || []); ctx.stroke(); ctx.setLineDash([]); ctx.globalAlpha = 1;
+  }
+  function dot(p, r, fill, stroke) {
+    var s = proj(p);
+    ctx.beginPath(); ctx.arc(s[0], s[1], r, 0, 2 * Math.PI);
+    if (fill) { ctx.fillStyle = fill; ctx.fill(); }
+    if (stroke) { ctx.strokeStyle = stroke; ctx.lineWidth = 1; ctx.stroke(); }
+    return s;
+  }
+  function ellipse(c, radius, flat, fill, stroke, dash) {
+    // the outline of an ellipsoid (semi-axes r, r, r * ex) or of its equator (flat) seen
+    // along the camera: the image of the unit ball under the projection
+    var a = radius / V.base * fit * cam.zoom, cz = flat ? 0 : a * V.exaggeration;
+    var m0 = [R[0] * a, R[1] * a, R[2] * cz], m1 = [U[0] * a, U[1] * a, U[2] * cz];
+    var sxx = m0[0] * m0[0] + m0[1] * m0[1] + m0[2] * m0[2];
+    var syy = m1[0] * m1[0] + m1[1] * m1[1] + m1[2] * m1[2];
+    var sxy = -(m0[0] * m1[0] + m0[1] * m1[1] + m0[2] * m1[2]);    // screen y points down
+    var mid = 0.5 * (sxx + syy), d = Math.sqrt(0.25 * (sxx - syy) * (sxx - syy) + sxy * sxy);
+    var ang = 0.5 * Math.atan2(2 * sxy, sxx - syy), s = proj(c);
+    ctx.beginPath();
+    ctx.ellipse(s[0], s[1], Math.sqrt(mid + d), Math.sqrt(Math.max(0, mid - d)), ang, 0,
+                2 * Math.PI);
+    if (fill) { ctx.fillStyle = fill; ctx.fill(); }
+    if (stroke) { ctx.strokeStyle = stroke; ctx.lineWidth = 1; ctx.setLineDash(dash || []);
+      ctx.stroke(); ctx.setLineDash([]); }
+  }
+  function rgba(hex, a) {
+    var v = parseInt(hex.slice(1), 16);
+    return "rgba(" + (v >> 16) + "," + ((v >> 8) & 255) + "," + (v & 255) + "," + a + ")";
+  }
+  function drawBox() {
+    var h = V.half, e = [-F[0], -F[1], -F[2]];
+    ctx.lineWidth = 1; ctx.strokeStyle = "#d0d0d0";
+    ctx.beginPath();
+    corners.forEach(function (c, i) { corners.forEach(function (d, j) {
+      var diff = (c[0] !== d[0]) + (c[1] !== d[1]) + (c[2] !== d[2]);
+      if (diff === 1 && i < j) { var a = projB(c), b = projB(d);
+        ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); } }); });
+    ctx.stroke();
+    // floor grid at the ticks
+    var zb = -h[2], centre = projB([0, 0, 0]);
+    ctx.strokeStyle = "#eeeeee"; ctx.beginPath();
+    V.ticks.x.forEach(function (x) { var b = toBox([x, 0, 0])[0];
+      var a = projB([b, -h[1], zb]), c = projB([b, h[1], zb]);
+      ctx.moveTo(a[0], a[1]); ctx.lineTo(c[0], c[1]); });
+    V.ticks.y.forEach(function (y) { var b = toBox([0, y, 0])[1];
+      var a = projB([-h[0], b, zb]), c = projB([h[0], b, zb]);
+      ctx.moveTo(a[0], a[1]); ctx.lineTo(c[0], c[1]); });
+    ctx.stroke();
+    // tick labels on the box edges nearest the viewer, pushed away from the box's centre
+    var nx = e[0] < 0 ? -h[0] : h[0], ny = e[1] < 0 ? -h[1] : h[1];
+    ctx.fillStyle = "#444444"; ctx.font = "11px sans-serif";
+    ctx.textAlign = "center"; ctx.textBaseline = "middle";
+    function text(b, s, push) {
+      var p = projB(b), dx = p[0] - centre[0], dy = p[1] - centre[1];
+      var l = Math.hypot(dx, dy) || 1;
+      ctx.fillText(s, p[0] + push * dx / l, p[1] + push * dy / l);
+    }
+    V.ticks.x.forEach(function (x) { text([toBox([x, 0, 0])[0], ny, zb], String(x), 16); });
+    V.ticks.y.forEach(function (y) { text([nx, toBox([0, y, 0])[1], zb], String(y), 20); });
+    V.ticks.z.forEach(function (z) {
+      text([-nx, -ny, toBox([0, 0, z])[2]], String(z), 24); });
+    ctx.font = "12px sans-serif"; ctx.fillStyle = "#222222";
+    text([0, ny, zb], "x (m)", 34);
+    text([nx, 0, zb], "y (m)", 40);
+    text([-nx, -ny, 0], "z (m)", 56);
+  }
+  function draw3d() {
+    var st = state(frame);
+    hoverables = [];
+    ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
+    ctx.clearRect(0, 0, W, H);
+    ctx.lineJoin = "round"; ctx.lineCap = "round";
+    drawBox();
+    D.obstacles.forEach(function (o, k) {
+      if (hidden.tracks || hidden["o" + k]) { return; }
+      var pts = o.c.map(function (c, m) { return D.t[m] >= o.appears - 1e-9 ? c : null; });
+      polyline(pts, o.colour, 1.5, [2, 4], 0.9);
+    });
+    if (!hidden.reference) { polyline(D.reference, REF, 1.5, [7, 5]); }
+    if (!hidden.flown) {
+      polyline(D.aircraft, AIRCRAFT, 2, null, 0.55);
+      for (var m = 0; m < n; m += 2) {
+        hoverables.push({s: proj(D.aircraft[m]), text: "flown: t = " + D.t[m].toFixed(1) + " s",
+                         weight: 0.6});
       }
     }
-    xs.push(px); ys.push(py); zs.push(pz); idx.push(1);
-    if (D.obstacles.length) { xs.push(vx); ys.push(vy); zs.push(vz); idx.push(5); }
-    if (D.links !== null) { xs.push(lx); ys.push(ly); zs.push(lz); idx.push(D.links); }
-    var lay = {};
-    for (var s2 = 0; s2 < D.shapes; s2++) {
-      lay["shapes[" + s2 + "].x0"] = t; lay["shapes[" + s2 + "].x1"] = t;
+    if (!hidden.replans) {
+      D.replans.forEach(function (r) {
+        var s = dot(r.p, r.popup ? 3.5 : 2.5, r.popup ? POPUP : "#9a9a9a", null);
+        hoverables.push({s: s, text: r.text, weight: 1});
+      });
     }
-    return {t: t, data: {x: xs, y: ys, z: zs}, layout: lay, idx: idx};
+    if (!hidden.reports) {
+      D.obstacles.forEach(function (o, k) {
+        if (hidden["o" + k]) { return; }
+        o.rp.forEach(function (p, m) {
+          var s = dot(p, 2, null, rgba(o.colour, 0.7));
+          hoverables.push({s: s, text: o.id + " report t = " + o.rt[m].toFixed(1) + " s",
+                           weight: 0.8});
+        });
+      });
+    }
+    if (!hidden.zones) {
+      st.zones.forEach(function (z) {
+        if (hidden["o" + z.k]) { return; }
+        var col = D.obstacles[z.k].colour;
+        ellipse(z.c, z.r, false, rgba(col, 0.16), rgba(col, 0.75));
+        ellipse(z.c, z.r, true, null, rgba(col, 0.55), [4, 3]);
+      });
+    }
+    st.zones.forEach(function (z) {
+      if (hidden["o" + z.k]) { return; }
+      var o = D.obstacles[z.k], s = dot(z.c, 4, o.colour, "#ffffff");
+      var dd = Math.hypot(z.c[0] - st.aircraft[0], z.c[1] - st.aircraft[1],
+                          z.c[2] - st.aircraft[2]);
+      hoverables.push({s: s, text: o.id + " at t = " + st.t.toFixed(1) + " s: "
+                       + dd.toFixed(0) + " m from the aircraft (zone " + o.r + " m)", weight: 2});
+    });
+    if (!hidden.links) {
+      st.links.forEach(function (l) {
+        if (!hidden["o" + l.k]) { polyline([l.q, l.c], "#000000", 2.5); }
+      });
+    }
+    if (!hidden.plan && st.plan.length) {
+      polyline([st.aircraft].concat(st.plan), PLAN, 3);
+    }
+    var a = proj(st.aircraft);
+    ctx.beginPath();
+    ctx.moveTo(a[0], a[1] - 8); ctx.lineTo(a[0] + 6, a[1]); ctx.lineTo(a[0], a[1] + 8);
+    ctx.lineTo(a[0] - 6, a[1]); ctx.closePath();
+    ctx.fillStyle = AIRCRAFT; ctx.fill(); ctx.strokeStyle = "#ffffff"; ctx.lineWidth = 1.5;
+    ctx.stroke();
+    hoverables.push({s: a, text: "aircraft at t = " + st.t.toFixed(1) + " s, z = "
+                     + st.aircraft[2].toFixed(1) + " m", weight: 3});
+    if (V.exaggeration > 1.05) {
+      ctx.font = "11px sans-serif"; ctx.fillStyle = "#444444";
+      ctx.textAlign = "left"; ctx.textBaseline = "bottom";
+      ctx.fillText("vertical scale x" + V.exaggeration.toPrecision(3).replace(/\.?0+$/, "")
+                   + " (zones drawn as ellipsoids)", 8, H - 6);
+    }
+    ctx.font = "11px sans-serif"; ctx.fillStyle = "#888888"; ctx.textAlign = "right";
+    ctx.textBaseline = "bottom";
+    ctx.fillText("drag: rotate, shift-drag: pan, wheel: zoom, double-click: reset", W - 8, H - 6);
+    drawnState = st;
   }
-  function draw(i) {
-    var st = state(i), done = [Plotly.relayout(panels, st.layout)];
-    label.textContent = "t = " + st.t.toFixed(1) + " s";
-    if (sceneDrawn) { sceneFrame = i; done.push(Plotly.update(scene, st.data, {}, st.idx)); }
-    return Promise.all(done);
+  var drawnState = null, pending = false;
+  function redraw() {          // at most one 3-D draw per animation frame
+    if (pending) { return; }
+    pending = true;
+    requestAnimationFrame(function () { pending = false; draw3d(); });
   }
-  window.replayDraw = function (i) { slider.value = String(i); return draw(+i); };
-  slider.addEventListener("input", function () { draw(+slider.value); });
+
+  // ------------------------------------------------------------------- legend and hover
+  var items = [["plan", "plan in force", PLAN, "line"],
+               ["aircraft", "aircraft", AIRCRAFT, "diamond"],
+               ["reference", "reference", REF, "dash"],
+               ["flown", "flown path", AIRCRAFT, "line"],
+               ["replans", "replans (pop-ups purple)", POPUP, "dot"]];
+  if (D.obstacles.length) {
+    items.push(["zones", "protection zones (at the selected time)", D.obstacles[0].colour, "zone"],
+               ["tracks", "obstacle tracks (truth)", D.obstacles[0].colour, "dash"]);
+  }
+  if (D.obstacles.some(function (o) { return o.rt.length; })) {
+    items.push(["reports", "surveillance reports", D.obstacles[0].colour, "ring"],
+               ["links", "latest report to truth", "#000000", "line"]);
+  }
+  D.obstacles.forEach(function (o, k) { items.push(["o" + k, o.id, o.colour, "zone"]); });
+  items.forEach(function (it) {
+    var row = document.createElement("div");
+    row.className = "replay-item"; row.dataset.layer = it[0];
+    var sw = document.createElement("span");
+    sw.className = "replay-swatch replay-" + it[3]; sw.style.color = it[2];
+    row.appendChild(sw); row.appendChild(document.createTextNode(it[1]));
+    if (it[0] !== "aircraft") {
+      row.addEventListener("click", function () {
+        hidden[it[0]] = !hidden[it[0]]; row.classList.toggle("off", !!hidden[it[0]]); redraw();
+      });
+    }
+    legend.appendChild(row);
+  });
+  var drag = null;
+  canvas.addEventListener("pointerdown", function (ev) {
+    drag = {x: ev.clientX, y: ev.clientY, pan: ev.shiftKey || ev.button !== 0};
+    canvas.setPointerCapture(ev.pointerId); tip.hidden = true;
+  });
+  canvas.addEventListener("pointerup", function () { drag = null; });
+  canvas.addEventListener("pointermove", function (ev) {
+    if (drag) {
+      var dx = ev.clientX - drag.x, dy = ev.clientY - drag.y;
+      drag.x = ev.clientX; drag.y = ev.clientY;
+      if (drag.pan) { cam.px += dx; cam.py += dy; }
+      else { cam.az -= dx * 0.008;
+        cam.el = Math.max(-1.55, Math.min(1.55, cam.el + dy * 0.008)); axes(); }
+      redraw(); return;
+    }
+    var r = canvas.getBoundingClientRect(), x = ev.clientX - r.left, y = ev.clientY - r.top;
+    var best = null, bd = 100;
+    hoverables.forEach(function (h) {
+      var d = (h.s[0] - x) * (h.s[0] - x) + (h.s[1] - y) * (h.s[1] - y);
+      d = d / (h.weight * h.weight);
+      if (d < bd) { bd = d; best = h; }
+    });
+    if (best) { tip.textContent = best.text; tip.style.left = (x + 12) + "px";
+      tip.style.top = (y + 8) + "px"; tip.hidden = false; } else { tip.hidden = true; }
+  });
+  canvas.addEventListener("pointerleave", function () { tip.hidden = true; });
+  canvas.addEventListener("wheel", function (ev) {
+    ev.preventDefault();
+    var f = Math.exp(-ev.deltaY * 0.0015), r = canvas.getBoundingClientRect();
+    var x = ev.clientX - r.left - W / 2, y = ev.clientY - r.top - H / 2;
+    cam.px = x - (x - cam.px) * f; cam.py = y - (y - cam.py) * f;      // zoom about the pointer
+    cam.zoom *= f; redraw();
+  }, {passive: false});
+  canvas.addEventListener("dblclick", function () {
+    cam = {az: V.azimuth, el: V.elevation, zoom: 1, px: 0, py: 0}; refit(); redraw();
+  });
+  if (window.ResizeObserver) {
+    new ResizeObserver(function () { resize(); redraw(); }).observe(box);
+  }
+
+  // ------------------------------------------------------------------------- the panels
+  function cursors(t) {
+    var lay = {};
+    for (var s = 0; s < D.shapes; s++) { lay["shapes[" + s + "].x0"] = t;
+      lay["shapes[" + s + "].x1"] = t; }
+    return lay;
+  }
+  function show(i) {
+    frame = i;
+    label.textContent = "t = " + D.t[i].toFixed(1) + " s";
+    redraw();
+    return panelsDrawn ? Plotly.relayout(panels, cursors(D.t[i])) : Promise.resolve();
+  }
+  window.replayDraw = function (i) {
+    slider.value = String(i);
+    return show(+i).then(function () { return new Promise(function (r) {
+      requestAnimationFrame(function () { r(); }); }); });
+  };
+  slider.addEventListener("input", function () { show(+slider.value); });
   function stop() {
     if (timer) { clearInterval(timer); timer = null; }
-    play.textContent = "\\u25B6 play";
+    play.textContent = "\u25B6 play";
   }
   play.addEventListener("click", function () {
     if (timer) { stop(); return; }
     if (+slider.value >= n - 1) { slider.value = "0"; }
-    play.textContent = "\\u275A\\u275A pause";
+    play.textContent = "\u275A\u275A pause";
     var dt = n > 1 ? (D.t[n - 1] - D.t[0]) / (n - 1) : 1;
     timer = setInterval(function () {
       var steps = Math.max(1, Math.round(+speed.value * 0.05 / dt));
       var i = Math.min(n - 1, +slider.value + steps);
-      slider.value = String(i); draw(i);
+      slider.value = String(i); show(i);
       if (i >= n - 1) { stop(); }
     }, 50);
   });
@@ -1007,51 +1321,69 @@ _SCRIPT = """
       requestAnimationFrame(function () { requestAnimationFrame(resolve); });
     });
   }
-  // The 2-D panels first: with them and the controls the page is usable; the 3-D view's
-  // WebGL set-up (the slow part) follows as soon as they are on screen. Each figure gets
-  // its first frame before it is drawn: one render each, not two.
-  var st0 = state(0);
-  (F2.layout.shapes || []).forEach(function (sh) { sh.x0 = st0.t; sh.x1 = st0.t; });
-  label.textContent = "t = " + st0.t.toFixed(1) + " s";
-  window.replayReady = Plotly.newPlot(panels, F2.data, F2.layout, F2.config)
-    .then(painted).then(function () {
+  // The 3-D view first (this script draws it: no library), then plotly.js (unpacked from
+  // the page) and the 2-D panels at the slider's time then.
+  // plotly.js: unpacked while the 3-D view is drawn (the browser decompresses off the main
+  // thread), run once the view is on screen
+  var unpacked = fetch("data:application/gzip;base64,"
+                       + document.getElementById("replay-plotlyjs").textContent)
+    .then(function (r) {
+      return new Response(r.body.pipeThrough(new DecompressionStream("gzip"))).blob();
+    });
+  function loadPlotly() {
+    return unpacked.then(function (b) {
+      return new Promise(function (resolve, reject) {
+        var s = document.createElement("script");
+        s.src = URL.createObjectURL(new Blob([b], {type: "text/javascript"}));
+        s.onload = function () { URL.revokeObjectURL(s.src); resolve(); };
+        s.onerror = function () { reject(new Error("plotly.js did not load")); };
+        document.head.appendChild(s);
+      });
+    }).then(function () { performance.mark("replay:plotly-js"); });
+  }
+  resize();
+  label.textContent = "t = " + D.t[0].toFixed(1) + " s";
+  draw3d();
+  window.replaySceneReady = painted().then(function () {
+    performance.mark("replay:scene");
+    window.replaySceneMs = performance.now();
+  });
+  var panelsStarted = null;
+  function drawPanels() {
+    if (panelsStarted) { return panelsStarted; }
+    var F2 = JSON.parse(document.getElementById("replay-panels-figure").textContent);
+    var t = D.t[frame];
+    (F2.layout.shapes || []).forEach(function (sh) { sh.x0 = t; sh.x1 = t; });
+    panelsStarted = Plotly.newPlot(panels, F2.data, F2.layout, F2.config).then(function () {
+      panelsDrawn = true; note.hidden = true;
+      if (D.t[frame] !== t) { return Plotly.relayout(panels, cursors(D.t[frame])); }
+    }).then(painted).then(function () {
       performance.mark("replay:interactive");
       window.replayReadyMs = performance.now();
-      document.body.dataset.replay = "interactive";
-    });
-  var sceneStarted = null;
-  function drawScene() {        // the 3-D view at the slider's time (it may have moved)
-    if (sceneStarted) { return sceneStarted; }
-    var i = +slider.value, st = state(i);
-    st.idx.forEach(function (trace, m) {
-      ["x", "y", "z"].forEach(function (a) { F3.data[trace][a] = st.data[a][m]; });
-    });
-    // at the screen's resolution (plotly's default renders the 3-D view at twice that)
-    F3.config.plotGlPixelRatio = Math.min(2, Math.max(1, window.devicePixelRatio || 1));
-    sceneStarted = Plotly.newPlot(scene, F3.data, F3.layout, F3.config).then(function () {
-      sceneDrawn = true; sceneFrame = i;
-      performance.mark("replay:scene-newplot");
-      if (+slider.value !== i) { return draw(+slider.value); }
-    }).then(painted).then(function () {
-      performance.mark("replay:scene");
-      window.replaySceneMs = performance.now();
-      note.hidden = true;
       document.body.dataset.replay = "ready";
     });
-    return sceneStarted;
+    return panelsStarted;
   }
-  // tests may hold the 3-D view back (set window.replayHoldScene before the page runs) and
-  // draw it with window.replayDrawScene()
-  window.replayDrawScene = drawScene;
-  window.replaySceneReady = new Promise(function (resolve, reject) {
-    window.replayReady.then(function () {
-      if (!window.replayHoldScene) { setTimeout(function () {
-        drawScene().then(resolve, reject); }, 0); }
-      else { window.replayDrawScene = function () {
-        return drawScene().then(function () { resolve(); }, reject); }; }
-    }, reject);
+  document.body.dataset.replay = "scene";
+  // tests may hold plotly.js and the panels back (window.replayHoldPanels, set before the
+  // page runs) and let them come with window.replayDrawPanels()
+  window.replayReady = window.replaySceneReady.then(function () {
+    if (!window.replayHoldPanels) { return loadPlotly().then(drawPanels); }
+    return new Promise(function (resolve, reject) {
+      window.replayDrawPanels = function () {
+        return loadPlotly().then(drawPanels).then(resolve, reject); };
+    });
   });
-  window.replaySceneFrame = function () { return sceneFrame; };
+  window.replayReady.catch(function (err) {
+    note.textContent = "the 2-D panels could not be drawn: " + err;
+    console.error(err);
+  });
+  window.replayView = {
+    frame: function () { return frame; },
+    drawn: function () { return JSON.parse(JSON.stringify(drawnState)); },
+    project: function (p) { return proj(p); },
+    canvasOffset: function () { var r = canvas.getBoundingClientRect(); return [r.left, r.top]; }
+  };
 })();
 """
 
@@ -1066,12 +1398,31 @@ body {{ font-family: sans-serif; margin: 8px; color: #222; }}
 #replay-label {{ font-family: monospace; min-width: 9em; }}
 #replay-plots {{ display: flex; height: {height}px; }}
 #replay-scene-box {{ flex: 0 0 57%; position: relative; }}
-#replay-scene, #replay-panels {{ height: {height}px; }}
-#replay-panels {{ flex: 1; min-width: 0; }}
-#replay-scene-note {{ position: absolute; top: 45%; width: 100%; text-align: center;
+#replay-scene {{ width: 100%; height: 100%; display: block; cursor: grab; touch-action: none; }}
+#replay-panels-box {{ flex: 1; min-width: 0; position: relative; }}
+#replay-panels {{ height: {height}px; }}
+#replay-panels-note {{ position: absolute; top: 45%; width: 100%; text-align: center;
   color: #888; font-size: 14px; pointer-events: none; }}
+#replay-legend {{ position: absolute; left: 6px; top: 4px; font-size: 11px;
+  background: rgba(255,255,255,0.75); padding: 2px 4px; user-select: none; }}
+.replay-item {{ cursor: pointer; line-height: 16px; }}
+.replay-item.off {{ opacity: 0.35; }}
+.replay-swatch {{ display: inline-block; width: 18px; height: 9px; margin-right: 5px;
+  vertical-align: middle; box-sizing: border-box; }}
+.replay-line {{ border-bottom: 3px solid; height: 6px; }}
+.replay-dash {{ border-bottom: 2px dashed; height: 6px; }}
+.replay-dot {{ width: 7px; height: 7px; border-radius: 50%; background: currentColor;
+  margin: 0 11px 0 5px; }}
+.replay-ring {{ width: 7px; height: 7px; border-radius: 50%; border: 1px solid;
+  margin: 0 11px 0 5px; }}
+.replay-zone {{ border-radius: 50%; border: 1px solid; background: currentColor;
+  opacity: 0.6; width: 14px; height: 9px; margin: 0 9px 0 2px; }}
+.replay-diamond {{ width: 8px; height: 8px; background: currentColor;
+  transform: rotate(45deg); margin: 0 10px 0 5px; }}
+#replay-tip {{ position: absolute; pointer-events: none; background: rgba(255,255,255,0.95);
+  border: 1px solid #999; font-size: 12px; padding: 2px 5px; white-space: nowrap; }}
 </style></head>
-<body>
+<body data-replay="loading">
 <div id="replay-title"><b>{scenario}</b>: replay <span>{description}</span></div>
 <div id="replay-controls">
 <button id="replay-play" type="button">&#9654; play</button>
@@ -1083,27 +1434,26 @@ body {{ font-family: sans-serif; margin: 8px; color: #222; }}
 <span id="replay-label">t = 0.0 s</span>
 </div>
 <div id="replay-plots" data-plotlyjs="{plotlyjs_name}">
-<div id="replay-scene-box"><div id="replay-scene"></div>
-<div id="replay-scene-note">drawing the 3-D view&hellip;</div></div>
-<div id="replay-panels"></div>
+<div id="replay-scene-box"><canvas id="replay-scene" aria-label="3-D view"></canvas>
+<div id="replay-legend"></div><div id="replay-tip" hidden></div></div>
+<div id="replay-panels-box"><div id="replay-panels"></div>
+<div id="replay-panels-note">drawing the panels&hellip;</div></div>
 </div>
-<script>window.PlotlyConfig = {{MathJaxConfig: "local"}};</script>
-<script>{plotlyjs}</script>
-<script type="application/json" id="replay-scene-figure">{scene}</script>
-<script type="application/json" id="replay-panels-figure">{panels}</script>
 <script type="application/json" id="replay-data">{payload}</script>
+<script type="application/json" id="replay-panels-figure">{panels}</script>
+<script type="application/gzip;base64" id="replay-plotlyjs">{plotlyjs}</script>
+<script>window.PlotlyConfig = {{MathJaxConfig: "local"}};</script>
 <script>{script}</script>
 </body></html>
 """
+
 
 def plotly_js() -> tuple[str, str]:
     """The plotly.js the page embeds: ``(source, name)``.
 
     The installed plotly package's own bundle (``plotly.offline.get_plotlyjs``, about 4.8 MB),
     so the figure and the library that draws it always match. splinecas ships no copy of
-    plotly.js: a 3-D partial bundle (1.75 MB, plotly.js-gl3d-dist-min on npm) opened the
-    page about twice as fast when tried, but it exists only as an npm package, and a copy
-    would be another project's code inside this one.
+    plotly.js. The page holds it gzip-compressed (:func:`plotly_js_packed`).
 
     Returns
     -------
@@ -1115,8 +1465,33 @@ def plotly_js() -> tuple[str, str]:
     return get_plotlyjs(), f"plotly.js {get_plotlyjs_version()}"
 
 
+@functools.lru_cache(maxsize=2)
+def _packed(source: str) -> str:
+    return base64.b64encode(gzip.compress(source.encode("utf-8"), 9, mtime=0)).decode("ascii")
+
+
+def plotly_js_packed() -> tuple[str, str]:
+    """:func:`plotly_js` gzip-compressed and base64-encoded, as the page carries it.
+
+    The page unpacks it with the browser's ``DecompressionStream`` and runs it from a
+    ``blob:`` URL (nothing is fetched from outside the file); 4.8 MB of plotly.js become
+    about 2.0 MB of page.
+
+    Returns
+    -------
+    tuple of str
+        The packed script and ``"plotly.js X.Y.Z"``.
+    """
+    source, name = plotly_js()
+    return _packed(source), name
+
+
 def replay_html(data: ReplayData) -> str:
-    """The self-contained replay page (plotly.js inline, see :func:`plotly_js`).
+    """The self-contained replay page.
+
+    The 3-D view is drawn by the page's own script on a 2-D canvas, before plotly.js is
+    even unpacked; the 2-D panels are a plotly figure (:func:`replay_figures`), drawn once
+    plotly.js (inline, compressed: :func:`plotly_js_packed`) has run.
 
     Parameters
     ----------
@@ -1132,28 +1507,22 @@ def replay_html(data: ReplayData) -> str:
 
     import plotly.io as pio
 
-    scene, panels = replay_figures(data)
-    config = {"displaylogo": False, "responsive": True}
-    source, name = plotly_js()
-
-    def embed(fig: go.Figure) -> str:
-        obj = json.loads(pio.to_json(fig, validate=False))
-        obj["config"] = dict(config)
-        if fig is panels:           # its mode bar would cover the titles; drag still zooms
-            obj["config"]["displayModeBar"] = False
-        # the template's defaults for trace types the figure does not have are dead weight
-        template = obj["layout"].get("template", {})
-        used = {tr.get("type", "scatter") for tr in obj["data"]}
-        template["data"] = {k: v for k, v in template.get("data", {}).items() if k in used}
-        return _json(obj)
-
+    panels = _panels_figure(data)
+    packed, name = plotly_js_packed()
+    obj = json.loads(pio.to_json(panels, validate=False))
+    # its mode bar would cover the titles; drag still zooms
+    obj["config"] = {"displaylogo": False, "responsive": True, "displayModeBar": False}
+    # the template's defaults for trace types the figure does not have are dead weight
+    template = obj["layout"].get("template", {})
+    used = {tr.get("type", "scatter") for tr in obj["data"]}
+    template["data"] = {k: v for k, v in template.get("data", {}).items() if k in used}
     return _PAGE.format(title=html.escape(f"{data.scenario}: replay"),
                         scenario=html.escape(data.scenario),
                         description=html.escape(data.description),
                         height=int(panels.layout.height or _HEIGHT),
-                        plotlyjs_name=html.escape(name), plotlyjs=source,
-                        scene=embed(scene), panels=embed(panels),
-                        payload=_json(_frames_payload(data, panels)), script=_SCRIPT)
+                        plotlyjs_name=html.escape(name), plotlyjs=packed,
+                        panels=_json(obj), payload=_json(_frames_payload(data, panels)),
+                        script=_SCRIPT)
 
 
 def _json(obj: Any) -> str:
