@@ -926,7 +926,7 @@ def _view_payload(data: ReplayData) -> dict[str, Any]:
     ranges, aspect, exaggeration = _scene_ranges(data)
     centre = [0.5 * (ranges[a][0] + ranges[a][1]) for a in "xyz"]
     base = (ranges["x"][1] - ranges["x"][0]) / aspect["x"]
-    eye = (-1.25, -1.75, 1.0)                  # from behind the start, to the left
+    eye = (-1.25, -1.75, 1.8)                  # from behind the start, to the left, above
     return {"centre": _round(centre, 2), "base": round(base, 3),
             "half": [round(aspect[a] / 2.0, 6) for a in "xyz"],
             "exaggeration": round(exaggeration, 6),
@@ -1125,7 +1125,8 @@ _SCRIPT = r"""
     ctx.font = "12px sans-serif"; ctx.fillStyle = "#222222";
     text([0, ny, zb], "x (m)", 34);
     text([nx, 0, zb], "y (m)", 40);
-    text([-nx, -ny, 0], "z (m)", 56);
+    var top = projB([-nx, -ny, h[2]]);
+    ctx.fillText("z (m)", top[0], top[1] - 16);
   }
   function draw3d() {
     var st = state(frame);
@@ -1195,6 +1196,17 @@ _SCRIPT = r"""
     ctx.stroke();
     hoverables.push({s: a, text: "aircraft at t = " + st.t.toFixed(1) + " s, z = "
                      + st.aircraft[2].toFixed(1) + " m", weight: 3});
+    // the distance to each known obstacle at the selected time, top right (a projection
+    // cannot show whether the aircraft is in front of a zone or inside it)
+    ctx.font = "12px sans-serif"; ctx.textAlign = "right"; ctx.textBaseline = "top";
+    st.zones.forEach(function (z, m) {
+      var o = D.obstacles[z.k];
+      var dd = Math.hypot(z.c[0] - st.aircraft[0], z.c[1] - st.aircraft[1],
+                          z.c[2] - st.aircraft[2]);
+      ctx.fillStyle = dd < o.r ? "#d62728" : o.colour;
+      ctx.fillText(o.id + ": " + dd.toFixed(0) + " m from the centre (zone " + o.r + " m)"
+                   + (dd < o.r ? ", INSIDE" : ""), W - 8, 6 + 16 * m);
+    });
     if (V.exaggeration > 1.05) {
       ctx.font = "11px sans-serif"; ctx.fillStyle = "#444444";
       ctx.textAlign = "left"; ctx.textBaseline = "bottom";
