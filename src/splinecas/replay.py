@@ -1126,7 +1126,7 @@ _SCRIPT = r"""
     text([0, ny, zb], "x (m)", 34);
     text([nx, 0, zb], "y (m)", 40);
     var top = projB([-nx, -ny, h[2]]);
-    ctx.fillText("z (m)", top[0], top[1] - 16);
+    ctx.fillText("z (m)", top[0], top[1] - 36);
   }
   function draw3d() {
     var st = state(frame);
