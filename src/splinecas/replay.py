@@ -1142,7 +1142,9 @@ _SCRIPT = r"""
     });
     if (!hidden.reference) { polyline(D.reference, REF, 1.5, [7, 5]); }
     if (!hidden.flown) {
-      polyline(D.aircraft, AIRCRAFT, 2, null, 0.55);
+      // up to the selected time, then faint: where it will fly
+      polyline(D.aircraft.slice(0, frame + 1), AIRCRAFT, 2, null, 0.8);
+      polyline(D.aircraft.slice(frame), AIRCRAFT, 1.5, null, 0.3);
       for (var m = 0; m < n; m += 2) {
         hoverables.push({s: proj(D.aircraft[m]), text: "flown: t = " + D.t[m].toFixed(1) + " s",
                          weight: 0.6});
@@ -1167,6 +1169,9 @@ _SCRIPT = r"""
     if (!hidden.zones) {
       st.zones.forEach(function (z) {
         if (hidden["o" + z.k]) { return; }
+        // a zone wholly outside the box is not drawn (its centre and track are)
+        var b = toBox(z.c), rb = z.r / V.base;
+        if (Math.abs(b[0]) > V.half[0] + rb || Math.abs(b[1]) > V.half[1] + rb) { return; }
         var col = D.obstacles[z.k].colour;
         ellipse(z.c, z.r, false, rgba(col, 0.16), rgba(col, 0.75));
         ellipse(z.c, z.r, true, null, rgba(col, 0.55), [4, 3]);
