@@ -28,10 +28,11 @@ inline, as ``plotly.io.to_html`` writes it, and with ``--peer-3d`` a bare plotly
 travels between machines (the machine this was written on has 2 cores, shared).
 
 By default the browser runs **without** the DevTools ``Runtime``, ``Log`` and ``Network``
-domains (errors are read from the page instead): with them on, V8 records a stack trace for
-every exception plotly.js throws and catches while it starts, which adds about 0.7 s that a
-user does not see. ``--devtools`` turns them on (as the browser tests do, and as the numbers
-of earlier versions of this script were measured).
+domains (errors are read from the page instead): with them on, plotly.js takes about 0.7 s
+longer to evaluate (a trace shows V8 re-parsing it to collect source positions for stack
+traces), which a user without DevTools attached does not see. ``--devtools`` turns them on
+(as the browser tests do, and as the numbers of earlier versions of this script were
+measured).
 
 Prints medians over ``--runs`` fresh loads (default 5), the file sizes and the load average.
 No assertion: this is a measurement, not a test.

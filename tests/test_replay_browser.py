@@ -60,9 +60,10 @@ class Browser:
 
     With ``inspect`` (the tests), the DevTools ``Runtime``, ``Log`` and ``Network`` domains
     are on: console messages, exceptions and requests are recorded as events. They slow the
-    page down (V8 then records a stack trace for every exception, caught or not: about 0.7 s
-    more to evaluate plotly.js), so ``benchmarks/replay_load.py`` times pages without them
-    (``inspect=False``) and reads the errors from the page (``window.__replayErrors``).
+    page down (plotly.js takes about 0.7 s longer to evaluate: a trace shows V8 re-parsing
+    it to collect source positions for stack traces), so ``benchmarks/replay_load.py`` times
+    pages without them (``inspect=False``) and reads the errors from the page
+    (``window.__replayErrors``).
     """
 
     def __init__(self, profile: Path, inspect: bool = True) -> None:
