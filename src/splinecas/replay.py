@@ -1051,13 +1051,36 @@ _SCRIPT = r"""
   // ---------------------------------------------------------------------------- drawing
   var hidden = {};
   var hoverables = [];
+  function clip(a, b) {        // the part of segment a-b (box coordinates) inside the box
+    var t0 = 0, t1 = 1;
+    for (var i = 0; i < 3; i++) {
+      var d = b[i] - a[i], h = V.half[i] * 1.0001;
+      if (Math.abs(d) < 1e-12) { if (Math.abs(a[i]) > h) { return null; } continue; }
+      var u = (-h - a[i]) / d, w = (h - a[i]) / d;
+      if (u > w) { var tmp = u; u = w; w = tmp; }
+      t0 = Math.max(t0, u); t1 = Math.min(t1, w);
+      if (t0 > t1) { return null; }
+    }
+    return [t0, t1];
+  }
   function polyline(pts, colour, width, dash, alpha) {
+    // clipped to the box, as an axis range clips a plot
     ctx.beginPath();
-    var pen = false;
+    var prev = null, pen = false;
     for (var q = 0; q < pts.length; q++) {
-      if (pts[q] === null) { pen = false; continue; }
-      var s = proj(pts[q]);
-      if (pen) { ctx.lineTo(s[0], s[1]); } else { ctx.moveTo(s[0], s[1]); pen = true; }
+      if (pts[q] === null) { prev = null; pen = false; continue; }
+      var b = toBox(pts[q]);
+      if (prev === null) { prev = b; continue; }
+      var c = clip(prev, b);
+      if (c === null) { pen = false; prev = b; continue; }
+      var s0 = projB([prev[0] + c[0] * (b[0] - prev[0]), prev[1] + c[0] * (b[1] - prev[1]),
+                      prev[2] + c[0] * (b[2] - prev[2])]);
+      var s1 = projB([prev[0] + c[1] * (b[0] - prev[0]), prev[1] + c[1] * (b[1] - prev[1]),
+                      prev[2] + c[1] * (b[2] - prev[2])]);
+      if (!pen || c[0] > 0) { ctx.moveTo(s0[0], s0[1]); }
+      ctx.lineTo(s1[0], s1[1]);
+      pen = c[1] >= 1;
+      prev = b;
     }
     ctx.strokeStyle = colour; ctx.lineWidth = width; ctx.globalAlpha = alpha || 1;
     ctx.setLineDash(dash || []); ctx.stroke(); ctx.setLineDash([]); ctx.globalAlpha = 1;
