@@ -460,13 +460,34 @@ class WindEstimate:
             The estimate after the last measurement, m/s.
         """
         a = -math.expm1(-step_s / time_constant_s)
-        w = self.mps[:2]
+        w = self.mps
         for m in np.asarray(measured_mps, dtype=float).reshape(-1, 3):
-            # a measurement equal to the estimate (calm, or the known steady wind) adds
-            # exactly zero: those runs are bit for bit what they were
-            w = w + a * (m[:2] - w)
-        self.mps = np.array([w[0], w[1], self.mps[2]])
-        return self.mps
+            w = self.step(w, m, a)
+        self.mps = w
+        return w
+
+    @staticmethod
+    def step(estimate_mps: NDArray[np.float64], measured_mps: NDArray[np.float64],
+             gain: float) -> NDArray[np.float64]:
+        """One step of the filter, for one aircraft or a batch.
+
+        Parameters
+        ----------
+        estimate_mps, measured_mps : ndarray, shape (..., 3)
+            The estimates and the measured winds, m/s.
+        gain : float
+            ``1 - exp(-step / time constant)``.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            The new estimates: the horizontal part low-passed, the vertical part kept.
+        """
+        new = np.array(estimate_mps, dtype=float)
+        # a measurement equal to the estimate (calm, or the known steady wind) adds exactly
+        # zero: those runs are bit for bit what they were
+        new[..., :2] += gain * (measured_mps[..., :2] - new[..., :2])
+        return new
 
 
 class _Target:

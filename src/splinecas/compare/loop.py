@@ -51,8 +51,8 @@ The autopilot works as a real one (and as BlueSky's ``aporasas`` wind correction
 - a :class:`Command` is a ground track, ground speed and vertical speed (BlueSky's resolutions
   are: ``newtrack``, ``newgs``), and so is the route guidance;
 - every step the autopilot turns the commanded ground velocity into an air heading and an
-  airspeed with its wind estimate (the first-order low-pass of the measured wind that
-  :class:`splinecas.simulation.WindEstimate` is, with the same time constant
+  airspeed with its wind estimate (the first-order low-pass of the measured horizontal wind
+  that :class:`splinecas.simulation.WindEstimate` is, with the same time constant
   ``TrackingGains.wind_estimate_s``, starting from the known steady wind): the crab angle
   for the steady wind; the gusts, not in the estimate, push the aircraft off its track and the
   route guidance (or the method) brings it back; the airspeed command is kept within the
@@ -442,7 +442,9 @@ class _BatchWind:
 
     def measure(self, wind: NDArray[np.float64]) -> NDArray[np.float64]:
         """Update the wind estimates with one step's measured wind (B, 3); the estimates."""
-        self.estimate = self.estimate + self._gain * (wind - self.estimate)
+        from ..simulation import WindEstimate  # (the one filter; simulation imports much)
+
+        self.estimate = WindEstimate.step(self.estimate, wind, self._gain)
         return self.estimate
 
 
