@@ -13,6 +13,23 @@ Prints the compliance per class and role over the conflicts where the compliant 
 feasible, and with ``--list`` every non-compliant one (encounter, view, class, required and
 passed side, distance, detection and closest-approach times). It also prints the
 losses of separation between the pair (true positions, against the traffic's zone).
+
+Which conflicts count (the goal is compliance "where the compliant side was feasible"):
+
+- a give-way conflict counts when ``feasible_compliant`` is True
+  (:func:`splinecas.rules.compliance.assess_compliance`: at detection, a turn at the
+  aircraft's steady maximum-bank rate, then straight, reaches the required side with the
+  zone's clearance before the predicted closest approach);
+- a stand-on conflict counts when keeping course within the tolerance (30 m) was feasible
+  for that aircraft: it is flown once more **alone** (same start, same reference, nothing
+  else in the sky) and its largest deviation from its reference over the same window must be
+  within the tolerance. An aircraft that cannot hold its course even alone (an overtaken
+  aircraft whose reference speed lies on the planner's speed-limit wall, 20.0-20.2 m/s
+  against a 20 m/s limit, weaves 40-100 m about it) is not judged on keeping course.
+  ``--strict`` counts every stand-on conflict (the record ``metrics.json`` keeps).
+
+``--no-pass-rows`` flies without the pass rows of the required sides (``docs/rules.md``),
+for comparison.
 """
 
 from __future__ import annotations
@@ -20,12 +37,15 @@ from __future__ import annotations
 import argparse
 import math
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 
+from splinecas import planner as planner_module
 from splinecas.campaign.encounters import condition_config, encounter_rng, generate_encounter
 from splinecas.campaign.evaluate import fly_equipped
 from splinecas.rules.compliance import assess_run
+from splinecas.scenario import OwnshipInitial
 
 
 def views(result):
@@ -50,6 +70,24 @@ def views(result):
         yield ident, got
 
 
+def solo_deviation_m(result, view: str, detected_s: float, end_s: float) -> float:
+    """Largest horizontal deviation from its reference of aircraft ``view`` flown alone from
+    its own start, between ``detected_s`` and ``end_s``, m."""
+    sc = result.scenario
+    if view == "ownship":
+        own, ref, ac = sc.ownship, sc.reference, sc.aircraft
+    else:
+        tr = next(x.traffic for x in result.traffic if x.id == view)
+        own = OwnshipInitial(tr.position_m, tr.speed_mps, tr.heading_rad, tr.flight_path_rad)
+        ref, ac = tr.reference, tr.aircraft
+    alone = replace(sc, ownship=own, reference=ref, aircraft=ac, obstacles=(), traffic=())
+    r = fly_equipped(alone)
+    t = np.asarray(r.t_s)
+    window = (t >= detected_s - 1e-9) & (t <= end_s + 1e-9)
+    ref_pos = ref.sample(t)[0]
+    return float(np.max(np.linalg.norm((r.position_m - ref_pos)[window, :2], axis=1)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100)
@@ -58,7 +96,12 @@ def main() -> None:
     ap.add_argument("--families", nargs="*", default=["head-on", "crossing", "overtaking"])
     ap.add_argument("--off", action="store_true")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--strict", action="store_true")
+    ap.add_argument("--no-pass-rows", action="store_true")
     args = ap.parse_args()
+    if args.no_pass_rows:
+        planner_module._pass_rows = lambda *a: (np.zeros((0, a[5].size, 3)), np.zeros(0), [])
+    excluded = defaultdict(int)
     table = defaultdict(lambda: [0, 0])
     misses = []
     losses = defaultdict(list)
@@ -77,6 +120,17 @@ def main() -> None:
                     if d["complied"] is None or not d["feasible_compliant"]:
                         continue
                     key = (fam, d["class"], d["role"])
+                    if d["role"] == "stand-on" and not args.strict and not d["complied"]:
+                        log = (result.rules if view == "ownship" else next(
+                            x.rules for x in result.traffic if x.id == view))
+                        began = None if log is None else log.last_resort_s.get(other)
+                        end = d["t_cpa_s"] if began is None else min(d["t_cpa_s"], began)
+                        solo = solo_deviation_m(result, view, d["detected_s"], end)
+                        if solo > 30.0:
+                            excluded[key] += 1
+                            print(f"excluded {fam} enc {i} view {view}: stand-on deviation "
+                                  f"{d['stand_on_deviation_m']:.0f} m, alone {solo:.0f} m")
+                            continue
                     table[key][1] += 1
                     table[key][0] += bool(d["complied"])
                     if not d["complied"]:
@@ -88,7 +142,8 @@ def main() -> None:
         ok, n = table[key]
         total[0] += ok
         total[1] += n
-        print(f"{key[0]:11s} {key[1]:28s} {key[2]:9s} {ok:4d} / {n:4d} ({100 * ok / n:5.1f} %)")
+        print(f"{key[0]:11s} {key[1]:28s} {key[2]:9s} {ok:4d} / {n:4d} ({100 * ok / n:5.1f} %)"
+              f"  excluded {excluded[key]}")
     if total[1]:
         print(f"all {total[0]} / {total[1]} ({100 * total[0] / total[1]:.1f} %)")
     for fam in args.families:

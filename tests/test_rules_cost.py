@@ -205,7 +205,9 @@ def test_side_arrays_are_checked(case):
     with pytest.raises(ValueError, match="side_directions"):
         replace(base, side_directions=d[:, :-1]).terms(pos, vel, acc)
     with pytest.raises(ValueError, match="side_allowance_m"):
-        replace(base, side_directions=d, side_allowance_m=[1.0, -1.0]).terms(pos, vel, acc)
+        replace(base, side_directions=d, side_allowance_m=[1.0, math.inf]).terms(pos, vel, acc)
+    with pytest.raises(ValueError, match="side_allowance_m"):
+        replace(base, side_directions=d, side_allowance_m=[1.0]).terms(pos, vel, acc)
     with pytest.raises(ValueError, match="side_directions"):
         bad = d.copy()
         bad[0, 0, 0] = math.nan

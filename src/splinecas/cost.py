@@ -84,6 +84,13 @@ class CostConfig:
         ``docs/rules.md``). The term is a wall, a quadratic hinge: 1.0 is 10^4 times
         ``position_weight``, so that a few metres the wrong way already cost (0.1 left 1 m
         wrong-way jogs). It acts only on problems with side directions; 0 disables it.
+    side_pass_window_s : float
+        Half-width of the window around the best seed's closest approach on which a
+        *required* side (the rules of the air) is also held by the pass itself, s: the plan's
+        offset across the relative velocity must reach the zone and buffer beyond the other
+        aircraft's predicted centre there (a negative allowance, ``docs/rules.md``). Without
+        it a plan that holds its reference, or speeds up along it, passes on the wrong side at
+        no cost when the other drifts across (measured: 12 of 14 misses).
     """
 
     position_weight: float = 1.0e-4
@@ -100,6 +107,7 @@ class CostConfig:
     heading_weight: float = 1.0
     flight_path_weight: float = 1.0
     side_weight: float = 1.0
+    side_pass_window_s: float = 2.0
 
     @classmethod
     def long_range(cls, **overrides: float) -> CostConfig:
@@ -224,7 +232,9 @@ class CostProblem:
         ``(side_weight / N) sum_s sum_n max(0, -(p_n - p_n^d) . d_sn - a_s)^2``, counted in
         the position term. Default None: no term.
     side_allowance_m : ndarray, shape (S,), optional
-        The allowances ``a_s``, m (default zeros): the wrong-way offset charged from.
+        The allowances ``a_s``, m (default zeros): the wrong-way offset charged from. A
+        negative allowance asks for an offset of at least ``-a_s`` towards the side (the
+        pass rows of a required side, ``docs/rules.md``).
     """
 
     aircraft: AircraftParams
@@ -261,9 +271,8 @@ class CostProblem:
                              f"got {d.shape}")
         a = (np.zeros(d.shape[0]) if self.side_allowance_m is None
              else np.array(self.side_allowance_m, dtype=float).reshape(-1))
-        if a.shape != (d.shape[0],) or not np.all(np.isfinite(a)) or np.any(a < 0):
-            raise ValueError(f"side_allowance_m: expected {d.shape[0]} non-negative finite "
-                             f"numbers")
+        if a.shape != (d.shape[0],) or not np.all(np.isfinite(a)):
+            raise ValueError(f"side_allowance_m: expected {d.shape[0]} finite numbers")
         return d, a
 
     def side_value(self, pos: NDArray[np.float64]) -> float:

@@ -576,6 +576,90 @@ def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np
             allowance_m[r] = max(allowance_m[r],
                                  -float(np.dot(seed_offset_m[on[0]], directions[r, on[0]])))
 
+
+def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np.bool_],
+               got: NDArray[np.int64], k_cpa: NDArray[np.int64], t_s: NDArray[np.float64],
+               centers_m: NDArray[np.float64], ref_pos_m: NDArray[np.float64],
+               ref_vel_mps: NDArray[np.float64], field_: ObstacleField, buffer_m: float,
+               window_s: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[int]]:
+    """The pass rows of the required sides: directions (P, N, 3), allowances (P,), m, and
+    the obstacle index of each row.
+
+    The side term's first rows charge moves the wrong way *from the reference*. When the
+    reference itself passes on the wrong side (the other aircraft drifts across the course
+    onto the required side, or a crossing aircraft's straight-line miss is ahead of it),
+    holding the reference, or speeding up along it, passes on the wrong side at no cost.
+    A pass row charges the pass itself: on the grid points within ``window_s`` of the best
+    seed's closest approach (index ``k_cpa``), with ``e`` the unit relative velocity of the
+    reference against the other's prediction there and ``lambda(p) = cross_z(e, p - c)`` the
+    lateral coordinate in that relative frame, it charges ``max(0, M - s lambda(p))^2`` for
+    required side ``s`` and ``M`` the zone, buffer and uncertainty margin: the direction is
+    ``s rot90(e)`` and the allowance ``s lambda(p_ref) - M`` (negative: an offset of at
+    least ``M - s lambda(p_ref)`` towards the side). Both straight, ``lambda(p_ref)`` is the
+    same at every point.
+
+    Only for required sides (not the jog fix's own sides: the rules-off plans do not
+    change), where the best seed already passes on the required side (the seed filter found
+    a compliant one: the side is reachable) and the pass is still ahead, and only when the
+    reference does not already pass on the side by ``M``.
+
+    Parameters
+    ----------
+    rows : ndarray of int, shape (R,)
+        Obstacles with a held side.
+    want, own, got, k_cpa : ndarray, shape (K,)
+        The held side, whether it is the jog fix's own, the best seed's side and the index of
+        its closest approach on the grid.
+    t_s : ndarray, shape (N,)
+        Grid times (points 1..N), s.
+    centers_m : ndarray, shape (K, N, 3)
+        Predicted obstacle centres there, m.
+    ref_pos_m, ref_vel_mps : ndarray, shape (N, 3)
+        The reference there, m and m/s.
+    field_ : ObstacleField
+        The obstacles (radii, margins).
+    buffer_m : float
+        ``CostConfig.obstacle_buffer_m``, m.
+    window_s : float
+        ``CostConfig.side_pass_window_s``, s.
+    """
+    n = t_s.size
+    dirs: list[NDArray[np.float64]] = []
+    allow: list[float] = []
+    which: list[int] = []
+    radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+    for k in rows:
+        kc = int(k_cpa[k])
+        if not want[k] or own[k] or got[k] != want[k] or kc <= 0:
+            continue
+        lo, hi = max(kc - 1, 0), min(kc + 1, n - 1)
+        v_int = (centers_m[k, hi] - centers_m[k, lo]) / max(t_s[hi] - t_s[lo], 1e-9)
+        e = ref_vel_mps[kc, :2] - v_int[:2]
+        size = math.hypot(e[0], e[1])
+        if size <= 1e-6:
+            continue
+        e = e / size
+        rel = ref_pos_m[kc, :2] - centers_m[k, kc, :2]
+        lam = float(e[0] * rel[1] - e[1] * rel[0])
+        margin = (float(field_.margins_at(t_s[kc:kc + 1])[k, 0]) if field_.max_margin_m > 0
+                  else 0.0)
+        need = float(radii[k]) + buffer_m + margin
+        a = float(want[k]) * lam - need
+        if a >= 0.0:
+            continue
+        d = np.zeros((n, 3))
+        on = np.abs(t_s - t_s[kc]) <= window_s + 1e-9
+        d[on, 0] = -e[1] * want[k]
+        d[on, 1] = e[0] * want[k]
+        dirs.append(d)
+        allow.append(a)
+        which.append(int(k))
+    if not dirs:
+        return np.zeros((0, n, 3)), np.zeros(0), which
+    return np.stack(dirs), np.array(allow), which
+
+
 class Planner:
     """Plans local trajectories for one aircraft; build once, call :meth:`plan` every replan.
 
@@ -1064,11 +1148,17 @@ class Planner:
                 d[r] = 0.0  # the seed does not move that way to pass it: nothing to hold
         _one_side_at_a_time(d, allowance, k_cpa[rows], pos - ref_pos[1:])
         keep = np.any(d != 0.0, axis=(1, 2))
-        d, allowance, rows = d[keep], allowance[keep], rows[keep]
-        if not rows.size:
+        held = {field_.ids[k]: int(want[k]) for k in rows[keep]}
+        # the required sides' pass rows (the rules of the air): see _pass_rows
+        d_pass, a_pass, passing = _pass_rows(
+            rows, want, own, got, k_cpa, t, centers, ref_pos[1:], ref_vel[1:], field_,
+            cfg.cost.obstacle_buffer_m, cfg.cost.side_pass_window_s)
+        d = np.concatenate([d[keep], d_pass])
+        allowance = np.concatenate([allowance[keep], a_pass])
+        if not d.shape[0]:
             return problem, coarse, {}
         every = self._every
-        held = {field_.ids[k]: int(want[k]) for k in rows}
+        held.update({field_.ids[k]: int(want[k]) for k in passing})
         return (replace(problem, side_directions=d, side_allowance_m=allowance),
                 replace(coarse, side_directions=np.ascontiguousarray(d[:, every - 1::every]),
                         side_allowance_m=allowance), held)

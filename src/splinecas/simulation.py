@@ -1070,11 +1070,31 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
         cost = setup.cost
         j = float(cost.terms(pos, vel, acc).total)
         margin, within = cost.safety(pos, vel, acc)
+        if f.rules is not None and new.sides and not _passes_on(told, new.sides, times, pos):
+            return None  # under the rules: not a plan that passes on the wrong side
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):
         return None
     if math.isfinite(j) and j < new.cost and margin >= 0.0 and within:
         return j
     return None
+
+
+def _passes_on(told: ObstacleField, sides: dict[str, int], t_s: NDArray[np.float64],
+               position_m: NDArray[np.float64]) -> bool:
+    """Whether positions ``position_m`` (N, 3) at times ``t_s`` (N,) pass every obstacle of
+    ``sides`` (id -> +1 left, -1 right, relative frame) that ``told`` knows on that side.
+
+    Used under the rules of the air before keeping the plan being flown over a new one that
+    stopped at its budget: the plan being flown may predate the conflict, or the other's
+    drift may have put it on the wrong side, while costing less than a compliant pass.
+    """
+    idx = [k for k, ident in enumerate(told.ids) if sides.get(ident)]
+    if not idx:
+        return True
+    centers = told.centers_at(t_s)[idx]
+    got = seed_sides(t_s, position_m[None], centers)[0][0]
+    want = np.array([sides[told.ids[k]] for k in idx])
+    return bool(np.all(got == want))
 
 
 def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1113,6 +1133,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     last resort): then it is avoided from now on, widening the miss on the side the plan
     already passes it, and the time is recorded.
     """
+    from .rules.geometry import time_to_loss_s
+
     st = f.rules
     st.standing_on.clear()
     course = f.reference.sample(np.array([t]))[1][0]
@@ -1130,9 +1152,18 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             c, v = now[k, 0], now[k, 1] - now[k, 0]
             radius = float(np.asarray(told.radii_m[k]).reshape(-1)[0])
             intent = st.giving_way_to_me(ident)
-            d = st.classifier.update(ident, t, x[:3], course, c, v, radius,
+            # In a conflict under way the pair is judged closing on the courses (the other's
+            # velocity at detection, as the ownship's own course is its reference): a
+            # give-way aircraft's turn away makes the range rate positive for a while
+            # mid-manoeuvre, and the stand-on aircraft then dropped the conflict and avoided
+            # it as an obstacle (campaign overtaking encounter 70, seed 10: 164 m off its
+            # course). The time to loss of separation stays on the current velocity.
+            v_course = st.course.get(ident, v) if ident in st.active else v
+            ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
+                                     time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None)
-            closing = float(np.dot(x[:3] - c, course - v)) < 0.0
+            closing = float(np.dot(x[:3] - c, course - v_course)) < 0.0
             if not closing:
                 st.active.discard(ident)
                 st.resorting.pop(ident, None)
