@@ -494,6 +494,15 @@ class _RulesState:
         self.own_id = ""                          # this aircraft's id to the others
         self.peers: dict[str, _Flyer] = {}        # the other equipped aircraft, by id
 
+    def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
+        """The other's course in a conflict under way, m/s: an equipped aircraft's reference
+        velocity now (its flight plan, as the ownship's course is its own reference: on a
+        circuit it changes at each corner), else its velocity at detection (None if none)."""
+        peer = self.peers.get(ident)
+        if peer is not None:
+            return np.asarray(peer.reference.sample(np.array([t]))[1][0], dtype=float)
+        return self.course.get(ident)
+
     def giving_way_to_me(self, ident: str) -> Plan | None:
         """The plan of equipped aircraft ``ident`` when its own rules have it giving way to
         this aircraft in a conflict under way (its broadcast intent), else None."""
@@ -1158,7 +1167,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # mid-manoeuvre, and the stand-on aircraft then dropped the conflict and avoided
             # it as an obstacle (campaign overtaking encounter 70, seed 10: 164 m off its
             # course). The time to loss of separation stays on the current velocity.
-            v_course = st.course.get(ident, v) if ident in st.active else v
+            v_course = st.course_of(ident, t) if ident in st.active else None
+            v_course = v if v_course is None else v_course
             ttl = time_to_loss_s(x[:3] - c, course - v, radius)
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
@@ -1176,8 +1186,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 continue
             if d.role is Role.GIVE_WAY:
                 sides[ident] = int(d.side)
-                if ident in st.course:
-                    held_course[k] = st.course[ident]
+                held = st.course_of(ident, t)
+                if held is not None:
+                    held_course[k] = held
             elif ident in st.resorting or d.last_resort:
                 if ident not in st.resorting:
                     st.resorting[ident] = _resort_side(st, ident, d, x, course, c, v, radius,
@@ -1192,9 +1203,10 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                     intents[k] = intent
 
     if held_course:
-        # Under the rules the other aircraft of a give-way conflict is predicted on the course
-        # it had when the conflict was detected (a stand-on aircraft keeps it; a give-way one
-        # returns to it), not on its current velocity: projecting the other's avoidance as a
+        # Under the rules the other aircraft of a give-way conflict is predicted on its course
+        # (its velocity when the conflict was detected, or an equipped aircraft's reference
+        # velocity: a stand-on aircraft keeps it; a give-way one returns to it), not on its
+        # current velocity: projecting the other's avoidance as a
         # straight line made both of a coordinated pair believe the other would keep moving
         # away, and return early.
         now = told.centers_at(np.array([t]))[:, 0]
