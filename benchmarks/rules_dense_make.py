@@ -7,23 +7,24 @@ Usage::
 
 ``--n`` equipped Aerosondes (the ownship and ``n - 1`` traffic aircraft) at 1000 m and
 30 m/s, 150 m zones, the rules of the air on, exact knowledge, 20 minutes. Each flies its own
-square circuit (side 1.8-4 km, random orientation and direction, its centre anywhere that
+square circuit (side 1.5-3 km, random orientation and direction, its centre anywhere that
 keeps the square inside the 6 km x 6 km box), starting mid-leg, and the circuits cross each
 other at every angle.
 
 Fairness, what a route designer would not allow and the generator rejects (a circuit is
 drawn again):
 
-- **coincident legs**: a leg within 35 deg of parallel (either direction) to a leg of another
-  circuit and within 400 m of it (less than three zone radii) over more than 300 m of its
-  length. Two such routes are one route flown both ways or in trail: a give-way aircraft
-  would have to leave its route for the whole shared length, and an overtaking pair would
-  never be clear. (The first version had concentric squares of nearly the same size, all
-  centred within 500 m of the box's centre: 715 such leg pairs.)
-- **starts**: every pair at least 1.5 km apart at t = 0, and no loss of separation within the
+- **coincident legs**: a leg within 20 deg of parallel (either direction) to a leg of another
+  circuit and within 300 m of it (two zone radii) over more than 500 m of its length. Two
+  such routes are one route flown both ways or in trail: a give-way aircraft would have to
+  leave its route for the whole shared length, and an overtaking pair would never be clear.
+  (The first version had squares of 1.8-4 km sides all centred within 500 m of the box's
+  centre, nearly concentric: 715 leg pairs within 300 m of each other over 400 m, by the
+  looser test of 35 deg.)
+- **starts**: every pair at least 600 m apart at t = 0, and no loss of separation within the
   first 60 s if both flew their references (no conflict already decided at the start).
 
-Crossings at 35 deg or more stay, however often they happen: that is the dense part.
+Crossings at 20 deg or more stay, however often they happen: that is the dense part.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ DURATION_S = 1200.0
 def square(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     """Corners (4, 2) of a random square circuit inside the box, in flying order, and the
     fraction of the first leg at which the aircraft starts."""
-    side = rng.uniform(1800.0, 4000.0)
+    side = rng.uniform(1500.0, 3000.0)
     half_diag = side / math.sqrt(2.0)
     c = rng.uniform(half_diag, BOX_M - half_diag, size=2)
     phase = rng.uniform(0.0, 2.0 * math.pi)
@@ -100,21 +101,22 @@ def make(seed: int, n: int) -> dict:
     tries = 0
     while len(accepted) < n:
         tries += 1
-        if tries > 200000:
+        if tries > 20000:
             raise RuntimeError("could not place the circuits; lower --n")
         corners, frac = square(rng)
         start, points = route(corners, frac)
-        if any(shared_length_m(a, b, 400.0, 35.0) > 300.0 or
-               shared_length_m(b, a, 400.0, 35.0) > 300.0
+        if any(shared_length_m(a, b, 300.0, 20.0) > 500.0 or
+               shared_length_m(b, a, 300.0, 20.0) > 500.0
                for other, _, _ in accepted for a in legs(corners) for b in legs(other)):
             continue
-        if any(np.linalg.norm(start - s) < 1500.0 for _, s, _ in accepted):
+        if any(np.linalg.norm(start - s) < 600.0 for _, s, _ in accepted):
             continue
         mine = reference_positions(points, t_start)
         if any(np.min(np.linalg.norm(mine - reference_positions(p, t_start), axis=1))
                < RADIUS_M for _, _, p in accepted):
             continue
         accepted.append((corners, start, points))
+        print(f"circuit {len(accepted)} after {tries} draws", flush=True)
 
     def entry(corners, start, points):
         d = corners[1] - corners[0]
@@ -125,7 +127,7 @@ def make(seed: int, n: int) -> dict:
     pos, heading, ref = entry(*accepted[0])
     data = {
         "format": 1, "name": "dense-airspace",
-        "description": (f"{n} equipped Aerosondes at 1000 m on square circuits of 1.8-4 km "
+        "description": (f"{n} equipped Aerosondes at 1000 m on square circuits of 1.5-3 km "
                         "sides, every orientation, both directions, crossing each other in "
                         "a 6 km x 6 km box for 20 minutes (no two legs coincide); the rules "
                         "of the air on, exact knowledge, 150 m zones"),
@@ -173,11 +175,11 @@ def main() -> None:
         "# its own square circuit in a 6 km x 6 km box, crossing the others' circuits at "
         "every angle;\n"
         "# all at 1000 m, 30 m/s, 150 m zones, the rules of the air on. Written by\n"
-        f"# benchmarks/rules_dense_make.py --seed {args.seed} --n {args.n}: sides 1.8-4 km, "
+        f"# benchmarks/rules_dense_make.py --seed {args.seed} --n {args.n}: sides 1.5-3 km, "
         "random orientation,\n"
-        "# direction and centre; no two legs coincide (within 35 deg of parallel and 400 m "
-        "over 300 m),\n"
-        f"# starts 1.5 km apart; {crossings(data)} of {pairs} pairs of circuits cross.\n")
+        "# direction and centre; no two legs coincide (within 20 deg of parallel and 300 m "
+        "over 500 m),\n"
+        f"# starts 600 m apart; {crossings(data)} of {pairs} pairs of circuits cross.\n")
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(header)
         yaml.safe_dump(data, fh, sort_keys=False, default_flow_style=None, width=100)

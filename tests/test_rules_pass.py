@@ -187,3 +187,32 @@ def test_the_stand_on_aircraft_keeps_its_course_throughout(runs, kind):
     ref = tr.traffic.reference.sample(run.t_s)[0]
     assert np.max(np.linalg.norm((tr.position_m - ref)[:, :2], axis=1)) < 30.0
     assert not tr.rules.last_resort_s
+
+
+FAST = {"format": 1, "name": "fast-head-on", "description": "80 m/s intruder 300 m ahead",
+        "duration_s": 160, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
+        "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
+                      "speed_mps": 30},
+        "obstacles": [{"id": "fast", "center_m": [300, 0, 1000], "velocity_mps": [-80, 0, 0],
+                       "radius_m": 100}]}
+
+
+def test_an_unreachable_side_is_not_forced_after_an_unavoidable_conflict():
+    """An intruder at 80 m/s 300 m ahead (zone 100 m, 2.7 s to contact): no side can be
+    reached, so none is required; once it is 500 m behind, the aircraft stays within 30 m of
+    its route, as with the rules off (held to the right before, it swerved 82 m)."""
+    runs = {}
+    for rules in (False, True):
+        sc = replace(parse_scenario(FAST), right_of_way=rules)
+        run = simulate(sc, prediction=PRESETS["full"])
+        ob = run.obstacle_positions_m[0]
+        behind = (ob[:, 0] < run.position_m[:, 0]) & (
+            np.linalg.norm(run.position_m - ob, axis=1) > 500.0)
+        k0 = int(np.argmax(behind))
+        assert behind[k0]
+        runs[rules] = float(np.max(sc.reference.cross_track_m(run.position_m[k0:])))
+        if rules:
+            assert all(not r.sides for r in run.plans[:4])
+    assert runs[True] < 30.0
+    assert runs[True] == pytest.approx(runs[False], abs=1.0)

@@ -581,7 +581,8 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
                got: NDArray[np.int64], k_cpa: NDArray[np.int64], t_s: NDArray[np.float64],
                centers_m: NDArray[np.float64], ref_pos_m: NDArray[np.float64],
                ref_vel_mps: NDArray[np.float64], field_: ObstacleField, buffer_m: float,
-               window_s: float
+               window_s: float, start_m: NDArray[np.float64], start_s: float,
+               turn_rate_rps: float
                ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[int]]:
     """The pass rows of the required sides: directions (P, N, 3), allowances (P,), m, and
     the obstacle index of each row.
@@ -601,8 +602,13 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
 
     Only for required sides (not the jog fix's own sides: the rules-off plans do not
     change), where the best seed already passes on the required side (the seed filter found
-    a compliant one: the side is reachable) and the pass is still ahead, and only when the
-    reference does not already pass on the side by ``M``.
+    a compliant one), the reference does not already pass on the side by ``M``, and the pass
+    is reachable: the offset still to gain from where the plan starts is within the lateral
+    reach of a turn at ``turn_rate_rps`` to 90 deg then straight, in the time to the closest
+    approach, counted across the relative velocity (the estimate by which compliance is
+    judged feasible, :func:`splinecas.rules.compliance.lateral_reach_m`). An unreachable pass
+    (an intruder at 80 m/s 300 m ahead: 2.7 s to contact) is not forced: held there, the
+    aircraft swerved 448 m off its route after the unavoidable loss of separation.
 
     Parameters
     ----------
@@ -623,7 +629,15 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
         ``CostConfig.obstacle_buffer_m``, m.
     window_s : float
         ``CostConfig.side_pass_window_s``, s.
+    start_m : ndarray, shape (3,)
+        The plan's start minus the reference there, m.
+    start_s : float
+        The plan's start time, s.
+    turn_rate_rps : float
+        The aircraft's steady turn rate at full bank, rad/s.
     """
+    from .rules.compliance import lateral_reach_m
+
     n = t_s.size
     dirs: list[NDArray[np.float64]] = []
     allow: list[float] = []
@@ -647,6 +661,11 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
         need = float(radii[k]) + buffer_m + margin
         a = float(want[k]) * lam - need
         if a >= 0.0:
+            continue
+        speed = math.hypot(ref_vel_mps[kc, 0], ref_vel_mps[kc, 1])
+        to_gain = -a - float(want[k]) * float(e[0] * start_m[1] - e[1] * start_m[0])
+        across = max(0.2, abs(float(ref_vel_mps[kc, :2] @ e)) / max(speed, 1e-9))
+        if lateral_reach_m(t_s[kc] - start_s, speed, turn_rate_rps) * across < to_gain:
             continue
         d = np.zeros((n, 3))
         on = np.abs(t_s - t_s[kc]) <= window_s + 1e-9
@@ -1087,6 +1106,12 @@ class Planner:
         limit = costs[0] * (1.0 + self.config.seed_side_hysteresis)
         return kept if costs[1] <= limit else best
 
+    def _turn_rate_rps(self, ref_vel: NDArray[np.float64]) -> float:
+        """The steady turn rate at full bank at the reference's median speed, rad/s."""
+        ac = self.aircraft
+        speed = max(float(np.median(np.hypot(ref_vel[:, 0], ref_vel[:, 1]))), 1.0)
+        return ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
+
     def _hold_sides(self, problem: CostProblem, coarse: CostProblem, p0, ic, t_abs, ref_pos,
                     ref_vel, field_: ObstacleField, z_best, required):
         """The full and coarse problems with the side-of-passing term (``docs/rules.md``), and
@@ -1152,7 +1177,8 @@ class Planner:
         # the required sides' pass rows (the rules of the air): see _pass_rows
         d_pass, a_pass, passing = _pass_rows(
             rows, want, own, got, k_cpa, t, centers, ref_pos[1:], ref_vel[1:], field_,
-            cfg.cost.obstacle_buffer_m, cfg.cost.side_pass_window_s)
+            cfg.cost.obstacle_buffer_m, cfg.cost.side_pass_window_s, p0 - ref_pos[0],
+            float(t_abs[0]), self._turn_rate_rps(ref_vel[1:]))
         d = np.concatenate([d[keep], d_pass])
         allowance = np.concatenate([allowance[keep], a_pass])
         if not d.shape[0]:

@@ -1117,6 +1117,35 @@ def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]
     return s.position_m + beyond * last.velocity_mps[0]
 
 
+def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float64],
+                    c: NDArray[np.float64], v: NDArray[np.float64], radius_m: float,
+                    side: int) -> bool:
+    """Whether a give-way aircraft can still pass on ``side`` with its zone's clearance: the
+    straight-line miss in the relative frame must become ``side * miss >= radius_m`` within
+    the time to the closest approach, by a turn at full bank to 90 deg then straight,
+    counted across the relative velocity (the estimate compliance is judged feasible by,
+    :func:`splinecas.rules.compliance.assess_compliance`). An intruder at 80 m/s 300 m ahead
+    (2.7 s to contact) cannot be passed on either side; held to the rule's side there, the
+    aircraft swerved 82 m off its route after the loss of separation (29 m without the
+    rules)."""
+    from .rules.compliance import lateral_reach_m
+
+    rel = np.asarray(x[:3] - c, dtype=float)
+    v_rel = np.asarray(course - v, dtype=float)
+    hv = math.hypot(v_rel[0], v_rel[1])
+    speed = math.hypot(course[0], course[1])
+    if hv <= 1e-9 or speed <= 1e-9 or not side:
+        return True
+    e = v_rel[:2] / hv
+    t_cpa = max(0.0, -float(rel[:2] @ v_rel[:2]) / hv**2)
+    miss = float(e[0] * rel[1] - e[1] * rel[0])
+    need = max(0.0, radius_m - side * miss)
+    across = max(0.2, abs(float(course[:2] @ e)) / speed)
+    ac = f.aircraft
+    rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
+    return lateral_reach_m(t_cpa, speed, rate) * across >= need
+
+
 def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
                  course: NDArray[np.float64], c: NDArray[np.float64], v: NDArray[np.float64],
                  radius: float, widen: int) -> int:
@@ -1185,6 +1214,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             if ident not in st.active or d.role is Role.NONE:
                 continue
             if d.role is Role.GIVE_WAY:
+                if not _side_reachable(f, x, course, c, v, radius, int(d.side)):
+                    continue  # unavoidable on the rule's side: avoid it as best it can
                 sides[ident] = int(d.side)
                 held = st.course_of(ident, t)
                 if held is not None:
