@@ -18,9 +18,8 @@ drawn again):
   circuit and within 300 m of it (two zone radii) over more than 500 m of its length. Two
   such routes are one route flown both ways or in trail: a give-way aircraft would have to
   leave its route for the whole shared length, and an overtaking pair would never be clear.
-  (The first version had squares of 1.8-4 km sides all centred within 500 m of the box's
-  centre, nearly concentric: 715 leg pairs within 300 m of each other over 400 m, by the
-  looser test of 35 deg.)
+  (The first version had squares of 1.8-4 km sides all centred on the box's centre,
+  concentric: 180 such leg pairs, between 45 of the 190 pairs of aircraft.)
 - **starts**: every pair at least 600 m apart at t = 0, and no loss of separation within the
   first 60 s if both flew their references (no conflict already decided at the start).
 
