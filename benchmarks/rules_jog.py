@@ -13,6 +13,12 @@ wall clock: meaningful only as a ratio on a loaded machine). ``--rules`` flies e
 were resolved one pass at a time (every held side charged up to its own closest approach);
 ``main`` that and no side kept between replans (``seed_side_hysteresis=None``: the code
 before both changes); ``weight=W`` sets ``CostConfig.side_weight``.
+
+``--campaign CONDITION --n N [--family head-on] [--seed 10]`` flies the first ``N``
+encounters of a campaign condition instead (``--family`` keeps only that intruder family,
+for the one-intruder conditions) and prints the median, 90th percentile and maximum of the
+ownship's jog over them, with the encounters of the largest; ``--rules`` adds
+``rules: {right_of_way: true}``.
 """
 
 from __future__ import annotations
@@ -29,12 +35,48 @@ from splinecas.scenario import builtin_scenario_names, load_scenario
 from splinecas.simulation import planner_config_for, simulate
 
 
+def campaign(args) -> None:
+    """The jog over a campaign condition's encounters (module notes)."""
+    from splinecas.campaign.encounters import (
+        condition_config,
+        encounter_rng,
+        generate_encounter,
+    )
+    from splinecas.campaign.evaluate import fly_equipped
+
+    cfg = condition_config(args.campaign)
+    if args.family:
+        cfg = replace(cfg, family_weights={args.family: 1.0})
+    jogs = []
+    for i in range(args.n):
+        sc = generate_encounter(encounter_rng(args.seed, i), i, cfg).scenario
+        if args.rules:
+            sc = replace(sc, right_of_way=True)
+        r = fly_equipped(sc)
+        jogs.append((wrong_way_excursion_m(lateral_offset_m(sc.reference, r.t_s,
+                                                            r.position_m)), i))
+    j = np.array([x[0] for x in jogs])
+    worst = sorted(jogs, reverse=True)[:5]
+    print(f"{args.campaign}{' family ' + args.family if args.family else ''}, rules "
+          f"{'on' if args.rules else 'off'}, encounters 0..{args.n - 1}, seed {args.seed}: "
+          f"jog median {np.median(j):.1f} m, p90 {np.percentile(j, 90):.1f} m, max "
+          f"{j.max():.1f} m; over 3 m: {int(np.sum(j >= 3.0))}; largest "
+          f"{[(i, round(float(v), 1)) for v, i in worst]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rules", action="store_true")
     ap.add_argument("--variant", default="after")
     ap.add_argument("--only", nargs="*")
+    ap.add_argument("--campaign")
+    ap.add_argument("--family")
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=10)
     args = ap.parse_args()
+    if args.campaign:
+        campaign(args)
+        return
     if args.variant in ("overlap", "main"):
         planner_module._one_side_at_a_time = lambda *a: None
     print(f"variant {args.variant}, rules {'on' if args.rules else 'off'}")
