@@ -23,7 +23,9 @@ Which conflicts count (the goal is compliance "where the compliant side was feas
 - a stand-on conflict counts when keeping course within the tolerance (30 m) was feasible
   for that aircraft: it is flown once more **alone** (same start, same reference, nothing
   else in the sky) and its largest deviation from its reference over the same window must be
-  within the tolerance. An aircraft that cannot hold its course even alone (an overtaken
+  within the tolerance; the conflict is excluded when it is not, and the deviation flown is
+  within the tolerance of the solo one (a larger one is a manoeuvre, and a miss). An
+  aircraft that cannot hold its course even alone (an overtaken
   aircraft whose reference speed lies on the planner's speed-limit wall, 20.0-20.2 m/s
   against a 20 m/s limit, weaves 40-100 m about it) is not judged on keeping course.
   ``--strict`` counts every stand-on conflict (the record ``metrics.json`` keeps).
@@ -126,7 +128,7 @@ def main() -> None:
                         began = None if log is None else log.last_resort_s.get(other)
                         end = d["t_cpa_s"] if began is None else min(d["t_cpa_s"], began)
                         solo = solo_deviation_m(result, view, d["detected_s"], end)
-                        if solo > 30.0:
+                        if solo > 30.0 and d["stand_on_deviation_m"] <= solo + 30.0:
                             excluded[key] += 1
                             print(f"excluded {fam} enc {i} view {view}: stand-on deviation "
                                   f"{d['stand_on_deviation_m']:.0f} m, alone {solo:.0f} m")
