@@ -523,6 +523,15 @@ class _RulesState:
         self.own_id = ""                          # this aircraft's id to the others
         self.peers: dict[str, _Flyer] = {}        # the other equipped aircraft, by id
 
+    def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
+        """The other's course in a conflict under way, m/s: an equipped aircraft's reference
+        velocity now (its flight plan, as the ownship's course is its own reference: on a
+        circuit it changes at each corner), else its velocity at detection (None if none)."""
+        peer = self.peers.get(ident)
+        if peer is not None:
+            return np.asarray(peer.reference.sample(np.array([t]))[1][0], dtype=float)
+        return self.course.get(ident)
+
     def giving_way_to_me(self, ident: str) -> Plan | None:
         """The plan of equipped aircraft ``ident`` when its own rules have it giving way to
         this aircraft in a conflict under way (its broadcast intent), else None."""
@@ -1087,11 +1096,31 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
         cost = setup.cost
         j = float(cost.terms(pos, vel, acc).total)
         margin, within = cost.safety(pos, vel, acc)
+        if f.rules is not None and new.sides and not _passes_on(told, new.sides, times, pos):
+            return None  # under the rules: not a plan that passes on the wrong side
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):
         return None
     if math.isfinite(j) and j < new.cost and margin >= 0.0 and within:
         return j
     return None
+
+
+def _passes_on(told: ObstacleField, sides: dict[str, int], t_s: NDArray[np.float64],
+               position_m: NDArray[np.float64]) -> bool:
+    """Whether positions ``position_m`` (N, 3) at times ``t_s`` (N,) pass every obstacle of
+    ``sides`` (id -> +1 left, -1 right, relative frame) that ``told`` knows on that side.
+
+    Used under the rules of the air before keeping the plan being flown over a new one that
+    stopped at its budget: the plan being flown may predate the conflict, or the other's
+    drift may have put it on the wrong side, while costing less than a compliant pass.
+    """
+    idx = [k for k, ident in enumerate(told.ids) if sides.get(ident)]
+    if not idx:
+        return True
+    centers = told.centers_at(t_s)[idx]
+    got = seed_sides(t_s, position_m[None], centers)[0][0]
+    want = np.array([sides[told.ids[k]] for k in idx])
+    return bool(np.all(got == want))
 
 
 def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1103,6 +1132,35 @@ def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]
     last = plan.at(np.array([end]))
     beyond = np.maximum(t_s - end, 0.0)[:, None]
     return s.position_m + beyond * last.velocity_mps[0]
+
+
+def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float64],
+                    c: NDArray[np.float64], v: NDArray[np.float64], radius_m: float,
+                    side: int) -> bool:
+    """Whether a give-way aircraft can still pass on ``side`` with its zone's clearance: the
+    straight-line miss in the relative frame must become ``side * miss >= radius_m`` within
+    the time to the closest approach, by a turn at full bank to 90 deg then straight,
+    counted across the relative velocity (the estimate compliance is judged feasible by,
+    :func:`splinecas.rules.compliance.assess_compliance`). An intruder at 80 m/s 300 m ahead
+    (2.7 s to contact) cannot be passed on either side; held to the rule's side there, the
+    aircraft swerved 82 m off its route after the loss of separation (29 m without the
+    rules)."""
+    from .rules.compliance import lateral_reach_m
+
+    rel = np.asarray(x[:3] - c, dtype=float)
+    v_rel = np.asarray(course - v, dtype=float)
+    hv = math.hypot(v_rel[0], v_rel[1])
+    speed = math.hypot(course[0], course[1])
+    if hv <= 1e-9 or speed <= 1e-9 or not side:
+        return True
+    e = v_rel[:2] / hv
+    t_cpa = max(0.0, -float(rel[:2] @ v_rel[:2]) / hv**2)
+    miss = float(e[0] * rel[1] - e[1] * rel[0])
+    need = max(0.0, radius_m - side * miss)
+    across = max(0.2, abs(float(course[:2] @ e)) / speed)
+    ac = f.aircraft
+    rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
+    return lateral_reach_m(t_cpa, speed, rate) * across >= need
 
 
 def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
@@ -1130,6 +1188,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     last resort): then it is avoided from now on, widening the miss on the side the plan
     already passes it, and the time is recorded.
     """
+    from .rules.geometry import time_to_loss_s
+
     st = f.rules
     st.standing_on.clear()
     course = f.reference.sample(np.array([t]))[1][0]
@@ -1147,9 +1207,19 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             c, v = now[k, 0], now[k, 1] - now[k, 0]
             radius = float(np.asarray(told.radii_m[k]).reshape(-1)[0])
             intent = st.giving_way_to_me(ident)
-            d = st.classifier.update(ident, t, x[:3], course, c, v, radius,
+            # In a conflict under way the pair is judged closing on the courses (the other's
+            # velocity at detection, as the ownship's own course is its reference): a
+            # give-way aircraft's turn away makes the range rate positive for a while
+            # mid-manoeuvre, and the stand-on aircraft then dropped the conflict and avoided
+            # it as an obstacle (campaign overtaking encounter 70, seed 10: 164 m off its
+            # course). The time to loss of separation stays on the current velocity.
+            v_course = st.course_of(ident, t) if ident in st.active else None
+            v_course = v if v_course is None else v_course
+            ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
+                                     time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None)
-            closing = float(np.dot(x[:3] - c, course - v)) < 0.0
+            closing = float(np.dot(x[:3] - c, course - v_course)) < 0.0
             if not closing:
                 st.active.discard(ident)
                 st.resorting.pop(ident, None)
@@ -1161,9 +1231,12 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             if ident not in st.active or d.role is Role.NONE:
                 continue
             if d.role is Role.GIVE_WAY:
+                if not _side_reachable(f, x, course, c, v, radius, int(d.side)):
+                    continue  # unavoidable on the rule's side: avoid it as best it can
                 sides[ident] = int(d.side)
-                if ident in st.course:
-                    held_course[k] = st.course[ident]
+                held = st.course_of(ident, t)
+                if held is not None:
+                    held_course[k] = held
             elif ident in st.resorting or d.last_resort:
                 if ident not in st.resorting:
                     st.resorting[ident] = _resort_side(st, ident, d, x, course, c, v, radius,
@@ -1178,9 +1251,10 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                     intents[k] = intent
 
     if held_course:
-        # Under the rules the other aircraft of a give-way conflict is predicted on the course
-        # it had when the conflict was detected (a stand-on aircraft keeps it; a give-way one
-        # returns to it), not on its current velocity: projecting the other's avoidance as a
+        # Under the rules the other aircraft of a give-way conflict is predicted on its course
+        # (its velocity when the conflict was detected, or an equipped aircraft's reference
+        # velocity: a stand-on aircraft keeps it; a give-way one returns to it), not on its
+        # current velocity: projecting the other's avoidance as a
         # straight line made both of a coordinated pair believe the other would keep moving
         # away, and return early.
         now = told.centers_at(np.array([t]))[:, 0]
