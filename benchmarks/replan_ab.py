@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/replan_ab.py OLD/src NEW/src [--rounds 5] [--per-scenario 4]
-                                   [--repeats 3] [--encounters 10]
+                                   [--repeats 3] [--encounters 10] [--scenario NAME]
 
 Each round runs, for every tree in turn, a fresh process with ``PYTHONPATH`` set to it that
 (1) plans the bench's replan problems (``splinecas.bench.problems.collect_problems``: every
@@ -13,6 +13,11 @@ default-campaign encounters (``evaluate_index(0, i)``, CPU time per encounter). 
 tree, the medians over rounds of the replan p50 and mean (ms) and of the encounter time (ms),
 and the medians over rounds of each tree's ratio to the first tree of the same round. Run
 once first so that Numba's caches are warm in every tree (compilation is not excluded).
+
+With ``--scenario NAME`` (e.g. ``paper-b``) each child instead flies that scenario's closed
+loop ``--repeats`` times and reports the replans' ``solve_ms`` p50 and p99 as ``splinecas run``
+writes them to ``metrics.json`` (the medians over its repeats), and the seconds of CPU
+the repeats took.
 
 (Two trees cannot share one process: their kernels' parameter types are two classes of one
 name, which sends Numba's dispatcher to its slow path on every call.)
@@ -57,7 +62,28 @@ print(json.dumps({"p50": float(np.median(best)) * 1e3, "mean": float(np.mean(bes
                   "encounter": enc * 1e3, "problems": len(problems)}))
 """
 
+_SCENARIO_CHILD = r"""
+import json, sys, time
+import numpy as np
+from splinecas.metrics import compute_metrics
+from splinecas.cli import simulate  # as `splinecas run` does (BLAS on one thread)
+from splinecas.scenario import load_scenario
+name, repeats = sys.argv[1], int(sys.argv[2])
+sc = load_scenario(name)
+simulate(sc)
+p50, p99 = [], []
+t = time.process_time()
+for _ in range(repeats):
+    rep = compute_metrics(simulate(sc))["replans"]
+    p50.append(rep["solve_ms_p50"])
+    p99.append(rep["solve_ms_p99"])
+cpu = (time.process_time() - t) / repeats
+print(json.dumps({"p50": float(np.median(p50)), "p99": float(np.median(p99)),
+                  "cpu_ms": cpu * 1e3}))
+"""
+
 KEYS = ("p50", "mean", "encounter")
+SCENARIO_KEYS = ("p50", "p99", "cpu_ms")
 
 
 def main() -> None:
@@ -67,26 +93,34 @@ def main() -> None:
     ap.add_argument("--per-scenario", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--encounters", type=int, default=10)
+    ap.add_argument("--scenario", default=None,
+                    help="time this scenario's closed-loop replans instead (metrics.json's)")
     args = ap.parse_args()
+    keys = KEYS if args.scenario is None else SCENARIO_KEYS
     runs: dict[str, list[dict]] = {s: [] for s in args.src}
     for r in range(args.rounds):
         for src in args.src:
             env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
-            out = subprocess.run([sys.executable, "-c", _CHILD, str(args.per_scenario),
-                                  str(args.repeats), str(args.encounters)], env=env,
+            child = ([_CHILD, str(args.per_scenario), str(args.repeats), str(args.encounters)]
+                     if args.scenario is None else
+                     [_SCENARIO_CHILD, args.scenario, str(args.repeats)])
+            out = subprocess.run([sys.executable, "-c", *child], env=env,
                                  capture_output=True, text=True, check=True)
             runs[src].append(json.loads(out.stdout.strip().splitlines()[-1]))
             print(f"round {r + 1} {src}: {runs[src][-1]}", flush=True)
     first = args.src[0]
-    print(f"{'tree':32s} {'replan p50 ms':>14s} {'mean ms':>8s} {'encounter ms':>13s}   "
-          f"ratio to the first tree (p50, mean, encounter)")
+    labels = (("replan p50 ms", "mean ms", "encounter ms") if args.scenario is None else
+              ("solve_ms p50", "solve_ms p99", "run CPU ms"))
+    print(f"{'tree':32s} {labels[0]:>14s} {labels[1]:>13s} {labels[2]:>13s}   "
+          f"ratio to the first tree ({', '.join(keys)})")
     for src in args.src:
-        med = {k: float(np.median([x[k] for x in runs[src]])) for k in KEYS}
+        med = {k: float(np.median([x[k] for x in runs[src]])) for k in keys}
         ratio = {k: float(np.median([x[k] / y[k] for x, y in zip(runs[src], runs[first],
                                                                   strict=True)]))
-                 for k in KEYS}
-        print(f"{src:32s} {med['p50']:14.3f} {med['mean']:8.3f} {med['encounter']:13.1f}   "
-              f"{ratio['p50']:.3f} {ratio['mean']:.3f} {ratio['encounter']:.3f}")
+                 for k in keys}
+        print(f"{src:32s} {med[keys[0]]:14.3f} {med[keys[1]]:13.3f} {med[keys[2]]:13.1f}   "
+              + " ".join(f"{ratio[k]:.3f}" for k in keys))
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -503,22 +503,6 @@ def _yukawa_from(d, dc, e, decay, d_min, curvature):
     return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
 
 
-def _yukawa_value_from(d, dc, e, decay, d_min, curvature):
-    """The value alone of :func:`_yukawa_from` (the same arithmetic, no derivatives)."""
-    value = e / dc
-    if d < d_min:
-        slope = -e * (1.0 + decay * dc) / (dc * dc)
-        h = d - d_min
-        return value + h * (slope + 0.5 * curvature * h)
-    return value
-
-
-def _yukawa_value(d, scale, decay, d_min, curvature):
-    """The value alone of :func:`_yukawa`."""
-    dc = _maximum(d, d_min)
-    return _yukawa_value_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
-
-
 def _yukawa(d, scale, decay, d_min, curvature):
     """cost.yukawa for one margin: ``(Y, dY/dd, d2Y/dd2)``."""
     dc = _maximum(d, d_min)
@@ -546,22 +530,6 @@ def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
         y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_hi, scale * (e_span / big), decay, d_min,
                                         curvature)
     return y_lo + y_hi, (s_lo - s_hi) * pct, (c_lo + c_hi) * pct * pct
-
-
-def _limit_pair_value(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
-    """The value alone of :func:`_limit_pair` (the same arithmetic, no derivatives)."""
-    d_lo = (x - lo) * pct
-    d_hi = (hi - x) * pct
-    big = math.exp(-decay * d_lo)
-    if d_lo < d_min:
-        y_lo = _yukawa_value_from(d_lo, d_min, e_min, decay, d_min, curvature)
-    else:
-        y_lo = _yukawa_value_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
-    if d_hi < d_min:
-        y_hi = _yukawa_value_from(d_hi, d_min, e_min, decay, d_min, curvature)
-    else:
-        y_hi = _yukawa_value_from(d_hi, d_hi, scale * (e_span / big), decay, d_min, curvature)
-    return y_lo + y_hi
 
 
 def _wrap(angle):
@@ -663,37 +631,23 @@ def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
 
 
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
-    """The limit penalties of one point: their sum; slopes and curvatures into ``dy``, ``d2y``."""
+    """The limit penalties of one point (speed, flight path, bank, load factor, thrust): their
+    sum; their slopes and curvatures into ``dy``, ``d2y`` (5,), unless both are None (the
+    value alone: Numba compiles that case apart, and the slopes' and curvatures' arithmetic
+    is dropped from it)."""
     a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
     e_min, e_span = p.emin_lim, p.espan_lim
-    y0, dy[0], d2y[0] = _limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y1, dy[1], d2y[1] = _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin,
-                                    curv, e_min, e_span)
-    y2, dy[2], d2y[2] = _limit_pair(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y3, dy[3], d2y[3] = _limit_pair(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y4, dy[4], d2y[4] = _limit_pair(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin,
-                                    curv, e_min, e_span)
-    return y0 + y1 + y2 + y3 + y4
-
-
-def _limit_sum(p, lim, v, gamma, phi, n, thrust):
-    """The value alone of :func:`_limit_values`: the sum of one point's limit penalties."""
-    a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
-    e_min, e_span = p.emin_lim, p.espan_lim
-    y0 = _limit_pair_value(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y1 = _limit_pair_value(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y2 = _limit_pair_value(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y3 = _limit_pair_value(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y4 = _limit_pair_value(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin, curv,
-                           e_min, e_span)
-    return y0 + y1 + y2 + y3 + y4
+    total = 0.0
+    q = 0
+    for x in (v, gamma, phi, n, thrust):
+        y, slope, curvature = _limit_pair(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin,
+                                          curv, e_min, e_span)
+        total += y
+        if dy is not None:
+            dy[q] = slope
+            d2y[q] = curvature
+        q += 1
+    return total
 
 
 def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
@@ -785,14 +739,14 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
         vz = vel[k, 2] - p.wind_z
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
-        s_lim += _limit_sum(p, lim, v, gamma, phi, n, thrust)  # (values only: no derivatives)
+        s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, None, None)  # values only
         for o in range(n_obs):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o, k]
             if gap <= p.cut_obs:  # beyond it the penalty is below 1e-30
-                s_obs += _yukawa_value(gap, a_o, alpha_o, dmin_o, curv_o)
+                s_obs += _yukawa(gap, a_o, alpha_o, dmin_o, curv_o)[0]  # (the value only)
     dh = _wrap(p.head_d - math.atan2(vy, vx))
     dg = p.gamma_d - gamma
     return s_lim, s_obs, True, p.w_head * dh * dh + p.w_fpa * dg * dg
@@ -1240,14 +1194,17 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
+    # the flags of _lm_gradient_hessian as run-time booleans: called with the constants True
+    # and False, Numba compiles it (the largest function here) once per combination
+    yes = nz > 0
+    no = not yes
     pos = np.empty((n_pts, 3))
     vel = np.empty((n_pts, 3))
     acc = np.empty((n_pts, 3))
     if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
         st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                           h_track, p, lim, des_pos, des_vel, centers, zone,
-                                          st[0].initialised == 0, g, h, tm, pos, vel, acc,
-                                          False)
+                                          st[0].initialised == 0, g, h, tm, pos, vel, acc, no)
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
         st[0].nu = 2.0
         st[0].iterations = 0
@@ -1273,7 +1230,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             if st[0].initialised == 3:  # the given model does not fit here: the model at z
                 f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                          h_track, p, lim, des_pos, des_vel, centers, zone,
-                                         True, g, h, tm, pos, vel, acc, False)
+                                         yes, g, h, tm, pos, vel, acc, no)
                 st[0].initialised = 1
                 continue
             mu, nu = mu * nu, nu * 2.0
@@ -1318,8 +1275,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                 break
             # (pos, vel, acc hold the samples of zt, now z)
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm, pos, vel, acc, True)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
+                                     g, h, tm, pos, vel, acc, yes)
             st[0].initialised = 1
             rho = actual / predicted
             t = 2.0 * rho - 1.0
@@ -1327,8 +1284,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             nu = 2.0
         elif st[0].initialised == 3:  # rejected on the given model: make the model at z
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm, pos, vel, acc, False)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
+                                     g, h, tm, pos, vel, acc, no)
             st[0].initialised = 1
         else:
             mu, nu = mu * nu, nu * 2.0
@@ -1345,11 +1302,9 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
             "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
-            "_simulate_kernel", "_segment_kernel", "_yukawa_value_from", "_yukawa_value",
-            "_yukawa_from", "_yukawa", "_limit_pair_value", "_limit_pair", "_wrap",
-            "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_sum",
-            "_limit_values", "_tracking_sums",
-            "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
+            "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
+            "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
+            "_tracking_sums", "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",

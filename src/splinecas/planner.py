@@ -978,7 +978,15 @@ class Planner:
             sided |= keep != 0
             keep = keep[sided]
         t = np.arange(1, samples[0].shape[1] + 1) * self.config.candidate_step_s
-        got, t_cpa, _ = seed_sides(t, samples[0], coarse.obstacle_centers_m[sided])
+        centers = coarse.obstacle_centers_m[sided]
+        if required is None or not np.any(required):
+            # only kept sides: the best seed overall wins when it passes on them, which needs
+            # its own sides alone (the sides of all the seeds only when it does not)
+            best = coarse.argmin(*samples)
+            got = seed_sides(t, samples[0][best:best + 1], centers)[0][0]
+            if np.all((keep == 0) | (got == keep)):
+                return best
+        got, t_cpa, _ = seed_sides(t, samples[0], centers)
         ok = np.ones(len(seeds), dtype=bool)
         if required is not None and np.any(required):
             every = self._every
@@ -990,8 +998,11 @@ class Planner:
             ok = np.all((need == 0) | (got == need), axis=1)
             if not ok.any():
                 ok[:] = True
-        idx = np.flatnonzero(ok)
-        best = int(idx[coarse.argmin(*(a[idx] for a in samples))])
+        if ok.all():  # (no copies of the samples)
+            best = coarse.argmin(*samples)
+        else:
+            idx = np.flatnonzero(ok)
+            best = int(idx[coarse.argmin(*(a[idx] for a in samples))])
         if keep is None:
             return best
         same = ok & np.all((keep[None, :] == 0) | (got == keep[None, :]), axis=1)
