@@ -16,8 +16,9 @@ once first so that Numba's caches are warm in every tree (compilation is not exc
 
 With ``--scenario NAME`` (e.g. ``paper-b``) each child instead flies that scenario's closed
 loop ``--repeats`` times and reports the replans' ``solve_ms`` p50 and p99 as ``splinecas run``
-writes them to ``metrics.json`` (the medians over its repeats), and the seconds of CPU
-the repeats took.
+writes them to ``metrics.json`` (the medians over its repeats), the CPU time of one run,
+and the p50 and p99 of the same replans planned again, each the fastest of 5 in thread time
+(steadier than wall times when other work shares the cores).
 
 (Two trees cannot share one process: their kernels' parameter types are two classes of one
 name, which sends Numba's dispatcher to its slow path on every call.)
@@ -78,12 +79,31 @@ for _ in range(repeats):
     p50.append(rep["solve_ms_p50"])
     p99.append(rep["solve_ms_p99"])
 cpu = (time.process_time() - t) / repeats
+# the same replans again, each the fastest of 5 in thread time (steadier on a busy machine)
+from splinecas import planner as planner_module
+calls = []
+plan = planner_module.Planner.plan
+def record(self, *a, **k):
+    calls.append((self, a, k))
+    return plan(self, *a, **k)
+planner_module.Planner.plan = record
+simulate(sc)
+planner_module.Planner.plan = plan
+best = []
+for pl, a, k in calls:
+    ts = []
+    for _ in range(5):
+        t = time.thread_time()
+        pl.plan(*a, **k)
+        ts.append(time.thread_time() - t)
+    best.append(min(ts) * 1e3)
 print(json.dumps({"p50": float(np.median(p50)), "p99": float(np.median(p99)),
-                  "cpu_ms": cpu * 1e3}))
+                  "cpu_ms": cpu * 1e3, "best_p50": float(np.median(best)),
+                  "best_p99": float(np.percentile(best, 99))}))
 """
 
 KEYS = ("p50", "mean", "encounter")
-SCENARIO_KEYS = ("p50", "p99", "cpu_ms")
+SCENARIO_KEYS = ("p50", "p99", "cpu_ms", "best_p50", "best_p99")
 
 
 def main() -> None:
@@ -110,15 +130,15 @@ def main() -> None:
             print(f"round {r + 1} {src}: {runs[src][-1]}", flush=True)
     first = args.src[0]
     labels = (("replan p50 ms", "mean ms", "encounter ms") if args.scenario is None else
-              ("solve_ms p50", "solve_ms p99", "run CPU ms"))
-    print(f"{'tree':32s} {labels[0]:>14s} {labels[1]:>13s} {labels[2]:>13s}   "
-          f"ratio to the first tree ({', '.join(keys)})")
+              ("solve_ms p50", "solve_ms p99", "run CPU ms", "best-of-5 p50", "p99"))
+    print(f"{'tree':32s} " + " ".join(f"{lab:>13s}" for lab in labels)
+          + f"   ratio to the first tree ({', '.join(keys)})")
     for src in args.src:
         med = {k: float(np.median([x[k] for x in runs[src]])) for k in keys}
         ratio = {k: float(np.median([x[k] / y[k] for x, y in zip(runs[src], runs[first],
                                                                   strict=True)]))
                  for k in keys}
-        print(f"{src:32s} {med[keys[0]]:14.3f} {med[keys[1]]:13.3f} {med[keys[2]]:13.1f}   "
+        print(f"{src:32s} " + " ".join(f"{med[k]:13.3f}" for k in keys) + "   "
               + " ".join(f"{ratio[k]:.3f}" for k in keys))
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 

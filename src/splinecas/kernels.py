@@ -699,18 +699,20 @@ def _side_curvature(p, des_pos, pos, cpos):
                         cpos[k, a, b] += c * p.side_dir[s, k, a] * p.side_dir[s, k, b]
 
 
+def _tracking_errors(des_pos, des_vel, pos, vel, k):
+    """Position and velocity errors from the reference at point ``k``: ``(e0, e1, e2, f0, f1,
+    f2)``."""
+    return (pos[k, 0] - des_pos[k, 0], pos[k, 1] - des_pos[k, 1], pos[k, 2] - des_pos[k, 2],
+            vel[k, 0] - des_vel[k, 0], vel[k, 1] - des_vel[k, 1], vel[k, 2] - des_vel[k, 2])
+
+
 def _tracking_sums(des_pos, des_vel, pos, vel):
     """Sums of squared position and velocity errors over the points."""
     s_pos = 0.0
     s_vel = 0.0
     for k in range(pos.shape[0]):
-        e0 = pos[k, 0] - des_pos[k, 0]
-        e1 = pos[k, 1] - des_pos[k, 1]
-        e2 = pos[k, 2] - des_pos[k, 2]
+        e0, e1, e2, f0, f1, f2 = _tracking_errors(des_pos, des_vel, pos, vel, k)
         s_pos += e0 * e0 + e1 * e1 + e2 * e2
-        f0 = vel[k, 0] - des_vel[k, 0]
-        f1 = vel[k, 1] - des_vel[k, 1]
-        f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
     return s_pos, s_vel
 
@@ -785,13 +787,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     dchi = np.zeros(3)
     dgam = np.zeros(3)
     for k in range(n_pts):
-        e0 = pos[k, 0] - des_pos[k, 0]
-        e1 = pos[k, 1] - des_pos[k, 1]
-        e2 = pos[k, 2] - des_pos[k, 2]
+        e0, e1, e2, f0, f1, f2 = _tracking_errors(des_pos, des_vel, pos, vel, k)
         s_pos += e0 * e0 + e1 * e1 + e2 * e2
-        f0 = vel[k, 0] - des_vel[k, 0]
-        f1 = vel[k, 1] - des_vel[k, 1]
-        f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
         vx = vel[k, 0] - p.wind_x  # the air velocity: limits and terminal angles
         vy = vel[k, 1] - p.wind_y
@@ -1304,7 +1301,8 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
             "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
             "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
-            "_tracking_sums", "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
+            "_tracking_errors", "_tracking_sums", "_penalty_sums_below", "_side_hinge",
+            "_side_sum", "_side_curvature",
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",

@@ -39,6 +39,8 @@ __all__ = ["ObstacleField", "SphereObstacle"]
 _PREDICTION = ("epoch_s", "turn_rate_rps", "turn_for_s", "margin_m", "margin_rate_mps",
                "margin_cap_m")
 """The prediction fields of :class:`SphereObstacle`, the columns of ObstacleField.prediction."""
+_NEAREST = 16
+"""Centres per point of :meth:`ObstacleField.static_near`'s first (nearest-neighbour) query."""
 
 
 def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
@@ -197,7 +199,7 @@ class ObstacleField:
             return out
         return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
                              pick(self.appears_s),
-                             tuple(i for i, k in zip(self.ids, keep, strict=True) if k),
+                             tuple(self.ids[i] for i in np.flatnonzero(keep)),
                              pick(self.prediction))
 
     @cached_property
@@ -233,15 +235,30 @@ class ObstacleField:
             return np.zeros(0, dtype=np.intp)
         reach = np.broadcast_to(np.asarray(distance_m, dtype=float) + self.radii_m[index].max(),
                                 (pts.shape[0],))
-        hits = tree.query_ball_point(pts, reach, return_sorted=False)
-        found = np.unique(np.concatenate([np.asarray(h, dtype=np.intp) for h in hits]))
-        if not found.size:
-            return found
-        # exact test on the candidates (the query used the largest radius)
-        cand = index[found]
-        rel = pts[:, None, :] - self.centers_m[cand][None]
-        gap = np.sqrt(np.einsum("mkj,mkj->mk", rel, rel)) - self.radii_m[cand][None]
-        return np.sort(cand[np.any(gap <= reach[:, None] - self.radii_m[index].max(), axis=0)])
+        # the nearest few centres of every point in one query (a loop in C, no Python lists),
+        # the ball query only for the points with that many within reach (there may be more);
+        # the slack absorbs the rounding of the queries' distances (the exact test decides)
+        slack = 1e-9 * (1.0 + float(np.abs(reach).max()))
+        k = min(_NEAREST, index.size)
+        dist, which = tree.query(pts, k=k, distance_upper_bound=float(reach.max()) + 2 * slack)
+        dist, which = dist.reshape(-1, k), which.reshape(-1, k)
+        within = dist <= (reach + slack)[:, None]
+        point, column = np.nonzero(within)  # the (point, centre) pairs to test
+        centre = which[point, column]
+        crowded = np.flatnonzero(within[:, -1])
+        if crowded.size:
+            hits = tree.query_ball_point(pts[crowded], reach[crowded], return_sorted=False)
+            count = [len(h) for h in hits]
+            point = np.concatenate([point, np.repeat(crowded, count)])
+            centre = np.concatenate([centre, *(np.asarray(h, dtype=np.intp) for h in hits)])
+        if not point.size:
+            return np.zeros(0, dtype=np.intp)
+        # exact test of those pairs (the queries used the largest radius); no other pair can
+        # pass it: its centre is farther than the point's reach
+        cand = index[centre]
+        rel = pts[point] - self.centers_m[cand]
+        gap = np.sqrt(np.einsum("mj,mj->m", rel, rel)) - self.radii_m[cand]
+        return np.unique(cand[gap <= reach[point] - self.radii_m[index].max()])
 
     def static_margin_m(self, points_m: ArrayLike) -> float:
         """Smallest distance from the points to the surface of a static obstacle, m (negative

@@ -52,7 +52,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..aircraft import aerosonde
-from ..obstacles import SphereObstacle
+from ..obstacles import ObstacleField, SphereObstacle
 from ..planner import Planner, PlannerConfig
 from ..reference import LineReference
 from ..scenario import ScenarioError, builtin_scenario_names, load_scenario
@@ -599,7 +599,8 @@ def run_scaling(*, quick: bool, repeats: int, scenarios: Sequence[str],
 
     Each case is also timed with the solver switched off (``max_iterations=0``: candidates,
     seed fits, safety checks), which splits the time into a fixed part and a per-iteration
-    part, ``(t - t_fixed) / iterations``.
+    part, ``(t - t_fixed) / iterations``. The obstacles reach the planner as an
+    :class:`~splinecas.obstacles.ObstacleField` built once per field, as in the closed loop.
     """
     say = progress or (lambda message: None)
     aircraft = aerosonde()
@@ -617,7 +618,9 @@ def run_scaling(*, quick: bool, repeats: int, scenarios: Sequence[str],
         say(f"scaling: {count} obstacles ({kind})")
         medians, fixed, per_it, clear, iters, unsafe = [], [], [], [], [], 0
         for seed in range(fields):
-            obs = make(count, seed)
+            # stacked once, as the closed loop does (2,000 SphereObstacle objects to arrays
+            # is a few ms: not part of a replan)
+            obs = ObstacleField.from_obstacles(make(count, seed))
             t_ms, plan = _median_ms(lambda o=obs: planner.plan(state, 0.0, ref, o), repeats)
             t0_ms, _ = _median_ms(lambda o=obs: fixed_planner.plan(state, 0.0, ref, o),
                                   repeats)
