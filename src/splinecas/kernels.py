@@ -947,10 +947,18 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
             tracking[b] += p.w_side * inv_n * _side_sum(p, des_pos, bp)
     total = np.full(n, np.inf)
     best = math.inf
-    for b in np.argsort(tracking):
+    taken = np.zeros(n, dtype=np.bool_)
+    for _ in range(n):
+        # the next by its lower bound: a selection, not a sort (it usually stops after a few,
+        # and Numba's argsort compiles a quicksort, about 1.4 s of the first run)
+        b = -1
+        for c in range(n):
+            if not taken[c] and (b < 0 or tracking[c] < tracking[b]):
+                b = c
+        taken[b] = True
         bound = best + tie * (1.0 + best)
         if tracking[b] > bound:
-            break  # sorted: no later one can win either
+            break  # in order: no later one can win either
         _take(pos, b, bp)
         _take(vel, b, bv)
         _take(acc, b, ba)
