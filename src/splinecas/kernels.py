@@ -22,6 +22,11 @@ once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python 
 is how to step through it in a debugger.
 
 All kernels are ``numba.njit(cache=True, fastmath=False)``: no reassociation, IEEE semantics.
+Each formula is written once; where a caller needs a value alone (the seed choice, the
+solver's trial steps), it calls a helper that does that part of the arithmetic only
+(``_yukawa_value_from``, ``_limit_pair_value``), which the full helpers call too: asked for
+the value of a full helper, Numba's division checks kept the compiler from dropping the rest
+(measured: the seeds' scores took 30 % longer).
 """
 
 from __future__ import annotations
@@ -491,14 +496,27 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
                     h, wx, wy, wz)
 
 
-def _yukawa_from(d, dc, e, decay, d_min, curvature):
-    """cost.yukawa for one margin ``d`` given ``dc = max(d, d_min)`` and
-    ``e = scale exp(-decay dc)``: ``(Y, dY/dd, d2Y/dd2)``, C2 quadratic below ``d_min``."""
+def _yukawa_slope(dc, e, decay):
+    """``dY/dd`` of ``Y = e / d`` at ``dc`` (``e = scale exp(-decay dc)``)."""
+    return -e * (1.0 + decay * dc) / (dc * dc)
+
+
+def _yukawa_value_from(d, dc, e, decay, d_min, curvature):
+    """cost.yukawa's value for one margin ``d`` given ``dc = max(d, d_min)`` and
+    ``e = scale exp(-decay dc)``: C2 quadratic below ``d_min``."""
     value = e / dc
-    slope = -e * (1.0 + decay * dc) / (dc * dc)
     if d < d_min:
         h = d - d_min
-        return value + h * (slope + 0.5 * curvature * h), slope + curvature * h, curvature
+        return value + h * (_yukawa_slope(dc, e, decay) + 0.5 * curvature * h)
+    return value
+
+
+def _yukawa_from(d, dc, e, decay, d_min, curvature):
+    """:func:`_yukawa_value_from` with its derivatives: ``(Y, dY/dd, d2Y/dd2)``."""
+    value = _yukawa_value_from(d, dc, e, decay, d_min, curvature)
+    slope = _yukawa_slope(dc, e, decay)
+    if d < d_min:
+        return value, slope + curvature * (d - d_min), curvature
     ad = decay * dc
     return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
 
@@ -509,9 +527,16 @@ def _yukawa(d, scale, decay, d_min, curvature):
     return _yukawa_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
 
 
-def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
-    """Both limit penalties of one quantity ``x`` in ``[lo, hi]`` (cost._limit_penalty):
-    ``(Y_lo + Y_hi, slope per unit of x, Gauss-Newton curvature per unit^2)``.
+def _yukawa_value(d, scale, decay, d_min, curvature):
+    """The value alone of :func:`_yukawa` (its arithmetic only: no derivatives)."""
+    dc = _maximum(d, d_min)
+    return _yukawa_value_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
+
+
+def _limit_margins(x, lo, hi, pct, scale, decay, d_min, e_min, e_span):
+    """The two margins of a quantity ``x`` in ``[lo, hi]`` (percent), each with its clamped
+    margin and exponential for :func:`_yukawa_from`: ``(d_lo, dc_lo, e_lo, d_hi, dc_hi,
+    e_hi)``.
 
     One exponential serves both margins: ``d_lo + d_hi = 100`` (percent), so
     ``exp(-a d_hi) = exp(-100 a) / exp(-a d_lo)`` (``e_span = exp(-100 a)``; ``e_min`` is
@@ -521,15 +546,32 @@ def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
     d_hi = (hi - x) * pct
     big = math.exp(-decay * d_lo)
     if d_lo < d_min:
-        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_min, e_min, decay, d_min, curvature)
+        dc_lo, e_lo = d_min, e_min
     else:
-        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
+        dc_lo, e_lo = d_lo, scale * big
     if d_hi < d_min:
-        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_min, e_min, decay, d_min, curvature)
+        dc_hi, e_hi = d_min, e_min
     else:
-        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_hi, scale * (e_span / big), decay, d_min,
-                                        curvature)
+        dc_hi, e_hi = d_hi, scale * (e_span / big)
+    return d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi
+
+
+def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
+    """Both limit penalties of one quantity ``x`` in ``[lo, hi]`` (cost._limit_penalty):
+    ``(Y_lo + Y_hi, slope per unit of x, Gauss-Newton curvature per unit^2)``."""
+    d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi = _limit_margins(x, lo, hi, pct, scale, decay, d_min,
+                                                          e_min, e_span)
+    y_lo, s_lo, c_lo = _yukawa_from(d_lo, dc_lo, e_lo, decay, d_min, curvature)
+    y_hi, s_hi, c_hi = _yukawa_from(d_hi, dc_hi, e_hi, decay, d_min, curvature)
     return y_lo + y_hi, (s_lo - s_hi) * pct, (c_lo + c_hi) * pct * pct
+
+
+def _limit_pair_value(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
+    """The value alone of :func:`_limit_pair` (its arithmetic only: no derivatives)."""
+    d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi = _limit_margins(x, lo, hi, pct, scale, decay, d_min,
+                                                          e_min, e_span)
+    return (_yukawa_value_from(d_lo, dc_lo, e_lo, decay, d_min, curvature)
+            + _yukawa_value_from(d_hi, dc_hi, e_hi, decay, d_min, curvature))
 
 
 def _wrap(angle):
@@ -633,19 +675,19 @@ def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
     """The limit penalties of one point (speed, flight path, bank, load factor, thrust): their
     sum; their slopes and curvatures into ``dy``, ``d2y`` (5,), unless both are None (the
-    value alone: Numba compiles that case apart, and the slopes' and curvatures' arithmetic
-    is dropped from it)."""
+    value alone, :func:`_limit_pair_value`: Numba compiles that case apart)."""
     a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
     e_min, e_span = p.emin_lim, p.espan_lim
     total = 0.0
     q = 0
     for x in (v, gamma, phi, n, thrust):
-        y, slope, curvature = _limit_pair(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin,
-                                          curv, e_min, e_span)
-        total += y
-        if dy is not None:
-            dy[q] = slope
-            d2y[q] = curvature
+        if dy is None:
+            total += _limit_pair_value(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin, curv,
+                                       e_min, e_span)
+        else:
+            y, dy[q], d2y[q] = _limit_pair(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin,
+                                           curv, e_min, e_span)
+            total += y
         q += 1
     return total
 
@@ -748,7 +790,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
             r2 = pos[k, 2] - centers[o, k, 2]
             gap = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - zone[o, k]
             if gap <= p.cut_obs:  # beyond it the penalty is below 1e-30
-                s_obs += _yukawa(gap, a_o, alpha_o, dmin_o, curv_o)[0]  # (the value only)
+                s_obs += _yukawa_value(gap, a_o, alpha_o, dmin_o, curv_o)
     dh = _wrap(p.head_d - math.atan2(vy, vx))
     dg = p.gamma_d - gamma
     return s_lim, s_obs, True, p.w_head * dh * dh + p.w_fpa * dg * dg
@@ -1307,8 +1349,10 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
             "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
-            "_simulate_kernel", "_segment_kernel", "_yukawa_from", "_yukawa", "_limit_pair",
-            "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_values",
+            "_simulate_kernel", "_segment_kernel", "_yukawa_slope", "_yukawa_value_from",
+            "_yukawa_from", "_yukawa", "_yukawa_value", "_limit_margins", "_limit_pair",
+            "_limit_pair_value", "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel",
+            "_limit_values",
             "_tracking_errors", "_tracking_sums", "_penalty_sums_below", "_side_hinge",
             "_side_sum", "_side_curvature",
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
