@@ -22,6 +22,11 @@ once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python 
 is how to step through it in a debugger.
 
 All kernels are ``numba.njit(cache=True, fastmath=False)``: no reassociation, IEEE semantics.
+Each formula is written once; where a caller needs a value alone (the seed choice, the
+solver's trial steps), it calls a helper that does that part of the arithmetic only
+(``_yukawa_value_from``, ``_limit_pair_value``), which the full helpers call too: asked for
+the value of a full helper, Numba's division checks kept the compiler from dropping the rest
+(measured: the seeds' scores took 30 % longer).
 """
 
 from __future__ import annotations
@@ -491,32 +496,29 @@ def _segment_kernel(x, u, pos, vel, acc, i0, n, integrate_last, step, substeps, 
                     h, wx, wy, wz)
 
 
-def _yukawa_from(d, dc, e, decay, d_min, curvature):
-    """cost.yukawa for one margin ``d`` given ``dc = max(d, d_min)`` and
-    ``e = scale exp(-decay dc)``: ``(Y, dY/dd, d2Y/dd2)``, C2 quadratic below ``d_min``."""
-    value = e / dc
-    slope = -e * (1.0 + decay * dc) / (dc * dc)
-    if d < d_min:
-        h = d - d_min
-        return value + h * (slope + 0.5 * curvature * h), slope + curvature * h, curvature
-    ad = decay * dc
-    return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
+def _yukawa_slope(dc, e, decay):
+    """``dY/dd`` of ``Y = e / d`` at ``dc`` (``e = scale exp(-decay dc)``)."""
+    return -e * (1.0 + decay * dc) / (dc * dc)
 
 
 def _yukawa_value_from(d, dc, e, decay, d_min, curvature):
-    """The value alone of :func:`_yukawa_from` (the same arithmetic, no derivatives)."""
+    """cost.yukawa's value for one margin ``d`` given ``dc = max(d, d_min)`` and
+    ``e = scale exp(-decay dc)``: C2 quadratic below ``d_min``."""
     value = e / dc
     if d < d_min:
-        slope = -e * (1.0 + decay * dc) / (dc * dc)
         h = d - d_min
-        return value + h * (slope + 0.5 * curvature * h)
+        return value + h * (_yukawa_slope(dc, e, decay) + 0.5 * curvature * h)
     return value
 
 
-def _yukawa_value(d, scale, decay, d_min, curvature):
-    """The value alone of :func:`_yukawa`."""
-    dc = _maximum(d, d_min)
-    return _yukawa_value_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
+def _yukawa_from(d, dc, e, decay, d_min, curvature):
+    """:func:`_yukawa_value_from` with its derivatives: ``(Y, dY/dd, d2Y/dd2)``."""
+    value = _yukawa_value_from(d, dc, e, decay, d_min, curvature)
+    slope = _yukawa_slope(dc, e, decay)
+    if d < d_min:
+        return value, slope + curvature * (d - d_min), curvature
+    ad = decay * dc
+    return value, slope, e * (2.0 + 2.0 * ad + ad * ad) / (dc * dc * dc)
 
 
 def _yukawa(d, scale, decay, d_min, curvature):
@@ -525,9 +527,16 @@ def _yukawa(d, scale, decay, d_min, curvature):
     return _yukawa_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
 
 
-def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
-    """Both limit penalties of one quantity ``x`` in ``[lo, hi]`` (cost._limit_penalty):
-    ``(Y_lo + Y_hi, slope per unit of x, Gauss-Newton curvature per unit^2)``.
+def _yukawa_value(d, scale, decay, d_min, curvature):
+    """The value alone of :func:`_yukawa` (its arithmetic only: no derivatives)."""
+    dc = _maximum(d, d_min)
+    return _yukawa_value_from(d, dc, scale * math.exp(-decay * dc), decay, d_min, curvature)
+
+
+def _limit_margins(x, lo, hi, pct, scale, decay, d_min, e_min, e_span):
+    """The two margins of a quantity ``x`` in ``[lo, hi]`` (percent), each with its clamped
+    margin and exponential for :func:`_yukawa_from`: ``(d_lo, dc_lo, e_lo, d_hi, dc_hi,
+    e_hi)``.
 
     One exponential serves both margins: ``d_lo + d_hi = 100`` (percent), so
     ``exp(-a d_hi) = exp(-100 a) / exp(-a d_lo)`` (``e_span = exp(-100 a)``; ``e_min`` is
@@ -537,31 +546,32 @@ def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
     d_hi = (hi - x) * pct
     big = math.exp(-decay * d_lo)
     if d_lo < d_min:
-        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_min, e_min, decay, d_min, curvature)
+        dc_lo, e_lo = d_min, e_min
     else:
-        y_lo, s_lo, c_lo = _yukawa_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
+        dc_lo, e_lo = d_lo, scale * big
     if d_hi < d_min:
-        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_min, e_min, decay, d_min, curvature)
+        dc_hi, e_hi = d_min, e_min
     else:
-        y_hi, s_hi, c_hi = _yukawa_from(d_hi, d_hi, scale * (e_span / big), decay, d_min,
-                                        curvature)
+        dc_hi, e_hi = d_hi, scale * (e_span / big)
+    return d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi
+
+
+def _limit_pair(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
+    """Both limit penalties of one quantity ``x`` in ``[lo, hi]`` (cost._limit_penalty):
+    ``(Y_lo + Y_hi, slope per unit of x, Gauss-Newton curvature per unit^2)``."""
+    d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi = _limit_margins(x, lo, hi, pct, scale, decay, d_min,
+                                                          e_min, e_span)
+    y_lo, s_lo, c_lo = _yukawa_from(d_lo, dc_lo, e_lo, decay, d_min, curvature)
+    y_hi, s_hi, c_hi = _yukawa_from(d_hi, dc_hi, e_hi, decay, d_min, curvature)
     return y_lo + y_hi, (s_lo - s_hi) * pct, (c_lo + c_hi) * pct * pct
 
 
 def _limit_pair_value(x, lo, hi, pct, scale, decay, d_min, curvature, e_min, e_span):
-    """The value alone of :func:`_limit_pair` (the same arithmetic, no derivatives)."""
-    d_lo = (x - lo) * pct
-    d_hi = (hi - x) * pct
-    big = math.exp(-decay * d_lo)
-    if d_lo < d_min:
-        y_lo = _yukawa_value_from(d_lo, d_min, e_min, decay, d_min, curvature)
-    else:
-        y_lo = _yukawa_value_from(d_lo, d_lo, scale * big, decay, d_min, curvature)
-    if d_hi < d_min:
-        y_hi = _yukawa_value_from(d_hi, d_min, e_min, decay, d_min, curvature)
-    else:
-        y_hi = _yukawa_value_from(d_hi, d_hi, scale * (e_span / big), decay, d_min, curvature)
-    return y_lo + y_hi
+    """The value alone of :func:`_limit_pair` (its arithmetic only: no derivatives)."""
+    d_lo, dc_lo, e_lo, d_hi, dc_hi, e_hi = _limit_margins(x, lo, hi, pct, scale, decay, d_min,
+                                                          e_min, e_span)
+    return (_yukawa_value_from(d_lo, dc_lo, e_lo, decay, d_min, curvature)
+            + _yukawa_value_from(d_hi, dc_hi, e_hi, decay, d_min, curvature))
 
 
 def _wrap(angle):
@@ -663,37 +673,23 @@ def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
 
 
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
-    """The limit penalties of one point: their sum; slopes and curvatures into ``dy``, ``d2y``."""
+    """The limit penalties of one point (speed, flight path, bank, load factor, thrust): their
+    sum; their slopes and curvatures into ``dy``, ``d2y`` (5,), unless both are None (the
+    value alone, :func:`_limit_pair_value`: Numba compiles that case apart)."""
     a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
     e_min, e_span = p.emin_lim, p.espan_lim
-    y0, dy[0], d2y[0] = _limit_pair(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y1, dy[1], d2y[1] = _limit_pair(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin,
-                                    curv, e_min, e_span)
-    y2, dy[2], d2y[2] = _limit_pair(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y3, dy[3], d2y[3] = _limit_pair(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv,
-                                    e_min, e_span)
-    y4, dy[4], d2y[4] = _limit_pair(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin,
-                                    curv, e_min, e_span)
-    return y0 + y1 + y2 + y3 + y4
-
-
-def _limit_sum(p, lim, v, gamma, phi, n, thrust):
-    """The value alone of :func:`_limit_values`: the sum of one point's limit penalties."""
-    a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
-    e_min, e_span = p.emin_lim, p.espan_lim
-    y0 = _limit_pair_value(v, lim[0, 0], lim[1, 0], lim[2, 0], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y1 = _limit_pair_value(gamma, lim[0, 1], lim[1, 1], lim[2, 1], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y2 = _limit_pair_value(phi, lim[0, 2], lim[1, 2], lim[2, 2], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y3 = _limit_pair_value(n, lim[0, 3], lim[1, 3], lim[2, 3], a, alpha, dmin, curv, e_min,
-                           e_span)
-    y4 = _limit_pair_value(thrust, lim[0, 4], lim[1, 4], lim[2, 4], a, alpha, dmin, curv,
-                           e_min, e_span)
-    return y0 + y1 + y2 + y3 + y4
+    total = 0.0
+    q = 0
+    for x in (v, gamma, phi, n, thrust):
+        if dy is None:
+            total += _limit_pair_value(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin, curv,
+                                       e_min, e_span)
+        else:
+            y, dy[q], d2y[q] = _limit_pair(x, lim[0, q], lim[1, q], lim[2, q], a, alpha, dmin,
+                                           curv, e_min, e_span)
+            total += y
+        q += 1
+    return total
 
 
 def _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc):
@@ -745,18 +741,20 @@ def _side_curvature(p, des_pos, pos, cpos):
                         cpos[k, a, b] += c * p.side_dir[s, k, a] * p.side_dir[s, k, b]
 
 
+def _tracking_errors(des_pos, des_vel, pos, vel, k):
+    """Position and velocity errors from the reference at point ``k``: ``(e0, e1, e2, f0, f1,
+    f2)``."""
+    return (pos[k, 0] - des_pos[k, 0], pos[k, 1] - des_pos[k, 1], pos[k, 2] - des_pos[k, 2],
+            vel[k, 0] - des_vel[k, 0], vel[k, 1] - des_vel[k, 1], vel[k, 2] - des_vel[k, 2])
+
+
 def _tracking_sums(des_pos, des_vel, pos, vel):
     """Sums of squared position and velocity errors over the points."""
     s_pos = 0.0
     s_vel = 0.0
     for k in range(pos.shape[0]):
-        e0 = pos[k, 0] - des_pos[k, 0]
-        e1 = pos[k, 1] - des_pos[k, 1]
-        e2 = pos[k, 2] - des_pos[k, 2]
+        e0, e1, e2, f0, f1, f2 = _tracking_errors(des_pos, des_vel, pos, vel, k)
         s_pos += e0 * e0 + e1 * e1 + e2 * e2
-        f0 = vel[k, 0] - des_vel[k, 0]
-        f1 = vel[k, 1] - des_vel[k, 1]
-        f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
     return s_pos, s_vel
 
@@ -785,7 +783,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
         vz = vel[k, 2] - p.wind_z
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(p, vx, vy, vz, acc[k, 0],
                                                                acc[k, 1], acc[k, 2])
-        s_lim += _limit_sum(p, lim, v, gamma, phi, n, thrust)  # (values only: no derivatives)
+        s_lim += _limit_values(p, lim, v, gamma, phi, n, thrust, None, None)  # values only
         for o in range(n_obs):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
@@ -831,13 +829,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     dchi = np.zeros(3)
     dgam = np.zeros(3)
     for k in range(n_pts):
-        e0 = pos[k, 0] - des_pos[k, 0]
-        e1 = pos[k, 1] - des_pos[k, 1]
-        e2 = pos[k, 2] - des_pos[k, 2]
+        e0, e1, e2, f0, f1, f2 = _tracking_errors(des_pos, des_vel, pos, vel, k)
         s_pos += e0 * e0 + e1 * e1 + e2 * e2
-        f0 = vel[k, 0] - des_vel[k, 0]
-        f1 = vel[k, 1] - des_vel[k, 1]
-        f2 = vel[k, 2] - des_vel[k, 2]
         s_vel += f0 * f0 + f1 * f1 + f2 * f2
         vx = vel[k, 0] - p.wind_x  # the air velocity: limits and terminal angles
         vy = vel[k, 1] - p.wind_y
@@ -996,10 +989,18 @@ def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
             tracking[b] += p.w_side * inv_n * _side_sum(p, des_pos, bp)
     total = np.full(n, np.inf)
     best = math.inf
-    for b in np.argsort(tracking):
+    taken = np.zeros(n, dtype=np.bool_)
+    for _ in range(n):
+        # the next by its lower bound: a selection, not a sort (it usually stops after a few,
+        # and Numba's argsort compiles a quicksort, about 1.4 s of the first run)
+        b = -1
+        for c in range(n):
+            if not taken[c] and (b < 0 or tracking[c] < tracking[b]):
+                b = c
+        taken[b] = True
         bound = best + tie * (1.0 + best)
         if tracking[b] > bound:
-            break  # sorted: no later one can win either
+            break  # in order: no later one can win either
         _take(pos, b, bp)
         _take(vel, b, bv)
         _take(acc, b, ba)
@@ -1240,14 +1241,17 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     n_free = z.shape[0]
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
+    # the flags of _lm_gradient_hessian as run-time booleans: called with the constants True
+    # and False, Numba compiles it (the largest function here) once per combination
+    yes = nz > 0
+    no = not yes
     pos = np.empty((n_pts, 3))
     vel = np.empty((n_pts, 3))
     acc = np.empty((n_pts, 3))
     if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
         st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                           h_track, p, lim, des_pos, des_vel, centers, zone,
-                                          st[0].initialised == 0, g, h, tm, pos, vel, acc,
-                                          False)
+                                          st[0].initialised == 0, g, h, tm, pos, vel, acc, no)
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
         st[0].nu = 2.0
         st[0].iterations = 0
@@ -1273,7 +1277,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             if st[0].initialised == 3:  # the given model does not fit here: the model at z
                 f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                          h_track, p, lim, des_pos, des_vel, centers, zone,
-                                         True, g, h, tm, pos, vel, acc, False)
+                                         yes, g, h, tm, pos, vel, acc, no)
                 st[0].initialised = 1
                 continue
             mu, nu = mu * nu, nu * 2.0
@@ -1318,8 +1322,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                 break
             # (pos, vel, acc hold the samples of zt, now z)
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm, pos, vel, acc, True)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
+                                     g, h, tm, pos, vel, acc, yes)
             st[0].initialised = 1
             rho = actual / predicted
             t = 2.0 * rho - 1.0
@@ -1327,8 +1331,8 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             nu = 2.0
         elif st[0].initialised == 3:  # rejected on the given model: make the model at z
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, True,
-                                     g, h, tm, pos, vel, acc, False)
+                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
+                                     g, h, tm, pos, vel, acc, no)
             st[0].initialised = 1
         else:
             mu, nu = mu * nu, nu * 2.0
@@ -1345,11 +1349,12 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
             "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
-            "_simulate_kernel", "_segment_kernel", "_yukawa_value_from", "_yukawa_value",
-            "_yukawa_from", "_yukawa", "_limit_pair_value", "_limit_pair", "_wrap",
-            "_flat_values", "_flat_jacobian", "_quantities_kernel", "_limit_sum",
-            "_limit_values", "_tracking_sums",
-            "_penalty_sums_below", "_side_hinge", "_side_sum", "_side_curvature",
+            "_simulate_kernel", "_segment_kernel", "_yukawa_slope", "_yukawa_value_from",
+            "_yukawa_from", "_yukawa", "_yukawa_value", "_limit_margins", "_limit_pair",
+            "_limit_pair_value", "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel",
+            "_limit_values",
+            "_tracking_errors", "_tracking_sums", "_penalty_sums_below", "_side_hinge",
+            "_side_sum", "_side_curvature",
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
