@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_rules_recovery import FAST  # the unavoidable 80 m/s head-on
 
 from splinecas import planner as planner_module
 from splinecas import simulation
@@ -189,13 +190,6 @@ def test_the_stand_on_aircraft_keeps_its_course_throughout(runs, kind):
     assert not tr.rules.last_resort_s
 
 
-FAST = {"format": 1, "name": "fast-head-on", "description": "80 m/s intruder 300 m ahead",
-        "duration_s": 160, "aircraft": "aerosonde",
-        "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
-        "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
-                      "speed_mps": 30},
-        "obstacles": [{"id": "fast", "center_m": [300, 0, 1000], "velocity_mps": [-80, 0, 0],
-                       "radius_m": 100}]}
 
 
 def test_an_unreachable_side_is_not_forced_after_an_unavoidable_conflict():
