@@ -135,14 +135,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="another replay page to time in the same runs (e.g. the one an "
                              "earlier version wrote); repeatable")
     args = parser.parse_args(argv)
-    from plotly.offline import get_plotlyjs
+    from splinecas.replay import plotly_js
 
+    plotly_source, _ = plotly_js()
     pages = {"replay": args.page, **{f"also-{n + 1}": p for n, p in enumerate(args.also)}}
     kinds = ["2d"] + ["3d"] * args.peer_3d
     with tempfile.TemporaryDirectory(prefix="replay-peer-") as tmp:
         peers = {k: Path(tmp) / f"peer-{k}.html" for k in kinds}
         for k, p in peers.items():
-            p.write_text(peer_page(get_plotlyjs(), k), encoding="utf-8")
+            p.write_text(peer_page(plotly_source, k), encoding="utf-8")
         loads: dict[str, list[dict[str, float]]] = {**{name: [] for name in pages},
                                                     **{k: [] for k in kinds}}
         load_avg = []

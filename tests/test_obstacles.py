@@ -242,7 +242,10 @@ def test_static_near_and_static_margin_equal_brute_force():
     assert 0 < static.sum() < len(field)
     points = rng.uniform(-2000, 2000, (40, 3))
     gaps = _brute_gaps(field, points)
-    for distance in (0.0, 50.0, 300.0):
+    # 1500 m: points with more centres within reach than the nearest-neighbour query returns
+    # (the ball-query branch)
+    assert (np.sum(gaps[:, static] <= 1500.0, axis=1) > 16).any()
+    for distance in (0.0, 50.0, 300.0, 1500.0):
         expected = np.flatnonzero(static & np.any(gaps <= distance, axis=0))
         np.testing.assert_array_equal(field.static_near(points, distance), expected)
     assert field.static_margin_m(points) == pytest.approx(gaps[:, static].min(), abs=1e-9)

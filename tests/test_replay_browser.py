@@ -27,6 +27,7 @@ import websocket
 from test_plotting import synthetic_result
 from test_replay import fake_plans, manoeuvring
 
+from splinecas import replay
 from splinecas.replay import ReplayData, write_replay_html
 
 CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -369,10 +370,16 @@ def test_the_3d_view_turns_and_tells_what_is_under_the_pointer(browser, page):
     browser.evaluate("new Promise(r => requestAnimationFrame(() => r()))", await_promise=True)
     assert on_screen(browser, aircraft) == pytest.approx((x, y), abs=0.5)
     # the legend hides a layer: the plan in force is no longer drawn in black
+    plan = json.loads(browser.evaluate(DRAWN))["plan"]
+    ahead = on_screen(browser, plan[len(plan) // 2])
+    dpr = float(browser.evaluate("window.devicePixelRatio"))
+    plan_rgb = np.array([int(replay._PLAN[i:i + 2], 16) for i in (1, 3, 5)])
+    assert drawn_in(browser.screenshot(), ahead, plan_rgb, dpr)
     browser.evaluate("document.querySelector('#replay-legend [data-layer=plan]').click()")
     browser.evaluate("new Promise(r => requestAnimationFrame(() => r()))", await_promise=True)
     assert browser.evaluate("document.querySelector('#replay-legend [data-layer=plan]')"
                             ".classList.contains('off')") is True
+    assert not drawn_in(browser.screenshot(), ahead, plan_rgb, dpr)
     assert browser.errors() == []
 
 

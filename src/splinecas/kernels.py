@@ -1242,8 +1242,9 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     nz = 3 * n_free
     n_pts = pos_ic.shape[0]
     # the flags of _lm_gradient_hessian as run-time booleans: called with the constants True
-    # and False, Numba compiles it (the largest function here) once per combination
-    yes = nz > 0
+    # and False, Numba compiles it (the largest function here) once per combination; always
+    # True whatever the sizes (n_pts >= 0), but not a constant to the compiler
+    yes = n_pts >= 0
     no = not yes
     pos = np.empty((n_pts, 3))
     vel = np.empty((n_pts, 3))

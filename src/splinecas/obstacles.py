@@ -233,8 +233,8 @@ class ObstacleField:
         pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
         if not index.size or not pts.shape[0]:
             return np.zeros(0, dtype=np.intp)
-        reach = np.broadcast_to(np.asarray(distance_m, dtype=float) + self.radii_m[index].max(),
-                                (pts.shape[0],))
+        r_max = self.radii_m[index].max()
+        reach = np.broadcast_to(np.asarray(distance_m, dtype=float) + r_max, (pts.shape[0],))
         # the nearest few centres of every point in one query (a loop in C, no Python lists),
         # the ball query only for the points with that many within reach (there may be more);
         # the slack absorbs the rounding of the queries' distances (the exact test decides)
@@ -258,7 +258,7 @@ class ObstacleField:
         cand = index[centre]
         rel = pts[point] - self.centers_m[cand]
         gap = np.sqrt(np.einsum("mj,mj->m", rel, rel)) - self.radii_m[cand]
-        return np.unique(cand[gap <= reach[point] - self.radii_m[index].max()])
+        return np.unique(cand[gap <= reach[point] - r_max])
 
     def static_margin_m(self, points_m: ArrayLike) -> float:
         """Smallest distance from the points to the surface of a static obstacle, m (negative

@@ -606,7 +606,7 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
     is reachable: the offset still to gain from where the plan starts is within the lateral
     reach of a turn at ``turn_rate_rps`` to 90 deg then straight, in the time to the closest
     approach, counted across the relative velocity (the estimate by which compliance is
-    judged feasible, :func:`splinecas.rules.compliance.lateral_reach_m`). An unreachable pass
+    judged feasible, :func:`splinecas.rules.compliance.reach_across_m`). An unreachable pass
     (an intruder at 80 m/s 300 m ahead: 2.7 s to contact) is not forced: held there, the
     aircraft swerved 448 m off its route after the unavoidable loss of separation.
 
@@ -636,7 +636,7 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
     turn_rate_rps : float
         The aircraft's steady turn rate at full bank, rad/s.
     """
-    from .rules.compliance import lateral_reach_m
+    from .rules.compliance import reach_across_m
 
     n = t_s.size
     dirs: list[NDArray[np.float64]] = []
@@ -662,10 +662,8 @@ def _pass_rows(rows: NDArray[np.int64], want: NDArray[np.int64], own: NDArray[np
         a = float(want[k]) * lam - need
         if a >= 0.0:
             continue
-        speed = math.hypot(ref_vel_mps[kc, 0], ref_vel_mps[kc, 1])
         to_gain = -a - float(want[k]) * float(e[0] * start_m[1] - e[1] * start_m[0])
-        across = max(0.2, abs(float(ref_vel_mps[kc, :2] @ e)) / max(speed, 1e-9))
-        if lateral_reach_m(t_s[kc] - start_s, speed, turn_rate_rps) * across < to_gain:
+        if reach_across_m(t_s[kc] - start_s, ref_vel_mps[kc], e, turn_rate_rps) < to_gain:
             continue
         d = np.zeros((n, 3))
         on = np.abs(t_s - t_s[kc]) <= window_s + 1e-9

@@ -1032,13 +1032,11 @@ _SCRIPT = r"""
     corners.push([a * V.half[0], b * V.half[1], c * V.half[2]]); }); }); });
   function refit() {          // the box fills the canvas at zoom 1
     axes();
-    var s0 = fit; fit = 1;
     var xs = corners.map(function (c) { return c[0] * R[0] + c[1] * R[1] + c[2] * R[2]; });
     var ys = corners.map(function (c) { return c[0] * U[0] + c[1] * U[1] + c[2] * U[2]; });
     var w = Math.max.apply(null, xs) - Math.min.apply(null, xs);
     var h = Math.max.apply(null, ys) - Math.min.apply(null, ys);
     fit = Math.min((W - 90) / (w || 1), (H - 90) / (h || 1));
-    return s0;
   }
   function resize() {
     var r = canvas.getBoundingClientRect();
@@ -1505,11 +1503,7 @@ def plotly_js() -> tuple[str, str]:
     return get_plotlyjs(), f"plotly.js {get_plotlyjs_version()}"
 
 
-@functools.lru_cache(maxsize=2)
-def _packed(source: str) -> str:
-    return base64.b64encode(gzip.compress(source.encode("utf-8"), 9, mtime=0)).decode("ascii")
-
-
+@functools.cache
 def plotly_js_packed() -> tuple[str, str]:
     """:func:`plotly_js` gzip-compressed and base64-encoded, as the page carries it.
 
@@ -1523,7 +1517,8 @@ def plotly_js_packed() -> tuple[str, str]:
         The packed script and ``"plotly.js X.Y.Z"``.
     """
     source, name = plotly_js()
-    return _packed(source), name
+    packed = base64.b64encode(gzip.compress(source.encode("utf-8"), 9, mtime=0))
+    return packed.decode("ascii"), name
 
 
 def replay_html(data: ReplayData) -> str:

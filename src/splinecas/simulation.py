@@ -1082,17 +1082,7 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
         setup = f.planner.replan_problem(x, t, f.reference, told.known_at(t), u, old,
                                          extra.get("wind_mps"))
         times = setup.t_abs_s[1:]
-        end = old.t0_s + old.horizon_s
-        inside = times <= end + 1e-9
-        s = old.at(times[inside])
-        last = old.at([end])
-        pos = np.empty((times.size, 3))
-        vel = np.empty((times.size, 3))
-        acc = np.zeros((times.size, 3))
-        pos[inside], vel[inside], acc[inside] = (s.position_m, s.velocity_mps,
-                                                 s.acceleration_mps2)
-        pos[~inside] = last.position_m + (times[~inside] - end)[:, None] * last.velocity_mps
-        vel[~inside] = last.velocity_mps
+        pos, vel, acc = _extended(old, times)
         cost = setup.cost
         j = float(cost.terms(pos, vel, acc).total)
         margin, within = cost.safety(pos, vel, acc)
@@ -1123,15 +1113,23 @@ def _passes_on(told: ObstacleField, sides: dict[str, int], t_s: NDArray[np.float
     return bool(np.all(got == want))
 
 
-def _plan_positions(plan: Plan, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A plan's positions at times ``t_s`` (N,), straight at its end velocity past its end
-    and held at its start before it, m (N, 3)."""
+def _extended(plan: Plan, t_s: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """A plan's positions, velocities and accelerations at times ``t_s`` (N,), held at its
+    start before it and straight at its end velocity past its end, m, m/s, m/s^2 (N, 3)."""
     end = plan.t0_s + plan.horizon_s
-    inside = np.clip(t_s, plan.t0_s, end)
-    s = plan.at(inside)
-    last = plan.at(np.array([end]))
-    beyond = np.maximum(t_s - end, 0.0)[:, None]
-    return s.position_m + beyond * last.velocity_mps[0]
+    t = np.maximum(np.asarray(t_s, dtype=float), plan.t0_s)
+    inside = t <= end + 1e-9
+    s = plan.at(t[inside])
+    last = plan.at([end])
+    pos = np.empty((t.size, 3))
+    vel = np.empty((t.size, 3))
+    acc = np.zeros((t.size, 3))
+    pos[inside], vel[inside], acc[inside] = (s.position_m, s.velocity_mps,
+                                             s.acceleration_mps2)
+    pos[~inside] = last.position_m + (t[~inside] - end)[:, None] * last.velocity_mps
+    vel[~inside] = last.velocity_mps
+    return pos, vel, acc
 
 
 def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float64],
@@ -1145,22 +1143,16 @@ def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float6
     (2.7 s to contact) cannot be passed on either side; held to the rule's side there, the
     aircraft swerved 82 m off its route after the loss of separation (29 m without the
     rules)."""
-    from .rules.compliance import lateral_reach_m
+    from .rules.compliance import side_reachable
 
-    rel = np.asarray(x[:3] - c, dtype=float)
     v_rel = np.asarray(course - v, dtype=float)
-    hv = math.hypot(v_rel[0], v_rel[1])
     speed = math.hypot(course[0], course[1])
-    if hv <= 1e-9 or speed <= 1e-9 or not side:
+    if math.hypot(v_rel[0], v_rel[1]) <= 1e-9 or speed <= 1e-9 or not side:
         return True
-    e = v_rel[:2] / hv
-    t_cpa = max(0.0, -float(rel[:2] @ v_rel[:2]) / hv**2)
-    miss = float(e[0] * rel[1] - e[1] * rel[0])
-    need = max(0.0, radius_m - side * miss)
-    across = max(0.2, abs(float(course[:2] @ e)) / speed)
     ac = f.aircraft
     rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
-    return lateral_reach_m(t_cpa, speed, rate) * across >= need
+    return bool(side_reachable(np.asarray(x[:3] - c, dtype=float), v_rel, course, radius_m,
+                               side, rate))
 
 
 def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
@@ -1282,7 +1274,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     centers = told.centers_at(tt)[held_out]
     for i, k in enumerate(held_out):  # a give-way aircraft: judged on its own plan (intent)
         if k in intents:
-            centers[i] = _plan_positions(intents[k], tt)
+            centers[i] = _extended(intents[k], tt)[0]
     radii = np.array([np.asarray(told.radii_m[k]).reshape(-1)[0] for k in held_out])
     ttl = plan_time_to_loss_s(tt, new.samples.position_m, centers, radii)
     tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s]

@@ -149,8 +149,7 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         st[0]["initialised"] = 2
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    if not (spans.dtype == np.int64 and spans.flags.c_contiguous and spans.flags.writeable):
-        spans = np.array(spans, dtype=np.int64, order="C")  # writable: one kernel signature
+    spans = np.require(spans, np.int64, ("C", "W"))  # writable: one kernel signature
     p_t = _f64(traj.p_t if traj.p_t is not None else pf.T)
     args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), p_t, pf,
             vf, af, spans, _f64(h_track), problem.params, *problem._arrays)

@@ -40,7 +40,7 @@ from .classify import ConflictClassifier, EncounterClass, Role, RuleDecision, Ru
 from .geometry import cross_z
 
 __all__ = ["ComplianceResult", "PassingSide", "assess_compliance", "assess_run",
-           "lateral_reach_m", "pass_sides", "passing_side"]
+           "lateral_reach_m", "pass_sides", "passing_side", "reach_across_m", "side_reachable"]
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,36 @@ def lateral_reach_m(time_s: float, speed_mps: float, turn_rate_rps: float) -> fl
     return speed_mps / w + speed_mps * (t - 0.5 * math.pi / w)
 
 
+def reach_across_m(time_s: float, own_velocity_mps: NDArray[np.float64],
+                   relative_direction: NDArray[np.float64], turn_rate_rps: float) -> float:
+    """:func:`lateral_reach_m` in ``time_s`` at the own horizontal speed, counted by the
+    module's rule across the unit horizontal relative direction ``relative_direction``
+    (at least a fifth of it), m (module notes)."""
+    speed = math.hypot(own_velocity_mps[0], own_velocity_mps[1])
+    across = max(0.2, abs(float(own_velocity_mps[:2] @ relative_direction[:2]))
+                 / max(speed, 1e-9))
+    return lateral_reach_m(time_s, speed, turn_rate_rps) * across
+
+
+def side_reachable(relative_m: NDArray[np.float64], relative_velocity_mps: NDArray[np.float64],
+                   own_velocity_mps: NDArray[np.float64], radius_m: float, side: int,
+                   turn_rate_rps: float) -> bool | None:
+    """Whether passing on ``side`` (+1 left, -1 right, relative frame) with ``radius_m`` of
+    clearance is within reach before the closest approach: the straight-line miss of
+    ``relative_m`` (own minus other) at ``relative_velocity_mps`` must become ``side * miss >=
+    radius_m`` by a turn at ``turn_rate_rps`` to 90 deg then straight (:func:`reach_across_m`).
+    None when the relative or the own horizontal velocity is zero."""
+    hv = math.hypot(relative_velocity_mps[0], relative_velocity_mps[1])
+    speed = math.hypot(own_velocity_mps[0], own_velocity_mps[1])
+    if hv <= 1e-12 or speed <= 1e-12:
+        return None
+    e = np.array([relative_velocity_mps[0] / hv, relative_velocity_mps[1] / hv, 0.0])
+    t_cpa = max(0.0, -float(relative_m[:2] @ relative_velocity_mps[:2]) / hv**2)
+    miss = float(cross_z(e, relative_m))  # lateral miss of straight flight, relative frame
+    need = max(0.0, radius_m - side * miss)
+    return reach_across_m(t_cpa, own_velocity_mps, e, turn_rate_rps) >= need
+
+
 @dataclass(frozen=True)
 class ComplianceResult:
     """One conflict's compliance with the rules (module notes).
@@ -323,18 +353,8 @@ def assess_compliance(t_s: ArrayLike, own_position_m: ArrayLike,
     if turn_rate_rps is not None and required is not Side.NONE:
         w = real_number("turn_rate_rps", turn_rate_rps, positive=True)
         rel = p - q
-        v_rel = np.gradient(rel, t, axis=0)[i_det]
-        v_own = np.gradient(p, t, axis=0)[i_det]
-        hv = math.hypot(v_rel[0], v_rel[1])
-        speed = math.hypot(v_own[0], v_own[1])
-        if hv > 1e-12 and speed > 1e-12:
-            e = np.array([v_rel[0] / hv, v_rel[1] / hv, 0.0])
-            r = rel[i_det]
-            t_cpa = max(0.0, -float(r[:2] @ v_rel[:2]) / hv**2)
-            miss = float(cross_z(e, r))  # lateral miss of straight flight, relative frame
-            need = max(0.0, radius - int(required) * miss)
-            across = max(0.2, abs(float(v_own[:2] @ e[:2])) / speed)
-            feasible = lateral_reach_m(t_cpa, speed, w) * across >= need
+        feasible = side_reachable(rel[i_det], np.gradient(rel, t, axis=0)[i_det],
+                                  np.gradient(p, t, axis=0)[i_det], radius, int(required), w)
     return ComplianceResult(complied=passed.side == required, feasible_compliant=feasible,
                             **base)
 
