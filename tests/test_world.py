@@ -251,21 +251,100 @@ def test_imm_tracker_finds_the_turn_and_predicts_along_it():
     assert abs(math.degrees(imm.estimate(30.0).turn_rate_rps)) < 1.0
 
 
-def test_process_noise_and_likelihood_match_filterpy_and_scipy():
+def test_process_noise_matches_filterpy():
     from filterpy.common import Q_continuous_white_noise
 
-    from splinecas.world.tracking import _filter, white_noise_q
+    from splinecas.world.tracking import white_noise_q
 
     for dt, psd in ((0.3, 1.0), (2.0, 0.05)):
         np.testing.assert_allclose(
             white_noise_q(dt, psd),
             Q_continuous_white_noise(dim=2, dt=dt, spectral_density=psd, block_size=3,
                                      order_by_dim=False), rtol=1e-14, atol=1e-15)
-    kf = _filter(6)
-    kf.x, kf.P, kf.H, kf.R = np.zeros(6), np.diag([4.0, 9, 1, 2, 2, 1]), np.eye(6), np.eye(6)
-    kf.update(np.array([1.0, -2.0, 0.5, 0.3, 0.0, -1.0]))
-    expected = scipy.stats.multivariate_normal(mean=np.zeros(6), cov=kf.S).logpdf(kf.y)
-    assert kf.log_likelihood == pytest.approx(expected, rel=1e-12)
+
+
+def _filterpy_bank(settings, tracker_settings, z0):
+    """filterpy's IMMEstimator (or a lone KalmanFilter) over the same bank: the oracle."""
+    from filterpy.kalman import IMMEstimator, KalmanFilter
+
+    r = np.diag(np.maximum(settings.sigmas, 1e-3) ** 2)
+    filters = []
+    for _ in tracker_settings.turn_rates_deg_s:
+        kf = KalmanFilter(dim_x=6, dim_z=6)
+        kf.x, kf.P, kf.H, kf.R = z0.copy(), r.copy(), np.eye(6), r.copy()
+        filters.append(kf)
+    m = len(filters)
+    if m == 1:
+        return filters, filters[0]
+    stay = tracker_settings.stay_probability
+    markov = np.full((m, m), (1.0 - stay) / (m - 1))
+    np.fill_diagonal(markov, stay)
+    return filters, IMMEstimator(filters, np.full(m, 1.0 / m), markov)
+
+
+@pytest.mark.parametrize("bank", ["imm", "cv"])
+def test_tracker_equals_filterpys_imm(bank):
+    """The stacked bank gives filterpy's IMMEstimator / KalmanFilter numbers on a turning
+    target with noisy, delayed reports and dropouts."""
+    from splinecas.world.tracking import white_noise_q
+
+    settings = SurveillanceSettings(position_sigma_m=15.0, altitude_sigma_m=10.0,
+                                    velocity_sigma_mps=1.5, latency_s=0.5,
+                                    dropout_probability=0.2)
+    ts = TrackerSettings() if bank == "imm" else TrackerSettings.constant_velocity()
+    tracker = Tracker(settings, ts)
+    rates = np.radians(ts.turn_rates_deg_s)
+    stream = Surveillance(settings, np.random.default_rng(4))
+    filters = estimator = None
+    last = None
+    checked = 0
+    for r in stream.reports(40.0, _turning, _observer_at_origin):
+        z = np.concatenate([r.position_m, r.velocity_mps])
+        tracker.update(r)
+        if estimator is None:
+            filters, estimator = _filterpy_bank(settings, ts, z)
+        else:
+            dt = r.measured_s - last
+            for kf, w in zip(filters, rates, strict=True):
+                kf.F, kf.Q = transition(dt, float(w)), white_noise_q(dt, ts.accel_psd_m2ps3)
+            estimator.predict()
+            estimator.update(z)
+        last = r.measured_s
+        t = r.measured_s + 0.7
+        est = tracker.estimate(t)
+        xs = [transition(0.7, float(w)) @ kf.x for kf, w in zip(filters, rates, strict=True)]
+        mu = np.ones(1) if len(filters) == 1 else estimator.mu
+        x = mu @ np.array(xs)
+        np.testing.assert_allclose(np.r_[est.position_m, est.velocity_mps], x,
+                                   rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(est.mode_probabilities, mu, rtol=1e-7, atol=1e-10)
+        checked += 1
+    assert checked > 25
+    p = np.zeros((6, 6))
+    q = white_noise_q(0.7, ts.accel_psd_m2ps3)
+    for m_i, x_i, kf, w in zip(mu, xs, filters, rates, strict=True):
+        f = transition(0.7, float(w))
+        p += m_i * (f @ kf.P @ f.T + q + np.outer(x_i - x, x_i - x))
+    np.testing.assert_allclose(est.covariance, p, rtol=1e-8, atol=1e-8)
+
+
+def test_a_report_far_from_every_model_leaves_finite_weights():
+    """Every model's likelihood underflows (a 1000 km jump): the weights, re-normalised in
+    the log domain, stay finite and sum to one (exp-then-normalise would divide 0 by 0)."""
+    import dataclasses
+
+    tracker = Tracker(SurveillanceSettings())
+    stream = Surveillance(SurveillanceSettings(), np.random.default_rng(0))
+    reports = list(stream.reports(10.0, _straight, _observer_at_origin))
+    for r in reports:
+        tracker.update(r)
+    jump = dataclasses.replace(reports[-1], measured_s=reports[-1].measured_s + 1.0,
+                               position_m=reports[-1].position_m + 1e6)
+    tracker.update(jump)
+    est = tracker.estimate(jump.measured_s)
+    assert np.all(np.isfinite(est.mode_probabilities))
+    assert est.mode_probabilities.sum() == pytest.approx(1.0)
+    assert np.all(np.isfinite(est.position_m)) and np.all(np.isfinite(est.covariance))
 
 
 def test_turn_transition_is_the_exact_arc():

@@ -1,44 +1,47 @@
-"""Tracks from surveillance reports: an interacting-multiple-model filter (filterpy).
+"""Tracks from surveillance reports: an interacting-multiple-model filter.
 
-One :class:`filterpy.kalman.IMMEstimator` per target runs a bank of linear Kalman filters
-(:class:`filterpy.kalman.KalmanFilter`) on the state ``[x, y, z, vx, vy, vz]``, one per
-horizontal turn rate of ``TrackerSettings.turn_rates_deg_s``: 0 is the constant-velocity
-model, a non-zero rate ``w`` a coordinated turn at that known rate, whose transition over
-``dt`` is linear (the velocity rotates by ``w dt``, the position follows the arc). The
-default bank (0, +-3, +-6 deg/s) covers straight flight, standard-rate turns and steep turns;
-the filter's mode probabilities say which fits the reports, and the turn-rate estimate handed
-to the prediction is their mean ``sum_i mu_i w_i``. Every model has continuous white-noise
-acceleration of spectral density ``accel_psd_m2ps3`` (``filterpy.common.
-Q_continuous_white_noise``); the reports measure position and velocity with their sigmas. A
-report is applied at its measurement time (reports of one stream arrive in that order); the
-estimate handed to the planner is the mixture's prediction to the replan time, its covariance
-including the spread between the models. A bank of one model, ``turn_rates_deg_s=(0,)``, is
-the plain constant-velocity Kalman filter (the baseline the project started with). A track that
-has had no report for ``coast_s`` is dropped.
+Each target's track runs a bank of linear Kalman filters on the state ``[x, y, z, vx, vy, vz]``,
+one per horizontal turn rate of ``TrackerSettings.turn_rates_deg_s``: 0 is the
+constant-velocity model, a non-zero rate ``w`` a coordinated turn at that known rate, whose
+transition over ``dt`` is linear (the velocity rotates by ``w dt``, the position follows the
+arc). The default bank (0, +-3, +-6 deg/s) covers straight flight, standard-rate turns and
+steep turns; the mode probabilities say which fits the reports, and the turn-rate estimate
+handed to the prediction is their mean ``sum_i mu_i w_i``. Every model has continuous
+white-noise acceleration of spectral density ``accel_psd_m2ps3``; the reports measure position
+and velocity with their sigmas. A report is applied at its measurement time (reports of one
+stream arrive in that order); the estimate handed to the planner is the mixture's prediction
+to the replan time, its covariance including the spread between the models. A bank of one
+model, ``turn_rates_deg_s=(0,)``, is the plain constant-velocity Kalman filter (the baseline the
+project started with). A track that has had no report for ``coast_s`` is dropped.
+
+The filter is the textbook IMM (Blom and Bar-Shalom 1988; the order of filterpy's
+``IMMEstimator``: mix, predict each model, update each model, re-weight), with the Joseph-form
+covariance update, written here over the whole bank at once: the models are stacked
+(``(M, 6)`` states, ``(M, 6, 6)`` covariances) so that one report costs a few batched NumPy
+operations. filterpy's ``IMMEstimator`` over its ``KalmanFilter`` objects, which this module
+used before and the tests compare it with to 1e-9, loops over the models and the mixing in
+Python: about 0.8 ms a report with five models, a fifth of a run with surveillance, against
+under 0.1 ms here. The mode weights are re-normalised in the log domain, so a report far from
+every model (all likelihoods below the smallest float) keeps the prior weights instead of
+dividing zero by zero.
 
 Why a fixed-rate bank and not a coordinated-turn model with the rate in the state (an
 extended or unscented filter): every model stays linear and exactly the textbook Kalman
-filter, so filterpy's tested filters and IMM run unchanged, and a rate between two of the
-bank's is represented by the mixture. Why filterpy: a small, dependency-light (NumPy, SciPy)
-and widely used implementation; Stone Soup is the richer framework (data association, many
-trackers) but its object model costs far more per update than this loop can spend.
+filter, and a rate between two of the bank's is represented by the mixture. Stone Soup is the
+richer framework (data association, many trackers), but its object model costs far more per
+update than this loop can spend.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import real_number
 from .surveillance import Report, SurveillanceSettings
-
-if TYPE_CHECKING:  # filterpy is imported when the first track starts (it takes ~0.5 s)
-    from filterpy.kalman import IMMEstimator, KalmanFilter
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -154,36 +157,6 @@ def white_noise_q(dt_s: float, psd_m2ps3: float) -> NDArray[np.float64]:
     return q
 
 
-@functools.cache
-def _filter_class() -> type:
-    """filterpy's Kalman filter, its measurement likelihood from the update's own ``S^-1``.
-
-    filterpy evaluates the likelihood the IMM reads with ``scipy.stats.multivariate_normal``
-    (about 1.4 ms a call: it re-factors ``S`` and checks its arguments); the same Gaussian
-    log-density from ``S^-1`` and ``det S`` costs microseconds. Made once, when the first
-    track starts (filterpy is imported then).
-    """
-    from filterpy.kalman import KalmanFilter
-
-    class _KalmanFilter(KalmanFilter):
-        @property
-        def log_likelihood(self) -> float:
-            if self._log_likelihood is None:
-                y = np.asarray(self.y, dtype=float).reshape(-1)
-                sign, logdet = np.linalg.slogdet(self.S)
-                self._log_likelihood = (-0.5 * (float(y @ self.SI @ y) + logdet
-                                                + y.size * _LOG_2PI)
-                                        if sign > 0 else -math.inf)
-            return self._log_likelihood
-
-    return _KalmanFilter
-
-
-def _filter(dim: int) -> KalmanFilter:
-    """A filter of :func:`_filter_class` with state and measurement of ``dim``."""
-    return _filter_class()(dim_x=dim, dim_z=dim)
-
-
 def transition(dt_s: float, turn_rate_rps: float = 0.0) -> NDArray[np.float64]:
     """The linear transition over ``dt_s`` of a target turning at a known horizontal rate.
 
@@ -214,6 +187,11 @@ def transition(dt_s: float, turn_rate_rps: float = 0.0) -> NDArray[np.float64]:
     return f
 
 
+def _transitions(dt_s: float, rates_rps: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`transition` for every rate of a bank, shape (M, 6, 6)."""
+    return np.stack([transition(dt_s, float(w)) for w in rates_rps])
+
+
 class Tracker:
     """An interacting-multiple-model track of one target (module notes).
 
@@ -229,56 +207,76 @@ class Tracker:
                  settings: TrackerSettings | None = None) -> None:
         self.settings = settings or TrackerSettings()
         self._rates = np.radians(np.asarray(self.settings.turn_rates_deg_s, dtype=float))
+        m = self._rates.size
         sig = np.maximum(surveillance.sigmas, _MIN_SIGMA)
         self._r = np.diag(sig**2)
-        self._filters: list[KalmanFilter] = []
-        self._imm: IMMEstimator | None = None  # filterpy's IMM needs two models or more
+        stay = self.settings.stay_probability
+        # Markov matrix: markov[i, j] = P(model j at the next report | model i now)
+        self._markov = np.ones((1, 1))
+        if m > 1:
+            self._markov = np.full((m, m), (1.0 - stay) / (m - 1))
+            np.fill_diagonal(self._markov, stay)
+        self._x = np.empty((0, 6))          # (M, 6) the models' states
+        self._p = np.empty((0, 6, 6))       # (M, 6, 6) their covariances
+        self._mu = np.full(m, 1.0 / m)      # mode probabilities
+        self._transitions: dict[float, NDArray[np.float64]] = {}
         self.last_s = -math.inf
 
     @property
     def started(self) -> bool:
         """True once a report has been applied."""
-        return bool(self._filters)
+        return bool(self._x.shape[0])
 
-    @property
-    def _mu(self) -> NDArray[np.float64]:
-        return np.ones(1) if self._imm is None else np.asarray(self._imm.mu, dtype=float)
-
-    def _start(self, z: NDArray[np.float64]) -> None:
-        from filterpy.kalman import IMMEstimator
-
-        filters = []
-        for _ in self._rates:
-            kf = _filter(6)
-            kf.x = z.copy()
-            kf.P = self._r.copy()
-            kf.H = np.eye(6)
-            kf.R = self._r.copy()
-            filters.append(kf)
-        self._filters = filters
-        m = len(filters)
-        if m > 1:
-            stay = self.settings.stay_probability
-            markov = np.full((m, m), (1.0 - stay) / (m - 1))
-            np.fill_diagonal(markov, stay)
-            self._imm = IMMEstimator(filters, np.full(m, 1.0 / m), markov)
+    def _f(self, dt: float) -> NDArray[np.float64]:
+        """The bank's transitions over ``dt`` (cached: report intervals repeat)."""
+        f = self._transitions.get(dt)
+        if f is None:
+            if len(self._transitions) > 64:
+                self._transitions.clear()
+            f = self._transitions[dt] = _transitions(dt, self._rates)
+        return f
 
     def update(self, report: Report) -> None:
-        """Apply one report at its measurement time."""
+        """Apply one report at its measurement time: mix and predict the bank to it (when it
+        is later than the last), update every model with it and re-weight the models."""
         z = np.concatenate([report.position_m, report.velocity_mps])
-        if not self._filters:
-            self._start(z)
+        m = self._rates.size
+        if not self.started:
+            self._x = np.tile(z, (m, 1))
+            self._p = np.tile(self._r, (m, 1, 1))
             self.last_s = report.measured_s
             return
         dt = report.measured_s - self.last_s
-        estimator = self._imm if self._imm is not None else self._filters[0]
+        prior = self._mu @ self._markov                      # P(model j at this report)
         if dt > 0.0:
-            q = self._q(dt)
-            for kf, w in zip(self._filters, self._rates, strict=True):
-                kf.F = transition(dt, float(w))
-                kf.Q = q
-            estimator.predict()
-        estimator.update(z)
+            # mixing: omega[i, j] = P(model i before | model j now)
+            omega = self._markov * self._mu[:, None] / prior[None, :]
+            x0 = omega.T @ self._x                           # (M, 6) mixed starts
+            d = self._x[:, None, :] - x0[None, :, :]         # (i, j, 6)
+            p0 = (np.einsum("ij,iab->jab", omega, self._p)
+                  + np.einsum("ij,ija,ijb->jab", omega, d, d))
+            f = self._f(dt)
+            self._x = np.einsum("jab,jb->ja", f, x0)
+            self._p = f @ p0 @ f.transpose(0, 2, 1) + self._q(dt)
+        # Kalman update of every model (H = I), Joseph form
+        y = z[None, :] - self._x
+        s = self._p + self._r
+        s_inv = np.linalg.inv(s)
+        k = self._p @ s_inv
+        self._x = self._x + np.einsum("jab,jb->ja", k, y)
+        i_k = np.eye(6) - k
+        self._p = i_k @ self._p @ i_k.transpose(0, 2, 1) + k @ self._r @ k.transpose(0, 2, 1)
+        sign, logdet = np.linalg.slogdet(s)
+        log_lik = np.where(sign > 0, -0.5 * (np.einsum("ja,jab,jb->j", y, s_inv, y) + logdet
+                                             + 6 * _LOG_2PI), -np.inf)
+        with np.errstate(divide="ignore"):
+            w = np.log(prior) + log_lik
+        top = w.max()
+        if np.isfinite(top):
+            mu = np.exp(w - top)
+            self._mu = mu / mu.sum()
+        else:  # no model explains the report: keep the prior weights
+            self._mu = prior / prior.sum()
         self.last_s = max(self.last_s, report.measured_s)
 
     def _q(self, dt: float) -> NDArray[np.float64]:
@@ -286,7 +284,7 @@ class Tracker:
 
     def alive(self, t_s: float) -> bool:
         """Whether :meth:`estimate` gives an estimate at ``t_s`` (started, not coasted out)."""
-        return bool(self._filters) and t_s - self.last_s <= self.settings.coast_s
+        return self.started and t_s - self.last_s <= self.settings.coast_s
 
     def estimate(self, t_s: float) -> TrackEstimate | None:
         """The mixture's prediction to ``t_s`` (the filter is not changed); None without a
@@ -295,17 +293,15 @@ class Tracker:
         if not self.alive(t_s):
             return None
         dt = max(t_s - self.last_s, 0.0)
-        q = self._q(dt) if dt > 0 else 0.0
         mu = self._mu
-        xs, ps = [], []
-        for kf, w in zip(self._filters, self._rates, strict=True):
-            f = transition(dt, float(w))
-            xs.append(f @ np.asarray(kf.x, dtype=float).reshape(6))
-            ps.append(f @ kf.P @ f.T + q)
-        x = np.einsum("i,ij->j", mu, np.array(xs))
-        p = np.zeros((6, 6))
-        for m_i, x_i, p_i in zip(mu, xs, ps, strict=True):
-            d = x_i - x
-            p += m_i * (p_i + np.outer(d, d))
+        if dt > 0.0:
+            f = self._f(dt)
+            xs = np.einsum("jab,jb->ja", f, self._x)
+            ps = f @ self._p @ f.transpose(0, 2, 1) + self._q(dt)
+        else:
+            xs, ps = self._x, self._p
+        x = mu @ xs
+        d = xs - x
+        p = np.einsum("j,jab->ab", mu, ps) + np.einsum("j,ja,jb->ab", mu, d, d)
         return TrackEstimate(float(t_s), x[:3].copy(), x[3:].copy(), p,
                              float(mu @ self._rates), mu.copy())
