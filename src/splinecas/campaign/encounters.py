@@ -200,9 +200,12 @@ CONDITIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "equipped-crossing": ("both aircraft equipped with splinecas, crossing",
                           {"family_weights": {"crossing": 1.0}, "equipped_traffic": True,
                            "intruder_speed_mps": (22.0, 32.0)}),
+    # the overtaken aircraft at least 5 % above the Aerosonde's 20 m/s minimum airspeed (a
+    # schedule within 1 % of a limit leaves its planner no speed to manoeuvre with, and no pilot
+    # cruises on the stall margin); with min_closing_mps = 8 that is 21-22 m/s
     "equipped-overtaking": ("both aircraft equipped with splinecas, the ownship overtaking",
                             {"family_weights": {"overtaking": 1.0}, "equipped_traffic": True,
-                             "intruder_speed_mps": (20.0, 22.0)}),
+                             "intruder_speed_mps": (21.0, 23.0)}),
     "equipped-head-on-rules": ("equipped-head-on, both aircraft under the rules of the air",
                                {"family_weights": {"head_on": 1.0}, "equipped_traffic": True,
                                 "intruder_speed_mps": (22.0, 32.0), "right_of_way": True}),
@@ -212,7 +215,7 @@ CONDITIONS: dict[str, tuple[str, dict[str, Any]]] = {
     "equipped-overtaking-rules": ("equipped-overtaking, both under the rules of the air",
                                   {"family_weights": {"overtaking": 1.0},
                                    "equipped_traffic": True,
-                                   "intruder_speed_mps": (20.0, 22.0), "right_of_way": True}),
+                                   "intruder_speed_mps": (21.0, 23.0), "right_of_way": True}),
     "equipped-head-on-replan2": ("equipped-head-on with replans every 2 s",
                                  {"family_weights": {"head_on": 1.0},
                                   "equipped_traffic": True,
