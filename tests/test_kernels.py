@@ -399,11 +399,13 @@ def test_model_hessian_matches_reference(case):
     nz = z0.size
     g, h = np.empty(nz), np.empty((nz, nz))
     pf, vf, af = (np.ascontiguousarray(m) for m in (traj.p, traj.v, traj.a))
+    spans = support_spans(vf, af)
+    work = kernels.need("_lm_workspace")(pf.shape[0], z0.shape[0], problem.n_obstacles, spans)
     f = kernels.need("_lm_gradient_hessian")(
         z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
-        np.ascontiguousarray(pf.T), pf, vf, af, support_spans(vf, af), planner._h_track,
+        np.ascontiguousarray(pf.T), pf, vf, af, spans, planner._h_track,
         problem.params, *problem._arrays, True, g, h, np.empty(5),
-        *(np.empty(traj.pos0.shape) for _ in range(3)), False)
+        *(np.empty(traj.pos0.shape) for _ in range(3)), False, work)
     assert_close(f, f_ref)
     assert np.abs(g - g_ref).max() <= 1e-9 * np.abs(g_ref).max()
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()

@@ -1060,7 +1060,7 @@ def _free_gradient(pf, vf, af, gp, gv, ga, gz):
                 gz[i, j] += p_ki * gp[k, j] + v_ki * gv[k, j] + a_ki * ga[k, j]
 
 
-def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h):
+def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h, buf):
     """solver._gradient_and_hessian's model Hessian (nz, nz), ``z`` flattened row-major.
 
     ``h_track`` + limits ``sum w J J^T`` (Gauss-Newton) + obstacles ``sum_n P_ni P_nj C_n``
@@ -1068,7 +1068,8 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
     last velocity. Both sums are BLAS products: the limit rows of each run of grid points
     with the same B-spline support (``spans`` rows ``[k0, k1, first, count]``, see
     :func:`support_spans`) touch only ``3 count`` coefficients, so each run is one small
-    ``U^T U``; the obstacles are six weighted Grams ``P^T diag(C_ab) P``.
+    ``U^T U``; the obstacles are six weighted Grams ``P^T diag(C_ab) P``. ``buf`` is a flat
+    scratch array for the rows (:func:`_lm_workspace`).
     """
     n_free = pf.shape[1]
     nz = 3 * n_free
@@ -1079,7 +1080,8 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
     for s in range(spans.shape[0]):
         k0, k1, a0, na = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
         m = 3 * na
-        u = np.empty((5 * (k1 - k0), m))
+        n_rows = 5 * (k1 - k0)
+        u = buf[:n_rows * m].reshape((n_rows, m))
         row = 0
         for k in range(k0, k1):
             for q in range(5):
@@ -1095,8 +1097,14 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
         for r in range(m):
             for c in range(m):
                 h[base + r, base + c] += g[r, c]
-    if cpos.shape[0] and np.any(cpos != 0.0):
-        wp = np.empty((n_pts, n_free))
+    curved = False  # (np.any(cpos != 0.0) without an array)
+    for k in range(n_pts):
+        for a in range(3):
+            for b in range(3):
+                if cpos[k, a, b] != 0.0:
+                    curved = True
+    if curved:
+        wp = buf[:n_pts * n_free].reshape((n_pts, n_free))
         for a in range(3):
             for b in range(a, 3):
                 for k in range(n_pts):
@@ -1186,40 +1194,64 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
-def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, hessian, g, h, tm, pos, vel, acc,
-                         sampled):
-    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h`` unless
-    ``hessian`` is False, and the five cost terms into ``tm``. ``pos``, ``vel``, ``acc``
-    (N, 3) receive the samples of ``z``; with ``sampled`` they hold them already."""
-    n_pts = pos_ic.shape[0]
-    n_free = z.shape[0]
-    n_obs = centers.shape[0]
-    gp = np.empty((n_pts, 3))
-    gv = np.empty((n_pts, 3))
-    ga = np.empty((n_pts, 3))
-    jvs = np.empty((n_pts, 5, 3))
-    jas = np.empty((n_pts, 5, 3))
-    wlim = np.empty((n_pts, 5))
-    wobs = np.empty((n_obs, n_pts))
-    wtan = np.empty((n_obs, n_pts))
-    robs = np.empty((n_obs, n_pts, 3))
-    cpos = np.empty((n_pts, 3, 3))
-    cterm = np.empty((3, 3))
-    gz = np.empty((n_free, 3))
-    if not sampled:
-        _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
-    terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
-                                         2 if hessian else 1, gp, gv, ga, jvs, jas, wlim, wobs,
-                                         wtan, robs)
+def _lm_workspace(n_pts, n_free, n_obs, spans):
+    """The scratch arrays of one solve (:func:`_lm_kernel`), allocated once per call instead
+    of once per iteration: the per-point pieces of the cost's derivatives (``gp``, ``gv``,
+    ``ga`` (N, 3), ``jvs``, ``jas`` (N, 5, 3), ``wlim`` (N, 5), ``wobs``, ``wtan`` (K, N),
+    ``robs`` (K, N, 3)), the curvatures ``cpos`` (N, 3, 3) and ``cterm`` (3, 3), the free
+    gradient (n_free, 3), the terminal angles' gradients ``dchi``, ``dgam`` (3,), and the
+    flat buffer the Hessian's rows are built in (:func:`_penalty_hessian`)."""
+    rows = 0
+    for s in range(spans.shape[0]):
+        rows = max(rows, 15 * (spans[s, 1] - spans[s, 0]) * spans[s, 3])
+    rows = max(rows, n_pts * n_free)  # (the obstacles' weighted rows)
+    return (np.empty((n_pts, 3)), np.empty((n_pts, 3)), np.empty((n_pts, 3)),
+            np.empty((n_pts, 5, 3)), np.empty((n_pts, 5, 3)), np.empty((n_pts, 5)),
+            np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts, 3)),
+            np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(3),
+            np.empty(3), np.empty(rows))
+
+
+def _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, hessian, work):
+    """The cost terms of the samples ``pos``, ``vel``, ``acc`` (N, 3) and the per-point pieces
+    of their gradient (and, with ``hessian``, of the Gauss-Newton curvature) into ``work``
+    (:func:`_lm_workspace`); :func:`_lm_assemble` sums them."""
+    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, _, _, _, dchi, dgam, _ = work
+    terms, _, _, dc, dg = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
+                                     2 if hessian else 1, gp, gv, ga, jvs, jas, wlim, wobs,
+                                     wtan, robs)
+    for j in range(3):
+        dchi[j] = dc[j]
+        dgam[j] = dg[j]
+    return terms
+
+
+def _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work):
+    """The gradient ``g`` (nz,) and, with ``hessian``, the model Hessian ``h`` (nz, nz) from
+    the pieces :func:`_lm_evaluate` left in ``work`` for the samples ``pos``."""
+    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, cpos, cterm, gz, dchi, dgam, buf = work
+    n_free = gz.shape[0]
     _free_gradient(pf, vf, af, gp, gv, ga, gz)
     for i in range(n_free):
         for j in range(3):
             g[3 * i + j] = gz[i, j]
     if hessian:
-        _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
+        _curvature(p, wobs.shape[0], wobs, wtan, robs, dchi, dgam, cpos, cterm)
         _side_curvature(p, des_pos, pos, cpos)
-        _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h)
+        _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h, buf)
+
+
+def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
+                         des_pos, des_vel, centers, zone, hessian, g, h, tm, pos, vel, acc,
+                         sampled, work):
+    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h`` unless
+    ``hessian`` is False, and the five cost terms into ``tm``. ``pos``, ``vel``, ``acc``
+    (N, 3) receive the samples of ``z``; with ``sampled`` they hold them already. ``work``
+    holds the scratch arrays (:func:`_lm_workspace`)."""
+    if not sampled:
+        _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
+    terms = _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, hessian, work)
+    _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work)
     for t in range(5):
         tm[t] = terms[t]
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
@@ -1237,6 +1269,12 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     Status: 0 running, 1 stationary point, 2 relative decrease below tolerance, 3 no decrease
     possible, 4 predicted decrease below tolerance (all "optimal"); the caller reports
     "iteration-limit" or "time-limit" when still 0.
+
+    A trial point whose predicted decrease is above the tolerance is evaluated with the
+    pieces of its derivatives (:func:`_lm_evaluate`: the same terms, in the same order, as
+    the value alone): accepted, it is the next point (its gradient and Hessian are summed
+    from them); accepted only when the step is the last one is the value alone computed
+    (a predicted decrease below the tolerance ends the solve once accepted).
     """
     n_free = z.shape[0]
     nz = 3 * n_free
@@ -1249,10 +1287,12 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     pos = np.empty((n_pts, 3))
     vel = np.empty((n_pts, 3))
     acc = np.empty((n_pts, 3))
+    work = _lm_workspace(n_pts, n_free, centers.shape[0], spans)
     if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
         st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                           h_track, p, lim, des_pos, des_vel, centers, zone,
-                                          st[0].initialised == 0, g, h, tm, pos, vel, acc, no)
+                                          st[0].initialised == 0, g, h, tm, pos, vel, acc, no,
+                                          work)
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
         st[0].nu = 2.0
         st[0].iterations = 0
@@ -1261,7 +1301,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     f, mu, nu, it = st[0].cost, st[0].mu, st[0].nu, st[0].iterations
     status = 0
     a = np.empty((nz, nz))
-    work = np.empty((nz, nz))
+    work_c = np.empty((nz, nz))
     rhs = np.empty(nz)
     step = np.empty(nz)
     hs = np.empty(nz)
@@ -1274,11 +1314,11 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             rhs[r] = -g[r]
             for c in range(nz):
                 a[r, c] = h[r, c] + mu * h_track[r, c]
-        if not _cholesky_solve(a, rhs, work, step):
+        if not _cholesky_solve(a, rhs, work_c, step):
             if st[0].initialised == 3:  # the given model does not fit here: the model at z
                 f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                          h_track, p, lim, des_pos, des_vel, centers, zone,
-                                         yes, g, h, tm, pos, vel, acc, no)
+                                         yes, g, h, tm, pos, vel, acc, no, work)
                 st[0].initialised = 1
                 continue
             mu, nu = mu * nu, nu * 2.0
@@ -1296,15 +1336,29 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
         if not (math.isfinite(predicted) and predicted > 0.0):
             status = 1
             break
-        if mu <= 1.0 and predicted <= rel_tol * (1.0 + abs(f)):
+        tol = rel_tol * (1.0 + abs(f))
+        if mu <= 1.0 and predicted <= tol:
             status = 4
             break
         for i in range(n_free):
             for j in range(3):
                 zt[i, j] = z[i, j] + step[3 * i + j]
         _samples(zt, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
-        terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
-        f_new = terms[0] + terms[1]
+        # (pos, vel, acc hold the samples of zt)
+        last = predicted <= tol  # accepted, this step ends the solve: its value suffices
+        if last:
+            terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
+        else:
+            terms = _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, yes,
+                                 work)
+        j_pos = terms[0]
+        if not last and p.w_side > 0.0:
+            # the value alone sums the side term in another order: its position term, to the
+            # last bit (the solve's path must not depend on which evaluation ran)
+            s_pos, _ = _tracking_sums(des_pos, des_vel, pos, vel)
+            j_pos = p.w_pos * (1.0 / n_pts) * s_pos
+            j_pos += p.w_side * (1.0 / n_pts) * _side_sum(p, des_pos, pos)
+        f_new = j_pos + terms[1]
         f_new += terms[2]
         f_new += terms[3]
         f_new += terms[4]
@@ -1315,16 +1369,17 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             for i in range(n_free):
                 for j in range(3):
                     z[i, j] = zt[i, j]
-            for t in range(5):
-                tm[t] = terms[t]
-            if actual <= rel_tol * (1.0 + abs(f)) or predicted <= rel_tol * (1.0 + abs(f)):
+            if actual <= tol or last:
+                tm[0] = j_pos
+                for t in range(1, 5):
+                    tm[t] = terms[t]
                 f = f_new
                 status = 2
                 break
-            # (pos, vel, acc hold the samples of zt, now z)
-            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
-                                     g, h, tm, pos, vel, acc, yes)
+            for t in range(5):
+                tm[t] = terms[t]
+            f = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+            _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, yes, g, h, work)
             st[0].initialised = 1
             rho = actual / predicted
             t = 2.0 * rho - 1.0
@@ -1333,7 +1388,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
         elif st[0].initialised == 3:  # rejected on the given model: make the model at z
             f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                                      h_track, p, lim, des_pos, des_vel, centers, zone, yes,
-                                     g, h, tm, pos, vel, acc, no)
+                                     g, h, tm, pos, vel, acc, no, work)
             st[0].initialised = 1
         else:
             mu, nu = mu * nu, nu * 2.0
@@ -1359,7 +1414,8 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
-            "_lm_gradient_hessian", "_lm_kernel")
+            "_lm_workspace", "_lm_evaluate", "_lm_assemble", "_lm_gradient_hessian",
+            "_lm_kernel")
 
 COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
