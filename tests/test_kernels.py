@@ -401,15 +401,46 @@ def test_model_hessian_matches_reference(case):
     pf, vf, af = (np.ascontiguousarray(m) for m in (traj.p, traj.v, traj.a))
     spans = support_spans(vf, af)
     work = kernels.need("_lm_workspace")(pf.shape[0], z0.shape[0], problem.n_obstacles, spans)
-    f = kernels.need("_lm_gradient_hessian")(
+    _, _, f, _, written = kernels.need("_lm_gradient_hessian")(
         z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
         np.ascontiguousarray(pf.T), pf, vf, af, spans, planner._h_track,
-        problem.params, *problem._arrays, True, g, h, np.empty(5),
-        *(np.empty(traj.pos0.shape) for _ in range(3)), False, work)
+        problem.params, *problem._arrays, True, g, h,
+        *(np.empty(traj.pos0.shape) for _ in range(3)), False, work, math.inf, 0.0)
+    assert written
     assert_close(f, f_ref)
     assert np.abs(g - g_ref).max() <= 1e-9 * np.abs(g_ref).max()
     assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
     assert np.abs(h - h.T).max() <= 1e-14 * np.abs(h).max()
+
+
+@pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b"])
+def test_trial_point_writes_its_derivatives_only_when_the_solve_goes_on(case):
+    """A trial step (finite current cost ``f``) writes the gradient and Hessian only if it
+    lowers the cost by more than the tolerance; its total is then the oracle's cost."""
+    planner, problem, traj, z0, _ = _replan_inputs(case)
+    f_ref, g_ref, h_ref = oracle._gradient_and_hessian(ReferenceCost(problem), traj,
+                                                       planner._h_track, z0)
+    pf, vf, af = (np.ascontiguousarray(m) for m in (traj.p, traj.v, traj.a))
+    spans = support_spans(vf, af)
+    kernel = kernels.need("_lm_gradient_hessian")
+    work = kernels.need("_lm_workspace")(pf.shape[0], z0.shape[0], problem.n_obstacles, spans)
+    nz = z0.size
+    for current, tol, expect in ((0.5 * f_ref, 0.0, False), (2.0 * f_ref, 1.5 * f_ref, False),
+                                 (2.0 * f_ref, 0.5 * f_ref, True)):
+        g, h = np.full(nz, 7.0), np.full((nz, nz), 7.0)
+        _, _, total, trial, written = kernel(
+            z0.copy(), *(np.ascontiguousarray(m) for m in (traj.pos0, traj.vel0, traj.acc0)),
+            np.ascontiguousarray(pf.T), pf, vf, af, spans, planner._h_track,
+            problem.params, *problem._arrays, True, g, h,
+            *(np.empty(traj.pos0.shape) for _ in range(3)), False, work, current, tol)
+        assert written == expect
+        assert_close(total, f_ref)
+        assert_close(trial, f_ref)
+        if expect:
+            assert np.abs(g - g_ref).max() <= 1e-9 * np.abs(g_ref).max()
+            assert np.abs(h - h_ref).max() <= 1e-12 * np.abs(h_ref).max()
+        else:
+            assert np.all(g == 7.0) and np.all(h == 7.0)
 
 
 @pytest.mark.parametrize("case", ["no-obstacle-offset", "paper-b", "crossing"])

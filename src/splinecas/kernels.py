@@ -1242,19 +1242,44 @@ def _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, 
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
-                         des_pos, des_vel, centers, zone, hessian, g, h, tm, pos, vel, acc,
-                         sampled, work):
-    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost; ``g`` (nz,), ``h`` unless
-    ``hessian`` is False, and the five cost terms into ``tm``. ``pos``, ``vel``, ``acc``
-    (N, 3) receive the samples of ``z``; with ``sampled`` they hold them already. ``work``
-    holds the scratch arrays (:func:`_lm_workspace`)."""
+                         des_pos, des_vel, centers, zone, hessian, g, h, pos, vel, acc,
+                         sampled, work, f, tol):
+    """solver._gradient_and_hessian at ``z`` (n_free, 3): the cost terms, their sum and the
+    gradient ``g`` (nz,) and (with ``hessian``) model Hessian ``h`` (nz, nz). ``pos``, ``vel``,
+    ``acc`` (N, 3) receive the samples of ``z``; with ``sampled`` they hold them already.
+    ``work`` holds the scratch arrays (:func:`_lm_workspace`).
+
+    With a finite ``f`` (the current cost of a solve) the point is a trial step: ``g`` and
+    ``h`` are written only if it is accepted and the solve goes on (it decreases the cost by
+    more than ``tol``), and its total is summed as :func:`_cost_value` sums it (the side term
+    in that order), so that the solve's path does not depend on which evaluation ran.
+
+    Returns ``(terms, total, trial_total, written)``: the five terms, their sum, the trial's
+    total (non-finite as inf) and whether ``g`` and ``h`` were written.
+    """
     if not sampled:
         _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
     terms = _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, hessian, work)
-    _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work)
-    for t in range(5):
-        tm[t] = terms[t]
-    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    total = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    trial = math.isfinite(f)
+    j_pos = terms[0]
+    if trial and p.w_side > 0.0:
+        n_pts = pos.shape[0]
+        s_pos, _ = _tracking_sums(des_pos, des_vel, pos, vel)
+        j_pos = p.w_pos * (1.0 / n_pts) * s_pos
+        j_pos += p.w_side * (1.0 / n_pts) * _side_sum(p, des_pos, pos)
+    f_new = j_pos + terms[1]
+    f_new += terms[2]
+    f_new += terms[3]
+    f_new += terms[4]
+    if not math.isfinite(f_new):
+        f_new = math.inf
+    written = True
+    if trial:
+        written = math.isfinite(f_new) and f - f_new > tol
+    if written:
+        _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work)
+    return (j_pos, terms[1], terms[2], terms[3], terms[4]), terms, total, f_new, written
 
 
 def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p,
@@ -1270,11 +1295,10 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     possible, 4 predicted decrease below tolerance (all "optimal"); the caller reports
     "iteration-limit" or "time-limit" when still 0.
 
-    A trial point whose predicted decrease is above the tolerance is evaluated with the
-    pieces of its derivatives (:func:`_lm_evaluate`: the same terms, in the same order, as
-    the value alone): accepted, it is the next point (its gradient and Hessian are summed
-    from them); accepted only when the step is the last one is the value alone computed
-    (a predicted decrease below the tolerance ends the solve once accepted).
+    A trial step whose predicted decrease is above the tolerance is evaluated with its
+    derivatives at once (accepted, it is the next point, and the solve goes on unless its
+    decrease is below the tolerance); one below it, which ends the solve once accepted, by
+    its value alone.
     """
     n_free = z.shape[0]
     nz = 3 * n_free
@@ -1284,15 +1308,19 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     # True whatever the sizes (n_pts >= 0), but not a constant to the compiler
     yes = n_pts >= 0
     no = not yes
+    inf = math.inf
     pos = np.empty((n_pts, 3))
     vel = np.empty((n_pts, 3))
     acc = np.empty((n_pts, 3))
     work = _lm_workspace(n_pts, n_free, centers.shape[0], spans)
     if st[0].initialised == 0 or st[0].initialised == 2:  # start (2: model Hessian given in h)
-        st[0].cost = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                          h_track, p, lim, des_pos, des_vel, centers, zone,
-                                          st[0].initialised == 0, g, h, tm, pos, vel, acc, no,
-                                          work)
+        _, terms, total, _, _ = _lm_gradient_hessian(
+            z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim, des_pos,
+            des_vel, centers, zone, st[0].initialised == 0, g, h, pos, vel, acc, no, work, inf,
+            0.0)
+        for t in range(5):
+            tm[t] = terms[t]
+        st[0].cost = total
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
         st[0].nu = 2.0
         st[0].iterations = 0
@@ -1314,87 +1342,84 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             rhs[r] = -g[r]
             for c in range(nz):
                 a[r, c] = h[r, c] + mu * h_track[r, c]
+        model_at_z = False  # replace the given model by the one at z (then try again)
         if not _cholesky_solve(a, rhs, work_c, step):
-            if st[0].initialised == 3:  # the given model does not fit here: the model at z
-                f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                         h_track, p, lim, des_pos, des_vel, centers, zone,
-                                         yes, g, h, tm, pos, vel, acc, no, work)
-                st[0].initialised = 1
+            if st[0].initialised != 3:
+                mu, nu = mu * nu, nu * 2.0
                 continue
-            mu, nu = mu * nu, nu * 2.0
-            continue
-        gs = 0.0
-        shs = 0.0
-        for r in range(nz):
-            acc_r = 0.0
-            for c in range(nz):
-                acc_r += h[r, c] * step[c]
-            hs[r] = acc_r
-            gs += g[r] * step[r]
-            shs += step[r] * acc_r
-        predicted = -(gs + 0.5 * shs)
-        if not (math.isfinite(predicted) and predicted > 0.0):
-            status = 1
-            break
-        tol = rel_tol * (1.0 + abs(f))
-        if mu <= 1.0 and predicted <= tol:
-            status = 4
-            break
-        for i in range(n_free):
-            for j in range(3):
-                zt[i, j] = z[i, j] + step[3 * i + j]
-        _samples(zt, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
-        # (pos, vel, acc hold the samples of zt)
-        last = predicted <= tol  # accepted, this step ends the solve: its value suffices
-        if last:
-            terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
+            model_at_z = True  # the given model does not fit here
         else:
-            terms = _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, yes,
-                                 work)
-        j_pos = terms[0]
-        if not last and p.w_side > 0.0:
-            # the value alone sums the side term in another order: its position term, to the
-            # last bit (the solve's path must not depend on which evaluation ran)
-            s_pos, _ = _tracking_sums(des_pos, des_vel, pos, vel)
-            j_pos = p.w_pos * (1.0 / n_pts) * s_pos
-            j_pos += p.w_side * (1.0 / n_pts) * _side_sum(p, des_pos, pos)
-        f_new = j_pos + terms[1]
-        f_new += terms[2]
-        f_new += terms[3]
-        f_new += terms[4]
-        if not math.isfinite(f_new):
-            f_new = math.inf
-        actual = f - f_new
-        if math.isfinite(f_new) and actual > 0.0:
+            gs = 0.0
+            shs = 0.0
+            for r in range(nz):
+                acc_r = 0.0
+                for c in range(nz):
+                    acc_r += h[r, c] * step[c]
+                hs[r] = acc_r
+                gs += g[r] * step[r]
+                shs += step[r] * acc_r
+            predicted = -(gs + 0.5 * shs)
+            if not (math.isfinite(predicted) and predicted > 0.0):
+                status = 1
+                break
+            tol = rel_tol * (1.0 + abs(f))
+            if mu <= 1.0 and predicted <= tol:
+                status = 4
+                break
             for i in range(n_free):
                 for j in range(3):
-                    z[i, j] = zt[i, j]
-            if actual <= tol or last:
-                tm[0] = j_pos
-                for t in range(1, 5):
+                    zt[i, j] = z[i, j] + step[3 * i + j]
+            _samples(zt, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
+            if predicted <= tol:  # accepted, this step ends the solve: its value suffices
+                value = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
+                f_new = value[0] + value[1]
+                f_new += value[2]
+                f_new += value[3]
+                f_new += value[4]
+                if not math.isfinite(f_new):
+                    f_new = math.inf
+                terms = value
+                total = f_new
+                written = False
+            else:  # (pos, vel, acc hold the samples of zt)
+                value, terms, total, f_new, written = _lm_gradient_hessian(
+                    zt, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
+                    des_pos, des_vel, centers, zone, yes, g, h, pos, vel, acc, yes, work, f,
+                    tol)
+            actual = f - f_new
+            if math.isfinite(f_new) and actual > 0.0:
+                for i in range(n_free):
+                    for j in range(3):
+                        z[i, j] = zt[i, j]
+                if not written:  # (converged)
+                    for t in range(5):
+                        tm[t] = value[t]
+                    f = f_new
+                    status = 2
+                    break
+                for t in range(5):
                     tm[t] = terms[t]
-                f = f_new
-                status = 2
-                break
+                f = total
+                st[0].initialised = 1
+                rho = actual / predicted
+                t = 2.0 * rho - 1.0
+                mu *= max(1.0 / 3.0, 1.0 - t * t * t)
+                nu = 2.0
+            elif st[0].initialised == 3:  # rejected on the given model: the model at z
+                model_at_z = True
+            else:
+                mu, nu = mu * nu, nu * 2.0
+                if mu > 1e12:
+                    status = 3
+                    break
+        if model_at_z:
+            _, terms, total, _, _ = _lm_gradient_hessian(
+                z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim, des_pos,
+                des_vel, centers, zone, yes, g, h, pos, vel, acc, no, work, inf, 0.0)
             for t in range(5):
                 tm[t] = terms[t]
-            f = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
-            _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, yes, g, h, work)
+            f = total
             st[0].initialised = 1
-            rho = actual / predicted
-            t = 2.0 * rho - 1.0
-            mu *= max(1.0 / 3.0, 1.0 - t * t * t)
-            nu = 2.0
-        elif st[0].initialised == 3:  # rejected on the given model: make the model at z
-            f = _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
-                                     h_track, p, lim, des_pos, des_vel, centers, zone, yes,
-                                     g, h, tm, pos, vel, acc, no, work)
-            st[0].initialised = 1
-        else:
-            mu, nu = mu * nu, nu * 2.0
-            if mu > 1e12:
-                status = 3
-                break
     st[0].cost = f
     st[0].mu = mu
     st[0].nu = nu
