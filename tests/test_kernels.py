@@ -535,3 +535,19 @@ def test_limited_quantities_equal_the_numpy_oracle():
         bare = limited_quantities(aerosonde(), vel, acc, jacobian=False, wind_mps=wind)
         assert_close(bare.values, ref.values)
         assert bare.d_velocity.shape == (0,)
+
+
+def test_flat_derivatives_of_one_state_is_the_batch_row():
+    """The one-state path of flat_derivatives (each replan's) gives the batch's numbers."""
+    ac = aerosonde()
+    rng = np.random.default_rng(3)
+    states = np.column_stack([rng.normal(0, 100, (5, 3)), rng.uniform(-0.2, 0.2, 5),
+                              rng.uniform(-3, 3, 5), rng.uniform(18, 32, 5)])
+    inputs = np.column_stack([rng.uniform(-0.6, 0.6, 5), rng.uniform(5, 30, 5),
+                              rng.uniform(0.5, 2.5, 5)])
+    wind = np.array([3.0, -2.0, 0.5])
+    vel, acc = flat_derivatives(ac, states, inputs, wind)
+    for r in range(5):
+        v1, a1 = flat_derivatives(ac, states[r], inputs[r], wind)
+        assert v1.shape == a1.shape == (3,)
+        assert np.array_equal(v1, vel[r]) and np.array_equal(a1, acc[r])
