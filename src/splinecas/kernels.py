@@ -1202,8 +1202,8 @@ def _lm_workspace(n_pts, n_free, n_obs, spans):
     of once per iteration: the per-point pieces of the cost's derivatives (``gp``, ``gv``,
     ``ga`` (N, 3), ``jvs``, ``jas`` (N, 5, 3), ``wlim`` (N, 5), ``wobs``, ``wtan`` (K, N),
     ``robs`` (K, N, 3)), the curvatures ``cpos`` (N, 3, 3) and ``cterm`` (3, 3), the free
-    gradient (n_free, 3), the terminal angles' gradients ``dchi``, ``dgam`` (3,), and the
-    flat buffer the Hessian's rows are built in (:func:`_penalty_hessian`)."""
+    gradient (n_free, 3) and the flat buffer the Hessian's rows are built in
+    (:func:`_penalty_hessian`)."""
     rows = 0
     for s in range(spans.shape[0]):
         rows = max(rows, 15 * (spans[s, 1] - spans[s, 0]) * spans[s, 3])
@@ -1211,37 +1211,7 @@ def _lm_workspace(n_pts, n_free, n_obs, spans):
     return (np.empty((n_pts, 3)), np.empty((n_pts, 3)), np.empty((n_pts, 3)),
             np.empty((n_pts, 5, 3)), np.empty((n_pts, 5, 3)), np.empty((n_pts, 5)),
             np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts, 3)),
-            np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(3),
-            np.empty(3), np.empty(rows))
-
-
-def _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, hessian, work):
-    """The cost terms of the samples ``pos``, ``vel``, ``acc`` (N, 3) and the per-point pieces
-    of their gradient (and, with ``hessian``, of the Gauss-Newton curvature) into ``work``
-    (:func:`_lm_workspace`); :func:`_lm_assemble` sums them."""
-    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, _, _, _, dchi, dgam, _ = work
-    terms, _, _, dc, dg = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
-                                     2 if hessian else 1, gp, gv, ga, jvs, jas, wlim, wobs,
-                                     wtan, robs)
-    for j in range(3):
-        dchi[j] = dc[j]
-        dgam[j] = dg[j]
-    return terms
-
-
-def _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work):
-    """The gradient ``g`` (nz,) and, with ``hessian``, the model Hessian ``h`` (nz, nz) from
-    the pieces :func:`_lm_evaluate` left in ``work`` for the samples ``pos``."""
-    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, cpos, cterm, gz, dchi, dgam, buf = work
-    n_free = gz.shape[0]
-    _free_gradient(pf, vf, af, gp, gv, ga, gz)
-    for i in range(n_free):
-        for j in range(3):
-            g[3 * i + j] = gz[i, j]
-    if hessian:
-        _curvature(p, wobs.shape[0], wobs, wtan, robs, dchi, dgam, cpos, cterm)
-        _side_curvature(p, des_pos, pos, cpos)
-        _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h, buf)
+            np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(rows))
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
@@ -1260,9 +1230,12 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     Returns ``(terms, total, trial_total, written)``: the five terms, their sum, the trial's
     total (non-finite as inf) and whether ``g`` and ``h`` were written.
     """
+    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, cpos, cterm, gz, buf = work
     if not sampled:
         _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
-    terms = _lm_evaluate(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, hessian, work)
+    terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel,
+                                         acc, 2 if hessian else 1, gp, gv, ga, jvs, jas, wlim,
+                                         wobs, wtan, robs)
     total = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
     trial = math.isfinite(f)
     j_pos = terms[0]
@@ -1280,8 +1253,16 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     written = True
     if trial:
         written = math.isfinite(f_new) and f - f_new > tol
-    if written:
-        _lm_assemble(pf_t, pf, vf, af, spans, h_track, p, des_pos, pos, hessian, g, h, work)
+    if written:  # the gradient and model Hessian from the pieces
+        _free_gradient(pf, vf, af, gp, gv, ga, gz)
+        for i in range(gz.shape[0]):
+            for j in range(3):
+                g[3 * i + j] = gz[i, j]
+        if hessian:
+            _curvature(p, wobs.shape[0], wobs, wtan, robs, dchi, dgam, cpos, cterm)
+            _side_curvature(p, des_pos, pos, cpos)
+            _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h,
+                             buf)
     return (j_pos, terms[1], terms[2], terms[3], terms[4]), terms, total, f_new, written
 
 
@@ -1442,7 +1423,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
-            "_lm_workspace", "_lm_evaluate", "_lm_assemble", "_lm_gradient_hessian",
+            "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel")
 
 COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
