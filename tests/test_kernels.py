@@ -538,7 +538,8 @@ def test_limited_quantities_equal_the_numpy_oracle():
 
 
 def test_flat_derivatives_of_one_state_is_the_batch_row():
-    """The one-state path of flat_derivatives (each replan's) gives the batch's numbers."""
+    """The one-state path of flat_derivatives (each replan's) gives the batch's numbers, and
+    both the compiled scalar kernel's, bit for bit."""
     ac = aerosonde()
     rng = np.random.default_rng(3)
     states = np.column_stack([rng.normal(0, 100, (5, 3)), rng.uniform(-0.2, 0.2, 5),
@@ -547,7 +548,12 @@ def test_flat_derivatives_of_one_state_is_the_batch_row():
                               rng.uniform(0.5, 2.5, 5)])
     wind = np.array([3.0, -2.0, 0.5])
     vel, acc = flat_derivatives(ac, states, inputs, wind)
+    point = kernels.need("_flat_point")  # compiled (flat_derivatives runs its body in Python)
+    c = kernels.cost_params(ac)
     for r in range(5):
         v1, a1 = flat_derivatives(ac, states[r], inputs[r], wind)
         assert v1.shape == a1.shape == (3,)
         assert np.array_equal(v1, vel[r]) and np.array_equal(a1, acc[r])
+        compiled = np.array(point(c.g, c.inv_m, c.hrsc, c.kw, *states[r, 3:], *inputs[r]))
+        assert np.array_equal(np.concatenate(flat_derivatives(ac, states[r], inputs[r])),
+                              compiled)

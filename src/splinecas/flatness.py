@@ -22,7 +22,8 @@ Near vertical flight (``V_h -> 0``) heading and bank are undefined. ``V_h`` is r
 leaks out); the values there are meaningless, which a fixed-wing aircraft never needs.
 
 Every formula here is computed by the planner's compiled kernels (:mod:`splinecas.kernels`:
-``_quantities_kernel``, ``_flat_point``; the rates of :func:`flat_state` are those of eq. (2),
+``_quantities_kernel``, ``_flat_point``, whose body Python runs around the compiled
+``_flat_point_trig``; the rates of :func:`flat_state` are those of eq. (2),
 :func:`splinecas.aircraft.derivative`): this module checks and shapes arrays, the kernels hold
 the one implementation. Importing it compiles nothing.
 """
@@ -257,8 +258,12 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
     """
     state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
     c = kernels._base_cost_params(params, None)  # (g, 1/m and the drag polar: cached)
-    # the planner's one point per replan: the scalar kernel, compiled with the planner's
+    # the planner's one point per replan: the scalar kernel's body run by Python (the same
+    # libm functions and IEEE operations: the same bits), which calls the compiled
+    # _flat_point_trig of the candidates; _flat_point itself never compiles (0.5 s of a
+    # first run)
     point = kernels.need("_flat_point")
+    point = getattr(point, "py_func", point)  # (NUMBA_DISABLE_JIT: the function itself)
     if state.shape == (6,) and inputs.shape == (3,):  # (each replan: no broadcasting)
         out = np.array(point(c.g, c.inv_m, c.hrsc, c.kw, float(state[3]), float(state[4]),
                              float(state[5]), float(inputs[0]), float(inputs[1]),

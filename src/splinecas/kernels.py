@@ -1534,8 +1534,6 @@ def _warm_planner() -> None:
     from .cost import CostConfig
 
     k = _dispatchers()
-    # flatness.flat_derivatives (each replan's initial condition) calls it from Python
-    k["_flat_point"](9.81, 0.07, 0.5, 0.3, 0.0, 0.0, 30.0, 0.0, 13.0, 1.0)
     ac = aerosonde()
     x0 = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
     demands, _ = candidate_demands(ac, np.array([0.0, 13.4, 1.0]))
@@ -1544,6 +1542,9 @@ def _warm_planner() -> None:
     for fit in (np.empty((0, 0)), np.empty((3, 3))):
         k["_simulate_kernel"](x0, demands[:1], 1.0, 1, pp, calm, np.empty((1, 2, 6)),
                               np.empty((1, 1, 3)), fit, 1.0, 1.0)
+    # flatness.flat_derivatives (each replan's initial condition) runs _flat_point in Python,
+    # which calls this (compiled with the candidates above; loaded here from the cache)
+    k["_flat_point_trig"](9.81, 0.07, 0.5, 0.3, 1.0, 0.0, 1.0, 0.0, 30.0, 1.0, 0.0, 13.0, 1.0)
     p = cost_params(ac, CostConfig())
     lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
     e = np.zeros((1, 3))
