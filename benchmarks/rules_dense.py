@@ -12,8 +12,13 @@ Flies the scenario once (no plots) and prints:
 - every pair of aircraft that came within the larger of their two zones (true positions,
   sampled on the output grid), and the smallest separation of all;
 - per aircraft: its largest cross-track distance, the largest over the last ``--tail-s``
-  seconds, the final along-track lag, whether it is back on its route (cross-track at most
-  ``--back-m`` over the whole tail), and its replans by reason and the fallbacks among them.
+  seconds, the final along-track lag (measured locally: the schedule's delay plus the lag
+  behind the delayed reference point along its tangent, never projected onto another lap),
+  the final schedule delay, whether it is back on its route (cross-track at most ``--back-m``
+  over the whole tail), and its replans by reason and the fallbacks among them.
+
+``--slip-m X`` sets every aircraft's ``planner.schedule_slip_m`` (``off``: a timed schedule);
+by default the file's.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from itertools import combinations
 import numpy as np
 
 from splinecas.metrics import is_fallback
+from splinecas.reference import DelayedReference
 from splinecas.scenario import load_scenario
 from splinecas.simulation import simulate
 
@@ -37,8 +43,12 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--back-m", type=float, default=30.0)
     ap.add_argument("--tail-s", type=float, default=60.0)
+    ap.add_argument("--slip-m", default=None)
     args = ap.parse_args()
     sc = load_scenario(args.file)
+    if args.slip_m is not None:
+        slip = False if args.slip_m == "off" else float(args.slip_m)
+        sc = replace(sc, planner=replace(sc.planner, schedule_slip_m=slip))
     if args.duration is not None:
         sc = replace(sc, duration_s=args.duration)
     start = time.perf_counter()
@@ -46,9 +56,10 @@ def main() -> None:
     wall = time.perf_counter() - start
     print(f"{sc.name}: {sc.duration_s:.0f} s flown in {wall:.1f} s wall "
           f"({sc.duration_s / wall:.1f}x real time)")
-    flown = [("ownship", sc.reference, r.position_m, r.replans, r.rules, None)]
+    flown = [("ownship", sc.reference, r.position_m, r.replans, r.rules, None,
+              r.schedule_delay_s)]
     flown += [(tr.id, tr.traffic.reference, tr.position_m, tr.replans, tr.rules,
-               tr.traffic.radius_m) for tr in r.traffic]
+               tr.traffic.radius_m, tr.schedule_delay_s) for tr in r.traffic]
     radius = max(x[5] for x in flown if x[5] is not None)
     t = np.asarray(r.t_s)
     losses, closest = [], (np.inf, "", "")
@@ -64,18 +75,20 @@ def main() -> None:
     tail = t >= t[-1] - args.tail_s
     not_back = 0
     reasons_all: Counter[str] = Counter()
-    print(f"{'id':8s} {'max xt':>7s} {'tail xt':>7s} {'lag':>7s} {'back':>4s} {'replans':>7s} "
-          f"{'fallb':>5s} {'resort':>6s}  reasons")
-    for ident, ref, pos, replans, rules, _ in flown:
+    print(f"{'id':8s} {'max xt':>7s} {'tail xt':>7s} {'lag':>7s} {'late s':>6s} {'back':>4s} "
+          f"{'replans':>7s} {'fallb':>5s} {'resort':>6s}  reasons")
+    for ident, ref, pos, replans, rules, _, delay in flown:
         xt = np.asarray(ref.cross_track_m(pos), dtype=float)
-        lag = float(np.asarray(ref.along_track_lag_m(pos[-1:], t[-1:])).reshape(-1)[0])
+        late = float(delay[-1])
+        lag = ref.speed_mps * late + float(DelayedReference(ref, late).local_lag_m(
+            pos[-1:], t[-1:])[0])
         back = bool(xt[tail].max() <= args.back_m)
         not_back += not back
         reasons = Counter(str(x.reason) for x in replans)
         reasons_all.update(reasons)
         fb = sum(1 for x in replans if is_fallback(x))
         resorts = 0 if rules is None else len(rules.last_resort_s)
-        print(f"{ident:8s} {xt.max():7.1f} {xt[tail].max():7.1f} {lag:7.1f} "
+        print(f"{ident:8s} {xt.max():7.1f} {xt[tail].max():7.1f} {lag:7.1f} {late:6.1f} "
               f"{'yes' if back else 'NO':>4s} {len(replans):7d} {fb:5d} {resorts:6d}  "
               f"{dict(reasons)}")
     n = len(flown)

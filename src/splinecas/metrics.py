@@ -26,8 +26,15 @@ Closest approach (``obstacles[*].min_distance_m``, ``time_of_min_s``)
     ``max_cross_track_m`` and ``final_cross_track_m`` are the distances from the output samples
     to the nearest point of the scenario's reference path; ``final_along_track_lag_m`` is how
     far the last sample is behind the reference's own position at the last time (negative:
-    ahead). Extra: ``extra_distance_m``, the distance flown over the ground (the integral of the
-    ground speed, trapezoid rule) minus the reference's ``speed * (t_end - t_start)``.
+    ahead): the schedule's final delay as a distance, plus the lag behind the delayed
+    reference point measured along that point's tangent (so a route that repeats a circuit is
+    never projected onto another lap; on a straight line this is the arc-length difference).
+    Extra: ``extra_distance_m``, the distance flown over the ground (the integral of the
+    ground speed, trapezoid rule) minus the reference's ``speed * (t_end - t_start)``;
+    ``extra_path_m``, ``extra_distance_m + final_along_track_lag_m``: the distance flown
+    beyond the route's progress actually made (not lowered by falling behind);
+    ``final_schedule_delay_s``, how late the schedule ran at the end (``docs/schedule.md``);
+    ``traffic``, the same entries (with ``id``) for each traffic aircraft.
 ``limits.exceeded``
     One entry per limited quantity (``speed_mps``, ``flight_path_deg``, ``bank_deg``,
     ``load_factor``, ``thrust_n``; file units) whose samples went outside the aircraft's interval
@@ -75,6 +82,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .planner import PlanStatus
+from .reference import DelayedReference, Reference
 
 if TYPE_CHECKING:
     from .simulation import SimulationResult
@@ -326,22 +334,46 @@ def _limits_exceeded(result: SimulationResult) -> list[dict[str, Any]]:
     return exceeded
 
 
-def _path_metrics(result: SimulationResult) -> dict[str, Any]:
-    ref = result.scenario.reference
-    t = np.asarray(result.t_s, dtype=float)
-    p = np.asarray(result.position_m, dtype=float)
+def _final_lag_m(ref: Reference, delay_s: float, point_m: NDArray[np.float64],
+                 t_s: float) -> float:
+    """How far behind the reference's own position at ``t_s`` the point is, m: the schedule's
+    delay as a distance plus the lag behind the delayed reference point, measured along that
+    point's own tangent (never projected onto another lap of a repeating route)."""
+    local = DelayedReference(ref, max(float(delay_s), 0.0)).local_lag_m(point_m[None], t_s)
+    return float(ref.speed_mps) * max(float(delay_s), 0.0) + float(local[0])
+
+
+def _track_path(ref: Reference, t: NDArray[np.float64], p: NDArray[np.float64],
+                velocity_mps: NDArray[np.float64], delay_s: NDArray[np.float64] | None
+                ) -> dict[str, Any]:
     cross = np.asarray(ref.cross_track_m(p), dtype=float)
-    lag = np.asarray(ref.along_track_lag_m(p[-1:], t[-1:]), dtype=float).reshape(-1)
+    delay = 0.0 if delay_s is None or not np.size(delay_s) else float(np.asarray(delay_s)[-1])
+    lag = _final_lag_m(ref, delay, p[-1], float(t[-1]))
     # over the ground, as the reference's distance is: in wind the airspeed is not the speed
     # along the path
-    speed = np.linalg.norm(np.asarray(result.velocity_mps, dtype=float), axis=1)
+    speed = np.linalg.norm(np.asarray(velocity_mps, dtype=float), axis=1)
     flown_m = float(np.sum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t)))    # trapezoid rule
+    extra = flown_m - float(ref.speed_mps) * float(t[-1] - t[0])
     return {
         "max_cross_track_m": float(np.max(cross)),
         "final_cross_track_m": float(cross[-1]),
-        "final_along_track_lag_m": float(lag[-1]),
-        "extra_distance_m": flown_m - float(ref.speed_mps) * float(t[-1] - t[0]),
+        "final_along_track_lag_m": lag,
+        "extra_distance_m": extra,
+        "extra_path_m": extra + lag,
+        "final_schedule_delay_s": delay,
     }
+
+
+def _path_metrics(result: SimulationResult) -> dict[str, Any]:
+    t = np.asarray(result.t_s, dtype=float)
+    out = _track_path(result.scenario.reference, t, np.asarray(result.position_m, dtype=float),
+                      result.velocity_mps, getattr(result, "schedule_delay_s", None))
+    out["traffic"] = [{"id": tr.id, **_track_path(tr.traffic.reference, t,
+                                                  np.asarray(tr.position_m, dtype=float),
+                                                  tr.velocity_mps,
+                                                  getattr(tr, "schedule_delay_s", None))}
+                      for tr in getattr(result, "traffic", ())]
+    return out
 
 
 def _replan_metrics(result: SimulationResult) -> dict[str, Any]:

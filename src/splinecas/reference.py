@@ -44,7 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["MAX_SEGMENT_SLOPE_RAD", "LineReference", "Reference", "WaypointReference"]
+__all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "Reference",
+           "WaypointReference", "slipped_delay_s"]
 
 MAX_SEGMENT_SLOPE_RAD = math.radians(60.0)
 """Steepest climb or descent a waypoint segment (or fillet) may have, rad (60 deg)."""
@@ -173,6 +174,32 @@ class Reference(abc.ABC):
             ``speed_mps * t_s - along_track_m(points_m)``, m: positive when the point is behind.
         """
         return self.speed_mps * np.asarray(t_s, dtype=float) - self.along_track_m(points_m)
+
+    def local_lag_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
+        """How far behind the reference's position at ``t_s`` each point is, along its tangent.
+
+        The distance from each point to the reference's own position at its time, projected
+        on the reference's direction of flight there: ``(p_ref(t) - p) . v_ref(t) / |v_ref|``.
+        Unlike :meth:`along_track_lag_m` it never projects onto a far part of the path (on a
+        route that repeats a circuit, the nearest point can be on another lap): it is measured
+        where the reference is. On a straight line the two are equal.
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3) or (3,)
+            Aircraft positions, m.
+        t_s : array_like, shape (N,) or scalar
+            Time of each position, s.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Lags, m: positive when the point is behind, negative ahead.
+        """
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        t = np.broadcast_to(np.asarray(t_s, dtype=float).reshape(-1), (len(pts),))
+        pos, vel, _ = self.sample(t)
+        return np.einsum("ij,ij->i", pos - pts, vel) / self.speed_mps
 
     def heading_rad(self, t_s: ArrayLike) -> float | NDArray[np.float64]:
         """Heading of the reference velocity, ``atan2(vy, vx)``, rad in (-pi, pi].
@@ -590,3 +617,110 @@ class WaypointReference(Reference):
     def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
         """Arc length of the nearest path point, m (see :meth:`Reference.along_track_m`)."""
         return self._project(points_m)[1]
+
+
+# --------------------------------------------------------------------------------------------
+# a reference flown late
+
+@dataclass(frozen=True, eq=False, repr=False)
+class DelayedReference(Reference):
+    """Another reference's schedule, delayed: the same path, flown ``delay_s`` later.
+
+    Parameters
+    ----------
+    base : Reference
+        The reference delayed (its path and speed).
+    delay_s : float
+        The delay, s, at least 0: the position at time ``t`` is ``base``'s at ``t - delay_s``.
+
+    Notes
+    -----
+    The closed loop hands this to the planner when the aircraft has fallen behind its
+    schedule (``docs/schedule.md``): the path is unchanged (:meth:`cross_track_m` and
+    :meth:`along_track_m` are ``base``'s), only the time at which each point is due moves.
+    A delay of 0 samples exactly as ``base``.
+    """
+
+    base: Reference
+    delay_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base, Reference):
+            raise ValueError(f"base: expected a Reference, got {type(self.base).__name__}")
+        delay = _finite_real("delay_s", self.delay_s)
+        if delay < 0.0:
+            raise ValueError(f"delay_s: expected a delay >= 0 s, got {self.delay_s!r}")
+        object.__setattr__(self, "delay_s", delay)
+        object.__setattr__(self, "speed_mps", self.base.speed_mps)
+
+    def __repr__(self) -> str:
+        return f"DelayedReference(base={self.base!r}, delay_s={self.delay_s!r})"
+
+    @property
+    def length_m(self) -> float:
+        """The base path's length, m."""
+        return self.base.length_m
+
+    @property
+    def delay_m(self) -> float:
+        """The delay as a distance along the path, ``speed_mps * delay_s``, m."""
+        return self.speed_mps * self.delay_s
+
+    def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+        """``base.sample(t_s - delay_s)`` (see :meth:`Reference.sample`)."""
+        t = np.asarray(t_s, dtype=float)
+        return self.base.sample(t if self.delay_s == 0.0 else t - self.delay_s)
+
+    def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """The base path's cross-track distance, m (see :meth:`Reference.cross_track_m`)."""
+        return self.base.cross_track_m(points_m)
+
+    def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """The base path's along-track position, m (see :meth:`Reference.along_track_m`)."""
+        return self.base.along_track_m(points_m)
+
+
+def slipped_delay_s(reference: Reference, delay_s: float, point_m: ArrayLike, t_s: float,
+                    slip_m: float) -> float:
+    """The schedule delay after a slip: at most ``slip_m`` left to make up, never negative.
+
+    The aircraft at ``point_m`` at time ``t_s`` is ``lag`` behind the reference delayed by
+    ``delay_s`` (:meth:`Reference.local_lag_m` of :class:`DelayedReference`). When ``lag``
+    exceeds ``slip_m`` the delay grows until the aircraft is ``slip_m`` behind; when the
+    aircraft is ahead of the delayed reference (``lag < 0``) the delay shrinks by that much,
+    down to 0 (the original schedule); otherwise it is kept. Two passes of the tangent
+    projection (exact on a straight line; on an arc the second pass corrects the first).
+
+    Parameters
+    ----------
+    reference : Reference
+        The original (undelayed) reference.
+    delay_s : float
+        The delay in force, s (>= 0).
+    point_m : array_like, shape (3,)
+        The aircraft's position, m.
+    t_s : float
+        The time, s.
+    slip_m : float
+        The most the aircraft may be left to make up, m (> 0; ``inf``: never slips, but a
+        delay still shrinks when the aircraft is ahead).
+
+    Returns
+    -------
+    float
+        The new delay, s, in ``[0, delay_s + lag / speed]``: never more than the aircraft has
+        lost.
+    """
+    p = np.asarray(point_m, dtype=float).reshape(1, 3)
+    speed = reference.speed_mps
+    delay = float(delay_s)
+    for _ in range(2):
+        lag = float(DelayedReference(reference, delay).local_lag_m(p, t_s)[0])
+        if lag > slip_m:
+            delay += (lag - slip_m) / speed
+        elif lag < 0.0:
+            delay = max(0.0, delay + lag / speed)
+        else:
+            break
+    return delay

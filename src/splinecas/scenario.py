@@ -268,6 +268,12 @@ class PlannerSettings:
         Number of control points per axis, ``>= degree + 1``; exactly ``degree + 1`` for
         ``"bezier"``. None (default): ``max(12, degree + 1)`` for a B-spline, ``degree + 1``
         for a Bezier.
+    schedule_slip_m : float, False or None, optional
+        How far behind its timed reference the aircraft may be left to make up, m (positive):
+        once it is farther behind, the schedule slips (the reference is delayed) so that the
+        planner never asks for more than this (``docs/schedule.md``). False: a timed
+        schedule that never slips. None (default): the closed loop's default
+        (:func:`splinecas.simulation.schedule_slip_m`).
 
     Notes
     -----
@@ -281,8 +287,17 @@ class PlannerSettings:
     basis: str = "bspline"
     degree: int = 5
     control_points: int | None = None
+    schedule_slip_m: float | bool | None = None
 
     def __post_init__(self) -> None:
+        slip = self.schedule_slip_m
+        if slip is True or (slip is not None and slip is not False
+                            and not (isinstance(slip, (int, float)) and math.isfinite(slip)
+                                     and slip > 0)):
+            raise SettingError("schedule_slip_m", f"a distance > 0 in m, or false (a schedule "
+                               f"that never slips), got {slip!r}")
+        if slip is not None and slip is not False:
+            object.__setattr__(self, "schedule_slip_m", float(slip))
         if self.control_points is None:
             degree = _integer("degree", self.degree)
             object.__setattr__(self, "control_points",
@@ -692,6 +707,7 @@ class _PlannerModel(_Model):
     basis: Literal["bezier", "bspline"] | None = None
     degree: _Int | None = None
     control_points: _Int | None = None
+    schedule_slip_m: Any = None     # a distance > 0 or false: checked by PlannerSettings
 
 
 class _ScenarioModel(_Model):
@@ -1558,6 +1574,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
                           strict=True)],
         "planner": {"horizon_s": planner.horizon_s, "step_s": planner.step_s,
                     "replan_s": planner.replan_s, "basis": planner.basis,
-                    "degree": planner.degree, "control_points": planner.control_points},
+                    "degree": planner.degree, "control_points": planner.control_points,
+                    **({} if planner.schedule_slip_m is None
+                       else {"schedule_slip_m": planner.schedule_slip_m})},
         **_world_to_data(scenario),
     }

@@ -47,7 +47,7 @@ from .candidates import EnvelopeProtection
 from .flatness import flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
-from .reference import Reference
+from .reference import DelayedReference, Reference, slipped_delay_s
 from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig, giving_way_side
 from .rules.shaping import plan_time_to_loss_s, seed_sides
 from .world.motion import IntruderMotion, Motion
@@ -60,8 +60,9 @@ from .world.wind import WindField
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["ReplanRecord", "Reported", "RulesLog", "SimulationResult", "TrackingGains",
-           "TrafficResult", "WindEstimate", "fly_segment", "planner_config_for", "simulate"]
+__all__ = ["DEFAULT_SCHEDULE_SLIP_M", "ReplanRecord", "Reported", "RulesLog",
+           "SimulationResult", "TrackingGains", "TrafficResult", "WindEstimate", "fly_segment",
+           "planner_config_for", "schedule_slip_m", "simulate"]
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,8 @@ class TrafficResult(_FlownTrack):
         Its plans (empty unless kept).
     rules : RulesLog or None
         What the rules of the air did (None with ``rules.right_of_way`` off).
+    schedule_delay_s : ndarray, shape (N,), optional
+        How late its schedule ran on each step, s (``docs/schedule.md``); None: never late.
     """
 
     traffic: TrafficAircraft
@@ -233,6 +236,11 @@ class TrafficResult(_FlownTrack):
     reported: Reported = field(default_factory=Reported)
     plans: tuple[Any, ...] = ()
     rules: RulesLog | None = None
+    schedule_delay_s: NDArray[np.float64] | None = None
+
+    def __post_init__(self) -> None:
+        if self.schedule_delay_s is None:
+            object.__setattr__(self, "schedule_delay_s", np.zeros(np.shape(self.t_s)[0]))
 
     @property
     def id(self) -> str:
@@ -278,6 +286,9 @@ class SimulationResult(_FlownTrack):
         The traffic aircraft's runs, in scenario order.
     rules : RulesLog or None, optional
         What the rules of the air did in the ownship's loop (None with them off).
+    schedule_delay_s : ndarray, shape (N,), optional
+        How late the ownship's schedule ran on each step ``[t_k, t_k+1)``, s: the delay of the
+        reference handed to the planner (``docs/schedule.md``); zeros when it never slipped.
     """
 
     scenario: Scenario
@@ -294,9 +305,12 @@ class SimulationResult(_FlownTrack):
     reported: Reported = field(default_factory=Reported)
     traffic: tuple[TrafficResult, ...] = ()
     rules: RulesLog | None = None
+    schedule_delay_s: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t_s, dtype=float).reshape(-1)
+        if self.schedule_delay_s is None:
+            object.__setattr__(self, "schedule_delay_s", np.zeros(t.size))
         obs = tuple(self.scenario.obstacles)
         if self.obstacle_ids is None:
             object.__setattr__(self, "obstacle_ids", tuple(o.id for o in obs))
@@ -400,6 +414,34 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
                               "degree": ps.degree, "control_points": ps.control_points}
     values.update(overrides)
     return PlannerConfig(**values)
+
+
+DEFAULT_SCHEDULE_SLIP_M = 30.0
+"""A schedule slip that works (``docs/schedule.md``), m."""
+
+
+def schedule_slip_m(scenario: Scenario) -> float:
+    """How far behind its schedule an aircraft of ``scenario`` may be left to make up, m.
+
+    The scenario's ``planner.schedule_slip_m`` when given (``inf`` for ``false``: a timed
+    schedule that never slips); by default ``inf`` (``docs/schedule.md``).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    float
+        The slip threshold, m (``inf``: never slips).
+    """
+    given = scenario.planner.schedule_slip_m
+    if given is False:
+        return math.inf
+    if given is not None:
+        return float(given)
+    return math.inf
 
 
 _TINY = 1e-9
@@ -559,7 +601,10 @@ class _Flyer:
                  wind: WindField) -> None:
         self.index = index
         self.aircraft = aircraft
-        self.reference = reference
+        self.route = reference         # the timed reference, as the scenario gives it
+        self.reference = reference     # what the planner is told: the route, maybe delayed
+        self.delay_s = 0.0             # how late the schedule runs, s (docs/schedule.md)
+        self.delays = np.zeros(n_out + 1)
         self.planner = planner
         self.radius_m = radius_m
         self.x = np.array(x0, dtype=float)
@@ -582,6 +627,14 @@ class _Flyer:
         self.last_check = 0
         self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
         self.rules: _RulesState | None = None  # with rules.right_of_way
+
+    def slip(self, t: float, slip_m: float) -> None:
+        """Delay the schedule so that at most ``slip_m`` is left to make up at ``t``."""
+        delay = slipped_delay_s(self.route, self.delay_s, self.x[:3], t, slip_m)
+        if delay != self.delay_s:
+            self.delay_s = delay
+            self.reference = (self.route if delay == 0.0
+                              else DelayedReference(self.route, delay))
 
     def own_error_m(self, k: int, window_steps: int) -> float:
         """RMS distance from the plan flown over the last ``window_steps`` steps before k, m."""
@@ -702,6 +755,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     known_wind = steady if np.any(steady) else None
     windy = wind_settings is not None and (np.any(steady) or wind_settings.turbulence != "none")
     turbulent = wind_settings is not None and wind_settings.turbulence != "none"
+    slip_m = schedule_slip_m(scenario)
 
     # --- the aircraft
     def wind_for(i: int, x0: NDArray[np.float64]) -> WindField:
@@ -856,6 +910,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 continue
             if told is None:
                 told = told_field(f, t, k)
+            if math.isfinite(slip_m):
+                f.slip(t, slip_m)
             x_start, u_start, wind_told = f.x, f.u, known_wind
             if windy:
                 wind_told = f.wind_estimate.mps.copy()
@@ -892,6 +948,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                                          k_end <= n_out, gains, step)
             f.states[k:k_end] = seg_states
             f.inputs[k:k_end] = seg_inputs
+            f.delays[k:k_end] = f.delay_s
             rows = np.minimum(np.arange(i0, i0 + n), plan.grid.n_steps)
             f.plan_errors[k:k_end] = np.linalg.norm(seg_states[:, :3]
                                                     - plan.samples.position_m[rows], axis=1)
@@ -906,7 +963,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
     traffic = tuple(TrafficResult(tr, t_out, f.states, f.inputs, f.winds, tuple(f.records),
                                   reported(f), tuple(f.plans),
-                                  rules=None if f.rules is None else f.rules.log())
+                                  rules=None if f.rules is None else f.rules.log(),
+                                  schedule_delay_s=f.delays)
                     for tr, f in zip(scenario.traffic, flyers[1:], strict=True))
     truth = [motion.position_at(t_out) for motion in motions]
     truth += [f.states[:, :3].copy() for f in flyers[1:]]
@@ -920,7 +978,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     return SimulationResult(scenario, t_out, own.states, own.inputs, tuple(own.records),
                             tuple(own.plans), ids, radii, appears, positions, own.winds,
                             reported(own), traffic,
-                            rules=None if own.rules is None else own.rules.log())
+                            rules=None if own.rules is None else own.rules.log(),
+                            schedule_delay_s=own.delays)
 
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
