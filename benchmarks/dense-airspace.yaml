@@ -48,6 +48,7 @@ reference:
   - [4398.4, 3744.3, 1000.0]
   - [2630.7, 3794.3, 1000.0]
   speed_mps: 30.0
+planner: {schedule_slip_m: 30.0}
 rules: {right_of_way: true}
 traffic:
 - id: uav2

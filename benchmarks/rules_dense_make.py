@@ -6,7 +6,8 @@ Usage::
         [--out benchmarks/dense-airspace.yaml]
 
 ``--n`` equipped Aerosondes (the ownship and ``n - 1`` traffic aircraft) at 1000 m and
-30 m/s, 150 m zones, the rules of the air on, exact knowledge, 20 minutes. Each flies its own
+30 m/s, 150 m zones, the rules of the air on, exact knowledge, schedules that slip
+(``planner.schedule_slip_m: 30``, docs/schedule.md), 20 minutes. Each flies its own
 square circuit (side 1.5-3 km, random orientation and direction, its centre anywhere that
 keeps the square inside the 6 km x 6 km box), starting mid-leg, and the circuits cross each
 other at every angle.
@@ -133,6 +134,10 @@ def make(seed: int, n: int) -> dict:
         "duration_s": DURATION_S, "aircraft": "aerosonde",
         "ownship": {"position_m": pos, "speed_mps": SPEED_MPS, "heading_deg": heading},
         "reference": ref,
+        # every aircraft's schedule slips once it is 30 m behind (docs/schedule.md): on a
+        # circuit a timed reference that runs ahead after a few conflicts is chased across
+        # the corners, into the other circuits
+        "planner": {"schedule_slip_m": 30.0},
         "rules": {"right_of_way": True},
         "traffic": [],
     }

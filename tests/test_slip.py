@@ -78,17 +78,19 @@ def test_local_lag_on_a_repeated_circuit_stays_on_its_lap():
 
 # --- the slip rule, closed form on a straight line
 
-@pytest.mark.parametrize("lost", [0.0, 12.0, 30.0, 31.0, 250.0, 3000.0])
-def test_slip_leaves_at_most_the_threshold_to_make_up(lost):
+@pytest.mark.parametrize("lost", [0.0, 12.0, 29.9, 30.1, 250.0, 3000.0])
+def test_slip_never_leaves_more_than_the_threshold_to_make_up(lost):
     ref = line()
     t = 200.0
     p = ref.sample([t - lost / V])[0][0] + [0.0, 0.0, 20.0]   # lost m behind, 20 m above
     slip = 30.0
     delay = slipped_delay_s(ref, 0.0, p, t, slip)
-    assert delay == pytest.approx(max(0.0, lost - slip) / V, abs=1e-12)
+    # within the threshold the schedule holds; beyond it, it slips to where the aircraft is
+    assert delay == pytest.approx(lost / V if lost > slip else 0.0, abs=1e-12)
     assert 0.0 <= V * delay <= lost + 1e-9                       # never more than was lost
     left = DelayedReference(ref, delay).local_lag_m(p, t)[0]
-    assert left == pytest.approx(min(lost, slip), abs=1e-9)
+    assert left == pytest.approx(lost if lost <= slip else 0.0, abs=1e-9)
+    assert left <= slip
 
 
 def test_slip_gives_back_delay_when_ahead_and_never_goes_negative():
@@ -113,8 +115,8 @@ def test_slip_on_a_corner_converges_to_the_threshold():
     p = ref.sample([t - 300.0 / V])[0][0]        # 300 m behind along the path, on the path
     delay = slipped_delay_s(ref, 0.0, p, t, 30.0)
     left = DelayedReference(ref, delay).local_lag_m(p, t)[0]
-    assert left == pytest.approx(30.0, abs=2.0)
-    assert 0.0 < V * delay < 300.0
+    assert 0.0 <= left < 5.0
+    assert 0.0 < V * delay <= 300.0 + 1e-9
 
 
 # --- the closed loop
@@ -143,16 +145,19 @@ def test_closed_loop_delay_never_negative_nor_more_than_lost():
     m = compute_metrics(r)["path"]
     assert m["final_schedule_delay_s"] == pytest.approx(d[-1], abs=1e-3)
     assert m["final_along_track_lag_m"] == pytest.approx(lost[-1], abs=1e-3)
-    # what it was left to make up (at most 30 m) it made up: it ends on the delayed schedule
+    # it ends on its delayed schedule (at most 30 m to make up after each slip)
     assert abs(lost[-1] - V * d[-1]) < 5.0
     assert sc.reference.cross_track_m(r.position_m).max() < 1.0
 
 
-def test_timed_schedule_unchanged_when_the_slip_is_off():
+def test_a_slip_that_never_triggers_flies_the_timed_schedule_exactly():
     off = simulate(late_start(slip=False, duration=60.0), keep_plans=False)
-    default = simulate(late_start(duration=60.0), keep_plans=False)   # calm, no traffic
-    np.testing.assert_array_equal(off.state, default.state)
-    assert not np.any(off.schedule_delay_s)
+    never = simulate(late_start(slip=1e6, duration=60.0), keep_plans=False)
+    np.testing.assert_array_equal(off.state, never.state)
+    assert not np.any(off.schedule_delay_s) and not np.any(never.schedule_delay_s)
+    slipped = simulate(late_start(slip=DEFAULT_SCHEDULE_SLIP_M, duration=60.0),
+                       keep_plans=False)
+    assert slipped.schedule_delay_s[-1] == pytest.approx(400.0 / V, abs=0.5)
 
 
 def test_back_on_a_repeated_circuit_with_the_slip():

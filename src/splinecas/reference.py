@@ -683,14 +683,16 @@ class DelayedReference(Reference):
 
 def slipped_delay_s(reference: Reference, delay_s: float, point_m: ArrayLike, t_s: float,
                     slip_m: float) -> float:
-    """The schedule delay after a slip: at most ``slip_m`` left to make up, never negative.
+    """The schedule delay after a slip: never more than ``slip_m`` to make up, never negative.
 
     The aircraft at ``point_m`` at time ``t_s`` is ``lag`` behind the reference delayed by
     ``delay_s`` (:meth:`Reference.local_lag_m` of :class:`DelayedReference`). When ``lag``
-    exceeds ``slip_m`` the delay grows until the aircraft is ``slip_m`` behind; when the
-    aircraft is ahead of the delayed reference (``lag < 0``) the delay shrinks by that much,
-    down to 0 (the original schedule); otherwise it is kept. Two passes of the tangent
-    projection (exact on a straight line; on an arc the second pass corrects the first).
+    exceeds ``slip_m`` the schedule slips to where the aircraft is (the delay grows by
+    ``lag / speed``: nothing is left to make up); when the aircraft is ahead of the delayed
+    reference (``lag < 0``) the delay shrinks by that much, down to 0 (the original
+    schedule); otherwise it is kept, and the planner makes up the lag, at most ``slip_m``.
+    Two passes of the tangent projection: exact on a straight line; on an arc the second pass
+    takes back an overshoot, and what a first pass leaves (under ``slip_m``) is made up.
 
     Parameters
     ----------
@@ -718,7 +720,7 @@ def slipped_delay_s(reference: Reference, delay_s: float, point_m: ArrayLike, t_
     for _ in range(2):
         lag = float(DelayedReference(reference, delay).local_lag_m(p, t_s)[0])
         if lag > slip_m:
-            delay += (lag - slip_m) / speed
+            delay += lag / speed
         elif lag < 0.0:
             delay = max(0.0, delay + lag / speed)
         else:

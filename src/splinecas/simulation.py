@@ -417,14 +417,15 @@ def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
 
 
 DEFAULT_SCHEDULE_SLIP_M = 30.0
-"""A schedule slip that works (``docs/schedule.md``), m."""
+"""The schedule slip measured and recommended where one is wanted (``docs/schedule.md``), m."""
 
 
 def schedule_slip_m(scenario: Scenario) -> float:
     """How far behind its schedule an aircraft of ``scenario`` may be left to make up, m.
 
     The scenario's ``planner.schedule_slip_m`` when given (``inf`` for ``false``: a timed
-    schedule that never slips); by default ``inf`` (``docs/schedule.md``).
+    schedule that never slips); by default ``inf``, the timed schedule (``docs/schedule.md``
+    gives the measurements behind that choice).
 
     Parameters
     ----------
