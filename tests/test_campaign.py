@@ -272,6 +272,11 @@ def test_evaluate_row_unequipped_is_the_reference_and_errors_are_rows():
     assert row["unequipped_min_distance_m"] == pytest.approx(expect["min_distance_m"], abs=1e-4)
     assert row["unequipped_los"] == expect["los"] and row["error"] == ""
     assert row["index"] == 0 and row["id"] == "enc-000000" and row["seed"] == 11
+    # the path columns: the extra path is the extra distance plus the final lag (flown along a
+    # line reference here), and the schedule never slipped (no schedule_slip_m)
+    assert row["extra_path_m"] == pytest.approx(
+        row["extra_distance_m"] + row["final_along_track_lag_m"], abs=1e-3)
+    assert row["final_schedule_delay_s"] == 0.0
     bad = evaluate_index(11, 1, FAST, (("max_iterations", -1),))
     assert bad["error"].startswith("ValueError: max_iterations")
     assert bad["index"] == 1 and bad["family"] == campaign_encounter(11, 1, FAST).family

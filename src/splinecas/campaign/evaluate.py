@@ -29,7 +29,9 @@ for straight-line motion):
     intersected. (A static pop-up obstacle's centre stands in for an aircraft there too.)
 
 Path and planner columns come from the equipped run: ``max_cross_track_m``,
-``final_cross_track_m`` and ``extra_distance_m`` as in ``metrics.json``; ``replans``;
+``final_cross_track_m``, ``extra_distance_m``, ``final_along_track_lag_m``, ``extra_path_m``
+(the extra distance plus the final lag: falling behind does not lower it, so in wind it is the
+honest cost of the detour) and ``final_schedule_delay_s`` as in ``metrics.json``; ``replans``;
 ``solve_ms_p50`` and ``solve_ms_max`` (timing); ``fallbacks``, the replans in which the
 solver's result was not flown (:func:`splinecas.metrics.is_fallback`: ``"seed"``, ``"unsafe"``
 or an error); ``unsafe_replans``; ``limits_exceeded`` (comma-separated names).
@@ -111,7 +113,9 @@ ROW_COLUMNS: tuple[tuple[str, str], ...] = (
     ("unequipped_time_of_min_s", "float"), ("unequipped_los", "bool"),
     ("unequipped_nmac", "bool"),
     ("max_cross_track_m", "float"), ("final_cross_track_m", "float"),
-    ("extra_distance_m", "float"), ("replans", "int"), ("solve_ms_p50", "float"),
+    ("extra_distance_m", "float"), ("final_along_track_lag_m", "float"),
+    ("extra_path_m", "float"), ("final_schedule_delay_s", "float"), ("replans", "int"),
+    ("solve_ms_p50", "float"),
     ("solve_ms_max", "float"), ("fallbacks", "int"), ("unsafe_replans", "int"),
     ("limits_exceeded", "str"), ("error", "str"), ("wall_s", "float"),
 )
@@ -527,6 +531,9 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
         "max_cross_track_m": path["max_cross_track_m"],
         "final_cross_track_m": path["final_cross_track_m"],
         "extra_distance_m": path.get("extra_distance_m"),
+        "final_along_track_lag_m": path.get("final_along_track_lag_m"),
+        "extra_path_m": path.get("extra_path_m"),
+        "final_schedule_delay_s": path.get("final_schedule_delay_s"),
         "replans": len(result.replans),
         "solve_ms_p50": replans["solve_ms_p50"],
         "solve_ms_max": replans["solve_ms_max"],

@@ -365,6 +365,8 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
             "max_cross_track_m": quantiles(r["max_cross_track_m"] for r in ok),
             "final_cross_track_m": quantiles(r["final_cross_track_m"] for r in ok),
             "extra_distance_m": quantiles(r["extra_distance_m"] for r in ok),
+            "extra_path_m": quantiles(r.get("extra_path_m") for r in ok),
+            "final_schedule_delay_s": quantiles(r.get("final_schedule_delay_s") for r in ok),
         },
         "replans": {
             "total": int(sum(r["replans"] or 0 for r in ok)),
