@@ -1141,6 +1141,17 @@ class Planner:
         pos = s.position_m[1:]
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
+        if required is None or not np.any(required):
+            # no required side: only the jog fix's own sides, for moving obstacles that the
+            # best seed passes within reach; none such, nothing to hold (the common case)
+            moving = np.flatnonzero(~field_.is_static)
+            if not moving.size:
+                return problem, coarse, {}
+            rel = pos[None] - centers[moving]
+            d_min = np.sqrt(np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
+            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[moving, 0]
+            if not np.any(d_min <= radii + cfg.cost.obstacle_buffer_m + reach):
+                return problem, coarse, {}
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
         got, t_cpa, dist = got[0], t_cpa[0], dist[0]
         n = t.size

@@ -158,17 +158,46 @@ def pass_sides(t_s: NDArray[np.float64], relative_m: NDArray[np.float64],
         ``cross_z(u, r) / |u_h|`` there (0 where ``u`` has no horizontal part), m: its sign is
         the side passed (+ left).
     """
-    dist = np.sqrt(np.einsum("...j,...j->...", relative_m, relative_m))
-    k = np.argmin(dist, axis=-1)
-    take = k[..., None, None]
-    r = np.take_along_axis(relative_m, take, axis=-2)[..., 0, :]
+    shape = relative_m.shape[:-2]
+    n = relative_m.shape[-2]
+    rel = relative_m.reshape(-1, n, 3)
+    d2 = np.einsum("mnj,mnj->mn", rel, rel)
+    k = np.argmin(d2, axis=1)
+    rows = np.arange(rel.shape[0])
+    r = rel[rows, k]
     if direction is None:
-        u = np.take_along_axis(np.gradient(relative_m, t_s, axis=-2), take, axis=-2)[..., 0, :]
+        u = _derivative_at(t_s, rel, rows, k)
     else:
         u = np.broadcast_to(direction, r.shape)
-    h = np.hypot(u[..., 0], u[..., 1])
+    h = np.hypot(u[:, 0], u[:, 1])
     lateral = np.where(h > 1e-12, cross_z(u, r) / np.where(h > 1e-12, h, 1.0), 0.0)
-    return k, np.take_along_axis(dist, k[..., None], axis=-1)[..., 0], lateral
+    return k.reshape(shape), np.sqrt(d2[rows, k]).reshape(shape), lateral.reshape(shape)
+
+
+def _derivative_at(t_s: NDArray[np.float64], f: NDArray[np.float64], rows: NDArray[np.int64],
+                   k: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``np.gradient(f, t_s, axis=1)[rows, k]``: the derivative of each trajectory ``f``
+    (M, N, 3) at its sample ``k`` only, (M, 3).
+
+    NumPy's formulas (second order inside, first order at the ends), at one sample per
+    trajectory instead of all N of them.
+    """
+    t = np.asarray(t_s, dtype=float)
+    n = t.size
+    km = np.maximum(k - 1, 0)
+    kp = np.minimum(k + 1, n - 1)
+    f0, fm, fp = f[rows, k], f[rows, km], f[rows, kp]
+    hs = (t[k] - t[km])[:, None]  # the step back (0 at the first sample)
+    hd = (t[kp] - t[k])[:, None]  # the step forward (0 at the last)
+    out = np.empty_like(f0)
+    inner = (k > 0) & (k < n - 1)
+    a, b = hs[inner], hd[inner]
+    out[inner] = (a * a * fp[inner] + (b * b - a * a) * f0[inner] - b * b * fm[inner]) / (
+        a * b * (a + b))
+    first, last = k == 0, (k == n - 1) & (k > 0)
+    out[first] = (fp[first] - f0[first]) / hd[first]
+    out[last] = (f0[last] - fm[last]) / hs[last]
+    return out
 
 
 def lateral_reach_m(time_s: float, speed_mps: float, turn_rate_rps: float) -> float:
