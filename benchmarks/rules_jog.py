@@ -46,7 +46,7 @@ def campaign(args) -> None:
 
     cfg = condition_config(args.campaign)
     if args.family:
-        cfg = replace(cfg, family_weights={args.family: 1.0})
+        cfg = replace(cfg, family_weights={args.family.replace("-", "_"): 1.0})
     jogs = []
     for i in range(args.n):
         sc = generate_encounter(encounter_rng(args.seed, i), i, cfg).scenario

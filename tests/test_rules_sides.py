@@ -8,7 +8,7 @@ import pytest
 
 from splinecas.aircraft import aerosonde
 from splinecas.obstacles import SphereObstacle
-from splinecas.planner import Planner
+from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
 from splinecas.rules.compliance import pass_sides
 
@@ -83,3 +83,60 @@ def test_hold_sides_returns_early_and_unchanged_without_a_moving_obstacle_in_rea
     near = SphereObstacle((2500.0, 1.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="near")
     plan = planner.plan(x, 0.0, ref, [near])
     assert calls and plan.sides.get("near") in (-1, 1)  # on the path: its side is held
+
+
+@pytest.mark.parametrize("ahead_m, left_m", [(1200.0, 0.0), (1200.0, 20.0), (1500.0, 0.0)])
+def test_a_static_pop_up_is_passed_without_a_move_the_other_way_first(ahead_m, left_m):
+    # the reference is the x axis: the lateral offset is y (+ left); a static 150 m sphere
+    # pops up ahead; the plan's wrong-way lobe is the largest move opposite to its pass
+    # before the pass. Without the hold the 12-point basis's optimum has one (8-31 m).
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    popup = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, id="popup")
+    lobes = {}
+    for reach in (150.0, None):
+        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
+            [0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
+        y = plan.samples.position_m[:, 1]
+        k = int(np.argmax(np.abs(y)))
+        side = np.sign(y[k])
+        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
+        assert plan.min_margin_m >= 0.0
+        lobes[reach] = float(np.max(-side * y[:k + 1]))
+        if reach is not None:
+            assert plan.sides == {"popup": int(side)}
+    assert lobes[150.0] < 1.0
+    assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
+
+
+def test_no_side_is_held_for_a_pass_beyond_the_horizon():
+    # a static sphere 3250 m ahead, 30 m left of the reference: at 30 m/s the 100 s horizon
+    # ends 250 m short of its centre, still closing (the distance falls to the last point),
+    # so the plan has no pass of it yet and no side to hold; 1000 m nearer it has one
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    planner = Planner(aerosonde())
+    x = [0, 0, 1000, 0, 0, 30]
+    far = SphereObstacle((3250.0, 30.0, 1000.0), 150.0, id="far")
+    plan = planner.plan(x, 0.0, ref, [far])
+    d = np.linalg.norm(plan.samples.position_m - np.array(far.center_m), axis=1)
+    assert np.all(np.diff(d) < 0) and d[-1] < 150.0 + 20.0 + 150.0  # in reach, still closing
+    assert plan.sides == {}
+    near = SphereObstacle((2250.0, 30.0, 1000.0), 150.0, id="near")
+    plan = planner.plan(x, 0.0, ref, [near])
+    assert plan.sides == {"near": -1}  # passed on its right, away from its centre
+
+
+@pytest.mark.parametrize("name", ["paper-a", "equipped-head-on"])
+def test_built_ins_fly_their_avoidance_without_a_move_the_other_way(name):
+    """paper-a (a static pop-up dead ahead: the basis's lobe, 30.4 m before) and
+    equipped-head-on (noisy ADS-B, 1 s conflict replans: 8.1 m, seeds passing out of reach)."""
+    from splinecas.metrics import is_fallback
+    from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+    from splinecas.scenario import load_scenario
+    from splinecas.simulation import simulate
+
+    sc = load_scenario(name)
+    r = simulate(sc, keep_plans=False)
+    y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
+    assert np.abs(y).max() > 50.0  # it did avoid
+    assert wrong_way_excursion_m(y) < 3.0
+    assert not any(is_fallback(x) for x in r.replans)

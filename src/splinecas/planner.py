@@ -232,10 +232,11 @@ class PlannerConfig:
         grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
     seed_side_reach_m : float or None
-        The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
-        side that the best seed passes within its zone and buffer plus this distance, m, the
-        plan is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
-        passes on, up to its closest approach. Default 150 m; None disables it.
+        The wrong-way jog fix (``docs/rules.md``): for an obstacle (static or moving) without
+        a required side that the best seed passes within its zone and buffer plus this
+        distance, m, the plan is held by the cost's side term (``CostConfig.side_weight``) to
+        the side the seed passes on, up to its closest approach. Default 150 m; None disables
+        it.
     seed_side_hysteresis : float or None
         Once a plan held a side for the jog fix, the next replan keeps it: its best seed is
         the best one passing on that side when that costs at most this much more (relative,
@@ -1141,17 +1142,18 @@ class Planner:
         pos = s.position_m[1:]
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
-        if required is None or not np.any(required):
-            # no required side: only the jog fix's own sides, for moving obstacles that the
-            # best seed passes within reach; none such, nothing to hold (the common case)
-            moving = np.flatnonzero(~field_.is_static)
-            if not moving.size:
-                return problem, coarse, {}
-            rel = pos[None] - centers[moving]
-            d_min = np.sqrt(np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
-            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[moving, 0]
-            if not np.any(d_min <= radii + cfg.cost.obstacle_buffer_m + reach):
-                return problem, coarse, {}
+        if reach is not None:
+            # the jog fix's obstacles: those the best seed or the reference passes within
+            # reach (the seed alone misses most: a seed at a quarter of a full-bank turn
+            # passes a head-on intruder 300-400 m off, the solved plan 150-200 m)
+            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+            rel = pos[None] - centers
+            d_seed = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+            rel = ref_pos[None, 1:] - centers
+            d_ref = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+            close = np.sqrt(np.minimum(d_seed, d_ref)) <= radii + cfg.cost.obstacle_buffer_m + reach
+            if not close.any() and (required is None or not np.any(required)):
+                return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
         got, t_cpa, dist = got[0], t_cpa[0], dist[0]
         n = t.size
@@ -1164,11 +1166,12 @@ class Planner:
             want = required[np.arange(len(field_)), k_cpa].astype(np.int64)
             window = (required != 0) & before
         if reach is not None:
-            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            # moving obstacles only: held next to a static one (windy-waypoints' tower) the
-            # term sent the aircraft 431 m off its route, not back on it by the end
-            near = dist <= radii + cfg.cost.obstacle_buffer_m + reach
-            own = (want == 0) & near & (got != 0) & ~field_.is_static
+            # static and moving obstacles alike: the lobe before a pass is the 12-point
+            # basis's least-squares optimum whatever moves (docs/rules.md);
+            # a closest approach at the horizon's end is no pass yet: the seed is still
+            # closing there and its side says nothing (waypoint-turn: straight on past the
+            # corner "passed" the obstacle on the right; the plan then turned inside it)
+            own = (want == 0) & close & (k_cpa < n - 1) & (got != 0)
             want = np.where(own, got, want)
             window[own] = before[own]
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
