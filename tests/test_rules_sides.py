@@ -85,17 +85,21 @@ def test_hold_sides_returns_early_and_unchanged_without_a_moving_obstacle_in_rea
     assert calls and plan.sides.get("near") in (-1, 1)  # on the path: its side is held
 
 
-@pytest.mark.parametrize("ahead_m, left_m", [(1200.0, 0.0), (1200.0, 20.0), (1500.0, 0.0)])
-def test_a_static_pop_up_is_passed_without_a_move_the_other_way_first(ahead_m, left_m):
-    # the reference is the x axis: the lateral offset is y (+ left); a static 150 m sphere
-    # pops up ahead; the plan's wrong-way lobe is the largest move opposite to its pass
-    # before the pass. Without the hold the 12-point basis's optimum has one (8-31 m).
+@pytest.mark.parametrize("ahead_m, left_m, speed_mps", [(2500.0, 0.0, -20.0),
+                                                        (2500.0, 20.0, -20.0),
+                                                        (1300.0, 30.0, 10.0)])
+def test_an_intruder_is_passed_without_a_move_the_other_way_first(ahead_m, left_m, speed_mps):
+    # the reference is the x axis: the lateral offset is y (+ left); an intruder (150 m zone)
+    # head-on or being overtaken on the path; the plan's wrong-way lobe is the largest move
+    # opposite to its pass before the pass. Without the hold the 12-point basis's optimum has
+    # one (8-16 m here); the seeds that start the solve (a quarter of a full-bank turn) pass
+    # these intruders out of reach, so the hold must see that the reference runs into them.
     ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
-    popup = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, id="popup")
+    intruder = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, (speed_mps, 0.0, 0.0), id="i")
     lobes = {}
     for reach in (150.0, None):
         plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
-            [0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
+            [0, 0, 1000, 0, 0, 30], 0.0, ref, [intruder])
         y = plan.samples.position_m[:, 1]
         k = int(np.argmax(np.abs(y)))
         side = np.sign(y[k])
@@ -103,32 +107,23 @@ def test_a_static_pop_up_is_passed_without_a_move_the_other_way_first(ahead_m, l
         assert plan.min_margin_m >= 0.0
         lobes[reach] = float(np.max(-side * y[:k + 1]))
         if reach is not None:
-            assert plan.sides == {"popup": int(side)}
+            assert plan.sides == {"i": int(side)}
     assert lobes[150.0] < 1.0
     assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
 
 
-def test_no_side_is_held_for_a_pass_beyond_the_horizon():
-    # a static sphere 3250 m ahead, 30 m left of the reference: at 30 m/s the 100 s horizon
-    # ends 250 m short of its centre, still closing (the distance falls to the last point),
-    # so the plan has no pass of it yet and no side to hold; 1000 m nearer it has one
+def test_static_obstacles_hold_no_side():
+    # left out on purpose (docs/rules.md): a static pop-up dead ahead keeps the basis's lobe
     ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
-    planner = Planner(aerosonde())
-    x = [0, 0, 1000, 0, 0, 30]
-    far = SphereObstacle((3250.0, 30.0, 1000.0), 150.0, id="far")
-    plan = planner.plan(x, 0.0, ref, [far])
-    d = np.linalg.norm(plan.samples.position_m - np.array(far.center_m), axis=1)
-    assert np.all(np.diff(d) < 0) and d[-1] < 150.0 + 20.0 + 150.0  # in reach, still closing
+    popup = SphereObstacle((1200.0, 0.0, 1000.0), 150.0, id="popup")
+    plan = Planner(aerosonde()).plan([0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
     assert plan.sides == {}
-    near = SphereObstacle((2250.0, 30.0, 1000.0), 150.0, id="near")
-    plan = planner.plan(x, 0.0, ref, [near])
-    assert plan.sides == {"near": -1}  # passed on its right, away from its centre
 
 
-@pytest.mark.parametrize("name", ["paper-a", "equipped-head-on"])
+@pytest.mark.parametrize("name", ["equipped-head-on", "noisy-head-on"])
 def test_built_ins_fly_their_avoidance_without_a_move_the_other_way(name):
-    """paper-a (a static pop-up dead ahead: the basis's lobe, 30.4 m before) and
-    equipped-head-on (noisy ADS-B, 1 s conflict replans: 8.1 m, seeds passing out of reach)."""
+    """ADS-B tracks and 1 s conflict replans: 8.1 and 2.9 m before the hold saw that the
+    reference runs into the intruder."""
     from splinecas.metrics import is_fallback
     from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
     from splinecas.scenario import load_scenario

@@ -232,8 +232,8 @@ class PlannerConfig:
         grid for a last 0.4 % of cost; with 10 the slowest replans of the benchmark stay under
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
     seed_side_reach_m : float or None
-        The wrong-way jog fix (``docs/rules.md``): for an obstacle (static or moving) without
-        a required side that the best seed passes within its zone and buffer plus this
+        The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
+        side that the best seed or the reference passes within its zone and buffer plus this
         distance, m, the plan is held by the cost's side term (``CostConfig.side_weight``) to
         the side the seed passes on, up to its closest approach. Default 150 m; None disables
         it.
@@ -1143,15 +1143,22 @@ class Planner:
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
         if reach is not None:
-            # the jog fix's obstacles: those the best seed or the reference passes within
-            # reach (the seed alone misses most: a seed at a quarter of a full-bank turn
-            # passes a head-on intruder 300-400 m off, the solved plan 150-200 m)
-            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            rel = pos[None] - centers
-            d_seed = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
-            rel = ref_pos[None, 1:] - centers
-            d_ref = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
-            close = np.sqrt(np.minimum(d_seed, d_ref)) <= radii + cfg.cost.obstacle_buffer_m + reach
+            # the jog fix's obstacles: moving ones that the best seed or the reference passes
+            # within reach (the seed alone misses most: a seed at a quarter of a full-bank
+            # turn passes a head-on intruder 300-400 m off, the solved plan 150-200 m).
+            # Static ones are left out (docs/rules.md: the hold removes their lobe too, but
+            # windy-waypoints then flies a seed fallback, and the culled replan of a city
+            # block would hold other buildings' sides than the replan on all of them)
+            close = np.zeros(len(field_), dtype=bool)
+            moving = np.flatnonzero(~field_.is_static)
+            if moving.size:
+                radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+                rel = pos[None] - centers[moving]
+                d_seed = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+                rel = ref_pos[None, 1:] - centers[moving]
+                d_ref = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+                close[moving] = (np.sqrt(np.minimum(d_seed, d_ref))
+                                 <= radii[moving] + cfg.cost.obstacle_buffer_m + reach)
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
@@ -1166,8 +1173,6 @@ class Planner:
             want = required[np.arange(len(field_)), k_cpa].astype(np.int64)
             window = (required != 0) & before
         if reach is not None:
-            # static and moving obstacles alike: the lobe before a pass is the 12-point
-            # basis's least-squares optimum whatever moves (docs/rules.md);
             # a closest approach at the horizon's end is no pass yet: the seed is still
             # closing there and its side says nothing (waypoint-turn: straight on past the
             # corner "passed" the obstacle on the right; the plan then turned inside it)
