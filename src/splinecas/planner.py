@@ -1128,10 +1128,11 @@ class Planner:
         the side held per obstacle id.
 
         Per obstacle: the required side where one holds at the best seed's closest approach;
-        else, with ``seed_side_reach_m``, the best seed's own side when it passes within the
-        zone, the buffer and that distance (the jog fix). The term holds it on the grid times
-        before the seed's closest approach (and within the request's window), across the
-        reference's course.
+        else, with ``seed_side_reach_m``, for a moving obstacle that the best seed or the
+        reference passes within the zone, the buffer and that distance, the best seed's own
+        side, when its closest approach lies inside the horizon (the jog fix). The term holds
+        it on the grid times before the seed's closest approach (and within the request's
+        window), across the reference's course.
         """
         cfg = self.config
         reach = cfg.seed_side_reach_m
