@@ -1,0 +1,137 @@
+"""The side-of-passing estimate (``rules.compliance.pass_sides``) against independent oracles,
+and the planner's early return when nothing needs a held side."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from splinecas.aircraft import aerosonde
+from splinecas.obstacles import SphereObstacle
+from splinecas.planner import Planner, PlannerConfig
+from splinecas.reference import LineReference
+from splinecas.rules.compliance import pass_sides
+
+
+def _naive(t, rel):
+    """The definition, one trajectory at a time: argmin of the distance, np.gradient over the
+    whole trajectory, the cross product there."""
+    flat = rel.reshape(-1, t.size, 3)
+    k, dist, lat = [], [], []
+    for r in flat:
+        d = np.linalg.norm(r, axis=1)
+        i = int(np.argmin(d))
+        u = np.gradient(r, t, axis=0)[i]
+        k.append(i)
+        dist.append(d[i])
+        lat.append((u[0] * r[i, 1] - u[1] * r[i, 0]) / np.hypot(u[0], u[1]))
+    shape = rel.shape[:-2]
+    return (np.array(k).reshape(shape), np.array(dist).reshape(shape),
+            np.array(lat).reshape(shape))
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_pass_sides_matches_the_gradient_of_the_whole_trajectory(uniform):
+    rng = np.random.default_rng(3)
+    n = 60
+    t = np.linspace(0.0, 30.0, n) if uniform else np.sort(rng.uniform(0.0, 30.0, n))
+    b, k = 7, 3
+    # curved relative tracks (random quadratics), some with the closest approach at an end
+    a0 = rng.normal(0, 300, (b, k, 1, 3))
+    a1 = rng.normal(0, 30, (b, k, 1, 3))
+    a2 = rng.normal(0, 1, (b, k, 1, 3))
+    tt = t[None, None, :, None]
+    rel = a0 + a1 * (tt - 15.0) + a2 * (tt - 15.0) ** 2
+    got = pass_sides(t, rel)
+    want = _naive(t, rel)
+    ends = (got[0] == 0) | (got[0] == n - 1)
+    assert ends.any() and (~ends).any()  # both the inside formula and the one-sided ends
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-12)
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-9, atol=1e-9)
+
+
+def test_pass_sides_closed_form_straight_pass():
+    # own minus intruder: x from -1000 to +1000 at 40 m/s, 120 m to the left (+y); the pass
+    # is at t = 25 s, 120 m away, on the left (+1) of the relative velocity (+x)
+    t = np.arange(0.0, 50.01, 0.5)
+    rel = np.stack([-1000.0 + 40.0 * t, np.full_like(t, 120.0), np.zeros_like(t)], axis=1)
+    k, dist, lat = pass_sides(t, np.stack([rel, rel * [1, -1, 1]]))
+    assert t[k[0]] == pytest.approx(25.0) and t[k[1]] == pytest.approx(25.0)
+    np.testing.assert_allclose(dist, [120.0, 120.0])
+    np.testing.assert_allclose(lat, [120.0, -120.0])
+
+
+def test_hold_sides_returns_early_and_unchanged_without_a_moving_obstacle_in_reach(
+        monkeypatch):
+    import splinecas.planner as pm
+
+    calls = []
+    real = pm.seed_sides
+
+    def spy(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(pm, "seed_sides", spy)
+    planner = Planner(aerosonde())
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    x = [0, 0, 1000, 0, 0, 30]
+    far = SphereObstacle((1500.0, 3000.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="far")
+    plan = planner.plan(x, 0.0, ref, [far])
+    assert plan.sides == {} and not calls  # 3 km off the path: nothing held, no side search
+    near = SphereObstacle((2500.0, 1.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="near")
+    plan = planner.plan(x, 0.0, ref, [near])
+    assert calls and plan.sides.get("near") in (-1, 1)  # on the path: its side is held
+
+
+@pytest.mark.parametrize("ahead_m, left_m, speed_mps", [(2500.0, 0.0, -20.0),
+                                                        (2500.0, 20.0, -20.0),
+                                                        (1300.0, 30.0, 10.0)])
+def test_an_intruder_is_passed_without_a_move_the_other_way_first(ahead_m, left_m, speed_mps):
+    # the reference is the x axis: the lateral offset is y (+ left); an intruder (150 m zone)
+    # head-on or being overtaken on the path; the plan's wrong-way lobe is the largest move
+    # opposite to its pass before the pass. Without the hold the 12-point basis's optimum has
+    # one (8-16 m here); the seeds that start the solve (a quarter of a full-bank turn) pass
+    # these intruders out of reach, so the hold must see that the reference runs into them.
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    intruder = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, (speed_mps, 0.0, 0.0), id="i")
+    lobes = {}
+    for reach in (150.0, None):
+        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
+            [0, 0, 1000, 0, 0, 30], 0.0, ref, [intruder])
+        y = plan.samples.position_m[:, 1]
+        k = int(np.argmax(np.abs(y)))
+        side = np.sign(y[k])
+        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
+        assert plan.min_margin_m >= 0.0
+        lobes[reach] = float(np.max(-side * y[:k + 1]))
+        if reach is not None:
+            assert plan.sides == {"i": int(side)}
+    assert lobes[150.0] < 1.0
+    assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
+
+
+def test_static_obstacles_hold_no_side():
+    # left out on purpose (docs/rules.md): a static pop-up dead ahead keeps the basis's lobe
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    popup = SphereObstacle((1200.0, 0.0, 1000.0), 150.0, id="popup")
+    plan = Planner(aerosonde()).plan([0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
+    assert plan.sides == {}
+
+
+@pytest.mark.parametrize("name", ["equipped-head-on", "noisy-head-on"])
+def test_built_ins_fly_their_avoidance_without_a_move_the_other_way(name):
+    """ADS-B tracks and 1 s conflict replans: 8.1 and 2.9 m before the hold saw that the
+    reference runs into the intruder."""
+    from splinecas.metrics import is_fallback
+    from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+    from splinecas.scenario import load_scenario
+    from splinecas.simulation import simulate
+
+    sc = load_scenario(name)
+    r = simulate(sc, keep_plans=False)
+    y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
+    assert np.abs(y).max() > 50.0  # it did avoid
+    assert wrong_way_excursion_m(y) < 3.0
+    assert not any(is_fallback(x) for x in r.replans)
