@@ -233,9 +233,10 @@ class PlannerConfig:
         about 8 ms, and a capped polish reports ``"iteration-limit"``.
     seed_side_reach_m : float or None
         The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
-        side that the best seed passes within its zone and buffer plus this distance, m, the
-        plan is held by the cost's side term (``CostConfig.side_weight``) to the side the seed
-        passes on, up to its closest approach. Default 150 m; None disables it.
+        side that the best seed or the reference passes within its zone and buffer plus this
+        distance, m, the plan is held by the cost's side term (``CostConfig.side_weight``) to
+        the side the seed passes on, up to its closest approach. Default 150 m; None disables
+        it.
     seed_side_hysteresis : float or None
         Once a plan held a side for the jog fix, the next replan keeps it: its best seed is
         the best one passing on that side when that costs at most this much more (relative,
@@ -1127,10 +1128,11 @@ class Planner:
         the side held per obstacle id.
 
         Per obstacle: the required side where one holds at the best seed's closest approach;
-        else, with ``seed_side_reach_m``, the best seed's own side when it passes within the
-        zone, the buffer and that distance (the jog fix). The term holds it on the grid times
-        before the seed's closest approach (and within the request's window), across the
-        reference's course.
+        else, with ``seed_side_reach_m``, for a moving obstacle that the best seed or the
+        reference passes within the zone, the buffer and that distance, the best seed's own
+        side, when its closest approach lies inside the horizon (the jog fix). The term holds
+        it on the grid times before the seed's closest approach (and within the request's
+        window), across the reference's course.
         """
         cfg = self.config
         reach = cfg.seed_side_reach_m
@@ -1141,6 +1143,25 @@ class Planner:
         pos = s.position_m[1:]
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
+        if reach is not None:
+            # the jog fix's obstacles: moving ones that the best seed or the reference passes
+            # within reach (the seed alone misses most: a seed at a quarter of a full-bank
+            # turn passes a head-on intruder 300-400 m off, the solved plan 150-200 m).
+            # Static ones are left out (docs/rules.md: the hold removes their lobe too, but
+            # windy-waypoints then flies a seed fallback, and the culled replan of a city
+            # block would hold other buildings' sides than the replan on all of them)
+            close = np.zeros(len(field_), dtype=bool)
+            moving = np.flatnonzero(~field_.is_static)
+            if moving.size:
+                radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+                rel = pos[None] - centers[moving]
+                d_seed = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+                rel = ref_pos[None, 1:] - centers[moving]
+                d_ref = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+                close[moving] = (np.sqrt(np.minimum(d_seed, d_ref))
+                                 <= radii[moving] + cfg.cost.obstacle_buffer_m + reach)
+            if not close.any() and (required is None or not np.any(required)):
+                return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
         got, t_cpa, dist = got[0], t_cpa[0], dist[0]
         n = t.size
@@ -1153,11 +1174,10 @@ class Planner:
             want = required[np.arange(len(field_)), k_cpa].astype(np.int64)
             window = (required != 0) & before
         if reach is not None:
-            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            # moving obstacles only: held next to a static one (windy-waypoints' tower) the
-            # term sent the aircraft 431 m off its route, not back on it by the end
-            near = dist <= radii + cfg.cost.obstacle_buffer_m + reach
-            own = (want == 0) & near & (got != 0) & ~field_.is_static
+            # a closest approach at the horizon's end is no pass yet: the seed is still
+            # closing there and its side says nothing (waypoint-turn: straight on past the
+            # corner "passed" the obstacle on the right; the plan then turned inside it)
+            own = (want == 0) & close & (k_cpa < n - 1) & (got != 0)
             want = np.where(own, got, want)
             window[own] = before[own]
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
