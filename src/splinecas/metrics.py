@@ -334,21 +334,16 @@ def _limits_exceeded(result: SimulationResult) -> list[dict[str, Any]]:
     return exceeded
 
 
-def _final_lag_m(ref: Reference, delay_s: float, point_m: NDArray[np.float64],
-                 t_s: float) -> float:
-    """How far behind the reference's own position at ``t_s`` the point is, m: the schedule's
-    delay as a distance plus the lag behind the delayed reference point, measured along that
-    point's own tangent (never projected onto another lap of a repeating route)."""
-    local = DelayedReference(ref, max(float(delay_s), 0.0)).local_lag_m(point_m[None], t_s)
-    return float(ref.speed_mps) * max(float(delay_s), 0.0) + float(local[0])
-
-
 def _track_path(ref: Reference, t: NDArray[np.float64], p: NDArray[np.float64],
-                velocity_mps: NDArray[np.float64], delay_s: NDArray[np.float64] | None
+                velocity_mps: NDArray[np.float64], delay_s: NDArray[np.float64]
                 ) -> dict[str, Any]:
     cross = np.asarray(ref.cross_track_m(p), dtype=float)
-    delay = 0.0 if delay_s is None or not np.size(delay_s) else float(np.asarray(delay_s)[-1])
-    lag = _final_lag_m(ref, delay, p[-1], float(t[-1]))
+    delay = float(delay_s[-1])
+    # how far behind the reference's own position the last sample is: the schedule's delay
+    # as a distance plus the lag behind the delayed reference point, along that point's own
+    # tangent (never projected onto another lap of a repeating route)
+    local = DelayedReference(ref, delay).local_lag_m(p[-1:], t[-1])
+    lag = float(ref.speed_mps) * delay + float(local[0])
     # over the ground, as the reference's distance is: in wind the airspeed is not the speed
     # along the path
     speed = np.linalg.norm(np.asarray(velocity_mps, dtype=float), axis=1)
@@ -367,12 +362,12 @@ def _track_path(ref: Reference, t: NDArray[np.float64], p: NDArray[np.float64],
 def _path_metrics(result: SimulationResult) -> dict[str, Any]:
     t = np.asarray(result.t_s, dtype=float)
     out = _track_path(result.scenario.reference, t, np.asarray(result.position_m, dtype=float),
-                      result.velocity_mps, getattr(result, "schedule_delay_s", None))
+                      result.velocity_mps, result.schedule_delay_s)
     out["traffic"] = [{"id": tr.id, **_track_path(tr.traffic.reference, t,
                                                   np.asarray(tr.position_m, dtype=float),
                                                   tr.velocity_mps,
-                                                  getattr(tr, "schedule_delay_s", None))}
-                      for tr in getattr(result, "traffic", ())]
+                                                  tr.schedule_delay_s)}
+                      for tr in result.traffic]
     return out
 
 

@@ -291,12 +291,11 @@ class PlannerSettings:
 
     def __post_init__(self) -> None:
         slip = self.schedule_slip_m
-        if slip is True or (slip is not None and slip is not False
-                            and not (isinstance(slip, (int, float)) and math.isfinite(slip)
-                                     and slip > 0)):
-            raise SettingError("schedule_slip_m", f"a distance > 0 in m, or false (a schedule "
-                               f"that never slips), got {slip!r}")
         if slip is not None and slip is not False:
+            if (isinstance(slip, bool) or not isinstance(slip, (int, float))
+                    or not math.isfinite(slip) or slip <= 0):
+                raise SettingError("schedule_slip_m", f"a distance > 0 in m, or false (a "
+                                   f"schedule that never slips), got {slip!r}")
             object.__setattr__(self, "schedule_slip_m", float(slip))
         if self.control_points is None:
             degree = _integer("degree", self.degree)

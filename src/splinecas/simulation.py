@@ -438,11 +438,7 @@ def schedule_slip_m(scenario: Scenario) -> float:
         The slip threshold, m (``inf``: never slips).
     """
     given = scenario.planner.schedule_slip_m
-    if given is False:
-        return math.inf
-    if given is not None:
-        return float(given)
-    return math.inf
+    return math.inf if given is None or given is False else float(given)
 
 
 _TINY = 1e-9
