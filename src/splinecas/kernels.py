@@ -1197,6 +1197,17 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
+def _finite_total(first, terms):
+    """``first + terms[1] + ... + terms[4]``, summed in that order (inf when not finite): a
+    trial step's total, with ``first`` the position term (or that term with the side term),
+    the same order on every path so that the solve's path does not depend on which ran."""
+    total = first + terms[1]
+    total += terms[2]
+    total += terms[3]
+    total += terms[4]
+    return total if math.isfinite(total) else math.inf
+
+
 def _lm_workspace(n_pts, n_free, n_obs, spans):
     """The scratch arrays of one solve (:func:`_lm_kernel`), allocated once per call instead
     of once per iteration: the per-point pieces of the cost's derivatives (``gp``, ``gv``,
@@ -1244,12 +1255,7 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
         s_pos, _ = _tracking_sums(des_pos, des_vel, pos, vel)
         j_pos = p.w_pos * (1.0 / n_pts) * s_pos
         j_pos += p.w_side * (1.0 / n_pts) * _side_sum(p, des_pos, pos)
-    f_new = j_pos + terms[1]
-    f_new += terms[2]
-    f_new += terms[3]
-    f_new += terms[4]
-    if not math.isfinite(f_new):
-        f_new = math.inf
+    f_new = _finite_total(j_pos, terms)
     written = True
     if trial:
         written = math.isfinite(f_new) and f - f_new > tol
@@ -1356,12 +1362,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             _samples(zt, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
             if predicted <= tol:  # accepted, this step ends the solve: its value suffices
                 value = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc)
-                f_new = value[0] + value[1]
-                f_new += value[2]
-                f_new += value[3]
-                f_new += value[4]
-                if not math.isfinite(f_new):
-                    f_new = math.inf
+                f_new = _finite_total(value[0], value)
                 terms = value
                 total = f_new
                 written = False
@@ -1423,7 +1424,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
-            "_lm_workspace", "_lm_gradient_hessian",
+            "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel")
 
 COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
