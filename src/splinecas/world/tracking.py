@@ -34,6 +34,7 @@ update than this loop can spend.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -187,9 +188,13 @@ def transition(dt_s: float, turn_rate_rps: float = 0.0) -> NDArray[np.float64]:
     return f
 
 
-def _transitions(dt_s: float, rates_rps: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`transition` for every rate of a bank, shape (M, 6, 6)."""
-    return np.stack([transition(dt_s, float(w)) for w in rates_rps])
+@functools.lru_cache(maxsize=256)
+def _transitions(dt_s: float, rates_rps: tuple[float, ...]) -> NDArray[np.float64]:
+    """:func:`transition` for every rate of a bank, shape (M, 6, 6), read-only (cached:
+    report intervals repeat)."""
+    f = np.stack([transition(dt_s, w) for w in rates_rps])
+    f.flags.writeable = False
+    return f
 
 
 class Tracker:
@@ -207,6 +212,7 @@ class Tracker:
                  settings: TrackerSettings | None = None) -> None:
         self.settings = settings or TrackerSettings()
         self._rates = np.radians(np.asarray(self.settings.turn_rates_deg_s, dtype=float))
+        self._rates_key = tuple(self._rates.tolist())
         m = self._rates.size
         sig = np.maximum(surveillance.sigmas, _MIN_SIGMA)
         self._r = np.diag(sig**2)
@@ -219,7 +225,6 @@ class Tracker:
         self._x = np.empty((0, 6))          # (M, 6) the models' states
         self._p = np.empty((0, 6, 6))       # (M, 6, 6) their covariances
         self._mu = np.full(m, 1.0 / m)      # mode probabilities
-        self._transitions: dict[float, NDArray[np.float64]] = {}
         self.last_s = -math.inf
 
     @property
@@ -228,13 +233,8 @@ class Tracker:
         return bool(self._x.shape[0])
 
     def _f(self, dt: float) -> NDArray[np.float64]:
-        """The bank's transitions over ``dt`` (cached: report intervals repeat)."""
-        f = self._transitions.get(dt)
-        if f is None:
-            if len(self._transitions) > 64:
-                self._transitions.clear()
-            f = self._transitions[dt] = _transitions(dt, self._rates)
-        return f
+        """The bank's transitions over ``dt``."""
+        return _transitions(float(dt), self._rates_key)
 
     def update(self, report: Report) -> None:
         """Apply one report at its measurement time: mix and predict the bank to it (when it
