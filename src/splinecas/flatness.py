@@ -264,16 +264,11 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
     # first run)
     point = kernels.need("_flat_point")
     point = getattr(point, "py_func", point)  # (NUMBA_DISABLE_JIT: the function itself)
-    if state.shape == (6,) and inputs.shape == (3,):  # (each replan: no broadcasting)
-        out = np.array(point(c.g, c.inv_m, c.hrsc, c.kw, float(state[3]), float(state[4]),
-                             float(state[5]), float(inputs[0]), float(inputs[1]),
-                             float(inputs[2])))
-    else:
-        lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
-        x = np.broadcast_to(state, (*lead, 6)).reshape(-1, 6)
-        u = np.broadcast_to(inputs, (*lead, 3)).reshape(-1, 3)
-        out = np.array([point(c.g, c.inv_m, c.hrsc, c.kw, *x[r, 3:], *u[r])
-                        for r in range(x.shape[0])]).reshape(*lead, 6)
+    lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
+    x = np.broadcast_to(state, (*lead, 6)).reshape(-1, 6)[:, 3:].tolist()  # Python floats:
+    u = np.broadcast_to(inputs, (*lead, 3)).reshape(-1, 3).tolist()       # fast scalar math
+    out = np.array([point(c.g, c.inv_m, c.hrsc, c.kw, *xr, *ur)
+                    for xr, ur in zip(x, u, strict=True)]).reshape(*lead, 6)
     vel, acc = out[..., :3], out[..., 3:]
     if wind_mps is not None:
         vel = vel + wind_mps
