@@ -258,3 +258,84 @@ def test_static_near_and_static_margin_equal_brute_force():
     assert empty.static_margin_m(points) == math.inf
     np.testing.assert_array_equal(field.subset(np.array([3, 1])).ids,
                                   (field.ids[1], field.ids[3]))
+
+
+# ---------------------------------------------------------------------------------------------
+# Obstacles along a sampled path (an equipped aircraft's broadcast plan)
+
+
+def _circle_path(start_s=5.0, step_s=0.2, n=101):
+    """Samples of a 400 m circle flown at 30 m/s (an oracle in closed form)."""
+    t = start_s + step_s * np.arange(n)
+    w = 30.0 / 400.0
+    pos = np.stack([400.0 * np.sin(w * t), 400.0 * (1 - np.cos(w * t)), 1000.0 + 0.5 * t], 1)
+    return t, pos
+
+
+def test_path_obstacle_centre_is_the_path_at_its_samples_and_straight_beyond_its_ends():
+    from splinecas.obstacles import SampledPath
+
+    t, pos = _circle_path()
+    path = SampledPath(5.0, 0.2, pos)
+    ob = SphereObstacle(tuple(pos[0]), 150.0, (30.0, 0.0, 0.5), id="peer", epoch_s=5.0,
+                        path=path)
+    field = ObstacleField.from_obstacles([SphereObstacle((0, 0, 0), 10.0), ob])
+    got = field.centers_at(t)
+    np.testing.assert_array_equal(got[1], pos)                       # the samples exactly
+    np.testing.assert_array_equal(got[0], np.zeros((t.size, 3)))      # others untouched
+    mid = field.centers_at(t[:-1] + 0.1)[1]                           # halfway: the chord
+    np.testing.assert_allclose(mid, 0.5 * (pos[:-1] + pos[1:]), atol=1e-9)
+    end_v = (pos[-1] - pos[-2]) / 0.2
+    after = field.centers_at([t[-1] + 10.0])[1, 0]
+    np.testing.assert_allclose(after, pos[-1] + 10.0 * end_v, atol=1e-9)
+    first_v = (pos[1] - pos[0]) / 0.2
+    np.testing.assert_allclose(field.centers_at([t[0] - 3.0])[1, 0], pos[0] - 3.0 * first_v,
+                               atol=1e-9)
+    # a path makes an obstacle moving, whatever its velocity says; it survives subsets
+    still = replace_path = SphereObstacle((0, 0, 0), 10.0, id="s", path=path)
+    assert still.is_moving and replace_path is still
+    both = ObstacleField.from_obstacles([ob, still, SphereObstacle((0, 0, 0), 10.0)])
+    assert list(both.is_static) == [False, False, True]
+    sub = both.subset(np.array([1]))
+    np.testing.assert_array_equal(sub.centers_at(t)[0], pos)
+    assert both.obstacles() == (ob, still, SphereObstacle((0, 0, 0), 10.0))
+    assert both.known_at(0.0).paths == (path, path, None)
+
+
+def test_path_obstacle_distances_and_margins_follow_the_path():
+    from splinecas.obstacles import SampledPath
+
+    t, pos = _circle_path()
+    ob = SphereObstacle(tuple(pos[0]), 150.0, (30.0, 0.0, 0.0), epoch_s=5.0, margin_m=10.0,
+                        margin_rate_mps=1.0, margin_cap_m=30.0, path=SampledPath(5.0, 0.2, pos))
+    field = ObstacleField.from_obstacles([ob])
+    pts = pos + np.array([0.0, 0.0, 200.0])           # 200 m above the path at every time
+    np.testing.assert_allclose(field.surface_distance_m(pts, t), 50.0, atol=1e-9)
+    np.testing.assert_allclose(field.margins_at(t),
+                               np.minimum(np.hypot(10.0, t - 5.0), 30.0)[None], atol=1e-12)
+
+
+def test_straight_from_replaces_a_path_by_a_straight_line_from_its_centre_now():
+    from splinecas.obstacles import SampledPath
+
+    t, pos = _circle_path()
+    ob = SphereObstacle(tuple(pos[0]), 150.0, (30.0, 0.0, 0.0), epoch_s=5.0, margin_m=4.0,
+                        path=SampledPath(5.0, 0.2, pos))
+    other = SphereObstacle((1.0, 2.0, 3.0), 20.0, (1.0, 0.0, 0.0), turn_rate_rps=0.1)
+    field = ObstacleField.from_obstacles([ob, other])
+    out = field.straight_from(float(t[10]), {0: (0.0, -5.0, 0.0)})
+    assert out.paths == (None, None)
+    got = out.centers_at([t[10], t[10] + 4.0])[0]
+    np.testing.assert_allclose(got, [pos[10], pos[10] + [0.0, -20.0, 0.0]], atol=1e-9)
+    np.testing.assert_array_equal(out.centers_at(t)[1], field.centers_at(t)[1])
+    assert out.prediction[0, 3] == 4.0 and out.prediction[0, 0] == t[10]
+
+
+@pytest.mark.parametrize("bad", [np.zeros((1, 3)), np.zeros((4, 2)), np.full((3, 3), np.nan)])
+def test_sampled_path_rejects_bad_positions(bad):
+    from splinecas.obstacles import SampledPath
+
+    with pytest.raises(ValueError, match=r"^positions_m:"):
+        SampledPath(0.0, 0.2, bad)
+    with pytest.raises(ValueError, match=r"^step_s:"):
+        SampledPath(0.0, 0.0, np.zeros((3, 3)))

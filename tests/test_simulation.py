@@ -244,3 +244,83 @@ def test_late_pop_up_is_avoided_within_limits(warning_s):
         assert np.all(np.isfinite(values))
         assert values.min() >= lo - 1e-9 and values.max() <= hi + 1e-9
     assert any("finer basis" in p.message for p in result.plans)
+
+
+# ---------------------------------------------------------------------------------------------
+# Equipped aircraft predicted along the plans they broadcast (intent)
+
+
+def _equipped(rules: bool = False, exact: bool = True, crossing: bool = False, extra=()):
+    from splinecas.scenario import parse_scenario, scenario_to_dict
+
+    d = scenario_to_dict(load_scenario("equipped-head-on"))
+    if exact:
+        d.pop("surveillance")
+    d["duration_s"] = 200
+    if crossing:   # from the right, meeting the ownship at (3000, 0) at t = 100 s
+        tr = d["traffic"][0]
+        tr["start"] = {"position_m": [3000, -3000, 1000], "speed_mps": 30, "heading_deg": 90}
+        tr["reference"] = {"kind": "line", "start_m": [3000, -3000, 1000], "heading_deg": 90,
+                           "speed_mps": 30}
+    for ident, pos, heading in extra:
+        d["traffic"].append({
+            "id": ident, "aircraft": "aerosonde",
+            "start": {"position_m": pos, "speed_mps": 30, "heading_deg": heading},
+            "reference": {"kind": "line", "start_m": pos, "heading_deg": heading,
+                          "speed_mps": 30}, "radius_m": 150})
+    if rules:
+        d["rules"] = {"right_of_way": True}
+    return parse_scenario(d, "equipped")
+
+
+def test_an_equipped_aircraft_is_told_the_other_along_its_last_broadcast_plan():
+    """Oracle: the other's plan made at its last replan before the step, on its own grid,
+    plus the offset of its true position from that plan now, fading with e^(-tau/5 s)."""
+    from splinecas.world.prediction import PredictionSettings
+
+    fade = PredictionSettings().intent_offset_fade_s
+    r = simulate(_equipped(), keep_plans=True)
+    peer = r.traffic[0]
+    made = np.array([p.t0_s for p in peer.plans])
+    checked = 0
+    for rec, told in zip(r.replans[1:], r.reported.told[1:], strict=True):
+        t = rec.t_s
+        plan = peer.plans[int(np.flatnonzero(made < t - 1e-9)[-1])]
+        i = round((t - plan.t0_s) / plan.grid.step_s)
+        k = round(t / 0.2)
+        offset = peer.position_m[k] - plan.samples.position_m[i]
+        times = plan.t_grid_s[i:]
+        want = plan.samples.position_m[i:] + np.exp(-(times - t) / fade)[:, None] * offset
+        got = told.centers_at(times)[list(told.ids).index("uav2")]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
+        beyond = told.centers_at([plan.t_grid_s[-1] + 5.0])[0, 0]   # straight past its end
+        end_v = (want[-1] - want[-2]) / plan.grid.step_s
+        np.testing.assert_allclose(beyond, want[-1] + 5.0 * end_v, rtol=0, atol=1e-6)
+        checked += 1
+    assert checked > 50
+
+
+@pytest.mark.parametrize("rules", [False, True])
+@pytest.mark.parametrize("crossing", [False, True])
+@pytest.mark.parametrize("exact", [True, False])
+def test_two_equipped_aircraft_on_a_collision_course_keep_their_zones(rules, crossing, exact):
+    sc = _equipped(rules=rules, exact=exact, crossing=crossing)
+    r = simulate(sc, keep_plans=False)
+    d = np.linalg.norm(r.position_m - r.traffic[0].position_m, axis=1)
+    assert d.min() >= sc.traffic[0].radius_m
+    flown = np.linalg.norm(r.position_m[0] - r.traffic[0].position_m[0]) - d.min()
+    assert flown > 1000.0        # they did meet (the geometry is a real conflict)
+
+
+def test_the_replan_order_does_not_change_what_the_aircraft_are_told():
+    """Every aircraft replanning at a step is told the others' plans as broadcast before that
+    step: listing the traffic in another order flies the same trajectories."""
+    extra = [("x0", [1500, 1500, 1000], -90.0), ("x1", [2500, -1400, 1000], 100.0)]
+    a = simulate(_equipped(rules=True, extra=extra), keep_plans=False)
+    b = simulate(_equipped(rules=True, extra=extra[::-1]), keep_plans=False)
+    np.testing.assert_allclose(a.position_m, b.position_m, rtol=0, atol=1e-6)
+    ta = {tr.id: tr.position_m for tr in a.traffic}
+    tb = {tr.id: tr.position_m for tr in b.traffic}
+    assert ta.keys() == tb.keys()
+    for ident in ta:
+        np.testing.assert_allclose(ta[ident], tb[ident], rtol=0, atol=1e-6)

@@ -10,6 +10,10 @@ may also carry
 
 - a coordinated turn: its horizontal velocity turns at ``turn_rate_rps`` (counter-clockwise
   positive, about +z) from ``epoch_s`` for ``turn_for_s`` seconds, then it flies straight on;
+- a sampled path (:class:`SampledPath`): the centre follows it instead of the straight line
+  or the turn (an equipped aircraft predicted along the plan it broadcasts, its intent:
+  :func:`splinecas.world.prediction.predict_intent`); ``center_m`` and ``velocity_mps`` are
+  then the path's state at ``epoch_s``, for information;
 - an uncertainty margin that grows with the prediction's age ``tau = t - epoch_s``:
   ``margin(t) = min(margin_cap_m, sqrt(margin_m**2 + (margin_rate_mps * tau)**2))``. The
   planner keeps ``radius + margin(t)`` (plus its buffer) clear; the zone itself stays
@@ -34,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._checks import real_number
 
-__all__ = ["ObstacleField", "SphereObstacle"]
+__all__ = ["ObstacleField", "SampledPath", "SphereObstacle"]
 
 _PREDICTION = ("epoch_s", "turn_rate_rps", "turn_for_s", "margin_m", "margin_rate_mps",
                "margin_cap_m")
@@ -48,6 +52,65 @@ def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: expected 3 finite numbers, got {value!r}")
     return float(arr[0]), float(arr[1]), float(arr[2])
+
+
+@dataclass(frozen=True, eq=False)
+class SampledPath:
+    """A centre's path sampled every ``step_s`` from ``start_s``: ``positions_m[i]`` is the
+    centre at ``start_s + i step_s``.
+
+    Between samples the centre moves linearly; before the first sample and after the last it
+    flies straight on at the velocity of the first or last interval (a plan's positions on
+    its grid, extended straight past its horizon as the plan's own end velocity).
+
+    Parameters
+    ----------
+    start_s : float
+        Time of the first sample, s.
+    step_s : float
+        Time between samples, s (positive).
+    positions_m : array_like, shape (M, 3), M >= 2
+        The centre at the sample times, m (copied, read-only).
+    """
+
+    start_s: float
+    step_s: float
+    positions_m: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "start_s", real_number("start_s", self.start_s))
+        object.__setattr__(self, "step_s", real_number("step_s", self.step_s, positive=True))
+        pos = np.array(self.positions_m, dtype=float)
+        if pos.ndim != 2 or pos.shape[0] < 2 or pos.shape[1] != 3 or not np.all(
+                np.isfinite(pos)):
+            raise ValueError(f"positions_m: expected finite positions of shape (M >= 2, 3), "
+                             f"got shape {pos.shape}")
+        pos.setflags(write=False)
+        object.__setattr__(self, "positions_m", pos)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, SampledPath):
+            return NotImplemented
+        return (self.start_s == other.start_s and self.step_s == other.step_s
+                and np.array_equal(self.positions_m, other.positions_m))
+
+    def __hash__(self) -> int:
+        return hash((self.start_s, self.step_s, self.positions_m.tobytes()))
+
+    @property
+    def end_s(self) -> float:
+        """Time of the last sample, s."""
+        return self.start_s + (self.positions_m.shape[0] - 1) * self.step_s
+
+    def at(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """The centre at times ``t_s`` (N,), m; shape (N, 3) (class notes)."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        pos = self.positions_m
+        f = (t - self.start_s) / self.step_s
+        i = np.clip(np.floor(f + 1e-9), 0, pos.shape[0] - 2).astype(np.intp)
+        w = f - i                     # outside [0, 1] beyond the ends: straight on
+        w[np.abs(w) < 1e-9] = 0.0     # a sample time (up to rounding) is the sample itself
+        return pos[i] + w[:, None] * (pos[i + 1] - pos[i])
 
 
 @dataclass(frozen=True)
@@ -76,6 +139,9 @@ class SphereObstacle:
     margin_m, margin_rate_mps, margin_cap_m : float, optional
         The uncertainty margin at ``epoch_s`` (m), its growth rate (m/s) and its cap (m)
         (module notes; default 0, 0, inf: none).
+    path : SampledPath, optional
+        The centre's predicted path (module notes); it replaces the straight line and the
+        turn. An obstacle with a path is a moving one.
     """
 
     center_m: tuple[float, float, float]
@@ -89,8 +155,12 @@ class SphereObstacle:
     margin_m: float = 0.0
     margin_rate_mps: float = 0.0
     margin_cap_m: float = math.inf
+    path: SampledPath | None = None
 
     def __post_init__(self) -> None:
+        if self.path is not None and not isinstance(self.path, SampledPath):
+            raise ValueError(f"path: expected a SampledPath or None, got "
+                             f"{type(self.path).__name__}")
         object.__setattr__(self, "center_m", _vector3("center_m", self.center_m))
         object.__setattr__(self, "velocity_mps", _vector3("velocity_mps", self.velocity_mps))
         object.__setattr__(self, "radius_m", real_number("radius_m", self.radius_m, positive=True))
@@ -108,8 +178,8 @@ class SphereObstacle:
 
     @property
     def is_moving(self) -> bool:
-        """True for an intruder (non-zero velocity)."""
-        return any(v != 0.0 for v in self.velocity_mps)
+        """True for an intruder (non-zero velocity, or a path)."""
+        return self.path is not None or any(v != 0.0 for v in self.velocity_mps)
 
     def center_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Predicted centre at times ``t_s``, m; shape ``(*shape(t_s), 3)``."""
@@ -139,6 +209,8 @@ class ObstacleField:
     prediction : ndarray, shape (K, 6), optional
         Per obstacle ``epoch_s, turn_rate_rps, turn_for_s, margin_m, margin_rate_mps,
         margin_cap_m`` (:class:`SphereObstacle`; default: straight from t = 0, no margin).
+    paths : tuple of SampledPath or None, optional
+        Per obstacle its predicted path, or None (default: none has one).
     """
 
     centers_m: NDArray[np.float64]
@@ -147,8 +219,13 @@ class ObstacleField:
     appears_s: NDArray[np.float64]
     ids: tuple[str, ...]
     prediction: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    paths: tuple[SampledPath | None, ...] = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if self.paths is None:
+            object.__setattr__(self, "paths", (None,) * len(self.ids))
+        elif len(self.paths) != len(self.ids):
+            raise ValueError(f"paths: expected {len(self.ids)} entries, got {len(self.paths)}")
         if self.prediction is None:
             pred = np.zeros((len(self.ids), len(_PREDICTION)))
             pred[:, _PREDICTION.index("turn_for_s")] = np.inf
@@ -172,7 +249,8 @@ class ObstacleField:
         return cls(stack([o.center_m for o in obs], 3), stack([o.velocity_mps for o in obs], 3),
                    stack([o.radius_m for o in obs], 0), stack([o.appears_s for o in obs], 0),
                    tuple(o.id for o in obs), stack([prediction(o) for o in obs],
-                                                   len(_PREDICTION)))
+                                                   len(_PREDICTION)),
+                   tuple(o.path for o in obs))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -180,10 +258,10 @@ class ObstacleField:
     def obstacles(self) -> tuple[SphereObstacle, ...]:
         """The obstacles as :class:`SphereObstacle` objects."""
         return tuple(SphereObstacle(tuple(c), float(r), tuple(v), float(a), i,
-                                    *(float(x) for x in pred))
-                     for c, r, v, a, i, pred in zip(self.centers_m, self.radii_m,
-                                                    self.velocities_mps, self.appears_s,
-                                                    self.ids, self.prediction, strict=True))
+                                    *(float(x) for x in pred), path)
+                     for c, r, v, a, i, pred, path in zip(
+                         self.centers_m, self.radii_m, self.velocities_mps, self.appears_s,
+                         self.ids, self.prediction, self.paths, strict=True))
 
     def known_at(self, t_s: float) -> ObstacleField:
         """The obstacles that have appeared by time ``t_s`` (``appears_s <= t_s``)."""
@@ -200,12 +278,14 @@ class ObstacleField:
         return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
                              pick(self.appears_s),
                              tuple(self.ids[i] for i in np.flatnonzero(keep)),
-                             pick(self.prediction))
+                             pick(self.prediction),
+                             tuple(self.paths[i] for i in np.flatnonzero(keep)))
 
     @cached_property
     def is_static(self) -> NDArray[np.bool_]:
-        """Which obstacles do not move (zero velocity), (K,)."""
-        return ~np.any(self.velocities_mps != 0.0, axis=1)
+        """Which obstacles do not move (zero velocity and no path), (K,)."""
+        pathed = np.array([p is not None for p in self.paths], dtype=bool)
+        return ~(np.any(self.velocities_mps != 0.0, axis=1) | pathed)
 
     @cached_property
     def _static_tree(self) -> tuple[scipy.spatial.cKDTree, NDArray[np.intp]]:
@@ -287,7 +367,8 @@ class ObstacleField:
         A turn is an exact circular arc: after ``s = clip(t - epoch, 0, turn_for)`` of turning
         at rate ``w`` the horizontal displacement is ``R(s) v_h`` with
         ``R = [[sin(ws), cos(ws) - 1], [1 - cos(ws), sin(ws)]] / w``, and the velocity
-        ``v_h`` rotated by ``ws``; the vertical speed is kept.
+        ``v_h`` rotated by ``ws``; the vertical speed is kept. An obstacle with a path is
+        where its :class:`SampledPath` puts it.
         """
         t = np.asarray(t_s, dtype=float).reshape(-1)
         epoch = self.prediction[:, 0][:, None]
@@ -310,7 +391,30 @@ class ObstacleField:
                                   + (cos * vx - sin * vy) * rest + vx * before)
             out[turning, :, 1] = (self.centers_m[turning, 1][:, None] + arc_y
                                   + (sin * vx + cos * vy) * rest + vy * before)
+        for k, path in enumerate(self.paths):
+            if path is not None:
+                out[k] = path.at(t)
         return out
+
+    def straight_from(self, t_s: float, velocities_mps: dict[int, ArrayLike]) -> ObstacleField:
+        """The same field with obstacles ``k`` (the keys) predicted straight from their
+        predicted centre at ``t_s`` at the given velocity (m/s) from then on: no turn and no
+        path; their margins are kept (epoch moved to ``t_s``: the margin restarts there)."""
+        if not velocities_mps:
+            return self
+        now = self.centers_at(np.array([t_s]))[:, 0]
+        centers = np.array(self.centers_m, dtype=float)
+        velocities = np.array(self.velocities_mps, dtype=float)
+        prediction = np.array(self.prediction, dtype=float)
+        paths = list(self.paths)
+        for k, v in velocities_mps.items():
+            centers[k], velocities[k] = now[k], np.asarray(v, dtype=float)
+            prediction[k, 0], prediction[k, 1] = t_s, 0.0
+            paths[k] = None
+        for arr in (centers, velocities, prediction):
+            arr.setflags(write=False)
+        return ObstacleField(centers, velocities, self.radii_m, self.appears_s, self.ids,
+                             prediction, tuple(paths))
 
     def margins_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Uncertainty margins at times ``t_s`` (N,), m; shape (K, N) (module notes)."""

@@ -51,7 +51,7 @@ from .reference import DelayedReference, Reference, slipped_delay_s
 from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig, giving_way_side
 from .rules.shaping import plan_time_to_loss_s, seed_sides
 from .world.motion import IntruderMotion, Motion
-from .world.prediction import PredictionSettings, predict_exact, predict_track
+from .world.prediction import PredictionSettings, predict_exact, predict_intent, predict_track
 from .world.surveillance import ReportLog, Surveillance
 from .world.tracking import Tracker
 from .world.traffic import TrafficAircraft, pair_radius_m
@@ -564,22 +564,34 @@ class _RulesState:
 
     def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
         """The other's course in a conflict under way, m/s: an equipped aircraft's reference
-        velocity now (its flight plan, as the ownship's course is its own reference: on a
-        circuit it changes at each corner), else its velocity at detection (None if none)."""
+        velocity now (its flight plan, as broadcast at its last replan before this step, as
+        the ownship's course is its own reference: on a circuit it changes at each corner),
+        else its velocity at detection (None if none)."""
         peer = self.peers.get(ident)
         if peer is not None:
-            return np.asarray(peer.reference.sample(np.array([t]))[1][0], dtype=float)
+            heard = peer.heard(t)
+            ref = peer.route if heard is None else heard.reference
+            return np.asarray(ref.sample(np.array([t]))[1][0], dtype=float)
         return self.course.get(ident)
 
-    def giving_way_to_me(self, ident: str) -> Plan | None:
+    def giving_way_to_me(self, ident: str, t: float) -> Plan | None:
         """The plan of equipped aircraft ``ident`` when its own rules have it giving way to
-        this aircraft in a conflict under way (its broadcast intent), else None."""
+        this aircraft in a conflict under way (its broadcast intent, as broadcast at its last
+        replan before this step), else None."""
         peer = self.peers.get(ident)
-        theirs = None if peer is None else peer.rules
-        if theirs is None or peer.plan is None or self.own_id not in theirs.active:
+        heard = None if peer is None else peer.heard(t)
+        if heard is None or heard.plan is None or self.own_id not in heard.giving_way:
             return None
-        first = theirs.classifier.first_decision(self.own_id)
-        return peer.plan if first is not None and first[1].role is Role.GIVE_WAY else None
+        return heard.plan
+
+    def giving_way(self) -> frozenset[str]:
+        """The ids this aircraft gives way to in the conflicts under way (what it tells)."""
+        out = set()
+        for ident in self.active:
+            first = self.classifier.first_decision(ident)
+            if first is not None and first[1].role is Role.GIVE_WAY:
+                out.add(ident)
+        return frozenset(out)
 
     def log(self) -> RulesLog:
         first = {}
@@ -588,6 +600,17 @@ class _RulesState:
             if got is not None:
                 first[ident] = got
         return RulesLog(first, dict(self.last_resort_s), dict(self.left_out))
+
+
+@dataclass(frozen=True)
+class _Broadcast:
+    """What an equipped aircraft tells the others at a replan (its intent): the plan it will
+    fly, the reference it flies (its flight plan, maybe delayed) and whom it gives way to."""
+
+    t_s: float
+    plan: Plan
+    reference: Reference
+    giving_way: frozenset[str]
 
 
 class _Flyer:
@@ -624,6 +647,22 @@ class _Flyer:
         self.last_check = 0
         self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
         self.rules: _RulesState | None = None  # with rules.right_of_way
+        self.broadcasts: tuple[_Broadcast | None, _Broadcast | None] = (None, None)
+
+    def broadcast(self, t: float, plan: Plan) -> None:
+        """Tell the others the plan made at ``t`` (the latest two broadcasts are kept)."""
+        giving_way = frozenset() if self.rules is None else self.rules.giving_way()
+        self.broadcasts = (self.broadcasts[1], _Broadcast(t, plan, self.reference, giving_way))
+
+    def heard(self, t: float) -> _Broadcast | None:
+        """What the others know of this aircraft at ``t``: its last broadcast before this
+        output step (a replan at ``t`` itself is heard from the next step on), None before
+        its first. Every aircraft replanning at ``t`` is told the same, whatever the order
+        in which the loop replans them."""
+        before, last = self.broadcasts
+        if last is not None and last.t_s < t - _TINY:
+            return last
+        return before if before is not None and before.t_s < t - _TINY else None
 
     def slip(self, t: float, slip_m: float) -> None:
         """Delay the schedule so that at most ``slip_m`` is left to make up at ``t``."""
@@ -831,16 +870,36 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 if (f.trackers[tg.id].alive(t) if tg.moving and sur is not None
                     else tg.appears_s <= t + _TINY)}
 
+    def _intent(f: _Flyer, tg: _Target, heard: _Broadcast | None, t: float,
+                position: NDArray[np.float64], margin: float, radius: float) -> SphereObstacle:
+        """An equipped aircraft along its broadcast plan; before its first broadcast, along
+        its flight plan (its reference from ``t`` over ``f``'s horizon)."""
+        if heard is not None:
+            plan = heard.plan
+            return predict_intent(plan.t0_s, plan.grid.step_s, plan.samples.position_m, t,
+                                  position, margin, radius, tg.id, tg.appears_s, prediction)
+        grid = f.planner.grid
+        route = flyers[tg.flyer].route.sample(t + grid.t_s)[0]
+        return predict_intent(t, grid.step_s, route, t, position, margin, radius, tg.id,
+                              tg.appears_s, prediction)
+
     def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
         own = prediction.own_margin_m(f.own_error_m(k, error_window), turbulent)
         for tg, radius in flyer_targets[f.index]:
+            intent = prediction.predict_intent and tg.flyer is not None
+            heard = flyers[tg.flyer].heard(t) if intent else None
             if tg.moving and sur is not None:
                 est = f.trackers[tg.id].estimate(t)
                 if est is None:
                     continue
                 told.append(predict_track(est, radius, tg.id, tg.appears_s, prediction, own))
+                if intent:  # along its plan, from the track's estimate
+                    told[-1] = _intent(f, tg, heard, t, np.asarray(told[-1].center_m),
+                                       told[-1].margin_m, radius)
+            elif intent:    # an equipped aircraft known exactly: along its plan
+                told.append(_intent(f, tg, heard, t, tg.state_at(t)[0], own, radius))
             elif tg.appears_s > t + _TINY:
                 continue
             elif tg.obstacle is not None:  # known exactly, straight: the scenario's own
@@ -1105,15 +1164,18 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
         f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
                                       plan.cost, plan.seed, 0, reason,
                                       f"{type(exc).__name__}: {exc}"))
+        f.broadcast(t, plan)
         return plan
     kept = _keep_flying(f, t, told, x, u, new, extra)
     if kept is not None:
         f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
                                       kept, "kept: the plan being flown", new.iterations,
                                       reason))
+        f.broadcast(t, plan)
         return plan
     f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
                                   new.seed, new.iterations, reason))
+    f.broadcast(t, new)
     return new
 
 
@@ -1224,6 +1286,27 @@ def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.flo
     return side if side else widen
 
 
+def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
+                              told: ObstacleField) -> dict[int, float]:
+    """Time to loss of separation (s) with each obstacle of ``told`` predicted along a path
+    (an equipped aircraft's broadcast plan), by index: the other along its path, this
+    aircraft on its course, its reference from where it is (the reference shifted by the
+    aircraft's offset from it now; on a straight leg the straight-line projection of the
+    course), over the planner's horizon on its grid. A straight projection of both
+    predicted a conflict with nearly every aircraft on a circuit whose plan turns away at
+    its next corner (``docs/traffic.md``)."""
+    which = [k for k, p in enumerate(told.paths) if p is not None]
+    if not which:
+        return {}
+    tt = t + f.planner.grid.t_s
+    ref = f.reference.sample(tt)[0]
+    own = ref + (x[:3] - ref[0])
+    centers = told.subset(np.array(which)).centers_at(tt)
+    radii = np.asarray(told.radii_m, dtype=float)[which]
+    ttl = plan_time_to_loss_s(tt, own, centers, radii)
+    return {k: float(v) for k, v in zip(which, ttl, strict=True)}
+
+
 def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
                    u: NDArray[np.float64], extra: dict[str, Any]) -> Plan:
     """One replan under the rules of the air (``docs/rules.md``).
@@ -1249,12 +1332,13 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
+        along = _time_to_loss_along_paths(f, t, x, told)
         for k, ident in enumerate(told.ids):
             if static[k]:
                 continue
             c, v = now[k, 0], now[k, 1] - now[k, 0]
             radius = float(np.asarray(told.radii_m[k]).reshape(-1)[0])
-            intent = st.giving_way_to_me(ident)
+            intent = st.giving_way_to_me(ident, t)
             # In a conflict under way the pair is judged closing on the courses (the other's
             # velocity at detection, as the ownship's own course is its reference): a
             # give-way aircraft's turn away makes the range rate positive for a while
@@ -1263,7 +1347,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # course). The time to loss of separation stays on the current velocity.
             v_course = st.course_of(ident, t) if ident in st.active else None
             v_course = v if v_course is None else v_course
-            ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            ttl = along.get(k)
+            if ttl is None:
+                ttl = time_to_loss_s(x[:3] - c, course - v, radius)
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None)
@@ -1282,8 +1368,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 if not _side_reachable(f, x, course, c, v, radius, int(d.side)):
                     continue  # unavoidable on the rule's side: avoid it as best it can
                 sides[ident] = int(d.side)
-                held = st.course_of(ident, t)
-                if held is not None:
+                held = st.course_of(ident, t) if told.paths[k] is None else None
+                if held is not None:  # (an aircraft predicted along its plan keeps it)
                     held_course[k] = held
             elif ident in st.resorting or d.last_resort:
                 if ident not in st.resorting:
@@ -1304,16 +1390,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
         # velocity: a stand-on aircraft keeps it; a give-way one returns to it), not on its
         # current velocity: projecting the other's avoidance as a
         # straight line made both of a coordinated pair believe the other would keep moving
-        # away, and return early.
-        now = told.centers_at(np.array([t]))[:, 0]
-        centers = np.array(told.centers_m, dtype=float)
-        velocities = np.array(told.velocities_mps, dtype=float)
-        prediction = np.array(told.prediction, dtype=float)
-        for k, v in held_course.items():   # straight on that course from now, same margin
-            centers[k], velocities[k] = now[k], v
-            prediction[k, 0], prediction[k, 1] = t, 0.0
-        told = ObstacleField(centers, velocities, told.radii_m, told.appears_s, told.ids,
-                             prediction)
+        # away, and return early. Straight on that course from now, same margin.
+        told = told.straight_from(t, held_course)
 
     def plan_with(keep: NDArray[np.bool_] | None) -> Plan:
         field_ = told if keep is None else told.subset(keep)

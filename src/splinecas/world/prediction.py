@@ -25,6 +25,18 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   the gusts keep moving the aircraft off every plan until the closest approach, tens of seconds
   later (400 ``wind8-moderate`` encounters, seed 12: with twice the RMS alone 6 lost
   separation and 14 came within 160 m of the intruder; with the 40 m floor 1 and 2).
+- **Intent.** An equipped aircraft (a ``traffic`` aircraft or the ownship, as seen by the
+  others) is predicted along the plan it broadcasts (``predict_intent``), as ADS-B intent or
+  ACAS coordination would tell it: the plan it made at its last replan before the current
+  output step, sampled on its grid and extended straight at its end velocity past its
+  horizon (:func:`predict_intent`). The plan starts where the aircraft was at its replan;
+  the offset between where it is now (the track's estimate, or the truth without
+  surveillance) and where its plan has it now is added, fading out exponentially with
+  ``intent_offset_fade_s`` (the aircraft's tracking law pulls it back onto its plan). The
+  margin is the track's (or the exact prediction's) margin at the epoch, growing at
+  ``intent_margin_rate_mps`` up to ``intent_margin_cap_m``: the plan may change at the
+  other's next replan. Before an aircraft has broadcast a plan (the first step) it is
+  predicted as any other track.
 - **Replan triggers** (``monitor_s``): between periodic replans the aircraft checks, every
   ``monitor_s``, the plan it flies against the latest prediction:
   if the plan's smallest margin outside ``radius + margin`` over the rest of the plan falls
@@ -46,10 +58,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._checks import real_number
-from ..obstacles import SphereObstacle
+from ..obstacles import SampledPath, SphereObstacle
 from .tracking import TrackerSettings, TrackEstimate
 
-__all__ = ["PRESETS", "PredictionSettings", "predict_exact", "predict_track", "wrap_angle"]
+__all__ = ["PRESETS", "PredictionSettings", "predict_exact", "predict_intent", "predict_track",
+           "wrap_angle"]
 
 
 @dataclass(frozen=True)
@@ -89,6 +102,13 @@ class PredictionSettings:
         replans only).
     replan_margin_m : float
         Replan when the plan's predicted margin falls below this, m.
+    predict_intent : bool
+        Predict an equipped aircraft along the plan it broadcasts (module notes; else as any
+        other track).
+    intent_offset_fade_s : float
+        Time constant over which the offset from the broadcast plan fades out, s.
+    intent_margin_rate_mps, intent_margin_cap_m : float
+        Growth rate (m/s) and cap (m) of the margin of an intent prediction.
     """
 
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
@@ -105,14 +125,22 @@ class PredictionSettings:
     own_error_turbulence_m: float = 40.0
     monitor_s: float | None = 1.0
     replan_margin_m: float = 10.0
+    predict_intent: bool = True
+    intent_offset_fade_s: float = 5.0
+    intent_margin_rate_mps: float = 0.5
+    intent_margin_cap_m: float = 50.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.tracker, TrackerSettings):
             raise ValueError(f"tracker: expected TrackerSettings, got "
                              f"{type(self.tracker).__name__}")
-        if not isinstance(self.predict_turns, bool):
-            raise ValueError(f"predict_turns: expected True or False, got "
-                             f"{self.predict_turns!r}")
+        for name in ("predict_turns", "predict_intent"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected True or False, got "
+                                 f"{getattr(self, name)!r}")
+        real_number("intent_margin_rate_mps", self.intent_margin_rate_mps, non_negative=True)
+        real_number("intent_margin_cap_m", self.intent_margin_cap_m, non_negative=True)
+        real_number("intent_offset_fade_s", self.intent_offset_fade_s, positive=True)
         for name in ("min_turn_rate_deg_s", "margin_sigmas", "margin_cap_m",
                      "own_error_sigmas", "own_error_floor_m", "own_error_cap_m",
                      "own_error_turbulence_m", "replan_margin_m"):
@@ -146,7 +174,8 @@ class PredictionSettings:
 PRESETS: dict[str, PredictionSettings] = {
     "baseline": PredictionSettings(TrackerSettings.constant_velocity(), predict_turns=False,
                                    margin_sigmas=0.0, own_error_sigmas=0.0,
-                                   own_error_turbulence_m=0.0, monitor_s=None),
+                                   own_error_turbulence_m=0.0, monitor_s=None,
+                                   predict_intent=False),
 }
 _BASE = PRESETS["baseline"]
 PRESETS.update({
@@ -239,6 +268,52 @@ def predict_exact(position_m: NDArray[np.float64], velocity_mps: NDArray[np.floa
     return SphereObstacle(tuple(position_m), radius_m, tuple(velocity_mps), min(appears_s, t_s),
                           ident, t_s, rate, lasts, extra_margin_m, 0.0,
                           max(extra_margin_m, 0.0))
+
+
+def predict_intent(plan_start_s: float, plan_step_s: float, plan_positions_m: NDArray[np.float64],
+                   t_s: float, position_m: NDArray[np.float64], margin_m: float,
+                   radius_m: float, ident: str, appears_s: float,
+                   settings: PredictionSettings) -> SphereObstacle:
+    """The predicted obstacle of an equipped aircraft along its broadcast plan (module notes).
+
+    Parameters
+    ----------
+    plan_start_s, plan_step_s : float
+        The plan's first grid time and grid step, s.
+    plan_positions_m : ndarray, shape (M, 3)
+        The plan's positions on its grid, m.
+    t_s : float
+        The time, s (the prediction's epoch).
+    position_m : ndarray, shape (3,)
+        Where the aircraft is at ``t_s`` (the track's estimate, or the truth), m.
+    margin_m : float
+        The margin at the epoch (the track's, plus the ownship's own error), m.
+    radius_m, ident, appears_s, settings
+        As :func:`predict_track`.
+
+    Returns
+    -------
+    SphereObstacle
+        With a :class:`~splinecas.obstacles.SampledPath` from ``t_s`` on: the plan's
+        positions from the sample at or before ``t_s``, plus the fading offset.
+    """
+    pos = np.asarray(plan_positions_m, dtype=float)
+    plan = SampledPath(plan_start_s, plan_step_s, pos)
+    first = int(min(max(math.floor((t_s - plan_start_s) / plan_step_s + 1e-9), 0),
+                    pos.shape[0] - 2))
+    start = plan_start_s + first * plan_step_s
+    here = plan.at([t_s])[0]
+    offset = np.asarray(position_m, dtype=float) - here
+    ahead = pos[first:]
+    times = start + plan_step_s * np.arange(ahead.shape[0])
+    fade = np.exp(-np.maximum(times - t_s, 0.0) / settings.intent_offset_fade_s)
+    path = SampledPath(start, plan_step_s, ahead + fade[:, None] * offset)
+    velocity = (plan.at([t_s + 0.5 * plan_step_s])[0]
+                - plan.at([t_s - 0.5 * plan_step_s])[0]) / plan_step_s
+    return SphereObstacle(tuple(np.asarray(position_m, dtype=float)), radius_m,
+                          tuple(velocity), min(appears_s, t_s), ident, t_s, 0.0, math.inf,
+                          margin_m, settings.intent_margin_rate_mps,
+                          max(settings.intent_margin_cap_m, margin_m), path)
 
 
 def _horizontal_sigma(block: NDArray[np.float64]) -> float:
