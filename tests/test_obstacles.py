@@ -339,3 +339,21 @@ def test_sampled_path_rejects_bad_positions(bad):
         SampledPath(0.0, 0.2, bad)
     with pytest.raises(ValueError, match=r"^step_s:"):
         SampledPath(0.0, 0.0, np.zeros((3, 3)))
+
+
+def test_stacked_paths_equal_each_path_with_its_fading_offset():
+    from splinecas.obstacles import SampledPath
+
+    t, pos = _circle_path()
+    a = SampledPath(5.0, 0.2, pos)
+    b = SampledPath(2.0, 0.5, pos[:40] * 0.5).with_offset((30.0, -40.0, 5.0), 9.0, 5.0)
+    field = ObstacleField.from_obstacles([
+        SphereObstacle((0, 0, 0), 10.0, (1.0, 0, 0)), SphereObstacle(tuple(pos[0]), 1.0, path=a),
+        SphereObstacle(tuple(pos[0]), 1.0, path=b)])
+    q = np.linspace(-5.0, 40.0, 97)
+    got = field.centers_at(q)
+    np.testing.assert_array_equal(got[1], a.at(q))
+    np.testing.assert_allclose(got[2], b.at(q), rtol=0, atol=1e-12)
+    fade = np.exp(-np.maximum(q - 9.0, 0.0) / 5.0)[:, None]   # oracle of the offset
+    np.testing.assert_allclose(b.at(q) - SampledPath(2.0, 0.5, pos[:40] * 0.5).at(q),
+                               fade * np.array([30.0, -40.0, 5.0]), rtol=0, atol=1e-9)

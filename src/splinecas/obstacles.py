@@ -63,6 +63,10 @@ class SampledPath:
     flies straight on at the velocity of the first or last interval (a plan's positions on
     its grid, extended straight past its horizon as the plan's own end velocity).
 
+    An offset may be added that fades out from ``offset_epoch_s`` on:
+    ``offset_m * exp(-max(t - offset_epoch_s, 0) / fade_s)`` (where the aircraft is now
+    against where its plan has it; its tracking law pulls it back onto the plan).
+
     Parameters
     ----------
     start_s : float
@@ -70,32 +74,67 @@ class SampledPath:
     step_s : float
         Time between samples, s (positive).
     positions_m : array_like, shape (M, 3), M >= 2
-        The centre at the sample times, m (copied, read-only).
+        The centre at the sample times, m (copied unless already a read-only float array:
+        a plan's samples are shared by every prediction made from it).
+    offset_m : tuple of 3 floats, optional
+        The offset at ``offset_epoch_s``, m (default none).
+    offset_epoch_s : float, optional
+        When the offset starts to fade, s.
+    fade_s : float, optional
+        Its time constant, s (positive).
     """
 
     start_s: float
     step_s: float
     positions_m: NDArray[np.float64]
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset_epoch_s: float = 0.0
+    fade_s: float = math.inf
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "start_s", real_number("start_s", self.start_s))
         object.__setattr__(self, "step_s", real_number("step_s", self.step_s, positive=True))
-        pos = np.array(self.positions_m, dtype=float)
+        pos = self.positions_m
+        if not (isinstance(pos, np.ndarray) and pos.dtype == np.float64
+                and not pos.flags.writeable):
+            pos = np.array(pos, dtype=float)
+            pos.setflags(write=False)
         if pos.ndim != 2 or pos.shape[0] < 2 or pos.shape[1] != 3 or not np.all(
                 np.isfinite(pos)):
             raise ValueError(f"positions_m: expected finite positions of shape (M >= 2, 3), "
                              f"got shape {pos.shape}")
-        pos.setflags(write=False)
         object.__setattr__(self, "positions_m", pos)
+        object.__setattr__(self, "offset_m", _vector3("offset_m", self.offset_m))
+        object.__setattr__(self, "offset_epoch_s",
+                           real_number("offset_epoch_s", self.offset_epoch_s))
+        if not self.fade_s > 0:   # inf allowed: an offset that never fades
+            raise ValueError(f"fade_s: expected a positive number, got {self.fade_s!r}")
+
+    def with_offset(self, offset_m: ArrayLike, epoch_s: float, fade_s: float) -> SampledPath:
+        """The same samples with a fading offset (class notes); the samples are shared."""
+        offset = _vector3("offset_m", offset_m)
+        epoch = real_number("epoch_s", epoch_s)
+        if not fade_s > 0:
+            raise ValueError(f"fade_s: expected a positive number, got {fade_s!r}")
+        out = object.__new__(SampledPath)   # the samples are already checked
+        for name, value in (("start_s", self.start_s), ("step_s", self.step_s),
+                            ("positions_m", self.positions_m), ("offset_m", offset),
+                            ("offset_epoch_s", epoch), ("fade_s", float(fade_s))):
+            object.__setattr__(out, name, value)
+        return out
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SampledPath):
             return NotImplemented
         return (self.start_s == other.start_s and self.step_s == other.step_s
-                and np.array_equal(self.positions_m, other.positions_m))
+                and self.offset_m == other.offset_m
+                and self.offset_epoch_s == other.offset_epoch_s
+                and self.fade_s == other.fade_s
+                and (self.positions_m is other.positions_m
+                     or np.array_equal(self.positions_m, other.positions_m)))
 
     def __hash__(self) -> int:
-        return hash((self.start_s, self.step_s, self.positions_m.tobytes()))
+        return hash((self.start_s, self.step_s, self.offset_m, self.positions_m.shape))
 
     @property
     def end_s(self) -> float:
@@ -107,10 +146,15 @@ class SampledPath:
         t = np.asarray(t_s, dtype=float).reshape(-1)
         pos = self.positions_m
         f = (t - self.start_s) / self.step_s
-        i = np.clip(np.floor(f + 1e-9), 0, pos.shape[0] - 2).astype(np.intp)
+        i = np.minimum(np.maximum(np.floor(f + 1e-9), 0.0), pos.shape[0] - 2).astype(np.intp)
         w = f - i                     # outside [0, 1] beyond the ends: straight on
         w[np.abs(w) < 1e-9] = 0.0     # a sample time (up to rounding) is the sample itself
-        return pos[i] + w[:, None] * (pos[i + 1] - pos[i])
+        lo = pos[i]
+        out = lo + w[:, None] * (pos[i + 1] - lo)
+        if self.offset_m != (0.0, 0.0, 0.0):
+            fade = np.exp(-np.maximum(t - self.offset_epoch_s, 0.0) / self.fade_s)
+            out += fade[:, None] * np.asarray(self.offset_m)
+        return out
 
 
 @dataclass(frozen=True)
@@ -391,9 +435,44 @@ class ObstacleField:
                                   + (cos * vx - sin * vy) * rest + vx * before)
             out[turning, :, 1] = (self.centers_m[turning, 1][:, None] + arc_y
                                   + (sin * vx + cos * vy) * rest + vy * before)
-        for k, path in enumerate(self.paths):
-            if path is not None:
-                out[k] = path.at(t)
+        if self._paths is not None:
+            out[self._paths[0]] = self._path_centers(t)
+        return out
+
+    @cached_property
+    def _paths(self) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
+                              NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
+                              NDArray[np.float64], NDArray[np.float64]] | None:
+        """The paths stacked for one vectorised evaluation: obstacle index, start, step, first
+        row and last interval's row in the stacked samples, the samples, offset, offset
+        epoch and fade (None without paths)."""
+        which = [k for k, p in enumerate(self.paths) if p is not None]
+        if not which:
+            return None
+        paths = [self.paths[k] for k in which]
+        rows = np.cumsum([0] + [p.positions_m.shape[0] for p in paths])
+        return (np.array(which, dtype=np.intp), np.array([p.start_s for p in paths]),
+                np.array([p.step_s for p in paths]), rows[:-1].astype(np.intp),
+                (rows[1:] - 2).astype(np.intp), np.concatenate([p.positions_m for p in paths]),
+                np.array([p.offset_m for p in paths]),
+                np.array([[p.offset_epoch_s, p.fade_s] for p in paths]))
+
+    def _path_centers(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`SampledPath.at` of every path at times ``t`` (N,): (P, N, 3)."""
+        _, start, step, first, last, pos, offset, fade = self._paths
+        f = (t[None, :] - start[:, None]) / step[:, None]                  # (P, N)
+        i = np.minimum(np.maximum(np.floor(f + 1e-9), 0.0),
+                       (last - first)[:, None]).astype(np.intp)
+        w = f - i
+        w[np.abs(w) < 1e-9] = 0.0
+        g = i + first[:, None]
+        lo = pos[g]
+        out = lo + w[..., None] * (pos[g + 1] - lo)
+        moved = np.flatnonzero(np.any(offset != 0.0, axis=1))
+        if moved.size:
+            age = np.maximum(t[None, :] - fade[moved, 0][:, None], 0.0)
+            out[moved] += (np.exp(-age / fade[moved, 1][:, None])[..., None]
+                           * offset[moved][:, None, :])
         return out
 
     def straight_from(self, t_s: float, velocities_mps: dict[int, ArrayLike]) -> ObstacleField:

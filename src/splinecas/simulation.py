@@ -36,6 +36,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -45,7 +46,7 @@ from . import kernels
 from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
 from .flatness import flat_state
-from .obstacles import ObstacleField, SphereObstacle
+from .obstacles import ObstacleField, SampledPath, SphereObstacle
 from .planner import Plan, Planner, PlannerConfig, PlanStatus
 from .reference import DelayedReference, Reference, slipped_delay_s
 from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig, giving_way_side
@@ -602,7 +603,7 @@ class _RulesState:
         return RulesLog(first, dict(self.last_resort_s), dict(self.left_out))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class _Broadcast:
     """What an equipped aircraft tells the others at a replan (its intent): the plan it will
     fly, the reference it flies (its flight plan, maybe delayed) and whom it gives way to."""
@@ -611,6 +612,12 @@ class _Broadcast:
     plan: Plan
     reference: Reference
     giving_way: frozenset[str]
+
+    @cached_property
+    def path(self) -> SampledPath:
+        """The plan's positions on its grid, shared by every prediction made from it."""
+        return SampledPath(self.plan.t0_s, self.plan.grid.step_s,
+                           self.plan.samples.position_m)
 
 
 class _Flyer:
@@ -875,13 +882,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         """An equipped aircraft along its broadcast plan; before its first broadcast, along
         its flight plan (its reference from ``t`` over ``f``'s horizon)."""
         if heard is not None:
-            plan = heard.plan
-            return predict_intent(plan.t0_s, plan.grid.step_s, plan.samples.position_m, t,
-                                  position, margin, radius, tg.id, tg.appears_s, prediction)
-        grid = f.planner.grid
-        route = flyers[tg.flyer].route.sample(t + grid.t_s)[0]
-        return predict_intent(t, grid.step_s, route, t, position, margin, radius, tg.id,
-                              tg.appears_s, prediction)
+            path = heard.path
+        else:
+            grid = f.planner.grid
+            path = SampledPath(t, grid.step_s, flyers[tg.flyer].route.sample(t + grid.t_s)[0])
+        return predict_intent(path, t, position, margin, radius, tg.id, tg.appears_s,
+                              prediction)
 
     def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
@@ -899,7 +905,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     told[-1] = _intent(f, tg, heard, t, np.asarray(told[-1].center_m),
                                        told[-1].margin_m, radius)
             elif intent:    # an equipped aircraft known exactly: along its plan
-                told.append(_intent(f, tg, heard, t, tg.state_at(t)[0], own, radius))
+                told.append(_intent(f, tg, heard, t, flyers[tg.flyer].x[:3], own, radius))
             elif tg.appears_s > t + _TINY:
                 continue
             elif tg.obstacle is not None:  # known exactly, straight: the scenario's own

@@ -270,18 +270,15 @@ def predict_exact(position_m: NDArray[np.float64], velocity_mps: NDArray[np.floa
                           max(extra_margin_m, 0.0))
 
 
-def predict_intent(plan_start_s: float, plan_step_s: float, plan_positions_m: NDArray[np.float64],
-                   t_s: float, position_m: NDArray[np.float64], margin_m: float,
-                   radius_m: float, ident: str, appears_s: float,
+def predict_intent(plan: SampledPath, t_s: float, position_m: NDArray[np.float64],
+                   margin_m: float, radius_m: float, ident: str, appears_s: float,
                    settings: PredictionSettings) -> SphereObstacle:
     """The predicted obstacle of an equipped aircraft along its broadcast plan (module notes).
 
     Parameters
     ----------
-    plan_start_s, plan_step_s : float
-        The plan's first grid time and grid step, s.
-    plan_positions_m : ndarray, shape (M, 3)
-        The plan's positions on its grid, m.
+    plan : SampledPath
+        The plan's positions on its grid (no offset).
     t_s : float
         The time, s (the prediction's epoch).
     position_m : ndarray, shape (3,)
@@ -294,25 +291,16 @@ def predict_intent(plan_start_s: float, plan_step_s: float, plan_positions_m: ND
     Returns
     -------
     SphereObstacle
-        With a :class:`~splinecas.obstacles.SampledPath` from ``t_s`` on: the plan's
-        positions from the sample at or before ``t_s``, plus the fading offset.
+        With the plan's :class:`~splinecas.obstacles.SampledPath` plus the offset of
+        ``position_m`` from the plan at ``t_s``, fading out with
+        ``settings.intent_offset_fade_s``.
     """
-    pos = np.asarray(plan_positions_m, dtype=float)
-    plan = SampledPath(plan_start_s, plan_step_s, pos)
-    first = int(min(max(math.floor((t_s - plan_start_s) / plan_step_s + 1e-9), 0),
-                    pos.shape[0] - 2))
-    start = plan_start_s + first * plan_step_s
-    here = plan.at([t_s])[0]
-    offset = np.asarray(position_m, dtype=float) - here
-    ahead = pos[first:]
-    times = start + plan_step_s * np.arange(ahead.shape[0])
-    fade = np.exp(-np.maximum(times - t_s, 0.0) / settings.intent_offset_fade_s)
-    path = SampledPath(start, plan_step_s, ahead + fade[:, None] * offset)
-    velocity = (plan.at([t_s + 0.5 * plan_step_s])[0]
-                - plan.at([t_s - 0.5 * plan_step_s])[0]) / plan_step_s
-    return SphereObstacle(tuple(np.asarray(position_m, dtype=float)), radius_m,
-                          tuple(velocity), min(appears_s, t_s), ident, t_s, 0.0, math.inf,
-                          margin_m, settings.intent_margin_rate_mps,
+    here, ahead = plan.at([t_s, t_s + plan.step_s])
+    pos = np.asarray(position_m, dtype=float)
+    path = plan.with_offset(pos - here, t_s, settings.intent_offset_fade_s)
+    return SphereObstacle(tuple(pos), radius_m, tuple((ahead - here) / plan.step_s),
+                          min(appears_s, t_s), ident, t_s, 0.0, math.inf, margin_m,
+                          settings.intent_margin_rate_mps,
                           max(settings.intent_margin_cap_m, margin_m), path)
 
 
