@@ -21,6 +21,7 @@ from splinecas.metrics import (
 from splinecas.scenario import parse_scenario
 from splinecas.simulation import simulate
 from splinecas.world.motion import IntruderMotion, Manoeuvre, RecordedTrack
+from splinecas.world.prediction import PredictionSettings
 from splinecas.world.surveillance import Surveillance, SurveillanceSettings
 from splinecas.world.tracking import Tracker, TrackerSettings, transition
 from splinecas.world.wind import (
@@ -523,7 +524,11 @@ def test_equipped_traffic_keeps_its_zone_and_writes_its_files(tmp_path):
     (tr,) = result.traffic
     d = np.linalg.norm(result.position_m - tr.position_m, axis=1)
     assert d.min() > 150.0
-    assert len(tr.replans) >= 60 and tr.replans[0].reason == "initial"
+    assert tr.replans[0].reason == "initial"
+    # it replans as the ownship does: every replan_s near the other, at least every
+    # quiet_max_age_s when nothing is near its plan
+    gaps = np.diff([r.t_s for r in tr.replans] + [result.t_s[-1]])
+    assert gaps.max() <= PredictionSettings().quiet_max_age_s + 1e-9
     # each aircraft deviated (both avoid), and each was told of the other
     assert np.abs(result.position_m[:, 1]).max() > 20
     assert np.abs(tr.position_m[:, 1] - 60).max() > 20
@@ -634,3 +639,36 @@ def test_world_docstrings_document_their_parameters(name, obj):
         assert documented == expected, f"{name}: documents {documented}, takes {expected}"
     else:
         assert not documented, f"{name}: documents {documented}, takes none"
+
+
+def test_quiet_skips_leave_a_far_pass_as_it_was():
+    # an intruder 2.5 km abeam: nothing near the plan, so the periodic replans are skipped
+    # (at most quiet_max_age_s apart) and the flight is the one replanned every 2 s
+    far = {"id": "far", "center_m": [3000, 2500, 1000], "speed_mps": 25, "heading_deg": 180,
+           "radius_m": 150}
+    scenario = _scenario(obstacles=[far])
+    quiet = simulate(scenario, keep_plans=False)
+    every = simulate(scenario, keep_plans=False,
+                     prediction=PredictionSettings(quiet_gap_m=None))
+    assert quiet.quiet_skips > 0 and every.quiet_skips == 0
+    assert len(quiet.replans) + quiet.quiet_skips == len(every.replans)
+    assert np.diff([r.t_s for r in quiet.replans]).max() <= 10.0 + 1e-9
+    assert np.abs(quiet.state[:, :3] - every.state[:, :3]).max() < 1e-3
+
+
+def test_a_target_turning_onto_a_quiet_plan_is_avoided():
+    # parallel and 1 km abeam (quiet) until it turns 90 deg at 6 deg/s at t = 30 s onto a
+    # course that passes 33 m from the unavoided ownship
+    turner = {"id": "t", "center_m": [3200, 1000, 1000], "speed_mps": 25, "heading_deg": 180,
+              "radius_m": 150, "manoeuvres": [{"start_s": 30, "duration_s": 15,
+                                               "turn_rate_deg_s": 6}]}
+    scenario = _scenario(obstacles=[turner])
+    truth = scenario.obstacle_motions()[0]
+    t = np.arange(0.0, 120.01, 0.2)
+    straight = np.stack([30.0 * t, 0.0 * t, np.full(t.size, 1000.0)], axis=1)
+    assert np.linalg.norm(truth.position_at(t) - straight, axis=1).min() < 60.0
+    result = simulate(scenario, keep_plans=False)
+    assert result.quiet_skips > 0
+    assert {r.reason for r in result.replans if 30.0 < r.t_s <= 32.0} == {"conflict"}
+    gap = np.linalg.norm(result.state[:, :3] - truth.position_at(result.t_s), axis=1)
+    assert gap.min() > 150.0

@@ -376,6 +376,7 @@ def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
     solve = solve[np.isfinite(solve)]
     return {
         "count": len(result.replans),
+        "skipped_quiet": result.quiet_skips,
         "solve_ms_p50": _percentile(solve, 50.0),
         "solve_ms_p99": _percentile(solve, 99.0),
         "solve_ms_max": float(solve.max()) if solve.size else None,

@@ -289,6 +289,9 @@ class SimulationResult(_FlownTrack):
     schedule_delay_s : ndarray, shape (N,), optional
         How late the ownship's schedule ran on each step ``[t_k, t_k+1)``, s: the delay of the
         reference handed to the planner (``docs/schedule.md``); zeros when it never slipped.
+    quiet_skips : int, optional
+        Periodic replans of the ownship skipped because nothing was near its plan
+        (:attr:`~splinecas.world.prediction.PredictionSettings.quiet_gap_m`).
     """
 
     scenario: Scenario
@@ -306,6 +309,7 @@ class SimulationResult(_FlownTrack):
     traffic: tuple[TrafficResult, ...] = ()
     rules: RulesLog | None = None
     schedule_delay_s: NDArray[np.float64] | None = None
+    quiet_skips: int = 0
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t_s, dtype=float).reshape(-1)
@@ -615,6 +619,9 @@ class _Flyer:
         self.winds = np.zeros((n_out + 1, 3))
         self.wind = wind
         self.last_replan = 0
+        self.next_periodic = 0          # the step of the next periodic replan
+        self.plan_quiet = False         # nothing was near the plan flown when it was made
+        self.quiet_skips = 0
         self.known: set[str] = set()
         self.streams: dict[str, Surveillance] = {}
         self.trackers: dict[str, Tracker] = {}
@@ -752,6 +759,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     known_wind = steady if np.any(steady) else None
     windy = wind_settings is not None and (np.any(steady) or wind_settings.turbulence != "none")
     turbulent = wind_settings is not None and wind_settings.turbulence != "none"
+    # no quiet skips in turbulence: there the replans from where the aircraft is keep it on
+    # its route (world/prediction.py, module notes)
+    quiet_every = (0 if prediction.quiet_gap_m is None or turbulent
+                   else max(replan_every, round(prediction.quiet_max_age_s / step)))
     slip_m = schedule_slip_m(scenario)
 
     # --- the aircraft
@@ -854,6 +865,21 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                           tg.id, tg.appears_s, prediction, own))
         return ObstacleField.from_obstacles(told)
 
+    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField) -> float:
+        """The least distance of the rest of the plan flown outside every zone and margin of
+        ``told``, m (inf with nothing told or past the plan's end)."""
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        if len(told) == 0 or i0 > plan.grid.n_steps:
+            return math.inf
+        times = plan.t0_s + plan.grid.t_s[i0:]
+        path = plan.samples.position_m[i0:]
+        if turbulent:  # where the aircraft is, not where its plan is (module notes)
+            path = path + (f.x[:3] - path[0])
+        gap = (told.surface_distance_m(path, times)
+               - told.margins_at(times))
+        return float(gap.min())
+
     def in_conflict(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
         prediction ``told`` of a moving target (static ones are known exactly)."""
@@ -864,18 +890,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             moving &= ~np.isin(np.array(told.ids), sorted(f.rules.standing_on))
         if not moving.any():
             return False
-        plan = f.plan
-        i0 = round((t - plan.t0_s) / step)
-        if i0 > plan.grid.n_steps:
+        return plan_gap_m(f, t, told.subset(moving)) < prediction.replan_margin_m
+
+    def quiet(f: _Flyer, t: float, told: ObstacleField) -> bool:
+        """Whether nothing told is near the plan flown: every obstacle and target, static or
+        moving, at least ``quiet_gap_m`` outside its zone and margin over the rest of the plan,
+        and no conflict under the rules under way (module notes)."""
+        if f.rules is not None and (f.rules.active or f.rules.resorting):
             return False
-        told = told.subset(moving)
-        times = plan.t0_s + plan.grid.t_s[i0:]
-        path = plan.samples.position_m[i0:]
-        if turbulent:  # where the aircraft is, not where its plan is (module notes)
-            path = path + (f.x[:3] - path[0])
-        gap = (told.surface_distance_m(path, times)
-               - told.margins_at(times))
-        return bool(gap.min() < prediction.replan_margin_m)
+        return plan_gap_m(f, t, told) >= prediction.quiet_gap_m
 
     k = 0
     while k <= n_out:
@@ -895,8 +918,16 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 reason = "initial"
             elif known - f.known:
                 reason = "pop-up"
-            elif k - f.last_replan >= replan_every:
+            elif k >= f.next_periodic:
                 reason = "periodic"
+                if (f.plan_quiet and k - f.last_replan < quiet_every
+                        and f.plan_errors[k - 1] <= prediction.quiet_off_plan_m):
+                    f.last_check = k
+                    told = told_field(f, t, k)
+                    if quiet(f, t, told):
+                        reason = None  # a replan would give the plan flown (module notes)
+                        f.next_periodic = k + replan_every
+                        f.quiet_skips += 1
             elif k - max(f.last_check, f.last_replan) >= check_every:
                 f.last_check = k
                 told = told_field(f, t, k)
@@ -920,10 +951,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if keep_plans:
                 f.plans.append(f.plan)
             f.last_replan = k
+            f.next_periodic = k + replan_every
+            f.plan_quiet = quiet_every > 0 and quiet(f, t, told)
             if f.index == 0 and progress is not None:
                 progress(t / max(scenario.duration_s, 1e-9))
         # Fly every aircraft until the next replan, appearance, report or the end.
-        k_end = min([f.last_replan + replan_every for f in flyers]
+        k_end = min([f.next_periodic for f in flyers]
                     + [max(f.last_check, f.last_replan) + check_every for f in flyers]
                     + [n_out + 1, next_report_step(k)] + [p for p in appear_steps if p > k])
         for f in flyers:
@@ -976,7 +1009,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                             tuple(own.plans), ids, radii, appears, positions, own.winds,
                             reported(own), traffic,
                             rules=None if own.rules is None else own.rules.log(),
-                            schedule_delay_s=own.delays)
+                            schedule_delay_s=own.delays, quiet_skips=own.quiet_skips)
 
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],

@@ -31,6 +31,18 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   below ``replan_margin_m``, it replans at once (reason ``"conflict"``). A replan costs
   milliseconds; waiting up to ``replan_s`` for the next periodic one is what let a turn that
   began just after a replan go unseen.
+- **Quiet skips** (``quiet_gap_m``): a periodic replan is skipped while nothing is near the
+  plan: the plan flown keeps at least ``quiet_gap_m`` outside every zone and margin told over
+  the rest of its horizon, it did so against what it was made from, the aircraft is within
+  ``quiet_off_plan_m`` of its plan and no conflict under the rules is under way. Past the
+  cost's reach a replan only gives the plan flown again (the penalties are below 1e-13); it
+  costs milliseconds all the same, and many of an encounter's replans (before a far pass,
+  after the closest approach, a dense airspace between conflicts) are such. The plan is
+  renewed at least every ``quiet_max_age_s``, a pop-up or a conflict still replans at once,
+  and the check runs at every periodic time, so an intruder turning towards the plan is seen
+  as soon as before. Never in turbulence: there the replans from where the aircraft is are
+  what keep it on its route (skipping them took the lateral error of a light-turbulence line
+  from under 40 m to 76 m).
 
 :data:`PRESETS` names the configurations of the ablation: ``baseline`` (the constant-velocity
 filter, straight projections, no margin, no triggers: the planner as it was), each ingredient
@@ -89,6 +101,17 @@ class PredictionSettings:
         replans only).
     replan_margin_m : float
         Replan when the plan's predicted margin falls below this, m.
+    quiet_gap_m : float or None
+        Skip a periodic replan while the plan flown, and the plan when it was made, keep at
+        least this outside every zone and margin told (static and moving), m; None: replan
+        every ``replan_s`` regardless. Far beyond the cost's reach (an obstacle's penalty is
+        below 1e-13 about 60 m past the 20 m buffer), so a replan there would only give the
+        plan flown again.
+    quiet_max_age_s : float
+        Replan at least this often even when quiet, s.
+    quiet_off_plan_m : float
+        Not quiet while the aircraft is farther than this from its plan, m (a replan from
+        where it is would give another plan). Never quiet in turbulence (module notes).
     """
 
     tracker: TrackerSettings = field(default_factory=TrackerSettings)
@@ -105,6 +128,9 @@ class PredictionSettings:
     own_error_turbulence_m: float = 40.0
     monitor_s: float | None = 1.0
     replan_margin_m: float = 10.0
+    quiet_gap_m: float | None = 250.0
+    quiet_max_age_s: float = 10.0
+    quiet_off_plan_m: float = 5.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.tracker, TrackerSettings):
@@ -121,6 +147,10 @@ class PredictionSettings:
             real_number(name, getattr(self, name), positive=True)
         if self.monitor_s is not None:
             real_number("monitor_s", self.monitor_s, positive=True)
+        if self.quiet_gap_m is not None:
+            real_number("quiet_gap_m", self.quiet_gap_m, non_negative=True)
+        real_number("quiet_max_age_s", self.quiet_max_age_s, positive=True)
+        real_number("quiet_off_plan_m", self.quiet_off_plan_m, non_negative=True)
 
     def own_margin_m(self, rms_error_m: float, turbulent: bool = False) -> float:
         """The margin for the aircraft's own RMS distance from its plan, m (module notes).
@@ -146,7 +176,8 @@ class PredictionSettings:
 PRESETS: dict[str, PredictionSettings] = {
     "baseline": PredictionSettings(TrackerSettings.constant_velocity(), predict_turns=False,
                                    margin_sigmas=0.0, own_error_sigmas=0.0,
-                                   own_error_turbulence_m=0.0, monitor_s=None),
+                                   own_error_turbulence_m=0.0, monitor_s=None,
+                                   quiet_gap_m=None),
 }
 _BASE = PRESETS["baseline"]
 PRESETS.update({
@@ -154,7 +185,7 @@ PRESETS.update({
     "margins": replace(_BASE, margin_sigmas=2.0, own_error_sigmas=2.0,
                        own_error_turbulence_m=40.0),
     "turns": replace(_BASE, tracker=TrackerSettings(), predict_turns=True),
-    "triggers": replace(_BASE, monitor_s=1.0),
+    "triggers": replace(_BASE, monitor_s=1.0, quiet_gap_m=250.0),
     "full": PredictionSettings(),
 })
 """Named configurations: ``baseline`` (the planner as it was), one ingredient each
