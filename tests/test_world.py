@@ -411,6 +411,25 @@ def test_forming_filters_have_the_dryden_spectrum_and_variance(axis):
     assert integral == pytest.approx(sigma**2, rel=1e-6)
 
 
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_forming_filters_are_scipys_realisation(axis):
+    # the canonical form written out equals scipy.signal's own (same A, B, C; D = 0)
+    turb = DrydenTurbulence("moderate", 300.0, 30.0, 0.2)
+    sigma, scale = float(turb.sigma_mps[axis]), float(turb.scale_m[axis])
+    tau = scale / 30.0
+    gain = sigma * math.sqrt(2.0 * scale / (math.pi * 30.0))
+    if axis == 0:
+        tf = scipy.signal.TransferFunction([gain], [tau, 1.0])
+    else:
+        tf = scipy.signal.TransferFunction([gain * 2.0 * math.sqrt(3.0) * tau, gain],
+                                           [4.0 * tau**2, 4.0 * tau, 1.0])
+    ref = tf.to_ss()
+    ss = turb.filters[axis]
+    for mine, theirs in ((ss.A, ref.A), (ss.B, ref.B), (ss.C, ref.C)):
+        assert np.array_equal(mine, theirs)
+    assert not np.any(ref.D)
+
+
 def test_sampled_gusts_have_the_closed_form_variance_correlation_and_spectrum():
     dt, v = 0.2, 30.0
     turb = DrydenTurbulence("moderate", 300.0, v, dt)

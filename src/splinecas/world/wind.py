@@ -15,11 +15,12 @@ in rad/s, airspeed ``V``, ``int_0^inf Phi d omega = sigma^2``)::
 and ``Phi_w`` as ``Phi_v`` with ``L_w, sigma_w``. They are the outputs of the forming filters
 ``H_u = sigma_u sqrt(2 L_u / (pi V)) / (1 + L_u s / V)`` and
 ``H_v = sigma_v sqrt(2 L_v / (pi V)) (1 + 2 sqrt(3) L_v s / V) / (1 + 2 L_v s / V)^2`` driven by
-white noise of two-sided intensity ``pi``. Each filter (``scipy.signal.TransferFunction`` ->
-state space) is discretised *exactly* for a white-noise input (the state transition
-``expm(A dt)`` and the noise covariance of Van Loan's method), so the samples have the
-continuous process's covariance at every lag, whatever the step (the recursion itself is
-a plain loop: ``scipy.signal.dlsim`` spent 0.1 s on a 240 s run).
+white noise of two-sided intensity ``pi``. Each filter (in controller canonical form, as
+``scipy.signal.TransferFunction.to_ss`` would give it) is discretised *exactly* for a
+white-noise input (the state transition ``expm(A dt)`` and the noise covariance of Van Loan's
+method), so the samples have the continuous process's covariance at every lag, whatever the
+step (the recursion itself is a plain loop: ``scipy.signal.dlsim`` spent 0.1 s on a 240 s
+run).
 
 Intensities and scale lengths (altitude ``h`` in ft, from the aircraft's initial altitude):
 - ``h <= 1000 ft`` (low altitude): ``sigma_w = 0.1 W20``, ``sigma_u = sigma_v =
@@ -42,9 +43,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-import scipy
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["TURBULENCE_LEVELS", "DrydenTurbulence", "WindField", "WindSettings",
@@ -167,19 +169,35 @@ def dryden_psd(omega_rad_s: ArrayLike, sigma_mps: float, scale_m: float, airspee
     return base * (1.0 + 12.0 * x**2) / (1.0 + 4.0 * x**2) ** 2
 
 
+class StateSpace(NamedTuple):
+    """A strictly proper continuous-time filter ``x' = A x + B w``, ``y = C x``."""
+
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    C: NDArray[np.float64]
+
+
 def _forming_filter(sigma: float, scale: float, speed: float,
-                    longitudinal: bool) -> scipy.signal.StateSpace:
+                    longitudinal: bool) -> StateSpace:
+    """The Dryden forming filter in controller canonical form (what
+    ``scipy.signal.TransferFunction(num, den).to_ss()`` gives; a test holds it to that).
+
+    Written out because importing ``scipy.signal`` for two transfer functions cost 1-2 s of
+    every turbulent run's start-up, more than the rest of the world together.
+    """
     tau = scale / speed
     gain = sigma * math.sqrt(2.0 * scale / (math.pi * speed))
-    if longitudinal:
-        tf = scipy.signal.TransferFunction([gain], [tau, 1.0])
-    else:
-        tf = scipy.signal.TransferFunction([gain * 2.0 * math.sqrt(3.0) * tau, gain],
-                                           [4.0 * tau**2, 4.0 * tau, 1.0])
-    return tf.to_ss()
+    if longitudinal:  # gain / (tau s + 1)
+        return StateSpace(np.array([[-1.0 / tau]]), np.array([[1.0]]),
+                          np.array([[gain / tau]]))
+    # gain (2 sqrt(3) tau s + 1) / (4 tau^2 s^2 + 4 tau s + 1), monic denominator
+    a2 = 4.0 * tau**2
+    return StateSpace(np.array([[-4.0 * tau / a2, -1.0 / a2], [1.0, 0.0]]),
+                      np.array([[1.0], [0.0]]),
+                      np.array([[gain * 2.0 * math.sqrt(3.0) * tau / a2, gain / a2]]))
 
 
-def _discretise(ss: scipy.signal.StateSpace, dt: float, intensity: float,
+def _discretise(ss: StateSpace, dt: float, intensity: float,
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Exact transition and process-noise covariance for white noise (Van Loan)."""
     a = np.asarray(ss.A, dtype=float)
@@ -195,7 +213,7 @@ def _discretise(ss: scipy.signal.StateSpace, dt: float, intensity: float,
     return phi, 0.5 * (q + q.T)
 
 
-def stationary_covariance(ss: scipy.signal.StateSpace, intensity: float) -> NDArray[np.float64]:
+def stationary_covariance(ss: StateSpace, intensity: float) -> NDArray[np.float64]:
     """The state covariance ``P`` of a stable filter driven by white noise (Lyapunov)."""
     a = np.asarray(ss.A, dtype=float)
     b = np.asarray(ss.B, dtype=float)
@@ -231,7 +249,7 @@ class DrydenTurbulence:
         self.airspeed_mps = float(airspeed_mps)
         self.step_s = float(step_s)
         if level == "none":
-            self.filters: tuple[scipy.signal.StateSpace, ...] = ()
+            self.filters: tuple[StateSpace, ...] = ()
             self._discrete: tuple[tuple[NDArray[np.float64], NDArray[np.float64]], ...] = ()
             self._recursions: tuple[tuple[NDArray[np.float64], ...], ...] = ()
             return
