@@ -344,7 +344,7 @@ def test_sampled_path_rejects_bad_positions(bad):
 def test_stacked_paths_equal_each_path_with_its_fading_offset():
     from splinecas.obstacles import SampledPath
 
-    t, pos = _circle_path()
+    _, pos = _circle_path()
     a = SampledPath(5.0, 0.2, pos)
     b = SampledPath(2.0, 0.5, pos[:40] * 0.5).with_offset((30.0, -40.0, 5.0), 9.0, 5.0)
     field = ObstacleField.from_obstacles([
