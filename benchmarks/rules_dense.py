@@ -15,7 +15,8 @@ Flies the scenario once (no plots) and prints:
   seconds, the final along-track lag (measured locally: the schedule's delay plus the lag
   behind the delayed reference point along its tangent, never projected onto another lap),
   the final schedule delay, whether it is back on its route (cross-track at most ``--back-m``
-  over the whole tail), and its replans by reason and the fallbacks among them.
+  over the whole tail), and its replans by reason and the fallbacks among them;
+- the medians over the aircraft of the largest cross-track and of the final lateness.
 
 ``--slip-m X`` sets every aircraft's ``planner.schedule_slip_m`` (``off``: a timed schedule);
 by default the file's.
@@ -74,6 +75,7 @@ def main() -> None:
     print(f"closest pair: {closest[1]}-{closest[2]} {closest[0]:.1f} m")
     tail = t >= t[-1] - args.tail_s
     not_back = 0
+    largest, lateness, fallbacks = [], [], 0
     reasons_all: Counter[str] = Counter()
     print(f"{'id':8s} {'max xt':>7s} {'tail xt':>7s} {'lag':>7s} {'late s':>6s} {'back':>4s} "
           f"{'replans':>7s} {'fallb':>5s} {'resort':>6s}  reasons")
@@ -87,6 +89,9 @@ def main() -> None:
         reasons = Counter(str(x.reason) for x in replans)
         reasons_all.update(reasons)
         fb = sum(1 for x in replans if is_fallback(x))
+        largest.append(float(xt.max()))
+        lateness.append(late)
+        fallbacks += fb
         resorts = 0 if rules is None else len(rules.last_resort_s)
         print(f"{ident:8s} {xt.max():7.1f} {xt[tail].max():7.1f} {lag:7.1f} {late:6.1f} "
               f"{'yes' if back else 'NO':>4s} {len(replans):7d} {fb:5d} {resorts:6d}  "
@@ -94,6 +99,9 @@ def main() -> None:
     n = len(flown)
     print(f"not back on route: {not_back} / {n}; replans {sum(reasons_all.values())} "
           f"({sum(reasons_all.values()) / n:.1f} per aircraft) {dict(reasons_all)}")
+    print(f"median largest cross-track {np.median(largest):.1f} m; median lateness "
+          f"{np.median(lateness):.1f} s (range {min(lateness):.1f}-{max(lateness):.1f}); "
+          f"fallbacks {fallbacks}")
 
 
 if __name__ == "__main__":
