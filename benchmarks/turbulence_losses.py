@@ -1,0 +1,95 @@
+"""Why an encounter lost separation in turbulence: the chain of replans before the loss.
+
+Usage::
+
+    python benchmarks/turbulence_losses.py CAMPAIGN_DIR [--index I ...] [--wind-estimate-s T]
+
+Reads a campaign's rows (``splinecas campaign --out CAMPAIGN_DIR``), re-flies each encounter
+with a loss of separation (or the ``--index`` ones) from its generated scenario, and prints per
+encounter one line for the run and one per replan: the status and seed, the aircraft's lag
+behind its timed schedule and its cross-track and height offsets from the route, its airspeed
+against the speed limit, the wind the planner was told, and the smallest predicted gap of the
+plan outside ``radius + margin`` (negative: the plan itself eats the margin). The line for the
+run names the first replan that was not ``optimal`` and the lag then: in the losses looked at,
+that is where a chain of ``iteration-limit`` / ``seed`` / ``unsafe`` replans began.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+
+import numpy as np
+
+
+def _rows(directory: str):
+    import pandas as pd
+
+    files = sorted(glob.glob(os.path.join(directory, "rows", "*.parquet")))
+    return pd.concat(pd.read_parquet(f) for f in files).sort_values("index")
+
+
+def explain(seed: int, index: int, condition: str, gains) -> list[str]:
+    from splinecas.campaign.encounters import campaign_encounter, condition_config
+    from splinecas.simulation import simulate
+
+    enc = campaign_encounter(seed, index, condition_config(condition))
+    sc = enc.scenario
+    r = simulate(sc, gains=gains)
+    t = r.t_s
+    dist = np.linalg.norm(r.position_m[None] - r.obstacle_positions_m, axis=2).min(axis=0)
+    ref = sc.reference.sample(t)[0]
+    top = sc.aircraft.limits.speed_mps[1]
+    lines, first = [], None
+    for rec, plan, told in zip(r.replans, r.plans, r.reported.told, strict=True):
+        k = min(round(rec.t_s / (t[1] - t[0])), t.size - 1)
+        x = r.state[k]
+        heading = np.arctan2(*(sc.reference.sample(t[k:k + 1])[1][0][[1, 0]]))
+        d = r.position_m[k] - ref[k]
+        lag = -(d[0] * np.cos(heading) + d[1] * np.sin(heading))
+        cross = -d[0] * np.sin(heading) + d[1] * np.cos(heading)
+        tt = plan.t0_s + plan.grid.t_s
+        moving = ~told.is_static
+        gap = (float(np.min(told.subset(moving).surface_distance_m(plan.samples.position_m, tt)
+                            - told.subset(moving).margins_at(tt))) if moving.any() else np.inf)
+        if first is None and str(rec.status) != "optimal" and "kept" not in rec.seed:
+            first = (rec.t_s, lag)
+        wind = "-" if plan.wind_mps is None else np.array2string(np.round(plan.wind_mps[:2], 1))
+        lines.append(f"  {rec.t_s:6.1f} {rec.reason:9s} {rec.status!s:15s} "
+                     f"{rec.seed[:26]:26s} lag {lag:6.0f} m  cross {cross:6.0f} m  "
+                     f"dz {d[2]:5.0f} m  V {x[5]:4.1f}/{top:.0f}  told {wind:12s} "
+                     f"gap {gap:7.1f} m  d {dist[k]:6.0f} m")
+    head = (f"encounter {index}: closest {dist.min():.1f} m at {t[dist.argmin()]:.1f} s, "
+            f"{len(r.replans)} replans; first replan not optimal: "
+            + ("none" if first is None else f"{first[0]:.1f} s, {first[1]:.0f} m behind "
+               "the schedule"))
+    return [head, *lines]
+
+
+def main(argv=None) -> int:
+    from splinecas.simulation import TrackingGains
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("campaign")
+    ap.add_argument("--index", type=int, nargs="*")
+    ap.add_argument("--wind-estimate-s", type=float, default=None,
+                    help="fly with this wind-estimate time constant (default: the gains')")
+    args = ap.parse_args(argv)
+    with open(os.path.join(args.campaign, "manifest.json")) as fh:
+        manifest = json.load(fh)
+    seed, condition = manifest["seed"], manifest["config"]["condition"]
+    idx = args.index
+    if not idx:
+        rows = _rows(args.campaign)
+        idx = rows[rows.equipped_los]["index"].tolist()
+    gains = (TrackingGains() if args.wind_estimate_s is None
+             else TrackingGains(wind_estimate_s=args.wind_estimate_s))
+    for i in idx:
+        print("\n".join(explain(seed, int(i), condition, gains)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
