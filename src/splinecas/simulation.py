@@ -892,6 +892,40 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             return False
         return plan_gap_m(f, t, told.subset(moving)) < prediction.replan_margin_m
 
+    # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
+    # every moving target a scenario obstacle known exactly on its straight line. Their plan
+    # check reads the plan's gaps to what it was made from (computed once a plan) instead of
+    # rebuilding the same prediction every monitor_s: the same answers, bit for bit.
+    settled = [not f.streams and not turbulent and f.rules is None
+               and all(tg.obstacle is not None or not tg.moving
+                       for tg, _ in flyer_targets[f.index])
+               for f in flyers]
+    gap_cache: dict[int, tuple[Plan, int, NDArray[np.float64]]] = {}
+
+    def settled_conflict(f: _Flyer, t: float, k: int) -> bool | None:
+        """:func:`in_conflict` on what the plan flown was made from, when that is what the
+        aircraft would be told now (else None: build the prediction)."""
+        if not settled[f.index] or (
+                prediction.own_margin_m(f.own_error_m(k, error_window)) > 0.0
+                or prediction.own_margin_m(f.own_error_m(f.last_replan, error_window)) > 0.0):
+            return None
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        cached = gap_cache.get(f.index)
+        if cached is None or cached[0] is not plan:
+            told = f.told[-1]
+            told = told.subset(~told.is_static)
+            if len(told) == 0 or i0 > plan.grid.n_steps:
+                suffix = np.empty(0)
+            else:
+                times = plan.t0_s + plan.grid.t_s[i0:]
+                gap = (told.surface_distance_m(plan.samples.position_m[i0:], times)
+                       - told.margins_at(times)).min(axis=0)
+                suffix = np.minimum.accumulate(gap[::-1])[::-1]
+            cached = gap_cache[f.index] = (plan, i0, suffix)
+        j = i0 - cached[1]
+        return bool(j < cached[2].size and cached[2][j] < prediction.replan_margin_m)
+
     def quiet(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether nothing told is near the plan flown: every obstacle and target, static or
         moving, at least ``quiet_gap_m`` outside its zone and margin over the rest of the plan,
@@ -930,8 +964,11 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                         f.quiet_skips += 1
             elif k - max(f.last_check, f.last_replan) >= check_every:
                 f.last_check = k
-                told = told_field(f, t, k)
-                if in_conflict(f, t, told):
+                conflict = settled_conflict(f, t, k)
+                if conflict is None:
+                    told = told_field(f, t, k)
+                    conflict = in_conflict(f, t, told)
+                if conflict:
                     reason = "conflict"    # replanned on the prediction just checked
             f.known = known
             if reason is None:
