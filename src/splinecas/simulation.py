@@ -965,7 +965,11 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             elif k - max(f.last_check, f.last_replan) >= check_every:
                 f.last_check = k
                 conflict = settled_conflict(f, t, k)
-                if conflict is None:
+                if conflict is False:
+                    # the gaps' suffix minimum only grows along the plan: no later check of
+                    # this plan can fire, so fly on to the next periodic replan
+                    f.last_check = max(k, f.next_periodic - check_every)
+                elif conflict is None:
                     told = told_field(f, t, k)
                     conflict = in_conflict(f, t, told)
                 if conflict:
