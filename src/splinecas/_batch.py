@@ -90,7 +90,7 @@ def need(name: str) -> Any:
     """
     import numba
 
-    kernels.need("_derivative")  # every kernel body is a dispatcher from here on
+    kernels._dispatchers()  # every kernel body is a dispatcher from here on
     bodies = _bodies()
     if name not in bodies:
         raise ValueError(f"name: expected one of {', '.join(sorted(bodies))}, got {name!r}")

@@ -40,6 +40,7 @@ import math
 import os
 import sys
 import time
+import types
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -1427,6 +1428,18 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel")
 
+_PYTHON_CALLED = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
+                  "_lm_kernel", "_vg_kernel", "_vgc_kernel", "_segment_kernel",
+                  "_quantities_kernel", "_flat_point_trig", "_protect")
+"""The kernels the package calls from Python (``_flat_point_trig`` from ``_flat_point``'s body,
+which :func:`splinecas.flatness.flat_derivatives` runs in Python). Only these are compiled
+with the CPython wrapper that converts Python arguments; every other kernel is called by
+compiled code only and is compiled without it (``no_cpython_wrapper``, ``no_cfunc_wrapper``:
+the wrappers were a sixth of a first run's compile time). :func:`need` gives Python a
+separately compiled and cached copy with the wrapper of any of those."""
+
+_OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
 COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
 time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
@@ -1446,21 +1459,40 @@ def _dispatchers() -> dict[str, Any]:
     for name in _KERNELS:
         fn = namespace[name]
         if not isinstance(fn, numba.core.registry.CPUDispatcher):
-            fn = numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+            internal = {} if name in _PYTHON_CALLED else {"no_cpython_wrapper": True,
+                                                           "no_cfunc_wrapper": True}
+            fn = numba.njit(**_OPTIONS, **internal)(fn)
             namespace[name] = fn  # callers compiled later resolve the dispatcher by name
         out[name] = fn
     return out
 
 
+@functools.cache
 def need(name: str) -> Any:
-    """A compiled kernel (compiled on its first call if :func:`load` did not).
+    """A compiled kernel that Python can call (compiled on its first call if :func:`load` did
+    not).
+
+    For a kernel that only compiled code calls (not in :data:`_PYTHON_CALLED`), this is a copy
+    of its body compiled with the CPython wrapper and cached under its own name
+    (``NAME__py``): the dispatcher in this module's namespace has no wrapper, and calling it
+    from Python would crash.
 
     Parameters
     ----------
     name : str
         The kernel body's name in this module (e.g. ``"_lm_kernel"``).
     """
-    return _dispatchers()[name]
+    fn = _dispatchers()[name]
+    if name in _PYTHON_CALLED or not hasattr(fn, "py_func"):  # (NUMBA_DISABLE_JIT: plain)
+        return fn
+    import numba
+
+    body = fn.py_func
+    twin = types.FunctionType(body.__code__, body.__globals__, f"{name}__py",
+                              body.__defaults__, body.__closure__)
+    twin.__qualname__ = twin.__name__
+    twin.__doc__ = body.__doc__
+    return numba.njit(**_OPTIONS)(twin)
 
 
 def _cache_is_warm(names: tuple[str, ...]) -> bool:
