@@ -18,13 +18,15 @@ Importing this module imports no Numba and compiles nothing. :func:`load` (calle
 :class:`~splinecas.planner.Planner`) compiles the kernels a planner uses, with
 ``cache=True``: the machine code is cached on disk, so only the first run after an install (or
 a change of this file) compiles, and it says so on stderr (``compiling the planner's kernels,
-once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slowly), which
-is how to step through it in a debugger.
+once, ~N s``). With a core to spare, a helper process compiles part of them into the same
+cache meanwhile (:func:`_start_helper`). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as
+plain Python (slowly), which is how to step through it in a debugger.
 
 All kernels are ``numba.njit(cache=True, fastmath=False, error_model="numpy")``: no
 reassociation, IEEE semantics; a division by zero gives an infinity or NaN as in NumPy (which
 the callers' finiteness checks handle) instead of raising, so the compiled code carries no
 zero-divisor checks (4 % less code in the solve, and nothing changes where none is zero).
+The kernels only compiled code calls also have no CPython wrapper (:data:`_PYTHON_CALLED`).
 Each formula is written once; where a caller needs a value alone (the seed choice, the
 solver's trial steps), it calls a helper that does that part of the arithmetic only
 (``_yukawa_value_from``, ``_limit_pair_value``), which the full helpers call too: asked for
