@@ -18,13 +18,15 @@ Importing this module imports no Numba and compiles nothing. :func:`load` (calle
 :class:`~splinecas.planner.Planner`) compiles the kernels a planner uses, with
 ``cache=True``: the machine code is cached on disk, so only the first run after an install (or
 a change of this file) compiles, and it says so on stderr (``compiling the planner's kernels,
-once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (slowly), which
-is how to step through it in a debugger.
+once, ~N s``). With a core to spare, a helper process compiles part of them into the same
+cache meanwhile (:func:`_start_helper`). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as
+plain Python (slowly), which is how to step through it in a debugger.
 
 All kernels are ``numba.njit(cache=True, fastmath=False, error_model="numpy")``: no
 reassociation, IEEE semantics; a division by zero gives an infinity or NaN as in NumPy (which
 the callers' finiteness checks handle) instead of raising, so the compiled code carries no
 zero-divisor checks (4 % less code in the solve, and nothing changes where none is zero).
+The kernels only compiled code calls also have no CPython wrapper (:data:`_PYTHON_CALLED`).
 Each formula is written once; where a caller needs a value alone (the seed choice, the
 solver's trial steps), it calls a helper that does that part of the arithmetic only
 (``_yukawa_value_from``, ``_limit_pair_value``), which the full helpers call too: asked for
@@ -40,6 +42,7 @@ import math
 import os
 import sys
 import time
+import types
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
@@ -1427,9 +1430,24 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel")
 
-COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
+_PYTHON_CALLED = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
+                  "_lm_kernel", "_vg_kernel", "_vgc_kernel", "_segment_kernel",
+                  "_quantities_kernel", "_flat_point_trig", "_protect")
+"""The kernels the package calls from Python (``_flat_point_trig`` from ``_flat_point``'s body,
+which :func:`splinecas.flatness.flat_derivatives` runs in Python). Only these are compiled
+with the CPython wrapper that converts Python arguments; every other kernel is called by
+compiled code only and is compiled without it (``no_cpython_wrapper``, ``no_cfunc_wrapper``:
+the wrappers were a sixth of a first run's compile time). :func:`need` gives Python a
+separately compiled and cached copy with the wrapper of any of those."""
+
+_OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy"}
+
+COMPILE_ESTIMATE_S = {"planner": 14, "both": 10, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
-time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
+time, Numba 0.68, on a 2-core machine shared with other work, which takes longer than idle:
+the planner 14.7 s, the tracking law 0.9 s, the value and gradient 2-3 s; ``"both"``: the
+planner beside a helper process (:func:`_start_helper`), whose share of 9.4 s is the
+solver's)."""
 
 
 @functools.cache
@@ -1446,21 +1464,40 @@ def _dispatchers() -> dict[str, Any]:
     for name in _KERNELS:
         fn = namespace[name]
         if not isinstance(fn, numba.core.registry.CPUDispatcher):
-            fn = numba.njit(cache=True, fastmath=False, error_model="numpy")(fn)
+            internal = {} if name in _PYTHON_CALLED else {"no_cpython_wrapper": True,
+                                                           "no_cfunc_wrapper": True}
+            fn = numba.njit(**_OPTIONS, **internal)(fn)
             namespace[name] = fn  # callers compiled later resolve the dispatcher by name
         out[name] = fn
     return out
 
 
+@functools.cache
 def need(name: str) -> Any:
-    """A compiled kernel (compiled on its first call if :func:`load` did not).
+    """A compiled kernel that Python can call (compiled on its first call if :func:`load` did
+    not).
+
+    For a kernel that only compiled code calls (not in :data:`_PYTHON_CALLED`), this is a copy
+    of its body compiled with the CPython wrapper and cached under its own name
+    (``NAME__py``): the dispatcher in this module's namespace has no wrapper, and calling it
+    from Python would crash.
 
     Parameters
     ----------
     name : str
         The kernel body's name in this module (e.g. ``"_lm_kernel"``).
     """
-    return _dispatchers()[name]
+    fn = _dispatchers()[name]
+    if name in _PYTHON_CALLED or not hasattr(fn, "py_func"):  # (NUMBA_DISABLE_JIT: plain)
+        return fn
+    import numba
+
+    body = fn.py_func
+    twin = types.FunctionType(body.__code__, body.__globals__, f"{name}__py",
+                              body.__defaults__, body.__closure__)
+    twin.__qualname__ = twin.__name__
+    twin.__doc__ = body.__doc__
+    return numba.njit(**_OPTIONS)(twin)
 
 
 def _cache_is_warm(names: tuple[str, ...]) -> bool:
@@ -1521,15 +1558,84 @@ def load(part: str = "planner") -> float:
     start = time.perf_counter()
     _dispatchers()
     if not _cache_is_warm(names):
-        print(f"splinecas: compiling the {part}'s kernels, once, "
-              f"~{COMPILE_ESTIMATE_S[part]} s", file=sys.stderr, flush=True)
+        helper = _start_helper() if part == "planner" else None
+        estimate = COMPILE_ESTIMATE_S[part] if helper is None else COMPILE_ESTIMATE_S["both"]
+        print(f"splinecas: compiling the {part}'s kernels, once, ~{estimate} s",
+              file=sys.stderr, flush=True)
+        if helper is not None:
+            try:
+                _warm_solver()  # meanwhile the helper compiles the rest into the disk cache
+            except BaseException:
+                helper.kill()
+                raise
+            _wait(helper)
     {"planner": _warm_planner, "gradient": _warm_gradient, "tracking": _warm_tracking}[part]()
     _loaded.add(part)
     return time.perf_counter() - start
 
 
-def _warm_planner() -> None:
-    """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`)."""
+_HELPER_CODE = f"import {__name__} as k; k._warm_helper()"
+_HELPER_TIMEOUT_S = 600.0
+
+
+def _start_helper() -> Any:
+    """A second Python process compiling, into Numba's disk cache, the planner's kernels other
+    than the solver and the closed loop's tracking law (:func:`_warm_helper`), while this one
+    compiles the solver; or None where that cannot help (one core, no core to spare by the
+    load average, a frozen application, ``SPLINECAS_COMPILE_HELPER=0``) or a process cannot
+    start. ``SPLINECAS_COMPILE_HELPER=1`` starts it whatever the load.
+
+    Numba compiles one function at a time in a process (it holds a global lock), so on two
+    cores this shortens a first run by the time of the helper's share (the kernels both need
+    are compiled by whichever gets there first; the other loads them from the cache). The
+    helper's output is discarded: if it fails, this process compiles what is missing itself.
+    """
+    switch = os.environ.get("SPLINECAS_COMPILE_HELPER", "")
+    if switch == "0" or getattr(sys, "frozen", False):
+        return None
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if not sys.executable or (cores or 1) < 2:
+        return None
+    if switch != "1":  # automatic: only with a core to spare (measured at load 5 on 2 shared
+        try:           # cores: the helper added 1.6 s of CPU and gained no wall time)
+            if os.getloadavg()[0] > (cores or 1) - 1.0:
+                return None
+        except (AttributeError, OSError):  # no load average (Windows): assume a free core
+            pass
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    try:
+        return subprocess.Popen([sys.executable, "-c", _HELPER_CODE], env=env,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
+
+
+def _wait(helper: Any) -> None:
+    """Wait for the helper process (ended after :data:`_HELPER_TIMEOUT_S`)."""
+    import subprocess
+
+    try:
+        helper.wait(timeout=_HELPER_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        helper.kill()
+        helper.wait()
+
+
+def _warm_helper() -> None:
+    """The helper process's share (:func:`_start_helper`): the tracking law, the candidates,
+    the safety check and the seed choice, then the cost of a batch (last: its cost kernel is
+    the solver's too, by then often in the cache)."""
+    _dispatchers()
+    _warm_tracking()
+    _warm_planner(solver=False)
+
+
+def _warm_planner(solver: bool = True) -> None:
+    """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`);
+    the solver's (:func:`_warm_solver`) unless ``solver`` is False."""
     from .aircraft import aerosonde
     from .candidates import EnvelopeProtection, candidate_demands
     from .cost import CostConfig
@@ -1552,15 +1658,29 @@ def _warm_planner() -> None:
     e[0, 0] = 30.0
     c = np.zeros((1, 1, 3))
     zone = np.zeros((1, 1))
-    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
     e2 = np.zeros((2, 3))
     k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[:, None],
                         e2[:, None], e2[:, None], 1e-9)
+    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
+    if solver:
+        _warm_solver()
+
+
+def _warm_solver() -> None:
+    """The Levenberg-Marquardt kernel (the largest part of the planner's compilation)."""
+    from .aircraft import aerosonde
+    from .cost import CostConfig
+
+    p = cost_params(aerosonde(), CostConfig())
+    lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
+    e = np.zeros((1, 3))
+    e[0, 0] = 30.0
     pf = np.ones((1, 1))
-    k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
-                    np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
-                    p, lim, e, e, c, zone, 0, 0, 1e-7)
+    need("_lm_kernel")(np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
+                       np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]),
+                       np.eye(3), p, lim, e, e, np.zeros((1, 1, 3)), np.zeros((1, 1)), 0, 0,
+                       1e-7)
 
 
 def _warm_gradient() -> None:
