@@ -32,12 +32,6 @@ def test_no_helper_process_when_switched_off(monkeypatch):
     assert kernels._start_helper() is None
 
 
-def test_no_helper_process_without_a_spare_core(monkeypatch):
-    monkeypatch.delenv("SPLINECAS_COMPILE_HELPER", raising=False)
-    monkeypatch.setattr(kernels.os, "getloadavg", lambda: (64.0, 64.0, 64.0))
-    assert kernels._start_helper() is None
-
-
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="the helper needs a second core")
 def test_a_cold_planner_compiles_with_a_helper_and_one_notice(tmp_path):
     """A cold cache: one notice line; the helper process has compiled the tracking law too
@@ -46,7 +40,8 @@ def test_a_cold_planner_compiles_with_a_helper_and_one_notice(tmp_path):
             "print(kernels.load('planner') > 0)\n"
             "import sys; print('tracking', file=sys.stderr)\n"
             "print(kernels.load('tracking') >= 0)\n")
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), SPLINECAS_COMPILE_HELPER="1")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    env.pop("SPLINECAS_COMPILE_HELPER", None)
     first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, timeout=900)
     assert first.returncode == 0, first.stderr

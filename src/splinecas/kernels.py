@@ -1444,10 +1444,7 @@ _OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
 COMPILE_ESTIMATE_S = {"planner": 14, "both": 10, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
-time, Numba 0.68, on a 2-core machine shared with other work, which takes longer than idle:
-the planner 14.7 s, the tracking law 0.9 s, the value and gradient 2-3 s; ``"both"``: the
-planner beside a helper process (:func:`_start_helper`), whose share of 9.4 s is the
-solver's)."""
+time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
 
 
 @functools.cache
@@ -1581,27 +1578,19 @@ _HELPER_TIMEOUT_S = 600.0
 def _start_helper() -> Any:
     """A second Python process compiling, into Numba's disk cache, the planner's kernels other
     than the solver and the closed loop's tracking law (:func:`_warm_helper`), while this one
-    compiles the solver; or None where that cannot help (one core, no core to spare by the
-    load average, a frozen application, ``SPLINECAS_COMPILE_HELPER=0``) or a process cannot
-    start. ``SPLINECAS_COMPILE_HELPER=1`` starts it whatever the load.
+    compiles the solver; or None where that cannot help (one core, a frozen application,
+    ``SPLINECAS_COMPILE_HELPER=0``) or a process cannot start.
 
     Numba compiles one function at a time in a process (it holds a global lock), so on two
     cores this shortens a first run by the time of the helper's share (the kernels both need
     are compiled by whichever gets there first; the other loads them from the cache). The
     helper's output is discarded: if it fails, this process compiles what is missing itself.
     """
-    switch = os.environ.get("SPLINECAS_COMPILE_HELPER", "")
-    if switch == "0" or getattr(sys, "frozen", False):
+    if os.environ.get("SPLINECAS_COMPILE_HELPER", "1") == "0" or getattr(sys, "frozen", False):
         return None
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     if not sys.executable or (cores or 1) < 2:
         return None
-    if switch != "1":  # automatic: only with a core to spare (measured at load 5 on 2 shared
-        try:           # cores: the helper added 1.6 s of CPU and gained no wall time)
-            if os.getloadavg()[0] > (cores or 1) - 1.0:
-                return None
-        except (AttributeError, OSError):  # no load average (Windows): assume a free core
-            pass
     import subprocess
 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
