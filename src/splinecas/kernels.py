@@ -1442,7 +1442,7 @@ separately compiled and cached copy with the wrapper of any of those."""
 
 _OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
-COMPILE_ESTIMATE_S = {"planner": 14, "both": 10, "gradient": 3, "tracking": 2}
+COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
 time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
 
@@ -1555,76 +1555,15 @@ def load(part: str = "planner") -> float:
     start = time.perf_counter()
     _dispatchers()
     if not _cache_is_warm(names):
-        helper = _start_helper() if part == "planner" else None
-        estimate = COMPILE_ESTIMATE_S[part] if helper is None else COMPILE_ESTIMATE_S["both"]
-        print(f"splinecas: compiling the {part}'s kernels, once, ~{estimate} s",
-              file=sys.stderr, flush=True)
-        if helper is not None:
-            try:
-                _warm_solver()  # meanwhile the helper compiles the rest into the disk cache
-            except BaseException:
-                helper.kill()
-                raise
-            _wait(helper)
+        print(f"splinecas: compiling the {part}'s kernels, once, "
+              f"~{COMPILE_ESTIMATE_S[part]} s", file=sys.stderr, flush=True)
     {"planner": _warm_planner, "gradient": _warm_gradient, "tracking": _warm_tracking}[part]()
     _loaded.add(part)
     return time.perf_counter() - start
 
 
-_HELPER_CODE = f"import {__name__} as k; k._warm_helper()"
-_HELPER_TIMEOUT_S = 600.0
-
-
-def _start_helper() -> Any:
-    """A second Python process compiling, into Numba's disk cache, the planner's kernels other
-    than the solver and the closed loop's tracking law (:func:`_warm_helper`), while this one
-    compiles the solver; or None where that cannot help (one core, a frozen application,
-    ``SPLINECAS_COMPILE_HELPER=0``) or a process cannot start.
-
-    Numba compiles one function at a time in a process (it holds a global lock), so on two
-    cores this shortens a first run by the time of the helper's share (the kernels both need
-    are compiled by whichever gets there first; the other loads them from the cache). The
-    helper's output is discarded: if it fails, this process compiles what is missing itself.
-    """
-    if os.environ.get("SPLINECAS_COMPILE_HELPER", "1") == "0" or getattr(sys, "frozen", False):
-        return None
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    if not sys.executable or (cores or 1) < 2:
-        return None
-    import subprocess
-
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-    try:
-        return subprocess.Popen([sys.executable, "-c", _HELPER_CODE], env=env,
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL)
-    except OSError:
-        return None
-
-
-def _wait(helper: Any) -> None:
-    """Wait for the helper process (ended after :data:`_HELPER_TIMEOUT_S`)."""
-    import subprocess
-
-    try:
-        helper.wait(timeout=_HELPER_TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        helper.kill()
-        helper.wait()
-
-
-def _warm_helper() -> None:
-    """The helper process's share (:func:`_start_helper`): the tracking law, the candidates,
-    the safety check and the seed choice, then the cost of a batch (last: its cost kernel is
-    the solver's too, by then often in the cache)."""
-    _dispatchers()
-    _warm_tracking()
-    _warm_planner(solver=False)
-
-
-def _warm_planner(solver: bool = True) -> None:
-    """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`);
-    the solver's (:func:`_warm_solver`) unless ``solver`` is False."""
+def _warm_planner() -> None:
+    """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`)."""
     from .aircraft import aerosonde
     from .candidates import EnvelopeProtection, candidate_demands
     from .cost import CostConfig
@@ -1647,29 +1586,15 @@ def _warm_planner(solver: bool = True) -> None:
     e[0, 0] = 30.0
     c = np.zeros((1, 1, 3))
     zone = np.zeros((1, 1))
+    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
     k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
     e2 = np.zeros((2, 3))
     k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[:, None],
                         e2[:, None], e2[:, None], 1e-9)
-    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
-    if solver:
-        _warm_solver()
-
-
-def _warm_solver() -> None:
-    """The Levenberg-Marquardt kernel (the largest part of the planner's compilation)."""
-    from .aircraft import aerosonde
-    from .cost import CostConfig
-
-    p = cost_params(aerosonde(), CostConfig())
-    lim = np.array([[0.0] * 5, [1.0] * 5, [1.0] * 5])
-    e = np.zeros((1, 3))
-    e[0, 0] = 30.0
     pf = np.ones((1, 1))
-    need("_lm_kernel")(np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
-                       np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]),
-                       np.eye(3), p, lim, e, e, np.zeros((1, 1, 3)), np.zeros((1, 1)), 0, 0,
-                       1e-7)
+    k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
+                    np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
+                    p, lim, e, e, c, zone, 0, 0, 1e-7)
 
 
 def _warm_gradient() -> None:
