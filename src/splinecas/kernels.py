@@ -18,8 +18,7 @@ Importing this module imports no Numba and compiles nothing. :func:`load` (calle
 :class:`~splinecas.planner.Planner`) compiles the kernels a planner uses, with
 ``cache=True``: the machine code is cached on disk, so only the first run after an install (or
 a change of this file) compiles, and it says so on stderr (``compiling the planner's kernels,
-once, ~N s``). With a core to spare, a helper process compiles part of them into the same
-cache meanwhile (:func:`_start_helper`). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as
+once, ~N s``). Under ``NUMBA_DISABLE_JIT=1`` the same code runs as
 plain Python (slowly), which is how to step through it in a debugger.
 
 All kernels are ``numba.njit(cache=True, fastmath=False, error_model="numpy")``: no
@@ -1442,9 +1441,10 @@ separately compiled and cached copy with the wrapper of any of those."""
 
 _OPTIONS = {"cache": True, "fastmath": False, "error_model": "numpy"}
 
-COMPILE_ESTIMATE_S = {"planner": 20, "gradient": 3, "tracking": 2}
+COMPILE_ESTIMATE_S = {"planner": 15, "gradient": 3, "tracking": 2}
 """Seconds of one core each part's first compilation took (the notice's ~N; measured as CPU
-time, Numba 0.61-0.68: 19.1 s and 1.4 s; a machine shared with other work takes longer)."""
+time, Numba 0.68: 14.7 s for the planner since its internal kernels have no Python wrappers,
+19.1 s before; a machine shared with other work takes longer)."""
 
 
 @functools.cache
