@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from splinecas.aircraft import aerosonde
-from splinecas.obstacles import SphereObstacle
+from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
 from splinecas.rules.compliance import pass_sides
@@ -112,11 +112,36 @@ def test_an_intruder_is_passed_without_a_move_the_other_way_first(ahead_m, left_
     assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
 
 
-def test_static_obstacles_hold_no_side():
-    # left out on purpose (docs/rules.md): a static pop-up dead ahead keeps the basis's lobe
+@pytest.mark.parametrize("ahead_m, left_m", [(1200.0, 0.0), (1200.0, 30.0), (1200.0, -60.0)])
+def test_a_static_pop_up_is_passed_without_a_move_the_other_way_first(ahead_m, left_m):
+    # paper-a's pop-up (a 150 m sphere on the path, 40 s ahead): the 12-point basis's optimum
+    # rings on both sides of the avoidance (a 28-31 m lobe the other way first, docs/rules.md);
+    # the hold, which the reference's pass within reach triggers, leaves under 3 m
     ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
-    popup = SphereObstacle((1200.0, 0.0, 1000.0), 150.0, id="popup")
-    plan = Planner(aerosonde()).plan([0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
+    popup = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, id="popup")
+    lobes = {}
+    for reach in (150.0, None):
+        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
+            [0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
+        y = plan.samples.position_m[:, 1]
+        k = int(np.argmax(np.abs(y)))
+        side = np.sign(y[k])
+        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
+        assert plan.min_margin_m >= 0.0
+        lobes[reach] = float(np.max(-side * y[:k + 1]))
+        if reach is not None:
+            assert plan.sides == {"popup": int(side)}
+        else:
+            assert plan.sides == {}
+    assert lobes[150.0] < 3.0
+    assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
+
+
+def test_a_static_obstacle_off_the_reference_holds_no_side():
+    # the reference passes 400 m from it (beyond the zone, the buffer and the 150 m reach)
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    tower = SphereObstacle((1200.0, 550.0, 1000.0), 150.0, id="tower")
+    plan = Planner(aerosonde()).plan([0, 0, 1000, 0, 0, 30], 0.0, ref, [tower])
     assert plan.sides == {}
 
 
@@ -135,3 +160,88 @@ def test_built_ins_fly_their_avoidance_without_a_move_the_other_way(name):
     assert np.abs(y).max() > 50.0  # it did avoid
     assert wrong_way_excursion_m(y) < 3.0
     assert not any(is_fallback(x) for x in r.replans)
+
+
+def test_a_side_held_is_remembered_across_replans_that_hold_none():
+    # an equipped intruder's avoidance can take it out of reach for a few replans: nothing is
+    # held then, and when the conflict comes back the other side may be the cheaper one. The
+    # side held last is kept by the seed hysteresis for seed_side_memory_s after the last
+    # plan that held it.
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    x = [0, 0, 1000, 0, 0, 30]
+    near = SphereObstacle((2500.0, 1.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="i")
+    far = SphereObstacle((2500.0, 3000.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="i")
+    planner = Planner(aerosonde(), PlannerConfig(seed_side_memory_s=30.0))
+    first = planner.plan(x, 0.0, ref, [near])
+    side = first.sides["i"]
+    assert first.side_memory == {"i": (side, 0.0)}
+    lapse = planner.plan(x, 2.0, ref, [far], previous=first)
+    assert lapse.sides == {} and lapse.side_memory == {"i": (side, 0.0)}
+    field_ = ObstacleField.from_obstacles([near])
+    keep, band = planner._sides_kept(lapse, field_, 4.0, None)
+    np.testing.assert_array_equal(keep, [side])
+    # older evidence than the last plan's: half the band (a turning intruder may have made
+    # the other side the right one since)
+    assert band == 0.5 * planner.config.seed_side_hysteresis
+    assert planner._sides_kept(first, field_, 2.0, None)[1] == planner.config.seed_side_hysteresis
+    assert planner._sides_kept(lapse, field_, 30.5, None) == ()  # forgotten after 30 s
+    assert planner._side_memory(lapse, 30.5, {}) == {}
+    # a plan that holds a side: only its own sides are kept, at the full band
+    again = planner.plan(x, 4.0, ref, [near], previous=lapse)
+    assert again.sides and set(again.side_memory) == {"i"}
+    keep, band = planner._sides_kept(again, field_, 6.0, None)
+    np.testing.assert_array_equal(keep, [again.sides["i"]])
+    assert band == planner.config.seed_side_hysteresis
+    # without the memory only the previous plan's own sides are kept (none here)
+    short = Planner(aerosonde(), PlannerConfig(seed_side_memory_s=None))
+    assert short._sides_kept(short.plan(x, 2.0, ref, [far], previous=first), field_, 4.0,
+                             None) == ()
+
+
+@pytest.mark.parametrize("name, rules", [("paper-a", False), ("waypoint-turn", False),
+                                         ("windy-waypoints", False), ("windy-waypoints", True)])
+def test_static_built_ins_fly_their_avoidance_without_a_move_the_other_way(name, rules):
+    """Before static obstacles were held: paper-a 30.4 m, waypoint-turn 16.5 m,
+    windy-waypoints 7.9 m the wrong way first. windy-waypoints once flew a constant-bank seed
+    (cost 107) over the plan it had (cost about 1 on the same problem) and left its route by
+    320 m: a seed fallback no longer replaces a better, safe plan being flown."""
+    from dataclasses import replace
+
+    from splinecas.metrics import is_fallback
+    from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+    from splinecas.scenario import load_scenario
+    from splinecas.simulation import simulate
+
+    sc = load_scenario(name)
+    if rules:
+        sc = replace(sc, right_of_way=True)
+    r = simulate(sc, keep_plans=False)
+    y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
+    assert np.abs(y).max() > 50.0  # it did avoid
+    assert wrong_way_excursion_m(y) < 3.0
+    assert not any(is_fallback(x) for x in r.replans)
+    assert np.max(sc.reference.cross_track_m(r.position_m)) < 260.0
+
+
+def test_an_equipped_head_on_pair_without_the_rules_keeps_its_side_across_a_lapse():
+    """Campaign equipped-head-on, seed 11, encounter 6, rules off: both turn right at 7 s,
+    the straight projections clear and both hold nothing at 17 s, and at 23 s the conflict is
+    back with the left side cheaper: a 30 m move right, then the pass on the left. The side
+    held at 7 s is remembered (seed_side_memory_s, off by default) and kept."""
+    from splinecas.campaign.encounters import (
+        condition_config,
+        encounter_rng,
+        generate_encounter,
+    )
+    from splinecas.campaign.evaluate import fly_equipped
+    from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+
+    sc = generate_encounter(encounter_rng(11, 6), 6, condition_config("equipped-head-on")).scenario
+    jog = {}
+    for memory in (30.0, None):
+        r = fly_equipped(sc, {"seed_side_memory_s": memory})
+        y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
+        assert np.abs(y).max() > 50.0
+        jog[memory] = wrong_way_excursion_m(y)
+    assert jog[30.0] < 3.0
+    assert jog[None] > 10.0  # the regime

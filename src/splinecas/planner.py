@@ -234,13 +234,22 @@ class PlannerConfig:
     seed_side_reach_m : float or None
         The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
         side that the best seed or the reference passes within its zone and buffer plus this
-        distance, m, the plan is held by the cost's side term (``CostConfig.side_weight``) to
+        distance, m, and for a static one that the reference passes within it, the plan is
+        held by the cost's side term (``CostConfig.side_weight``) to
         the side the seed passes on, up to its closest approach. Default 150 m; None disables
         it.
     seed_side_hysteresis : float or None
         Once a plan held a side for the jog fix, the next replan keeps it: its best seed is
         the best one passing on that side when that costs at most this much more (relative,
-        on the coarse grid) than the best seed overall. Default 0.25; None disables it.
+        on the coarse grid) than the best seed overall. Default 4.0; None disables it.
+    seed_side_memory_s : float or None
+        How long a side held for the jog fix is remembered after the last plan that held
+        it, s. When the previous plan held no side, the remembered ones are kept by the seed
+        hysteresis at half its band. An equipped aircraft's avoidance can take it out of
+        reach for a few replans (both hold nothing); when the conflict comes back the other
+        side may be the cheaper one, and the plan first moved towards it. Default None: only
+        the previous plan's sides are kept (30 s is measured in ``docs/rules.md``: fewer
+        such jogs, but it moves plans of single unequipped intruders too).
     """
 
     horizon_s: float = 100.0
@@ -263,6 +272,7 @@ class PlannerConfig:
     polish_max_iterations: int = 10
     seed_side_reach_m: float | None = 150.0
     seed_side_hysteresis: float | None = 4.0
+    seed_side_memory_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.fallback_control_points is not None and (
@@ -297,7 +307,7 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
-        for name in ("seed_side_reach_m", "seed_side_hysteresis"):
+        for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s"):
             if getattr(self, name) is not None:
                 real_number(name, getattr(self, name), non_negative=True)
         if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
@@ -378,6 +388,10 @@ class Plan:
         The side of passing the cost's side term held per obstacle id (+1 left, -1 right of
         it, relative frame): the required ones of :meth:`Planner.plan`'s ``sides`` and, for
         the others it passes near, the best seed's own (the wrong-way jog fix).
+    side_memory : dict of str to (int, float)
+        The sides held by this plan and, within ``PlannerConfig.seed_side_memory_s``, by
+        the plans before it: per obstacle id the last side held and the start time of the
+        last plan that held it, s. The next replan's seed hysteresis keeps them.
     """
 
     t0_s: float
@@ -400,6 +414,7 @@ class Plan:
     stages: tuple[SolveStage, ...] = ()
     finer_basis: bool = False
     sides: dict[str, int] = field(default_factory=dict)
+    side_memory: dict[str, tuple[int, float]] = field(default_factory=dict)
 
     @property
     def horizon_s(self) -> float:
@@ -900,7 +915,9 @@ class Planner:
         where a penalty falls below 1e-13) from a trajectory do not change its cost, so the
         replan runs on the static obstacles near the reference, the previous plan and the
         current position (a k-d tree query, :meth:`ObstacleField.static_near`; moving
-        obstacles are always kept). The plan found is then checked against every static
+        obstacles are always kept), with, for the side hold (``seed_side_reach_m``), those
+        within the buffer and the reach of the reference and those whose side the previous
+        plan held or remembers. The plan found is then checked against every static
         obstacle: if it comes within the cutoff of one left out, that one joins and the replan
         runs again (at most ``_CULL_ROUNDS`` times, then on all of them). The plan returned
         is therefore planned with the exact cost of every obstacle near it; its
@@ -923,6 +940,16 @@ class Planner:
         keep = np.zeros(len(field_), dtype=bool)
         keep[~field_.is_static] = True
         keep[field_.static_near(np.vstack(probes), slack)] = True
+        if cfg.seed_side_reach_m is not None:
+            # the side hold's static obstacles: those the reference passes within the
+            # buffer and the reach (Planner._hold_sides), and those whose side the previous
+            # plan held (the seed hysteresis), so that the culled replan holds the same sides
+            reach = cfg.cost.obstacle_buffer_m + cfg.seed_side_reach_m + slack - cutoff
+            keep[field_.static_near(probes[1], reach)] = True
+            if previous is not None:
+                held = self._remembered(previous, t0)
+                if held:
+                    keep |= field_.is_static & np.array([i in held for i in field_.ids])
         for _ in range(_CULL_ROUNDS):
             plan = self._plan_on(x, t0, reference, field_.subset(keep), u, previous, wind,
                                  start, sides=sides)
@@ -955,7 +982,7 @@ class Planner:
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
         required = _required_sides(field_, sides, t_abs)
         best = self._best_seed(coarse, p0, ic, seeds, required,
-                               self._sides_kept(previous, field_, t0, required))
+                               *self._sides_kept(previous, field_, t0, required))
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
@@ -980,7 +1007,8 @@ class Planner:
         status = option.status if rank.safe else PlanStatus.UNSAFE
         plan = Plan(t0, grid, p0, ic, option.z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
-                    within, option.message, self.aircraft, wind, solved.stages, sides=held)
+                    within, option.message, self.aircraft, wind, solved.stages, sides=held,
+                    side_memory=self._side_memory(previous, t0, held))
         if status == PlanStatus.UNSAFE and self._fallback is not None:
             finer = self._fallback._plan_on(x, t0, reference, field_, u, previous, wind,
                                             time.perf_counter(), sides=sides)
@@ -1046,26 +1074,57 @@ class Planner:
             self._names[names] = out
         return list(out)
 
+    def _side_memory(self, previous: Plan | None, t0: float, held: dict[str, int]
+                     ) -> dict[str, tuple[int, float]]:
+        """The sides held by a plan starting at ``t0`` and, within ``seed_side_memory_s``,
+        by the plans before it (:attr:`Plan.side_memory`)."""
+        span = self.config.seed_side_memory_s
+        memory = {}
+        if span is not None and previous is not None and previous.t0_s <= t0:
+            memory = {k: v for k, v in previous.side_memory.items() if t0 - v[1] <= span}
+        memory.update({k: (v, t0) for k, v in held.items()})
+        return memory
+
+    def _remembered(self, previous: Plan, t0: float) -> dict[str, int]:
+        """The sides kept at ``t0``: the previous plan's held sides; when it held none, those
+        of its memory still within ``seed_side_memory_s`` (id -> side)."""
+        span = self.config.seed_side_memory_s
+        if previous.sides or span is None:
+            return dict(previous.sides)
+        return {k: v[0] for k, v in previous.side_memory.items() if t0 - v[1] <= span}
+
     def _sides_kept(self, previous: Plan | None, field_: ObstacleField, t0: float,
-                    required) -> NDArray[np.int64] | None:
-        """The sides the previous plan held for the wrong-way jog fix (K,), for the obstacles
-        with no required side now; None when there are none (or no hysteresis)."""
-        if (previous is None or not previous.sides or self.config.seed_side_hysteresis is None
+                    required) -> tuple[NDArray[np.int64], float] | tuple[()]:
+        """The sides the previous plan held for the wrong-way jog fix (K,) or, when it held
+        none, those held within ``seed_side_memory_s`` before it (:attr:`Plan.side_memory`),
+        for the obstacles with no required side now, with the seed hysteresis's band for
+        them (relative): ``seed_side_hysteresis``, half of it for remembered sides (older
+        evidence: a turning intruder may have made the other side the right one since);
+        ``()`` when there are none (or no hysteresis)."""
+        band = self.config.seed_side_hysteresis
+        if (previous is None or band is None
                 or not previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s):
-            return None
-        keep = np.array([previous.sides.get(ident, 0) for ident in field_.ids], dtype=np.int64)
+            return ()
+        sides = self._remembered(previous, t0)
+        if not sides:
+            return ()
+        keep = np.array([sides.get(ident, 0) for ident in field_.ids], dtype=np.int64)
         if required is not None:
             keep[np.any(required != 0, axis=1)] = 0
-        return keep if np.any(keep) else None
+        if not np.any(keep):
+            return ()
+        return keep, band if previous.sides else 0.5 * band
 
-    def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None) -> int:
+    def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None,
+                   band: float | None = None) -> int:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
         solver's presolve runs too; with ``required`` sides (K, N_coarse) (:func:`_required_sides`),
         among the seeds that pass every obstacle on its side when any does.
 
         With ``keep`` (K,), the sides the previous plan held (:meth:`_sides_kept`), the best
         seed that passes on those sides wins if it costs at most
-        ``PlannerConfig.seed_side_hysteresis`` (relative) more than the best one: the side of
+        ``band`` (relative; default ``PlannerConfig.seed_side_hysteresis``) more than the best
+        one: the side of
         passing does not flip between replans over small cost differences (each flip starts
         a move the other way first: a wrong-way jog)."""
         samples = self._coarse_samples(p0, ic, seeds)
@@ -1113,7 +1172,7 @@ class Planner:
         idx = np.flatnonzero(same)
         kept = int(idx[coarse.argmin(*(a[idx] for a in samples))])
         costs = coarse.batch_total(*(a[[best, kept]] for a in samples))
-        limit = costs[0] * (1.0 + self.config.seed_side_hysteresis)
+        limit = costs[0] * (1.0 + (self.config.seed_side_hysteresis if band is None else band))
         return kept if costs[1] <= limit else best
 
     def _turn_rate_rps(self, ref_vel: NDArray[np.float64]) -> float:
@@ -1129,8 +1188,9 @@ class Planner:
 
         Per obstacle: the required side where one holds at the best seed's closest approach;
         else, with ``seed_side_reach_m``, for a moving obstacle that the best seed or the
-        reference passes within the zone, the buffer and that distance, the best seed's own
-        side, when its closest approach lies inside the horizon (the jog fix). The term holds
+        reference passes within the zone, the buffer and that distance (a static one: the
+        reference), the best seed's own side, when its closest approach lies inside the
+        horizon (the jog fix). The term holds
         it on the grid times before the seed's closest approach (and within the request's
         window), across the reference's course.
         """
@@ -1146,20 +1206,19 @@ class Planner:
         if reach is not None:
             # the jog fix's obstacles: moving ones that the best seed or the reference passes
             # within reach (the seed alone misses most: a seed at a quarter of a full-bank
-            # turn passes a head-on intruder 300-400 m off, the solved plan 150-200 m).
-            # Static ones are left out (docs/rules.md: the hold removes their lobe too, but
-            # windy-waypoints then flies a seed fallback, and the culled replan of a city
-            # block would hold other buildings' sides than the replan on all of them)
-            close = np.zeros(len(field_), dtype=bool)
+            # turn passes a head-on intruder 300-400 m off, the solved plan 150-200 m), and
+            # static ones that the reference passes within reach (the reference alone, so
+            # that the culled replan of many static obstacles, which keeps every one within
+            # reach of the reference, holds the same sides as the replan on all of them)
+            radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
+            rel = ref_pos[None, 1:] - centers
+            d2 = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
             moving = np.flatnonzero(~field_.is_static)
             if moving.size:
-                radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
                 rel = pos[None] - centers[moving]
-                d_seed = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
-                rel = ref_pos[None, 1:] - centers[moving]
-                d_ref = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
-                close[moving] = (np.sqrt(np.minimum(d_seed, d_ref))
-                                 <= radii[moving] + cfg.cost.obstacle_buffer_m + reach)
+                d2[moving] = np.minimum(d2[moving],
+                                        np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
+            close = np.sqrt(d2) <= radii + cfg.cost.obstacle_buffer_m + reach
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)

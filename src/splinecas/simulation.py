@@ -1120,18 +1120,23 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
 def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
                  u: NDArray[np.float64], new: Plan, extra: dict[str, Any]) -> float | None:
     """The cost of the plan being flown on the new replan's problem when it beats a new plan
-    that stopped at its budget (``iteration-limit``, ``time-limit``) and is still safe there,
-    else None.
+    that stopped at its budget (``iteration-limit``, ``time-limit``) or is a seed fallback
+    (``seed``: the solver did not improve on its seed) and is still safe there, else None.
 
     A budget-limited solve only improves on its seed; when every seed is poor (the aircraft
     off its plan after an unavoidable conflict: the refitted warm start then needs thrust
     past the limit) it can end far worse than the plan being flown, which then steers a
-    large new deviation (measured: 157 m off track with the intruder 1.9 km behind). The
-    plan being flown is sampled on the new grid (straight at its last velocity past its end)
-    and costed on the same problem, without the side term.
+    large new deviation (measured: 157 m off track with the intruder 1.9 km behind). A seed
+    fallback is the same case without even that improvement: in windy-waypoints the refit
+    of the plan being flown exceeded the thrust limit by 1.3 N during a climb, a
+    constant-bank seed of cost 107 was flown over that plan, which cost about 1 on the same
+    problem, and the aircraft left its route by up to 320 m. The plan being flown is sampled
+    on the new grid (straight at its last velocity past its end) and costed on the same
+    problem, without the side term.
     """
     old = f.plan
-    if (old is None or new.status not in (PlanStatus.ITERATION_LIMIT, PlanStatus.TIME_LIMIT)
+    if (old is None or new.status not in (PlanStatus.ITERATION_LIMIT, PlanStatus.TIME_LIMIT,
+                                          PlanStatus.SEED)
             or not old.safe or not t <= old.t0_s + old.horizon_s):
         return None
     try:
@@ -1159,8 +1164,13 @@ def _passes_on(told: ObstacleField, sides: dict[str, int], t_s: NDArray[np.float
     Used under the rules of the air before keeping the plan being flown over a new one that
     stopped at its budget: the plan being flown may predate the conflict, or the other's
     drift may have put it on the wrong side, while costing less than a compliant pass.
+    Static obstacles are left out: no rule asks for a side of them, and the side a plan holds
+    for one (the wrong-way jog fix) is its best seed's, which the plan being flown may not
+    share (windy-waypoints under the rules then flew budget-limited replans costing up to
+    240 over a plan costing about 1, 322 m off its route).
     """
-    idx = [k for k, ident in enumerate(told.ids) if sides.get(ident)]
+    static = told.is_static
+    idx = [k for k, ident in enumerate(told.ids) if sides.get(ident) and not static[k]]
     if not idx:
         return True
     centers = told.centers_at(t_s)[idx]
