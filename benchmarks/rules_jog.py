@@ -17,7 +17,8 @@ before both changes); ``weight=W`` sets ``CostConfig.side_weight``.
 ``--campaign CONDITION --n N [--family head-on] [--seed 10]`` flies the first ``N``
 encounters of a campaign condition instead (``--family`` keeps only that intruder family,
 for the one-intruder conditions) and prints the median, 90th percentile and maximum of the
-ownship's jog over them, with the encounters of the largest; ``--rules`` adds
+ownship's jog over them, with the encounters of the largest, and the smallest clearance
+(``min_clearance_m``: negative inside a zone); ``--rules`` adds
 ``rules: {right_of_way: true}``.
 """
 
@@ -47,7 +48,7 @@ def campaign(args) -> None:
     cfg = condition_config(args.campaign)
     if args.family:
         cfg = replace(cfg, family_weights={args.family.replace("-", "_"): 1.0})
-    jogs = []
+    jogs, clearances = [], []
     for i in range(args.n):
         sc = generate_encounter(encounter_rng(args.seed, i), i, cfg).scenario
         if args.rules:
@@ -55,13 +56,17 @@ def campaign(args) -> None:
         r = fly_equipped(sc)
         jogs.append((wrong_way_excursion_m(lateral_offset_m(sc.reference, r.t_s,
                                                             r.position_m)), i))
+        clear = compute_metrics(r)["min_clearance_m"]
+        clearances.append(np.inf if clear is None else clear)
     j = np.array([x[0] for x in jogs])
+    c = np.array(clearances)
     worst = sorted(jogs, reverse=True)[:5]
     print(f"{args.campaign}{' family ' + args.family if args.family else ''}, rules "
           f"{'on' if args.rules else 'off'}, encounters 0..{args.n - 1}, seed {args.seed}: "
           f"jog median {np.median(j):.1f} m, p90 {np.percentile(j, 90):.1f} m, max "
           f"{j.max():.1f} m; over 3 m: {int(np.sum(j >= 3.0))}; largest "
-          f"{[(i, round(float(v), 1)) for v, i in worst]}")
+          f"{[(i, round(float(v), 1)) for v, i in worst]}; smallest clearance "
+          f"{c.min():.1f} m, {int(np.sum(c < 0.0))} inside a zone")
 
 
 def main() -> None:
