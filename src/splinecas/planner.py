@@ -234,8 +234,8 @@ class PlannerConfig:
     seed_side_reach_m : float or None
         The wrong-way jog fix (``docs/rules.md``): for a moving obstacle without a required
         side that the best seed or the reference passes within its zone and buffer plus this
-        distance, m, and for a static one that the reference passes within it, the plan is
-        held by the cost's side term (``CostConfig.side_weight``) to
+        distance, m, and for a static one that the reference runs into (within its zone and
+        buffer), the plan is held by the cost's side term (``CostConfig.side_weight``) to
         the side the seed passes on, up to its closest approach. Default 150 m; None disables
         it.
     seed_side_hysteresis : float or None
@@ -915,9 +915,8 @@ class Planner:
         where a penalty falls below 1e-13) from a trajectory do not change its cost, so the
         replan runs on the static obstacles near the reference, the previous plan and the
         current position (a k-d tree query, :meth:`ObstacleField.static_near`; moving
-        obstacles are always kept), with, for the side hold (``seed_side_reach_m``), those
-        within the buffer and the reach of the reference and those whose side the previous
-        plan held or remembers. The plan found is then checked against every static
+        obstacles are always kept), and those whose side the previous plan held or remembers
+        (the side hold's seed hysteresis). The plan found is then checked against every static
         obstacle: if it comes within the cutoff of one left out, that one joins and the replan
         runs again (at most ``_CULL_ROUNDS`` times, then on all of them). The plan returned
         is therefore planned with the exact cost of every obstacle near it; its
@@ -941,11 +940,9 @@ class Planner:
         keep[~field_.is_static] = True
         keep[field_.static_near(np.vstack(probes), slack)] = True
         if cfg.seed_side_reach_m is not None:
-            # the side hold's static obstacles: those the reference passes within the
-            # buffer and the reach (Planner._hold_sides), and those whose side the previous
-            # plan held (the seed hysteresis), so that the culled replan holds the same sides
-            reach = cfg.cost.obstacle_buffer_m + cfg.seed_side_reach_m + slack - cutoff
-            keep[field_.static_near(probes[1], reach)] = True
+            # the side hold's static obstacles are those the reference runs into (within the
+            # buffer: kept above, the cutoff is wider) and those whose side the previous plan
+            # held (the seed hysteresis), so that the culled replan holds the same sides
             if previous is not None:
                 held = self._remembered(previous, t0)
                 if held:
@@ -1188,10 +1185,10 @@ class Planner:
 
         Per obstacle: the required side where one holds at the best seed's closest approach;
         else, with ``seed_side_reach_m``, for a moving obstacle that the best seed or the
-        reference passes within the zone, the buffer and that distance (a static one: the
-        reference), the best seed's own side, when its closest approach lies inside the
-        horizon (the jog fix). The term holds
-        it on the grid times before the seed's closest approach (and within the request's
+        reference passes within the zone, the buffer and that distance (a static one: that
+        the reference passes within the zone and the buffer), the best seed's own side, when
+        its closest approach lies inside the horizon (the jog fix). The term holds it on the
+        grid times before the seed's closest approach (and within the request's
         window), across the reference's course.
         """
         cfg = self.config
@@ -1207,9 +1204,10 @@ class Planner:
             # the jog fix's obstacles: moving ones that the best seed or the reference passes
             # within reach (the seed alone misses most: a seed at a quarter of a full-bank
             # turn passes a head-on intruder 300-400 m off, the solved plan 150-200 m), and
-            # static ones that the reference passes within reach (the reference alone, so
-            # that the culled replan of many static obstacles, which keeps every one within
-            # reach of the reference, holds the same sides as the replan on all of them)
+            # static ones that the reference runs into (within the zone and the buffer: the
+            # culled replan of many static obstacles keeps all of those, so it holds the same
+            # sides as the replan on all of them; within reach, a city block's buildings
+            # under the route were held too, and the cull had to keep 7 times as many)
             radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
             rel = ref_pos[None, 1:] - centers
             d2 = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
@@ -1218,7 +1216,8 @@ class Planner:
                 rel = pos[None] - centers[moving]
                 d2[moving] = np.minimum(d2[moving],
                                         np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
-            close = np.sqrt(d2) <= radii + cfg.cost.obstacle_buffer_m + reach
+            close = np.sqrt(d2) <= radii + cfg.cost.obstacle_buffer_m + np.where(
+                field_.is_static, 0.0, reach)
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
