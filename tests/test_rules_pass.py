@@ -137,14 +137,17 @@ PAIRS = {"overtaking": ([650.38028, -15.00734, 967.056], -4.4649, 21.296, 112.0)
 
 def fly(kind, fixed=True):
     """Fly a pair; ``fixed=False``: without the pass rows and without the side check of a
-    kept plan (``simulation._passes_on``)."""
+    kept plan (``simulation._passes_on``), and with the other predicted from its track, not
+    along its broadcast plan (the regime these encounters were found in: with intent the
+    overtaking pair passes on the rule's side even without the pass rows)."""
     rows, check = planner_module._pass_rows, simulation._passes_on
+    prediction = PRESETS["full"]
     if not fixed:
         planner_module._pass_rows = lambda *a: (np.zeros((0, a[5].size, 3)), np.zeros(0), [])
         simulation._passes_on = lambda *a: True
+        prediction = replace(prediction, predict_intent=False)
     try:
-        return simulate(pair(kind, *PAIRS[kind]), keep_plans=False,
-                        prediction=PRESETS["full"])
+        return simulate(pair(kind, *PAIRS[kind]), keep_plans=False, prediction=prediction)
     finally:
         planner_module._pass_rows, simulation._passes_on = rows, check
 

@@ -3,6 +3,8 @@ and the planner's early return when nothing needs a held side."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -224,24 +226,30 @@ def test_static_built_ins_fly_their_avoidance_without_a_move_the_other_way(name,
 
 
 def test_an_equipped_head_on_pair_without_the_rules_keeps_its_side_across_a_lapse():
-    """Campaign equipped-head-on, seed 11, encounter 6, rules off: both turn right at 7 s,
-    the straight projections clear and both hold nothing at 17 s, and at 23 s the conflict is
-    back with the left side cheaper: a 30 m move right, then the pass on the left. The side
-    held at 7 s is remembered (seed_side_memory_s, off by default) and kept."""
+    """Campaign equipped-head-on, seed 11, encounter 6, rules off, each aircraft predicting
+    the other from its track (straight): both turn right at 7 s, the straight projections
+    clear and both hold nothing at 17 s, and at 23 s the conflict is back with the left side
+    cheaper: a 30 m move right, then the pass on the left. The side held at 7 s is
+    remembered (seed_side_memory_s, off by default) and kept. Predicted along each other's
+    broadcast plan (the default) the pair jogs 4.5 m with or without the memory."""
     from splinecas.campaign.encounters import (
         condition_config,
         encounter_rng,
         generate_encounter,
     )
-    from splinecas.campaign.evaluate import fly_equipped
     from splinecas.rules.manoeuvre import lateral_offset_m, wrong_way_excursion_m
+    from splinecas.simulation import planner_config_for, simulate
+    from splinecas.world.prediction import PRESETS
 
     sc = generate_encounter(encounter_rng(11, 6), 6, condition_config("equipped-head-on")).scenario
     jog = {}
-    for memory in (30.0, None):
-        r = fly_equipped(sc, {"seed_side_memory_s": memory})
+    for intent, memory in ((False, 30.0), (False, None), (True, None)):
+        r = simulate(sc, planner_config=planner_config_for(sc, seed_side_memory_s=memory),
+                     keep_plans=False,
+                     prediction=replace(PRESETS["full"], predict_intent=intent))
         y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
         assert np.abs(y).max() > 50.0
-        jog[memory] = wrong_way_excursion_m(y)
-    assert jog[30.0] < 3.0
-    assert jog[None] > 10.0  # the regime
+        jog[intent, memory] = wrong_way_excursion_m(y)
+    assert jog[False, 30.0] < 3.0
+    assert jog[False, None] > 10.0  # the regime
+    assert jog[True, None] < 6.0
