@@ -87,6 +87,27 @@ def test_hold_sides_returns_early_and_unchanged_without_a_moving_obstacle_in_rea
     assert calls and plan.sides.get("near") in (-1, 1)  # on the path: its side is held
 
 
+def _lobes_with_and_without_hold(obstacle, left_m):
+    """The plan's wrong-way lobe (the largest move opposite to its pass, before the pass, m)
+    and its held sides, with the side hold (``seed_side_reach_m`` 150) and without (None),
+    on a 30 m/s line from the origin; both plans must really avoid and keep their margin."""
+    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
+    lobes, sides = {}, {}
+    for reach in (150.0, None):
+        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
+            [0, 0, 1000, 0, 0, 30], 0.0, ref, [obstacle])
+        y = plan.samples.position_m[:, 1]
+        k = int(np.argmax(np.abs(y)))
+        side = np.sign(y[k])
+        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
+        assert plan.min_margin_m >= 0.0
+        lobes[reach] = float(np.max(-side * y[:k + 1]))
+        sides[reach] = dict(plan.sides)
+        if reach is not None:
+            sides["side"] = int(side)
+    return lobes, sides
+
+
 @pytest.mark.parametrize("ahead_m, left_m, speed_mps", [(2500.0, 0.0, -20.0),
                                                         (2500.0, 20.0, -20.0),
                                                         (1300.0, 30.0, 10.0)])
@@ -96,20 +117,9 @@ def test_an_intruder_is_passed_without_a_move_the_other_way_first(ahead_m, left_
     # opposite to its pass before the pass. Without the hold the 12-point basis's optimum has
     # one (8-16 m here); the seeds that start the solve (a quarter of a full-bank turn) pass
     # these intruders out of reach, so the hold must see that the reference runs into them.
-    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
     intruder = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, (speed_mps, 0.0, 0.0), id="i")
-    lobes = {}
-    for reach in (150.0, None):
-        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
-            [0, 0, 1000, 0, 0, 30], 0.0, ref, [intruder])
-        y = plan.samples.position_m[:, 1]
-        k = int(np.argmax(np.abs(y)))
-        side = np.sign(y[k])
-        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
-        assert plan.min_margin_m >= 0.0
-        lobes[reach] = float(np.max(-side * y[:k + 1]))
-        if reach is not None:
-            assert plan.sides == {"i": int(side)}
+    lobes, sides = _lobes_with_and_without_hold(intruder, left_m)
+    assert sides[150.0] == {"i": sides["side"]}
     assert lobes[150.0] < 1.0
     assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
 
@@ -119,22 +129,9 @@ def test_a_static_pop_up_is_passed_without_a_move_the_other_way_first(ahead_m, l
     # paper-a's pop-up (a 150 m sphere on the path, 40 s ahead): the 12-point basis's optimum
     # rings on both sides of the avoidance (a 28-31 m lobe the other way first, docs/rules.md);
     # the hold, which the reference's pass within reach triggers, leaves under 3 m
-    ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
     popup = SphereObstacle((ahead_m, left_m, 1000.0), 150.0, id="popup")
-    lobes = {}
-    for reach in (150.0, None):
-        plan = Planner(aerosonde(), PlannerConfig(seed_side_reach_m=reach)).plan(
-            [0, 0, 1000, 0, 0, 30], 0.0, ref, [popup])
-        y = plan.samples.position_m[:, 1]
-        k = int(np.argmax(np.abs(y)))
-        side = np.sign(y[k])
-        assert abs(y[k]) >= 150.0 + 20.0 - abs(left_m) - 1.0  # a real avoidance
-        assert plan.min_margin_m >= 0.0
-        lobes[reach] = float(np.max(-side * y[:k + 1]))
-        if reach is not None:
-            assert plan.sides == {"popup": int(side)}
-        else:
-            assert plan.sides == {}
+    lobes, sides = _lobes_with_and_without_hold(popup, left_m)
+    assert sides[150.0] == {"popup": sides["side"]} and sides[None] == {}
     assert lobes[150.0] < 3.0
     assert lobes[None] > 5.0  # the regime: without the hold the lobe is there
 
