@@ -16,7 +16,11 @@ the plan being flown was made without it and may pass through it, and waiting up
 ``replan_s`` (300 m at 30 m/s) could leave too little room to avoid it. An obstacle is unknown
 before its ``appears_s``. Between replans the aircraft checks its plan against the latest
 prediction of every moving target (:mod:`splinecas.world.prediction`) and replans at once when
-the plan no longer keeps clear of it (a ``"conflict"`` replan). The loop never raises once
+the plan no longer keeps clear of it (a ``"conflict"`` replan); a periodic replan is skipped
+while nothing is near the plan (``PredictionSettings.quiet_gap_m``, never in turbulence). An
+aircraft whose picture cannot change between replans (no reports, calm air, no rules, only
+obstacles known exactly on straight lines) checks its plan against gaps computed once per
+plan, with the same answers. The loop never raises once
 started: a planner failure keeps the current plan and is recorded in the replan's status.
 
 In turbulence the aircraft can be tens of metres from its plan (moderate turbulence: up to
