@@ -691,3 +691,18 @@ def test_a_target_turning_onto_a_quiet_plan_is_avoided():
     assert {r.reason for r in result.replans if 30.0 < r.t_s <= 32.0} == {"conflict"}
     gap = np.linalg.norm(result.state[:, :3] - truth.position_at(result.t_s), axis=1)
     assert gap.min() > 150.0
+
+
+def test_a_settled_aircraft_still_replans_on_a_conflict():
+    # exact, straight and calm: the plan check reads gaps cached per plan. An intruder at
+    # 80 m/s 300 m ahead cannot be avoided, each plan is unsafe, and the check must fire at
+    # each second as it does for the same intruder told through a (null) manoeuvre, which
+    # takes the full prediction path
+    fast = {"id": "fast", "center_m": [300, 0, 1000], "speed_mps": 80, "heading_deg": 180,
+            "radius_m": 100}
+    null = dict(fast, manoeuvres=[{"start_s": 500, "duration_s": 1, "turn_rate_deg_s": 0.001}])
+    runs = [simulate(_scenario(obstacles=[ob], planner={"replan_s": 10}), keep_plans=False)
+            for ob in (fast, null)]
+    events = [[(r.t_s, r.reason) for r in run.replans if r.t_s < 20.0] for run in runs]
+    assert events[0] == events[1]
+    assert [t for t, why in events[0] if why == "conflict"] == [1.0, 2.0, 3.0]
