@@ -670,6 +670,7 @@ def test_quiet_skips_leave_a_far_pass_as_it_was():
     every = simulate(scenario, keep_plans=False,
                      prediction=PredictionSettings(quiet_gap_m=None))
     assert quiet.quiet_skips > 0 and every.quiet_skips == 0
+    assert compute_metrics(quiet)["replans"]["skipped_quiet"] == quiet.quiet_skips
     assert len(quiet.replans) + quiet.quiet_skips == len(every.replans)
     assert np.diff([r.t_s for r in quiet.replans]).max() <= 10.0 + 1e-9
     assert np.abs(quiet.state[:, :3] - every.state[:, :3]).max() < 1e-3

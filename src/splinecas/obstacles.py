@@ -29,8 +29,9 @@ from __future__ import annotations
 import math
 import operator
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import scipy.spatial
@@ -112,16 +113,7 @@ class SampledPath:
 
     def with_offset(self, offset_m: ArrayLike, epoch_s: float, fade_s: float) -> SampledPath:
         """The same samples with a fading offset (class notes); the samples are shared."""
-        offset = _vector3("offset_m", offset_m)
-        epoch = real_number("epoch_s", epoch_s)
-        if not fade_s > 0:
-            raise ValueError(f"fade_s: expected a positive number, got {fade_s!r}")
-        out = object.__new__(SampledPath)   # the samples are already checked
-        for name, value in (("start_s", self.start_s), ("step_s", self.step_s),
-                            ("positions_m", self.positions_m), ("offset_m", offset),
-                            ("offset_epoch_s", epoch), ("fade_s", float(fade_s))):
-            object.__setattr__(out, name, value)
-        return out
+        return replace(self, offset_m=offset_m, offset_epoch_s=epoch_s, fade_s=fade_s)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SampledPath):
@@ -144,17 +136,48 @@ class SampledPath:
     def at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """The centre at times ``t_s`` (N,), m; shape (N, 3) (class notes)."""
         t = np.asarray(t_s, dtype=float).reshape(-1)
-        pos = self.positions_m
-        f = (t - self.start_s) / self.step_s
-        i = np.minimum(np.maximum(np.floor(f + 1e-9), 0.0), pos.shape[0] - 2).astype(np.intp)
-        w = f - i                     # outside [0, 1] beyond the ends: straight on
-        w[np.abs(w) < 1e-9] = 0.0     # a sample time (up to rounding) is the sample itself
-        lo = pos[i]
-        out = lo + w[:, None] * (pos[i + 1] - lo)
-        if self.offset_m != (0.0, 0.0, 0.0):
-            fade = np.exp(-np.maximum(t - self.offset_epoch_s, 0.0) / self.fade_s)
-            out += fade[:, None] * np.asarray(self.offset_m)
-        return out
+        return _centers_on_paths(_stack_paths([self]), t)[0]
+
+
+class _StackedPaths(NamedTuple):
+    """Paths stacked for one vectorised evaluation (:func:`_centers_on_paths`)."""
+
+    start_s: NDArray[np.float64]       # (P,)
+    step_s: NDArray[np.float64]        # (P,)
+    first: NDArray[np.intp]            # (P,) each path's first row in ``positions_m``
+    last: NDArray[np.intp]             # (P,) the first row of its last interval
+    positions_m: NDArray[np.float64]   # (sum M, 3)
+    offset_m: NDArray[np.float64]      # (P, 3)
+    fade: NDArray[np.float64]          # (P, 2) offset epoch, s, and time constant, s
+
+
+def _stack_paths(paths: list[SampledPath]) -> _StackedPaths:
+    rows = np.cumsum([0] + [p.positions_m.shape[0] for p in paths])
+    return _StackedPaths(np.array([p.start_s for p in paths]),
+                         np.array([p.step_s for p in paths]), rows[:-1].astype(np.intp),
+                         (rows[1:] - 2).astype(np.intp),
+                         np.concatenate([p.positions_m for p in paths]),
+                         np.array([p.offset_m for p in paths]),
+                         np.array([[p.offset_epoch_s, p.fade_s] for p in paths]))
+
+
+def _centers_on_paths(stacked: _StackedPaths, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:meth:`SampledPath.at` of every stacked path at times ``t`` (N,): (P, N, 3)."""
+    start, step, first, last, pos, offset, fade = stacked
+    f = (t[None, :] - start[:, None]) / step[:, None]                  # (P, N)
+    i = np.minimum(np.maximum(np.floor(f + 1e-9), 0.0),
+                   (last - first)[:, None]).astype(np.intp)
+    w = f - i                     # outside [0, 1] beyond the ends: straight on
+    w[np.abs(w) < 1e-9] = 0.0     # a sample time (up to rounding) is the sample itself
+    g = i + first[:, None]
+    lo = pos[g]
+    out = lo + w[..., None] * (pos[g + 1] - lo)
+    moved = np.flatnonzero(np.any(offset != 0.0, axis=1))
+    if moved.size:
+        age = np.maximum(t[None, :] - fade[moved, 0][:, None], 0.0)
+        out[moved] += (np.exp(-age / fade[moved, 1][:, None])[..., None]
+                       * offset[moved][:, None, :])
+    return out
 
 
 @dataclass(frozen=True)
@@ -436,44 +459,16 @@ class ObstacleField:
             out[turning, :, 1] = (self.centers_m[turning, 1][:, None] + arc_y
                                   + (sin * vx + cos * vy) * rest + vy * before)
         if self._paths is not None:
-            out[self._paths[0]] = self._path_centers(t)
+            out[self._paths[0]] = _centers_on_paths(self._paths[1], t)
         return out
 
     @cached_property
-    def _paths(self) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
-                              NDArray[np.intp], NDArray[np.float64], NDArray[np.float64],
-                              NDArray[np.float64], NDArray[np.float64]] | None:
-        """The paths stacked for one vectorised evaluation: obstacle index, start, step, first
-        row and last interval's row in the stacked samples, the samples, offset, offset
-        epoch and fade (None without paths)."""
+    def _paths(self) -> tuple[NDArray[np.intp], _StackedPaths] | None:
+        """The obstacles with a path and their paths stacked (None without paths)."""
         which = [k for k, p in enumerate(self.paths) if p is not None]
         if not which:
             return None
-        paths = [self.paths[k] for k in which]
-        rows = np.cumsum([0] + [p.positions_m.shape[0] for p in paths])
-        return (np.array(which, dtype=np.intp), np.array([p.start_s for p in paths]),
-                np.array([p.step_s for p in paths]), rows[:-1].astype(np.intp),
-                (rows[1:] - 2).astype(np.intp), np.concatenate([p.positions_m for p in paths]),
-                np.array([p.offset_m for p in paths]),
-                np.array([[p.offset_epoch_s, p.fade_s] for p in paths]))
-
-    def _path_centers(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`SampledPath.at` of every path at times ``t`` (N,): (P, N, 3)."""
-        _, start, step, first, last, pos, offset, fade = self._paths
-        f = (t[None, :] - start[:, None]) / step[:, None]                  # (P, N)
-        i = np.minimum(np.maximum(np.floor(f + 1e-9), 0.0),
-                       (last - first)[:, None]).astype(np.intp)
-        w = f - i
-        w[np.abs(w) < 1e-9] = 0.0
-        g = i + first[:, None]
-        lo = pos[g]
-        out = lo + w[..., None] * (pos[g + 1] - lo)
-        moved = np.flatnonzero(np.any(offset != 0.0, axis=1))
-        if moved.size:
-            age = np.maximum(t[None, :] - fade[moved, 0][:, None], 0.0)
-            out[moved] += (np.exp(-age / fade[moved, 1][:, None])[..., None]
-                           * offset[moved][:, None, :])
-        return out
+        return np.array(which, dtype=np.intp), _stack_paths([self.paths[k] for k in which])
 
     def straight_from(self, t_s: float, velocities_mps: dict[int, ArrayLike]) -> ObstacleField:
         """The same field with obstacles ``k`` (the keys) predicted straight from their

@@ -934,20 +934,23 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                           tg.id, tg.appears_s, prediction, own))
         return ObstacleField.from_obstacles(told)
 
-    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField) -> float:
-        """The least distance of the rest of the plan flown outside every zone and margin of
-        ``told``, m (inf with nothing told or past the plan's end)."""
+    def plan_gaps_m(f: _Flyer, t: float, told: ObstacleField) -> NDArray[np.float64]:
+        """At each grid point of the rest of the plan flown, its least distance outside every
+        zone and margin of ``told``, m (empty with nothing told or past the plan's end)."""
         plan = f.plan
         i0 = round((t - plan.t0_s) / step)
         if len(told) == 0 or i0 > plan.grid.n_steps:
-            return math.inf
+            return np.empty(0)
         times = plan.t0_s + plan.grid.t_s[i0:]
         path = plan.samples.position_m[i0:]
         if turbulent:  # where the aircraft is, not where its plan is (module notes)
             path = path + (f.x[:3] - path[0])
-        gap = (told.surface_distance_m(path, times)
-               - told.margins_at(times))
-        return float(gap.min())
+        return (told.surface_distance_m(path, times) - told.margins_at(times)).min(axis=0)
+
+    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField) -> float:
+        """The least of :func:`plan_gaps_m`, m (inf when there is none)."""
+        gaps = plan_gaps_m(f, t, told)
+        return float(gaps.min()) if gaps.size else math.inf
 
     def in_conflict(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
@@ -978,20 +981,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 prediction.own_margin_m(f.own_error_m(k, error_window)) > 0.0
                 or prediction.own_margin_m(f.own_error_m(f.last_replan, error_window)) > 0.0):
             return None
-        plan = f.plan
-        i0 = round((t - plan.t0_s) / step)
+        i0 = round((t - f.plan.t0_s) / step)
         cached = gap_cache.get(f.index)
-        if cached is None or cached[0] is not plan:
+        if cached is None or cached[0] is not f.plan:
             told = f.told[-1]
-            told = told.subset(~told.is_static)
-            if len(told) == 0 or i0 > plan.grid.n_steps:
-                suffix = np.empty(0)
-            else:
-                times = plan.t0_s + plan.grid.t_s[i0:]
-                gap = (told.surface_distance_m(plan.samples.position_m[i0:], times)
-                       - told.margins_at(times)).min(axis=0)
-                suffix = np.minimum.accumulate(gap[::-1])[::-1]
-            cached = gap_cache[f.index] = (plan, i0, suffix)
+            gaps = plan_gaps_m(f, t, told.subset(~told.is_static))
+            suffix = np.minimum.accumulate(gaps[::-1])[::-1]
+            cached = gap_cache[f.index] = (f.plan, i0, suffix)
         j = i0 - cached[1]
         return bool(j < cached[2].size and cached[2][j] < prediction.replan_margin_m)
 
@@ -1057,6 +1053,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
             f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
+            f.broadcast(t, f.plan)
             f.told.append(told)
             if keep_plans:
                 f.plans.append(f.plan)
@@ -1248,18 +1245,15 @@ def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
         f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
                                       plan.cost, plan.seed, 0, reason,
                                       f"{type(exc).__name__}: {exc}"))
-        f.broadcast(t, plan)
         return plan
     kept = _keep_flying(f, t, told, x, u, new, extra)
     if kept is not None:
         f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, plan.status,
                                       kept, "kept: the plan being flown", new.iterations,
                                       reason))
-        f.broadcast(t, plan)
         return plan
     f.records.append(ReplanRecord(t, (time.perf_counter() - start) * 1e3, new.status, new.cost,
                                   new.seed, new.iterations, reason))
-    f.broadcast(t, new)
     return new
 
 
