@@ -19,12 +19,14 @@ encounters of a campaign condition instead (``--family`` keeps only that intrude
 for the one-intruder conditions) and prints the median, 90th percentile and maximum of the
 ownship's jog over them, with the encounters of the largest, and the smallest clearance
 (``min_clearance_m``: negative inside a zone); ``--rules`` adds
-``rules: {right_of_way: true}``.
+``rules: {right_of_way: true}``; ``--json PATH`` writes each encounter's jog and clearance;
+``--start I`` starts at encounter ``I``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -49,7 +51,7 @@ def campaign(args) -> None:
     if args.family:
         cfg = replace(cfg, family_weights={args.family.replace("-", "_"): 1.0})
     jogs, clearances = [], []
-    for i in range(args.n):
+    for i in range(args.start, args.start + args.n):
         sc = generate_encounter(encounter_rng(args.seed, i), i, cfg).scenario
         if args.rules:
             sc = replace(sc, right_of_way=True)
@@ -58,11 +60,18 @@ def campaign(args) -> None:
                                                             r.position_m)), i))
         clear = compute_metrics(r)["min_clearance_m"]
         clearances.append(np.inf if clear is None else clear)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"condition": args.campaign, "family": args.family, "seed": args.seed,
+                       "rules": args.rules,
+                       "rows": [{"i": i, "jog_m": float(v), "clearance_m": float(cl)}
+                                for (v, i), cl in zip(jogs, clearances, strict=True)]}, f)
     j = np.array([x[0] for x in jogs])
     c = np.array(clearances)
     worst = sorted(jogs, reverse=True)[:5]
     print(f"{args.campaign}{' family ' + args.family if args.family else ''}, rules "
-          f"{'on' if args.rules else 'off'}, encounters 0..{args.n - 1}, seed {args.seed}: "
+          f"{'on' if args.rules else 'off'}, encounters {args.start}..{args.start + args.n - 1}, "
+          f"seed {args.seed}: "
           f"jog median {np.median(j):.1f} m, p90 {np.percentile(j, 90):.1f} m, max "
           f"{j.max():.1f} m; over 3 m: {int(np.sum(j >= 3.0))}; largest "
           f"{[(i, round(float(v), 1)) for v, i in worst]}; smallest clearance "
@@ -78,6 +87,8 @@ def main() -> None:
     ap.add_argument("--family")
     ap.add_argument("--n", type=int, default=100)
     ap.add_argument("--seed", type=int, default=10)
+    ap.add_argument("--start", type=int, default=0)
+    ap.add_argument("--json")
     args = ap.parse_args()
     if args.campaign:
         campaign(args)

@@ -228,7 +228,11 @@ def test_an_equipped_head_on_pair_without_the_rules_keeps_its_side_across_a_laps
     clear and both hold nothing at 17 s, and at 23 s the conflict is back with the left side
     cheaper: a 30 m move right, then the pass on the left. The side held at 7 s is
     remembered (seed_side_memory_s, off by default) and kept. Predicted along each other's
-    broadcast plan (the default) the pair jogs 4.5 m with or without the memory."""
+    broadcast plan (the default) the pair jogged 4.5 m with or without the memory. Since a
+    side is also held when the reference itself passes on the best seed's side (the seed need
+    not move across the course: ``docs/rules.md``), the side stays held through the lapse:
+    no jog with or without the memory, the intent or the preference for the miss's side
+    (measured 0.0-0.1 m; 30.0 m before both)."""
     from splinecas.campaign.encounters import (
         condition_config,
         encounter_rng,
@@ -240,13 +244,13 @@ def test_an_equipped_head_on_pair_without_the_rules_keeps_its_side_across_a_laps
 
     sc = generate_encounter(encounter_rng(11, 6), 6, condition_config("equipped-head-on")).scenario
     jog = {}
-    for intent, memory in ((False, 30.0), (False, None), (True, None)):
-        r = simulate(sc, planner_config=planner_config_for(sc, seed_side_memory_s=memory),
+    for intent, memory, miss in ((False, 30.0, None), (False, None, None), (True, None, None),
+                                 (False, None, 10.0), (True, None, 10.0)):
+        r = simulate(sc, planner_config=planner_config_for(sc, seed_side_memory_s=memory,
+                                                           seed_miss_side_m=miss),
                      keep_plans=False,
                      prediction=replace(PRESETS["full"], predict_intent=intent))
         y = lateral_offset_m(sc.reference, r.t_s, r.position_m)
         assert np.abs(y).max() > 50.0
-        jog[intent, memory] = wrong_way_excursion_m(y)
-    assert jog[False, 30.0] < 3.0
-    assert jog[False, None] > 10.0  # the regime
-    assert jog[True, None] < 6.0
+        jog[intent, memory, miss] = wrong_way_excursion_m(y)
+    assert max(jog.values()) < 3.0

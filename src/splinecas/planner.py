@@ -250,6 +250,18 @@ class PlannerConfig:
         side may be the cheaper one, and the plan first moved towards it. Default None: only
         the previous plan's sides are kept (30 s is measured in ``docs/rules.md``: fewer
         such jogs, but it moves plans of single unequipped intruders too).
+    seed_miss_side_m : float or None
+        Widen the miss, do not cross over: for a moving obstacle that the reference runs into
+        (within its zone and the buffer, the closest approach inside the horizon) and passes
+        at least this far from its centre, m, with no side required or kept from the
+        previous plan, the best seed is the best one passing on the side of the reference's
+        own miss when it costs at most ``1 + seed_side_hysteresis`` times the best seed (on
+        the coarse grid). Extreme-input seeds rank the two sides poorly: a head-on intruder
+        missed by 94 m on the left was passed on the right (a climbing right turn was the
+        cheapest seed), at 14 times the cost of the pass on the left, until the side flipped
+        40 s later, 13 m the wrong way. Two aircraft see the same miss on the same side, so
+        they also pass each other on the same side. Default 10 m; None disables it (so does
+        ``seed_side_hysteresis=None``).
     """
 
     horizon_s: float = 100.0
@@ -273,6 +285,7 @@ class PlannerConfig:
     seed_side_reach_m: float | None = 150.0
     seed_side_hysteresis: float | None = 4.0
     seed_side_memory_s: float | None = None
+    seed_miss_side_m: float | None = 10.0
 
     def __post_init__(self) -> None:
         if self.fallback_control_points is not None and (
@@ -307,7 +320,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
-        for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s"):
+        for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s",
+                     "seed_miss_side_m"):
             if getattr(self, name) is not None:
                 real_number(name, getattr(self, name), non_negative=True)
         if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
@@ -978,8 +992,11 @@ class Planner:
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
         required = _required_sides(field_, sides, t_abs)
-        best = self._best_seed(coarse, p0, ic, seeds, required,
-                               *self._sides_kept(previous, field_, t0, required))
+        kept = self._sides_kept(previous, field_, t0, required)
+        if (self.config.seed_miss_side_m is not None
+                and self.config.seed_side_hysteresis is not None):
+            kept = self._miss_sides(coarse, field_, t_abs, ref_pos, required, kept)
+        best = self._best_seed(coarse, p0, ic, seeds, required, *kept)
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
@@ -1112,6 +1129,33 @@ class Planner:
             return ()
         return keep, band if previous.sides else 0.5 * band
 
+    def _miss_sides(self, coarse: CostProblem, field_: ObstacleField, t_abs, ref_pos, required,
+                    kept):
+        """The kept sides with, for each moving obstacle with none (and no required side)
+        that the reference runs into (within its zone and the buffer) with a closest approach
+        inside the horizon, the side of the reference's own miss."""
+        from .rules.compliance import pass_sides
+
+        idx = np.flatnonzero(~field_.is_static)
+        if not idx.size:
+            return kept
+        every = self._every
+        t = t_abs[every::every]
+        k, dist, lateral = pass_sides(t, ref_pos[every::every][None]
+                                      - coarse.obstacle_centers_m[idx])
+        radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[idx, 0]
+        ok = ((dist <= radii + self.config.cost.obstacle_buffer_m) & (k < t.size - 1)
+              & (np.abs(lateral) >= self.config.seed_miss_side_m))
+        if required is not None:
+            ok &= ~np.any(required[idx] != 0, axis=1)
+        if kept:
+            ok &= kept[0][idx] == 0
+        if not ok.any():
+            return kept
+        keep = np.zeros(len(field_), dtype=np.int64) if not kept else kept[0].copy()
+        keep[idx[ok]] = np.sign(lateral[ok]).astype(np.int64)
+        return keep, kept[1] if kept else self.config.seed_side_hysteresis
+
     def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None,
                    band: float | None = None) -> int:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
@@ -1187,9 +1231,10 @@ class Planner:
         else, with ``seed_side_reach_m``, for a moving obstacle that the best seed or the
         reference passes within the zone, the buffer and that distance (a static one: that
         the reference passes within the zone and the buffer), the best seed's own side, when
-        its closest approach lies inside the horizon (the jog fix). The term holds it on the
-        grid times before the seed's closest approach (and within the request's
-        window), across the reference's course.
+        its closest approach lies inside the horizon (the jog fix), and when the seed moves
+        that way from the reference to pass it or, for a moving obstacle, the reference
+        itself passes it on that side. The term holds it on the grid times before the seed's
+        closest approach (and within the request's window), across the reference's course.
         """
         cfg = self.config
         reach = cfg.seed_side_reach_m
@@ -1223,6 +1268,13 @@ class Planner:
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
         got, t_cpa, dist = got[0], t_cpa[0], dist[0]
         n = t.size
+        ref_side = np.zeros(len(field_), dtype=np.int64)
+        near = moving[close[moving]] if reach is not None else np.zeros(0, dtype=np.int64)
+        if near.size:
+            # the side the reference itself passes a moving obstacle on (its straight-line
+            # miss; none when its closest approach is the horizon's end: no pass yet)
+            side, t_ref, _ = seed_sides(t, ref_pos[None, 1:], centers[near])
+            ref_side[near] = np.where(t_ref[0] < t[-1] - 1e-9, side[0], 0)
         k_cpa = np.clip(np.searchsorted(t, t_cpa - 1e-9), 0, n - 1)
         want = np.zeros(len(field_), dtype=np.int64)
         own = np.zeros(len(field_), dtype=bool)
@@ -1256,8 +1308,14 @@ class Planner:
             d[r, on, 1] = vh[on, 0] * sign
             allowance[r] = max(0.0, -float(np.dot(p0 - ref_pos[0], d[r, 0] if on[0] else
                                                   d[r, np.argmax(on)])))
-            if own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0:
-                d[r] = 0.0  # the seed does not move that way to pass it: nothing to hold
+            if (own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0
+                    and ref_side[k] != want[k]):
+                # the seed does not move that way to pass it, nor does the reference pass it
+                # on that side: nothing to hold. (A seed that descends under a head-on
+                # intruder passes on the side of the reference's miss without moving across
+                # the course; nothing held there, the solved plan's basis lobe went 6-12 m
+                # the wrong way before its avoidance on that side.)
+                d[r] = 0.0
         _one_side_at_a_time(d, allowance, k_cpa[rows], pos - ref_pos[1:])
         keep = np.any(d != 0.0, axis=(1, 2))
         held = {field_.ids[k]: int(want[k]) for k in rows[keep]}
