@@ -254,3 +254,19 @@ def test_an_equipped_head_on_pair_without_the_rules_keeps_its_side_across_a_laps
         assert np.abs(y).max() > 50.0
         jog[intent, memory, miss] = wrong_way_excursion_m(y)
     assert max(jog.values()) < 3.0
+
+
+@pytest.mark.parametrize("uniform", [True, False])
+def test_the_derivative_at_one_sample_is_numpys_gradient_there(uniform):
+    """Every sample, the two ends included, against np.gradient of the whole trajectory (the
+    same formulas, written differently for uneven steps: equal to rounding)."""
+    from splinecas.rules.compliance import _derivative_at
+
+    rng = np.random.default_rng(5)
+    n = 9
+    t = np.linspace(0.0, 8.0, n) if uniform else np.sort(rng.uniform(0.0, 8.0, n))
+    f = rng.normal(0.0, 100.0, (3 * n, n, 3))
+    rows = np.arange(3 * n)
+    k = np.tile(np.arange(n), 3)
+    np.testing.assert_allclose(_derivative_at(t, f, rows, k),
+                               np.gradient(f, t, axis=1)[rows, k], rtol=1e-12, atol=1e-9)

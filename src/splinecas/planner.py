@@ -1241,8 +1241,8 @@ class Planner:
         if (cfg.cost.side_weight <= 0.0 or not len(field_)
                 or (reach is None and (required is None or not np.any(required)))):
             return problem, coarse, {}
-        s = self.grid.sample(p0, ic, z_best)
-        pos = s.position_m[1:]
+        g = self.grid  # (the positions only, as grid.sample computes them)
+        pos = (p0[None, :] + g.pos_ic @ ic + g.pos_free @ z_best)[1:]
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
         if reach is not None:
@@ -1268,13 +1268,6 @@ class Planner:
         got, t_cpa, dist = seed_sides(t, pos[None], centers)
         got, t_cpa, dist = got[0], t_cpa[0], dist[0]
         n = t.size
-        ref_side = np.zeros(len(field_), dtype=np.int64)
-        near = moving[close[moving]] if reach is not None else np.zeros(0, dtype=np.int64)
-        if near.size:
-            # the side the reference itself passes a moving obstacle on (its straight-line
-            # miss; none when its closest approach is the horizon's end: no pass yet)
-            side, t_ref, _ = seed_sides(t, ref_pos[None, 1:], centers[near])
-            ref_side[near] = np.where(t_ref[0] < t[-1] - 1e-9, side[0], 0)
         k_cpa = np.clip(np.searchsorted(t, t_cpa - 1e-9), 0, n - 1)
         want = np.zeros(len(field_), dtype=np.int64)
         own = np.zeros(len(field_), dtype=bool)
@@ -1297,6 +1290,7 @@ class Planner:
         vh = np.where(speed[:, None] > 1e-9, vh / np.maximum(speed, 1e-9)[:, None], 0.0)
         d = np.zeros((rows.size, n, 3))
         allowance = np.zeros(rows.size)
+        unmoved = []  # the jog fix's rows whose seed does not move that way to pass
         for r, k in enumerate(rows):
             kc = k_cpa[k]
             lo, hi = max(kc - 1, 0), min(kc + 1, n - 1)
@@ -1308,22 +1302,33 @@ class Planner:
             d[r, on, 1] = vh[on, 0] * sign
             allowance[r] = max(0.0, -float(np.dot(p0 - ref_pos[0], d[r, 0] if on[0] else
                                                   d[r, np.argmax(on)])))
-            if (own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0
-                    and ref_side[k] != want[k]):
-                # the seed does not move that way to pass it, nor does the reference pass it
-                # on that side: nothing to hold. (A seed that descends under a head-on
-                # intruder passes on the side of the reference's miss without moving across
-                # the course; nothing held there, the solved plan's basis lobe went 6-12 m
-                # the wrong way before its avoidance on that side.)
-                d[r] = 0.0
+            if own[k] and not float(np.dot(pos[kc] - ref_pos[1 + kc], d[r, kc])) > 0.0:
+                unmoved.append(r)
+        if unmoved:
+            # the seed does not move that way to pass it: nothing to hold, unless the obstacle
+            # moves and the reference itself passes it on that side (its straight-line miss;
+            # none when its closest approach is the horizon's end: no pass yet). A seed that
+            # descends under a head-on intruder passes on the side of the reference's miss
+            # without moving across the course; nothing held there, the solved plan's basis
+            # lobe went 6-12 m the wrong way before its avoidance on that side.
+            ks = rows[unmoved]
+            ref_side, t_ref, _ = seed_sides(t, ref_pos[None, 1:], centers[ks])
+            ref_side = np.where(t_ref[0] < t[-1] - 1e-9, ref_side[0], 0)
+            for r, k, side in zip(unmoved, ks, ref_side, strict=True):
+                if field_.is_static[k] or side != want[k]:
+                    d[r] = 0.0
         _one_side_at_a_time(d, allowance, k_cpa[rows], pos - ref_pos[1:])
         keep = np.any(d != 0.0, axis=(1, 2))
         held = {field_.ids[k]: int(want[k]) for k in rows[keep]}
         # the required sides' pass rows (the rules of the air): see _pass_rows
-        d_pass, a_pass, passing = _pass_rows(
-            rows, want, own, got, k_cpa, t, centers, ref_pos[1:], ref_vel[1:], field_,
-            cfg.cost.obstacle_buffer_m, cfg.cost.side_pass_window_s, p0 - ref_pos[0],
-            float(t_abs[0]), self._turn_rate_rps(ref_vel[1:]))
+        if np.any(~own[rows] & (want[rows] != 0) & (got[rows] == want[rows])
+                  & (k_cpa[rows] > 0)):
+            d_pass, a_pass, passing = _pass_rows(
+                rows, want, own, got, k_cpa, t, centers, ref_pos[1:], ref_vel[1:], field_,
+                cfg.cost.obstacle_buffer_m, cfg.cost.side_pass_window_s, p0 - ref_pos[0],
+                float(t_abs[0]), self._turn_rate_rps(ref_vel[1:]))
+        else:  # (none could be a pass row: no required side the best seed passes on)
+            d_pass, a_pass, passing = np.zeros((0, n, 3)), np.zeros(0), []
         d = np.concatenate([d[keep], d_pass])
         allowance = np.concatenate([allowance[keep], a_pass])
         if not d.shape[0]:

@@ -189,15 +189,15 @@ def _derivative_at(t_s: NDArray[np.float64], f: NDArray[np.float64], rows: NDArr
     f0, fm, fp = f[rows, k], f[rows, km], f[rows, kp]
     hs = (t[k] - t[km])[:, None]  # the step back (0 at the first sample)
     hd = (t[kp] - t[k])[:, None]  # the step forward (0 at the last)
-    out = np.empty_like(f0)
-    inner = (k > 0) & (k < n - 1)
-    a, b = hs[inner], hd[inner]
-    out[inner] = (a * a * fp[inner] + (b * b - a * a) * f0[inner] - b * b * fm[inner]) / (
-        a * b * (a + b))
-    first, last = k == 0, (k == n - 1) & (k > 0)
-    out[first] = (fp[first] - f0[first]) / hd[first]
-    out[last] = (f0[last] - fm[last]) / hs[last]
-    return out
+    # each formula on every row, with harmless steps where it does not apply, then the right
+    # one per row (the same arithmetic per element as masked assignments, without them)
+    inner = ((k > 0) & (k < n - 1))[:, None]
+    a = np.where(inner, hs, 1.0)
+    b = np.where(inner, hd, 1.0)
+    centred = (a * a * fp + (b * b - a * a) * f0 - b * b * fm) / (a * b * (a + b))
+    forward = (fp - f0) / np.where(hd > 0, hd, 1.0)
+    backward = (f0 - fm) / np.where(hs > 0, hs, 1.0)
+    return np.where(inner, centred, np.where((k == 0)[:, None], forward, backward))
 
 
 def lateral_reach_m(time_s: float, speed_mps: float, turn_rate_rps: float) -> float:
