@@ -20,7 +20,8 @@ for the one-intruder conditions) and prints the median, 90th percentile and maxi
 ownship's jog over them, with the encounters of the largest, and the smallest clearance
 (``min_clearance_m``: negative inside a zone); ``--rules`` adds
 ``rules: {right_of_way: true}``; ``--json PATH`` writes each encounter's jog and clearance;
-``--start I`` starts at encounter ``I``.
+``--start I`` starts at encounter ``I``; ``--planner FIELD=VALUE ...`` overrides
+:class:`splinecas.planner.PlannerConfig` number fields (``None`` for none).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def campaign(args) -> None:
         sc = generate_encounter(encounter_rng(args.seed, i), i, cfg).scenario
         if args.rules:
             sc = replace(sc, right_of_way=True)
-        r = fly_equipped(sc)
+        r = fly_equipped(sc, args.overrides)
         jogs.append((wrong_way_excursion_m(lateral_offset_m(sc.reference, r.t_s,
                                                             r.position_m)), i))
         clear = compute_metrics(r)["min_clearance_m"]
@@ -89,7 +90,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=10)
     ap.add_argument("--start", type=int, default=0)
     ap.add_argument("--json")
+    ap.add_argument("--planner", nargs="*", default=[], metavar="FIELD=VALUE")
     args = ap.parse_args()
+    args.overrides = {k: None if v == "None" else float(v)
+                      for k, v in (a.split("=", 1) for a in args.planner)}
     if args.campaign:
         campaign(args)
         return
