@@ -25,7 +25,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field, fields
-from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -155,6 +154,27 @@ class CostConfig:
                 raise ValueError(f"{name}: expected a positive number")
 
 
+class _cached:
+    """``functools.cached_property`` without its lock (Python 3.11 takes one on every first
+    access: a microsecond each, and a replan builds several problems): the value is computed
+    once per instance and stored in its ``__dict__``, which later look-ups read directly."""
+
+    def __init__(self, func):
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __set_name__(self, owner, name):
+        self.name = name
+
+    def __get__(self, instance, owner=None):
+        if instance is None:
+            return self
+        value = self.func(instance)
+        instance.__dict__[self.name] = value
+        return value
+
+
 LIMIT_TOLERANCE = 1e-6
 """A limit counts as kept within this fraction of its range (:meth:`CostProblem.safety`)."""
 TIE_TOLERANCE = 1e-9
@@ -248,30 +268,34 @@ class CostProblem:
     side_directions: NDArray[np.float64] | None = None
     side_allowance_m: NDArray[np.float64] | None = None
 
-    @cached_property
+    @_cached
     def params(self) -> kernels.CostParams:
         """The kernels' scalars: weights, shapes, drag polar, desired terminal air angles (and
         the side-of-passing term's arrays)."""
-        wind = np.zeros(3) if self.wind_mps is None else np.asarray(self.wind_mps, dtype=float)
-        vd = np.asarray(self.desired_velocity_mps[-1], dtype=float) - wind
+        # (Python floats: the same IEEE differences as NumPy's, at a tenth of the cost)
+        wx = wy = wz = 0.0
+        if self.wind_mps is not None:
+            wx, wy, wz = np.asarray(self.wind_mps, dtype=float).reshape(3).tolist()
+        vx, vy, vz = np.asarray(self.desired_velocity_mps[-1], dtype=float).tolist()
+        vx, vy, vz = vx - wx, vy - wy, vz - wz
         sdir, sallow = self._side_arrays
-        return kernels.cost_params(self.aircraft, self.config, math.atan2(vd[1], vd[0]),
-                                   math.atan2(vd[2], math.hypot(vd[0], vd[1])), wind,
+        return kernels.cost_params(self.aircraft, self.config, math.atan2(vy, vx),
+                                   math.atan2(vz, math.hypot(vx, vy)), (wx, wy, wz),
                                    sdir, sallow)
 
-    @cached_property
+    @_cached
     def _side_arrays(self) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
         """The side term's arrays, checked against the grid (None, None without the term)."""
         if self.side_directions is None:
             return None, None
         n = self.desired_position_m.shape[0]
         d = np.array(self.side_directions, dtype=float)
-        if d.ndim != 3 or d.shape[1:] != (n, 3) or not np.all(np.isfinite(d)):
+        if d.ndim != 3 or d.shape[1:] != (n, 3) or not np.isfinite(d).all():
             raise ValueError(f"side_directions: expected finite values of shape (S, {n}, 3), "
                              f"got {d.shape}")
         a = (np.zeros(d.shape[0]) if self.side_allowance_m is None
              else np.array(self.side_allowance_m, dtype=float).reshape(-1))
-        if a.shape != (d.shape[0],) or not np.all(np.isfinite(a)):
+        if a.shape != (d.shape[0],) or not np.isfinite(a).all():
             raise ValueError(f"side_allowance_m: expected {d.shape[0]} finite numbers")
         return d, a
 
@@ -285,13 +309,13 @@ class CostProblem:
         h = np.where(np.any(d != 0.0, axis=2), np.maximum(u, 0.0), 0.0)
         return self.config.side_weight / pos.shape[0] * float(np.sum(h * h))
 
-    @cached_property
+    @_cached
     def limit_table(self) -> NDArray[np.float64]:
         """Rows: lower limits, upper limits, ``100 / (hi - lo)``; columns in the order of
         :meth:`splinecas.aircraft.AircraftLimits.names`, shape (3, 5)."""
         return _limit_table(self.aircraft.limits)
 
-    @cached_property
+    @_cached
     def _arrays(self) -> tuple[NDArray[np.float64], ...]:
         """The kernels' arrays after the scalars: limits, reference, centres, zone radii."""
         # writable C-contiguous copies: one array type per argument, so that nothing compiles
@@ -307,13 +331,12 @@ class CostProblem:
         return (self.limit_table, _f64(self.desired_position_m),
                 _f64(self.desired_velocity_mps), centers, zone)
 
-    @cached_property
+    @_cached
     def _radii(self) -> NDArray[np.float64]:
         """The protection radii per obstacle and grid point (K, N), for the safety kernel."""
-        n = self.desired_position_m.shape[0]
-        return np.ascontiguousarray(np.broadcast_to(
-            np.asarray(self.obstacle_radii_m, dtype=float)[:, None],
-            (self.n_obstacles, n)))
+        radii = np.empty((self.n_obstacles, self.desired_position_m.shape[0]))
+        radii[:] = np.asarray(self.obstacle_radii_m, dtype=float)[:, None]
+        return radii
 
     @property
     def n_obstacles(self) -> int:
@@ -336,7 +359,7 @@ class CostProblem:
         lim, _, _, centers, _ = self._arrays
         margin, within = kernels.need("_safety_kernel")(
             self.params, lim, centers, self._radii,
-            _f64(pos), _f64(vel), _f64(acc), LIMIT_TOLERANCE * (lim[1] - lim[0]))
+            _f64(pos), _f64(vel), _f64(acc), _limit_tolerance(self.aircraft.limits))
         return float(margin), bool(within)
 
     def batch_terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
@@ -411,6 +434,14 @@ class CostProblem:
 
 
 _f64 = kernels.carray
+
+
+@functools.lru_cache(maxsize=64)
+def _limit_tolerance(limits: AircraftLimits) -> NDArray[np.float64]:
+    """:meth:`CostProblem.safety`'s tolerance per limit, ``LIMIT_TOLERANCE`` of each range
+    (cached: shared, never written)."""
+    lim = _limit_table(limits)
+    return LIMIT_TOLERANCE * (lim[1] - lim[0])
 
 
 @functools.lru_cache(maxsize=64)

@@ -257,13 +257,20 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
         Ground velocity (air velocity plus wind) and acceleration.
     """
     state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
-    c = kernels._base_cost_params(params, None)  # (g, 1/m and the drag polar: cached)
+    c = kernels._base_cost_params_of(params, None)  # (g, 1/m and the drag polar: cached)
     # the planner's one point per replan: the scalar kernel's body run by Python (the same
     # libm functions and IEEE operations: the same bits), which calls the compiled
     # _flat_point_trig of the candidates; _flat_point itself never compiles (0.5 s of a
     # first run)
     point = kernels.need("_flat_point")
     point = getattr(point, "py_func", point)  # (NUMBA_DISABLE_JIT: the function itself)
+    if state.shape == (6,) and inputs.shape == (3,):  # (one point: every replan's start)
+        _, _, _, gamma, chi, v = state.tolist()
+        out = point(c.g, c.inv_m, c.hrsc, c.kw, gamma, chi, v, *inputs.tolist())
+        vel, acc = np.array(out[:3]), np.array(out[3:])
+        if wind_mps is not None:
+            vel = vel + wind_mps
+        return vel, acc
     lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
     x = np.broadcast_to(state, (*lead, 6)).reshape(-1, 6)[:, 3:].tolist()  # Python floats:
     u = np.broadcast_to(inputs, (*lead, 3)).reshape(-1, 3).tolist()       # fast scalar math

@@ -172,27 +172,56 @@ def cost_params(aircraft: AircraftParams, config: CostConfig | None = None,
     side_allowance_m : ndarray, shape (S,), optional
         Its allowances, m (default zeros).
     """
-    w = (0.0, 0.0, 0.0) if wind_mps is None else tuple(float(v) for v in wind_mps)
+    if wind_mps is None:
+        w0 = w1 = w2 = 0.0
+    else:
+        w0, w1, w2 = np.asarray(wind_mps, dtype=np.float64).reshape(3).tolist()
     if side_directions is None:
         sdir = _NO_SIDE_DIR
         sallow = _NO_SIDE_ALLOW
     else:
-        sdir = np.array(side_directions, dtype=np.float64, order="C")
+        sdir = carray(side_directions)  # (the kernels only read it)
         if sdir.ndim != 3 or sdir.shape[2] != 3:
             raise ValueError(f"side_directions: expected shape (S, N, 3), got {sdir.shape}")
         sallow = (np.zeros(sdir.shape[0]) if side_allowance_m is None
-                  else np.array(side_allowance_m, dtype=np.float64).reshape(sdir.shape[0]))
-    base = _base_cost_params(aircraft, config)
+                  else carray(side_allowance_m).reshape(sdir.shape[0]))
     w_side = float(config.side_weight) if config is not None and sdir.shape[0] else 0.0
     if config is None:  # (the tracking law's flatness: no terminal angles)
         heading_d_rad = flight_path_d_rad = 0.0
-    return base._replace(head_d=float(heading_d_rad), gamma_d=float(flight_path_d_rad),
-                         wind_x=w[0], wind_y=w[1], wind_z=w[2], w_side=w_side,
-                         side_dir=sdir, side_allow=sallow)
+    # (the fields replaced in the cached base, by position: NamedTuple._replace costs 4 us,
+    # twice the rest; the positions come from the field names, _CHANGED)
+    values = list(_base_cost_params_of(aircraft, config))
+    (values[_I_HEAD_D], values[_I_GAMMA_D], values[_I_WIND_X], values[_I_WIND_Y],
+     values[_I_WIND_Z], values[_I_W_SIDE], values[_I_SIDE_DIR], values[_I_SIDE_ALLOW]) = (
+        float(heading_d_rad), float(flight_path_d_rad), w0, w1, w2, w_side, sdir, sallow)
+    return tuple.__new__(CostParams, values)
+
+
+(_I_HEAD_D, _I_GAMMA_D, _I_WIND_X, _I_WIND_Y, _I_WIND_Z, _I_W_SIDE, _I_SIDE_DIR,
+ _I_SIDE_ALLOW) = (CostParams._fields.index(name) for name in (
+     "head_d", "gamma_d", "wind_x", "wind_y", "wind_z", "w_side", "side_dir", "side_allow"))
+_I_HEAD0 = ProtectParams._fields.index("head0")
 
 
 _NO_SIDE_DIR = np.zeros((0, 0, 3))  # no side term: empty arrays (one Numba type), never written
 _NO_SIDE_ALLOW = np.zeros(0)
+
+
+def _base_cost_params_of(aircraft: AircraftParams, config: CostConfig | None) -> CostParams:
+    """:func:`_base_cost_params`, first looked up by identity (hashing the two frozen
+    dataclasses is most of the cached call's cost, and a planner passes the same two)."""
+    key = (id(aircraft), id(config))
+    hit = _BASE_BY_ID.get(key)
+    if hit is not None and hit[0] is aircraft and hit[1] is config:
+        return hit[2]
+    params = _base_cost_params(aircraft, config)
+    if len(_BASE_BY_ID) >= 64:
+        _BASE_BY_ID.clear()
+    _BASE_BY_ID[key] = (aircraft, config, params)  # (holding both: an id is not reused)
+    return params
+
+
+_BASE_BY_ID: dict[tuple[int, int], tuple[Any, Any, CostParams]] = {}
 
 
 @functools.lru_cache(maxsize=64)
@@ -238,7 +267,20 @@ def protect_params(aircraft: AircraftParams, prot: EnvelopeProtection,
     heading0_rad : float
         The heading the heading window is centred on, rad.
     """
-    return _base_protect_params(aircraft, prot)._replace(head0=float(heading0_rad))
+    key = (id(aircraft), id(prot))
+    hit = _PROTECT_BY_ID.get(key)
+    if hit is None or hit[0] is not aircraft or hit[1] is not prot:
+        if len(_PROTECT_BY_ID) >= 64:
+            _PROTECT_BY_ID.clear()
+        hit = _PROTECT_BY_ID[key] = (aircraft, prot, _base_protect_params(aircraft, prot))
+    values = list(hit[2])
+    values[_I_HEAD0] = float(heading0_rad)
+    return tuple.__new__(ProtectParams, values)
+
+
+_PROTECT_BY_ID: dict[tuple[int, int], tuple[Any, Any, ProtectParams]] = {}
+"""(:func:`protect_params`' identity look-up before the hashing one, as
+:func:`_base_cost_params_of`)"""
 
 
 @functools.lru_cache(maxsize=64)
@@ -802,7 +844,7 @@ def _penalty_sums_below(p, lim, centers, zone, pos, vel, acc, base, bound):
 
 
 def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
-               gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs):
+               gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, scratch):
     """Cost of one trajectory on grid points 1..N (arrays (N, 3)).
 
     ``centers`` (K, N, 3) are the obstacles' predicted centres and ``zone`` (K, N) the radius
@@ -811,15 +853,14 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     per-point Gauss-Newton pieces for :func:`_gn_hessian`: Jacobians ``jvs``, ``jas`` (N, 5, 3),
     limit curvatures ``wlim`` (N, 5), obstacle curvatures ``wobs`` (K, N), the obstacles'
     ``w Y'(d) / dist`` (K, N, the curvature across the direction) and unit directions ``robs``
-    (K, N, 3). Returns the five weighted terms and the terminal (dh, dg, d_chi (3,)).
+    (K, N, 3). ``scratch`` holds the per-point buffers (:func:`_cost_scratch`; the solver
+    allocates them once per solve, not once per evaluation). Returns the five weighted terms
+    and the terminal (dh, dg, d_chi (3,), d_gamma (3,)), the last two views of ``scratch``.
     """
     n_pts = pos.shape[0]
     n_obs = centers.shape[0]
     inv_n = 1.0 / n_pts
-    dy = np.empty(5)
-    d2y = np.empty(5)
-    jv = np.empty((5, 3))
-    ja = np.empty((5, 3))
+    dy, d2y, jv, ja, dchi, dgam = scratch
     s_pos = 0.0
     s_vel = 0.0
     s_lim = 0.0
@@ -831,8 +872,9 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     c_obs = p.w_obs * inv_n
     chi_n = 0.0
     gamma_n = 0.0
-    dchi = np.zeros(3)
-    dgam = np.zeros(3)
+    for j in range(3):
+        dchi[j] = 0.0
+        dgam[j] = 0.0
     for k in range(n_pts):
         e0, e1, e2, f0, f1, f2 = _tracking_errors(des_pos, des_vel, pos, vel, k)
         s_pos += e0 * e0 + e1 * e1 + e2 * e2
@@ -928,11 +970,19 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     return terms, dh, dg, dchi, dgam
 
 
+def _cost_scratch():
+    """The per-point buffers of :func:`_cost_eval`: ``dy``, ``d2y`` (5,), ``jv``, ``ja``
+    (5, 3), ``dchi``, ``dgam`` (3,)."""
+    return (np.empty(5), np.empty(5), np.empty((5, 3)), np.empty((5, 3)), np.zeros(3),
+            np.zeros(3))
+
+
 def _vg_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, ga):
     dummy3 = np.empty((0, 0, 0))
     dummy2 = np.empty((0, 0))
     terms, _, _, _, _ = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, 1,
-                                   gp, gv, ga, dummy3, dummy3, dummy2, dummy2, dummy2, dummy3)
+                                   gp, gv, ga, dummy3, dummy3, dummy2, dummy2, dummy2, dummy3,
+                                   _cost_scratch())
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
 
 
@@ -1065,7 +1115,8 @@ def _free_gradient(pf, vf, af, gp, gv, ga, gz):
                 gz[i, j] += p_ki * gp[k, j] + v_ki * gv[k, j] + a_ki * ga[k, j]
 
 
-def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h, buf):
+def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h, buf,
+                     gbuf):
     """solver._gradient_and_hessian's model Hessian (nz, nz), ``z`` flattened row-major.
 
     ``h_track`` + limits ``sum w J J^T`` (Gauss-Newton) + obstacles ``sum_n P_ni P_nj C_n``
@@ -1074,7 +1125,9 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
     with the same B-spline support (``spans`` rows ``[k0, k1, first, count]``, see
     :func:`support_spans`) touch only ``3 count`` coefficients, so each run is one small
     ``U^T U``; the obstacles are six weighted Grams ``P^T diag(C_ab) P``. ``buf`` is a flat
-    scratch array for the rows (:func:`_lm_workspace`).
+    scratch array for the rows and ``gbuf`` one for the products (:func:`_lm_workspace`:
+    ``np.dot`` into it, the same BLAS call as allocating the product, without the
+    allocation).
     """
     n_free = pf.shape[1]
     nz = 3 * n_free
@@ -1097,7 +1150,7 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
                     for j in range(3):
                         u[row, 3 * i + j] = jvs[k, q, j] * bv + jas[k, q, j] * ba
                 row += 1
-        g = np.dot(u.T, u)
+        g = np.dot(u.T, u, gbuf[:m * m].reshape((m, m)))
         base = 3 * a0
         for r in range(m):
             for c in range(m):
@@ -1116,7 +1169,7 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
                     c_ab = cpos[k, a, b]
                     for i in range(n_free):
                         wp[k, i] = pf[k, i] * c_ab
-                g = np.dot(pf_t, wp)
+                g = np.dot(pf_t, wp, gbuf[:n_free * n_free].reshape((n_free, n_free)))
                 for i in range(n_free):
                     for i2 in range(n_free):
                         h[3 * i + a, 3 * i2 + b] += g[i, i2]
@@ -1193,7 +1246,8 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
     wtan = np.empty((n_obs, n_pts))
     robs = np.empty((n_obs, n_pts, 3))
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc,
-                                         2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs)
+                                         2, gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs,
+                                         _cost_scratch())
     _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
     _side_curvature(p, des_pos, pos, cpos)
     return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
@@ -1215,16 +1269,19 @@ def _lm_workspace(n_pts, n_free, n_obs, spans):
     of once per iteration: the per-point pieces of the cost's derivatives (``gp``, ``gv``,
     ``ga`` (N, 3), ``jvs``, ``jas`` (N, 5, 3), ``wlim`` (N, 5), ``wobs``, ``wtan`` (K, N),
     ``robs`` (K, N, 3)), the curvatures ``cpos`` (N, 3, 3) and ``cterm`` (3, 3), the free
-    gradient (n_free, 3) and the flat buffer the Hessian's rows are built in
-    (:func:`_penalty_hessian`)."""
+    gradient (n_free, 3), the flat buffers the Hessian's rows and products are built in
+    (:func:`_penalty_hessian`) and the cost's per-point buffers (:func:`_cost_scratch`)."""
     rows = 0
+    squares = n_free * n_free  # (the obstacles' Grams)
     for s in range(spans.shape[0]):
         rows = max(rows, 15 * (spans[s, 1] - spans[s, 0]) * spans[s, 3])
+        squares = max(squares, 9 * spans[s, 3] * spans[s, 3])
     rows = max(rows, n_pts * n_free)  # (the obstacles' weighted rows)
     return (np.empty((n_pts, 3)), np.empty((n_pts, 3)), np.empty((n_pts, 3)),
             np.empty((n_pts, 5, 3)), np.empty((n_pts, 5, 3)), np.empty((n_pts, 5)),
             np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts, 3)),
-            np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(rows))
+            np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(rows),
+            np.empty(squares), _cost_scratch())
 
 
 def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim,
@@ -1243,12 +1300,12 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     Returns ``(terms, total, trial_total, written)``: the five terms, their sum, the trial's
     total (non-finite as inf) and whether ``g`` and ``h`` were written.
     """
-    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, cpos, cterm, gz, buf = work
+    gp, gv, ga, jvs, jas, wlim, wobs, wtan, robs, cpos, cterm, gz, buf, gbuf, scratch = work
     if not sampled:
         _samples(z, pos_ic, vel_ic, acc_ic, pf, vf, af, pos, vel, acc)
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel,
                                          acc, 2 if hessian else 1, gp, gv, ga, jvs, jas, wlim,
-                                         wobs, wtan, robs)
+                                         wobs, wtan, robs, scratch)
     total = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
     trial = math.isfinite(f)
     j_pos = terms[0]
@@ -1270,7 +1327,7 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
             _curvature(p, wobs.shape[0], wobs, wtan, robs, dchi, dgam, cpos, cterm)
             _side_curvature(p, des_pos, pos, cpos)
             _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cterm, h,
-                             buf)
+                             buf, gbuf)
     return (j_pos, terms[1], terms[2], terms[3], terms[4]), terms, total, f_new, written
 
 
@@ -1423,7 +1480,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_limit_values",
             "_tracking_errors", "_tracking_sums", "_penalty_sums_below", "_side_hinge",
             "_side_sum", "_side_curvature",
-            "_cost_value", "_cost_eval", "_vg_kernel", "_batch_kernel",
+            "_cost_value", "_cost_scratch", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_finite_total", "_lm_workspace", "_lm_gradient_hessian",

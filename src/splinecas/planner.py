@@ -1290,9 +1290,18 @@ class Planner:
         return out[0], out[1], out[2]
 
     def _coarse_offset(self, p0, ic):
-        """The initial-condition part of the coarse samples, (3, rows, 3)."""
+        """The initial-condition part of the coarse samples, (3, rows, 3); never to be written.
+
+        A replan asks for it three times (the candidates' fit, the seeds' samples, the
+        presolve) with the same ``p0`` and ``ic``: the last one is kept (by identity of both
+        arrays, which a replan never writes). It stays writable, so that the solver's kernel
+        takes it without a copy (one signature), and only reads it."""
+        memo = self.__dict__.get("_offset_memo")
+        if memo is not None and memo[0] is p0 and memo[1] is ic:
+            return memo[2]
         off = (self._coarse_ic @ ic).reshape(3, -1, 3)
         off[0] += p0
+        self.__dict__["_offset_memo"] = (p0, ic, off)
         return off
 
     def _aligned_row(self, previous: Plan, t_s: float) -> int | None:
@@ -1326,7 +1335,7 @@ class Planner:
         else:
             s = previous.at(t_abs[:overlap])
             pos, vel = s.position_m, s.velocity_mps
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(vel))):
+        if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
             return None
         w_v, w_a = self.config.fit_velocity_weight_s, self.config.fit_acceleration_weight_s2
         inside, tail = slice(1, overlap), slice(overlap, None)
@@ -1364,7 +1373,7 @@ class Planner:
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
                             max_iterations=cfg.max_iterations, deadline=deadline)
-                if np.all(np.isfinite(res.z)) and np.all(np.isfinite(res.hessian)):
+                if np.isfinite(res.z).all() and np.isfinite(res.hessian).all():
                     # the polish's first step uses the presolve's model Hessian: the same cost
                     # sampled 5x more sparsely, at nearly the same point
                     z, model = res.z, res.hessian
@@ -1376,10 +1385,9 @@ class Planner:
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
                 stages.append(SolveStage("coarse", 0, None, "", str(exc)))  # polish the seed
         presolved = sum(stage.iterations for stage in stages)
+        pf, vf, af, pf_t = grid._solver_maps
         traj = AffineTrajectory(p0 + grid.pos_ic[1:] @ ic, grid.vel_ic[1:] @ ic,
-                                grid.acc_ic[1:] @ ic, grid.pos_free[1:],
-                                grid.vel_free[1:], grid.acc_free[1:], self._full_spans,
-                                self._pos_free_t)
+                                grid.acc_ic[1:] @ ic, pf, vf, af, self._full_spans, pf_t)
         try:
             budget = cfg.polish_max_iterations if model is not None else cfg.max_iterations
             res = solve(problem, traj, self._h_track, z, max_iterations=budget,
@@ -1389,7 +1397,7 @@ class Planner:
             return Solved(None, presolved, f"solver failed: {exc}", PlanStatus.SEED,
                           tuple(stages))
         iterations = presolved + res.iterations
-        if not np.all(np.isfinite(res.z)):
+        if not np.isfinite(res.z).all():
             stages.append(SolveStage("full", res.iterations, None, res.message,
                                      "non-finite values"))
             return Solved(None, iterations, "solver returned non-finite values",

@@ -195,6 +195,15 @@ class ProfileGrid:
         spans.setflags(write=False)
         return spans
 
+    @functools.cached_property
+    def _solver_maps(self) -> tuple[NDArray[np.float64], ...]:
+        """The maps of rows 1..N as the solver's kernel takes them: ``pos_free``,
+        ``vel_free``, ``acc_free`` and ``pos_free.T``, C-contiguous and writable (one kernel
+        signature; the grid's own arrays are read-only, and copying them on every solve took
+        a tenth of a short one). The kernels only read them; nothing else may write them."""
+        return tuple(np.array(m, order="C") for m in (
+            self.pos_free[1:], self.vel_free[1:], self.acc_free[1:], self.pos_free[1:].T))
+
     @property
     def n_steps(self) -> int:
         """Number of grid steps N (the grid has N + 1 points)."""

@@ -137,42 +137,44 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
     SolveResult
     """
     kernel = kernels.need("_lm_kernel")
-    shape = np.shape(z0)
-    z = np.array(z0, dtype=np.float64).reshape(shape).copy()
+    z = np.array(z0, dtype=np.float64, order="C")  # (a copy: the kernel writes it)
     nz = z.size
     g = np.empty(nz)
-    h = np.empty((nz, nz))
     st = np.zeros(1, kernels.LM_STATE)
     terms = np.zeros(5)
     if model_hessian is not None:
-        h[:] = model_hessian
-        st[0]["initialised"] = 2
+        h = np.array(model_hessian, dtype=np.float64, order="C")  # (the kernel writes it)
+        st["initialised"] = 2
+    else:
+        h = np.empty((nz, nz))
     pf, vf, af = _f64(traj.p), _f64(traj.v), _f64(traj.a)
     spans = traj.spans if traj.spans is not None else support_spans(vf, af)
-    spans = np.require(spans, np.int64, ("C", "W"))  # writable: one kernel signature
+    if not (spans.dtype == np.int64 and spans.flags.c_contiguous and spans.flags.writeable):
+        spans = np.require(spans, np.int64, ("C", "W"))  # writable: one kernel signature
     p_t = _f64(traj.p_t if traj.p_t is not None else pf.T)
     args = (_f64(traj.pos0), _f64(traj.vel0), _f64(traj.acc0), p_t, pf,
             vf, af, spans, _f64(h_track), problem.params, *problem._arrays)
     max_it = int(max_iterations)
+    rel_tol = float(rel_tol)
     timed_out = False
     if math.isinf(deadline):
-        kernel(z, g, h, st, terms, *args, max_it, max_it, float(rel_tol))
+        kernel(z, g, h, st, terms, *args, max_it, max_it, rel_tol)
     else:
-        kernel(z, g, h, st, terms, *args, 0, max_it, float(rel_tol))  # initial point
+        kernel(z, g, h, st, terms, *args, 0, max_it, rel_tol)  # initial point
         while int(st[0]["iterations"]) < max_it and st[0]["status"] == 0:
             if time.perf_counter() > deadline:
                 timed_out = True
                 break
-            kernel(z, g, h, st, terms, *args, 1, max_it, float(rel_tol))
-    code = int(st[0]["status"])
+            kernel(z, g, h, st, terms, *args, 1, max_it, rel_tol)
+    code = int(st["status"][0])
     if code:
         status, message = "optimal", _LM_MESSAGES[code]
     elif timed_out:
         status, message = "time-limit", "time budget reached"
     else:
         status, message = "iteration-limit", "iteration budget reached"
-    return SolveResult(z, float(st[0]["cost"]), int(st[0]["iterations"]), status, message, h,
-                       CostTerms(*(float(t) for t in terms)))
+    return SolveResult(z, float(st["cost"][0]), int(st["iterations"][0]), status, message, h,
+                       CostTerms(*terms.tolist()))
 
 
 _f64 = kernels.carray
