@@ -352,6 +352,15 @@ def _protect_in(p, vlo, vhi, gamma, chi, v, phi, thrust, n):
 def _protect_trig(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, sin_g, cos_g):
     """:func:`_protect_in` with ``tan(phi)`` (when ``|phi| < pi/2``), ``sin(gamma)`` and
     ``cos(gamma)`` given."""
+    phi, thrust, n, _, _ = _protect_sc(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, sin_g,
+                                       cos_g)
+    return phi, thrust, n
+
+
+def _protect_sc(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, sin_g, cos_g):
+    """:func:`_protect_trig` that also returns the applied bank's cosine and sine:
+    ``(phi, T, n, cos(phi), sin(phi))`` (the candidates' step needs both, and the law computes
+    the cosine anyway: one ``sincos`` instead of a ``cos`` here and a ``sincos`` there)."""
     g = p.g
     inv_m = p.inv_m
     hrsc = p.hrsc
@@ -388,10 +397,11 @@ def _protect_trig(p, vlo, vhi, gamma, chi, v, phi, tan_p, thrust, n, sin_g, cos_
     g_lo_eff = _minimum(g_lo_eff, g_hi_eff)
 
     cos_p = math.cos(phi)
+    sin_p = math.sin(phi)
     gdot = g / v * (n * cos_p - cos_g)
     gdot = _clip(gdot, (g_lo_eff - gamma) / tau, (g_hi_eff - gamma) / tau)
     n = _clip((v * gdot / g + cos_g) / cos_p, p.nlo, p.nhi)
-    return phi, thrust, n
+    return phi, thrust, n, cos_p, sin_p
 
 
 def _flat_point(g, inv_m, hrsc, kw, gamma, chi, v, phi, thrust, n):
@@ -434,10 +444,8 @@ def _simulate_kernel(state0, demands, dt, n_steps, p, wind, states, inputs, fit,
         tan_d = math.tan(phi_d) if abs(phi_d) < 0.5 * math.pi else 0.0
         cg, sg, cc, sc = math.cos(x3), math.sin(x3), math.cos(x4), math.sin(x4)
         for i in range(n_steps):
-            phi, thrust, n = _protect_trig(p, p.vlo, p.vhi, x3, x4, x5, phi_d, tan_d,
-                                           demands[b, 1], demands[b, 2], sg, cg)
-            cp = math.cos(phi)
-            sp = math.sin(phi)
+            phi, thrust, n, cp, sp = _protect_sc(p, p.vlo, p.vhi, x3, x4, x5, phi_d, tan_d,
+                                                 demands[b, 1], demands[b, 2], sg, cg)
             x0, x1, x2, x3, x4, x5 = _rk4_step(g, inv_m, hrsc, kw, x0, x1, x2, x3, x4, x5,
                                                cg, sg, cc, sc, cp, sp, thrust, n, dt,
                                                wind[0], wind[1], wind[2])
@@ -1473,7 +1481,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
 
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
-            "_flat_point", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
+            "_flat_point", "_protect_sc", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
             "_simulate_kernel", "_segment_kernel", "_yukawa_slope", "_yukawa_value_from",
             "_yukawa_from", "_yukawa", "_yukawa_value", "_limit_margins", "_limit_pair",
             "_limit_pair_value", "_wrap", "_flat_values", "_flat_jacobian", "_quantities_kernel",
