@@ -522,3 +522,22 @@ def test_long_range_preset_keeps_a_wider_margin(aircraft):
         margins[name] = plan.min_margin_m - cost.obstacle_buffer_m
     assert 0.0 < margins["default"] < 5.0
     assert margins["long-range"] > 20.0
+
+
+def test_cost_problem_derived_arrays_are_computed_once_per_problem():
+    """The kernels' scalars and arrays of a problem are computed on first use and kept (the
+    same objects later); a problem built with other obstacles gets its own."""
+    from dataclasses import replace
+
+    n = 20
+    des = np.zeros((n, 3))
+    des[:, 0] = np.arange(1, n + 1) * 30.0
+    vel = np.tile([30.0, 0.0, 0.0], (n, 1))
+    centers = np.tile([300.0, 50.0, 0.0], (1, n, 1))
+    prob = CostProblem(aerosonde(), CostConfig(), des, vel, centers, np.array([100.0]))
+    assert prob.params is prob.params and prob._arrays is prob._arrays
+    assert prob._radii is prob._radii and np.all(prob._radii == 100.0)
+    assert type(prob).params.__doc__ and type(prob)._arrays.__doc__
+    other = replace(prob, obstacle_radii_m=np.array([150.0]))
+    assert np.all(other._radii == 150.0) and np.all(prob._radii == 100.0)
+    assert np.all(other._arrays[4] == 150.0 + CostConfig().obstacle_buffer_m)

@@ -557,3 +557,56 @@ def test_flat_derivatives_of_one_state_is_the_batch_row():
         compiled = np.array(point(c.g, c.inv_m, c.hrsc, c.kw, *states[r, 3:], *inputs[r]))
         assert np.array_equal(np.concatenate(flat_derivatives(ac, states[r], inputs[r])),
                               compiled)
+
+
+def test_cost_params_follow_every_aircraft_and_config():
+    """The identity look-up of the cost's base scalars never hands one configuration's
+    numbers to another (equal objects, new objects, objects of the same id after others)."""
+    from dataclasses import replace
+
+    ac = aerosonde()
+    for k in range(70):  # past the look-up's 64 entries
+        cfg = CostConfig(position_weight=1.0 + k, obstacle_weight=2.0 + 0.5 * k)
+        p = kernels.cost_params(ac, cfg, 0.3, -0.1, np.array([1.0, 2.0, 3.0]))
+        assert p == kernels._base_cost_params(ac, cfg)._replace(
+            head_d=0.3, gamma_d=-0.1, wind_x=1.0, wind_y=2.0, wind_z=3.0)
+        assert type(p) is kernels.CostParams
+    heavier = replace(ac, mass_kg=2 * ac.mass_kg)
+    assert kernels.cost_params(heavier).inv_m == pytest.approx(0.5 * kernels.cost_params(ac).inv_m)
+    prot = EnvelopeProtection(time_constant_s=3.0)
+    for head in (0.0, 1.0):
+        pp = kernels.protect_params(ac, prot, head)
+        assert pp == kernels._base_protect_params(ac, prot)._replace(head0=head)
+    assert kernels.protect_params(ac, EnvelopeProtection(), 0.0).tau == 2.0
+
+
+def test_protect_sc_is_the_protection_law_with_the_bank_cosine_and_sine():
+    """The candidates' protection step returns the law's (phi, T, n) and the applied bank's
+    cosine and sine, the very numbers math.cos and math.sin give."""
+    ac = aerosonde()
+    pp = kernels.protect_params(ac, EnvelopeProtection(), 0.2)
+    sc = kernels.need("_protect_sc")
+    trig = kernels.need("_protect_trig")
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        gamma, chi, v = rng.uniform(-0.3, 0.3), rng.uniform(-1.5, 1.5), rng.uniform(14, 36)
+        phi, thrust, n = rng.uniform(-1.2, 1.2), rng.uniform(0, 40), rng.uniform(-1, 4)
+        args = (pp, pp.vlo, pp.vhi, gamma, chi, v, phi, math.tan(phi), thrust, n,
+                math.sin(gamma), math.cos(gamma))
+        got = sc(*args)
+        assert got[:3] == trig(*args)
+        assert got[3] == math.cos(got[0]) and got[4] == math.sin(got[0])
+
+
+def test_coarse_offset_is_recomputed_for_other_initial_conditions():
+    """The replan's kept coarse offset serves only the same two arrays (by identity)."""
+    planner = Planner(aerosonde(), PlannerConfig())
+    p0 = np.array([1.0, 2.0, 1000.0])
+    ic = np.array([[30.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.1]])
+    first = planner._coarse_offset(p0, ic)
+    assert planner._coarse_offset(p0, ic) is first
+    for p, c in ((p0, ic.copy()), (p0 + 5.0, ic), (p0, 2.0 * ic)):
+        got = planner._coarse_offset(p, c)
+        want = (planner._coarse_ic @ c).reshape(3, -1, 3)
+        want[0] += p
+        assert np.array_equal(got, want)

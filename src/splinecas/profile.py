@@ -196,6 +196,14 @@ class ProfileGrid:
         return spans
 
     @functools.cached_property
+    def _stacked_maps(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The maps of position, velocity, acceleration and jerk stacked by rows: the initial
+        conditions' (4 (N + 1), 3) and the free coefficients' (4 (N + 1), n_free)."""
+        return (_frozen(np.vstack([self.pos_ic, self.vel_ic, self.acc_ic, self.jerk_ic])),
+                _frozen(np.vstack([self.pos_free, self.vel_free, self.acc_free,
+                                   self.jerk_free])))
+
+    @functools.cached_property
     def _solver_maps(self) -> tuple[NDArray[np.float64], ...]:
         """The maps of rows 1..N as the solver's kernel takes them: ``pos_free``,
         ``vel_free``, ``acc_free`` and ``pos_free.T``, C-contiguous and writable (one kernel
@@ -237,12 +245,17 @@ class ProfileGrid:
         ic = np.asarray(initial, float)
         z = np.asarray(free, float)
         p0 = np.asarray(position0_m, float)[..., None, :]
-        return TrajectorySamples(
-            p0 + self.pos_ic @ ic + self.pos_free @ z,
-            self.vel_ic @ ic + self.vel_free @ z,
-            self.acc_ic @ ic + self.acc_free @ z,
-            self.jerk_ic @ ic + self.jerk_free @ z,
-        )
+        # two products for the four quantities (the maps stacked: each row's sums are those
+        # of its own map, the same numbers) instead of eight, and the sums in the order
+        # ``p0 + ic part + free part``
+        ic_maps, free_maps = self._stacked_maps
+        n = self.pos_ic.shape[0]
+        fixed = ic_maps @ ic
+        moving = free_maps @ z
+        pos = p0 + fixed[..., :n, :] + moving[..., :n, :]
+        rest = fixed[..., n:, :] + moving[..., n:, :]
+        return TrajectorySamples(pos, rest[..., :n, :], rest[..., n:2 * n, :],
+                                 rest[..., 2 * n:, :])
 
     def fit_matrix(self, velocity_weight_s: float, every: int = 1,
                    acceleration_weight_s2: float = 0.0) -> NDArray[np.float64]:
