@@ -610,3 +610,30 @@ def test_coarse_offset_is_recomputed_for_other_initial_conditions():
         want = (planner._coarse_ic @ c).reshape(3, -1, 3)
         want[0] += p
         assert np.array_equal(got, want)
+
+
+def test_obstacle_predictions_are_pointwise_so_the_coarse_cost_reuses_the_full_grids():
+    """A replan's coarse cost takes its rows of the full grid's predicted centres and margins
+    (Planner._cost_on): predictions at a subset of the times are those rows, bit for bit, for
+    straight, turning and path-following obstacles with growing margins."""
+    from splinecas.obstacles import SampledPath
+
+    rng = np.random.default_rng(11)
+    k = 6
+    prediction = np.column_stack([rng.uniform(-5, 5, k), [0.0, 0.05, -0.03, 0.1, 0.0, 0.02],
+                                  rng.uniform(5, 200, k), rng.uniform(0, 30, k),
+                                  rng.uniform(0, 3, k), rng.uniform(40, 400, k)])
+    samples = np.cumsum(rng.normal(0, 20, (120, 3)), axis=0)
+    paths = (None,) * 4 + (SampledPath(positions_m=samples, start_s=-3.0, step_s=1.0),
+                           SampledPath(positions_m=samples[::-1], start_s=2.0, step_s=0.5,
+                                       offset_m=(40.0, -15.0, 3.0), offset_epoch_s=20.0,
+                                       fade_s=30.0))
+    field_ = ObstacleField(rng.normal(0, 1000, (k, 3)), rng.normal(0, 30, (k, 3)),
+                           np.full(k, 150.0), np.zeros(k), tuple(f"o{i}" for i in range(k)),
+                           prediction, paths)
+    t_abs = 13.4 + np.linspace(0.0, 100.0, 501)
+    full_c, full_m = field_.centers_at(t_abs[1:]), field_.margins_at(t_abs[1:])
+    for every in (5, 2, 7):
+        rows = slice(every, None, every)
+        assert np.array_equal(field_.centers_at(t_abs[rows]), full_c[:, every - 1::every])
+        assert np.array_equal(field_.margins_at(t_abs[rows]), full_m[:, every - 1::every])

@@ -900,10 +900,25 @@ class Planner:
 
     def _cost_on(self, rows: slice, t_abs, ref_pos, ref_vel,
                  field_: ObstacleField, wind: NDArray[np.float64]) -> CostProblem:
-        """The replan's cost on grid ``rows`` (the full grid: rows 1..N)."""
+        """The replan's cost on grid ``rows`` (the full grid: rows 1..N).
+
+        The obstacles' predictions are pointwise in time, so a coarser set of rows after the
+        full grid's (the seed choice's and presolve's, same ``t_abs`` and ``field_``) takes
+        its rows of the full grid's predictions instead of predicting again."""
+        memo = self.__dict__.get("_prediction_memo")
+        step = rows.step or 1
+        if (memo is not None and memo[0] is t_abs and memo[1] is field_
+                and rows.stop is None and rows.start is not None and rows.start >= 1):
+            sub = slice(rows.start - 1, None, step)
+            centers = memo[2][:, sub]
+            margins = None if memo[3] is None else memo[3][:, sub]
+        else:
+            centers = field_.centers_at(t_abs[rows])
+            margins = field_.margins_at(t_abs[rows]) if field_.max_margin_m > 0 else None
+            if rows == slice(1, None):
+                self.__dict__["_prediction_memo"] = (t_abs, field_, centers, margins)
         return CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
-                           field_.centers_at(t_abs[rows]), field_.radii_m, wind,
-                           field_.margins_at(t_abs[rows]) if field_.max_margin_m > 0 else None)
+                           centers, field_.radii_m, wind, margins)
 
     def _plan(self, x: NDArray[np.float64], t0: float, reference: Reference,
               field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
