@@ -14,9 +14,21 @@ Flies the scenario once (no plots) and prints:
 - per aircraft: its largest cross-track distance, the largest over the last ``--tail-s``
   seconds, the final along-track lag (measured locally: the schedule's delay plus the lag
   behind the delayed reference point along its tangent, never projected onto another lap),
-  the final schedule delay, whether it is back on its route (cross-track at most ``--back-m``
-  over the whole tail), and its replans by reason and the fallbacks among them;
+  the final schedule delay, whether it is back on its route (below), and its replans by
+  reason and the fallbacks among them;
 - the medians over the aircraft of the largest cross-track and of the final lateness.
+
+**Back on route** (an aircraft; every one must be): whenever no other aircraft has been in
+its way for ``--settle-s`` (60 s), it is within ``--back-m`` (30 m) across and along its
+route of where its schedule has it (its reference at ``t - delay``: the direction of flight
+counts, and another lap of the circuit does not). Another aircraft is *in its way* at ``t``
+when its true path over the next ``--look-s`` (100 s, the planning horizon: an early
+avoidance is not held against the aircraft) comes within ``--way-m`` (250 m: the 150 m
+zone, the 50 m intent margin, the 20 m buffer and some) of where this aircraft's schedule
+has it at the same times. It is checked at every such time of the run, not only at its end;
+``free`` is the share of the run it applies to, ``off`` the largest offset then. The earlier
+figure (cross-track to the nearest point of the whole route, at most ``--back-m`` over the
+last ``--tail-s``) is printed as ``tail xt``.
 
 ``--slip-m X`` sets every aircraft's ``planner.schedule_slip_m`` (``off``: a timed schedule);
 by default the file's.
@@ -45,6 +57,9 @@ def main() -> None:
     ap.add_argument("--back-m", type=float, default=30.0)
     ap.add_argument("--tail-s", type=float, default=60.0)
     ap.add_argument("--slip-m", default=None)
+    ap.add_argument("--way-m", type=float, default=250.0)
+    ap.add_argument("--look-s", type=float, default=100.0)
+    ap.add_argument("--settle-s", type=float, default=60.0)
     args = ap.parse_args()
     sc = load_scenario(args.file)
     if args.slip_m is not None:
@@ -74,17 +89,20 @@ def main() -> None:
     print(f"losses of separation (< {radius:.0f} m): {len(losses)} {losses}")
     print(f"closest pair: {closest[1]}-{closest[2]} {closest[0]:.1f} m")
     tail = t >= t[-1] - args.tail_s
+    truth = np.stack([x[2] for x in flown])
     not_back = 0
     largest, lateness, fallbacks = [], [], 0
     reasons_all: Counter[str] = Counter()
-    print(f"{'id':8s} {'max xt':>7s} {'tail xt':>7s} {'lag':>7s} {'late s':>6s} {'back':>4s} "
-          f"{'replans':>7s} {'fallb':>5s} {'resort':>6s}  reasons")
-    for ident, ref, pos, replans, rules, _, delay in flown:
+    print(f"{'id':8s} {'max xt':>7s} {'tail xt':>7s} {'lag':>7s} {'late s':>6s} {'free':>4s} "
+          f"{'off':>6s} {'back':>4s} {'replans':>7s} {'fallb':>5s} {'resort':>6s}  reasons")
+    for i, (ident, ref, pos, replans, rules, _, delay) in enumerate(flown):
         xt = np.asarray(ref.cross_track_m(pos), dtype=float)
         late = float(delay[-1])
         lag = ref.speed_mps * late + float(DelayedReference(ref, late).local_lag_m(
             pos[-1:], t[-1:])[0])
-        back = bool(xt[tail].max() <= args.back_m)
+        free, off = route_return(t, ref, pos, delay, np.delete(truth, i, axis=0), args)
+        back = bool(np.all(off[free] <= args.back_m))
+        worst = float(off[free].max()) if free.any() else 0.0
         not_back += not back
         reasons = Counter(str(x.reason) for x in replans)
         reasons_all.update(reasons)
@@ -94,14 +112,35 @@ def main() -> None:
         fallbacks += fb
         resorts = 0 if rules is None else len(rules.last_resort_s)
         print(f"{ident:8s} {xt.max():7.1f} {xt[tail].max():7.1f} {lag:7.1f} {late:6.1f} "
-              f"{'yes' if back else 'NO':>4s} {len(replans):7d} {fb:5d} {resorts:6d}  "
-              f"{dict(reasons)}")
+              f"{free.mean():4.0%} {worst:6.1f} {'yes' if back else 'NO':>4s} {len(replans):7d} "
+              f"{fb:5d} {resorts:6d}  {dict(reasons)}")
     n = len(flown)
     print(f"not back on route: {not_back} / {n}; replans {sum(reasons_all.values())} "
           f"({sum(reasons_all.values()) / n:.1f} per aircraft) {dict(reasons_all)}")
     print(f"median largest cross-track {np.median(largest):.1f} m; median lateness "
           f"{np.median(lateness):.1f} s (range {min(lateness):.1f}-{max(lateness):.1f}); "
           f"fallbacks {fallbacks}")
+
+
+def route_return(t, ref, pos, delay, others, args):
+    """When nobody has been in the aircraft's way for ``settle_s`` (bool per sample), and how
+    far it is from where its schedule has it then: the larger of the cross-track and the
+    along-track offset from its reference at ``t - delay``, m (module notes)."""
+    step = float(t[1] - t[0])
+    n = len(t)
+    sched, vel, _ = ref.sample(t - delay)
+    gap = np.linalg.norm(others - sched[None], axis=2).min(axis=0) if len(others) else \
+        np.full(n, np.inf)
+    hit = np.concatenate([[0], np.cumsum(gap < args.way_m)])
+    idx = np.arange(n)
+    ahead = np.minimum(idx + round(args.look_s / step) + 1, n)
+    in_way = np.concatenate([[0], np.cumsum(hit[ahead] - hit[idx] > 0)])
+    free = in_way[idx + 1] - in_way[np.maximum(idx - round(args.settle_s / step), 0)] == 0
+    tangent = vel / np.linalg.norm(vel, axis=1, keepdims=True)
+    rel = pos - sched
+    along = np.einsum("ij,ij->i", rel, tangent)
+    across = np.linalg.norm(rel - along[:, None] * tangent, axis=1)
+    return free, np.maximum(across, np.abs(along))
 
 
 if __name__ == "__main__":

@@ -66,6 +66,8 @@ CULL_ABOVE = 32
 """With more static obstacles than this a replan runs on those near the aircraft's paths."""
 _CULL_SLACK_M = 0.0  # extra width of the first cull around the probes, m
 _CULL_ROUNDS = 3
+_PROBE_OFFSET_M = 500.0  # Planner._probed: how much closer a seed must track to be probed, m
+_PROBE_ITERATIONS = 20   # Planner._probed: iterations of the coarse solve from each seed
 """Every :class:`PlanStatus`, in order."""
 
 
@@ -1023,6 +1025,7 @@ class Planner:
         reference fit and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         demands, names = candidate_demands(self.aircraft, u)
+        self._n_demands = len(demands)  # (the same every replan: _probed reads it)
         z_cand = self._candidate_fits(x, p0, ic, demands, wind)
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
@@ -1031,6 +1034,10 @@ class Planner:
         names = self._scaled_names(tuple(names))
         extra = [z_ref]
         extra_names = ["reference"]
+        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind)
+        if limited is not None:
+            extra.append(limited)
+            extra_names.append("reference within limits")
         if previous is not None:
             warm = self._warm_start(previous, p0, ic, t_abs)
             if warm is not None:
@@ -1038,6 +1045,43 @@ class Planner:
                 extra_names.append("previous")
         seeds = np.concatenate([z_cand, np.stack(extra)])
         return seeds, [*names, *extra_names]
+
+    def _reference_within_limits(self, p0, ic, ref_pos, ref_vel, z_ref,
+                                 wind: NDArray[np.float64] | None = None,
+                                 ) -> NDArray[np.float64] | None:
+        """The plan the aircraft would fly with nothing around, when the reference fit
+        ``z_ref`` breaks a limit on the coarse grid (else None): the tracking cost alone
+        (no obstacles) solved on the coarse grid from the fit.
+
+        Where the reference turns (a waypoint's fillet takes about 13 s at 30 m/s, a knot
+        span of the default basis 14 s), its least-squares fit cannot follow the turn within
+        the limits: it swings past the thrust and speed limits around each corner, costs
+        1e3-3e5 on the limit walls, and loses the seed ranking to a candidate that flies
+        straight on past the corner (cost 100-400 of position error) from which the solver
+        does not recover within its budget. The fit's violations are what the solver mends
+        quickly (it converges from the fit in 20-60 iterations); this seed is that mended
+        fit, ranked with the others on the replan's full cost (obstacles included)."""
+        cfg = self.config
+        every = self._every
+        if self._every <= 1 or cfg.max_iterations == 0:
+            return None
+        rows = slice(every, None, every)
+        wind = np.zeros(3) if wind is None else wind
+        n = ref_pos[rows].shape[0]
+        problem = CostProblem(self.aircraft, cfg.cost, ref_pos[rows], ref_vel[rows],
+                              np.empty((0, n, 3)), np.empty(0), wind)
+        pos, vel, acc = (a[0] for a in self._coarse_samples(p0, ic, z_ref[None]))
+        if problem.safety(pos, vel, acc)[1]:
+            return None
+        off, maps = self._coarse_offset(p0, ic), self._coarse
+        traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
+                                maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+        try:
+            res = levenberg_marquardt(problem, traj, self._h_track_coarse, z_ref,
+                                      max_iterations=cfg.max_iterations)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return None
+        return res.z if np.all(np.isfinite(res.z)) else None
 
     def _seed_costs(self, problem: CostProblem, p0, ic, z) -> NDArray[np.float64]:
         """Costs of seeds ``z`` (B, n_free, 3) on the full grid."""
@@ -1114,6 +1158,67 @@ class Planner:
 
     def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None,
                    band: float | None = None) -> int:
+        """Index of the seed the solve starts from: the seed of least cost on the coarse grid
+        (problem ``coarse``, where the solver's presolve runs too; :meth:`_cheapest_seed`,
+        with the required and kept sides), unless a seed that follows the reference much
+        more closely does better after a short solve (:meth:`_probed`)."""
+        samples = self._coarse_samples(p0, ic, seeds)
+        best, ok = self._cheapest_seed(coarse, seeds, samples, required, keep, band)
+        return self._probed(coarse, p0, ic, seeds, samples, best, ok)
+
+    def _probed(self, coarse, p0, ic, seeds, samples, best: int,
+                ok: NDArray[np.bool_] | None) -> int:
+        """``best``, or the seed that tracks the reference best (among those passing on the
+        required sides, ``ok``) when ``best`` is a candidate held for the whole horizon (at
+        scale 1, :attr:`PlannerConfig.seed_scales`) whose tracking cost is higher by more
+        than the cost of flying ``_PROBE_OFFSET_M`` off the reference over the whole horizon,
+        and the other one reaches a lower cost within ``_PROBE_ITERATIONS`` iterations of the
+        coarse solve from each.
+
+        The seed ranking takes a seed's cost at face value, and the walls (a zone and its
+        buffer, the last percent of a limit) cost 1e3-1e6 where a seed crosses them: a seed
+        that follows the reference through another aircraft's predicted zone loses to an
+        extreme candidate that turns away for the whole horizon (more than 1 km off its
+        route, costs 100-400). From the candidate the solver stays there (a held turn's
+        basin: 164 -> 136 in 20 iterations, an ``iteration-limit`` plan of cost 120); from
+        the reference's seed it leaves the zone within 20 iterations and converges (cost
+        0.4). Measured on the dense-airspace benchmark (``benchmarks/rules_dense.py``).
+        A scaled candidate (a direction, not a held manoeuvre) is left alone: probed too, it
+        moved single-intruder campaign plans to earlier returns (turn3, seed 11, encounter
+        177: 190 -> 153 m)."""
+        scales = self.config.seed_scales
+        n_demands = getattr(self, "_n_demands", 0)
+        if 1.0 not in scales or not n_demands:
+            return best
+        held = scales.index(1.0) * n_demands
+        if not held <= best < held + n_demands:
+            return best
+        pos, vel, _ = samples
+        cfg = self.config.cost
+        dp = pos - coarse.desired_position_m[None]
+        dv = vel - coarse.desired_velocity_mps[None]
+        track = (cfg.position_weight * np.einsum("bnj,bnj->b", dp, dp)
+                 + cfg.speed_weight * np.einsum("bnj,bnj->b", dv, dv)) / pos.shape[1]
+        if ok is not None:
+            track = np.where(ok, track, np.inf)
+        alt = int(np.argmin(track))
+        if not track[best] - track[alt] > cfg.position_weight * _PROBE_OFFSET_M ** 2:
+            return best
+        off, maps = self._coarse_offset(p0, ic), self._coarse
+        traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
+                                maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+        reached = []
+        for i in (best, alt):
+            try:
+                res = levenberg_marquardt(coarse, traj, self._h_track_coarse, seeds[i],
+                                          max_iterations=_PROBE_ITERATIONS)
+                reached.append(res.cost if np.all(np.isfinite(res.z)) else math.inf)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                reached.append(math.inf)
+        return alt if reached[1] < reached[0] else best
+
+    def _cheapest_seed(self, coarse, seeds, samples, required=None, keep=None,
+                       band: float | None = None) -> tuple[int, NDArray[np.bool_] | None]:
         """Index of the seed of least cost on the coarse grid (problem ``coarse``), where the
         solver's presolve runs too; with ``required`` sides (K, N_coarse) (:func:`_required_sides`),
         among the seeds that pass every obstacle on its side when any does.
@@ -1124,9 +1229,8 @@ class Planner:
         one: the side of
         passing does not flip between replans over small cost differences (each flip starts
         a move the other way first: a wrong-way jog)."""
-        samples = self._coarse_samples(p0, ic, seeds)
         if (required is None or not np.any(required)) and keep is None:
-            return coarse.argmin(*samples)
+            return coarse.argmin(*samples), None
         # the sides of the obstacles with a required or kept side only (the others cost
         # nothing here: with 19 other aircraft, 19 times the work for nothing)
         sided = np.zeros(coarse.obstacle_centers_m.shape[0], dtype=bool)
@@ -1143,7 +1247,7 @@ class Planner:
             best = coarse.argmin(*samples)
             got = seed_sides(t, samples[0][best:best + 1], centers)[0][0]
             if np.all((keep == 0) | (got == keep)):
-                return best
+                return best, None
         got, t_cpa, _ = seed_sides(t, samples[0], centers)
         ok = np.ones(len(seeds), dtype=bool)
         if required is not None and np.any(required):
@@ -1162,15 +1266,15 @@ class Planner:
             idx = np.flatnonzero(ok)
             best = int(idx[coarse.argmin(*(a[idx] for a in samples))])
         if keep is None:
-            return best
+            return best, ok
         same = ok & np.all((keep[None, :] == 0) | (got == keep[None, :]), axis=1)
         if same[best] or not same.any():
-            return best
+            return best, ok
         idx = np.flatnonzero(same)
         kept = int(idx[coarse.argmin(*(a[idx] for a in samples))])
         costs = coarse.batch_total(*(a[[best, kept]] for a in samples))
         limit = costs[0] * (1.0 + (self.config.seed_side_hysteresis if band is None else band))
-        return kept if costs[1] <= limit else best
+        return (kept if costs[1] <= limit else best), ok
 
     def _turn_rate_rps(self, ref_vel: NDArray[np.float64]) -> float:
         """The steady turn rate at full bank at the reference's median speed, rad/s."""

@@ -904,10 +904,18 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return predict_intent(path, t, position, margin, radius, tg.id, tg.appears_s,
                               prediction)
 
+    # An equipped aircraft known exactly is predicted the same by every aircraft told of it
+    # at one step (its broadcast, where it is now, the same margin and zone): built once.
+    intent_cache: dict[tuple[int, int, float, float], SphereObstacle] = {}
+    intent_cache_t = [math.nan]
+
     def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
         own = prediction.own_margin_m(f.own_error_m(k, error_window), turbulent)
+        if intent_cache_t[0] != t:
+            intent_cache.clear()
+            intent_cache_t[0] = t
         for tg, radius in flyer_targets[f.index]:
             intent = prediction.predict_intent and tg.flyer is not None
             heard = flyers[tg.flyer].heard(t) if intent else None
@@ -920,7 +928,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     told[-1] = _intent(f, tg, heard, t, np.asarray(told[-1].center_m),
                                        told[-1].margin_m, radius)
             elif intent:    # an equipped aircraft known exactly: along its plan
-                told.append(_intent(f, tg, heard, t, flyers[tg.flyer].x[:3], own, radius))
+                key = (tg.flyer, id(heard), own, radius)
+                got = intent_cache.get(key)
+                if got is None:
+                    got = intent_cache[key] = _intent(f, tg, heard, t, flyers[tg.flyer].x[:3],
+                                                      own, radius)
+                told.append(got)
             elif tg.appears_s > t + _TINY:
                 continue
             elif tg.obstacle is not None:  # known exactly, straight: the scenario's own
