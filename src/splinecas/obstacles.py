@@ -128,6 +128,15 @@ class SampledPath:
     def __hash__(self) -> int:
         return hash((self.start_s, self.step_s, self.offset_m, self.positions_m.shape))
 
+    @cached_property
+    def speed_bound_mps(self) -> float:
+        """The largest speed of the centre along the path, m/s: of its fastest interval
+        (also flown beyond the ends) plus the offset's fastest fade (at its epoch)."""
+        d = np.diff(self.positions_m, axis=0)
+        fade = 0.0 if not math.isfinite(self.fade_s) else \
+            math.sqrt(sum(x * x for x in self.offset_m)) / self.fade_s
+        return math.sqrt(float(np.einsum("ij,ij->i", d, d).max())) / self.step_s + fade
+
     @property
     def end_s(self) -> float:
         """Time of the last sample, s."""
@@ -451,7 +460,7 @@ class ObstacleField:
             vy = self.velocities_mps[turning, 1][:, None]
             arc_x = (sin * vx - one_minus_cos * vy) / w
             arc_y = (one_minus_cos * vx + sin * vy) / w
-            rest = tau[turning] - s                   # straight on after the turn (>= 0)
+            rest = np.maximum(tau[turning] - s, 0.0)  # straight on after the turn (>= 0)
             before = np.minimum(tau[turning], 0.0)    # straight back before the epoch (<= 0)
             cos = np.cos(ws)
             out[turning, :, 0] = (self.centers_m[turning, 0][:, None] + arc_x
@@ -497,6 +506,15 @@ class ObstacleField:
         tau = np.maximum(t[None, :] - pred[:, 0][:, None], 0.0)
         grown = np.hypot(pred[:, 3][:, None], pred[:, 4][:, None] * tau)
         return np.minimum(grown, pred[:, 5][:, None])
+
+    def speed_bounds_mps(self) -> NDArray[np.float64]:
+        """The largest speed of each centre at any time, m/s; shape (K,): its speed (a turn
+        keeps it), or its path's :attr:`SampledPath.speed_bound_mps`."""
+        v = np.sqrt(np.einsum("kj,kj->k", self.velocities_mps, self.velocities_mps))
+        for k, path in enumerate(self.paths):
+            if path is not None:
+                v[k] = path.speed_bound_mps
+        return v
 
     @property
     def max_margin_m(self) -> float:

@@ -975,7 +975,17 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             moving &= ~np.isin(np.array(told.ids), sorted(f.rules.standing_on))
         if not moving.any():
             return False
-        return plan_gap_m(f, t, told.subset(moving)) < prediction.replan_margin_m
+        told = told.subset(moving)
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        if i0 <= plan.grid.n_steps:  # (the path plan_gaps_m checks)
+            path = plan.samples.position_m[i0:]
+            if turbulent:
+                path = path + (f.x[:3] - path[0])
+            if _clear_by_bound(told, plan.t0_s + plan.grid.t_s[i0:], path,
+                               prediction.replan_margin_m):
+                return False
+        return plan_gap_m(f, t, told) < prediction.replan_margin_m
 
     # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
     # every moving target a scenario obstacle known exactly on its straight line. Their plan
@@ -1385,6 +1395,35 @@ def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.flo
         return widen
     side = int(giving_way_side(d.encounter, x[:3], course, c, v, at_detection, radius))
     return side if side else widen
+
+
+def _clear_by_bound(told: ObstacleField, times: NDArray[np.float64],
+                    path: NDArray[np.float64], gap_m: float, every: int = 5) -> bool:
+    """Whether every point of ``path`` (N, 3) at ``times`` (N,), a uniform grid, is surely
+    more than ``gap_m`` outside every zone and margin of ``told``, from every ``every``-th
+    point only (False: not sure; the full check decides).
+
+    Between a checked point and a point ``d`` steps away, a gap changes by at most
+    ``(v_path + v_centre + margin rate) d step``: ``v_path`` the path's largest step over
+    the step time, ``v_centre`` the centre's :meth:`ObstacleField.speed_bounds_mps` (the
+    centre at grid times is on a chord of its motion), the margin's growth at most its
+    rate. Every point is within ``every // 2`` steps of a checked one (the last point is
+    checked too), so each obstacle's least checked gap less that change bounds all of
+    its gaps. The in-conflict answer is the same, in a fifth of the evaluations, when
+    nothing is near the plan (nearly every check of a busy sky)."""
+    n = len(times)
+    if n < 2 * every or not len(told):
+        return False
+    rows = np.arange(0, n, every)
+    if rows[-1] != n - 1:
+        rows = np.append(rows, n - 1)
+    step_s = float(times[1] - times[0])
+    gaps = (told.surface_distance_m(path[rows], times[rows])
+            - told.margins_at(times[rows])).min(axis=1)
+    d = np.diff(path, axis=0)
+    v_path = math.sqrt(float(np.einsum("ij,ij->i", d, d).max())) / step_s
+    rate = told.speed_bounds_mps() + np.abs(told.prediction[:, 4]) + v_path
+    return bool(np.all(gaps - rate * (every // 2) * step_s > gap_m + 1e-6))
 
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
