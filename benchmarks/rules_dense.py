@@ -8,7 +8,7 @@ Usage::
 Flies the scenario once (no plots) and prints:
 
 - the wall time and how many times faster than real time it flew (the load matters: print
-  ``uptime`` next to it);
+  ``uptime`` next to it), and the process's CPU time (one core);
 - every pair of aircraft that came within the larger of their two zones (true positions,
   sampled on the output grid), and the smallest separation of all;
 - per aircraft: its largest cross-track distance, the largest over the last ``--tail-s``
@@ -67,11 +67,12 @@ def main() -> None:
         sc = replace(sc, planner=replace(sc.planner, schedule_slip_m=slip))
     if args.duration is not None:
         sc = replace(sc, duration_s=args.duration)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     r = simulate(sc, keep_plans=False)
-    wall = time.perf_counter() - start
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     print(f"{sc.name}: {sc.duration_s:.0f} s flown in {wall:.1f} s wall "
-          f"({sc.duration_s / wall:.1f}x real time)")
+          f"({sc.duration_s / wall:.1f}x real time), {cpu:.1f} s CPU "
+          f"({sc.duration_s / cpu:.1f}x)")
     flown = [("ownship", sc.reference, r.position_m, r.replans, r.rules, None,
               r.schedule_delay_s)]
     flown += [(tr.id, tr.traffic.reference, tr.position_m, tr.replans, tr.rules,

@@ -1,5 +1,6 @@
-"""The plan check's shortcut: a bound from every fifth point never calls a plan clear that the
-full check (every point) finds within the margin, and obstacles' speed bounds hold."""
+"""The plan check's shortcut: a bound from every fifth point never calls an obstacle clear of
+a plan that the full check (every point) finds within the margin, and obstacles' speed
+bounds hold."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from splinecas.obstacles import ObstacleField, SampledPath, SphereObstacle
-from splinecas.simulation import _clear_by_bound
+from splinecas.simulation import _unsure_by_bound
 
 STEP = 0.2
 
@@ -56,12 +57,11 @@ def test_the_bound_never_calls_a_conflict_clear(seed):
         h = heading + turn * (times - times[0])
         vel = 30.0 * np.stack([np.cos(h), np.sin(h), np.zeros_like(h)], axis=1)
         path = start + np.cumsum(vel * STEP, axis=0)
-        exact = (field_.surface_distance_m(path, times) - field_.margins_at(times)).min()
+        exact = (field_.surface_distance_m(path, times) - field_.margins_at(times)).min(axis=1)
         for gap in (5.0, 60.0, 200.0):
-            clear = _clear_by_bound(field_, times, path, gap)
-            if clear:
-                called_clear += 1
-                assert exact > gap
-            found_near += exact <= gap
+            unsure = _unsure_by_bound(field_, times, path, gap)
+            called_clear += int(np.count_nonzero(~unsure))
+            assert np.all(exact[~unsure] > gap)
+            found_near += int(np.count_nonzero(exact <= gap))
     # the regime: both answers occur
     assert called_clear > 10 and found_near > 10

@@ -982,9 +982,11 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             path = plan.samples.position_m[i0:]
             if turbulent:
                 path = path + (f.x[:3] - path[0])
-            if _clear_by_bound(told, plan.t0_s + plan.grid.t_s[i0:], path,
-                               prediction.replan_margin_m):
+            unsure = _unsure_by_bound(told, plan.t0_s + plan.grid.t_s[i0:], path,
+                                      prediction.replan_margin_m)
+            if not unsure.any():
                 return False
+            told = told.subset(unsure)
         return plan_gap_m(f, t, told) < prediction.replan_margin_m
 
     # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
@@ -1397,11 +1399,13 @@ def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.flo
     return side if side else widen
 
 
-def _clear_by_bound(told: ObstacleField, times: NDArray[np.float64],
-                    path: NDArray[np.float64], gap_m: float, every: int = 5) -> bool:
-    """Whether every point of ``path`` (N, 3) at ``times`` (N,), a uniform grid, is surely
-    more than ``gap_m`` outside every zone and margin of ``told``, from every ``every``-th
-    point only (False: not sure; the full check decides).
+def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
+                     path: NDArray[np.float64], gap_m: float,
+                     every: int = 5) -> NDArray[np.bool_]:
+    """The obstacles of ``told`` (K,) that may come within ``gap_m`` outside their zone and
+    margin of a point of ``path`` (N, 3) at ``times`` (N,), a uniform grid, judged from every
+    ``every``-th point only: every other one surely stays farther (the full check decides
+    for those flagged; all are, on a grid too short to skip anything).
 
     Between a checked point and a point ``d`` steps away, a gap changes by at most
     ``(v_path + v_centre + margin rate) d step``: ``v_path`` the path's largest step over
@@ -1409,11 +1413,11 @@ def _clear_by_bound(told: ObstacleField, times: NDArray[np.float64],
     centre at grid times is on a chord of its motion), the margin's growth at most its
     rate. Every point is within ``every // 2`` steps of a checked one (the last point is
     checked too), so each obstacle's least checked gap less that change bounds all of
-    its gaps. The in-conflict answer is the same, in a fifth of the evaluations, when
-    nothing is near the plan (nearly every check of a busy sky)."""
+    its gaps. The in-conflict answer is the same, with a fifth of the evaluations for the
+    obstacles far from the plan (nearly all of them in a busy sky)."""
     n = len(times)
     if n < 2 * every or not len(told):
-        return False
+        return np.ones(len(told), dtype=bool)
     rows = np.arange(0, n, every)
     if rows[-1] != n - 1:
         rows = np.append(rows, n - 1)
@@ -1423,7 +1427,7 @@ def _clear_by_bound(told: ObstacleField, times: NDArray[np.float64],
     d = np.diff(path, axis=0)
     v_path = math.sqrt(float(np.einsum("ij,ij->i", d, d).max())) / step_s
     rate = told.speed_bounds_mps() + np.abs(told.prediction[:, 4]) + v_path
-    return bool(np.all(gaps - rate * (every // 2) * step_s > gap_m + 1e-6))
+    return gaps - rate * (every // 2) * step_s <= gap_m + 1e-6
 
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
