@@ -904,10 +904,18 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         return predict_intent(path, t, position, margin, radius, tg.id, tg.appears_s,
                               prediction)
 
+    # An equipped aircraft known exactly is predicted the same by every aircraft told of it
+    # at one step (its broadcast, where it is now, the same margin and zone): built once.
+    intent_cache: dict[tuple[int, int, float, float], SphereObstacle] = {}
+    intent_cache_t = [math.nan]
+
     def told_field(f: _Flyer, t: float, k: int) -> ObstacleField:
         """What the aircraft's planner is told at ``t`` (module notes)."""
         told: list[SphereObstacle] = []
         own = prediction.own_margin_m(f.own_error_m(k, error_window), turbulent)
+        if intent_cache_t[0] != t:
+            intent_cache.clear()
+            intent_cache_t[0] = t
         for tg, radius in flyer_targets[f.index]:
             intent = prediction.predict_intent and tg.flyer is not None
             heard = flyers[tg.flyer].heard(t) if intent else None
@@ -920,7 +928,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                     told[-1] = _intent(f, tg, heard, t, np.asarray(told[-1].center_m),
                                        told[-1].margin_m, radius)
             elif intent:    # an equipped aircraft known exactly: along its plan
-                told.append(_intent(f, tg, heard, t, flyers[tg.flyer].x[:3], own, radius))
+                key = (tg.flyer, id(heard), own, radius)
+                got = intent_cache.get(key)
+                if got is None:
+                    got = intent_cache[key] = _intent(f, tg, heard, t, flyers[tg.flyer].x[:3],
+                                                      own, radius)
+                told.append(got)
             elif tg.appears_s > t + _TINY:
                 continue
             elif tg.obstacle is not None:  # known exactly, straight: the scenario's own
@@ -962,7 +975,19 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             moving &= ~np.isin(np.array(told.ids), sorted(f.rules.standing_on))
         if not moving.any():
             return False
-        return plan_gap_m(f, t, told.subset(moving)) < prediction.replan_margin_m
+        told = told.subset(moving)
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        if i0 <= plan.grid.n_steps:  # (the path plan_gaps_m checks)
+            path = plan.samples.position_m[i0:]
+            if turbulent:
+                path = path + (f.x[:3] - path[0])
+            unsure = _unsure_by_bound(told, plan.t0_s + plan.grid.t_s[i0:], path,
+                                      prediction.replan_margin_m)
+            if not unsure.any():
+                return False
+            told = told.subset(unsure)
+        return plan_gap_m(f, t, told) < prediction.replan_margin_m
 
     # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
     # every moving target a scenario obstacle known exactly on its straight line. Their plan
@@ -1372,6 +1397,37 @@ def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.flo
         return widen
     side = int(giving_way_side(d.encounter, x[:3], course, c, v, at_detection, radius))
     return side if side else widen
+
+
+def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
+                     path: NDArray[np.float64], gap_m: float,
+                     every: int = 5) -> NDArray[np.bool_]:
+    """The obstacles of ``told`` (K,) that may come within ``gap_m`` outside their zone and
+    margin of a point of ``path`` (N, 3) at ``times`` (N,), a uniform grid, judged from every
+    ``every``-th point only: every other one surely stays farther (the full check decides
+    for those flagged; all are, on a grid too short to skip anything).
+
+    Between a checked point and a point ``d`` steps away, a gap changes by at most
+    ``(v_path + v_centre + margin rate) d step``: ``v_path`` the path's largest step over
+    the step time, ``v_centre`` the centre's :meth:`ObstacleField.speed_bounds_mps` (the
+    centre at grid times is on a chord of its motion), the margin's growth at most its
+    rate. Every point is within ``every // 2`` steps of a checked one (the last point is
+    checked too), so each obstacle's least checked gap less that change bounds all of
+    its gaps. The in-conflict answer is the same, with a fifth of the evaluations for the
+    obstacles far from the plan (nearly all of them in a busy sky)."""
+    n = len(times)
+    if n < 2 * every or not len(told):
+        return np.ones(len(told), dtype=bool)
+    rows = np.arange(0, n, every)
+    if rows[-1] != n - 1:
+        rows = np.append(rows, n - 1)
+    step_s = float(times[1] - times[0])
+    gaps = (told.surface_distance_m(path[rows], times[rows])
+            - told.margins_at(times[rows])).min(axis=1)
+    d = np.diff(path, axis=0)
+    v_path = math.sqrt(float(np.einsum("ij,ij->i", d, d).max())) / step_s
+    rate = told.speed_bounds_mps() + np.abs(told.prediction[:, 4]) + v_path
+    return gaps - rate * (every // 2) * step_s <= gap_m + 1e-6
 
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
