@@ -8,8 +8,10 @@ Reads a campaign's rows (``splinecas campaign --out CAMPAIGN_DIR``), re-flies ea
 with a loss of separation (or the ``--index`` ones) from its generated scenario, and prints per
 encounter one line for the run and one per replan: the status and seed, the aircraft's lag
 behind its timed schedule and its cross-track and height offsets from the route, its airspeed,
-the airspeed the schedule asks for in the wind the planner was told (the reference's ground
-velocity minus that wind; ``need``) against the speed limit, the told wind, and the smallest
+the airspeed the timed schedule asks for in the wind the planner was told (the reference's
+ground velocity minus that wind; ``need``) against the speed limit, the most airspeed the plan
+itself asks in that wind over its first 30 s (``plan``), the schedule's delay in force
+(``delay``: a paced or slipped schedule runs late), the told wind, and the smallest
 predicted gap of the plan outside ``radius + margin`` (negative: the plan itself eats the
 margin). The line for the run names the first replan that was not ``optimal`` and the lag
 then: in the losses looked at, that is where a chain of ``iteration-limit`` / ``seed`` /
@@ -62,9 +64,14 @@ def explain(seed: int, index: int, condition: str, gains) -> list[str]:
         wind = np.array2string(np.round(told_wind[:2], 1))
         # the airspeed the schedule asks for: the reference's ground velocity in the told wind
         need = float(np.linalg.norm(sc.reference.sample(t[k:k + 1])[1][0] - told_wind))
+        # the most airspeed the plan itself asks in that wind, over its first 30 s
+        early = plan.t_grid_s[plan.t_grid_s <= plan.t0_s + 30.0]
+        asked = (float(np.max(plan.flat_state_at(early).speed_mps))
+                 if plan.aircraft is not None else float("nan"))
         lines.append(f"  {rec.t_s:6.1f} {rec.reason:9s} {rec.status!s:15s} "
                      f"{rec.seed[:26]:26s} lag {lag:6.0f} m  cross {cross:6.0f} m  "
-                     f"dz {d[2]:5.0f} m  V {x[5]:4.1f} need {need:4.1f}/{top:.0f}  told {wind:12s} "
+                     f"dz {d[2]:5.0f} m  V {x[5]:4.1f} need {need:4.1f}/{top:.0f} "
+                     f"plan {asked:4.1f} delay {r.schedule_delay_s[k]:5.1f} s  told {wind:12s} "
                      f"gap {gap:7.1f} m  d {dist[k]:6.0f} m")
     head = (f"encounter {index}: closest {dist.min():.1f} m at {t[dist.argmin()]:.1f} s, "
             f"{len(r.replans)} replans; first replan not optimal: "

@@ -489,3 +489,134 @@ def test_steep_but_allowed_segments():
     ref = WaypointReference([[0, 0, 0], [100, 0, 100 * math.sqrt(3)], [300, 0, 200]], V, 50.0)
     gamma = ref.flight_path_rad(np.linspace(0, ref.length_m / V, 500))
     assert np.max(np.abs(gamma)) <= math.radians(60) + 1e-9
+
+
+# ---------------------------------------------------------------------------------------------
+# a reference paced to the airspeed a wind leaves (docs/schedule.md)
+
+def _airspeed_oracle(direction, wind, speed, cap):
+    """The paced ground speed by bisection on |s d - w| <= cap over s in [0, speed] (the
+    airspeed is convex in s): an oracle independent of the closed form."""
+    d, w = np.asarray(direction, float), np.asarray(wind, float)
+    air = lambda s: float(np.linalg.norm(s * d - w))  # noqa: E731
+    if air(speed) <= cap:
+        return speed
+    s_min = min(max(float(d @ w), 0.0), speed)      # the least airspeed along d
+    if air(s_min) > cap:
+        return s_min
+    lo, hi = s_min, speed                            # air(lo) <= cap < air(hi)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if air(mid) <= cap else (lo, mid)
+    return lo
+
+
+def test_paced_ground_speed_matches_a_bisection_oracle():
+    from splinecas.reference import paced_ground_speed_mps
+
+    rng = np.random.default_rng(RNG_SEED)
+    for _ in range(300):
+        d = unit(rng.normal(size=3) * [1, 1, 0.3])
+        w = rng.normal(size=3) * [8, 8, 1] * rng.uniform(0, 2)
+        speed, cap = rng.uniform(15, 40), rng.uniform(20, 35)
+        got = paced_ground_speed_mps(d, w, speed, cap)[0]
+        assert got == pytest.approx(_airspeed_oracle(d, w, speed, cap), abs=1e-7)
+    # no pacing: the speed itself, whatever the wind
+    assert paced_ground_speed_mps([1, 0, 0], [-50, 0, 0], 30, math.inf)[0] == 30
+
+
+@pytest.mark.parametrize("wind", [(-7.0, -4.0, 0.0), (5.0, 5.0, 0.0), (0.0, -8.0, 0.5),
+                                  (-12.0, 0.0, 0.0)])
+@pytest.mark.parametrize(("heading", "gamma"), [(0.3, 0.0), (-2.2, 0.05)])
+def test_paced_line_is_closed_form(wind, heading, gamma):
+    """On a line in a steady wind the paced reference is the delayed line until ``t0`` and
+    then the line flown at the one paced ground speed: position, velocity, acceleration and
+    the delay reached, in closed form; in that wind it asks exactly the cap where the line
+    asks more, and the line's own airspeed where it asks less."""
+    from splinecas.reference import PacedReference
+
+    base = LineReference((10.0, -20.0, 1000.0), heading, V, gamma)
+    w, cap, t0, delay = np.array(wind), 31.5, 12.0, 3.5
+    ref = PacedReference(base, w, cap, t0_s=t0, delay_s=delay)
+    d = base.direction
+    s = _airspeed_oracle(d, w, V, cap)
+    t = np.linspace(-30.0, 400.0, 87)
+    pos, vel, acc = ref.sample(t)
+    arc = np.where(t < t0, V * (t - delay), V * (t0 - delay) + s * (t - t0))
+    np.testing.assert_allclose(pos, np.asarray(base.start_m) + arc[:, None] * d, atol=1e-8)
+    np.testing.assert_allclose(vel, np.where(t[:, None] < t0, V, s) * d, atol=1e-9)
+    np.testing.assert_array_equal(acc, 0.0)
+    air = np.linalg.norm(vel - w, axis=1)
+    after = t >= t0
+    np.testing.assert_allclose(air[after], min(cap, float(np.linalg.norm(V * d - w))),
+                               atol=1e-8)
+    assert ref.paces == (float(np.linalg.norm(V * d - w)) > cap)
+    assert ref.delay_at(t0) == pytest.approx(delay, abs=1e-12)
+    assert ref.delay_at(t0 + 100.0) == pytest.approx(delay + 100.0 * (1 - s / V), abs=1e-9)
+    # the path is the base's
+    pts = pos + np.array([3.0, -4.0, 5.0])
+    np.testing.assert_array_equal(ref.cross_track_m(pts), base.cross_track_m(pts))
+    np.testing.assert_array_equal(ref.along_track_m(pts), base.along_track_m(pts))
+
+
+def _route():
+    pts = np.array([[0, 0, 1000], [3000, 0, 1000], [3000, 3000, 1100], [0, 3000, 1100],
+                    [-500, 0, 1000]], dtype=float)
+    return WaypointReference(pts, V, 250.0)
+
+
+@pytest.mark.parametrize("wind", [(3.0, 8.0, 0.0), (-6.0, 2.0, 0.0), (0.0, 0.0, 0.0)])
+def test_paced_waypoints_never_ask_more_than_the_cap_and_stay_on_the_path(wind):
+    """Through the corners of a waypoint route, in any wind: the airspeed along the paced
+    reference, ``|v - w|``, is the route's where that is at most the cap and the cap where
+    the route asks more (a closed-form oracle per point); the position stays on the path;
+    velocity and acceleration are the derivatives of the position (finite differences, away
+    from the fillets' ends, where the path's curvature jumps)."""
+    from splinecas.reference import PacedReference
+
+    base, w, cap = _route(), np.array(wind), 31.0
+    ref = PacedReference(base, w, cap, t0_s=5.0, delay_s=1.0, span_s=600.0)
+    t = np.arange(5.0, 500.0, 0.01)
+    pos, vel, acc = ref.sample(t)
+    tau = ref.base_time_s(t)
+    _, base_vel, _ = base.sample(tau)
+    d = base_vel / V
+    need = np.linalg.norm(V * d - w, axis=1)
+    air = np.linalg.norm(vel - w, axis=1)
+    np.testing.assert_allclose(air, np.minimum(need, cap), atol=1e-8)
+    assert np.all(np.einsum("ij,ij->i", vel, d) >= 0.0)
+    np.testing.assert_allclose(base.cross_track_m(pos), 0.0, atol=1e-6)
+    # never faster than the base; the delay only grows
+    assert np.all(np.linalg.norm(vel, axis=1) <= V + 1e-9)
+    assert np.all(np.diff(t - tau) >= -1e-9)
+    fd_vel = np.gradient(pos, t, axis=0)
+    fd_acc = np.gradient(vel, t, axis=0)
+    smooth = np.ones(t.size, bool)
+    smooth[[0, -1]] = False
+    jumps = np.linalg.norm(np.diff(acc, axis=0), axis=1) > 0.05    # the fillets' ends
+    for i in np.flatnonzero(jumps):
+        smooth[max(i - 3, 0):i + 4] = False
+    # the pace itself has kinks (where the route's need crosses the cap) that the
+    # interpolation of the time rounds over one integration step: a few cm/s there
+    err_v = np.linalg.norm(fd_vel - vel, axis=1)[smooth]
+    err_a = np.linalg.norm(fd_acc - acc, axis=1)[smooth]
+    assert err_v.max() < 0.06 and np.percentile(err_v, 99) < 1e-3, err_v.max()
+    assert np.percentile(err_a, 99) < 1e-3, np.percentile(err_a, 99)
+    if not np.any(w):
+        assert not ref.paces          # calm air at the route's speed: nothing to pace
+
+
+def test_paced_reference_checks_its_arguments():
+    from splinecas.reference import PacedReference
+
+    base = LineReference((0.0, 0.0, 1000.0), 0.0, V)
+    with pytest.raises(ValueError, match="base"):
+        PacedReference("line", np.zeros(3), 30.0)
+    for kwargs, name in [({"wind_mps": [1.0, 2.0]}, "wind_mps"),
+                         ({"wind_mps": [np.nan, 0, 0]}, "wind_mps"),
+                         ({"airspeed_mps": 0.0}, "airspeed_mps"),
+                         ({"delay_s": -1.0}, "delay_s"), ({"t0_s": math.inf}, "t0_s"),
+                         ({"span_s": 0.0}, "span_s"), ({"step_s": -0.1}, "step_s")]:
+        args = {"wind_mps": np.zeros(3), "airspeed_mps": 30.0, **kwargs}
+        with pytest.raises(ValueError, match=name):
+            PacedReference(base, **args)

@@ -12,7 +12,9 @@ from splinecas.metrics import compute_metrics
 from splinecas.reference import (
     DelayedReference,
     LineReference,
+    PacedReference,
     WaypointReference,
+    scheduled_reference,
     slipped_delay_s,
 )
 from splinecas.scenario import ScenarioError, parse_scenario, scenario_to_dict
@@ -117,6 +119,59 @@ def test_slip_on_a_corner_converges_to_the_threshold():
     left = DelayedReference(ref, delay).local_lag_m(p, t)[0]
     assert 0.0 <= left < 5.0
     assert 0.0 < V * delay <= 300.0 + 1e-9
+
+
+# --- the schedule a replan hands the planner: slip and pace
+
+def test_scheduled_reference_without_a_pace_is_the_slip():
+    ref = line()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        t, delay = rng.uniform(0, 300), rng.uniform(0, 20)
+        p = ref.sample(t - delay - rng.uniform(-5, 80) / V)[0][0] + rng.normal(0, 20, 3)
+        held = DelayedReference(ref, delay)
+        for wind, cap in ((None, 31.0), (np.array([-6.0, 0.0, 0.0]), math.inf)):
+            got, out = scheduled_reference(ref, held, delay, p, t, 30.0, wind, cap)
+            assert got == slipped_delay_s(ref, delay, p, t, 30.0)
+            if got == delay:
+                assert out is held          # nothing changed: the same object
+            elif got == 0.0:
+                assert out is ref           # back on the route's own schedule
+            else:
+                assert isinstance(out, DelayedReference) and out.delay_s == got
+
+
+def test_scheduled_reference_paces_and_carries_the_delay_it_reached():
+    """A paced schedule falls behind as it goes: the next replan starts from the delay it
+    reached there (on a line, ``d0 + (t - t0)(1 - s / V)``), not from the delay of the last
+    replan; an aircraft ahead of it takes the delay back, never below zero; and a wind in
+    which the route needs no more than the cap hands the planner the plain (delayed) route."""
+    ref = line()
+    d = ref.direction
+    head = -7.0 * d                                   # needs 37 m/s of air at 30 over ground
+    delay, paced = scheduled_reference(ref, ref, 0.0, ref.sample(10.0)[0][0], 10.0, math.inf,
+                                       head, 32.0)
+    assert isinstance(paced, PacedReference) and delay == 0.0
+    s = 32.0 - 7.0
+    assert np.linalg.norm(paced.sample(50.0)[1][0] - head) == pytest.approx(32.0)
+    # the aircraft on the paced schedule 10 s later
+    p = paced.sample(20.0)[0][0]
+    delay, again = scheduled_reference(ref, paced, delay, p, 20.0, math.inf, head, 32.0)
+    assert delay == pytest.approx(10.0 * (1 - s / V), abs=1e-9)
+    assert again.delay_s == delay and again.t0_s == 20.0
+    # 20 m ahead of it: 20 m of delay given back
+    p = again.sample(30.0)[0][0] + 20.0 * d
+    before = again.delay_at(30.0)
+    delay, _ = scheduled_reference(ref, again, delay, p, 30.0, math.inf, head, 32.0)
+    assert delay == pytest.approx(before - 20.0 / V, abs=1e-9)
+    # calm: the route's own speed needs 30 m/s; the delay reached is kept as a delayed route
+    delay, out = scheduled_reference(ref, again, delay, again.sample(40.0)[0][0], 40.0,
+                                     math.inf, np.zeros(3), 32.0)
+    assert isinstance(out, DelayedReference) and out.delay_s == delay > 0.0
+    assert delay == pytest.approx(again.delay_at(40.0), abs=1e-9)
+    delay, out = scheduled_reference(ref, ref, 0.0, ref.sample(40.0)[0][0], 40.0, math.inf,
+                                     np.zeros(3), 32.0)
+    assert out is ref and delay == 0.0
 
 
 # --- the closed loop

@@ -252,6 +252,39 @@ def test_a_headwind_needs_airspeed_the_limit_term_sees(params):
     assert ground_speed.max() < 27.5  # at most 33 - 6 (plus the limit term's give)
 
 
+@pytest.mark.parametrize("wind", [(-4.6, 0.0, 0.0), (-3.0, -2.5, 0.0)])
+def test_a_paced_schedule_asks_no_more_airspeed_than_the_cap(params, wind):
+    """Told a headwind in which the timed schedule (30 m/s over the ground) needs 34.6 m/s
+    or 33.5 m/s of air against the 33 m/s limit, the plan cannot keep it: it flies near the
+    top of the envelope (the limit term on) and ends the horizon 65-235 m behind. Paced to
+    97 % of the limit (``PacedReference``), the schedule asks 32.01 m/s in that wind (the
+    closed form ``|v - w|`` along it), and the plan follows it to within 2 m at the horizon's
+    end at no more than the cap's airspeed there."""
+    from splinecas.reference import PacedReference
+
+    w = np.array(wind)
+    timed = LineReference([0.0, 0.0, 1000.0], 0.0, 30.0)
+    cap = 0.97 * params.limits.speed_mps[1]
+    paced = PacedReference(timed, w, cap, span_s=100.0)
+    planner = Planner(params, PlannerConfig())
+    for v0 in (30.0, 32.0):
+        x = np.array([0.0, 0.0, 1000.0, 0.0, math.atan2(-w[1], 30.0 - w[0]), v0])
+        results = {}
+        for name, ref in (("timed", timed), ("paced", paced)):
+            plan = planner.plan(x, 0.0, ref, wind_mps=w)
+            assert plan.safe and plan.within_limits
+            air = plan.flat_state_at(plan.t_grid_s).speed_mps
+            off = np.linalg.norm(plan.samples.position_m - ref.sample(plan.t_grid_s)[0], axis=1)
+            results[name] = (air, off, plan.terms.limits)
+        air, off, limits = results["timed"]
+        assert off[-1] > 60.0 and air[-100:].max() > 32.4 and limits > 0.02, (off[-1], limits)
+        air, off, limits = results["paced"]
+        need = np.linalg.norm(paced.sample(np.linspace(0.0, 100.0, 11))[1] - w, axis=1)
+        np.testing.assert_allclose(need, cap, atol=1e-9)
+        assert off[-1] < 2.0 and air[-100:].max() < cap + 0.25 and limits < 0.01, (
+            off[-1], air[-100:].max(), limits)
+
+
 @pytest.mark.parametrize("law", ["compiled", "oracle"])
 def test_turbulent_wind_per_step_is_flown(params, law):
     """Light turbulence (first-order gusts, 0.3 m/s rms, 5 s correlation) on the steady wind:

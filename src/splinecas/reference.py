@@ -44,8 +44,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "Reference",
-           "WaypointReference", "slipped_delay_s"]
+__all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "PacedReference",
+           "Reference", "WaypointReference", "paced_ground_speed_mps", "scheduled_reference",
+           "slipped_delay_s"]
 
 MAX_SEGMENT_SLOPE_RAD = math.radians(60.0)
 """Steepest climb or descent a waypoint segment (or fillet) may have, rad (60 deg)."""
@@ -726,3 +727,276 @@ def slipped_delay_s(reference: Reference, delay_s: float, point_m: ArrayLike, t_
         else:
             break
     return delay
+
+
+# --------------------------------------------------------------------------------------------
+# a reference paced to the airspeed a wind leaves
+
+def paced_ground_speed_mps(direction: ArrayLike, wind_mps: ArrayLike, speed_mps: float,
+                           airspeed_mps: float) -> NDArray[np.float64]:
+    """The ground speed along each direction that needs at most ``airspeed_mps`` in a wind.
+
+    Flying at ground speed ``s`` along the unit direction ``d`` in the wind ``w`` needs the
+    airspeed ``|s d - w|``. The largest ``s`` for which that is at most ``A``
+    (``airspeed_mps``) is ``d.w + sqrt(A^2 - |w|^2 + (d.w)^2)``; the result is that, but never
+    more than ``speed_mps`` (a schedule is paced down, never up) and never below 0. Where no
+    ground speed along ``d`` keeps ``A`` (a wind across ``d`` stronger than ``A``) it is the
+    ground speed that needs the least airspeed, ``d.w`` (at least 0).
+
+    Parameters
+    ----------
+    direction : array_like, shape (N, 3) or (3,)
+        Unit directions of flight over the ground.
+    wind_mps : array_like, shape (3,)
+        The wind, m/s.
+    speed_mps : float
+        The ground speed asked for, m/s (> 0).
+    airspeed_mps : float
+        The most airspeed to be asked, m/s (> 0; ``inf``: no pacing).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Ground speeds, m/s, in ``[0, speed_mps]``.
+    """
+    d = np.asarray(direction, dtype=float).reshape(-1, 3)
+    w = np.asarray(wind_mps, dtype=float).reshape(3)
+    along = d @ w
+    if math.isinf(airspeed_mps):
+        return np.full(len(d), float(speed_mps))
+    disc = airspeed_mps * airspeed_mps - float(w @ w) + along * along
+    s = np.where(disc > 0.0, along + np.sqrt(np.maximum(disc, 0.0)), along)
+    return np.clip(s, 0.0, float(speed_mps))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class PacedReference(Reference):
+    """Another reference's path, flown from ``t0_s`` no faster than an airspeed allows in a wind.
+
+    Up to ``t0_s`` this is ``base`` delayed by ``delay_s`` (:class:`DelayedReference`). From
+    ``t0_s`` on, the point moves along the same path at the ground speed
+    :func:`paced_ground_speed_mps` gives for the path's direction there: the base speed where
+    that needs at most ``airspeed_mps`` in ``wind_mps``, slower where it would need more. So
+    the airspeed the schedule asks in that wind, ``|v - wind|``, is never more than
+    ``airspeed_mps`` where the base asks more, and the base's where it asks less; the schedule
+    falls behind the base's by as much as the pacing costs (:meth:`delay_at`).
+
+    Parameters
+    ----------
+    base : Reference
+        The reference paced (its path and speed ``speed_mps``).
+    wind_mps : array_like, shape (3,)
+        The wind the pace is set for, m/s.
+    airspeed_mps : float
+        The most airspeed the schedule may ask in that wind, m/s (> 0).
+    t0_s : float
+        From when the schedule is paced, s.
+    delay_s : float
+        The delay behind ``base`` at ``t0_s``, s (>= 0).
+    span_s : float
+        How long after ``t0_s`` the pace is integrated along the path, in the base's time, s
+        (> 0; default 300 s). Beyond, the point keeps the pace it had there (exact on a
+        straight part of the path; a :class:`LineReference` is paced in closed form).
+    step_s : float
+        Step of that integration, in the base's time, s (> 0, default 0.25 s: 7.5 m at
+        30 m/s). On a straight part the pace is constant and the result exact; on a fillet
+        the pace turns with the path and the time along it is integrated by the trapezoid
+        rule.
+
+    Notes
+    -----
+    The position at ``t >= t0_s`` is ``base``'s at the base time ``tau(t)``, where
+    ``d tau / d t = g(tau) / V`` (``g``: the paced ground speed, ``V``: ``base.speed_mps``)
+    and ``tau(t0_s) = t0_s - delay_s``. The time is integrated along the path (``t(tau)`` is
+    the integral of ``V / g``, trapezoid rule) and inverted by cubic Hermite interpolation
+    with the pace as the slope at each node. Velocity and
+    acceleration follow by the chain rule (the acceleration along the path from the pace's
+    derivative along it). The path (:meth:`cross_track_m`, :meth:`along_track_m`) is
+    ``base``'s.
+    """
+
+    base: Reference
+    wind_mps: NDArray[np.float64]
+    airspeed_mps: float
+    t0_s: float = 0.0
+    delay_s: float = 0.0
+    span_s: float = 300.0
+    step_s: float = 0.25
+    _tau: NDArray[np.float64] = field(init=False, repr=False)
+    _t: NDArray[np.float64] = field(init=False, repr=False)
+    _rate: NDArray[np.float64] = field(init=False, repr=False)
+    _rate_end: float = field(init=False, repr=False)
+    paces: bool = field(init=False, repr=False)
+    """Whether the pace is slower than the base's anywhere in the span (else this samples as
+    the delayed base, up to rounding)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base, Reference):
+            raise ValueError(f"base: expected a Reference, got {type(self.base).__name__}")
+        w = np.asarray(self.wind_mps, dtype=float) if _is_numeric(self.wind_mps) else None
+        if w is None or w.shape != (3,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"wind_mps: expected 3 finite numbers, got {self.wind_mps!r}")
+        cap = _positive_real("airspeed_mps", self.airspeed_mps)
+        t0 = _finite_real("t0_s", self.t0_s)
+        delay = _finite_real("delay_s", self.delay_s)
+        if delay < 0.0:
+            raise ValueError(f"delay_s: expected a delay >= 0 s, got {self.delay_s!r}")
+        span = _positive_real("span_s", self.span_s)
+        step = _positive_real("step_s", self.step_s)
+        speed = self.base.speed_mps
+        if isinstance(self.base, LineReference):   # one direction: one pace, exactly
+            tau = np.array([t0 - delay])
+        else:
+            tau = (t0 - delay) + step * np.arange(math.ceil(span / step) + 1)
+        rate = self._rates(tau, w, cap)[0]
+        # t(tau): the integral of 1 / rate (trapezoid; exact where the rate is constant)
+        inv = 1.0 / np.maximum(rate, 1e-9)
+        t = t0 + np.concatenate([[0.0], np.cumsum(0.5 * step * (inv[1:] + inv[:-1]))])
+        object.__setattr__(self, "wind_mps", _readonly(w))
+        for name, value in (("airspeed_mps", cap), ("t0_s", t0), ("delay_s", delay),
+                            ("span_s", span), ("step_s", step), ("speed_mps", speed),
+                            ("_tau", _readonly(tau)), ("_t", _readonly(t)),
+                            ("_rate", _readonly(rate)),
+                            ("_rate_end", float(rate[-1])),
+                            ("paces", bool(np.any(rate < 1.0)))):
+            object.__setattr__(self, name, value)
+
+    def _rates(self, tau: NDArray[np.float64], wind: NDArray[np.float64], cap: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[NDArray, ...]]:
+        """The pace ``g / V`` at base times ``tau``, its derivative in ``tau``, and the base's
+        samples there."""
+        pos, vel, acc = self.base.sample(tau)
+        speed = self.base.speed_mps
+        d = vel / speed
+        g = paced_ground_speed_mps(d, wind, speed, cap)
+        along = d @ wind
+        disc = cap * cap - float(wind @ wind) + along * along
+        # d g / d tau where the pace is active (0 < g < V), from d d / d tau = acc / V
+        active = (g < speed) & (g > 0.0) & (disc > 0.0)
+        d_along = (acc @ wind) / speed
+        dg = np.where(active, d_along * (1.0 + along / np.sqrt(np.where(disc > 0.0, disc, 1.0))),
+                      0.0)
+        return g / speed, dg / speed, (pos, vel, acc)
+
+    def __repr__(self) -> str:
+        return (f"PacedReference(base={self.base!r}, wind_mps={self.wind_mps.tolist()!r}, "
+                f"airspeed_mps={self.airspeed_mps!r}, t0_s={self.t0_s!r}, "
+                f"delay_s={self.delay_s!r})")
+
+    @property
+    def length_m(self) -> float:
+        """The base path's length, m."""
+        return self.base.length_m
+
+    def base_time_s(self, t_s: ArrayLike) -> NDArray[np.float64]:
+        """The base's time ``tau(t)`` of the point due at each time ``t_s``, s, shape (N,)."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        nodes, taus, rates = self._t, self._tau, self._rate
+        if len(nodes) > 1:
+            # cubic Hermite between the nodes, with the pace itself as the slope there: the
+            # position's derivative is the velocity sampled to O(step^3)
+            i = np.clip(np.searchsorted(nodes, t, side="right") - 1, 0, len(nodes) - 2)
+            h = nodes[i + 1] - nodes[i]
+            x = np.clip((t - nodes[i]) / h, 0.0, 1.0)
+            x2, x3 = x * x, x * x * x
+            tau = ((2 * x3 - 3 * x2 + 1) * taus[i] + (x3 - 2 * x2 + x) * h * rates[i]
+                   + (-2 * x3 + 3 * x2) * taus[i + 1] + (x3 - x2) * h * rates[i + 1])
+        else:
+            tau = np.full(t.shape, taus[0])
+        tau = np.where(t < self.t0_s, t - self.delay_s, tau)
+        return np.where(t > self._t[-1], self._tau[-1] + (t - self._t[-1]) * self._rate_end,
+                        tau)
+
+    def delay_at(self, t_s: float) -> float:
+        """How late the schedule runs behind the base's at ``t_s``, ``t - tau(t)``, s."""
+        return float(t_s) - float(self.base_time_s(t_s)[0])
+
+    def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
+        """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`):
+        before ``t0_s`` the delayed base's, from it on the paced ones."""
+        t = np.asarray(t_s, dtype=float).reshape(-1)
+        tau = self.base_time_s(t)
+        rate, d_rate, (pos, vel, acc) = self._rates(tau, self.wind_mps, self.airspeed_mps)
+        before = t < self.t0_s
+        rate = np.where(before, 1.0, rate)
+        d_rate = np.where(before, 0.0, d_rate)
+        return (pos, rate[:, None] * vel,
+                (rate * rate)[:, None] * acc + (rate * d_rate)[:, None] * vel)
+
+    def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """The base path's cross-track distance, m (see :meth:`Reference.cross_track_m`)."""
+        return self.base.cross_track_m(points_m)
+
+    def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
+        """The base path's along-track position, m (see :meth:`Reference.along_track_m`)."""
+        return self.base.along_track_m(points_m)
+
+
+def scheduled_reference(route: Reference, reference: Reference, delay_s: float,
+                        point_m: ArrayLike, t_s: float, slip_m: float,
+                        wind_mps: ArrayLike | None = None, airspeed_mps: float = math.inf,
+                        span_s: float = 300.0, catch_up_s: float = math.inf
+                        ) -> tuple[float, Reference]:
+    """The schedule delay and the reference a replan at ``t_s`` hands the planner.
+
+    The delay in force is the one the reference being flown has reached at ``t_s`` (a
+    :class:`PacedReference` falls behind as it goes; any other keeps ``delay_s``); the slip
+    rule (:func:`slipped_delay_s`) then moves it to at most ``slip_m`` behind the aircraft,
+    and back towards the route's own schedule by as much as the aircraft is ahead. With a
+    wind and a finite ``airspeed_mps`` the reference is paced from ``t_s`` on
+    (:class:`PacedReference`): in that wind it never asks more airspeed than
+    ``airspeed_mps`` where the route asks more, and flies the route's speed elsewhere.
+
+    Parameters
+    ----------
+    route : Reference
+        The scenario's timed reference.
+    reference : Reference
+        The reference handed to the planner at the previous replan (``route`` at first).
+    delay_s : float
+        The delay recorded then, s.
+    point_m : array_like, shape (3,)
+        The aircraft's position, m.
+    t_s : float
+        The replan's time, s.
+    slip_m : float
+        The slip threshold, m (``inf``: the schedule never slips; see
+        :func:`slipped_delay_s`).
+    wind_mps : array_like, shape (3,), optional
+        The wind the planner is told, m/s (None: no pacing).
+    airspeed_mps : float
+        The most airspeed the schedule may ask in that wind, m/s (``inf``: no pacing).
+    span_s : float
+        How far ahead the pace is integrated, s (the planner's horizon).
+    catch_up_s : float
+        With a pace, the schedule also slips (as by :func:`slipped_delay_s`) when the
+        aircraft is more behind it than the airspeed left under ``airspeed_mps`` (what the
+        route asks there in the wind, at most the cap) makes up in this time, s (``inf``:
+        only ``slip_m``).
+
+    Returns
+    -------
+    delay_s : float
+        The delay at ``t_s``, s.
+    reference : Reference
+        ``route``, a :class:`DelayedReference` or a :class:`PacedReference` (only when the
+        pace is slower than the route's somewhere within ``span_s``); ``reference`` itself
+        when nothing changed.
+    """
+    current = reference.delay_at(t_s) if isinstance(reference, PacedReference) else delay_s
+    pacing = wind_mps is not None and math.isfinite(airspeed_mps)
+    if pacing and math.isfinite(catch_up_s):
+        # no more lag to make up than the airspeed left under the cap makes up in catch_up_s
+        w = np.asarray(wind_mps, dtype=float).reshape(3)
+        need = float(np.linalg.norm(route.sample(float(t_s) - current)[1][0] - w))
+        slip_m = min(slip_m, max(airspeed_mps - need, 0.0) * catch_up_s)
+    delay = slipped_delay_s(route, current, point_m, t_s, slip_m)
+    if pacing:
+        paced = PacedReference(route, np.asarray(wind_mps, dtype=float), airspeed_mps,
+                               float(t_s), delay, span_s)
+        if paced.paces:
+            return delay, paced
+    if delay == delay_s and not isinstance(reference, PacedReference):
+        return delay, reference
+    return delay, route if delay == 0.0 else DelayedReference(route, delay)
