@@ -124,10 +124,7 @@ def test_wind_estimate_keeps_a_steady_wind_exactly_and_averages_gusts():
 
 @pytest.mark.parametrize(("name", "value"), [("wind_estimate_s", 0.0),
                                              ("replan_from_plan_m", math.nan),
-                                             ("speed_window_mps", -1.0),
-                                             ("pace_reserve", -0.01), ("pace_reserve", 1.0),
-                                             ("pace_reserve", math.nan),
-                                             ("pace_catch_up_s", 0.0)])
+                                             ("speed_window_mps", -1.0)])
 def test_bad_turbulence_gains_are_refused(name, value):
     with pytest.raises(ValueError, match=name):
         TrackingGains(**{name: value})
@@ -192,17 +189,17 @@ def test_encounters_in_moderate_turbulence_are_avoided_where_the_aircraft_is(ind
 
 def test_a_wind_estimate_that_follows_the_gusts_makes_the_plans_swing():
     """Why the wind estimate averages over 20 s and does not follow the gusts (docs/world.md):
-    on the timed schedule, told the wind of the last 5 s, every replan is made for a
-    different wind and the plain line in moderate turbulence is lost (seed 2: 572 m
-    sideways, 21 of 49 replans not ``optimal``; with the 20 s estimate 12 m and all 49). The
-    gust the aircraft is in lasts only ``L / V`` (9-18 s at 1000 m); a plan lasts 100 s."""
+    told the wind of the last 5 s, every replan is made for a different wind and the plain
+    line in moderate turbulence is lost (seed 2: 572 m sideways, 21 of 49 replans not
+    ``optimal``; with the 20 s estimate 12 m and all 49). The gust the aircraft is in lasts
+    only ``L / V`` (9-18 s at 1000 m); a plan lasts 100 s."""
     def lateral(gains):
         result = simulate(_line("moderate", 2), keep_plans=False, gains=gains)
         statuses = [str(r.status) for r in result.replans]
         return _errors(result)[0], statuses.count("optimal") / len(statuses)
 
-    kept, optimal = lateral(TrackingGains(pace_reserve=None))
+    kept, optimal = lateral(TrackingGains())
     assert TrackingGains().wind_estimate_s == 20.0
     assert kept < 50.0 and optimal > 0.95, (kept, optimal)
-    swung, optimal = lateral(TrackingGains(wind_estimate_s=5.0, pace_reserve=None))
+    swung, optimal = lateral(TrackingGains(wind_estimate_s=5.0))
     assert swung > 200.0 and optimal < 0.8, (swung, optimal)

@@ -380,17 +380,6 @@ class TrackingGains:
         rms last 10-20 s; holding height through them traded all the airspeed (down to the
         stall protection) and then lagged hundreds of metres. Here height gives first, as a
         total-energy autopilot does.
-    pace_reserve : float or None
-        The pace of the schedule in wind (``docs/schedule.md``): a paced schedule never asks
-        more airspeed, in the wind the planner is told (:class:`WindEstimate`), than
-        ``(1 - pace_reserve)`` times the aircraft's top speed
-        (:class:`~splinecas.reference.PacedReference`, :meth:`pace_airspeed_mps`): where the
-        route's ground speed would need more, the schedule runs slower and slips along.
-        None (the default): the timed schedule.
-    pace_catch_up_s : float
-        With a pace, the most lag a paced schedule leaves to make up is what the airspeed
-        left under the pace's cap makes up in this time, s (``inf``: no such slip; see
-        :func:`~splinecas.reference.scheduled_reference`).
     """
 
     position_per_s2: float = 0.16
@@ -401,27 +390,15 @@ class TrackingGains:
     wind_estimate_s: float = 20.0
     replan_from_plan_m: float = 150.0
     speed_window_mps: float = 3.0
-    pace_reserve: float | None = None
-    pace_catch_up_s: float = math.inf
 
     def __post_init__(self) -> None:
-        if self.pace_reserve is not None and not 0.0 <= self.pace_reserve < 1.0:
-            raise ValueError(f"pace_reserve: expected None or a fraction in [0, 1), "
-                             f"got {self.pace_reserve!r}")
         if not (math.isfinite(self.wind_estimate_s) and self.wind_estimate_s > 0):
             raise ValueError(f"wind_estimate_s: expected a positive time constant in s, "
                              f"got {self.wind_estimate_s!r}")
-        for name in ("replan_from_plan_m", "speed_window_mps", "pace_catch_up_s"):
+        for name in ("replan_from_plan_m", "speed_window_mps"):
             value = getattr(self, name)
             if not value > 0:   # inf allowed (no limit); NaN refused
                 raise ValueError(f"{name}: expected a positive number or inf, got {value!r}")
-
-    def pace_airspeed_mps(self, aircraft: AircraftParams) -> float:
-        """The most airspeed a paced schedule may ask of ``aircraft``, m/s (``inf``: the timed
-        schedule, ``pace_reserve`` None)."""
-        if self.pace_reserve is None:
-            return math.inf
-        return (1.0 - self.pace_reserve) * float(aircraft.limits.speed_mps[1])
 
 
 def planner_config_for(scenario: Scenario, **overrides: Any) -> PlannerConfig:
