@@ -15,7 +15,12 @@ itself asks in that wind over its first 30 s (``plan``), the schedule's delay in
 predicted gap of the plan outside ``radius + margin`` (negative: the plan itself eats the
 margin). The line for the run names the first replan that was not ``optimal`` and the lag
 then: in the losses looked at, that is where a chain of ``iteration-limit`` / ``seed`` /
-``unsafe`` replans began.
+``unsafe`` replans began. A ``kept: the plan being flown`` line is a replan whose new plan
+was worse than the plan flown, judged on that plan: in 5 of the 6 losses of the
+``wind8-moderate`` development set (seed 12, 2,000 encounters) a chain of 5-21 of them ran
+(``conflict`` replans one a second): the conflict check judges the plan moved to where the
+aircraft is and found it in conflict, while the plan kept, judged where it itself runs, still
+showed a positive ``gap``.
 """
 
 from __future__ import annotations
