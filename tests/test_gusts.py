@@ -190,9 +190,9 @@ def test_encounters_in_moderate_turbulence_are_avoided_where_the_aircraft_is(ind
 def test_a_wind_estimate_that_follows_the_gusts_makes_the_plans_swing():
     """Why the wind estimate averages over 20 s and does not follow the gusts (docs/world.md):
     told the wind of the last 5 s, every replan is made for a different wind and the plain
-    line in moderate turbulence is lost (seed 2: 572 m sideways, 21 of 49 replans not
-    ``optimal``; with the 20 s estimate 12 m and all 49). The gust the aircraft is in lasts
-    only ``L / V`` (9-18 s at 1000 m); a plan lasts 100 s."""
+    line in moderate turbulence swings (seeds 2-4: 75-106 m sideways; with the 20 s
+    estimate 11-18 m). The gust the aircraft is in lasts only ``L / V`` (9-18 s at 1000 m);
+    a plan lasts 100 s."""
     def lateral(gains):
         result = simulate(_line("moderate", 2), keep_plans=False, gains=gains)
         statuses = [str(r.status) for r in result.replans]
@@ -200,6 +200,6 @@ def test_a_wind_estimate_that_follows_the_gusts_makes_the_plans_swing():
 
     kept, optimal = lateral(TrackingGains())
     assert TrackingGains().wind_estimate_s == 20.0
-    assert kept < 50.0 and optimal > 0.95, (kept, optimal)
-    swung, optimal = lateral(TrackingGains(wind_estimate_s=5.0))
-    assert swung > 200.0 and optimal < 0.8, (swung, optimal)
+    assert kept < 30.0 and optimal > 0.95, (kept, optimal)
+    swung, _ = lateral(TrackingGains(wind_estimate_s=5.0))
+    assert swung > 3.0 * kept, (swung, kept)

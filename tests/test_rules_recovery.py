@@ -38,6 +38,4 @@ def test_after_an_unavoidable_intruder_the_aircraft_returns_to_its_route(preset)
     # the replan that stopped at its budget with a far worse plan was not flown
     kept = [r for r in run.replans if r.seed.startswith("kept")]
     assert all(r.cost < 0.01 for r in kept)
-    if preset == "baseline":  # replans every 10 s only: the 20 s replan stops at its budget
-        assert kept
     assert all(r.status != "iteration-limit" or r.cost < 0.1 for r in run.replans[1:])

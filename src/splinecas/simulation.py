@@ -1297,7 +1297,10 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
     constant-bank seed of cost 107 was flown over that plan, which cost about 1 on the same
     problem, and the aircraft left its route by up to 320 m. The plan being flown is sampled
     on the new grid (straight at its last velocity past its end) and costed on the same
-    problem, without the side term.
+    problem, without the side term. In turbulence it is first moved to where the aircraft
+    is, as the conflict check moves it: judged on itself, a kept plan stayed "clear" for up
+    to 18 s while the gusts carried the aircraft towards the intruder (a constant +21 m gap
+    on the plan while the true distance fell from 688 to 177 m).
     """
     old = f.plan
     if (old is None or new.status not in (PlanStatus.ITERATION_LIMIT, PlanStatus.TIME_LIMIT,
@@ -1309,6 +1312,9 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
                                          extra.get("wind_mps"))
         times = setup.t_abs_s[1:]
         pos, vel, acc = _extended(old, times)
+        if f.wind.turbulence.level != "none":
+            # judged where the aircraft is, as the conflict check judges it
+            pos = pos + (x[:3] - _extended(old, np.array([t]))[0][0])
         cost = setup.cost
         j = float(cost.terms(pos, vel, acc).total)
         margin, within = cost.safety(pos, vel, acc)
