@@ -1223,12 +1223,13 @@ class Planner:
         more closely does better after a short solve (:meth:`_probed`)."""
         samples = self._coarse_samples(p0, ic, seeds)
         best, ok = self._cheapest_seed(coarse, seeds, samples, required, keep, band)
-        return self._probed(coarse, p0, ic, seeds, samples, best, ok)
+        return self._probed(coarse, p0, ic, seeds, samples, best, ok, keep)
 
     def _probed(self, coarse, p0, ic, seeds, samples, best: int,
-                ok: NDArray[np.bool_] | None) -> int:
+                ok: NDArray[np.bool_] | None, keep: NDArray[np.int64] | None = None) -> int:
         """``best``, or the seed that tracks the reference best (among those passing on the
-        required sides, ``ok``) when ``best`` is a candidate held for the whole horizon (at
+        required sides, ``ok``, and on the kept sides ``keep`` (K,), :meth:`_sides_kept` and
+        :meth:`_miss_sides`) when ``best`` is a candidate held for the whole horizon (at
         scale 1, :attr:`PlannerConfig.seed_scales`) whose tracking cost is higher by more
         than the cost of flying ``_PROBE_OFFSET_M`` off the reference over the whole horizon,
         and the other one reaches a lower cost within ``_PROBE_ITERATIONS`` iterations of the
@@ -1244,7 +1245,10 @@ class Planner:
         0.4). Measured on the dense-airspace benchmark (``benchmarks/rules_dense.py``).
         A scaled candidate (a direction, not a held manoeuvre) is left alone: probed too, it
         moved single-intruder campaign plans to earlier returns (turn3, seed 11, encounter
-        177: 190 -> 153 m)."""
+        177: 190 -> 153 m). The probe never leaves a kept side: two equipped aircraft without
+        the rules, each probing against the other's newest plan, swapped sides at every
+        replan until they met (equipped-crossing, seed 10, encounter 592: 63 m apart; 264 m
+        with the probe on the kept sides)."""
         scales = self.config.seed_scales
         n_demands = getattr(self, "_n_demands", 0)
         if 1.0 not in scales or not n_demands:
@@ -1263,6 +1267,14 @@ class Planner:
         alt = int(np.argmin(track))
         if not track[best] - track[alt] > cfg.position_weight * _PROBE_OFFSET_M ** 2:
             return best
+        if keep is not None and np.any(keep != 0):
+            sided = keep != 0
+            t = np.arange(1, pos.shape[1] + 1) * self.config.candidate_step_s
+            got = seed_sides(t, pos, coarse.obstacle_centers_m[sided])[0]
+            on_kept = np.where(np.all(got == keep[sided][None, :], axis=1), track, np.inf)
+            alt = int(np.argmin(on_kept))
+            if not track[best] - on_kept[alt] > cfg.position_weight * _PROBE_OFFSET_M ** 2:
+                return best
         off, maps = self._coarse_offset(p0, ic), self._coarse
         traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
                                 maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)

@@ -41,7 +41,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,7 +51,7 @@ from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
 from .flatness import flat_state
 from .obstacles import ObstacleField, SampledPath, SphereObstacle
-from .planner import Plan, Planner, PlannerConfig, PlanStatus
+from .planner import Plan, Planner, PlannerConfig, PlanStatus, SideRequest
 from .reference import DelayedReference, Reference, slipped_delay_s
 from .rules.classify import ConflictClassifier, Role, RuleDecision, RulesConfig, giving_way_side
 from .rules.shaping import plan_time_to_loss_s, seed_sides
@@ -611,15 +611,35 @@ class _RulesState:
         return RulesLog(first, dict(self.last_resort_s), dict(self.left_out))
 
 
+class _Sense(NamedTuple):
+    """The side two equipped aircraft without the rules agreed to pass each other on
+    (``docs/traffic.md``): ``side`` +1 / -1 in the relative frame (the sign of
+    ``cross_z(v_rel, r)`` at the closest approach, the same number seen from either
+    aircraft), the time it was first declared, s, and until when it holds, s."""
+
+    side: int
+    declared_s: float
+    until_s: float
+
+
+_SENSE_REACH_M = 250.0
+"""A plan declares a sense for an equipped aircraft it passes within this of its zone and
+margin, m (the quiet gap: beyond it a replan gives the same plan)."""
+_SENSE_AFTER_S = 10.0
+"""A sense holds until this long after the closest approach its plan predicted, s."""
+
+
 @dataclass(frozen=True, eq=False)
 class _Broadcast:
     """What an equipped aircraft tells the others at a replan (its intent): the plan it will
-    fly, the reference it flies (its flight plan, maybe delayed) and whom it gives way to."""
+    fly, the reference it flies (its flight plan, maybe delayed), whom it gives way to and,
+    without the rules, the sides it agreed with the others."""
 
     t_s: float
     plan: Plan
     reference: Reference
     giving_way: frozenset[str]
+    senses: dict[str, _Sense] = field(default_factory=dict)  # by the other's id (rules off)
 
     @cached_property
     def path(self) -> SampledPath:
@@ -666,11 +686,13 @@ class _Flyer:
         self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
         self.rules: _RulesState | None = None  # with rules.right_of_way
         self.broadcasts: tuple[_Broadcast | None, _Broadcast | None] = (None, None)
+        self.senses: dict[str, _Sense] = {}  # by the other's id: agreed sides (rules off)
 
     def broadcast(self, t: float, plan: Plan) -> None:
         """Tell the others the plan made at ``t`` (the latest two broadcasts are kept)."""
         giving_way = frozenset() if self.rules is None else self.rules.giving_way()
-        self.broadcasts = (self.broadcasts[1], _Broadcast(t, plan, self.reference, giving_way))
+        self.broadcasts = (self.broadcasts[1], _Broadcast(t, plan, self.reference, giving_way,
+                                                          dict(self.senses)))
 
     def heard(self, t: float) -> _Broadcast | None:
         """What the others know of this aircraft at ``t``: its last broadcast before this
@@ -855,6 +877,10 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     ownship_target = _Target("ownship", 0.0, 0.0, True,
                              _history_state_at(flyers[0], step, current_k), 0)
     all_aircraft = [ownship_target, *aircraft_targets]
+    # Without the rules, equipped aircraft agree the sides they pass each other on
+    flyer_ids = [tg.id for tg in all_aircraft]
+    coordinate = (not scenario.right_of_way and prediction.predict_intent and len(flyers) > 1)
+    peers_of = [[(flyer_ids[g.index], g) for g in flyers if g is not f] for f in flyers]
 
     def targets_of(f: _Flyer) -> list[tuple[_Target, float]]:
         out = [(tg, tg.radius_m) for tg in obstacle_targets]
@@ -1077,7 +1103,11 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if turbulent and f.plan is not None:
                 x_start, u_start = _start_on_plan(f, t, step, wind_told,
                                                   gains.replan_from_plan_m)
-            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start)
+            sides = (_agreed_sides(f, t, flyer_ids[f.index], peers_of[f.index], told)
+                     if coordinate else None)
+            f.plan = _replan(f, t, told, reason, wind_told, x_start, u_start, sides)
+            if coordinate:
+                _declare_senses(f, t, told, f.plan, peers_of[f.index])
             f.broadcast(t, f.plan)
             f.told.append(told)
             if keep_plans:
@@ -1250,18 +1280,71 @@ def _start_on_plan(f: _Flyer, t: float, step_s: float, wind: NDArray[np.float64]
     return x, np.clip(u, lim.input_low, lim.input_high)
 
 
+def _agreed_sides(f: _Flyer, t: float, own_id: str, peers: list[tuple[str, _Flyer]],
+                  told: ObstacleField) -> dict[str, SideRequest] | None:
+    """The sides this aircraft (rules off) must pass the equipped aircraft ``peers`` (id,
+    aircraft) on at ``t``: the senses agreed with them, updated from what they broadcast.
+
+    Each plan of an equipped aircraft is made against the others' newest plans; without an
+    agreement two aircraft can swap sides at every replan until they meet (equipped-crossing,
+    seed 10, encounter 592: the predicted pass alternated 72 / 231 m for 55 s, then 63 m
+    apart). As in ACAS's sense coordination the first declaration wins: a sense the other
+    declared earlier (at the same time: the aircraft of lower index) replaces this one's.
+    Both aircraft then hold it until it expires.
+    """
+    f.senses = {p: s for p, s in f.senses.items() if s.until_s > t}
+    for ident, peer in peers:
+        heard = peer.heard(t)
+        theirs = None if heard is None else heard.senses.get(own_id)
+        if theirs is None or theirs.until_s <= t:
+            continue
+        mine = f.senses.get(ident)
+        if mine is None or (theirs.side != mine.side
+                            and (theirs.declared_s, peer.index) < (mine.declared_s, f.index)):
+            f.senses[ident] = theirs
+    sides = {p: SideRequest(s.side, end_s=s.until_s) for p, s in f.senses.items()
+             if p in told.ids}
+    return sides or None
+
+
+def _declare_senses(f: _Flyer, t: float, told: ObstacleField, plan: Plan,
+                    peers: list[tuple[str, _Flyer]]) -> None:
+    """Declare a sense for every equipped aircraft of ``peers`` without one that the new
+    ``plan`` passes within ``_SENSE_REACH_M`` of its zone and margin, ahead."""
+    idx = [k for k, ident in enumerate(told.ids)
+           if ident not in f.senses and any(ident == p for p, _ in peers)]
+    if not idx or not plan.safe:
+        return
+    times = plan.t0_s + plan.grid.t_s
+    centers = told.centers_at(times)[idx]
+    sides, t_cpa, dist = seed_sides(times, plan.samples.position_m[None], centers)
+    reach = told.radii_m[idx] + told.margins_at(times)[idx].max(axis=1) + _SENSE_REACH_M
+    for j, k in enumerate(idx):
+        if sides[0, j] != 0 and t_cpa[0, j] > t and dist[0, j] < reach[j]:
+            f.senses[told.ids[k]] = _Sense(int(sides[0, j]), t, float(t_cpa[0, j])
+                                           + _SENSE_AFTER_S)
+
+
 def _replan(f: _Flyer, t: float, told: ObstacleField, reason: str,
             known_wind: NDArray[np.float64] | None, x: NDArray[np.float64],
-            u: NDArray[np.float64]) -> Plan:
-    """One replan from state ``x`` and inputs ``u``; on an unexpected planner error keep
-    flying the current plan."""
+            u: NDArray[np.float64], sides: dict[str, SideRequest] | None = None) -> Plan:
+    """One replan from state ``x`` and inputs ``u`` (rules off: on the agreed ``sides``, or
+    without them when no plan on them is safe); on an unexpected planner error keep flying
+    the current plan."""
     start = time.perf_counter()
     extra = {} if known_wind is None else {"wind_mps": known_wind}
     plan = f.plan
     try:
         if f.rules is None:
             new = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
-                                 allow_inside=True, **extra)
+                                 allow_inside=True, sides=sides, **extra)
+            if sides and not new.safe:  # the agreed side is lost: fly what is safe
+                free = f.planner.plan(x, t, f.reference, told, inputs=u, previous=plan,
+                                      allow_inside=True, **extra)
+                if free.safe:
+                    new = free
+                    for ident in sides:
+                        f.senses.pop(ident, None)
         else:
             new = _plan_by_rules(f, t, told, x, u, extra)
     except Exception as exc:  # the loop must not stop: degrade to the plan being flown
@@ -1320,6 +1403,9 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
         margin, within = cost.safety(pos, vel, acc)
         if f.rules is not None and new.sides and not _passes_on(told, new.sides, times, pos):
             return None  # under the rules: not a plan that passes on the wrong side
+        if f.senses and not _passes_on(told, {p: v.side for p, v in f.senses.items()},
+                                       times, pos):
+            return None  # nor, without them, on the wrong side of an agreed sense
     except (ValueError, FloatingPointError, np.linalg.LinAlgError):
         return None
     if math.isfinite(j) and j < new.cost and margin >= 0.0 and within:
