@@ -32,6 +32,13 @@ last ``--tail-s``) is printed as ``tail xt``.
 
 ``--slip-m X`` sets every aircraft's ``planner.schedule_slip_m`` (``off``: a timed schedule);
 by default the file's.
+
+``--explain`` keeps the plans and prints, for each aircraft not back, every interval it is
+off its schedule while nobody is in its way: the worst offset (across, along), then each
+plan made from 60 s before the interval to its worst time (start, seed, status, the sides
+it held, its largest distance from the schedule, and how far the route turns within its
+horizon): a side held through a corner of the route shows as a held side, a turn of 90 deg
+and a plan 140-180 m off (``docs/traffic.md``).
 """
 
 from __future__ import annotations
@@ -60,6 +67,7 @@ def main() -> None:
     ap.add_argument("--way-m", type=float, default=250.0)
     ap.add_argument("--look-s", type=float, default=100.0)
     ap.add_argument("--settle-s", type=float, default=60.0)
+    ap.add_argument("--explain", action="store_true")
     args = ap.parse_args()
     sc = load_scenario(args.file)
     if args.slip_m is not None:
@@ -68,7 +76,7 @@ def main() -> None:
     if args.duration is not None:
         sc = replace(sc, duration_s=args.duration)
     start, cpu = time.perf_counter(), time.process_time()
-    r = simulate(sc, keep_plans=False)
+    r = simulate(sc, keep_plans=args.explain)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     print(f"{sc.name}: {sc.duration_s:.0f} s flown in {wall:.1f} s wall "
           f"({sc.duration_s / wall:.1f}x real time), {cpu:.1f} s CPU "
@@ -77,6 +85,7 @@ def main() -> None:
               r.schedule_delay_s)]
     flown += [(tr.id, tr.traffic.reference, tr.position_m, tr.replans, tr.rules,
                tr.traffic.radius_m, tr.schedule_delay_s) for tr in r.traffic]
+    plans = {"ownship": r.plans, **{tr.id: tr.plans for tr in r.traffic}}
     radius = max(x[5] for x in flown if x[5] is not None)
     t = np.asarray(r.t_s)
     losses, closest = [], (np.inf, "", "")
@@ -115,12 +124,40 @@ def main() -> None:
         print(f"{ident:8s} {xt.max():7.1f} {xt[tail].max():7.1f} {lag:7.1f} {late:6.1f} "
               f"{free.mean():4.0%} {worst:6.1f} {'yes' if back else 'NO':>4s} {len(replans):7d} "
               f"{fb:5d} {resorts:6d}  {dict(reasons)}")
+        if args.explain and not back:
+            explain(t, ref, pos, delay, free, off, plans[ident], args)
     n = len(flown)
     print(f"not back on route: {not_back} / {n}; replans {sum(reasons_all.values())} "
           f"({sum(reasons_all.values()) / n:.1f} per aircraft) {dict(reasons_all)}")
     print(f"median largest cross-track {np.median(largest):.1f} m; median lateness "
           f"{np.median(lateness):.1f} s (range {min(lateness):.1f}-{max(lateness):.1f}); "
           f"fallbacks {fallbacks}")
+
+
+def explain(t, ref, pos, delay, free, off, plans, args) -> None:
+    """Print the intervals off the schedule with nobody in the way, and the plans before
+    each (module notes)."""
+    sched, vel, _ = ref.sample(t - delay)
+    tangent = vel / np.linalg.norm(vel, axis=1, keepdims=True)
+    rel = pos - sched
+    along = np.einsum("ij,ij->i", rel, tangent)
+    across = tangent[:, 0] * rel[:, 1] - tangent[:, 1] * rel[:, 0]
+    bad = np.flatnonzero(free & (off > args.back_m))
+    for run in np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1):
+        j = run[np.argmax(off[run])]
+        print(f"    off {t[run[0]]:.0f}-{t[run[-1]]:.0f} s: worst {off[j]:.0f} m at {t[j]:.0f} s "
+              f"(across {across[j]:+.0f}, along {along[j]:+.0f})")
+        for plan in plans:
+            if not t[run[0]] - 60.0 <= plan.t0_s <= t[j]:
+                continue
+            tt = plan.t_grid_s
+            late = float(np.interp(plan.t0_s, t, delay))
+            rp, rv, _ = ref.sample(tt - late)
+            dev = float(np.linalg.norm(plan.samples.position_m - rp, axis=1).max())
+            chi = np.unwrap(np.arctan2(rv[:, 1], rv[:, 0]))
+            turn = float(np.degrees(np.ptp(chi)))
+            print(f"      plan {plan.t0_s:6.0f} s  {plan.seed:28s} {plan.status!s:15s} "
+                  f"held {plan.sides}  {dev:4.0f} m off  route turns {turn:3.0f} deg")
 
 
 def route_return(t, ref, pos, delay, others, args):
