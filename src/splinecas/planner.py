@@ -1105,9 +1105,7 @@ class Planner:
         pos, vel, acc = (a[0] for a in self._coarse_samples(p0, ic, z_ref[None]))
         if problem.safety(pos, vel, acc)[1]:
             return None
-        off, maps = self._coarse_offset(p0, ic), self._coarse
-        traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
-                                maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+        traj = self._coarse_trajectory(p0, ic)
         try:
             res = levenberg_marquardt(problem, traj, self._h_track_coarse, z_ref,
                                       max_iterations=cfg.max_iterations)
@@ -1275,9 +1273,7 @@ class Planner:
             alt = int(np.argmin(on_kept))
             if not track[best] - on_kept[alt] > cfg.position_weight * _PROBE_OFFSET_M ** 2:
                 return best
-        off, maps = self._coarse_offset(p0, ic), self._coarse
-        traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
-                                maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+        traj = self._coarse_trajectory(p0, ic)
         reached = []
         for i in (best, alt):
             try:
@@ -1498,6 +1494,13 @@ class Planner:
         self.__dict__["_offset_memo"] = (p0, ic, off)
         return off
 
+    def _coarse_trajectory(self, p0, ic) -> AffineTrajectory:
+        """The affine map from free control points to the coarse grid's samples (the
+        presolve's, the probe's and the seed within the limits' solves)."""
+        off, maps = self._coarse_offset(p0, ic), self._coarse
+        return AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
+                                maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+
     def _aligned_row(self, previous: Plan, t_s: float) -> int | None:
         """Row of ``previous.samples`` at time ``t_s`` if the plan was made on this grid and
         ``t_s`` is one of its grid times (the closed loop replans on grid times), else None."""
@@ -1561,9 +1564,7 @@ class Planner:
         presolve = cfg.presolve and coarse is not None and self._every > 1
         z, model = z0, None
         if presolve:
-            off, maps = self._coarse_offset(p0, ic), self._coarse
-            traj = AffineTrajectory(off[0], off[1], off[2], maps.pos_free, maps.vel_free,
-                                    maps.acc_free, self._coarse_spans, self._coarse_pos_free_t)
+            traj = self._coarse_trajectory(p0, ic)
             try:
                 res = solve(coarse, traj, self._h_track_coarse, z0,
                             max_iterations=cfg.max_iterations, deadline=deadline)
