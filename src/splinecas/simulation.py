@@ -973,17 +973,27 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                                           tg.id, tg.appears_s, prediction, own))
         return ObstacleField.from_obstacles(told)
 
+    def rest_of_plan(f: _Flyer, t: float
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """The grid times, s, and positions, m, of the rest of the plan flown, as the plan
+        checks judge it (in turbulence moved to where the aircraft is, not where its plan
+        is: module notes); None past the plan's end."""
+        plan = f.plan
+        i0 = round((t - plan.t0_s) / step)
+        if i0 > plan.grid.n_steps:
+            return None
+        path = plan.samples.position_m[i0:]
+        if turbulent:
+            path = path + (f.x[:3] - path[0])
+        return plan.t0_s + plan.grid.t_s[i0:], path
+
     def plan_gaps_m(f: _Flyer, t: float, told: ObstacleField) -> NDArray[np.float64]:
         """At each grid point of the rest of the plan flown, its least distance outside every
         zone and margin of ``told``, m (empty with nothing told or past the plan's end)."""
-        plan = f.plan
-        i0 = round((t - plan.t0_s) / step)
-        if len(told) == 0 or i0 > plan.grid.n_steps:
+        rest = rest_of_plan(f, t) if len(told) else None
+        if rest is None:
             return np.empty(0)
-        times = plan.t0_s + plan.grid.t_s[i0:]
-        path = plan.samples.position_m[i0:]
-        if turbulent:  # where the aircraft is, not where its plan is (module notes)
-            path = path + (f.x[:3] - path[0])
+        times, path = rest
         return (told.surface_distance_m(path, times) - told.margins_at(times)).min(axis=0)
 
     def plan_gap_m(f: _Flyer, t: float, told: ObstacleField) -> float:
@@ -1002,14 +1012,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         if not moving.any():
             return False
         told = told.subset(moving)
-        plan = f.plan
-        i0 = round((t - plan.t0_s) / step)
-        if i0 <= plan.grid.n_steps:  # (the path plan_gaps_m checks)
-            path = plan.samples.position_m[i0:]
-            if turbulent:
-                path = path + (f.x[:3] - path[0])
-            unsure = _unsure_by_bound(told, plan.t0_s + plan.grid.t_s[i0:], path,
-                                      prediction.replan_margin_m)
+        rest = rest_of_plan(f, t)
+        if rest is not None:
+            unsure = _unsure_by_bound(told, *rest, prediction.replan_margin_m)
             if not unsure.any():
                 return False
             told = told.subset(unsure)
