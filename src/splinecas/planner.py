@@ -1390,6 +1390,19 @@ class Planner:
                                         np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
             close = np.sqrt(d2) <= radii + cfg.cost.obstacle_buffer_m + np.where(
                 field_.is_static, 0.0, reach)
+            # an equipped aircraft predicted along its broadcast plan that the reference
+            # itself clears (zone, buffer and margin) needs no avoidance: no side is held for
+            # it. Its plan changes at its next replans (it avoids too), and the side held
+            # across a reference that turns within the horizon pushed plans 100-180 m off
+            # their circuits' corners in the dense scenario (docs/traffic.md).
+            heard = np.array([k for k in moving if field_.paths[k] is not None], dtype=np.intp)
+            if heard.size:
+                rel = ref_pos[None, 1:] - centers[heard]
+                gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel))
+                gap -= radii[heard, None] + cfg.cost.obstacle_buffer_m
+                if field_.max_margin_m > 0:
+                    gap -= field_.margins_at(t_abs[1:])[heard]
+                close[heard] &= gap.min(axis=1) <= 0.0
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
         got, t_cpa, dist = seed_sides(t, pos[None], centers)

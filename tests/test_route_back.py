@@ -1,0 +1,87 @@
+"""An aircraft flying a corner of its route stays on it past another aircraft that its route
+already clears.
+
+In the dense-airspace scenario (equipped aircraft, each predicted along the plan it
+broadcast) an aircraft mid-way through a corner of its circuit, with
+another aircraft's predicted path clearing its route by 40-90 m beyond the zone and the
+buffer some 80-100 s ahead, planned 100-180 m off its route: the wrong-way jog fix held the
+side it passes the other on, and that wall across a turning reference (which a plan within
+the limits cannot follow exactly) pushed the plan off the corner. The oracle is the route
+itself and the plan made with no other aircraft at all: the other aircraft needs no
+avoidance, so the plan must fly the corner as if it were not there.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from splinecas.aircraft import aerosonde
+from splinecas.obstacles import ObstacleField, SampledPath, SphereObstacle
+from splinecas.planner import Planner
+from splinecas.reference import WaypointReference
+
+AC = aerosonde()
+SPEED = 30.0
+BANK = math.radians(20.0)
+# east 600 m, then a right turn to the south (the default 20 deg fillet)
+CORNER = WaypointReference(np.array([[0.0, 0.0, 1000.0], [600.0, 0.0, 1000.0],
+                                     [600.0, -3000.0, 1000.0]]), SPEED,
+                           SPEED**2 / (9.81 * math.tan(BANK)))
+
+
+def _in_the_turn(planner: Planner, t0: float):
+    """On the reference at ``t0`` (in its fillet), banked as it is."""
+    p, v, _ = CORNER.sample(np.array([t0]))
+    x0 = np.array([*p[0], 0.0, math.atan2(v[0, 1], v[0, 0]), SPEED])
+    u = planner.steady_inputs(x0).copy()
+    u[0], u[2] = -BANK, 1.0 / math.cos(BANK)
+    return x0, u
+
+
+def _oncoming(t0: float, lateral_m: float, radius_m: float = 150.0) -> ObstacleField:
+    """An equipped aircraft flying north, ``lateral_m`` east of the southbound leg, abeam of
+    the reference 85 s after ``t0``, predicted along its broadcast plan (a path)."""
+    tc = t0 + 85.0
+    q = CORNER.sample(np.array([tc]))[0][0].copy()
+    q[0] += lateral_m
+    w = np.array([0.0, SPEED, 0.0])
+    times = t0 + np.arange(0.0, 130.0, 0.5)
+    path = SampledPath(t0, 0.5, q[None] + (times - tc)[:, None] * w[None])
+    return ObstacleField.from_obstacles([SphereObstacle(tuple(q + (t0 - tc) * w), radius_m,
+                                                        tuple(w), id="other", epoch_s=t0,
+                                                        path=path)])
+
+
+def _off_route_m(plan) -> float:
+    return float(np.max(np.linalg.norm(
+        plan.samples.position_m - CORNER.sample(plan.t_grid_s)[0], axis=1)))
+
+
+@pytest.mark.parametrize("t0", [13.0, 16.0, 19.0])
+@pytest.mark.parametrize("lateral_m", [-260.0, 260.0])
+def test_a_corner_is_flown_as_if_an_aircraft_the_route_clears_were_not_there(t0, lateral_m):
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, t0)
+    field_ = _oncoming(t0, lateral_m)
+    alone = planner.plan(x0, t0, CORNER, inputs=u)
+    plan = planner.plan(x0, t0, CORNER, field_, inputs=u)
+    # the regime: the route clears the other's zone and the buffer by 90 m
+    ref_pos = CORNER.sample(plan.t_grid_s)[0]
+    clear = float(field_.surface_distance_m(ref_pos, plan.t_grid_s).min())
+    assert 100.0 < clear < 150.0
+    assert str(plan.status) == "optimal"
+    assert _off_route_m(plan) <= _off_route_m(alone) + 5.0
+    assert (float(np.max(CORNER.cross_track_m(plan.samples.position_m)))
+            <= float(np.max(CORNER.cross_track_m(alone.samples.position_m))) + 5.0)
+
+
+def test_an_aircraft_the_route_runs_into_still_has_its_side_held():
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, 16.0)
+    plan = planner.plan(x0, 16.0, CORNER, _oncoming(16.0, 120.0), inputs=u)
+    assert plan.sides  # the jog fix holds the side of the avoidance
+    clear = _oncoming(16.0, 120.0).surface_distance_m(plan.samples.position_m, plan.t_grid_s)
+    assert float(clear.min()) > 0.0
