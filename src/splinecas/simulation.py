@@ -570,6 +570,10 @@ class _RulesState:
         self.course: dict[str, NDArray[np.float64]] = {}  # the other's velocity at detection
         self.own_id = ""                          # this aircraft's id to the others
         self.peers: dict[str, _Flyer] = {}        # the other equipped aircraft, by id
+        # conflicts with an equipped aircraft whose broadcast plan no longer meets the route:
+        # the broadcast (its time, s) first seen clearing it, and the conflicts released
+        self.clear_since: dict[str, float] = {}
+        self.released: set[str] = set()
 
     def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
         """The other's course in a conflict under way, m/s: an equipped aircraft's reference
@@ -592,6 +596,14 @@ class _RulesState:
         if heard is None or heard.plan is None or self.own_id not in heard.giving_way:
             return None
         return heard.plan
+
+    def avoiding_me(self, ident: str, t: float) -> bool:
+        """Whether equipped aircraft ``ident``'s last broadcast has it giving way to this
+        aircraft or in a last resort against it."""
+        peer = self.peers.get(ident)
+        heard = None if peer is None else peer.heard(t)
+        return heard is not None and (self.own_id in heard.giving_way
+                                      or self.own_id in heard.resorting)
 
     def giving_way(self) -> frozenset[str]:
         """The ids this aircraft gives way to in the conflicts under way (what it tells)."""
@@ -640,6 +652,7 @@ class _Broadcast:
     reference: Reference
     giving_way: frozenset[str]
     senses: dict[str, _Sense] = field(default_factory=dict)  # by the other's id (rules off)
+    resorting: frozenset[str] = frozenset()  # the last resorts under way, by the other's id
 
     @cached_property
     def path(self) -> SampledPath:
@@ -691,8 +704,9 @@ class _Flyer:
     def broadcast(self, t: float, plan: Plan) -> None:
         """Tell the others the plan made at ``t`` (the latest two broadcasts are kept)."""
         giving_way = frozenset() if self.rules is None else self.rules.giving_way()
+        resorting = frozenset() if self.rules is None else frozenset(self.rules.resorting)
         self.broadcasts = (self.broadcasts[1], _Broadcast(t, plan, self.reference, giving_way,
-                                                          dict(self.senses)))
+                                                          dict(self.senses), resorting))
 
     def heard(self, t: float) -> _Broadcast | None:
         """What the others know of this aircraft at ``t``: its last broadcast before this
@@ -1528,24 +1542,55 @@ def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
 
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
-                              told: ObstacleField) -> dict[int, float]:
+                              told: ObstacleField
+                              ) -> tuple[dict[int, float], dict[int, float]]:
     """Time to loss of separation (s) with each obstacle of ``told`` predicted along a path
     (an equipped aircraft's broadcast plan), by index: the other along its path, this
     aircraft on its course, its reference from where it is (the reference shifted by the
     aircraft's offset from it now; on a straight leg the straight-line projection of the
     course), over the planner's horizon on its grid. A straight projection of both
     predicted a conflict with nearly every aircraft on a circuit whose plan turns away at
-    its next corner (``docs/traffic.md``)."""
+    its next corner (``docs/traffic.md``).
+
+    Also, by index, how far the route itself (the reference, not shifted) clears the path
+    over the horizon beyond the zone, the planner's obstacle buffer and the prediction's
+    margin, m (negative: it runs into them)."""
     which = [k for k, p in enumerate(told.paths) if p is not None]
     if not which:
-        return {}
+        return {}, {}
     tt = t + f.planner.grid.t_s
     ref = f.reference.sample(tt)[0]
     own = ref + (x[:3] - ref[0])
-    centers = told.subset(np.array(which)).centers_at(tt)
+    sub = told.subset(np.array(which))
+    centers = sub.centers_at(tt)
     radii = np.asarray(told.radii_m, dtype=float)[which]
     ttl = plan_time_to_loss_s(tt, own, centers, radii)
-    return {k: float(v) for k, v in zip(which, ttl, strict=True)}
+    rel = ref[None] - centers
+    gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - sub.margins_at(tt)
+    clear = gap.min(axis=1) - radii.reshape(len(which), -1)[:, 0] \
+        - f.planner.config.cost.obstacle_buffer_m
+    return ({k: float(v) for k, v in zip(which, ttl, strict=True)},
+            {k: float(v) for k, v in zip(which, clear, strict=True)})
+
+
+def _conflict_gone(st: _RulesState, ident: str, t: float, route_clear_m: float | None
+                   ) -> bool:
+    """Whether a conflict under way with an equipped aircraft predicted along its broadcast
+    plan is over before its pass: the route clears the other's plan (``route_clear_m``,
+    beyond its zone, the buffer and the margin, m) in two of its broadcasts in a row, and the
+    other is neither giving way to this aircraft nor in a last resort against it (its plan
+    then clears the route because it avoids; both leaving the conflict at once would bring
+    it back). A conflict predicted along a plan that the other then changed (it avoided a
+    third aircraft, or turned at a corner) never comes; its side held for the rest of the
+    approach kept aircraft hundreds of metres off their routes (``docs/traffic.md``)."""
+    peer = st.peers.get(ident)
+    heard = None if peer is None else peer.heard(t)
+    if (heard is None or route_clear_m is None or route_clear_m <= 0.0
+            or st.avoiding_me(ident, t)):
+        st.clear_since.pop(ident, None)
+        return False
+    first = st.clear_since.setdefault(ident, heard.t_s)
+    return heard.t_s > first
 
 
 def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64],
@@ -1573,7 +1618,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
-        along = _time_to_loss_along_paths(f, t, x, told)
+        along, route_clear = _time_to_loss_along_paths(f, t, x, told)
         for k, ident in enumerate(told.ids):
             if static[k]:
                 continue
@@ -1599,10 +1644,20 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 st.active.discard(ident)
                 st.resorting.pop(ident, None)
                 st.course.pop(ident, None)
+                st.clear_since.pop(ident, None)
+                st.released.discard(ident)
                 continue
-            if d.time_to_los_s <= st.lookahead_s and ident not in st.active:
+            if ident in st.active and _conflict_gone(st, ident, t, route_clear.get(k)):
+                st.active.discard(ident)
+                st.resorting.pop(ident, None)
+                st.course.pop(ident, None)
+                st.released.add(ident)
+            if (d.time_to_los_s <= st.lookahead_s and ident not in st.active
+                    and (ident not in st.released or route_clear.get(k, 0.0) <= 0.0)):
                 st.active.add(ident)
                 st.course[ident] = np.array(v, dtype=float)
+                st.released.discard(ident)
+                st.clear_since.pop(ident, None)
             if ident not in st.active or d.role is Role.NONE:
                 continue
             if d.role is Role.GIVE_WAY:
