@@ -30,6 +30,13 @@ has it at the same times. It is checked at every such time of the run, not only 
 figure (cross-track to the nearest point of the whole route, at most ``--back-m`` over the
 last ``--tail-s``) is printed as ``tail xt``.
 
+The scenario is flown ``--look-s`` past its duration (the true paths over the next
+``--look-s`` are needed to know whether anyone is in the way at its last moments; without
+them an aircraft giving way to another whose pass falls after the end counted as off its
+route with nobody in the way) and the return to the routes is judged up to its duration;
+losses of separation, the closest pair and the cross-track figures count the whole flight.
+``--no-look-past-end`` flies the duration only.
+
 ``--slip-m X`` sets every aircraft's ``planner.schedule_slip_m`` (``off``: a timed schedule);
 by default the file's.
 
@@ -68,6 +75,9 @@ def main() -> None:
     ap.add_argument("--look-s", type=float, default=100.0)
     ap.add_argument("--settle-s", type=float, default=60.0)
     ap.add_argument("--explain", action="store_true")
+    ap.add_argument("--no-look-past-end", action="store_true",
+                    help="fly only the scenario's duration (the last --look-s seconds are "
+                    "then judged on a truncated look-ahead)")
     args = ap.parse_args()
     sc = load_scenario(args.file)
     if args.slip_m is not None:
@@ -75,12 +85,18 @@ def main() -> None:
         sc = replace(sc, planner=replace(sc.planner, schedule_slip_m=slip))
     if args.duration is not None:
         sc = replace(sc, duration_s=args.duration)
+    judged_s = sc.duration_s
+    if not args.no_look_past_end:
+        # whether another aircraft is in the way at t needs the true paths up to t + look_s:
+        # fly that much past the end, judge the return to the route up to the end only
+        sc = replace(sc, duration_s=judged_s + args.look_s)
     start, cpu = time.perf_counter(), time.process_time()
     r = simulate(sc, keep_plans=args.explain)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     print(f"{sc.name}: {sc.duration_s:.0f} s flown in {wall:.1f} s wall "
           f"({sc.duration_s / wall:.1f}x real time), {cpu:.1f} s CPU "
-          f"({sc.duration_s / cpu:.1f}x)")
+          f"({sc.duration_s / cpu:.1f}x); the return to the routes judged over the first "
+          f"{judged_s:.0f} s")
     flown = [("ownship", sc.reference, r.position_m, r.replans, r.rules, None,
               r.schedule_delay_s)]
     flown += [(tr.id, tr.traffic.reference, tr.position_m, tr.replans, tr.rules,
@@ -111,6 +127,7 @@ def main() -> None:
         lag = ref.speed_mps * late + float(DelayedReference(ref, late).local_lag_m(
             pos[-1:], t[-1:])[0])
         free, off = route_return(t, ref, pos, delay, np.delete(truth, i, axis=0), args)
+        free &= t <= judged_s + 1e-9
         back = bool(np.all(off[free] <= args.back_m))
         worst = float(off[free].max()) if free.any() else 0.0
         not_back += not back
