@@ -13,6 +13,7 @@ from matplotlib.patches import Circle
 from splinecas.metrics import closest_approaches
 from splinecas.plotting import (
     MIN_SPANS,
+    FigureWorkers,
     plot_separation_inputs,
     plot_time_histories,
     plot_trajectory,
@@ -349,3 +350,55 @@ def test_campaign_histograms_overlap_legibly(tmp_path):
     assert [f.name for f in files] == ["closest-approach.pdf", "miss-distance.pdf",
                                        "paired.pdf"]
     assert all(f.read_bytes()[:4] == b"%PDF" for f in files)
+
+
+# --- figures drawn by forked workers: the same files, and never fewer ---------------------
+
+needs_workers = pytest.mark.skipif(sys.platform != "linux",
+                                   reason="figure workers fork (Linux only)")
+
+
+def _two_cpus(monkeypatch):
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1}, raising=False)
+
+
+@needs_workers
+def test_workers_write_the_same_bytes_as_drawing_here(tmp_path, monkeypatch, paper_b):
+    _two_cpus(monkeypatch)
+    here = write_figures(paper_b, tmp_path / "here")
+    with FigureWorkers.start() as workers:
+        assert len(workers._processes) == 2
+        (tmp_path / "there").mkdir()
+        workers.submit(paper_b, tmp_path / "there", "png", None)
+        there = write_figures(paper_b, tmp_path / "there", workers=workers)
+        assert workers._processes[0].is_alive()  # idle, waiting for the next run
+    assert [p.name for p in there] == [p.name for p in here] == [f"{n}.png" for n in FIGURES]
+    for a, b in zip(here, there, strict=True):
+        assert a.read_bytes() == b.read_bytes()
+
+
+@needs_workers
+def test_figures_a_dead_worker_leaves_are_drawn_here(tmp_path, monkeypatch, paper_b):
+    _two_cpus(monkeypatch)
+    with FigureWorkers.start() as workers:
+        for proc in workers._processes:
+            proc.kill()
+            proc.join()
+        files = write_figures(paper_b, tmp_path, workers=workers)
+    assert [p.name for p in files] == [f"{n}.png" for n in FIGURES]
+    for path in files:
+        assert path.read_bytes().startswith(PNG_SIGNATURE)
+
+
+def test_no_workers_on_one_cpu(monkeypatch):
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr("os.cpu_count", lambda: 1)
+    assert FigureWorkers.start() is None
+
+
+@needs_workers
+def test_workers_stop_with_their_context(monkeypatch):
+    _two_cpus(monkeypatch)
+    with FigureWorkers.start() as workers:
+        procs = list(workers._processes)
+    assert procs and not any(p.is_alive() for p in procs)

@@ -35,6 +35,7 @@ instead of exiting, as console-script entry points expect.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import re
@@ -324,30 +325,42 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for warning in infeasibility_warnings(scenario):
         _warn(warning)
 
-    progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
-    try:
-        result = simulate(scenario, progress=progress)
-    finally:
-        progress.close()
-
-    metrics = compute_metrics(result)
-    from .replay import REPLAY_HTML, REPLAY_RECORD, write_replay_record
-
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        files = [*write_run_files(result, out_dir, metrics),
-                 write_replay_record(result, out_dir / REPLAY_RECORD)]
+    with contextlib.ExitStack() as stack:
+        workers = None
         if not args.no_plots:
-            from .plotting import write_figures
+            from .plotting import FigureWorkers
 
-            files += write_figures(result, out_dir, fmt=args.format, dpi=args.dpi)
-        if args.html:
-            from .replay import write_replay_html
+            # forked now, they load matplotlib while the run flies
+            workers = FigureWorkers.start()
+            if workers is not None:
+                stack.enter_context(workers)
+        progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
+        try:
+            result = simulate(scenario, progress=progress)
+        finally:
+            progress.close()
 
-            files.append(write_replay_html(result, out_dir / REPLAY_HTML))
-    except OSError as exc:
-        _error(f"cannot write the outputs to {out_dir}: {exc}")
-        return EXIT_FAILURE
+        metrics = compute_metrics(result)
+        from .replay import REPLAY_HTML, REPLAY_RECORD, write_replay_record
+
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            if workers is not None:  # drawn while the other files are written
+                workers.submit(result, out_dir, args.format, args.dpi)
+            files = [*write_run_files(result, out_dir, metrics),
+                     write_replay_record(result, out_dir / REPLAY_RECORD)]
+            if not args.no_plots:
+                from .plotting import write_figures
+
+                files += write_figures(result, out_dir, fmt=args.format, dpi=args.dpi,
+                                       workers=workers)
+            if args.html:
+                from .replay import write_replay_html
+
+                files.append(write_replay_html(result, out_dir / REPLAY_HTML))
+        except OSError as exc:
+            _error(f"cannot write the outputs to {out_dir}: {exc}")
+            return EXIT_FAILURE
     print(format_summary(metrics, out_dir, files))
     if args.fail_on_violation and metrics["violations"]:
         _error(f"--fail-on-violation: {metrics['violations']} protection zone(s) entered")

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,6 +59,7 @@ __all__ = [
     "FIGURE_FORMATS",
     "FIGURE_SIZE_IN",
     "MIN_SPANS",
+    "FigureWorkers",
     "plot_separation_inputs",
     "plot_time_histories",
     "plot_trajectory",
@@ -772,8 +774,15 @@ def plot_separation_inputs(result: SimulationResult, path: str | os.PathLike, *,
     return save_figure(separation_inputs_figure(result), path, fmt, dpi)
 
 
+_FIGURES = (("trajectory", plot_trajectory), ("time-histories", plot_time_histories),
+            ("separation-inputs", plot_separation_inputs))
+_WORKER_SHARES = (("trajectory", "separation-inputs"), ("time-histories",))
+"""How :class:`FigureWorkers` splits the figures over two processes (about equal CPU time:
+0.4 + 0.25 s against 0.4 s for paper-b)."""
+
+
 def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: str = "png",
-                  dpi: float | None = None) -> list[Path]:
+                  dpi: float | None = None, workers: FigureWorkers | None = None) -> list[Path]:
     """Write ``trajectory``, ``time-histories`` and ``separation-inputs`` into ``out_dir``.
 
     Parameters
@@ -786,6 +795,9 @@ def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: 
         File format and extension (default PNG).
     dpi : float, optional
         Resolution, dots per inch (default :data:`FIGURE_DPI`).
+    workers : FigureWorkers, optional
+        Processes started earlier that draw the figures in parallel (the same files); a
+        figure a worker could not draw is drawn here.
 
     Returns
     -------
@@ -795,6 +807,139 @@ def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: 
     _check_format(fmt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [plot_trajectory(result, out / f"trajectory.{fmt}", fmt=fmt, dpi=dpi),
-            plot_time_histories(result, out / f"time-histories.{fmt}", fmt=fmt, dpi=dpi),
-            plot_separation_inputs(result, out / f"separation-inputs.{fmt}", fmt=fmt, dpi=dpi)]
+    drawn = workers.collect(result, out, fmt, dpi) if workers is not None else {}
+    return [drawn.get(name) or plot(result, out / f"{name}.{fmt}", fmt=fmt, dpi=dpi)
+            for name, plot in _FIGURES]
+
+
+class FigureWorkers:
+    """Two processes that load matplotlib while the run flies, then draw its figures.
+
+    A run's figures cost about as much CPU as the run itself (paper-b: 1 s of matplotlib's
+    text and tick layout, 0.5 s to import it, against 0.8 s to fly); on two cores, forked
+    before the simulation, the workers import matplotlib beside it and draw the three figures
+    on both cores afterwards, while the run's other files are written.
+    Forking needs Linux (``fork``; macOS's system libraries are not fork-safe) and at least
+    two usable CPUs: elsewhere :meth:`start` returns None and the figures are drawn in the
+    calling process. Use as a context manager; the workers never outlive it.
+    """
+
+    def __init__(self, processes: list[Any], connections: list[Any]) -> None:
+        self._processes = processes
+        self._connections = connections
+        self._job: tuple[Any, Path, str, float | None] | None = None
+        self._sent: list[Any] = []
+
+    @classmethod
+    def start(cls) -> FigureWorkers | None:
+        """Fork the workers, or return None where forking is unsafe or pointless."""
+        import multiprocessing
+        import warnings
+
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cpus = os.cpu_count() or 1
+        if (sys.platform != "linux" or cpus < 2
+                or "fork" not in multiprocessing.get_all_start_methods()):
+            return None
+        ctx = multiprocessing.get_context("fork")
+        processes, connections = [], []
+        with warnings.catch_warnings():
+            # Python 3.12+ warns on fork() with threads; the only other threads here are
+            # OpenBLAS's, which its own fork handler stops, and the workers call no BLAS
+            warnings.simplefilter("ignore", DeprecationWarning)
+            for _ in _WORKER_SHARES:
+                here, there = ctx.Pipe()
+                proc = ctx.Process(target=_figure_worker, args=(there,), daemon=True)
+                try:
+                    proc.start()
+                except OSError:  # no processes left: draw here
+                    break
+                there.close()
+                processes.append(proc)
+                connections.append(here)
+        if not processes:
+            return None
+        return cls(processes, connections)
+
+    def submit(self, result: SimulationResult, out: Path, fmt: str, dpi: float | None
+               ) -> None:
+        """Send the workers their shares of the figures of ``result`` (drawn meanwhile).
+
+        ``out`` must exist. :func:`write_figures` with the same arguments collects them."""
+        self._job = (result, Path(out), fmt, dpi)
+        self._sent = []
+        for conn, names in zip(self._connections, _WORKER_SHARES, strict=False):
+            try:
+                conn.send((names, result, Path(out), fmt, dpi))
+                self._sent.append(conn)
+            except (OSError, EOFError, ValueError):  # a worker gone: its share is drawn here
+                pass
+
+    def collect(self, result: SimulationResult, out: Path, fmt: str, dpi: float | None
+                ) -> dict[str, Path]:
+        """The figures the workers wrote for these arguments (submitted now if not yet), by
+        name; a figure missing from it was not drawn."""
+        job = self._job
+        if job is None or job[0] is not result or job[1:] != (Path(out), fmt, dpi):
+            self.submit(result, out, fmt, dpi)
+        drawn: dict[str, Path | None] = {}
+        for conn in self._sent:
+            try:
+                drawn.update(conn.recv())
+            except (OSError, EOFError):
+                pass
+        self._job, self._sent = None, []
+        return {name: path for name, path in drawn.items() if path is not None}
+
+    def close(self) -> None:
+        """Stop the workers (they exit at once when idle)."""
+        for conn in self._connections:
+            try:
+                conn.send(None)
+            except (OSError, EOFError, ValueError):
+                pass
+            conn.close()
+        for proc in self._processes:
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+        self._connections, self._processes = [], []
+
+    def __enter__(self) -> FigureWorkers:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _figure_worker(conn: Any) -> None:
+    """A worker's life: import matplotlib, then draw what it is sent until told to stop.
+
+    It answers each job with ``{name: path or None}``: None for a figure it failed to draw
+    (the parent draws that one itself, so a real error surfaces there, as without workers)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    import matplotlib.figure  # noqa: F401  (the import this worker exists to do early)
+    import mpl_toolkits.mplot3d  # noqa: F401
+    from matplotlib.backends import backend_agg  # noqa: F401
+
+    plots = dict(_FIGURES)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        names, result, out, fmt, dpi = job
+        done: dict[str, Path | None] = {}
+        for name in names:
+            try:
+                done[name] = plots[name](result, out / f"{name}.{fmt}", fmt=fmt, dpi=dpi)
+            except Exception:  # drawn again by the parent, which reports the error
+                done[name] = None
+        conn.send(done)
