@@ -641,3 +641,46 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
         v_dot * sg + v * cg * g_dot,
     ], axis=-1)
     return d[..., :3], acc
+
+
+def pass_sides(t_s: NDArray[np.float64], relative_m: NDArray[np.float64],
+               direction: NDArray[np.float64] | None = None,
+               ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`splinecas.rules.compliance.pass_sides` as NumPy computed it before its kernel
+    (``kernels._pass_sides_kernel``): the closest approach of each relative trajectory
+    (..., N, 3), the distance there and the signed lateral miss against the relative velocity
+    there (NumPy's ``np.gradient`` formulas at that sample) or a fixed ``direction``."""
+    shape = relative_m.shape[:-2]
+    n = relative_m.shape[-2]
+    rel = relative_m.reshape(-1, n, 3)
+    d2 = np.einsum("mnj,mnj->mn", rel, rel)
+    k = np.argmin(d2, axis=1)
+    rows = np.arange(rel.shape[0])
+    r = rel[rows, k]
+    if direction is None:
+        u = _derivative_at(t_s, rel, rows, k)
+    else:
+        u = np.broadcast_to(direction, r.shape)
+    h = np.hypot(u[:, 0], u[:, 1])
+    cross = u[:, 0] * r[:, 1] - u[:, 1] * r[:, 0]
+    lateral = np.where(h > 1e-12, cross / np.where(h > 1e-12, h, 1.0), 0.0)
+    return k.reshape(shape), np.sqrt(d2[rows, k]).reshape(shape), lateral.reshape(shape)
+
+
+def _derivative_at(t_s: NDArray[np.float64], f: NDArray[np.float64], rows: NDArray[np.int64],
+                   k: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``np.gradient(f, t_s, axis=1)[rows, k]`` of trajectories ``f`` (M, N, 3), (M, 3)."""
+    t = np.asarray(t_s, dtype=float)
+    n = t.size
+    km = np.maximum(k - 1, 0)
+    kp = np.minimum(k + 1, n - 1)
+    f0, fm, fp = f[rows, k], f[rows, km], f[rows, kp]
+    hs = (t[k] - t[km])[:, None]
+    hd = (t[kp] - t[k])[:, None]
+    inner = ((k > 0) & (k < n - 1))[:, None]
+    a = np.where(inner, hs, 1.0)
+    b = np.where(inner, hd, 1.0)
+    centred = (a * a * fp + (b * b - a * a) * f0 - b * b * fm) / (a * b * (a + b))
+    forward = (fp - f0) / np.where(hd > 0, hd, 1.0)
+    backward = (f0 - fm) / np.where(hs > 0, hs, 1.0)
+    return np.where(inner, centred, np.where((k == 0)[:, None], forward, backward))

@@ -637,3 +637,36 @@ def test_obstacle_predictions_are_pointwise_so_the_coarse_cost_reuses_the_full_g
         rows = slice(every, None, every)
         assert np.array_equal(field_.centers_at(t_abs[rows]), full_c[:, every - 1::every])
         assert np.array_equal(field_.margins_at(t_abs[rows]), full_m[:, every - 1::every])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pass_sides_kernel_is_the_numpy_version_bit_for_bit(seed):
+    # the side each seed passes on decides which seed the planner starts from: the compiled
+    # pass must give the old NumPy version's sides, times and distances to the last bit,
+    # on uneven and even times, near-ties of the distance (rounded tracks) and both ends
+    from splinecas.rules.compliance import pass_sides, pass_sides_between
+
+    rng = np.random.default_rng(seed)
+    ends = inside = 0
+    for trial in range(40):
+        n = int(rng.integers(2, 120))
+        t = np.sort(rng.uniform(0.0, 100.0, n)) if trial % 3 else np.arange(n) * 1.0
+        own = rng.normal(0, 500, (int(rng.integers(1, 30)), n, 3)) + np.cumsum(
+            rng.normal(0, 30, (1, n, 3)), axis=1)
+        other = rng.normal(0, 500, (int(rng.integers(1, 4)), n, 3))
+        if trial % 5 == 0:
+            own, other = np.round(own, -2), np.round(other, -2)
+        rel = own[:, None] - other[None]
+        want = oracle.pass_sides(t, rel)
+        for got in (pass_sides_between(t, own, other), pass_sides(t, rel)):
+            for a, b in zip(got, want, strict=True):
+                assert a.shape == b.shape
+                np.testing.assert_array_equal(a, b)
+        direction = rng.normal(size=3)
+        for a, b in zip(pass_sides(t, rel, direction), oracle.pass_sides(t, rel, direction),
+                        strict=True):
+            np.testing.assert_array_equal(a, b)
+        at_end = (want[0] == 0) | (want[0] == n - 1)
+        ends += int(at_end.sum())
+        inside += int((~at_end).sum())
+    assert ends and inside  # both the one-sided and the centred formula were compared

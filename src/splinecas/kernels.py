@@ -1479,6 +1479,84 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
     st[0].status = status
 
 
+def _gradient_at(t, k, fm, f0, fp):
+    """``np.gradient(f, t)[k]`` from the values ``fm, f0, fp`` at samples ``k - 1, k, k + 1``
+    (clipped to the ends): NumPy's formulas, second order inside, first order at the ends,
+    with NumPy's arithmetic element by element."""
+    n = t.shape[0]
+    km = k - 1 if k > 0 else 0
+    kp = k + 1 if k < n - 1 else n - 1
+    hs = t[k] - t[km]  # the step back (0 at the first sample)
+    hd = t[kp] - t[k]  # the step forward (0 at the last)
+    if k > 0 and k < n - 1:
+        return (hs * hs * fp + (hd * hd - hs * hs) * f0 - hd * hd * fm) / (hs * hd * (hs + hd))
+    if k == 0:
+        return (fp - f0) / (hd if hd > 0 else 1.0)
+    return (f0 - fm) / (hs if hs > 0 else 1.0)
+
+
+def _derivative_at_kernel(t, f, rows, k, out):
+    """rules.compliance._derivative_at: ``np.gradient(f, t, axis=1)[rows, k]`` of ``f``
+    (M, N, 3) at one sample per row into ``out`` (len(rows), 3) (:func:`_gradient_at`)."""
+    n = t.shape[0]
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        kk = k[i]
+        km = kk - 1 if kk > 0 else 0
+        kp = kk + 1 if kk < n - 1 else n - 1
+        for j in range(3):
+            out[i, j] = _gradient_at(t, kk, f[r, km, j], f[r, kk, j], f[r, kp, j])
+
+
+def _pass_sides_kernel(t, own, other, direction, index, distance, lateral):
+    """rules.compliance.pass_sides of the relative trajectories ``own[b] - other[k]`` (own
+    (B, N, 3), other (K, N, 3)): for each pair the sample of the closest approach
+    ``index`` (B, K), the distance there ``distance`` (m) and ``lateral`` (m), the signed
+    miss ``cross_z(u, r) / |u_h|`` with ``u`` the relative velocity there (NumPy's
+    ``np.gradient`` formulas at that sample: second order inside, first order at the ends)
+    or, when ``direction`` (3,) is not empty, that fixed direction; 0 where ``u`` has no
+    horizontal part.
+
+    The arithmetic of the NumPy version it replaced element by element (the squared
+    distance summed as ``np.einsum`` sums three components, ``(x^2 + z^2) + y^2``; the
+    first of equal minima; NaN wins as in ``np.argmin``), so that the sides and distances
+    are the same to the last bit (``tests/reference_impl.py`` keeps that version).
+    """
+    n = t.shape[0]
+    fixed = direction.shape[0] == 3
+    for b in range(own.shape[0]):
+        for q in range(other.shape[0]):
+            k = 0
+            best = math.inf
+            for i in range(n):
+                r0 = own[b, i, 0] - other[q, i, 0]
+                r1 = own[b, i, 1] - other[q, i, 1]
+                r2 = own[b, i, 2] - other[q, i, 2]
+                d2 = (r0 * r0 + r2 * r2) + r1 * r1  # (the order of np.einsum's SIMD loop)
+                if d2 != d2:  # (np.argmin: the first NaN)
+                    k = i
+                    best = d2
+                    break
+                if i == 0 or d2 < best:
+                    k = i
+                    best = d2
+            r0 = own[b, k, 0] - other[q, k, 0]
+            r1 = own[b, k, 1] - other[q, k, 1]
+            if fixed:
+                u0, u1 = direction[0], direction[1]
+            else:
+                km = k - 1 if k > 0 else 0
+                kp = k + 1 if k < n - 1 else n - 1
+                u0 = _gradient_at(t, k, own[b, km, 0] - other[q, km, 0], r0,
+                                  own[b, kp, 0] - other[q, kp, 0])
+                u1 = _gradient_at(t, k, own[b, km, 1] - other[q, km, 1], r1,
+                                  own[b, kp, 1] - other[q, kp, 1])
+            h = math.hypot(u0, u1)
+            index[b, q] = k
+            distance[b, q] = math.sqrt(best)
+            lateral[b, q] = (u0 * r1 - u1 * r0) / h if h > 1e-12 else 0.0
+
+
 # Kernel bodies in dependency order (callees first), compiled in this order.
 _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_point_trig",
             "_flat_point", "_protect_sc", "_protect_trig", "_protect_in", "_protect", "_rk4_step",
@@ -1492,11 +1570,12 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
-            "_lm_kernel")
+            "_lm_kernel", "_gradient_at", "_derivative_at_kernel", "_pass_sides_kernel")
 
 _PYTHON_CALLED = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
                   "_lm_kernel", "_vg_kernel", "_vgc_kernel", "_segment_kernel",
-                  "_quantities_kernel", "_flat_point_trig", "_protect")
+                  "_quantities_kernel", "_flat_point_trig", "_protect", "_pass_sides_kernel",
+                  "_derivative_at_kernel")
 """The kernels the package calls from Python (``_flat_point_trig`` from ``_flat_point``'s body,
 which :func:`splinecas.flatness.flat_derivatives` runs in Python). Only these are compiled
 with the CPython wrapper that converts Python arguments; every other kernel is called by
@@ -1582,7 +1661,7 @@ def _cache_is_warm(names: tuple[str, ...]) -> bool:
 
 
 _PLANNER_KERNELS = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
-                    "_lm_kernel")
+                    "_lm_kernel", "_pass_sides_kernel")
 _GRADIENT_KERNELS = ("_vg_kernel",)
 _TRACKING_KERNELS = ("_segment_kernel",)
 _loaded: set[str] = set()
@@ -1660,6 +1739,9 @@ def _warm_planner() -> None:
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
                     np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
                     p, lim, e, e, c, zone, 0, 0, 1e-7)
+    k["_pass_sides_kernel"](np.arange(2.0), e2[None], e2[None], np.empty(0),
+                            np.empty((1, 1), dtype=np.int64), np.empty((1, 1)),
+                            np.empty((1, 1)))
 
 
 def _warm_gradient() -> None:

@@ -1191,15 +1191,15 @@ class Planner:
         """The kept sides with, for each moving obstacle with none (and no required side)
         that the reference runs into (within its zone and the buffer) with a closest approach
         inside the horizon, the side of the reference's own miss."""
-        from .rules.compliance import pass_sides
+        from .rules.compliance import pass_sides_between
 
         idx = np.flatnonzero(~field_.is_static)
         if not idx.size:
             return kept
         every = self._every
         t = t_abs[every::every]
-        k, dist, lateral = pass_sides(t, ref_pos[every::every][None]
-                                      - coarse.obstacle_centers_m[idx])
+        k, dist, lateral = (a[0] for a in pass_sides_between(
+            t, ref_pos[every::every][None], coarse.obstacle_centers_m[idx]))
         radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[idx, 0]
         ok = ((dist <= radii + self.config.cost.obstacle_buffer_m) & (k < t.size - 1)
               & (np.abs(lateral) >= self.config.seed_miss_side_m))

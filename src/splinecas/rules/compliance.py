@@ -35,12 +35,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import kernels
 from .._checks import real_number
 from .classify import ConflictClassifier, EncounterClass, Role, RuleDecision, RulesConfig, Side
 from .geometry import cross_z
 
 __all__ = ["ComplianceResult", "PassingSide", "assess_compliance", "assess_run",
-           "lateral_reach_m", "pass_sides", "passing_side", "reach_across_m", "side_reachable"]
+           "lateral_reach_m", "pass_sides", "pass_sides_between", "passing_side",
+           "reach_across_m", "side_reachable"]
 
 
 @dataclass(frozen=True)
@@ -158,46 +160,62 @@ def pass_sides(t_s: NDArray[np.float64], relative_m: NDArray[np.float64],
         ``cross_z(u, r) / |u_h|`` there (0 where ``u`` has no horizontal part), m: its sign is
         the side passed (+ left).
     """
-    shape = relative_m.shape[:-2]
-    n = relative_m.shape[-2]
-    rel = relative_m.reshape(-1, n, 3)
-    d2 = np.einsum("mnj,mnj->mn", rel, rel)
-    k = np.argmin(d2, axis=1)
-    rows = np.arange(rel.shape[0])
-    r = rel[rows, k]
-    if direction is None:
-        u = _derivative_at(t_s, rel, rows, k)
-    else:
-        u = np.broadcast_to(direction, r.shape)
-    h = np.hypot(u[:, 0], u[:, 1])
-    lateral = np.where(h > 1e-12, cross_z(u, r) / np.where(h > 1e-12, h, 1.0), 0.0)
-    return k.reshape(shape), np.sqrt(d2[rows, k]).reshape(shape), lateral.reshape(shape)
+    rel = np.asarray(relative_m, dtype=float)
+    shape = rel.shape[:-2]
+    n = rel.shape[-2]
+    k, dist, lateral = pass_sides_between(t_s, rel.reshape(-1, n, 3), np.zeros((1, n, 3)),
+                                          direction)
+    return k.reshape(shape), dist.reshape(shape), lateral.reshape(shape)
+
+
+def pass_sides_between(t_s: NDArray[np.float64], own_m: NDArray[np.float64],
+                       other_m: NDArray[np.float64],
+                       direction: NDArray[np.float64] | None = None,
+                       ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`pass_sides` of every pair ``own_m[b] - other_m[k]`` without forming the
+    relative trajectories (one compiled pass, ``kernels._pass_sides_kernel``).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (N,)
+        Times, s (N >= 2).
+    own_m : ndarray, shape (B, N, 3)
+        Ownship positions (e.g. the planner's seeds), m.
+    other_m : ndarray, shape (K, N, 3)
+        Intruder positions at the same times, m.
+    direction : ndarray, shape (3,), optional
+        As in :func:`pass_sides`.
+
+    Returns
+    -------
+    index, distance_m, lateral_m : ndarray, shape (B, K)
+        As in :func:`pass_sides`, per pair.
+    """
+    t = kernels.carray(t_s)
+    own = kernels.carray(own_m)
+    other = kernels.carray(other_m)
+    shape = (own.shape[0], other.shape[0])
+    u = _NO_DIRECTION if direction is None else kernels.carray(np.reshape(direction, 3))
+    index = np.empty(shape, dtype=np.int64)
+    dist = np.empty(shape)
+    lateral = np.empty(shape)
+    kernels.need("_pass_sides_kernel")(t, own, other, u, index, dist, lateral)
+    return index, dist, lateral
+
+
+_NO_DIRECTION = np.empty(0)  # (never written)
 
 
 def _derivative_at(t_s: NDArray[np.float64], f: NDArray[np.float64], rows: NDArray[np.int64],
                    k: NDArray[np.int64]) -> NDArray[np.float64]:
     """``np.gradient(f, t_s, axis=1)[rows, k]``: the derivative of each trajectory ``f``
-    (M, N, 3) at its sample ``k`` only, (M, 3).
-
-    NumPy's formulas (second order inside, first order at the ends), at one sample per
-    trajectory instead of all N of them.
-    """
-    t = np.asarray(t_s, dtype=float)
-    n = t.size
-    km = np.maximum(k - 1, 0)
-    kp = np.minimum(k + 1, n - 1)
-    f0, fm, fp = f[rows, k], f[rows, km], f[rows, kp]
-    hs = (t[k] - t[km])[:, None]  # the step back (0 at the first sample)
-    hd = (t[kp] - t[k])[:, None]  # the step forward (0 at the last)
-    # each formula on every row, with harmless steps where it does not apply, then the right
-    # one per row (the same arithmetic per element as masked assignments, without them)
-    inner = ((k > 0) & (k < n - 1))[:, None]
-    a = np.where(inner, hs, 1.0)
-    b = np.where(inner, hd, 1.0)
-    centred = (a * a * fp + (b * b - a * a) * f0 - b * b * fm) / (a * b * (a + b))
-    forward = (fp - f0) / np.where(hd > 0, hd, 1.0)
-    backward = (f0 - fm) / np.where(hs > 0, hs, 1.0)
-    return np.where(inner, centred, np.where((k == 0)[:, None], forward, backward))
+    (M, N, 3) at its sample ``k`` only, (M, 3) (the formulas :func:`pass_sides` uses,
+    ``kernels._gradient_at``)."""
+    rows = np.require(rows, np.int64, ("C", "W"))
+    k = np.require(np.broadcast_to(k, rows.shape), np.int64, ("C", "W"))
+    out = np.empty((rows.shape[0], 3))
+    kernels.need("_derivative_at_kernel")(kernels.carray(t_s), kernels.carray(f), rows, k, out)
+    return out
 
 
 def lateral_reach_m(time_s: float, speed_mps: float, turn_rate_rps: float) -> float:

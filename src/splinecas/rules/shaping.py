@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._checks import real_number
-from .compliance import pass_sides
+from .compliance import pass_sides_between
 
 __all__ = ["active_until", "compliant_seed_mask", "plan_time_to_loss_s", "seed_sides",
            "side_curvature", "side_directions", "side_penalty", "start_allowance_m"]
@@ -203,8 +203,7 @@ def seed_sides(t_s: ArrayLike, seed_positions_m: ArrayLike,
     if centers.ndim != 3 or centers.shape[1:] != (t.size, 3):
         raise ValueError(f"intruder_centers_m: expected shape (K, {t.size}, 3), "
                          f"got {centers.shape}")
-    rel = seeds[:, None, :, :] - centers[None, :, :, :]
-    k, dist, lateral = pass_sides(t, rel)
+    k, dist, lateral = pass_sides_between(t, seeds, centers)
     return np.sign(np.where(np.abs(lateral) > 1e-3, lateral, 0.0)).astype(np.int64), t[k], dist
 
 
