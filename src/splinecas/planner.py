@@ -523,6 +523,9 @@ class Solved(NamedTuple):
     terms: CostTerms | None = None
 
 
+_EYE3 = np.eye(3)  # (never written)
+
+
 def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
     if obstacles is None:
         return ObstacleField.from_obstacles(())
@@ -1471,10 +1474,11 @@ class Planner:
         the coarse grid: one matrix product for the whole batch, the initial-condition part
         included (``[X_free, X_ic ic] @ [z; I]``)."""
         n_batch, n_free, _ = z.shape
-        maps = np.hstack([self._coarse_free, self._coarse_offset(p0, ic).reshape(-1, 3)])
+        self._coarse_offset(p0, ic)
+        maps = self.__dict__["_offset_memo"][3]  # [X_free, X_ic ic] of this p0 and ic
         stacked = np.empty((n_free + 3, n_batch, 3))
         stacked[:n_free] = z.transpose(1, 0, 2)
-        stacked[n_free:] = np.eye(3)[:, None, :]
+        stacked[n_free:] = _EYE3[:, None, :]
         out = (maps @ stacked.reshape(n_free + 3, -1)).reshape(3, -1, n_batch, 3)
         out = out.transpose(0, 2, 1, 3)
         return out[0], out[1], out[2]
@@ -1491,7 +1495,9 @@ class Planner:
             return memo[2]
         off = (self._coarse_ic @ ic).reshape(3, -1, 3)
         off[0] += p0
-        self.__dict__["_offset_memo"] = (p0, ic, off)
+        # (with the seeds' samples' maps, [X_free, X_ic ic], for :meth:`_coarse_samples`)
+        self.__dict__["_offset_memo"] = (p0, ic, off,
+                                         np.hstack([self._coarse_free, off.reshape(-1, 3)]))
         return off
 
     def _coarse_trajectory(self, p0, ic) -> AffineTrajectory:
