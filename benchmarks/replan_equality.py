@@ -9,21 +9,47 @@ Usage::
 condition (``default`` is :class:`splinecas.campaign.encounters.EncounterConfig`'s defaults,
 the others :data:`splinecas.campaign.encounters.CONDITIONS` names), equipped, and writes per
 run: every replan's time, cost, status, seed and iterations, the traffic's replans, the
-smallest separation to each obstacle and the final state. ``compare`` reads two such files
-(e.g. recorded with ``PYTHONPATH`` pointing at two trees) and prints the largest relative
-differences; it exits 1 if any exceeds ``--rtol`` or a status, seed or replan count differs.
+smallest separation to each obstacle and the final state, and a digest of every plan made
+(the ownship's and the traffic's, in order: its free coefficients, grid samples, cost, seed,
+status, iterations, margin, limits and held sides, bit for bit). ``compare`` reads two such
+files (e.g. recorded with ``PYTHONPATH`` pointing at two trees) and prints the largest relative
+differences and how many plans are the same bit for bit; it exits 1 if any difference exceeds
+``--rtol`` or a status, seed or replan count differs (plans that differ only in their last bits
+are reported, not failed).
 It also prints the total CPU time each recording took (a rough speed ratio, not a timing).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import sys
 import time
 
 import numpy as np
+
+_DIGESTS: list[str] = []
+
+
+def _digest_plans() -> None:
+    """Record a digest of every plan :meth:`splinecas.planner.Planner._plan` returns."""
+    from splinecas import planner
+
+    real = planner.Planner._plan
+
+    def recorded(self, *args, **kwargs):
+        plan = real(self, *args, **kwargs)
+        h = hashlib.sha1(np.ascontiguousarray(plan.free).tobytes())
+        h.update(np.ascontiguousarray(plan.samples.position_m).tobytes())
+        h.update(repr((plan.cost, plan.seed, str(plan.status), plan.iterations,
+                       plan.min_margin_m, plan.within_limits, sorted(plan.sides.items()),
+                       plan.message)).encode())
+        _DIGESTS.append(h.hexdigest()[:16])
+        return plan
+
+    planner.Planner._plan = recorded
 
 
 def _record_result(result) -> dict:
@@ -41,8 +67,10 @@ def _record_result(result) -> dict:
             d = np.linalg.norm(pos - obs[k], axis=1)
             d = d[np.isfinite(d)]
             seps.append(float(d.min()) if d.size else math.nan)
+    plans = list(_DIGESTS)
+    _DIGESTS.clear()
     return {"replans": reps, "traffic": traffic, "min_sep_m": seps,
-            "final_state": np.asarray(result.state)[-1].tolist()}
+            "final_state": np.asarray(result.state)[-1].tolist(), "plans": plans}
 
 
 def record(out: str, n: int, conditions: list[str]) -> None:
@@ -51,6 +79,7 @@ def record(out: str, n: int, conditions: list[str]) -> None:
     from splinecas.scenario import builtin_scenario_names, load_scenario
     from splinecas.simulation import simulate
 
+    _digest_plans()
     runs = {}
     cpu = time.process_time()
     for name in builtin_scenario_names():
@@ -100,6 +129,11 @@ def compare(a_path: str, b_path: str, rtol: float) -> int:
             worst_state = max(worst_state, _rel(u, v))
     print(f"{len(ra)} runs, {n_rep} replans; largest relative difference: cost {worst_cost:.2e}, "
           f"min separation {worst_sep:.2e}, final state {worst_state:.2e}")
+    digests = [(x.get("plans"), rb[key].get("plans")) for key, x in ra.items() if key in rb]
+    if all(u is not None and v is not None for u, v in digests):
+        n_plans = sum(len(u) for u, _ in digests)
+        same = sum(p == q for u, v in digests for p, q in zip(u, v, strict=False))
+        print(f"plans the same bit for bit: {same} of {n_plans}")
     print(f"CPU of the recordings: {a['cpu_s']:.1f} s vs {b['cpu_s']:.1f} s "
           f"(ratio {b['cpu_s'] / a['cpu_s']:.2f})")
     for p in problems[:20]:
