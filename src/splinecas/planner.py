@@ -523,6 +523,9 @@ class Solved(NamedTuple):
     terms: CostTerms | None = None
 
 
+_EYE3 = np.eye(3)  # (never written)
+
+
 def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
     if obstacles is None:
         return ObstacleField.from_obstacles(())
@@ -1191,15 +1194,15 @@ class Planner:
         """The kept sides with, for each moving obstacle with none (and no required side)
         that the reference runs into (within its zone and the buffer) with a closest approach
         inside the horizon, the side of the reference's own miss."""
-        from .rules.compliance import pass_sides
+        from .rules.compliance import pass_sides_between
 
         idx = np.flatnonzero(~field_.is_static)
         if not idx.size:
             return kept
         every = self._every
         t = t_abs[every::every]
-        k, dist, lateral = pass_sides(t, ref_pos[every::every][None]
-                                      - coarse.obstacle_centers_m[idx])
+        k, dist, lateral = (a[0] for a in pass_sides_between(
+            t, ref_pos[every::every][None], coarse.obstacle_centers_m[idx]))
         radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[idx, 0]
         ok = ((dist <= radii + self.config.cost.obstacle_buffer_m) & (k < t.size - 1)
               & (np.abs(lateral) >= self.config.seed_miss_side_m))
@@ -1484,10 +1487,11 @@ class Planner:
         the coarse grid: one matrix product for the whole batch, the initial-condition part
         included (``[X_free, X_ic ic] @ [z; I]``)."""
         n_batch, n_free, _ = z.shape
-        maps = np.hstack([self._coarse_free, self._coarse_offset(p0, ic).reshape(-1, 3)])
+        self._coarse_offset(p0, ic)
+        maps = self.__dict__["_offset_memo"][3]  # [X_free, X_ic ic] of this p0 and ic
         stacked = np.empty((n_free + 3, n_batch, 3))
         stacked[:n_free] = z.transpose(1, 0, 2)
-        stacked[n_free:] = np.eye(3)[:, None, :]
+        stacked[n_free:] = _EYE3[:, None, :]
         out = (maps @ stacked.reshape(n_free + 3, -1)).reshape(3, -1, n_batch, 3)
         out = out.transpose(0, 2, 1, 3)
         return out[0], out[1], out[2]
@@ -1504,7 +1508,9 @@ class Planner:
             return memo[2]
         off = (self._coarse_ic @ ic).reshape(3, -1, 3)
         off[0] += p0
-        self.__dict__["_offset_memo"] = (p0, ic, off)
+        # (with the seeds' samples' maps, [X_free, X_ic ic], for :meth:`_coarse_samples`)
+        self.__dict__["_offset_memo"] = (p0, ic, off,
+                                         np.hstack([self._coarse_free, off.reshape(-1, 3)]))
         return off
 
     def _coarse_trajectory(self, p0, ic) -> AffineTrajectory:
