@@ -360,6 +360,7 @@ needs_workers = pytest.mark.skipif(sys.platform != "linux",
 
 def _two_cpus(monkeypatch):
     monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr("os.getloadavg", lambda: (0.2, 0.2, 0.2))
 
 
 @needs_workers
@@ -390,9 +391,13 @@ def test_figures_a_dead_worker_leaves_are_drawn_here(tmp_path, monkeypatch, pape
         assert path.read_bytes().startswith(PNG_SIGNATURE)
 
 
-def test_no_workers_on_one_cpu(monkeypatch):
+def test_no_workers_on_one_cpu_or_busy_cpus(monkeypatch):
     monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0}, raising=False)
     monkeypatch.setattr("os.cpu_count", lambda: 1)
+    monkeypatch.setattr("os.getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert FigureWorkers.start() is None
+    monkeypatch.setattr("os.sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr("os.getloadavg", lambda: (1.5, 1.0, 1.0))  # no core free
     assert FigureWorkers.start() is None
 
 

@@ -820,8 +820,9 @@ class FigureWorkers:
     before the simulation, the workers import matplotlib beside it and draw the three figures
     on both cores afterwards, while the run's other files are written.
     Forking needs Linux (``fork``; macOS's system libraries are not fork-safe) and at least
-    two usable CPUs: elsewhere :meth:`start` returns None and the figures are drawn in the
-    calling process. Use as a context manager; the workers never outlive it.
+    two usable CPUs of which one is idle (the 1-minute load average at most the CPUs less
+    one): elsewhere :meth:`start` returns None and the figures are drawn in the calling
+    process. Use as a context manager; the workers never outlive it.
     """
 
     def __init__(self, processes: list[Any], connections: list[Any]) -> None:
@@ -843,6 +844,11 @@ class FigureWorkers:
         if (sys.platform != "linux" or cpus < 2
                 or "fork" not in multiprocessing.get_all_start_methods()):
             return None
+        try:  # on busy cores the workers only add their own imports (measured: 20 % slower)
+            if os.getloadavg()[0] > cpus - 1.0:
+                return None
+        except OSError:
+            pass
         ctx = multiprocessing.get_context("fork")
         processes, connections = [], []
         with warnings.catch_warnings():
