@@ -212,3 +212,17 @@ def test_side_arrays_are_checked(case):
         bad = d.copy()
         bad[0, 0, 0] = math.nan
         replace(base, side_directions=bad).terms(pos, vel, acc)
+
+
+def test_with_sides_is_replace_sharing_the_obstacle_arrays(case):
+    """``with_sides`` gives the cost of a freshly built problem with those sides, bit for bit,
+    and reuses (not copies) the arrays that do not depend on the sides."""
+    base, _, pos, vel, acc, d, allowance, *_ = case
+    base.terms(pos, vel, acc)  # (the derived arrays computed)
+    shared = base.with_sides(d, allowance)
+    fresh = replace(base, side_directions=d, side_allowance_m=allowance)
+    assert shared.terms(pos, vel, acc) == fresh.terms(pos, vel, acc)
+    assert np.array_equal(shared.batch_total(pos[None], vel[None], acc[None]),
+                          fresh.batch_total(pos[None], vel[None], acc[None]))
+    assert all(a is b for a, b in zip(shared._arrays, base._arrays, strict=True))
+    assert shared.side_value(pos) == fresh.side_value(pos) > 0.0

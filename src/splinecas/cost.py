@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -337,6 +337,20 @@ class CostProblem:
         radii = np.empty((self.n_obstacles, self.desired_position_m.shape[0]))
         radii[:] = np.asarray(self.obstacle_radii_m, dtype=float)[:, None]
         return radii
+
+    def with_sides(self, side_directions: NDArray[np.float64],
+                   side_allowance_m: NDArray[np.float64]) -> CostProblem:
+        """This problem with another side-of-passing term (``side_directions``,
+        ``side_allowance_m`` as in the constructor).
+
+        The derived arrays that do not depend on the sides (limits, reference, obstacle
+        centres and zones) are shared with this problem instead of built again: the planner
+        adds the held sides to each replan's full and coarse problems."""
+        out = replace(self, side_directions=side_directions, side_allowance_m=side_allowance_m)
+        for name in ("limit_table", "_arrays", "_radii"):
+            if name in self.__dict__:  # (the _cached values computed so far)
+                out.__dict__[name] = self.__dict__[name]
+        return out
 
     @property
     def n_obstacles(self) -> int:

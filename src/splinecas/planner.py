@@ -1478,9 +1478,9 @@ class Planner:
             return problem, coarse, {}
         every = self._every
         held.update({field_.ids[k]: int(want[k]) for k in passing})
-        return (replace(problem, side_directions=d, side_allowance_m=allowance),
-                replace(coarse, side_directions=np.ascontiguousarray(d[:, every - 1::every]),
-                        side_allowance_m=allowance), held)
+        return (problem.with_sides(d, allowance),
+                coarse.with_sides(np.ascontiguousarray(d[:, every - 1::every]), allowance),
+                held)
 
     def _coarse_samples(self, p0, ic, z):
         """Position, velocity, acceleration (B, N // every, 3) of coefficients z (B, n, 3) on
