@@ -574,6 +574,8 @@ class _RulesState:
         # the broadcast (its time, s) first seen clearing it, and the conflicts released
         self.clear_since: dict[str, float] = {}
         self.released: set[str] = set()
+        # the role in each conflict under way, as last decided (what is broadcast)
+        self.roles: dict[str, Role] = {}
 
     def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
         """The other's course in a conflict under way, m/s: an equipped aircraft's reference
@@ -606,13 +608,11 @@ class _RulesState:
                                       or self.own_id in heard.resorting)
 
     def giving_way(self) -> frozenset[str]:
-        """The ids this aircraft gives way to in the conflicts under way (what it tells)."""
-        out = set()
-        for ident in self.active:
-            first = self.classifier.first_decision(ident)
-            if first is not None and first[1].role is Role.GIVE_WAY:
-                out.add(ident)
-        return frozenset(out)
+        """The ids this aircraft gives way to in the conflicts under way (what it tells): the
+        role of the conflict under way, not of the first conflict with that aircraft (on
+        circuits the same pair meets again, with the roles the other way round)."""
+        return frozenset(ident for ident in self.active
+                         if self.roles.get(ident) is Role.GIVE_WAY)
 
     def log(self) -> RulesLog:
         first = {}
@@ -1658,7 +1658,10 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 st.course[ident] = np.array(v, dtype=float)
                 st.released.discard(ident)
                 st.clear_since.pop(ident, None)
-            if ident not in st.active or d.role is Role.NONE:
+            if ident not in st.active:
+                continue
+            st.roles[ident] = d.role
+            if d.role is Role.NONE:
                 continue
             if d.role is Role.GIVE_WAY:
                 if not _side_reachable(f, x, course, c, v, radius, int(d.side)):
