@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+from splinecas.rules import Role
 from splinecas.simulation import _conflict_gone, _RulesState
 
 
@@ -70,3 +71,22 @@ def test_not_released_without_a_broadcast_or_a_path():
     peer.tell(10.0)
     assert not _conflict_gone(st, "other", 11.0, None)    # not predicted along a plan
     assert not _conflict_gone(st, "nobody", 11.0, 40.0)   # not an equipped aircraft
+
+
+def test_the_broadcast_role_is_the_conflict_under_ways_not_the_first():
+    """Met first converging from the right (this aircraft gives way), then again with the
+    roles the other way round: it must not tell the other it is giving way any more."""
+    st, _ = _state()
+    own, own_v = (0.0, 0.0, 1000.0), (30.0, 0.0, 0.0)
+    d = st.classifier.update("other", 0.0, own, own_v, (1000.0, -1000.0, 1000.0),
+                             (0.0, 30.0, 0.0), 150.0)
+    assert d.role is Role.GIVE_WAY  # (the geometry is what the test assumes)
+    assert st.classifier.first_decision("other")[1].role is Role.GIVE_WAY
+    st.active.add("other")
+    st.roles["other"] = d.role
+    assert st.giving_way() == {"other"}
+    st.roles["other"] = Role.STAND_ON   # the next conflict with the same aircraft
+    assert st.giving_way() == frozenset()
+    st.active.discard("other")          # no conflict under way: nothing told
+    st.roles["other"] = Role.GIVE_WAY
+    assert st.giving_way() == frozenset()
