@@ -325,15 +325,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for warning in infeasibility_warnings(scenario):
         _warn(warning)
 
-    with contextlib.ExitStack() as stack:
-        workers = None
-        if not args.no_plots:
-            from .plotting import FigureWorkers
+    if args.no_plots:
+        workers_or_none = None
+    else:
+        from .plotting import FigureWorkers
 
-            # forked now, they load matplotlib while the run flies
-            workers = FigureWorkers.start()
-            if workers is not None:
-                stack.enter_context(workers)
+        workers_or_none = FigureWorkers.start()  # forked now: they load matplotlib meanwhile
+    with workers_or_none or contextlib.nullcontext() as workers:
         progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
         try:
             result = simulate(scenario, progress=progress)

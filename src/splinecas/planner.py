@@ -38,6 +38,7 @@ from .flatness import FlatState, flat_derivatives, flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
+from .rules.compliance import pass_sides_between
 from .rules.shaping import seed_sides
 from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
@@ -526,6 +527,15 @@ class Solved(NamedTuple):
 _EYE3 = np.eye(3)  # (never written)
 
 
+class _CoarseOffset(NamedTuple):
+    """The coarse grid's initial-condition part for one ``p0`` and ``ic`` (by identity)."""
+
+    p0: NDArray[np.float64]
+    ic: NDArray[np.float64]
+    offset: NDArray[np.float64]  # (3, rows, 3): positions, velocities, accelerations
+    maps: NDArray[np.float64]    # [X_free, X_ic ic]: the seeds' samples in one product
+
+
 def _as_field(obstacles: ObstacleField | Sequence[SphereObstacle] | None) -> ObstacleField:
     if obstacles is None:
         return ObstacleField.from_obstacles(())
@@ -738,6 +748,7 @@ class Planner:
         if config.solver == "scipy-lbfgsb":
             self.compile_s += kernels.load("gradient")
         self._every = round(config.candidate_step_s / config.step_s)
+        self._n_demands = len(candidate_demands(aircraft, np.zeros(3))[1])  # (27, any inputs)
         self._fit_coarse = self.grid.fit_matrix(config.fit_velocity_weight_s, self._every,
                                                 config.fit_acceleration_weight_s2)
         self._fit_fine = self.grid.fit_matrix(config.fit_velocity_weight_s, 1)
@@ -1060,7 +1071,6 @@ class Planner:
         reference fit and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         demands, names = candidate_demands(self.aircraft, u)
-        self._n_demands = len(demands)  # (the same every replan: _probed reads it)
         z_cand = self._candidate_fits(x, p0, ic, demands, wind)
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
@@ -1194,8 +1204,6 @@ class Planner:
         """The kept sides with, for each moving obstacle with none (and no required side)
         that the reference runs into (within its zone and the buffer) with a closest approach
         inside the horizon, the side of the reference's own miss."""
-        from .rules.compliance import pass_sides_between
-
         idx = np.flatnonzero(~field_.is_static)
         if not idx.size:
             return kept
@@ -1203,8 +1211,7 @@ class Planner:
         t = t_abs[every::every]
         k, dist, lateral = (a[0] for a in pass_sides_between(
             t, ref_pos[every::every][None], coarse.obstacle_centers_m[idx]))
-        radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[idx, 0]
-        ok = ((dist <= radii + self.config.cost.obstacle_buffer_m) & (k < t.size - 1)
+        ok = ((dist <= field_.radii_m[idx] + self.config.cost.obstacle_buffer_m) & (k < t.size - 1)
               & (np.abs(lateral) >= self.config.seed_miss_side_m))
         if required is not None:
             ok &= ~np.any(required[idx] != 0, axis=1)
@@ -1251,8 +1258,8 @@ class Planner:
         replan until they met (equipped-crossing, seed 10, encounter 592: 63 m apart; 264 m
         with the probe on the kept sides)."""
         scales = self.config.seed_scales
-        n_demands = getattr(self, "_n_demands", 0)
-        if 1.0 not in scales or not n_demands:
+        n_demands = self._n_demands
+        if 1.0 not in scales:
             return best
         held = scales.index(1.0) * n_demands
         if not held <= best < held + n_demands:
@@ -1403,8 +1410,8 @@ class Planner:
                 rel = ref_pos[None, 1:] - centers[heard]
                 gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel))
                 gap -= radii[heard, None] + cfg.cost.obstacle_buffer_m
-                if field_.max_margin_m > 0:
-                    gap -= field_.margins_at(t_abs[1:])[heard]
+                if problem.obstacle_margins_m is not None:  # (field_'s margins on this grid)
+                    gap -= problem.obstacle_margins_m[heard]
                 close[heard] &= gap.min(axis=1) <= 0.0
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
@@ -1487,8 +1494,7 @@ class Planner:
         the coarse grid: one matrix product for the whole batch, the initial-condition part
         included (``[X_free, X_ic ic] @ [z; I]``)."""
         n_batch, n_free, _ = z.shape
-        self._coarse_offset(p0, ic)
-        maps = self.__dict__["_offset_memo"][3]  # [X_free, X_ic ic] of this p0 and ic
+        maps = self._coarse_memo(p0, ic).maps
         stacked = np.empty((n_free + 3, n_batch, 3))
         stacked[:n_free] = z.transpose(1, 0, 2)
         stacked[n_free:] = _EYE3[:, None, :]
@@ -1503,15 +1509,19 @@ class Planner:
         presolve) with the same ``p0`` and ``ic``: the last one is kept (by identity of both
         arrays, which a replan never writes). It stays writable, so that the solver's kernel
         takes it without a copy (one signature), and only reads it."""
+        return self._coarse_memo(p0, ic).offset
+
+    def _coarse_memo(self, p0, ic) -> _CoarseOffset:
+        """:meth:`_coarse_offset` and the seeds' sample maps of this ``p0`` and ``ic`` (the
+        last ones asked for, kept by identity of both arrays)."""
         memo = self.__dict__.get("_offset_memo")
-        if memo is not None and memo[0] is p0 and memo[1] is ic:
-            return memo[2]
+        if memo is not None and memo.p0 is p0 and memo.ic is ic:
+            return memo
         off = (self._coarse_ic @ ic).reshape(3, -1, 3)
         off[0] += p0
-        # (with the seeds' samples' maps, [X_free, X_ic ic], for :meth:`_coarse_samples`)
-        self.__dict__["_offset_memo"] = (p0, ic, off,
-                                         np.hstack([self._coarse_free, off.reshape(-1, 3)]))
-        return off
+        memo = _CoarseOffset(p0, ic, off, np.hstack([self._coarse_free, off.reshape(-1, 3)]))
+        self.__dict__["_offset_memo"] = memo
+        return memo
 
     def _coarse_trajectory(self, p0, ic) -> AffineTrajectory:
         """The affine map from free control points to the coarse grid's samples (the

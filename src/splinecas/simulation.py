@@ -614,6 +614,18 @@ class _RulesState:
         return frozenset(ident for ident in self.active
                          if self.roles.get(ident) is Role.GIVE_WAY)
 
+    def end(self, ident: str, released: bool = False) -> None:
+        """End the conflict with ``ident``: the pair stopped closing, or (``released``) the
+        other's plan stopped meeting the route before the pass (:func:`_conflict_gone`)."""
+        self.active.discard(ident)
+        self.resorting.pop(ident, None)
+        self.course.pop(ident, None)
+        if released:
+            self.released.add(ident)
+        else:
+            self.clear_since.pop(ident, None)
+            self.released.discard(ident)
+
     def log(self) -> RulesLog:
         first = {}
         for ident in self.classifier.intruder_ids:
@@ -632,6 +644,9 @@ class _Sense(NamedTuple):
     side: int
     declared_s: float
     until_s: float
+
+
+_NOT_YET = object()  # plan_gaps_m's ``rest`` when the caller has not computed it
 
 
 _SENSE_REACH_M = 250.0
@@ -1001,18 +1016,21 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             path = path + (f.x[:3] - path[0])
         return plan.t0_s + plan.grid.t_s[i0:], path
 
-    def plan_gaps_m(f: _Flyer, t: float, told: ObstacleField) -> NDArray[np.float64]:
-        """At each grid point of the rest of the plan flown, its least distance outside every
-        zone and margin of ``told``, m (empty with nothing told or past the plan's end)."""
-        rest = rest_of_plan(f, t) if len(told) else None
-        if rest is None:
+    def plan_gaps_m(f: _Flyer, t: float, told: ObstacleField, rest: Any = _NOT_YET
+                    ) -> NDArray[np.float64]:
+        """At each grid point of the rest of the plan flown (``rest``: :func:`rest_of_plan`'s,
+        if already known), its least distance outside every zone and margin of ``told``, m
+        (empty with nothing told or past the plan's end)."""
+        if rest is _NOT_YET and len(told):
+            rest = rest_of_plan(f, t)
+        if rest is None or not len(told):
             return np.empty(0)
         times, path = rest
         return (told.surface_distance_m(path, times) - told.margins_at(times)).min(axis=0)
 
-    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField) -> float:
+    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField, rest: Any = _NOT_YET) -> float:
         """The least of :func:`plan_gaps_m`, m (inf when there is none)."""
-        gaps = plan_gaps_m(f, t, told)
+        gaps = plan_gaps_m(f, t, told, rest)
         return float(gaps.min()) if gaps.size else math.inf
 
     def in_conflict(f: _Flyer, t: float, told: ObstacleField) -> bool:
@@ -1032,7 +1050,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if not unsure.any():
                 return False
             told = told.subset(unsure)
-        return plan_gap_m(f, t, told) < prediction.replan_margin_m
+        return plan_gap_m(f, t, told, rest) < prediction.replan_margin_m
 
     # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
     # every moving target a scenario obstacle known exactly on its straight line. Their plan
@@ -1414,7 +1432,7 @@ def _keep_flying(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float64
                                          extra.get("wind_mps"))
         times = setup.t_abs_s[1:]
         pos, vel, acc = _extended(old, times)
-        if f.wind.turbulence.level != "none":
+        if f.wind.turbulent:
             # judged where the aircraft is, as the conflict check judges it
             pos = pos + (x[:3] - _extended(old, np.array([t]))[0][0])
         cost = setup.cost
@@ -1567,8 +1585,7 @@ def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
     ttl = plan_time_to_loss_s(tt, own, centers, radii)
     rel = ref[None] - centers
     gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - sub.margins_at(tt)
-    clear = gap.min(axis=1) - radii.reshape(len(which), -1)[:, 0] \
-        - f.planner.config.cost.obstacle_buffer_m
+    clear = gap.min(axis=1) - radii - f.planner.config.cost.obstacle_buffer_m
     return ({k: float(v) for k, v in zip(which, ttl, strict=True)},
             {k: float(v) for k, v in zip(which, clear, strict=True)})
 
@@ -1641,17 +1658,10 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                                      other_giving_way=True if intent is not None else None)
             closing = float(np.dot(x[:3] - c, course - v_course)) < 0.0
             if not closing:
-                st.active.discard(ident)
-                st.resorting.pop(ident, None)
-                st.course.pop(ident, None)
-                st.clear_since.pop(ident, None)
-                st.released.discard(ident)
+                st.end(ident)
                 continue
             if ident in st.active and _conflict_gone(st, ident, t, route_clear.get(k)):
-                st.active.discard(ident)
-                st.resorting.pop(ident, None)
-                st.course.pop(ident, None)
-                st.released.add(ident)
+                st.end(ident, released=True)
             if (d.time_to_los_s <= st.lookahead_s and ident not in st.active
                     and (ident not in st.released or route_clear.get(k, 0.0) <= 0.0)):
                 st.active.add(ident)

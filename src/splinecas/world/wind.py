@@ -331,7 +331,8 @@ class WindField:
         level = settings.turbulence if settings else "none"
         self.turbulence = DrydenTurbulence(level, altitude_m, airspeed_mps, step_s)
         self.gusts_body_mps = self.turbulence.sample(n_steps, rng)
-        self.calm = settings is None or (level == "none" and not np.any(self.steady_mps))
+        self.turbulent = level != "none"
+        self.calm = not self.turbulent and not np.any(self.steady_mps)
 
     def at(self, k0: int, heading_rad: ArrayLike) -> NDArray[np.float64]:
         """The wind (steady + gusts turned to earth axes) for steps ``k0, k0+1, ...``, m/s.
