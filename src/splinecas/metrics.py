@@ -388,7 +388,7 @@ def _replan_metrics(result: SimulationResult) -> dict[str, Any]:
     }
 
 
-def compute_metrics(result: SimulationResult) -> dict[str, Any]:
+def compute_metrics(result: SimulationResult, *, rules: bool = True) -> dict[str, Any]:
     """The format-1 ``metrics.json`` mapping of a run (see the module notes).
 
     Parameters
@@ -396,6 +396,10 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
     result : SimulationResult
         A closed-loop run: times ``t_s`` (N,) in s, states (N, 6) and inputs (N, 3) in SI units,
         its scenario (obstacles, reference, aircraft limits) and replans.
+    rules : bool, optional
+        Include the ``rules`` entry (default). Its compliance assessment is most of the
+        metrics' time (about 3 % of a campaign encounter); a caller that does not read it (a
+        campaign row) leaves it out. Every other entry is the same either way.
 
     Returns
     -------
@@ -420,8 +424,9 @@ def compute_metrics(result: SimulationResult) -> dict[str, Any]:
         "path": _path_metrics(result),
         "limits": {"exceeded": _limits_exceeded(result)},
         "replans": _replan_metrics(result),
-        "rules": _rules_metrics(result),
     }
+    if rules:
+        metrics["rules"] = _rules_metrics(result)
     return json_ready(metrics)
 
 

@@ -525,7 +525,7 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
     row["radius_m"] = equipped["radius_m"] if equipped["radius_m"] is not None else \
         unequipped["radius_m"]
     row.update(told_errors(result, truth, equipped["obstacle_id"], equipped["time_of_min_s"]))
-    metrics = compute_metrics(result)
+    metrics = compute_metrics(result, rules=False)  # (the row reads none of its rules entry)
     path, replans = metrics["path"], metrics["replans"]
     row.update({
         "max_cross_track_m": path["max_cross_track_m"],

@@ -470,15 +470,23 @@ def read_rows(out_dir: str | os.PathLike) -> list[dict[str, Any]]:
         Rows (:data:`ROW_COLUMNS`); should an index occur in several parts, the first part
         (by name) wins.
     """
-    pq = _require("pyarrow.parquet", "reading campaign rows")
-    out: dict[int, dict[str, Any]] = {}
+    ds = _require("pyarrow.dataset", "reading campaign rows")
+    paths = [str(p) for p in _part_files(Path(out_dir))]
+    if not paths:
+        return []
     names = [name for name, _ in ROW_COLUMNS]
-    for path in _part_files(Path(out_dir)):
-        for row in pq.read_table(path).to_pylist():
-            index = int(row["index"])
-            if index not in out:
-                out[index] = {name: row.get(name) for name in names}
-    return [out[i] for i in sorted(out)]
+    # every part in one scan (one file at a time cost about 3 ms a part: a 10,000-encounter
+    # campaign writes 50-300 of them, and a campaign's end reads them all), in the order of
+    # the parts and of the rows in each, which the fragment and batch indices give
+    order = ["__fragment_index", "__batch_index"]
+    table = ds.dataset(paths, format="parquet", schema=arrow_schema()).to_table(
+        columns=names + order)
+    columns = table.to_pydict()
+    fragment, batch, index = columns[order[0]], columns[order[1]], columns["index"]
+    first: dict[int, int] = {}
+    for r in sorted(range(table.num_rows), key=lambda r: (fragment[r], batch[r])):
+        first.setdefault(int(index[r]), r)  # (sorted is stable: row order within a batch)
+    return [{name: columns[name][first[i]] for name in names} for i in sorted(first)]
 
 
 class _PartWriter:
@@ -616,10 +624,29 @@ class ProgressLine:
 # executors: one windowed loop over anything with concurrent.futures' submit()
 
 def _worker_init() -> None:
-    """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself."""
+    """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself; load the
+    kernels, then keep the objects loaded so far out of the garbage collector's passes.
+
+    A worker's heap after its imports and kernels is about a million long-lived objects
+    (Numba's above all), and each full collection walks them all: about 70 ms, every few
+    encounters, 1.1 ms an encounter on average (3 % of one; measured over 100 default
+    encounters). ``gc.freeze`` moves them to the permanent generation, which the collector
+    skips; only reference cycles among them could then leak, and modules and compiled kernels
+    live as long as the process anyway. Nothing computed changes. A kernel that fails to load
+    here is left to the encounters, whose rows then carry the error as before.
+    """
+    import gc
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from .. import kernels
+
+    try:
+        kernels.load("planner")
+        kernels.load("tracking")
+    except Exception:  # (e.g. Numba missing: every encounter's row says so)
+        pass
+    gc.freeze()
 
 
 @contextlib.contextmanager
@@ -941,11 +968,12 @@ def _timing(rows: Sequence[Mapping[str, Any]], sessions: Sequence[Mapping[str, A
     }, 4)
 
 
-def _finish(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, plots: bool, export: bool
-            ) -> tuple[dict[str, Any], list[Path]]:
+def _finish(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, plots: bool, export: bool,
+            rows: list[dict[str, Any]]) -> tuple[dict[str, Any], list[Path]]:
+    """The complete campaign's summary, consolidated rows and figures from its ``rows``
+    (:func:`read_rows` of ``out_dir``)."""
     pa = _require("pyarrow", "writing campaign rows")
     pq = _require("pyarrow.parquet", "writing campaign rows")
-    rows = read_rows(out_dir)
     summary = summarize_rows(rows, campaign=spec.identity())
     summary["timing"] = _timing(rows, _read_sessions(out_dir))
     files = []
@@ -1072,9 +1100,8 @@ def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | 
         bar.close()
         session.update({"wall_s": time.monotonic() - started, "rows_added": writer.written})
         _append_session(out, session)
-    complete = len(done) + added >= spec.n and \
-        len({int(r["index"]) for r in read_rows(out)}) == spec.n
-    if not complete:
+    rows = read_rows(out) if len(done) + added >= spec.n else []
+    if len(rows) != spec.n:  # (read_rows gives each index once)
         return CampaignResult(out, False, len(done), added, None)
-    summary, files = _finish(out, spec, plots, export_failures)
+    summary, files = _finish(out, spec, plots, export_failures, rows)
     return CampaignResult(out, True, len(done), added, summary, tuple(files))
