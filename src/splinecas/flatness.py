@@ -261,9 +261,9 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
     # the planner's one point per replan: the scalar kernel's body run by Python (the same
     # libm functions and IEEE operations: the same bits), which calls the compiled
     # _flat_point_trig of the candidates; _flat_point itself never compiles (0.5 s of a
-    # first run)
-    point = kernels.need("_flat_point")
-    point = getattr(point, "py_func", point)  # (NUMBA_DISABLE_JIT: the function itself)
+    # first run). Its body from the module's dispatcher: kernels.need would build a
+    # CPython-callable twin dispatcher that nothing calls (1 ms of the first replan)
+    point = kernels.python_body("_flat_point")
     if state.shape == (6,) and inputs.shape == (3,):  # (one point: every replan's start)
         _, _, _, gamma, chi, v = state.tolist()
         out = point(c.g, c.inv_m, c.hrsc, c.kw, gamma, chi, v, *inputs.tolist())

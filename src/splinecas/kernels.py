@@ -53,7 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .cost import CostConfig
 
 __all__ = ["AVAILABLE", "LM_STATE", "CostParams", "ProtectParams", "carray", "cost_params",
-           "load", "need", "protect_params"]
+           "load", "need", "protect_params", "python_body"]
 
 AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 """Whether Numba is installed (checked without importing it)."""
@@ -1639,6 +1639,19 @@ def need(name: str) -> Any:
     twin.__qualname__ = twin.__name__
     twin.__doc__ = body.__doc__
     return numba.njit(**_OPTIONS)(twin)
+
+
+def python_body(name: str) -> Any:
+    """The Python function of a kernel body, to run uncompiled (the compiled kernels it calls
+    are resolved by name in this module, so they run compiled).
+
+    Parameters
+    ----------
+    name : str
+        The kernel body's name in this module (e.g. ``"_flat_point"``).
+    """
+    fn = _dispatchers()[name]
+    return getattr(fn, "py_func", fn)  # (NUMBA_DISABLE_JIT: the function itself)
 
 
 def _cache_is_warm(names: tuple[str, ...]) -> bool:
