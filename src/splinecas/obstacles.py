@@ -447,10 +447,9 @@ class ObstacleField:
         where its :class:`SampledPath` puts it.
         """
         t = np.asarray(t_s, dtype=float).reshape(-1)
-        epoch = self.prediction[:, 0][:, None]
+        epoch, centers, velocities, turning = self._straight_parts
         tau = t[None, :] - epoch                                            # (K, N)
-        out = self.centers_m[:, None, :] + self.velocities_mps[:, None, :] * tau[..., None]
-        turning = np.flatnonzero(self.prediction[:, 1] != 0.0)
+        out = centers + velocities * tau[..., None]
         if turning.size:
             w = self.prediction[turning, 1][:, None]
             s = np.clip(tau[turning], 0.0, self.prediction[turning, 2][:, None])
@@ -470,6 +469,16 @@ class ObstacleField:
         if self._paths is not None:
             out[self._paths[0]] = _centers_on_paths(self._paths[1], t)
         return out
+
+    @cached_property
+    def _straight_parts(self) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                       NDArray[np.float64], NDArray[np.intp]]:
+        """:meth:`centers_at`'s views of the arrays, shaped to broadcast against the times
+        (epochs (K, 1), centres and velocities (K, 1, 3)), and the turning obstacles: built
+        once per field (the closed loop predicts every field many times: a few microseconds
+        of a call of about ten)."""
+        return (self.prediction[:, 0][:, None], self.centers_m[:, None, :],
+                self.velocities_mps[:, None, :], np.flatnonzero(self.prediction[:, 1] != 0.0))
 
     @cached_property
     def _paths(self) -> tuple[NDArray[np.intp], _StackedPaths] | None:
