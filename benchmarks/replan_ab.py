@@ -16,7 +16,8 @@ once first so that Numba's caches are warm in every tree (compilation is not exc
 
 With ``--scenario NAME`` (e.g. ``paper-b``) each child instead flies that scenario's closed
 loop ``--repeats`` times and reports the replans' ``solve_ms`` p50 and p99 as ``splinecas run``
-writes them to ``metrics.json`` (the medians over its repeats), the CPU time of one run,
+writes them to ``metrics.json``, of its first run (a fresh process, as ``splinecas run`` flies
+it: ``first``) and the medians over the repeats after it, the CPU time of one run,
 and the p50 and p99 of the same replans planned again, each the fastest of 5 in thread time
 (steadier than wall times when other work shares the cores).
 
@@ -71,7 +72,7 @@ from splinecas.cli import simulate  # as `splinecas run` does (BLAS on one threa
 from splinecas.scenario import load_scenario
 name, repeats = sys.argv[1], int(sys.argv[2])
 sc = load_scenario(name)
-simulate(sc)
+first = compute_metrics(simulate(sc))["replans"]  # (what `splinecas run` writes: a fresh process)
 p50, p99 = [], []
 t = time.process_time()
 for _ in range(repeats):
@@ -97,13 +98,14 @@ for pl, a, k in calls:
         pl.plan(*a, **k)
         ts.append(time.thread_time() - t)
     best.append(min(ts) * 1e3)
-print(json.dumps({"p50": float(np.median(p50)), "p99": float(np.median(p99)),
+print(json.dumps({"first_p50": first["solve_ms_p50"], "first_p99": first["solve_ms_p99"],
+                  "p50": float(np.median(p50)), "p99": float(np.median(p99)),
                   "cpu_ms": cpu * 1e3, "best_p50": float(np.median(best)),
                   "best_p99": float(np.percentile(best, 99))}))
 """
 
 KEYS = ("p50", "mean", "encounter")
-SCENARIO_KEYS = ("p50", "p99", "cpu_ms", "best_p50", "best_p99")
+SCENARIO_KEYS = ("first_p50", "first_p99", "p50", "p99", "cpu_ms", "best_p50", "best_p99")
 
 
 def main() -> None:
@@ -130,7 +132,8 @@ def main() -> None:
             print(f"round {r + 1} {src}: {runs[src][-1]}", flush=True)
     first = args.src[0]
     labels = (("replan p50 ms", "mean ms", "encounter ms") if args.scenario is None else
-              ("solve_ms p50", "solve_ms p99", "run CPU ms", "best-of-5 p50", "p99"))
+              ("first p50", "first p99", "solve_ms p50", "solve_ms p99", "run CPU ms",
+               "best-of-5 p50", "p99"))
     print(f"{'tree':32s} " + " ".join(f"{lab:>13s}" for lab in labels)
           + f"   ratio to the first tree ({', '.join(keys)})")
     for src in args.src:
