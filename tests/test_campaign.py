@@ -47,7 +47,7 @@ from splinecas.campaign import (
 )
 from splinecas.campaign.cli import add_parser
 from splinecas.campaign.cli import run as cli_run
-from splinecas.campaign.evaluate import nmac_occurs, separation_metrics
+from splinecas.campaign.evaluate import ROW_COLUMNS, nmac_occurs, separation_metrics
 from splinecas.campaign.runner import _require
 from splinecas.campaign.stats import katz_interval
 from splinecas.obstacles import SphereObstacle
@@ -553,3 +553,39 @@ def test_command_line_errors_and_export(tmp_path, capsys):
 def test_missing_optional_package_is_one_clear_error():
     with pytest.raises(CampaignError, match=r"pip install 'splinecas\[campaign\]'"):
         _require("pyarrow_not_installed_here", "writing campaign rows")
+
+
+def test_read_rows_keeps_the_first_of_each_index_by_part_and_row(tmp_path):
+    import pyarrow as pa
+
+    from splinecas.campaign.evaluate import error_row
+    from splinecas.campaign.runner import arrow_schema
+
+    (tmp_path / "rows").mkdir()
+    assert read_rows(tmp_path) == []
+
+    def part(name, rows):
+        table = pa.Table.from_pylist([error_row(i, "x", wall_s=w) for i, w in rows],
+                                     schema=arrow_schema())
+        pq.write_table(table, tmp_path / "rows" / name)
+
+    # parts are read in name order; within a part, in row order
+    part("part-b-00000.parquet", [(1, 2.0), (2, 2.0)])
+    part("part-a-00000.parquet", [(3, 1.0), (1, 1.0), (3, 9.0)])
+    part("part-a-00001.parquet", [(0, 1.0), (2, 1.0)])
+    rows = read_rows(tmp_path)
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
+    assert [r["wall_s"] for r in rows] == [1.0, 1.0, 1.0, 1.0]
+    assert list(rows[0]) == [name for name, _ in ROW_COLUMNS]
+
+
+def test_a_local_worker_loads_the_kernels_and_freezes_its_heap():
+    code = ("import gc, signal\n"
+            "from splinecas import kernels\n"
+            "from splinecas.campaign.runner import _worker_init\n"
+            "_worker_init()\n"
+            "print(gc.get_freeze_count() > 100000, sorted(kernels._loaded),\n"
+            "      signal.getsignal(signal.SIGINT) is signal.SIG_IGN)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["True", "['planner',", "'tracking']", "True"]

@@ -344,3 +344,14 @@ def test_compute_metrics_rejects_inconsistent_results():
     backwards = SimulationResult(good.scenario, good.t_s[::-1], good.state, good.inputs)
     with pytest.raises(ValueError, match=r"^result: expected t_s"):
         compute_metrics(backwards)
+
+
+def test_metrics_without_the_rules_entry_are_the_same_otherwise():
+    # a head-on intruder: the rules entry has a conflict to leave out
+    result = straight_result([SphereObstacle((3000.0, 40.0, 1000.0), 150.0, (-30.0, 0.0, 0.0),
+                                             id="intruder")])
+    full = compute_metrics(result)
+    assert full["rules"]["conflicts"]
+    short = compute_metrics(result, rules=False)
+    assert "rules" not in short
+    assert short == {k: v for k, v in full.items() if k != "rules"}
