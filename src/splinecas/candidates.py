@@ -76,13 +76,17 @@ def candidate_demands(aircraft: AircraftParams,
         ``"bank=min,thrust=cur,n=max"`` style names, in the same order.
     """
     lo, hi = aircraft.limits.input_low, aircraft.limits.input_high
-    levels = np.stack([lo, np.clip(current_inputs, lo, hi), hi])  # (level, input)
-    return levels[_LEVELS, _INPUTS], _NAMES
+    levels = np.empty((3, 3))  # (level, input)
+    levels[0] = lo
+    levels[1] = np.minimum(np.maximum(current_inputs, lo), hi)  # (np.clip's arithmetic)
+    levels[2] = hi
+    # (once per replan: a flat take costs a third of stacking and fancy indexing)
+    return levels.take(_FLAT), _NAMES
 
 
 _LEVEL_NAMES = ("min", "cur", "max")
 _LEVELS = np.array(list(itertools.product(range(3), repeat=3)))  # (27, 3): level per input
-_INPUTS = np.arange(3)
+_FLAT = _LEVELS * 3 + np.arange(3)  # (27, 3): the flat index of (level, input) in levels
 _NAMES = tuple(f"bank={_LEVEL_NAMES[b]},thrust={_LEVEL_NAMES[t]},n={_LEVEL_NAMES[n]}"
                for b, t, n in _LEVELS)
 

@@ -440,16 +440,24 @@ def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,
         return out
     t = np.asarray(result.t_s, dtype=float)
     by_id = {tr.id: tr for tr in truth}
+    pairs = list(zip(result.replans, told, strict=False))
+    # every track's true centre at every replan time at once (np.interp of an array of times
+    # gives each time the value it gives alone), row r for the replan r
+    whens = np.array([float(record.t_s) for record, _ in pairs])
+    true_at = {}
+    for ident, track in by_id.items():
+        positions = np.asarray(track.positions_m, dtype=float)
+        true_at[ident] = np.stack([np.interp(whens, t, positions[:, j]) for j in range(3)],
+                                  axis=-1)
     worst = 0.0
     last = None
-    for record, field in zip(result.replans, told, strict=False):
-        when = float(record.t_s)
+    for r, (_, field) in enumerate(pairs):
+        when = float(whens[r])
         if len(field):
             centres = field.centers_at([when])[:, 0, :]
             for k, ident in enumerate(field.ids):
                 if ident in by_id:
-                    worst = max(worst, float(np.linalg.norm(centres[k]
-                                                            - _true_at(by_id[ident], t, when))))
+                    worst = max(worst, float(np.linalg.norm(centres[k] - true_at[ident][r])))
         if closest_s is not None and when <= closest_s:
             last = field
     out["told_error_max_m"] = worst
