@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any
 
 import numpy as np
@@ -273,10 +273,17 @@ def get_preset(name: str) -> AircraftParams:
         One of :func:`preset_names`.
     """
     try:
-        return _PRESETS[name]()
+        return _preset(name)
     except KeyError:
         raise ValueError(f"aircraft: unknown preset {name!r}; expected one of "
                          f"{', '.join(preset_names())}") from None
+
+
+@cache
+def _preset(name: str) -> AircraftParams:
+    """A preset, built once (frozen: every caller may share it; building and checking one
+    took about 50 us, and a campaign encounter asks for it three times or more)."""
+    return _PRESETS[name]()
 
 
 @dataclass(frozen=True)

@@ -870,33 +870,45 @@ def _escape_tracks(cfg: EncounterConfig, own: _OwnTrack, t_start: float,
     climb = min(math.radians(cfg.escape_climb_deg), g_hi)
     descent = max(-math.radians(cfg.escape_climb_deg), g_lo)
     tau = np.maximum(t_s - t_start, 0.0)
-    zero = np.zeros_like(t_s)
+    n_moves = 1 + 2 * len(_ESCAPE_HEADINGS_DEG) + 2
+    # written in place, each value by the formula it always had (the arrays of a generation
+    # were 1.6 ms of its 3 ms): the displacements in the air-mass frame, heading 0, per
+    # escape and axis, then the tracks from them
+    move = np.zeros((n_moves, 3, t_s.size))
     names: list[str] = ["straight"]
-    moves = [np.stack([v * tau, zero, zero], axis=-1)]          # air-mass frame, heading 0
+    move[0, 0] = v * tau
+    row = 1
     for angle_deg in _ESCAPE_HEADINGS_DEG:
         turn = math.radians(angle_deg)
         t_turn = turn / omega
         in_turn = np.minimum(tau, t_turn)
         after = tau - in_turn
-        for sign, label in ((1.0, "left"), (-1.0, "right")):
-            x = (v / omega) * np.sin(omega * in_turn) + after * v * math.cos(turn)
-            y = sign * ((v / omega) * (1.0 - np.cos(omega * in_turn)) + after * v * math.sin(turn))
-            moves.append(np.stack([x, y, zero], axis=-1))
+        x = (v / omega) * np.sin(omega * in_turn) + after * v * math.cos(turn)
+        lateral = (v / omega) * (1.0 - np.cos(omega * in_turn)) + after * v * math.sin(turn)
+        for sign, label in ((1.0, "left"), (-1.0, "right")):  # (the same but for y's sign)
+            move[row, 0] = x
+            move[row, 1] = sign * lateral
             names.append(f"{label}-{angle_deg:g}")
+            row += 1
     for gamma, label in ((climb, "climb"), (descent, "descend")):
-        moves.append(np.stack([tau * v * math.cos(gamma), zero, tau * v * math.sin(gamma)],
-                              axis=-1))
+        move[row, 0] = tau * v * math.cos(gamma)
+        move[row, 2] = tau * v * math.sin(gamma)
         names.append(label)
-    move = np.stack(moves)                                       # (M, N, 3)
+        row += 1
     c, s_ = math.cos(own.heading_rad), math.sin(own.heading_rad)
-    rotated = np.stack([c * move[..., 0] - s_ * move[..., 1], s_ * move[..., 0]
-                        + c * move[..., 1], move[..., 2]], axis=-1)
     start = np.array([own.speed_mps * min(t_start, float(t_s[-1])), 0.0, cfg.altitude_m])
-    before = np.stack([own.speed_mps * np.minimum(t_s, t_start), zero,
-                       np.full_like(t_s, cfg.altitude_m)], axis=-1)
-    drift = np.asarray(own.wind_mps)[None, :] * tau[:, None]
-    after_start = start[None, None, :] + rotated + drift[None]
-    tracks = np.where((t_s <= t_start)[None, :, None], before[None], after_start)
+    wind = np.asarray(own.wind_mps, dtype=float)
+    mx, my, mz = move[:, 0], move[:, 1], move[:, 2]
+    # rotated to the heading, from the start, drifting with the wind after t_start
+    tracks = np.empty((n_moves, t_s.size, 3))
+    tracks[..., 0] = start[0] + (c * mx - s_ * my) + wind[0] * tau
+    tracks[..., 1] = start[1] + (s_ * mx + c * my) + wind[1] * tau
+    tracks[..., 2] = start[2] + mz + wind[2] * tau
+    # before t_start: the reference
+    early = t_s <= t_start
+    tracks[:, early, 0] = own.speed_mps * np.minimum(t_s[early], t_start)
+    tracks[:, early, 1] = 0.0
+    tracks[:, early, 2] = cfg.altitude_m
     return names, tracks
 
 
