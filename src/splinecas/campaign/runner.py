@@ -642,12 +642,15 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from .. import kernels
 
+    gc.disable()  # (no full collections while Numba and the kernels load: they are kept)
     try:
         kernels.load("planner")
         kernels.load("tracking")
     except Exception:  # (e.g. Numba missing: every encounter's row says so)
         pass
-    gc.freeze()
+    finally:
+        gc.freeze()
+        gc.enable()
 
 
 @contextlib.contextmanager
