@@ -712,6 +712,8 @@ class _Flyer:
         self.wind_estimate = WindEstimate(wind.steady_mps)
         self.last_check = 0
         self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
+        # ground velocity minus the plan's on each step, m/s (in turbulence only: own_drift_mps)
+        self.velocity_errors = np.zeros((n_out + 1, 3))
         self.rules: _RulesState | None = None  # with rules.right_of_way
         self.broadcasts: tuple[_Broadcast | None, _Broadcast | None] = (None, None)
         self.senses: dict[str, _Sense] = {}  # by the other's id: agreed sides (rules off)
@@ -747,6 +749,44 @@ class _Flyer:
             return 0.0
         err = self.plan_errors[max(0, k - window_steps):k]
         return float(math.sqrt(np.mean(err * err)))
+
+    def log_velocity_errors(self, k: int, states: NDArray[np.float64],
+                            winds: NDArray[np.float64],
+                            plan_velocity_mps: NDArray[np.float64]) -> None:
+        """Keep the ground velocity minus the plan's on the steps from ``k`` (m/s).
+
+        Parameters
+        ----------
+        k : int
+            The first output step of the segment flown.
+        states : ndarray, shape (n, 6)
+            The aircraft's states on its steps.
+        winds : ndarray, shape (n, 3)
+            The true wind held over each step, m/s.
+        plan_velocity_mps : ndarray, shape (n, 3)
+            The plan's ground velocity on each step, m/s.
+        """
+        cg = np.cos(states[:, 3])
+        air = np.column_stack((states[:, 5] * cg * np.cos(states[:, 4]),
+                               states[:, 5] * cg * np.sin(states[:, 4]),
+                               states[:, 5] * np.sin(states[:, 3])))
+        self.velocity_errors[k:k + states.shape[0]] = air + winds - plan_velocity_mps
+
+    def own_drift_mps(self, k: int, window_steps: int) -> float:
+        """How fast the aircraft has been leaving the plans it flew: the norm of the mean
+        ground velocity minus the plan's over the last ``window_steps`` steps before ``k``, m/s.
+
+        The mean velocity error is the drift from the plans accumulated over the window
+        divided by its length; it counts across replans (a replan starts at the aircraft's
+        position, so the distance from the plan restarts there while the drift goes on). With
+        the tracking law holding the plan it is near zero, gusts or not (it pulls any offset
+        back); it stays large only while the aircraft cannot follow: thrust at a limit in a
+        sustained vertical gust, the airspeed off the plan's (``docs/wind-authority.md``).
+        """
+        if k <= 0:
+            return 0.0
+        err = self.velocity_errors[max(0, k - window_steps):k]
+        return float(np.linalg.norm(err.mean(axis=0)))
 
     def ground_air_velocity(self, k: int) -> NDArray[np.float64]:
         return _air_velocity(self.x) + self.wind.at(k, [self.x[4]])[0]
@@ -853,6 +893,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     check_every = (n_out + 1 if prediction.monitor_s is None
                    else max(1, round(prediction.monitor_s / step)))
     error_window = max(1, round(prediction.own_error_window_s / step))
+    drift_window = max(1, round(prediction.own_drift_window_s / step))
     t_out = np.arange(n_out + 1) * step
     sur = scenario.surveillance
     wind_settings = scenario.wind
@@ -1000,6 +1041,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 earlier = tg.state_at(t - window)[1] if t - window >= tg.appears_s else None
                 told.append(predict_exact(np.asarray(p), np.asarray(v), earlier, t, radius,
                                           tg.id, tg.appears_s, prediction, own))
+        rate = prediction.own_margin_rate_mps(f.own_drift_mps(k, drift_window), turbulent)
+        if rate > 0.0:
+            told = [_with_own_drift(o, t, rate, prediction.own_drift_cap_m) for o in told]
         return ObstacleField.from_obstacles(told)
 
     def rest_of_plan(f: _Flyer, t: float
@@ -1181,6 +1225,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             rows = np.minimum(np.arange(i0, i0 + n), plan.grid.n_steps)
             f.plan_errors[k:k_end] = np.linalg.norm(seg_states[:, :3]
                                                     - plan.samples.position_m[rows], axis=1)
+            if turbulent:
+                f.log_velocity_errors(k, seg_states, f.winds[k:k_end],
+                                      plan.samples.velocity_mps[rows])
             if windy:
                 f.wind_estimate.update(f.winds[k:k_end], step, gains.wind_estimate_s)
         k = k_end
@@ -1209,6 +1256,41 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                             reported(own), traffic,
                             rules=None if own.rules is None else own.rules.log(),
                             schedule_delay_s=own.delays, quiet_skips=own.quiet_skips)
+
+
+def _with_own_drift(obstacle: SphereObstacle, t: float, rate_mps: float, cap_m: float
+                    ) -> SphereObstacle:
+    """``obstacle`` told at ``t`` with its margin also growing at ``rate_mps`` from ``t``.
+
+    The aircraft will drift from the plan made at ``t`` as it drifted from the last ones, so
+    the margin for its own error grows with the time since ``t`` (added in quadrature to the
+    track's own growth, as independent errors add), up to ``cap_m`` (m) above the margin at
+    the epoch. A straight prediction made earlier (a scenario's intruder known exactly, whose
+    epoch is the run's start) is first moved to ``t`` along its line, the same motion: else the
+    growth would count from its epoch and the margin would be at its cap at once. A track's
+    epoch is its estimate's time, at most a report interval before ``t``.
+
+    Parameters
+    ----------
+    obstacle : SphereObstacle
+        The prediction told.
+    t : float
+        The time it is told at, s.
+    rate_mps : float
+        The own margin's growth rate, m/s (positive).
+    cap_m : float
+        The most the growth adds, m.
+
+    Returns
+    -------
+    SphereObstacle
+    """
+    o = obstacle
+    if o.epoch_s < t and o.path is None and o.turn_rate_rps == 0.0 and o.margin_rate_mps == 0.0:
+        centre = np.asarray(o.center_m) + np.asarray(o.velocity_mps) * (t - o.epoch_s)
+        o = replace(o, center_m=tuple(centre), epoch_s=t)
+    return replace(o, margin_rate_mps=math.hypot(o.margin_rate_mps, rate_mps),
+                   margin_cap_m=max(o.margin_cap_m, o.margin_m + cap_m))
 
 
 def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],

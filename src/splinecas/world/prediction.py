@@ -25,6 +25,14 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   the gusts keep moving the aircraft off every plan until the closest approach, tens of seconds
   later (400 ``wind8-moderate`` encounters, seed 12: with twice the RMS alone 6 lost
   separation and 14 came within 160 m of the intruder; with the 40 m floor 1 and 2).
+  While the aircraft cannot follow its plans (a vertical gust held for 10-30 s with the thrust
+  at a limit: the airspeed 3-5 m/s off the plans'), the margin also grows with the
+  prediction's age at ``own_drift_gain`` times its drift, the mean of its ground velocity
+  minus its plans' over ``own_drift_window_s`` (when at least ``own_drift_floor_mps``), by
+  at most ``own_drift_cap_m``: each plan assumes the airspeed it asks for, and the aircraft
+  reaches the closest approach as far from where the plans had it as that drift takes it.
+  A tracking law that holds its plan keeps the mean velocity error near zero, so this is the
+  base margin in calm air and in gusts the aircraft can fly through.
 - **Intent.** An equipped aircraft (a ``traffic`` aircraft or the ownship, as seen by the
   others) is predicted along the plan it broadcasts (``predict_intent``), as ADS-B intent or
   ACAS coordination would tell it: the plan it made at its last replan before the current
@@ -109,6 +117,15 @@ class PredictionSettings:
         The largest margin for the aircraft's own error, m.
     own_error_turbulence_m : float
         In turbulence, the least margin for the aircraft's own error, m (0: none).
+    own_drift_gain : float
+        In turbulence, the margin's growth rate for the aircraft's own drift: this times the
+        drift (:meth:`own_margin_rate_mps`; 0: none).
+    own_drift_window_s : float
+        Window of the drift (the mean of the ground velocity minus the plan's), s.
+    own_drift_floor_mps : float
+        A drift below this adds nothing, m/s.
+    own_drift_cap_m : float
+        The most the drift adds to the own margin's cap, m.
     monitor_s : float or None
         Check the plan against the latest prediction this often, s (None: periodic and pop-up
         replans only).
@@ -146,6 +163,10 @@ class PredictionSettings:
     own_error_floor_m: float = 2.0
     own_error_cap_m: float = 40.0
     own_error_turbulence_m: float = 40.0
+    own_drift_gain: float = 1.0
+    own_drift_window_s: float = 10.0
+    own_drift_floor_mps: float = 1.0
+    own_drift_cap_m: float = 40.0
     monitor_s: float | None = 1.0
     replan_margin_m: float = 10.0
     predict_intent: bool = True
@@ -169,9 +190,11 @@ class PredictionSettings:
         real_number("intent_offset_fade_s", self.intent_offset_fade_s, positive=True)
         for name in ("min_turn_rate_deg_s", "margin_sigmas", "margin_cap_m",
                      "own_error_sigmas", "own_error_floor_m", "own_error_cap_m",
-                     "own_error_turbulence_m", "replan_margin_m"):
+                     "own_error_turbulence_m", "replan_margin_m", "own_drift_gain",
+                     "own_drift_floor_mps", "own_drift_cap_m"):
             real_number(name, getattr(self, name), non_negative=True)
-        for name in ("turn_heading_change_deg", "exact_turn_window_s", "own_error_window_s"):
+        for name in ("turn_heading_change_deg", "exact_turn_window_s", "own_error_window_s",
+                     "own_drift_window_s"):
             real_number(name, getattr(self, name), positive=True)
         if self.monitor_s is not None:
             real_number("monitor_s", self.monitor_s, positive=True)
@@ -199,6 +222,28 @@ class PredictionSettings:
         if rms_error_m < self.own_error_floor_m:
             return least
         return max(least, min(self.own_error_sigmas * rms_error_m, self.own_error_cap_m))
+
+    def own_margin_rate_mps(self, drift_mps: float, turbulent: bool = False) -> float:
+        """How fast the margin for the aircraft's own error grows with the prediction's age,
+        m/s (module notes): in turbulence ``own_drift_gain`` times the aircraft's drift from
+        the plans it flew, when at least ``own_drift_floor_mps``; else 0.
+
+        Parameters
+        ----------
+        drift_mps : float
+            The norm of the aircraft's mean ground velocity minus its plans' over
+            ``own_drift_window_s``, m/s.
+        turbulent : bool
+            Whether the air is turbulent (in calm or steady air: always 0).
+
+        Returns
+        -------
+        float
+            The growth rate, m/s.
+        """
+        if not turbulent or not drift_mps >= self.own_drift_floor_mps:
+            return 0.0
+        return self.own_drift_gain * drift_mps
 
 
 PRESETS: dict[str, PredictionSettings] = {
