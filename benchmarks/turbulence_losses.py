@@ -13,7 +13,9 @@ ground velocity minus that wind; ``need``) against the speed limit, the most air
 itself asks in that wind over its first 30 s (``plan``), the schedule's delay in force
 (``delay``: a paced or slipped schedule runs late), the told wind, and the smallest
 predicted gap of the plan outside ``radius + margin`` (negative: the plan itself eats the
-margin). The line for the run names the first replan that was not ``optimal`` and the lag
+margin), and ``grow``: how fast the margins told grow with the prediction's age (m/s; in
+turbulence the aircraft's drift from its plans widens them while it cannot follow). The
+line for the run names the first replan that was not ``optimal`` and the lag
 then: in the losses looked at, that is where a chain of ``iteration-limit`` / ``seed`` /
 ``unsafe`` replans began. A ``kept: the plan being flown`` line is a replan whose new plan
 was worse than the plan flown, judged on that plan: in 5 of the 6 losses of the
@@ -65,6 +67,7 @@ def explain(seed: int, index: int, condition: str, gains) -> list[str]:
                             - told.subset(moving).margins_at(tt))) if moving.any() else np.inf)
         if first is None and str(rec.status) != "optimal" and "kept" not in rec.seed:
             first = (rec.t_s, lag)
+        grow = float(told.prediction[:, 4].max()) if len(told) else 0.0
         told_wind = np.zeros(3) if plan.wind_mps is None else np.asarray(plan.wind_mps)
         wind = np.array2string(np.round(told_wind[:2], 1))
         # the airspeed the schedule asks for: the reference's ground velocity in the told wind
@@ -77,7 +80,7 @@ def explain(seed: int, index: int, condition: str, gains) -> list[str]:
                      f"{rec.seed[:26]:26s} lag {lag:6.0f} m  cross {cross:6.0f} m  "
                      f"dz {d[2]:5.0f} m  V {x[5]:4.1f} need {need:4.1f}/{top:.0f} "
                      f"plan {asked:4.1f} delay {r.schedule_delay_s[k]:5.1f} s  told {wind:12s} "
-                     f"gap {gap:7.1f} m  d {dist[k]:6.0f} m")
+                     f"gap {gap:7.1f} m  grow {grow:4.1f} m/s  d {dist[k]:6.0f} m")
     head = (f"encounter {index}: closest {dist.min():.1f} m at {t[dist.argmin()]:.1f} s, "
             f"{len(r.replans)} replans; first replan not optimal: "
             + ("none" if first is None else f"{first[0]:.1f} s, {first[1]:.0f} m behind "

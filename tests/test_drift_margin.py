@@ -94,12 +94,12 @@ def test_the_margin_grows_in_a_downdraft_the_thrust_cannot_beat(monkeypatch):
         base = settings.own_error_turbulence_m
         assert at_epoch == pytest.approx(base, abs=1e-9)  # the base margin at the replan
         drift = _drift_oracle(result, t, settings.own_drift_window_s)
-        rate = drift if drift >= settings.own_drift_floor_mps else 0.0
+        rate = max(drift - settings.own_drift_floor_mps, 0.0)
         expect = min(math.hypot(base, rate * 20.0), base + settings.own_drift_cap_m)
         assert later == pytest.approx(expect, rel=1e-6, abs=1e-6), (t, drift)
         if DOWNDRAFT_S[0] + 10 <= t <= DOWNDRAFT_S[1]:
             assert drift > 2.0, (t, drift)                 # it cannot follow its plans
-            assert later > base + 20.0, (t, later)
+            assert later > base + 5.0, (t, later)
             grown += 1
         if t < DOWNDRAFT_S[0]:
             assert later == pytest.approx(base), t         # gust-free: the base margin
@@ -125,8 +125,9 @@ def test_without_the_drift_term_the_margin_is_the_constant_floor(monkeypatch):
 
 def test_own_margin_rate():
     s = PredictionSettings(own_drift_gain=1.5, own_drift_floor_mps=1.0)
-    assert s.own_margin_rate_mps(3.0, turbulent=True) == pytest.approx(4.5)
+    assert s.own_margin_rate_mps(3.0, turbulent=True) == pytest.approx(3.0)  # 1.5 (3 - 1)
     assert s.own_margin_rate_mps(0.99, turbulent=True) == 0.0
+    assert s.own_margin_rate_mps(1.0, turbulent=True) == 0.0
     assert s.own_margin_rate_mps(3.0, turbulent=False) == 0.0
     assert s.own_margin_rate_mps(math.nan, turbulent=True) == 0.0
 

@@ -781,7 +781,7 @@ class _Flyer:
         position, so the distance from the plan restarts there while the drift goes on). With
         the tracking law holding the plan it is near zero, gusts or not (it pulls any offset
         back); it stays large only while the aircraft cannot follow: thrust at a limit in a
-        sustained vertical gust, the airspeed off the plan's (``docs/wind-authority.md``).
+        sustained vertical gust, the airspeed off the plan's (``docs/wind-drift.md``).
         """
         if k <= 0:
             return 0.0

@@ -27,12 +27,13 @@ surveillance) becomes a predicted obstacle (:class:`~splinecas.obstacles.SphereO
   separation and 14 came within 160 m of the intruder; with the 40 m floor 1 and 2).
   While the aircraft cannot follow its plans (a vertical gust held for 10-30 s with the thrust
   at a limit: the airspeed 3-5 m/s off the plans'), the margin also grows with the
-  prediction's age at ``own_drift_gain`` times its drift, the mean of its ground velocity
-  minus its plans' over ``own_drift_window_s`` (when at least ``own_drift_floor_mps``), by
-  at most ``own_drift_cap_m``: each plan assumes the airspeed it asks for, and the aircraft
-  reaches the closest approach as far from where the plans had it as that drift takes it.
-  A tracking law that holds its plan keeps the mean velocity error near zero, so this is the
-  base margin in calm air and in gusts the aircraft can fly through.
+  prediction's age at ``own_drift_gain`` times its drift beyond ``own_drift_floor_mps``
+  (the drift: the mean of its ground velocity minus its plans' over ``own_drift_window_s``),
+  by at most ``own_drift_cap_m``: each plan assumes the airspeed it asks for, and the
+  aircraft reaches the closest approach as far from where the plans had it as that drift
+  takes it. A tracking law that holds its plan keeps the mean velocity error near zero (in
+  moderate gusts about 1-2 m/s over 10 s, mostly along the track), so this is the base
+  margin in calm air and nearly so where the aircraft can follow (``docs/wind-drift.md``).
 - **Intent.** An equipped aircraft (a ``traffic`` aircraft or the ownship, as seen by the
   others) is predicted along the plan it broadcasts (``predict_intent``), as ADS-B intent or
   ACAS coordination would tell it: the plan it made at its last replan before the current
@@ -119,11 +120,11 @@ class PredictionSettings:
         In turbulence, the least margin for the aircraft's own error, m (0: none).
     own_drift_gain : float
         In turbulence, the margin's growth rate for the aircraft's own drift: this times the
-        drift (:meth:`own_margin_rate_mps`; 0: none).
+        drift beyond ``own_drift_floor_mps`` (:meth:`own_margin_rate_mps`; 0: none).
     own_drift_window_s : float
         Window of the drift (the mean of the ground velocity minus the plan's), s.
     own_drift_floor_mps : float
-        A drift below this adds nothing, m/s.
+        The part of the drift that adds nothing, m/s.
     own_drift_cap_m : float
         The most the drift adds to the own margin's cap, m.
     monitor_s : float or None
@@ -226,7 +227,7 @@ class PredictionSettings:
     def own_margin_rate_mps(self, drift_mps: float, turbulent: bool = False) -> float:
         """How fast the margin for the aircraft's own error grows with the prediction's age,
         m/s (module notes): in turbulence ``own_drift_gain`` times the aircraft's drift from
-        the plans it flew, when at least ``own_drift_floor_mps``; else 0.
+        the plans it flew beyond ``own_drift_floor_mps``; else 0.
 
         Parameters
         ----------
@@ -241,9 +242,9 @@ class PredictionSettings:
         float
             The growth rate, m/s.
         """
-        if not turbulent or not drift_mps >= self.own_drift_floor_mps:
+        if not turbulent or not drift_mps > self.own_drift_floor_mps:
             return 0.0
-        return self.own_drift_gain * drift_mps
+        return self.own_drift_gain * (drift_mps - self.own_drift_floor_mps)
 
 
 PRESETS: dict[str, PredictionSettings] = {
