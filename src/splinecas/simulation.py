@@ -1041,7 +1041,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 earlier = tg.state_at(t - window)[1] if t - window >= tg.appears_s else None
                 told.append(predict_exact(np.asarray(p), np.asarray(v), earlier, t, radius,
                                           tg.id, tg.appears_s, prediction, own))
-        rate = prediction.own_margin_rate_mps(f.own_drift_mps(k, drift_window), turbulent)
+        rate = (prediction.own_margin_rate_mps(f.own_drift_mps(k, drift_window), turbulent)
+                if turbulent else 0.0)  # calm and steady air: the margins as they were
         if rate > 0.0:
             told = [_with_own_drift(o, t, rate, prediction.own_drift_cap_m) for o in told]
         return ObstacleField.from_obstacles(told)
