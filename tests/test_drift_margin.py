@@ -137,3 +137,25 @@ def test_own_margin_rate():
 def test_bad_drift_settings_are_refused(name):
     with pytest.raises(ValueError, match=name):
         PredictionSettings(**{name: -1.0})
+
+
+def test_a_straight_prediction_made_at_the_start_grows_from_the_replan():
+    """A scenario's intruder known exactly has its epoch at the run's start: moved to the
+    replan's time along its line it is the same motion, and its margin grows from there."""
+    from splinecas.obstacles import ObstacleField, SphereObstacle
+    from splinecas.simulation import _with_own_drift
+
+    o = SphereObstacle((100.0, -50.0, 1000.0), 150.0, (3.0, 25.0, -1.0), id="i",
+                       margin_m=40.0, margin_cap_m=40.0)
+    grown = _with_own_drift(o, 60.0, 2.0, 40.0)
+    t = np.array([0.0, 60.0, 70.0, 90.0, 200.0])
+    before, after = (ObstacleField.from_obstacles([x]) for x in (o, grown))
+    np.testing.assert_allclose(after.centers_at(t), before.centers_at(t), rtol=0, atol=1e-9)
+    expect = np.minimum(np.hypot(40.0, 2.0 * np.maximum(t - 60.0, 0.0)), 80.0)
+    np.testing.assert_allclose(after.margins_at(t)[0], expect, rtol=1e-12)
+    # a track's prediction (its epoch its estimate's time) keeps its epoch and its own growth
+    track = SphereObstacle((0.0, 0.0, 1000.0), 150.0, (25.0, 0.0, 0.0), id="t", epoch_s=59.5,
+                           margin_m=55.0, margin_rate_mps=1.5, margin_cap_m=150.0)
+    g = _with_own_drift(track, 60.0, 2.0, 40.0)
+    assert g.epoch_s == 59.5 and g.center_m == track.center_m
+    assert g.margin_rate_mps == pytest.approx(2.5) and g.margin_cap_m == 150.0
