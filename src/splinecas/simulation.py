@@ -778,10 +778,11 @@ class _Flyer:
 
         The mean velocity error is the drift from the plans accumulated over the window
         divided by its length; it counts across replans (a replan starts at the aircraft's
-        position, so the distance from the plan restarts there while the drift goes on). With
-        the tracking law holding the plan it is near zero, gusts or not (it pulls any offset
-        back); it stays large only while the aircraft cannot follow: thrust at a limit in a
-        sustained vertical gust, the airspeed off the plan's (``docs/wind-drift.md``).
+        position, so the distance from the plan restarts there while the drift goes on). While
+        the tracking law holds the plan it stays small (it pulls any offset back: 1-2 m/s
+        over 10 s in moderate gusts, mostly along the track); it stays large while the
+        aircraft cannot follow: thrust at a limit in a sustained vertical gust, the airspeed
+        off the plan's (``docs/wind-drift.md``).
         """
         if k <= 0:
             return 0.0
