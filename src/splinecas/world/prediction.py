@@ -250,14 +250,14 @@ class PredictionSettings:
 PRESETS: dict[str, PredictionSettings] = {
     "baseline": PredictionSettings(TrackerSettings.constant_velocity(), predict_turns=False,
                                    margin_sigmas=0.0, own_error_sigmas=0.0,
-                                   own_error_turbulence_m=0.0, monitor_s=None,
-                                   predict_intent=False, quiet_gap_m=None),
+                                   own_error_turbulence_m=0.0, own_drift_gain=0.0,
+                                   monitor_s=None, predict_intent=False, quiet_gap_m=None),
 }
 _BASE = PRESETS["baseline"]
 PRESETS.update({
     "estimator": replace(_BASE, tracker=TrackerSettings()),
     "margins": replace(_BASE, margin_sigmas=2.0, own_error_sigmas=2.0,
-                       own_error_turbulence_m=40.0),
+                       own_error_turbulence_m=40.0, own_drift_gain=1.0),
     "turns": replace(_BASE, tracker=TrackerSettings(), predict_turns=True),
     "triggers": replace(_BASE, monitor_s=1.0, quiet_gap_m=250.0),
     "full": PredictionSettings(),
