@@ -14,6 +14,12 @@ and it checks that every tree wrote the same rows in every non-timing column
 (:data:`splinecas.campaign.evaluate.TIMING_COLUMNS` aside) as the first. Run each tree once
 first so that Numba's caches are warm (compilation is not excluded). Figures are left out
 unless ``--plots``.
+
+With ``--worker-loop`` each round instead runs, per tree, one fresh process that sets itself
+up as a local worker does (``runner._worker_init``: BLAS on one thread, the kernels loaded),
+flies one encounter untimed and then encounters ``0 .. N-1`` of the campaign in a loop, and
+reports the CPU time per encounter: the campaign's per-encounter cost without its start, end
+and parent process (steadier on a shared machine).
 """
 
 from __future__ import annotations
@@ -54,6 +60,31 @@ def _run(src: str, out: str, args: argparse.Namespace) -> tuple[float, float]:
     return wall, cpu
 
 
+_WORKER_LOOP = r"""
+import json, sys, time
+from splinecas.campaign.runner import _worker_init
+_worker_init()
+from splinecas.campaign.encounters import condition_config
+from splinecas.campaign.evaluate import evaluate_index
+n, seed, condition = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+cfg = condition_config(condition)
+evaluate_index(seed, 10**6, cfg)  # (the planner built, every lazy piece warm)
+start = time.process_time()
+for i in range(n):
+    evaluate_index(seed, i, cfg)
+print(json.dumps({"cpu_ms": (time.process_time() - start) / n * 1e3}))
+"""
+
+
+def _worker_loop(src: str, args: argparse.Namespace) -> float:
+    """CPU time per encounter (ms) of a worker-like process of the tree ``src``."""
+    env = dict(os.environ, PYTHONPATH=src, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", _WORKER_LOOP, str(args.n), str(args.seed),
+                           args.condition], env=env, check=True, capture_output=True, text=True)
+    return float(json.loads(done.stdout.strip().splitlines()[-1])["cpu_ms"])
+
+
 def _rows(src: str, out: str) -> list[dict]:
     env = dict(os.environ, PYTHONPATH=src)
     done = subprocess.run([sys.executable, "-c", _ROWS, out], env=env, check=True,
@@ -70,7 +101,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--condition", default="straight")
     parser.add_argument("--plots", action="store_true", help="draw the campaign figures too")
+    parser.add_argument("--worker-loop", action="store_true",
+                        help="CPU per encounter of a worker-like loop instead of campaigns")
     args = parser.parse_args(argv)
+    if args.worker_loop:
+        loops: dict[str, list[float]] = {t: [] for t in args.trees}
+        for r in range(args.rounds):
+            for tree in (args.trees if r % 2 == 0 else args.trees[::-1]):
+                loops[tree].append(_worker_loop(tree, args))
+                print(f"round {r + 1} {tree}: {loops[tree][-1]:.2f} ms an encounter "
+                      f"(load {os.getloadavg()[0]:.2f})", flush=True)
+        for tree in args.trees:
+            ratio = statistics.median(a / b for a, b in zip(loops[tree], loops[args.trees[0]],
+                                                             strict=True))
+            print(f"{tree}: CPU per encounter median {statistics.median(loops[tree]):.2f} ms; "
+                  f"ratio to the first tree {ratio:.3f}")
+        return 0
     results: dict[str, list[tuple[float, float]]] = {t: [] for t in args.trees}
     same = {t: True for t in args.trees[1:]}
     with tempfile.TemporaryDirectory() as tmp:
