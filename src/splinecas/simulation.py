@@ -1502,8 +1502,18 @@ def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float6
     :func:`splinecas.rules.compliance.assess_compliance`). An intruder at 80 m/s 300 m ahead
     (2.7 s to contact) cannot be passed on either side; held to the rule's side there, the
     aircraft swerved 82 m off its route after the loss of separation (29 m without the
-    rules)."""
+    rules).
+
+    The side is also within reach when a full-bank turn onto some heading within 90 deg of
+    the course, then straight, passes on it with the clearance
+    (:func:`splinecas.rules.shaping.turn_reaches_side`). The lateral estimate alone counts
+    only the sideways part of a turn: for a crosser from the right whose relative velocity
+    is nearly perpendicular to the course, what a turn gives up along the course moves the
+    miss most, and a give-way aircraft 52 s from the pass judged the side behind out of
+    reach (270 m of the 287 m needed), dropped it, and passed ahead 183 m off (campaign
+    crossing family, seed 11, encounter 88)."""
     from .rules.compliance import side_reachable
+    from .rules.shaping import turn_reaches_side
 
     v_rel = np.asarray(course - v, dtype=float)
     speed = math.hypot(course[0], course[1])
@@ -1511,8 +1521,9 @@ def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float6
         return True
     ac = f.aircraft
     rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
-    return bool(side_reachable(np.asarray(x[:3] - c, dtype=float), v_rel, course, radius_m,
-                               side, rate))
+    relative = np.asarray(x[:3] - c, dtype=float)
+    return bool(side_reachable(relative, v_rel, course, radius_m, side, rate)
+                or turn_reaches_side(relative, course, v, radius_m, side, rate))
 
 
 def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
@@ -1650,9 +1661,16 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # course). The time to loss of separation stays on the current velocity.
             v_course = st.course_of(ident, t) if ident in st.active else None
             v_course = v if v_course is None else v_course
-            ttl = along.get(k)
-            if ttl is None:
-                ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            # A conflict under the rules is what a pilot would see: the other's motion now,
+            # projected straight against this aircraft's course (the class and side are
+            # judged on that geometry too), or a loss of separation along the other's
+            # broadcast plan, whichever comes first. Judged on the broadcast plan alone, a
+            # crosser from the right whose plan cleared the zone by a few metres was not a
+            # conflict, and the planner then avoided it as an ordinary obstacle, passing
+            # ahead of it 180-200 m off (campaign crossing family, seeds 10 and 11).
+            ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            if k in along:
+                ttl = min(ttl, along[k])
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None)

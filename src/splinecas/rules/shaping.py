@@ -36,7 +36,8 @@ from .._checks import real_number
 from .compliance import pass_sides_between
 
 __all__ = ["active_until", "compliant_seed_mask", "plan_time_to_loss_s", "seed_sides",
-           "side_curvature", "side_directions", "side_penalty", "start_allowance_m"]
+           "side_curvature", "side_directions", "side_penalty", "start_allowance_m",
+           "turn_reaches_side"]
 
 
 def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayLike,
@@ -274,3 +275,96 @@ def plan_time_to_loss_s(t_s: ArrayLike, plan_positions_m: ArrayLike,
     inside = np.einsum("knj,knj->kn", rel, rel) < (r * r)[:, None]
     first = np.argmax(inside, axis=1)
     return np.where(inside.any(axis=1), t[first] - t[0], np.inf)
+
+
+_TURN_HEADINGS_RAD = np.radians(np.arange(-90.0, 91.0, 10.0))
+
+
+def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
+                      intruder_velocity_mps: ArrayLike, radius_m: float, side: int,
+                      turn_rate_rps: float, *, heading_changes_rad: ArrayLike | None = None,
+                      step_s: float = 0.5) -> bool:
+    """Whether a turn at ``turn_rate_rps`` onto a new heading, then straight flight, passes
+    the intruder on ``side`` at least ``radius_m`` away (horizontal plane, constant speed,
+    the intruder straight on).
+
+    For each heading change ``delta`` (default -90 to +90 deg by 10 deg) the ownship turns at
+    the rate for ``|delta| / w``, sampled every ``step_s``, and then flies straight; the
+    relative motion after the turn is a straight line, whose closest approach is exact. The
+    pass is the closest approach over the turn's samples and that line: its side is
+    ``sign(cross_z(v_rel, r))`` there (the relative frame of :mod:`splinecas.rules.compliance`,
+    the same number for both aircraft) and its distance ``|r|``.
+
+    Unlike a lateral estimate (``lateral_reach_m`` counted across the relative velocity), it
+    sees what a turn does along the ownship's course too: a give-way aircraft whose course is
+    nearly perpendicular to the relative velocity (a crosser from the right at 30 m/s against
+    26 m/s) moves the miss mostly by the along-track distance a turn gives up, which the
+    lateral estimate misses (it found 270 m of reach where a 90 deg turn gives about 340 m
+    behind the crosser).
+
+    Parameters
+    ----------
+    relative_m : array_like, shape (3,)
+        Own position minus the intruder's, m (only x, y are used).
+    own_velocity_mps, intruder_velocity_mps : array_like, shape (3,)
+        Velocities, m/s (only x, y are used; the own speed is kept through the turn).
+    radius_m : float
+        Clearance the pass needs, m (positive).
+    side : int
+        +1 left, -1 right (relative frame).
+    turn_rate_rps : float
+        Turn rate, rad/s (positive).
+    heading_changes_rad : array_like, optional
+        The heading changes tried, rad (positive: to the left).
+    step_s : float
+        Sampling of the turn, s (positive).
+
+    Returns
+    -------
+    bool
+        True if some heading change passes on ``side`` with the clearance. False when the
+        own horizontal speed is zero.
+    """
+    r0 = np.asarray(relative_m, dtype=float).reshape(-1)[:2]
+    u0 = np.asarray(own_velocity_mps, dtype=float).reshape(-1)[:2]
+    v = np.asarray(intruder_velocity_mps, dtype=float).reshape(-1)[:2]
+    radius = real_number("radius_m", radius_m, positive=True)
+    w = real_number("turn_rate_rps", turn_rate_rps, positive=True)
+    step = real_number("step_s", step_s, positive=True)
+    if side not in (-1, 1):
+        raise ValueError(f"side: expected -1 or +1, got {side!r}")
+    speed = float(np.hypot(u0[0], u0[1]))
+    if speed <= 1e-9:
+        return False
+    deltas = (_TURN_HEADINGS_RAD if heading_changes_rad is None
+              else np.asarray(heading_changes_rad, dtype=float).reshape(-1))
+    psi0 = float(np.arctan2(u0[1], u0[0]))
+    for delta in deltas:
+        tau = abs(float(delta)) / w
+        omega = float(np.sign(delta)) * w
+        t = np.linspace(0.0, tau, max(2, int(np.ceil(tau / step)) + 1))
+        psi = psi0 + omega * t
+        if omega:
+            p = (speed / omega) * np.stack([np.sin(psi) - np.sin(psi0),
+                                            np.cos(psi0) - np.cos(psi)], axis=1)
+        else:
+            p = np.zeros((t.size, 2))
+        r = r0[None] + p - t[:, None] * v[None]
+        vr = speed * np.stack([np.cos(psi), np.sin(psi)], axis=1) - v[None]
+        # the straight part: from the turn's end on the relative line r_end + vr_end s
+        r_end, vr_end = r[-1], vr[-1]
+        hv2 = float(vr_end @ vr_end)
+        s_cpa = max(0.0, -float(r_end @ vr_end) / hv2) if hv2 > 1e-18 else 0.0
+        r_line = r_end + s_cpa * vr_end
+        d_turn = np.hypot(r[:, 0], r[:, 1])
+        j = int(np.argmin(d_turn))
+        d_line = float(np.hypot(r_line[0], r_line[1]))
+        if d_line <= d_turn[j]:
+            lateral = vr_end[0] * r_line[1] - vr_end[1] * r_line[0]
+            dist = d_line
+        else:
+            lateral = vr[j, 0] * r[j, 1] - vr[j, 1] * r[j, 0]
+            dist = float(d_turn[j])
+        if dist >= radius and side * lateral > 0.0:
+            return True
+    return False
