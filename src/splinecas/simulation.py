@@ -576,6 +576,9 @@ class _RulesState:
         self.released: set[str] = set()
         # the role in each conflict under way, as last decided (what is broadcast)
         self.roles: dict[str, Role] = {}
+        # when each conflict under way was detected, s: a stand-on aircraft waits for the
+        # other's first broadcast after it before a last resort judged on its plan
+        self.since: dict[str, float] = {}
 
     def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
         """The other's course in a conflict under way, m/s: an equipped aircraft's reference
@@ -614,10 +617,21 @@ class _RulesState:
         return frozenset(ident for ident in self.active
                          if self.roles.get(ident) is Role.GIVE_WAY)
 
+    def unheard_since_detection(self, ident: str, t: float) -> bool:
+        """Whether equipped aircraft ``ident`` has not broadcast since the conflict with it
+        was detected (nothing heard, or its last broadcast predates the detection): it has
+        not yet told whether it gives way. False for an aircraft without intent."""
+        peer = self.peers.get(ident)
+        if peer is None:
+            return False
+        heard = peer.heard(t)
+        return heard is None or heard.t_s < self.since.get(ident, -math.inf)
+
     def end(self, ident: str, released: bool = False) -> None:
         """End the conflict with ``ident``: the pair stopped closing, or (``released``) the
         other's plan stopped meeting the route before the pass (:func:`_conflict_gone`)."""
         self.active.discard(ident)
+        self.since.pop(ident, None)
         self.resorting.pop(ident, None)
         self.course.pop(ident, None)
         if released:
@@ -1683,6 +1697,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             if (d.time_to_los_s <= st.lookahead_s and ident not in st.active
                     and (ident not in st.released or route_clear.get(k, 0.0) <= 0.0)):
                 st.active.add(ident)
+                st.since[ident] = t
                 st.course[ident] = np.array(v, dtype=float)
                 st.released.discard(ident)
                 st.clear_since.pop(ident, None)
@@ -1738,7 +1753,16 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             centers[i] = _extended(intents[k], tt)[0]
     radii = np.array([np.asarray(told.radii_m[k]).reshape(-1)[0] for k in held_out])
     ttl = plan_time_to_loss_s(tt, new.samples.position_m, centers, radii)
-    tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s]
+    # An equipped aircraft that has not broadcast since the conflict was detected has had no
+    # chance to say it gives way: the last resort judged on the plan waits for its first
+    # word (at most one replan of the other; the straight-line last resort above does not
+    # wait). Acting at once, at the replan where both aircraft first saw the conflict, a
+    # stand-on aircraft 29 s from the loss widened the miss on its side while the overtaker
+    # turned the rule's way, and the two manoeuvres cancelled: the overtaker found its side
+    # out of reach and passed on the other, 195 m off (campaign overtaking family, seed 11,
+    # encounter 44).
+    tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s
+               and not st.unheard_since_detection(told.ids[held_out[i]], t)]
     if tripped:
         got = seed_sides(tt, new.samples.position_m[None], centers)[0][0]
         for i in tripped:

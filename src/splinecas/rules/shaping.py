@@ -283,7 +283,7 @@ _TURN_HEADINGS_RAD = np.radians(np.arange(-90.0, 91.0, 10.0))
 def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
                       intruder_velocity_mps: ArrayLike, radius_m: float, side: int,
                       turn_rate_rps: float, *, heading_changes_rad: ArrayLike | None = None,
-                      step_s: float = 0.5) -> bool:
+                      step_s: float = 0.5, horizon_s: float = 200.0) -> bool:
     """Whether a turn at ``turn_rate_rps`` onto a new heading, then straight flight, passes
     the intruder on ``side`` at least ``radius_m`` away (horizontal plane, constant speed,
     the intruder straight on).
@@ -293,7 +293,9 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
     relative motion after the turn is a straight line, whose closest approach is exact. The
     pass is the closest approach over the turn's samples and that line: its side is
     ``sign(cross_z(v_rel, r))`` there (the relative frame of :mod:`splinecas.rules.compliance`,
-    the same number for both aircraft) and its distance ``|r|``.
+    the same number for both aircraft) and its distance ``|r|``. A pair still closing at
+    ``horizon_s`` has not passed: that heading reaches no side (a course nearly parallel to
+    the other's puts a "pass" kilometres and many minutes away, on whichever side).
 
     Unlike a lateral estimate (``lateral_reach_m`` counted across the relative velocity), it
     sees what a turn does along the ownship's course too: a give-way aircraft whose course is
@@ -318,6 +320,9 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
         The heading changes tried, rad (positive: to the left).
     step_s : float
         Sampling of the turn, s (positive).
+    horizon_s : float
+        The pass must come within this time, s (positive; default 200, twice the planner's
+        horizon).
 
     Returns
     -------
@@ -331,6 +336,7 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
     radius = real_number("radius_m", radius_m, positive=True)
     w = real_number("turn_rate_rps", turn_rate_rps, positive=True)
     step = real_number("step_s", step_s, positive=True)
+    horizon = real_number("horizon_s", horizon_s, positive=True)
     if side not in (-1, 1):
         raise ValueError(f"side: expected -1 or +1, got {side!r}")
     speed = float(np.hypot(u0[0], u0[1]))
@@ -340,7 +346,7 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
               else np.asarray(heading_changes_rad, dtype=float).reshape(-1))
     psi0 = float(np.arctan2(u0[1], u0[0]))
     for delta in deltas:
-        tau = abs(float(delta)) / w
+        tau = min(abs(float(delta)) / w, horizon)
         omega = float(np.sign(delta)) * w
         t = np.linspace(0.0, tau, max(2, int(np.ceil(tau / step)) + 1))
         psi = psi0 + omega * t
@@ -355,6 +361,8 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
         r_end, vr_end = r[-1], vr[-1]
         hv2 = float(vr_end @ vr_end)
         s_cpa = max(0.0, -float(r_end @ vr_end) / hv2) if hv2 > 1e-18 else 0.0
+        if tau + s_cpa >= horizon:
+            continue  # still closing at the horizon: no pass yet
         r_line = r_end + s_cpa * vr_end
         d_turn = np.hypot(r[:, 0], r[:, 1])
         j = int(np.argmin(d_turn))
