@@ -188,3 +188,29 @@ def test_an_overtaken_aircraft_does_not_fight_the_overtakers_turn():
     assert result.traffic[0].rules.last_resort_s.get("ownship", math.inf) > 0.0
     got = _assessed(result)["ownship"]
     assert got is not None and got.side_passed == -1 and got.complied
+
+
+def test_detection_on_the_buffer_latches_while_the_last_resort_keeps_the_zone():
+    """A crosser from the left whose straight-line miss (160 m) is outside the zone (150 m)
+    but inside the zone and the planner's 20 m buffer: detected as a conflict (first decision
+    recorded, class latched), stand on, and no last resort (no loss of separation at all)."""
+    from splinecas.rules import ConflictClassifier, Role
+    from splinecas.rules.geometry import time_to_loss_s
+
+    own, course = np.array([0.0, 0.0, 1000.0]), np.array([30.0, 0.0, 0.0])
+    other, v = np.array([1500.0, 1726.0, 1000.0]), np.array([0.0, -30.0, 0.0])
+    zone = time_to_loss_s(own - other, course - v, 150.0)
+    buffered = time_to_loss_s(own - other, course - v, 170.0)
+    assert math.isinf(zone) and buffered < 100.0            # the regime
+    plain = ConflictClassifier()
+    plain.update("x", 0.0, own, course, other, v, 150.0, time_to_los_s=zone)
+    assert plain.first_decision("x") is None
+    clf = ConflictClassifier()
+    d = clf.update("x", 0.0, own, course, other, v, 150.0, time_to_los_s=zone,
+                   detection_time_s=buffered)
+    assert d.role is Role.STAND_ON and not d.last_resort and math.isinf(d.time_to_los_s)
+    t_det, first = clf.first_decision("x")
+    assert t_det == 0.0 and first.role is Role.STAND_ON
+    for bad in (-1.0, float("nan"), True, "1"):
+        with pytest.raises(ValueError, match="detection_time_s"):
+            clf.update("x", 1.0, own, course, other, v, 150.0, detection_time_s=bad)

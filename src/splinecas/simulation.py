@@ -1651,6 +1651,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
 
     st = f.rules
     st.standing_on.clear()
+    buffer_m = f.planner.config.cost.obstacle_buffer_m
     course = f.reference.sample(np.array([t]))[1][0]
     sides: dict[str, int] = {}
     held_out: list[int] = []
@@ -1685,16 +1686,26 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             ttl = time_to_loss_s(x[:3] - c, course - v, radius)
             if k in along:
                 ttl = min(ttl, along[k])
+            # Detected on the zone plus the planner's buffer: a pass predicted inside the
+            # buffer is one the planner avoids anyway, and that avoidance should be on the
+            # rule's side. On the zone alone, conflicts whose straight-line miss hovered at
+            # the zone's edge (140-155 m, the other weaving by a metre or two across its
+            # course) were detected at some replans' instants and not at others, and the
+            # aircraft passed ahead of a crosser, or left of an overtaken aircraft, 180 m off
+            # (campaign crossing and overtaking families, seed 12). The last resort keeps the
+            # loss of separation itself.
+            detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
-                                     other_giving_way=True if intent is not None else None)
+                                     other_giving_way=True if intent is not None else None,
+                                     detection_time_s=detect)
             closing = float(np.dot(x[:3] - c, course - v_course)) < 0.0
             if not closing:
                 st.end(ident)
                 continue
             if ident in st.active and _conflict_gone(st, ident, t, route_clear.get(k)):
                 st.end(ident, released=True)
-            if (d.time_to_los_s <= st.lookahead_s and ident not in st.active
+            if (detect <= st.lookahead_s and ident not in st.active
                     and (ident not in st.released or route_clear.get(k, 0.0) <= 0.0)):
                 st.active.add(ident)
                 st.since[ident] = t

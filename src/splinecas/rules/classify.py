@@ -542,8 +542,14 @@ class ConflictClassifier:
                own_velocity_mps: ArrayLike, intruder_position_m: ArrayLike,
                intruder_velocity_mps: ArrayLike, zone_radius_m: float,
                time_to_los_s: float | None = None,
-               other_giving_way: bool | None = None) -> RuleDecision:
+               other_giving_way: bool | None = None,
+               detection_time_s: float | None = None) -> RuleDecision:
         """The decision for one intruder now (arguments as in :func:`decide`; ``t_s`` in s).
+
+        ``detection_time_s`` (s, optional): the time to the predicted conflict by which it is
+        detected (latched, first decision), when that is judged more widely than the loss of
+        separation ``time_to_los_s`` that the last resort uses (e.g. the zone plus the
+        planner's buffer); default ``time_to_los_s``.
 
         Returns
         -------
@@ -576,7 +582,15 @@ class ConflictClassifier:
                 and decision.role is Role.GIVE_WAY and track.first.role is Role.GIVE_WAY):
             # the side found at detection is held too (the avoidance changes the miss)
             decision = replace(decision, side=track.first.side, rule=track.first.rule)
-        conflict = closing and decision.time_to_los_s <= self.lookahead_s
+        detect = decision.time_to_los_s
+        if detection_time_s is not None:
+            if (isinstance(detection_time_s, bool)
+                    or not isinstance(detection_time_s, (int, float))
+                    or math.isnan(detection_time_s) or detection_time_s < 0):
+                raise ValueError(f"detection_time_s: expected a non-negative number or inf, "
+                                 f"got {detection_time_s!r}")
+            detect = min(detect, float(detection_time_s))
+        conflict = closing and detect <= self.lookahead_s
         if conflict and cls is not EncounterClass.NONE:
             track.latched = cfg.latch
             if track.first is None:
