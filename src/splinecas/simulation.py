@@ -1586,7 +1586,7 @@ def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
                               told: ObstacleField
-                              ) -> tuple[dict[int, float], dict[int, float]]:
+                              ) -> tuple[dict[int, float], dict[int, float], dict[int, float]]:
     """Time to loss of separation (s) with each obstacle of ``told`` predicted along a path
     (an equipped aircraft's broadcast plan), by index: the other along its path, this
     aircraft on its course, its reference from where it is (the reference shifted by the
@@ -1597,10 +1597,14 @@ def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
 
     Also, by index, how far the route itself (the reference, not shifted) clears the path
     over the horizon beyond the zone, the planner's obstacle buffer and the prediction's
-    margin, m (negative: it runs into them)."""
+    margin, m (negative: it runs into them); and the time until the route first comes within
+    the zone, the buffer and the margin of the path, s (inf: never over the horizon), by
+    which a conflict is also detected (``docs/rules.md``, "What a conflict is"): the same
+    judgment that releases one (:func:`_conflict_gone`), so that a released conflict does
+    not come straight back."""
     which = [k for k, p in enumerate(told.paths) if p is not None]
     if not which:
-        return {}, {}
+        return {}, {}, {}
     tt = t + f.planner.grid.t_s
     ref = f.reference.sample(tt)[0]
     own = ref + (x[:3] - ref[0])
@@ -1608,11 +1612,16 @@ def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
     centers = sub.centers_at(tt)
     radii = np.asarray(told.radii_m, dtype=float)[which]
     ttl = plan_time_to_loss_s(tt, own, centers, radii)
+    margins = sub.margins_at(tt)
+    buffer_m = f.planner.config.cost.obstacle_buffer_m
     rel = ref[None] - centers
-    gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - sub.margins_at(tt)
-    clear = gap.min(axis=1) - radii - f.planner.config.cost.obstacle_buffer_m
+    gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - margins
+    clear = gap.min(axis=1) - radii - buffer_m
+    inside = gap < (radii + buffer_m)[:, None]
+    near = np.where(inside.any(axis=1), tt[np.argmax(inside, axis=1)] - tt[0], np.inf)
     return ({k: float(v) for k, v in zip(which, ttl, strict=True)},
-            {k: float(v) for k, v in zip(which, clear, strict=True)})
+            {k: float(v) for k, v in zip(which, clear, strict=True)},
+            {k: float(v) for k, v in zip(which, near, strict=True)})
 
 
 def _conflict_gone(st: _RulesState, ident: str, t: float, route_clear_m: float | None
@@ -1661,7 +1670,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
-        along, route_clear = _time_to_loss_along_paths(f, t, x, told)
+        along, route_clear, near = _time_to_loss_along_paths(f, t, x, told)
         for k, ident in enumerate(told.ids):
             if static[k]:
                 continue
@@ -1683,18 +1692,23 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # crosser from the right whose plan cleared the zone by a few metres was not a
             # conflict, and the planner then avoided it as an ordinary obstacle, passing
             # ahead of it 180-200 m off (campaign crossing family, seeds 10 and 11).
-            ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+            # A conflict is also detected where the planner would avoid the other anyway:
+            # an equipped aircraft's broadcast plan runs into the route (the zone, the
+            # planner's buffer and the prediction's margin), any other aircraft's straight
+            # projection into this aircraft's course (the zone and the buffer). That
+            # avoidance must be on the rule's side. Detected on a loss of the zone alone, a
+            # crosser from the right whose plan cleared the zone by a few metres was no
+            # conflict for the rules, yet the planner kept it clear by the zone, the buffer
+            # and the margin as an ordinary obstacle and passed ahead of it, 180-205 m off
+            # (campaign crossing family, seeds 10-12). Not the straight projection of an
+            # equipped aircraft's motion: on the dense benchmark's circuits it turns at its
+            # corners, and detecting on it left 14 of 20 aircraft off their routes (19 of 20
+            # back without). The last resort keeps the loss of separation itself (``ttl``).
             if k in along:
-                ttl = min(ttl, along[k])
-            # Detected on the zone plus the planner's buffer: a pass predicted inside the
-            # buffer is one the planner avoids anyway, and that avoidance should be on the
-            # rule's side. On the zone alone, conflicts whose straight-line miss hovered at
-            # the zone's edge (140-155 m, the other weaving by a metre or two across its
-            # course) were detected at some replans' instants and not at others, and the
-            # aircraft passed ahead of a crosser, or left of an overtaken aircraft, 180 m off
-            # (campaign crossing and overtaking families, seed 12). The last resort keeps the
-            # loss of separation itself.
-            detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
+                ttl, detect = along[k], min(along[k], near[k])
+            else:
+                ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+                detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None,
