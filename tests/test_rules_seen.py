@@ -1,10 +1,10 @@
-"""The rules of the air act on what a pilot would see, and a give-way side is dropped only when
-no turn reaches it (``docs/rules.md``, "What a conflict is").
+"""The rules of the air act on every conflict the planner would avoid, and a give-way side is
+dropped only when no turn reaches it (``docs/rules.md``, "What a conflict is").
 
-- A conflict with an equipped aircraft is also a loss of separation predicted by the straight
-  projection of its motion now against this aircraft's course, not only one along its
-  broadcast plan: a crosser from the right whose plan cleared the zone was avoided as an
-  ordinary obstacle, ahead of it.
+- A conflict with an equipped aircraft is also a broadcast plan that runs into the route by
+  the zone, the planner's buffer and the margin, not only a loss of the zone along it: a
+  crosser from the right whose plan cleared the zone was avoided as an ordinary obstacle,
+  ahead of it.
 - :func:`splinecas.rules.shaping.turn_reaches_side` against an independent oracle (the two
   aircraft integrated in small steps, every heading of a fine fan), and the geometry where
   the lateral estimate alone says "out of reach".
@@ -136,8 +136,8 @@ def _assessed(result):
 
 def test_a_crosser_whose_broadcast_plan_clears_is_still_given_way_behind(monkeypatch):
     """Crossing encounter 26 (seed 11): the crosser from the right (stand-on, flying its
-    route) broadcasts a plan that clears the zone, while its motion, projected straight,
-    meets it. The give-way ownship must pass behind it (relative side -1)."""
+    route) broadcasts a plan that clears the zone but not the zone, the buffer and the
+    margin. The give-way ownship must pass behind it (relative side -1)."""
     seen = []
     real = simulation._time_to_loss_along_paths
 

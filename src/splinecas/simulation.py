@@ -1705,7 +1705,10 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # corners, and detecting on it left 14 of 20 aircraft off their routes (19 of 20
             # back without). The last resort keeps the loss of separation itself (``ttl``).
             if k in along:
-                ttl, detect = along[k], min(along[k], near[k])
+                # the route meeting the plan counts when a pilot would also see the risk:
+                # the straight-line projection of the other's motion meets the zone
+                seen = time_to_loss_s(x[:3] - c, course - v, radius)
+                ttl, detect = along[k], min(along[k], max(near[k], seen))
             else:
                 ttl = time_to_loss_s(x[:3] - c, course - v, radius)
                 detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
