@@ -115,6 +115,14 @@ def test_turn_reach_checks_its_arguments():
     assert not turn_reaches_side([1.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], 150.0, 1, 0.2)
 
 
+def _no_replan_failed(result):
+    """A replan that raises is caught by the loop (it keeps the plan being flown): the
+    closed-loop checks below would pass on a crash without this."""
+    got = [q.error for q in result.replans if q.error]
+    got += [q.error for tr in result.traffic for q in tr.replans if q.error]
+    assert not got, got
+
+
 def _assessed(result):
     """The ownship's and the traffic aircraft's compliance records, as metrics.json keeps."""
     t = np.asarray(result.t_s)
@@ -150,6 +158,7 @@ def test_a_crosser_whose_broadcast_plan_clears_is_still_given_way_behind(monkeyp
     monkeypatch.setattr(simulation, "_time_to_loss_along_paths", spy)
     cfg = condition_config("equipped-crossing-rules")
     result = fly_equipped(generate_encounter(encounter_rng(11, 26), 26, cfg).scenario)
+    _no_replan_failed(result)
     t_det, first = result.rules.first["intruder1"]
     # the regime: along the broadcast plan there was no conflict when the rules engaged
     along = dict(seen)[t_det]
@@ -183,6 +192,7 @@ def test_an_overtaken_aircraft_does_not_fight_the_overtakers_turn():
     said it gives way, and the overtaker passes on the rule's side (its right, -1)."""
     cfg = condition_config("equipped-overtaking-rules")
     result = fly_equipped(generate_encounter(encounter_rng(11, 44), 44, cfg).scenario)
+    _no_replan_failed(result)
     t_det, first = result.rules.first["intruder1"]
     assert t_det == 0.0 and first.time_to_los_s < 30.0   # the regime: within the plan check
     assert result.traffic[0].rules.last_resort_s.get("ownship", math.inf) > 0.0

@@ -1692,23 +1692,24 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # crosser from the right whose plan cleared the zone by a few metres was not a
             # conflict, and the planner then avoided it as an ordinary obstacle, passing
             # ahead of it 180-200 m off (campaign crossing family, seeds 10 and 11).
-            # A conflict is also detected where the planner would avoid the other anyway:
-            # an equipped aircraft's broadcast plan runs into the route (the zone, the
-            # planner's buffer and the prediction's margin), any other aircraft's straight
-            # projection into this aircraft's course (the zone and the buffer). That
-            # avoidance must be on the rule's side. Detected on a loss of the zone alone, a
-            # crosser from the right whose plan cleared the zone by a few metres was no
-            # conflict for the rules, yet the planner kept it clear by the zone, the buffer
-            # and the margin as an ordinary obstacle and passed ahead of it, 180-205 m off
-            # (campaign crossing family, seeds 10-12). Not the straight projection of an
-            # equipped aircraft's motion: on the dense benchmark's circuits it turns at its
-            # corners, and detecting on it left 14 of 20 aircraft off their routes (19 of 20
-            # back without). The last resort keeps the loss of separation itself (``ttl``).
+            # A conflict is also detected where a pilot sees the risk and the planner would
+            # avoid the other anyway: for an equipped aircraft, the straight projection of
+            # its motion meets the zone and its broadcast plan runs into the route (the
+            # zone, the planner's buffer and the prediction's margin); for any other, its
+            # straight projection meets this aircraft's course within the zone and the
+            # buffer. That avoidance must be on the rule's side. Detected on a loss of the
+            # zone along the plan alone, a crosser from the right whose plan cleared the
+            # zone by a few metres was no conflict for the rules, yet the planner kept it
+            # clear by the zone, the buffer and the margin as an ordinary obstacle and
+            # passed ahead of it, 180-205 m off (campaign crossing family, seeds 10-12).
+            # Either test alone was worse (docs/rules.md, "What a conflict is"): the
+            # straight projection alone left 14 of the dense benchmark's 20 aircraft off
+            # their routes (its aircraft turn at their circuits' corners); the plan alone
+            # made overtakers already passing 190 m to the left cross over to the right.
+            # The last resort keeps the loss of separation itself (``ttl``).
             if k in along:
-                # the route meeting the plan counts when a pilot would also see the risk:
-                # the straight-line projection of the other's motion meets the zone
-                seen = time_to_loss_s(x[:3] - c, course - v, radius)
-                ttl, detect = along[k], min(along[k], max(near[k], seen))
+                straight = time_to_loss_s(x[:3] - c, course - v, radius)
+                ttl, detect = along[k], min(along[k], max(near[k], straight))
             else:
                 ttl = time_to_loss_s(x[:3] - c, course - v, radius)
                 detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
