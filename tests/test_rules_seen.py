@@ -224,3 +224,28 @@ def test_detection_on_the_buffer_latches_while_the_last_resort_keeps_the_zone():
     for bad in (-1.0, float("nan"), True, "1"):
         with pytest.raises(ValueError, match="detection_time_s"):
             clf.update("x", 1.0, own, course, other, v, 150.0, detection_time_s=bad)
+
+
+def test_an_overtaker_already_passing_well_left_is_not_made_to_cross_over(monkeypatch):
+    """Overtaking encounter 143 (seed 11): the overtaken aircraft's broadcast plan runs into
+    the overtaker's route by the zone, the buffer and the margin, but the straight-line
+    projection of its motion misses the zone: no risk a pilot would see, no conflict, and the
+    overtaker passes on the left as it would without the rules (about 190 m), instead of
+    crossing over to the right behind it and passing it on the wrong side anyway."""
+    near = []
+    real = simulation._time_to_loss_along_paths
+
+    def spy(f, t, x, told):
+        got = real(f, t, x, told)
+        if f.index == 0:
+            near.append(min(got[2].values(), default=math.inf))
+        return got
+
+    monkeypatch.setattr(simulation, "_time_to_loss_along_paths", spy)
+    cfg = condition_config("equipped-overtaking-rules")
+    result = fly_equipped(generate_encounter(encounter_rng(11, 143), 143, cfg).scenario)
+    _no_replan_failed(result)
+    assert min(near) <= 100.0                          # the regime: the plan meets the route
+    assert "intruder1" not in result.rules.first       # but no conflict under the rules
+    sep = np.linalg.norm(result.position_m - result.traffic[0].position_m, axis=1)
+    assert sep.min() > 170.0                           # the zone and the buffer clear

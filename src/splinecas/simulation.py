@@ -1649,9 +1649,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     """One replan under the rules of the air (``docs/rules.md``).
 
     Every moving obstacle and aircraft told is classified (the ownship's course: its
-    reference velocity). In a conflict (a loss of separation predicted within the horizon,
-    held until the pair stops closing): give way -> the rule's side; stand on -> left out of
-    the cost, unless the plan made without it would enter its zone within
+    reference velocity). In a conflict (detected as ``docs/rules.md`` says under "What a
+    conflict is", held until the pair stops closing): give way -> the rule's side; stand
+    on -> left out of the cost, unless the plan made without it would enter its zone within
     ``last_resort_s + replan_s`` (or the straight-line projection trips the classifier's own
     last resort): then it is avoided from now on, widening the miss on the side the plan
     already passes it, and the time is recorded.
@@ -1685,13 +1685,6 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # course). The time to loss of separation stays on the current velocity.
             v_course = st.course_of(ident, t) if ident in st.active else None
             v_course = v if v_course is None else v_course
-            # A conflict under the rules is what a pilot would see: the other's motion now,
-            # projected straight against this aircraft's course (the class and side are
-            # judged on that geometry too), or a loss of separation along the other's
-            # broadcast plan, whichever comes first. Judged on the broadcast plan alone, a
-            # crosser from the right whose plan cleared the zone by a few metres was not a
-            # conflict, and the planner then avoided it as an ordinary obstacle, passing
-            # ahead of it 180-200 m off (campaign crossing family, seeds 10 and 11).
             # A conflict is also detected where a pilot sees the risk and the planner would
             # avoid the other anyway: for an equipped aircraft, the straight projection of
             # its motion meets the zone and its broadcast plan runs into the route (the
