@@ -393,3 +393,15 @@ def test_without_plotly_figures_still_work_and_html_fails_first(tmp_path, capsys
                                  "splinecas[viz]")
     assert "--html" in line and fake_simulate == []
     assert_one_line_error(capsys, main(["replay", str(out)]), "plotly")
+
+
+def test_summary_says_when_replans_raised(tmp_path, capsys, fake_simulate):
+    scenario_file = tmp_path / "good.yaml"
+    scenario_file.write_text(GOOD, encoding="utf-8")
+    out = tmp_path / "results"
+    assert main(["run", str(scenario_file), "--out", str(out), "--no-plots"]) == 0
+    assert "planner errors" not in capsys.readouterr().out      # none raised: no line
+    metrics = json.loads((out / "metrics.json").read_text())
+    metrics["replans"]["errors"] = 2
+    text = cli.format_summary(metrics, out, [out / "metrics.json"])
+    assert "planner errors: 2 replans raised and kept the plan being flown" in text

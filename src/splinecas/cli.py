@@ -189,6 +189,10 @@ def format_summary(metrics: dict[str, Any], out_dir: Path, files: Sequence[Path]
         if rep.get("fallbacks"):
             line += f" ({rep['fallbacks']} fell back to a seed or an unsafe plan)"
     lines.append(line)
+    if rep.get("errors"):
+        # the loop kept flying the plan it had; say so rather than let the run look normal
+        lines.append(f"planner errors: {rep['errors']} replans raised and kept the plan being "
+                     f"flown (replans[].error in replay.json)")
     exceeded = metrics["limits"]["exceeded"]
     if exceeded:
         lines.append("limits exceeded: " + "; ".join(
