@@ -576,6 +576,9 @@ class _RulesState:
         self.released: set[str] = set()
         # the role in each conflict under way, as last decided (what is broadcast)
         self.roles: dict[str, Role] = {}
+        # when each conflict under way was detected, s: a stand-on aircraft waits for the
+        # other's first broadcast after it before a last resort judged on its plan
+        self.since: dict[str, float] = {}
 
     def course_of(self, ident: str, t: float) -> NDArray[np.float64] | None:
         """The other's course in a conflict under way, m/s: an equipped aircraft's reference
@@ -614,10 +617,21 @@ class _RulesState:
         return frozenset(ident for ident in self.active
                          if self.roles.get(ident) is Role.GIVE_WAY)
 
+    def unheard_since_detection(self, ident: str, t: float) -> bool:
+        """Whether equipped aircraft ``ident`` has not broadcast since the conflict with it
+        was detected (nothing heard, or its last broadcast predates the detection): it has
+        not yet told whether it gives way. False for an aircraft without intent."""
+        peer = self.peers.get(ident)
+        if peer is None:
+            return False
+        heard = peer.heard(t)
+        return heard is None or heard.t_s < self.since.get(ident, -math.inf)
+
     def end(self, ident: str, released: bool = False) -> None:
         """End the conflict with ``ident``: the pair stopped closing, or (``released``) the
         other's plan stopped meeting the route before the pass (:func:`_conflict_gone`)."""
         self.active.discard(ident)
+        self.since.pop(ident, None)
         self.resorting.pop(ident, None)
         self.course.pop(ident, None)
         if released:
@@ -1586,8 +1600,18 @@ def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float6
     :func:`splinecas.rules.compliance.assess_compliance`). An intruder at 80 m/s 300 m ahead
     (2.7 s to contact) cannot be passed on either side; held to the rule's side there, the
     aircraft swerved 82 m off its route after the loss of separation (29 m without the
-    rules)."""
+    rules).
+
+    The side is also within reach when a full-bank turn onto some heading within 90 deg of
+    the course, then straight, passes on it with the clearance
+    (:func:`splinecas.rules.shaping.turn_reaches_side`). The lateral estimate alone counts
+    only the sideways part of a turn: for a crosser from the right whose relative velocity
+    is nearly perpendicular to the course, what a turn gives up along the course moves the
+    miss most, and a give-way aircraft 52 s from the pass judged the side behind out of
+    reach (270 m of the 287 m needed), dropped it, and passed ahead 183 m off (campaign
+    crossing family, seed 11, encounter 88)."""
     from .rules.compliance import side_reachable
+    from .rules.shaping import turn_reaches_side
 
     v_rel = np.asarray(course - v, dtype=float)
     speed = math.hypot(course[0], course[1])
@@ -1595,8 +1619,9 @@ def _side_reachable(f: _Flyer, x: NDArray[np.float64], course: NDArray[np.float6
         return True
     ac = f.aircraft
     rate = ac.gravity_mps2 * math.tan(ac.limits.bank_rad[1]) / speed
-    return bool(side_reachable(np.asarray(x[:3] - c, dtype=float), v_rel, course, radius_m,
-                               side, rate))
+    relative = np.asarray(x[:3] - c, dtype=float)
+    return bool(side_reachable(relative, v_rel, course, radius_m, side, rate)
+                or turn_reaches_side(relative, course, v, radius_m, side, rate))
 
 
 def _resort_side(st: _RulesState, ident: str, d: RuleDecision, x: NDArray[np.float64],
@@ -1645,7 +1670,7 @@ def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
 
 def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
                               told: ObstacleField
-                              ) -> tuple[dict[int, float], dict[int, float]]:
+                              ) -> tuple[dict[int, float], dict[int, float], dict[int, float]]:
     """Time to loss of separation (s) with each obstacle of ``told`` predicted along a path
     (an equipped aircraft's broadcast plan), by index: the other along its path, this
     aircraft on its course, its reference from where it is (the reference shifted by the
@@ -1656,10 +1681,14 @@ def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
 
     Also, by index, how far the route itself (the reference, not shifted) clears the path
     over the horizon beyond the zone, the planner's obstacle buffer and the prediction's
-    margin, m (negative: it runs into them)."""
+    margin, m (negative: it runs into them); and the time until the route first comes within
+    the zone, the buffer and the margin of the path, s (inf: never over the horizon), by
+    which a conflict is also detected (``docs/rules.md``, "What a conflict is"): the same
+    judgment that releases one (:func:`_conflict_gone`), so that a released conflict does
+    not come straight back."""
     which = [k for k, p in enumerate(told.paths) if p is not None]
     if not which:
-        return {}, {}
+        return {}, {}, {}
     tt = t + f.planner.grid.t_s
     ref = f.reference.sample(tt)[0]
     own = ref + (x[:3] - ref[0])
@@ -1667,11 +1696,16 @@ def _time_to_loss_along_paths(f: _Flyer, t: float, x: NDArray[np.float64],
     centers = sub.centers_at(tt)
     radii = np.asarray(told.radii_m, dtype=float)[which]
     ttl = plan_time_to_loss_s(tt, own, centers, radii)
+    margins = sub.margins_at(tt)
+    buffer_m = f.planner.config.cost.obstacle_buffer_m
     rel = ref[None] - centers
-    gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - sub.margins_at(tt)
-    clear = gap.min(axis=1) - radii - f.planner.config.cost.obstacle_buffer_m
+    gap = np.sqrt(np.einsum("knj,knj->kn", rel, rel)) - margins
+    clear = gap.min(axis=1) - radii - buffer_m
+    inside = gap < (radii + buffer_m)[:, None]
+    near = np.where(inside.any(axis=1), tt[np.argmax(inside, axis=1)] - tt[0], np.inf)
     return ({k: float(v) for k, v in zip(which, ttl, strict=True)},
-            {k: float(v) for k, v in zip(which, clear, strict=True)})
+            {k: float(v) for k, v in zip(which, clear, strict=True)},
+            {k: float(v) for k, v in zip(which, near, strict=True)})
 
 
 def _conflict_gone(st: _RulesState, ident: str, t: float, route_clear_m: float | None
@@ -1699,9 +1733,9 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     """One replan under the rules of the air (``docs/rules.md``).
 
     Every moving obstacle and aircraft told is classified (the ownship's course: its
-    reference velocity). In a conflict (a loss of separation predicted within the horizon,
-    held until the pair stops closing): give way -> the rule's side; stand on -> left out of
-    the cost, unless the plan made without it would enter its zone within
+    reference velocity). In a conflict (detected as ``docs/rules.md`` says under "What a
+    conflict is", held until the pair stops closing): give way -> the rule's side; stand
+    on -> left out of the cost, unless the plan made without it would enter its zone within
     ``last_resort_s + replan_s`` (or the straight-line projection trips the classifier's own
     last resort): then it is avoided from now on, widening the miss on the side the plan
     already passes it, and the time is recorded.
@@ -1710,6 +1744,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
 
     st = f.rules
     st.standing_on.clear()
+    buffer_m = f.planner.config.cost.obstacle_buffer_m
     course = f.reference.sample(np.array([t]))[1][0]
     sides: dict[str, int] = {}
     held_out: list[int] = []
@@ -1719,7 +1754,7 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
     if len(told):
         now = told.centers_at(np.array([t, t + 1.0]))
         static = told.is_static
-        along, route_clear = _time_to_loss_along_paths(f, t, x, told)
+        along, route_clear, near = _time_to_loss_along_paths(f, t, x, told)
         for k, ident in enumerate(told.ids):
             if static[k]:
                 continue
@@ -1734,21 +1769,41 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             # course). The time to loss of separation stays on the current velocity.
             v_course = st.course_of(ident, t) if ident in st.active else None
             v_course = v if v_course is None else v_course
-            ttl = along.get(k)
-            if ttl is None:
+            # A conflict is also detected where a pilot sees the risk and the planner would
+            # avoid the other anyway: for an equipped aircraft, the straight projection of
+            # its motion meets the zone and its broadcast plan runs into the route (the
+            # zone, the planner's buffer and the prediction's margin); for any other, its
+            # straight projection meets this aircraft's course within the zone and the
+            # buffer. That avoidance must be on the rule's side. Detected on a loss of the
+            # zone along the plan alone, a crosser from the right whose plan cleared the
+            # zone by a few metres was no conflict for the rules, yet the planner kept it
+            # clear by the zone, the buffer and the margin as an ordinary obstacle and
+            # passed ahead of it, 180-205 m off (campaign crossing family, seeds 10-12).
+            # Either test alone was worse (docs/rules.md, "What a conflict is"): the
+            # straight projection alone left 14 of the dense benchmark's 20 aircraft off
+            # their routes (its aircraft turn at their circuits' corners); the plan alone
+            # made overtakers already passing 190 m to the left cross over to the right.
+            # The last resort keeps the loss of separation itself (``ttl``).
+            if k in along:
+                straight = time_to_loss_s(x[:3] - c, course - v, radius)
+                ttl, detect = along[k], min(along[k], max(near[k], straight))
+            else:
                 ttl = time_to_loss_s(x[:3] - c, course - v, radius)
+                detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
-                                     other_giving_way=True if intent is not None else None)
+                                     other_giving_way=True if intent is not None else None,
+                                     detection_time_s=detect)
             closing = float(np.dot(x[:3] - c, course - v_course)) < 0.0
             if not closing:
                 st.end(ident)
                 continue
             if ident in st.active and _conflict_gone(st, ident, t, route_clear.get(k)):
                 st.end(ident, released=True)
-            if (d.time_to_los_s <= st.lookahead_s and ident not in st.active
+            if (detect <= st.lookahead_s and ident not in st.active
                     and (ident not in st.released or route_clear.get(k, 0.0) <= 0.0)):
                 st.active.add(ident)
+                st.since[ident] = t
                 st.course[ident] = np.array(v, dtype=float)
                 st.released.discard(ident)
                 st.clear_since.pop(ident, None)
@@ -1804,7 +1859,16 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
             centers[i] = _extended(intents[k], tt)[0]
     radii = np.array([np.asarray(told.radii_m[k]).reshape(-1)[0] for k in held_out])
     ttl = plan_time_to_loss_s(tt, new.samples.position_m, centers, radii)
-    tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s]
+    # An equipped aircraft that has not broadcast since the conflict was detected has had no
+    # chance to say it gives way: the last resort judged on the plan waits for its first
+    # word (at most one replan of the other; the straight-line last resort above does not
+    # wait). Acting at once, at the replan where both aircraft first saw the conflict, a
+    # stand-on aircraft 29 s from the loss widened the miss on its side while the overtaker
+    # turned the rule's way, and the two manoeuvres cancelled: the overtaker found its side
+    # out of reach and passed on the other, 195 m off (campaign overtaking family, seed 11,
+    # encounter 44).
+    tripped = [i for i, v in enumerate(ttl) if v <= st.resort_within_s
+               and not st.unheard_since_detection(told.ids[held_out[i]], t)]
     if tripped:
         got = seed_sides(tt, new.samples.position_m[None], centers)[0][0]
         for i in tripped:
