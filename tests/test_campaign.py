@@ -585,7 +585,7 @@ def test_a_local_worker_loads_the_kernels_and_freezes_its_heap():
             "from splinecas.campaign.runner import _worker_init\n"
             "_worker_init()\n"
             "print(gc.get_freeze_count() > 100000, sorted(kernels._loaded),\n"
-            "      signal.getsignal(signal.SIGINT) is signal.SIG_IGN)\n")
+            "      signal.getsignal(signal.SIGINT) is signal.SIG_IGN, gc.isenabled())\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out == ["True", "['planner',", "'tracking']", "True"]
+    assert out == ["True", "['planner',", "'tracking']", "True", "True"]

@@ -167,6 +167,7 @@ def fake_simulate(monkeypatch):
         return fake_result(scenario)
 
     monkeypatch.setattr("splinecas.cli.simulate", fake)
+    monkeypatch.setattr("splinecas.kernels.load_long_lived", lambda *parts: None)
     return calls
 
 
@@ -405,3 +406,18 @@ def test_summary_says_when_replans_raised(tmp_path, capsys, fake_simulate):
     metrics["replans"]["errors"] = 2
     text = cli.format_summary(metrics, out, [out / "metrics.json"])
     assert "planner errors: 2 replans raised and kept the plan being flown" in text
+
+
+def test_run_loads_the_kernels_and_freezes_the_heap_before_it_flies(tmp_path, monkeypatch):
+    order = []
+    monkeypatch.setattr("splinecas.kernels.load_long_lived", lambda *parts: order.append("load"))
+
+    def fake(scenario, *, progress=None):
+        order.append("fly")
+        return fake_result(scenario)
+
+    monkeypatch.setattr("splinecas.cli.simulate", fake)
+    scenario_file = tmp_path / "good.yaml"
+    scenario_file.write_text(GOOD, encoding="utf-8")
+    assert main(["run", str(scenario_file), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    assert order == ["load", "fly"]

@@ -335,6 +335,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from .plotting import FigureWorkers
 
         workers_or_none = FigureWorkers.start()  # forked now: they load matplotlib meanwhile
+    from . import kernels
+
+    kernels.load_long_lived()  # (after the fork: the figure workers need no kernels)
     with workers_or_none or contextlib.nullcontext() as workers:
         progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
         try:

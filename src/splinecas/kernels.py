@@ -1719,6 +1719,38 @@ def load(part: str = "planner") -> float:
     return time.perf_counter() - start
 
 
+def load_long_lived(*parts: str) -> None:
+    """Load the kernels of ``parts`` (see :func:`load`) for a process that flies many replans
+    from here on, then keep every object loaded so far out of the garbage collector's passes.
+
+    A heap after the imports and the kernels holds about 150,000 long-lived objects that the
+    collector tracks (Numba's above all), and each full collection walks them all: 70-100 ms,
+    once every 50-150 campaign encounters (0.7-1.1 ms an encounter on average, 2-3 % of one).
+    The collector is off while they load (nothing it could free is made there), and
+    ``gc.freeze`` then moves them to the permanent generation, which the collector skips;
+    only reference cycles among them could leak, and modules and compiled kernels live as
+    long as the process anyway. Nothing computed changes. A part that fails to load is left
+    to its first use, which raises as it would have.
+
+    Parameters
+    ----------
+    *parts : str
+        Parts of :func:`load` (default: ``"planner"`` and ``"tracking"``, what a closed-loop
+        run uses).
+    """
+    import gc
+
+    gc.disable()
+    try:
+        for part in parts or ("planner", "tracking"):
+            load(part)
+    except Exception:  # (e.g. Numba missing: the first planner built says so)
+        pass
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
 def _warm_planner() -> None:
     """One tiny call per kernel (every array C-contiguous and writable, see :func:`carray`)."""
     from .aircraft import aerosonde

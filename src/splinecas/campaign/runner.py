@@ -625,32 +625,15 @@ class ProgressLine:
 
 def _worker_init() -> None:
     """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself; load the
-    kernels, then keep the objects loaded so far out of the garbage collector's passes.
-
-    A worker's heap after its imports and kernels holds about 150,000 long-lived objects
-    that the collector tracks (Numba's above all), and each full collection walks them all:
-    70-100 ms, once every 50-150 encounters, 0.7-1.1 ms an encounter on average (2-3 % of
-    one; measured over 100-150 default encounters). ``gc.freeze`` moves them to the
-    permanent generation, which the collector
-    skips; only reference cycles among them could then leak, and modules and compiled kernels
-    live as long as the process anyway. Nothing computed changes. A kernel that fails to load
-    here is left to the encounters, whose rows then carry the error as before.
-    """
-    import gc
+    kernels and keep the objects loaded so far out of the garbage collector's passes
+    (:func:`splinecas.kernels.load_long_lived`). A kernel that fails to load is left to the
+    encounters, whose rows then carry the error as before."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from .. import kernels
 
-    gc.disable()  # (no full collections while Numba and the kernels load: they are kept)
-    try:
-        kernels.load("planner")
-        kernels.load("tracking")
-    except Exception:  # (e.g. Numba missing: every encounter's row says so)
-        pass
-    finally:
-        gc.freeze()
-        gc.enable()
+    kernels.load_long_lived("planner", "tracking")
 
 
 @contextlib.contextmanager
