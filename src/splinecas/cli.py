@@ -329,22 +329,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for warning in infeasibility_warnings(scenario):
         _warn(warning)
 
+    from . import kernels
+
+    kernels.load_long_lived()
+    progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
+    try:
+        result = simulate(scenario, progress=progress)
+    finally:
+        progress.close()
     if args.no_plots:
         workers_or_none = None
     else:
         from .plotting import FigureWorkers
 
-        workers_or_none = FigureWorkers.start()  # forked now: they load matplotlib meanwhile
-    from . import kernels
-
-    kernels.load_long_lived()  # (after the fork: the figure workers need no kernels)
+        # Forked after the flight, not before: beside the flight, their imports and the
+        # copy-on-write faults of a forked heap took paper-b's replans in metrics.json from
+        # p99 6 ms to 14-22 ms (two cores); now they import while the files are written.
+        workers_or_none = FigureWorkers.start()
     with workers_or_none or contextlib.nullcontext() as workers:
-        progress = _Progress(f"{PROG}: simulating {scenario.name}", sys.stderr, delay_s=1.0)
-        try:
-            result = simulate(scenario, progress=progress)
-        finally:
-            progress.close()
-
         metrics = compute_metrics(result)
         from .replay import REPLAY_HTML, REPLAY_RECORD, write_replay_record
 

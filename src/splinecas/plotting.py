@@ -813,12 +813,15 @@ def write_figures(result: SimulationResult, out_dir: str | os.PathLike, *, fmt: 
 
 
 class FigureWorkers:
-    """Two processes that load matplotlib while the run flies, then draw its figures.
+    """Two processes that draw a run's figures while its other files are written.
 
     A run's figures cost about as much CPU as the run itself (paper-b: 1 s of matplotlib's
     text and tick layout, 0.5 s to import it, against 0.8 s to fly); on two cores, forked
-    before the simulation, the workers import matplotlib beside it and draw the three figures
-    on both cores afterwards, while the run's other files are written.
+    once the run has flown, the workers import matplotlib and draw the three figures on both
+    cores while the run's other files are written. (Forked before the flight they imported
+    beside it, and their imports and the copy-on-write faults of the forked heap took
+    paper-b's replan times in ``metrics.json`` from p99 6 ms to 14-22 ms, for the same wall
+    time.)
     Forking needs Linux (``fork``; macOS's system libraries are not fork-safe) and at least
     two usable CPUs of which one is idle (the 1-minute load average at most the CPUs less
     one): elsewhere :meth:`start` returns None and the figures are drawn in the calling
