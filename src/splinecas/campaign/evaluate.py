@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..metrics import compute_metrics, is_fallback, json_ready
+from ..metrics import compute_metrics, json_ready
 from .encounters import (
     GENERATOR_VERSION,
     Encounter,
@@ -545,17 +545,11 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
         "replans": len(result.replans),
         "solve_ms_p50": replans["solve_ms_p50"],
         "solve_ms_max": replans["solve_ms_max"],
-        "fallbacks": sum(1 for r in result.replans if _fallback(r)),
-        "unsafe_replans": sum(1 for r in result.replans if r.status == "unsafe"),
+        "fallbacks": replans["fallbacks"],
+        "unsafe_replans": replans["unsafe"],
         "limits_exceeded": ",".join(e["limit"] for e in metrics["limits"]["exceeded"]),
     })
     return row
-
-
-def _fallback(record: Any) -> bool:
-    if getattr(record, "error", None):
-        return True
-    return bool(is_fallback(str(record.status)))
 
 
 def evaluate_encounter(encounter: Encounter, *, seed: int | None = None,
