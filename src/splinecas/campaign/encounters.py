@@ -108,6 +108,7 @@ from numpy.typing import NDArray
 from ..aircraft import get_preset
 from ..obstacles import SphereObstacle
 from ..scenario import PlannerSettings, Scenario, scenario_to_dict
+from ..world.wind import TURBULENCE_LEVELS
 
 __all__ = [
     "CONDITIONS",
@@ -154,8 +155,6 @@ SURVEILLANCE_CLASSES: dict[str, dict[str, float] | None] = {
 """Surveillance classes: the scenario file's ``surveillance`` section (its ``seed`` is drawn
 per encounter). ``exact``: no section, the ownship knows every intruder's state exactly."""
 
-TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
-"""Dryden turbulence levels of the scenario file's ``wind.turbulence``."""
 
 _ESCAPE_HEADINGS_DEG = (30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
 _ESCAPE_STEP_S = 0.2
