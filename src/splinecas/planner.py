@@ -765,6 +765,10 @@ class Planner:
         c = self._coarse
         self._coarse_ic = np.vstack([c.pos_ic, c.vel_ic, c.acc_ic])        # (3 rows, 3)
         self._coarse_free = np.vstack([c.pos_free, c.vel_free, c.acc_free])  # (3 rows, n_free)
+        # the last replan's full-grid predictions and coarse initial-condition part (by
+        # identity of their inputs: _cost_on, _coarse_memo)
+        self._prediction_memo: tuple[Any, ...] | None = None
+        self._offset_memo: _CoarseOffset | None = None
         self._fallback: Planner | None = None
         if (config.basis == "bspline" and config.fallback_control_points is not None
                 and config.fallback_control_points > config.control_points):
@@ -935,7 +939,7 @@ class Planner:
         The obstacles' predictions are pointwise in time, so a coarser set of rows after the
         full grid's (the seed choice's and presolve's, same ``t_abs`` and ``field_``) takes
         its rows of the full grid's predictions instead of predicting again."""
-        memo = self.__dict__.get("_prediction_memo")
+        memo = self._prediction_memo
         step = rows.step or 1
         if (memo is not None and memo[0] is t_abs and memo[1] is field_
                 and rows.stop is None and rows.start is not None and rows.start >= 1):
@@ -946,7 +950,7 @@ class Planner:
             centers = field_.centers_at(t_abs[rows])
             margins = field_.margins_at(t_abs[rows]) if field_.max_margin_m > 0 else None
             if rows == slice(1, None):
-                self.__dict__["_prediction_memo"] = (t_abs, field_, centers, margins)
+                self._prediction_memo = (t_abs, field_, centers, margins)
         return CostProblem(self.aircraft, self.config.cost, ref_pos[rows], ref_vel[rows],
                            centers, field_.radii_m, wind, margins)
 
@@ -1514,13 +1518,13 @@ class Planner:
     def _coarse_memo(self, p0, ic) -> _CoarseOffset:
         """:meth:`_coarse_offset` and the seeds' sample maps of this ``p0`` and ``ic`` (the
         last ones asked for, kept by identity of both arrays)."""
-        memo = self.__dict__.get("_offset_memo")
+        memo = self._offset_memo
         if memo is not None and memo.p0 is p0 and memo.ic is ic:
             return memo
         off = (self._coarse_ic @ ic).reshape(3, -1, 3)
         off[0] += p0
         memo = _CoarseOffset(p0, ic, off, np.hstack([self._coarse_free, off.reshape(-1, 3)]))
-        self.__dict__["_offset_memo"] = memo
+        self._offset_memo = memo
         return memo
 
     def _coarse_trajectory(self, p0, ic) -> AffineTrajectory:

@@ -1789,7 +1789,8 @@ def _plan_by_rules(f: _Flyer, t: float, told: ObstacleField, x: NDArray[np.float
                 ttl, detect = along[k], min(along[k], max(near[k], straight))
             else:
                 ttl = time_to_loss_s(x[:3] - c, course - v, radius)
-                detect = min(ttl, time_to_loss_s(x[:3] - c, course - v, radius + buffer_m))
+                # (the larger sphere is entered first: never later than ttl)
+                detect = time_to_loss_s(x[:3] - c, course - v, radius + buffer_m)
             d = st.classifier.update(ident, t, x[:3], course, c, v_course, radius,
                                      time_to_los_s=ttl,
                                      other_giving_way=True if intent is not None else None,

@@ -542,7 +542,7 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
         "final_along_track_lag_m": path.get("final_along_track_lag_m"),
         "extra_path_m": path.get("extra_path_m"),
         "final_schedule_delay_s": path.get("final_schedule_delay_s"),
-        "replans": len(result.replans),
+        "replans": replans["count"],
         "solve_ms_p50": replans["solve_ms_p50"],
         "solve_ms_max": replans["solve_ms_max"],
         "fallbacks": replans["fallbacks"],
