@@ -339,6 +339,26 @@ class ObstacleField:
                          self.centers_m, self.radii_m, self.velocities_mps, self.appears_s,
                          self.ids, self.prediction, self.paths, strict=True))
 
+    def predicts_as(self, other: ObstacleField) -> bool:
+        """Whether ``other`` predicts every obstacle exactly as this field does: the same
+        centres, velocities, radii and prediction parameters bit for bit, in the same order,
+        and the same path objects. Then :meth:`centers_at`, :meth:`margins_at` and the
+        distances give the same numbers (ids and appearance times play no part in them).
+
+        Parameters
+        ----------
+        other : ObstacleField
+            The field to compare with.
+        """
+        if self is other:
+            return True
+        if len(self) != len(other) or any(a is not b for a, b in zip(self.paths, other.paths,
+                                                                      strict=True)):
+            return False
+        return all(a.shape == b.shape and a.tobytes() == b.tobytes() for a, b in (
+            (self.centers_m, other.centers_m), (self.velocities_mps, other.velocities_mps),
+            (self.radii_m, other.radii_m), (self.prediction, other.prediction)))
+
     def known_at(self, t_s: float) -> ObstacleField:
         """The obstacles that have appeared by time ``t_s`` (``appears_s <= t_s``)."""
         keep = self.appears_s <= t_s

@@ -1121,6 +1121,31 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                        for tg, _ in flyer_targets[f.index])
                for f in flyers]
     gap_cache: dict[int, tuple[Plan, int, NDArray[np.float64]]] = {}
+    # The per-obstacle gaps of the rest of the plan flown to what it was last checked against
+    # (its replan's told field, by the quiet check after it): the settled check and the later
+    # quiet checks read their rows instead of predicting the same field again.
+    row_cache: dict[int, tuple[Plan, ObstacleField, int, NDArray[np.float64]]] = {}
+
+    def plan_gap_rows(f: _Flyer, t: float, told: ObstacleField, rest: Any
+                      ) -> NDArray[np.float64]:
+        """Per obstacle of ``told`` (K rows), at each grid point of ``rest`` (the rest of the
+        plan flown, :func:`rest_of_plan`'s, not None), the distance outside its zone and
+        margin, m: the rows :func:`plan_gaps_m` takes the least of.
+
+        Kept per aircraft for its plan and field: a later call on the same plan with a field
+        that predicts the same (:meth:`ObstacleField.predicts_as`) takes the kept rows from its own
+        grid point on. The gaps are pointwise in time, so they are the same numbers bit for
+        bit. In turbulence the plan checked moves with the aircraft: never kept."""
+        times, path = rest
+        i0 = round((t - f.plan.t0_s) / step)
+        kept = row_cache.get(f.index)
+        if (kept is not None and kept[0] is f.plan and i0 >= kept[2]
+                and kept[1].predicts_as(told)):
+            return kept[3][:, i0 - kept[2]:]
+        rows = told.surface_distance_m(path, times) - told.margins_at(times)
+        if not turbulent:
+            row_cache[f.index] = (f.plan, told, i0, rows)
+        return rows
 
     def settled_conflict(f: _Flyer, t: float, k: int) -> bool | None:
         """:func:`in_conflict` on what the plan flown was made from, when that is what the
@@ -1133,7 +1158,12 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         cached = gap_cache.get(f.index)
         if cached is None or cached[0] is not f.plan:
             told = f.told[-1]
-            gaps = plan_gaps_m(f, t, told.subset(~told.is_static))
+            moving = ~told.is_static
+            rest = rest_of_plan(f, t) if moving.any() else None
+            if rest is None:
+                gaps = np.empty(0)
+            else:  # (the moving rows of the field's: what the moving subset gives, bit for bit)
+                gaps = plan_gap_rows(f, t, told, rest)[moving].min(axis=0)
             suffix = np.minimum.accumulate(gaps[::-1])[::-1]
             cached = gap_cache[f.index] = (f.plan, i0, suffix)
         j = i0 - cached[1]
@@ -1145,7 +1175,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         and no conflict under the rules under way (module notes)."""
         if f.rules is not None and (f.rules.active or f.rules.resorting):
             return False
-        return plan_gap_m(f, t, told) >= prediction.quiet_gap_m
+        rest = rest_of_plan(f, t) if len(told) else None
+        gap = math.inf if rest is None else float(plan_gap_rows(f, t, told, rest).min())
+        return gap >= prediction.quiet_gap_m
 
     k = 0
     while k <= n_out:
