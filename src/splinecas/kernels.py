@@ -135,10 +135,16 @@ def carray(a: Any) -> NDArray[np.float64]:
     a : array_like
         The values.
     """
-    if (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
-            and a.flags.writeable):
-        return a
+    # (the common case first, as cheaply as Python allows: a replan passes about 60 arrays
+    # here; NumPy's float64 dtype is one object, and one flags object answers both tests)
+    if isinstance(a, np.ndarray) and (a.dtype is _F64 or a.dtype == _F64):
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:
+            return a
     return np.array(a, dtype=np.float64, order="C")
+
+
+_F64 = np.dtype(np.float64)
 
 
 def _yukawa_curvature(scale: float, decay: float, d_min: float) -> float:

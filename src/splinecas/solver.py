@@ -166,14 +166,15 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
                 timed_out = True
                 break
             kernel(z, g, h, st, terms, *args, 1, max_it, rel_tol)
-    code = int(st["status"][0])
+    state = dict(zip(kernels.LM_STATE.names, st.item(0), strict=True))  # (one conversion)
+    code = state["status"]
     if code:
         status, message = "optimal", _LM_MESSAGES[code]
     elif timed_out:
         status, message = "time-limit", "time budget reached"
     else:
         status, message = "iteration-limit", "iteration budget reached"
-    return SolveResult(z, float(st["cost"][0]), int(st["iterations"][0]), status, message, h,
+    return SolveResult(z, state["cost"], state["iterations"], status, message, h,
                        CostTerms(*terms.tolist()))
 
 
