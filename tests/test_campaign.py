@@ -283,6 +283,34 @@ def test_evaluate_row_unequipped_is_the_reference_and_errors_are_rows():
     assert bad["equipped_los"] is None
 
 
+def test_replans_that_raised_are_counted_in_the_row_and_the_summary(monkeypatch):
+    """A replan that raises keeps the plan being flown (the loop never stops); the row counts
+    it, the summary adds it up and the terminal summary says so."""
+    from splinecas.campaign.cli import format_summary
+    from splinecas.planner import Planner
+
+    clean = evaluate_index(11, 0, FAST, OVERRIDES)
+    assert clean["replan_errors"] == 0
+    real_plan, calls = Planner.plan, []
+
+    def plan_then_raise(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) > 1:  # the initial plan works, every later replan raises
+            raise FloatingPointError("injected")
+        return real_plan(self, *args, **kwargs)
+
+    monkeypatch.setattr(Planner, "plan", plan_then_raise)
+    row = evaluate_index(11, 0, FAST, OVERRIDES)
+    assert row["error"] == "" and row["replans"] >= 2
+    assert row["replan_errors"] == row["replans"] - 1
+    summary = summarize_rows([row, {**clean, "index": 1}])
+    assert summary["replans"]["errors"] == row["replan_errors"]
+    assert summary["replans"]["encounters_with_errors"] == 1
+    text = format_summary(summary, Path("out"))
+    assert f"planner errors: {row['replan_errors']} replans in 1 encounter raised" in text
+    assert "planner errors" not in format_summary(summarize_rows([clean]), Path("out"))
+
+
 # --------------------------------------------------------------------------------------------
 # statistics
 

@@ -307,6 +307,12 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
         + (f" (indices {res['unresolved_indices'][:10]})" if res["unresolved_indices"] else "")
         + f"; induced LoS: {res['induced_los']}",
     ]
+    replans = summary.get("replans", {})
+    if replans.get("errors"):
+        k = replans["encounters_with_errors"]
+        lines.append(f"planner errors: {replans['errors']} replans in {k} "
+                     f"encounter{'s' if k != 1 else ''} raised and kept the plan being flown "
+                     f"(column replan_errors)")
     if timing.get("campaign_wall_s") is not None:
         lines.append(f"wall time {timing['campaign_wall_s']:.1f} s over {timing['sessions']} "
                      f"session(s)")

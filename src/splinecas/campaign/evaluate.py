@@ -34,7 +34,9 @@ Path and planner columns come from the equipped run: ``max_cross_track_m``,
 honest cost of the detour) and ``final_schedule_delay_s`` as in ``metrics.json``; ``replans``;
 ``solve_ms_p50`` and ``solve_ms_max`` (timing); ``fallbacks``, the replans in which the
 solver's result was not flown (:func:`splinecas.metrics.is_fallback`: ``"seed"``, ``"unsafe"``
-or an error); ``unsafe_replans``; ``limits_exceeded`` (comma-separated names).
+or an error); ``unsafe_replans``; ``replan_errors``, the replans that raised and kept the plan
+being flown (``replans.errors`` of ``metrics.json``: a planner bug, never a normal outcome);
+``limits_exceeded`` (comma-separated names).
 
 World columns: ``turn_rate_deg_s`` and ``turn_start_s`` (the first threat's turn),
 ``wind_speed_mps``, ``turbulence``, ``surveillance`` (class), ``traffic`` (equipped traffic
@@ -117,7 +119,7 @@ ROW_COLUMNS: tuple[tuple[str, str], ...] = (
     ("extra_path_m", "float"), ("final_schedule_delay_s", "float"), ("replans", "int"),
     ("solve_ms_p50", "float"),
     ("solve_ms_max", "float"), ("fallbacks", "int"), ("unsafe_replans", "int"),
-    ("limits_exceeded", "str"), ("error", "str"), ("wall_s", "float"),
+    ("replan_errors", "int"), ("limits_exceeded", "str"), ("error", "str"), ("wall_s", "float"),
 )
 """The row's columns and kinds (``int``, ``float``, ``bool``, ``str``), in order."""
 
@@ -547,6 +549,7 @@ def evaluate_scenario(scenario: Any, *, planner_overrides: Mapping[str, Any] | N
         "solve_ms_max": replans["solve_ms_max"],
         "fallbacks": replans["fallbacks"],
         "unsafe_replans": replans["unsafe"],
+        "replan_errors": replans["errors"],
         "limits_exceeded": ",".join(e["limit"] for e in metrics["limits"]["exceeded"]),
     })
     return row
