@@ -85,3 +85,31 @@ def test_an_aircraft_the_route_runs_into_still_has_its_side_held():
     assert plan.sides  # the jog fix holds the side of the avoidance
     clear = _oncoming(16.0, 120.0).surface_distance_m(plan.samples.position_m, plan.t_grid_s)
     assert float(clear.min()) > 0.0
+
+
+@pytest.mark.parametrize("t0", [3.0, 5.0, 8.0])
+def test_a_side_held_past_a_corner_does_not_swing_the_plan_wide(t0):
+    """Before a corner, an equipped aircraft on the next leg whose path the route runs into
+    by a few metres of the buffer (outside its zone) is passed on the side held, flying the
+    corner as the plan with no other aircraft does.
+
+    The side was held on every grid point up to the pass, across the reference's course:
+    before and through the corner, where no plan within the limits follows the timed
+    reference exactly, that wall charged the corner's own tracking error, and the plan
+    swung 560-650 m off the route (the dense benchmark: 60-160 m excursions after one such
+    replan). It is now held on the pass's own leg only, once the course has settled there.
+    """
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, t0)
+    field_ = _oncoming(t0, -160.0)
+    alone = planner.plan(x0, t0, CORNER, inputs=u)
+    plan = planner.plan(x0, t0, CORNER, field_, inputs=u)
+    # the regime: the route runs into the buffer (20 m) by 10 m, outside the zone, and the
+    # side of that pass is held
+    ref_pos = CORNER.sample(plan.t_grid_s)[0]
+    clear = float(field_.surface_distance_m(ref_pos, plan.t_grid_s).min())
+    assert 5.0 < clear < 15.0
+    assert plan.sides == {"other": 1}
+    # the plan keeps the buffer and flies the corner as if alone
+    assert float(field_.surface_distance_m(plan.samples.position_m, plan.t_grid_s).min()) >= 20.0
+    assert _off_route_m(plan) <= _off_route_m(alone) + 15.0

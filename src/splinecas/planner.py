@@ -69,6 +69,28 @@ _CULL_SLACK_M = 0.0  # extra width of the first cull around the probes, m
 _CULL_ROUNDS = 3
 _PROBE_OFFSET_M = 500.0  # Planner._probed: how much closer a seed must track to be probed, m
 _PROBE_ITERATIONS = 20   # Planner._probed: iterations of the coarse solve from each seed
+_HOLD_ON_LEG_COS = math.cos(math.radians(10.0))
+"""The jog fix holds the side of an equipped aircraft predicted along its broadcast plan
+only on the grid points where the reference's course is within 45 deg of its course at the
+closest approach (the leg of the pass; ``Planner._hold_sides``)."""
+
+
+_HOLD_SETTLE_S = 15.0
+
+
+def _on_leg(ref_vel: NDArray[np.float64], k_cpa: NDArray[np.int64], step_s: float
+            ) -> NDArray[np.bool_]:
+    """Which grid points (K, N) have the reference's horizontal course (``ref_vel`` (N, 3),
+    m/s) within ``acos(_HOLD_ON_LEG_COS)`` of its course at each row ``k_cpa`` (K,)."""
+    vh = ref_vel[:, :2]
+    speed = np.maximum(np.hypot(vh[:, 0], vh[:, 1]), 1e-9)
+    unit = vh / speed[:, None]
+    on = unit[k_cpa] @ unit.T >= _HOLD_ON_LEG_COS
+    if _HOLD_SETTLE_S:
+        idx = np.arange(on.shape[1])
+        last_off = np.maximum.accumulate(np.where(on, -1, idx[None, :]), axis=1)
+        on &= (last_off < 0) | ((idx[None, :] - last_off) * step_s >= _HOLD_SETTLE_S)
+    return on
 """Every :class:`PlanStatus`, in order."""
 
 
@@ -1437,6 +1459,9 @@ class Planner:
             own = (want == 0) & close & (k_cpa < n - 1) & (got != 0)
             want = np.where(own, got, want)
             window[own] = before[own]
+            if heard.size and _HOLD_ON_LEG_COS is not None:
+                window[heard] &= ~own[heard, None] | _on_leg(ref_vel[1:], k_cpa[heard],
+                                                              float(t[1] - t[0]))
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
         # the course across which the term acts, and the relative velocity at the pass
         vh = ref_vel[1:, :2]
