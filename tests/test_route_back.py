@@ -113,3 +113,28 @@ def test_a_side_held_past_a_corner_does_not_swing_the_plan_wide(t0):
     # the plan keeps the buffer and flies the corner as if alone
     assert float(field_.surface_distance_m(plan.samples.position_m, plan.t_grid_s).min()) >= 20.0
     assert _off_route_m(plan) <= _off_route_m(alone) + 15.0
+
+
+@pytest.mark.parametrize("t0", [3.0, 8.0])
+@pytest.mark.parametrize("lateral_m", [-160.0, -120.0])
+def test_a_required_side_past_a_corner_does_not_swing_the_plan_wide(t0, lateral_m):
+    """The same with the side required by the rules of the air (give way): the other
+    aircraft on the next leg, 120-160 m from the route (its zone is 150 m), is passed on the
+    side asked for, outside its zone and the buffer, and the corner is flown as the plan
+    with no other aircraft flies it. Held across the reference's course through the corner,
+    the plans went 550-670 m off the route (stopped at their iteration budget)."""
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, t0)
+    field_ = _oncoming(t0, lateral_m)
+    alone = planner.plan(x0, t0, CORNER, inputs=u)
+    plan = planner.plan(x0, t0, CORNER, field_, inputs=u, sides={"other": 1})
+    assert plan.sides == {"other": 1}
+    gaps = field_.surface_distance_m(plan.samples.position_m, plan.t_grid_s)
+    assert float(gaps.min()) >= 20.0
+    # passed on the side asked for: +1, the other's left in the relative frame
+    k = int(np.argmin(np.linalg.norm(plan.samples.position_m
+                                     - field_.centers_at(plan.t_grid_s)[0], axis=1)))
+    rel = plan.samples.position_m[k] - field_.centers_at(plan.t_grid_s)[0][k]
+    v_rel = (plan.samples.velocity_mps[k] - np.array([0.0, SPEED, 0.0]))
+    assert np.sign(v_rel[0] * rel[1] - v_rel[1] * rel[0]) == 1
+    assert _off_route_m(plan) <= _off_route_m(alone) + 15.0

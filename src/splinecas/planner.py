@@ -76,6 +76,7 @@ closest approach (the leg of the pass; ``Planner._hold_sides``)."""
 
 
 _HOLD_SETTLE_S = 15.0
+_HOLD_REQUIRED_ON_LEG = True
 
 
 def _on_leg(ref_vel: NDArray[np.float64], k_cpa: NDArray[np.int64], step_s: float
@@ -1460,8 +1461,9 @@ class Planner:
             want = np.where(own, got, want)
             window[own] = before[own]
             if heard.size and _HOLD_ON_LEG_COS is not None:
-                window[heard] &= ~own[heard, None] | _on_leg(ref_vel[1:], k_cpa[heard],
-                                                              float(t[1] - t[0]))
+                which = own[heard] | (_HOLD_REQUIRED_ON_LEG & (want[heard] != 0))
+                window[heard] &= ~which[:, None] | _on_leg(ref_vel[1:], k_cpa[heard],
+                                                            float(t[1] - t[0]))
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
         # the course across which the term acts, and the relative velocity at the pass
         vh = ref_vel[1:, :2]
