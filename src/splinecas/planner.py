@@ -69,28 +69,30 @@ _CULL_SLACK_M = 0.0  # extra width of the first cull around the probes, m
 _CULL_ROUNDS = 3
 _PROBE_OFFSET_M = 500.0  # Planner._probed: how much closer a seed must track to be probed, m
 _PROBE_ITERATIONS = 20   # Planner._probed: iterations of the coarse solve from each seed
-_HOLD_ON_LEG_COS = math.cos(math.radians(10.0))
-"""The jog fix holds the side of an equipped aircraft predicted along its broadcast plan
-only on the grid points where the reference's course is within 45 deg of its course at the
-closest approach (the leg of the pass; ``Planner._hold_sides``)."""
-
-
+_HOLD_ON_LEG_COS: float | None = math.cos(math.radians(10.0))
+"""A side held for an equipped aircraft predicted along its broadcast plan (the jog fix's,
+or one required by the rules of the air) is charged only on the grid points where the
+reference's course is within 10 deg of its course at the closest approach: the pass's own
+leg (``Planner._hold_sides``, ``docs/traffic.md``). None: on every point before the pass."""
 _HOLD_SETTLE_S = 15.0
-_HOLD_REQUIRED_ON_LEG = True
+"""... and only from this long after the reference's course last left that leg, s (about a
+knot span of the default basis: a plan leaving a corner has not settled on the new leg)."""
 
 
 def _on_leg(ref_vel: NDArray[np.float64], k_cpa: NDArray[np.int64], step_s: float
             ) -> NDArray[np.bool_]:
-    """Which grid points (K, N) have the reference's horizontal course (``ref_vel`` (N, 3),
-    m/s) within ``acos(_HOLD_ON_LEG_COS)`` of its course at each row ``k_cpa`` (K,)."""
+    """Which grid points (K, N) are on the leg of each pass: the reference's horizontal
+    course (``ref_vel`` (N, 3), m/s) within ``acos(_HOLD_ON_LEG_COS)`` of its course at row
+    ``k_cpa`` (K,), and has been for ``_HOLD_SETTLE_S`` (``step_s``: the grid's step, s).
+
+    All of them on a straight reference (the same plans as without this)."""
     vh = ref_vel[:, :2]
     speed = np.maximum(np.hypot(vh[:, 0], vh[:, 1]), 1e-9)
     unit = vh / speed[:, None]
     on = unit[k_cpa] @ unit.T >= _HOLD_ON_LEG_COS
-    if _HOLD_SETTLE_S:
-        idx = np.arange(on.shape[1])
-        last_off = np.maximum.accumulate(np.where(on, -1, idx[None, :]), axis=1)
-        on &= (last_off < 0) | ((idx[None, :] - last_off) * step_s >= _HOLD_SETTLE_S)
+    idx = np.arange(on.shape[1])
+    last_off = np.maximum.accumulate(np.where(on, -1, idx[None, :]), axis=1)
+    on &= (last_off < 0) | ((idx[None, :] - last_off) * step_s >= _HOLD_SETTLE_S)
     return on
 """Every :class:`PlanStatus`, in order."""
 
@@ -1398,7 +1400,9 @@ class Planner:
         its closest approach lies inside the horizon (the jog fix), and when the seed moves
         that way from the reference to pass it or, for a moving obstacle, the reference
         itself passes it on that side. The term holds it on the grid times before the seed's
-        closest approach (and within the request's window), across the reference's course.
+        closest approach (and within the request's window), across the reference's course;
+        for an equipped aircraft predicted along its broadcast plan, only on the pass's own
+        leg of the reference (:data:`_HOLD_ON_LEG_COS`, :data:`_HOLD_SETTLE_S`).
         """
         cfg = self.config
         reach = cfg.seed_side_reach_m
@@ -1461,9 +1465,15 @@ class Planner:
             want = np.where(own, got, want)
             window[own] = before[own]
             if heard.size and _HOLD_ON_LEG_COS is not None:
-                which = own[heard] | (_HOLD_REQUIRED_ON_LEG & (want[heard] != 0))
-                window[heard] &= ~which[:, None] | _on_leg(ref_vel[1:], k_cpa[heard],
-                                                            float(t[1] - t[0]))
+                # An equipped aircraft's side (held or required) is charged on the pass's
+                # own leg only. Charged across a reference that turns before the pass, the
+                # wall took in the corner's own tracking error (no plan within the limits
+                # flies a timed fillet exactly, and a lag along one leg is an offset across
+                # the next): plans swung 60-650 m wide of their circuits' corners after one
+                # such replan, most of the dense benchmark's aircraft off their routes with
+                # nobody in the way (docs/traffic.md). The jog it fixes is a lobe before a
+                # pass on the same leg; before a corner, the wrong way is another direction.
+                window[heard] &= _on_leg(ref_vel[1:], k_cpa[heard], float(t[1] - t[0]))
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
         # the course across which the term acts, and the relative velocity at the pass
         vh = ref_vel[1:, :2]
