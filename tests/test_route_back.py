@@ -138,3 +138,47 @@ def test_a_required_side_past_a_corner_does_not_swing_the_plan_wide(t0, lateral_
     v_rel = (plan.samples.velocity_mps[k] - np.array([0.0, SPEED, 0.0]))
     assert np.sign(v_rel[0] * rel[1] - v_rel[1] * rel[0]) == 1
     assert _off_route_m(plan) <= _off_route_m(alone) + 15.0
+
+
+def _corner_meeting(lateral_m: float):
+    """The closed loop: the ownship east 600 m, then south, the rules of the air on, a
+    schedule that slips (30 m); an equipped aircraft flying north ``lateral_m`` east of the
+    southbound leg, abeam of the ownship's schedule at about 100 s."""
+    from splinecas.scenario import parse_scenario
+
+    tc = 100.0
+    start_y = -(tc * SPEED - 600.0) - SPEED * tc
+    return parse_scenario({
+        "format": 1, "name": "corner-meeting", "description": "a meeting past a corner",
+        "duration_s": 160.0, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": SPEED, "heading_deg": 0},
+        "reference": {"kind": "waypoints", "speed_mps": SPEED,
+                      "points_m": [[0, 0, 1000], [600, 0, 1000], [600, -4000, 1000]]},
+        "planner": {"schedule_slip_m": 30.0}, "rules": {"right_of_way": True},
+        "traffic": [{"id": "uav2", "aircraft": "aerosonde", "radius_m": 150,
+                     "start": {"position_m": [600 + lateral_m, start_y, 1000],
+                               "speed_mps": SPEED, "heading_deg": 90},
+                     "reference": {"kind": "line", "start_m": [600 + lateral_m, start_y, 1000],
+                                   "heading_deg": 90, "speed_mps": SPEED}}]})
+
+
+def test_in_the_closed_loop_a_pass_past_a_corner_keeps_the_aircraft_on_its_schedule():
+    """An equipped aircraft on the next leg, 160 m east of it (its straight course misses the
+    zone, its plan runs into the buffer): the ownship passes it and stays within 45 m of
+    where its schedule has it for the whole flight (30 m of which is the corner itself:
+    the same corner flown alone), and within 30 m once the other has passed. Held across
+    the corner, the side swung the aircraft 134 m off its schedule at 31 s, 70 s before
+    the pass."""
+    from splinecas.simulation import simulate
+
+    run = simulate(_corner_meeting(160.0), keep_plans=False)
+    t = run.t_s
+    schedule = run.scenario.reference.sample(t - run.schedule_delay_s)[0]
+    off = np.linalg.norm(run.position_m - schedule, axis=1)
+    gap = np.linalg.norm(run.position_m - run.traffic[0].position_m, axis=1)
+    k = int(np.argmin(gap))
+    # the regime: a pass 160-200 m apart, about 100 s in, after the corner (20 s)
+    assert 150.0 < gap[k] < 200.0
+    assert 80.0 < t[k] < 120.0
+    assert float(off.max()) <= 45.0
+    assert float(off[t > t[k] + 10.0].max()) <= 30.0
