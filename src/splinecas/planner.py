@@ -74,11 +74,13 @@ _HOLD_ON_LEG_COS: float | None = math.cos(math.radians(10.0))
 or one required by the rules of the air) is charged only on the grid points where the
 reference's course is within 10 deg of its course at the closest approach: the pass's own
 leg (``Planner._hold_sides``, ``docs/traffic.md``). None: on every point before the pass."""
-_HOLD_SETTLE_S = 10.0
-"""... and only from this long after the reference's course last left that leg, s: a plan
-leaving a corner has not settled on the new leg (measured: 5 s left plans that start in a
-fillet 30-60 m wider, 15 s let a give-way plan just past the corner swing 136 m wide in
-``tests/test_route_back.py``'s closed loop at 150 m, against 65 m at 10 s)."""
+_HOLD_SETTLE_S = 15.0
+"""... and only from this long after the reference's course last left that leg, s (about a
+knot span of the default basis: a plan leaving a corner has not settled on the new leg).
+Measured on the dense benchmark's three layouts: 58 of 60 aircraft back on their routes at
+15 s, 55 at 10 s; 5 s left plans that start in a fillet 30-60 m wider. 15 s also lets a
+give-way plan that starts just past a corner swing wider than before (136 m against 37 m in
+``tests/test_route_back.py``'s closed loop with the other aircraft 150 m off the leg)."""
 
 
 def _on_leg(ref_vel: NDArray[np.float64], k_cpa: NDArray[np.int64], step_s: float
