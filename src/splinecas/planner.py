@@ -69,35 +69,6 @@ _CULL_SLACK_M = 0.0  # extra width of the first cull around the probes, m
 _CULL_ROUNDS = 3
 _PROBE_OFFSET_M = 500.0  # Planner._probed: how much closer a seed must track to be probed, m
 _PROBE_ITERATIONS = 20   # Planner._probed: iterations of the coarse solve from each seed
-_HOLD_ON_LEG_COS: float | None = math.cos(math.radians(10.0))
-"""A side held for an equipped aircraft predicted along its broadcast plan (the jog fix's,
-or one required by the rules of the air) is charged only on the grid points where the
-reference's course is within 10 deg of its course at the closest approach: the pass's own
-leg (``Planner._hold_sides``, ``docs/traffic.md``). None: on every point before the pass."""
-_HOLD_SETTLE_S = 15.0
-"""... and only from this long after the reference's course last left that leg, s (about a
-knot span of the default basis: a plan leaving a corner has not settled on the new leg).
-Measured on the dense benchmark's three layouts: 58 of 60 aircraft back on their routes at
-15 s, 55 at 10 s; 5 s left plans that start in a fillet 30-60 m wider. 15 s also lets a
-give-way plan that starts just past a corner swing wider than before (136 m against 37 m in
-``tests/test_route_back.py``'s closed loop with the other aircraft 150 m off the leg)."""
-
-
-def _on_leg(ref_vel: NDArray[np.float64], k_cpa: NDArray[np.int64], step_s: float
-            ) -> NDArray[np.bool_]:
-    """Which grid points (K, N) are on the leg of each pass: the reference's horizontal
-    course (``ref_vel`` (N, 3), m/s) within ``acos(_HOLD_ON_LEG_COS)`` of its course at row
-    ``k_cpa`` (K,), and has been for ``_HOLD_SETTLE_S`` (``step_s``: the grid's step, s).
-
-    All of them on a straight reference (the same plans as without this)."""
-    vh = ref_vel[:, :2]
-    speed = np.maximum(np.hypot(vh[:, 0], vh[:, 1]), 1e-9)
-    unit = vh / speed[:, None]
-    on = unit[k_cpa] @ unit.T >= _HOLD_ON_LEG_COS
-    idx = np.arange(on.shape[1])
-    last_off = np.maximum.accumulate(np.where(on, -1, idx[None, :]), axis=1)
-    on &= (last_off < 0) | ((idx[None, :] - last_off) * step_s >= _HOLD_SETTLE_S)
-    return on
 """Every :class:`PlanStatus`, in order."""
 
 
@@ -1406,8 +1377,10 @@ class Planner:
         itself passes it on that side. The term holds it on the grid times before the seed's
         closest approach (and within the request's window), across the reference's course;
         for an equipped aircraft predicted along its broadcast plan, only on the pass's own
-        leg of the reference (:data:`_HOLD_ON_LEG_COS`, :data:`_HOLD_SETTLE_S`).
+        leg of the reference (:func:`splinecas.rules.shaping.on_pass_leg`).
         """
+        from .rules.shaping import on_pass_leg
+
         cfg = self.config
         reach = cfg.seed_side_reach_m
         if (cfg.cost.side_weight <= 0.0 or not len(field_)
@@ -1468,7 +1441,7 @@ class Planner:
             own = (want == 0) & close & (k_cpa < n - 1) & (got != 0)
             want = np.where(own, got, want)
             window[own] = before[own]
-            if heard.size and _HOLD_ON_LEG_COS is not None:
+            if heard.size:
                 # An equipped aircraft's side (held or required) is charged on the pass's
                 # own leg only. Charged across a reference that turns before the pass, the
                 # wall took in the corner's own tracking error (no plan within the limits
@@ -1477,7 +1450,7 @@ class Planner:
                 # such replan, most of the dense benchmark's aircraft off their routes with
                 # nobody in the way (docs/traffic.md). The jog it fixes is a lobe before a
                 # pass on the same leg; before a corner, the wrong way is another direction.
-                window[heard] &= _on_leg(ref_vel[1:], k_cpa[heard], float(t[1] - t[0]))
+                window[heard] &= on_pass_leg(ref_vel[1:], k_cpa[heard], float(t[1] - t[0]))
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
         # the course across which the term acts, and the relative velocity at the pass
         vh = ref_vel[1:, :2]

@@ -29,15 +29,17 @@ side term alone might leave a seed on the wrong side in a local minimum.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._checks import real_number
 from .compliance import pass_sides_between
 
-__all__ = ["active_until", "compliant_seed_mask", "plan_time_to_loss_s", "seed_sides",
-           "side_curvature", "side_directions", "side_penalty", "start_allowance_m",
-           "turn_reaches_side"]
+__all__ = ["active_until", "compliant_seed_mask", "on_pass_leg", "plan_time_to_loss_s",
+           "seed_sides", "side_curvature", "side_directions", "side_penalty",
+           "start_allowance_m", "turn_reaches_side"]
 
 
 def side_directions(own_velocity_mps: ArrayLike, intruder_velocities_mps: ArrayLike,
@@ -376,3 +378,56 @@ def turn_reaches_side(relative_m: ArrayLike, own_velocity_mps: ArrayLike,
         if dist >= radius and side * lateral > 0.0:
             return True
     return False
+
+
+PASS_LEG_DEG = 10.0
+"""A held side is charged where the reference's course is within this of its course at the
+closest approach, deg (:func:`on_pass_leg`)."""
+PASS_LEG_SETTLE_S = 15.0
+"""... and only from this long after the course last left that leg, s (about a knot span of
+the default basis: a plan leaving a corner has not settled on the new leg). Measured on the
+dense benchmark's three layouts (``docs/traffic.md``): 58 of 60 aircraft back on their routes
+at 15 s, 55 at 10 s; at 5 s plans that start in a fillet swung 30-60 m wider. 15 s also leaves
+a give-way plan that starts just past a corner free of its side for those seconds (136 m off
+its schedule against 37 m before, in ``tests/test_route_back.py``'s closed loop with the other
+aircraft 150 m off the leg)."""
+
+
+def on_pass_leg(reference_velocity_mps: ArrayLike, k_cpa: ArrayLike, step_s: float,
+                within_deg: float = PASS_LEG_DEG, settle_s: float = PASS_LEG_SETTLE_S
+                ) -> NDArray[np.bool_]:
+    """Which grid points are on the leg of each pass, where a held side is charged.
+
+    A side of passing is a property of the pass: the term's wall across the reference's
+    course, charged through a corner before the pass, takes in the corner's own tracking
+    error (no plan within the limits flies a timed fillet exactly, and a lag along one leg
+    is an offset across the next), and plans swung 60-650 m wide of their circuits' corners
+    (``docs/traffic.md``, "A side held across a corner").
+
+    Parameters
+    ----------
+    reference_velocity_mps : array_like, shape (N, 3)
+        The reference's velocity on the grid, m/s.
+    k_cpa : array_like of int, shape (K,)
+        Each pass's closest-approach row.
+    step_s : float
+        The grid's step, s.
+    within_deg : float, optional
+        How far the course may be from its course at the closest approach, deg.
+    settle_s : float, optional
+        How long the course must have been within that, s.
+
+    Returns
+    -------
+    ndarray of bool, shape (K, N)
+        Every point on a straight reference.
+    """
+    vel = np.asarray(reference_velocity_mps, dtype=float)
+    vh = vel[:, :2]
+    speed = np.maximum(np.hypot(vh[:, 0], vh[:, 1]), 1e-9)
+    unit = vh / speed[:, None]
+    on = unit[np.asarray(k_cpa, dtype=np.intp)] @ unit.T >= math.cos(math.radians(within_deg))
+    idx = np.arange(on.shape[1])
+    last_off = np.maximum.accumulate(np.where(on, -1, idx[None, :]), axis=1)
+    on &= (last_off < 0) | ((idx[None, :] - last_off) * step_s >= settle_s)
+    return on
