@@ -85,3 +85,100 @@ def test_an_aircraft_the_route_runs_into_still_has_its_side_held():
     assert plan.sides  # the jog fix holds the side of the avoidance
     clear = _oncoming(16.0, 120.0).surface_distance_m(plan.samples.position_m, plan.t_grid_s)
     assert float(clear.min()) > 0.0
+
+
+@pytest.mark.parametrize("t0", [3.0, 5.0, 8.0])
+def test_a_side_held_past_a_corner_does_not_swing_the_plan_wide(t0):
+    """Before a corner, an equipped aircraft on the next leg whose path the route runs into
+    by a few metres of the buffer (outside its zone) is passed on the side held, flying the
+    corner as the plan with no other aircraft does.
+
+    The side was held on every grid point up to the pass, across the reference's course:
+    before and through the corner, where no plan within the limits follows the timed
+    reference exactly, that wall charged the corner's own tracking error, and the plan
+    swung 560-650 m off the route (the dense benchmark: 60-160 m excursions after one such
+    replan). It is now held on the pass's own leg only, once the course has settled there.
+    """
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, t0)
+    field_ = _oncoming(t0, -160.0)
+    alone = planner.plan(x0, t0, CORNER, inputs=u)
+    plan = planner.plan(x0, t0, CORNER, field_, inputs=u)
+    # the regime: the route runs into the buffer (20 m) by 10 m, outside the zone, and the
+    # side of that pass is held
+    ref_pos = CORNER.sample(plan.t_grid_s)[0]
+    clear = float(field_.surface_distance_m(ref_pos, plan.t_grid_s).min())
+    assert 5.0 < clear < 15.0
+    assert plan.sides == {"other": 1}
+    # the plan keeps the buffer and flies the corner as if alone
+    assert float(field_.surface_distance_m(plan.samples.position_m, plan.t_grid_s).min()) >= 20.0
+    assert _off_route_m(plan) <= _off_route_m(alone) + 15.0
+
+
+@pytest.mark.parametrize("t0", [3.0, 8.0])
+@pytest.mark.parametrize("lateral_m", [-160.0, -120.0])
+def test_a_required_side_past_a_corner_does_not_swing_the_plan_wide(t0, lateral_m):
+    """The same with the side required by the rules of the air (give way): the other
+    aircraft on the next leg, 120-160 m from the route (its zone is 150 m), is passed on the
+    side asked for, outside its zone and the buffer, and the corner is flown as the plan
+    with no other aircraft flies it. Held across the reference's course through the corner,
+    the plans went 550-670 m off the route (stopped at their iteration budget)."""
+    planner = Planner(AC)
+    x0, u = _in_the_turn(planner, t0)
+    field_ = _oncoming(t0, lateral_m)
+    alone = planner.plan(x0, t0, CORNER, inputs=u)
+    plan = planner.plan(x0, t0, CORNER, field_, inputs=u, sides={"other": 1})
+    assert plan.sides == {"other": 1}
+    gaps = field_.surface_distance_m(plan.samples.position_m, plan.t_grid_s)
+    assert float(gaps.min()) >= 20.0
+    # passed on the side asked for: +1, the other's left in the relative frame
+    k = int(np.argmin(np.linalg.norm(plan.samples.position_m
+                                     - field_.centers_at(plan.t_grid_s)[0], axis=1)))
+    rel = plan.samples.position_m[k] - field_.centers_at(plan.t_grid_s)[0][k]
+    v_rel = (plan.samples.velocity_mps[k] - np.array([0.0, SPEED, 0.0]))
+    assert np.sign(v_rel[0] * rel[1] - v_rel[1] * rel[0]) == 1
+    assert _off_route_m(plan) <= _off_route_m(alone) + 15.0
+
+
+def _corner_meeting(lateral_m: float):
+    """The closed loop: the ownship east 600 m, then south, the rules of the air on, a
+    schedule that slips (30 m); an equipped aircraft flying north ``lateral_m`` east of the
+    southbound leg, abeam of the ownship's schedule at about 100 s."""
+    from splinecas.scenario import parse_scenario
+
+    tc = 100.0
+    start_y = -(tc * SPEED - 600.0) - SPEED * tc
+    return parse_scenario({
+        "format": 1, "name": "corner-meeting", "description": "a meeting past a corner",
+        "duration_s": 160.0, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": SPEED, "heading_deg": 0},
+        "reference": {"kind": "waypoints", "speed_mps": SPEED,
+                      "points_m": [[0, 0, 1000], [600, 0, 1000], [600, -4000, 1000]]},
+        "planner": {"schedule_slip_m": 30.0}, "rules": {"right_of_way": True},
+        "traffic": [{"id": "uav2", "aircraft": "aerosonde", "radius_m": 150,
+                     "start": {"position_m": [600 + lateral_m, start_y, 1000],
+                               "speed_mps": SPEED, "heading_deg": 90},
+                     "reference": {"kind": "line", "start_m": [600 + lateral_m, start_y, 1000],
+                                   "heading_deg": 90, "speed_mps": SPEED}}]})
+
+
+def test_in_the_closed_loop_a_pass_past_a_corner_keeps_the_aircraft_on_its_schedule():
+    """An equipped aircraft on the next leg, 160 m east of it (its straight course misses the
+    zone, its plan runs into the buffer): the ownship passes it and stays within 45 m of
+    where its schedule has it for the whole flight (30 m of which is the corner itself:
+    the same corner flown alone), and within 30 m once the other has passed. Held across
+    the corner, the side swung the aircraft 134 m off its schedule at 31 s, 70 s before
+    the pass."""
+    from splinecas.simulation import simulate
+
+    run = simulate(_corner_meeting(160.0), keep_plans=False)
+    t = run.t_s
+    schedule = run.scenario.reference.sample(t - run.schedule_delay_s)[0]
+    off = np.linalg.norm(run.position_m - schedule, axis=1)
+    gap = np.linalg.norm(run.position_m - run.traffic[0].position_m, axis=1)
+    k = int(np.argmin(gap))
+    # the regime: a pass 160-200 m apart, about 100 s in, after the corner (20 s)
+    assert 150.0 < gap[k] < 200.0
+    assert 80.0 < t[k] < 120.0
+    assert float(off.max()) <= 45.0
+    assert float(off[t > t[k] + 10.0].max()) <= 30.0

@@ -1375,8 +1375,12 @@ class Planner:
         its closest approach lies inside the horizon (the jog fix), and when the seed moves
         that way from the reference to pass it or, for a moving obstacle, the reference
         itself passes it on that side. The term holds it on the grid times before the seed's
-        closest approach (and within the request's window), across the reference's course.
+        closest approach (and within the request's window), across the reference's course;
+        for an equipped aircraft predicted along its broadcast plan, only on the pass's own
+        leg of the reference (:func:`splinecas.rules.shaping.on_pass_leg`).
         """
+        from .rules.shaping import on_pass_leg
+
         cfg = self.config
         reach = cfg.seed_side_reach_m
         if (cfg.cost.side_weight <= 0.0 or not len(field_)
@@ -1437,6 +1441,16 @@ class Planner:
             own = (want == 0) & close & (k_cpa < n - 1) & (got != 0)
             want = np.where(own, got, want)
             window[own] = before[own]
+            if heard.size:
+                # An equipped aircraft's side (held or required) is charged on the pass's
+                # own leg only. Charged across a reference that turns before the pass, the
+                # wall took in the corner's own tracking error (no plan within the limits
+                # flies a timed fillet exactly, and a lag along one leg is an offset across
+                # the next): plans swung 60-650 m wide of their circuits' corners after one
+                # such replan, most of the dense benchmark's aircraft off their routes with
+                # nobody in the way (docs/traffic.md). The jog it fixes is a lobe before a
+                # pass on the same leg; before a corner, the wrong way is another direction.
+                window[heard] &= on_pass_leg(ref_vel[1:], k_cpa[heard], float(t[1] - t[0]))
         rows = np.flatnonzero((want != 0) & window.any(axis=1))
         # the course across which the term acts, and the relative velocity at the pass
         vh = ref_vel[1:, :2]
