@@ -66,25 +66,28 @@ def test_pass_sides_closed_form_straight_pass():
 
 def test_hold_sides_returns_early_and_unchanged_without_a_moving_obstacle_in_reach(
         monkeypatch):
-    import splinecas.planner as pm
+    """Far from every moving obstacle the side hold returns the replan's own problems (the
+    same objects: no side term added) and holds nothing; on the path it holds a side."""
+    real = Planner._hold_sides
+    seen = []
 
-    calls = []
-    real = pm.seed_sides
+    def spy(self, problem, coarse, *args):
+        out = real(self, problem, coarse, *args)
+        seen.append((out[0] is problem and out[1] is coarse, out[2]))
+        return out
 
-    def spy(*a, **k):
-        calls.append(1)
-        return real(*a, **k)
-
-    monkeypatch.setattr(pm, "seed_sides", spy)
+    monkeypatch.setattr(Planner, "_hold_sides", spy)
     planner = Planner(aerosonde())
     ref = LineReference((0.0, 0.0, 1000.0), 0.0, 30.0)
     x = [0, 0, 1000, 0, 0, 30]
     far = SphereObstacle((1500.0, 3000.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="far")
     plan = planner.plan(x, 0.0, ref, [far])
-    assert plan.sides == {} and not calls  # 3 km off the path: nothing held, no side search
+    assert plan.sides == {} and seen == [(True, {})]  # 3 km off the path: nothing held
     near = SphereObstacle((2500.0, 1.0, 1000.0), 150.0, (-10.0, 0.0, 0.0), id="near")
     plan = planner.plan(x, 0.0, ref, [near])
-    assert calls and plan.sides.get("near") in (-1, 1)  # on the path: its side is held
+    unchanged, held = seen[-1]
+    assert not unchanged and held.get("near") in (-1, 1)  # on the path: its side is held
+    assert plan.sides.get("near") == held["near"]
 
 
 def _lobes_with_and_without_hold(obstacle, left_m):

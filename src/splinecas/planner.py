@@ -1399,14 +1399,16 @@ class Planner:
             # sides as the replan on all of them; within reach, a city block's buildings
             # under the route were held too, and the cull had to keep 7 times as many)
             radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            rel = ref_pos[None, 1:] - centers
-            d2 = np.min(np.einsum("knj,knj->kn", rel, rel), axis=1)
+            # (the closest approaches of the seed and of the reference, from the pass kernel:
+            # its distance is the square root of the least squared distance summed as
+            # np.einsum sums it, so these are the numbers of the einsum form bit for bit)
+            seed_pass = seed_sides(t, pos[None], centers)
+            ref_pass = seed_sides(t, ref_pos[None, 1:], centers)
+            dist = ref_pass[2][0].copy()
             moving = np.flatnonzero(~field_.is_static)
             if moving.size:
-                rel = pos[None] - centers[moving]
-                d2[moving] = np.minimum(d2[moving],
-                                        np.min(np.einsum("knj,knj->kn", rel, rel), axis=1))
-            close = np.sqrt(d2) <= radii + cfg.cost.obstacle_buffer_m + np.where(
+                dist[moving] = np.minimum(dist[moving], seed_pass[2][0][moving])
+            close = dist <= radii + cfg.cost.obstacle_buffer_m + np.where(
                 field_.is_static, 0.0, reach)
             # an equipped aircraft predicted along its broadcast plan that the reference
             # itself clears (zone, buffer and margin) needs no avoidance: no side is held for
@@ -1423,8 +1425,10 @@ class Planner:
                 close[heard] &= gap.min(axis=1) <= 0.0
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
-        got, t_cpa, dist = seed_sides(t, pos[None], centers)
-        got, t_cpa, dist = got[0], t_cpa[0], dist[0]
+        if reach is None:
+            seed_pass = seed_sides(t, pos[None], centers)
+            ref_pass = None
+        got, t_cpa, dist = seed_pass[0][0], seed_pass[1][0], seed_pass[2][0]
         n = t.size
         k_cpa = np.clip(np.searchsorted(t, t_cpa - 1e-9), 0, n - 1)
         want = np.zeros(len(field_), dtype=np.int64)
@@ -1480,8 +1484,9 @@ class Planner:
             # without moving across the course; nothing held there, the solved plan's basis
             # lobe went 6-12 m the wrong way before its avoidance on that side.
             ks = rows[unmoved]
-            ref_side, t_ref, _ = seed_sides(t, ref_pos[None, 1:], centers[ks])
-            ref_side = np.where(t_ref[0] < t[-1] - 1e-9, ref_side[0], 0)
+            if ref_pass is None:
+                ref_pass = seed_sides(t, ref_pos[None, 1:], centers)
+            ref_side = np.where(ref_pass[1][0][ks] < t[-1] - 1e-9, ref_pass[0][0][ks], 0)
             for r, k, side in zip(unmoved, ks, ref_side, strict=True):
                 if field_.is_static[k] or side != want[k]:
                     d[r] = 0.0
