@@ -104,3 +104,33 @@ def test_kept_gaps_fly_the_same_as_recomputed(monkeypatch, obstacles):
     assert kept.state.tobytes() == again.state.tobytes()
     if obstacles[0] is FAR:
         assert kept.quiet_skips > 0
+
+
+def test_a_plan_kept_at_a_pop_up_is_checked_against_the_new_target(monkeypatch):
+    # a replan on a moving target's appearance that keeps the plan flown (_keep_flying can)
+    # leaves the same plan checked against a new field: the settled conflict check must see
+    # the new target at its next 1 s check, not read the gaps of the field before it
+    import splinecas.simulation as sim
+
+    scenario = parse_scenario({
+        "format": 1, "name": "kept-at-pop-up", "duration_s": 40, "aircraft": "aerosonde",
+        "ownship": {"position_m": [0, 0, 1000], "speed_mps": 30, "heading_deg": 0},
+        "reference": {"kind": "line", "start_m": [0, 0, 1000], "heading_deg": 0,
+                      "speed_mps": 30},
+        "planner": {"replan_s": 10},
+        "obstacles": [{"id": "late", "center_m": [2200, 0, 1000], "speed_mps": 20,
+                       "heading_deg": 180, "radius_m": 150, "appears_s": 15}]},
+        "kept.yaml")
+    keep_flying = sim._keep_flying
+
+    def keep_at_the_pop_up(f, t, told, x, u, new, extra):
+        if abs(t - 15.0) < 1e-9:
+            return f.plan.cost  # keep the plan flown, made before the target appeared
+        return keep_flying(f, t, told, x, u, new, extra)
+
+    monkeypatch.setattr(sim, "_keep_flying", keep_at_the_pop_up)
+    result = simulate(scenario, keep_plans=False)
+    replans = [(round(r.t_s, 3), r.reason) for r in result.replans]
+    assert (15.0, "pop-up") in replans
+    after = [(t, why) for t, why in replans if t > 15.0]
+    assert after and after[0][1] == "conflict" and after[0][0] <= 16.0 + 1e-9, replans

@@ -1120,7 +1120,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                and all(tg.obstacle is not None or not tg.moving
                        for tg, _ in flyer_targets[f.index])
                for f in flyers]
-    gap_cache: dict[int, tuple[Plan, int, NDArray[np.float64]]] = {}
+    gap_cache: dict[int, tuple[Plan, ObstacleField, int, NDArray[np.float64]]] = {}
     # The per-obstacle gaps of the rest of the plan flown to what it was last checked against
     # (its replan's told field, by the quiet check after it): the settled check and the later
     # quiet checks read their rows instead of predicting the same field again.
@@ -1155,9 +1155,11 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 or prediction.own_margin_m(f.own_error_m(f.last_replan, error_window)) > 0.0):
             return None
         i0 = round((t - f.plan.t0_s) / step)
+        told = f.told[-1]
         cached = gap_cache.get(f.index)
-        if cached is None or cached[0] is not f.plan:
-            told = f.told[-1]
+        # keyed on the field too: a replan that keeps the plan flown (a pop-up target, say)
+        # leaves the same plan checked against a new field
+        if cached is None or cached[0] is not f.plan or cached[1] is not told:
             moving = ~told.is_static
             rest = rest_of_plan(f, t) if moving.any() else None
             if rest is None:
@@ -1165,9 +1167,9 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             else:  # (the moving rows of the field's: what the moving subset gives, bit for bit)
                 gaps = plan_gap_rows(f, t, told, rest)[moving].min(axis=0)
             suffix = np.minimum.accumulate(gaps[::-1])[::-1]
-            cached = gap_cache[f.index] = (f.plan, i0, suffix)
-        j = i0 - cached[1]
-        return bool(j < cached[2].size and cached[2][j] < prediction.replan_margin_m)
+            cached = gap_cache[f.index] = (f.plan, told, i0, suffix)
+        j = i0 - cached[2]
+        return bool(j < cached[3].size and cached[3][j] < prediction.replan_margin_m)
 
     def quiet(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether nothing told is near the plan flown: every obstacle and target, static or
@@ -1242,6 +1244,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             if keep_plans:
                 f.plans.append(f.plan)
             f.last_replan = k
+            f.last_check = k  # (a skip to the next periodic time was for the plan and field before)
             f.next_periodic = k + replan_every
             f.plan_quiet = quiet_every > 0 and quiet(f, t, told)
             if f.index == 0 and progress is not None:
