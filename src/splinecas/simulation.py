@@ -136,9 +136,7 @@ class _FlownTrack:
     @property
     def air_velocity_mps(self) -> NDArray[np.float64]:
         """Velocity relative to the air, m/s, shape (N, 3)."""
-        g, c, v = self.state[:, 3], self.state[:, 4], self.state[:, 5]
-        return np.column_stack([v * np.cos(g) * np.cos(c), v * np.cos(g) * np.sin(c),
-                                v * np.sin(g)])
+        return _air_velocities(self.state)
 
     @property
     def velocity_mps(self) -> NDArray[np.float64]:
@@ -453,6 +451,20 @@ def schedule_slip_m(scenario: Scenario) -> float:
 _TINY = 1e-9
 
 
+def _gap_rows(told: ObstacleField, times: NDArray[np.float64], path: NDArray[np.float64]
+              ) -> NDArray[np.float64]:
+    """Per obstacle of ``told`` (K rows), at each point of ``path`` (N, 3) at ``times`` (N,),
+    the distance outside its zone and margin, m, shape (K, N) (negative: inside)."""
+    return told.surface_distance_m(path, times) - told.margins_at(times)
+
+
+def _air_velocities(states: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The air velocities of states ``[x, y, z, gamma, chi, V]`` (N, 6), m/s, shape (N, 3)."""
+    g, c, v = states[:, 3], states[:, 4], states[:, 5]
+    return np.column_stack([v * np.cos(g) * np.cos(c), v * np.cos(g) * np.sin(c),
+                            v * np.sin(g)])
+
+
 def _air_velocity(x: NDArray[np.float64]) -> NDArray[np.float64]:
     """The air velocity of a state ``[x, y, z, gamma, chi, V]``, m/s, shape (3,)."""
     cg = math.cos(x[3])
@@ -660,9 +672,6 @@ class _Sense(NamedTuple):
     until_s: float
 
 
-_NOT_YET = object()  # plan_gaps_m's ``rest`` when the caller has not computed it
-
-
 _SENSE_REACH_M = 250.0
 """A plan declares a sense for an equipped aircraft it passes within this of its zone and
 margin, m (the quiet gap: beyond it a replan gives the same plan)."""
@@ -780,11 +789,8 @@ class _Flyer:
         plan_velocity_mps : ndarray, shape (n, 3)
             The plan's ground velocity on each step, m/s.
         """
-        cg = np.cos(states[:, 3])
-        air = np.column_stack((states[:, 5] * cg * np.cos(states[:, 4]),
-                               states[:, 5] * cg * np.sin(states[:, 4]),
-                               states[:, 5] * np.sin(states[:, 3])))
-        self.velocity_errors[k:k + states.shape[0]] = air + winds - plan_velocity_mps
+        self.velocity_errors[k:k + states.shape[0]] = (_air_velocities(states) + winds
+                                                       - plan_velocity_mps)
 
     def own_drift_mps(self, k: int, window_steps: int) -> float:
         """How fast the aircraft has been leaving the plans it flew: the norm of the mean
@@ -1076,23 +1082,6 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             path = path + (f.x[:3] - path[0])
         return plan.t0_s + plan.grid.t_s[i0:], path
 
-    def plan_gaps_m(f: _Flyer, t: float, told: ObstacleField, rest: Any = _NOT_YET
-                    ) -> NDArray[np.float64]:
-        """At each grid point of the rest of the plan flown (``rest``: :func:`rest_of_plan`'s,
-        if already known), its least distance outside every zone and margin of ``told``, m
-        (empty with nothing told or past the plan's end)."""
-        if rest is _NOT_YET and len(told):
-            rest = rest_of_plan(f, t)
-        if rest is None or not len(told):
-            return np.empty(0)
-        times, path = rest
-        return (told.surface_distance_m(path, times) - told.margins_at(times)).min(axis=0)
-
-    def plan_gap_m(f: _Flyer, t: float, told: ObstacleField, rest: Any = _NOT_YET) -> float:
-        """The least of :func:`plan_gaps_m`, m (inf when there is none)."""
-        gaps = plan_gaps_m(f, t, told, rest)
-        return float(gaps.min()) if gaps.size else math.inf
-
     def in_conflict(f: _Flyer, t: float, told: ObstacleField) -> bool:
         """Whether the plan flown no longer keeps ``replan_margin_m`` outside the latest
         prediction ``told`` of a moving target (static ones are known exactly)."""
@@ -1105,12 +1094,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
             return False
         told = told.subset(moving)
         rest = rest_of_plan(f, t)
-        if rest is not None:
-            unsure = _unsure_by_bound(told, *rest, prediction.replan_margin_m)
-            if not unsure.any():
-                return False
-            told = told.subset(unsure)
-        return plan_gap_m(f, t, told, rest) < prediction.replan_margin_m
+        if rest is None:  # (past the plan's end: nothing left to check)
+            return False
+        unsure = _unsure_by_bound(told, *rest, prediction.replan_margin_m)
+        if not unsure.any():
+            return False
+        gaps = _gap_rows(told.subset(unsure), *rest)
+        return float(gaps.min()) < prediction.replan_margin_m
 
     # Aircraft whose picture cannot change between replans: no reports, calm air, no rules,
     # every moving target a scenario obstacle known exactly on its straight line. Their plan
@@ -1130,7 +1120,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                       ) -> NDArray[np.float64]:
         """Per obstacle of ``told`` (K rows), at each grid point of ``rest`` (the rest of the
         plan flown, :func:`rest_of_plan`'s, not None), the distance outside its zone and
-        margin, m: the rows :func:`plan_gaps_m` takes the least of.
+        margin, m (:func:`_gap_rows`).
 
         Kept per aircraft for its plan and field: a later call on the same plan with a field
         that predicts the same (:meth:`ObstacleField.predicts_as`) takes the kept rows from its own
@@ -1142,7 +1132,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
         if (kept is not None and kept[0] is f.plan and i0 >= kept[2]
                 and kept[1].predicts_as(told)):
             return kept[3][:, i0 - kept[2]:]
-        rows = told.surface_distance_m(path, times) - told.margins_at(times)
+        rows = _gap_rows(told, times, path)
         if not turbulent:
             row_cache[f.index] = (f.plan, told, i0, rows)
         return rows
