@@ -400,15 +400,12 @@ def unequipped_tracks(scenario: Any, t_s: NDArray[np.float64], equipped: list[Tr
     return own, tracks
 
 
-def sample_at(t_s: NDArray[np.float64], values: NDArray[np.float64], when: float
-              ) -> NDArray[np.float64]:
-    """Linear interpolation of sampled vectors ``values`` (N, D) at times ``t_s`` to ``when``."""
+def sample_at(t_s: NDArray[np.float64], values: NDArray[np.float64],
+              when: float | NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear interpolation of sampled vectors ``values`` (N, D) at times ``t_s`` to ``when``
+    (a time: shape (D,); M times: (M, D), each row what its time gives alone)."""
     v = np.asarray(values, dtype=float)
-    return np.array([np.interp(when, t_s, v[:, k]) for k in range(v.shape[1])])
-
-
-def _true_at(track: TruthTrack, t: NDArray[np.float64], when: float) -> NDArray[np.float64]:
-    return sample_at(t, track.positions_m, when)
+    return np.stack([np.interp(when, t_s, v[:, k]) for k in range(v.shape[1])], axis=-1)
 
 
 def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,
@@ -443,14 +440,9 @@ def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,
     t = np.asarray(result.t_s, dtype=float)
     by_id = {tr.id: tr for tr in truth}
     pairs = list(zip(result.replans, told, strict=False))
-    # every track's true centre at every replan time at once (np.interp of an array of times
-    # gives each time the value it gives alone), row r for the replan r
+    # every track's true centre at every replan time at once, row r for the replan r
     whens = np.array([float(record.t_s) for record, _ in pairs])
-    true_at = {}
-    for ident, track in by_id.items():
-        positions = np.asarray(track.positions_m, dtype=float)
-        true_at[ident] = np.stack([np.interp(whens, t, positions[:, j]) for j in range(3)],
-                                  axis=-1)
+    true_at = {ident: sample_at(t, track.positions_m, whens) for ident, track in by_id.items()}
     worst = 0.0
     last = None
     for r, (_, field) in enumerate(pairs):
@@ -467,7 +459,7 @@ def told_errors(result: Any, truth: list[TruthTrack], closest_id: str | None,
         k = last.ids.index(closest_id)
         predicted = last.centers_at([closest_s])[k, 0, :]
         out["cpa_prediction_error_m"] = float(np.linalg.norm(
-            predicted - _true_at(by_id[closest_id], t, float(closest_s))))
+            predicted - sample_at(t, by_id[closest_id].positions_m, float(closest_s))))
     return out
 
 
