@@ -39,7 +39,7 @@ from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
 from .rules.compliance import pass_sides_between
-from .rules.shaping import seed_sides
+from .rules.shaping import on_pass_leg, seed_sides
 from .solver import AffineTrajectory, levenberg_marquardt
 from .splines import SplineBasis
 
@@ -1379,8 +1379,6 @@ class Planner:
         for an equipped aircraft predicted along its broadcast plan, only on the pass's own
         leg of the reference (:func:`splinecas.rules.shaping.on_pass_leg`).
         """
-        from .rules.shaping import on_pass_leg
-
         cfg = self.config
         reach = cfg.seed_side_reach_m
         if (cfg.cost.side_weight <= 0.0 or not len(field_)
@@ -1430,7 +1428,7 @@ class Planner:
             ref_pass = None
         got, t_cpa, dist = seed_pass[0][0], seed_pass[1][0], seed_pass[2][0]
         n = t.size
-        k_cpa = np.clip(np.searchsorted(t, t_cpa - 1e-9), 0, n - 1)
+        k_cpa = np.minimum(np.searchsorted(t, t_cpa - 1e-9), n - 1)  # (never below 0)
         want = np.zeros(len(field_), dtype=np.int64)
         own = np.zeros(len(field_), dtype=bool)
         window = np.zeros((len(field_), n), dtype=bool)
