@@ -15,8 +15,12 @@ replan) and every replan's warm start, then, in the same process:
 - **candidates**: the 27 candidate manoeuvres of the initial state (``simulate_candidates``,
   100 RK4 steps of 1 s with the envelope law), per call and per candidate step;
 - **warm start**: for each warm replan, the warm start's cost terms on the full grid (the
-  previous plan fitted on the new grid) against the terms of the plan that replan made, and
-  the fit's largest distance from the previous plan over their overlap.
+  previous plan fitted on the new grid) against the plan that replan made; the fit's largest
+  distance from the previous plan over their overlap; the largest limit excess (as a fraction
+  of the limit's range) and whether it lies on the overlap or on the new tail (the last
+  seconds, which the previous plan did not cover and the fit flies straight); the smallest
+  clearance of the warm start over the overlap, of the previous plan over the same times,
+  and of the warm start over the tail (m outside the nearest zone).
 
 Timings only: nothing here passes or fails. Results and what they say are in
 ``docs/benchmarks.md`` ("What the remaining speed goals would need").
@@ -26,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import statistics
 import time
 from importlib import resources
@@ -35,6 +40,7 @@ import numpy as np
 import splinecas
 from splinecas import planner as planner_module
 from splinecas.candidates import candidate_demands, simulate_candidates
+from splinecas.flatness import flat_state
 from splinecas.simulation import simulate
 
 
@@ -46,6 +52,26 @@ def _median_s(fn, repeats: int) -> float:
         fn()
         out.append(time.perf_counter() - t)
     return statistics.median(out)
+
+
+def _limit_excess(aircraft, velocity_mps, acceleration_mps2) -> np.ndarray:
+    """Per sample, the largest excess over a limit as a fraction of that limit's range."""
+    state = flat_state(aircraft, velocity_mps, acceleration_mps2)
+    out = np.zeros(len(velocity_mps))
+    for name, value in (("speed_mps", state.speed_mps), ("flight_path_rad",
+                                                         state.flight_path_rad),
+                        ("bank_rad", state.bank_rad), ("load_factor", state.load_factor),
+                        ("thrust_n", state.thrust_n)):
+        low, high = getattr(aircraft.limits, name)
+        out = np.maximum(out, np.maximum(low - value, value - high) / (high - low))
+    return np.maximum(out, 0.0)
+
+
+def _clearance(field_, t_s, position_m) -> np.ndarray:
+    """Per sample, the distance outside the nearest zone, m."""
+    centers = field_.centers_at(t_s)
+    radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, :1]
+    return (np.linalg.norm(position_m[None] - centers, axis=2) - radii).min(axis=0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,9 +117,17 @@ def main(argv: list[str] | None = None) -> int:
             s = planner.grid.sample(p0, ic, z)
             terms = problem.terms(s.position_m[1:], s.velocity_mps[1:],
                                   s.acceleration_mps2[1:])
-            was = previous.at(t_abs[t_abs <= previous.t0_s + previous.horizon_s + 1e-9])
-            error = np.linalg.norm(s.position_m[:len(was.position_m)] - was.position_m, axis=1)
-            warm.append((t0, terms, plan.terms, float(error.max())))
+            overlap = int(np.count_nonzero(t_abs <= previous.t0_s + previous.horizon_s + 1e-9))
+            was = previous.at(t_abs[:overlap])
+            error = np.linalg.norm(s.position_m[:overlap] - was.position_m, axis=1)
+            excess = _limit_excess(planner.aircraft, s.velocity_mps, s.acceleration_mps2)
+            worst = int(np.argmax(excess))
+            gap = _clearance(field_, t_abs, s.position_m)
+            gap_was = _clearance(field_, t_abs[:overlap], was.position_m)
+            tail = float(gap[overlap:].min()) if overlap < t_abs.size else math.inf
+            warm.append((t0, terms, plan.terms, float(error.max()), float(excess[worst]),
+                         "tail" if worst >= overlap else "overlap", float(gap[:overlap].min()),
+                         float(gap_was.min()), tail))
     print(f"paper-b: {n_replans} replans, {sum(r.iterations for r in result.replans)} "
           f"solver iterations; {len(calls)} solver calls kept")
 
@@ -143,11 +177,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{floor_ms[mid]:.2f} ms of its {ms[mid]:.2f} ms")
 
     # --- warm start
-    print("  warm start (full grid) against the plan made:  t_s  limits  obstacles  "
-          "total | made: total | fit error (m)")
-    for t0, terms, made, error in warm:
-        print(f"    {t0:6.0f} {terms.limits:9.3f} {terms.obstacles:9.3f} {terms.total:9.3f} | "
-              f"{made.total:7.3f} | {error:6.2f}")
+    print("  warm start (full grid) against the plan made:")
+    print("       t_s    limits  obstacles     total |  made | fit error m | limit excess, where "
+          "| clearance m: overlap, previous plan, tail")
+    for t0, terms, made, error, excess, where, gap, gap_was, tail in warm:
+        print(f"    {t0:6.0f} {terms.limits:9.3f} {terms.obstacles:10.3f} {terms.total:9.3f} | "
+              f"{made.total:5.3f} | {error:11.2f} | {excess:6.3f} {where:>7s}      | "
+              f"{gap:7.1f} {gap_was:7.1f} {tail:7.1f}")
     return 0
 
 
