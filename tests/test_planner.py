@@ -267,6 +267,26 @@ def test_bad_arguments_are_rejected(planner, free_plan):
         PlannerConfig(basis="bezier", degree=6, control_points=9)
 
 
+def test_sizes_that_cannot_be_run_are_rejected_before_any_array():
+    # a horizon of 1e9 s asked for 37 GiB, 100,000 control points for 75 GiB (MemoryError)
+    with pytest.raises(ValueError, match=r"^horizon_s: expected at most 100000 steps"):
+        PlannerConfig(horizon_s=1e9)
+    with pytest.raises(ValueError, match=r"^control_points: expected at most 200"):
+        PlannerConfig(control_points=100_000)
+    with pytest.raises(ValueError, match=r"^fallback_control_points:"):
+        PlannerConfig(fallback_control_points=0)
+
+
+def test_a_basis_finer_than_the_fallback_plans_without_one():
+    # degree 7 with 40 control points is finer than the fallback's 32: there is no finer
+    # basis to fall back to, and the configuration is not an error (degree 40 raised before)
+    PlannerConfig(degree=40, control_points=41)
+    plan = Planner(aerosonde(), PlannerConfig(degree=7, control_points=40)).plan(
+        CRUISE, 0.0, REFERENCE)
+    assert plan.safe and not plan.finer_basis
+    assert plan.control_points.shape == (40, 3)
+
+
 def test_aircraft_inside_an_obstacle_is_rejected_naming_it(planner):
     inside = SphereObstacle((50.0, 10.0, 1000.0), 200.0, id="blob")
     other = SphereObstacle((3000.0, 10.0, 1000.0), 100.0, id="far")

@@ -17,3 +17,33 @@ def real_number(name: str, value: Any, *, positive: bool = False,
     if non_negative and not value >= 0:
         raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
     return float(value)
+
+
+MAX_HORIZON_STEPS = 100_000
+"""Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The
+planner keeps several arrays of that many grid points; a horizon of 1e9 s asked for 37 GiB."""
+
+MAX_CONTROL_POINTS = 200
+"""Most control points per axis of the planner's basis. The solver factorises a dense Hessian
+of ``(3 (n - 3))^2`` entries at every iteration: 150 control points took about 1 s a replan,
+600 took 65 s, and 100,000 asked for 75 GiB."""
+
+
+def planner_size_problem(horizon_s: float, step_s: float,
+                         control_points: int) -> tuple[str, str] | None:
+    """What makes a planner too large to run, as ``(key, expected)``, or None.
+
+    The one rule for the scenario file's ``planner`` section and for ``PlannerConfig``:
+    at most :data:`MAX_HORIZON_STEPS` steps in the horizon and :data:`MAX_CONTROL_POINTS`
+    control points. ``horizon_s`` and ``step_s`` are positive numbers (s), ``control_points``
+    an integer (checked before).
+    """
+    steps = horizon_s / step_s
+    if not steps <= MAX_HORIZON_STEPS:
+        return ("horizon_s", f"at most {MAX_HORIZON_STEPS} steps of step_s = {step_s:g} s "
+                f"({MAX_HORIZON_STEPS * step_s:g} s), got {horizon_s:g} s ({steps:.3g} steps)")
+    if control_points > MAX_CONTROL_POINTS:
+        return ("control_points", f"at most {MAX_CONTROL_POINTS} (the solver factorises a "
+                f"dense Hessian of (3 (n - 3))^2 entries at every iteration), got "
+                f"{control_points}")
+    return None

@@ -30,7 +30,7 @@ import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from ._checks import real_number
+from ._checks import MAX_CONTROL_POINTS, planner_size_problem, real_number
 from .aircraft import AircraftParams
 from .candidates import EnvelopeProtection, candidate_demands, candidate_fit_targets
 from .cost import CostConfig, CostProblem, CostTerms
@@ -223,7 +223,8 @@ class PlannerConfig:
         control points (a finer basis: knots every 3.5 s instead of 14 s) and keep the safer
         of the two. The default basis cannot turn hard within a few seconds; with pop-ups 8 s
         or less before the zone, it ended inside it (-1.7 m at 8 s, -42 m at 6 s) where the
-        32-point basis clears (+63 m, +42 m). None disables it; ignored for Bezier and NURBS.
+        32-point basis clears (+63 m, +42 m). None disables it; ignored for Bezier and NURBS
+        and when it is not above ``control_points`` (a basis as fine or finer already).
     presolve : bool
         Levenberg-Marquardt only: solve first on the coarse grid (every ``candidate_step_s``,
         where the seeds are scored), then polish on the full grid from there. The optimum is
@@ -291,12 +292,12 @@ class PlannerConfig:
     seed_miss_side_m: float | None = 10.0
 
     def __post_init__(self) -> None:
-        if self.fallback_control_points is not None and (
-                isinstance(self.fallback_control_points, bool)
-                or not isinstance(self.fallback_control_points, int)
-                or self.fallback_control_points < self.degree + 1):
-            raise ValueError(f"fallback_control_points: expected None or an integer >= "
-                             f"degree + 1, got {self.fallback_control_points!r}")
+        fallback = self.fallback_control_points
+        if fallback is not None and (isinstance(fallback, bool) or not isinstance(fallback, int)
+                                     or fallback < 1 or fallback > MAX_CONTROL_POINTS):
+            raise ValueError(f"fallback_control_points: expected None or an integer from 1 to "
+                             f"{MAX_CONTROL_POINTS} (used only when above control_points), "
+                             f"got {fallback!r}")
         if self.basis not in ("bezier", "bspline", "nurbs"):
             raise ValueError(f"basis: expected 'bezier', 'bspline' or 'nurbs', got {self.basis!r}")
         if not isinstance(self.degree, int) or self.degree < 3:
@@ -323,6 +324,8 @@ class PlannerConfig:
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
                 real_number(name, value, positive=True)
+        if problem := planner_size_problem(self.horizon_s, self.step_s, self.control_points):
+            raise ValueError(f"{problem[0]}: expected {problem[1]}")
         for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s",
                      "seed_miss_side_m"):
             if getattr(self, name) is not None:

@@ -41,6 +41,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from ._checks import planner_size_problem
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -309,6 +310,8 @@ class PlannerSettings:
         if self.horizon_s < self.replan_s:
             raise SettingError("horizon_s", f"at least replan_s = {_fmt(self.replan_s)} s, "
                              f"got {_fmt(self.horizon_s)}")
+        if problem := planner_size_problem(self.horizon_s, self.step_s, 0):
+            raise SettingError(*problem)
         for name in ("horizon_s", "replan_s"):
             steps = getattr(self, name) / self.step_s
             if abs(steps - round(steps)) > 1e-9:
@@ -327,6 +330,8 @@ class PlannerSettings:
         if self.basis == "bezier" and points != degree + 1:
             raise SettingError("control_points", f"degree + 1 = {degree + 1} for basis "
                              f"'bezier' (one polynomial piece), got {points}")
+        if problem := planner_size_problem(self.horizon_s, self.step_s, points):
+            raise SettingError(*problem)
         object.__setattr__(self, "degree", degree)
         object.__setattr__(self, "control_points", points)
 
