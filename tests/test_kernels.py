@@ -670,3 +670,15 @@ def test_pass_sides_kernel_is_the_numpy_version_bit_for_bit(seed):
         ends += int(at_end.sum())
         inside += int((~at_end).sum())
     assert ends and inside  # both the one-sided and the centred formula were compared
+
+
+def test_the_kernels_term_and_limit_counts_are_the_cost_and_aircraft_layouts():
+    # one count each, read by every array of terms or limits: a sixth term or limit changes
+    # it in one place, and this test says where the other layouts disagree
+    from splinecas.cost import CostTerms
+
+    assert kernels.N_TERMS == len(CostTerms._fields)
+    assert aerosonde().limits.as_array().shape == (kernels.N_LIMITS, 2)
+    p = CostProblem(aerosonde(), CostConfig(), np.zeros((4, 3)), np.zeros((4, 3)),
+                    np.empty((0, 4, 3)), np.empty(0))
+    assert p.limit_table.shape[1] == kernels.N_LIMITS

@@ -312,7 +312,7 @@ class CostProblem:
     @_cached
     def limit_table(self) -> NDArray[np.float64]:
         """Rows: lower limits, upper limits, ``100 / (hi - lo)``; columns in the order of
-        :meth:`splinecas.aircraft.AircraftLimits.names`, shape (3, 5)."""
+        :meth:`splinecas.aircraft.AircraftLimits.names`, shape (3, N_LIMITS)."""
         return _limit_table(self.aircraft.limits)
 
     @_cached
@@ -379,8 +379,8 @@ class CostProblem:
     def batch_terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
                     acc: NDArray[np.float64]) -> NDArray[np.float64]:
         """The five weighted terms (position, speed, limits, obstacles, terminal) of a batch of
-        trajectories (B, N, 3) -> (B, 5): the one evaluation of the cost's value."""
-        out = np.empty((pos.shape[0], 5))
+        trajectories (B, N, 3) -> (B, N_TERMS): the one evaluation of the cost's value."""
+        out = np.empty((pos.shape[0], kernels.N_TERMS))
         kernels.need("_batch_kernel")(self.params, *self._arrays, _f64(pos), _f64(vel),
                                       _f64(acc), out)
         return out
@@ -440,8 +440,9 @@ class CostProblem:
         """Total cost, its gradients (d_pos, d_vel, d_acc) and the Gauss-Newton curvature."""
         n = pos.shape[0]
         gp, gv, ga = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3))
-        jvs, jas = np.empty((n, 5, 3)), np.empty((n, 5, 3))
-        wlim, cpos, cterm = np.empty((n, 5)), np.empty((n, 3, 3)), np.empty((3, 3))
+        n_lim = kernels.N_LIMITS
+        jvs, jas = np.empty((n, n_lim, 3)), np.empty((n, n_lim, 3))
+        wlim, cpos, cterm = np.empty((n, n_lim)), np.empty((n, 3, 3)), np.empty((3, 3))
         j = kernels.need("_vgc_kernel")(self.params, *self._arrays, _f64(pos), _f64(vel),
                                         _f64(acc), gp, gv, ga, jvs, jas, wlim, cpos, cterm)
         return j, (gp, gv, ga), CurvatureTerms(cpos, wlim, jvs, jas, cterm)

@@ -60,6 +60,16 @@ AVAILABLE: bool = importlib.util.find_spec("numba") is not None
 
 _EPS_MPS = 1e-6  # the regularisation of flatness._core (horizontal speed)
 
+N_TERMS = 5
+"""Cost terms, in this order: position (with the side-of-passing term), speed, limits,
+obstacles, terminal (:class:`splinecas.cost.CostTerms`). Arrays of terms are this long and
+totals sum them in this order."""
+
+N_LIMITS = 5
+"""Limited quantities, in this order: airspeed, flight-path angle, bank, load factor, thrust
+(the columns of the limit table ``lim`` and the rows of the flatness Jacobians ``jv``,
+``ja``)."""
+
 
 class CostParams(NamedTuple):
     """The scalars of the cost kernels (and of the flatness values they share), and the
@@ -659,7 +669,7 @@ def _flat_values(p, vx, vy, vz, ax, ay, az):
 
 
 def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
-    """The limited quantities' Jacobians for one point into ``jv``, ``ja`` (5, 3).
+    """The limited quantities' Jacobians for one point into ``jv``, ``ja`` (N_LIMITS, 3).
 
     Rows: speed, flight path, bank, load factor, thrust; ``jv`` w.r.t. velocity, ``ja`` w.r.t.
     acceleration. Divisions are done once as reciprocals (agrees with NumPy to a few ulps).
@@ -715,8 +725,8 @@ def _flat_jacobian(p, vx, vy, vz, ax, ay, fz, v, vh, s, q_h, q_u, n, jv, ja):
 
 
 def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
-    """flatness.limited_quantities for rows (M, 3): values (M, 5), air heading (M,) and,
-    when ``jacobian``, the Jacobians (M, 5, 3) and the heading's (M, 3)."""
+    """flatness.limited_quantities for rows (M, 3): values (M, N_LIMITS), air heading (M,)
+    and, when ``jacobian``, the Jacobians (M, N_LIMITS, 3) and the heading's (M, 3)."""
     for r in range(vel.shape[0]):
         vx = vel[r, 0] - p.wind_x
         vy = vel[r, 1] - p.wind_y
@@ -735,7 +745,7 @@ def _quantities_kernel(p, vel, acc, jacobian, values, jv, ja, chi, dchi):
 
 def _limit_values(p, lim, v, gamma, phi, n, thrust, dy, d2y):
     """The limit penalties of one point (speed, flight path, bank, load factor, thrust): their
-    sum; their slopes and curvatures into ``dy``, ``d2y`` (5,), unless both are None (the
+    sum; their slopes and curvatures into ``dy``, ``d2y`` (N_LIMITS,), unless both are None (the
     value alone, :func:`_limit_pair_value`: Numba compiles that case apart)."""
     a, alpha, dmin, curv = p.a_lim, p.alpha_lim, p.dmin_lim, p.curv_lim
     e_min, e_span = p.emin_lim, p.espan_lim
@@ -864,8 +874,8 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
     ``centers`` (K, N, 3) are the obstacles' predicted centres and ``zone`` (K, N) the radius
     the cost keeps clear of at each point (protection radius, uncertainty margin and buffer).
     ``mode`` 0: value only; 1: also the gradients into ``gp``, ``gv``, ``ga`` (N, 3); 2: also the
-    per-point Gauss-Newton pieces for :func:`_gn_hessian`: Jacobians ``jvs``, ``jas`` (N, 5, 3),
-    limit curvatures ``wlim`` (N, 5), obstacle curvatures ``wobs`` (K, N), the obstacles'
+    per-point Gauss-Newton pieces for :func:`_gn_hessian`: Jacobians ``jvs``, ``jas`` (N, N_LIMITS,
+    3), limit curvatures ``wlim`` (N, N_LIMITS), obstacle curvatures ``wobs`` (K, N), the obstacles'
     ``w Y'(d) / dist`` (K, N, the curvature across the direction) and unit directions ``robs``
     (K, N, 3). ``scratch`` holds the per-point buffers (:func:`_cost_scratch`; the solver
     allocates them once per solve, not once per evaluation). Returns the five weighted terms
@@ -907,7 +917,7 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
             for j in range(3):
                 acc_v = 0.0
                 acc_a = 0.0
-                for q in range(5):
+                for q in range(N_LIMITS):
                     w = c_lim * dy[q]
                     acc_v += w * jv[q, j]
                     acc_a += w * ja[q, j]
@@ -917,7 +927,7 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
             gv[k, 1] += c_vel * f1
             gv[k, 2] += c_vel * f2
             if mode == 2:
-                for q in range(5):
+                for q in range(N_LIMITS):
                     wlim[k, q] = c_lim * d2y[q]
                     for j in range(3):
                         jvs[k, q, j] = jv[q, j]
@@ -985,10 +995,10 @@ def _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, mode,
 
 
 def _cost_scratch():
-    """The per-point buffers of :func:`_cost_eval`: ``dy``, ``d2y`` (5,), ``jv``, ``ja``
-    (5, 3), ``dchi``, ``dgam`` (3,)."""
-    return (np.empty(5), np.empty(5), np.empty((5, 3)), np.empty((5, 3)), np.zeros(3),
-            np.zeros(3))
+    """The per-point buffers of :func:`_cost_eval`: ``dy``, ``d2y`` (N_LIMITS,), ``jv``, ``ja``
+    (N_LIMITS, 3), ``dchi``, ``dgam`` (3,)."""
+    return (np.empty(N_LIMITS), np.empty(N_LIMITS), np.empty((N_LIMITS, 3)),
+            np.empty((N_LIMITS, 3)), np.zeros(3), np.zeros(3))
 
 
 def _vg_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, ga):
@@ -997,14 +1007,14 @@ def _vg_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, g
     terms, _, _, _, _ = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, 1,
                                    gp, gv, ga, dummy3, dummy3, dummy2, dummy2, dummy2, dummy3,
                                    _cost_scratch())
-    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    return _total(terms)
 
 
 def _batch_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, out):
-    """Terms (B, 5) of a batch (B, N, 3) into ``out``."""
+    """Terms (B, N_TERMS) of a batch (B, N, 3) into ``out``."""
     for b in range(pos.shape[0]):
         terms = _cost_value(p, lim, des_pos, des_vel, centers, zone, pos[b], vel[b], acc[b])
-        for t in range(5):
+        for t in range(N_TERMS):
             out[b, t] = terms[t]
 
 
@@ -1152,11 +1162,11 @@ def _penalty_hessian(h_track, pf_t, pf, vf, af, spans, jvs, jas, wlim, cpos, cte
     for s in range(spans.shape[0]):
         k0, k1, a0, na = spans[s, 0], spans[s, 1], spans[s, 2], spans[s, 3]
         m = 3 * na
-        n_rows = 5 * (k1 - k0)
+        n_rows = N_LIMITS * (k1 - k0)
         u = buf[:n_rows * m].reshape((n_rows, m))
         row = 0
         for k in range(k0, k1):
-            for q in range(5):
+            for q in range(N_LIMITS):
                 sw = math.sqrt(wlim[k, q])  # Y'' > 0: the Yukawa and its continuation are convex
                 for i in range(na):
                     bv = vf[k, a0 + i] * sw
@@ -1264,27 +1274,35 @@ def _vgc_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, gp, gv, 
                                          _cost_scratch())
     _curvature(p, n_obs, wobs, wtan, robs, dchi, dgam, cpos, cterm)
     _side_curvature(p, des_pos, pos, cpos)
-    return terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    return _total(terms)
+
+
+def _total(terms):
+    """The cost: ``terms[0] + terms[1] + ...``, summed in that order (N_TERMS terms)."""
+    total = terms[0]
+    for t in range(1, N_TERMS):
+        total += terms[t]
+    return total
 
 
 def _finite_total(first, terms):
-    """``first + terms[1] + ... + terms[4]``, summed in that order (inf when not finite): a
-    trial step's total, with ``first`` the position term (or that term with the side term),
-    the same order on every path so that the solve's path does not depend on which ran."""
-    total = first + terms[1]
-    total += terms[2]
-    total += terms[3]
-    total += terms[4]
+    """``first + terms[1] + ...``, summed in that order (inf when not finite): a trial step's
+    total, with ``first`` the position term (or that term with the side term), the same order
+    on every path so that the solve's path does not depend on which ran."""
+    total = first
+    for t in range(1, N_TERMS):
+        total += terms[t]
     return total if math.isfinite(total) else math.inf
 
 
 def _lm_workspace(n_pts, n_free, n_obs, spans):
     """The scratch arrays of one solve (:func:`_lm_kernel`), allocated once per call instead
     of once per iteration: the per-point pieces of the cost's derivatives (``gp``, ``gv``,
-    ``ga`` (N, 3), ``jvs``, ``jas`` (N, 5, 3), ``wlim`` (N, 5), ``wobs``, ``wtan`` (K, N),
-    ``robs`` (K, N, 3)), the curvatures ``cpos`` (N, 3, 3) and ``cterm`` (3, 3), the free
-    gradient (n_free, 3), the flat buffers the Hessian's rows and products are built in
-    (:func:`_penalty_hessian`) and the cost's per-point buffers (:func:`_cost_scratch`)."""
+    ``ga`` (N, 3), ``jvs``, ``jas`` (N, N_LIMITS, 3), ``wlim`` (N, N_LIMITS), ``wobs``,
+    ``wtan`` (K, N), ``robs`` (K, N, 3)), the curvatures ``cpos`` (N, 3, 3) and ``cterm``
+    (3, 3), the free gradient (n_free, 3), the flat buffers the Hessian's rows and products
+    are built in (:func:`_penalty_hessian`) and the cost's per-point buffers
+    (:func:`_cost_scratch`)."""
     rows = 0
     squares = n_free * n_free  # (the obstacles' Grams)
     for s in range(spans.shape[0]):
@@ -1292,7 +1310,8 @@ def _lm_workspace(n_pts, n_free, n_obs, spans):
         squares = max(squares, 9 * spans[s, 3] * spans[s, 3])
     rows = max(rows, n_pts * n_free)  # (the obstacles' weighted rows)
     return (np.empty((n_pts, 3)), np.empty((n_pts, 3)), np.empty((n_pts, 3)),
-            np.empty((n_pts, 5, 3)), np.empty((n_pts, 5, 3)), np.empty((n_pts, 5)),
+            np.empty((n_pts, N_LIMITS, 3)), np.empty((n_pts, N_LIMITS, 3)),
+            np.empty((n_pts, N_LIMITS)),
             np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts)), np.empty((n_obs, n_pts, 3)),
             np.empty((n_pts, 3, 3)), np.empty((3, 3)), np.empty((n_free, 3)), np.empty(rows),
             np.empty(squares), _cost_scratch())
@@ -1320,7 +1339,7 @@ def _lm_gradient_hessian(z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_t
     terms, _, _, dchi, dgam = _cost_eval(p, lim, des_pos, des_vel, centers, zone, pos, vel,
                                          acc, 2 if hessian else 1, gp, gv, ga, jvs, jas, wlim,
                                          wobs, wtan, robs, scratch)
-    total = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
+    total = _total(terms)
     trial = math.isfinite(f)
     j_pos = terms[0]
     if trial and p.w_side > 0.0:
@@ -1349,7 +1368,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                lim, des_pos, des_vel, centers, zone, n_steps, max_iterations, rel_tol):
     """Up to ``n_steps`` iterations of solver.levenberg_marquardt, state carried in arrays.
 
-    ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (5,) hold the current point, its
+    ``z`` (n_free, 3), ``g`` (nz,), ``h`` (nz, nz), ``tm`` (N_TERMS,) hold the current point, its
     gradient, model Hessian and cost terms; ``st`` is a one-element array of dtype
     :data:`LM_STATE` (cost, mu, nu, iterations, status, initialised). Initialised: 0 no,
     1 yes, 2 no but ``h`` holds the model Hessian to start
@@ -1381,7 +1400,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim, des_pos,
             des_vel, centers, zone, st[0].initialised == 0, g, h, pos, vel, acc, no, work, inf,
             0.0)
-        for t in range(5):
+        for t in range(N_TERMS):
             tm[t] = terms[t]
         st[0].cost = total
         st[0].mu = 1.0  # start half-damped: seeds are often far from the optimum
@@ -1450,12 +1469,12 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
                     for j in range(3):
                         z[i, j] = zt[i, j]
                 if not written:  # (converged)
-                    for t in range(5):
+                    for t in range(N_TERMS):
                         tm[t] = value[t]
                     f = f_new
                     status = 2
                     break
-                for t in range(5):
+                for t in range(N_TERMS):
                     tm[t] = terms[t]
                 f = total
                 st[0].initialised = 1
@@ -1474,7 +1493,7 @@ def _lm_kernel(z, g, h, st, tm, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans,
             _, terms, total, _, _ = _lm_gradient_hessian(
                 z, pos_ic, vel_ic, acc_ic, pf_t, pf, vf, af, spans, h_track, p, lim, des_pos,
                 des_vel, centers, zone, yes, g, h, pos, vel, acc, no, work, inf, 0.0)
-            for t in range(5):
+            for t in range(N_TERMS):
                 tm[t] = terms[t]
             f = total
             st[0].initialised = 1
@@ -1575,7 +1594,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_cost_value", "_cost_scratch", "_cost_eval", "_vg_kernel", "_batch_kernel",
             "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
-            "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
+            "_total", "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel", "_gradient_at", "_derivative_at_kernel", "_pass_sides_kernel")
 
 _PYTHON_CALLED = ("_simulate_kernel", "_batch_kernel", "_safety_kernel", "_argmin_kernel",
@@ -1781,14 +1800,15 @@ def _warm_planner() -> None:
     e[0, 0] = 30.0
     c = np.zeros((1, 1, 3))
     zone = np.zeros((1, 1))
-    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, 5)))
-    k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(5))
+    k["_batch_kernel"](p, lim, e, e, c, zone, e[None], e[None], e[None], np.empty((1, N_TERMS)))
+    k["_safety_kernel"](p, lim, c, zone, e, e, e, np.zeros(N_LIMITS))
     e2 = np.zeros((2, 3))
     k["_argmin_kernel"](p, lim, e2, e2, np.zeros((0, 2, 3)), np.zeros((0, 2)), e2[:, None],
                         e2[:, None], e2[:, None], 1e-9)
     pf = np.ones((1, 1))
     k["_lm_kernel"](np.zeros((1, 3)), np.empty(3), np.empty((3, 3)), np.zeros(1, LM_STATE),
-                    np.zeros(5), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]), np.eye(3),
+                    np.zeros(N_TERMS), e, e, e, pf, pf, pf, pf, np.array([[0, 1, 0, 1]]),
+                    np.eye(3),
                     p, lim, e, e, c, zone, 0, 0, 1e-7)
     k["_pass_sides_kernel"](np.arange(2.0), e2[None], e2[None], np.empty(0),
                             np.empty((1, 1), dtype=np.int64), np.empty((1, 1)),

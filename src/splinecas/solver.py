@@ -141,7 +141,7 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
     nz = z.size
     g = np.empty(nz)
     st = np.zeros(1, kernels.LM_STATE)
-    terms = np.zeros(5)
+    terms = np.zeros(kernels.N_TERMS)
     if model_hessian is not None:
         h = np.array(model_hessian, dtype=np.float64, order="C")  # (the kernel writes it)
         st["initialised"] = 2
