@@ -124,7 +124,7 @@ PATCHES = {"off": lambda: None, "lazy-seeds": lazy_seeds, "presolve-kept": preso
 
 def main() -> int:
     if len(sys.argv) < 3 or sys.argv[1] not in PATCHES or "--" not in sys.argv:
-        print(__doc__.split("\n\n")[1], file=sys.stderr)
+        print("\n\n".join(__doc__.split("\n\n")[1:5]), file=sys.stderr)
         return 2
     PATCHES[sys.argv[1]]()
     from splinecas.cli import main as cli_main
