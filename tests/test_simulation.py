@@ -324,3 +324,25 @@ def test_the_replan_order_does_not_change_what_the_aircraft_are_told():
     assert ta.keys() == tb.keys()
     for ident in ta:
         np.testing.assert_allclose(ta[ident], tb[ident], rtol=0, atol=1e-6)
+
+
+def test_a_scenario_far_from_the_origin_flies_as_it_does_at_the_origin(tmp_path):
+    # UTM-sized coordinates (easting 450 km, northing 5,400 km): the frame is local, and
+    # nothing in the loop may depend on where its origin is
+    from importlib import resources
+
+    import yaml
+
+    data = yaml.safe_load((resources.files("splinecas") / "scenarios" / "paper-a.yaml")
+                          .read_text())
+    shift = np.array([450_000.0, 5_400_000.0, 0.0])
+    data["ownship"]["position_m"] = (np.array(data["ownship"]["position_m"]) + shift).tolist()
+    data["reference"]["start_m"] = (np.array(data["reference"]["start_m"]) + shift).tolist()
+    for ob in data["obstacles"]:
+        ob["center_m"] = (np.array(ob["center_m"]) + shift).tolist()
+    path = tmp_path / "far.yaml"
+    path.write_text(yaml.safe_dump(data))
+    near, far = simulate(load_scenario("paper-a")), simulate(load_scenario(path))
+    assert len(far.replans) == len(near.replans)
+    np.testing.assert_allclose(far.state[:, :3] - shift, near.state[:, :3], atol=1e-3)
+    np.testing.assert_allclose(far.state[:, 3:], near.state[:, 3:], atol=1e-6)

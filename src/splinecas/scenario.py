@@ -76,6 +76,11 @@ MAX_STEPS = 1_000_000
 MAX_OBSTACLE_SAMPLES = 20_000_000
 """Most (obstacle or aircraft) x (horizon or run step) samples a run may hold."""
 
+MAX_COORDINATE_M = 1e8
+"""Largest coordinate of a position in a file, m: the frame is local (UTM-sized coordinates
+of a few 1e6 m fly exactly as near the origin). At 1e8 m double precision still resolves
+15 nm; a position of 1e300 m flew no distance at all and wrote meaningless metrics."""
+
 _FILE_SUFFIXES = (".yaml", ".yml", ".json")
 _BUILTIN_PREFIX = "builtin:"
 _BASES = ("bezier", "bspline")
@@ -599,6 +604,16 @@ _Name = Annotated[str, Strict(), Field(min_length=1)]
 _Int = Annotated[int, Strict()]
 _Angle90 = Annotated[float, Strict(), AllowInfNan(False), AfterValidator(_open_angle)]
 _Vec3 = Annotated[list[_Num], _length(3, "a list of 3 numbers [x, y, z]")]
+
+
+def _in_frame(value: list[float]) -> list[float]:
+    if not all(abs(v) <= MAX_COORDINATE_M for v in value):
+        raise _custom(f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local frame "
+                      f"in metres), got [{', '.join(_fmt(v) for v in value)}]")
+    return value
+
+
+_Point = Annotated[_Vec3, AfterValidator(_in_frame)]
 _Pair = Annotated[list[_Num], _length(2, "a pair of numbers [low, high]"),
                   AfterValidator(_increasing)]
 _AnglePair = Annotated[_Pair, _inside(-90.0, 90.0, "a pair [low, high] inside (-90, 90) degrees")]
@@ -628,7 +643,7 @@ class _AircraftModel(_Model):
 
 
 class _OwnshipModel(_Model):
-    position_m: _Vec3
+    position_m: _Point
     speed_mps: _Pos
     heading_deg: _Num
     flight_path_deg: _Angle90 = 0.0
@@ -636,7 +651,7 @@ class _OwnshipModel(_Model):
 
 class _LineModel(_Model):
     kind: Literal["line"]
-    start_m: _Vec3
+    start_m: _Point
     heading_deg: _Num
     flight_path_deg: _Angle90 = 0.0
     speed_mps: _Pos
@@ -644,7 +659,7 @@ class _LineModel(_Model):
 
 class _WaypointsModel(_Model):
     kind: Literal["waypoints"]
-    points_m: Annotated[list[_Vec3], Field(min_length=2)]
+    points_m: Annotated[list[_Point], Field(min_length=2)]
     speed_mps: _Pos
     turn_radius_m: _Pos | None = None
 
@@ -692,7 +707,7 @@ class _TrafficModel(_Model):
 
 class _ObstacleModel(_Model):
     id: _Name | None = None
-    center_m: _Vec3 | None = None
+    center_m: _Point | None = None
     track_csv: _Name | None = None
     manoeuvres: list[_ManoeuvreModel] | None = None
     velocity_mps: _Vec3 | None = None
