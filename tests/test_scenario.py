@@ -488,6 +488,8 @@ BAD_CASES = {
                                            "ownship.position_m", "within 1e+08 m"),
     "obstacle far outside a local frame": (_set(("obstacles", 0, "center_m"), [0, -2e8, 0]),
                                            "obstacles[0].center_m", "within 1e+08 m"),
+    "duration below one step": (_set(("duration_s",), 1e-9), "duration_s",
+                                "at least one output step"),
     "absurd horizon": (_set(("planner",), {"horizon_s": 1e9, "replan_s": 10}),
                        "planner.horizon_s", "at most 100000 steps"),
     "absurd control points": (_set(("planner",), {"control_points": 100000}),
@@ -703,6 +705,7 @@ def test_a_track_csv_is_read_relative_to_the_scenario_file(tmp_path, monkeypatch
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,nan,3\n", "finite"),
     ("t,x,y,z\n0,1,2,3\n5,1,2,3\n", "header"),
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2\n", "4 numbers"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1e300,2,3\n", "within 1e+08 m of the origin"),
 ])
 def test_a_bad_track_csv_is_rejected_before_anything_runs(tmp_path, text, fragment):
     path = _track(tmp_path, text)

@@ -19,6 +19,12 @@ def real_number(name: str, value: Any, *, positive: bool = False,
     return float(value)
 
 
+MAX_COORDINATE_M = 1e8
+"""Largest coordinate of a position in a scenario file or a recorded track, m. The frame is
+local: UTM-sized coordinates of a few 1e6 m fly exactly as they do near the origin, and at
+1e8 m double precision still resolves 15 nm. A position of 1e300 m flew no distance at all
+and wrote meaningless metrics."""
+
 MAX_HORIZON_STEPS = 100_000
 """Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The
 planner keeps several arrays of that many grid points; a horizon of 1e9 s asked for 37 GiB."""

@@ -41,7 +41,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._checks import planner_size_problem
+from ._checks import MAX_COORDINATE_M, planner_size_problem
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -75,11 +75,6 @@ MAX_STEPS = 1_000_000
 
 MAX_OBSTACLE_SAMPLES = 20_000_000
 """Most (obstacle or aircraft) x (horizon or run step) samples a run may hold."""
-
-MAX_COORDINATE_M = 1e8
-"""Largest coordinate of a position in a file, m: the frame is local (UTM-sized coordinates
-of a few 1e6 m fly exactly as near the origin). At 1e8 m double precision still resolves
-15 nm; a position of 1e300 m flew no distance at all and wrote meaningless metrics."""
 
 _FILE_SUFFIXES = (".yaml", ".yml", ".json")
 _BUILTIN_PREFIX = "builtin:"
@@ -1194,6 +1189,9 @@ def _parse(data: Any, ctx: _Context) -> Scenario:
     top = _validate(_ScenarioModel, data, "", ctx)
     planner = _build_planner(top.planner, ctx)
     steps = top.duration_s / planner.step_s
+    if not steps >= 1.0:
+        raise ctx.error("duration_s", f"at least one output step of step_s = "
+                        f"{_fmt(planner.step_s)} s, got {_fmt(top.duration_s)} s")
     if not steps <= MAX_STEPS:
         raise ctx.error("duration_s", f"at most {MAX_STEPS} output steps of step_s = "
                         f"{_fmt(planner.step_s)} s ({_fmt(MAX_STEPS * planner.step_s)} s), got "
