@@ -488,6 +488,8 @@ BAD_CASES = {
                                            "ownship.position_m", "within 1e+08 m"),
     "obstacle far outside a local frame": (_set(("obstacles", 0, "center_m"), [0, -2e8, 0]),
                                            "obstacles[0].center_m", "within 1e+08 m"),
+    "certain dropout": (_set(("surveillance",), {"dropout_probability": 1.0}),
+                        "surveillance.dropout_probability", "a number less than 1, got 1"),
     "duration below one step": (_set(("duration_s",), 1e-9), "duration_s",
                                 "at least one output step"),
     "absurd horizon": (_set(("planner",), {"horizon_s": 1e9, "replan_s": 10}),

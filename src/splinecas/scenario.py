@@ -827,6 +827,11 @@ def _expected_from(error: Mapping[str, Any], model: type[BaseModel]) -> str:
     if kind == "greater_than_equal":
         what = "an integer" if isinstance(value, int) else "a number"
         return f"{what} >= {ctx.get('ge')}, got {_show(value)}"
+    if kind == "less_than":
+        return f"a number less than {_fmt(ctx.get('lt', 0))}, got {_show(value)}"
+    if kind == "less_than_equal":
+        what = "an integer" if isinstance(value, int) else "a number"
+        return f"{what} <= {ctx.get('le')}, got {_show(value)}"
     if kind == "literal_error":
         return f"{ctx.get('expected')}, got {_show(value)}"
     if kind == "string_too_short":
