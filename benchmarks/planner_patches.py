@@ -11,6 +11,11 @@ Usage::
   reference fit, the reference mended within the limits and the warm start only (no
   candidate manoeuvres, no candidate fits); when that replan does not end ``optimal`` and
   safe, it is planned again with every seed, as today;
+- ``quiet-lazy``: ``lazy-seeds`` only where nothing is near: the reduced seeds only when
+  every zone told (with its margin and buffer) stays at least 250 m (the closed loop's
+  ``quiet_gap_m``) from both the reference and the warm start over the whole horizon, and
+  the previous plan was ``optimal`` and safe; planned again with every seed when that
+  replan does not end ``optimal`` and safe;
 - ``presolve-kept``: the polish on the full grid is skipped when the presolve on the coarse
   grid ended ``optimal`` and its plan holds on the full grid: outside every zone, within the
   limits, and its closest approach on the full grid no more than 1 m nearer than on the
@@ -43,8 +48,13 @@ COUNTS: dict[str, int] = {}
 PASS_TOLERANCE_M = 1.0
 
 
-def lazy_seeds() -> None:
-    """Patch :class:`~splinecas.planner.Planner` for the reduced warm seeds (see above)."""
+#: How far every zone must stay from the reference and the warm start for ``quiet-lazy``, m.
+QUIET_GAP_M = 250.0
+
+
+def lazy_seeds(quiet_only: bool = False) -> None:
+    """Patch :class:`~splinecas.planner.Planner` for the reduced warm seeds (see above); with
+    ``quiet_only``, only where nothing is near (``quiet-lazy``)."""
     COUNTS.update({"reduced": 0, "planned again": 0, "every seed": 0})
     seeds_of, plan_on = Planner._seeds, Planner._plan_on
 
@@ -64,9 +74,24 @@ def lazy_seeds() -> None:
             names.append("reference within limits")
         return np.stack([*out, warm]), [*names, "previous"]
 
+    def quiet(self, x, t0, reference, field_, u, previous, wind) -> bool:
+        p0, ic, t_abs, ref_pos, _, problem = self.replan_problem(x, t0, reference, field_, u,
+                                                                 previous, wind)
+        if not problem.n_obstacles:
+            return True
+        warm = self._warm_start(previous, p0, ic, t_abs)
+        if warm is None:
+            return False
+        _, _, _, centers, zone = problem._arrays
+        paths = [ref_pos[1:], self.grid.sample(p0, ic, warm).position_m[1:]]
+        return all(float((np.linalg.norm(path[None] - centers, axis=2) - zone).min())
+                   >= QUIET_GAP_M for path in paths)
+
     def lazy_plan_on(self, x, t0, reference, field_, u, previous, wind, start, *,
                      sides=None):
-        if previous is not None and previous.status == PlanStatus.OPTIMAL and previous.safe:
+        if (previous is not None and previous.status == PlanStatus.OPTIMAL and previous.safe
+                and (not quiet_only or quiet(self, x, t0, reference, field_, u, previous,
+                                             wind))):
             self._every_seed = False
             try:
                 plan = plan_on(self, x, t0, reference, field_, u, previous, wind, start,
@@ -119,7 +144,8 @@ def presolve_kept() -> None:
     planner_module.levenberg_marquardt = levenberg_marquardt
 
 
-PATCHES = {"off": lambda: None, "lazy-seeds": lazy_seeds, "presolve-kept": presolve_kept}
+PATCHES = {"off": lambda: None, "lazy-seeds": lazy_seeds,
+           "quiet-lazy": lambda: lazy_seeds(quiet_only=True), "presolve-kept": presolve_kept}
 
 
 def main() -> int:
