@@ -25,6 +25,10 @@ local: UTM-sized coordinates of a few 1e6 m fly exactly as they do near the orig
 1e8 m double precision still resolves 15 nm. A position of 1e300 m flew no distance at all
 and wrote meaningless metrics."""
 
+LOCAL_FRAME = f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local frame in metres)"
+"""What a position out of :data:`MAX_COORDINATE_M` is told it should be (the file's keys and
+a recorded track's rows)."""
+
 MAX_HORIZON_STEPS = 100_000
 """Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The
 planner keeps several arrays of that many grid points; a horizon of 1e9 s asked for 37 GiB."""
@@ -36,19 +40,19 @@ of ``(3 (n - 3))^2`` entries at every iteration: 150 control points took about 1
 
 
 def planner_size_problem(horizon_s: float, step_s: float,
-                         control_points: int) -> tuple[str, str] | None:
+                         control_points: int | None = None) -> tuple[str, str] | None:
     """What makes a planner too large to run, as ``(key, expected)``, or None.
 
     The one rule for the scenario file's ``planner`` section and for ``PlannerConfig``:
     at most :data:`MAX_HORIZON_STEPS` steps in the horizon and :data:`MAX_CONTROL_POINTS`
     control points. ``horizon_s`` and ``step_s`` are positive numbers (s), ``control_points``
-    an integer (checked before).
+    an integer (checked before; None: the horizon alone).
     """
     steps = horizon_s / step_s
     if not steps <= MAX_HORIZON_STEPS:
         return ("horizon_s", f"at most {MAX_HORIZON_STEPS} steps of step_s = {step_s:g} s "
                 f"({MAX_HORIZON_STEPS * step_s:g} s), got {horizon_s:g} s ({steps:.3g} steps)")
-    if control_points > MAX_CONTROL_POINTS:
+    if control_points is not None and control_points > MAX_CONTROL_POINTS:
         return ("control_points", f"at most {MAX_CONTROL_POINTS} (the solver factorises a "
                 f"dense Hessian of (3 (n - 3))^2 entries at every iteration), got "
                 f"{control_points}")

@@ -1391,6 +1391,11 @@ class Planner:
         pos = (p0[None, :] + g.pos_ic @ ic + g.pos_free @ z_best)[1:]
         centers = problem.obstacle_centers_m
         t = t_abs[1:]
+        # the best seed's side, time and distance of passing each obstacle (from the pass
+        # kernel: its distance is the square root of the least squared distance summed as
+        # np.einsum sums it); the reference's, when asked for
+        seed_pass = seed_sides(t, pos[None], centers)
+        ref_pass = None
         if reach is not None:
             # the jog fix's obstacles: moving ones that the best seed or the reference passes
             # within reach (the seed alone misses most: a seed at a quarter of a full-bank
@@ -1400,10 +1405,6 @@ class Planner:
             # sides as the replan on all of them; within reach, a city block's buildings
             # under the route were held too, and the cull had to keep 7 times as many)
             radii = np.asarray(field_.radii_m, dtype=float).reshape(len(field_), -1)[:, 0]
-            # (the closest approaches of the seed and of the reference, from the pass kernel:
-            # its distance is the square root of the least squared distance summed as
-            # np.einsum sums it, so these are the numbers of the einsum form bit for bit)
-            seed_pass = seed_sides(t, pos[None], centers)
             ref_pass = seed_sides(t, ref_pos[None, 1:], centers)
             dist = ref_pass[2][0].copy()
             moving = np.flatnonzero(~field_.is_static)
@@ -1426,9 +1427,6 @@ class Planner:
                 close[heard] &= gap.min(axis=1) <= 0.0
             if not close.any() and (required is None or not np.any(required)):
                 return problem, coarse, {}  # nothing to hold (the common case)
-        if reach is None:
-            seed_pass = seed_sides(t, pos[None], centers)
-            ref_pass = None
         got, t_cpa, dist = seed_pass[0][0], seed_pass[1][0], seed_pass[2][0]
         n = t.size
         k_cpa = np.minimum(np.searchsorted(t, t_cpa - 1e-9), n - 1)  # (never below 0)

@@ -41,7 +41,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._checks import MAX_COORDINATE_M, planner_size_problem
+from ._checks import LOCAL_FRAME, MAX_COORDINATE_M, planner_size_problem
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -310,7 +310,8 @@ class PlannerSettings:
         if self.horizon_s < self.replan_s:
             raise SettingError("horizon_s", f"at least replan_s = {_fmt(self.replan_s)} s, "
                              f"got {_fmt(self.horizon_s)}")
-        if problem := planner_size_problem(self.horizon_s, self.step_s, 0):
+        # the horizon's size before its whole number of steps: 1e9 s is too long, not a fraction
+        if problem := planner_size_problem(self.horizon_s, self.step_s):
             raise SettingError(*problem)
         for name in ("horizon_s", "replan_s"):
             steps = getattr(self, name) / self.step_s
@@ -603,8 +604,7 @@ _Vec3 = Annotated[list[_Num], _length(3, "a list of 3 numbers [x, y, z]")]
 
 def _in_frame(value: list[float]) -> list[float]:
     if not all(abs(v) <= MAX_COORDINATE_M for v in value):
-        raise _custom(f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local frame "
-                      f"in metres), got [{', '.join(_fmt(v) for v in value)}]")
+        raise _custom(f"{LOCAL_FRAME}, got [{', '.join(_fmt(v) for v in value)}]")
     return value
 
 

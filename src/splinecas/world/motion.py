@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import MAX_COORDINATE_M
+from .._checks import LOCAL_FRAME, MAX_COORDINATE_M
 
 __all__ = ["IntruderMotion", "Manoeuvre", "Motion", "RecordedTrack", "TrackFileError",
            "read_track_csv"]
@@ -292,9 +292,7 @@ def read_track_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64],
         if not all(math.isfinite(v) for v in values):
             raise TrackFileError(f"finite numbers on line {number} of {src}, got {line!r}")
         if not all(abs(v) <= MAX_COORDINATE_M for v in values[1:]):
-            raise TrackFileError(f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a "
-                                 f"local frame in metres) on line {number} of {src}, got "
-                                 f"{line!r}")
+            raise TrackFileError(f"{LOCAL_FRAME} on line {number} of {src}, got {line!r}")
         rows.append(values)
     if len(rows) < 2:
         raise TrackFileError(f"at least 2 rows in {src}, got {len(rows)}")
