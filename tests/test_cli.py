@@ -353,6 +353,18 @@ def test_infeasible_start_warns_on_stderr_and_still_runs(tmp_path, capsys, fake_
     assert [s.name for s in fake_simulate] == ["cli-test"]
 
 
+def test_a_reference_beyond_the_aircraft_in_the_wind_warns_and_still_runs(tmp_path, capsys,
+                                                                         fake_simulate):
+    path = tmp_path / "headwind.yaml"
+    path.write_text(GOOD + "wind:\n  velocity_mps: [-6, 0, 0]\n", encoding="utf-8")
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"splinecas: warning: {path}: reference.speed_mps: ")
+    assert "airspeed of 36 m/s" in err[0] and "fall behind" in err[0]
+    assert len(fake_simulate) == 1
+
+
 def test_infeasibility_check_is_quiet_on_solvable_encounters():
     for name in builtin_scenario_names():
         assert cli.infeasibility_warnings(load_scenario(name)) == [], name

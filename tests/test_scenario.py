@@ -481,8 +481,6 @@ BAD_CASES = {
         "reference": {"kind": "line", "start_m": [100, 0, 1000], "heading_deg": 180,
                       "speed_mps": 30}, "radius_m": 150}]), "traffic[0].start.position_m",
         "at least radius_m"),
-    "headwind beyond the aircraft": (_set(("wind",), {"velocity_mps": [-10, 0, 0]}),
-                                     "reference.speed_mps", "demands an airspeed of 40"),
     "absurd duration": (_set(("duration_s",), 1e12), "duration_s", "at most 1000000 output"),
     "position far outside a local frame": (_set(("ownship", "position_m"), [1e300, 0, 1000]),
                                            "ownship.position_m", "within 1e+08 m"),

@@ -607,13 +607,39 @@ def test_steady_wind_reference_is_a_ground_speed():
     assert abs(result.position_m[-1, 1]) < 1.5
 
 
-def test_a_headwind_beyond_the_aircraft_is_rejected_at_load():
-    from splinecas.scenario import ScenarioError
+def test_a_reference_the_wind_puts_beyond_the_aircraft_is_warned_of_not_rejected():
+    from splinecas.scenario import ScenarioWarning, scenario_warnings
 
-    with pytest.raises(ScenarioError) as info:
-        _scenario(wind={"velocity_mps": [-6, 0, 0]})
-    assert info.value.key_path == "reference.speed_mps"
-    assert "airspeed of 36 m/s" in str(info.value)
+    assert scenario_warnings(_scenario()) == []
+    assert scenario_warnings(_scenario(wind={"velocity_mps": [-2.5, 1, 0]})) == []
+    (head,) = scenario_warnings(_scenario(wind={"velocity_mps": [-6, 0, 0]}))
+    assert isinstance(head, ScenarioWarning) and head.key_path == "reference.speed_mps"
+    assert "airspeed of 36 m/s" in head.message and "fall behind" in head.message
+    (tail,) = scenario_warnings(_scenario(wind={"velocity_mps": [12, 0, 0]}))
+    assert "airspeed of 18 m/s" in tail.message and "run ahead" in tail.message
+    assert str(tail).startswith("reference.speed_mps: a ground speed of 30 m/s")
+    # the second edition's own example: the traffic flies its line into the wind's x part
+    traffic = [{"id": "uav2", "aircraft": "aerosonde",
+                "start": {"position_m": [4000, 0, 1000], "speed_mps": 30, "heading_deg": 180},
+                "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
+                              "speed_mps": 30}, "radius_m": 150}]
+    (uav2,) = scenario_warnings(_scenario(wind={"velocity_mps": [5, -3, 0]}, traffic=traffic))
+    assert uav2.key_path == "traffic[0].reference.speed_mps"
+    expected = math.hypot(35, 3)
+    assert f"airspeed of {expected:.6g} m/s" in uav2.message
+
+
+def test_into_a_headwind_beyond_the_aircraft_it_flies_at_its_limit_and_falls_behind():
+    """Ground speed 30 m/s into a 6 m/s headwind needs 36 m/s of air: the aircraft flies at
+    most its 33 m/s (3 m/s over the ground short) and lags its timed reference."""
+    result = simulate(_scenario(duration_s=90, wind={"velocity_mps": [-6, 0, 0]}),
+                      keep_plans=False)
+    hi = result.scenario.aircraft.limits.speed_mps[1]
+    assert result.speed_mps.max() <= hi * 1.01
+    lag = 30.0 * result.t_s - result.position_m[:, 0]
+    assert lag[-1] > 2.5 * 90.0              # about 3 m/s behind, all the way
+    assert np.all(np.diff(lag[len(lag) // 3:]) > -0.5)   # and it does not make it up
+    assert np.abs(result.position_m[:, 1]).max() < 15.0  # still on the line's track
 
 
 # ------------------------------------------------------------------------------ docstrings

@@ -314,7 +314,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         _error(problem)
         return EXIT_USAGE
     from .metrics import compute_metrics, write_run_files
-    from .scenario import ScenarioError, load_scenario
+    from .scenario import ScenarioError, load_scenario, scenario_warnings
 
     try:
         scenario = load_scenario(args.scenario)
@@ -326,6 +326,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if problem := _check_out_dir(out_dir):
         _error(problem)
         return EXIT_USAGE
+    for flaw in scenario_warnings(scenario):
+        _warn(f"{scenario.source}: {flaw}")
     for warning in infeasibility_warnings(scenario):
         _warn(warning)
 

@@ -24,7 +24,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 import yaml
@@ -56,12 +56,14 @@ __all__ = [
     "PlannerSettings",
     "Scenario",
     "ScenarioError",
+    "ScenarioWarning",
     "SettingError",
     "builtin_scenario_names",
     "default_turn_radius_m",
     "load_scenario",
     "parse_scenario",
     "scenario_to_dict",
+    "scenario_warnings",
 ]
 
 FORMAT_VERSION = 1
@@ -396,14 +398,6 @@ def _scenario_problem(s: Scenario) -> tuple[str, str] | None:
             if distance <= radius:
                 return (f"{flyers[b][1]}.start.position_m", f"a start at least radius_m = "
                         f"{_fmt(radius)} m from {flyers[a][0]}, got {_fmt(distance)} m")
-    if s.wind is not None:
-        refs = [("reference", s.reference, s.aircraft)]
-        refs += [(f"traffic[{i}].reference", tr.reference, tr.aircraft)
-                 for i, tr in enumerate(s.traffic)]
-        for where, ref, aircraft in refs:
-            problem = _wind_problem(ref, aircraft, np.asarray(s.wind.velocity_mps))
-            if problem is not None:
-                return (f"{where}.speed_mps", problem)
     return None
 
 
@@ -426,21 +420,70 @@ def _reference_directions(reference: Reference) -> list[tuple[str, NDArray[np.fl
     return out
 
 
-def _wind_problem(reference: Reference, aircraft: AircraftParams,
-                  wind: NDArray[np.float64]) -> str | None:
-    """Why a reference's ground speed cannot be flown in a steady wind, or None.
+class ScenarioWarning(NamedTuple):
+    """Something a valid scenario asks that the aircraft cannot do: it still flies, and
+    ``splinecas run`` prints the warning before it does.
 
-    The reference's ``speed_mps`` is a ground speed along its path; the airspeed it needs is
-    ``|speed * direction - wind|``, which must lie within the aircraft's speed limits.
+    Parameters
+    ----------
+    key_path : str
+        Dotted key path of the value concerned, e.g. ``"traffic[0].reference.speed_mps"``.
+    message : str
+        What the aircraft cannot do and what it will do instead (one line).
     """
-    lo, hi = aircraft.limits.speed_mps
-    for name, d in _reference_directions(reference):
-        air = float(np.linalg.norm(reference.speed_mps * d - wind))
-        if not lo <= air <= hi:
-            return (f"a ground speed the aircraft can fly in the wind: along {name} the wind "
-                    f"{[_fmt(v) for v in wind]} m/s demands an airspeed of {_fmt(air)} m/s, "
-                    f"outside the aircraft's limits [{_fmt(lo)}, {_fmt(hi)}] m/s")
-    return None
+
+    key_path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.key_path}: {self.message}"
+
+
+def scenario_warnings(scenario: Scenario) -> list[ScenarioWarning]:
+    """What a scenario asks that its aircraft cannot fly, in the steady wind.
+
+    A reference's ``speed_mps`` is a ground speed along its path; the airspeed it needs is
+    ``|speed * direction - wind|`` along every segment and turn (turns sampled). Where that
+    leaves the aircraft's speed limits, the aircraft flies at its limit instead and falls
+    behind its reference (a headwind) or runs ahead of it (a tailwind below the minimum
+    airspeed). Gusts come on top and are not counted.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to check.
+
+    Returns
+    -------
+    list of ScenarioWarning
+        One per reference (the ownship's, then each traffic aircraft's) whose needed airspeed
+        leaves the limits, naming the first segment or turn where it does; empty without
+        wind or when every reference can be flown.
+    """
+    if scenario.wind is None:
+        return []
+    wind = np.asarray(scenario.wind.velocity_mps, dtype=float)
+    refs = [("reference", scenario.reference, scenario.aircraft)]
+    refs += [(f"traffic[{i}].reference", tr.reference, tr.aircraft)
+             for i, tr in enumerate(scenario.traffic)]
+    told = ", ".join(_fmt(v) for v in wind)
+    found = []
+    for where, reference, aircraft in refs:
+        lo, hi = aircraft.limits.speed_mps
+        for name, d in _reference_directions(reference):
+            air = float(np.linalg.norm(reference.speed_mps * d - wind))
+            if lo <= air <= hi:
+                continue
+            fast = air > hi
+            found.append(ScenarioWarning(f"{where}.speed_mps", (
+                f"a ground speed of {_fmt(reference.speed_mps)} m/s along {name} needs an "
+                f"airspeed of {_fmt(air)} m/s in the wind [{told}] m/s, "
+                f"{'above' if fast else 'below'} the aircraft's "
+                f"{'largest' if fast else 'smallest'} {_fmt(hi if fast else lo)} m/s: it will "
+                f"fly at that limit and "
+                f"{'fall behind' if fast else 'run ahead of'} its reference there")))
+            break
+    return found
 
 
 @dataclass(frozen=True)
