@@ -1,6 +1,6 @@
 """``splinecas bench``: splinecas against CasADi/IPOPT and python-control, and how it scales.
 
-The lead wires :func:`add_parser` and :func:`run` into :mod:`splinecas.cli`::
+:mod:`splinecas.cli` wires :func:`add_parser` and :func:`run` in::
 
     from .bench.run import add_parser as add_bench_parser
     add_bench_parser(sub)          # sets func=run
