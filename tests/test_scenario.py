@@ -676,7 +676,7 @@ def test_planner_defaults_live_in_one_place():
 
 def _track(tmp_path, text):
     (tmp_path / "tracks").mkdir(exist_ok=True)
-    (tmp_path / "tracks" / "t.csv").write_text(text)
+    (tmp_path / "tracks" / "t.csv").write_text(text, encoding="utf-8")
     data = base()
     data["obstacles"][1] = {"id": "rec", "track_csv": "tracks/t.csv", "radius_m": 100}
     path = tmp_path / "s.yaml"
@@ -699,12 +699,28 @@ def test_a_track_csv_is_read_relative_to_the_scenario_file(tmp_path, monkeypatch
     assert parse_scenario(back, str(path)) == scenario
 
 
+@pytest.mark.parametrize("text", [
+    "x_m,y_m,z_m,t_s\n1,2,3,0\n4,5,6,5\n",                                # columns by name
+    ",t_s,x_m,y_m,z_m,callsign\n0,0,1,2,3,\"AB,12\"\n1,5,4,5,6,\"AB,12\"\n",  # index, quotes
+    "\ufefft_s, x_m, y_m, z_m\r\n0, 1, 2, 3\r\n\r\n5, 4, 5, 6\r\n",         # BOM, spaces, CRLF
+])
+def test_a_track_csv_as_spreadsheets_and_pandas_write_it_is_read(tmp_path, text):
+    path = _track(tmp_path, text)
+    track = load_scenario(path).motions[1]
+    assert np.array_equal(track.t_s, [0.0, 5.0])
+    assert np.array_equal(track.position_m, [[1, 2, 3], [4, 5, 6]])
+
+
 @pytest.mark.parametrize(("text", "fragment"), [
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n", "at least 2 rows"),
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2,3\n4,1,2,3\n", "strictly increasing"),
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,nan,3\n", "finite"),
     ("t,x,y,z\n0,1,2,3\n5,1,2,3\n", "header"),
-    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2\n", "4 numbers"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2\n", "4 cells on line 3"),
+    ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1,abc,3\n", "numbers for t_s,x_m,y_m,z_m on line 3"),
+    ("t_s,x_m,x_m,z_m\n0,1,2,3\n5,1,2,3\n", "(x_m twice; no y_m)"),
+    ("# a comment\nt_s,x_m,y_m,z_m\n0,1,2,3\n5,1,2,3\n", "no t_s, x_m, y_m, z_m"),
+    ("t_s,x_m,y_m,z_m\n\n0,1,2,3\n\n5,1,2,3\n5,1,2,3\n", "but line 6 does not come"),
     ("t_s,x_m,y_m,z_m\n0,1,2,3\n5,1e300,2,3\n", "within 1e+08 m of the origin"),
 ])
 def test_a_bad_track_csv_is_rejected_before_anything_runs(tmp_path, text, fragment):

@@ -20,6 +20,7 @@ position and velocity of each obstacle at each replan.
 
 from __future__ import annotations
 
+import csv
 import math
 import os
 from collections.abc import Sequence
@@ -249,10 +250,15 @@ def read_track_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64],
                                                           NDArray[np.float64]]:
     """Read a recorded path: columns ``t_s, x_m, y_m, z_m``, times strictly increasing.
 
+    The columns are found by name in the header line, in any order; other columns (a
+    callsign, a velocity, a spreadsheet's index) are ignored. The file is UTF-8, with or
+    without the byte-order mark spreadsheets write; cells may be quoted and padded with
+    spaces; blank lines are skipped. Errors name the file's own line numbers.
+
     Parameters
     ----------
     path : str or path-like
-        The CSV file (a header line with the four column names, then at least 2 rows).
+        The CSV file (a header line naming the four columns, then at least 2 rows).
 
     Returns
     -------
@@ -264,42 +270,55 @@ def read_track_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64],
     Raises
     ------
     TrackFileError
-        If the file is missing or unreadable, has other columns, fewer than 2 rows,
-        non-finite values, or times that do not strictly increase.
+        If the file is missing or unreadable, lacks one of the four columns (or names one
+        twice), has fewer than 2 rows, a row with another number of cells than the header,
+        non-finite values in the four columns, or times that do not strictly increase.
     """
     src = Path(path)
     try:
-        text = src.read_text(encoding="utf-8")
+        text = src.read_text(encoding="utf-8-sig")  # (-sig: a leading BOM is not a name)
     except FileNotFoundError:
         raise TrackFileError(f"an existing CSV file, but {src} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise TrackFileError(f"a readable UTF-8 CSV file, got {src} ({exc})") from None
-    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    try:
+        lines = [(number, [cell.strip() for cell in cells]) for number, cells
+                 in enumerate(csv.reader(text.splitlines()), start=1)
+                 if any(cell.strip() for cell in cells)]
+    except csv.Error as exc:
+        raise TrackFileError(f"a CSV file, got {src} ({exc})") from None
     if not lines:
         raise TrackFileError(f"a header t_s,x_m,y_m,z_m in {src}, but the file is empty")
-    header = tuple(c.strip() for c in lines[0].split(","))
-    if header != TRACK_COLUMNS:
-        raise TrackFileError(f"the header t_s,x_m,y_m,z_m in {src}, got {lines[0]!r}")
+    header = lines[0][1]
+    missing = [name for name in TRACK_COLUMNS if name not in header]
+    twice = [f"{name} twice" for name in TRACK_COLUMNS if header.count(name) > 1]
+    if missing or twice:
+        found = "; ".join(twice + ([f"no {', '.join(missing)}"] if missing else []))
+        raise TrackFileError(f"a header naming the columns t_s,x_m,y_m,z_m once each in "
+                             f"{src}, got {','.join(header)!r} ({found})")
+    columns = [header.index(name) for name in TRACK_COLUMNS]
     rows = []
-    for number, line in enumerate(lines[1:], start=2):
-        cells = line.split(",")
+    for number, cells in lines[1:]:
+        row = ",".join(cells)
+        if len(cells) != len(header):
+            raise TrackFileError(f"{len(header)} cells on line {number} of {src}, as in its "
+                                 f"header, got {row!r}")
         try:
-            values = [float(c) for c in cells]
+            values = [float(cells[c]) for c in columns]
         except ValueError:
-            values = []
-        if len(values) != 4:
-            raise TrackFileError(f"4 numbers on line {number} of {src}, got {line!r}")
+            raise TrackFileError(f"numbers for t_s,x_m,y_m,z_m on line {number} of {src}, "
+                                 f"got {row!r}") from None
         if not all(math.isfinite(v) for v in values):
-            raise TrackFileError(f"finite numbers on line {number} of {src}, got {line!r}")
+            raise TrackFileError(f"finite numbers on line {number} of {src}, got {row!r}")
         if not all(abs(v) <= MAX_COORDINATE_M for v in values[1:]):
-            raise TrackFileError(f"{LOCAL_FRAME} on line {number} of {src}, got {line!r}")
+            raise TrackFileError(f"{LOCAL_FRAME} on line {number} of {src}, got {row!r}")
         rows.append(values)
     if len(rows) < 2:
         raise TrackFileError(f"at least 2 rows in {src}, got {len(rows)}")
     table = np.array(rows, dtype=float)
     steps = np.diff(table[:, 0])
     if np.any(steps <= 0.0):
-        bad = int(np.argmax(steps <= 0.0)) + 3
+        bad = lines[1 + int(np.argmax(steps <= 0.0)) + 1][0]
         raise TrackFileError(f"strictly increasing t_s in {src}, but line {bad} does not "
                              f"come after the line before it")
     return table[:, 0], table[:, 1:]
