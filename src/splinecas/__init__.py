@@ -36,6 +36,7 @@ _EXPORTS = {  # name: the module that defines it
     "ScenarioError": "scenario",
     "builtin_scenario_names": "scenario",
     "load_scenario": "scenario",
+    "scenario_warnings": "scenario",
     "SimulationResult": "simulation",
     "TrackingGains": "simulation",
     "simulate": "simulation",
