@@ -51,6 +51,17 @@ def test_sphere_rejects_bad_appearance_time(appears):
         SphereObstacle((0.0, 0.0, 0.0), 100.0, appears_s=appears)
 
 
+@pytest.mark.parametrize("ident", ["", "uav/2", "..\\x", "a,b", 'say "hi"', "a\nb", 7])
+def test_sphere_rejects_ids_that_cannot_name_a_csv_row_or_a_file(ident):
+    with pytest.raises(ValueError, match=r"^id: expected"):
+        SphereObstacle((0, 0, 0), 10, id=ident)
+
+
+def test_sphere_accepts_ids_with_spaces_dots_and_letters_of_any_script():
+    for ident in ("UAV 2", "n123.ab-c_d", "élan", "..."):
+        assert SphereObstacle((0, 0, 0), 10, id=ident).id == ident
+
+
 def test_sphere_normalises_fields_and_predicts_straight_line():
     ob = SphereObstacle(np.array([2000, 10, 1000]), 200, velocity_mps=[-18, 0, 0.5], id="i1")
     assert ob.center_m == (2000.0, 10.0, 1000.0)

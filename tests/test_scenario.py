@@ -475,6 +475,15 @@ BAD_CASES = {
         "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
                       "speed_mps": 30}, "radius_m": 150}]), "traffic[0].id", "unique"),
     "reserved id": (_set(("obstacles", 0, "id"), "ownship"), "obstacles[0].id", "'ownship'"),
+    "id with a path separator": (_set(("obstacles", 0, "id"), "uav/2"), "obstacles[0].id",
+                                 "an id without /"),
+    "id with a comma": (_set(("obstacles", 0, "id"), "a,b"), "obstacles[0].id", "got 'a,b'"),
+    "traffic id with a path": (_set(("traffic",), [{
+        "id": "../x", "start": {"position_m": [4000, 0, 1000], "speed_mps": 30,
+                                "heading_deg": 180},
+        "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
+                      "speed_mps": 30}, "radius_m": 150}]), "traffic[0].id",
+        "trajectory-<id>.csv"),
     "traffic on top of the ownship": (_set(("traffic",), [{
         "id": "uav2", "start": {"position_m": [100, 0, 1000], "speed_mps": 30,
                                 "heading_deg": 180},

@@ -29,6 +29,19 @@ LOCAL_FRAME = f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local
 """What a position out of :data:`MAX_COORDINATE_M` is told it should be (the file's keys and
 a recorded track's rows)."""
 
+def id_problem(value: str) -> str | None:
+    """Why ``value`` cannot be an obstacle's or an aircraft's id (as ``expected ...``), or None.
+
+    An id names rows of ``obstacles.csv`` and the file ``trajectory-<id>.csv``: a path separator
+    made that file name a path (``uav/2`` flew, then failed to write its files), and a comma, a
+    quote or a line break would split the CSV row.
+    """
+    if any(c in '/\\,"' or not c.isprintable() for c in value):
+        return (f"an id without /, \\, commas, double quotes or control characters (it names "
+                f"rows of obstacles.csv and the file trajectory-<id>.csv), got {value!r}")
+    return None
+
+
 MAX_HORIZON_STEPS = 100_000
 """Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The
 planner keeps several arrays of that many grid points; a horizon of 1e9 s asked for 37 GiB."""

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.spatial
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import real_number
+from ._checks import id_problem, real_number
 
 __all__ = ["ObstacleField", "SampledPath", "SphereObstacle"]
 
@@ -234,6 +234,10 @@ class SphereObstacle:
     path: SampledPath | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.id, str) or not self.id:
+            raise ValueError(f"id: expected a non-empty string, got {self.id!r}")
+        if problem := id_problem(self.id):
+            raise ValueError(f"id: expected {problem}")
         if self.path is not None and not isinstance(self.path, SampledPath):
             raise ValueError(f"path: expected a SampledPath or None, got "
                              f"{type(self.path).__name__}")

@@ -41,7 +41,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._checks import LOCAL_FRAME, MAX_COORDINATE_M, planner_size_problem
+from ._checks import LOCAL_FRAME, MAX_COORDINATE_M, id_problem, planner_size_problem
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -651,6 +651,13 @@ def _in_frame(value: list[float]) -> list[float]:
     return value
 
 
+def _plain_id(value: str) -> str:
+    if problem := id_problem(value):
+        raise _custom(problem)
+    return value
+
+
+_Id = Annotated[_Name, AfterValidator(_plain_id)]
 _Point = Annotated[_Vec3, AfterValidator(_in_frame)]
 _Pair = Annotated[list[_Num], _length(2, "a pair of numbers [low, high]"),
                   AfterValidator(_increasing)]
@@ -736,7 +743,7 @@ class _RulesModel(_Model):
 
 
 class _TrafficModel(_Model):
-    id: _Name
+    id: _Id
     aircraft: Any = None
     start: _OwnshipModel
     reference: dict[str, Any]
@@ -744,7 +751,7 @@ class _TrafficModel(_Model):
 
 
 class _ObstacleModel(_Model):
-    id: _Name | None = None
+    id: _Id | None = None
     center_m: _Point | None = None
     track_csv: _Name | None = None
     manoeuvres: list[_ManoeuvreModel] | None = None

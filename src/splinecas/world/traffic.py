@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .._checks import id_problem
 from ..aircraft import AircraftParams
 from ..reference import Reference
 
@@ -57,6 +58,8 @@ class TrafficAircraft:
     def __post_init__(self) -> None:
         if not isinstance(self.id, str) or not self.id:
             raise ValueError(f"id: expected a non-empty string, got {self.id!r}")
+        if problem := id_problem(self.id):
+            raise ValueError(f"id: expected {problem}")
         p = np.asarray(self.position_m, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f"position_m: expected 3 finite numbers, got {self.position_m!r}")
