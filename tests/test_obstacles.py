@@ -51,14 +51,14 @@ def test_sphere_rejects_bad_appearance_time(appears):
         SphereObstacle((0.0, 0.0, 0.0), 100.0, appears_s=appears)
 
 
-@pytest.mark.parametrize("ident", ["", "uav/2", "..\\x", "a,b", 'say "hi"', "a\nb", 7])
-def test_sphere_rejects_ids_that_cannot_name_a_csv_row_or_a_file(ident):
+@pytest.mark.parametrize("ident", ["", "uav/2", "..\\x", "a\nb", "a\tb", 7])
+def test_sphere_rejects_ids_that_cannot_name_a_file(ident):
     with pytest.raises(ValueError, match=r"^id: expected"):
         SphereObstacle((0, 0, 0), 10, id=ident)
 
 
 def test_sphere_accepts_ids_with_spaces_dots_and_letters_of_any_script():
-    for ident in ("UAV 2", "n123.ab-c_d", "élan", "..."):
+    for ident in ("UAV 2", "n123.ab-c_d", "élan", "...", "a,b", 'say "hi"'):
         assert SphereObstacle((0, 0, 0), 10, id=ident).id == ident
 
 

@@ -477,7 +477,8 @@ BAD_CASES = {
     "reserved id": (_set(("obstacles", 0, "id"), "ownship"), "obstacles[0].id", "'ownship'"),
     "id with a path separator": (_set(("obstacles", 0, "id"), "uav/2"), "obstacles[0].id",
                                  "an id without /"),
-    "id with a comma": (_set(("obstacles", 0, "id"), "a,b"), "obstacles[0].id", "got 'a,b'"),
+    "id with a line break": (_set(("obstacles", 0, "id"), "a\nb"), "obstacles[0].id",
+                             "control characters"),
     "traffic id with a path": (_set(("traffic",), [{
         "id": "../x", "start": {"position_m": [4000, 0, 1000], "speed_mps": 30,
                                 "heading_deg": 180},

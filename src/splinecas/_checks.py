@@ -32,13 +32,14 @@ a recorded track's rows)."""
 def id_problem(value: str) -> str | None:
     """Why ``value`` cannot be an obstacle's or an aircraft's id (as ``expected ...``), or None.
 
-    An id names rows of ``obstacles.csv`` and the file ``trajectory-<id>.csv``: a path separator
-    made that file name a path (``uav/2`` flew, then failed to write its files), and a comma, a
-    quote or a line break would split the CSV row.
+    A traffic aircraft's id names the file ``trajectory-<id>.csv``: a path separator made that
+    name a path (``uav/2`` flew, then failed to write its files), and a control character (a
+    line break, a tab) has no place in a file name or a printed line. Commas and quotes are
+    fine: ``obstacles.csv`` quotes them.
     """
-    if any(c in '/\\,"' or not c.isprintable() for c in value):
-        return (f"an id without /, \\, commas, double quotes or control characters (it names "
-                f"rows of obstacles.csv and the file trajectory-<id>.csv), got {value!r}")
+    if any(c in "/\\" or not c.isprintable() for c in value):
+        return (f"an id without / or \\ or control characters (a traffic id names the file "
+                f"trajectory-<id>.csv), got {value!r}")
     return None
 
 
