@@ -467,7 +467,8 @@ GOOD_WP = {"points_m": FIVE, "speed_mps": V, "turn_radius_m": R}
     ("points_m", "a-b-c", "non-numeric"),
     ("points_m", [[0, 0, 0], [100, 0, 0], [100, 0, 0], [100, 100, 0]], "1 and 2 coincide"),
     ("points_m", [[0, 0, 0], [0, 0, 100]], "segment 0 -> 1"),
-    ("points_m", [[0, 0, 0], [100, 0, 0], [110, 0, 200]], "segment 1 -> 2 climbs.*87.1 deg"),
+    ("points_m", [[0, 0, 0], [100, 0, 0], [110, 0, 200]],
+     "segment 1 -> 2 climbs or descends at 87.1 deg"),
     ("points_m", [[0, 0, 0], [100, 0, 0], [0, 0, 0]], "reverses direction at waypoint 1"),
     # climbing 50 deg east then 50 deg west: the fillet would pass through the vertical
     ("points_m", [[0, 0, 0], [1000, 0, 1191.75], [0, 0, 2383.5]], "fillet at waypoint 1"),

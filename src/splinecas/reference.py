@@ -386,14 +386,14 @@ def _validate_points(points_m: Any) -> NDArray[np.float64]:
     seg = np.diff(pts, axis=0)
     lengths = np.linalg.norm(seg, axis=1)
     for i in np.flatnonzero(lengths < _MIN_SEGMENT_M):
-        raise ValueError(f"points_m: waypoints {i} and {i + 1} coincide "
-                         f"({pts[i].tolist()}); consecutive waypoints must differ")
+        raise ValueError(f"points_m: expected consecutive waypoints that differ, but "
+                         f"waypoints {i} and {i + 1} coincide ({pts[i].tolist()})")
     slopes = np.arctan2(np.abs(seg[:, 2]), np.hypot(seg[:, 0], seg[:, 1]))
     for i in np.flatnonzero(slopes > MAX_SEGMENT_SLOPE_RAD + 1e-12):
-        raise ValueError(f"points_m: segment {i} -> {i + 1} climbs or descends at "
-                         f"{math.degrees(slopes[i]):.1f} deg; a fixed-wing aircraft cannot fly "
-                         f"(near-)vertically, the limit is "
-                         f"{math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg")
+        raise ValueError(f"points_m: expected segments that climb or descend at most "
+                         f"{math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg (a fixed-wing aircraft "
+                         f"cannot fly (near-)vertically), but segment {i} -> {i + 1} climbs or "
+                         f"descends at {math.degrees(slopes[i]):.1f} deg")
     return pts
 
 
@@ -415,8 +415,9 @@ def _build_pieces(pts: NDArray[np.float64], radius_m: float) -> tuple[_Pieces, N
         if delta < _COLLINEAR_RAD:
             continue
         if delta > math.pi - _REVERSAL_RAD:
-            raise ValueError(f"points_m: the path reverses direction at waypoint {i} "
-                             f"({pts[i].tolist()}); no turn fillet can fit")
+            raise ValueError(f"points_m: expected a path that does not turn back on itself "
+                             f"(no turn fillet can fit), but it reverses direction at "
+                             f"waypoint {i} ({pts[i].tolist()})")
         half_tan = math.tan(delta / 2)
         fit_in = seg_len[i - 1] * (1.0 if i - 1 == 0 else 0.5)
         fit_out = seg_len[i] * (1.0 if i == n_seg - 1 else 0.5)
@@ -428,9 +429,10 @@ def _build_pieces(pts: NDArray[np.float64], radius_m: float) -> tuple[_Pieces, N
         amp = math.hypot(u_in[2], normal[2])
         a_star = math.atan2(normal[2], u_in[2]) % math.pi   # an extremum of |.|
         if amp > max_sin + 1e-12 and a_star <= delta:
-            raise ValueError(f"points_m: the turn fillet at waypoint {i} ({pts[i].tolist()}) "
-                             f"would climb or descend at {math.degrees(math.asin(min(amp, 1))):.1f}"
-                             f" deg; the limit is {math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg")
+            raise ValueError(f"points_m: expected turn fillets that climb or descend at most "
+                             f"{math.degrees(MAX_SEGMENT_SLOPE_RAD):.0f} deg, but the fillet at "
+                             f"waypoint {i} ({pts[i].tolist()}) would at "
+                             f"{math.degrees(math.asin(min(amp, 1))):.1f} deg")
         tangent[i] = t_len
         radii[i - 1] = r
         arcs[i] = (r, delta, u_in, normal)

@@ -38,6 +38,7 @@ from pydantic import (
     Strict,
     StrictBool,
     ValidationError,
+    model_validator,
 )
 from pydantic_core import PydanticCustomError
 
@@ -298,7 +299,7 @@ class PlannerSettings:
             if (isinstance(slip, bool) or not isinstance(slip, (int, float))
                     or not math.isfinite(slip) or slip <= 0):
                 raise SettingError("schedule_slip_m", f"a distance > 0 in m, or false (a "
-                                   f"schedule that never slips), got {slip!r}")
+                                   f"schedule that never slips), got {_show(slip)}")
             object.__setattr__(self, "schedule_slip_m", float(slip))
         if self.control_points is None:
             degree = _integer("degree", self.degree)
@@ -667,6 +668,17 @@ _AnglePair = Annotated[_Pair, _inside(-90.0, 90.0, "a pair [low, high] inside (-
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _null_is_the_default(cls, data: Any) -> Any:
+        """An optional key written as null, or left empty, means its default (as if left out);
+        a required key stays required."""
+        if not isinstance(data, Mapping):
+            return data
+        fields = cls.model_fields
+        return {key: value for key, value in data.items()
+                if not (value is None and key in fields and not fields[key].is_required())}
+
 
 class _LimitsModel(_Model):
     speed_mps: Annotated[_Pair, AfterValidator(_positive_low)] | None = None
@@ -709,7 +721,7 @@ class _WaypointsModel(_Model):
     turn_radius_m: _Pos | None = None
 
 
-_NonNeg = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0)]
+_NonNeg = Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0)]
 _Seed = Annotated[int, Strict(), Field(ge=0)]
 
 
@@ -728,7 +740,7 @@ class _SurveillanceModel(_Model):
     velocity_sigma_mps: _NonNeg = 0.0
     latency_s: _NonNeg = 0.0
     range_m: _Pos | None = None
-    dropout_probability: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0, lt=1)] = 0.0
+    dropout_probability: Annotated[float, Strict(), AllowInfNan(False), Field(ge=0.0, lt=1.0)] = 0.0
     seed: _Seed = 0
 
 
@@ -816,7 +828,8 @@ def _show(value: Any) -> str:
         text = value if len(value) <= 40 else value[:37] + "..."
         return f"the string {text!r}"
     if isinstance(value, (int, float)):
-        return repr(value)
+        text = repr(value)
+        return text if len(text) <= 40 else f"{text[:12]}...{text[-6:]} ({len(text)} digits)"
     if isinstance(value, Mapping):
         return "a mapping"
     if isinstance(value, (list, tuple)):
@@ -874,14 +887,15 @@ def _expected_from(error: Mapping[str, Any], model: type[BaseModel]) -> str:
         return f"a finite number, got {_show(value)}"
     if kind == "greater_than":
         return f"a number greater than {_fmt(ctx.get('gt', 0))}, got {_show(value)}"
-    if kind == "greater_than_equal":
-        what = "an integer" if isinstance(value, int) else "a number"
-        return f"{what} >= {ctx.get('ge')}, got {_show(value)}"
+    if kind in ("greater_than_equal", "less_than_equal"):
+        bound = ctx.get("ge" if kind == "greater_than_equal" else "le")
+        # (the key's type, as its bound is written: an int for integer keys)
+        what = "an integer" if isinstance(bound, int) and not isinstance(bound, bool) \
+            else "a number"
+        sign = ">=" if kind == "greater_than_equal" else "<="
+        return f"{what} {sign} {_fmt(bound)}, got {_show(value)}"
     if kind == "less_than":
         return f"a number less than {_fmt(ctx.get('lt', 0))}, got {_show(value)}"
-    if kind == "less_than_equal":
-        what = "an integer" if isinstance(value, int) else "a number"
-        return f"{what} <= {ctx.get('le')}, got {_show(value)}"
     if kind == "literal_error":
         return f"{ctx.get('expected')}, got {_show(value)}"
     if kind == "string_too_short":
@@ -935,7 +949,10 @@ class _Context:
         while path:
             if path in self.lines:
                 return self.lines[path]
-            path = re.sub(r"(\.[^.\[\]]+|\[\d+\])$|^[^.\[\]]+$", "", path)
+            shorter = re.sub(r"(\.[^.\[\]]+|\[\d+\])$|^[^.\[\]]+$", "", path)
+            if shorter == path:  # (a segment the pattern does not know: cut at the last one)
+                shorter = path[:max(path.rfind("."), path.rfind("["), 0)]
+            path = shorter
         return None
 
     def error(self, key_path: str, expected: str, problem: str | None = None,
@@ -1224,9 +1241,26 @@ def _build_traffic(raw: Any, index: int, default_aircraft: Any, ctx: _Context,
     g_lo, g_hi = aircraft.limits.flight_path_rad
     if not g_lo <= start.flight_path_rad <= g_hi:
         raise ctx.error(f"{where}.start.flight_path_deg", f"an angle within the aircraft's "
-                        f"limits [{_fmt(math.degrees(g_lo))}, {_fmt(math.degrees(g_hi))}] deg")
+                        f"limits [{_fmt(math.degrees(g_lo))}, {_fmt(math.degrees(g_hi))}] deg, "
+                        f"got {_fmt(math.degrees(start.flight_path_rad))}")
     return TrafficAircraft(model.id, aircraft, start.position_m, start.speed_mps,
                            start.heading_rad, start.flight_path_rad, reference, model.radius_m)
+
+
+def _key_that_is_not_a_name(data: Any, path: str = "") -> tuple[str, Any] | None:
+    """The first key of a mapping, at any depth, that is not a string, as (the mapping's key
+    path, the key), or None (e.g. ``2000: 1``, or ``~:``): every key of the format is a name."""
+    if isinstance(data, Mapping):
+        for key, value in data.items():
+            if not isinstance(key, str):
+                return path, key
+            if found := _key_that_is_not_a_name(value, _join(path, key)):
+                return found
+    elif isinstance(data, list):
+        for i, item in enumerate(data):
+            if found := _key_that_is_not_a_name(item, _join(path, i)):
+                return found
+    return None
 
 
 def _parse(data: Any, ctx: _Context) -> Scenario:
@@ -1234,6 +1268,10 @@ def _parse(data: Any, ctx: _Context) -> Scenario:
         found = "an empty document" if data is None else _show(data)
         raise ctx.error("", f"a mapping of keys (format, name, duration_s, aircraft, ownship, "
                         f"reference, ...) at the top level, got {found}")
+    if bad := _key_that_is_not_a_name(data):
+        where, key = bad
+        raise ctx.error(where, f"keys that are names, got the key {_show(key)} (quote it if "
+                        f"it is meant as a name)")
     if "format" not in data:
         raise ctx.error("format", f"{FORMAT_VERSION} (the format version), but the key is "
                         "missing")
@@ -1322,13 +1360,46 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>", *,
 # reading files
 
 class _Loader(yaml.SafeLoader):
-    """Safe YAML loader that also reads ``1e3``-style numbers (YAML 1.2) as floats."""
+    """Safe YAML loader that reads plain numbers and booleans as YAML 1.2 does.
+
+    PyYAML follows YAML 1.1, where ``045`` is octal (a heading of 045 deg flew 37 deg),
+    ``1:30`` is 90 (base 60), ``1e3`` is a string, and ``yes``/``no``/``on``/``off`` are
+    booleans (``on:`` was a key ``True``). Here, as in YAML 1.2's core schema: integers are
+    decimal (leading zeros allowed) or ``0x``/``0o``/``0b`` prefixed; floats have a point or
+    an exponent (or are ``.inf``/``.nan``); base 60 is a string; only
+    ``true``/``false`` (any case) are booleans. Underscores between digits stay allowed.
+    """
 
 
+_YAML_TAG = "tag:yaml.org,2002:"
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers
+            if tag not in (_YAML_TAG + "bool", _YAML_TAG + "int", _YAML_TAG + "float")]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
 _Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    _YAML_TAG + "bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
+_Loader.add_implicit_resolver(
+    _YAML_TAG + "int",
+    re.compile(r"^(?:[-+]?[0-9][0-9_]*|0x[0-9a-fA-F_]+|0o[0-7_]+|0b[01_]+)$"),
+    list("-+0123456789"))
+_Loader.add_implicit_resolver(
+    _YAML_TAG + "float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9_]+)(?:[eE][-+]?[0-9]+)?$"
+               r"|^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"
+               r"|^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$"),
     list("-+0123456789."))
+
+
+def _yaml_int(loader: _Loader, node: yaml.ScalarNode) -> int:
+    """An integer as YAML 1.2 reads it: decimal unless prefixed ``0x``, ``0o`` or ``0b``."""
+    text = str(loader.construct_scalar(node)).replace("_", "")
+    sign = -1 if text.startswith("-") else 1
+    digits = text.lstrip("+-")
+    base = {"0x": 16, "0o": 8, "0b": 2}.get(digits[:2].lower(), 10)
+    return sign * int(digits if base == 10 else digits[2:], base)
+
+
+_Loader.add_constructor(_YAML_TAG + "int", _yaml_int)
 
 
 def _index_yaml(node: yaml.Node, path: str, lines: dict[str, int], seen: set[int],
@@ -1362,8 +1433,17 @@ def _read_yaml(text: str, source: str) -> tuple[Any, dict[str, int]]:
     lines: dict[str, int] = {}
     loader = _Loader(text)
     try:
-        node = loader.get_single_node()
-        if node is None:
+        node = loader.get_node() if loader.check_node() else None
+        while loader.check_node():  # (an empty document after the scenario, a trailing ---)
+            more = loader.get_node()
+            if not (isinstance(more, yaml.ScalarNode) and more.tag == _YAML_TAG + "null"
+                    and not more.value):
+                raise ScenarioError(source, "", "valid YAML: found another document (expected "
+                                    "a single document in the stream)",
+                                    line=more.start_mark.line + 1,
+                                    column=more.start_mark.column + 1)
+        if node is None or (isinstance(node, yaml.ScalarNode)
+                            and node.tag == _YAML_TAG + "null" and not node.value):
             return None, lines
         _index_yaml(node, "", lines, set(), source)
         return loader.construct_document(node), lines
