@@ -773,3 +773,77 @@ def test_old_files_have_none_of_the_new_sections():
     assert set(scenario_to_dict(scenario)) == {"format", "name", "description", "duration_s",
                                                "aircraft", "ownship", "reference", "obstacles",
                                                "planner"}
+
+
+# ---------------------------------------------------------------------------------------------
+# YAML as YAML 1.2 reads it, nulls, keys that are not names
+
+YAML_TEXT = """\
+format: 1
+name: yaml-rules
+duration_s: {duration}
+aircraft: aerosonde
+ownship: {{position_m: [0, 0, 1000], speed_mps: 30, heading_deg: {heading}}}
+reference: {{kind: line, start_m: [0, 0, 1000], heading_deg: {heading}, speed_mps: 30}}
+{extra}"""
+
+
+def _yaml(tmp_path: Path, heading: str = "0", duration: str = "60", extra: str = "") -> Path:
+    path = tmp_path / "s.yaml"
+    path.write_text(YAML_TEXT.format(heading=heading, duration=duration, extra=extra),
+                    encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize(("text", "degrees"), [("045", 45.0), ("010", 10.0), ("0270", 270.0),
+                                               ("090", 90.0), ("4_5", 45.0), ("0x2D", 45.0)])
+def test_zero_padded_headings_are_decimal_not_octal(tmp_path, text, degrees):
+    s = load_scenario(_yaml(tmp_path, heading=text))
+    assert s.ownship.heading_rad == pytest.approx(math.radians(degrees), abs=1e-15)
+
+
+def test_base_60_is_not_a_number_and_yes_no_on_off_are_not_booleans(tmp_path):
+    with pytest.raises(ScenarioError, match=r"duration_s: expected a number, got the string "
+                                            r"'1:30'"):
+        load_scenario(_yaml(tmp_path, duration="1:30"))
+    with pytest.raises(ScenarioError, match=r"rules.right_of_way: expected true or false, got "
+                                            r"the string 'yes'"):
+        load_scenario(_yaml(tmp_path, extra="rules: {right_of_way: yes}\n"))
+    assert load_scenario(_yaml(tmp_path, extra="rules: {right_of_way: True}\n")).right_of_way
+    obstacle = "obstacles:\n  - {id: no, center_m: [3000, 0, 1000], radius_m: 100}\n"
+    assert load_scenario(_yaml(tmp_path, extra=obstacle)).obstacles[0].id == "no"
+
+
+@pytest.mark.parametrize("entry", ["{id: a, center_m: [3000, 0, 1000], radius_m: 5, 2000: 1}",
+                                   "{1: 2}", "{id: a, center_m: [3000, 0, 1000], radius_m: 5, "
+                                             "~: 1}"])
+def test_a_key_that_is_not_a_name_is_one_error_not_a_hang(tmp_path, entry):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(_yaml(tmp_path, extra=f"obstacles:\n  - {entry}\n"))
+    assert info.value.key_path == "obstacles[0]" and info.value.line == 8
+    assert "expected keys that are names, got the key" in str(info.value)
+
+
+def test_an_optional_key_written_as_null_or_left_empty_is_its_default(tmp_path):
+    extra = ("description:\n"
+             "obstacles:\n  - {center_m: [3000, 0, 1000], radius_m: 100, appears_s: null,\n"
+             "     manoeuvres: [{start_s: 5, duration_s: 10, turn_rate_deg_s: ~}]}\n"
+             "surveillance: {update_s: null, latency_s: ~, seed: null}\n"
+             "wind: {velocity_mps: null, turbulence: null, seed: null}\n"
+             "rules: {right_of_way: null}\n")
+    s = load_scenario(_yaml(tmp_path, extra=extra))
+    assert s.description == "" and s.obstacles[0].appears_s == 0.0
+    assert s.right_of_way is False
+    assert s.wind is not None and list(s.wind.velocity_mps) == [0.0, 0.0, 0.0]
+    assert s.surveillance is not None and s.surveillance.update_s == 1.0
+    # a required key stays required
+    with pytest.raises(ScenarioError, match=r"duration_s: expected a number, got null"):
+        load_scenario(_yaml(tmp_path, duration="null"))
+
+
+def test_a_trailing_empty_document_is_accepted_a_second_scenario_is_not(tmp_path):
+    path = _yaml(tmp_path, extra="---\n")
+    assert load_scenario(path).name == "yaml-rules"
+    path.write_text(path.read_text() + "name: other\n", encoding="utf-8")
+    with pytest.raises(ScenarioError, match="found another document"):
+        load_scenario(path)
