@@ -151,7 +151,8 @@ def test_hand_written_set_gives_the_known_outcomes(set_run, encounter_set):
     assert (out / "figures" / "paired.png").stat().st_size > 10_000
 
 
-def test_set_campaign_resumes_and_refuses_a_changed_set(set_run, encounter_set, tmp_path):
+def test_set_campaign_resumes_and_refuses_a_changed_set(set_run, encounter_set, tmp_path,
+                                                        capsys):
     copy = tmp_path / "set"
     copy.mkdir()
     for name in SET:
@@ -175,6 +176,11 @@ def test_set_campaign_resumes_and_refuses_a_changed_set(set_run, encounter_set, 
     with pytest.raises(CampaignError, match=r"files: 1 added, removed or edited.*b-clear"):
         run_campaign(again, ScenarioSetSpec(str(copy), planner_overrides=OVERRIDES),
                      workers=0, resume=True)
+    # a plain --resume (the set named by the manifest alone) hashes the files again too
+    (copy / "e-added.yaml").write_text((encounter_set / "a-collision.yaml").read_text())
+    assert cli_run(_parse(["--out", str(again), "--resume", "--workers", "0", "--quiet",
+                           "--no-plots"])) == 2
+    assert "files: 2 added, removed or edited" in capsys.readouterr().err
 
 
 def test_command_line_with_scenarios(encounter_set, tmp_path, capsys):

@@ -192,10 +192,10 @@ def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
         raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
                          "directory of scenario files")
     overrides = _overrides(args, base)
-    if base is not None and args.scenarios is None:
-        return ScenarioSetSpec(base.directory, base.files, tuple(overrides.items()),
-                               base.digests)
-    return ScenarioSetSpec(args.scenarios, planner_overrides=tuple(overrides.items()))
+    # the set as it is now (listed and hashed again): a resume compares it with the manifest
+    # and refuses a file added, removed or edited since (not the manifest with itself)
+    directory = base.directory if base is not None and args.scenarios is None else args.scenarios
+    return ScenarioSetSpec(directory, planner_overrides=tuple(overrides.items()))
 
 
 def _overrides(args: argparse.Namespace, base: Any | None) -> dict[str, Any]:

@@ -241,7 +241,8 @@ def scenario_files(directory: str | os.PathLike) -> tuple[str, ...]:
     Returns
     -------
     tuple of str
-        File names (not paths) ending in ``.yaml``, ``.yml`` or ``.json`` (any case).
+        File names (not paths) ending in ``.yaml``, ``.yml`` or ``.json`` (any case), hidden
+        files (a name starting with a dot) left out.
 
     Raises
     ------
@@ -252,8 +253,10 @@ def scenario_files(directory: str | os.PathLike) -> tuple[str, ...]:
     if not root.is_dir():
         raise CampaignError(f"scenarios: expected a directory of scenario files, got "
                             f"{os.fspath(directory)!r}")
+    # (hidden files skipped: an editor's backup, or macOS's ._x.yaml beside every x.yaml)
     names = tuple(sorted(p.name for p in root.iterdir()
-                         if p.is_file() and p.suffix.lower() in SCENARIO_SUFFIXES))
+                         if p.is_file() and p.suffix.lower() in SCENARIO_SUFFIXES
+                         and not p.name.startswith(".")))
     if not names:
         raise CampaignError(f"scenarios: expected at least one .yaml, .yml or .json file in "
                             f"{os.fspath(directory)}")
