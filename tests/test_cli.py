@@ -433,3 +433,31 @@ def test_run_loads_the_kernels_and_freezes_the_heap_before_it_flies(tmp_path, mo
     scenario_file.write_text(GOOD, encoding="utf-8")
     assert main(["run", str(scenario_file), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
     assert order == ["load", "fly"]
+
+
+def test_a_reader_that_leaves_the_pipe_ends_the_command_quietly(monkeypatch, capsys):
+    def gone(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    parser = cli.build_parser(["scenarios"])
+    real_parse = parser.parse_args
+
+    def parse(argv):
+        args = real_parse(argv)
+        args.func = gone
+        return args
+
+    monkeypatch.setattr(parser, "parse_args", parse)
+    monkeypatch.setattr(cli, "build_parser", lambda argv: parser)
+    assert main(["scenarios"]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_json_scenario_with_a_byte_order_mark_loads(tmp_path):
+    import json
+
+    import yaml
+
+    path = tmp_path / "bom.json"
+    path.write_bytes(b"\xef\xbb\xbf" + json.dumps(yaml.safe_load(GOOD)).encode())
+    assert load_scenario(path).name == "cli-test"

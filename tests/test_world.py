@@ -629,6 +629,24 @@ def test_a_reference_the_wind_puts_beyond_the_aircraft_is_warned_of_not_rejected
     assert f"airspeed of {expected:.6g} m/s" in uav2.message
 
 
+def test_obstacles_csv_is_written_with_nothing_around_its_header_alone(tmp_path):
+    from splinecas.metrics import OBSTACLE_COLUMNS, read_obstacles_csv, write_run_files
+
+    names = [p.name for p in write_run_files(simulate(_scenario(duration_s=4)), tmp_path)]
+    assert "obstacles.csv" in names
+    assert (tmp_path / "obstacles.csv").read_text() == ",".join(OBSTACLE_COLUMNS) + "\n"
+    assert read_obstacles_csv(tmp_path / "obstacles.csv") == {}
+
+
+def test_the_wind_warning_names_the_first_part_of_the_route_in_flight_order():
+    from splinecas.scenario import scenario_warnings
+
+    route = {"kind": "waypoints", "speed_mps": 30,
+             "points_m": [[0, 0, 1000], [2000, 0, 1000], [2000, 2000, 1000]]}
+    (warning,) = scenario_warnings(_scenario(reference=route, wind={"velocity_mps": [0, -5, 0]}))
+    assert "along the turn at points_m[1]" in warning.message   # before the next segment
+
+
 def test_into_a_headwind_beyond_the_aircraft_it_flies_at_its_limit_and_falls_behind():
     """Ground speed 30 m/s into a 6 m/s headwind needs 36 m/s of air: the aircraft flies at
     most its 33 m/s (3 m/s over the ground short) and lags its timed reference."""

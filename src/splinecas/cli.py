@@ -538,3 +538,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of stdout left (``splinecas scenarios | head -1``): nothing more to say
+        # there, and no traceback; what the command writes to files is written by now
+        try:  # (Python's own flush of stdout at exit would raise again)
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # a stdout without a file descriptor (captured)
+            pass
+        return EXIT_OK

@@ -634,8 +634,9 @@ def write_run_files(result: SimulationResult, out_dir: str | os.PathLike,
                     metrics: Mapping[str, Any] | None = None) -> list[Path]:
     """Write the run's data files into ``out_dir`` (format 1, second edition).
 
-    ``metrics.json``, ``trajectory.csv``, ``obstacles.csv`` (when there are obstacles or
-    traffic) and one ``trajectory-<id>.csv`` per traffic aircraft (the ownship's columns).
+    ``metrics.json``, ``trajectory.csv``, ``obstacles.csv`` (the header alone when there are
+    no obstacles or traffic) and one ``trajectory-<id>.csv`` per traffic aircraft (the
+    ownship's columns).
 
     Parameters
     ----------
@@ -655,8 +656,8 @@ def write_run_files(result: SimulationResult, out_dir: str | os.PathLike,
     metrics = compute_metrics(result) if metrics is None else metrics
     files = [write_metrics_json(metrics, folder / "metrics.json"),
              write_trajectory_csv(result, folder / "trajectory.csv")]
-    if len(result.obstacle_ids):
-        files.append(write_obstacles_csv(result, folder / "obstacles.csv"))
+    # (always: a script reads it whatever the scenario; its header alone when nothing flies)
+    files.append(write_obstacles_csv(result, folder / "obstacles.csv"))
     wind = _has_wind(result)
     columns = TRAJECTORY_COLUMNS + (WIND_COLUMNS if wind else ())
     for tr in result.traffic:

@@ -403,7 +403,8 @@ def _scenario_problem(s: Scenario) -> tuple[str, str] | None:
 
 
 def _reference_directions(reference: Reference) -> list[tuple[str, NDArray[np.float64]]]:
-    """Unit ground-track directions a reference flies, named for messages (turns sampled)."""
+    """Unit ground-track directions a reference flies, in flight order, named for messages
+    (turns sampled)."""
     if isinstance(reference, LineReference):
         g, h = reference.line_flight_path_rad, reference.line_heading_rad
         return [("the line", np.array([math.cos(g) * math.cos(h), math.cos(g) * math.sin(h),
@@ -411,13 +412,15 @@ def _reference_directions(reference: Reference) -> list[tuple[str, NDArray[np.fl
     points = np.asarray(reference.points_m, dtype=float)
     seg = np.diff(points, axis=0)
     dirs = seg / np.linalg.norm(seg, axis=1)[:, None]
-    out = [(f"the segment to points_m[{i + 1}]", d) for i, d in enumerate(dirs)]
-    for i in range(len(dirs) - 1):              # the turn at points_m[i + 1], sampled
-        for f in np.linspace(0.0, 1.0, 17)[1:-1]:
-            d = (1 - f) * dirs[i] + f * dirs[i + 1]
-            norm = np.linalg.norm(d)
-            if norm > 1e-9:
-                out.append((f"the turn at points_m[{i + 1}]", d / norm))
+    out = []
+    for i, d in enumerate(dirs):  # in flight order: each segment, then the turn at its end
+        out.append((f"the segment to points_m[{i + 1}]", d))
+        if i + 1 < len(dirs):     # the turn at points_m[i + 1], sampled
+            for f in np.linspace(0.0, 1.0, 17)[1:-1]:
+                between = (1 - f) * d + f * dirs[i + 1]
+                norm = np.linalg.norm(between)
+                if norm > 1e-9:
+                    out.append((f"the turn at points_m[{i + 1}]", between / norm))
     return out
 
 
@@ -1557,7 +1560,7 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     path = Path(text_arg)
     if path.suffix.lower() in _FILE_SUFFIXES:
         try:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8-sig")  # (a Windows editor's BOM: fine)
         except FileNotFoundError:
             raise ScenarioError(text_arg, "", "an existing scenario file, but there is no such "
                                 "file") from None
