@@ -169,8 +169,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--n", type=int, default=20)
-    ap.add_argument("--out", default="benchmarks/dense-airspace.yaml")
+    ap.add_argument("--out", default=None,
+                    help="the file to write (default: benchmarks/dense-airspace.yaml, the "
+                         "shipped layout, for --seed 2026 --n 20; else "
+                         "dense-airspace-seedS-nN.yaml here, so that another layout never "
+                         "replaces the shipped one)")
     args = ap.parse_args()
+    if args.out is None:
+        args.out = ("benchmarks/dense-airspace.yaml" if (args.seed, args.n) == (2026, 20)
+                    else f"dense-airspace-seed{args.seed}-n{args.n}.yaml")
     data = make(args.seed, args.n)
     pairs = args.n * (args.n - 1) // 2
     header = (
