@@ -308,6 +308,15 @@ def test_cli_scenarios_folder_and_bad_arguments(tmp_path, capsys):
     assert code == 0
     data = json.loads((tmp_path / "o" / "compare.json").read_text())
     assert data["encounters"] == 2 and data["settings"]["scenarios"][0].endswith("e0.yaml")
+    # a bad file sorted first: an error row per method, said under the table; no traceback
+    (folder / "a-bad.yaml").write_text("format: 1\n", encoding="utf-8")
+    capsys.readouterr()
+    code = main(["--scenarios", str(folder), "--out", str(tmp_path / "b"), "--methods",
+                 "none,geometric", "--workers", "0", "--quiet"])
+    assert code == 0 and (tmp_path / "b" / "miss-scatter.png").is_file()
+    out = capsys.readouterr().out
+    assert "2 of 6 runs failed and are not in the table" in out
+    assert "error: none: ScenarioError:" in out and "a-bad.yaml: name:" in out
     assert main(["--n", "1", "--out", str(tmp_path / "x"), "--methods", "tcas"]) == 2
     assert main(["--scenarios", str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err

@@ -246,6 +246,12 @@ def run(args: argparse.Namespace) -> int:
         _error(f"cannot write to {out_dir}: {exc}")
         return EXIT_FAILURE
     print(table)
+    failed = [r for r in result["rows"] if r.get("error")]
+    if failed:  # (left out of the table: say how many, and why the first ones failed)
+        print(f"{len(failed)} of {len(result['rows'])} runs failed and are not in the table "
+              f"(rows.jsonl has every error):")
+        for row in failed[:3]:
+            print(f"error: {row.get('method')}: {row['error']}")
     print(f"wrote {out_dir}/compare.json")
     return EXIT_OK
 
@@ -253,10 +259,15 @@ def run(args: argparse.Namespace) -> int:
 def _radius(spec: Any) -> float:
     if not spec.scenario_paths:
         return float(spec.config.radius_m)
-    from ..scenario import load_scenario
+    from ..scenario import ScenarioError, load_scenario
 
-    radii = [ob.radius_m for ob in load_scenario(spec.scenario_paths[0]).obstacles]
-    return float(min(radii)) if radii else 0.0
+    for path in spec.scenario_paths:  # (the first file that loads: a bad one is an error row)
+        try:
+            radii = [ob.radius_m for ob in load_scenario(path).obstacles]
+        except (ScenarioError, OSError):
+            continue
+        return float(min(radii)) if radii else 0.0
+    return 0.0
 
 
 def _missing_peers(methods: Sequence[str]) -> str | None:
@@ -279,7 +290,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv : sequence of str, optional
         The arguments after ``splinecas compare`` (default ``sys.argv[1:]``).
     """
-    parser = argparse.ArgumentParser(prog=f"{PROG} compare")
+    parser = argparse.ArgumentParser(prog=PROG)  # (the subcommand adds " compare")
     sub = parser.add_subparsers(dest="command", required=True)
     add_parser(sub)
     try:
