@@ -475,6 +475,9 @@ BAD_CASES = {
         "reference": {"kind": "line", "start_m": [4000, 0, 1000], "heading_deg": 180,
                       "speed_mps": 30}, "radius_m": 150}]), "traffic[0].id", "unique"),
     "reserved id": (_set(("obstacles", 0, "id"), "ownship"), "obstacles[0].id", "'ownship'"),
+    "acceleration of a static obstacle": (_set(("obstacles", 0, "manoeuvres"), [
+        {"start_s": 0, "duration_s": 5, "accel_mps2": 2}]), "obstacles[0].manoeuvres[0].accel_mps2",
+        "no heading to accelerate along"),
     "id with a path separator": (_set(("obstacles", 0, "id"), "uav/2"), "obstacles[0].id",
                                  "an id without /"),
     "id with a line break": (_set(("obstacles", 0, "id"), "a\nb"), "obstacles[0].id",

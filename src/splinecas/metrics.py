@@ -527,12 +527,18 @@ def _has_wind(result: Any) -> bool:
     return scenario is not None and getattr(scenario, "wind", None) is not None
 
 
+def _no_negative_zero(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``values`` with what rounds to zero at 6 decimals from below set to 0, so that a CSV
+    says 0.000000, not -0.000000 (as ``metrics.json`` writes no -0.0)."""
+    return np.where((values < 0.0) & (values > -5e-7), 0.0, values)
+
+
 def _write_table(path: str | os.PathLike, columns: tuple[str, ...],
                  table: NDArray[np.float64]) -> Path:
     out = Path(path)
     with out.open("w", encoding="utf-8", newline="\n") as fh:
         fh.write(",".join(columns) + "\n")
-        np.savetxt(fh, table, fmt="%.6f", delimiter=",")
+        np.savetxt(fh, _no_negative_zero(table), fmt="%.6f", delimiter=",")
     return out
 
 
@@ -583,7 +589,7 @@ def write_obstacles_csv(result: SimulationResult, path: str | os.PathLike) -> Pa
     """
     _check_result(result)
     t = np.asarray(result.t_s, dtype=float)
-    q = np.asarray(result.obstacle_positions_m, dtype=float)      # (K, N, 3)
+    q = _no_negative_zero(np.asarray(result.obstacle_positions_m, dtype=float))  # (K, N, 3)
     ids = list(result.obstacle_ids)
     out = Path(path)
     with out.open("w", encoding="utf-8", newline="\n") as fh:

@@ -1193,6 +1193,13 @@ def _build_obstacle(raw: Any, index: int, ctx: _Context,
             raise ctx.error(f"{where}.manoeuvres", "at least one segment (or no "
                             "manoeuvres key)")
         return obstacle, None
+    if math.hypot(*obstacle.velocity_mps[:2]) == 0.0:
+        for k, m in enumerate(model.manoeuvres):
+            if m.accel_mps2 != 0.0:  # (along which heading? a static obstacle has none)
+                raise ctx.error(f"{where}.manoeuvres[{k}].accel_mps2", "no acceleration for "
+                                "an obstacle without a horizontal velocity (it has no heading "
+                                "to accelerate along: give velocity_mps, or speed_mps and "
+                                f"heading_deg), got {_fmt(m.accel_mps2)}")
     segments = tuple(Manoeuvre(m.start_s, m.duration_s, math.radians(m.turn_rate_deg_s),
                                m.accel_mps2, m.climb_mps) for m in model.manoeuvres)
     try:
