@@ -392,6 +392,9 @@ def run(args: argparse.Namespace) -> int:
     from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
 
     out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():  # (as splinecas run says it)
+        _error(f"--out: {out_dir} exists and is not a folder")
+        return EXIT_USAGE
     if args.export:
         return _export(args, out_dir)
     if args.explain is not None:

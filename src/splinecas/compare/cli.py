@@ -186,6 +186,9 @@ def run(args: argparse.Namespace) -> int:
     from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
 
     out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():  # (before flying, as splinecas run says it)
+        _error(f"--out: {out_dir} exists and is not a folder")
+        return EXIT_USAGE
     try:
         paths: tuple[str, ...] = ()
         if args.scenarios is not None:

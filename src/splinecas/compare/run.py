@@ -711,18 +711,15 @@ def with_methods(spec: CompareSpec, methods: Sequence[str]) -> CompareSpec:
 
 
 def read_scenario_dir(directory: str | os.PathLike) -> tuple[str, ...]:
-    """The scenario files (``*.yaml``, ``*.yml``, ``*.json``) of a folder, sorted by name.
+    """The paths of an encounter set's scenario files, as ``splinecas campaign --scenarios``
+    reads the folder (:func:`splinecas.campaign.runner.scenario_files`: ``*.yaml``, ``*.yml``,
+    ``*.json`` directly in it, hidden files left out, sorted by name).
 
     Raises
     ------
     ValueError
         When the folder does not exist or holds no scenario file.
     """
-    d = Path(directory)
-    if not d.is_dir():
-        raise ValueError(f"scenarios: expected a folder of scenario files, got {str(d)!r}")
-    files = sorted(str(p) for p in d.iterdir()
-                   if p.is_file() and p.suffix.lower() in (".yaml", ".yml", ".json"))
-    if not files:
-        raise ValueError(f"scenarios: no *.yaml, *.yml or *.json file in {str(d)!r}")
-    return tuple(files)
+    from ..campaign.runner import scenario_files
+
+    return tuple(str(Path(directory) / name) for name in scenario_files(directory))
