@@ -461,3 +461,11 @@ def test_a_json_scenario_with_a_byte_order_mark_loads(tmp_path):
     path = tmp_path / "bom.json"
     path.write_bytes(b"\xef\xbb\xbf" + json.dumps(yaml.safe_load(GOOD)).encode())
     assert load_scenario(path).name == "cli-test"
+
+
+def test_the_default_output_folder_keeps_a_name_of_any_script_and_no_path():
+    assert cli._safe_dir_name("paper-b") == "paper-b"
+    assert cli._safe_dir_name("東京") == "東京" != cli._safe_dir_name("大阪")
+    assert cli._safe_dir_name("Begegnung-Überflug 東京 ✈") == "Begegnung-Überflug_東京"
+    for name in ("../etc", "a/b", "a\\b", ".hidden"):
+        assert "/" not in cli._safe_dir_name(name) and not cli._safe_dir_name(name).startswith(".")

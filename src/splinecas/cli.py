@@ -131,7 +131,10 @@ class _Progress:
 
 
 def _safe_dir_name(name: str) -> str:
-    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")
+    """A folder name for a scenario's name: its letters and digits of any script, dots and
+    dashes, anything else one underscore (an all-CJK name became "scenario" when only ASCII
+    was kept, so two such runs shared, and overwrote, one folder)."""
+    cleaned = re.sub(r"[^\w.-]+", "_", name).strip("._")
     return cleaned or "scenario"
 
 
