@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -217,16 +219,29 @@ def run(args: argparse.Namespace) -> int:
         _error(str(exc))
         return EXIT_USAGE
 
+    try:
+        tty = sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        tty = False
+    last = [-math.inf]
+
     def progress(line: str) -> None:
-        if not args.quiet:
+        # one redrawn line on a terminal; in a log or a pipe a whole line every 30 s at most
+        # (as splinecas campaign writes its progress), not carriage returns
+        if args.quiet:
+            return
+        if tty:
             print(f"\r{line}", end="", file=sys.stderr, flush=True)
+        elif time.monotonic() - last[0] >= 30.0:
+            last[0] = time.monotonic()
+            print(line, file=sys.stderr, flush=True)
 
     try:
         result = run_compare(spec, workers=args.workers, progress=progress)
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted; nothing written", file=sys.stderr)
         return 130
-    if not args.quiet:
+    if not args.quiet and tty:
         print(file=sys.stderr)
     summary = result["summary"]
     table = format_table(summary)
