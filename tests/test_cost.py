@@ -541,3 +541,11 @@ def test_cost_problem_derived_arrays_are_computed_once_per_problem():
     other = replace(prob, obstacle_radii_m=np.array([150.0]))
     assert np.all(other._radii == 150.0) and np.all(prob._radii == 100.0)
     assert np.all(other._arrays[4] == 150.0 + CostConfig().obstacle_buffer_m)
+
+
+def test_an_integer_weight_is_stored_as_a_float():
+    # (an int field reached the kernels as another argument type: Numba compiled them again
+    # inside the first replan, 8 s counted in its solve_ms)
+    config = CostConfig(position_weight=1, obstacle_buffer_m=20)
+    assert type(config.position_weight) is float and type(config.obstacle_buffer_m) is float
+    assert config == CostConfig(position_weight=1.0, obstacle_buffer_m=20.0)

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from splinecas.aircraft import aerosonde
+from splinecas.cost import CostConfig
 from splinecas.flatness import flat_state
 from splinecas.obstacles import ObstacleField, SphereObstacle
 from splinecas.planner import STATUSES, Plan, Planner, PlannerConfig, PlanStatus
@@ -238,6 +239,10 @@ def test_bspline_basis_plans_scenario_b_safely(aircraft):
     ([[0.0, 10.0, 1000.0, 0.0, 0.0, 30.0]], r"^state:"),
     ([0.0, 10.0, 1000.0, 0.0, 0.0, -30.0], r"^state:"),
     ([0.0, 10.0, 1000.0, 0.5 * math.pi, 0.0, 30.0], r"^state:"),
+    (["0", "10", "1000", "0", "0", "30"], r"^state: expected 6 finite numbers"),
+    ([True] * 6, r"^state: expected 6 finite numbers"),
+    (np.array([0.0, 10.0, 1000.0, 0.0, 0.0, 30.0], dtype=complex), r"^state: expected 6"),
+    ([0.0, 10.0, 1e160, 0.0, 0.0, 30.0], r"^state: expected a position with coordinates"),
 ])
 def test_bad_state_is_rejected(planner, state, match):
     with pytest.raises(ValueError, match=match):
@@ -253,6 +258,18 @@ def test_bad_arguments_are_rejected(planner, free_plan):
         planner.plan(CRUISE, math.nan, REFERENCE)
     with pytest.raises(ValueError, match=r"^inputs:"):
         planner.plan(CRUISE, 0.0, REFERENCE, inputs=[0.0, 13.0])
+    with pytest.raises(ValueError, match=r"^inputs: expected a bank angle"):
+        planner.plan(CRUISE, 0.0, REFERENCE, inputs=[100.0, 13.0, 1.0])   # degrees, not rad
+    with pytest.raises(ValueError, match=r"^inputs: expected a bank angle"):
+        planner.plan(CRUISE, 0.0, REFERENCE, inputs=[0.0, -1.0, 1.0])
+    with pytest.raises(ValueError, match=r"^t_s: expected a time within 1e\+12 s"):
+        planner.plan(CRUISE, 1e16, REFERENCE)
+    with pytest.raises(ValueError, match=r"^allow_inside: expected True or False"):
+        planner.plan(CRUISE, 0.0, REFERENCE, allow_inside="no")
+    with pytest.raises(ValueError, match=r"^envelope: expected an instance of"):
+        PlannerConfig(envelope=None)
+    with pytest.raises(ValueError, match=r"^cost: expected position_weight or speed_weight"):
+        PlannerConfig(cost=CostConfig(position_weight=0.0, speed_weight=0.0))
     with pytest.raises(ValueError, match=r"^previous:"):
         planner.plan(CRUISE, 0.0, REFERENCE, previous=free_plan.samples)
     with pytest.raises(ValueError, match=r"^obstacles\[0\]:"):

@@ -346,3 +346,25 @@ def test_a_scenario_far_from_the_origin_flies_as_it_does_at_the_origin(tmp_path)
     assert len(far.replans) == len(near.replans)
     np.testing.assert_allclose(far.state[:, :3] - shift, near.state[:, :3], atol=1e-3)
     np.testing.assert_allclose(far.state[:, 3:], near.state[:, 3:], atol=1e-6)
+
+
+def test_fly_segment_checks_its_arrays_before_the_compiled_loop_indexes_them():
+    from splinecas import LineReference, Planner, TrackingGains
+    from splinecas.aircraft import aerosonde
+    from splinecas.simulation import fly_segment
+
+    ac = aerosonde()
+    planner = Planner(ac)
+    state = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
+    plan = planner.plan(state, 0.0, LineReference((0, 0, 1000), 0.0, 30.0))
+    u = planner.steady_inputs(state)
+    for x, inputs, match in ((state[:5], u, r"^x: expected 6"), (state, u[:2], r"^u: expected 3"),
+                             (np.append(state, 1.0), u, r"^x: expected 6")):
+        with pytest.raises(ValueError, match=match):
+            fly_segment(ac, x, inputs, plan, 0, 5, True, TrackingGains(), 0.2)
+    with pytest.raises(ValueError, match=r"^n: expected an integer >= 0"):
+        fly_segment(ac, state, u, plan, 0, -1, True, TrackingGains(), 0.2)
+    with pytest.raises(ValueError, match=r"^plan: expected a Plan"):
+        fly_segment(ac, state, u, plan.samples, 0, 5, True, TrackingGains(), 0.2)
+    states, inputs, x_end, _ = fly_segment(ac, state, u, plan, 0, 5, True, TrackingGains(), 0.2)
+    assert states.shape == (5, 6) and np.all(np.isfinite(states)) and x_end[0] > state[0]

@@ -6,6 +6,9 @@ import math
 import numbers
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 
 def real_number(name: str, value: Any, *, positive: bool = False,
                 non_negative: bool = False) -> float:
@@ -17,6 +20,17 @@ def real_number(name: str, value: Any, *, positive: bool = False,
     if non_negative and not value >= 0:
         raise ValueError(f"{name}: expected a non-negative number, got {value!r}")
     return float(value)
+
+
+def real_vector(name: str, value: Any, length: int, what: str) -> NDArray[np.float64]:
+    """``value`` as a float array of ``length`` finite real numbers, else ValueError naming
+    ``name`` (``what`` lists the components, e.g. ``"[x, y, z, gamma, chi, V]"``). Booleans,
+    strings, complex numbers and objects are refused, not converted."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iuf" or arr.shape != (length,) or not np.all(np.isfinite(arr)):
+        shown = arr.tolist() if arr.size <= 12 else f"an array of shape {arr.shape}"
+        raise ValueError(f"{name}: expected {length} finite numbers {what}, got {shown!r}")
+    return arr.astype(float)
 
 
 MAX_COORDINATE_M = 1e8
@@ -42,6 +56,11 @@ def id_problem(value: str) -> str | None:
                 f"trajectory-<id>.csv), got {value!r}")
     return None
 
+
+MAX_TIME_S = 1e12
+"""Largest time a replan may start at, s: at 1e12 s double precision still resolves 0.1 ms,
+so Unix epoch times (about 1.7e9 s) plan as times near 0 do; at 1e16 s the 501 grid times of
+a 100 s horizon collapsed to 51 distinct values."""
 
 MAX_HORIZON_STEPS = 100_000
 """Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
+from ._checks import real_number
 from .aircraft import AircraftParams
 
 __all__ = ["EnvelopeProtection", "candidate_demands", "candidate_fit_targets",
@@ -55,6 +56,20 @@ class EnvelopeProtection:
     inset_fraction: float = 0.08
     time_constant_s: float = 2.0
     heading_change_rad: float = 0.25 * np.pi
+
+    def __post_init__(self) -> None:
+        inset = real_number("inset_fraction", self.inset_fraction, non_negative=True)
+        if not inset < 0.5:  # (0.5 shrinks each interval to its middle point)
+            raise ValueError(f"inset_fraction: expected a number in [0, 0.5), got {inset!r}")
+        object.__setattr__(self, "inset_fraction", inset)
+        object.__setattr__(self, "time_constant_s",
+                           real_number("time_constant_s", self.time_constant_s, positive=True))
+        change = self.heading_change_rad  # (inf: no heading bound)
+        if (isinstance(change, bool) or not isinstance(change, (int, float, np.floating))
+                or not change > 0):
+            raise ValueError(f"heading_change_rad: expected a positive number (inf allowed), "
+                             f"got {change!r}")
+        object.__setattr__(self, "heading_change_rad", float(change))
 
 
 def candidate_demands(aircraft: AircraftParams,

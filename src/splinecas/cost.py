@@ -148,7 +148,10 @@ class CostConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            real_number(f.name, getattr(self, f.name), non_negative=True)
+            # stored as floats: an int weight (position_weight=1) made Numba compile the
+            # kernels again, for another argument type, inside the first replan (8 s)
+            object.__setattr__(self, f.name, real_number(f.name, getattr(self, f.name),
+                                                         non_negative=True))
         for name in ("limit_margin_min_pct", "obstacle_margin_min_m", "limit_scale"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: expected a positive number")

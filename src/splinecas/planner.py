@@ -30,7 +30,15 @@ import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from ._checks import MAX_CONTROL_POINTS, planner_size_problem, real_number
+from ._checks import (
+    LOCAL_FRAME,
+    MAX_CONTROL_POINTS,
+    MAX_COORDINATE_M,
+    MAX_TIME_S,
+    planner_size_problem,
+    real_number,
+    real_vector,
+)
 from .aircraft import AircraftParams
 from .candidates import EnvelopeProtection, candidate_demands, candidate_fit_targets
 from .cost import CostConfig, CostProblem, CostTerms
@@ -292,6 +300,14 @@ class PlannerConfig:
     seed_miss_side_m: float | None = 10.0
 
     def __post_init__(self) -> None:
+        for name, kind in (("cost", CostConfig), ("envelope", EnvelopeProtection)):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"{name}: expected an instance of {kind.__name__}, got "
+                                 f"{type(getattr(self, name)).__name__}")
+        if self.cost.position_weight == 0.0 and self.cost.speed_weight == 0.0:
+            # (the tracking terms' Hessian is the solver's damping metric: it must be definite)
+            raise ValueError("cost: expected position_weight or speed_weight > 0 (the tracking "
+                             "terms' Hessian is the solver's damping metric), got both 0")
         fallback = self.fallback_control_points
         if fallback is not None and (isinstance(fallback, bool) or not isinstance(fallback, int)
                                      or fallback < 1 or fallback > MAX_CONTROL_POINTS):
@@ -840,13 +856,18 @@ class Planner:
         -------
         Plan
         """
-        x = np.asarray(state, dtype=float)
-        if x.shape != (6,) or not np.all(np.isfinite(x)):
-            raise ValueError(f"state: expected 6 finite numbers [x, y, z, gamma, chi, V], "
-                             f"got {np.asarray(state).tolist()!r}")
+        x = real_vector("state", state, 6, "[x, y, z, gamma, chi, V]")
         if x[5] <= 0 or abs(x[3]) >= 0.5 * math.pi:
             raise ValueError("state: expected positive speed and |flight path| < pi/2")
+        if not np.all(np.abs(x[:3]) <= MAX_COORDINATE_M):
+            raise ValueError(f"state: expected a position with {LOCAL_FRAME}, got "
+                             f"{x[:3].tolist()!r}")
         t_s = real_number("t_s", t_s)
+        if not abs(t_s) <= MAX_TIME_S:  # (beyond, the grid's 0.2 s steps no longer resolve)
+            raise ValueError(f"t_s: expected a time within {MAX_TIME_S:g} s of 0 (float "
+                             f"resolution), got {t_s:g}")
+        if not isinstance(allow_inside, (bool, np.bool_)):
+            raise ValueError(f"allow_inside: expected True or False, got {allow_inside!r}")
         if not isinstance(reference, Reference):
             raise ValueError(f"reference: expected a Reference, got {type(reference).__name__}")
         every = _as_field(obstacles)  # (once: a sequence of 2,000 obstacles takes ms)
@@ -854,9 +875,10 @@ class Planner:
         if inputs is None:
             u = self.steady_inputs(x)
         else:
-            u = np.asarray(inputs, dtype=float)
-            if u.shape != (3,) or not np.all(np.isfinite(u)):
-                raise ValueError("inputs: expected 3 finite numbers [phi, T, n]")
+            u = real_vector("inputs", inputs, 3, "[phi, T, n]")
+            if not (abs(u[0]) < 0.5 * math.pi and u[1] >= 0.0):
+                raise ValueError(f"inputs: expected a bank angle |phi| < pi/2 rad and a thrust "
+                                 f"T >= 0 N, got {u.tolist()!r}")
         if previous is not None and not isinstance(previous, Plan):
             raise ValueError(f"previous: expected a Plan, got {type(previous).__name__}")
         if previous is not None and not all(

@@ -37,6 +37,7 @@ turbulence also adds a least margin for the aircraft's own error to every predic
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -47,6 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
+from ._checks import real_number, real_vector
 from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
 from .flatness import flat_state
@@ -1388,6 +1390,16 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     x, u : ndarray
         State after the segment and the last inputs.
     """
+    # (checked here, at the public boundary: the compiled loop indexes these arrays
+    # unchecked, and a state of 5 numbers wrote past its end and corrupted the heap)
+    x = real_vector("x", x, 6, "[x, y, z, gamma, chi, V]")
+    u = real_vector("u", u, 3, "[phi, T, n]")
+    if not isinstance(plan, Plan):
+        raise ValueError(f"plan: expected a Plan, got {type(plan).__name__}")
+    for name, value in (("i0", i0), ("n", n)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+            raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
+    step_s = real_number("step_s", step_s, positive=True)
     known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
     if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
         raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
@@ -1396,8 +1408,6 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     winds = np.zeros((0, 3)) if winds is None else _f64(winds)
     kernels.load("tracking")
     smp = plan.samples
-    x = np.array(x, dtype=float)
-    u = np.array(u, dtype=float)
     states = np.empty((int(n), 6))
     inputs = np.empty((int(n), 3))
     kernels.need("_segment_kernel")(
