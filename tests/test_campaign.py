@@ -387,6 +387,14 @@ def test_summary_counts_and_order_independence():
     assert s["feasibility"]["infeasible_indices"] == [3]
     assert summarize_rows(rows[::-1]) == s
     assert json.loads(json.dumps(s)) == s
+    # a user's set: no escape check, so conflicts of unknown feasibility; lost ones mean the
+    # resolution cannot be said to hold (it said true)
+    unknown = [_row(0, unequipped_los=True, equipped_los=True, feasible=None),
+               _row(1, unequipped_los=True, feasible=None)]
+    res = summarize_rows(unknown)["resolution"]
+    assert res["holds"] is None and res["equipped_los_among_unknown"] == 1
+    assert summarize_rows([_row(0, unequipped_los=True, feasible=None)])["resolution"][
+        "holds"] is True
 
 
 # --------------------------------------------------------------------------------------------

@@ -1188,10 +1188,7 @@ def _build_obstacle(raw: Any, index: int, ctx: _Context,
                                   model.appears_s, ident)
     except ValueError as exc:
         raise ctx.domain_error(exc, where) from None
-    if not model.manoeuvres:
-        if model.manoeuvres is not None:
-            raise ctx.error(f"{where}.manoeuvres", "at least one segment (or no "
-                            "manoeuvres key)")
+    if not model.manoeuvres:  # (an empty list, as a converter writes for a straight flight)
         return obstacle, None
     if math.hypot(*obstacle.velocity_mps[:2]) == 0.0:
         for k, m in enumerate(model.manoeuvres):

@@ -305,6 +305,9 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
         f"feasible conflicts (unequipped LoS): {res['unequipped_los_feasible']}, still LoS "
         f"with avoidance: {res['equipped_los_among_them']}"
         + (f" (indices {res['unresolved_indices'][:10]})" if res["unresolved_indices"] else "")
+        + (f"; of unknown feasibility: {res['unequipped_los_feasibility_unknown']}, still LoS "
+           f"with avoidance: {res['equipped_los_among_unknown']}"
+           if res.get("unequipped_los_feasibility_unknown") else "")
         + f"; induced LoS: {res['induced_los']}",
     ]
     replans = summary.get("replans", {})
@@ -401,6 +404,14 @@ def run(args: argparse.Namespace) -> int:
         return _explain(args, out_dir)
     try:
         found = read_manifest(out_dir) if args.resume else None
+        if args.resume and found is None and all(
+                getattr(args, name) is None for name in ("n", "seed", "scenarios", "condition",
+                                                         "config")):
+            # (nothing to continue and nothing asked: a mistyped DIR started 10,000 default
+            # encounters there)
+            raise ValueError(f"--resume: no campaign to continue in {out_dir} (no "
+                             f"manifest.json); start one by naming it (--n, --seed, "
+                             f"--scenarios, --condition or --config)")
         base = load_spec(found) if found is not None else None
         spec = _spec_from_args(args, base)
     except ValueError as exc:

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._checks import LOCAL_FRAME, MAX_COORDINATE_M
+
 __all__ = [
     "FEET_M",
     "KNOT_MPS",
@@ -137,13 +139,18 @@ def write_track_csv(path: str | os.PathLike, t_s: ArrayLike, positions_m: ArrayL
         raise ValueError(f"positions_m: expected shape ({t.size}, 3), got {p.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
         raise ValueError("t_s, positions_m: expected finite numbers")
+    if not np.all(np.abs(p) <= MAX_COORDINATE_M):
+        raise ValueError(f"positions_m: expected {LOCAL_FRAME} (subtract an origin first: "
+                         f"geodetic_to_local)")
     if np.any(np.diff(t) <= 0.0):
         raise ValueError("t_s: expected strictly increasing times (sort the reports and drop "
                          "duplicates first)")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     lines = ["t_s,x_m,y_m,z_m"]
-    lines += [f"{ti:.6g},{x:.4f},{y:.4f},{z:.4f}" for ti, (x, y, z) in zip(t, p, strict=True)]
+    # times as the shortest text that reads back to the same float (with 6 significant
+    # digits, 1e5 s and more were rounded to whole seconds and close reports merged)
+    lines += [f"{float(ti)!r},{x:.4f},{y:.4f},{z:.4f}" for ti, (x, y, z) in zip(t, p, strict=True)]
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return out
 

@@ -184,11 +184,14 @@ def write_campaign_figures(rows: Sequence[Mapping[str, Any]], out_dir: str | os.
     Returns
     -------
     list of Path
-        The files written.
+        The files written (none when every row is an error row).
     """
     from ..plotting import save_figure
 
     dpi = dpi or _DPI
+    rows = [r for r in rows if not r.get("error")]  # (an error row has no separations)
+    if not rows:  # every encounter failed: nothing to draw (the summary says why)
+        return []
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     return [save_figure(closest_approach_figure(rows, radius_m), out / f"closest-approach.{fmt}",

@@ -350,7 +350,10 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
             "unequipped_los_feasible": len(conflicts),
             "equipped_los_among_them": len(unresolved),
             "unresolved_indices": _indices(unresolved, list_limit),
-            "holds": len(unresolved) == 0,
+            # (None: no feasible conflict was lost, but conflicts of unknown feasibility
+            # were, e.g. a user's encounter set, which has no escape check: cannot tell)
+            "holds": (False if unresolved else None
+                      if any(r["equipped_los"] for r in unknown_conflicts) else True),
             "unequipped_los_feasibility_unknown": len(unknown_conflicts),
             "equipped_los_among_unknown": sum(1 for r in unknown_conflicts
                                               if r["equipped_los"]),

@@ -483,6 +483,18 @@ def _decide(method: AvoidanceMethod, t: float, own: NDArray[np.float64],
     return method.decide(t, own, told, wind_mps=wind)
 
 
+def traffic_problem(scenario: Any) -> str | None:
+    """Why a scenario cannot be flown side by side (``expected ...``), or None: the peer loop
+    and the comparison's measures fly the ownship against obstacles that do not react, and a
+    scenario's traffic aircraft fly splinecas's planner themselves (``splinecas campaign
+    --scenarios`` flies and measures them)."""
+    if getattr(scenario, "traffic", ()):
+        return ("expected no traffic section: the comparison flies the ownship against "
+                "intruders that do not react, and traffic aircraft fly splinecas's planner "
+                "themselves (splinecas campaign --scenarios flies and measures them)")
+    return None
+
+
 def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod], *,
               decision_s: float = 1.0,
               observers: Sequence[Callable[[float, NDArray[np.float64]],
@@ -533,10 +545,8 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
         if sc.aircraft != aircraft or sc.planner.step_s != step:
             raise ValueError(f"scenarios[{i}]: expected the same aircraft and planner.step_s "
                              f"as scenarios[0]")
-        if getattr(sc, "traffic", ()):
-            raise ValueError(f"scenarios[{i}]: the peer loop flies the ownship against "
-                             f"intruders that do not react; expected no traffic section (its "
-                             f"aircraft fly splinecas's planner themselves)")
+        if problem := traffic_problem(sc):
+            raise ValueError(f"scenarios[{i}]: {problem}")
     if observers is None:
         observers = [WorldObserver(sc) for sc in scenarios]
     elif len(observers) != len(scenarios):

@@ -278,8 +278,11 @@ def _encounter(item: Any, seed: int, config: EncounterConfig) -> tuple[int, str,
     if isinstance(item, tuple):
         index, path = item
         from ..scenario import load_scenario
+        from .loop import traffic_problem
 
         sc = load_scenario(path)
+        if problem := traffic_problem(sc):  # (every method's row: its measures miss traffic)
+            raise ValueError(f"scenarios: {path}: {problem}")
         return index, sc.name, "", sc
     enc = campaign_encounter(seed, int(item), config)
     return enc.index, enc.id, enc.family, enc.scenario
