@@ -626,13 +626,36 @@ class ProgressLine:
 # --------------------------------------------------------------------------------------------
 # executors: one windowed loop over anything with concurrent.futures' submit()
 
+def die_with_parent() -> None:
+    """In a worker process: end when the process that started it ends, however it ends.
+
+    A parent killed with ``kill -9`` (which the docs suggest before ``--resume``) left its
+    workers running, 230 MB each, indefinitely. On Linux the kernel sends this process
+    SIGTERM when its parent exits (``prctl(PR_SET_PDEATHSIG)``); elsewhere nothing is done."""
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # (the parent ended before the request was made)
+        os._exit(1)
+
+
 def _worker_init() -> None:
-    """Local worker set-up: leave Ctrl-C to the parent, which stops the pool itself; load the
-    kernels and keep the objects loaded so far out of the garbage collector's passes
-    (:func:`splinecas.kernels.load_long_lived`). A kernel that fails to load is left to the
-    encounters, whose rows then carry the error as before."""
+    """Local worker set-up: end with the parent (:func:`die_with_parent`); leave Ctrl-C to
+    the parent, which stops the pool itself; load the kernels and keep the objects loaded so
+    far out of the garbage collector's passes (:func:`splinecas.kernels.load_long_lived`). A
+    kernel that fails to load is left to the encounters, whose rows then carry the error as
+    before."""
     import signal
 
+    die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     from .. import kernels
 

@@ -538,7 +538,9 @@ def run_compare(spec: CompareSpec, *, workers: int | None = None,
             if progress is not None:
                 progress(f"{done}/{len(tasks)} chunks, {time.perf_counter() - start:.0f} s")
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        from ..campaign.runner import die_with_parent
+
+        with ProcessPoolExecutor(max_workers=workers, initializer=die_with_parent) as pool:
             futures = {pool.submit(evaluate_chunk, m, chunk, spec.seed, spec.config, values): m
                        for m, chunk in tasks}
             from concurrent.futures import as_completed
