@@ -24,7 +24,13 @@ from typing import Any
 
 __all__ = ["add_parser", "format_table", "main", "run"]
 
-from ..campaign.cli import PROG, _error, _non_negative_int, _positive_float
+from ..campaign.cli import (
+    PROG,
+    _error,
+    _non_negative_float,
+    _non_negative_int,
+    _positive_float,
+)
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
 
@@ -74,7 +80,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)})")
     p.add_argument("--workers", type=_non_negative_int, default=None, metavar="N",
                    help="worker processes (default: all local cores; 0: in this process)")
-    p.add_argument("--horizontal-miss-m", type=_positive_float, nargs=2, default=None,
+    p.add_argument("--horizontal-miss-m", type=_non_negative_float, nargs=2, default=None,
                    metavar=("LO", "HI"),
                    help="generated encounters' unavoided horizontal miss range, m "
                         "(default 0 600)")
