@@ -668,3 +668,22 @@ def test_a_worker_ends_when_its_parent_is_killed(tmp_path):
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_a_config_file_is_read_by_the_scenario_files_yaml_rules(tmp_path):
+    from splinecas.campaign.cli import _read_config
+
+    path = tmp_path / "c.yaml"
+    path.write_text("radius_m: 0150\nmax_duration_s: 1e3\n", encoding="utf-8")
+    assert _read_config(str(path)) == {"radius_m": 150, "max_duration_s": 1000.0}
+    path.write_text("radius_m: 150\nradius_m: 200\n", encoding="utf-8")
+    with pytest.raises(ValueError, match=r"^config: .*radius_m: expected each key at most once"):
+        _read_config(str(path))
+
+
+def test_geodetic_to_local_checks_its_origin():
+    from splinecas.campaign.convert import geodetic_to_local
+
+    for origin in ((95.0, 0.0, 0.0), (math.nan, 0.0, 0.0)):
+        with pytest.raises(ValueError, match=r"^origin: expected finite"):
+            geodetic_to_local([1.0], [1.0], [0.0], origin)

@@ -254,13 +254,16 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
 
 
 def _read_config(path: str) -> dict[str, Any]:
-    import yaml
+    # (read by the scenario files' YAML rules: YAML 1.2 numbers and booleans, no repeated key)
+    from ..scenario import ScenarioError, _read_yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
+        data, _ = _read_yaml(Path(path).read_text(encoding="utf-8-sig"), path)
+    except (OSError, UnicodeDecodeError) as exc:
         raise ValueError(f"config: expected a readable JSON or YAML file, {path}: {exc}") \
             from None
+    except ScenarioError as exc:
+        raise ValueError(f"config: {exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"config: expected a mapping of EncounterConfig fields in {path}")
     return data

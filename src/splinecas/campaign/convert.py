@@ -98,6 +98,9 @@ def geodetic_to_local(lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike,
         lat0, lon0, h0 = (float(v) for v in origin)
     except (TypeError, ValueError):
         raise ValueError(f"origin: expected (lat_deg, lon_deg, alt_m), got {origin!r}") from None
+    if not (all(math.isfinite(v) for v in (lat0, lon0, h0)) and -90.0 <= lat0 <= 90.0):
+        raise ValueError(f"origin: expected finite (lat_deg, lon_deg, alt_m) with a latitude "
+                         f"within [-90, 90] deg, got {tuple(origin)!r}")
     lat0, lon0 = math.radians(lat0), math.radians(lon0)
     d = _ecef(lat, lon, h) - _ecef(np.array(lat0), np.array(lon0), np.array(h0))
     sl, cl, so, co = math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0)
