@@ -613,3 +613,24 @@ def test_overtaking_in_a_headwind_redraws_the_wind_instead_of_failing():
                              threat.speed_mps * math.sin(h))
         assert closing >= cfg.min_closing_mps - 1e-9
         assert threat.speed_mps < ground
+
+
+def test_a_set_s_recorded_tracks_are_part_of_what_a_resume_compares(encounter_set, tmp_path):
+    from splinecas.campaign.runner import _manifest_differences
+
+    folder = tmp_path / "set"
+    (folder / "tracks").mkdir(parents=True)
+    for name in SET:
+        (folder / name).write_text((encounter_set / name).read_text())
+    track = folder / "tracks" / "t.csv"
+    track.write_text("t_s,x_m,y_m,z_m\n0,0,0,1000\n10,100,0,1000\n")
+    (folder / ".DS_Store").write_text("hidden")
+    first = ScenarioSetSpec(str(folder)).manifest()
+    assert [e["name"] for e in first["support_files"]] == ["tracks/t.csv"]
+    assert _manifest_differences(first, ScenarioSetSpec(str(folder)).manifest()) == []
+    track.write_text("t_s,x_m,y_m,z_m\n0,0,0,1000\n10,200,0,1000\n")
+    (diff,) = _manifest_differences(first, ScenarioSetSpec(str(folder)).manifest())
+    assert diff.startswith("other files in the folder (tracks): 1 added, removed or edited")
+    # a manifest from before the tracks were recorded is not refused for lacking them
+    older = {k: v for k, v in first.items() if k != "support_files"}
+    assert _manifest_differences(older, ScenarioSetSpec(str(folder)).manifest()) == []

@@ -263,6 +263,22 @@ def scenario_files(directory: str | os.PathLike) -> tuple[str, ...]:
     return names
 
 
+def _support_files(root: Path, scenario_names: set[str]) -> tuple[tuple[str, str], ...]:
+    """(relative path, SHA-256) of every file under ``root`` but its scenario files, sorted,
+    hidden files and folders left out."""
+    found = []
+    try:
+        for path in sorted(root.rglob("*")):
+            rel = path.relative_to(root)
+            if (any(part.startswith(".") for part in rel.parts) or not path.is_file()
+                    or (len(rel.parts) == 1 and rel.name in scenario_names)):
+                continue
+            found.append((rel.as_posix(), _file_digest(path)))
+    except OSError as exc:
+        raise CampaignError(f"scenarios: cannot read {exc.filename}: {exc.strerror}") from None
+    return tuple(found)
+
+
 def _file_digest(path: Path) -> str:
     import hashlib
 
@@ -288,12 +304,17 @@ class ScenarioSetSpec:
         :class:`splinecas.planner.PlannerConfig` fields set for every equipped run.
     digests : tuple of str
         SHA-256 of each file (default: computed now).
+    support : tuple of (str, str) pairs, optional
+        Every other file under the folder (its ``track_csv`` files, say) as (path relative to
+        the folder, SHA-256), hidden ones left out (default: computed now); the manifest
+        records them too, so that a resume refuses a set whose recorded tracks changed.
     """
 
     directory: str
     files: tuple[str, ...] = ()
     planner_overrides: tuple[tuple[str, Any], ...] = ()
     digests: tuple[str, ...] = ()
+    support: tuple[tuple[str, str], ...] | None = None
 
     def __post_init__(self) -> None:
         root = Path(self.directory).resolve()
@@ -309,6 +330,8 @@ class ScenarioSetSpec:
             object.__setattr__(self, "digests", digests)
         if len(self.digests) != len(files):
             raise ValueError("digests: expected one per file")
+        if self.support is None:
+            object.__setattr__(self, "support", _support_files(root, set(files)))
         object.__setattr__(self, "planner_overrides", _check_overrides(self.planner_overrides))
 
     @property
@@ -322,6 +345,7 @@ class ScenarioSetSpec:
                 "n": self.n, "scenarios_dir": self.directory,
                 "files": [{"name": f, "sha256": d}
                           for f, d in zip(self.files, self.digests, strict=True)],
+                "support_files": [{"name": f, "sha256": d} for f, d in self.support or ()],
                 "planner_overrides": dict(self.planner_overrides),
                 "splinecas_version": __version__}
 
@@ -329,9 +353,11 @@ class ScenarioSetSpec:
     def from_manifest(cls, data: Mapping[str, Any]) -> ScenarioSetSpec:
         """The spec a manifest describes (the files as recorded, not as they are now)."""
         entries = list(data.get("files") or [])
+        support = tuple((str(e["name"]), str(e["sha256"]))
+                        for e in data.get("support_files") or [])
         return cls(str(data["scenarios_dir"]), tuple(str(e["name"]) for e in entries),
                    tuple(dict(data.get("planner_overrides") or {}).items()),
-                   tuple(str(e["sha256"]) for e in entries))
+                   tuple(str(e["sha256"]) for e in entries), support)
 
     def identity(self) -> dict[str, Any]:
         """What the summary reports about the campaign."""
@@ -379,7 +405,7 @@ def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
 
 def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
     keys = ("source", "n", "seed", "generator_version", "config", "scenarios_dir", "files",
-            "planner_overrides")
+            "support_files", "planner_overrides")
     diffs = []
     for key in keys:
         a, b = found.get(key), wanted.get(key)
@@ -390,14 +416,17 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
             a = {**EncounterConfig().to_dict(), **a}
             diffs += [f"config.{k}: {a.get(k)!r} in DIR, {b.get(k)!r} asked"
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-        elif key == "files" and isinstance(a, list) and isinstance(b, list):
+        elif key == "support_files" and a is None:
+            continue  # (a manifest written before they were recorded)
+        elif key in ("files", "support_files") and isinstance(a, list) and isinstance(b, list):
             old = {e.get("name"): e.get("sha256") for e in a if isinstance(e, Mapping)}
             new = {e.get("name"): e.get("sha256") for e in b if isinstance(e, Mapping)}
             changed = sorted(name for name in set(old) | set(new)
                              if old.get(name) != new.get(name))
             if changed:
                 shown = ", ".join(str(c) for c in changed[:5])
-                diffs.append(f"files: {len(changed)} added, removed or edited since the "
+                what = "files" if key == "files" else "other files in the folder (tracks)"
+                diffs.append(f"{what}: {len(changed)} added, removed or edited since the "
                              f"campaign started ({shown}{', ...' if len(changed) > 5 else ''})")
         elif a != b:
             diffs.append(f"{key}: {a!r} in DIR, {b!r} asked")
