@@ -687,3 +687,12 @@ def test_geodetic_to_local_checks_its_origin():
     for origin in ((95.0, 0.0, 0.0), (math.nan, 0.0, 0.0)):
         with pytest.raises(ValueError, match=r"^origin: expected finite"):
             geodetic_to_local([1.0], [1.0], [0.0], origin)
+
+
+def test_a_config_with_a_wrong_shape_is_one_error():
+    from splinecas.campaign.encounters import EncounterConfig
+
+    with pytest.raises(ValueError, match=r"^config: tca_s: expected a range \[low, high\]"):
+        EncounterConfig.from_dict({"tca_s": 40})
+    with pytest.raises(ValueError, match=r"^config: planner: unknown keys bogus"):
+        EncounterConfig.from_dict({"planner": {"bogus": 1}})

@@ -98,7 +98,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -544,12 +544,20 @@ class EncounterConfig:
             raise ValueError(f"config: unknown keys {', '.join(unknown)}")
         values = dict(data)
         if isinstance(values.get("planner"), Mapping):
+            known = {f.name for f in fields(PlannerSettings)}
+            bad = sorted(set(values["planner"]) - known)
+            if bad:
+                raise ValueError(f"config: planner: unknown keys {', '.join(map(str, bad))} "
+                                 f"(known: {', '.join(sorted(known))})")
             values["planner"] = PlannerSettings(**values["planner"])
         for name in ("tca_s", "horizontal_miss_m", "vertical_miss_m", "intruder_speed_mps",
                      "crossing_angle_deg", "vertical_rate_mps", "multi_intruders",
                      "popup_ahead_s", "turn_rate_deg_s", "turn_start_before_tca_s",
                      "wind_speed_mps", "wind_direction_deg"):
             if name in values:
+                if not isinstance(values[name], (list, tuple)):
+                    raise ValueError(f"config: {name}: expected a range [low, high], got "
+                                     f"{values[name]!r}")
                 values[name] = tuple(values[name])
         return cls(**values)
 
