@@ -11,10 +11,13 @@ from numpy.typing import NDArray
 
 
 def real_number(name: str, value: Any, *, positive: bool = False,
-                non_negative: bool = False) -> float:
-    """``value`` as a float if it is a finite real number (bool excluded), else ValueError."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+                non_negative: bool = False, allow_inf: bool = False) -> float:
+    """``value`` as a float if it is a finite real number (bool excluded; with ``allow_inf``
+    an infinity too, never NaN), else ValueError."""
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not (math.isfinite(value) or (allow_inf and math.isinf(value)))):
+        what = "a number (inf allowed)" if allow_inf else "a finite number"
+        raise ValueError(f"{name}: expected {what}, got {value!r}")
     if positive and not value > 0:
         raise ValueError(f"{name}: expected a positive number, got {value!r}")
     if non_negative and not value >= 0:
@@ -39,11 +42,16 @@ local: UTM-sized coordinates of a few 1e6 m fly exactly as they do near the orig
 1e8 m double precision still resolves 15 nm. A position of 1e300 m flew no distance at all
 and wrote meaningless metrics."""
 
+def in_local_frame(values: Any) -> bool:
+    """Whether every coordinate of ``values`` (m) is within :data:`MAX_COORDINATE_M`."""
+    return bool(np.all(np.abs(np.asarray(values, dtype=float)) <= MAX_COORDINATE_M))
+
+
 LOCAL_FRAME = f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local frame in metres)"
 """What a position out of :data:`MAX_COORDINATE_M` is told it should be (the file's keys and
 a recorded track's rows)."""
 
-def id_problem(value: str) -> str | None:
+def id_problem(value: Any) -> str | None:
     """Why ``value`` cannot be an obstacle's or an aircraft's id (as ``expected ...``), or None.
 
     A traffic aircraft's id names the file ``trajectory-<id>.csv``: a path separator made that
@@ -51,6 +59,8 @@ def id_problem(value: str) -> str | None:
     line break, a tab) has no place in a file name or a printed line. Commas and quotes are
     fine: ``obstacles.csv`` quotes them.
     """
+    if not isinstance(value, str) or not value:
+        return f"a non-empty string, got {value!r}"
     if any(c in "/\\" or not c.isprintable() for c in value):
         return (f"an id without / or \\ or control characters (a traffic id names the file "
                 f"trajectory-<id>.csv), got {value!r}")
@@ -89,4 +99,15 @@ def planner_size_problem(horizon_s: float, step_s: float,
         return ("control_points", f"at most {MAX_CONTROL_POINTS} (the solver factorises a "
                 f"dense Hessian of (3 (n - 3))^2 entries at every iteration), got "
                 f"{control_points}")
+    return None
+
+
+def out_dir_problem(out_dir: Any) -> str | None:
+    """Why ``out_dir`` cannot be an output folder before anything is written (an existing
+    file there), as the ``--out`` message the commands print, or None."""
+    from pathlib import Path
+
+    path = Path(out_dir)
+    if path.exists() and not path.is_dir():
+        return f"--out: {path} exists and is not a folder"
     return None

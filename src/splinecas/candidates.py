@@ -64,12 +64,9 @@ class EnvelopeProtection:
         object.__setattr__(self, "inset_fraction", inset)
         object.__setattr__(self, "time_constant_s",
                            real_number("time_constant_s", self.time_constant_s, positive=True))
-        change = self.heading_change_rad  # (inf: no heading bound)
-        if (isinstance(change, bool) or not isinstance(change, (int, float, np.floating))
-                or not change > 0):
-            raise ValueError(f"heading_change_rad: expected a positive number (inf allowed), "
-                             f"got {change!r}")
-        object.__setattr__(self, "heading_change_rad", float(change))
+        object.__setattr__(self, "heading_change_rad",  # (inf: no heading bound)
+                           real_number("heading_change_rad", self.heading_change_rad,
+                                       positive=True, allow_inf=True))
 
 
 def candidate_demands(aircraft: AircraftParams,

@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 from . import __version__
+from ._checks import out_dir_problem
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -291,8 +292,8 @@ def _warn(message: str) -> None:
 
 def _check_out_dir(out_dir: Path) -> str | None:
     """Create ``out_dir`` if needed; a one-line reason when it cannot be used, else None."""
-    if out_dir.exists() and not out_dir.is_dir():
-        return f"--out: {out_dir} exists and is not a folder"
+    if problem := out_dir_problem(out_dir):
+        return problem
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -234,8 +234,6 @@ class SphereObstacle:
     path: SampledPath | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.id, str) or not self.id:
-            raise ValueError(f"id: expected a non-empty string, got {self.id!r}")
         if problem := id_problem(self.id):
             raise ValueError(f"id: expected {problem}")
         if self.path is not None and not isinstance(self.path, SampledPath):

@@ -33,8 +33,8 @@ from . import kernels
 from ._checks import (
     LOCAL_FRAME,
     MAX_CONTROL_POINTS,
-    MAX_COORDINATE_M,
     MAX_TIME_S,
+    in_local_frame,
     planner_size_problem,
     real_number,
     real_vector,
@@ -859,7 +859,7 @@ class Planner:
         x = real_vector("state", state, 6, "[x, y, z, gamma, chi, V]")
         if x[5] <= 0 or abs(x[3]) >= 0.5 * math.pi:
             raise ValueError("state: expected positive speed and |flight path| < pi/2")
-        if not np.all(np.abs(x[:3]) <= MAX_COORDINATE_M):
+        if not in_local_frame(x[:3]):
             raise ValueError(f"state: expected a position with {LOCAL_FRAME}, got "
                              f"{x[:3].tolist()!r}")
         t_s = real_number("t_s", t_s)

@@ -42,7 +42,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._checks import LOCAL_FRAME, MAX_COORDINATE_M, id_problem, planner_size_problem
+from ._checks import LOCAL_FRAME, id_problem, in_local_frame, planner_size_problem
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -650,7 +650,7 @@ _Vec3 = Annotated[list[_Num], _length(3, "a list of 3 numbers [x, y, z]")]
 
 
 def _in_frame(value: list[float]) -> list[float]:
-    if not all(abs(v) <= MAX_COORDINATE_M for v in value):
+    if not in_local_frame(value):
         raise _custom(f"{LOCAL_FRAME}, got [{', '.join(_fmt(v) for v in value)}]")
     return value
 
@@ -1436,6 +1436,12 @@ def _index_yaml(node: yaml.Node, path: str, lines: dict[str, int], seen: set[int
             _index_yaml(item, sub, lines, seen, source)
 
 
+def _empty_document(node: yaml.Node) -> bool:
+    """Whether a YAML document holds nothing (``---`` alone, or only comments)."""
+    return (isinstance(node, yaml.ScalarNode) and node.tag == _YAML_TAG + "null"
+            and not node.value)
+
+
 def _read_yaml(text: str, source: str) -> tuple[Any, dict[str, int]]:
     lines: dict[str, int] = {}
     loader = _Loader(text)
@@ -1443,14 +1449,12 @@ def _read_yaml(text: str, source: str) -> tuple[Any, dict[str, int]]:
         node = loader.get_node() if loader.check_node() else None
         while loader.check_node():  # (an empty document after the scenario, a trailing ---)
             more = loader.get_node()
-            if not (isinstance(more, yaml.ScalarNode) and more.tag == _YAML_TAG + "null"
-                    and not more.value):
+            if not _empty_document(more):
                 raise ScenarioError(source, "", "valid YAML: found another document (expected "
                                     "a single document in the stream)",
                                     line=more.start_mark.line + 1,
                                     column=more.start_mark.column + 1)
-        if node is None or (isinstance(node, yaml.ScalarNode)
-                            and node.tag == _YAML_TAG + "null" and not node.value):
+        if node is None or _empty_document(node):
             return None, lines
         _index_yaml(node, "", lines, set(), source)
         return loader.construct_document(node), lines

@@ -733,7 +733,7 @@ class _Flyer:
         self.streams: dict[str, Surveillance] = {}
         self.trackers: dict[str, Tracker] = {}
         self.logs: dict[str, ReportLog] = {}
-        self.fly = fly_segment
+        self.fly = _fly_segment  # (the loop's own arguments: fly_segment checks a caller's)
         self.wind_estimate = WindEstimate(wind.steady_mps)
         self.last_check = 0
         self.plan_errors = np.zeros(n_out + 1)  # distance from the plan flown on each step, m
@@ -1400,10 +1400,23 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
             raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
     step_s = real_number("step_s", step_s, positive=True)
+    if known_wind_mps is not None:
+        known_wind_mps = real_vector("known_wind_mps", known_wind_mps, 3, "[w_x, w_y, w_z]")
+    return _fly_segment(aircraft, x, u, plan, i0, n, integrate_last, gains, step_s,
+                        wind_mps=wind_mps, known_wind_mps=known_wind_mps,
+                        speed_window_mps=speed_window_mps)
+
+
+def _fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.float64],
+                 plan: Plan, i0: int, n: int, integrate_last: bool, gains: TrackingGains,
+                 step_s: float, *, wind_mps: NDArray[np.float64] | None = None,
+                 known_wind_mps: NDArray[np.float64] | None = None,
+                 speed_window_mps: float = math.inf):
+    """:func:`fly_segment` on arguments already checked: the closed loop's own call, whose
+    states, inputs and plans are its own."""
+    x = np.array(x, dtype=float)  # (copies: the kernel writes them)
+    u = np.array(u, dtype=float)
     known = None if known_wind_mps is None else np.asarray(known_wind_mps, dtype=float)
-    if known is not None and (known.shape != (3,) or not np.all(np.isfinite(known))):
-        raise ValueError(f"known_wind_mps: expected None or 3 finite numbers, "
-                         f"got {known_wind_mps!r}")
     winds = wind_array("wind_mps", wind_mps, int(n))
     winds = np.zeros((0, 3)) if winds is None else _f64(winds)
     kernels.load("tracking")

@@ -37,6 +37,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from .._checks import out_dir_problem
 from ..world.prediction import PRESETS
 from .encounters import CONDITIONS
 
@@ -62,24 +63,23 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
-def _positive_float(text: str) -> float:
+def _finite_float(text: str, *, zero_ok: bool) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    if not (value >= 0 if zero_ok else value > 0) or value == float("inf"):
+        what = "a finite number >= 0" if zero_ok else "a positive number"
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
     return value
+
+
+def _positive_float(text: str) -> float:
+    return _finite_float(text, zero_ok=False)
 
 
 def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
-    return value
+    return _finite_float(text, zero_ok=True)
 
 
 def _weights(text: str) -> dict[str, float]:
@@ -408,8 +408,8 @@ def run(args: argparse.Namespace) -> int:
     from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
 
     out_dir = Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():  # (as splinecas run says it)
-        _error(f"--out: {out_dir} exists and is not a folder")
+    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+        _error(problem)
         return EXIT_USAGE
     if args.export:
         return _export(args, out_dir)

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import LOCAL_FRAME, MAX_COORDINATE_M
+from .._checks import LOCAL_FRAME, in_local_frame
 
 __all__ = [
     "FEET_M",
@@ -142,7 +142,7 @@ def write_track_csv(path: str | os.PathLike, t_s: ArrayLike, positions_m: ArrayL
         raise ValueError(f"positions_m: expected shape ({t.size}, 3), got {p.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(p))):
         raise ValueError("t_s, positions_m: expected finite numbers")
-    if not np.all(np.abs(p) <= MAX_COORDINATE_M):
+    if not in_local_frame(p):
         raise ValueError(f"positions_m: expected {LOCAL_FRAME} (subtract an origin first: "
                          f"geodetic_to_local)")
     if np.any(np.diff(t) <= 0.0):

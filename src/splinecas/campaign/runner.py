@@ -345,7 +345,7 @@ class ScenarioSetSpec:
                 "n": self.n, "scenarios_dir": self.directory,
                 "files": [{"name": f, "sha256": d}
                           for f, d in zip(self.files, self.digests, strict=True)],
-                "support_files": [{"name": f, "sha256": d} for f, d in self.support or ()],
+                "support_files": [{"name": f, "sha256": d} for f, d in self.support],
                 "planner_overrides": dict(self.planner_overrides),
                 "splinecas_version": __version__}
 

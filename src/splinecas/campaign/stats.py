@@ -320,6 +320,11 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
     induced = [r for r in ok if r["equipped_los"] and not r["unequipped_los"]]
     infeasible = [r for r in ok if r.get("feasible") is False]
     unknown = [r for r in ok if r.get("feasible") is None]
+    # whether avoidance resolved every feasible conflict; None when none of those was lost
+    # but conflicts of unknown feasibility were (a user's set has no escape check)
+    holds: bool | None = not unresolved
+    if holds and any(r["equipped_los"] for r in unknown_conflicts):
+        holds = None
 
     families: dict[str, dict[str, Any]] = {}
     for r in ok:
@@ -350,10 +355,7 @@ def summarize_rows(rows: Iterable[Mapping[str, Any]], *, campaign: Mapping[str, 
             "unequipped_los_feasible": len(conflicts),
             "equipped_los_among_them": len(unresolved),
             "unresolved_indices": _indices(unresolved, list_limit),
-            # (None: no feasible conflict was lost, but conflicts of unknown feasibility
-            # were, e.g. a user's encounter set, which has no escape check: cannot tell)
-            "holds": (False if unresolved else None
-                      if any(r["equipped_los"] for r in unknown_conflicts) else True),
+            "holds": holds,
             "unequipped_los_feasibility_unknown": len(unknown_conflicts),
             "equipped_los_among_unknown": sum(1 for r in unknown_conflicts
                                               if r["equipped_los"]),

@@ -24,6 +24,7 @@ from typing import Any
 
 __all__ = ["add_parser", "format_table", "main", "run"]
 
+from .._checks import out_dir_problem
 from ..campaign.cli import (
     PROG,
     _error,
@@ -194,8 +195,8 @@ def run(args: argparse.Namespace) -> int:
     from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
 
     out_dir = Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():  # (before flying, as splinecas run says it)
-        _error(f"--out: {out_dir} exists and is not a folder")
+    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+        _error(problem)
         return EXIT_USAGE
     try:
         paths: tuple[str, ...] = ()

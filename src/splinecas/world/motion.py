@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._checks import LOCAL_FRAME, MAX_COORDINATE_M
+from .._checks import LOCAL_FRAME, in_local_frame
 
 __all__ = ["IntruderMotion", "Manoeuvre", "Motion", "RecordedTrack", "TrackFileError",
            "read_track_csv"]
@@ -310,7 +310,7 @@ def read_track_csv(path: str | os.PathLike[str]) -> tuple[NDArray[np.float64],
                                  f"got {row!r}") from None
         if not all(math.isfinite(v) for v in values):
             raise TrackFileError(f"finite numbers on line {number} of {src}, got {row!r}")
-        if not all(abs(v) <= MAX_COORDINATE_M for v in values[1:]):
+        if not in_local_frame(values[1:]):
             raise TrackFileError(f"{LOCAL_FRAME} on line {number} of {src}, got {row!r}")
         rows.append(values)
     if len(rows) < 2:

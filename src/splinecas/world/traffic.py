@@ -56,8 +56,6 @@ class TrafficAircraft:
     radius_m: float
 
     def __post_init__(self) -> None:
-        if not isinstance(self.id, str) or not self.id:
-            raise ValueError(f"id: expected a non-empty string, got {self.id!r}")
         if problem := id_problem(self.id):
             raise ValueError(f"id: expected {problem}")
         p = np.asarray(self.position_m, dtype=float)
