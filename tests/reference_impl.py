@@ -93,12 +93,23 @@ class ReferenceCost:
         """``(margin_m, within_limits)`` of one trajectory (CostProblem.safety)."""
         margin = math.inf
         if self.n_obstacles:
-            margin = float(self.obstacle_margin_m(pos).min())
+            margin = float(min(self.obstacle_margin_m(pos).min(), self._swept_margin_m(pos)))
         values = limited_quantities(self.aircraft, vel, acc, jacobian=False,
                                     wind_mps=self.wind_mps).values
         tol = LIMIT_TOLERANCE * (self._lim_hi - self._lim_lo)
         within = bool(np.all(values >= self._lim_lo - tol) and np.all(values <= self._lim_hi + tol))
         return margin, within
+
+    def _swept_margin_m(self, pos: NDArray[np.float64]) -> float:
+        """Smallest margin between grid points: the relative position linear within each step,
+        its closest point by projection (vectorised over obstacles and steps)."""
+        rel = pos[None, :, :] - self.obstacle_centers_m  # (K, N, 3)
+        a, d = rel[:, :-1], np.diff(rel, axis=1)
+        dd = np.einsum("knj,knj->kn", d, d)
+        s = np.clip(-np.einsum("knj,knj->kn", a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        nearest = a + s[..., None] * d
+        gap = np.sqrt(np.einsum("knj,knj->kn", nearest, nearest))
+        return float((gap - self.obstacle_radii_m[:, None]).min()) if gap.size else math.inf
 
     def terms(self, pos: NDArray[np.float64], vel: NDArray[np.float64],
               acc: NDArray[np.float64]) -> CostTerms:

@@ -549,3 +549,29 @@ def test_an_integer_weight_is_stored_as_a_float():
     config = CostConfig(position_weight=1, obstacle_buffer_m=20)
     assert type(config.position_weight) is float and type(config.obstacle_buffer_m) is float
     assert config == CostConfig(position_weight=1.0, obstacle_buffer_m=20.0)
+
+
+def test_safety_margin_is_swept_between_grid_points(aircraft):
+    """A zone closing fast enough to jump across the track between two grid points is still
+    seen: the margin is the closed-form closest approach of the straight relative motion."""
+    n, step_s = 40, 0.2
+    t = step_s * np.arange(1, n + 1)
+    vel = np.tile([30.0, 0.0, 0.0], (n, 1))
+    pos = np.column_stack([30.0 * t, np.zeros(n), np.full(n, 1000.0)])
+    miss_m, radius_m = 6.0, 20.0
+    # head-on at 250 m/s, abreast of the aircraft at t = 4.1 s: between the points at 4.0 and 4.2
+    centres = np.column_stack([30.0 * 4.1 - 250.0 * (t - 4.1), np.full(n, miss_m),
+                               np.full(n, 1000.0)])[None]
+    problem = CostProblem(aircraft, CostConfig(), pos, vel, centres, np.array([radius_m]))
+    points_only = float(problem.obstacle_margin_m(pos).min())
+    assert points_only > 0.0  # the grid points alone see no zone entered
+    margin, within = problem.safety(pos, vel, np.zeros_like(vel))
+    assert within
+    assert margin == pytest.approx(miss_m - radius_m, abs=1e-9)
+    # and where the closest approach is a grid point, the margin is that point's distance
+    centres_at_point = centres.copy()
+    centres_at_point[0, :, 0] += 0.1 * 280.0  # abreast at t = 4.2 s
+    problem = CostProblem(aircraft, CostConfig(), pos, vel, centres_at_point,
+                          np.array([radius_m]))
+    assert problem.safety(pos, vel, np.zeros_like(vel))[0] == float(
+        problem.obstacle_margin_m(pos).min())

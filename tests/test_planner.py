@@ -68,6 +68,16 @@ def predicted_margins(plan, obstacles):
     return np.array(out)
 
 
+def dense_margin_m(plan, obstacles, points=100_001):
+    """Smallest surface distance of the plan, evaluated every millisecond or so from its
+    first grid point after the start to its end (``Plan.at``; the margin's span), to every
+    obstacle's straight-line prediction, m."""
+    t = np.linspace(plan.t_grid_s[1], plan.t0_s + plan.horizon_s, points)
+    pos = plan.at(t).position_m
+    return min(float((np.linalg.norm(pos - (np.asarray(ob.center_m) + np.outer(
+        t, ob.velocity_mps)), axis=1) - ob.radius_m).min()) for ob in obstacles)
+
+
 def limit_violations(aircraft, plan, tol=1e-6):
     """Names of limited quantities that flat_state says leave their interval on the plan."""
     fs = flat_state(aircraft, plan.samples.velocity_mps[1:], plan.samples.acceleration_mps2[1:])
@@ -142,7 +152,9 @@ def test_scenario_b_keeps_every_point_outside_both_zones(planner, aircraft, scen
     assert_valid_plan(plan, planner)
     margins = predicted_margins(plan, SCENARIO_B)
     assert margins.min() > 0.0, f"predicted intrusion {margins.min():.1f} m"
-    assert plan.min_margin_m == pytest.approx(margins[:, 1:].min(), abs=1e-6)
+    # the margin is swept between grid points: at most the points' own, at least the path's
+    assert plan.min_margin_m <= margins[:, 1:].min()
+    assert plan.min_margin_m == pytest.approx(dense_margin_m(plan, SCENARIO_B), abs=0.05)
     assert plan.safe and limit_violations(aircraft, plan) == []
     # It is a real encounter: the straight line meets intruder1 head-on inside the horizon
     # (contact at t = 37.5 s); intruder2 (overtaken at 15 m/s) is only reached after 100 s.
@@ -332,7 +344,8 @@ def test_obstacle_behind_the_aircraft(planner, free_plan):
     plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob])
     assert_valid_plan(plan, planner)
     assert plan.safe
-    assert plan.min_margin_m == pytest.approx(predicted_margins(plan, [ob])[:, 1:].min())
+    assert plan.min_margin_m <= predicted_margins(plan, [ob])[:, 1:].min()
+    assert plan.min_margin_m == pytest.approx(dense_margin_m(plan, [ob]), abs=0.05)
     assert plan.min_margin_m > 500.0
     deviation = np.linalg.norm(plan.samples.position_m - free_plan.samples.position_m, axis=1)
     assert deviation.max() < 1.0  # it does not change the plan
@@ -354,7 +367,8 @@ def test_allow_inside_returns_a_flagged_plan(planner):
     plan = planner.plan(CRUISE, 0.0, REFERENCE, [ob], allow_inside=True)
     assert_valid_plan(plan, planner)
     assert plan.min_margin_m < 0.0 and not plan.safe and plan.status == "unsafe"
-    assert plan.min_margin_m == pytest.approx(predicted_margins(plan, [ob])[:, 1:].min())
+    assert plan.min_margin_m <= predicted_margins(plan, [ob])[:, 1:].min()
+    assert plan.min_margin_m == pytest.approx(dense_margin_m(plan, [ob]), abs=0.05)
 
 
 def test_previous_plan_is_used_as_warm_start(planner, scenario_b_plan):
@@ -589,5 +603,35 @@ def test_culling_many_static_obstacles_gives_the_plan_of_all_of_them(aircraft, m
     assert (culled.status, culled.seed) == (full.status, full.seed)
     # a detour (the reference runs into raised buildings; straight flight costs ~1e-19)
     assert full.cost > 1e-4 and culled.safe
-    margins = predicted_margins(culled, obstacles)
-    assert culled.min_margin_m == pytest.approx(margins.min(), abs=1e-6)
+    assert culled.min_margin_m <= predicted_margins(culled, obstacles).min()
+    assert culled.min_margin_m == pytest.approx(dense_margin_m(culled, obstacles, 5001),
+                                                abs=0.05)
+
+
+@pytest.mark.parametrize("x0_m", [7008.0, 7024.0, 7040.0])
+def test_safe_plan_stays_outside_a_small_fast_zone_between_grid_points(aircraft, x0_m):
+    """A 20 m zone closing head-on at 280 m/s moves 56 m per 0.2 s step, more than its
+    diameter: a plan judged on the grid points alone can fly through it. The reported margin
+    must be the plan's own, checked every millisecond."""
+    planner = Planner(aircraft)
+    state = np.array([0.0, 0.0, 1000.0, 0.0, 0.0, 30.0])
+    zone = SphereObstacle((x0_m, 0.0, 1000.0), 20.0, velocity_mps=(-250.0, 0.0, 0.0), id="fast")
+    plan = planner.plan(state, 0.0, LineReference((0.0, 0.0, 1000.0), 0.0, 30.0), [zone])
+    dense = dense_margin_m(plan, [zone])
+    assert plan.min_margin_m == pytest.approx(dense, abs=0.05)
+    assert plan.safe and dense > 0.0
+
+
+def test_a_plan_is_read_only(scenario_b_plan):
+    """A plan edited where it is flown must not reach the next replan (``previous``) unseen:
+    its arrays refuse writes, and so do a pickled copy's."""
+    import pickle
+
+    plan = scenario_b_plan
+    for array in (plan.free, plan.initial, plan.position0_m, plan.wind_mps,
+                  plan.samples.position_m, plan.samples.jerk_mps3):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0.0
+    copy = pickle.loads(pickle.dumps(plan))
+    np.testing.assert_array_equal(copy.free, plan.free)
+    assert not copy.free.flags.writeable

@@ -452,6 +452,23 @@ class Plan:
     sides: dict[str, int] = field(default_factory=dict)
     side_memory: dict[str, tuple[int, float]] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        # read-only, so that a plan edited where it is flown cannot reach the next replan
+        # (``previous``) unseen: NumPy raises on a write instead
+        self._freeze()
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)  # (unpickled arrays are writable again)
+        self._freeze()
+
+    def _freeze(self) -> None:
+        samples = self.samples
+        for array in (self.position0_m, self.initial, self.free, self.wind_mps,
+                      samples.position_m, samples.velocity_mps, samples.acceleration_mps2,
+                      samples.jerk_mps3):
+            if isinstance(array, np.ndarray):
+                array.flags.writeable = False
+
     @property
     def horizon_s(self) -> float:
         return self.grid.horizon_s
