@@ -520,7 +520,7 @@ def test_zero_iteration_budget_returns_the_best_seed(aircraft):
     costs = coarse.batch_total(s.position_m[:, rows], s.velocity_mps[:, rows],
                                s.acceleration_mps2[:, rows])
     best = int(np.argmin(costs))
-    assert plan.seed == names[best] and plan.message == f"seed {names[best]}"
+    assert plan.seed == names[best] and plan.message == f"seed {names[best]} (solver disabled)"
     np.testing.assert_array_equal(plan.free, seeds[best])
 
 
@@ -635,3 +635,32 @@ def test_a_plan_is_read_only(scenario_b_plan):
     copy = pickle.loads(pickle.dumps(plan))
     np.testing.assert_array_equal(copy.free, plan.free)
     assert not copy.free.flags.writeable
+
+
+def test_a_budget_spent_before_the_first_step_flies_the_seed(aircraft):
+    """The solver made no step: the plan is the seed, and says so (not ``time-limit``)."""
+    obstacle = SphereObstacle((2000.0, 0.0, 1000.0), 200.0, velocity_mps=(-18.0, 0.0, 0.0))
+    spent = Planner(aircraft, PlannerConfig(time_budget_s=1e-9)).plan(CRUISE, 0.0, REFERENCE,
+                                                                      [obstacle])
+    disabled = Planner(aircraft, PlannerConfig(max_iterations=0)).plan(CRUISE, 0.0, REFERENCE,
+                                                                       [obstacle])
+    assert (spent.status, spent.iterations) == (PlanStatus.SEED, 0)
+    assert "time budget reached before the solver's first step" in spent.message
+    np.testing.assert_array_equal(spent.free, disabled.free)
+
+
+def test_the_time_budget_covers_the_search_for_a_safe_plan(aircraft):
+    """With no safe plan, a replan searches every seed, then plans again with the finer basis;
+    past its budget it flies the safest it has looked at and says what it left out."""
+    closing = SphereObstacle((420.0, 0.0, 1000.0), 200.0, velocity_mps=(-60.0, 0.0, 0.0),
+                             id="unavoidable")
+    unbounded = Planner(aircraft).plan(CRUISE, 0.0, REFERENCE, [closing])
+    assert unbounded.status == PlanStatus.UNSAFE
+    assert "time budget" not in unbounded.message
+    bounded = Planner(aircraft, PlannerConfig(time_budget_s=1e-9)).plan(CRUISE, 0.0, REFERENCE,
+                                                                        [closing])
+    assert bounded.status == PlanStatus.UNSAFE and not bounded.finer_basis
+    assert "not every seed checked: time budget reached" in bounded.message
+    assert "the finer basis not tried: time budget reached" in bounded.message
+    assert np.isfinite(bounded.samples.position_m).all()
+    assert bounded.min_margin_m < 0.0  # (flagged: the intrusion it predicts)

@@ -207,9 +207,13 @@ class PlannerConfig:
     max_iterations : int
         Iteration budget of the solver (of the presolve; of the whole solve without one).
     time_budget_s : float or None
-        Wall-time budget of the solver, s. Default None: only the iteration budget applies, so
-        that results do not depend on the machine's load (campaigns must be reproducible);
-        onboard use should set it.
+        Wall-time budget of a replan, s, from the start of :meth:`Planner.plan`: past it the
+        solver stops, and the seed choice's probes, the reference mended within the limits,
+        the search of the other seeds for a safe one and the finer-basis fallback are left
+        out (the plan's message says which). The candidates, the seed choice and the safety
+        check of the solution and the best seed always run. Default None: only the iteration
+        budget applies, so that results do not depend on the machine's load (campaigns must
+        be reproducible); onboard use should set it.
     candidate_step_s : float
         Integration step of the candidate manoeuvres, s (a multiple of ``step_s``): a seed needs
         shape, not precision.
@@ -643,15 +647,23 @@ def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np
     m), into ``allowance_m`` (S,). Both arrays are changed in place.
     """
     order = np.argsort(k_cpa, kind="stable")
+    n = directions.shape[1]
     for i, r in enumerate(order):
         trimmed = False
-        for q in order[:i]:
-            if k_cpa[q] == 0:  # passed already (receding at the plan's start): nothing to wait for
-                continue
-            opposite = np.einsum("nj,nj->n", directions[r], directions[q]) < -1e-9
-            if opposite.any():
-                directions[r, :k_cpa[q] + 1] = 0.0
-                trimmed = True
+        earlier = order[:i][k_cpa[order[:i]] != 0]  # (passed already: nothing to wait for)
+        if earlier.size:
+            # the last point where each earlier side pulls against this one, -1 if none
+            against = np.einsum("nj,qnj->qn", directions[r], directions[earlier]) < -1e-9
+            last = np.where(against.any(axis=1), n - 1 - np.argmax(against[:, ::-1], axis=1),
+                            -1)
+            # in order, as each trim zeroes a prefix: a later side counts only where the
+            # points it pulls against are not zeroed yet
+            zeroed = 0
+            for q, last_q in zip(earlier.tolist(), last.tolist(), strict=True):
+                if last_q >= zeroed:
+                    zeroed = max(zeroed, int(k_cpa[q]) + 1)
+                    trimmed = True
+            directions[r, :zeroed] = 0.0
         on = np.flatnonzero(np.any(directions[r] != 0.0, axis=1))
         if trimmed and on.size:
             allowance_m[r] = max(allowance_m[r],
@@ -1059,50 +1071,64 @@ class Planner:
                  field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
                  wind: NDArray[np.float64], start: float, *,
                  sides: Mapping[str, SideRequest] | None = None) -> Plan:
-        """One replan on the obstacles ``field_``, timed from ``start``."""
+        """One replan on the obstacles ``field_``, timed from ``start`` (the time budget,
+        ``PlannerConfig.time_budget_s``, counts from it)."""
         grid = self.grid
+        deadline = self._deadline(start)
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
                                                                        u, previous, wind)
 
         # The same cost every candidate_step_s: seed scoring and presolve.
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
-        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
+        seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind,
+                                   deadline=deadline)
         required = _required_sides(field_, sides, t_abs)
         kept = self._sides_kept(previous, field_, t0, required)
         if (self.config.seed_miss_side_m is not None
                 and self.config.seed_side_hysteresis is not None):
             kept = self._miss_sides(coarse, field_, t_abs, ref_pos, required, kept)
-        best = self._best_seed(coarse, p0, ic, seeds, required, *kept)
+        best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=deadline)
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
 
         # The options, in order of preference: the solution, then the best seed; only when
         # neither is safe, every other seed by its cost on the full grid.
-        options = [Option(seeds[best], PlanStatus.SEED, f"seed {names[best]}")]
+        options = [Option(seeds[best], PlanStatus.SEED, f"seed {names[best]}" if
+                          solved.z is not None else f"seed {names[best]} ({solved.message})")]
         if solved.z is not None:
             options.insert(0, Option(solved.z, solved.status, solved.message))
-        chosen = self._choose(problem, p0, ic, options)
+        chosen, _ = self._choose(problem, p0, ic, options)
+        searched = True
         if not chosen.rank.safe:
-            rest = np.delete(np.arange(len(seeds)), best)
-            order = rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
-                                    kind="stable")]
-            chosen = self._choose(problem, p0, ic, [
-                Option(seeds[i], PlanStatus.SEED, f"seed {names[i]}") for i in order], chosen)
+            searched = time.perf_counter() <= deadline
+            if searched:
+                rest = np.delete(np.arange(len(seeds)), best)
+                order = rest[np.argsort(self._seed_costs(problem, p0, ic, seeds[rest]),
+                                        kind="stable")]
+                chosen, searched = self._choose(problem, p0, ic, [
+                    Option(seeds[i], PlanStatus.SEED, f"seed {names[i]}") for i in order],
+                    chosen, deadline)
         option, samples, margin, within, rank = chosen
         terms = solved.terms if option.z is solved.z and not held else None
         if terms is None:  # (the plan's cost is reported without the side term)
             terms = problem.terms(samples.position_m[1:], samples.velocity_mps[1:],
                                   samples.acceleration_mps2[1:])
         status = option.status if rank.safe else PlanStatus.UNSAFE
+        message = option.message if searched else (
+            f"{option.message}; not every seed checked: time budget reached")
         plan = Plan(t0, grid, p0, ic, option.z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
-                    within, option.message, self.aircraft, wind, solved.stages, sides=held,
+                    within, message, self.aircraft, wind, solved.stages, sides=held,
                     side_memory=self._side_memory(previous, t0, held))
         if status == PlanStatus.UNSAFE and self._fallback is not None:
+            if time.perf_counter() > deadline:
+                return replace(plan, message=f"{plan.message}; the finer basis not tried: "
+                                             "time budget reached")
+            # (the same start: the budget is the whole replan's, the fallback's included)
             finer = self._fallback._plan_on(x, t0, reference, field_, u, previous, wind,
-                                            time.perf_counter(), sides=sides)
+                                            start, sides=sides)
             if finer.safety_rank > plan.safety_rank:
                 plan = replace(finer, finer_basis=True, message=(
                     f"finer basis ({self.config.fallback_control_points} control points): "
@@ -1110,11 +1136,18 @@ class Planner:
             plan = replace(plan, solve_ms=(time.perf_counter() - start) * 1e3)
         return plan
 
+    def _deadline(self, start: float) -> float:
+        """The ``time.perf_counter()`` value at which a replan started at ``start`` has spent
+        its time budget (inf without one)."""
+        budget = self.config.time_budget_s
+        return math.inf if budget is None else start + budget
+
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous: Plan | None,
-               wind: NDArray[np.float64] | None = None,
+               wind: NDArray[np.float64] | None = None, *, deadline: float = math.inf,
                ) -> tuple[NDArray[np.float64], list[str]]:
         """The seeds (B, n_free, 3) and their names: the candidates at each scale, then the
-        reference fit and the warm start (if any)."""
+        reference fit and the warm start (if any); the reference mended within the limits
+        only before ``deadline`` (a ``time.perf_counter()`` value)."""
         cfg, grid = self.config, self.grid
         demands, names = candidate_demands(self.aircraft, u)
         z_cand = self._candidate_fits(x, p0, ic, demands, wind)
@@ -1125,7 +1158,8 @@ class Planner:
         names = self._scaled_names(tuple(names))
         extra = [z_ref]
         extra_names = ["reference"]
-        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind)
+        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind,
+                                                deadline)
         if limited is not None:
             extra.append(limited)
             extra_names.append("reference within limits")
@@ -1139,6 +1173,7 @@ class Planner:
 
     def _reference_within_limits(self, p0, ic, ref_pos, ref_vel, z_ref,
                                  wind: NDArray[np.float64] | None = None,
+                                 deadline: float = math.inf,
                                  ) -> NDArray[np.float64] | None:
         """The plan the aircraft would fly with nothing around, when the reference fit
         ``z_ref`` breaks a limit on the coarse grid (else None): the tracking cost alone
@@ -1154,7 +1189,7 @@ class Planner:
         fit, ranked with the others on the replan's full cost (obstacles included)."""
         cfg = self.config
         every = self._every
-        if self._every <= 1 or cfg.max_iterations == 0:
+        if self._every <= 1 or cfg.max_iterations == 0 or time.perf_counter() > deadline:
             return None
         rows = slice(every, None, every)
         wind = np.zeros(3) if wind is None else wind
@@ -1167,7 +1202,7 @@ class Planner:
         traj = self._coarse_trajectory(p0, ic)
         try:
             res = levenberg_marquardt(problem, traj, self._h_track_coarse, z_ref,
-                                      max_iterations=cfg.max_iterations)
+                                      max_iterations=cfg.max_iterations, deadline=deadline)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return None
         return res.z if np.all(np.isfinite(res.z)) else None
@@ -1270,17 +1305,21 @@ class Planner:
         return keep, kept[1] if kept else self.config.seed_side_hysteresis
 
     def _best_seed(self, coarse, p0, ic, seeds, required=None, keep=None,
-                   band: float | None = None) -> int:
+                   band: float | None = None, *, deadline: float = math.inf) -> int:
         """Index of the seed the solve starts from: the seed of least cost on the coarse grid
         (problem ``coarse``, where the solver's presolve runs too; :meth:`_cheapest_seed`,
         with the required and kept sides), unless a seed that follows the reference much
-        more closely does better after a short solve (:meth:`_probed`)."""
+        more closely does better after a short solve (:meth:`_probed`, only before
+        ``deadline``, a ``time.perf_counter()`` value)."""
         samples = self._coarse_samples(p0, ic, seeds)
         best, ok = self._cheapest_seed(coarse, seeds, samples, required, keep, band)
-        return self._probed(coarse, p0, ic, seeds, samples, best, ok, keep)
+        if time.perf_counter() > deadline:
+            return best
+        return self._probed(coarse, p0, ic, seeds, samples, best, ok, keep, deadline)
 
     def _probed(self, coarse, p0, ic, seeds, samples, best: int,
-                ok: NDArray[np.bool_] | None, keep: NDArray[np.int64] | None = None) -> int:
+                ok: NDArray[np.bool_] | None, keep: NDArray[np.int64] | None = None,
+                deadline: float = math.inf) -> int:
         """``best``, or the seed that tracks the reference best (among those passing on the
         required sides, ``ok``, and on the kept sides ``keep`` (K,), :meth:`_sides_kept` and
         :meth:`_miss_sides`) when ``best`` is a candidate held for the whole horizon (at
@@ -1334,7 +1373,7 @@ class Planner:
         for i in (best, alt):
             try:
                 res = levenberg_marquardt(coarse, traj, self._h_track_coarse, seeds[i],
-                                          max_iterations=_PROBE_ITERATIONS)
+                                          max_iterations=_PROBE_ITERATIONS, deadline=deadline)
                 reached.append(res.cost if np.all(np.isfinite(res.z)) else math.inf)
             except (ValueError, FloatingPointError, np.linalg.LinAlgError):
                 reached.append(math.inf)
@@ -1645,7 +1684,7 @@ class Planner:
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
             return Solved(None, 0, "solver disabled", PlanStatus.SEED)
-        deadline = math.inf if cfg.time_budget_s is None else start + cfg.time_budget_s
+        deadline = self._deadline(start)
         if cfg.solver != "levenberg-marquardt":
             return self._solve_scipy(problem, p0, ic, z0, deadline)
         solve = levenberg_marquardt
@@ -1688,6 +1727,9 @@ class Planner:
             return Solved(None, iterations, "solver returned non-finite values",
                           PlanStatus.SEED, tuple(stages))
         stages.append(SolveStage("full", res.iterations, PlanStatus(res.status), res.message))
+        if iterations == 0 and res.status == PlanStatus.TIME_LIMIT:  # z is the seed's
+            return Solved(None, 0, "time budget reached before the solver's first step",
+                          PlanStatus.SEED, tuple(stages))
         message = res.message
         if presolve:
             first = stages[0]
@@ -1753,18 +1795,23 @@ class Planner:
                               samples.acceleration_mps2[1:])
 
     def _choose(self, problem: CostProblem, p0, ic, options: Sequence[Option],
-                incumbent: Chosen | None = None) -> Chosen:
+                incumbent: Chosen | None = None, deadline: float = math.inf,
+                ) -> tuple[Chosen, bool]:
         """The first option that is safe; else the safest (:class:`SafetyRank`; on equal ranks
-        the earliest, ``incumbent`` coming before ``options``)."""
+        the earliest, ``incumbent`` coming before ``options``), and whether every option was
+        looked at: past ``deadline`` (a ``time.perf_counter()`` value) the search stops, with
+        at least one option looked at."""
         best = incumbent
-        for option in options:
+        for i, option in enumerate(options):
+            if i and time.perf_counter() > deadline:
+                return best, False
             samples = self.grid.sample(p0, ic, option.z)
             margin, within = self._safety(problem, samples)
             chosen = Chosen(option, samples, margin, within, SafetyRank.of(margin, within))
             if chosen.rank.safe:
-                return chosen
+                return chosen, True
             if best is None or chosen.rank > best.rank:
                 best = chosen
         if best is None:
             raise ValueError("options: expected at least one option")
-        return best
+        return best, True
