@@ -1027,47 +1027,39 @@ def _safety_kernel(p, lim, centers, radii, pos, vel, acc, tol):
     points unseen. (The grid points' own distances are computed as they are, so a closest
     approach at a grid point gives the same margin to the last bit.)
     """
-    margin = math.inf
     within = True
     for k in range(pos.shape[0]):
         v, _, gamma, phi, n, thrust, _, _, _, _ = _flat_values(
             p, vel[k, 0] - p.wind_x, vel[k, 1] - p.wind_y, vel[k, 2] - p.wind_z,
             acc[k, 0], acc[k, 1], acc[k, 2])
-        if within:
-            q = 0
-            for value in (v, gamma, phi, n, thrust):
-                if not (value >= lim[0, q] - tol[q] and value <= lim[1, q] + tol[q]):
-                    within = False
-                q += 1
-        for o in range(centers.shape[0]):
+        q = 0
+        for value in (v, gamma, phi, n, thrust):
+            if not (value >= lim[0, q] - tol[q] and value <= lim[1, q] + tol[q]):
+                within = False
+            q += 1
+        if not within:
+            break
+    margin = math.inf
+    for o in range(centers.shape[0]):
+        a0 = a1 = a2 = 0.0
+        for k in range(pos.shape[0]):
             r0 = pos[k, 0] - centers[o, k, 0]
             r1 = pos[k, 1] - centers[o, k, 1]
             r2 = pos[k, 2] - centers[o, k, 2]
             margin = _minimum(margin, math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) - radii[o, k])
             if k > 0:
-                margin = _minimum(margin, _swept_gap(pos, centers, radii, o, k))
+                # the step from the previous point: its nearest point to the zone's centre,
+                # when that is strictly inside the step (else an end point decides)
+                d0, d1, d2 = r0 - a0, r1 - a1, r2 - a2
+                ad = a0 * d0 + a1 * d1 + a2 * d2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                if ad < 0.0 and -ad < dd:
+                    s = -ad / dd
+                    c0, c1, c2 = a0 + s * d0, a1 + s * d1, a2 + s * d2
+                    margin = _minimum(margin, math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+                                      - (radii[o, k - 1] + s * (radii[o, k] - radii[o, k - 1])))
+            a0, a1, a2 = r0, r1, r2
     return margin, within
-
-
-def _swept_gap(pos, centers, radii, o, k):
-    """The smallest gap to zone ``o`` strictly between grid points ``k - 1`` and ``k`` (the
-    relative position and the radius linear in between), inf when it is at an end point."""
-    a0 = pos[k - 1, 0] - centers[o, k - 1, 0]
-    a1 = pos[k - 1, 1] - centers[o, k - 1, 1]
-    a2 = pos[k - 1, 2] - centers[o, k - 1, 2]
-    d0 = pos[k, 0] - centers[o, k, 0] - a0
-    d1 = pos[k, 1] - centers[o, k, 1] - a1
-    d2 = pos[k, 2] - centers[o, k, 2] - a2
-    dd = d0 * d0 + d1 * d1 + d2 * d2
-    ad = a0 * d0 + a1 * d1 + a2 * d2
-    if not (ad < 0.0 and -ad < dd):  # the nearest point is an end point (or NaN: checked there)
-        return math.inf
-    s = -ad / dd
-    c0 = a0 + s * d0
-    c1 = a1 + s * d1
-    c2 = a2 + s * d2
-    radius = radii[o, k - 1] + s * (radii[o, k] - radii[o, k - 1])
-    return math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) - radius
 
 
 def _argmin_kernel(p, lim, des_pos, des_vel, centers, zone, pos, vel, acc, tie):
@@ -1621,8 +1613,7 @@ _KERNELS = ("_maximum", "_minimum", "_clip", "_rates", "_derivative", "_flat_poi
             "_tracking_errors", "_tracking_sums", "_penalty_sums_below", "_side_hinge",
             "_side_sum", "_side_curvature",
             "_cost_value", "_cost_scratch", "_cost_eval", "_vg_kernel", "_batch_kernel",
-            "_swept_gap", "_safety_kernel", "_take", "_argmin_kernel", "_samples",
-            "_free_gradient",
+            "_safety_kernel", "_take", "_argmin_kernel", "_samples", "_free_gradient",
             "_penalty_hessian", "_cholesky_solve", "_curvature", "_vgc_kernel",
             "_total", "_finite_total", "_lm_workspace", "_lm_gradient_hessian",
             "_lm_kernel", "_gradient_at", "_derivative_at_kernel", "_pass_sides_kernel")
