@@ -664,3 +664,73 @@ def test_the_time_budget_covers_the_search_for_a_safe_plan(aircraft):
     assert "the finer basis not tried: time budget reached" in bounded.message
     assert np.isfinite(bounded.samples.position_m).all()
     assert bounded.min_margin_m < 0.0  # (flagged: the intrusion it predicts)
+
+
+class _Custom(LineReference):
+    """A user's reference: the line's samples, then ``change`` applied to them."""
+
+    def __init__(self, change):
+        super().__init__((0.0, 0.0, 1000.0), 0.0, 30.0)
+        self._change = change
+
+    def sample(self, t_s):
+        return self._change(*super().sample(t_s))
+
+
+@pytest.mark.parametrize(("change", "expected"), [
+    (lambda p, v, a: (np.where(p[:, :1] > 899.0, np.nan, p), v, a),
+     r"reference: expected finite positions from sample\(t\), got .* at t = 30 s"),
+    (lambda p, v, a: (p[:-1], v, a), r"reference: expected sample\(t\) to give positions of "
+                                     r"shape \(501, 3\)"),
+    (lambda p, v, a: (p, v.tolist(), a), r"velocities of shape .* got list"),
+    (lambda p, v, a: (p, v), r"\(positions, velocities, accelerations\), got tuple"),
+])
+def test_a_reference_that_samples_garbage_is_named(planner, change, expected):
+    """A user's Reference subclass whose samples are not finite (N + 1, 3) numbers is refused
+    with its name (a NaN made every plan NaN; a short array failed deep inside)."""
+    with pytest.raises(ValueError, match=expected):
+        planner.plan(CRUISE, 0.0, _Custom(change))
+
+
+def test_a_reference_sampled_in_single_precision_plans_as_in_double(planner):
+    double = planner.plan(CRUISE, 0.0, _Custom(lambda p, v, a: (p, v, a)))
+    single = planner.plan(CRUISE, 0.0, _Custom(
+        lambda p, v, a: (p.astype(np.float32), v.astype(np.float32), a)))
+    np.testing.assert_allclose(single.samples.position_m, double.samples.position_m, atol=0.05)
+
+
+def test_seeds_checks_its_arguments_as_plan_does(planner):
+    with pytest.raises(ValueError, match=r"state: expected 6 finite numbers"):
+        planner.seeds(CRUISE[:5], 0.0, REFERENCE)
+    with pytest.raises(ValueError, match=r"reference: expected a Reference"):
+        planner.seeds(CRUISE, 0.0, "line")
+    inside = SphereObstacle((50.0, 10.0, 1000.0), 200.0, id="blob")
+    seeds = planner.seeds(CRUISE, 0.0, REFERENCE, [inside])  # (diagnostics: allowed inside)
+    assert seeds.coefficients.shape[0] == len(seeds.names)
+
+
+def test_a_previous_plan_cut_short_is_refused(planner, scenario_b_plan):
+    samples = scenario_b_plan.samples
+    cut = dataclasses.replace(scenario_b_plan, samples=dataclasses.replace(
+        samples, jerk_mps3=samples.jerk_mps3[:10]))
+    with pytest.raises(ValueError, match=r"previous: expected a plan with finite coefficients "
+                                         r"and samples on its grid"):
+        planner.plan(CRUISE, 0.0, REFERENCE, previous=cut)
+
+
+@pytest.mark.parametrize(("kwargs", "expected"), [
+    (dict(horizon_s=100.1), r"horizon_s: expected a whole number of steps of step_s = 0.2 s, "
+                            r"got 100.1 s"),
+    (dict(candidate_step_s=0.3), r"candidate_step_s: expected a whole multiple of step_s"),
+    (dict(candidate_step_s=0.6), r"candidate_step_s: expected to divide the horizon \(100 s\)"),
+    (dict(degree=True), r"degree: expected an integer >= 3, got True"),
+])
+def test_planner_config_names_the_setting_at_fault(kwargs, expected):
+    with pytest.raises(ValueError, match=expected):
+        PlannerConfig(**kwargs)
+
+
+def test_planner_config_takes_numpy_integers():
+    config = PlannerConfig(control_points=np.int64(12), max_iterations=np.int32(30),
+                           degree=np.int64(5))
+    assert config.control_points == 12 and config.max_iterations == 30

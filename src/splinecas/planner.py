@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import enum
 import math
+import numbers
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -176,6 +177,11 @@ class Chosen(NamedTuple):
     rank: SafetyRank
 
 
+def _is_integer(value: Any) -> bool:
+    """An integer (a NumPy one too), not a boolean."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Configuration of a :class:`Planner` (defaults: the paper's).
@@ -313,16 +319,16 @@ class PlannerConfig:
             raise ValueError("cost: expected position_weight or speed_weight > 0 (the tracking "
                              "terms' Hessian is the solver's damping metric), got both 0")
         fallback = self.fallback_control_points
-        if fallback is not None and (isinstance(fallback, bool) or not isinstance(fallback, int)
-                                     or fallback < 1 or fallback > MAX_CONTROL_POINTS):
+        if fallback is not None and (not _is_integer(fallback) or fallback < 1
+                                     or fallback > MAX_CONTROL_POINTS):
             raise ValueError(f"fallback_control_points: expected None or an integer from 1 to "
                              f"{MAX_CONTROL_POINTS} (used only when above control_points), "
                              f"got {fallback!r}")
         if self.basis not in ("bezier", "bspline", "nurbs"):
             raise ValueError(f"basis: expected 'bezier', 'bspline' or 'nurbs', got {self.basis!r}")
-        if not isinstance(self.degree, int) or self.degree < 3:
+        if not _is_integer(self.degree) or self.degree < 3:
             raise ValueError(f"degree: expected an integer >= 3, got {self.degree!r}")
-        if not isinstance(self.control_points, int) or self.control_points < self.degree + 1:
+        if not _is_integer(self.control_points) or self.control_points < self.degree + 1:
             raise ValueError(f"control_points: expected an integer >= degree + 1 = "
                              f"{self.degree + 1}, got {self.control_points!r}")
         if self.basis == "bezier" and self.control_points != self.degree + 1:
@@ -335,7 +341,7 @@ class PlannerConfig:
                              f"got {self.solver!r}")
         for name in ("max_iterations", "polish_max_iterations"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            if not _is_integer(value) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
         if not isinstance(self.presolve, bool):
             raise ValueError(f"presolve: expected True or False, got {self.presolve!r}")
@@ -355,12 +361,18 @@ class PlannerConfig:
                        or not 0 < v <= 1 for v in self.seed_scales)):
             raise ValueError(f"seed_scales: expected a non-empty tuple of numbers in (0, 1], "
                              f"got {self.seed_scales!r}")
+        n = self.horizon_s / self.step_s
+        if abs(n - round(n)) > 1e-9 * n:
+            raise ValueError(f"horizon_s: expected a whole number of steps of step_s = "
+                             f"{self.step_s:g} s, got {self.horizon_s:g} s")
         ratio = self.candidate_step_s / self.step_s
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError("candidate_step_s: expected a whole multiple of step_s")
-        n = self.horizon_s / self.step_s
-        if abs(n - round(n)) > 1e-9 * n or round(n) % round(ratio):
-            raise ValueError("candidate_step_s: expected to divide the horizon into whole steps")
+            raise ValueError(f"candidate_step_s: expected a whole multiple of step_s = "
+                             f"{self.step_s:g} s, got {self.candidate_step_s:g} s")
+        if round(n) % round(ratio):
+            raise ValueError(f"candidate_step_s: expected to divide the horizon "
+                             f"({self.horizon_s:g} s) into whole steps, got "
+                             f"{self.candidate_step_s:g} s")
 
     def make_basis(self) -> SplineBasis:
         """The velocity-profile basis this configuration describes."""
@@ -615,6 +627,35 @@ def _side_requests(sides: Mapping[str, int | SideRequest] | None,
         if req.side:
             out[ident] = SideRequest(int(req.side), lo, hi)
     return out
+
+
+def _reference_samples(reference: Reference, t_abs: NDArray[np.float64],
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The reference's positions and velocities on the grid times ``t_abs`` (N + 1, 3), as
+    floats; ValueError naming ``reference`` unless they are finite numbers of that shape (a
+    user's :class:`Reference` subclass: a NaN made every plan NaN, a wrong shape failed
+    deep inside the replan)."""
+    shape = (t_abs.size, 3)
+    sampled = reference.sample(t_abs)
+    if not (isinstance(sampled, tuple) and len(sampled) == 3):
+        raise ValueError(f"reference: expected sample(t) to give (positions, velocities, "
+                         f"accelerations), got {type(sampled).__name__}")
+    out = []
+    for what, values in zip(("positions", "velocities"), sampled[:2], strict=True):
+        if not (isinstance(values, np.ndarray) and values.shape == shape
+                and values.dtype.kind in "fiu"):
+            got = (f"shape {values.shape} of {values.dtype}" if isinstance(values, np.ndarray)
+                   else type(values).__name__)
+            raise ValueError(f"reference: expected sample(t) to give {what} of shape {shape} "
+                             f"(real numbers), got {got}")
+        if values.dtype != np.float64:
+            values = values.astype(np.float64)
+        if not np.isfinite(values).all():
+            k = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
+            raise ValueError(f"reference: expected finite {what} from sample(t), got "
+                             f"{values[k].tolist()!r} at t = {t_abs[k]:g} s")
+        out.append(values)
+    return out[0], out[1]
 
 
 def _required_sides(field_: ObstacleField, sides: Mapping[str, SideRequest] | None,
@@ -885,6 +926,16 @@ class Planner:
         -------
         Plan
         """
+        x, t_s, every, field_, u, wind = self._checked(state, t_s, reference, obstacles,
+                                                       inputs, previous, allow_inside, wind_mps)
+        requests = _side_requests(sides, every.ids)
+        return self._plan(x, t_s, reference, field_, u, previous, wind, sides=requests)
+
+    def _checked(self, state, t_s, reference, obstacles, inputs, previous, allow_inside,
+                 wind_mps) -> tuple[NDArray[np.float64], float, ObstacleField, ObstacleField,
+                                    NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`plan`'s arguments checked (ValueError naming the argument): the state, the
+        time, every obstacle and those known at ``t_s``, the inputs and the wind."""
         x = real_vector("state", state, 6, "[x, y, z, gamma, chi, V]")
         if x[5] <= 0 or abs(x[3]) >= 0.5 * math.pi:
             raise ValueError("state: expected positive speed and |flight path| < pi/2")
@@ -910,10 +961,13 @@ class Planner:
                                  f"T >= 0 N, got {u.tolist()!r}")
         if previous is not None and not isinstance(previous, Plan):
             raise ValueError(f"previous: expected a Plan, got {type(previous).__name__}")
-        if previous is not None and not all(
-                np.all(np.isfinite(a)) for a in (previous.free, previous.initial,
-                                                 previous.position0_m)):
-            raise ValueError("previous: expected a plan with finite coefficients")
+        if previous is not None and not (
+                all(np.all(np.isfinite(a)) for a in (previous.free, previous.initial,
+                                                     previous.position0_m,
+                                                     previous.samples.jerk_mps3))
+                and previous.samples.jerk_mps3.shape == (previous.grid.n_steps + 1, 3)):
+            raise ValueError("previous: expected a plan with finite coefficients and samples "
+                             "on its grid")
         if len(field_) and not allow_inside:
             margin = field_.surface_distance_m(x[None, :3], np.array([float(t_s)]))[:, 0]
             if margin.min() < 0:
@@ -924,16 +978,15 @@ class Planner:
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
                              f"got {np.asarray(wind_mps).tolist()!r}")
-        requests = _side_requests(sides, every.ids)
-        return self._plan(x, float(t_s), reference, field_, u, previous, wind,
-                          sides=requests)
+        return x, float(t_s), every, field_, u, wind
 
     def seeds(self, state: ArrayLike, t_s: float, reference: Reference,
               obstacles: ObstacleField | Sequence[SphereObstacle] | None = None, *,
               inputs: ArrayLike | None = None, previous: Plan | None = None,
               wind_mps: ArrayLike | None = None) -> SeedSet:
         """The replan's problem and its seeds, as :meth:`plan` builds them (for benchmarks,
-        tests and diagnostics; arguments as :meth:`plan`, not checked).
+        tests and diagnostics; arguments as :meth:`plan` and checked as it checks them, an
+        aircraft inside a zone allowed).
 
         Returns
         -------
@@ -941,11 +994,9 @@ class Planner:
             ``setup`` (:class:`ReplanSetup`), ``coefficients`` (B, n_free, 3) and ``names``:
             the candidates at each of ``seed_scales``, the reference fit, the warm start.
         """
-        x = np.asarray(state, dtype=float)
-        u = self.steady_inputs(x) if inputs is None else np.asarray(inputs, dtype=float)
-        wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
-        field_ = _as_field(obstacles).known_at(float(t_s))
-        setup = self.replan_problem(x, float(t_s), reference, field_, u, previous, wind)
+        x, t_s, _, field_, u, wind = self._checked(state, t_s, reference, obstacles, inputs,
+                                                   previous, True, wind_mps)
+        setup = self.replan_problem(x, t_s, reference, field_, u, previous, wind)
         z, names = self._seeds(x, u, setup.position0_m, setup.initial, setup.t_abs_s,
                                setup.reference_position_m, setup.reference_velocity_mps,
                                previous, wind)
@@ -981,7 +1032,7 @@ class Planner:
             jerk0 = (previous.samples.jerk_mps3[k].copy() if k is not None
                      else previous.at([t0]).jerk_mps3[0])
         t_abs = t0 + self.grid.t_s
-        ref_pos, ref_vel, _ = reference.sample(t_abs)
+        ref_pos, ref_vel = _reference_samples(reference, t_abs)
         cost = self._cost_on(slice(1, None), t_abs, ref_pos, ref_vel, field_, wind)
         return ReplanSetup(x[:3].copy(), np.stack([vel0, acc0, jerk0]), t_abs, ref_pos,
                              ref_vel, cost)
