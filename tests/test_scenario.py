@@ -664,6 +664,22 @@ def test_a_misspelled_required_key_is_reported_as_unknown_with_a_suggestion(tmp_
     assert "missing" not in str(err)
 
 
+@pytest.mark.parametrize(("section", "typo", "meant"), [
+    ("wind", "speed_mps", "velocity_mps"),  # (difflib alone: "seed")
+    ("ownship", "heading", "heading_deg"),
+    ("planner", "horizon_m", "horizon_s"),  # (no key in metres alike: the name decides)
+])
+def test_an_unknown_key_is_matched_by_its_unit_first(tmp_path, section, typo, meant):
+    data = base()
+    data.setdefault(section, {})[typo] = 1.0
+    path = tmp_path / "unit.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    assert info.value.key_path == f"{section}.{typo}"
+    assert info.value.suggestion == meant
+
+
 def test_structured_errors_carry_key_and_expectation_from_the_settings():
     from splinecas.scenario import SettingError
 

@@ -912,8 +912,17 @@ def _expected_from(error: Mapping[str, Any], model: type[BaseModel]) -> str:
 
 
 def _suggest(word: str, allowed: list[str]) -> str | None:
-    """The allowed key closest to a misspelled one (difflib), or None."""
-    found = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
+    """The allowed key closest to a misspelled one (difflib), or None.
+
+    A key's unit suffix says most about what was meant: among the allowed keys with the
+    same suffix (``speed_mps`` and ``velocity_mps``: both m/s) the closest wins when it is
+    at all alike; otherwise the closest of all (``speed_mps`` alone reads nearest to
+    ``seed``)."""
+    unit = word.rpartition("_")[2] if "_" in word else None
+    same_unit = [key for key in allowed if unit and key.endswith(f"_{unit}")]
+    found = difflib.get_close_matches(word, same_unit, n=1, cutoff=0.4)
+    if not found:
+        found = difflib.get_close_matches(word, allowed, n=1, cutoff=0.6)
     return found[0] if found else None
 
 
