@@ -734,3 +734,11 @@ def test_planner_config_takes_numpy_integers():
     config = PlannerConfig(control_points=np.int64(12), max_iterations=np.int32(30),
                            degree=np.int64(5))
     assert config.control_points == 12 and config.max_iterations == 30
+
+
+def test_planning_leaves_the_callers_arrays_writable(planner):
+    state, wind = CRUISE.copy(), np.array([3.0, -1.0, 0.0])
+    plan = planner.plan(state, 0.0, REFERENCE, wind_mps=wind)
+    assert state.flags.writeable and wind.flags.writeable
+    wind[0] = 99.0  # the plan keeps its own copy
+    assert plan.wind_mps[0] == 3.0

@@ -974,7 +974,8 @@ class Planner:
                 k = int(np.argmin(margin))
                 raise ValueError(f"state: the aircraft is inside obstacle {field_.ids[k]!r} "
                                  f"({-margin[k]:.1f} m inside its {field_.radii_m[k]:.0f} m zone)")
-        wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
+        # (a copy: the plan keeps it read-only, and the caller's array must stay writable)
+        wind = np.zeros(3) if wind_mps is None else np.array(wind_mps, dtype=float)
         if wind.shape != (3,) or not np.all(np.isfinite(wind)):
             raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
                              f"got {np.asarray(wind_mps).tolist()!r}")
