@@ -405,7 +405,13 @@ def run(args: argparse.Namespace) -> int:
     int
         The exit status.
     """
-    from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
+    from .runner import (
+        SchedulerError,
+        WorkerDiedError,
+        load_spec,
+        read_manifest,
+        run_campaign,
+    )
 
     out_dir = Path(args.out)
     if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
@@ -444,6 +450,9 @@ def run(args: argparse.Namespace) -> int:
     except WorkerDiedError as exc:
         _error(str(exc))
         return EXIT_FAILURE
+    except SchedulerError as exc:           # (its message names the argument: the option)
+        _error(f"--{exc}")
+        return EXIT_USAGE
     except ValueError as exc:               # CampaignError: mismatch, missing package, ...
         _error(str(exc))
         return EXIT_USAGE

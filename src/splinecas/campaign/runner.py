@@ -80,6 +80,7 @@ __all__ = [
     "InlineExecutor",
     "ProgressLine",
     "ScenarioSetSpec",
+    "SchedulerError",
     "WorkerDiedError",
     "arrow_schema",
     "drive",
@@ -759,15 +760,16 @@ class ExecutorHandle:
 
 
 @contextlib.contextmanager
-def open_executor(workers: int, scheduler: str | None = None) -> Iterator[ExecutorHandle]:
+def open_executor(workers: int, scheduler: Any = None) -> Iterator[ExecutorHandle]:
     """The executor a campaign runs on: in-process, local processes or a Dask cluster.
 
     Parameters
     ----------
     workers : int
         Local worker processes; 0 runs every task in this process. Ignored with ``scheduler``.
-    scheduler : str, optional
-        A Dask scheduler address or scheduler file: tasks go to that cluster through
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or scheduler file (connected here and closed at the end), or
+        a connected client (left open): tasks go to that cluster through
         ``distributed.Client.get_executor()``.
 
     Yields
@@ -776,13 +778,14 @@ def open_executor(workers: int, scheduler: str | None = None) -> Iterator[Execut
         Shut down (pending tasks cancelled) when the block ends.
     """
     if scheduler is not None:
-        client = _dask_client(scheduler)
+        client = _dask_client(scheduler) if isinstance(scheduler, str) else scheduler
         try:
             threads = sum(client.nthreads().values()) or 1
             executor = client.get_executor(pure=False)
             yield ExecutorHandle(executor, "dask", threads, max(4 * threads, 16))
         finally:
-            client.close()
+            if client is not scheduler:
+                client.close()
         return
     if workers == 0:
         yield ExecutorHandle(InlineExecutor(), "serial", 0, 1)
@@ -863,15 +866,92 @@ def drive(handle: ExecutorHandle, todo: Iterable[int], spec: Any,
             fut.cancel()
 
 
-def _dask_client(address: str) -> Any:
-    distributed = _require("distributed", "--scheduler")
+SCHEDULER_TIMEOUT_S = 30.0
+"""Longest wait for a Dask scheduler to answer, s (connection and first reply together)."""
+
+
+class SchedulerError(CampaignError):
+    """A ``scheduler`` that is not a reachable Dask scheduler (its message starts with
+    ``scheduler:``)."""
+
+
+def _scheduler_address(scheduler: str) -> str:
+    """The address a ``scheduler`` argument names: itself, or the ``address`` of the scheduler
+    file it is the path of; SchedulerError when it is neither a valid address nor a readable
+    scheduler file."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    if os.path.isfile(scheduler):
+        try:
+            address = json.loads(Path(scheduler).read_text(encoding="utf-8"))["address"]
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise SchedulerError(f"scheduler: expected a Dask scheduler file (JSON with an "
+                                 f"address) in {scheduler}: {type(exc).__name__}: {exc}"
+                                 ) from None
+        if not isinstance(address, str):
+            raise SchedulerError(f"scheduler: expected an address string in the scheduler "
+                                 f"file {scheduler}, got {address!r}")
+    else:
+        address = scheduler
+    expected = (f"expected an address such as tcp://host:8786 or the path of a scheduler "
+                f"file, got {scheduler!r}")
+    scheme, location = parse_address(address)
+    if "://" not in address and ("/" in address or os.sep in address or ":" not in address):
+        raise SchedulerError(f"scheduler: {expected} (no such file)")
+    if scheme in ("tcp", "tls", "ws", "wss"):
+        try:
+            parse_host_port(location)
+        except ValueError as exc:
+            raise SchedulerError(f"scheduler: {expected} ({exc})") from None
+    return address
+
+
+async def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """Connect to ``address`` and ask who it is; raises unless a Dask scheduler answers."""
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    comm = await connect(address, timeout=timeout_s,
+                         **Security().get_connection_args("client"))
     try:
-        if os.path.isfile(address):
-            return distributed.Client(scheduler_file=address, timeout="30s")
-        return distributed.Client(address, timeout="30s")
+        await comm.write({"op": "identity"})
+        reply = await comm.read()
+    finally:
+        comm.abort()
+    if not isinstance(reply, Mapping) or reply.get("type") != "Scheduler":
+        kind = reply.get("type") if isinstance(reply, Mapping) else type(reply).__name__
+        raise OSError(f"it answered as {kind!r}, not as a scheduler")
+
+
+def _dask_client(scheduler: str, timeout_s: float | None = None) -> Any:
+    """A ``distributed.Client`` of the scheduler ``scheduler`` names (an address or a
+    scheduler file), within ``timeout_s`` (default :data:`SCHEDULER_TIMEOUT_S`) s.
+
+    The address is first asked who it is, with one deadline over connecting and the reply:
+    ``Client`` bounds only the connection, and a server that accepts it but does not speak
+    Dask's protocol (a web server, the scheduler's dashboard port) held it forever or sent
+    bytes read as frame lengths of exabytes."""
+    import asyncio
+
+    distributed = _require("distributed", "--scheduler")
+    timeout = SCHEDULER_TIMEOUT_S if timeout_s is None else float(timeout_s)
+    address = _scheduler_address(scheduler)
+    shown = address if address == scheduler else f"{address} (from {scheduler})"
+    try:
+        asyncio.run(asyncio.wait_for(_probe_scheduler(address, timeout), timeout))
+    except TimeoutError:
+        raise SchedulerError(f"scheduler: no answer from a Dask scheduler at {shown} within "
+                             f"{timeout:g} s (is it the scheduler's port, not its "
+                             f"dashboard's?)") from None
+    except Exception as exc:   # refused, closed, or bytes that are not Dask's protocol
+        raise SchedulerError(f"scheduler: cannot connect to a Dask scheduler at {shown} "
+                             f"({type(exc).__name__}: {' '.join(str(exc).split())})"
+                             ) from None
+    try:
+        return distributed.Client(address, timeout=f"{timeout}s")
     except (OSError, TimeoutError) as exc:
-        raise CampaignError(f"scheduler: cannot connect to the Dask scheduler at {address!r} "
-                            f"({type(exc).__name__}: {exc})") from None
+        raise SchedulerError(f"scheduler: cannot connect to the Dask scheduler at {shown} "
+                             f"({type(exc).__name__}: {exc})") from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -1095,17 +1175,22 @@ def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec | ScenarioSetSpe
     if not (isinstance(flush_s, (int, float)) and flush_s >= 0):
         raise ValueError(f"flush_s: expected a non-negative number, got {flush_s!r}")
     arrow_schema()                                   # fail early without pyarrow
-    if scheduler is not None:
-        _require("distributed", "--scheduler")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with _directory_lock(out):
-        return _run_locked(out, spec, workers, scheduler, resume, batch_rows, flush_s,
-                           stop_after, progress, plots, export_failures)
+    # the scheduler is reached before DIR is touched: one that is not there leaves no
+    # manifest behind to be refused by the next run
+    client = _dask_client(scheduler) if scheduler is not None else None
+    try:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with _directory_lock(out):
+            return _run_locked(out, spec, workers, client, resume, batch_rows, flush_s,
+                               stop_after, progress, plots, export_failures)
+    finally:
+        if client is not None:
+            client.close()
 
 
 def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | None,
-                scheduler: str | None, resume: bool, batch_rows: int, flush_s: float,
+                scheduler: Any, resume: bool, batch_rows: int, flush_s: float,
                 stop_after: int | None, progress: IO[str] | None, plots: bool,
                 export_failures: bool) -> CampaignResult:
     done = _prepare(out, spec, resume)
@@ -1116,9 +1201,9 @@ def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | 
     added = 0
     started = time.monotonic()
     session: dict[str, Any] = {"started": datetime.now(UTC).isoformat(timespec="seconds"),
-                               "executor": "dask" if scheduler else
+                               "executor": "dask" if scheduler is not None else
                                ("serial" if n_workers == 0 else "processes"),
-                               "workers": None if scheduler else n_workers,
+                               "workers": None if scheduler is not None else n_workers,
                                "rows_before": len(done)}
 
     def sink(row: dict[str, Any]) -> bool:
