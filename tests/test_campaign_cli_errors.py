@@ -4,12 +4,14 @@ with exit 2 (or one error row), refused before anything is flown or written."""
 from __future__ import annotations
 
 import argparse
+import json
 import http.server
 import socket
 import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 
@@ -118,3 +120,79 @@ def test_a_damaged_scheduler_file_is_one_line(tmp_path, capsys):
     assert cli_run(_parse(["--n", "1", "--out", str(out), "--scheduler", str(sched)])) == 2
     _one_error(capsys, "--scheduler: ", "scheduler file")
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------------
+# --export and --explain
+
+def _start(out: Path, *extra: str) -> None:
+    """A campaign claimed in ``out`` (manifest written, nothing flown)."""
+    assert cli_run(_parse(["--out", str(out), "--n", "3", "--seed", "7", "--workers", "0",
+                           "--quiet", "--no-plots", "--stop-after", "0", *extra])) == 0
+
+
+@pytest.mark.parametrize(("option", "named"), [(["--seed", "8"], "seed: 7 in DIR, 8 asked"),
+                                               (["--radius-m", "90"], "config.radius_m"),
+                                               (["--n", "5"], "n: 3 in DIR, 5 asked")])
+@pytest.mark.parametrize("command", ["--export", "--explain"])
+def test_export_and_explain_refuse_options_that_describe_another_campaign(
+        command, option, named, tmp_path, capsys):
+    out = tmp_path / "c"
+    _start(out)
+    capsys.readouterr()
+    assert cli_run(_parse(["--out", str(out), command, "1", *option])) == 2
+    _one_error(capsys, f"{command}: the campaign in ", named)
+    assert not (out / "encounters").exists()
+
+
+def test_export_refuses_an_index_beyond_the_campaign_as_explain_does(tmp_path, capsys):
+    out = tmp_path / "c"
+    _start(out)
+    capsys.readouterr()
+    assert cli_run(_parse(["--out", str(out), "--export", "1", "3"])) == 2
+    _one_error(capsys, "--export: expected an index in 0..2, got 3")
+    assert not (out / "encounters").exists()
+    assert cli_run(_parse(["--out", str(out), "--explain", "3"])) == 2
+    _one_error(capsys, "--explain: expected an index in 0..2, got 3")
+    # without a campaign in DIR the range is the one asked for
+    assert cli_run(_parse(["--out", str(tmp_path / "d"), "--n", "2", "--export", "2"])) == 2
+    _one_error(capsys, "--export: expected an index in 0..1, got 2")
+
+
+@pytest.mark.parametrize(("extra", "named"), [
+    (["--explain", "2"], "--export, --explain: expected one of them"),
+    (["--resume"], "--export: not used with --resume"),
+    (["--stop-after", "3"], "--export: not used with --stop-after"),
+    (["--workers", "2"], "--export: not used with --workers")])
+def test_export_refuses_options_it_would_ignore(extra, named, tmp_path, capsys):
+    out = tmp_path / "c"
+    assert cli_run(_parse(["--out", str(out), "--export", "1", *extra])) == 2
+    _one_error(capsys, named)
+    assert not out.exists()
+
+
+def test_explain_refuses_options_it_would_ignore(tmp_path, capsys):
+    assert cli_run(_parse(["--out", str(tmp_path / "c"), "--explain", "1", "--resume"])) == 2
+    _one_error(capsys, "--explain: not used with --resume")
+
+
+# --------------------------------------------------------------------------------------------
+# --resume
+
+def test_resume_takes_an_option_at_its_default_as_no_change(tmp_path, capsys):
+    out = tmp_path / "c"
+    _start(out)
+    capsys.readouterr()
+    resume = ["--out", str(out), "--resume", "--workers", "0", "--quiet", "--stop-after", "0"]
+    assert cli_run(_parse([*resume, "--prediction", "full", "--max-iterations", "60"])) == 0
+    assert cli_run(_parse([*resume, "--max-iterations", "5"])) == 2
+    _one_error(capsys, "planner_overrides: {} in DIR, {'max_iterations': 5} asked")
+    # a campaign started with the default named keeps its manifest's meaning
+    other = tmp_path / "d"
+    _start(other, "--prediction", "full")
+    manifest = json.loads((other / "manifest.json").read_text())
+    assert manifest["planner_overrides"] == {}
+    manifest["planner_overrides"] = {"prediction": "full"}      # as written before
+    (other / "manifest.json").write_text(json.dumps(manifest))
+    assert cli_run(_parse(["--out", str(other), "--resume", "--workers", "0", "--quiet",
+                           "--stop-after", "0"])) == 0

@@ -338,19 +338,65 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     return "\n".join(lines)
 
 
+# options that do nothing without a campaign to fly (given with --export or --explain, they
+# would be ignored without a word)
+_FLYING_OPTIONS = ("resume", "stop_after", "scheduler", "workers")
+
+
+def _one_off_problem(args: argparse.Namespace) -> str | None:
+    """Why ``--export`` / ``--explain`` cannot take the other options given, or None."""
+    if not args.export and args.explain is None:
+        return None
+    if args.export and args.explain is not None:
+        return "--export, --explain: expected one of them (each is a command of its own)"
+    what = "--export" if args.export else "--explain"
+    given = [f"--{name.replace('_', '-')}" for name in _FLYING_OPTIONS
+             if getattr(args, name) not in (None, False)]
+    if given:
+        return (f"{what}: not used with {', '.join(given)} ({what} flies no campaign: it "
+                f"{'writes scenarios' if args.export else 'flies one encounter here'})")
+    return None
+
+
+def _campaign_of(args: argparse.Namespace, out_dir: Path, what: str) -> Any:
+    """The campaign ``--export`` / ``--explain`` read from: DIR's, refused if the options given
+    describe another one (its encounters would be written or explained as DIR's), or the one
+    the options describe when DIR holds none."""
+    from .runner import _manifest_differences, load_spec, read_manifest
+
+    found = read_manifest(out_dir)
+    base = load_spec(found) if found is not None else None
+    spec = _spec_from_args(args, base)
+    if found is not None:
+        diffs = _manifest_differences(found, spec.manifest())
+        if diffs:
+            raise ValueError(f"{what}: the campaign in {out_dir} is not the one asked for ("
+                             + "; ".join(diffs) + "); leave those options out to use its "
+                             "settings, or choose another --out")
+    return spec
+
+
+def _index_problem(what: str, indices: Sequence[int], n: int) -> str | None:
+    bad = [i for i in indices if not 0 <= i < n]
+    if not bad:
+        return None
+    expected = f"an index in 0..{n - 1}" if n else "no index (the campaign has no encounter)"
+    return f"{what}: expected {expected}, got {bad[0]}"
+
+
 def _export(args: argparse.Namespace, out_dir: Path) -> int:
     from .encounters import campaign_encounter, write_encounter
-    from .runner import CampaignError, CampaignSpec, load_spec, read_manifest
+    from .runner import CampaignError, CampaignSpec
 
     try:
         if args.scenarios is not None:
-            raise ValueError("export: not used with --scenarios (the files are the scenarios)")
-        found = read_manifest(out_dir)
-        base = load_spec(found) if found is not None else None
-        spec = _spec_from_args(args, base)
+            raise ValueError("--export: not used with --scenarios (the files are the scenarios)")
+        spec = _campaign_of(args, out_dir, "--export")
         if not isinstance(spec, CampaignSpec):
-            raise ValueError(f"export: the campaign in {out_dir} flies scenario files; they are "
-                             f"in {spec.directory}")
+            raise ValueError(f"--export: the campaign in {out_dir} flies scenario files; they "
+                             f"are in {spec.directory}")
+        if problem := _index_problem("--export", args.export, spec.n):
+            raise ValueError(problem)
     except ValueError as exc:
         _error(str(exc))
         return EXIT_USAGE
@@ -372,14 +418,12 @@ def _explain(args: argparse.Namespace, out_dir: Path) -> int:
     from ..scenario import ScenarioError, load_scenario
     from .encounters import campaign_encounter
     from .explain import explain_encounter, format_explanation
-    from .runner import CampaignSpec, load_spec, read_manifest
+    from .runner import CampaignSpec
 
     try:
-        found = read_manifest(out_dir)
-        base = load_spec(found) if found is not None else None
-        spec = _spec_from_args(args, base)
-        if not 0 <= args.explain < spec.n:
-            raise ValueError(f"explain: expected an index in 0..{spec.n - 1}, got {args.explain}")
+        spec = _campaign_of(args, out_dir, "--explain")
+        if problem := _index_problem("--explain", [args.explain], spec.n):
+            raise ValueError(problem)
         if isinstance(spec, CampaignSpec):
             scenario = campaign_encounter(spec.seed, args.explain, spec.config).scenario
         else:
@@ -415,6 +459,9 @@ def run(args: argparse.Namespace) -> int:
 
     out_dir = Path(args.out)
     if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+        _error(problem)
+        return EXIT_USAGE
+    if problem := _one_off_problem(args):
         _error(problem)
         return EXIT_USAGE
     if args.export:

@@ -120,9 +120,25 @@ class WorkerDiedError(CampaignError):
 
 def _check_overrides(overrides: Any) -> tuple[tuple[str, Any], ...]:
     """Planner overrides as sorted ``(name, value)`` pairs of known PlannerConfig fields (and
-    ``prediction``: the name of a :data:`splinecas.world.prediction.PRESETS` entry)."""
+    ``prediction``: the name of a :data:`splinecas.world.prediction.PRESETS` entry).
+
+    A value that changes nothing is left out: ``prediction: full`` (the equipped runs'
+    default) and a PlannerConfig field at its default, unless the scenario's ``planner``
+    section sets that field too (there the override does change it). So asking for the
+    default is the same campaign as not asking."""
     items = overrides.items() if isinstance(overrides, Mapping) else overrides
     pairs = tuple(sorted((str(k), v) for k, v in items))
+    if pairs:
+        from ..planner import PlannerConfig
+        from ..scenario import PlannerSettings
+
+        from_scenario = set(PlannerSettings.__dataclass_fields__)
+        defaults = {f.name: f.default for f in PlannerConfig.__dataclass_fields__.values()
+                    if f.name not in from_scenario}
+        defaults["prediction"] = "full"
+        pairs = tuple((k, v) for k, v in pairs
+                      if not (k in defaults and type(v) is type(defaults[k])
+                              and v == defaults[k]))
     if pairs:
         from ..planner import PlannerConfig
         from ..world.prediction import PRESETS
@@ -419,6 +435,12 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
         elif key == "support_files" and a is None:
             continue  # (a manifest written before they were recorded)
+        elif key == "planner_overrides" and a != b:
+            # (a manifest written before a default value was left out recorded it)
+            with contextlib.suppress(ValueError, TypeError, AttributeError):
+                a = dict(_check_overrides(a or {}))
+            if a != b:
+                diffs.append(f"{key}: {a!r} in DIR, {b!r} asked")
         elif key in ("files", "support_files") and isinstance(a, list) and isinstance(b, list):
             old = {e.get("name"): e.get("sha256") for e in a if isinstance(e, Mapping)}
             new = {e.get("name"): e.get("sha256") for e in b if isinstance(e, Mapping)}
