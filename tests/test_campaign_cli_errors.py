@@ -4,8 +4,9 @@ with exit 2 (or one error row), refused before anything is flown or written."""
 from __future__ import annotations
 
 import argparse
-import json
 import http.server
+import json
+import os
 import socket
 import threading
 import time
@@ -196,3 +197,80 @@ def test_resume_takes_an_option_at_its_default_as_no_change(tmp_path, capsys):
     (other / "manifest.json").write_text(json.dumps(manifest))
     assert cli_run(_parse(["--out", str(other), "--resume", "--workers", "0", "--quiet",
                            "--stop-after", "0"])) == 0
+
+
+# --------------------------------------------------------------------------------------------
+# damaged folders, unusable --out
+
+@pytest.mark.parametrize(("content", "named"), [('{"kind": "splinecas-campaign", "n": 3, '
+                                                 '"seed": 1, "generator_version": 1}',
+                                                 "no 'config'"),
+                                                ("[1, 2]", "expected a JSON object"),
+                                                ("{bad", "not JSON")])
+@pytest.mark.parametrize("command", [["--resume"], ["--export", "1"], ["--explain", "1"],
+                                     ["--n", "1"]])
+def test_a_damaged_manifest_is_one_line(content, named, command, tmp_path, capsys):
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "manifest.json").write_text(content, encoding="utf-8")
+    resume = ["--resume"] if command == ["--n", "1"] else []
+    code = cli_run(_parse(["--out", str(out), "--workers", "0", "--quiet", *command,
+                           *resume]))
+    assert code == 2
+    _one_error(capsys, "manifest.json is damaged", named, "start the campaign again")
+
+
+def _compare(argv: list[str]) -> int:
+    from splinecas.compare.cli import main
+
+    return main(argv)
+
+
+def _must_not_fly(*args: object, **kwargs: object) -> None:
+    raise AssertionError("flew before refusing")
+
+
+@pytest.mark.parametrize("command", ["campaign", "compare"])
+def test_an_unusable_out_is_one_line_before_anything_flies(command, tmp_path, capsys,
+                                                           monkeypatch):
+    import splinecas.compare.run
+
+    monkeypatch.setattr(splinecas.compare.run, "run_compare", _must_not_fly)
+    monkeypatch.setattr(runner, "_run_locked", _must_not_fly)
+    blocker = tmp_path / "file"
+    blocker.write_text("in the way")
+
+    def run(out: str) -> int:
+        if command == "campaign":
+            return cli_run(_parse(["--out", out, "--n", "1", "--workers", "0", "--quiet"]))
+        return _compare(["--out", out, "--n", "1", "--workers", "0", "--methods", "none",
+                         "--quiet"])
+
+    assert run("x" * 300) == 2
+    _one_error(capsys, "--out: expected folder names of at most 255 bytes")
+    assert run(str(tmp_path / ("y" * 256) / "sub")) == 2
+    _one_error(capsys, "--out: expected folder names")
+    for empty in ("", " "):
+        assert run(empty) == 2
+        _one_error(capsys, "--out: expected the name of a folder")
+    assert run(str(blocker)) == 2
+    _one_error(capsys, "exists and is not a folder")
+    if command == "compare":        # (campaign: the folder is made in run_campaign)
+        assert run(str(blocker / "sub")) == 2
+        _one_error(capsys, "--out: cannot write to the folder")
+    assert blocker.read_text() == "in the way"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into any folder")
+def test_compare_refuses_an_unwritable_out_before_flying(tmp_path, capsys, monkeypatch):
+    import splinecas.compare.run
+
+    monkeypatch.setattr(splinecas.compare.run, "run_compare", _must_not_fly)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        assert _compare(["--out", str(locked), "--n", "1", "--methods", "none"]) == 2
+        _one_error(capsys, "--out: cannot write to the folder")
+    finally:
+        locked.chmod(0o700)

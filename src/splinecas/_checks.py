@@ -103,11 +103,25 @@ def planner_size_problem(horizon_s: float, step_s: float,
 
 
 def out_dir_problem(out_dir: Any) -> str | None:
-    """Why ``out_dir`` cannot be an output folder before anything is written (an existing
-    file there), as the ``--out`` message the commands print, or None."""
+    """Why ``out_dir`` cannot be an output folder before anything is written, as the ``--out``
+    message the commands print, or None: an existing file there, a name longer than the file
+    system allows (255 bytes on most), or an empty string (which would be the current
+    folder: a command line's ``--out ''`` left empty by mistake)."""
+    import os
     from pathlib import Path
 
+    if isinstance(out_dir, str) and not out_dir.strip():
+        return f"--out: expected the name of a folder, got {out_dir!r}"
     path = Path(out_dir)
+    anchor = next((p for p in path.absolute().parents if os.path.isdir(p)), Path("/"))
+    try:
+        limit = os.pathconf(anchor, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):    # (not POSIX, or no limit known)
+        limit = 255
+    for part in path.parts:
+        if len(os.fsencode(part)) > limit:
+            return (f"--out: expected folder names of at most {limit} bytes (the file "
+                    f"system's limit), got one of {len(os.fsencode(part))}: {part[:40]}...")
     if path.exists() and not path.is_dir():
         return f"--out: {path} exists and is not a folder"
     return None

@@ -365,7 +365,7 @@ def _campaign_of(args: argparse.Namespace, out_dir: Path, what: str) -> Any:
     from .runner import _manifest_differences, load_spec, read_manifest
 
     found = read_manifest(out_dir)
-    base = load_spec(found) if found is not None else None
+    base = load_spec(found, out_dir / "manifest.json") if found is not None else None
     spec = _spec_from_args(args, base)
     if found is not None:
         diffs = _manifest_differences(found, spec.manifest())
@@ -458,7 +458,7 @@ def run(args: argparse.Namespace) -> int:
     )
 
     out_dir = Path(args.out)
-    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+    if problem := out_dir_problem(args.out):  # (before any work, as splinecas run says it)
         _error(problem)
         return EXIT_USAGE
     if problem := _one_off_problem(args):
@@ -478,7 +478,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume: no campaign to continue in {out_dir} (no "
                              f"manifest.json); start one by naming it (--n, --seed, "
                              f"--scenarios, --condition or --config)")
-        base = load_spec(found) if found is not None else None
+        base = load_spec(found, out_dir / "manifest.json") if found is not None else None
         spec = _spec_from_args(args, base)
     except ValueError as exc:
         _error(str(exc))

@@ -403,21 +403,45 @@ class ScenarioSetSpec:
         return []
 
 
-def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
+def _damaged(path: Any, why: str) -> CampaignError:
+    return CampaignError(f"manifest: {path} is damaged ({why}); restore it from a copy, or "
+                         f"move the folder aside and start the campaign again (its rows "
+                         f"cannot be matched to a campaign without it)")
+
+
+def load_spec(data: Mapping[str, Any], path: Any = MANIFEST_NAME
+              ) -> CampaignSpec | ScenarioSetSpec:
     """The spec of a ``manifest.json`` of either kind of campaign.
 
     Parameters
     ----------
     data : mapping
         The manifest (:func:`read_manifest`).
+    path : str or path-like, optional
+        Where it was read (named in the message of a damaged one).
 
     Returns
     -------
     CampaignSpec or ScenarioSetSpec
+
+    Raises
+    ------
+    CampaignError
+        A manifest of another generator version, or a damaged one (a key missing or of
+        the wrong kind).
     """
-    if data.get("source") == "scenarios":
-        return ScenarioSetSpec.from_manifest(data)
-    return CampaignSpec.from_manifest(data)
+    if not isinstance(data, Mapping):
+        raise _damaged(path, f"expected a JSON object, got a {type(data).__name__}")
+    try:
+        if data.get("source") == "scenarios":
+            return ScenarioSetSpec.from_manifest(data)
+        return CampaignSpec.from_manifest(data)
+    except CampaignError:
+        raise
+    except KeyError as exc:
+        raise _damaged(path, f"no {exc.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise _damaged(path, " ".join(str(exc).split())) from None
 
 
 def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
@@ -472,9 +496,16 @@ def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CampaignError(f"{path}: expected a readable campaign manifest ({exc})") from None
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CampaignError(f"manifest: cannot read {path}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _damaged(path, f"not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise _damaged(path, f"expected a JSON object, got a {type(data).__name__}")
+    if data.get("kind") != "splinecas-campaign":
+        raise _damaged(path, f"expected kind 'splinecas-campaign', got {data.get('kind')!r}")
+    return data
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -1020,6 +1051,7 @@ def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) 
     if not resume:
         raise CampaignError(f"out: {out_dir} already holds a campaign; pass --resume to "
                             "continue it, or choose another directory")
+    load_spec(found, out_dir / MANIFEST_NAME)        # (a damaged one is said so, not diffed)
     diffs = _manifest_differences(found, wanted)
     grows = isinstance(spec, CampaignSpec) and isinstance(found.get("n"), int) and \
         spec.n > found["n"] and diffs == [f"n: {found['n']!r} in DIR, {spec.n!r} asked"]

@@ -14,9 +14,11 @@ writes into OUT:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -195,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
 
     out_dir = Path(args.out)
-    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+    if problem := out_dir_problem(args.out):  # (before any work, as splinecas run says it)
         _error(problem)
         return EXIT_USAGE
     try:
@@ -226,6 +228,16 @@ def run(args: argparse.Namespace) -> int:
         _error(str(exc))
         return EXIT_USAGE
 
+    # the folder is made and tried before anything is flown (a file in the way, a folder
+    # that cannot be written), as splinecas campaign and run do
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as exc:
+        _error(f"--out: cannot write to the folder {out_dir}: {exc.strerror or exc}")
+        return EXIT_USAGE
     try:
         tty = sys.stderr.isatty()
     except (AttributeError, ValueError):
@@ -246,6 +258,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_compare(spec, workers=args.workers, progress=progress)
     except KeyboardInterrupt:
+        if created:                              # (made for this run, and still empty)
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
         print(f"\n{PROG}: interrupted; nothing written", file=sys.stderr)
         return 130
     if not args.quiet and tty:
