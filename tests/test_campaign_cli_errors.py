@@ -274,3 +274,57 @@ def test_compare_refuses_an_unwritable_out_before_flying(tmp_path, capsys, monke
         _one_error(capsys, "--out: cannot write to the folder")
     finally:
         locked.chmod(0o700)
+
+
+# --------------------------------------------------------------------------------------------
+# settings every encounter would fail with; runs that measured nothing
+
+@pytest.mark.parametrize(("section", "named"), [
+    ("{position_sigma_m: -5}", "surveillance.position_sigma_m: expected a number >= 0"),
+    ("{update_s: 1, bogus: 2}", "surveillance.bogus: unknown key")])
+def test_a_config_surveillance_section_is_checked_before_flying(section, named, tmp_path,
+                                                                capsys):
+    config = tmp_path / "c.yaml"
+    config.write_text(f"surveillance: {section}\n", encoding="utf-8")
+    out = tmp_path / "c"
+    assert cli_run(_parse(["--out", str(out), "--n", "2", "--config", str(config),
+                           "--workers", "0", "--quiet"])) == 2
+    _one_error(capsys, "config: ", named)
+    assert not out.exists()
+
+
+def test_compare_refuses_a_decision_period_off_the_step_before_flying(tmp_path, capsys,
+                                                                      monkeypatch):
+    import splinecas.compare.run
+
+    monkeypatch.setattr(splinecas.compare.run, "run_compare", _must_not_fly)
+    assert _compare(["--out", str(tmp_path / "o"), "--n", "2", "--methods", "none,geometric",
+                     "--decision-s", "0.3"]) == 2
+    _one_error(capsys, "decision_s: expected a positive multiple of the step 0.2 s, got 0.3")
+
+
+def _bad_set(folder: Path) -> Path:
+    folder.mkdir()
+    for name in ("a.yaml", "b.yaml"):
+        (folder / name).write_text("format: 1\nbogus_key: 1\n", encoding="utf-8")
+    return folder
+
+
+def test_a_campaign_of_error_rows_only_exits_nonzero(tmp_path, capsys):
+    folder = _bad_set(tmp_path / "set")
+    out = tmp_path / "c"
+    assert cli_run(_parse(["--out", str(out), "--scenarios", str(folder), "--workers", "0",
+                           "--quiet", "--no-plots"])) == 1
+    captured = capsys.readouterr()
+    assert "2 encounters (2 errors)" in captured.out
+    assert captured.err.count("\n") == 1 and "every encounter is an error row" in captured.err
+    assert (out / "summary.json").is_file()
+
+
+def test_a_compare_method_without_one_run_exits_nonzero(tmp_path, capsys):
+    folder = _bad_set(tmp_path / "set")
+    out = tmp_path / "o"
+    assert _compare(["--out", str(out), "--scenarios", str(folder), "--methods", "none",
+                     "--workers", "0", "--quiet", "--no-plots"]) == 1
+    assert "every run of none failed" in capsys.readouterr().err
+    assert (out / "compare.json").is_file()

@@ -24,7 +24,8 @@ vs what happened.
 
 Exit status: 0 done (or stopped by ``--stop-after``); 2 usage error, a campaign that does not
 match ``DIR``, a missing optional package or an unreachable scheduler; 1 files that cannot be
-written or a dead worker; 130 interrupted (Ctrl-C or SIGTERM: the finished rows are saved).
+written, a dead worker, or a finished campaign in which every encounter is an error row; 130
+interrupted (Ctrl-C or SIGTERM: the finished rows are saved).
 """
 
 from __future__ import annotations
@@ -511,6 +512,12 @@ def run(args: argparse.Namespace) -> int:
               f"saved in {out_dir}; continue with --resume")
         return EXIT_OK
     print(format_summary(result.summary, out_dir))
+    if result.summary["encounters"] and \
+            result.summary["errors"]["count"] == result.summary["encounters"]:
+        # (a campaign that measured nothing is not a success, for a script or a batch job)
+        _error(f"every encounter is an error row: nothing was measured (the first: "
+               f"{result.summary['errors']['first'][0]['error']})")
+        return EXIT_FAILURE
     return EXIT_OK
 
 

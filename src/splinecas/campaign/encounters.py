@@ -469,6 +469,22 @@ class EncounterConfig:
                 raise ValueError(f"intruder_speed_mps: expected speeds within the aircraft's "
                                  f"limits [{lo:g}, {hi:g}] m/s with equipped_traffic, got "
                                  f"{self.intruder_speed_mps!r}")
+        if isinstance(self.surveillance, Mapping):
+            self._check_sections()
+
+    def _check_sections(self) -> None:
+        """Check the scenario sections these settings write that nothing above checks (a
+        ``surveillance`` mapping) by the scenario loader's rules, on a scenario assembled as
+        every encounter's is: a bad key or value is refused here, not in every encounter."""
+        from ..scenario import ScenarioError, parse_scenario
+
+        own = _own_track(self, (0.0, 0.0, 0.0))
+        data = encounter_data("config", "", self.planner.horizon_s, self, own, [],
+                              {**self.surveillance, "seed": 0}, None)
+        try:
+            parse_scenario(data, "config")
+        except ScenarioError as exc:
+            raise ValueError(" ".join(str(exc).split())) from None
 
     def _check_world(self) -> None:
         """Validate the world's dimensions (manoeuvres, surveillance, wind, traffic)."""

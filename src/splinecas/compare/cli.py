@@ -186,8 +186,9 @@ def format_table(summary: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the ``compare`` subcommand; returns the exit status (0, 1 on a write error, 2 on
-    bad arguments, 130 when interrupted).
+    """Run the ``compare`` subcommand; returns the exit status (0; 1 on a write error or when
+    every run of a method failed; 2 on bad arguments or an unusable ``--out``; 130 when
+    interrupted).
 
     Parameters
     ----------
@@ -293,6 +294,11 @@ def run(args: argparse.Namespace) -> int:
         for row in failed[:3]:
             print(f"error: {row.get('method')}: {row['error']}")
     print(f"wrote {out_dir}/compare.json")
+    empty = [m for m, entry in summary["methods"].items() if entry["errors"] and not entry["n"]]
+    if empty:  # (a method of which every run failed has no row to compare: not a success)
+        _error(f"every run of {', '.join(empty)} failed: nothing was measured for "
+               f"{'it' if len(empty) == 1 else 'them'} (rows.jsonl has the errors)")
+        return EXIT_FAILURE
     return EXIT_OK
 
 

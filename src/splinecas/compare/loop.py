@@ -95,7 +95,7 @@ if TYPE_CHECKING:
     from ..simulation import SimulationResult
 
 __all__ = ["Autopilot", "PeerRun", "RouteGuidance", "SharedObserver", "WorldObserver",
-           "fly_batch", "navigation_state"]
+           "decision_problem", "fly_batch", "navigation_state"]
 
 
 class WorldObserver:
@@ -495,6 +495,15 @@ def traffic_problem(scenario: Any) -> str | None:
     return None
 
 
+def decision_problem(decision_s: float, step_s: float) -> str | None:
+    """Why the peers cannot decide every ``decision_s`` on a ``step_s`` grid (both s), as
+    ``expected ...``, or None: the period must be a positive whole number of steps."""
+    every = round(decision_s / step_s)
+    if every < 1 or abs(every * step_s - decision_s) > 1e-9:
+        return f"expected a positive multiple of the step {step_s:g} s, got {decision_s!r}"
+    return None
+
+
 def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod], *,
               decision_s: float = 1.0,
               observers: Sequence[Callable[[float, NDArray[np.float64]],
@@ -552,10 +561,9 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
     elif len(observers) != len(scenarios):
         raise ValueError(f"observers: expected one per scenario ({len(scenarios)}), "
                          f"got {len(observers)}")
+    if problem := decision_problem(decision_s, step):
+        raise ValueError(f"decision_s: {problem}")
     every = round(decision_s / step)
-    if every < 1 or abs(every * step - decision_s) > 1e-9:
-        raise ValueError(f"decision_s: expected a positive multiple of the step {step:g} s, "
-                         f"got {decision_s!r}")
     autopilot = autopilot or Autopilot()
     guidance = guidance or RouteGuidance()
     n_steps = np.array([round(sc.duration_s / step) for sc in scenarios])

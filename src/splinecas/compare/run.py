@@ -146,6 +146,12 @@ class CompareSpec:
                              f"{','.join(self.methods) or 'none at all'}")
         if len(set(self.methods)) != len(self.methods):
             raise ValueError(f"methods: expected each name once, got {','.join(self.methods)}")
+        if not self.scenario_paths and any(m in PEER_METHODS for m in self.methods):
+            # (the generated encounters' step is known now; a file's is checked in its rows)
+            from .loop import decision_problem
+
+            if problem := decision_problem(self.decision_s, self.config.planner.step_s):
+                raise ValueError(f"decision_s: {problem}")
 
     @property
     def size(self) -> int:
