@@ -328,3 +328,45 @@ def test_a_compare_method_without_one_run_exits_nonzero(tmp_path, capsys):
                      "--workers", "0", "--quiet", "--no-plots"]) == 1
     assert "every run of none failed" in capsys.readouterr().err
     assert (out / "compare.json").is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# --config keys that were dropped or only labels
+
+def test_a_config_schedule_slip_is_carried_into_the_manifest_and_the_scenarios(tmp_path):
+    from splinecas.scenario import load_scenario
+
+    config = tmp_path / "c.yaml"
+    config.write_text("planner: {schedule_slip_m: 50}\n", encoding="utf-8")
+    out = tmp_path / "c"
+    _start(out, "--config", str(config), "--horizon-s", "60")
+    planner = json.loads((out / "manifest.json").read_text())["config"]["planner"]
+    assert planner["schedule_slip_m"] == 50 and planner["horizon_s"] == 60
+    assert cli_run(_parse(["--out", str(out), "--export", "0"])) == 0
+    scenario = load_scenario(out / "encounters" / "enc-000000.yaml")
+    assert scenario.planner.schedule_slip_m == 50 and scenario.planner.horizon_s == 60
+    # the settings without it write the manifest as before (no key)
+    _start(tmp_path / "d")
+    planner = json.loads((tmp_path / "d" / "manifest.json").read_text())["config"]["planner"]
+    assert "schedule_slip_m" not in planner
+
+
+def test_a_config_condition_applies_its_preset(tmp_path, capsys):
+    from splinecas.campaign.encounters import condition_config
+
+    config = tmp_path / "c.yaml"
+    config.write_text("condition: turn3\nradius_m: 120\n", encoding="utf-8")
+    out = tmp_path / "c"
+    _start(out, "--config", str(config))
+    stored = json.loads((out / "manifest.json").read_text())["config"]
+    preset = condition_config("turn3").to_dict()
+    assert stored["condition"] == "turn3" and stored["radius_m"] == 120
+    assert stored["turn_rate_deg_s"] == preset["turn_rate_deg_s"] != [0.0, 0.0]
+    capsys.readouterr()
+    other = ["--out", str(tmp_path / "d"), "--n", "1", "--config", str(config)]
+    assert cli_run(_parse([*other, "--condition", "adsb"])) == 2
+    _one_error(capsys, "config: condition: 'turn3' in the file, --condition 'adsb' asked")
+    config.write_text("condition: turn33\n", encoding="utf-8")
+    assert cli_run(_parse(other)) == 2
+    _one_error(capsys, "config: condition: expected one of ", "got 'turn33'")
+    assert not (tmp_path / "d").exists()

@@ -222,17 +222,18 @@ def _overrides(args: argparse.Namespace, base: Any | None) -> dict[str, Any]:
 def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from dataclasses import replace
 
-    from ..scenario import PlannerSettings
     from .encounters import EncounterConfig, condition_config
     from .runner import CampaignSpec
 
     config = base.config if base is not None else EncounterConfig()
-    if args.condition is not None:
-        config = condition_config(args.condition, EncounterConfig() if base is None else
+    settings = _read_config(args.config) if args.config is not None else {}
+    condition = _condition_asked(args.condition, settings)
+    if condition is not None:
+        config = condition_config(condition, EncounterConfig() if base is None else
                                   EncounterConfig.from_dict({**config.to_dict(),
                                                              "condition": ""}))
-    if args.config is not None:
-        config = EncounterConfig.from_dict({**config.to_dict(), **_read_config(args.config)})
+    if settings:
+        config = EncounterConfig.from_dict({**config.to_dict(), **settings})
     changes: dict[str, Any] = {}
     if args.radius_m is not None:
         changes["radius_m"] = args.radius_m
@@ -241,10 +242,8 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
     if args.max_duration_s is not None:
         changes["max_duration_s"] = args.max_duration_s
     if args.horizon_s is not None:
-        p = config.planner
-        changes["planner"] = PlannerSettings(args.horizon_s, p.step_s, min(p.replan_s,
-                                             args.horizon_s), p.basis, p.degree,
-                                             p.control_points)
+        changes["planner"] = replace(config.planner, horizon_s=args.horizon_s,
+                                     replan_s=min(config.planner.replan_s, args.horizon_s))
     if changes:
         config = replace(config, **changes)
     overrides = _overrides(args, base)
@@ -252,6 +251,22 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
     seed = args.seed if args.seed is not None else (base.seed if base is not None
                                                     else DEFAULT_SEED)
     return CampaignSpec(n, seed, config, tuple(overrides.items()))
+
+
+def _condition_asked(option: str | None, settings: dict[str, Any]) -> str | None:
+    """The named condition to start from: ``--condition``, or the ``condition`` key of a
+    ``--config`` file (taken out of ``settings``), which means the same preset: a file that
+    only named it would have labelled its campaign with a condition it does not fly."""
+    if "condition" not in settings:
+        return option
+    named = settings.pop("condition")
+    if named not in CONDITIONS:
+        raise ValueError(f"config: condition: expected one of {', '.join(CONDITIONS)} (the "
+                         f"preset the file's settings apply on top of), got {named!r}")
+    if option is not None and option != named:
+        raise ValueError(f"config: condition: {named!r} in the file, --condition {option!r} "
+                         f"asked: expected one of them, or the same")
+    return named
 
 
 def _read_config(path: str) -> dict[str, Any]:

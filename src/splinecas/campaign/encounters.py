@@ -542,9 +542,7 @@ class EncounterConfig:
             if name == "family_weights":
                 value = {k: float(w) for k, w in value}
             elif name == "planner":
-                value = {"horizon_s": value.horizon_s, "step_s": value.step_s,
-                         "replan_s": value.replan_s, "basis": value.basis,
-                         "degree": value.degree, "control_points": value.control_points}
+                value = _planner_section(value)
             elif isinstance(value, tuple):
                 value = list(value)
             elif isinstance(value, dict):
@@ -576,6 +574,17 @@ class EncounterConfig:
                                      f"{values[name]!r}")
                 values[name] = tuple(values[name])
         return cls(**values)
+
+
+def _planner_section(p: PlannerSettings) -> dict[str, Any]:
+    """The scenario file's ``planner`` section of these settings (the manifest records the
+    same mapping); ``schedule_slip_m`` only when set, so that the encounters and manifests
+    of the settings without it are those written before it existed."""
+    out = {"horizon_s": p.horizon_s, "step_s": p.step_s, "replan_s": p.replan_s,
+           "basis": p.basis, "degree": p.degree, "control_points": p.control_points}
+    if p.schedule_slip_m is not None:
+        out["schedule_slip_m"] = p.schedule_slip_m
+    return out
 
 
 def _weights(value: Any) -> tuple[tuple[str, float], ...]:
@@ -1109,7 +1118,6 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
         Plain data, ready for ``yaml.safe_dump`` and ``parse_scenario``.
     """
     start = [0.0, 0.0, float(cfg.altitude_m)]
-    p = cfg.planner
     data: dict[str, Any] = {
         "format": 1, "name": scenario_name, "description": description,
         "duration_s": duration_s, "aircraft": cfg.aircraft,
@@ -1119,8 +1127,7 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
         "reference": {"kind": "line", "start_m": list(start), "heading_deg": 0.0,
                       "flight_path_deg": 0.0, "speed_mps": round(own.speed_mps, 6)},
         "obstacles": [e for kind, e in entries if kind == "obstacles"],
-        "planner": {"horizon_s": p.horizon_s, "step_s": p.step_s, "replan_s": p.replan_s,
-                    "basis": p.basis, "degree": p.degree, "control_points": p.control_points},
+        "planner": _planner_section(cfg.planner),
     }
     traffic = [e for kind, e in entries if kind == "traffic"]
     if traffic:
