@@ -370,3 +370,36 @@ def test_a_config_condition_applies_its_preset(tmp_path, capsys):
     assert cli_run(_parse(other)) == 2
     _one_error(capsys, "config: condition: expected one of ", "got 'turn33'")
     assert not (tmp_path / "d").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# a scenario set with a file that cannot be read
+
+def test_an_unreadable_file_of_a_set_is_one_error_row(tmp_path, monkeypatch):
+    import splinecas.scenario
+
+    folder = _bad_set(tmp_path / "set")
+    unreadable = str(folder / "b.yaml")
+
+    def refuse(path: Path) -> str:
+        if str(path) == unreadable:        # (as chmod 000 does, for a user who is not root)
+            raise PermissionError(13, "Permission denied", unreadable)
+        return digest(path)
+
+    def load(path: object, *args: object, **kwargs: object) -> object:
+        if str(path) == unreadable:
+            raise PermissionError(13, "Permission denied", unreadable)
+        return load_scenario(path, *args, **kwargs)
+
+    digest, load_scenario = runner._file_digest, splinecas.scenario.load_scenario
+    monkeypatch.setattr(runner, "_file_digest", refuse)
+    monkeypatch.setattr(splinecas.scenario, "load_scenario", load)
+    out = tmp_path / "c"
+    result = runner.run_campaign(out, runner.ScenarioSetSpec(str(folder)), workers=0,
+                                 plots=False)
+    assert result.complete
+    rows = {r["file"]: r for r in runner.read_rows(out)}
+    assert "Permission denied" in rows["b.yaml"]["error"]
+    assert "bogus_key" in rows["a.yaml"]["error"]
+    files = json.loads((out / "manifest.json").read_text())["files"]
+    assert [f["sha256"] for f in files if f["name"] == "b.yaml"] == ["unreadable"]

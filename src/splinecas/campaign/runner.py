@@ -290,7 +290,7 @@ def _support_files(root: Path, scenario_names: set[str]) -> tuple[tuple[str, str
             if (any(part.startswith(".") for part in rel.parts) or not path.is_file()
                     or (len(rel.parts) == 1 and rel.name in scenario_names)):
                 continue
-            found.append((rel.as_posix(), _file_digest(path)))
+            found.append((rel.as_posix(), _recorded_digest(path)))
     except OSError as exc:
         raise CampaignError(f"scenarios: cannot read {exc.filename}: {exc.strerror}") from None
     return tuple(found)
@@ -300,6 +300,20 @@ def _file_digest(path: Path) -> str:
     import hashlib
 
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+UNREADABLE = "unreadable"
+"""What the manifest records instead of the SHA-256 of a file that could not be read (the
+file's row is an error row saying why; a resume after it became readable sees it changed)."""
+
+
+def _recorded_digest(path: Path) -> str:
+    """The SHA-256 of ``path``, or :data:`UNREADABLE`: one file that cannot be read is one
+    error row when it is flown, not the refusal of the whole set."""
+    try:
+        return _file_digest(path)
+    except OSError:
+        return UNREADABLE
 
 
 @dataclass(frozen=True)
@@ -320,7 +334,8 @@ class ScenarioSetSpec:
     planner_overrides : tuple of (str, value) pairs
         :class:`splinecas.planner.PlannerConfig` fields set for every equipped run.
     digests : tuple of str
-        SHA-256 of each file (default: computed now).
+        SHA-256 of each file (default: computed now; ``"unreadable"`` for a file that cannot
+        be read, whose row is then an error row).
     support : tuple of (str, str) pairs, optional
         Every other file under the folder (its ``track_csv`` files, say) as (path relative to
         the folder, SHA-256), hidden ones left out (default: computed now); the manifest
@@ -339,12 +354,8 @@ class ScenarioSetSpec:
         files = tuple(self.files) or scenario_files(root)
         object.__setattr__(self, "files", files)
         if not self.digests:
-            try:
-                digests = tuple(_file_digest(root / name) for name in files)
-            except OSError as exc:
-                raise CampaignError(f"scenarios: cannot read {exc.filename}: "
-                                    f"{exc.strerror}") from None
-            object.__setattr__(self, "digests", digests)
+            object.__setattr__(self, "digests",
+                               tuple(_recorded_digest(root / name) for name in files))
         if len(self.digests) != len(files):
             raise ValueError("digests: expected one per file")
         if self.support is None:
