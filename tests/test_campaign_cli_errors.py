@@ -403,3 +403,30 @@ def test_an_unreadable_file_of_a_set_is_one_error_row(tmp_path, monkeypatch):
     assert "bogus_key" in rows["a.yaml"]["error"]
     files = json.loads((out / "manifest.json").read_text())["files"]
     assert [f["sha256"] for f in files if f["name"] == "b.yaml"] == ["unreadable"]
+
+
+# --------------------------------------------------------------------------------------------
+# a damaged part of the rows
+
+@pytest.mark.parametrize("damage", ["empty", "truncated"])
+def test_a_damaged_rows_part_is_named_with_what_to_do(damage, tmp_path, capsys):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from splinecas.campaign.evaluate import error_row
+
+    out = tmp_path / "c"
+    _start(out)
+    good = out / "rows" / "part-a-00000.parquet"
+    pq.write_table(pa.Table.from_pylist([error_row(0, "x")], schema=runner.arrow_schema()),
+                   good)
+    bad = out / "rows" / "part-b-00000.parquet"
+    bad.write_bytes(b"" if damage == "empty" else good.read_bytes()[:40])
+    capsys.readouterr()
+    resume = ["--out", str(out), "--resume", "--workers", "0", "--quiet", "--stop-after", "0"]
+    assert cli_run(_parse(resume)) == 2
+    _one_error(capsys, f"rows: {bad} is damaged", "--resume")
+    # as the message says: set aside, the campaign continues from the other parts
+    bad.rename(bad.with_name(bad.name + ".damaged"))
+    assert cli_run(_parse(resume)) == 0
+    assert "stopped with 1/3 encounters" in capsys.readouterr().out

@@ -576,14 +576,36 @@ def read_rows(out_dir: str | os.PathLike) -> list[dict[str, Any]]:
     # campaign writes 50-300 of them, and a campaign's end reads them all), in the order of
     # the parts and of the rows in each, which the fragment and batch indices give
     order = ["__fragment_index", "__batch_index"]
-    table = ds.dataset(paths, format="parquet", schema=arrow_schema()).to_table(
-        columns=names + order)
+    try:
+        table = ds.dataset(paths, format="parquet", schema=arrow_schema()).to_table(
+            columns=names + order)
+    except (OSError, ValueError) as exc:          # (pyarrow's errors are one or the other)
+        raise _damaged_part(paths, names, exc) from None
     columns = table.to_pydict()
     fragment, batch, index = columns[order[0]], columns[order[1]], columns["index"]
     first: dict[int, int] = {}
     for r in sorted(range(table.num_rows), key=lambda r: (fragment[r], batch[r])):
         first.setdefault(int(index[r]), r)  # (sorted is stable: row order within a batch)
     return [{name: columns[name][first[i]] for name in names} for i in sorted(first)]
+
+
+def _damaged_part(paths: Sequence[str], names: Sequence[str],
+                  error: BaseException) -> CampaignError:
+    """The error naming the first part of ``paths`` that cannot be read as rows (each part
+    read on its own, as they are all read together), and what to do."""
+    import pyarrow.dataset as ds
+
+    bad, why = paths[0], error
+    for path in paths:
+        try:
+            ds.dataset([path], format="parquet", schema=arrow_schema()).to_table(columns=names)
+        except (OSError, ValueError) as exc:
+            bad, why = path, exc
+            break
+    return CampaignError(
+        f"rows: {bad} is damaged ({' '.join(str(why).split())[:200]}); rename it to "
+        f"{Path(bad).name}.damaged (or delete it) and continue with --resume: the encounters "
+        f"it held are flown again")
 
 
 class _PartWriter:
