@@ -430,3 +430,44 @@ def test_a_damaged_rows_part_is_named_with_what_to_do(damage, tmp_path, capsys):
     bad.rename(bad.with_name(bad.name + ".damaged"))
     assert cli_run(_parse(resume)) == 0
     assert "stopped with 1/3 encounters" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------------
+# the directory lock
+
+def test_the_lock_is_never_seen_without_its_pid_and_a_fresh_empty_one_is_held(tmp_path):
+    out = tmp_path / "c"
+    out.mkdir()
+    with runner._directory_lock(out):
+        assert (out / ".lock").read_text() == str(os.getpid())
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+    assert not (out / ".lock").exists()
+    # a lock being created by another process (not yet holding its pid) is held ...
+    (out / ".lock").write_text("")
+    with pytest.raises(runner.CampaignError, match="being written by another campaign"):
+        with runner._directory_lock(out):
+            pass
+    assert (out / ".lock").exists()
+    # ... and taken over once it is older than a process needs to write its pid
+    old = time.time() - 2 * runner.LOCK_GRACE_S
+    os.utime(out / ".lock", (old, old))
+    with runner._directory_lock(out):
+        assert (out / ".lock").read_text() == str(os.getpid())
+    assert sorted(p.name for p in out.iterdir()) == []
+
+
+def test_a_lock_of_a_process_that_ended_is_taken_over(tmp_path):
+    import subprocess
+    import sys
+
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                           capture_output=True, text=True, check=True).stdout.strip()
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / ".lock").write_text(ended)
+    with runner._directory_lock(out):
+        assert (out / ".lock").read_text() == str(os.getpid())
+    (out / ".lock").write_text(str(os.getppid()))      # a live process: held
+    with pytest.raises(runner.CampaignError, match=f"pid {os.getppid()}"):
+        with runner._directory_lock(out):
+            pass

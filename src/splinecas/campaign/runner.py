@@ -1102,26 +1102,77 @@ def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) 
     return done
 
 
+LOCK_GRACE_S = 5.0
+"""A lock file without a readable process id younger than this (s) is held: a process is
+creating it (where hard links are not available, a lock exists for a moment before its pid is
+written)."""
+
+
+def _lock_holder(lock: Path) -> int | None:
+    """The pid holding ``lock`` (-1: one being created), or None when the lock is stale (its
+    process no longer runs, or it has no pid and is older than :data:`LOCK_GRACE_S`)."""
+    try:
+        text = lock.read_text(encoding="utf-8").strip()
+        age = time.time() - lock.stat().st_mtime
+    except FileNotFoundError:
+        return None
+    except OSError:
+        text, age = "", 0.0
+    pid = int(text) if text.isdigit() else 0
+    if pid > 0:
+        return pid if _alive(pid) else None
+    return -1 if age < LOCK_GRACE_S else None
+
+
+def _place_lock(lock: Path) -> bool:
+    """Create ``lock`` holding this process's id, in one step: the pid goes to a temporary file
+    that is then hard-linked as the lock (which fails if one exists), so a lock is never seen
+    empty. Returns False when a lock exists."""
+    tmp = lock.with_name(f"{lock.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(str(os.getpid()), encoding="utf-8")
+    try:
+        os.link(tmp, lock)
+        return True
+    except FileExistsError:
+        return False
+    except OSError:               # no hard links here: create, then write (see LOCK_GRACE_S)
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return False
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(str(os.getpid()))
+        return True
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def _directory_lock(out_dir: Path) -> Iterator[None]:
     """One campaign process per directory at a time (a second one would repeat encounters)."""
     lock = out_dir / ".lock"
-    for _ in range(2):
+    for _ in range(3):
+        if _place_lock(lock):
+            break
+        holder = _lock_holder(lock)
+        if holder is not None:
+            which = "starting" if holder < 0 else f"pid {holder}"
+            raise CampaignError(f"out: {out_dir} is being written by another campaign "
+                                f"process ({which}); wait for it or stop it")
+        # left by a process that no longer runs: moved aside first, so that of two processes
+        # taking it over only one removes it, and a lock placed meanwhile is put back
+        aside = lock.with_name(f"{lock.name}.{uuid.uuid4().hex[:8]}.stale")
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(lock.read_text(encoding="utf-8").strip() or "0")
-            except (OSError, ValueError):
-                pid = 0
-            if pid > 0 and _alive(pid):
-                raise CampaignError(f"out: {out_dir} is being written by another campaign "
-                                    f"process (pid {pid}); wait for it or stop it") from None
-            lock.unlink(missing_ok=True)           # left by a process that no longer runs
+            os.rename(lock, aside)
+        except FileNotFoundError:
             continue
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(str(os.getpid()))
-        break
+        if _lock_holder(aside) is not None:
+            with contextlib.suppress(OSError):
+                os.link(aside, lock)
+            aside.unlink(missing_ok=True)
+            raise CampaignError(f"out: {out_dir} is being written by another campaign "
+                                f"process; wait for it or stop it")
+        aside.unlink(missing_ok=True)
     else:
         raise CampaignError(f"out: cannot lock {out_dir}")
     try:
