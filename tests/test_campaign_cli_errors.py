@@ -471,3 +471,25 @@ def test_a_lock_of_a_process_that_ended_is_taken_over(tmp_path):
     with pytest.raises(runner.CampaignError, match=f"pid {os.getppid()}"):
         with runner._directory_lock(out):
             pass
+
+
+# --------------------------------------------------------------------------------------------
+# generator options with --scenarios: one rule for campaign and compare
+
+@pytest.mark.parametrize("command", ["campaign", "compare"])
+def test_generator_options_are_refused_with_scenarios(command, tmp_path, capsys, monkeypatch):
+    import splinecas.compare.run
+
+    monkeypatch.setattr(splinecas.compare.run, "run_compare", _must_not_fly)
+    folder = _bad_set(tmp_path / "set")
+    argv = ["--out", str(tmp_path / "o"), "--scenarios", str(folder), "--seed", "99",
+            "--workers", "0", "--quiet"]
+    if command == "campaign":
+        code = cli_run(_parse([*argv, "--radius-m", "90"]))
+        named = "--seed, --radius-m: not used with --scenarios"
+    else:
+        code = _compare([*argv, "--turbulence", "severe"])
+        named = "--seed, --turbulence: not used with --scenarios"
+    assert code == 2
+    _one_error(capsys, named, "(the encounters are the files)")
+    assert not (tmp_path / "o").exists()

@@ -42,7 +42,7 @@ from .._checks import out_dir_problem
 from ..world.prediction import PRESETS
 from .encounters import CONDITIONS
 
-__all__ = ["add_parser", "main", "run"]
+__all__ = ["add_parser", "generator_options_problem", "main", "run"]
 
 PROG = "splinecas"
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -182,6 +182,29 @@ _GENERATOR_OPTIONS = ("n", "seed", "config", "condition", "radius_m", "families"
                       "max_duration_s", "horizon_s")
 
 
+def generator_options_problem(args: argparse.Namespace, names: Sequence[str]) -> str | None:
+    """The usage error of generator options given with ``--scenarios`` (``names``: the
+    attributes of ``args`` that set generated encounters, None when not given), or None.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments of ``campaign`` or ``compare``.
+    names : sequence of str
+        Attribute names of the generator options.
+
+    Returns
+    -------
+    str or None
+        ``--seed, ...: not used with --scenarios ...``, naming those given.
+    """
+    given = [f"--{name.replace('_', '-')}" for name in names
+             if getattr(args, name, None) is not None]
+    if not given:
+        return None
+    return f"{', '.join(given)}: not used with --scenarios (the encounters are the files)"
+
+
 def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     """The campaign asked for: the manifest's (``base``) with the options given on top."""
     from .runner import ScenarioSetSpec
@@ -194,11 +217,8 @@ def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
 def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from .runner import CampaignSpec, ScenarioSetSpec
 
-    given = [f"--{name.replace('_', '-')}" for name in _GENERATOR_OPTIONS
-             if getattr(args, name, None) is not None]
-    if given:
-        raise ValueError(f"{', '.join(given)}: not used with --scenarios (the encounters are "
-                         f"the files)")
+    if problem := generator_options_problem(args, _GENERATOR_OPTIONS):
+        raise ValueError(problem)
     if isinstance(base, CampaignSpec):
         raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
                          "directory of scenario files")

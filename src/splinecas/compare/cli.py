@@ -33,9 +33,15 @@ from ..campaign.cli import (
     _non_negative_float,
     _non_negative_int,
     _positive_float,
+    generator_options_problem,
 )
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+
+GENERATOR_OPTIONS = ("seed", "horizontal_miss_m", "turn_rate_deg_s", "surveillance",
+                     "wind_speed_mps", "turbulence")
+"""The options (``args`` attributes) that set the generated encounters: refused with
+``--scenarios``."""
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -76,7 +82,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                      help="generated encounters (default 200)")
     src.add_argument("--scenarios", default=None, metavar="DIR",
                      help="fly every scenario file (*.yaml, *.yml, *.json) in DIR instead")
-    p.add_argument("--seed", type=_non_negative_int, default=1, metavar="S",
+    p.add_argument("--seed", type=_non_negative_int, default=None, metavar="S",
                    help="seed of the generated encounters (default 1)")
     p.add_argument("--out", required=True, metavar="OUT", help="output folder")
     p.add_argument("--methods", type=_methods, default=DEFAULT_METHODS, metavar="LIST",
@@ -204,6 +210,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         paths: tuple[str, ...] = ()
         if args.scenarios is not None:
+            if problem := generator_options_problem(args, GENERATOR_OPTIONS):
+                raise ValueError(problem)
             paths = read_scenario_dir(args.scenarios)
         changes = {}
         if args.horizontal_miss_m is not None:
@@ -217,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
         if args.turbulence is not None:
             changes["turbulence"] = args.turbulence
         spec = CompareSpec(methods=tuple(args.methods), n=200 if args.n is None else args.n,
-                           seed=args.seed, config=compare_config(**changes),
+                           seed=1 if args.seed is None else args.seed,
+                           config=compare_config(**changes),
                            scenario_paths=paths, decision_s=args.decision_s,
                            lookahead_s=args.lookahead_s,
                            geometric_lookahead_s=args.geometric_lookahead_s)
