@@ -493,3 +493,14 @@ def test_generator_options_are_refused_with_scenarios(command, tmp_path, capsys,
     assert code == 2
     _one_error(capsys, named, "(the encounters are the files)")
     assert not (tmp_path / "o").exists()
+
+
+def test_a_config_written_from_encounter_settings_names_no_condition(tmp_path):
+    from splinecas.campaign.encounters import EncounterConfig
+
+    config = tmp_path / "c.json"
+    config.write_text(json.dumps(EncounterConfig(radius_m=120).to_dict()), encoding="utf-8")
+    out = tmp_path / "c"
+    _start(out, "--config", str(config))
+    stored = json.loads((out / "manifest.json").read_text())["config"]
+    assert stored == EncounterConfig(radius_m=120).to_dict()

@@ -276,9 +276,10 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
 def _condition_asked(option: str | None, settings: dict[str, Any]) -> str | None:
     """The named condition to start from: ``--condition``, or the ``condition`` key of a
     ``--config`` file (taken out of ``settings``), which means the same preset: a file that
-    only named it would have labelled its campaign with a condition it does not fly."""
-    if "condition" not in settings:
-        return option
+    only named it would have labelled its campaign with a condition it does not fly. An
+    empty name is no preset (and labels the campaign so)."""
+    if settings.get("condition", "") == "":  # (no preset: what EncounterConfig.to_dict()
+        return option                          # writes; the file's settings say the rest)
     named = settings.pop("condition")
     if named not in CONDITIONS:
         raise ValueError(f"config: condition: expected one of {', '.join(CONDITIONS)} (the "
