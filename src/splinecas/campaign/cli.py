@@ -24,7 +24,8 @@ vs what happened.
 
 Exit status: 0 done (or stopped by ``--stop-after``); 2 usage error, a campaign that does not
 match ``DIR``, a missing optional package or an unreachable scheduler; 1 files that cannot be
-written or a dead worker; 130 interrupted (Ctrl-C or SIGTERM: the finished rows are saved).
+written, a dead worker, or a finished campaign in which every encounter is an error row; 130
+interrupted (Ctrl-C or SIGTERM: the finished rows are saved).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from .._checks import out_dir_problem
 from ..world.prediction import PRESETS
 from .encounters import CONDITIONS
 
-__all__ = ["add_parser", "main", "run"]
+__all__ = ["add_parser", "generator_options_problem", "main", "run"]
 
 PROG = "splinecas"
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -181,6 +182,29 @@ _GENERATOR_OPTIONS = ("n", "seed", "config", "condition", "radius_m", "families"
                       "max_duration_s", "horizon_s")
 
 
+def generator_options_problem(args: argparse.Namespace, names: Sequence[str]) -> str | None:
+    """The usage error of generator options given with ``--scenarios`` (``names``: the
+    attributes of ``args`` that set generated encounters, None when not given), or None.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments of ``campaign`` or ``compare``.
+    names : sequence of str
+        Attribute names of the generator options.
+
+    Returns
+    -------
+    str or None
+        ``--seed, ...: not used with --scenarios ...``, naming those given.
+    """
+    given = [f"--{name.replace('_', '-')}" for name in names
+             if getattr(args, name, None) is not None]
+    if not given:
+        return None
+    return f"{', '.join(given)}: not used with --scenarios (the encounters are the files)"
+
+
 def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     """The campaign asked for: the manifest's (``base``) with the options given on top."""
     from .runner import ScenarioSetSpec
@@ -193,11 +217,8 @@ def _spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
 def _set_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from .runner import CampaignSpec, ScenarioSetSpec
 
-    given = [f"--{name.replace('_', '-')}" for name in _GENERATOR_OPTIONS
-             if getattr(args, name, None) is not None]
-    if given:
-        raise ValueError(f"{', '.join(given)}: not used with --scenarios (the encounters are "
-                         f"the files)")
+    if problem := generator_options_problem(args, _GENERATOR_OPTIONS):
+        raise ValueError(problem)
     if isinstance(base, CampaignSpec):
         raise ValueError("scenarios: the campaign in DIR flies generated encounters, not a "
                          "directory of scenario files")
@@ -221,17 +242,18 @@ def _overrides(args: argparse.Namespace, base: Any | None) -> dict[str, Any]:
 def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any:
     from dataclasses import replace
 
-    from ..scenario import PlannerSettings
     from .encounters import EncounterConfig, condition_config
     from .runner import CampaignSpec
 
     config = base.config if base is not None else EncounterConfig()
-    if args.condition is not None:
-        config = condition_config(args.condition, EncounterConfig() if base is None else
+    settings = _read_config(args.config) if args.config is not None else {}
+    condition = _condition_asked(args.condition, settings)
+    if condition is not None:
+        config = condition_config(condition, EncounterConfig() if base is None else
                                   EncounterConfig.from_dict({**config.to_dict(),
                                                              "condition": ""}))
-    if args.config is not None:
-        config = EncounterConfig.from_dict({**config.to_dict(), **_read_config(args.config)})
+    if settings:
+        config = EncounterConfig.from_dict({**config.to_dict(), **settings})
     changes: dict[str, Any] = {}
     if args.radius_m is not None:
         changes["radius_m"] = args.radius_m
@@ -240,10 +262,8 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
     if args.max_duration_s is not None:
         changes["max_duration_s"] = args.max_duration_s
     if args.horizon_s is not None:
-        p = config.planner
-        changes["planner"] = PlannerSettings(args.horizon_s, p.step_s, min(p.replan_s,
-                                             args.horizon_s), p.basis, p.degree,
-                                             p.control_points)
+        changes["planner"] = replace(config.planner, horizon_s=args.horizon_s,
+                                     replan_s=min(config.planner.replan_s, args.horizon_s))
     if changes:
         config = replace(config, **changes)
     overrides = _overrides(args, base)
@@ -251,6 +271,23 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
     seed = args.seed if args.seed is not None else (base.seed if base is not None
                                                     else DEFAULT_SEED)
     return CampaignSpec(n, seed, config, tuple(overrides.items()))
+
+
+def _condition_asked(option: str | None, settings: dict[str, Any]) -> str | None:
+    """The named condition to start from: ``--condition``, or the ``condition`` key of a
+    ``--config`` file (taken out of ``settings``), which means the same preset: a file that
+    only named it would have labelled its campaign with a condition it does not fly. An
+    empty name is no preset (and labels the campaign so)."""
+    if settings.get("condition", "") == "":  # (no preset: what EncounterConfig.to_dict()
+        return option                          # writes; the file's settings say the rest)
+    named = settings.pop("condition")
+    if named not in CONDITIONS:
+        raise ValueError(f"config: condition: expected one of {', '.join(CONDITIONS)} (the "
+                         f"preset the file's settings apply on top of), got {named!r}")
+    if option is not None and option != named:
+        raise ValueError(f"config: condition: {named!r} in the file, --condition {option!r} "
+                         f"asked: expected one of them, or the same")
+    return named
 
 
 def _read_config(path: str) -> dict[str, Any]:
@@ -338,19 +375,65 @@ def format_summary(summary: dict[str, Any], out_dir: Path) -> str:
     return "\n".join(lines)
 
 
+# options that do nothing without a campaign to fly (given with --export or --explain, they
+# would be ignored without a word)
+_FLYING_OPTIONS = ("resume", "stop_after", "scheduler", "workers")
+
+
+def _one_off_problem(args: argparse.Namespace) -> str | None:
+    """Why ``--export`` / ``--explain`` cannot take the other options given, or None."""
+    if not args.export and args.explain is None:
+        return None
+    if args.export and args.explain is not None:
+        return "--export, --explain: expected one of them (each is a command of its own)"
+    what = "--export" if args.export else "--explain"
+    given = [f"--{name.replace('_', '-')}" for name in _FLYING_OPTIONS
+             if getattr(args, name) not in (None, False)]
+    if given:
+        return (f"{what}: not used with {', '.join(given)} ({what} flies no campaign: it "
+                f"{'writes scenarios' if args.export else 'flies one encounter here'})")
+    return None
+
+
+def _campaign_of(args: argparse.Namespace, out_dir: Path, what: str) -> Any:
+    """The campaign ``--export`` / ``--explain`` read from: DIR's, refused if the options given
+    describe another one (its encounters would be written or explained as DIR's), or the one
+    the options describe when DIR holds none."""
+    from .runner import _manifest_differences, load_spec, read_manifest
+
+    found = read_manifest(out_dir)
+    base = load_spec(found, out_dir / "manifest.json") if found is not None else None
+    spec = _spec_from_args(args, base)
+    if found is not None:
+        diffs = _manifest_differences(found, spec.manifest())
+        if diffs:
+            raise ValueError(f"{what}: the campaign in {out_dir} is not the one asked for ("
+                             + "; ".join(diffs) + "); leave those options out to use its "
+                             "settings, or choose another --out")
+    return spec
+
+
+def _index_problem(what: str, indices: Sequence[int], n: int) -> str | None:
+    bad = [i for i in indices if not 0 <= i < n]
+    if not bad:
+        return None
+    expected = f"an index in 0..{n - 1}" if n else "no index (the campaign has no encounter)"
+    return f"{what}: expected {expected}, got {bad[0]}"
+
+
 def _export(args: argparse.Namespace, out_dir: Path) -> int:
     from .encounters import campaign_encounter, write_encounter
-    from .runner import CampaignError, CampaignSpec, load_spec, read_manifest
+    from .runner import CampaignError, CampaignSpec
 
     try:
         if args.scenarios is not None:
-            raise ValueError("export: not used with --scenarios (the files are the scenarios)")
-        found = read_manifest(out_dir)
-        base = load_spec(found) if found is not None else None
-        spec = _spec_from_args(args, base)
+            raise ValueError("--export: not used with --scenarios (the files are the scenarios)")
+        spec = _campaign_of(args, out_dir, "--export")
         if not isinstance(spec, CampaignSpec):
-            raise ValueError(f"export: the campaign in {out_dir} flies scenario files; they are "
-                             f"in {spec.directory}")
+            raise ValueError(f"--export: the campaign in {out_dir} flies scenario files; they "
+                             f"are in {spec.directory}")
+        if problem := _index_problem("--export", args.export, spec.n):
+            raise ValueError(problem)
     except ValueError as exc:
         _error(str(exc))
         return EXIT_USAGE
@@ -372,14 +455,12 @@ def _explain(args: argparse.Namespace, out_dir: Path) -> int:
     from ..scenario import ScenarioError, load_scenario
     from .encounters import campaign_encounter
     from .explain import explain_encounter, format_explanation
-    from .runner import CampaignSpec, load_spec, read_manifest
+    from .runner import CampaignSpec
 
     try:
-        found = read_manifest(out_dir)
-        base = load_spec(found) if found is not None else None
-        spec = _spec_from_args(args, base)
-        if not 0 <= args.explain < spec.n:
-            raise ValueError(f"explain: expected an index in 0..{spec.n - 1}, got {args.explain}")
+        spec = _campaign_of(args, out_dir, "--explain")
+        if problem := _index_problem("--explain", [args.explain], spec.n):
+            raise ValueError(problem)
         if isinstance(spec, CampaignSpec):
             scenario = campaign_encounter(spec.seed, args.explain, spec.config).scenario
         else:
@@ -405,10 +486,19 @@ def run(args: argparse.Namespace) -> int:
     int
         The exit status.
     """
-    from .runner import WorkerDiedError, load_spec, read_manifest, run_campaign
+    from .runner import (
+        SchedulerError,
+        WorkerDiedError,
+        load_spec,
+        read_manifest,
+        run_campaign,
+    )
 
     out_dir = Path(args.out)
-    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+    if problem := out_dir_problem(args.out):  # (before any work, as splinecas run says it)
+        _error(problem)
+        return EXIT_USAGE
+    if problem := _one_off_problem(args):
         _error(problem)
         return EXIT_USAGE
     if args.export:
@@ -425,7 +515,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--resume: no campaign to continue in {out_dir} (no "
                              f"manifest.json); start one by naming it (--n, --seed, "
                              f"--scenarios, --condition or --config)")
-        base = load_spec(found) if found is not None else None
+        base = load_spec(found, out_dir / "manifest.json") if found is not None else None
         spec = _spec_from_args(args, base)
     except ValueError as exc:
         _error(str(exc))
@@ -444,6 +534,9 @@ def run(args: argparse.Namespace) -> int:
     except WorkerDiedError as exc:
         _error(str(exc))
         return EXIT_FAILURE
+    except SchedulerError as exc:           # (its message names the argument: the option)
+        _error(f"--{exc}")
+        return EXIT_USAGE
     except ValueError as exc:               # CampaignError: mismatch, missing package, ...
         _error(str(exc))
         return EXIT_USAGE
@@ -455,6 +548,12 @@ def run(args: argparse.Namespace) -> int:
               f"saved in {out_dir}; continue with --resume")
         return EXIT_OK
     print(format_summary(result.summary, out_dir))
+    if result.summary["encounters"] and \
+            result.summary["errors"]["count"] == result.summary["encounters"]:
+        # (a campaign that measured nothing is not a success, for a script or a batch job)
+        _error(f"every encounter is an error row: nothing was measured (the first: "
+               f"{result.summary['errors']['first'][0]['error']})")
+        return EXIT_FAILURE
     return EXIT_OK
 
 

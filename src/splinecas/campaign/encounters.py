@@ -469,6 +469,22 @@ class EncounterConfig:
                 raise ValueError(f"intruder_speed_mps: expected speeds within the aircraft's "
                                  f"limits [{lo:g}, {hi:g}] m/s with equipped_traffic, got "
                                  f"{self.intruder_speed_mps!r}")
+        if isinstance(self.surveillance, Mapping):
+            self._check_sections()
+
+    def _check_sections(self) -> None:
+        """Check the scenario sections these settings write that nothing above checks (a
+        ``surveillance`` mapping) by the scenario loader's rules, on a scenario assembled as
+        every encounter's is: a bad key or value is refused here, not in every encounter."""
+        from ..scenario import ScenarioError, parse_scenario
+
+        own = _own_track(self, (0.0, 0.0, 0.0))
+        data = encounter_data("config", "", self.planner.horizon_s, self, own, [],
+                              {**self.surveillance, "seed": 0}, None)
+        try:
+            parse_scenario(data, "config")
+        except ScenarioError as exc:
+            raise ValueError(" ".join(str(exc).split())) from None
 
     def _check_world(self) -> None:
         """Validate the world's dimensions (manoeuvres, surveillance, wind, traffic)."""
@@ -526,9 +542,7 @@ class EncounterConfig:
             if name == "family_weights":
                 value = {k: float(w) for k, w in value}
             elif name == "planner":
-                value = {"horizon_s": value.horizon_s, "step_s": value.step_s,
-                         "replan_s": value.replan_s, "basis": value.basis,
-                         "degree": value.degree, "control_points": value.control_points}
+                value = _planner_section(value)
             elif isinstance(value, tuple):
                 value = list(value)
             elif isinstance(value, dict):
@@ -560,6 +574,17 @@ class EncounterConfig:
                                      f"{values[name]!r}")
                 values[name] = tuple(values[name])
         return cls(**values)
+
+
+def _planner_section(p: PlannerSettings) -> dict[str, Any]:
+    """The scenario file's ``planner`` section of these settings (the manifest records the
+    same mapping); ``schedule_slip_m`` only when set, so that the encounters and manifests
+    of the settings without it are those written before it existed."""
+    out = {"horizon_s": p.horizon_s, "step_s": p.step_s, "replan_s": p.replan_s,
+           "basis": p.basis, "degree": p.degree, "control_points": p.control_points}
+    if p.schedule_slip_m is not None:
+        out["schedule_slip_m"] = p.schedule_slip_m
+    return out
 
 
 def _weights(value: Any) -> tuple[tuple[str, float], ...]:
@@ -1093,7 +1118,6 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
         Plain data, ready for ``yaml.safe_dump`` and ``parse_scenario``.
     """
     start = [0.0, 0.0, float(cfg.altitude_m)]
-    p = cfg.planner
     data: dict[str, Any] = {
         "format": 1, "name": scenario_name, "description": description,
         "duration_s": duration_s, "aircraft": cfg.aircraft,
@@ -1103,8 +1127,7 @@ def encounter_data(scenario_name: str, description: str, duration_s: float,
         "reference": {"kind": "line", "start_m": list(start), "heading_deg": 0.0,
                       "flight_path_deg": 0.0, "speed_mps": round(own.speed_mps, 6)},
         "obstacles": [e for kind, e in entries if kind == "obstacles"],
-        "planner": {"horizon_s": p.horizon_s, "step_s": p.step_s, "replan_s": p.replan_s,
-                    "basis": p.basis, "degree": p.degree, "control_points": p.control_points},
+        "planner": _planner_section(cfg.planner),
     }
     traffic = [e for kind, e in entries if kind == "traffic"]
     if traffic:

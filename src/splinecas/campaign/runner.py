@@ -80,6 +80,7 @@ __all__ = [
     "InlineExecutor",
     "ProgressLine",
     "ScenarioSetSpec",
+    "SchedulerError",
     "WorkerDiedError",
     "arrow_schema",
     "drive",
@@ -119,9 +120,25 @@ class WorkerDiedError(CampaignError):
 
 def _check_overrides(overrides: Any) -> tuple[tuple[str, Any], ...]:
     """Planner overrides as sorted ``(name, value)`` pairs of known PlannerConfig fields (and
-    ``prediction``: the name of a :data:`splinecas.world.prediction.PRESETS` entry)."""
+    ``prediction``: the name of a :data:`splinecas.world.prediction.PRESETS` entry).
+
+    A value that changes nothing is left out: ``prediction: full`` (the equipped runs'
+    default) and a PlannerConfig field at its default, unless the scenario's ``planner``
+    section sets that field too (there the override does change it). So asking for the
+    default is the same campaign as not asking."""
     items = overrides.items() if isinstance(overrides, Mapping) else overrides
     pairs = tuple(sorted((str(k), v) for k, v in items))
+    if pairs:
+        from ..planner import PlannerConfig
+        from ..scenario import PlannerSettings
+
+        from_scenario = set(PlannerSettings.__dataclass_fields__)
+        defaults = {f.name: f.default for f in PlannerConfig.__dataclass_fields__.values()
+                    if f.name not in from_scenario}
+        defaults["prediction"] = "full"
+        pairs = tuple((k, v) for k, v in pairs
+                      if not (k in defaults and type(v) is type(defaults[k])
+                              and v == defaults[k]))
     if pairs:
         from ..planner import PlannerConfig
         from ..world.prediction import PRESETS
@@ -273,7 +290,7 @@ def _support_files(root: Path, scenario_names: set[str]) -> tuple[tuple[str, str
             if (any(part.startswith(".") for part in rel.parts) or not path.is_file()
                     or (len(rel.parts) == 1 and rel.name in scenario_names)):
                 continue
-            found.append((rel.as_posix(), _file_digest(path)))
+            found.append((rel.as_posix(), _recorded_digest(path)))
     except OSError as exc:
         raise CampaignError(f"scenarios: cannot read {exc.filename}: {exc.strerror}") from None
     return tuple(found)
@@ -283,6 +300,20 @@ def _file_digest(path: Path) -> str:
     import hashlib
 
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+UNREADABLE = "unreadable"
+"""What the manifest records instead of the SHA-256 of a file that could not be read (the
+file's row is an error row saying why; a resume after it became readable sees it changed)."""
+
+
+def _recorded_digest(path: Path) -> str:
+    """The SHA-256 of ``path``, or :data:`UNREADABLE`: one file that cannot be read is one
+    error row when it is flown, not the refusal of the whole set."""
+    try:
+        return _file_digest(path)
+    except OSError:
+        return UNREADABLE
 
 
 @dataclass(frozen=True)
@@ -303,7 +334,8 @@ class ScenarioSetSpec:
     planner_overrides : tuple of (str, value) pairs
         :class:`splinecas.planner.PlannerConfig` fields set for every equipped run.
     digests : tuple of str
-        SHA-256 of each file (default: computed now).
+        SHA-256 of each file (default: computed now; ``"unreadable"`` for a file that cannot
+        be read, whose row is then an error row).
     support : tuple of (str, str) pairs, optional
         Every other file under the folder (its ``track_csv`` files, say) as (path relative to
         the folder, SHA-256), hidden ones left out (default: computed now); the manifest
@@ -322,12 +354,8 @@ class ScenarioSetSpec:
         files = tuple(self.files) or scenario_files(root)
         object.__setattr__(self, "files", files)
         if not self.digests:
-            try:
-                digests = tuple(_file_digest(root / name) for name in files)
-            except OSError as exc:
-                raise CampaignError(f"scenarios: cannot read {exc.filename}: "
-                                    f"{exc.strerror}") from None
-            object.__setattr__(self, "digests", digests)
+            object.__setattr__(self, "digests",
+                               tuple(_recorded_digest(root / name) for name in files))
         if len(self.digests) != len(files):
             raise ValueError("digests: expected one per file")
         if self.support is None:
@@ -386,21 +414,45 @@ class ScenarioSetSpec:
         return []
 
 
-def load_spec(data: Mapping[str, Any]) -> CampaignSpec | ScenarioSetSpec:
+def _damaged(path: Any, why: str) -> CampaignError:
+    return CampaignError(f"manifest: {path} is damaged ({why}); restore it from a copy, or "
+                         f"move the folder aside and start the campaign again (its rows "
+                         f"cannot be matched to a campaign without it)")
+
+
+def load_spec(data: Mapping[str, Any], path: Any = MANIFEST_NAME
+              ) -> CampaignSpec | ScenarioSetSpec:
     """The spec of a ``manifest.json`` of either kind of campaign.
 
     Parameters
     ----------
     data : mapping
         The manifest (:func:`read_manifest`).
+    path : str or path-like, optional
+        Where it was read (named in the message of a damaged one).
 
     Returns
     -------
     CampaignSpec or ScenarioSetSpec
+
+    Raises
+    ------
+    CampaignError
+        A manifest of another generator version, or a damaged one (a key missing or of
+        the wrong kind).
     """
-    if data.get("source") == "scenarios":
-        return ScenarioSetSpec.from_manifest(data)
-    return CampaignSpec.from_manifest(data)
+    if not isinstance(data, Mapping):
+        raise _damaged(path, f"expected a JSON object, got a {type(data).__name__}")
+    try:
+        if data.get("source") == "scenarios":
+            return ScenarioSetSpec.from_manifest(data)
+        return CampaignSpec.from_manifest(data)
+    except CampaignError:
+        raise
+    except KeyError as exc:
+        raise _damaged(path, f"no {exc.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise _damaged(path, " ".join(str(exc).split())) from None
 
 
 def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
@@ -418,6 +470,12 @@ def _manifest_differences(found: Mapping[str, Any], wanted: Mapping[str, Any]) -
                       for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
         elif key == "support_files" and a is None:
             continue  # (a manifest written before they were recorded)
+        elif key == "planner_overrides" and a != b:
+            # (a manifest written before a default value was left out recorded it)
+            with contextlib.suppress(ValueError, TypeError, AttributeError):
+                a = dict(_check_overrides(a or {}))
+            if a != b:
+                diffs.append(f"{key}: {a!r} in DIR, {b!r} asked")
         elif key in ("files", "support_files") and isinstance(a, list) and isinstance(b, list):
             old = {e.get("name"): e.get("sha256") for e in a if isinstance(e, Mapping)}
             new = {e.get("name"): e.get("sha256") for e in b if isinstance(e, Mapping)}
@@ -449,9 +507,16 @@ def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CampaignError(f"{path}: expected a readable campaign manifest ({exc})") from None
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CampaignError(f"manifest: cannot read {path}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _damaged(path, f"not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise _damaged(path, f"expected a JSON object, got a {type(data).__name__}")
+    if data.get("kind") != "splinecas-campaign":
+        raise _damaged(path, f"expected kind 'splinecas-campaign', got {data.get('kind')!r}")
+    return data
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -511,14 +576,36 @@ def read_rows(out_dir: str | os.PathLike) -> list[dict[str, Any]]:
     # campaign writes 50-300 of them, and a campaign's end reads them all), in the order of
     # the parts and of the rows in each, which the fragment and batch indices give
     order = ["__fragment_index", "__batch_index"]
-    table = ds.dataset(paths, format="parquet", schema=arrow_schema()).to_table(
-        columns=names + order)
+    try:
+        table = ds.dataset(paths, format="parquet", schema=arrow_schema()).to_table(
+            columns=names + order)
+    except (OSError, ValueError) as exc:          # (pyarrow's errors are one or the other)
+        raise _damaged_part(paths, names, exc) from None
     columns = table.to_pydict()
     fragment, batch, index = columns[order[0]], columns[order[1]], columns["index"]
     first: dict[int, int] = {}
     for r in sorted(range(table.num_rows), key=lambda r: (fragment[r], batch[r])):
         first.setdefault(int(index[r]), r)  # (sorted is stable: row order within a batch)
     return [{name: columns[name][first[i]] for name in names} for i in sorted(first)]
+
+
+def _damaged_part(paths: Sequence[str], names: Sequence[str],
+                  error: BaseException) -> CampaignError:
+    """The error naming the first part of ``paths`` that cannot be read as rows (each part
+    read on its own, as they are all read together), and what to do."""
+    import pyarrow.dataset as ds
+
+    bad, why = paths[0], error
+    for path in paths:
+        try:
+            ds.dataset([path], format="parquet", schema=arrow_schema()).to_table(columns=names)
+        except (OSError, ValueError) as exc:
+            bad, why = path, exc
+            break
+    return CampaignError(
+        f"rows: {bad} is damaged ({' '.join(str(why).split())[:200]}); rename it to "
+        f"{Path(bad).name}.damaged (or delete it) and continue with --resume: the encounters "
+        f"it held are flown again")
 
 
 class _PartWriter:
@@ -759,15 +846,16 @@ class ExecutorHandle:
 
 
 @contextlib.contextmanager
-def open_executor(workers: int, scheduler: str | None = None) -> Iterator[ExecutorHandle]:
+def open_executor(workers: int, scheduler: Any = None) -> Iterator[ExecutorHandle]:
     """The executor a campaign runs on: in-process, local processes or a Dask cluster.
 
     Parameters
     ----------
     workers : int
         Local worker processes; 0 runs every task in this process. Ignored with ``scheduler``.
-    scheduler : str, optional
-        A Dask scheduler address or scheduler file: tasks go to that cluster through
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or scheduler file (connected here and closed at the end), or
+        a connected client (left open): tasks go to that cluster through
         ``distributed.Client.get_executor()``.
 
     Yields
@@ -776,13 +864,14 @@ def open_executor(workers: int, scheduler: str | None = None) -> Iterator[Execut
         Shut down (pending tasks cancelled) when the block ends.
     """
     if scheduler is not None:
-        client = _dask_client(scheduler)
+        client = _dask_client(scheduler) if isinstance(scheduler, str) else scheduler
         try:
             threads = sum(client.nthreads().values()) or 1
             executor = client.get_executor(pure=False)
             yield ExecutorHandle(executor, "dask", threads, max(4 * threads, 16))
         finally:
-            client.close()
+            if client is not scheduler:
+                client.close()
         return
     if workers == 0:
         yield ExecutorHandle(InlineExecutor(), "serial", 0, 1)
@@ -863,15 +952,92 @@ def drive(handle: ExecutorHandle, todo: Iterable[int], spec: Any,
             fut.cancel()
 
 
-def _dask_client(address: str) -> Any:
-    distributed = _require("distributed", "--scheduler")
+SCHEDULER_TIMEOUT_S = 30.0
+"""Longest wait for a Dask scheduler to answer, s (connection and first reply together)."""
+
+
+class SchedulerError(CampaignError):
+    """A ``scheduler`` that is not a reachable Dask scheduler (its message starts with
+    ``scheduler:``)."""
+
+
+def _scheduler_address(scheduler: str) -> str:
+    """The address a ``scheduler`` argument names: itself, or the ``address`` of the scheduler
+    file it is the path of; SchedulerError when it is neither a valid address nor a readable
+    scheduler file."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    if os.path.isfile(scheduler):
+        try:
+            address = json.loads(Path(scheduler).read_text(encoding="utf-8"))["address"]
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise SchedulerError(f"scheduler: expected a Dask scheduler file (JSON with an "
+                                 f"address) in {scheduler}: {type(exc).__name__}: {exc}"
+                                 ) from None
+        if not isinstance(address, str):
+            raise SchedulerError(f"scheduler: expected an address string in the scheduler "
+                                 f"file {scheduler}, got {address!r}")
+    else:
+        address = scheduler
+    expected = (f"expected an address such as tcp://host:8786 or the path of a scheduler "
+                f"file, got {scheduler!r}")
+    scheme, location = parse_address(address)
+    if "://" not in address and ("/" in address or os.sep in address or ":" not in address):
+        raise SchedulerError(f"scheduler: {expected} (no such file)")
+    if scheme in ("tcp", "tls", "ws", "wss"):
+        try:
+            parse_host_port(location)
+        except ValueError as exc:
+            raise SchedulerError(f"scheduler: {expected} ({exc})") from None
+    return address
+
+
+async def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """Connect to ``address`` and ask who it is; raises unless a Dask scheduler answers."""
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    comm = await connect(address, timeout=timeout_s,
+                         **Security().get_connection_args("client"))
     try:
-        if os.path.isfile(address):
-            return distributed.Client(scheduler_file=address, timeout="30s")
-        return distributed.Client(address, timeout="30s")
+        await comm.write({"op": "identity"})
+        reply = await comm.read()
+    finally:
+        comm.abort()
+    if not isinstance(reply, Mapping) or reply.get("type") != "Scheduler":
+        kind = reply.get("type") if isinstance(reply, Mapping) else type(reply).__name__
+        raise OSError(f"it answered as {kind!r}, not as a scheduler")
+
+
+def _dask_client(scheduler: str, timeout_s: float | None = None) -> Any:
+    """A ``distributed.Client`` of the scheduler ``scheduler`` names (an address or a
+    scheduler file), within ``timeout_s`` (default :data:`SCHEDULER_TIMEOUT_S`) s.
+
+    The address is first asked who it is, with one deadline over connecting and the reply:
+    ``Client`` bounds only the connection, and a server that accepts it but does not speak
+    Dask's protocol (a web server, the scheduler's dashboard port) held it forever or sent
+    bytes read as frame lengths of exabytes."""
+    import asyncio
+
+    distributed = _require("distributed", "--scheduler")
+    timeout = SCHEDULER_TIMEOUT_S if timeout_s is None else float(timeout_s)
+    address = _scheduler_address(scheduler)
+    shown = address if address == scheduler else f"{address} (from {scheduler})"
+    try:
+        asyncio.run(asyncio.wait_for(_probe_scheduler(address, timeout), timeout))
+    except TimeoutError:
+        raise SchedulerError(f"scheduler: no answer from a Dask scheduler at {shown} within "
+                             f"{timeout:g} s (is it the scheduler's port, not its "
+                             f"dashboard's?)") from None
+    except Exception as exc:   # refused, closed, or bytes that are not Dask's protocol
+        raise SchedulerError(f"scheduler: cannot connect to a Dask scheduler at {shown} "
+                             f"({type(exc).__name__}: {' '.join(str(exc).split())})"
+                             ) from None
+    try:
+        return distributed.Client(address, timeout=f"{timeout}s")
     except (OSError, TimeoutError) as exc:
-        raise CampaignError(f"scheduler: cannot connect to the Dask scheduler at {address!r} "
-                            f"({type(exc).__name__}: {exc})") from None
+        raise SchedulerError(f"scheduler: cannot connect to the Dask scheduler at {shown} "
+                             f"({type(exc).__name__}: {exc})") from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -918,6 +1084,7 @@ def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) 
     if not resume:
         raise CampaignError(f"out: {out_dir} already holds a campaign; pass --resume to "
                             "continue it, or choose another directory")
+    load_spec(found, out_dir / MANIFEST_NAME)        # (a damaged one is said so, not diffed)
     diffs = _manifest_differences(found, wanted)
     grows = isinstance(spec, CampaignSpec) and isinstance(found.get("n"), int) and \
         spec.n > found["n"] and diffs == [f"n: {found['n']!r} in DIR, {spec.n!r} asked"]
@@ -935,26 +1102,77 @@ def _prepare(out_dir: Path, spec: CampaignSpec | ScenarioSetSpec, resume: bool) 
     return done
 
 
+LOCK_GRACE_S = 5.0
+"""A lock file without a readable process id younger than this (s) is held: a process is
+creating it (where hard links are not available, a lock exists for a moment before its pid is
+written)."""
+
+
+def _lock_holder(lock: Path) -> int | None:
+    """The pid holding ``lock`` (-1: one being created), or None when the lock is stale (its
+    process no longer runs, or it has no pid and is older than :data:`LOCK_GRACE_S`)."""
+    try:
+        text = lock.read_text(encoding="utf-8").strip()
+        age = time.time() - lock.stat().st_mtime
+    except FileNotFoundError:
+        return None
+    except OSError:
+        text, age = "", 0.0
+    pid = int(text) if text.isdigit() else 0
+    if pid > 0:
+        return pid if _alive(pid) else None
+    return -1 if age < LOCK_GRACE_S else None
+
+
+def _place_lock(lock: Path) -> bool:
+    """Create ``lock`` holding this process's id, in one step: the pid goes to a temporary file
+    that is then hard-linked as the lock (which fails if one exists), so a lock is never seen
+    empty. Returns False when a lock exists."""
+    tmp = lock.with_name(f"{lock.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(str(os.getpid()), encoding="utf-8")
+    try:
+        os.link(tmp, lock)
+        return True
+    except FileExistsError:
+        return False
+    except OSError:               # no hard links here: create, then write (see LOCK_GRACE_S)
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            return False
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(str(os.getpid()))
+        return True
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def _directory_lock(out_dir: Path) -> Iterator[None]:
     """One campaign process per directory at a time (a second one would repeat encounters)."""
     lock = out_dir / ".lock"
-    for _ in range(2):
+    for _ in range(3):
+        if _place_lock(lock):
+            break
+        holder = _lock_holder(lock)
+        if holder is not None:
+            which = "starting" if holder < 0 else f"pid {holder}"
+            raise CampaignError(f"out: {out_dir} is being written by another campaign "
+                                f"process ({which}); wait for it or stop it")
+        # left by a process that no longer runs: moved aside first, so that of two processes
+        # taking it over only one removes it, and a lock placed meanwhile is put back
+        aside = lock.with_name(f"{lock.name}.{uuid.uuid4().hex[:8]}.stale")
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(lock.read_text(encoding="utf-8").strip() or "0")
-            except (OSError, ValueError):
-                pid = 0
-            if pid > 0 and _alive(pid):
-                raise CampaignError(f"out: {out_dir} is being written by another campaign "
-                                    f"process (pid {pid}); wait for it or stop it") from None
-            lock.unlink(missing_ok=True)           # left by a process that no longer runs
+            os.rename(lock, aside)
+        except FileNotFoundError:
             continue
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(str(os.getpid()))
-        break
+        if _lock_holder(aside) is not None:
+            with contextlib.suppress(OSError):
+                os.link(aside, lock)
+            aside.unlink(missing_ok=True)
+            raise CampaignError(f"out: {out_dir} is being written by another campaign "
+                                f"process; wait for it or stop it")
+        aside.unlink(missing_ok=True)
     else:
         raise CampaignError(f"out: cannot lock {out_dir}")
     try:
@@ -1095,17 +1313,22 @@ def run_campaign(out_dir: str | os.PathLike, spec: CampaignSpec | ScenarioSetSpe
     if not (isinstance(flush_s, (int, float)) and flush_s >= 0):
         raise ValueError(f"flush_s: expected a non-negative number, got {flush_s!r}")
     arrow_schema()                                   # fail early without pyarrow
-    if scheduler is not None:
-        _require("distributed", "--scheduler")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with _directory_lock(out):
-        return _run_locked(out, spec, workers, scheduler, resume, batch_rows, flush_s,
-                           stop_after, progress, plots, export_failures)
+    # the scheduler is reached before DIR is touched: one that is not there leaves no
+    # manifest behind to be refused by the next run
+    client = _dask_client(scheduler) if scheduler is not None else None
+    try:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with _directory_lock(out):
+            return _run_locked(out, spec, workers, client, resume, batch_rows, flush_s,
+                               stop_after, progress, plots, export_failures)
+    finally:
+        if client is not None:
+            client.close()
 
 
 def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | None,
-                scheduler: str | None, resume: bool, batch_rows: int, flush_s: float,
+                scheduler: Any, resume: bool, batch_rows: int, flush_s: float,
                 stop_after: int | None, progress: IO[str] | None, plots: bool,
                 export_failures: bool) -> CampaignResult:
     done = _prepare(out, spec, resume)
@@ -1116,9 +1339,9 @@ def _run_locked(out: Path, spec: CampaignSpec | ScenarioSetSpec, workers: int | 
     added = 0
     started = time.monotonic()
     session: dict[str, Any] = {"started": datetime.now(UTC).isoformat(timespec="seconds"),
-                               "executor": "dask" if scheduler else
+                               "executor": "dask" if scheduler is not None else
                                ("serial" if n_workers == 0 else "processes"),
-                               "workers": None if scheduler else n_workers,
+                               "workers": None if scheduler is not None else n_workers,
                                "rows_before": len(done)}
 
     def sink(row: dict[str, Any]) -> bool:

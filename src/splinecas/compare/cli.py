@@ -14,9 +14,11 @@ writes into OUT:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,9 +33,15 @@ from ..campaign.cli import (
     _non_negative_float,
     _non_negative_int,
     _positive_float,
+    generator_options_problem,
 )
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+
+GENERATOR_OPTIONS = ("seed", "horizontal_miss_m", "turn_rate_deg_s", "surveillance",
+                     "wind_speed_mps", "turbulence")
+"""The options (``args`` attributes) that set the generated encounters: refused with
+``--scenarios``."""
 
 
 def _methods(text: str) -> tuple[str, ...]:
@@ -74,7 +82,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                      help="generated encounters (default 200)")
     src.add_argument("--scenarios", default=None, metavar="DIR",
                      help="fly every scenario file (*.yaml, *.yml, *.json) in DIR instead")
-    p.add_argument("--seed", type=_non_negative_int, default=1, metavar="S",
+    p.add_argument("--seed", type=_non_negative_int, default=None, metavar="S",
                    help="seed of the generated encounters (default 1)")
     p.add_argument("--out", required=True, metavar="OUT", help="output folder")
     p.add_argument("--methods", type=_methods, default=DEFAULT_METHODS, metavar="LIST",
@@ -184,8 +192,9 @@ def format_table(summary: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the ``compare`` subcommand; returns the exit status (0, 1 on a write error, 2 on
-    bad arguments, 130 when interrupted).
+    """Run the ``compare`` subcommand; returns the exit status (0; 1 on a write error or when
+    every run of a method failed; 2 on bad arguments or an unusable ``--out``; 130 when
+    interrupted).
 
     Parameters
     ----------
@@ -195,12 +204,14 @@ def run(args: argparse.Namespace) -> int:
     from .run import CompareSpec, compare_config, read_scenario_dir, run_compare
 
     out_dir = Path(args.out)
-    if problem := out_dir_problem(out_dir):  # (before any work, as splinecas run says it)
+    if problem := out_dir_problem(args.out):  # (before any work, as splinecas run says it)
         _error(problem)
         return EXIT_USAGE
     try:
         paths: tuple[str, ...] = ()
         if args.scenarios is not None:
+            if problem := generator_options_problem(args, GENERATOR_OPTIONS):
+                raise ValueError(problem)
             paths = read_scenario_dir(args.scenarios)
         changes = {}
         if args.horizontal_miss_m is not None:
@@ -214,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
         if args.turbulence is not None:
             changes["turbulence"] = args.turbulence
         spec = CompareSpec(methods=tuple(args.methods), n=200 if args.n is None else args.n,
-                           seed=args.seed, config=compare_config(**changes),
+                           seed=1 if args.seed is None else args.seed,
+                           config=compare_config(**changes),
                            scenario_paths=paths, decision_s=args.decision_s,
                            lookahead_s=args.lookahead_s,
                            geometric_lookahead_s=args.geometric_lookahead_s)
@@ -226,6 +238,16 @@ def run(args: argparse.Namespace) -> int:
         _error(str(exc))
         return EXIT_USAGE
 
+    # the folder is made and tried before anything is flown (a file in the way, a folder
+    # that cannot be written), as splinecas campaign and run do
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out_dir):
+            pass
+    except OSError as exc:
+        _error(f"--out: cannot write to the folder {out_dir}: {exc.strerror or exc}")
+        return EXIT_USAGE
     try:
         tty = sys.stderr.isatty()
     except (AttributeError, ValueError):
@@ -246,6 +268,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = run_compare(spec, workers=args.workers, progress=progress)
     except KeyboardInterrupt:
+        if created:                              # (made for this run, and still empty)
+            with contextlib.suppress(OSError):
+                out_dir.rmdir()
         print(f"\n{PROG}: interrupted; nothing written", file=sys.stderr)
         return 130
     if not args.quiet and tty:
@@ -278,6 +303,11 @@ def run(args: argparse.Namespace) -> int:
         for row in failed[:3]:
             print(f"error: {row.get('method')}: {row['error']}")
     print(f"wrote {out_dir}/compare.json")
+    empty = [m for m, entry in summary["methods"].items() if entry["errors"] and not entry["n"]]
+    if empty:  # (a method of which every run failed has no row to compare: not a success)
+        _error(f"every run of {', '.join(empty)} failed: nothing was measured for "
+               f"{'it' if len(empty) == 1 else 'them'} (rows.jsonl has the errors)")
+        return EXIT_FAILURE
     return EXIT_OK
 
 
