@@ -34,6 +34,7 @@ from splinecas.aircraft import (
     preset_names,
     rk4_step,
 )
+from splinecas.aircraft import integrate as splinecas_integrate
 
 DEG = math.pi / 180.0
 
@@ -245,7 +246,9 @@ def reference_60s(params):
 def rk4_run(params, dt_s, duration_s, integrate=integrate):
     n_steps = round(duration_s / dt_s)
     t_start = np.arange(n_steps) * dt_s
-    out = integrate(params, STATE0, block_inputs(t_start), dt_s, n_steps)
+    # (the package's integrate is told the inputs are per step; the oracle reads the shapes)
+    flag = {"per_step": True} if integrate is splinecas_integrate else {}
+    out = integrate(params, STATE0, block_inputs(t_start), dt_s, n_steps, **flag)
     assert out.shape == (n_steps + 1, 6)
     per_block = round(BLOCK_S / dt_s)
     return out[::per_block]
@@ -306,7 +309,8 @@ def test_batch_of_27_equals_single_runs(params, impl):
         np.testing.assert_allclose(batch[:, i], single, rtol=1e-14, atol=1e-12)
     # per-step inputs for a batch: shape (n_steps, 27, 3)
     per_step = np.broadcast_to(inputs, (200, 27, 3))
-    np.testing.assert_allclose(integrate(params, states, per_step, 0.05, 200), batch,
+    flag = {"per_step": True} if integrate is splinecas_integrate else {}
+    np.testing.assert_allclose(integrate(params, states, per_step, 0.05, 200, **flag), batch,
                                rtol=1e-14, atol=1e-12)
 
 
@@ -449,7 +453,7 @@ def test_integrate_incompatible_batch_shapes_raise_named_error(params):
     with pytest.raises(ValueError, match=r"^inputs"):
         integrate(params, states, np.tile(GOOD_INPUT, (5, 1)), 0.1, 4)
     with pytest.raises(ValueError, match=r"^inputs"):  # per-step inputs, wrong batch
-        integrate(params, states, np.zeros((4, 5, 3)), 0.1, 4)
+        integrate(params, states, np.zeros((4, 5, 3)), 0.1, 4, per_step=True)
 
 
 def test_integrate_broadcasts_one_state_against_a_batch_of_inputs(params):
@@ -467,7 +471,8 @@ def test_integrate_broadcasts_one_state_against_a_batch_of_inputs(params):
                                    rtol=1e-14)
     # per-step inputs for the same batch: (n_steps, 27, 3) with a (27, 6) state
     per_step = np.broadcast_to(inputs, (5, 27, 3))
-    np.testing.assert_allclose(integrate(params, np.tile(GOOD_STATE, (27, 1)), per_step, 0.1, 5),
+    np.testing.assert_allclose(integrate(params, np.tile(GOOD_STATE, (27, 1)), per_step, 0.1, 5,
+                                         per_step=True),
                                out, rtol=1e-14)
     # the input array is not modified and state0 is not aliased
     state = GOOD_STATE.copy()
@@ -531,7 +536,7 @@ def test_integrate_matches_the_numpy_version(params):
     cases = [(states, held, None), (states, per_step, WIND), (states[0], held, gusts),
              (states, per_step, gusts), (states[3], held[3], None)]
     for x0, u, wind in cases:
-        got = integrate(params, x0, u, dt, n_steps, wind_mps=wind)
+        got = integrate(params, x0, u, dt, n_steps, wind_mps=wind, per_step=u is per_step)
         want = oracle.integrate(params, x0, u, dt, n_steps, wind_mps=wind)
         assert np.all(np.isfinite(want))
         assert np.ptp(want[..., 4]) > 0.5  # the flights really turn

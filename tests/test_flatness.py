@@ -218,7 +218,8 @@ def fly_inputs_of_spline(params, grid, free, impl):
     n_steps = round(grid.horizon_s / dt)
     t_mid = (np.arange(n_steps) + 0.5) * dt  # inputs interpolated linearly at step midpoints
     held = np.column_stack([np.interp(t_mid, grid.t_s, inputs[:, k]) for k in range(3)])
-    flown = impl.integrate(params, x0, held, dt, n_steps)
+    flag = {"per_step": True} if impl.integrate is integrate else {}  # (the oracle: shapes)
+    flown = impl.integrate(params, x0, held, dt, n_steps, **flag)
     at_grid = flown[np.round(grid.t_s / dt).astype(int)]
     np.testing.assert_allclose(at_grid[:, 5], fs.speed_mps, atol=1e-3)
     np.testing.assert_allclose(at_grid[:, 3], fs.flight_path_rad, atol=1e-4)

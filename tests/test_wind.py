@@ -64,7 +64,7 @@ def test_integrate_in_steady_and_varying_wind_matches_solve_ivp(params):
     winds = np.repeat(np.array([[6.0, -3.0, 0.5], [-4.0, 2.0, 0.0], [0.0, 7.0, -0.3]]),
                       per_block, axis=0)
     for wind in (WIND, winds):
-        rk4 = integrate(params, X0, inputs, dt, inputs.shape[0], wind_mps=wind)
+        rk4 = integrate(params, X0, inputs, dt, inputs.shape[0], wind_mps=wind, per_step=True)
         x = X0.copy()
         for b in range(3):
             w = wind if wind.ndim == 1 else wind[b * per_block]
@@ -75,7 +75,7 @@ def test_integrate_in_steady_and_varying_wind_matches_solve_ivp(params):
             assert np.linalg.norm(got[:3] - x[:3]) < 1e-3
             np.testing.assert_allclose(got[3:], x[3:], atol=1e-6)
     # the wind moved the aircraft by its integral (20, 60, 2) m; nothing else changed
-    calm = integrate(params, X0, inputs, dt, inputs.shape[0])
+    calm = integrate(params, X0, inputs, dt, inputs.shape[0], per_step=True)
     np.testing.assert_allclose(rk4[-1, :3], calm[-1, :3] + dt * winds.sum(axis=0), atol=1e-9)
     np.testing.assert_allclose(rk4[:, 3:], calm[:, 3:], atol=1e-12)
 

@@ -36,6 +36,48 @@ def real_vector(name: str, value: Any, length: int, what: str) -> NDArray[np.flo
     return arr.astype(float)
 
 
+def real_array(name: str, value: Any, what: str = "finite numbers") -> NDArray[np.float64]:
+    """``value`` as a float array of any shape if it holds finite real numbers, else
+    ValueError naming ``name`` (``what`` says what was expected, e.g. ``"finite times (s)"``).
+    Booleans, strings, None, complex numbers and objects are refused, not converted."""
+    arr = value if isinstance(value, np.ndarray) else np.asarray(value)
+    if arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: expected {what}, got {_shown(arr, value)}")
+    return arr.astype(float, copy=False)
+
+
+def real_rows(name: str, value: Any, width: int, what: str, *,
+              ndim: int | None = None) -> NDArray[np.float64]:
+    """``value`` as a float array of shape ``(..., width)`` (``ndim`` dimensions when given:
+    1 for one row, 2 for a stack of rows) of finite real numbers, else ValueError naming
+    ``name``; ``what`` names the columns, e.g. ``"[x, y, z]"``. A row of the wrong width is
+    refused, never read as several rows."""
+    arr = value if isinstance(value, np.ndarray) else np.asarray(value)
+    shape_ok = arr.ndim >= 1 and arr.shape[-1] == width and (ndim is None or arr.ndim == ndim)
+    if arr.dtype.kind not in "iuf" or not shape_ok or not np.all(np.isfinite(arr)):
+        shape = {None: f"(..., {width})", 1: f"({width},)", 2: f"(N, {width})"}.get(
+            ndim, f"{ndim}-D (..., {width})")
+        raise ValueError(f"{name}: expected finite numbers {what} of shape {shape}, got "
+                         f"{_shown(arr, value)}")
+    return arr.astype(float, copy=False)
+
+
+def _shown(arr: NDArray[Any], value: Any) -> str:
+    """A refused value as a message shows it: small ones in full, else their shape."""
+    if arr.dtype.kind not in "biufc":
+        return repr(value) if len(repr(value)) <= 80 else f"a {type(value).__name__}"
+    return repr(arr.tolist()) if arr.size <= 12 else f"an array of shape {arr.shape}"
+
+
+def instance_of(name: str, value: Any, cls: type, what: str | None = None) -> Any:
+    """``value`` if it is an instance of ``cls``, else ValueError naming ``name`` (``what``
+    is what was expected, default ``"a <cls name>"``)."""
+    if not isinstance(value, cls):
+        raise ValueError(f"{name}: expected {what or 'a ' + cls.__name__}, got "
+                         f"{type(value).__name__}")
+    return value
+
+
 MAX_COORDINATE_M = 1e8
 """Largest coordinate of a position in a scenario file or a recorded track, m. The frame is
 local: UTM-sized coordinates of a few 1e6 m fly exactly as they do near the origin, and at

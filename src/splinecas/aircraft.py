@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import real_number
+from ._checks import instance_of, real_number, real_rows
 
 __all__ = [
     "GRAVITY_MPS2",
@@ -164,6 +164,8 @@ class AircraftParams:
     gravity_mps2: float = GRAVITY_MPS2
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name: expected a non-empty string, got {self.name!r}")
         for name in ("mass_kg", "wing_area_m2", "span_m", "cd0", "oswald_efficiency",
                      "air_density_kgpm3", "gravity_mps2"):
             object.__setattr__(self, name, real_number(name, getattr(self, name), positive=True))
@@ -272,11 +274,13 @@ def get_preset(name: str) -> AircraftParams:
     name : str
         One of :func:`preset_names`.
     """
-    try:
-        return _preset(name)
-    except KeyError:
-        raise ValueError(f"aircraft: unknown preset {name!r}; expected one of "
-                         f"{', '.join(preset_names())}") from None
+    if not isinstance(name, str):
+        raise ValueError(f"name: expected a preset name (one of {', '.join(preset_names())}), "
+                         f"got {name!r}")
+    if name not in _PRESETS:
+        raise ValueError(f"name: unknown preset {name!r}; expected one of "
+                         f"{', '.join(preset_names())}")
+    return _preset(name)
 
 
 @cache
@@ -329,9 +333,18 @@ def derivative(params: AircraftParams, state: NDArray[np.float64],
     ndarray, shape (..., 6)
         ``[x_dot, y_dot, z_dot, gamma_dot, chi_dot, V_dot]``.
     """
+    params = _aircraft(params)
+    state, inputs = _states("state", state), _inputs("inputs", inputs)
+    lead = _batch_shape("inputs", inputs.shape, "state", state.shape)
+    wind = None if wind_mps is None else _wind("wind_mps", wind_mps, lead)
+    return _rates(params, state, inputs, wind)
+
+
+def _rates(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray[np.float64],
+           wind_mps: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """:func:`derivative` of checked float arrays (the wind's batch within theirs)."""
     from . import _batch, kernels
 
-    state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
     lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1])
     out = np.empty((math.prod(lead), _NX))
     _batch.need("_derivative_rows")(
@@ -366,14 +379,18 @@ def rk4_step(params: AircraftParams, state: NDArray[np.float64], inputs: NDArray
     ndarray, shape (..., 6)
         The state after the step.
     """
-    state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
-    wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
-    lead = np.broadcast_shapes(state.shape[:-1], inputs.shape[:-1], wind.shape[:-1])
-    return _rk4(params, state, inputs[None], wind[None], float(dt_s), 1, lead)[1]
+    params = _aircraft(params)
+    state, inputs = _states("state", state), _inputs("inputs", inputs)
+    dt = real_number("dt_s", dt_s, positive=True)
+    lead = _batch_shape("inputs", inputs.shape, "state", state.shape)
+    wind = np.zeros(3) if wind_mps is None else _wind("wind_mps", wind_mps)
+    lead = _batch_shape("wind_mps", wind.shape, "state and inputs", (*lead, _NX))
+    return _rk4(params, state, inputs[None], wind[None], dt, 1, lead)[1]
 
 
 def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s: float,
-              n_steps: int, wind_mps: ArrayLike | None = None) -> NDArray[np.float64]:
+              n_steps: int, wind_mps: ArrayLike | None = None, *,
+              per_step: bool = False) -> NDArray[np.float64]:
     """Integrate a batch of aircraft with fixed-step RK4.
 
     Parameters
@@ -382,46 +399,53 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
         The aircraft.
     state0 : array_like, shape (..., 6)
         Initial states.
-    inputs : array_like, shape (..., 3) or (n_steps, ..., 3)
-        Inputs held over the whole run, or one set per step (zero-order hold) when they have
-        one more axis than ``state0`` and it has length ``n_steps``. Batch shapes broadcast
-        (one state with 27 input sets gives 27 trajectories).
+    inputs : array_like, shape (..., 3), or (n_steps, ..., 3) with ``per_step``
+        Inputs held over the whole run, or with ``per_step`` one set per step (zero-order
+        hold). Batch shapes broadcast: one state with 27 held input sets gives 27
+        trajectories, whatever ``n_steps`` is.
     dt_s : float
         Step, s (positive).
     n_steps : int
         Number of steps (non-negative).
     wind_mps : array_like, shape (3,) or (n_steps, 3), optional
         Wind in Earth axes, m/s: steady, or one value per step held over it (default calm).
+    per_step : bool, optional
+        Whether ``inputs`` has one set per step along its first axis (default False: held).
+        The flag, not the shapes, decides: one state with ``n_steps`` held input sets is a
+        batch of ``n_steps`` trajectories.
 
     Returns
     -------
     ndarray, shape (n_steps + 1, *batch, 6)
         The states at ``t = 0, dt_s, ..., n_steps * dt_s``.
     """
-    state = np.asarray(state0, dtype=float)
-    u = np.asarray(inputs, dtype=float)
-    if state.ndim < 1 or state.shape[-1] != _NX:
-        raise ValueError(f"state0: expected shape (..., {_NX}), got {state.shape}")
-    if not np.all(np.isfinite(state)):
-        raise ValueError("state0: expected finite values")
-    if not np.all(state[..., 5] > 0):
-        raise ValueError("state0: expected positive speed (last component)")
-    if u.ndim < 1 or u.shape[-1] != _NU or not np.all(np.isfinite(u)):
-        raise ValueError(f"inputs: expected finite values of shape (..., {_NU}), got {u.shape}")
+    from .scenario import MAX_OBSTACLE_SAMPLES, MAX_STEPS
+
+    params = _aircraft(params)
+    state = _states("state0", state0)
+    u = _inputs("inputs", inputs)
     real_number("dt_s", dt_s, positive=True)
     if (isinstance(n_steps, bool) or not isinstance(n_steps, (int, float, np.integer))
             or not math.isfinite(n_steps) or int(n_steps) != n_steps or n_steps < 0):
         raise ValueError(f"n_steps: expected a non-negative integer, got {n_steps!r}")
     n_steps = int(n_steps)
-    wind = wind_array("wind_mps", wind_mps, n_steps)
-    # Per-step inputs carry one more leading axis than the state, of length n_steps.
-    per_step = u.ndim == state.ndim + 1 and u.shape[0] == n_steps
+    if not isinstance(per_step, (bool, np.bool_)):
+        raise ValueError(f"per_step: expected True or False, got {per_step!r}")
+    if per_step and (u.ndim < 2 or u.shape[0] != n_steps):
+        raise ValueError(f"inputs: expected one set per step, shape ({n_steps}, ..., {_NU}) "
+                         f"(per_step=True), got shape {u.shape}")
     held_shape = u.shape[1:-1] if per_step else u.shape[:-1]
     try:
         batch = np.broadcast_shapes(state.shape[:-1], held_shape)
     except ValueError:
         raise ValueError(f"inputs: expected a batch shape compatible with state0's "
                          f"{state.shape[:-1]}, got {held_shape}") from None
+    # the states returned, (n_steps + 1) x batch of them: the run limits of the scenario files
+    if n_steps > MAX_STEPS or (n_steps + 1) * math.prod(batch) > MAX_OBSTACLE_SAMPLES:
+        raise ValueError(f"n_steps: expected at most {MAX_STEPS} steps and {MAX_OBSTACLE_SAMPLES} "
+                         f"states in all ((n_steps + 1) x batch), got {n_steps} steps of a "
+                         f"batch {batch}")
+    wind = wind_array("wind_mps", wind_mps, n_steps)
     held = u if per_step else u[None]
     winds = np.zeros((1, 3)) if wind is None else wind
     return _rk4(params, state, held, winds.reshape(-1, *(1,) * len(batch), 3), float(dt_s),
@@ -472,7 +496,11 @@ def wind_array(name: str, wind_mps: ArrayLike | None,
     """
     if wind_mps is None:
         return None
-    w = np.asarray(wind_mps, dtype=float)
+    w = np.asarray(wind_mps)
+    if w.dtype.kind not in "iuf":
+        raise ValueError(f"{name}: expected None, shape (3,) or ({n_steps}, 3) of finite "
+                         f"numbers, got {wind_mps!r}")
+    w = w.astype(float, copy=False)
     if w.shape == (3,):
         w = np.broadcast_to(w, (n_steps, 3))
     elif w.shape != (n_steps, 3):
@@ -480,3 +508,50 @@ def wind_array(name: str, wind_mps: ArrayLike | None,
     if not np.all(np.isfinite(w)):
         raise ValueError(f"{name}: expected finite values")
     return w
+
+
+def _aircraft(params: Any) -> AircraftParams:
+    return instance_of("params", params, AircraftParams,
+                       "an AircraftParams (e.g. get_preset(\"aerosonde\"))")
+
+
+def _states(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    """States ``(..., 6)`` of finite numbers with a positive airspeed (the rates divide by
+    it: V = 0 gave NaN and -inf rates)."""
+    state = real_rows(name, value, _NX, "[x, y, z, gamma, chi, V]")
+    if not np.all(state[..., 5] > 0):
+        raise ValueError(f"{name}: expected a positive speed V (last component), got "
+                         f"{float(state[..., 5].min())!r}")
+    return state
+
+
+def _inputs(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    return real_rows(name, value, _NU, "[phi, T, n]")
+
+
+def _wind(name: str, value: ArrayLike, lead: tuple[int, ...] | None = None
+          ) -> NDArray[np.float64]:
+    """A wind (3,) or (..., 3) of finite numbers, m/s; with ``lead``, its batch within it."""
+    wind = real_rows(name, value, 3, "[w_x, w_y, w_z] (m/s)")
+    if lead is not None and _broadcast(wind.shape[:-1], lead) != lead:
+        raise ValueError(f"{name}: expected shape (3,) or a batch within the states' {lead}, "
+                         f"got shape {wind.shape}")
+    return wind
+
+
+def _broadcast(a: tuple[int, ...], b: tuple[int, ...]) -> tuple[int, ...] | None:
+    try:
+        return np.broadcast_shapes(a, b)
+    except ValueError:
+        return None
+
+
+def _batch_shape(name: str, shape: tuple[int, ...], other_name: str,
+                 other: tuple[int, ...]) -> tuple[int, ...]:
+    """The broadcast batch shape of two arrays of rows (their shapes), else ValueError
+    naming ``name``."""
+    lead = _broadcast(shape[:-1], other[:-1])
+    if lead is None:
+        raise ValueError(f"{name}: expected a batch shape compatible with {other_name}'s "
+                         f"{other[:-1]}, got {shape[:-1]}")
+    return lead

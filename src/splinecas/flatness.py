@@ -38,7 +38,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels
-from .aircraft import AircraftLimits, AircraftParams, derivative
+from ._checks import real_rows
+from .aircraft import (
+    AircraftLimits,
+    AircraftParams,
+    _aircraft,
+    _batch_shape,
+    _inputs,
+    _rates,
+    _states,
+)
 
 __all__ = ["LIMITED_QUANTITIES", "FlatState", "LimitedQuantities", "flat_derivatives",
            "flat_inputs", "flat_state", "limited_quantities"]
@@ -86,8 +95,25 @@ class FlatState:
     thrust_n: NDArray[np.float64]
 
     def state(self, position_m: ArrayLike) -> NDArray[np.float64]:
-        """The model state ``[x, y, z, gamma, chi, V]`` given the positions (..., 3)."""
-        p = np.asarray(position_m, dtype=float)
+        """The model state ``[x, y, z, gamma, chi, V]`` given the positions.
+
+        Parameters
+        ----------
+        position_m : array_like, shape (*batch, 3)
+            Positions, m, one per recovered state (``batch`` is the shape of the arrays).
+
+        Returns
+        -------
+        ndarray, shape (*batch, 6)
+        """
+        p = np.asarray(position_m)
+        want = (*np.shape(self.speed_mps), 3)
+        if p.dtype.kind not in "iuf" or p.shape != want:
+            shown = p.tolist() if p.dtype.kind in "biufc" and p.size <= 12 else (
+                f"shape {p.shape}" if p.dtype.kind in "biufc" else repr(position_m))
+            raise ValueError(f"position_m: expected numbers [x, y, z] of shape {want} (one "
+                             f"position per state), got {shown}")
+        p = p.astype(float, copy=False)
         return np.concatenate([p, np.stack([self.flight_path_rad, self.heading_rad,
                                             self.speed_mps], axis=-1)], axis=-1)
 
@@ -117,12 +143,7 @@ def _core(params: AircraftParams, vel: ArrayLike, acc: ArrayLike,
 
 
 def _validated(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim < 1 or arr.shape[-1] != 3:
-        raise ValueError(f"{name}: expected an array of shape (..., 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected finite values")
-    return arr
+    return real_rows(name, value, 3, "[x, y, z]")
 
 
 def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
@@ -146,17 +167,18 @@ def flat_state(params: AircraftParams, velocity_mps: ArrayLike,
         Airspeed ``V`` (m/s), air-relative ``gamma``, ``chi`` (rad), their rates (m/s^2,
         rad/s), bank ``phi`` (rad), load factor ``n`` and thrust ``T`` (N).
     """
+    params = _aircraft(params)
     vel = _validated("velocity_mps", velocity_mps)
     acc = _validated("acceleration_mps2", acceleration_mps2)
+    _batch_shape("acceleration_mps2", acc.shape, "velocity_mps", vel.shape)
     if wind_mps is not None:
-        wind = np.asarray(wind_mps, dtype=float)
-        if wind.shape != (3,) or not np.all(np.isfinite(wind)):
-            raise ValueError(f"wind_mps: expected 3 finite numbers, got {wind_mps!r}")
+        wind_mps = real_rows("wind_mps", wind_mps, 3, "[w_x, w_y, w_z] (m/s)", ndim=1)
     k = _core(params, vel, acc, wind_mps)
     # the rates are eq. (2)'s at the state and inputs found (air-relative: no wind in them)
     x = np.zeros((*np.shape(k.v), 6))
     x[..., 3], x[..., 4], x[..., 5] = k.gamma, k.chi, k.v
-    rates = np.moveaxis(derivative(params, x, np.stack([k.phi, k.thrust, k.n], axis=-1)), -1, 0)
+    rates = np.moveaxis(_rates(params, x, np.stack([k.phi, k.thrust, k.n], axis=-1), None),
+                        -1, 0)
     return FlatState(speed_mps=k.v, flight_path_rad=k.gamma, heading_rad=k.chi,
                      speed_rate_mps2=rates[5], flight_path_rate_radps=rates[3],
                      heading_rate_radps=rates[4], bank_rad=k.phi, load_factor=k.n,
@@ -256,6 +278,18 @@ def flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
     velocity_mps, acceleration_mps2 : ndarray, shape (..., 3)
         Ground velocity (air velocity plus wind) and acceleration.
     """
+    params = _aircraft(params)
+    state, inputs = _states("state", state), _inputs("inputs", inputs)
+    _batch_shape("inputs", inputs.shape, "state", state.shape)
+    if wind_mps is not None:
+        wind_mps = real_rows("wind_mps", wind_mps, 3, "[w_x, w_y, w_z] (m/s)", ndim=1)
+    return _flat_derivatives(params, state, inputs, wind_mps)
+
+
+def _flat_derivatives(params: AircraftParams, state: NDArray[np.float64],
+                      inputs: NDArray[np.float64], wind_mps: NDArray[np.float64] | None,
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`flat_derivatives` of checked arrays (the planner's one point per replan)."""
     state, inputs = np.asarray(state, dtype=float), np.asarray(inputs, dtype=float)
     c = kernels._base_cost_params_of(params, None)  # (g, 1/m and the drag polar: cached)
     # the planner's one point per replan: the scalar kernel's body run by Python (the same
