@@ -47,17 +47,22 @@ def real_array(name: str, value: Any, what: str = "finite numbers") -> NDArray[n
 
 
 def real_rows(name: str, value: Any, width: int, what: str, *,
-              ndim: int | None = None) -> NDArray[np.float64]:
-    """``value`` as a float array of shape ``(..., width)`` (``ndim`` dimensions when given:
-    1 for one row, 2 for a stack of rows) of finite real numbers, else ValueError naming
-    ``name``; ``what`` names the columns, e.g. ``"[x, y, z]"``. A row of the wrong width is
-    refused, never read as several rows."""
+              ndim: int | tuple[int, ...] | None = None,
+              finite: bool = True) -> NDArray[np.float64]:
+    """``value`` as a float array of shape ``(..., width)`` of finite real numbers (``ndim``,
+    when given, the allowed numbers of dimensions: 1 for one row, 2 for a stack of rows;
+    without ``finite``, NaN and infinities pass), else ValueError naming ``name``; ``what``
+    names the columns, e.g. ``"[x, y, z]"``. A row of the wrong width is refused, never read
+    as several rows."""
     arr = value if isinstance(value, np.ndarray) else np.asarray(value)
-    shape_ok = arr.ndim >= 1 and arr.shape[-1] == width and (ndim is None or arr.ndim == ndim)
-    if arr.dtype.kind not in "iuf" or not shape_ok or not np.all(np.isfinite(arr)):
-        shape = {None: f"(..., {width})", 1: f"({width},)", 2: f"(N, {width})"}.get(
-            ndim, f"{ndim}-D (..., {width})")
-        raise ValueError(f"{name}: expected finite numbers {what} of shape {shape}, got "
+    dims = (ndim,) if isinstance(ndim, int) else ndim
+    shape_ok = arr.ndim >= 1 and arr.shape[-1] == width and (dims is None or arr.ndim in dims)
+    if arr.dtype.kind not in "iuf" or not shape_ok or (finite and not np.all(np.isfinite(arr))):
+        shapes = {1: f"({width},)", 2: f"(N, {width})"}
+        shape = f"(..., {width})" if dims is None else " or ".join(
+            shapes.get(d, f"{d}-D (..., {width})") for d in dims)
+        raise ValueError(f"{name}: expected {'finite ' if finite else ''}numbers {what} of "
+                         f"shape {shape}, got "
                          f"{_shown(arr, value)}")
     return arr.astype(float, copy=False)
 

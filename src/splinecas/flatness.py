@@ -106,14 +106,12 @@ class FlatState:
         -------
         ndarray, shape (*batch, 6)
         """
-        p = np.asarray(position_m)
+        # (not required finite: the closed loop tells a NaN state from the result)
+        p = real_rows("position_m", position_m, 3, "[x, y, z]", finite=False)
         want = (*np.shape(self.speed_mps), 3)
-        if p.dtype.kind not in "iuf" or p.shape != want:
-            shown = p.tolist() if p.dtype.kind in "biufc" and p.size <= 12 else (
-                f"shape {p.shape}" if p.dtype.kind in "biufc" else repr(position_m))
-            raise ValueError(f"position_m: expected numbers [x, y, z] of shape {want} (one "
-                             f"position per state), got {shown}")
-        p = p.astype(float, copy=False)
+        if p.shape != want:
+            raise ValueError(f"position_m: expected shape {want} (one position per state), "
+                             f"got shape {p.shape}")
         return np.concatenate([p, np.stack([self.flight_path_rad, self.heading_rad,
                                             self.speed_mps], axis=-1)], axis=-1)
 

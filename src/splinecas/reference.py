@@ -39,10 +39,12 @@ import abc
 import math
 import numbers
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ._checks import real_array, real_rows
 
 __all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "PacedReference",
            "Reference", "WaypointReference", "paced_ground_speed_mps", "scheduled_reference",
@@ -70,6 +72,33 @@ def _positive_real(name: str, value: Any) -> float:
             or not math.isfinite(value) or not value > 0):
         raise ValueError(f"{name}: expected a positive finite number, got {value!r}")
     return float(value)
+
+
+def _times(t_s: ArrayLike) -> NDArray[np.float64]:
+    """Times, s, as a 1-D float array (a scalar is one time); NaN, strings and None refused
+    (``np.asarray(None, dtype=float)`` is NaN: a NaN position, silently)."""
+    return real_array("t_s", t_s, "finite times (s), a number or an array").reshape(-1)
+
+
+def _points(points_m: ArrayLike) -> NDArray[np.float64]:
+    """Points, m, shape (N, 3) from (3,) or (N, 3): a row of another width is refused, not
+    read as a different number of points (a NaN point, of a flight that failed, has a NaN
+    distance)."""
+    return real_rows("points_m", points_m, 3, "[x, y, z] (m)", ndim=(1, 2),
+                     finite=False).reshape(-1, 3)
+
+
+def _samples_problem(out: Any, n: int) -> str | None:
+    """What is wrong with a ``sample`` result for ``n`` times (as ``expected ...``), or None."""
+    if not isinstance(out, tuple) or len(out) != 3:
+        return f"a tuple (pos_m, vel_mps, acc_mps2), got {type(out).__name__}"
+    for name, value in zip(("pos_m", "vel_mps", "acc_mps2"), out, strict=True):
+        arr = np.asarray(value)
+        if arr.shape != (n, 3) or arr.dtype.kind not in "iuf":
+            return f"{name} of shape ({n}, 3) for {n} times, got {arr.dtype} shape {arr.shape}"
+        if not np.isfinite(arr).all():
+            return f"finite {name}, got {int(np.count_nonzero(~np.isfinite(arr)))} non-finite"
+    return None
 
 
 def _readonly(arr: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -174,7 +203,11 @@ class Reference(abc.ABC):
         ndarray, shape (N,)
             ``speed_mps * t_s - along_track_m(points_m)``, m: positive when the point is behind.
         """
-        return self.speed_mps * np.asarray(t_s, dtype=float) - self.along_track_m(points_m)
+        pts, t = _points(points_m), real_array("t_s", t_s, "finite times (s)")
+        if t.ndim > 1 or (t.ndim == 1 and t.size != len(pts)):
+            raise ValueError(f"t_s: expected one time or one per point ({len(pts)}), got shape "
+                             f"{t.shape}")
+        return self.speed_mps * t - self.along_track_m(pts)
 
     def local_lag_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
         """How far behind the reference's position at ``t_s`` each point is, along its tangent.
@@ -197,8 +230,11 @@ class Reference(abc.ABC):
         ndarray, shape (N,)
             Lags, m: positive when the point is behind, negative ahead.
         """
-        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        t = np.broadcast_to(np.asarray(t_s, dtype=float).reshape(-1), (len(pts),))
+        pts, t = _points(points_m), _times(t_s)
+        if t.size not in (1, len(pts)):
+            raise ValueError(f"t_s: expected one time or one per point ({len(pts)}), got "
+                             f"{t.size}")
+        t = np.broadcast_to(t, (len(pts),))
         pos, vel, _ = self.sample(t)
         return np.einsum("ij,ij->i", pos - pts, vel) / self.speed_mps
 
@@ -233,6 +269,38 @@ class Reference(abc.ABC):
         """
         _, vel, _ = self.sample(t_s)
         return _like_input(t_s, _angles_from_velocity(vel)[1])
+
+    @final
+    def checked_sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                      NDArray[np.float64]]:
+        """:meth:`sample` with its result checked, for a reference defined outside the package.
+
+        A subclass's :meth:`sample` that returns NaN or arrays of the wrong shape would
+        otherwise reach the planner's cost as NaN (an all-NaN plan) or fail deep inside it.
+        Not to be overridden. The check costs a few microseconds for 500 times on top of
+        :meth:`sample` itself.
+
+        Parameters
+        ----------
+        t_s : array_like, shape (N,) or scalar
+            Times, s (finite).
+
+        Returns
+        -------
+        pos_m, vel_mps, acc_mps2 : ndarray, shape (N, 3)
+            As :meth:`sample`, checked to be finite numbers of that shape.
+
+        Raises
+        ------
+        ValueError
+            ``t_s: ...`` for times that are not finite numbers; ``reference: ...`` naming the
+            subclass when its result is not three finite (N, 3) arrays.
+        """
+        t = _times(t_s)
+        out = self.sample(t)
+        if problem := _samples_problem(out, len(t)):
+            raise ValueError(f"reference: {type(self).__name__}.sample: expected {problem}")
+        return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -315,7 +383,7 @@ class LineReference(Reference):
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
-        s = self.speed_mps * np.asarray(t_s, dtype=float).reshape(-1)
+        s = self.speed_mps * _times(t_s)
         pos = self._start + s[:, None] * self._direction
         vel = np.empty_like(pos)
         vel[:] = self.speed_mps * self._direction
@@ -323,12 +391,12 @@ class LineReference(Reference):
 
     def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
         """Signed distance along the line from the start (see :meth:`Reference.along_track_m`)."""
-        rel = np.asarray(points_m, dtype=float).reshape(-1, 3) - self._start
+        rel = _points(points_m) - self._start
         return rel @ self._direction
 
     def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
         """Distance to the (infinite) line, m (see :meth:`Reference.cross_track_m`)."""
-        rel = np.asarray(points_m, dtype=float).reshape(-1, 3) - self._start
+        rel = _points(points_m) - self._start
         perp = rel - (rel @ self._direction)[:, None] * self._direction
         return np.sqrt(np.einsum("ij,ij->i", perp, perp))
 
@@ -562,7 +630,7 @@ class WaypointReference(Reference):
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
         pc = self._pieces
         v = self.speed_mps
-        s = v * np.asarray(t_s, dtype=float).reshape(-1)
+        s = v * _times(t_s)
         i = np.searchsorted(pc.s0, s, side="right") - 1
         np.clip(i, 0, len(pc.s0) - 1, out=i)
         sigma = s - pc.s0[i]
@@ -582,7 +650,7 @@ class WaypointReference(Reference):
     def _project(self, points_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Distance to the nearest path point and that point's arc length, both (N,)."""
         pc = self._pieces
-        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        pts = _points(points_m)
         n_pts = len(pts)
         dist = np.empty((len(pc.s0), n_pts))
         local = np.empty((len(pc.s0), n_pts))
@@ -672,7 +740,7 @@ class DelayedReference(Reference):
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
         """``base.sample(t_s - delay_s)`` (see :meth:`Reference.sample`)."""
-        t = np.asarray(t_s, dtype=float)
+        t = _times(t_s)
         return self.base.sample(t if self.delay_s == 0.0 else t - self.delay_s)
 
     def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
@@ -892,7 +960,7 @@ class PacedReference(Reference):
 
     def base_time_s(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """The base's time ``tau(t)`` of the point due at each time ``t_s``, s, shape (N,)."""
-        t = np.asarray(t_s, dtype=float).reshape(-1)
+        t = _times(t_s)
         nodes, taus, rates = self._t, self._tau, self._rate
         if len(nodes) > 1:
             # cubic Hermite between the nodes, with the pace itself as the slope there: the
@@ -917,7 +985,7 @@ class PacedReference(Reference):
                                               NDArray[np.float64]]:
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`):
         before ``t0_s`` the delayed base's, from it on the paced ones."""
-        t = np.asarray(t_s, dtype=float).reshape(-1)
+        t = _times(t_s)
         tau = self.base_time_s(t)
         rate, d_rate, (pos, vel, acc) = self._rates(tau, self.wind_mps, self.airspeed_mps)
         before = t < self.t0_s
