@@ -37,7 +37,7 @@ import numpy as np
 import scipy.spatial
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import id_problem, real_number
+from ._checks import id_problem, real_array, real_number, real_rows, real_vector
 
 __all__ = ["ObstacleField", "SampledPath", "SphereObstacle"]
 
@@ -49,10 +49,24 @@ _NEAREST = 16
 
 
 def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: expected 3 finite numbers, got {value!r}")
-    return float(arr[0]), float(arr[1]), float(arr[2])
+    x, y, z = real_vector(name, value, 3, "[x, y, z]").tolist()
+    return x, y, z
+
+
+def _times(t_s: ArrayLike) -> NDArray[np.float64]:
+    """Times, s, as a 1-D float array (a scalar is one time)."""
+    return real_array("t_s", t_s, "finite times (s), a number or an array").reshape(-1)
+
+
+def _points(points_m: ArrayLike) -> NDArray[np.float64]:
+    """Positions, m, as (N, 3) from (N, 3) or one (3,) (a NaN position, of a plan that
+    failed, has NaN distances)."""
+    return real_rows("points_m", points_m, 3, "[x, y, z] (m)", ndim=(1, 2),
+                     finite=False).reshape(-1, 3)
+
+
+_PREDICTION_NON_NEGATIVE = ("turn_for_s", "margin_m", "margin_rate_mps", "margin_cap_m")
+"""The prediction fields that are non-negative, inf allowed (the others are finite)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,13 +260,9 @@ class SphereObstacle:
         object.__setattr__(self, "epoch_s", real_number("epoch_s", self.epoch_s))
         object.__setattr__(self, "turn_rate_rps",
                            real_number("turn_rate_rps", self.turn_rate_rps))
-        for name in ("turn_for_s", "margin_m", "margin_rate_mps", "margin_cap_m"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool)
-                    and value >= 0 and not math.isnan(value)):
-                raise ValueError(f"{name}: expected a non-negative number (inf allowed), "
-                                 f"got {value!r}")
-            object.__setattr__(self, name, float(value))
+        for name in _PREDICTION_NON_NEGATIVE:  # (NumPy scalars too, as the other fields)
+            object.__setattr__(self, name, real_number(name, getattr(self, name),
+                                                       non_negative=True, allow_inf=True))
 
     @property
     def is_moving(self) -> bool:
@@ -260,8 +270,14 @@ class SphereObstacle:
         return self.path is not None or any(v != 0.0 for v in self.velocity_mps)
 
     def center_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
-        """Predicted centre at times ``t_s``, m; shape ``(*shape(t_s), 3)``."""
-        t = np.asarray(t_s, dtype=float)
+        """Predicted centre at times ``t_s``, m; shape ``(*shape(t_s), 3)``.
+
+        Parameters
+        ----------
+        t_s : array_like
+            Times, s (finite numbers, any shape).
+        """
+        t = real_array("t_s", t_s, "finite times (s), a number or an array")
         return ObstacleField.from_obstacles([self]).centers_at(t.reshape(-1))[0].reshape(
             *t.shape, 3)
 
@@ -270,7 +286,10 @@ class SphereObstacle:
 class ObstacleField:
     """A set of spherical obstacles stored as arrays (K obstacles).
 
-    Build it with :meth:`from_obstacles`; the arrays are read-only.
+    Build it with :meth:`from_obstacles`; the arrays are read-only. Built from arrays, every
+    one is checked as :class:`SphereObstacle` checks its fields (shapes of K rows, finite
+    numbers, positive radii, valid ids) and stored as a read-only float copy (none is made
+    of an array that already is one).
 
     Parameters
     ----------
@@ -300,10 +319,70 @@ class ObstacleField:
     paths: tuple[SampledPath | None, ...] = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        if not isinstance(self.ids, (tuple, list)):
+            raise ValueError(f"ids: expected a tuple of K ids (str), got "
+                             f"{type(self.ids).__name__}")
+        k = len(self.ids)
+        for i, id_ in enumerate(self.ids):
+            if problem := id_problem(id_):
+                raise ValueError(f"ids[{i}]: expected {problem}")
+        set_ = object.__setattr__
+        set_(self, "ids", tuple(self.ids))
+        for name, width, what in (("centers_m", 3, "[x, y, z] (m)"),
+                                  ("velocities_mps", 3, "[v_x, v_y, v_z] (m/s)"),
+                                  ("prediction", len(_PREDICTION), f"[{', '.join(_PREDICTION)}]")):
+            value = getattr(self, name)
+            if value is not None:
+                set_(self, name, _rows_of(name, value, k, width, what))
+        for name in ("radii_m", "appears_s"):
+            set_(self, name, _rows_of(name, getattr(self, name), k, None, "(one per id)"))
+        if np.any(self.radii_m <= 0.0):
+            raise ValueError(f"radii_m: expected positive radii, got "
+                             f"{float(self.radii_m.min())!r}")
+        if self.prediction is not None:
+            pred = self.prediction
+            for j, name in enumerate(_PREDICTION):
+                col = pred[:, j]
+                bad = np.isnan(col) | (col < 0 if name in _PREDICTION_NON_NEGATIVE
+                                       else ~np.isfinite(col))
+                if bad.any():
+                    i = int(np.flatnonzero(bad)[0])
+                    rule = ("a non-negative number (inf allowed)"
+                            if name in _PREDICTION_NON_NEGATIVE else "a finite number")
+                    raise ValueError(f"prediction[{i}, {j}]: expected {name} {rule}, got "
+                                     f"{float(col[i])!r}")
+        if self.paths is not None:
+            if not isinstance(self.paths, (tuple, list)) or len(self.paths) != k:
+                shown = (f"{len(self.paths)} entries" if isinstance(self.paths, (tuple, list))
+                         else type(self.paths).__name__)
+                raise ValueError(f"paths: expected {k} entries (one per id), got {shown}")
+            for i, path in enumerate(self.paths):
+                if path is not None and not isinstance(path, SampledPath):
+                    raise ValueError(f"paths[{i}]: expected a SampledPath or None, got "
+                                     f"{type(path).__name__}")
+            set_(self, "paths", tuple(self.paths))
+        self._defaults()
+
+    @classmethod
+    def _trusted(cls, centers_m: NDArray[np.float64], velocities_mps: NDArray[np.float64],
+                 radii_m: NDArray[np.float64], appears_s: NDArray[np.float64],
+                 ids: tuple[str, ...], prediction: NDArray[np.float64] | None = None,
+                 paths: tuple[SampledPath | None, ...] | None = None) -> ObstacleField:
+        """A field of arrays already checked (read-only float arrays of K rows, from checked
+        obstacles or another field), built without the constructor's checks: the planner and
+        the closed loop make a field or a subset of one at every replan."""
+        self = object.__new__(cls)
+        for name, value in (("centers_m", centers_m), ("velocities_mps", velocities_mps),
+                            ("radii_m", radii_m), ("appears_s", appears_s), ("ids", ids),
+                            ("prediction", prediction), ("paths", paths)):
+            object.__setattr__(self, name, value)
+        self._defaults()
+        return self
+
+    def _defaults(self) -> None:
+        """Fill in the default prediction and paths."""
         if self.paths is None:
             object.__setattr__(self, "paths", (None,) * len(self.ids))
-        elif len(self.paths) != len(self.ids):
-            raise ValueError(f"paths: expected {len(self.ids)} entries, got {len(self.paths)}")
         if self.prediction is None:
             pred = np.zeros((len(self.ids), len(_PREDICTION)))
             pred[:, _PREDICTION.index("turn_for_s")] = np.inf
@@ -314,6 +393,9 @@ class ObstacleField:
     @classmethod
     def from_obstacles(cls, obstacles: Iterable[SphereObstacle]) -> ObstacleField:
         """Stack validated :class:`SphereObstacle` objects into a field."""
+        if isinstance(obstacles, SphereObstacle) or not isinstance(obstacles, Iterable):
+            raise ValueError(f"obstacles: expected an iterable of SphereObstacle (a list), got "
+                             f"{type(obstacles).__name__}")
         obs: Sequence[SphereObstacle] = tuple(obstacles)
         for i, ob in enumerate(obs):
             if not isinstance(ob, SphereObstacle):
@@ -324,11 +406,12 @@ class ObstacleField:
             arr.setflags(write=False)
             return arr
         prediction = operator.attrgetter(*_PREDICTION)  # one C call per obstacle
-        return cls(stack([o.center_m for o in obs], 3), stack([o.velocity_mps for o in obs], 3),
-                   stack([o.radius_m for o in obs], 0), stack([o.appears_s for o in obs], 0),
-                   tuple(o.id for o in obs), stack([prediction(o) for o in obs],
-                                                   len(_PREDICTION)),
-                   tuple(o.path for o in obs))
+        return cls._trusted(stack([o.center_m for o in obs], 3),
+                            stack([o.velocity_mps for o in obs], 3),
+                            stack([o.radius_m for o in obs], 0),
+                            stack([o.appears_s for o in obs], 0), tuple(o.id for o in obs),
+                            stack([prediction(o) for o in obs], len(_PREDICTION)),
+                            tuple(o.path for o in obs))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -373,11 +456,11 @@ class ObstacleField:
             out = a[keep]
             out.setflags(write=False)
             return out
-        return ObstacleField(pick(self.centers_m), pick(self.velocities_mps), pick(self.radii_m),
-                             pick(self.appears_s),
-                             tuple(self.ids[i] for i in np.flatnonzero(keep)),
-                             pick(self.prediction),
-                             tuple(self.paths[i] for i in np.flatnonzero(keep)))
+        return ObstacleField._trusted(pick(self.centers_m), pick(self.velocities_mps),
+                                      pick(self.radii_m), pick(self.appears_s),
+                                      tuple(self.ids[i] for i in np.flatnonzero(keep)),
+                                      pick(self.prediction),
+                                      tuple(self.paths[i] for i in np.flatnonzero(keep)))
 
     @cached_property
     def is_static(self) -> NDArray[np.bool_]:
@@ -527,8 +610,8 @@ class ObstacleField:
             paths[k] = None
         for arr in (centers, velocities, prediction):
             arr.setflags(write=False)
-        return ObstacleField(centers, velocities, self.radii_m, self.appears_s, self.ids,
-                             prediction, tuple(paths))
+        return ObstacleField._trusted(centers, velocities, self.radii_m, self.appears_s,
+                                      self.ids, prediction, tuple(paths))
 
     def margins_at(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """Uncertainty margins at times ``t_s`` (N,), m; shape (K, N) (module notes)."""
@@ -570,12 +653,36 @@ class ObstacleField:
         -------
         ndarray, shape (K, N)
         """
+        pts, t = _points(points_m), _times(t_s)
+        if t.size != len(pts):
+            raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
+        return self._center_distance(pts, t)
+
+    def _center_distance(self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
+                         ) -> NDArray[np.float64]:
+        """:meth:`center_distance_m` of checked points (N, 3) and times (N,)."""
         rel = np.asarray(points_m, dtype=float)[None, :, :] - self.centers_at(t_s)
         return np.sqrt(np.einsum("knj,knj->kn", rel, rel))
 
     def surface_distance_m(self, points_m: ArrayLike, t_s: ArrayLike) -> NDArray[np.float64]:
-        """Distance to the nearest point of each sphere (negative inside), m; shape (K, N)."""
-        return self.center_distance_m(points_m, t_s) - self.radii_m[:, None]
+        """Distance to the nearest point of each sphere (negative inside), m; shape (K, N).
+
+        Parameters
+        ----------
+        points_m : array_like, shape (N, 3)
+            Positions, m.
+        t_s : array_like, shape (N,)
+            The time of each position, s.
+        """
+        pts, t = _points(points_m), _times(t_s)
+        if t.size != len(pts):
+            raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
+        return self._surface_distance(pts, t)
+
+    def _surface_distance(self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
+                          ) -> NDArray[np.float64]:
+        """:meth:`surface_distance_m` of checked points (N, 3) and times (N,)."""
+        return self._center_distance(points_m, t_s) - self.radii_m[:, None]
 
     def surface_distance_and_direction(
         self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
@@ -593,3 +700,22 @@ class ObstacleField:
         if at_centre.any():
             direction[at_centre] = (0.0, 0.0, 1.0)
         return dist - self.radii_m[:, None], direction
+
+
+def _rows_of(name: str, value: ArrayLike, k: int, width: int | None,
+             what: str) -> NDArray[np.float64]:
+    """A field's array of ``k`` rows (``width`` columns, or one number per row for None) of
+    finite numbers (inf where ``prediction`` allows it, checked after), as a read-only float
+    array: the array itself when it already is one."""
+    arr = np.asarray(value)
+    want = (k,) if width is None else (k, width)
+    if arr.dtype.kind not in "iuf" or arr.shape != want or (
+            name != "prediction" and not np.all(np.isfinite(arr))):
+        shown = (arr.tolist() if arr.dtype.kind in "biufc" and arr.size <= 12
+                 else f"shape {arr.shape}" if arr.dtype.kind in "biufc" else repr(value))
+        raise ValueError(f"{name}: expected {'' if name == 'prediction' else 'finite '}numbers "
+                         f"{what} of shape {want} (K = {k} ids), got {shown}")
+    if arr.dtype != np.float64 or arr.flags.writeable or not arr.flags.c_contiguous:
+        arr = np.array(arr, dtype=float)
+        arr.setflags(write=False)
+    return arr
