@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import real_number
+from ._checks import planner_size_problem, real_number, real_rows
 from .splines import SplineBasis
 
 __all__ = ["ProfileGrid", "TrajectorySamples", "support_spans"]
@@ -138,6 +138,8 @@ class ProfileGrid:
             raise ValueError(f"basis: expected a SplineBasis, got {type(self.basis).__name__}")
         for name in ("horizon_s", "step_s"):
             object.__setattr__(self, name, real_number(name, getattr(self, name), positive=True))
+        if size := planner_size_problem(self.horizon_s, self.step_s):
+            raise ValueError(f"{size[0]}: expected {size[1]}")
         n_steps = round(self.horizon_s / self.step_s)
         if n_steps < 1 or abs(n_steps * self.step_s - self.horizon_s) > 1e-9 * self.horizon_s:
             raise ValueError(f"step_s: expected horizon_s / step_s to be a whole number, got "
@@ -157,12 +159,17 @@ class ProfileGrid:
 
         # Initial conditions: D0 c = [v0, a0, j0] for each axis.
         start = np.array([a])
-        d0 = np.vstack([self.basis.matrix(start, 0), self.basis.matrix(start, 1) * rate,
-                        self.basis.matrix(start, 2) * rate**2])
-        fixed = d0[:, :3]
-        if abs(np.linalg.det(fixed)) < 1e-12 * max(1.0, np.abs(fixed).max()) ** 3:
+        per_tau = [self.basis.matrix(start, d) for d in range(3)]
+        # whether the basis fixes them does not depend on the horizon (the rows' factors
+        # rate**d): tested on the rows in tau, each scaled to unit length (a long horizon
+        # made the time rows' determinant tiny, and the basis was blamed)
+        rows = np.vstack(per_tau)[:, :3]
+        norms = np.linalg.norm(rows, axis=1)
+        if not np.all(norms > 0) or abs(np.linalg.det(rows / norms[:, None])) < 1e-12:
             raise ValueError("basis: the first three basis functions do not determine the "
                              "initial velocity, acceleration and jerk")
+        d0 = np.vstack([per_tau[0], per_tau[1] * rate, per_tau[2] * rate**2])
+        fixed = d0[:, :3]
         inv = np.linalg.inv(fixed)
         ic_map = np.zeros((m, 3))
         ic_map[:3] = inv
@@ -227,7 +234,36 @@ class ProfileGrid:
         free : array_like, shape (..., n_free, 3)
             Free coefficients, m/s.
         """
-        return self.ic_map @ np.asarray(initial, float) + self.free_map @ np.asarray(free, float)
+        ic, z = self._initial(initial), self._free(free)
+        self._batch(("initial", ic.shape[:-2]), ("free", z.shape[:-2]))
+        return self.ic_map @ ic + self.free_map @ z
+
+    # Checks of sample, control_points and fit: shapes and numbers (not finiteness: a
+    # diverged solve's NaN coefficients are sampled, and ranked unsafe, not refused)
+    def _initial(self, initial: ArrayLike) -> NDArray[np.float64]:
+        ic = real_rows("initial", initial, 3, "(rows: velocity, acceleration, jerk; columns: "
+                       "axes)", finite=False)
+        if ic.ndim < 2 or ic.shape[-2] != 3:
+            raise ValueError(f"initial: expected shape (..., 3, 3) (rows: velocity, "
+                             f"acceleration, jerk; columns: axes), got shape {ic.shape}")
+        return ic
+
+    def _free(self, free: ArrayLike) -> NDArray[np.float64]:
+        z = real_rows("free", free, 3, "(rows: free coefficients; columns: axes)",
+                      finite=False)
+        if z.ndim < 2 or z.shape[-2] != self.n_free:
+            raise ValueError(f"free: expected shape (..., {self.n_free}, 3) (n_free = "
+                             f"{self.n_free} coefficients per axis), got shape {z.shape}")
+        return z
+
+    @staticmethod
+    def _batch(*shapes: tuple[str, tuple[int, ...]]) -> None:
+        try:
+            np.broadcast_shapes(*(shape for _, shape in shapes))
+        except ValueError:
+            told = ", ".join(f"{name} {shape}" for name, shape in shapes)
+            raise ValueError(f"{shapes[-1][0]}: expected batch shapes that broadcast "
+                             f"together, got {told}") from None
 
     def sample(self, position0_m: ArrayLike, initial: ArrayLike,
                free: ArrayLike) -> TrajectorySamples:
@@ -242,6 +278,15 @@ class ProfileGrid:
         free : array_like, shape (..., n_free, 3)
             Free coefficients.
         """
+        p0 = real_rows("position0_m", position0_m, 3, "[x, y, z] (m)", finite=False)
+        ic, z = self._initial(initial), self._free(free)
+        self._batch(("position0_m", p0.shape[:-1]), ("initial", ic.shape[:-2]),
+                    ("free", z.shape[:-2]))
+        return self._sample(p0, ic, z)
+
+    def _sample(self, position0_m: NDArray[np.float64], initial: NDArray[np.float64],
+                free: NDArray[np.float64]) -> TrajectorySamples:
+        """:meth:`sample` of arrays of the right shapes (a planner's few per replan)."""
         ic = np.asarray(initial, float)
         z = np.asarray(free, float)
         p0 = np.asarray(position0_m, float)[..., None, :]

@@ -71,6 +71,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline
 
+from ._checks import MAX_CONTROL_POINTS, MAX_HORIZON_STEPS
+
 __all__ = [
     "SplineBasis",
     "basis_matrix",
@@ -87,15 +89,32 @@ __all__ = [
 # validation (public boundary only)
 # --------------------------------------------------------------------------------------------
 
+MAX_TAU = MAX_HORIZON_STEPS + 1
+"""Most parameter values a basis matrix is evaluated at: the points of the longest planning
+grid (``splinecas._checks.MAX_HORIZON_STEPS``). 1e8 of them asked for gigabytes."""
+
+
 def _check_int(name: str, value: object, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, Integral) or int(value) < minimum:
         raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
 
 
+def _check_count(value: object) -> int:
+    """A number of basis functions, 1 to ``MAX_CONTROL_POINTS`` (the planner's limit)."""
+    n = _check_int("n_basis", value, 1)
+    if n > MAX_CONTROL_POINTS:
+        raise ValueError(f"n_basis: expected at most {MAX_CONTROL_POINTS} basis functions "
+                         f"(the planner's most control points), got {n}")
+    return n
+
+
 def _check_degree(degree: object) -> int:
     if isinstance(degree, bool) or not isinstance(degree, Integral) or int(degree) < 0:
         raise ValueError(f"degree: expected a non-negative integer, got {degree!r}")
+    if int(degree) >= MAX_CONTROL_POINTS:  # (a degree p needs p + 1 basis functions)
+        raise ValueError(f"degree: expected a degree below {MAX_CONTROL_POINTS} (the "
+                         f"planner's most control points), got {degree!r}")
     return int(degree)
 
 
@@ -174,6 +193,9 @@ def validate_knots(
             f"points (a degree-{p} spline needs at least {p + 1} control points, "
             f"{2 * (p + 1)} knots)"
         )
+    if t.size - p - 1 > MAX_CONTROL_POINTS:
+        raise ValueError(f"knots: expected at most {MAX_CONTROL_POINTS} basis functions (the "
+                         f"planner's most control points), got {t.size - p - 1}")
     values, counts = np.unique(t, return_counts=True)
     if counts.max() > p + 1:
         j = int(np.argmax(counts))
@@ -218,10 +240,14 @@ def _check_derivative(derivative: object, degree: int) -> int:
 
 
 def _check_tau(tau: ArrayLike, a: float, b: float) -> NDArray[np.float64]:
+    size = tau.size if isinstance(tau, np.ndarray) else None  # (before any copy of it)
     try:
-        x = np.array(tau, dtype=float)
+        x = np.array(tau, dtype=float) if size is None or size <= MAX_TAU else None
     except (TypeError, ValueError):
         raise ValueError(f"tau: expected a 1-D array of numbers, got {tau!r}") from None
+    if x is None or x.size > MAX_TAU:
+        raise ValueError(f"tau: expected at most {MAX_TAU} parameter values (a planning "
+                         f"grid's points), got {size if x is None else x.size}")
     if x.ndim != 1:
         raise ValueError(f"tau: expected a 1-D array of parameter values, got shape {x.shape}")
     if not np.all(np.isfinite(x)):
@@ -501,7 +527,7 @@ def open_uniform_knots(
         The knots. ``n_basis = degree + 1`` gives the Bezier knots.
     """
     p = _check_degree(degree)
-    n = _check_int("n_basis", n_basis, 1)
+    n = _check_count(n_basis)
     a, b = _check_interval(start, end)
     if n < p + 1:
         raise ValueError(f"degree: degree {p} is too high for n_basis = {n} (needs {p + 1})")
@@ -533,7 +559,7 @@ def periodic_uniform_knots(
         The knots (the first and last ``p`` lie outside ``[start, end]``).
     """
     p = _check_degree(degree)
-    n = _check_int("n_basis", n_basis, 1)
+    n = _check_count(n_basis)
     a, b = _check_interval(start, end)
     if n < p + 1:
         raise ValueError(f"degree: degree {p} is too high for n_basis = {n} (needs {p + 1})")
