@@ -464,6 +464,9 @@ def scenario_warnings(scenario: Scenario) -> list[ScenarioWarning]:
         leaves the limits, naming the first segment or turn where it does; empty without
         wind or when every reference can be flown.
     """
+    if not isinstance(scenario, Scenario):
+        hint = " (a name: load_scenario(name) first)" if isinstance(scenario, str) else ""
+        raise ValueError(f"scenario: expected a Scenario{hint}, got {type(scenario).__name__}")
     if scenario.wind is None:
         return []
     wind = np.asarray(scenario.wind.velocity_mps, dtype=float)
@@ -1563,8 +1566,16 @@ def load_scenario(path_or_name: str | os.PathLike[str]) -> Scenario:
     ScenarioError
         If the file is missing or unreadable, is not valid YAML/JSON, or the scenario is
         invalid (see :func:`parse_scenario`).
+    ValueError
+        ``path_or_name: ...`` for an argument that is neither a string nor a path.
     """
-    text_arg = os.fspath(path_or_name)
+    if isinstance(path_or_name, Scenario):
+        raise ValueError("path_or_name: expected a file path or a built-in scenario name, got "
+                         "a Scenario (already loaded: use it as it is)")
+    text_arg = os.fspath(path_or_name) if isinstance(path_or_name, (str, os.PathLike)) else None
+    if not isinstance(text_arg, str):
+        raise ValueError(f"path_or_name: expected a file path (str or os.PathLike) or a "
+                         f"built-in scenario name, got {type(path_or_name).__name__}")
     path = Path(text_arg)
     if path.suffix.lower() in _FILE_SUFFIXES:
         try:

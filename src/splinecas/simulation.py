@@ -903,6 +903,15 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
 
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    if planner_config is not None and not isinstance(planner_config, PlannerConfig):
+        raise ValueError(f"planner_config: expected a PlannerConfig or None (e.g. "
+                         f"planner_config_for(scenario, ...)), got "
+                         f"{type(planner_config).__name__}")
+    if gains is not None and not isinstance(gains, TrackingGains):
+        raise ValueError(f"gains: expected a TrackingGains or None, got {type(gains).__name__}")
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress: expected a callable taking the completed fraction, or "
+                         f"None, got {type(progress).__name__}")
     gains = gains or TrackingGains()
     if prediction is None:
         prediction = PredictionSettings()
