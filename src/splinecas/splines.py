@@ -113,8 +113,9 @@ def _check_degree(degree: object) -> int:
     if isinstance(degree, bool) or not isinstance(degree, Integral) or int(degree) < 0:
         raise ValueError(f"degree: expected a non-negative integer, got {degree!r}")
     if int(degree) >= MAX_CONTROL_POINTS:  # (a degree p needs p + 1 basis functions)
-        raise ValueError(f"degree: expected a degree below {MAX_CONTROL_POINTS} (the "
-                         f"planner's most control points), got {degree!r}")
+        raise ValueError(f"degree: expected at most {MAX_CONTROL_POINTS - 1} (a degree p "
+                         f"needs p + 1 of the planner's at most {MAX_CONTROL_POINTS} control "
+                         f"points), got {degree!r}")
     return int(degree)
 
 
