@@ -41,7 +41,7 @@ def real_array(name: str, value: Any, what: str = "finite numbers") -> NDArray[n
     ValueError naming ``name`` (``what`` says what was expected, e.g. ``"finite times (s)"``).
     Booleans, strings, None, complex numbers and objects are refused, not converted."""
     arr = value if isinstance(value, np.ndarray) else np.asarray(value)
-    if arr.dtype.kind not in "iuf" or not np.all(np.isfinite(arr)):
+    if arr.dtype.kind not in "iuf" or not _all_finite(arr):
         raise ValueError(f"{name}: expected {what}, got {_shown(arr, value)}")
     return arr.astype(float, copy=False)
 
@@ -57,7 +57,7 @@ def real_rows(name: str, value: Any, width: int, what: str, *,
     arr = value if isinstance(value, np.ndarray) else np.asarray(value)
     dims = (ndim,) if isinstance(ndim, int) else ndim
     shape_ok = arr.ndim >= 1 and arr.shape[-1] == width and (dims is None or arr.ndim in dims)
-    if arr.dtype.kind not in "iuf" or not shape_ok or (finite and not np.all(np.isfinite(arr))):
+    if arr.dtype.kind not in "iuf" or not shape_ok or (finite and not _all_finite(arr)):
         shapes = {1: f"({width},)", 2: f"(N, {width})"}
         shape = f"(..., {width})" if dims is None else " or ".join(
             shapes.get(d, f"{d}-D (..., {width})") for d in dims)
@@ -65,6 +65,16 @@ def real_rows(name: str, value: Any, width: int, what: str, *,
                          f"shape {shape}, got "
                          f"{_shown(arr, value)}")
     return arr.astype(float, copy=False)
+
+
+def _all_finite(arr: NDArray[Any]) -> bool:
+    """Whether a real array holds no NaN or infinity (a few at the Python level: a state or a
+    wind checked once per replan in about a microsecond, not three)."""
+    if arr.dtype.kind != "f":
+        return True
+    if arr.size <= 16:
+        return all(map(math.isfinite, arr.ravel().tolist()))
+    return bool(np.isfinite(arr).all())
 
 
 def _shown(arr: NDArray[Any], value: Any) -> str:

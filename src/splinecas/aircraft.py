@@ -519,7 +519,7 @@ def _states(name: str, value: ArrayLike) -> NDArray[np.float64]:
     """States ``(..., 6)`` of finite numbers with a positive airspeed (the rates divide by
     it: V = 0 gave NaN and -inf rates)."""
     state = real_rows(name, value, _NX, "[x, y, z, gamma, chi, V]")
-    if not np.all(state[..., 5] > 0):
+    if not (state[5] > 0 if state.ndim == 1 else (state[..., 5] > 0).all()):
         raise ValueError(f"{name}: expected a positive speed V (last component), got "
                          f"{float(state[..., 5].min())!r}")
     return state
@@ -550,6 +550,8 @@ def _batch_shape(name: str, shape: tuple[int, ...], other_name: str,
                  other: tuple[int, ...]) -> tuple[int, ...]:
     """The broadcast batch shape of two arrays of rows (their shapes), else ValueError
     naming ``name``."""
+    if shape[:-1] == other[:-1]:  # (one state and one input set: every replan's start)
+        return shape[:-1]
     lead = _broadcast(shape[:-1], other[:-1])
     if lead is None:
         raise ValueError(f"{name}: expected a batch shape compatible with {other_name}'s "
