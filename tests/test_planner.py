@@ -679,11 +679,12 @@ class _Custom(LineReference):
 
 @pytest.mark.parametrize(("change", "expected"), [
     (lambda p, v, a: (np.where(p[:, :1] > 899.0, np.nan, p), v, a),
-     r"reference: expected finite positions from sample\(t\), got .* at t = 30 s"),
-    (lambda p, v, a: (p[:-1], v, a), r"reference: expected sample\(t\) to give positions of "
-                                     r"shape \(501, 3\)"),
-    (lambda p, v, a: (p, v.tolist(), a), r"velocities of shape .* got list"),
-    (lambda p, v, a: (p, v), r"\(positions, velocities, accelerations\), got tuple"),
+     r"reference: _Custom.sample: expected finite pos_m, got \d+ non-finite rows, the first "
+     r"\[nan, nan, nan\] at t = 30"),
+    (lambda p, v, a: (p[:-1], v, a), r"reference: _Custom.sample: expected pos_m of shape "
+                                     r"\(501, 3\)"),
+    (lambda p, v, a: (p, v.tolist(), np.full_like(a, np.inf)), r"expected finite acc_mps2"),
+    (lambda p, v, a: (p, v), r"a tuple \(pos_m, vel_mps, acc_mps2\), got tuple"),
 ])
 def test_a_reference_that_samples_garbage_is_named(planner, change, expected):
     """A user's Reference subclass whose samples are not finite (N + 1, 3) numbers is refused

@@ -43,7 +43,7 @@ from ._checks import (
 from .aircraft import AircraftParams
 from .candidates import EnvelopeProtection, candidate_demands, candidate_fit_targets
 from .cost import CostConfig, CostProblem, CostTerms
-from .flatness import FlatState, flat_derivatives, flat_state
+from .flatness import FlatState, _flat_derivatives, flat_state
 from .obstacles import ObstacleField, SphereObstacle
 from .profile import ProfileGrid, TrajectorySamples, support_spans
 from .reference import Reference
@@ -629,35 +629,6 @@ def _side_requests(sides: Mapping[str, int | SideRequest] | None,
     return out
 
 
-def _reference_samples(reference: Reference, t_abs: NDArray[np.float64],
-                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The reference's positions and velocities on the grid times ``t_abs`` (N + 1, 3), as
-    floats; ValueError naming ``reference`` unless they are finite numbers of that shape (a
-    user's :class:`Reference` subclass: a NaN made every plan NaN, a wrong shape failed
-    deep inside the replan)."""
-    shape = (t_abs.size, 3)
-    sampled = reference.sample(t_abs)
-    if not (isinstance(sampled, tuple) and len(sampled) == 3):
-        raise ValueError(f"reference: expected sample(t) to give (positions, velocities, "
-                         f"accelerations), got {type(sampled).__name__}")
-    out = []
-    for what, values in zip(("positions", "velocities"), sampled[:2], strict=True):
-        if not (isinstance(values, np.ndarray) and values.shape == shape
-                and values.dtype.kind in "fiu"):
-            got = (f"shape {values.shape} of {values.dtype}" if isinstance(values, np.ndarray)
-                   else type(values).__name__)
-            raise ValueError(f"reference: expected sample(t) to give {what} of shape {shape} "
-                             f"(real numbers), got {got}")
-        if values.dtype != np.float64:
-            values = values.astype(np.float64)
-        if not np.isfinite(values).all():
-            k = int(np.flatnonzero(~np.isfinite(values).all(axis=1))[0])
-            raise ValueError(f"reference: expected finite {what} from sample(t), got "
-                             f"{values[k].tolist()!r} at t = {t_abs[k]:g} s")
-        out.append(values)
-    return out[0], out[1]
-
-
 def _required_sides(field_: ObstacleField, sides: Mapping[str, SideRequest] | None,
                     t_abs: NDArray[np.float64]) -> NDArray[np.int64] | None:
     """The required side (K, N) of each known obstacle on grid rows 1..N (0: none)."""
@@ -1026,14 +997,14 @@ class Planner:
         is the known steady wind (default calm).
         """
         wind = np.zeros(3) if wind_mps is None else np.asarray(wind_mps, dtype=float)
-        vel0, acc0 = flat_derivatives(self.aircraft, x, u, wind)
+        vel0, acc0 = _flat_derivatives(self.aircraft, x, u, wind)  # (checked by plan)
         jerk0 = np.zeros(3)
         if previous is not None and previous.t0_s <= t0 <= previous.t0_s + previous.horizon_s:
             k = self._aligned_row(previous, t0)
             jerk0 = (previous.samples.jerk_mps3[k].copy() if k is not None
                      else previous.at([t0]).jerk_mps3[0])
         t_abs = t0 + self.grid.t_s
-        ref_pos, ref_vel = _reference_samples(reference, t_abs)
+        ref_pos, ref_vel, _ = reference.checked_sample(t_abs)  # (a user's subclass too)
         cost = self._cost_on(slice(1, None), t_abs, ref_pos, ref_vel, field_, wind)
         return ReplanSetup(x[:3].copy(), np.stack([vel0, acc0, jerk0]), t_abs, ref_pos,
                              ref_vel, cost)
@@ -1857,7 +1828,7 @@ class Planner:
         for i, option in enumerate(options):
             if i and time.perf_counter() > deadline:
                 return best, False
-            samples = self.grid.sample(p0, ic, option.z)
+            samples = self.grid._sample(p0, ic, option.z)  # (shapes the planner's own)
             margin, within = self._safety(problem, samples)
             chosen = Chosen(option, samples, margin, within, SafetyRank.of(margin, within))
             if chosen.rank.safe:

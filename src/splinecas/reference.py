@@ -88,16 +88,20 @@ def _points(points_m: ArrayLike) -> NDArray[np.float64]:
                      finite=False).reshape(-1, 3)
 
 
-def _samples_problem(out: Any, n: int) -> str | None:
-    """What is wrong with a ``sample`` result for ``n`` times (as ``expected ...``), or None."""
+def _samples_problem(out: Any, t: NDArray[np.float64]) -> str | None:
+    """What is wrong with a ``sample`` result at times ``t`` (as ``expected ...``), or None."""
+    n = t.size
     if not isinstance(out, tuple) or len(out) != 3:
         return f"a tuple (pos_m, vel_mps, acc_mps2), got {type(out).__name__}"
     for name, value in zip(("pos_m", "vel_mps", "acc_mps2"), out, strict=True):
         arr = np.asarray(value)
         if arr.shape != (n, 3) or arr.dtype.kind not in "iuf":
             return f"{name} of shape ({n}, 3) for {n} times, got {arr.dtype} shape {arr.shape}"
-        if not np.isfinite(arr).all():
-            return f"finite {name}, got {int(np.count_nonzero(~np.isfinite(arr)))} non-finite"
+        bad = ~np.isfinite(arr).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            return (f"finite {name}, got {int(np.count_nonzero(bad))} non-finite rows, the "
+                    f"first {arr[k].tolist()!r} at t = {t[k]:g} s")
     return None
 
 
@@ -288,7 +292,8 @@ class Reference(abc.ABC):
         Returns
         -------
         pos_m, vel_mps, acc_mps2 : ndarray, shape (N, 3)
-            As :meth:`sample`, checked to be finite numbers of that shape.
+            As :meth:`sample`, checked to be finite numbers of that shape, as float arrays
+            (a float array :meth:`sample` gave is returned as it is).
 
         Raises
         ------
@@ -298,9 +303,10 @@ class Reference(abc.ABC):
         """
         t = _times(t_s)
         out = self.sample(t)
-        if problem := _samples_problem(out, len(t)):
+        if problem := _samples_problem(out, t):
             raise ValueError(f"reference: {type(self).__name__}.sample: expected {problem}")
-        return out
+        pos, vel, acc = (np.asarray(v, dtype=np.float64) for v in out)
+        return pos, vel, acc
 
 
 # --------------------------------------------------------------------------------------------

@@ -457,7 +457,7 @@ def _gap_rows(told: ObstacleField, times: NDArray[np.float64], path: NDArray[np.
               ) -> NDArray[np.float64]:
     """Per obstacle of ``told`` (K rows), at each point of ``path`` (N, 3) at ``times`` (N,),
     the distance outside its zone and margin, m, shape (K, N) (negative: inside)."""
-    return told.surface_distance_m(path, times) - told.margins_at(times)
+    return told._surface_distance(path, times) - told.margins_at(times)
 
 
 def _air_velocities(states: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1717,7 +1717,7 @@ def _unsure_by_bound(told: ObstacleField, times: NDArray[np.float64],
     if rows[-1] != n - 1:
         rows = np.append(rows, n - 1)
     step_s = float(times[1] - times[0])
-    gaps = (told.surface_distance_m(path[rows], times[rows])
+    gaps = (told._surface_distance(path[rows], times[rows])
             - told.margins_at(times[rows])).min(axis=1)
     d = np.diff(path, axis=0)
     v_path = math.sqrt(float(np.einsum("ij,ij->i", d, d).max())) / step_s

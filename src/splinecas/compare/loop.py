@@ -85,7 +85,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .. import kernels
-from ..aircraft import AircraftParams, rk4_step
+from ..aircraft import AircraftParams, _rk4
 from ..candidates import EnvelopeProtection
 from ..flatness import flat_inputs
 from .methods import AvoidanceMethod, Command, Observation
@@ -96,6 +96,9 @@ if TYPE_CHECKING:
 
 __all__ = ["Autopilot", "PeerRun", "RouteGuidance", "SharedObserver", "WorldObserver",
            "decision_problem", "fly_batch", "navigation_state"]
+
+_CALM = np.zeros(3)
+"""The wind of a calm step, m/s."""
 
 
 class WorldObserver:
@@ -610,7 +613,9 @@ def fly_batch(scenarios: Sequence[Scenario], methods: Sequence[AvoidanceMethod],
         states[k] = x
         inputs[k] = u
         if k < n_max:
-            x = rk4_step(aircraft, x, u, step, wind_mps=w_k if wind.any else None)
+            # (the loop's own states and inputs: the step without rk4_step's checks)
+            x = _rk4(aircraft, x, u[None], (w_k if wind.any else _CALM)[None], step, 1,
+                     x.shape[:-1])[1]
     out = []
     for i, sc in enumerate(scenarios):
         n = int(n_steps[i]) + 1
