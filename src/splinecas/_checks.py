@@ -67,6 +67,20 @@ def real_rows(name: str, value: Any, width: int, what: str, *,
     return arr.astype(float, copy=False)
 
 
+def checked_times(t_s: Any) -> NDArray[np.float64]:
+    """Times ``t_s``, s, as a 1-D float array (a scalar is one time); NaN, strings and None
+    refused (``np.asarray(None, dtype=float)`` is NaN: a NaN position, silently)."""
+    return real_array("t_s", t_s, "finite times (s), a number or an array").reshape(-1)
+
+
+def checked_points(points_m: Any) -> NDArray[np.float64]:
+    """Positions ``points_m``, m, as (N, 3) from (3,) or (N, 3): a row of another width is
+    refused, not read as a different number of points (a NaN point, of a flight that
+    failed, passes: it has NaN distances)."""
+    return real_rows("points_m", points_m, 3, "[x, y, z] (m)", ndim=(1, 2),
+                     finite=False).reshape(-1, 3)
+
+
 def _all_finite(arr: NDArray[Any]) -> bool:
     """Whether a real array holds no NaN or infinity (a few at the Python level: a state or a
     wind checked once per replan in about a microsecond, not three)."""

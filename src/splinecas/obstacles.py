@@ -37,7 +37,14 @@ import numpy as np
 import scipy.spatial
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import id_problem, real_array, real_number, real_rows, real_vector
+from ._checks import (
+    checked_points,
+    checked_times,
+    id_problem,
+    real_array,
+    real_number,
+    real_vector,
+)
 
 __all__ = ["ObstacleField", "SampledPath", "SphereObstacle"]
 
@@ -53,16 +60,17 @@ def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
     return x, y, z
 
 
-def _times(t_s: ArrayLike) -> NDArray[np.float64]:
-    """Times, s, as a 1-D float array (a scalar is one time)."""
-    return real_array("t_s", t_s, "finite times (s), a number or an array").reshape(-1)
 
 
-def _points(points_m: ArrayLike) -> NDArray[np.float64]:
-    """Positions, m, as (N, 3) from (N, 3) or one (3,) (a NaN position, of a plan that
-    failed, has NaN distances)."""
-    return real_rows("points_m", points_m, 3, "[x, y, z] (m)", ndim=(1, 2),
-                     finite=False).reshape(-1, 3)
+def _points_and_times(points_m: ArrayLike, t_s: ArrayLike
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Checked points (N, 3), m, and one time per point (N,), s."""
+    pts, t = checked_points(points_m), checked_times(t_s)
+    if t.size != len(pts):
+        raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
+    return pts, t
+
+
 
 
 _PREDICTION_NON_NEGATIVE = ("turn_for_s", "margin_m", "margin_rate_mps", "margin_cap_m")
@@ -653,10 +661,7 @@ class ObstacleField:
         -------
         ndarray, shape (K, N)
         """
-        pts, t = _points(points_m), _times(t_s)
-        if t.size != len(pts):
-            raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
-        return self._center_distance(pts, t)
+        return self._center_distance(*_points_and_times(points_m, t_s))
 
     def _center_distance(self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
                          ) -> NDArray[np.float64]:
@@ -674,10 +679,7 @@ class ObstacleField:
         t_s : array_like, shape (N,)
             The time of each position, s.
         """
-        pts, t = _points(points_m), _times(t_s)
-        if t.size != len(pts):
-            raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
-        return self._surface_distance(pts, t)
+        return self._surface_distance(*_points_and_times(points_m, t_s))
 
     def _surface_distance(self, points_m: NDArray[np.float64], t_s: NDArray[np.float64]
                           ) -> NDArray[np.float64]:

@@ -44,7 +44,7 @@ from typing import Any, final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import real_array, real_rows
+from ._checks import checked_points, checked_times, real_array
 
 __all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "PacedReference",
            "Reference", "WaypointReference", "paced_ground_speed_mps", "scheduled_reference",
@@ -74,18 +74,8 @@ def _positive_real(name: str, value: Any) -> float:
     return float(value)
 
 
-def _times(t_s: ArrayLike) -> NDArray[np.float64]:
-    """Times, s, as a 1-D float array (a scalar is one time); NaN, strings and None refused
-    (``np.asarray(None, dtype=float)`` is NaN: a NaN position, silently)."""
-    return real_array("t_s", t_s, "finite times (s), a number or an array").reshape(-1)
 
 
-def _points(points_m: ArrayLike) -> NDArray[np.float64]:
-    """Points, m, shape (N, 3) from (3,) or (N, 3): a row of another width is refused, not
-    read as a different number of points (a NaN point, of a flight that failed, has a NaN
-    distance)."""
-    return real_rows("points_m", points_m, 3, "[x, y, z] (m)", ndim=(1, 2),
-                     finite=False).reshape(-1, 3)
 
 
 def _samples_problem(out: Any, t: NDArray[np.float64]) -> str | None:
@@ -207,7 +197,7 @@ class Reference(abc.ABC):
         ndarray, shape (N,)
             ``speed_mps * t_s - along_track_m(points_m)``, m: positive when the point is behind.
         """
-        pts, t = _points(points_m), real_array("t_s", t_s, "finite times (s)")
+        pts, t = checked_points(points_m), real_array("t_s", t_s, "finite times (s)")
         if t.ndim > 1 or (t.ndim == 1 and t.size != len(pts)):
             raise ValueError(f"t_s: expected one time or one per point ({len(pts)}), got shape "
                              f"{t.shape}")
@@ -234,7 +224,7 @@ class Reference(abc.ABC):
         ndarray, shape (N,)
             Lags, m: positive when the point is behind, negative ahead.
         """
-        pts, t = _points(points_m), _times(t_s)
+        pts, t = checked_points(points_m), checked_times(t_s)
         if t.size not in (1, len(pts)):
             raise ValueError(f"t_s: expected one time or one per point ({len(pts)}), got "
                              f"{t.size}")
@@ -301,7 +291,7 @@ class Reference(abc.ABC):
             ``t_s: ...`` for times that are not finite numbers; ``reference: ...`` naming the
             subclass when its result is not three finite (N, 3) arrays.
         """
-        t = _times(t_s)
+        t = checked_times(t_s)
         out = self.sample(t)
         if problem := _samples_problem(out, t):
             raise ValueError(f"reference: {type(self).__name__}.sample: expected {problem}")
@@ -389,7 +379,7 @@ class LineReference(Reference):
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
-        s = self.speed_mps * _times(t_s)
+        s = self.speed_mps * checked_times(t_s)
         pos = self._start + s[:, None] * self._direction
         vel = np.empty_like(pos)
         vel[:] = self.speed_mps * self._direction
@@ -397,12 +387,12 @@ class LineReference(Reference):
 
     def along_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
         """Signed distance along the line from the start (see :meth:`Reference.along_track_m`)."""
-        rel = _points(points_m) - self._start
+        rel = checked_points(points_m) - self._start
         return rel @ self._direction
 
     def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
         """Distance to the (infinite) line, m (see :meth:`Reference.cross_track_m`)."""
-        rel = _points(points_m) - self._start
+        rel = checked_points(points_m) - self._start
         perp = rel - (rel @ self._direction)[:, None] * self._direction
         return np.sqrt(np.einsum("ij,ij->i", perp, perp))
 
@@ -636,7 +626,7 @@ class WaypointReference(Reference):
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
         pc = self._pieces
         v = self.speed_mps
-        s = v * _times(t_s)
+        s = v * checked_times(t_s)
         i = np.searchsorted(pc.s0, s, side="right") - 1
         np.clip(i, 0, len(pc.s0) - 1, out=i)
         sigma = s - pc.s0[i]
@@ -656,7 +646,7 @@ class WaypointReference(Reference):
     def _project(self, points_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Distance to the nearest path point and that point's arc length, both (N,)."""
         pc = self._pieces
-        pts = _points(points_m)
+        pts = checked_points(points_m)
         n_pts = len(pts)
         dist = np.empty((len(pc.s0), n_pts))
         local = np.empty((len(pc.s0), n_pts))
@@ -746,7 +736,7 @@ class DelayedReference(Reference):
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
         """``base.sample(t_s - delay_s)`` (see :meth:`Reference.sample`)."""
-        t = _times(t_s)
+        t = checked_times(t_s)
         return self.base.sample(t if self.delay_s == 0.0 else t - self.delay_s)
 
     def cross_track_m(self, points_m: ArrayLike) -> NDArray[np.float64]:
@@ -966,7 +956,7 @@ class PacedReference(Reference):
 
     def base_time_s(self, t_s: ArrayLike) -> NDArray[np.float64]:
         """The base's time ``tau(t)`` of the point due at each time ``t_s``, s, shape (N,)."""
-        t = _times(t_s)
+        t = checked_times(t_s)
         nodes, taus, rates = self._t, self._tau, self._rate
         if len(nodes) > 1:
             # cubic Hermite between the nodes, with the pace itself as the slope there: the
@@ -991,7 +981,7 @@ class PacedReference(Reference):
                                               NDArray[np.float64]]:
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`):
         before ``t0_s`` the delayed base's, from it on the paced ones."""
-        t = _times(t_s)
+        t = checked_times(t_s)
         tau = self.base_time_s(t)
         rate, d_rate, (pos, vel, acc) = self._rates(tau, self.wind_mps, self.airspeed_mps)
         before = t < self.t0_s
