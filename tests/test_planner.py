@@ -743,3 +743,42 @@ def test_planning_leaves_the_callers_arrays_writable(planner):
     assert state.flags.writeable and wind.flags.writeable
     wind[0] = 99.0  # the plan keeps its own copy
     assert plan.wind_mps[0] == 3.0
+
+
+def test_safety_ranks_order_zones_then_limits_and_ignore_small_differences_inside():
+    from splinecas.planner import UNSAFE_DEPTH_RATIO, SafetyRank
+
+    out_within, out_over = SafetyRank.of(5.0, True), SafetyRank.of(0.0, False)
+    in_within, in_over = SafetyRank.of(-1.0, True), SafetyRank.of(-1.0, False)
+    assert out_within.safe and not out_over.safe and not in_within.safe
+    # outside every zone first, then within the limits
+    assert out_within.safer_than(out_over) and out_over.safer_than(in_within)
+    assert in_within.safer_than(in_over) and not in_over.safer_than(in_within)
+    assert not out_within.safer_than(SafetyRank.of(50.0, True))  # (both safe: equal)
+    # both inside: shallower counts only below the ratio of the other's depth
+    deep, near = SafetyRank.of(-100.0, True), SafetyRank.of(-100.0 * UNSAFE_DEPTH_RATIO, True)
+    assert not near.safer_than(deep) and not deep.safer_than(near)
+    clearly = SafetyRank.of(-100.0 * UNSAFE_DEPTH_RATIO + 0.5, True)
+    assert clearly.safer_than(deep) and not deep.safer_than(clearly)
+    assert SafetyRank.of(-95.0, True).safer_than(SafetyRank.of(-94.0, False))  # (then limits)
+
+
+@pytest.mark.parametrize(("times", "expected"), [
+    ([], r"t_s: expected a number or a non-empty 1-D array of times \(s\), got shape \(0,\)"),
+    ("10", r"t_s: expected finite times \(s\)"),
+    (True, r"t_s: expected finite times \(s\)"),
+    ([1j], r"t_s: expected finite times \(s\)"),
+    ([[1.0, 2.0]], r"got shape \(1, 2\)"),
+    ([200.0], r"t_s: expected times within \[0.0, 100.0\] s"),
+])
+def test_plan_at_names_bad_times(free_plan, times, expected):
+    with pytest.raises(ValueError, match=expected):
+        free_plan.at(times)
+    with pytest.raises(ValueError, match=expected):
+        free_plan.flat_state_at(times)
+
+
+def test_plan_at_takes_a_number_or_times(free_plan):
+    one = free_plan.at(10)
+    assert one.position_m.shape == (1, 3)
+    np.testing.assert_array_equal(one.position_m, free_plan.at([10.0, 20.0]).position_m[:1])

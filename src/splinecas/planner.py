@@ -37,6 +37,7 @@ from ._checks import (
     MAX_TIME_S,
     in_local_frame,
     planner_size_problem,
+    real_array,
     real_number,
     real_vector,
 )
@@ -107,8 +108,14 @@ class SolveStage(NamedTuple):
     error: str | None = None
 
 
+UNSAFE_DEPTH_RATIO = 0.9
+"""Among trajectories that all enter a zone, one is safer than another only when its deepest
+intrusion is less than this fraction of the other's (:meth:`SafetyRank.safer_than`)."""
+
+
 class SafetyRank(NamedTuple):
-    """How safe a trajectory is, for ranking (greater is safer; equal ranks keep the first).
+    """How safe a trajectory is, for ranking (:meth:`safer_than`; the planner keeps the first
+    of options that are not safer than one another).
 
     Staying out of the protection zones comes before staying within the limits: ``depth``
     is ``min(margin, 0)`` (0 outside every zone, else minus the deepest intrusion, m), then
@@ -127,6 +134,26 @@ class SafetyRank(NamedTuple):
     def safe(self) -> bool:
         """Outside every zone and within the limits."""
         return self.depth_m >= 0.0 and self.within_limits
+
+    def safer_than(self, other: SafetyRank) -> bool:
+        """Whether this rank is safer than ``other``.
+
+        Outside every zone is safer than inside one, then within the limits safer than not.
+        When both enter a zone, the shallower intrusion is safer only when it is less than
+        :data:`UNSAFE_DEPTH_RATIO` of the other: when no plan is safe (an intruder 300 m
+        ahead closing at 110 m/s), every option passes near the zone's centre, a few metres
+        between their depths is less than the plan's own tracking and prediction errors, and
+        the option the planner prefers (the solution, then the best seed, then the cheapest)
+        should not give way to a manoeuvre held for the whole horizon for them (it flew a
+        circle for 10 s after the conflict, 372 m off the route).
+        """
+        if self.depth_m < 0.0 and other.depth_m < 0.0:
+            if -self.depth_m < UNSAFE_DEPTH_RATIO * -other.depth_m:
+                return True
+            if -other.depth_m < UNSAFE_DEPTH_RATIO * -self.depth_m:
+                return False
+            return self.within_limits and not other.within_limits
+        return (self.depth_m, self.within_limits) > (other.depth_m, other.within_limits)
 
 
 class SideRequest(NamedTuple):
@@ -517,9 +544,10 @@ class Plan:
         t_s : array_like, shape (T,)
             Times, s, within ``[t0_s, t0_s + horizon_s]``.
         """
-        t = np.atleast_1d(np.asarray(t_s, dtype=float))
-        if t.ndim != 1 or not np.all(np.isfinite(t)):
-            raise ValueError("t_s: expected a finite 1-D array of times")
+        t = np.atleast_1d(real_array("t_s", t_s, "finite times (s), a number or a 1-D array"))
+        if t.ndim != 1 or not t.size:
+            raise ValueError(f"t_s: expected a number or a non-empty 1-D array of times (s), "
+                             f"got shape {t.shape}")
         rel = t - self.t0_s
         if rel.min() < -1e-9 or rel.max() > self.horizon_s + 1e-9:
             raise ValueError(f"t_s: expected times within [{self.t0_s}, "
@@ -1152,7 +1180,7 @@ class Planner:
             # (the same start: the budget is the whole replan's, the fallback's included)
             finer = self._fallback._plan_on(x, t0, reference, field_, u, previous, wind,
                                             start, sides=sides)
-            if finer.safety_rank > plan.safety_rank:
+            if finer.safety_rank.safer_than(plan.safety_rank):
                 plan = replace(finer, finer_basis=True, message=(
                     f"finer basis ({self.config.fallback_control_points} control points): "
                     f"{finer.message}"))
@@ -1833,7 +1861,7 @@ class Planner:
             chosen = Chosen(option, samples, margin, within, SafetyRank.of(margin, within))
             if chosen.rank.safe:
                 return chosen, True
-            if best is None or chosen.rank > best.rank:
+            if best is None or chosen.rank.safer_than(best.rank):
                 best = chosen
         if best is None:
             raise ValueError("options: expected at least one option")
