@@ -296,3 +296,18 @@ def test_scenario_functions_name_a_wrong_argument_type():
     for bad in (None, 5, b"crossing", load_scenario("crossing")):
         with pytest.raises(ValueError, match=r"^path_or_name: expected a file path"):
             load_scenario(bad)
+
+
+def test_all_finite_is_exact_for_small_and_large_arrays():
+    """No NaN or infinity missed, no finite value refused (the largest ones too), whether
+    tested in Python (a few values) or by NumPy."""
+    from splinecas._checks import all_finite
+
+    big = np.full((501, 3), 1e308)
+    assert all_finite(big) and all_finite(big[:2])
+    for bad in (np.nan, np.inf, -np.inf):
+        arr = np.zeros((501, 3))
+        arr[250, 1] = bad
+        assert not all_finite(arr)
+        assert not all_finite(arr[249:252])
+    assert all_finite(np.arange(40))  # (integers are finite)

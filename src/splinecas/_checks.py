@@ -41,7 +41,7 @@ def real_array(name: str, value: Any, what: str = "finite numbers") -> NDArray[n
     ValueError naming ``name`` (``what`` says what was expected, e.g. ``"finite times (s)"``).
     Booleans, strings, None, complex numbers and objects are refused, not converted."""
     arr = value if isinstance(value, np.ndarray) else np.asarray(value)
-    if arr.dtype.kind not in "iuf" or not _all_finite(arr):
+    if arr.dtype.kind not in "iuf" or not all_finite(arr):
         raise ValueError(f"{name}: expected {what}, got {_shown(arr, value)}")
     return arr.astype(float, copy=False)
 
@@ -57,7 +57,7 @@ def real_rows(name: str, value: Any, width: int, what: str, *,
     arr = value if isinstance(value, np.ndarray) else np.asarray(value)
     dims = (ndim,) if isinstance(ndim, int) else ndim
     shape_ok = arr.ndim >= 1 and arr.shape[-1] == width and (dims is None or arr.ndim in dims)
-    if arr.dtype.kind not in "iuf" or not shape_ok or (finite and not _all_finite(arr)):
+    if arr.dtype.kind not in "iuf" or not shape_ok or (finite and not all_finite(arr)):
         shapes = {1: f"({width},)", 2: f"(N, {width})"}
         shape = f"(..., {width})" if dims is None else " or ".join(
             shapes.get(d, f"{d}-D (..., {width})") for d in dims)
@@ -81,7 +81,7 @@ def checked_points(points_m: Any) -> NDArray[np.float64]:
                      finite=False).reshape(-1, 3)
 
 
-def _all_finite(arr: NDArray[Any]) -> bool:
+def all_finite(arr: NDArray[Any]) -> bool:
     """Whether a real array holds no NaN or infinity (a few at the Python level: a state or a
     wind checked once per replan in about a microsecond, not three)."""
     if arr.dtype.kind != "f":
@@ -115,7 +115,10 @@ and wrote meaningless metrics."""
 
 def in_local_frame(values: Any) -> bool:
     """Whether every coordinate of ``values`` (m) is within :data:`MAX_COORDINATE_M`."""
-    return bool(np.all(np.abs(np.asarray(values, dtype=float)) <= MAX_COORDINATE_M))
+    arr = np.asarray(values, dtype=float)
+    if arr.size <= 16:  # (a state's position: in Python, a microsecond less)
+        return all(abs(v) <= MAX_COORDINATE_M for v in arr.ravel().tolist())
+    return bool(np.all(np.abs(arr) <= MAX_COORDINATE_M))
 
 
 LOCAL_FRAME = f"coordinates within {MAX_COORDINATE_M:g} m of the origin (a local frame in metres)"

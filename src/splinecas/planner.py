@@ -35,6 +35,7 @@ from ._checks import (
     LOCAL_FRAME,
     MAX_CONTROL_POINTS,
     MAX_TIME_S,
+    all_finite,
     in_local_frame,
     planner_size_problem,
     real_array,
@@ -961,14 +962,13 @@ class Planner:
         if previous is not None and not isinstance(previous, Plan):
             raise ValueError(f"previous: expected a Plan, got {type(previous).__name__}")
         if previous is not None and not (
-                all(np.all(np.isfinite(a)) for a in (previous.free, previous.initial,
-                                                     previous.position0_m,
-                                                     previous.samples.jerk_mps3))
-                and previous.samples.jerk_mps3.shape == (previous.grid.n_steps + 1, 3)):
+                previous.samples.jerk_mps3.shape == (previous.grid.n_steps + 1, 3)
+                and all(map(all_finite, (previous.free, previous.initial,
+                                          previous.position0_m, previous.samples.jerk_mps3)))):
             raise ValueError("previous: expected a plan with finite coefficients and samples "
                              "on its grid")
         if len(field_) and not allow_inside:
-            margin = field_.surface_distance_m(x[None, :3], np.array([float(t_s)]))[:, 0]
+            margin = field_._surface_distance(x[None, :3], np.array([float(t_s)]))[:, 0]
             if margin.min() < 0:
                 k = int(np.argmin(margin))
                 raise ValueError(f"state: the aircraft is inside obstacle {field_.ids[k]!r} "

@@ -44,7 +44,7 @@ from typing import Any, final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import checked_points, checked_times, real_array
+from ._checks import all_finite, checked_points, checked_times, real_array
 
 __all__ = ["MAX_SEGMENT_SLOPE_RAD", "DelayedReference", "LineReference", "PacedReference",
            "Reference", "WaypointReference", "paced_ground_speed_mps", "scheduled_reference",
@@ -87,8 +87,8 @@ def _samples_problem(out: Any, t: NDArray[np.float64]) -> str | None:
         arr = np.asarray(value)
         if arr.shape != (n, 3) or arr.dtype.kind not in "iuf":
             return f"{name} of shape ({n}, 3) for {n} times, got {arr.dtype} shape {arr.shape}"
-        bad = ~np.isfinite(arr).all(axis=1)
-        if bad.any():
+        if not all_finite(arr):
+            bad = ~np.isfinite(arr).all(axis=1)
             k = int(np.argmax(bad))
             return (f"finite {name}, got {int(np.count_nonzero(bad))} non-finite rows, the "
                     f"first {arr[k].tolist()!r} at t = {t[k]:g} s")
