@@ -311,3 +311,19 @@ def test_all_finite_is_exact_for_small_and_large_arrays():
         assert not all_finite(arr)
         assert not all_finite(arr[249:252])
     assert all_finite(np.arange(40))  # (integers are finite)
+
+
+def test_only_the_packages_own_references_skip_the_sample_check():
+    """A subclass of a built-in reference is checked like any other user reference."""
+
+    class Broken(LineReference):
+        def sample(self, t_s):
+            pos, vel, acc = super().sample(t_s)
+            return pos * np.nan, vel, acc
+
+    line = LineReference([0, 0, 1000], 0.3, 30.0)
+    t = np.linspace(0.0, 100.0, 501)
+    assert line._samples_by_construction()
+    assert not Broken([0, 0, 1000], 0.3, 30.0)._samples_by_construction()
+    with pytest.raises(ValueError, match=r"reference: Broken.sample: expected finite pos_m"):
+        Broken([0, 0, 1000], 0.3, 30.0).checked_sample(t)

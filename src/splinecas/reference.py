@@ -264,6 +264,12 @@ class Reference(abc.ABC):
         _, vel, _ = self.sample(t_s)
         return _like_input(t_s, _angles_from_velocity(vel)[1])
 
+    def _samples_by_construction(self) -> bool:
+        """Whether :meth:`sample` gives finite float (N, 3) arrays for finite times by
+        construction (the package's own references, not a subclass of them), so that
+        :meth:`checked_sample` need not test them (about 10 us of each replan)."""
+        return False
+
     @final
     def checked_sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                       NDArray[np.float64]]:
@@ -292,6 +298,8 @@ class Reference(abc.ABC):
             subclass when its result is not three finite (N, 3) arrays.
         """
         t = checked_times(t_s)
+        if self._samples_by_construction():
+            return self.sample(t)
         out = self.sample(t)
         if problem := _samples_problem(out, t):
             raise ValueError(f"reference: {type(self).__name__}.sample: expected {problem}")
@@ -375,6 +383,10 @@ class LineReference(Reference):
     def direction(self) -> NDArray[np.float64]:
         """Unit direction of flight, shape (3,) (read-only)."""
         return self._direction
+
+    def _samples_by_construction(self) -> bool:
+        """(See :meth:`Reference._samples_by_construction`.)"""
+        return type(self) is LineReference
 
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
@@ -621,6 +633,10 @@ class WaypointReference(Reference):
         """Length of the filleted path from the first to the last waypoint, m."""
         return self._pieces.length_m
 
+    def _samples_by_construction(self) -> bool:
+        """(See :meth:`Reference._samples_by_construction`.)"""
+        return type(self) is WaypointReference
+
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
         """Position, velocity and acceleration at times ``t_s`` (see :meth:`Reference.sample`)."""
@@ -732,6 +748,10 @@ class DelayedReference(Reference):
     def delay_m(self) -> float:
         """The delay as a distance along the path, ``speed_mps * delay_s``, m."""
         return self.speed_mps * self.delay_s
+
+    def _samples_by_construction(self) -> bool:
+        """(See :meth:`Reference._samples_by_construction`.)"""
+        return type(self) is DelayedReference and self.base._samples_by_construction()
 
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
@@ -976,6 +996,10 @@ class PacedReference(Reference):
     def delay_at(self, t_s: float) -> float:
         """How late the schedule runs behind the base's at ``t_s``, ``t - tau(t)``, s."""
         return float(t_s) - float(self.base_time_s(t_s)[0])
+
+    def _samples_by_construction(self) -> bool:
+        """(See :meth:`Reference._samples_by_construction`.)"""
+        return type(self) is PacedReference and self.base._samples_by_construction()
 
     def sample(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                               NDArray[np.float64]]:
