@@ -300,7 +300,7 @@ def test_compare_refuses_a_decision_period_off_the_step_before_flying(tmp_path, 
     monkeypatch.setattr(splinecas.compare.run, "run_compare", _must_not_fly)
     assert _compare(["--out", str(tmp_path / "o"), "--n", "2", "--methods", "none,geometric",
                      "--decision-s", "0.3"]) == 2
-    _one_error(capsys, "decision_s: expected a positive multiple of the step 0.2 s, got 0.3")
+    _one_error(capsys, "--decision-s: expected a positive multiple of the step 0.2 s, got 0.3")
 
 
 def _bad_set(folder: Path) -> Path:

@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
             _error(missing)
             return EXIT_USAGE
     except ValueError as exc:
-        _error(str(exc))
+        _error(_in_option_words(str(exc)))
         return EXIT_USAGE
 
     # the folder is made and tried before anything is flown (a file in the way, a folder
@@ -335,6 +335,19 @@ def _missing_peers(methods: Sequence[str]) -> str | None:
             if why is not None:
                 return (f"methods: {m} needs BlueSky (pip install 'splinecas[peers]'): {why}")
     return None
+
+
+_OPTIONS = {"decision_s": "--decision-s", "lookahead_s": "--lookahead-s",
+            "geometric_lookahead_s": "--geometric-lookahead-s", "methods": "--methods",
+            "n": "--n", "seed": "--seed"}
+"""The command-line option of each :class:`CompareSpec` setting its messages name."""
+
+
+def _in_option_words(message: str) -> str:
+    """A ``setting: ...`` message of :class:`CompareSpec` naming the option given instead
+    (``decision_s: ...`` reads ``--decision-s: ...``)."""
+    name, sep, rest = message.partition(": ")
+    return f"{_OPTIONS[name]}: {rest}" if sep and name in _OPTIONS else message
 
 
 def main(argv: Sequence[str] | None = None) -> int:
