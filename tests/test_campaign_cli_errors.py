@@ -261,7 +261,6 @@ def test_an_unusable_out_is_one_line_before_anything_flies(command, tmp_path, ca
     assert blocker.read_text() == "in the way"
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into any folder")
 def test_compare_refuses_an_unwritable_out_before_flying(tmp_path, capsys, monkeypatch):
     import splinecas.compare.run
 
@@ -269,11 +268,16 @@ def test_compare_refuses_an_unwritable_out_before_flying(tmp_path, capsys, monke
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
+    if os.access(locked, os.W_OK):  # (root writes into any folder, but not into procfs)
+        if not os.path.isdir("/proc/self/fdinfo"):
+            pytest.skip("no folder this user cannot write into")
+        locked = Path("/proc/self/fdinfo")
     try:
         assert _compare(["--out", str(locked), "--n", "1", "--methods", "none"]) == 2
         _one_error(capsys, "--out: cannot write to the folder")
     finally:
-        locked.chmod(0o700)
+        if locked.is_relative_to(tmp_path):
+            locked.chmod(0o700)
 
 
 # --------------------------------------------------------------------------------------------
