@@ -688,14 +688,19 @@ def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np
     m), into ``allowance_m`` (S,). Both arrays are changed in place.
     """
     order = np.argsort(k_cpa, kind="stable")
-    n = directions.shape[1]
+    # each side's points end by its closest approach: past the end of its last nonzero point
+    # (a bound: trims only zero prefixes) two sides cannot pull against each other
+    held = np.any(directions != 0.0, axis=2)
+    ends = np.where(held.any(axis=1), held.shape[1] - np.argmax(held[:, ::-1], axis=1), 0)
     for i, r in enumerate(order):
         trimmed = False
         earlier = order[:i][k_cpa[order[:i]] != 0]  # (passed already: nothing to wait for)
-        if earlier.size:
+        m = min(int(ends[r]), int(ends[earlier].max())) if earlier.size else 0
+        if m:
             # the last point where each earlier side pulls against this one, -1 if none
-            against = np.einsum("nj,qnj->qn", directions[r], directions[earlier]) < -1e-9
-            last = np.where(against.any(axis=1), n - 1 - np.argmax(against[:, ::-1], axis=1),
+            against = np.einsum("nj,qnj->qn", directions[r, :m],
+                                directions[earlier, :m]) < -1e-9
+            last = np.where(against.any(axis=1), m - 1 - np.argmax(against[:, ::-1], axis=1),
                             -1)
             # in order, as each trim zeroes a prefix: a later side counts only where the
             # points it pulls against are not zeroed yet
