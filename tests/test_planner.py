@@ -782,3 +782,43 @@ def test_plan_at_takes_a_number_or_times(free_plan):
     one = free_plan.at(10)
     assert one.position_m.shape == (1, 3)
     np.testing.assert_array_equal(one.position_m, free_plan.at([10.0, 20.0]).position_m[:1])
+
+
+def _one_side_at_a_time_by_pairs(directions, allowance_m, k_cpa, seed_offset_m):
+    """The trim of opposite held sides written pair by pair (the oracle of the vectorised
+    ``planner._one_side_at_a_time``)."""
+    order = np.argsort(k_cpa, kind="stable")
+    for i, r in enumerate(order):
+        trimmed = False
+        for q in order[:i]:
+            if k_cpa[q] == 0:
+                continue
+            if (np.einsum("nj,nj->n", directions[r], directions[q]) < -1e-9).any():
+                directions[r, :k_cpa[q] + 1] = 0.0
+                trimmed = True
+        on = np.flatnonzero(np.any(directions[r] != 0.0, axis=1))
+        if trimmed and on.size:
+            allowance_m[r] = max(allowance_m[r],
+                                 -float(np.dot(seed_offset_m[on[0]], directions[r, on[0]])))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_one_side_at_a_time_equals_the_pairwise_trim(seed):
+    from splinecas.planner import _one_side_at_a_time
+
+    rng = np.random.default_rng(seed)
+    s, n = 12, 60
+    k_cpa = rng.integers(0, n, s)
+    k_cpa[:2] = 0  # (passed already)
+    directions = np.zeros((s, n, 3))
+    for i in range(s):  # each side held on the points up to its closest approach
+        directions[i, :k_cpa[i] + 1, 1] = rng.choice([-1.0, 1.0])
+    allowance = rng.uniform(-50.0, 0.0, s)
+    offset = rng.normal(0.0, 30.0, (n, 3))
+    d1, a1 = directions.copy(), allowance.copy()
+    _one_side_at_a_time(d1, a1, k_cpa, offset)
+    d2, a2 = directions.copy(), allowance.copy()
+    _one_side_at_a_time_by_pairs(d2, a2, k_cpa, offset)
+    np.testing.assert_array_equal(d1, d2)
+    np.testing.assert_array_equal(a1, a2)
+    assert not np.array_equal(d1, directions)  # (some sides were trimmed)
