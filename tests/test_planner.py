@@ -822,3 +822,14 @@ def test_one_side_at_a_time_equals_the_pairwise_trim(seed):
     np.testing.assert_array_equal(d1, d2)
     np.testing.assert_array_equal(a1, a2)
     assert not np.array_equal(d1, directions)  # (some sides were trimmed)
+
+
+def test_a_budget_not_reached_gives_the_unbounded_plan(aircraft):
+    """The solver runs in chunks of iterations under a budget: the same iterations, the same
+    plan to the bit, when the budget is not reached."""
+    free = Planner(aircraft).plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    bounded = Planner(aircraft, PlannerConfig(time_budget_s=60.0)).plan(CRUISE, 0.0, REFERENCE,
+                                                                        SCENARIO_B)
+    assert bounded.iterations == free.iterations > 5
+    np.testing.assert_array_equal(bounded.free, free.free)
+    assert bounded.status == free.status

@@ -109,7 +109,8 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
     """Minimise the cost over the free coefficients from ``z0``.
 
     The whole solve runs in one compiled call (``kernels._lm_kernel``) when ``deadline`` is
-    infinite; otherwise one iteration per call, the deadline checked before each.
+    infinite; otherwise in calls of as many iterations as fit in half the time left (at the
+    slowest iteration seen), the deadline checked before each.
 
     Parameters
     ----------
@@ -161,11 +162,21 @@ def levenberg_marquardt(problem: CostProblem, traj: AffineTrajectory,
         kernel(z, g, h, st, terms, *args, max_it, max_it, rel_tol)
     else:
         kernel(z, g, h, st, terms, *args, 0, max_it, rel_tol)  # initial point
-        while int(st[0]["iterations"]) < max_it and st[0]["status"] == 0:
-            if time.perf_counter() > deadline:
+        # Each call runs as many iterations as fit in half the time left, at the slowest
+        # iteration seen (one call costs about 20 us of argument handling: one iteration per
+        # call made a solve of 60 iterations 1.3 ms slower).
+        per_iteration = 0.0
+        while (done := int(st[0]["iterations"])) < max_it and st[0]["status"] == 0:
+            now = time.perf_counter()
+            if now > deadline:
                 timed_out = True
                 break
-            kernel(z, g, h, st, terms, *args, 1, max_it, rel_tol)
+            steps = 1 if per_iteration <= 0.0 else int(0.5 * (deadline - now) / per_iteration)
+            steps = max(1, min(steps, max_it - done))
+            kernel(z, g, h, st, terms, *args, steps, max_it, rel_tol)
+            ran = int(st[0]["iterations"]) - done
+            if ran:
+                per_iteration = max(per_iteration, (time.perf_counter() - now) / ran)
     state = dict(zip(kernels.LM_STATE.names, st.item(0), strict=True))  # (one conversion)
     code = state["status"]
     if code:
