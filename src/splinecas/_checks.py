@@ -146,6 +146,12 @@ MAX_TIME_S = 1e12
 so Unix epoch times (about 1.7e9 s) plan as times near 0 do; at 1e16 s the 501 grid times of
 a 100 s horizon collapsed to 51 distinct values."""
 
+MAX_STEPS = 1_000_000
+"""Most output steps a run may have (``duration_s / step_s``): 55 h at 0.2 s."""
+
+MAX_OBSTACLE_SAMPLES = 20_000_000
+"""Most (obstacle or aircraft) x (horizon or run step) samples a run may hold."""
+
 MAX_HORIZON_STEPS = 100_000
 """Most steps a planning horizon may have (``horizon_s / step_s``): 20,000 s at 0.2 s. The
 planner keeps several arrays of that many grid points; a horizon of 1e9 s asked for 37 GiB."""

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import instance_of, real_number, real_rows
+from ._checks import MAX_OBSTACLE_SAMPLES, MAX_STEPS, instance_of, real_number, real_rows
 
 __all__ = [
     "GRAVITY_MPS2",
@@ -419,8 +419,6 @@ def integrate(params: AircraftParams, state0: ArrayLike, inputs: ArrayLike, dt_s
     ndarray, shape (n_steps + 1, *batch, 6)
         The states at ``t = 0, dt_s, ..., n_steps * dt_s``.
     """
-    from .scenario import MAX_OBSTACLE_SAMPLES, MAX_STEPS
-
     params = _aircraft(params)
     state = _states("state0", state0)
     u = _inputs("inputs", inputs)

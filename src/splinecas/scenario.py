@@ -42,7 +42,14 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ._checks import LOCAL_FRAME, id_problem, in_local_frame, planner_size_problem
+from ._checks import (
+    LOCAL_FRAME,
+    MAX_OBSTACLE_SAMPLES,
+    MAX_STEPS,
+    id_problem,
+    in_local_frame,
+    planner_size_problem,
+)
 from .aircraft import GRAVITY_MPS2, AircraftLimits, AircraftParams, get_preset, preset_names
 from .obstacles import SphereObstacle
 from .reference import LineReference, Reference, WaypointReference
@@ -72,12 +79,6 @@ FORMAT_VERSION = 1
 
 DEFAULT_TURN_BANK_DEG = 20.0
 """Bank angle that sets the default waypoint fillet radius ``V^2 / (g tan(20 deg))``, deg."""
-
-MAX_STEPS = 1_000_000
-"""Most output steps a run may have (``duration_s / step_s``): 55 h at 0.2 s."""
-
-MAX_OBSTACLE_SAMPLES = 20_000_000
-"""Most (obstacle or aircraft) x (horizon or run step) samples a run may hold."""
 
 _FILE_SUFFIXES = (".yaml", ".yml", ".json")
 _BUILTIN_PREFIX = "builtin:"
