@@ -745,8 +745,8 @@ def test_planning_leaves_the_callers_arrays_writable(planner):
     assert plan.wind_mps[0] == 3.0
 
 
-def test_safety_ranks_order_zones_then_limits_and_ignore_small_differences_inside():
-    from splinecas.planner import UNSAFE_DEPTH_RATIO, SafetyRank
+def test_safety_ranks_order_zones_then_limits():
+    from splinecas.planner import SafetyRank
 
     out_within, out_over = SafetyRank.of(5.0, True), SafetyRank.of(0.0, False)
     in_within, in_over = SafetyRank.of(-1.0, True), SafetyRank.of(-1.0, False)
@@ -755,12 +755,9 @@ def test_safety_ranks_order_zones_then_limits_and_ignore_small_differences_insid
     assert out_within.safer_than(out_over) and out_over.safer_than(in_within)
     assert in_within.safer_than(in_over) and not in_over.safer_than(in_within)
     assert not out_within.safer_than(SafetyRank.of(50.0, True))  # (both safe: equal)
-    # both inside: shallower counts only below the ratio of the other's depth
-    deep, near = SafetyRank.of(-100.0, True), SafetyRank.of(-100.0 * UNSAFE_DEPTH_RATIO, True)
-    assert not near.safer_than(deep) and not deep.safer_than(near)
-    clearly = SafetyRank.of(-100.0 * UNSAFE_DEPTH_RATIO + 0.5, True)
-    assert clearly.safer_than(deep) and not deep.safer_than(clearly)
-    assert SafetyRank.of(-95.0, True).safer_than(SafetyRank.of(-94.0, False))  # (then limits)
+    # both inside: every metre of depth counts, then the limits
+    assert SafetyRank.of(-95.0, False).safer_than(SafetyRank.of(-96.0, True))
+    assert not SafetyRank.of(-96.0, True).safer_than(SafetyRank.of(-95.0, False))
 
 
 @pytest.mark.parametrize(("times", "expected"), [
@@ -833,3 +830,11 @@ def test_a_budget_not_reached_gives_the_unbounded_plan(aircraft):
     assert bounded.iterations == free.iterations > 5
     np.testing.assert_array_equal(bounded.free, free.free)
     assert bounded.status == free.status
+
+
+def test_the_scipy_solver_says_when_the_budget_stopped_it(aircraft):
+    planner = Planner(aircraft, PlannerConfig(solver="scipy-lbfgsb", time_budget_s=1e-9))
+    plan = planner.plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    assert [(s.status, s.message) for s in plan.stages] == [
+        (PlanStatus.TIME_LIMIT, "time budget reached")]
+    assert "StopIteration" not in plan.message

@@ -621,3 +621,10 @@ def test_paced_reference_checks_its_arguments():
         args = {"wind_mps": np.zeros(3), "airspeed_mps": 30.0, **kwargs}
         with pytest.raises(ValueError, match=name):
             PacedReference(base, **args)
+
+
+def test_a_line_reference_leaves_the_callers_start_writable():
+    start = np.array([0.0, 0.0, 1000.0])
+    line = LineReference(start, 0.0, 30.0)
+    start[0] = 5.0  # (no error: the reference keeps its own copy)
+    assert line.sample([0.0])[0][0, 0] == 0.0

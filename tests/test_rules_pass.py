@@ -197,9 +197,10 @@ def test_the_stand_on_aircraft_keeps_its_course_throughout(runs, kind):
 
 def test_an_unreachable_side_is_not_forced_after_an_unavoidable_conflict():
     """An intruder at 80 m/s 300 m ahead (zone 100 m, 2.7 s to contact): no side can be
-    reached, so none is required; once it is 500 m behind, the aircraft stays within 30 m of
-    its route, as with the rules off (held to the right before, it swerved 82 m)."""
-    runs = {}
+    reached, so none is required: the rules change no plan; once it is 500 m behind, the
+    aircraft is within 50 m of its route (its escape's offset) and only closes on it, as
+    with the rules off (held to the right before, it swerved 82 m)."""
+    runs, sides = {}, {}
     for rules in (False, True):
         sc = replace(parse_scenario(FAST), right_of_way=rules)
         run = simulate(sc, prediction=PRESETS["full"])
@@ -208,8 +209,10 @@ def test_an_unreachable_side_is_not_forced_after_an_unavoidable_conflict():
             np.linalg.norm(run.position_m - ob, axis=1) > 500.0)
         k0 = int(np.argmax(behind))
         assert behind[k0]
-        runs[rules] = float(np.max(sc.reference.cross_track_m(run.position_m[k0:])))
-        if rules:
-            assert all(not r.sides for r in run.plans[:4])
-    assert runs[True] < 30.0
+        off = np.abs(sc.reference.cross_track_m(run.position_m[k0:]))
+        runs[rules] = float(off.max())
+        assert off.max() <= off[0] + 1.0  # (no new deviation once past)
+        sides[rules] = [r.sides for r in run.plans[:6]]
+    assert sides[True] == sides[False]  # (the jog fix's own sides only: none required)
+    assert runs[True] < 50.0
     assert runs[True] == pytest.approx(runs[False], abs=1.0)

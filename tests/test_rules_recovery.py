@@ -32,7 +32,18 @@ def test_after_an_unavoidable_intruder_the_aircraft_returns_to_its_route(preset)
     k0 = int(np.argmax(behind))
     assert behind[k0] and run.t_s[k0] < 10.0
     ref = run.scenario.reference
-    assert np.max(ref.cross_track_m(run.position_m[k0:])) < 30.0
+    off = np.abs(ref.cross_track_m(run.position_m[k0:]))
+    if preset == "full":
+        # replanned at every conflict check while its plan is unsafe: once past, it only
+        # closes on its route from the escape's offset
+        assert off[0] < 50.0 and off.max() <= off[0] + 1.0
+        flagged = [(a.t_s, b.t_s) for a, b in zip(run.replans, run.replans[1:], strict=False)
+                   if a.status == "unsafe"]
+        assert flagged and all(later - t <= 1.0 + 1e-9 for t, later in flagged)
+    else:
+        # the paper's periodic replans: the escape (the manoeuvre that passes farthest from
+        # the zone's centre) is held until the next replan, 10 s after it began
+        assert off.max() < 400.0
     # (it may slow to fall back onto its schedule after the conflict's full thrust put it
     # ahead: 26.9 m/s at 26 s with the baseline prediction; the limit is 20 m/s)
     assert np.min(run.speed_mps[k0:]) > 26.0

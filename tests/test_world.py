@@ -750,4 +750,6 @@ def test_a_settled_aircraft_still_replans_on_a_conflict():
             for ob in (fast, null)]
     events = [[(r.t_s, r.reason) for r in run.replans if r.t_s < 20.0] for run in runs]
     assert events[0] == events[1]
-    assert [t for t, why in events[0] if why == "conflict"] == [1.0, 2.0, 3.0]
+    # (the replan at 4 s follows the last unsafe plan, made at 3 s: one flagged unsafe is
+    # replanned at the next check whatever the prediction says)
+    assert [t for t, why in events[0] if why == "conflict"] == [1.0, 2.0, 3.0, 4.0]

@@ -109,11 +109,6 @@ class SolveStage(NamedTuple):
     error: str | None = None
 
 
-UNSAFE_DEPTH_RATIO = 0.9
-"""Among trajectories that all enter a zone, one is safer than another only when its deepest
-intrusion is less than this fraction of the other's (:meth:`SafetyRank.safer_than`)."""
-
-
 class SafetyRank(NamedTuple):
     """How safe a trajectory is, for ranking (:meth:`safer_than`; the planner keeps the first
     of options that are not safer than one another).
@@ -137,23 +132,11 @@ class SafetyRank(NamedTuple):
         return self.depth_m >= 0.0 and self.within_limits
 
     def safer_than(self, other: SafetyRank) -> bool:
-        """Whether this rank is safer than ``other``.
-
-        Outside every zone is safer than inside one, then within the limits safer than not.
-        When both enter a zone, the shallower intrusion is safer only when it is less than
-        :data:`UNSAFE_DEPTH_RATIO` of the other: when no plan is safe (an intruder 300 m
-        ahead closing at 110 m/s), every option passes near the zone's centre, a few metres
-        between their depths is less than the plan's own tracking and prediction errors, and
-        the option the planner prefers (the solution, then the best seed, then the cheapest)
-        should not give way to a manoeuvre held for the whole horizon for them (it flew a
-        circle for 10 s after the conflict, 372 m off the route).
-        """
-        if self.depth_m < 0.0 and other.depth_m < 0.0:
-            if -self.depth_m < UNSAFE_DEPTH_RATIO * -other.depth_m:
-                return True
-            if -other.depth_m < UNSAFE_DEPTH_RATIO * -self.depth_m:
-                return False
-            return self.within_limits and not other.within_limits
+        """Whether this rank is safer than ``other``: the shallower intrusion (none is the
+        shallowest), then within the limits. When no option is safe, every metre of depth
+        counts: in an unavoidable head-on every option passes near the zone's centre, and the
+        one that passes farthest from it is the one to fly (a tolerance of 10 % of the depth
+        flew 4 m from the centre where a turn gave 16 m)."""
         return (self.depth_m, self.within_limits) > (other.depth_m, other.within_limits)
 
 
@@ -1131,6 +1114,9 @@ class Planner:
         ``PlannerConfig.time_budget_s``, counts from it)."""
         grid = self.grid
         deadline = self._deadline(start)
+        # the seeds' optional solves (the mended reference, the probes) end by half the
+        # budget: run to the deadline, they left the solver none (it flew a seed)
+        seeds_by = start + 0.5 * (deadline - start)
         p0, ic, t_abs, ref_pos, ref_vel, problem = self.replan_problem(x, t0, reference, field_,
                                                                        u, previous, wind)
 
@@ -1138,13 +1124,13 @@ class Planner:
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind,
-                                   deadline=deadline)
+                                   deadline=seeds_by)
         required = _required_sides(field_, sides, t_abs)
         kept = self._sides_kept(previous, field_, t0, required)
         if (self.config.seed_miss_side_m is not None
                 and self.config.seed_side_hysteresis is not None):
             kept = self._miss_sides(coarse, field_, t_abs, ref_pos, required, kept)
-        best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=deadline)
+        best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
@@ -1179,7 +1165,8 @@ class Planner:
                     within, message, self.aircraft, wind, solved.stages, sides=held,
                     side_memory=self._side_memory(previous, t0, held))
         if status == PlanStatus.UNSAFE and self._fallback is not None:
-            if time.perf_counter() > deadline:
+            now = time.perf_counter()
+            if now - start > deadline - now:  # (a second replan: only if one more fits)
                 return replace(plan, message=f"{plan.message}; the finer basis not tried: "
                                              "time budget reached")
             # (the same start: the budget is the whole replan's, the fallback's included)
@@ -1843,8 +1830,11 @@ class Planner:
             status = PlanStatus.ITERATION_LIMIT
         else:  # precision loss
             status = PlanStatus.OPTIMAL if res.status == 2 else PlanStatus.ITERATION_LIMIT
-        return Solved(lin.T @ res.x.reshape(shape), int(res.nit), str(res.message), status,
-                      (SolveStage("full", int(res.nit), status, str(res.message)),))
+        # (SciPy's own message for a stop from the callback is "`callback` raised
+        # `StopIteration`.")
+        message = "time budget reached" if timed_out else str(res.message)
+        return Solved(lin.T @ res.x.reshape(shape), int(res.nit), message, status,
+                      (SolveStage("full", int(res.nit), status, message),))
 
     def _safety(self, problem: CostProblem, samples: TrajectorySamples) -> tuple[float, bool]:
         return problem.safety(samples.position_m[1:], samples.velocity_mps[1:],

@@ -96,7 +96,8 @@ def _samples_problem(out: Any, t: NDArray[np.float64]) -> str | None:
 
 
 def _readonly(arr: NDArray[np.float64]) -> NDArray[np.float64]:
-    arr = np.ascontiguousarray(arr, dtype=float)
+    """A read-only float copy of ``arr`` (a copy: the caller's own array stays writable)."""
+    arr = np.array(arr, dtype=float, order="C")
     arr.setflags(write=False)
     return arr
 
