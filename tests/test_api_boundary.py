@@ -327,3 +327,10 @@ def test_only_the_packages_own_references_skip_the_sample_check():
     assert not Broken([0, 0, 1000], 0.3, 30.0)._samples_by_construction()
     with pytest.raises(ValueError, match=r"reference: Broken.sample: expected finite pos_m"):
         Broken([0, 0, 1000], 0.3, 30.0).checked_sample(t)
+
+
+def test_simulate_names_a_keep_plans_that_is_not_a_boolean():
+    from splinecas import load_scenario, simulate
+
+    with pytest.raises(ValueError, match=r"^keep_plans: expected True or False, got 'no'"):
+        simulate(load_scenario("paper-b"), keep_plans="no")

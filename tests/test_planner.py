@@ -838,3 +838,9 @@ def test_the_scipy_solver_says_when_the_budget_stopped_it(aircraft):
     assert [(s.status, s.message) for s in plan.stages] == [
         (PlanStatus.TIME_LIMIT, "time budget reached")]
     assert "StopIteration" not in plan.message
+
+
+@pytest.mark.parametrize("wind", ["x", [1.0, 2.0], [True, False, False], [np.nan, 0.0, 0.0]])
+def test_plan_names_a_bad_wind(planner, wind):
+    with pytest.raises(ValueError, match=r"^wind_mps: expected 3 finite numbers"):
+        planner.plan(CRUISE, 0.0, REFERENCE, wind_mps=wind)

@@ -962,10 +962,8 @@ class Planner:
                 raise ValueError(f"state: the aircraft is inside obstacle {field_.ids[k]!r} "
                                  f"({-margin[k]:.1f} m inside its {field_.radii_m[k]:.0f} m zone)")
         # (a copy: the plan keeps it read-only, and the caller's array must stay writable)
-        wind = np.zeros(3) if wind_mps is None else np.array(wind_mps, dtype=float)
-        if wind.shape != (3,) or not np.all(np.isfinite(wind)):
-            raise ValueError(f"wind_mps: expected None or 3 finite numbers [w_x, w_y, w_z], "
-                             f"got {np.asarray(wind_mps).tolist()!r}")
+        wind = (np.zeros(3) if wind_mps is None else
+                np.array(real_vector("wind_mps", wind_mps, 3, "[w_x, w_y, w_z] (m/s) or None")))
         return x, float(t_s), every, field_, u, wind
 
     def seeds(self, state: ArrayLike, t_s: float, reference: Reference,

@@ -914,6 +914,8 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
     if progress is not None and not callable(progress):
         raise ValueError(f"progress: expected a callable taking the completed fraction, or "
                          f"None, got {type(progress).__name__}")
+    if not isinstance(keep_plans, (bool, np.bool_)):
+        raise ValueError(f"keep_plans: expected True or False, got {keep_plans!r}")
     gains = gains or TrackingGains()
     if prediction is None:
         prediction = PredictionSettings()
