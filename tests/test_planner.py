@@ -635,6 +635,7 @@ def test_a_plan_is_read_only(scenario_b_plan):
     copy = pickle.loads(pickle.dumps(plan))
     np.testing.assert_array_equal(copy.free, plan.free)
     assert not copy.free.flags.writeable
+    assert not copy.grid.pos_free.flags.writeable and not copy.grid.t_s.flags.writeable
 
 
 def test_a_budget_spent_before_the_first_step_flies_the_seed(aircraft):

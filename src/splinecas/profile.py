@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -132,6 +133,17 @@ class ProfileGrid:
     jerk_free: NDArray[np.float64] = field(init=False, repr=False)
     ic_map: NDArray[np.float64] = field(init=False, repr=False)    # E, (M, 3)
     free_map: NDArray[np.float64] = field(init=False, repr=False)  # F, (M, n_free)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # (unpickled arrays are writable again: the grid's matrices stay read-only, as built)
+        self.__dict__.update(state)
+        for value in state.values():
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+            elif isinstance(value, tuple):
+                for item in value:
+                    if isinstance(item, np.ndarray):
+                        item.setflags(write=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.basis, SplineBasis):
