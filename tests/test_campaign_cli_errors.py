@@ -508,3 +508,16 @@ def test_a_config_written_from_encounter_settings_names_no_condition(tmp_path):
     _start(out, "--config", str(config))
     stored = json.loads((out / "manifest.json").read_text())["config"]
     assert stored == EncounterConfig(radius_m=120).to_dict()
+
+
+@pytest.mark.parametrize(("text", "named"), [
+    ("surveillance: bogus\n", "config: surveillance: expected one of exact"),
+    ('radius_m: "150"\n', "config: radius_m: expected a number"),
+    ("surveillance: {bogus: 1}\n", "config: surveillance.bogus: unknown key")])
+def test_every_config_problem_says_it_is_in_the_config(text, named, tmp_path, capsys):
+    config = tmp_path / "c.yaml"
+    config.write_text(text)
+    args = _parse(["--n", "2", "--out", str(tmp_path / "o"), "--config", str(config)])
+    assert cli_run(args) == 2
+    assert named in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -253,7 +253,12 @@ def _generated_spec_from_args(args: argparse.Namespace, base: Any | None) -> Any
                                   EncounterConfig.from_dict({**config.to_dict(),
                                                              "condition": ""}))
     if settings:
-        config = EncounterConfig.from_dict({**config.to_dict(), **settings})
+        try:
+            config = EncounterConfig.from_dict({**config.to_dict(), **settings})
+        except ValueError as exc:  # (every --config problem says where it is)
+            message = str(exc)
+            raise ValueError(message if message.startswith("config: ")
+                             else f"config: {message}") from None
     changes: dict[str, Any] = {}
     if args.radius_m is not None:
         changes["radius_m"] = args.radius_m
