@@ -845,3 +845,12 @@ def test_the_scipy_solver_says_when_the_budget_stopped_it(aircraft):
 def test_plan_names_a_bad_wind(planner, wind):
     with pytest.raises(ValueError, match=r"^wind_mps: expected 3 finite numbers"):
         planner.plan(CRUISE, 0.0, REFERENCE, wind_mps=wind)
+
+
+def test_an_infinite_time_budget_is_no_budget(aircraft):
+    free = Planner(aircraft).plan(CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    endless = Planner(aircraft, PlannerConfig(time_budget_s=math.inf)).plan(
+        CRUISE, 0.0, REFERENCE, SCENARIO_B)
+    np.testing.assert_array_equal(endless.free, free.free)
+    with pytest.raises(ValueError, match="time_budget_s: expected a positive number"):
+        PlannerConfig(time_budget_s=0.0)

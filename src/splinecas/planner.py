@@ -224,13 +224,14 @@ class PlannerConfig:
     max_iterations : int
         Iteration budget of the solver (of the presolve; of the whole solve without one).
     time_budget_s : float or None
-        Wall-time budget of a replan, s, from the start of :meth:`Planner.plan`: past it the
-        solver stops, and the seed choice's probes, the reference mended within the limits,
-        the search of the other seeds for a safe one and the finer-basis fallback are left
-        out (the plan's message says which). The candidates, the seed choice and the safety
-        check of the solution and the best seed always run. Default None: only the iteration
-        budget applies, so that results do not depend on the machine's load (campaigns must
-        be reproducible); onboard use should set it.
+        Wall-time budget of a replan, s, from the start of :meth:`Planner.plan` (None or inf:
+        none). The seed choice's probes and the reference mended within the limits end by
+        half of it; past it the solver stops, and the search of the other seeds for a safe
+        one stops; the finer-basis fallback starts only when a second replan fits in what is
+        left (the plan's message says what was left out). The candidates, the seed choice,
+        the side shaping and the safety check of the solution and the best seed always run.
+        Default None: only the iteration budget applies, so that results do not depend on
+        the machine's load (campaigns must be reproducible); onboard use should set it.
     candidate_step_s : float
         Integration step of the candidate manoeuvres, s (a multiple of ``step_s``): a seed needs
         shape, not precision.
@@ -360,7 +361,8 @@ class PlannerConfig:
                      "fit_velocity_weight_s", "fit_acceleration_weight_s2"):
             value = getattr(self, name)
             if not (name == "time_budget_s" and value is None):
-                real_number(name, value, positive=True)
+                # (a budget of inf is no budget, as None)
+                real_number(name, value, positive=True, allow_inf=name == "time_budget_s")
         if problem := planner_size_problem(self.horizon_s, self.step_s, self.control_points):
             raise ValueError(f"{problem[0]}: expected {problem[1]}")
         for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s",
