@@ -594,13 +594,8 @@ def test_explain_prints_told_vs_true_replan_by_replan(encounter_set, tmp_path, c
     assert lines[0].startswith("collision: closest approach to intruder1 with avoidance")
     assert "without 0.0 m at 30.0 s (LoS)" in lines[0]
     replans = [line for line in lines[3:] if line.strip()]
-    times = [float(line.split()[0]) for line in replans]
-    assert times[:4] == [0.0, 10.0, 20.0, 30.0]
-    # (a 5-iteration plan is unsafe at 30 s: it is replanned at the next check, 1 s later,
-    # until one is not; then every 10 s again)
-    after_unsafe = [b - a for a, b, line in zip(times, times[1:], replans, strict=False)
-                    if line.split()[1] == "unsafe"]
-    assert after_unsafe and all(gap == pytest.approx(1.0) for gap in after_unsafe)
+    # (the 5-iteration plan at 30 s is unsafe by its limits alone: not replanned before 40 s)
+    assert [float(line.split()[0]) for line in replans] == [0.0, 10.0, 20.0, 30.0, 40.0]
     # exact knowledge of a straight intruder: told = true, and every prediction is right
     assert all("(0 m)" in line for line in replans)
     assert cli_run(_parse(["--scenarios", str(encounter_set), "--out", str(tmp_path / "x"),

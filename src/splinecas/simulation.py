@@ -17,8 +17,8 @@ the plan being flown was made without it and may pass through it, and waiting up
 before its ``appears_s``. Between replans the aircraft checks its plan against the latest
 prediction of every moving target (:mod:`splinecas.world.prediction`) and replans at once when
 the plan no longer keeps clear of it (a ``"conflict"`` replan), and at every check while the
-plan flown is flagged unsafe (no plan was found clear: its escape is not flown on after the
-conflict has passed); a periodic replan is skipped
+plan flown was made entering a zone (no plan was found clear: its escape is not flown on
+after the conflict has passed); a periodic replan is skipped
 while nothing is near the plan (``PredictionSettings.quiet_gap_m``, never in turbulence). An
 aircraft whose picture cannot change between replans (no reports, calm air, no rules, only
 obstacles known exactly on straight lines) checks its plan against gaps computed once per
@@ -1216,11 +1216,13 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                         f.quiet_skips += 1
             elif k - max(f.last_check, f.last_replan) >= check_every:
                 f.last_check = k
-                # a plan flown that was already flagged unsafe is replanned at every check,
+                # a plan flown that was made entering a zone is replanned at every check,
                 # whatever the prediction now says: flown until the next periodic replan, a
                 # manoeuvre held for the whole horizon took the aircraft 700 m off its route
-                # after an unavoidable conflict had passed
-                conflict = (True if f.plan.status == PlanStatus.UNSAFE
+                # after an unavoidable conflict had passed (not one unsafe by its limits
+                # alone: in a strong wind those replans chattered, and one more encounter of
+                # 2,000 lost separation)
+                conflict = (True if f.plan.min_margin_m < 0.0
                             else settled_conflict(f, t, k))
                 if conflict is False:
                     # the gaps' suffix minimum only grows along the plan: no later check of
