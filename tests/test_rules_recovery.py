@@ -34,11 +34,12 @@ def test_after_an_unavoidable_intruder_the_aircraft_returns_to_its_route(preset)
     ref = run.scenario.reference
     off = np.abs(ref.cross_track_m(run.position_m[k0:]))
     if preset == "full":
-        # replanned at every conflict check while its plan is unsafe: once past, it only
+        # replanned at every conflict check while its plan enters the zone: once past, it only
         # closes on its route from the escape's offset
         assert off[0] < 50.0 and off.max() <= off[0] + 1.0
-        flagged = [(a.t_s, b.t_s) for a, b in zip(run.replans, run.replans[1:], strict=False)
-                   if a.status == "unsafe"]
+        flagged = [(a.t_s, b.t_s) for a, b, plan in zip(run.replans, run.replans[1:],
+                                                         run.plans, strict=False)
+                   if plan.min_margin_m < 0.0]
         assert flagged and all(later - t <= 1.0 + 1e-9 for t, later in flagged)
     else:
         # the paper's periodic replans: the escape (the manoeuvre that passes farthest from
