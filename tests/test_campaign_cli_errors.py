@@ -521,3 +521,13 @@ def test_every_config_problem_says_it_is_in_the_config(text, named, tmp_path, ca
     assert cli_run(args) == 2
     assert named in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_manifest_with_a_count_written_as_text_is_damaged(tmp_path, capsys):
+    out = tmp_path / "c"
+    _start(out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["seed"] = str(manifest["seed"])
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert cli_run(_parse(["--out", str(out), "--resume", "--workers", "0", "--quiet"])) == 2
+    _one_error(capsys, "manifest.json is damaged", "seed: expected an integer")

@@ -206,8 +206,10 @@ class CampaignSpec:
             raise CampaignError(f"manifest: expected generator_version {GENERATOR_VERSION}, got "
                                 f"{data.get('generator_version')!r}: this campaign was made by "
                                 f"another version of the encounter generator")
-        return cls(int(data["n"]), int(data["seed"]),
-                   EncounterConfig.from_dict(data["config"]),
+        for key in ("n", "seed"):  # (as written: an integer; "2" is a damaged manifest)
+            if isinstance(data[key], bool) or not isinstance(data[key], int):
+                raise ValueError(f"{key}: expected an integer, got {data[key]!r}")
+        return cls(data["n"], data["seed"], EncounterConfig.from_dict(data["config"]),
                    tuple(dict(data.get("planner_overrides") or {}).items()))
 
     def identity(self) -> dict[str, Any]:
