@@ -472,7 +472,7 @@ def test_levenberg_marquardt_reaches_the_lbfgsb_minimum(case):
     planner, problem, traj, z0, (p0, ic) = _replan_inputs(case)
     long_lbfgsb = Planner(planner.aircraft, PlannerConfig(solver="scipy-lbfgsb",
                                                           max_iterations=5000))
-    z_ref = long_lbfgsb._solve(problem, p0, ic, z0, 0.0).z
+    z_ref = long_lbfgsb._solve(problem, p0, ic, z0, math.inf).z
     got = levenberg_marquardt(problem, traj, planner._h_track, z0, max_iterations=300)
     assert got.status == "optimal"
     j_ref = float(problem.batch_total(*(a[None] for a in traj.sample(z_ref)))[0])

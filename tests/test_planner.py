@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 
 import numpy as np
 import pytest
@@ -185,7 +184,7 @@ def test_candidate_seeding_escapes_the_straight_seed_local_minimum(planner, cent
     problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
     for straight in ("reference", "bank=cur,thrust=cur,n=cur"):
         z = planner._solve(problem, p0, ic, seeds[names.index(straight)],
-                           time.perf_counter()).z
+                           math.inf).z
         assert z is not None
         samples = planner.grid.sample(p0, ic, z)
         alone = float(problem.obstacle_margin_m(samples.position_m[1:]).min())
@@ -221,7 +220,7 @@ def test_planner_does_not_stop_at_a_seed_trapped_in_the_symmetry_plane(aircraft)
     ob = SphereObstacle((2500.0, 0.0, 1000.0), 300.0, id="on-path")
     problem, p0, ic, seeds, names = problem_and_seeds(planner, CRUISE_Y0, 0.0, REFERENCE_Y0, [ob])
     z = planner._solve(problem, p0, ic, seeds[names.index("bank=cur,thrust=min,n=cur")],
-                       time.perf_counter()).z
+                       math.inf).z
     samples = planner.grid.sample(p0, ic, z)
     margin, within = planner._safety(problem, samples)
     assert np.abs(samples.position_m[:, 1]).max() < 1e-6 and not (margin >= 0 and within)

@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -92,7 +91,7 @@ def test_the_seed_whose_solve_ends_lower_is_the_one_solved():
     chosen = planner._best_seed(coarse, p0, ic, seeds.coefficients)
 
     def solved(i):
-        sol = planner._solve(setup.cost, p0, ic, seeds.coefficients[i], time.perf_counter(),
+        sol = planner._solve(setup.cost, p0, ic, seeds.coefficients[i], math.inf,
                              coarse)
         s = planner.grid.sample(p0, ic, sol.z)
         return setup.cost.terms(s.position_m[1:], s.velocity_mps[1:],

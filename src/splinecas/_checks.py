@@ -30,7 +30,7 @@ def real_vector(name: str, value: Any, length: int, what: str) -> NDArray[np.flo
     ``name`` (``what`` lists the components, e.g. ``"[x, y, z, gamma, chi, V]"``). Booleans,
     strings, complex numbers and objects are refused, not converted."""
     arr = np.asarray(value)
-    if arr.dtype.kind not in "iuf" or arr.shape != (length,) or not np.all(np.isfinite(arr)):
+    if arr.dtype.kind not in "iuf" or arr.shape != (length,) or not all_finite(arr):
         shown = arr.tolist() if arr.size <= 12 else f"an array of shape {arr.shape}"
         raise ValueError(f"{name}: expected {length} finite numbers {what}, got {shown!r}")
     return arr.astype(float)
@@ -96,6 +96,11 @@ def _shown(arr: NDArray[Any], value: Any) -> str:
     if arr.dtype.kind not in "biufc":
         return repr(value) if len(repr(value)) <= 80 else f"a {type(value).__name__}"
     return repr(arr.tolist()) if arr.size <= 12 else f"an array of shape {arr.shape}"
+
+
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer (a NumPy one too), not a boolean."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
 
 
 def instance_of(name: str, value: Any, cls: type, what: str | None = None) -> Any:

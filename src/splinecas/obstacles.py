@@ -60,8 +60,6 @@ def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float]:
     return x, y, z
 
 
-
-
 def _points_and_times(points_m: ArrayLike, t_s: ArrayLike
                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Checked points (N, 3), m, and one time per point (N,), s."""
@@ -69,8 +67,6 @@ def _points_and_times(points_m: ArrayLike, t_s: ArrayLike
     if t.size != len(pts):
         raise ValueError(f"t_s: expected one time per point ({len(pts)}), got {t.size}")
     return pts, t
-
-
 
 
 _PREDICTION_NON_NEGATIVE = ("turn_for_s", "margin_m", "margin_rate_mps", "margin_cap_m")

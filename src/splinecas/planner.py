@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import enum
 import math
-import numbers
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -37,6 +36,7 @@ from ._checks import (
     MAX_TIME_S,
     all_finite,
     in_local_frame,
+    is_integer,
     planner_size_problem,
     real_array,
     real_number,
@@ -188,11 +188,6 @@ class Chosen(NamedTuple):
     rank: SafetyRank
 
 
-def _is_integer(value: Any) -> bool:
-    """An integer (a NumPy one too), not a boolean."""
-    return isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
-
-
 @dataclass(frozen=True)
 class PlannerConfig:
     """Configuration of a :class:`Planner` (defaults: the paper's).
@@ -331,16 +326,16 @@ class PlannerConfig:
             raise ValueError("cost: expected position_weight or speed_weight > 0 (the tracking "
                              "terms' Hessian is the solver's damping metric), got both 0")
         fallback = self.fallback_control_points
-        if fallback is not None and (not _is_integer(fallback) or fallback < 1
+        if fallback is not None and (not is_integer(fallback) or fallback < 1
                                      or fallback > MAX_CONTROL_POINTS):
             raise ValueError(f"fallback_control_points: expected None or an integer from 1 to "
                              f"{MAX_CONTROL_POINTS} (used only when above control_points), "
                              f"got {fallback!r}")
         if self.basis not in ("bezier", "bspline", "nurbs"):
             raise ValueError(f"basis: expected 'bezier', 'bspline' or 'nurbs', got {self.basis!r}")
-        if not _is_integer(self.degree) or self.degree < 3:
+        if not is_integer(self.degree) or self.degree < 3:
             raise ValueError(f"degree: expected an integer >= 3, got {self.degree!r}")
-        if not _is_integer(self.control_points) or self.control_points < self.degree + 1:
+        if not is_integer(self.control_points) or self.control_points < self.degree + 1:
             raise ValueError(f"control_points: expected an integer >= degree + 1 = "
                              f"{self.degree + 1}, got {self.control_points!r}")
         if self.basis == "bezier" and self.control_points != self.degree + 1:
@@ -353,7 +348,7 @@ class PlannerConfig:
                              f"got {self.solver!r}")
         for name in ("max_iterations", "polish_max_iterations"):
             value = getattr(self, name)
-            if not _is_integer(value) or value < 0:
+            if not is_integer(value) or value < 0:
                 raise ValueError(f"{name}: expected a non-negative integer, got {value!r}")
         if not isinstance(self.presolve, bool):
             raise ValueError(f"presolve: expected True or False, got {self.presolve!r}")
@@ -1133,7 +1128,7 @@ class Planner:
         best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
-        solved = self._solve(sided, p0, ic, seeds[best], start, coarse)
+        solved = self._solve(sided, p0, ic, seeds[best], deadline, coarse)
 
         # The options, in order of preference: the solution, then the best seed; only when
         # neither is safe, every other seed by its cost on the full grid.
@@ -1719,7 +1714,7 @@ class Planner:
                               -w_a * (grid.acc_ic[tail] @ ic)])
         return operator @ rhs
 
-    def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], start: float,
+    def _solve(self, problem: CostProblem, p0, ic, z0: NDArray[np.float64], deadline: float,
                coarse: CostProblem | None = None):
         """Solve from ``z0``: presolved on the coarse grid when ``coarse`` (the same cost on
         the coarse grid) is given and the configuration asks for it, then on the full grid.
@@ -1727,7 +1722,6 @@ class Planner:
         cfg, grid = self.config, self.grid
         if cfg.max_iterations == 0:
             return Solved(None, 0, "solver disabled", PlanStatus.SEED)
-        deadline = self._deadline(start)
         if cfg.solver != "levenberg-marquardt":
             return self._solve_scipy(problem, p0, ic, z0, deadline)
         solve = levenberg_marquardt

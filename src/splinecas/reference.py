@@ -74,10 +74,6 @@ def _positive_real(name: str, value: Any) -> float:
     return float(value)
 
 
-
-
-
-
 def _samples_problem(out: Any, t: NDArray[np.float64]) -> str | None:
     """What is wrong with a ``sample`` result at times ``t`` (as ``expected ...``), or None."""
     n = t.size

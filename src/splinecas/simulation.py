@@ -39,7 +39,6 @@ turbulence also adds a least margin for the aircraft's own error to every predic
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -50,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import kernels
-from ._checks import real_number, real_vector
+from ._checks import is_integer, real_number, real_vector
 from .aircraft import AircraftParams, wind_array
 from .candidates import EnvelopeProtection
 from .flatness import flat_state
@@ -1222,8 +1221,7 @@ def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
                 # after an unavoidable conflict had passed (not one unsafe by its limits
                 # alone: in a strong wind those replans chattered, and one more encounter of
                 # 2,000 lost separation)
-                conflict = (True if f.plan.min_margin_m < 0.0
-                            else settled_conflict(f, t, k))
+                conflict = f.plan.min_margin_m < 0.0 or settled_conflict(f, t, k)
                 if conflict is False:
                     # the gaps' suffix minimum only grows along the plan: no later check of
                     # this plan can fire, so fly on to the next periodic replan
@@ -1417,7 +1415,7 @@ def fly_segment(aircraft: AircraftParams, x: NDArray[np.float64], u: NDArray[np.
     if not isinstance(plan, Plan):
         raise ValueError(f"plan: expected a Plan, got {type(plan).__name__}")
     for name, value in (("i0", i0), ("n", n)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        if not is_integer(value) or value < 0:
             raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
     step_s = real_number("step_s", step_s, positive=True)
     if known_wind_mps is not None:

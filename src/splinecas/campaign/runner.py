@@ -60,6 +60,7 @@ from typing import IO, Any
 import numpy as np
 
 from .. import __version__
+from .._checks import is_integer
 from .encounters import (
     GENERATOR_VERSION,
     EncounterConfig,
@@ -207,7 +208,7 @@ class CampaignSpec:
                                 f"{data.get('generator_version')!r}: this campaign was made by "
                                 f"another version of the encounter generator")
         for key in ("n", "seed"):  # (as written: an integer; "2" is a damaged manifest)
-            if isinstance(data[key], bool) or not isinstance(data[key], int):
+            if not is_integer(data[key]):
                 raise ValueError(f"{key}: expected an integer, got {data[key]!r}")
         return cls(data["n"], data["seed"], EncounterConfig.from_dict(data["config"]),
                    tuple(dict(data.get("planner_overrides") or {}).items()))
