@@ -12,7 +12,7 @@ from splinecas.aircraft import aerosonde, rk4_step
 from splinecas.candidates import EnvelopeProtection, candidate_demands, simulate_candidates
 from splinecas.cost import CostProblem
 from splinecas.obstacles import ObstacleField, SphereObstacle
-from splinecas.planner import Planner
+from splinecas.planner import Planner, PlannerConfig
 from splinecas.reference import LineReference
 
 DEG = math.pi / 180.0
@@ -215,13 +215,19 @@ def test_planner_starts_from_the_least_cost_seed(planner, geometry):
     assert len(names) == 27 * len(scales) + 1 and names[-1] == "reference"
     assert set(candidate_demands(planner.aircraft, cruise_inputs(planner))[1]) <= set(names)
     assert np.all(np.isfinite(costs)) and np.all(np.isfinite(coarse_costs))
-    plan = planner.plan(CRUISE, 0.0, reference, obstacles)
+    # every seed ranked (the default leaves the candidates out where the other seeds
+    # already cost less than candidates_above_cost: tests/test_candidates_skipped.py)
+    ranked = Planner(planner.aircraft, PlannerConfig(candidates_above_cost=None))
+    plan = ranked.plan(CRUISE, 0.0, reference, obstacles)
     least = coarse_costs.min()  # ties within 1e-9 go to the lowest index
     best = int(np.flatnonzero(coarse_costs <= least + 1e-9 * (1 + least))[0])
     assert plan.seed == names[best]
     # The solution is no worse than its seed, nor than any seed on the full grid.
     assert plan.cost <= costs[best] * (1 + 1e-9)
     assert plan.cost <= costs.min() * (1 + 1e-9)
+    # by default, no worse than the best seed by more than the threshold
+    lazy = planner.plan(CRUISE, 0.0, reference, obstacles)
+    assert lazy.cost <= costs.min() * (1 + 1e-9) + planner.config.candidates_above_cost
     if obstacles:
         # With an obstacle on the path the straight seeds are far from the best ones.
         straight = costs[names.index("bank=cur,thrust=cur,n=cur")]

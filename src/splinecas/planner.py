@@ -223,8 +223,9 @@ class PlannerConfig:
         none). The seed choice's probes and the reference mended within the limits end by
         half of it; past it the solver stops, and the search of the other seeds for a safe
         one stops; the finer-basis fallback starts only when a second replan fits in what is
-        left (the plan's message says what was left out). The candidates, the seed choice,
-        the side shaping and the safety check of the solution and the best seed always run.
+        left (the plan's message says what was left out). The candidates (where they are
+        needed, ``candidates_above_cost``), the seed choice, the side shaping and the safety
+        check of the solution and the best seed always run.
         Default None: only the iteration budget applies, so that results do not depend on
         the machine's load (campaigns must be reproducible); onboard use should set it.
     candidate_step_s : float
@@ -241,6 +242,14 @@ class PlannerConfig:
         candidate's fit (1.0 is the candidate itself). A held extreme manoeuvre fitted over the
         whole horizon ends far from the reference and usually past a limit; what it offers the
         solver is its direction (left, right, over, under), which a fraction keeps.
+    candidates_above_cost : float or None
+        The candidate manoeuvres are simulated only when they could matter: when the best of
+        the other seeds (the reference fit, the reference mended within the limits, the warm
+        start) costs more than this on the coarse grid, enters a zone or breaks a limit there,
+        or a side is required or kept; and whenever the plan made without them is not
+        ``optimal`` and safe (then the replan is made again with every seed). The cost is
+        never negative, so a replan that leaves them out gives away at most this much cost.
+        None: the candidates seed every replan (the paper's method).
     envelope : EnvelopeProtection
         Envelope protection used by the candidates.
     fallback_control_points : int or None
@@ -307,6 +316,7 @@ class PlannerConfig:
     fit_velocity_weight_s: float = 5.0
     fit_acceleration_weight_s2: float = 200.0
     seed_scales: tuple[float, ...] = (0.25, 0.5, 1.0)
+    candidates_above_cost: float | None = 0.1
     envelope: EnvelopeProtection = field(default_factory=EnvelopeProtection)
     fallback_control_points: int | None = 32
     presolve: bool = True
@@ -361,7 +371,7 @@ class PlannerConfig:
         if problem := planner_size_problem(self.horizon_s, self.step_s, self.control_points):
             raise ValueError(f"{problem[0]}: expected {problem[1]}")
         for name in ("seed_side_reach_m", "seed_side_hysteresis", "seed_side_memory_s",
-                     "seed_miss_side_m"):
+                     "seed_miss_side_m", "candidates_above_cost"):
             if getattr(self, name) is not None:
                 real_number(name, getattr(self, name), non_negative=True)
         if (not isinstance(self.seed_scales, tuple) or not self.seed_scales
@@ -1104,10 +1114,12 @@ class Planner:
     def _plan_on(self, x: NDArray[np.float64], t0: float, reference: Reference,
                  field_: ObstacleField, u: NDArray[np.float64], previous: Plan | None,
                  wind: NDArray[np.float64], start: float, *,
-                 sides: Mapping[str, SideRequest] | None = None) -> Plan:
+                 sides: Mapping[str, SideRequest] | None = None, lazy: bool = True) -> Plan:
         """One replan on the obstacles ``field_``, timed from ``start`` (the time budget,
-        ``PlannerConfig.time_budget_s``, counts from it)."""
-        grid = self.grid
+        ``PlannerConfig.time_budget_s``, counts from it); with ``lazy``, without the
+        candidates where they cannot matter (``PlannerConfig.candidates_above_cost``)."""
+        grid, above = self.grid, self.config.candidates_above_cost
+        lazy = lazy and above is not None
         deadline = self._deadline(start)
         # the seeds' optional solves (the mended reference, the probes) end by half the
         # budget: run to the deadline, they left the solver none (it flew a seed)
@@ -1119,13 +1131,27 @@ class Planner:
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind,
-                                   deadline=seeds_by)
+                                   deadline=seeds_by, candidates=not lazy)
         required = _required_sides(field_, sides, t_abs)
         kept = self._sides_kept(previous, field_, t0, required)
         if (self.config.seed_miss_side_m is not None
                 and self.config.seed_side_hysteresis is not None):
             kept = self._miss_sides(coarse, field_, t_abs, ref_pos, required, kept)
-        best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
+        skipped = lazy  # (the seeds so far are without the candidates)
+        if lazy and (required is None or not np.any(required)):
+            samples = self._coarse_samples(p0, ic, seeds)
+            best = coarse.argmin(*samples)  # (the seed ranking's own ties)
+            one = tuple(a[best] for a in samples)
+            margin, within = coarse.safety(*one)
+            lazy = bool(coarse.batch_total(*(a[None] for a in one))[0] <= above
+                        and margin >= 0.0 and within
+                        and (not kept or self._passes_kept(coarse, one[0], kept[0])))
+        else:
+            lazy = False
+        if not lazy:  # the candidates could matter: every seed, as without the option
+            if skipped:
+                seeds, names = self._with_candidates(x, u, p0, ic, seeds, names, wind)
+            best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], deadline, coarse)
@@ -1137,6 +1163,10 @@ class Planner:
         if solved.z is not None:
             options.insert(0, Option(solved.z, solved.status, solved.message))
         chosen, _ = self._choose(problem, p0, ic, options)
+        if lazy and not (chosen.rank.safe and chosen.option.status == PlanStatus.OPTIMAL):
+            # (the same start: the budget is the whole replan's)
+            return self._plan_on(x, t0, reference, field_, u, previous, wind, start,
+                                 sides=sides, lazy=False)
         searched = True
         if not chosen.rank.safe:
             searched = time.perf_counter() <= deadline
@@ -1182,18 +1212,13 @@ class Planner:
 
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous: Plan | None,
                wind: NDArray[np.float64] | None = None, *, deadline: float = math.inf,
-               ) -> tuple[NDArray[np.float64], list[str]]:
-        """The seeds (B, n_free, 3) and their names: the candidates at each scale, then the
-        reference fit and the warm start (if any); the reference mended within the limits
-        only before ``deadline`` (a ``time.perf_counter()`` value)."""
+               candidates: bool = True) -> tuple[NDArray[np.float64], list[str]]:
+        """The seeds (B, n_free, 3) and their names: the candidates at each scale (unless not
+        ``candidates``), then the reference fit, the reference mended within the limits (only
+        before ``deadline``, a ``time.perf_counter()`` value) and the warm start (if any)."""
         cfg, grid = self.config, self.grid
-        demands, names = candidate_demands(self.aircraft, u)
-        z_cand = self._candidate_fits(x, p0, ic, demands, wind)
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
-        scales = np.asarray(cfg.seed_scales)[:, None, None, None]
-        z_cand = (z_ref + scales * (z_cand - z_ref)).reshape(-1, *z_ref.shape)
-        names = self._scaled_names(tuple(names))
         extra = [z_ref]
         extra_names = ["reference"]
         limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind,
@@ -1206,8 +1231,22 @@ class Planner:
             if warm is not None:
                 extra.append(warm)
                 extra_names.append("previous")
-        seeds = np.concatenate([z_cand, np.stack(extra)])
-        return seeds, [*names, *extra_names]
+        if not candidates:
+            return np.stack(extra), extra_names
+        return self._with_candidates(x, u, p0, ic, np.stack(extra), extra_names, wind)
+
+    def _with_candidates(self, x, u, p0, ic, seeds: NDArray[np.float64], names: list[str],
+                         wind: NDArray[np.float64] | None = None,
+                         ) -> tuple[NDArray[np.float64], list[str]]:
+        """The candidate manoeuvres at each of ``seed_scales``, then ``seeds`` (the reference
+        fit first, :meth:`_seeds`), with their names."""
+        demands, cand_names = candidate_demands(self.aircraft, u)
+        z_cand = self._candidate_fits(x, p0, ic, demands, wind)
+        z_ref = seeds[0]
+        scales = np.asarray(self.config.seed_scales)[:, None, None, None]
+        z_cand = (z_ref + scales * (z_cand - z_ref)).reshape(-1, *z_ref.shape)
+        return (np.concatenate([z_cand, seeds]),
+                [*self._scaled_names(tuple(cand_names)), *names])
 
     def _reference_within_limits(self, p0, ic, ref_pos, ref_vel, z_ref,
                                  wind: NDArray[np.float64] | None = None,
@@ -1475,6 +1514,14 @@ class Planner:
         costs = coarse.batch_total(*(a[[best, kept]] for a in samples))
         limit = costs[0] * (1.0 + (self.config.seed_side_hysteresis if band is None else band))
         return (kept if costs[1] <= limit else best), ok
+
+    def _passes_kept(self, coarse, pos: NDArray[np.float64], keep: NDArray[np.int64]) -> bool:
+        """Whether a seed's coarse positions ``pos`` (N_coarse, 3) pass every obstacle with a
+        kept side ``keep`` (K,) (:meth:`_sides_kept`, :meth:`_miss_sides`) on that side."""
+        sided = keep != 0
+        t = np.arange(1, pos.shape[0] + 1) * self.config.candidate_step_s
+        got = seed_sides(t, pos[None], coarse.obstacle_centers_m[sided])[0][0]
+        return bool(np.all(got == keep[sided]))
 
     def _turn_rate_rps(self, ref_vel: NDArray[np.float64]) -> float:
         """The steady turn rate at full bank at the reference's median speed, rad/s."""
