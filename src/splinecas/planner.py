@@ -1140,12 +1140,13 @@ class Planner:
         skipped = lazy  # (the seeds so far are without the candidates)
         if lazy and (required is None or not np.any(required)):
             samples = self._coarse_samples(p0, ic, seeds)
-            best = coarse.argmin(*samples)  # (the seed ranking's own ties)
-            one = tuple(a[best] for a in samples)
-            margin, within = coarse.safety(*one)
-            lazy = bool(coarse.batch_total(*(a[None] for a in one))[0] <= above
-                        and margin >= 0.0 and within
-                        and (not kept or self._passes_kept(coarse, one[0], kept[0])))
+            lazy = bool(coarse.batch_total(*samples).min() <= above)  # (the cheapest test first)
+            if lazy:
+                best = coarse.argmin(*samples)  # (the seed ranking's own ties)
+                one = tuple(a[best] for a in samples)
+                margin, within = coarse.safety(*one)
+                lazy = margin >= 0.0 and within and (
+                    not kept or self._passes_kept(coarse, one[0], kept[0]))
         else:
             lazy = False
         if not lazy:  # the candidates could matter: every seed, as without the option
