@@ -26,7 +26,6 @@ import time
 
 import numpy as np
 
-from splinecas import planner as planner_module
 from splinecas.bench.problems import collect_problems, planner_for
 
 
@@ -39,14 +38,6 @@ def main() -> None:
     thresholds = [None] + [float(v) for v in args.thresholds.split(",")]
     problems = collect_problems()
 
-    real = planner_module.Planner._with_candidates
-    calls = [0]
-
-    def counted(self, *a, **k):  # (every replan that is seeded by the candidates calls it)
-        calls[0] += 1
-        return real(self, *a, **k)
-
-    planner_module.Planner._with_candidates = counted
     results = {}
     for threshold in thresholds:
         planners = {}
@@ -56,9 +47,8 @@ def main() -> None:
             if name not in planners:
                 planners[name] = planner_for(p.scenario, candidates_above_cost=threshold)
             planner = planners[name]
-            calls[0] = 0
             plan = p.plan(planner)  # (also the warm-up)
-            n_left += calls[0] == 0
+            n_left += not plan.candidates
             best = np.inf
             for _ in range(args.repeats):
                 t = time.thread_time()

@@ -62,7 +62,7 @@ def test_a_quiet_replan_gives_the_plan_of_every_seed_within_the_threshold(aircra
     for previous, t0, x, u in ((None, 0.0, state, None), (first, 10.0, x10, u10)):
         a = lazy.plan(x, t0, REFERENCE, [FAR_ABEAM], inputs=u, previous=previous)
         b = full.plan(x, t0, REFERENCE, [FAR_ABEAM], inputs=u, previous=previous)
-        assert a.seed in CHEAP_SEEDS
+        assert a.seed in CHEAP_SEEDS and not a.candidates and b.candidates
         assert a.status == PlanStatus.OPTIMAL and a.safe and b.safe
         assert a.cost <= b.cost + THRESHOLD
         # in practice the same plan: the solver converges to the same optimum from either
@@ -73,7 +73,7 @@ def test_a_conflict_replan_is_made_with_every_seed(aircraft):
     lazy, full = planners(aircraft)
     a = lazy.plan(CRUISE, 0.0, REFERENCE, [HEAD_ON])
     b = full.plan(CRUISE, 0.0, REFERENCE, [HEAD_ON])
-    assert a.seed not in CHEAP_SEEDS  # (a candidate seeds the avoidance)
+    assert a.seed not in CHEAP_SEEDS and a.candidates  # (a candidate seeds the avoidance)
     assert a.seed == b.seed and np.array_equal(a.free, b.free) and a.cost == b.cost
 
 
@@ -84,7 +84,16 @@ def test_a_replan_without_candidates_that_is_not_optimal_is_made_again_with_ever
     a = lazy.plan(CRUISE, 0.0, REFERENCE)
     b = full.plan(CRUISE, 0.0, REFERENCE)
     assert b.seed not in CHEAP_SEEDS and b.status == PlanStatus.ITERATION_LIMIT
-    assert a.seed == b.seed and np.array_equal(a.free, b.free)
+    assert a.candidates and a.seed == b.seed and np.array_equal(a.free, b.free)
+
+
+def test_a_safe_plan_cut_short_by_the_time_budget_is_not_made_again(aircraft):
+    # a budget spent before the solver's first step: the cheap seed is flown (status seed,
+    # safe), not planned a second time with every seed past the budget
+    lazy = Planner(aircraft, PlannerConfig(time_budget_s=1e-9))
+    plan = lazy.plan(CRUISE, 0.0, REFERENCE, [FAR_ABEAM])
+    assert plan.status == PlanStatus.SEED and plan.safe
+    assert not plan.candidates and plan.seed in CHEAP_SEEDS
 
 
 def test_a_cheap_seed_on_the_other_side_of_a_kept_side_brings_the_candidates_back(aircraft):

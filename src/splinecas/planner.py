@@ -462,6 +462,10 @@ class Plan:
         The sides held by this plan and, within ``PlannerConfig.seed_side_memory_s``, by
         the plans before it: per obstacle id the last side held and the start time of the
         last plan that held it, s. The next replan's seed hysteresis keeps them.
+    candidates : bool
+        Whether the candidate manoeuvres were among the seeds (False: left out, the other
+        seeds already giving a safe start that costs at most
+        ``PlannerConfig.candidates_above_cost`` on the coarse grid).
     """
 
     t0_s: float
@@ -485,6 +489,7 @@ class Plan:
     finer_basis: bool = False
     sides: dict[str, int] = field(default_factory=dict)
     side_memory: dict[str, tuple[int, float]] = field(default_factory=dict)
+    candidates: bool = True
 
     def __post_init__(self) -> None:
         # read-only, so that a plan edited where it is flown cannot reach the next replan
@@ -1164,8 +1169,10 @@ class Planner:
         if solved.z is not None:
             options.insert(0, Option(solved.z, solved.status, solved.message))
         chosen, _ = self._choose(problem, p0, ic, options)
-        if lazy and not (chosen.rank.safe and chosen.option.status == PlanStatus.OPTIMAL):
-            # (the same start: the budget is the whole replan's)
+        if lazy and not (chosen.rank.safe and (chosen.option.status == PlanStatus.OPTIMAL
+                                               or time.perf_counter() > deadline)):
+            # every seed, from the same start (the budget is the whole replan's); a safe
+            # plan cut short by the time budget is kept: the budget has no second replan
             return self._plan_on(x, t0, reference, field_, u, previous, wind, start,
                                  sides=sides, lazy=False)
         searched = True
@@ -1189,7 +1196,7 @@ class Planner:
         plan = Plan(t0, grid, p0, ic, option.z, samples, terms.total, terms, names[best],
                     solved.iterations, (time.perf_counter() - start) * 1e3, status, margin,
                     within, message, self.aircraft, wind, solved.stages, sides=held,
-                    side_memory=self._side_memory(previous, t0, held))
+                    side_memory=self._side_memory(previous, t0, held), candidates=not lazy)
         if status == PlanStatus.UNSAFE and self._fallback is not None:
             now = time.perf_counter()
             if now - start > deadline - now:  # (a second replan: only if one more fits)
