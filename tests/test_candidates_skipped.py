@@ -87,10 +87,12 @@ def test_a_replan_without_candidates_that_is_not_optimal_is_made_again_with_ever
     assert a.candidates and a.seed == b.seed and np.array_equal(a.free, b.free)
 
 
-def test_a_safe_plan_cut_short_by_the_time_budget_is_not_made_again(aircraft):
-    # a budget spent before the solver's first step: the cheap seed is flown (status seed,
-    # safe), not planned a second time with every seed past the budget
-    lazy = Planner(aircraft, PlannerConfig(time_budget_s=1e-9))
+@pytest.mark.parametrize("settings", [{"time_budget_s": 1e-9}, {"max_iterations": 0}],
+                         ids=["budget-spent", "solver-off"])
+def test_a_safe_seed_the_solver_could_not_improve_is_not_made_again(aircraft, settings):
+    # a budget spent before the solver's first step, or the solver off: the cheap seed is
+    # flown (status seed, safe), not planned a second time with every seed
+    lazy = Planner(aircraft, PlannerConfig(**settings))
     plan = lazy.plan(CRUISE, 0.0, REFERENCE, [FAR_ABEAM])
     assert plan.status == PlanStatus.SEED and plan.safe
     assert not plan.candidates and plan.seed in CHEAP_SEEDS

@@ -1170,9 +1170,11 @@ class Planner:
             options.insert(0, Option(solved.z, solved.status, solved.message))
         chosen, _ = self._choose(problem, p0, ic, options)
         if lazy and not (chosen.rank.safe and (chosen.option.status == PlanStatus.OPTIMAL
+                                               or self.config.max_iterations == 0
                                                or time.perf_counter() > deadline)):
             # every seed, from the same start (the budget is the whole replan's); a safe
-            # plan cut short by the time budget is kept: the budget has no second replan
+            # plan is kept when the solver is off or the time budget cut it short (the
+            # budget has no second replan)
             return self._plan_on(x, t0, reference, field_, u, previous, wind, start,
                                  sides=sides, lazy=False)
         searched = True
