@@ -7,6 +7,9 @@ Usage::
 ``PATCH`` is one of:
 
 - ``off``: the planner as it is, through the same wrapper (the comparison run);
+- ``every-seed``: every replan seeded by the candidates too, as the paper does (what
+  ``PlannerConfig(candidates_above_cost=None)`` gives; the comparison run of the two patches
+  below, which are other tests of when they can be left out);
 - ``lazy-seeds``: a replan whose previous plan was ``optimal`` and safe is seeded by the
   reference fit, the reference mended within the limits and the warm start only (no
   candidate manoeuvres, no candidate fits); when that replan does not end ``optimal`` and
@@ -58,12 +61,12 @@ def lazy_seeds(quiet_only: bool = False) -> None:
     COUNTS.update({"reduced": 0, "planned again": 0, "every seed": 0})
     seeds_of, plan_on = Planner._seeds, Planner._plan_on
 
-    def seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind=None):
+    def seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind=None, **kw):
         if getattr(self, "_every_seed", True) or previous is None:
-            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
+            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, **kw)
         warm = self._warm_start(previous, p0, ic, t_abs)
         if warm is None:
-            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind)
+            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, **kw)
         cfg = self.config
         z_ref = self.grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                               velocity_weight_s=cfg.fit_velocity_weight_s)
@@ -88,14 +91,16 @@ def lazy_seeds(quiet_only: bool = False) -> None:
                    >= QUIET_GAP_M for path in paths)
 
     def lazy_plan_on(self, x, t0, reference, field_, u, previous, wind, start, *,
-                     sides=None):
+                     sides=None, lazy=True):
+        # (the planner's own test of when the candidates can be left out is off here: this
+        # patch is the other test, measured against every replan seeded by them)
         if (previous is not None and previous.status == PlanStatus.OPTIMAL and previous.safe
                 and (not quiet_only or quiet(self, x, t0, reference, field_, u, previous,
                                              wind))):
             self._every_seed = False
             try:
                 plan = plan_on(self, x, t0, reference, field_, u, previous, wind, start,
-                               sides=sides)
+                               sides=sides, lazy=False)
             finally:
                 self._every_seed = True
             if plan.status == PlanStatus.OPTIMAL and plan.safe:
@@ -104,7 +109,8 @@ def lazy_seeds(quiet_only: bool = False) -> None:
             COUNTS["planned again"] += 1
         else:
             COUNTS["every seed"] += 1
-        return plan_on(self, x, t0, reference, field_, u, previous, wind, start, sides=sides)
+        return plan_on(self, x, t0, reference, field_, u, previous, wind, start, sides=sides,
+                       lazy=False)
 
     Planner._seeds = seeds
     Planner._plan_on = lazy_plan_on
@@ -144,7 +150,17 @@ def presolve_kept() -> None:
     planner_module.levenberg_marquardt = levenberg_marquardt
 
 
-PATCHES = {"off": lambda: None, "lazy-seeds": lazy_seeds,
+def every_seed() -> None:
+    """Patch :class:`~splinecas.planner.Planner` to seed every replan with the candidates."""
+    plan_on = Planner._plan_on
+
+    def planned(self, *args, lazy=True, **kwargs):
+        return plan_on(self, *args, lazy=False, **kwargs)
+
+    Planner._plan_on = planned
+
+
+PATCHES = {"off": lambda: None, "every-seed": every_seed, "lazy-seeds": lazy_seeds,
            "quiet-lazy": lambda: lazy_seeds(quiet_only=True), "presolve-kept": presolve_kept}
 
 
