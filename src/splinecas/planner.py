@@ -246,10 +246,13 @@ class PlannerConfig:
         The candidate manoeuvres are simulated only when they could matter: when the best of
         the other seeds (the reference fit, the reference mended within the limits, the warm
         start) costs more than this on the coarse grid, enters a zone or breaks a limit there,
-        or a side is required or kept; and whenever the plan made without them is not
-        ``optimal`` and safe (then the replan is made again with every seed). The cost is
-        never negative, so a replan that leaves them out gives away at most this much cost.
-        None: the candidates seed every replan (the paper's method).
+        passes an obstacle whose side is kept (the seed hysteresis) on the other side, or a
+        side is required (the rules); and whenever the plan made without them is not
+        ``optimal`` and safe (then the replan is made again with every seed, unless the
+        solver is off or the time budget is spent and the plan is safe). The cost is never
+        negative, so a replan that leaves them out gives away at most this much cost.
+        Default 0.1 (with the default weights, a mean position error of 32 m over the
+        horizon); None: the candidates seed every replan (the paper's method).
     envelope : EnvelopeProtection
         Envelope protection used by the candidates.
     fallback_control_points : int or None
