@@ -685,6 +685,8 @@ def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np
     best seed then is (``seed_offset_m``, its offset from the reference on the grid, (N, 3),
     m), into ``allowance_m`` (S,). Both arrays are changed in place.
     """
+    if directions.shape[0] < 2:  # (one side pulls against no other: the common case)
+        return
     order = np.argsort(k_cpa, kind="stable")
     # each side's points end by its closest approach: past the end of its last nonzero point
     # (a bound: trims only zero prefixes) two sides cannot pull against each other
@@ -708,8 +710,10 @@ def _one_side_at_a_time(directions: NDArray[np.float64], allowance_m: NDArray[np
                     zeroed = max(zeroed, int(k_cpa[q]) + 1)
                     trimmed = True
             directions[r, :zeroed] = 0.0
+        if not trimmed:
+            continue
         on = np.flatnonzero(np.any(directions[r] != 0.0, axis=1))
-        if trimmed and on.size:
+        if on.size:
             allowance_m[r] = max(allowance_m[r],
                                  -float(np.dot(seed_offset_m[on[0]], directions[r, on[0]])))
 
