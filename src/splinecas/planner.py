@@ -1143,7 +1143,7 @@ class Planner:
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind,
-                                   deadline=seeds_by, candidates=not lazy)
+                                   deadline=seeds_by, candidates=not lazy, coarse=coarse)
         required = _required_sides(field_, sides, t_abs)
         kept = self._sides_kept(previous, field_, t0, required)
         if (self.config.seed_miss_side_m is not None
@@ -1229,17 +1229,19 @@ class Planner:
 
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous: Plan | None,
                wind: NDArray[np.float64] | None = None, *, deadline: float = math.inf,
-               candidates: bool = True) -> tuple[NDArray[np.float64], list[str]]:
+               candidates: bool = True, coarse: CostProblem | None = None,
+               ) -> tuple[NDArray[np.float64], list[str]]:
         """The seeds (B, n_free, 3) and their names: the candidates at each scale (unless not
         ``candidates``), then the reference fit, the reference mended within the limits (only
-        before ``deadline``, a ``time.perf_counter()`` value) and the warm start (if any)."""
+        before ``deadline``, a ``time.perf_counter()`` value; the replan's ``coarse`` problem,
+        when given, tells whether it is needed) and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
         extra = [z_ref]
         extra_names = ["reference"]
         limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind,
-                                                deadline)
+                                                deadline, coarse)
         if limited is not None:
             extra.append(limited)
             extra_names.append("reference within limits")
@@ -1267,7 +1269,7 @@ class Planner:
 
     def _reference_within_limits(self, p0, ic, ref_pos, ref_vel, z_ref,
                                  wind: NDArray[np.float64] | None = None,
-                                 deadline: float = math.inf,
+                                 deadline: float = math.inf, coarse: CostProblem | None = None,
                                  ) -> NDArray[np.float64] | None:
         """The plan the aircraft would fly with nothing around, when the reference fit
         ``z_ref`` breaks a limit on the coarse grid (else None): the tracking cost alone
@@ -1280,7 +1282,10 @@ class Planner:
         straight on past the corner (cost 100-400 of position error) from which the solver
         does not recover within its budget. The fit's violations are what the solver mends
         quickly (it converges from the fit in 20-60 iterations); this seed is that mended
-        fit, ranked with the others on the replan's full cost (obstacles included)."""
+        fit, ranked with the others on the replan's full cost (obstacles included). The
+        replan's ``coarse`` problem, when given, tells whether the fit is within the limits
+        (they do not depend on the obstacles): the problem without obstacles is built only
+        when the fit breaks one."""
         cfg = self.config
         every = self._every
         if self._every <= 1 or cfg.max_iterations == 0 or time.perf_counter() > deadline:
@@ -1288,10 +1293,12 @@ class Planner:
         rows = slice(every, None, every)
         wind = np.zeros(3) if wind is None else wind
         n = ref_pos[rows].shape[0]
+        pos, vel, acc = (a[0] for a in self._coarse_samples(p0, ic, z_ref[None]))
+        if coarse is not None and coarse.safety(pos, vel, acc)[1]:
+            return None
         problem = CostProblem(self.aircraft, cfg.cost, ref_pos[rows], ref_vel[rows],
                               np.empty((0, n, 3)), np.empty(0), wind)
-        pos, vel, acc = (a[0] for a in self._coarse_samples(p0, ic, z_ref[None]))
-        if problem.safety(pos, vel, acc)[1]:
+        if coarse is None and problem.safety(pos, vel, acc)[1]:
             return None
         traj = self._coarse_trajectory(p0, ic)
         try:
