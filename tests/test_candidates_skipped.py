@@ -110,7 +110,7 @@ def test_a_cheap_seed_on_the_other_side_of_a_kept_side_brings_the_candidates_bac
         previous = dataclasses.replace(first, sides={FAR_ABEAM.id: side})
         a = lazy.plan(x10, 10.0, REFERENCE, [FAR_ABEAM], inputs=u10, previous=previous)
         b = full.plan(x10, 10.0, REFERENCE, [FAR_ABEAM], inputs=u10, previous=previous)
-        if a.seed in CHEAP_SEEDS and b.seed not in CHEAP_SEEDS:
+        if not a.candidates:
             left_out.append(side)
         else:
             assert a.seed == b.seed and np.array_equal(a.free, b.free)
