@@ -40,6 +40,24 @@ G = 9.81
 # --------------------------------------------------------------------------------- motion
 
 
+def test_the_loop_remembers_a_manoeuvring_truth_without_sharing_it():
+    # the closed loop asks a manoeuvring intruder's state at the same times more than once and
+    # remembers the answers: they are the motion's own, and a caller that writes into what it
+    # got cannot change what the next caller gets
+    from splinecas.simulation import _motion_state_at
+
+    motion = IntruderMotion((0.0, 0.0, 1000.0), (20.0, 0.0, 0.0),
+                            (Manoeuvre(5.0, 30.0, turn_rate_rad_s=math.radians(3.0)),))
+    state_at = _motion_state_at(motion, remember=2)
+    times = [12.0, 13.0, 12.0, 14.0, 15.0, 12.0]
+    for t in times:
+        p, v = state_at(t)
+        p_true, v_true = motion.state_at(t)
+        assert np.array_equal(p, p_true) and np.array_equal(v, v_true)
+        p += 1e3  # (a caller's own copy)
+        v[:] = 0.0
+
+
 def test_a_turn_is_a_circular_arc_of_radius_speed_over_rate():
     s, w = 25.0, math.radians(3.0)
     motion = IntruderMotion((100.0, 200.0, 1000.0), (0.0, s, 0.0),

@@ -857,8 +857,25 @@ def _history_state_at(flyer: _Flyer, step_s: float, current_k: list[int]):
     return state_at
 
 
-def _motion_state_at(motion: Motion):
-    return motion.state_at
+def _motion_state_at(motion: Motion, remember: int = 4):
+    """``motion.state_at``, remembering its last ``remember`` answers (copies are returned).
+
+    The loop asks for the same times more than once: each exact prediction also asks for the
+    velocity ``exact_turn_window_s`` earlier, which the check a second before asked for. A
+    manoeuvring motion's state costs about 80 us (its pieces evaluated as arrays of one)."""
+    if not getattr(motion, "manoeuvres", ()):
+        return motion.state_at  # (straight or recorded: cheap, or its own interpolation)
+    answers: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+    def state_at(t: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        t = float(t)
+        got = answers.get(t)
+        if got is None:
+            if len(answers) >= remember:
+                del answers[next(iter(answers))]
+            got = answers[t] = motion.state_at(t)
+        return got[0].copy(), got[1].copy()
+    return state_at
 
 
 def simulate(scenario: Scenario, *, planner_config: PlannerConfig | None = None,
