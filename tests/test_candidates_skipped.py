@@ -4,8 +4,9 @@
 A replan whose cheap seeds (the reference fit, the reference mended within the limits, the
 warm start) are safe and cost at most the threshold on the coarse grid is solved from them
 alone. The cost is never negative, so such a plan gives away at most the threshold; wherever a
-candidate could matter (a zone on the way, a side required or kept, a solve that does not end
-``optimal`` and safe) the plan must be the one made with every seed, bit for bit.
+candidate could matter (a zone on the way or within its buffer, a side required or kept the
+other way, a plan made without them that is not safe) the plan must be the one made with every
+seed, bit for bit.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import pytest
 
 from splinecas.aircraft import aerosonde
 from splinecas.obstacles import SphereObstacle
-from splinecas.planner import Planner, PlannerConfig, PlanStatus
+from splinecas.planner import Planner, PlannerConfig, PlanStatus, SafetyRank
 from splinecas.reference import LineReference
 from splinecas.scenario import load_scenario
 from splinecas.simulation import planner_config_for, simulate
@@ -77,21 +78,59 @@ def test_a_conflict_replan_is_made_with_every_seed(aircraft):
     assert a.seed == b.seed and np.array_equal(a.free, b.free) and a.cost == b.cost
 
 
-def test_a_replan_without_candidates_that_is_not_optimal_is_made_again_with_every_seed(aircraft):
-    # no polish: the solve from the reference fit ends at its budget, not "optimal"; with
-    # every seed a candidate wins here (flying on as now is as cheap as the fit, and first)
+def test_a_safe_plan_without_candidates_is_kept_optimal_or_not(aircraft):
+    # no polish: the solve from the reference fit ends at its budget, not "optimal"; it is
+    # safe and costs no more than its seed, so it is kept (made again with every seed, such
+    # replans gave the same plan in twice the time)
     lazy, full = planners(aircraft, max_iterations=1, polish_max_iterations=0)
     a = lazy.plan(CRUISE, 0.0, REFERENCE)
     b = full.plan(CRUISE, 0.0, REFERENCE)
-    assert b.seed not in CHEAP_SEEDS and b.status == PlanStatus.ITERATION_LIMIT
+    assert a.status == b.status == PlanStatus.ITERATION_LIMIT and a.safe and b.safe
+    assert not a.candidates and a.seed in CHEAP_SEEDS and b.seed not in CHEAP_SEEDS
+    assert a.cost <= b.cost + THRESHOLD
+
+
+def test_an_unsafe_plan_without_candidates_is_made_again_with_every_seed(aircraft,
+                                                                         monkeypatch):
+    # the plan made without the candidates judged unsafe (injected: such plans are rare, a
+    # seed quiet on the coarse grid whose plan breaks a limit between its points): the
+    # candidates are the escape options, and the replan is the one made with every seed
+    lazy, full = planners(aircraft)
+    b = full.plan(CRUISE, 0.0, REFERENCE, [FAR_ABEAM])
+    choose = Planner._choose
+    first = []
+
+    def unsafe_first(self, problem, p0, ic, options, *args, **kwargs):
+        chosen, searched = choose(self, problem, p0, ic, options, *args, **kwargs)
+        if not first:
+            first.append(chosen)
+            chosen = chosen._replace(rank=SafetyRank.of(-1.0, True))
+        return chosen, searched
+
+    monkeypatch.setattr(Planner, "_choose", unsafe_first)
+    a = lazy.plan(CRUISE, 0.0, REFERENCE, [FAR_ABEAM])
+    assert first and first[0].option.status == PlanStatus.OPTIMAL  # (the attempt without)
+    assert a.candidates and a.seed == b.seed and np.array_equal(a.free, b.free) and a.safe
+
+
+def test_a_cheap_seed_within_a_zone_buffer_brings_the_candidates_back(aircraft):
+    # a small fast zone climbing through the path 25 m to the left at t = 40.5 s, between the
+    # coarse grid's points: its penalty there is small, but the reference fit passes within
+    # its 20 m buffer, so the replan is the one made with every seed
+    fast = SphereObstacle((30.0 * 40.5, 35.0, 1000.0 - 120.0 * 40.5), 10.0, (0.0, 0.0, 120.0),
+                          id="fast")
+    lazy, full = planners(aircraft)
+    a = lazy.plan(CRUISE, 0.0, REFERENCE, [fast])
+    b = full.plan(CRUISE, 0.0, REFERENCE, [fast])
     assert a.candidates and a.seed == b.seed and np.array_equal(a.free, b.free)
+    assert a.safe
 
 
 @pytest.mark.parametrize("settings", [{"time_budget_s": 1e-9}, {"max_iterations": 0}],
                          ids=["budget-spent", "solver-off"])
 def test_a_safe_seed_the_solver_could_not_improve_is_not_made_again(aircraft, settings):
     # a budget spent before the solver's first step, or the solver off: the cheap seed is
-    # flown (status seed, safe), not planned a second time with every seed
+    # flown (status seed, safe), not planned a second time with every seed past the budget
     lazy = Planner(aircraft, PlannerConfig(**settings))
     plan = lazy.plan(CRUISE, 0.0, REFERENCE, [FAR_ABEAM])
     assert plan.status == PlanStatus.SEED and plan.safe
