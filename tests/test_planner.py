@@ -607,6 +607,20 @@ def test_culling_many_static_obstacles_gives_the_plan_of_all_of_them(aircraft, m
                                                 abs=0.05)
 
 
+def test_the_culled_margin_spans_the_same_points_as_the_planner_s(aircraft):
+    # a static zone 40 m behind the start: the margin is the plan's from its first grid point
+    # after the start on, with 1 static obstacle as with 41 (the cull's own check of every
+    # static obstacle counted the start point too: 40 m against 46 m)
+    behind = SphereObstacle((-60.0, 0.0, 1000.0), 20.0, id="behind")
+    far = [SphereObstacle((5000.0 + 100.0 * k, 3000.0, 1000.0), 10.0, id=f"far{k}")
+           for k in range(40)]
+    planner = Planner(aircraft)
+    margins = [planner.plan(CRUISE_Y0, 0.0, REFERENCE_Y0, obstacles).min_margin_m
+               for obstacles in ([behind], [behind, *far])]
+    assert margins[0] == pytest.approx(margins[1], abs=1e-9)
+    assert margins[0] > 40.0 + 1.0  # (the start, at 40 m, is not part of the plan's span)
+
+
 @pytest.mark.parametrize("x0_m", [7008.0, 7024.0, 7040.0])
 def test_safe_plan_stays_outside_a_small_fast_zone_between_grid_points(aircraft, x0_m):
     """A 20 m zone closing head-on at 280 m/s moves 56 m per 0.2 s step, more than its

@@ -1119,7 +1119,7 @@ class Planner:
                                  sides=sides)
             return plan
         # the margin to every static obstacle, not only those planned with
-        margin = min(plan.min_margin_m, field_.static_margin_m(plan.samples.position_m))
+        margin = min(plan.min_margin_m, field_.static_margin_m(plan.samples.position_m[1:]))
         return replace(plan, min_margin_m=margin,
                        solve_ms=(time.perf_counter() - start) * 1e3)
 
