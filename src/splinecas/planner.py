@@ -1130,8 +1130,8 @@ class Planner:
         """One replan on the obstacles ``field_``, timed from ``start`` (the time budget,
         ``PlannerConfig.time_budget_s``, counts from it); with ``lazy``, without the
         candidates where they cannot matter (``PlannerConfig.candidates_above_cost``)."""
-        grid, above = self.grid, self.config.candidates_above_cost
-        lazy = lazy and above is not None
+        grid = self.grid
+        lazy = lazy and self.config.candidates_above_cost is not None
         deadline = self._deadline(start)
         # the seeds' optional solves (the mended reference, the probes) end by half the
         # budget: run to the deadline, they left the solver none (it flew a seed)
@@ -1149,24 +1149,16 @@ class Planner:
         if (self.config.seed_miss_side_m is not None
                 and self.config.seed_side_hysteresis is not None):
             kept = self._miss_sides(coarse, field_, t_abs, ref_pos, required, kept)
-        skipped = lazy  # (the seeds so far are without the candidates)
+        quiet = None
         if lazy and (required is None or not np.any(required)):
-            samples = self._coarse_samples(p0, ic, seeds)
-            lazy = bool(coarse.batch_total(*samples).min() <= above)  # (the cheapest test first)
+            quiet = self._quiet_seed(coarse, p0, ic, seeds, kept[0] if kept else None)
+        if quiet is None:  # the candidates could matter: every seed, as without the option
             if lazy:
-                best = coarse.argmin(*samples)  # (the seed ranking's own ties)
-                one = tuple(a[best] for a in samples)
-                margin, within = coarse.safety(*one)
-                # outside every zone's buffer too: a zone that the coarse grid's penalties
-                # miss (small and fast, between its points) is not quiet
-                lazy = margin >= self.config.cost.obstacle_buffer_m and within and (
-                    not kept or self._passes_kept(coarse, one[0], kept[0]))
-        else:
-            lazy = False
-        if not lazy:  # the candidates could matter: every seed, as without the option
-            if skipped:
                 seeds, names = self._with_candidates(x, u, p0, ic, seeds, names, wind)
+                lazy = False
             best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
+        else:
+            best = quiet
         sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
                                                ref_vel, field_, seeds[best], required)
         solved = self._solve(sided, p0, ic, seeds[best], deadline, coarse)
@@ -1538,6 +1530,26 @@ class Planner:
         costs = coarse.batch_total(*(a[[best, kept]] for a in samples))
         limit = costs[0] * (1.0 + (self.config.seed_side_hysteresis if band is None else band))
         return (kept if costs[1] <= limit else best), ok
+
+    def _quiet_seed(self, coarse: CostProblem, p0, ic, seeds: NDArray[np.float64],
+                    keep: NDArray[np.int64] | None) -> int | None:
+        """Index of the best of ``seeds`` (the cheap ones: no candidates) when the candidates
+        cannot matter (``PlannerConfig.candidates_above_cost``), else None: it costs at most
+        the threshold on the coarse grid, keeps outside every zone and its buffer and within
+        the limits there, and passes every obstacle with a kept side ``keep`` (K,) on it."""
+        samples = self._coarse_samples(p0, ic, seeds)
+        if not coarse.batch_total(*samples).min() <= self.config.candidates_above_cost:
+            return None  # (the cheapest test first: one kernel call)
+        best = coarse.argmin(*samples)  # (the seed ranking's own ties)
+        one = tuple(a[best] for a in samples)
+        margin, within = coarse.safety(*one)
+        # outside every zone's buffer too: a zone that the coarse grid's penalties miss
+        # (small and fast, between its points) is not quiet
+        if not (margin >= self.config.cost.obstacle_buffer_m and within):
+            return None
+        if keep is not None and not self._passes_kept(coarse, one[0], keep):
+            return None
+        return best
 
     def _passes_kept(self, coarse, pos: NDArray[np.float64], keep: NDArray[np.int64]) -> bool:
         """Whether a seed's coarse positions ``pos`` (N_coarse, 3) pass every obstacle with a
