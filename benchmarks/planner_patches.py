@@ -61,17 +61,18 @@ def lazy_seeds(quiet_only: bool = False) -> None:
     COUNTS.update({"reduced": 0, "planned again": 0, "every seed": 0})
     seeds_of, plan_on = Planner._seeds, Planner._plan_on
 
-    def seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind=None, **kw):
+    def seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, coarse, **kw):
+        every = (x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, coarse)
         if getattr(self, "_every_seed", True) or previous is None:
-            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, **kw)
+            return seeds_of(self, *every, **kw)
         warm = self._warm_start(previous, p0, ic, t_abs)
         if warm is None:
-            return seeds_of(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind, **kw)
+            return seeds_of(self, *every, **kw)
         cfg = self.config
         z_ref = self.grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                               velocity_weight_s=cfg.fit_velocity_weight_s)
         out, names = [z_ref], ["reference"]
-        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind)
+        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind, coarse)
         if limited is not None:
             out.append(limited)
             names.append("reference within limits")

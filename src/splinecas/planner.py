@@ -1002,9 +1002,12 @@ class Planner:
         x, t_s, _, field_, u, wind = self._checked(state, t_s, reference, obstacles, inputs,
                                                    previous, True, wind_mps)
         setup = self.replan_problem(x, t_s, reference, field_, u, previous, wind)
+        coarse = self._cost_on(slice(self._every, None, self._every), setup.t_abs_s,
+                               setup.reference_position_m, setup.reference_velocity_mps,
+                               field_, wind)
         z, names = self._seeds(x, u, setup.position0_m, setup.initial, setup.t_abs_s,
                                setup.reference_position_m, setup.reference_velocity_mps,
-                               previous, wind)
+                               previous, wind, coarse)
         return SeedSet(setup, z, tuple(names))
 
     def steady_inputs(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -1143,7 +1146,7 @@ class Planner:
         coarse = self._cost_on(slice(self._every, None, self._every), t_abs, ref_pos, ref_vel,
                                field_, wind)
         seeds, names = self._seeds(x, u, p0, ic, t_abs, ref_pos, ref_vel, previous, wind,
-                                   deadline=seeds_by, candidates=not lazy, coarse=coarse)
+                                   coarse, deadline=seeds_by, candidates=not lazy)
         required = _required_sides(field_, sides, t_abs)
         kept = self._sides_kept(previous, field_, t0, required)
         if (self.config.seed_miss_side_m is not None
@@ -1152,30 +1155,34 @@ class Planner:
         quiet = None
         if lazy and (required is None or not np.any(required)):
             quiet = self._quiet_seed(coarse, p0, ic, seeds, kept[0] if kept else None)
-        if quiet is None:  # the candidates could matter: every seed, as without the option
-            if lazy:
-                seeds, names = self._with_candidates(x, u, p0, ic, seeds, names, wind)
-                lazy = False
-            best = self._best_seed(coarse, p0, ic, seeds, required, *kept, deadline=seeds_by)
-        else:
-            best = quiet
-        sided, coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs, ref_pos,
-                                               ref_vel, field_, seeds[best], required)
-        solved = self._solve(sided, p0, ic, seeds[best], deadline, coarse)
+        while True:
+            if quiet is None:  # the candidates could matter: every seed, as without the option
+                if lazy:
+                    seeds, names = self._with_candidates(x, u, p0, ic, seeds, names, wind)
+                    lazy = False
+                best = self._best_seed(coarse, p0, ic, seeds, required, *kept,
+                                       deadline=seeds_by)
+            else:
+                best = quiet
+            sided, sided_coarse, held = self._hold_sides(problem, coarse, p0, ic, t_abs,
+                                                         ref_pos, ref_vel, field_, seeds[best],
+                                                         required)
+            solved = self._solve(sided, p0, ic, seeds[best], deadline, sided_coarse)
 
-        # The options, in order of preference: the solution, then the best seed; only when
-        # neither is safe, every other seed by its cost on the full grid.
-        options = [Option(seeds[best], PlanStatus.SEED, f"seed {names[best]}" if
-                          solved.z is not None else f"seed {names[best]} ({solved.message})")]
-        if solved.z is not None:
-            options.insert(0, Option(solved.z, solved.status, solved.message))
-        chosen, _ = self._choose(problem, p0, ic, options)
-        if lazy and not chosen.rank.safe:
-            # the escape options: every seed, from the same start (the budget is the whole
-            # replan's). A safe plan is kept, optimal or not: its cost is at most its seed's
-            # (made again, 45 of 45 such replans gave the same plan, in twice the time)
-            return self._plan_on(x, t0, reference, field_, u, previous, wind, start,
-                                 sides=sides, lazy=False)
+            # The options, in order of preference: the solution, then the best seed; only
+            # when neither is safe, every other seed by its cost on the full grid.
+            options = [Option(seeds[best], PlanStatus.SEED, f"seed {names[best]}" if
+                              solved.z is not None else
+                              f"seed {names[best]} ({solved.message})")]
+            if solved.z is not None:
+                options.insert(0, Option(solved.z, solved.status, solved.message))
+            chosen, _ = self._choose(problem, p0, ic, options)
+            if not lazy or chosen.rank.safe:
+                break
+            # the escape options: every seed (the budget is the whole replan's). A safe plan
+            # is kept, optimal or not: its cost is at most its seed's (made again, 45 of 45
+            # such replans gave the same plan, in twice the time)
+            quiet = None
         searched = True
         if not chosen.rank.safe:
             searched = time.perf_counter() <= deadline
@@ -1220,20 +1227,20 @@ class Planner:
         return math.inf if budget is None else start + budget
 
     def _seeds(self, x, u, p0, ic, t_abs, ref_pos, ref_vel, previous: Plan | None,
-               wind: NDArray[np.float64] | None = None, *, deadline: float = math.inf,
-               candidates: bool = True, coarse: CostProblem | None = None,
+               wind: NDArray[np.float64], coarse: CostProblem, *,
+               deadline: float = math.inf, candidates: bool = True,
                ) -> tuple[NDArray[np.float64], list[str]]:
         """The seeds (B, n_free, 3) and their names: the candidates at each scale (unless not
-        ``candidates``), then the reference fit, the reference mended within the limits (only
-        before ``deadline``, a ``time.perf_counter()`` value; the replan's ``coarse`` problem,
-        when given, tells whether it is needed) and the warm start (if any)."""
+        ``candidates``), then the reference fit, the reference mended within the limits (when
+        the fit breaks one on the replan's ``coarse`` problem, and only before ``deadline``,
+        a ``time.perf_counter()`` value) and the warm start (if any)."""
         cfg, grid = self.config, self.grid
         z_ref = grid.fit(p0, ic, ref_pos, ref_vel, operator=self._fit_fine,
                          velocity_weight_s=cfg.fit_velocity_weight_s)
         extra = [z_ref]
         extra_names = ["reference"]
-        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind,
-                                                deadline, coarse)
+        limited = self._reference_within_limits(p0, ic, ref_pos, ref_vel, z_ref, wind, coarse,
+                                                deadline)
         if limited is not None:
             extra.append(limited)
             extra_names.append("reference within limits")
@@ -1260,9 +1267,8 @@ class Planner:
                 [*self._scaled_names(tuple(cand_names)), *names])
 
     def _reference_within_limits(self, p0, ic, ref_pos, ref_vel, z_ref,
-                                 wind: NDArray[np.float64] | None = None,
-                                 deadline: float = math.inf, coarse: CostProblem | None = None,
-                                 ) -> NDArray[np.float64] | None:
+                                 wind: NDArray[np.float64], coarse: CostProblem,
+                                 deadline: float = math.inf) -> NDArray[np.float64] | None:
         """The plan the aircraft would fly with nothing around, when the reference fit
         ``z_ref`` breaks a limit on the coarse grid (else None): the tracking cost alone
         (no obstacles) solved on the coarse grid from the fit.
@@ -1275,23 +1281,19 @@ class Planner:
         does not recover within its budget. The fit's violations are what the solver mends
         quickly (it converges from the fit in 20-60 iterations); this seed is that mended
         fit, ranked with the others on the replan's full cost (obstacles included). The
-        replan's ``coarse`` problem, when given, tells whether the fit is within the limits
-        (they do not depend on the obstacles): the problem without obstacles is built only
-        when the fit breaks one."""
+        replan's ``coarse`` problem tells whether the fit is within the limits (they do not
+        depend on the obstacles): the problem without obstacles is built only when it is
+        not."""
         cfg = self.config
         every = self._every
         if self._every <= 1 or cfg.max_iterations == 0 or time.perf_counter() > deadline:
             return None
-        rows = slice(every, None, every)
-        wind = np.zeros(3) if wind is None else wind
-        n = ref_pos[rows].shape[0]
-        pos, vel, acc = (a[0] for a in self._coarse_samples(p0, ic, z_ref[None]))
-        if coarse is not None and coarse.safety(pos, vel, acc)[1]:
+        if coarse.safety(*(a[0] for a in self._coarse_samples(p0, ic, z_ref[None])))[1]:
             return None
+        rows = slice(every, None, every)
+        n = ref_pos[rows].shape[0]
         problem = CostProblem(self.aircraft, cfg.cost, ref_pos[rows], ref_vel[rows],
                               np.empty((0, n, 3)), np.empty(0), wind)
-        if coarse is None and problem.safety(pos, vel, acc)[1]:
-            return None
         traj = self._coarse_trajectory(p0, ic)
         try:
             res = levenberg_marquardt(problem, traj, self._h_track_coarse, z_ref,
@@ -1484,8 +1486,12 @@ class Planner:
         one: the side of
         passing does not flip between replans over small cost differences (each flip starts
         a move the other way first: a wrong-way jog)."""
-        if (required is None or not np.any(required)) and keep is None:
-            return coarse.argmin(*samples), None
+        if required is None or not np.any(required):
+            best = coarse.argmin(*samples)
+            # only kept sides: the best seed overall wins when it passes on them, which needs
+            # its own sides alone (the sides of all the seeds only when it does not)
+            if keep is None or self._passes_kept(coarse, samples[0][best], keep):
+                return best, None
         # the sides of the obstacles with a required or kept side only (the others cost
         # nothing here: with 19 other aircraft, 19 times the work for nothing)
         sided = np.zeros(coarse.obstacle_centers_m.shape[0], dtype=bool)
@@ -1496,13 +1502,6 @@ class Planner:
             keep = keep[sided]
         t = np.arange(1, samples[0].shape[1] + 1) * self.config.candidate_step_s
         centers = coarse.obstacle_centers_m[sided]
-        if required is None or not np.any(required):
-            # only kept sides: the best seed overall wins when it passes on them, which needs
-            # its own sides alone (the sides of all the seeds only when it does not)
-            best = coarse.argmin(*samples)
-            got = seed_sides(t, samples[0][best:best + 1], centers)[0][0]
-            if np.all((keep == 0) | (got == keep)):
-                return best, None
         got, t_cpa, _ = seed_sides(t, samples[0], centers)
         ok = np.ones(len(seeds), dtype=bool)
         if required is not None and np.any(required):
